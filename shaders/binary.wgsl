@@ -1,0 +1,56 @@
+// Elementwise binary ops with numpy broadcasting over up to 8 dimensions:
+// out[i] = a[ia] op b[ib], where ia, ib come from the output coordinate and per-input strides
+// (stride 0 on broadcast dimensions). OP: 0 add, 1 sub, 2 mul, 3 div, 4 pow, 5 max, 6 min.
+
+override OP: u32 = 0u;
+
+struct Params {
+    n: u32,
+    rank: u32,
+    _pad0: u32,
+    _pad1: u32,
+    shape: array<vec4<u32>, 2>,     // output dims, outermost first
+    a_strides: array<vec4<u32>, 2>, // element strides of a per output dim (0 = broadcast)
+    b_strides: array<vec4<u32>, 2>,
+}
+
+@group(0) @binding(0) var<storage, read> a: array<f32>;
+@group(0) @binding(1) var<storage, read> b: array<f32>;
+@group(0) @binding(2) var<storage, read_write> out: array<f32>;
+@group(0) @binding(3) var<uniform> p: Params;
+
+fn combine(x: f32, y: f32) -> f32 {
+    switch OP {
+        case 0u: { return x + y; }
+        case 1u: { return x - y; }
+        case 2u: { return x * y; }
+        case 3u: { return x / y; }
+        case 4u: {
+            // pow for negative bases with integral exponents (ONNX semantics); WGSL pow is exp2(y*log2(x)).
+            let m = pow(abs(x), y);
+            let odd = abs(y - 2.0 * floor(y * 0.5)) == 1.0;
+            return select(m, -m, x < 0.0 && odd && floor(y) == y);
+        }
+        case 5u: { return max(x, y); }
+        default: { return min(x, y); }
+    }
+}
+
+@compute @workgroup_size(256)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    if (i >= p.n) { return; }
+    var rem = i;
+    var ia = 0u;
+    var ib = 0u;
+    for (var d = i32(p.rank) - 1; d >= 0; d = d - 1) {
+        let du = u32(d);
+        let dim = p.shape[du / 4u][du % 4u];
+        let c = rem % dim;
+        rem = rem / dim;
+        ia = ia + c * p.a_strides[du / 4u][du % 4u];
+        ib = ib + c * p.b_strides[du / 4u][du % 4u];
+    }
+    out[i] = combine(a[ia], b[ib]);
+}

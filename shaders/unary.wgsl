@@ -1,0 +1,53 @@
+// Elementwise unary ops: y = f(x). OP selects the function at pipeline creation
+// (override constant), so each variant compiles to straight-line code.
+// 0 relu, 1 leaky_relu(alpha), 2 clip(lo, hi), 3 sigmoid, 4 tanh, 5 erf, 6 gelu (erf),
+// 7 gelu (tanh approximation), 8 sqrt, 9 neg, 10 exp, 11 abs, 12 copy, 13 affine (alpha*x+beta)
+
+override OP: u32 = 0u;
+
+struct Params {
+    n: u32,
+    alpha: f32,
+    beta: f32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read_write> y: array<f32>;
+@group(0) @binding(2) var<uniform> p: Params;
+
+// Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7), odd-extended.
+fn erf_approx(v: f32) -> f32 {
+    let a = abs(v);
+    let t = 1.0 / (1.0 + 0.3275911 * a);
+    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
+    let r = 1.0 - poly * exp(-a * a);
+    return select(r, -r, v < 0.0);
+}
+
+fn apply(v: f32) -> f32 {
+    switch OP {
+        case 0u: { return max(v, 0.0); }
+        case 1u: { return select(v * p.alpha, v, v >= 0.0); }
+        case 2u: { return clamp(v, p.alpha, p.beta); }
+        case 3u: { return 1.0 / (1.0 + exp(-v)); }
+        case 4u: { return tanh(v); }
+        case 5u: { return erf_approx(v); }
+        case 6u: { return 0.5 * v * (1.0 + erf_approx(v * 0.70710678118654752)); }
+        case 7u: { return 0.5 * v * (1.0 + tanh(0.7978845608028654 * (v + 0.044715 * v * v * v))); }
+        case 8u: { return sqrt(v); }
+        case 9u: { return -v; }
+        case 10u: { return exp(v); }
+        case 11u: { return abs(v); }
+        case 13u: { return p.alpha * v + p.beta; }
+        default: { return v; }
+    }
+}
+
+@compute @workgroup_size(256)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    if (i >= p.n) { return; }
+    y[i] = apply(x[i]);
+}

@@ -1,0 +1,152 @@
+//! The GPU context: one instance, one adapter, one device and queue, the pipeline cache
+//! and a buffer pool. Everything that talks to wgpu directly lives under `gpu/`.
+
+use std::sync::{Arc, OnceLock};
+
+use crate::error::{Error, Result};
+use crate::gpu::pipelines::PipelineCache;
+use crate::gpu::pool::BufferPool;
+
+/// A headless compute context.
+pub struct Context {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    /// Features enabled on the device (the adapter's TIMESTAMP_QUERY*, SHADER_F16 when present).
+    pub features: wgpu::Features,
+    /// The adapter's own limits, requested in full (defaults cap storage bindings lower).
+    pub limits: wgpu::Limits,
+    pub(crate) pipelines: PipelineCache,
+    pub(crate) pool: BufferPool,
+}
+
+/// Features we use when the adapter has them; none is required.
+fn wanted_features() -> wgpu::Features {
+    wgpu::Features::TIMESTAMP_QUERY
+        | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS
+        | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES
+        | wgpu::Features::SHADER_F16
+}
+
+const NO_ADAPTER_HELP: &str = "wgpu found no usable adapter. On Debian/Ubuntu install the \
+software Vulkan driver (lavapipe) with `sudo apt-get install -y mesa-vulkan-drivers`, or a GPU \
+driver; WGPU_BACKEND (vulkan, metal, dx12, gl) and WGPU_ADAPTER_NAME select among adapters";
+
+impl Context {
+    /// Creates a context on the default adapter. `WGPU_BACKEND` restricts the backends,
+    /// `WGPU_ADAPTER_NAME` picks an adapter by (case-insensitive) substring of its name and
+    /// `WGPU_POWER_PREF` (low, high) sets the power preference.
+    pub fn new() -> Result<Context> {
+        pollster::block_on(Self::new_async())
+    }
+
+    /// One context per process, shared (tests and examples use it to avoid re-creating devices).
+    pub fn shared() -> Result<Arc<Context>> {
+        static SHARED: OnceLock<std::result::Result<Arc<Context>, String>> = OnceLock::new();
+        SHARED
+            .get_or_init(|| Context::new().map(Arc::new).map_err(|e| e.to_string()))
+            .clone()
+            .map_err(Error::NoAdapter)
+    }
+
+    async fn new_async() -> Result<Context> {
+        let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all());
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
+        });
+        let adapter = Self::choose_adapter(&instance, backends).await?;
+        let info = adapter.get_info();
+        let features = adapter.features() & wanted_features();
+        let limits = adapter.limits();
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("bevrt"),
+                required_features: features,
+                required_limits: limits.clone(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await
+            .map_err(|e| Error::Gpu(format!("request_device on `{}`: {e}", info.name)))?;
+        log::info!("GPU adapter: {}", describe(&info));
+        Ok(Context { device, queue, info, features, limits, pipelines: PipelineCache::default(), pool: BufferPool::default() })
+    }
+
+    async fn choose_adapter(instance: &wgpu::Instance, backends: wgpu::Backends) -> Result<wgpu::Adapter> {
+        let adapters = instance.enumerate_adapters(backends).await;
+        if let Ok(name) = std::env::var("WGPU_ADAPTER_NAME") {
+            let want = name.to_lowercase();
+            let names: Vec<String> = adapters.iter().map(|a| describe(&a.get_info())).collect();
+            return adapters
+                .into_iter()
+                .find(|a| a.get_info().name.to_lowercase().contains(&want))
+                .ok_or_else(|| {
+                    Error::NoAdapter(format!(
+                        "WGPU_ADAPTER_NAME={name} matches none of the adapters: [{}]",
+                        names.join("; ")
+                    ))
+                });
+        }
+        let power_preference = wgpu::PowerPreference::from_env().unwrap_or_default();
+        if let Ok(a) = instance
+            .request_adapter(&wgpu::RequestAdapterOptions { power_preference, ..Default::default() })
+            .await
+        {
+            // lavapipe shows up on both Vulkan and GL; the GL one lacks most features.
+            if a.get_info().backend != wgpu::Backend::Gl {
+                return Ok(a);
+            }
+        }
+        let rank = |a: &wgpu::Adapter| {
+            let i = a.get_info();
+            let backend = (i.backend == wgpu::Backend::Gl) as u8;
+            let kind = match i.device_type {
+                wgpu::DeviceType::DiscreteGpu => 0,
+                wgpu::DeviceType::IntegratedGpu => 1,
+                wgpu::DeviceType::VirtualGpu => 2,
+                wgpu::DeviceType::Cpu => 3,
+                wgpu::DeviceType::Other => 4,
+            };
+            (backend, kind)
+        };
+        adapters.into_iter().min_by_key(rank).ok_or_else(|| Error::NoAdapter(NO_ADAPTER_HELP.into()))
+    }
+
+    /// One line: adapter name, device type, backend, driver.
+    pub fn describe(&self) -> String {
+        describe(&self.info)
+    }
+
+    /// True on CPU adapters (lavapipe, SwiftShader, WARP): kernels choose barrier-free variants there.
+    pub fn is_cpu(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    pub fn has_timestamps(&self) -> bool {
+        self.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// Blocks until all submitted work is done; reports a lost device as an error.
+    pub fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: None, timeout: None })
+            .map(|_| ())
+            .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))
+    }
+
+    /// Number of compute pipelines created so far (tests check that steady state creates none).
+    pub fn pipelines_created(&self) -> usize {
+        self.pipelines.created()
+    }
+
+    /// Number of GPU buffers allocated so far (tests check that steady state allocates none).
+    pub fn buffers_allocated(&self) -> usize {
+        self.pool.allocated()
+    }
+}
+
+fn describe(i: &wgpu::AdapterInfo) -> String {
+    format!("{} ({:?}, {:?} backend, driver {} {})", i.name, i.device_type, i.backend, i.driver, i.driver_info)
+}

@@ -1,0 +1,11 @@
+//! Everything wgpu, in one place: the context (adapter, device, limits, features), the
+//! pipeline cache, prepared dispatches, the buffer pool and the GPU-time profiler.
+
+pub mod context;
+pub mod dispatch;
+pub mod pipelines;
+pub mod pool;
+
+pub use context::Context;
+pub use dispatch::{grid, Dispatch};
+pub use pipelines::{Pipeline, Shader};

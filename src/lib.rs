@@ -1,0 +1,16 @@
+//! bevrt: a WGSL/wgpu inference runtime for multi-camera semantic bird's-eye-view networks.
+//!
+//! Layers, each using only those below it (see docs/architecture.md):
+//! `synth` / `bev` -> `session` -> `graph` / `onnx` -> `ops` -> `tensor` -> `gpu` -> `error`.
+
+pub mod bev;
+pub mod error;
+pub mod gpu;
+pub mod graph;
+pub mod onnx;
+pub mod ops;
+pub mod session;
+pub mod synth;
+pub mod tensor;
+
+pub use error::{Error, Result};

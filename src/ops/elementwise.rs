@@ -1,0 +1,272 @@
+//! Elementwise ops: unary activations (ReLU, LeakyReLU, Clip, Sigmoid, Tanh, Erf, GELU, Sqrt, ...)
+//! and binary arithmetic with numpy broadcasting (Add, Sub, Mul, Div, Pow, Max, Min).
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{numel, GpuTensor, Tensor};
+
+const WG: u32 = 256;
+const MAX_RANK: usize = 8;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Unary {
+    Relu,
+    LeakyRelu { alpha: f32 },
+    Clip { min: f32, max: f32 },
+    Sigmoid,
+    Tanh,
+    Erf,
+    /// GELU with the exact erf form.
+    Gelu,
+    /// GELU with the tanh approximation (ONNX `approximate="tanh"`).
+    GeluTanh,
+    Sqrt,
+    Neg,
+    Exp,
+    Abs,
+    Identity,
+    /// alpha * x + beta
+    Affine { alpha: f32, beta: f32 },
+}
+
+impl Unary {
+    fn code(&self) -> (u32, f32, f32) {
+        match *self {
+            Unary::Relu => (0, 0.0, 0.0),
+            Unary::LeakyRelu { alpha } => (1, alpha, 0.0),
+            Unary::Clip { min, max } => (2, min, max),
+            Unary::Sigmoid => (3, 0.0, 0.0),
+            Unary::Tanh => (4, 0.0, 0.0),
+            Unary::Erf => (5, 0.0, 0.0),
+            Unary::Gelu => (6, 0.0, 0.0),
+            Unary::GeluTanh => (7, 0.0, 0.0),
+            Unary::Sqrt => (8, 0.0, 0.0),
+            Unary::Neg => (9, 0.0, 0.0),
+            Unary::Exp => (10, 0.0, 0.0),
+            Unary::Abs => (11, 0.0, 0.0),
+            Unary::Identity => (12, 0.0, 0.0),
+            Unary::Affine { alpha, beta } => (13, alpha, beta),
+        }
+    }
+
+    /// The scalar function, shared by the CPU twin and other ops' epilogue twins.
+    pub fn apply(&self, v: f32) -> f32 {
+        match *self {
+            Unary::Relu => v.max(0.0),
+            Unary::LeakyRelu { alpha } => {
+                if v >= 0.0 {
+                    v
+                } else {
+                    v * alpha
+                }
+            }
+            Unary::Clip { min, max } => v.max(min).min(max),
+            Unary::Sigmoid => 1.0 / (1.0 + (-v).exp()),
+            Unary::Tanh => v.tanh(),
+            Unary::Erf => erf(v as f64) as f32,
+            Unary::Gelu => 0.5 * v * (1.0 + erf(v as f64 / std::f64::consts::SQRT_2) as f32),
+            Unary::GeluTanh => 0.5 * v * (1.0 + (0.797_884_6 * (v + 0.044715 * v * v * v)).tanh()),
+            Unary::Sqrt => v.sqrt(),
+            Unary::Neg => -v,
+            Unary::Exp => v.exp(),
+            Unary::Abs => v.abs(),
+            Unary::Identity => v,
+            Unary::Affine { alpha, beta } => alpha * v + beta,
+        }
+    }
+}
+
+/// erf in f64 (W. J. Cody's rational approximations are overkill here; this series/continued
+/// fraction pair is accurate to ~1e-15, an independent reference for the shader's A&S formula).
+pub fn erf(x: f64) -> f64 {
+    if x.abs() < 2.5 {
+        // Maclaurin series: erf x = 2/sqrt(pi) * sum (-1)^n x^(2n+1) / (n! (2n+1))
+        let mut sum: f64 = 0.0;
+        let mut term: f64 = x;
+        let x2 = x * x;
+        let mut n = 0.0;
+        while term.abs() > 1e-17 * sum.abs().max(1e-300) || n < 3.0 {
+            sum += term / (2.0 * n + 1.0);
+            n += 1.0;
+            term *= -x2 / n;
+            if n > 200.0 {
+                break;
+            }
+        }
+        sum * 2.0 / std::f64::consts::PI.sqrt()
+    } else {
+        // Continued fraction for erfc, good for |x| >= 2.5.
+        let a = x.abs();
+        let mut f = 0.0;
+        for k in (1..60).rev() {
+            f = (k as f64 * 0.5) / (a + f);
+        }
+        let erfc = (-a * a).exp() / std::f64::consts::PI.sqrt() / (a + f);
+        (1.0 - erfc).copysign(x)
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct UnaryParams {
+    n: u32,
+    alpha: f32,
+    beta: f32,
+    _pad: u32,
+}
+
+impl Op for Unary {
+    fn name(&self) -> &str {
+        "Unary"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        expect_inputs("Unary", inputs.len(), 1, 1)?;
+        non_empty("Unary", "x", inputs[0])?;
+        Ok(vec![inputs[0].to_vec()])
+    }
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let (code, alpha, beta) = self.code();
+        let n = inputs[0].numel() as u32;
+        let p = ctx.pipeline(&shader!("unary"), "main", &[("OP", code as f64)])?;
+        let params = UnaryParams { n, alpha, beta, _pad: 0 };
+        let d = ctx.dispatch(format!("{self:?}"), &p, &[inputs[0], outputs[0]], &params_bytes(&params), grid(n.div_ceil(WG)))?;
+        Ok(Prepared::one(d))
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0];
+        Ok(vec![Tensor { shape: x.shape.clone(), data: x.data.iter().map(|&v| self.apply(v)).collect() }])
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Binary {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Pow,
+    Max,
+    Min,
+}
+
+impl Binary {
+    pub fn apply(&self, x: f32, y: f32) -> f32 {
+        match self {
+            Binary::Add => x + y,
+            Binary::Sub => x - y,
+            Binary::Mul => x * y,
+            Binary::Div => x / y,
+            Binary::Pow => x.powf(y),
+            Binary::Max => x.max(y),
+            Binary::Min => x.min(y),
+        }
+    }
+    fn code(&self) -> u32 {
+        *self as u32
+    }
+}
+
+/// The numpy broadcast of two shapes, or an error naming both.
+pub fn broadcast_shape(op: &str, a: &[usize], b: &[usize]) -> Result<Vec<usize>> {
+    let rank = a.len().max(b.len());
+    let mut out = vec![0; rank];
+    for i in 0..rank {
+        let da = if i + a.len() >= rank { a[i + a.len() - rank] } else { 1 };
+        let db = if i + b.len() >= rank { b[i + b.len() - rank] } else { 1 };
+        out[i] = match (da, db) {
+            (x, y) if x == y => x,
+            (1, y) => y,
+            (x, 1) => x,
+            _ => {
+                return Err(Error::shape(op, "b", format!("a shape broadcastable with {a:?}"), format!("{b:?}")));
+            }
+        };
+    }
+    Ok(out)
+}
+
+/// Element strides of `shape` laid over `out` (broadcast dimensions get stride 0).
+pub fn broadcast_strides(shape: &[usize], out: &[usize]) -> Vec<usize> {
+    let rank = out.len();
+    let mut strides = vec![0; rank];
+    let mut s = 1;
+    for i in (0..shape.len()).rev() {
+        let o = i + rank - shape.len();
+        strides[o] = if shape[i] == 1 { 0 } else { s };
+        s *= shape[i];
+    }
+    strides
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct BinaryParams {
+    n: u32,
+    rank: u32,
+    _pad: [u32; 2],
+    shape: [u32; MAX_RANK],
+    a_strides: [u32; MAX_RANK],
+    b_strides: [u32; MAX_RANK],
+}
+
+impl Op for Binary {
+    fn name(&self) -> &str {
+        "Binary"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        expect_inputs("Binary", inputs.len(), 2, 2)?;
+        non_empty("Binary", "a", inputs[0])?;
+        non_empty("Binary", "b", inputs[1])?;
+        let out = broadcast_shape(&format!("{self:?}"), inputs[0], inputs[1])?;
+        if out.len() > MAX_RANK {
+            return Err(Error::shape(format!("{self:?}"), "a", format!("rank <= {MAX_RANK}"), format!("{out:?}")));
+        }
+        Ok(vec![out])
+    }
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let out = &outputs[0].shape;
+        let (sa, sb) = (broadcast_strides(&inputs[0].shape, out), broadcast_strides(&inputs[1].shape, out));
+        let mut params = BinaryParams {
+            n: numel(out) as u32,
+            rank: out.len().max(1) as u32,
+            _pad: [0; 2],
+            shape: [1; MAX_RANK],
+            a_strides: [0; MAX_RANK],
+            b_strides: [0; MAX_RANK],
+        };
+        for i in 0..out.len() {
+            params.shape[i] = out[i] as u32;
+            params.a_strides[i] = sa[i] as u32;
+            params.b_strides[i] = sb[i] as u32;
+        }
+        let p = ctx.pipeline(&shader!("binary"), "main", &[("OP", self.code() as f64)])?;
+        let d = ctx.dispatch(
+            format!("{self:?}"),
+            &p,
+            &[inputs[0], inputs[1], outputs[0]],
+            &params_bytes(&params),
+            grid(params.n.div_ceil(WG)),
+        )?;
+        Ok(Prepared::one(d))
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (a, b) = (inputs[0], inputs[1]);
+        let out = broadcast_shape(&format!("{self:?}"), &a.shape, &b.shape)?;
+        let (sa, sb) = (broadcast_strides(&a.shape, &out), broadcast_strides(&b.shape, &out));
+        let n = numel(&out);
+        let mut data = Vec::with_capacity(n);
+        for i in 0..n {
+            let (mut rem, mut ia, mut ib) = (i, 0, 0);
+            for d in (0..out.len()).rev() {
+                let c = rem % out[d];
+                rem /= out[d];
+                ia += c * sa[d];
+                ib += c * sb[d];
+            }
+            data.push(self.apply(a.data[ia], b.data[ib]));
+        }
+        Ok(vec![Tensor { shape: out, data }])
+    }
+}

@@ -1,0 +1,99 @@
+//! GPU ops, one file per op family. Each file holds, side by side:
+//! - the op's attributes as a struct, with its **shape rule** (validation included: a bad call
+//!   returns `Error::Shape` naming the op, the tensor and the expected shape, never panics);
+//! - the **kernel choice and dispatch** (`prepare`): pipelines and bind groups are made once
+//!   here, so running a prepared op only records its dispatches;
+//! - the **CPU twin** (`cpu`): a plain Rust reference the tests compare against.
+//!
+//! The shaders live in `shaders/<op>*.wgsl`.
+
+use crate::error::{Error, Result};
+use crate::gpu::{Context, Dispatch};
+use crate::tensor::{DType, GpuTensor, Tensor};
+
+pub mod argmax;
+pub mod attention;
+pub mod concat;
+pub mod conv;
+pub mod conv_transpose;
+pub mod elementwise;
+pub mod layout;
+pub mod matmul;
+pub mod norm;
+pub mod pool;
+pub mod reduce;
+pub mod resize;
+pub mod softmax;
+pub mod warp;
+
+/// What `prepare` hands back: the dispatches to record, in order, and any GPU tensors they need
+/// kept alive (prepacked weights, scratch space).
+#[derive(Default)]
+pub struct Prepared {
+    pub dispatches: Vec<Dispatch>,
+    pub keep: Vec<GpuTensor>,
+}
+
+impl Prepared {
+    pub fn one(d: Dispatch) -> Prepared {
+        Prepared { dispatches: vec![d], keep: Vec::new() }
+    }
+}
+
+/// The interface every GPU op implements; the graph executor drives ops through it.
+pub trait Op {
+    /// Op name used in errors and profiles, e.g. `Conv`.
+    fn name(&self) -> &str;
+
+    /// Output shapes for the given input shapes, or an error naming the bad tensor.
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>>;
+
+    /// Element type of output `i` (f32 unless the op says otherwise).
+    fn output_dtype(&self, _i: usize) -> DType {
+        DType::F32
+    }
+
+    /// Builds the dispatches that compute `outputs` from `inputs` (called once per plan).
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared>;
+
+    /// The CPU reference. Index outputs (argmax) are returned as exact f32 values.
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>>;
+}
+
+/// Runs an op once on GPU tensors: allocates outputs from the pool, prepares, runs, waits.
+/// Convenient for tests and one-off calls; plans prepare once and reuse.
+pub fn run(ctx: &Context, op: &dyn Op, inputs: &[&GpuTensor]) -> Result<Vec<GpuTensor>> {
+    let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+    let out_shapes = op.output_shapes(&shapes)?;
+    let outputs = out_shapes
+        .iter()
+        .enumerate()
+        .map(|(i, s)| ctx.empty(s, op.output_dtype(i)))
+        .collect::<Result<Vec<_>>>()?;
+    let out_refs: Vec<&GpuTensor> = outputs.iter().collect();
+    let prepared = op.prepare(ctx, inputs, &out_refs)?;
+    ctx.run(&prepared.dispatches)?;
+    Ok(outputs)
+}
+
+/// Checks the number of inputs an op was given.
+pub fn expect_inputs(op: &str, inputs: usize, min: usize, max: usize) -> Result<()> {
+    if inputs < min || inputs > max {
+        let want = if min == max { format!("{min}") } else { format!("{min} to {max}") };
+        return Err(Error::invalid(op, format!("expected {want} inputs, got {inputs}")));
+    }
+    Ok(())
+}
+
+/// Rejects zero-sized dimensions, which no kernel dispatches for.
+pub fn non_empty(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
+    if shape.iter().any(|&d| d == 0) {
+        return Err(Error::shape(op, tensor, "no zero-sized dimension", format!("{shape:?}")));
+    }
+    Ok(())
+}
+
+/// Bytes of a `#[repr(C)]` parameter struct for the uniform at the end of a bind group.
+pub fn params_bytes<T: bytemuck::Pod>(p: &T) -> Vec<u8> {
+    bytemuck::bytes_of(p).to_vec()
+}

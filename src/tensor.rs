@@ -1,0 +1,196 @@
+//! Tensors: `Tensor` is a plain CPU f32 array with a shape (row-major, NCHW for 4-D), used by
+//! CPU twins, tests and I/O; `GpuTensor` is the same data in a GPU storage buffer.
+
+use std::sync::Arc;
+
+use crate::error::{Error, Result};
+use crate::gpu::pool::PooledBuffer;
+use crate::gpu::Context;
+
+/// Element type of a GPU buffer. Every element is 4 bytes; f32 is the compute type, u32 holds
+/// indices (argmax) and i32 integer tensors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum DType {
+    F32,
+    U32,
+    I32,
+}
+
+pub fn numel(shape: &[usize]) -> usize {
+    shape.iter().product()
+}
+
+pub fn shape_str(shape: &[usize]) -> String {
+    format!("{shape:?}")
+}
+
+/// A CPU tensor of f32.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+impl Tensor {
+    pub fn new(shape: Vec<usize>, data: Vec<f32>) -> Result<Tensor> {
+        if numel(&shape) != data.len() {
+            return Err(Error::invalid(
+                "tensor",
+                format!("shape {shape:?} needs {} values, got {}", numel(&shape), data.len()),
+            ));
+        }
+        Ok(Tensor { shape, data })
+    }
+    pub fn zeros(shape: &[usize]) -> Tensor {
+        Tensor { shape: shape.to_vec(), data: vec![0.0; numel(shape)] }
+    }
+    pub fn numel(&self) -> usize {
+        self.data.len()
+    }
+    /// The shape as (N, C, H, W), or an error naming `op` and `name` when it is not 4-D.
+    pub fn dims4(&self, op: &str, name: &str) -> Result<[usize; 4]> {
+        dims4(&self.shape, op, name)
+    }
+    /// Index of (n, c, h, w) in a 4-D tensor.
+    #[inline]
+    pub fn at4(&self, n: usize, c: usize, h: usize, w: usize) -> f32 {
+        let [_, cc, hh, ww] = [self.shape[0], self.shape[1], self.shape[2], self.shape[3]];
+        self.data[((n * cc + c) * hh + h) * ww + w]
+    }
+}
+
+/// A 4-D shape or an error naming the op and tensor.
+pub fn dims4(shape: &[usize], op: &str, name: &str) -> Result<[usize; 4]> {
+    match shape {
+        [n, c, h, w] => Ok([*n, *c, *h, *w]),
+        _ => Err(Error::shape(op, name, "a 4-D (N, C, H, W) tensor", shape_str(shape))),
+    }
+}
+
+/// A tensor in a GPU storage buffer (4 bytes per element).
+#[derive(Clone)]
+pub struct GpuTensor {
+    pub shape: Vec<usize>,
+    pub dtype: DType,
+    buf: Arc<PooledBuffer>,
+}
+
+impl GpuTensor {
+    pub fn numel(&self) -> usize {
+        numel(&self.shape)
+    }
+    /// Bytes of data (not of the possibly larger buffer).
+    pub fn bytes(&self) -> u64 {
+        (self.numel().max(1) * 4) as u64
+    }
+    pub fn buffer(&self) -> &wgpu::Buffer {
+        self.buf.buffer()
+    }
+    pub fn binding(&self) -> wgpu::BindingResource<'_> {
+        wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+            buffer: self.buf.buffer(),
+            offset: 0,
+            size: wgpu::BufferSize::new(self.bytes()),
+        })
+    }
+    /// A view of the same buffer with another shape of the same element count (reshape is free).
+    pub fn reshaped(&self, shape: Vec<usize>) -> Result<GpuTensor> {
+        if numel(&shape) != self.numel() {
+            return Err(Error::shape("reshape", "input", format!("{} elements", self.numel()), shape_str(&shape)));
+        }
+        Ok(GpuTensor { shape, dtype: self.dtype, buf: self.buf.clone() })
+    }
+    /// True when both share one buffer.
+    pub fn same_buffer(&self, other: &GpuTensor) -> bool {
+        Arc::ptr_eq(&self.buf, &other.buf)
+    }
+}
+
+const TENSOR_USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
+    .union(wgpu::BufferUsages::COPY_SRC)
+    .union(wgpu::BufferUsages::COPY_DST);
+const READBACK_USAGE: wgpu::BufferUsages = wgpu::BufferUsages::MAP_READ.union(wgpu::BufferUsages::COPY_DST);
+
+impl Context {
+    /// An uninitialised (pool-recycled) GPU tensor; ops overwrite every element.
+    pub fn empty(&self, shape: &[usize], dtype: DType) -> Result<GpuTensor> {
+        let bytes = (numel(shape).max(1) * 4) as u64;
+        if bytes > self.limits.max_buffer_size {
+            return Err(Error::Gpu(format!(
+                "tensor of shape {shape:?} needs {bytes} bytes, over the adapter's buffer limit of {}",
+                self.limits.max_buffer_size
+            )));
+        }
+        let buf = self.pool.get(&self.device, bytes, TENSOR_USAGE);
+        Ok(GpuTensor { shape: shape.to_vec(), dtype, buf: Arc::new(buf) })
+    }
+
+    pub fn upload(&self, t: &Tensor) -> Result<GpuTensor> {
+        let g = self.empty(&t.shape, DType::F32)?;
+        self.write(&g, &t.data)?;
+        Ok(g)
+    }
+
+    pub fn upload_u32(&self, shape: &[usize], data: &[u32]) -> Result<GpuTensor> {
+        if numel(shape) != data.len() {
+            return Err(Error::invalid("upload", format!("shape {shape:?} needs {} values, got {}", numel(shape), data.len())));
+        }
+        let g = self.empty(shape, DType::U32)?;
+        self.queue.write_buffer(g.buffer(), 0, bytemuck::cast_slice(data));
+        Ok(g)
+    }
+
+    /// Overwrites a GPU tensor's contents (same element count).
+    pub fn write(&self, g: &GpuTensor, data: &[f32]) -> Result<()> {
+        if data.len() != g.numel() {
+            return Err(Error::shape("write", "data", format!("{} values for {:?}", g.numel(), g.shape), data.len().to_string()));
+        }
+        if !data.is_empty() {
+            self.queue.write_buffer(g.buffer(), 0, bytemuck::cast_slice(data));
+        }
+        Ok(())
+    }
+
+    /// Reads a tensor back (waits for the GPU).
+    pub fn download(&self, g: &GpuTensor) -> Result<Tensor> {
+        let mut data = vec![0f32; g.numel()];
+        self.read_words(g, bytemuck::cast_slice_mut(&mut data))?;
+        Ok(Tensor { shape: g.shape.clone(), data })
+    }
+
+    pub fn download_u32(&self, g: &GpuTensor) -> Result<Vec<u32>> {
+        let mut data = vec![0u32; g.numel()];
+        self.read_words(g, &mut data)?;
+        Ok(data)
+    }
+
+    /// Copies a tensor's 4-byte words into `out` (len = numel) through a pooled staging buffer.
+    pub fn read_words(&self, g: &GpuTensor, out: &mut [u32]) -> Result<()> {
+        if out.len() != g.numel() {
+            return Err(Error::invalid("download", format!("output holds {} words, tensor has {}", out.len(), g.numel())));
+        }
+        if out.is_empty() {
+            return Ok(());
+        }
+        let bytes = g.bytes();
+        let staging = self.pool.get(&self.device, bytes, READBACK_USAGE);
+        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+        enc.copy_buffer_to_buffer(g.buffer(), 0, staging.buffer(), 0, bytes);
+        self.queue.submit([enc.finish()]);
+        let slice = staging.buffer().slice(0..bytes);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        rx.recv()
+            .map_err(|_| Error::Gpu("read-back: map callback never ran".into()))?
+            .map_err(|e| Error::Gpu(format!("read-back: {e}")))?;
+        {
+            let view = slice.get_mapped_range().map_err(|e| Error::Gpu(format!("read-back: {e}")))?;
+            out.copy_from_slice(bytemuck::cast_slice(&view));
+        }
+        staging.buffer().unmap();
+        Ok(())
+    }
+}
