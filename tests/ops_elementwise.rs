@@ -85,15 +85,16 @@ fn steady_state_allocates_nothing() {
     let ctx = bevrt::gpu::Context::new().unwrap();
     let x = Rng::new(3).tensor(&[3, 5, 7]);
     let gx = ctx.upload(&x).unwrap();
-    let first = run(&ctx, &Unary::Relu, &[&gx]).unwrap();
-    drop(first);
-    let (p, b) = (ctx.pipelines_created(), ctx.buffers_allocated());
-    for _ in 0..3 {
+    let mut counts = None;
+    for _ in 0..4 {
         let y = run(&ctx, &Unary::Relu, &[&gx]).unwrap();
         let a = ctx.download(&y[0]).unwrap();
         let again = ctx.download(&run(&ctx, &Unary::Relu, &[&gx]).unwrap()[0]).unwrap();
         assert_eq!(a.data, again.data, "bit-identical runs");
+        // The first iteration is the warm-up that fills the pipeline cache and buffer pool.
+        counts.get_or_insert((ctx.pipelines_created(), ctx.buffers_allocated()));
     }
+    let (p, b) = counts.unwrap();
     assert_eq!(ctx.pipelines_created(), p, "no new pipelines");
     assert_eq!(ctx.buffers_allocated(), b, "no new buffers");
 }

@@ -5,7 +5,9 @@ pub mod context;
 pub mod dispatch;
 pub mod pipelines;
 pub mod pool;
+pub mod profiler;
 
 pub use context::Context;
 pub use dispatch::{grid, Dispatch};
 pub use pipelines::{Pipeline, Shader};
+pub use profiler::Profiler;
