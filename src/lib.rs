@@ -1,7 +1,7 @@
 //! bevrt: a WGSL/wgpu inference runtime for multi-camera semantic bird's-eye-view networks.
 //!
 //! Layers, each using only those below it (see docs/architecture.md):
-//! `synth` / `bev` -> `session` -> `graph` / `onnx` -> `ops` -> `tensor` -> `gpu` -> `error`.
+//! `pipeline` -> `synth` / `bev` / `session` -> `graph` / `onnx` -> `ops` -> `tensor` -> `gpu` -> `error`.
 
 pub mod bev;
 pub mod error;
@@ -9,6 +9,7 @@ pub mod gpu;
 pub mod graph;
 pub mod onnx;
 pub mod ops;
+pub mod pipeline;
 pub mod session;
 pub mod synth;
 pub mod tensor;

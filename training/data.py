@@ -6,9 +6,10 @@ uint8 class indices; 255 = colour outside the palette, which one-hot encodes to 
 epoch costs only the one-hot expansion.
 
 Crop and resize (the notes' 'network-resolution homographies'): the native image (Hn x Wn) is
-centre-cropped to the network aspect (hc = Wn*h/w rows, offset (Hn-hc)/2) and resized to (h, w)
-by nearest neighbour with pixel centres: source index = offset + floor((i + 0.5) * hc / h),
-column floor((j + 0.5) * Wn / w). The label goes through exactly the same mapping.
+centre-cropped to the network aspect (hc = round(Wn*h/w) rows from row (Hn-hc)//2) and resized to
+(h, w) by nearest neighbour at pixel centres: source row = row0 + floor((2i+1)*hc / (2h)), column
+floor((2j+1)*Wn / (2w)) -- the runtime's CropResize (src/bev/geometry.rs), integer for integer.
+The label goes through exactly the same mapping.
 """
 
 import csv
@@ -40,14 +41,19 @@ BEV_CLASSES, BEV_LUT = read_palette(os.path.join(PALETTES, "cam2bev_bev_9_occl.c
 
 
 def crop_resize_index(hn, wn, h, w):
-    """Row and column source indices of the centre crop + nearest resize (see module doc)."""
-    hc = wn * h / w
-    if hc > hn:
-        raise ValueError(f"image {hn}x{wn} is too short for a {h}x{w} network aspect")
-    off = (hn - hc) / 2
-    rows = np.floor(off + (np.arange(h) + 0.5) * hc / h).astype(np.int64)
-    cols = np.floor((np.arange(w) + 0.5) * wn / w).astype(np.int64)
-    return rows, cols
+    """Row and column source indices of the centre crop + nearest resize, integer for integer
+    the same as the runtime's src/bev/geometry.rs CropResize (see module doc)."""
+    if hn * w >= h * wn:
+        ch, cw = min(max(round(wn * h / w), 1), hn), wn
+    else:
+        ch, cw = hn, min(max(round(hn * w / h), 1), wn)
+    r0, c0 = (hn - ch) // 2, (wn - cw) // 2
+
+    def idx(n_out, n_crop, off):
+        i = np.arange(n_out, dtype=np.int64)
+        return off + np.minimum((2 * i + 1) * n_crop // (2 * n_out), n_crop - 1)
+
+    return idx(h, ch, r0), idx(w, cw, c0)
 
 
 def encode(rgb, lut):

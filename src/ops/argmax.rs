@@ -1,1 +1,135 @@
-//! (op family under construction)
+//! ArgMax (and ArgMin) along one axis, u32 indices (DType::U32): the classifier's
+//! [N, C, H, W] -> [N, 1, H, W] class map is `ArgMax { axis: 1, keepdims: true, .. }`.
+//! ONNX semantics: ties give the first index unless `select_last_index`; `keepdims` keeps the
+//! reduced axis as size 1.
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::softmax::{normalize_axis, split_at_axis};
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
+
+const WG: u32 = 64;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ArgMax {
+    /// ONNX `axis` (default 0; the class axis of NCHW logits is 1).
+    pub axis: i64,
+    /// ONNX `keepdims` (default true).
+    pub keepdims: bool,
+    /// ONNX `select_last_index` (default false: ties give the first index).
+    pub select_last_index: bool,
+    /// ArgMin instead of ArgMax.
+    pub min: bool,
+}
+
+impl ArgMax {
+    /// Class map of NCHW logits: argmax over channels, [N, C, H, W] -> [N, 1, H, W].
+    pub fn channels() -> ArgMax {
+        ArgMax {
+            axis: 1,
+            keepdims: true,
+            select_last_index: false,
+            min: false,
+        }
+    }
+    fn op_name(&self) -> &'static str {
+        if self.min {
+            "ArgMin"
+        } else {
+            "ArgMax"
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct ArgParams {
+    rows: u32,
+    len: u32,
+    inner: u32,
+    _pad: u32,
+}
+
+impl Op for ArgMax {
+    fn name(&self) -> &str {
+        self.op_name()
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        let op = self.op_name();
+        expect_inputs(op, inputs.len(), 1, 1)?;
+        let x = inputs[0];
+        non_empty(op, "x", x)?;
+        if numel(x) > u32::MAX as usize {
+            return Err(Error::shape(
+                op,
+                "x",
+                "fewer than 2^32 elements",
+                shape_str(x),
+            ));
+        }
+        let a = normalize_axis(op, self.axis, x.len())?;
+        let mut out = x.to_vec();
+        if self.keepdims {
+            out[a] = 1;
+        } else {
+            out.remove(a);
+        }
+        Ok(vec![out])
+    }
+    fn output_dtype(&self, _i: usize) -> DType {
+        DType::U32
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        self.output_shapes(&[&inputs[0].shape])?;
+        let a = normalize_axis(self.op_name(), self.axis, inputs[0].shape.len())?;
+        let (outer, len, inner) = split_at_axis(&inputs[0].shape, a);
+        let rows = (outer * inner) as u32;
+        let consts = [
+            ("LAST", self.select_last_index as u32 as f64),
+            ("MIN", self.min as u32 as f64),
+        ];
+        let p = ctx.pipeline(&shader!("argmax"), "main", &consts)?;
+        let params = ArgParams {
+            rows,
+            len: len as u32,
+            inner: inner as u32,
+            _pad: 0,
+        };
+        let d = ctx.dispatch(
+            self.op_name(),
+            &p,
+            &[inputs[0], outputs[0]],
+            &params_bytes(&params),
+            grid(rows.div_ceil(WG)),
+        )?;
+        Ok(Prepared::one(d))
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0];
+        let out = self.output_shapes(&[&x.shape])?.remove(0);
+        let a = normalize_axis(self.op_name(), self.axis, x.shape.len())?;
+        let (outer, len, inner) = split_at_axis(&x.shape, a);
+        let mut data = Vec::with_capacity(outer * inner);
+        for o in 0..outer {
+            for i in 0..inner {
+                let vals = (0..len).map(|k| x.data[(o * len + k) * inner + i]);
+                let mut best = (0usize, f32::NAN);
+                for (k, v) in vals.enumerate() {
+                    let better = if self.min { v < best.1 } else { v > best.1 };
+                    if k == 0 || better || (self.select_last_index && v == best.1) {
+                        best = (k, v);
+                    }
+                }
+                data.push(best.0 as f32);
+            }
+        }
+        Ok(vec![Tensor { shape: out, data }])
+    }
+}

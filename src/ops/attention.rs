@@ -1,1 +1,353 @@
-//! (op family under construction)
+//! Windowed multi-head self-attention over an NCHW map (Swin-style), in three dispatches:
+//! the Q/K/V 1x1 projection (`shaders/attention_proj.wgsl`, written head-major), the fused
+//! attention core (`shaders/attention.wgsl`: online softmax, the per-window score matrix never
+//! reaches memory, no barriers) and the output 1x1 projection.
+//!
+//! Semantics, for x [N, C, H, W], window `w`, shift `s`, `heads` (d = C / heads):
+//! - tokens are pixels; q, k, v = W_qkv x + b_qkv (rows 0..C are Q, C..2C K, 2C..3C V, head
+//!   `h` owning rows h d .. (h + 1) d of each: torch's / Swin's `qkv` order);
+//! - the map is padded at the bottom/right to multiples of `w`; padding happens *after* the
+//!   projections and padded tokens are masked out as keys (they are not zero-valued tokens
+//!   that soak up attention weight), and their outputs are dropped (the crop);
+//! - with a shift, the padded map is rolled by (-s, -s) before the window partition and back
+//!   by (+s, +s) afterwards (torch.roll); as in torchvision's Swin, an axis whose padded size
+//!   equals the window is not shifted. With `swin_mask`, keys from a different Swin region
+//!   (the wrapped-around strips) are masked as in Swin's shifted-window attention mask;
+//!   without it, wrapped tokens attend to each other freely;
+//! - per window and head: softmax(q k^T / sqrt(d)) v; then y = W_out o + b_out.
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{dims4, numel, shape_str, DType, GpuTensor, Tensor};
+
+const WG: u32 = 64;
+/// Output dims of one core invocation (the shader's accumulator array).
+const CHUNK: usize = 32;
+/// Dims of q the core keeps in registers.
+const Q_REGS: usize = 64;
+
+/// Inputs: `x` [N, C, H, W], `w_qkv` [3C, C] (or [3C, C, 1, 1]), `b_qkv` [3C], `w_out` [C, C]
+/// (or [C, C, 1, 1]), `b_out` [C]. Output [N, C, H, W].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WindowAttention {
+    /// Window side `w` (windows are w x w tokens).
+    pub window: usize,
+    /// Cyclic shift `s` (0 <= s < w); 0 for regular windows.
+    pub shift: usize,
+    pub heads: usize,
+    /// Apply Swin's shifted-window mask (only matters when a shift is in effect).
+    pub swin_mask: bool,
+}
+
+impl WindowAttention {
+    /// Swin semantics: mask on.
+    pub fn new(window: usize, shift: usize, heads: usize) -> WindowAttention {
+        WindowAttention {
+            window,
+            shift,
+            heads,
+            swin_mask: true,
+        }
+    }
+
+    /// Padded size and the effective shift along an axis of length `len`.
+    fn axis(&self, len: usize) -> (usize, usize) {
+        let padded = len.div_ceil(self.window) * self.window;
+        (padded, if padded <= self.window { 0 } else { self.shift })
+    }
+}
+
+fn matrix(shape: &[usize]) -> Option<(usize, usize)> {
+    match shape {
+        [r, c] | [r, c, 1, 1] => Some((*r, *c)),
+        _ => None,
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct ProjParams {
+    n: u32,
+    cin: u32,
+    cout: u32,
+    hw: u32,
+    heads: u32,
+    d: u32,
+    oblocks: u32,
+    pblocks: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct CoreParams {
+    n: u32,
+    heads: u32,
+    h: u32,
+    w: u32,
+    hp: u32,
+    wp: u32,
+    sh: u32,
+    sw: u32,
+    chunks: u32,
+    scale: f32,
+    _pad: [u32; 2],
+}
+
+impl Op for WindowAttention {
+    fn name(&self) -> &str {
+        "WindowAttention"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        let op = "WindowAttention";
+        expect_inputs(op, inputs.len(), 5, 5)?;
+        let [n, c, h, w] = dims4(inputs[0], op, "x")?;
+        non_empty(op, "x", inputs[0])?;
+        if self.window == 0 {
+            return Err(Error::invalid(op, "window size must be at least 1"));
+        }
+        if self.shift >= self.window {
+            return Err(Error::invalid(
+                op,
+                format!(
+                    "shift {} must be smaller than the window {}",
+                    self.shift, self.window
+                ),
+            ));
+        }
+        if self.heads == 0 || c % self.heads != 0 {
+            return Err(Error::invalid(
+                op,
+                format!("{} heads do not divide the {c} channels of `x`", self.heads),
+            ));
+        }
+        if matrix(inputs[1]) != Some((3 * c, c)) {
+            return Err(Error::shape(
+                op,
+                "w_qkv",
+                format!("[{}, {c}]", 3 * c),
+                shape_str(inputs[1]),
+            ));
+        }
+        if inputs[2] != [3 * c] {
+            return Err(Error::shape(
+                op,
+                "b_qkv",
+                format!("[{}]", 3 * c),
+                shape_str(inputs[2]),
+            ));
+        }
+        if matrix(inputs[3]) != Some((c, c)) {
+            return Err(Error::shape(
+                op,
+                "w_out",
+                format!("[{c}, {c}]"),
+                shape_str(inputs[3]),
+            ));
+        }
+        if inputs[4] != [c] {
+            return Err(Error::shape(
+                op,
+                "b_out",
+                format!("[{c}]"),
+                shape_str(inputs[4]),
+            ));
+        }
+        if numel(&[n, 3 * c, h, w]) > u32::MAX as usize {
+            return Err(Error::shape(
+                op,
+                "x",
+                "fewer than 2^32 / 3 elements",
+                shape_str(inputs[0]),
+            ));
+        }
+        Ok(vec![inputs[0].to_vec()])
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        self.output_shapes(&shapes)?;
+        let [n, c, h, w] = dims4(&inputs[0].shape, "WindowAttention", "x")?;
+        let (hw, d) = (h * w, c / self.heads);
+        let ((hp, sh), (wp, sw)) = (self.axis(h), self.axis(w));
+        let qkv = ctx.empty(&[n, 3, self.heads, hw, d], DType::F32)?;
+        let attn = ctx.empty(&[n, c, h, w], DType::F32)?;
+
+        let proj = |cin: usize,
+                    cout: usize,
+                    layout: u32|
+         -> Result<(std::sync::Arc<crate::gpu::Pipeline>, ProjParams)> {
+            let p = ctx.pipeline(
+                &shader!("attention_proj"),
+                "main",
+                &[("LAYOUT", layout as f64)],
+            )?;
+            let params = ProjParams {
+                n: n as u32,
+                cin: cin as u32,
+                cout: cout as u32,
+                hw: hw as u32,
+                heads: self.heads as u32,
+                d: d as u32,
+                oblocks: cout.div_ceil(4) as u32,
+                pblocks: hw.div_ceil(4) as u32,
+            };
+            Ok((p, params))
+        };
+        let groups = |pp: &ProjParams| grid((pp.n * pp.oblocks * pp.pblocks).div_ceil(WG));
+        let mut prepared = Prepared::default();
+
+        let (p1, pp1) = proj(c, 3 * c, 1)?;
+        let d1 = ctx.dispatch(
+            "WindowAttention qkv",
+            &p1,
+            &[inputs[0], inputs[1], inputs[2], &qkv],
+            &params_bytes(&pp1),
+            groups(&pp1),
+        )?;
+        prepared.dispatches.push(d1);
+
+        let chunks = d.div_ceil(CHUNK);
+        let consts = [
+            ("D", d as f64),
+            ("QD", d.min(Q_REGS) as f64),
+            ("CH", d.min(CHUNK) as f64),
+            ("WS", self.window as f64),
+            ("MASK", (self.swin_mask && (sh > 0 || sw > 0)) as u32 as f64),
+        ];
+        let core = ctx.pipeline(&shader!("attention"), "main", &consts)?;
+        let cp = CoreParams {
+            n: n as u32,
+            heads: self.heads as u32,
+            h: h as u32,
+            w: w as u32,
+            hp: hp as u32,
+            wp: wp as u32,
+            sh: sh as u32,
+            sw: sw as u32,
+            chunks: chunks as u32,
+            scale: 1.0 / (d as f32).sqrt(),
+            _pad: [0; 2],
+        };
+        let invocations = (n * self.heads * hw * chunks) as u32;
+        let d2 = ctx.dispatch(
+            "WindowAttention core",
+            &core,
+            &[&qkv, &attn],
+            &params_bytes(&cp),
+            grid(invocations.div_ceil(WG)),
+        )?;
+        prepared.dispatches.push(d2);
+
+        let (p3, pp3) = proj(c, c, 0)?;
+        let d3 = ctx.dispatch(
+            "WindowAttention out",
+            &p3,
+            &[&attn, inputs[3], inputs[4], outputs[0]],
+            &params_bytes(&pp3),
+            groups(&pp3),
+        )?;
+        prepared.dispatches.push(d3);
+        prepared.keep = vec![qkv, attn];
+        Ok(prepared)
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        self.output_shapes(&shapes)?;
+        let x = inputs[0];
+        let [n, c, h, w] = x.dims4("WindowAttention", "x")?;
+        let (hw, d, ws) = (h * w, c / self.heads, self.window);
+        let ((hp, sh), (wp, sw)) = (self.axis(h), self.axis(w));
+        let project = |src: &[f64], wt: &[f32], b: &[f32], cout: usize| -> Vec<f64> {
+            let mut y = vec![0f64; n * cout * hw];
+            for b_ in 0..n {
+                for o in 0..cout {
+                    for p in 0..hw {
+                        let mut s = b[o] as f64;
+                        for ci in 0..c {
+                            s += wt[o * c + ci] as f64 * src[(b_ * c + ci) * hw + p];
+                        }
+                        y[(b_ * cout + o) * hw + p] = s;
+                    }
+                }
+            }
+            y
+        };
+        let xs: Vec<f64> = x.data.iter().map(|&v| v as f64).collect();
+        let qkv = project(&xs, &inputs[1].data, &inputs[2].data, 3 * c);
+
+        // Swin's mask labels over the padded map, built from its slices as torchvision does.
+        let slices = |size: usize, s: usize| {
+            let cut = if s == 0 { 0 } else { size - s };
+            [(0, size - ws), (size - ws, cut), (cut, size)]
+        };
+        let mut labels = vec![0usize; hp * wp];
+        let mut cnt = 0;
+        for (h0, h1) in slices(hp, sh) {
+            for (w0, w1) in slices(wp, sw) {
+                for r in h0..h1.max(h0) {
+                    for col in w0..w1.max(w0) {
+                        labels[r * wp + col] = cnt;
+                    }
+                }
+                cnt += 1;
+            }
+        }
+        let masked = self.swin_mask && (sh > 0 || sw > 0);
+        // rolled position -> original token (None for padding)
+        let source = |rr: usize, rc: usize| {
+            let (r, col) = ((rr + sh) % hp, (rc + sw) % wp);
+            (r < h && col < w).then_some(r * w + col)
+        };
+
+        let mut attn = vec![0f64; n * c * hw];
+        let scale = 1.0 / (d as f64).sqrt();
+        for b in 0..n {
+            for head in 0..self.heads {
+                let at = |which: usize, tok: usize, j: usize| {
+                    qkv[(b * 3 * c + which * c + head * d + j) * hw + tok]
+                };
+                for wr in (0..hp).step_by(ws) {
+                    for wc in (0..wp).step_by(ws) {
+                        let cells: Vec<(usize, usize)> =
+                            (0..ws * ws).map(|k| (wr + k / ws, wc + k % ws)).collect();
+                        for &(qr, qc) in &cells {
+                            let Some(qt) = source(qr, qc) else { continue };
+                            let keys: Vec<usize> = cells
+                                .iter()
+                                .filter(|&&(kr, kc)| {
+                                    !masked || labels[kr * wp + kc] == labels[qr * wp + qc]
+                                })
+                                .filter_map(|&(kr, kc)| source(kr, kc))
+                                .collect();
+                            let scores: Vec<f64> = keys
+                                .iter()
+                                .map(|&kt| {
+                                    (0..d).map(|j| at(0, qt, j) * at(1, kt, j)).sum::<f64>() * scale
+                                })
+                                .collect();
+                            let mx = scores.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                            let e: Vec<f64> = scores.iter().map(|s| (s - mx).exp()).collect();
+                            let sum: f64 = e.iter().sum();
+                            for j in 0..d {
+                                let v: f64 =
+                                    keys.iter().zip(&e).map(|(&kt, ek)| ek * at(2, kt, j)).sum();
+                                attn[(b * c + head * d + j) * hw + qt] = v / sum;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let y = project(&attn, &inputs[3].data, &inputs[4].data, c);
+        Ok(vec![Tensor {
+            shape: x.shape.clone(),
+            data: y.iter().map(|&v| v as f32).collect(),
+        }])
+    }
+}

@@ -1,1 +1,148 @@
-//! (op family under construction)
+//! Concat of same-rank tensors along any axis (channels is the main case). One contiguous
+//! block-copy dispatch per input, each binding just that input and the output, so any number of
+//! inputs works regardless of the adapter's storage-binding limit. Inputs with a zero-sized
+//! axis contribute nothing (ONNX allows them). Words are copied bit-exactly (f32/u32/i32).
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::softmax::normalize_axis;
+use crate::ops::{params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
+
+const WG: u32 = 256;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Concat {
+    /// ONNX `axis`; negative counts from the end.
+    pub axis: i64,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct ConcatParams {
+    n: u32,
+    chunk: u32,
+    out_chunk: u32,
+    offset: u32,
+}
+
+impl Concat {
+    fn axis_of(&self, rank: usize) -> Result<usize> {
+        normalize_axis("Concat", self.axis, rank)
+    }
+}
+
+impl Op for Concat {
+    fn name(&self) -> &str {
+        "Concat"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        let first = inputs
+            .first()
+            .ok_or_else(|| Error::invalid("Concat", "needs at least one input"))?;
+        let a = self.axis_of(first.len())?;
+        let mut out = first.to_vec();
+        out[a] = 0;
+        for (i, s) in inputs.iter().enumerate() {
+            if s.len() != first.len() || (0..s.len()).any(|d| d != a && s[d] != first[d]) {
+                let mut want: Vec<String> = first.iter().map(|d| d.to_string()).collect();
+                want[a] = "*".into();
+                return Err(Error::shape(
+                    "Concat",
+                    format!("input {i}"),
+                    format!("[{}] (axis {a} free)", want.join(", ")),
+                    shape_str(s),
+                ));
+            }
+            out[a] += s[a];
+        }
+        if out.iter().any(|&d| d == 0) {
+            return Err(Error::shape(
+                "Concat",
+                "output",
+                "no zero-sized dimension",
+                shape_str(&out),
+            ));
+        }
+        if numel(&out) > u32::MAX as usize {
+            return Err(Error::shape(
+                "Concat",
+                "output",
+                "fewer than 2^32 elements",
+                shape_str(&out),
+            ));
+        }
+        Ok(vec![out])
+    }
+    fn output_dtype(&self, _i: usize) -> DType {
+        // The executor passes inputs' dtype through; f32 is the default for a standalone call.
+        DType::F32
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        let out = self.output_shapes(&shapes)?.remove(0);
+        if outputs[0].shape != out {
+            return Err(Error::shape(
+                "Concat",
+                "output",
+                shape_str(&out),
+                shape_str(&outputs[0].shape),
+            ));
+        }
+        let a = self.axis_of(out.len())?;
+        let inner = numel(&out[a + 1..]);
+        let p = ctx.pipeline(&shader!("concat"), "main", &[])?;
+        let mut prepared = Prepared::default();
+        let mut offset = 0;
+        for (i, x) in inputs.iter().enumerate() {
+            if x.numel() > 0 {
+                if x.dtype != outputs[0].dtype {
+                    return Err(Error::invalid(
+                        "Concat",
+                        format!(
+                            "input {i} is {:?}, the output {:?}",
+                            x.dtype, outputs[0].dtype
+                        ),
+                    ));
+                }
+                let n = x.numel() as u32;
+                let params = ConcatParams {
+                    n,
+                    chunk: (x.shape[a] * inner) as u32,
+                    out_chunk: (out[a] * inner) as u32,
+                    offset: (offset * inner) as u32,
+                };
+                prepared.dispatches.push(ctx.dispatch(
+                    "Concat",
+                    &p,
+                    &[x, outputs[0]],
+                    &params_bytes(&params),
+                    grid(n.div_ceil(WG)),
+                )?);
+            }
+            offset += x.shape[a];
+        }
+        Ok(prepared)
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        let out = self.output_shapes(&shapes)?.remove(0);
+        let a = self.axis_of(out.len())?;
+        let outer = numel(&out[..a]);
+        let inner = numel(&out[a + 1..]);
+        let mut data = Vec::with_capacity(numel(&out));
+        for o in 0..outer {
+            for x in inputs {
+                let chunk = x.shape[a] * inner;
+                data.extend_from_slice(&x.data[o * chunk..(o + 1) * chunk]);
+            }
+        }
+        Ok(vec![Tensor { shape: out, data }])
+    }
+}

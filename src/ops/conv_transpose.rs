@@ -1,1 +1,304 @@
-//! (op family under construction)
+//! Transposed 2-D convolution (ONNX `ConvTranspose`), NCHW, with the conv epilogue (bias,
+//! activation, residual add).
+//!
+//! Inputs, in order: `x` [N, Cin, H, W], `w` [Cin, Cout/groups, KH, KW], then `bias` [Cout] when
+//! `bias` is set, then `residual` (the output's shape) when `epilogue.residual` is set.
+//!
+//! Output size per axis (ONNX): `stride * (in - 1) + output_padding + (k - 1) * dilation + 1
+//! - pad_begin - pad_end`; with `output_shape` set, the pads are derived from it instead
+//! (SAME_UPPER puts the odd pixel at the end, otherwise at the begin, as ONNX specifies).
+//!
+//! Kernel choice (`ConvTranspose2d::kernel_for`):
+//! - **k2s2** (`conv_transpose2d_k2s2.wgsl`): 2x2 kernel, stride 2, dilation 1, groups 1, every
+//!   output pixel covered by an input (output_padding <= end pad): each output pixel has exactly
+//!   one contributing input pixel; an invocation reads one input pixel and writes its 2x2 block
+//!   for 4 output channels from weights prepacked at prepare time.
+//! - **direct** (`conv_transpose2d_direct.wgsl`): gather form, any parameters, deterministic.
+//!
+//! Weights must hold their values when `prepare` is called (the k2s2 kernel packs them then).
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::conv::{ConvParams, Epilogue};
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{dims4, DType, GpuTensor, Tensor};
+
+/// Which shader computes a transposed convolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConvTransposeKernel {
+    Direct,
+    K2S2,
+}
+
+/// ONNX `ConvTranspose` attributes. `pads` is [top, left, bottom, right] (ONNX's
+/// [x1_begin, x2_begin, x1_end, x2_end]); ignored when `output_shape` is set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ConvTranspose2d {
+    pub stride: [usize; 2],
+    pub dilation: [usize; 2],
+    pub pads: [usize; 4],
+    pub output_padding: [usize; 2],
+    /// ONNX `output_shape` (spatial [OH, OW]): pads are derived from it.
+    pub output_shape: Option<[usize; 2]>,
+    /// With `output_shape`: ONNX `auto_pad == SAME_UPPER` (extra padding at the end).
+    pub same_upper: bool,
+    pub groups: usize,
+    pub bias: bool,
+    pub epilogue: Epilogue,
+    /// Forces a kernel (tests, benchmarks); `None` picks per shape.
+    pub kernel: Option<ConvTransposeKernel>,
+}
+
+impl Default for ConvTranspose2d {
+    fn default() -> Self {
+        ConvTranspose2d {
+            stride: [1, 1],
+            dilation: [1, 1],
+            pads: [0; 4],
+            output_padding: [0; 2],
+            output_shape: None,
+            same_upper: false,
+            groups: 1,
+            bias: false,
+            epilogue: Epilogue::none(),
+            kernel: None,
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct PackParams {
+    cout: u32,
+    cin: u32,
+    khw: u32,
+    total: u32,
+}
+
+const OP: &str = "ConvTranspose";
+
+impl ConvTranspose2d {
+    fn n_inputs(&self) -> usize {
+        2 + self.bias as usize + self.epilogue.residual.is_some() as usize
+    }
+
+    /// Validates attributes and shapes; returns ([N, Cout, OH, OW], resolved pads [t, l, b, r]).
+    pub fn resolve(&self, x: &[usize], w: &[usize]) -> Result<([usize; 4], [usize; 4])> {
+        let [n, cin, h, wd] = dims4(x, OP, "x")?;
+        let [wcin, cout_g, kh, kw] = dims4(w, OP, "w")?;
+        non_empty(OP, "x", x)?;
+        non_empty(OP, "w", w)?;
+        if self.groups == 0 || self.stride.contains(&0) || self.dilation.contains(&0) {
+            return Err(Error::invalid(OP, format!("groups, strides and dilations must be >= 1, got {self:?}")));
+        }
+        if wcin != cin || cin % self.groups != 0 {
+            return Err(Error::shape(OP, "w", format!("[Cin = {cin} (divisible by groups {}), Cout/groups, KH, KW]", self.groups), format!("{w:?}")));
+        }
+        for a in 0..2 {
+            if self.output_padding[a] >= self.stride[a].max(self.dilation[a]) {
+                return Err(Error::invalid(OP, format!("output_padding {:?} must be smaller than stride or dilation", self.output_padding)));
+            }
+        }
+        let ins = [h, wd];
+        let ks = [kh, kw];
+        // Full (unpadded) extent per axis.
+        let full: Vec<usize> = (0..2)
+            .map(|a| self.stride[a] * (ins[a] - 1) + self.output_padding[a] + (ks[a] - 1) * self.dilation[a] + 1)
+            .collect();
+        let pads = match self.output_shape {
+            None => self.pads,
+            Some(os) => {
+                let mut p = [0; 4];
+                for a in 0..2 {
+                    if os[a] == 0 || os[a] > full[a] {
+                        return Err(Error::shape(OP, "output_shape", format!("1..={} along axis {a}", full[a]), format!("{os:?}")));
+                    }
+                    let total = full[a] - os[a];
+                    let (b, e) = if self.same_upper { (total / 2, total - total / 2) } else { (total - total / 2, total / 2) };
+                    p[a] = b;
+                    p[a + 2] = e;
+                }
+                p
+            }
+        };
+        let mut out = [n, cout_g * self.groups, 0, 0];
+        for a in 0..2 {
+            let cut = pads[a] + pads[a + 2];
+            if cut >= full[a] {
+                return Err(Error::shape(OP, "x", format!("pads {pads:?} smaller than the output extent {full:?}"), format!("{x:?}")));
+            }
+            out[2 + a] = full[a] - cut;
+        }
+        Ok((out, pads))
+    }
+
+    /// The kernel `prepare` uses for these shapes.
+    pub fn kernel_for(&self, w: &[usize], out: [usize; 4], pads: [usize; 4], x: &[usize]) -> ConvTransposeKernel {
+        let fits = w.len() == 4
+            && x.len() == 4
+            && w[2] == 2
+            && w[3] == 2
+            && self.stride == [2, 2]
+            && self.dilation == [1, 1]
+            && self.groups == 1
+            && out[2] + pads[0] <= 2 * x[2]
+            && out[3] + pads[1] <= 2 * x[3];
+        match self.kernel {
+            Some(ConvTransposeKernel::K2S2) if fits => ConvTransposeKernel::K2S2,
+            Some(_) => ConvTransposeKernel::Direct,
+            None if fits => ConvTransposeKernel::K2S2,
+            None => ConvTransposeKernel::Direct,
+        }
+    }
+}
+
+impl Op for ConvTranspose2d {
+    fn name(&self) -> &str {
+        OP
+    }
+
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        let n = self.n_inputs();
+        expect_inputs(OP, inputs.len(), n, n)?;
+        let (out, _) = self.resolve(inputs[0], inputs[1])?;
+        if self.bias && inputs[2] != [out[1]] {
+            return Err(Error::shape(OP, "bias", format!("[{}]", out[1]), format!("{:?}", inputs[2])));
+        }
+        if self.epilogue.residual.is_some() && inputs[n - 1] != out {
+            return Err(Error::shape(OP, "residual", format!("{out:?} (the output shape)"), format!("{:?}", inputs[n - 1])));
+        }
+        Ok(vec![out.to_vec()])
+    }
+
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        let out = self.output_shapes(&shapes)?;
+        if outputs.len() != 1 || outputs[0].shape != out[0] {
+            return Err(Error::shape(OP, "y", format!("{:?}", out[0]), format!("{:?}", outputs.first().map(|o| &o.shape))));
+        }
+        let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
+        let (os, pads) = self.resolve(&x.shape, &w.shape)?;
+        let xs = dims4(&x.shape, OP, "x")?;
+        let ws = dims4(&w.shape, OP, "w")?;
+        let (act, res, alpha, beta) = self.epilogue.codes(OP)?;
+        let mut keep = Vec::new();
+        let bias = if self.bias {
+            inputs[2].clone()
+        } else {
+            let z = ctx.upload(&Tensor::zeros(&[os[1]]))?;
+            keep.push(z.clone());
+            z
+        };
+        let resid = if self.epilogue.residual.is_some() { inputs[inputs.len() - 1] } else { x };
+        let u = |v: usize| v as u32;
+        let mut p = ConvParams {
+            n: u(xs[0]),
+            cin: u(xs[1]),
+            h: u(xs[2]),
+            w: u(xs[3]),
+            cout: u(os[1]),
+            oh: u(os[2]),
+            ow: u(os[3]),
+            groups: u(self.groups),
+            kh: u(ws[2]),
+            kw: u(ws[3]),
+            sh: u(self.stride[0]),
+            sw: u(self.stride[1]),
+            dh: u(self.dilation[0]),
+            dw: u(self.dilation[1]),
+            pt: u(pads[0]),
+            pl: u(pads[1]),
+            cin_g: u(xs[1] / self.groups),
+            cout_g: u(ws[1]),
+            alpha,
+            beta,
+            ..Default::default()
+        };
+        let wg = 64u32;
+        let consts = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
+        let kernel = self.kernel_for(&w.shape, os, pads, &x.shape);
+        let d = match kernel {
+            ConvTransposeKernel::Direct => {
+                p.total = u(os.iter().product());
+                let pipe = ctx.pipeline(&shader!("conv_transpose2d_direct"), "main", &consts)?;
+                ctx.dispatch("ConvTranspose direct", &pipe, &[x, w, &bias, resid, y], &params_bytes(&p), grid(p.total.div_ceil(wg)))?
+            }
+            ConvTransposeKernel::K2S2 => {
+                p.blocks = u(os[1].div_ceil(4));
+                p.chunks = u(xs[2] * xs[3]).div_ceil(wg);
+                p.total = u(xs[0]) * p.blocks * p.chunks;
+                let packed = pack_weights(ctx, w, ws)?;
+                keep.push(packed.clone());
+                let pipe = ctx.pipeline(&shader!("conv_transpose2d_k2s2"), "main", &consts)?;
+                ctx.dispatch("ConvTranspose k2s2", &pipe, &[x, &packed, &bias, resid, y], &params_bytes(&p), grid(p.total))?
+            }
+        };
+        Ok(Prepared { dispatches: vec![d], keep })
+    }
+
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        self.output_shapes(&shapes)?;
+        let (x, w) = (inputs[0], inputs[1]);
+        let (os, pads) = self.resolve(&x.shape, &w.shape)?;
+        let [n, cin, h, wd] = dims4(&x.shape, OP, "x")?;
+        let [_, cout_g, kh, kw] = dims4(&w.shape, OP, "w")?;
+        let [_, cout, oh, ow] = os;
+        let cin_g = cin / self.groups;
+        // Scatter form (the shader gathers): an independent formulation of the same sum.
+        let mut acc = vec![0f64; os.iter().product()];
+        for b in 0..n {
+            for ci in 0..cin {
+                let g = ci / cin_g;
+                for iy in 0..h {
+                    for ix in 0..wd {
+                        let xv = x.data[((b * cin + ci) * h + iy) * wd + ix] as f64;
+                        for cog in 0..cout_g {
+                            let co = g * cout_g + cog;
+                            for ky in 0..kh {
+                                let oy = (iy * self.stride[0] + ky * self.dilation[0]) as isize - pads[0] as isize;
+                                if oy < 0 || oy >= oh as isize {
+                                    continue;
+                                }
+                                for kx in 0..kw {
+                                    let ox = (ix * self.stride[1] + kx * self.dilation[1]) as isize - pads[1] as isize;
+                                    if ox < 0 || ox >= ow as isize {
+                                        continue;
+                                    }
+                                    let wv = w.data[((ci * cout_g + cog) * kh + ky) * kw + kx] as f64;
+                                    acc[((b * cout + co) * oh + oy as usize) * ow + ox as usize] += xv * wv;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let bias = self.bias.then(|| inputs[2]);
+        let resid = self.epilogue.residual.map(|_| inputs[inputs.len() - 1]);
+        let plane = oh * ow;
+        let data = acc
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                let co = (i / plane) % cout;
+                let v = v as f32 + bias.map_or(0.0, |t| t.data[co]);
+                self.epilogue.apply(v, resid.map_or(0.0, |t| t.data[i]))
+            })
+            .collect();
+        Ok(vec![Tensor { shape: os.to_vec(), data }])
+    }
+}
+
+/// Packs [Cin, Cout, KH, KW] weights into [ceil(Cout/4)][Cin][KH*KW][4] on the GPU, now.
+fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTensor> {
+    let [cin, cout, kh, kw] = ws;
+    let total = cout.div_ceil(4) * cin * kh * kw * 4;
+    let packed = ctx.empty(&[total], DType::F32)?;
+    let pp = PackParams { cout: cout as u32, cin: cin as u32, khw: (kh * kw) as u32, total: total as u32 };
+    let pipe = ctx.pipeline(&shader!("conv_transpose2d_pack"), "main", &[])?;
+    let d = ctx.dispatch("ConvTranspose pack weights", &pipe, &[w, &packed], &params_bytes(&pp), grid((total as u32).div_ceil(64)))?;
+    ctx.run(&[d])?;
+    Ok(packed)
+}

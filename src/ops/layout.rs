@@ -1,1 +1,360 @@
-//! (op family under construction)
+//! Data movement: Transpose, Slice, Expand, Split and Concat (any axis) as strided copies, and
+//! Gather with constant indices. The strided-copy plan (`Strided`) is shared by the GPU path,
+//! the CPU twins and constant folding (which runs it on int64 data too).
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::{params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{numel, DType, GpuTensor, Tensor};
+
+const WG: u32 = 256;
+/// Highest rank the strided-copy shader takes.
+pub const MAX_RANK: usize = 8;
+
+/// Row-major element strides of a shape.
+pub fn strides(shape: &[usize]) -> Vec<i64> {
+    let mut s = vec![1i64; shape.len()];
+    for i in (0..shape.len().saturating_sub(1)).rev() {
+        s[i] = s[i + 1] * shape[i + 1] as i64;
+    }
+    s
+}
+
+/// A strided read of a source tensor: element `i` (multi-index over `shape`) comes from
+/// `base + sum(i_k * strides[k])`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Strided {
+    pub shape: Vec<usize>,
+    pub base: i64,
+    pub strides: Vec<i64>,
+}
+
+impl Strided {
+    pub fn transpose(shape: &[usize], perm: &[usize]) -> Strided {
+        let st = strides(shape);
+        Strided { shape: perm.iter().map(|&p| shape[p]).collect(), base: 0, strides: perm.iter().map(|&p| st[p]).collect() }
+    }
+    /// `starts`/`steps` normalized per dimension (see shapes.rs), `out` the sliced shape.
+    pub fn slice(shape: &[usize], starts: &[i64], steps: &[i64], out: &[usize]) -> Strided {
+        let st = strides(shape);
+        Strided {
+            shape: out.to_vec(),
+            base: (0..shape.len()).map(|k| starts[k] * st[k]).sum(),
+            strides: (0..shape.len()).map(|k| steps[k] * st[k]).collect(),
+        }
+    }
+    /// Numpy broadcast of `shape` to `out` (stride 0 on broadcast dims).
+    pub fn broadcast(shape: &[usize], out: &[usize]) -> Strided {
+        let st = strides(shape);
+        let r = out.len();
+        let mut s = vec![0i64; r];
+        for i in 0..shape.len() {
+            let o = i + r - shape.len();
+            s[o] = if shape[i] == 1 { 0 } else { st[i] };
+        }
+        Strided { shape: out.to_vec(), base: 0, strides: s }
+    }
+    /// Source offsets of the first `n` output elements.
+    pub fn offsets(&self, n: usize) -> Vec<usize> {
+        let mut out = Vec::with_capacity(n);
+        let r = self.shape.len();
+        let mut idx = vec![0usize; r];
+        let mut off = self.base;
+        for _ in 0..n {
+            out.push(off as usize);
+            for k in (0..r).rev() {
+                idx[k] += 1;
+                off += self.strides[k];
+                if idx[k] < self.shape[k] {
+                    break;
+                }
+                off -= self.strides[k] * self.shape[k] as i64;
+                idx[k] = 0;
+            }
+        }
+        out
+    }
+    pub fn apply<T: Copy>(&self, src: &[T]) -> Vec<T> {
+        self.offsets(numel(&self.shape)).into_iter().map(|o| src[o]).collect()
+    }
+}
+
+/// Concatenation along `axis` of (data, shape) parts on the CPU.
+pub fn concat_cpu<T: Copy>(parts: &[(&[T], &[usize])], axis: usize) -> Vec<T> {
+    let Some((_, s0)) = parts.first() else { return Vec::new() };
+    let outer: usize = s0[..axis].iter().product();
+    let mut out = Vec::new();
+    for o in 0..outer {
+        for (d, s) in parts {
+            let chunk: usize = s[axis..].iter().product();
+            out.extend_from_slice(&d[o * chunk..(o + 1) * chunk]);
+        }
+    }
+    out
+}
+
+/// Gather along `axis` with normalized (non-negative, in-range) indices on the CPU.
+pub fn gather_cpu<T: Copy>(data: &[T], shape: &[usize], axis: usize, idx: &[i64]) -> Vec<T> {
+    let outer: usize = shape[..axis].iter().product();
+    let inner: usize = shape[axis + 1..].iter().product();
+    let d = shape[axis];
+    let mut out = Vec::with_capacity(outer * idx.len() * inner);
+    for o in 0..outer {
+        for &j in idx {
+            let b = (o * d + j as usize) * inner;
+            out.extend_from_slice(&data[b..b + inner]);
+        }
+    }
+    out
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct CopyParams {
+    n: u32,
+    rank: u32,
+    src_base: i32,
+    dst_base: i32,
+    shape: [u32; MAX_RANK],
+    src_strides: [i32; MAX_RANK],
+    dst_strides: [i32; MAX_RANK],
+}
+
+fn check_rank(op: &str, shape: &[usize]) -> Result<()> {
+    if shape.len() > MAX_RANK {
+        return Err(Error::shape(op, "input", format!("rank <= {MAX_RANK}"), format!("{shape:?}")));
+    }
+    Ok(())
+}
+
+/// One strided-copy dispatch: `src` read through `read`, written to `dst` at `dst_base` with
+/// `dst_strides` (row-major over `read.shape` for a plain copy).
+fn copy_dispatch(
+    ctx: &Context,
+    label: &str,
+    src: &GpuTensor,
+    dst: &GpuTensor,
+    read: &Strided,
+    dst_base: i64,
+    dst_strides: &[i64],
+) -> Result<crate::gpu::Dispatch> {
+    check_rank(label, &read.shape)?;
+    let n = numel(&read.shape);
+    let mut p = CopyParams {
+        n: n as u32,
+        rank: read.shape.len() as u32,
+        src_base: read.base as i32,
+        dst_base: dst_base as i32,
+        shape: [1; MAX_RANK],
+        src_strides: [0; MAX_RANK],
+        dst_strides: [0; MAX_RANK],
+    };
+    for k in 0..read.shape.len() {
+        p.shape[k] = read.shape[k] as u32;
+        p.src_strides[k] = read.strides[k] as i32;
+        p.dst_strides[k] = dst_strides[k] as i32;
+    }
+    let pipe = ctx.pipeline(&shader!("strided_copy"), "main", &[])?;
+    ctx.dispatch(label, &pipe, &[src, dst], &params_bytes(&p), grid((n as u32).div_ceil(WG)))
+}
+
+/// A single-input strided copy (Transpose, Slice, Expand, one Split output): the plan is
+/// built from the input shape.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StridedCopy {
+    Transpose { perm: Vec<usize> },
+    /// Normalized per-dim starts and steps and the output shape.
+    Slice { starts: Vec<i64>, steps: Vec<i64>, out: Vec<usize> },
+    Expand { out: Vec<usize> },
+}
+
+impl StridedCopy {
+    pub fn plan(&self, input: &[usize]) -> Result<Strided> {
+        let r = input.len();
+        match self {
+            StridedCopy::Transpose { perm } => {
+                let mut seen = vec![false; r];
+                if perm.len() != r || perm.iter().any(|&p| p >= r || std::mem::replace(&mut seen[p], true)) {
+                    return Err(Error::shape("Transpose", "perm", format!("a permutation of {r} axes"), format!("{perm:?}")));
+                }
+                Ok(Strided::transpose(input, perm))
+            }
+            StridedCopy::Slice { starts, steps, out } => {
+                if starts.len() != r || steps.len() != r || out.len() != r {
+                    return Err(Error::shape("Slice", "starts", format!("{r} normalized starts/steps/output dims"), format!("{starts:?}")));
+                }
+                for k in 0..r {
+                    if out[k] > 0 {
+                        let last = starts[k] + (out[k] as i64 - 1) * steps[k];
+                        if starts[k] < 0 || starts[k] >= input[k] as i64 || last < 0 || last >= input[k] as i64 {
+                            return Err(Error::shape("Slice", "input", format!("dim {k} covering {}..={last}", starts[k]), format!("{input:?}")));
+                        }
+                    }
+                }
+                Ok(Strided::slice(input, starts, steps, out))
+            }
+            StridedCopy::Expand { out } => {
+                let r2 = out.len();
+                if r2 < r || (0..r).any(|i| input[i] != 1 && input[i] != out[i + r2 - r]) {
+                    return Err(Error::shape("Expand", "input", format!("broadcastable to {out:?}"), format!("{input:?}")));
+                }
+                Ok(Strided::broadcast(input, out))
+            }
+        }
+    }
+}
+
+impl Op for StridedCopy {
+    fn name(&self) -> &str {
+        match self {
+            StridedCopy::Transpose { .. } => "Transpose",
+            StridedCopy::Slice { .. } => "Slice",
+            StridedCopy::Expand { .. } => "Expand",
+        }
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        crate::ops::expect_inputs(self.name(), inputs.len(), 1, 1)?;
+        Ok(vec![self.plan(inputs[0])?.shape])
+    }
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let plan = self.plan(&inputs[0].shape)?;
+        if numel(&plan.shape) == 0 {
+            return Ok(Prepared::default());
+        }
+        let d = copy_dispatch(ctx, self.name(), inputs[0], outputs[0], &plan, 0, &strides(&plan.shape))?;
+        Ok(Prepared::one(d))
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let plan = self.plan(&inputs[0].shape)?;
+        Ok(vec![Tensor { data: plan.apply(&inputs[0].data), shape: plan.shape }])
+    }
+}
+
+/// Concat along any axis: one strided copy per input into its region of the output.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Concat {
+    pub axis: usize,
+}
+
+impl Op for Concat {
+    fn name(&self) -> &str {
+        "Concat"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        let first = inputs.first().ok_or_else(|| Error::invalid("Concat", "needs at least one input"))?;
+        if self.axis >= first.len() {
+            return Err(Error::shape("Concat", "input 0", format!("rank > {}", self.axis), format!("{first:?}")));
+        }
+        let mut out = first.to_vec();
+        out[self.axis] = 0;
+        for (i, s) in inputs.iter().enumerate() {
+            if s.len() != first.len() || (0..s.len()).any(|d| d != self.axis && s[d] != first[d]) {
+                return Err(Error::shape("Concat", format!("input {i}"), format!("{first:?} off axis {}", self.axis), format!("{s:?}")));
+            }
+            out[self.axis] += s[self.axis];
+        }
+        Ok(vec![out])
+    }
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let out = &outputs[0].shape;
+        let ost = strides(out);
+        let mut p = Prepared::default();
+        let mut offset = 0i64;
+        for x in inputs {
+            if x.numel() > 0 {
+                let read = Strided { shape: x.shape.clone(), base: 0, strides: strides(&x.shape) };
+                p.dispatches.push(copy_dispatch(ctx, "Concat", x, outputs[0], &read, offset * ost[self.axis], &ost)?);
+            }
+            offset += x.shape[self.axis] as i64;
+        }
+        Ok(p)
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        let out = self.output_shapes(&shapes)?.remove(0);
+        let parts: Vec<(&[f32], &[usize])> = inputs.iter().map(|t| (t.data.as_slice(), t.shape.as_slice())).collect();
+        Ok(vec![Tensor { shape: out, data: concat_cpu(&parts, self.axis) }])
+    }
+}
+
+/// Gather along `axis` with constant indices (negative ones allowed) of shape `indices_shape`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Gather {
+    pub axis: usize,
+    pub indices: Vec<i64>,
+    pub indices_shape: Vec<usize>,
+}
+
+impl Gather {
+    fn normalized(&self, dim: usize) -> Result<Vec<i64>> {
+        self.indices
+            .iter()
+            .map(|&i| {
+                let j = if i < 0 { i + dim as i64 } else { i };
+                if j < 0 || j >= dim as i64 {
+                    Err(Error::shape("Gather", "indices", format!("values in [-{dim}, {dim})"), i.to_string()))
+                } else {
+                    Ok(j)
+                }
+            })
+            .collect()
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct GatherParams {
+    n: u32,
+    k: u32,
+    axis_dim: u32,
+    inner: u32,
+}
+
+impl Op for Gather {
+    fn name(&self) -> &str {
+        "Gather"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        crate::ops::expect_inputs("Gather", inputs.len(), 1, 1)?;
+        let x = inputs[0];
+        if self.axis >= x.len() {
+            return Err(Error::shape("Gather", "data", format!("rank > {}", self.axis), format!("{x:?}")));
+        }
+        if numel(&self.indices_shape) != self.indices.len() {
+            return Err(Error::shape("Gather", "indices", format!("{} values", numel(&self.indices_shape)), self.indices.len().to_string()));
+        }
+        self.normalized(x[self.axis])?;
+        let mut out = x[..self.axis].to_vec();
+        out.extend(&self.indices_shape);
+        out.extend(&x[self.axis + 1..]);
+        Ok(vec![out])
+    }
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let x = &inputs[0].shape;
+        let idx: Vec<u32> = self.normalized(x[self.axis])?.into_iter().map(|i| i as u32).collect();
+        let n = outputs[0].numel() as u32;
+        if n == 0 {
+            return Ok(Prepared::default());
+        }
+        let idx_t = ctx.upload_u32(&[idx.len().max(1)], if idx.is_empty() { &[0] } else { &idx })?;
+        let p = GatherParams {
+            n,
+            k: idx.len() as u32,
+            axis_dim: x[self.axis] as u32,
+            inner: x[self.axis + 1..].iter().product::<usize>().max(1) as u32,
+        };
+        let pipe = ctx.pipeline(&shader!("gather"), "main", &[])?;
+        let d = ctx.dispatch("Gather", &pipe, &[inputs[0], &idx_t, outputs[0]], &params_bytes(&p), grid(n.div_ceil(WG)))?;
+        Ok(Prepared { dispatches: vec![d], keep: vec![idx_t] })
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0];
+        let out = self.output_shapes(&[&x.shape])?.remove(0);
+        let idx = self.normalized(x.shape[self.axis])?;
+        Ok(vec![Tensor { shape: out, data: gather_cpu(&x.data, &x.shape, self.axis, &idx) }])
+    }
+}
+
+/// Output element type of the layout ops (always f32 on the GPU).
+pub const OUT_DTYPE: DType = DType::F32;

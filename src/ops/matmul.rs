@@ -1,1 +1,341 @@
-//! (op family under construction)
+//! Matrix multiply: ONNX `MatMul` (numpy batch broadcasting, 1-D promotion) and `Gemm`
+//! (alpha, beta, transA, transB, unidirectionally broadcast C), both with the conv epilogue
+//! (activation, residual add) fused, so `MatMul + Add (+ Relu)` is one dispatch.
+//!
+//! One shader (`matmul.wgsl`) serves both: A, B and C are read through element strides, so
+//! transposes and broadcast batch dimensions cost nothing; each invocation computes a 4 x 4
+//! output block with uniform loads of A (the row block comes from the workgroup id) and no
+//! workgroup memory or barriers (see docs/performance.md).
+//!
+//! Inputs: `MatMul`: [a, b, (bias: broadcastable to the output, when `bias`), (residual: the
+//! output shape, when `epilogue.residual`)]. `Gemm`: [a, b, (c, when `c`), (residual)].
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::conv::Epilogue;
+use crate::ops::elementwise::{broadcast_shape, broadcast_strides};
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{numel, GpuTensor, Tensor};
+
+const MAX_BATCH_RANK: usize = 8;
+
+/// ONNX `MatMul`, optionally fused with a following `Add` (bias) and activation / residual.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct MatMul {
+    /// Input 2 is added to the product (numpy-broadcast to the output shape).
+    pub bias: bool,
+    pub epilogue: Epilogue,
+}
+
+/// ONNX `Gemm`: y = alpha * A' B' + beta * C, A' = transA ? A^T : A, B' likewise.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Gemm {
+    pub alpha: f32,
+    pub beta: f32,
+    pub trans_a: bool,
+    pub trans_b: bool,
+    /// Input 2 is C (unidirectionally broadcastable to [M, N]).
+    pub c: bool,
+    pub epilogue: Epilogue,
+}
+
+impl Default for Gemm {
+    fn default() -> Self {
+        Gemm { alpha: 1.0, beta: 1.0, trans_a: false, trans_b: false, c: false, epilogue: Epilogue::none() }
+    }
+}
+
+/// A resolved product: batch dims, sizes and element strides of every operand.
+#[derive(Clone, Debug)]
+struct Plan {
+    out: Vec<usize>,
+    batch: Vec<usize>,
+    m: usize,
+    n: usize,
+    k: usize,
+    /// (m, k) strides of A and (k, n) strides of B within one batch.
+    sa: [usize; 2],
+    sb: [usize; 2],
+    a_bs: Vec<usize>,
+    b_bs: Vec<usize>,
+    /// C's batch strides and (m, n) strides, when C is present.
+    c: Option<(Vec<usize>, [usize; 2])>,
+    alpha: f32,
+    beta: f32,
+}
+
+/// Element strides of a row-major shape.
+fn strides(shape: &[usize]) -> Vec<usize> {
+    let mut s = vec![1; shape.len()];
+    for i in (0..shape.len().saturating_sub(1)).rev() {
+        s[i] = s[i + 1] * shape[i + 1];
+    }
+    s
+}
+
+/// Batch strides of an operand with batch dims `own` laid over the broadcast `batch`.
+fn batch_strides(own: &[usize], own_strides: &[usize], batch: &[usize]) -> Vec<usize> {
+    let off = batch.len() - own.len();
+    (0..batch.len()).map(|i| if i < off || own[i - off] == 1 { 0 } else { own_strides[i - off] }).collect()
+}
+
+/// C's strides over the output (`out`, the final shape) mapped onto (batch, m, n).
+fn c_strides(op: &str, c: &[usize], out: &[usize], batch_rank: usize, has_m: bool, has_n: bool) -> Result<(Vec<usize>, [usize; 2])> {
+    non_empty(op, "C", c)?;
+    if broadcast_shape(op, out, c).ok().as_deref() != Some(out) {
+        return Err(Error::shape(op, "C", format!("a shape broadcastable to the output {out:?}"), format!("{c:?}")));
+    }
+    let s = broadcast_strides(c, out);
+    let bs = s[..batch_rank].to_vec();
+    let sm = if has_m { s[batch_rank] } else { 0 };
+    let sn = if has_n { s[out.len() - 1] } else { 0 };
+    Ok((bs, [sm, sn]))
+}
+
+impl MatMul {
+    fn n_inputs(&self) -> usize {
+        2 + self.bias as usize + self.epilogue.residual.is_some() as usize
+    }
+
+    fn plan(&self, shapes: &[&[usize]]) -> Result<Plan> {
+        let op = "MatMul";
+        expect_inputs(op, shapes.len(), self.n_inputs(), self.n_inputs())?;
+        let (a, b) = (shapes[0], shapes[1]);
+        non_empty(op, "a", a)?;
+        non_empty(op, "b", b)?;
+        if a.is_empty() || b.is_empty() {
+            return Err(Error::shape(op, if a.is_empty() { "a" } else { "b" }, "rank >= 1", "a scalar"));
+        }
+        // 1-D promotion: a [K] -> [1, K], b [K] -> [K, 1]; the added dims leave the output.
+        let a2: Vec<usize> = if a.len() == 1 { vec![1, a[0]] } else { a.to_vec() };
+        let b2: Vec<usize> = if b.len() == 1 { vec![b[0], 1] } else { b.to_vec() };
+        let (m, k) = (a2[a2.len() - 2], a2[a2.len() - 1]);
+        let (kb, n) = (b2[b2.len() - 2], b2[b2.len() - 1]);
+        if k != kb {
+            return Err(Error::shape(op, "b", format!("[.., {k}, N] (K = {k} from a {a:?})"), format!("{b:?}")));
+        }
+        let (ab, bb) = (&a2[..a2.len() - 2], &b2[..b2.len() - 2]);
+        let batch = broadcast_shape(op, ab, bb)?;
+        if batch.len() > MAX_BATCH_RANK {
+            return Err(Error::shape(op, "a", format!("at most {MAX_BATCH_RANK} batch dimensions"), format!("{a:?}")));
+        }
+        let mut out = batch.clone();
+        if a.len() > 1 {
+            out.push(m);
+        }
+        if b.len() > 1 {
+            out.push(n);
+        }
+        let (sa_all, sb_all) = (strides(&a2), strides(&b2));
+        let c = if self.bias { Some(c_strides(op, shapes[2], &out, batch.len(), a.len() > 1, b.len() > 1)?) } else { None };
+        if self.epilogue.residual.is_some() && shapes[shapes.len() - 1] != out.as_slice() {
+            return Err(Error::shape(op, "residual", format!("{out:?} (the output shape)"), format!("{:?}", shapes[shapes.len() - 1])));
+        }
+        Ok(Plan {
+            a_bs: batch_strides(ab, &sa_all, &batch),
+            b_bs: batch_strides(bb, &sb_all, &batch),
+            sa: [k, 1],
+            sb: [n, 1],
+            out,
+            batch,
+            m,
+            n,
+            k,
+            c,
+            alpha: 1.0,
+            beta: 1.0,
+        })
+    }
+}
+
+impl Gemm {
+    fn n_inputs(&self) -> usize {
+        2 + self.c as usize + self.epilogue.residual.is_some() as usize
+    }
+
+    fn plan(&self, shapes: &[&[usize]]) -> Result<Plan> {
+        let op = "Gemm";
+        expect_inputs(op, shapes.len(), self.n_inputs(), self.n_inputs())?;
+        let (a, b) = (shapes[0], shapes[1]);
+        for (t, s) in [("A", a), ("B", b)] {
+            if s.len() != 2 {
+                return Err(Error::shape(op, t, "a 2-D matrix", format!("{s:?}")));
+            }
+            non_empty(op, t, s)?;
+        }
+        let (m, k) = if self.trans_a { (a[1], a[0]) } else { (a[0], a[1]) };
+        let (kb, n) = if self.trans_b { (b[1], b[0]) } else { (b[0], b[1]) };
+        if k != kb {
+            return Err(Error::shape(op, "B", format!("K = {k} rows (from A {a:?}, transA {})", self.trans_a), format!("{b:?} (transB {})", self.trans_b)));
+        }
+        let out = vec![m, n];
+        let c = if self.c { Some(c_strides(op, shapes[2], &out, 0, true, true)?) } else { None };
+        if self.epilogue.residual.is_some() && shapes[shapes.len() - 1] != out.as_slice() {
+            return Err(Error::shape(op, "residual", format!("{out:?} (the output shape)"), format!("{:?}", shapes[shapes.len() - 1])));
+        }
+        Ok(Plan {
+            out,
+            batch: vec![],
+            m,
+            n,
+            k,
+            sa: if self.trans_a { [1, m] } else { [k, 1] },
+            sb: if self.trans_b { [1, k] } else { [n, 1] },
+            a_bs: vec![],
+            b_bs: vec![],
+            c,
+            alpha: self.alpha,
+            beta: self.beta,
+        })
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct MatmulParams {
+    m: u32,
+    n: u32,
+    k: u32,
+    rank: u32,
+    mb: u32,
+    nb: u32,
+    chunks: u32,
+    total: u32,
+    sam: u32,
+    sak: u32,
+    sbk: u32,
+    sbn: u32,
+    scm: u32,
+    scn: u32,
+    alpha: f32,
+    beta: f32,
+    act_alpha: f32,
+    act_beta: f32,
+    _p: [u32; 2],
+    shape: [u32; MAX_BATCH_RANK],
+    a_bs: [u32; MAX_BATCH_RANK],
+    b_bs: [u32; MAX_BATCH_RANK],
+    c_bs: [u32; MAX_BATCH_RANK],
+}
+
+const WG: u32 = 64;
+
+fn prepare_plan(ctx: &Context, op: &str, plan: &Plan, epilogue: &Epilogue, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    if outputs.len() != 1 || outputs[0].shape != plan.out {
+        return Err(Error::shape(op, "y", format!("{:?}", plan.out), format!("{:?}", outputs.first().map(|o| &o.shape))));
+    }
+    let (act, res, act_alpha, act_beta) = epilogue.codes(op)?;
+    let u = |v: usize| v as u32;
+    let batches: usize = plan.batch.iter().product();
+    let nb = plan.n.div_ceil(4);
+    let mut p = MatmulParams {
+        m: u(plan.m),
+        n: u(plan.n),
+        k: u(plan.k),
+        rank: u(plan.batch.len()),
+        mb: u(plan.m.div_ceil(4)),
+        nb: u(nb),
+        chunks: u(nb).div_ceil(WG),
+        sam: u(plan.sa[0]),
+        sak: u(plan.sa[1]),
+        sbk: u(plan.sb[0]),
+        sbn: u(plan.sb[1]),
+        alpha: plan.alpha,
+        beta: plan.beta,
+        act_alpha,
+        act_beta,
+        ..Default::default()
+    };
+    p.total = u(batches) * p.mb * p.chunks;
+    for (i, &d) in plan.batch.iter().enumerate() {
+        p.shape[i] = u(d);
+        p.a_bs[i] = u(plan.a_bs[i]);
+        p.b_bs[i] = u(plan.b_bs[i]);
+    }
+    if let Some((bs, [sm, sn])) = &plan.c {
+        p.scm = u(*sm);
+        p.scn = u(*sn);
+        for (i, &s) in bs.iter().enumerate() {
+            p.c_bs[i] = u(s);
+        }
+    }
+    let has_c = plan.c.is_some();
+    let c = if has_c { inputs[2] } else { inputs[0] };
+    let r = if epilogue.residual.is_some() { inputs[inputs.len() - 1] } else { inputs[0] };
+    let consts = [("ACT", act as f64), ("RES", res as f64), ("HAS_C", has_c as u8 as f64), ("WG", WG as f64)];
+    let pipe = ctx.pipeline(&shader!("matmul"), "main", &consts)?;
+    let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
+    let d = ctx.dispatch(label, &pipe, &[inputs[0], inputs[1], c, r, outputs[0]], &params_bytes(&p), grid(p.total))?;
+    Ok(Prepared::one(d))
+}
+
+/// The CPU twin of a plan: plain loops in f64.
+fn cpu_plan(plan: &Plan, epilogue: &Epilogue, inputs: &[&Tensor]) -> Tensor {
+    let (a, b) = (&inputs[0].data, &inputs[1].data);
+    let c = plan.c.as_ref().map(|_| &inputs[2].data);
+    let r = epilogue.residual.map(|_| &inputs[inputs.len() - 1].data);
+    let batches: usize = plan.batch.iter().product();
+    let mut y = Vec::with_capacity(numel(&plan.out));
+    for bi in 0..batches {
+        let (mut rem, mut ao, mut bo, mut co) = (bi, 0, 0, 0);
+        for d in (0..plan.batch.len()).rev() {
+            let ix = rem % plan.batch[d];
+            rem /= plan.batch[d];
+            ao += ix * plan.a_bs[d];
+            bo += ix * plan.b_bs[d];
+            if let Some((bs, _)) = &plan.c {
+                co += ix * bs[d];
+            }
+        }
+        for m in 0..plan.m {
+            for n in 0..plan.n {
+                let mut acc = 0f64;
+                for k in 0..plan.k {
+                    acc += a[ao + m * plan.sa[0] + k * plan.sa[1]] as f64 * b[bo + k * plan.sb[0] + n * plan.sb[1]] as f64;
+                }
+                let mut v = plan.alpha * acc as f32;
+                if let (Some(cd), Some((_, [sm, sn]))) = (c, &plan.c) {
+                    v += plan.beta * cd[co + m * sm + n * sn];
+                }
+                let i = y.len();
+                y.push(epilogue.apply(v, r.map_or(0.0, |rd| rd[i])));
+            }
+        }
+    }
+    Tensor { shape: plan.out.clone(), data: y }
+}
+
+impl Op for MatMul {
+    fn name(&self) -> &str {
+        "MatMul"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        Ok(vec![self.plan(inputs)?.out])
+    }
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        prepare_plan(ctx, "MatMul", &self.plan(&shapes)?, &self.epilogue, inputs, outputs)
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        Ok(vec![cpu_plan(&self.plan(&shapes)?, &self.epilogue, inputs)])
+    }
+}
+
+impl Op for Gemm {
+    fn name(&self) -> &str {
+        "Gemm"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        Ok(vec![self.plan(inputs)?.out])
+    }
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        prepare_plan(ctx, "Gemm", &self.plan(&shapes)?, &self.epilogue, inputs, outputs)
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        Ok(vec![cpu_plan(&self.plan(&shapes)?, &self.epilogue, inputs)])
+    }
+}

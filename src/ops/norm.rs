@@ -1,1 +1,341 @@
-//! (op family under construction)
+//! Normalisation: ONNX LayerNormalization (normalise over the trailing dims from `axis`), the
+//! channel-wise LayerNorm of NCHW maps used by the transformer blocks (normalise over C for
+//! every pixel), and inference BatchNormalization as a per-channel affine (the unfused fallback;
+//! most BatchNorms are folded into the preceding Conv at import).
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::softmax::normalize_axis;
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{dims4, numel, shape_str, GpuTensor, Tensor};
+
+const LN_WG: u32 = 64;
+const BN_WG: u32 = 256;
+
+/// ONNX LayerNormalization. Inputs: `x`, `scale`, optional `bias`; `scale` and `bias` hold one
+/// value per normalised element (shape = the trailing dims of `x` from `axis`, leading 1s
+/// allowed). Only the first output (Y) is produced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LayerNorm {
+    /// ONNX `axis` (default -1).
+    pub axis: i64,
+    /// ONNX `epsilon` (default 1e-5).
+    pub epsilon: f32,
+}
+
+/// LayerNorm over the channels of an NCHW map, separately for every pixel (n, h, w): what a
+/// transformer block's `LayerNorm(C)` on tokens computes when the tokens stay in NCHW layout.
+/// Inputs: `x` [N, C, H, W], `scale` [C], optional `bias` [C].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChannelLayerNorm {
+    pub epsilon: f32,
+}
+
+/// Inference BatchNormalization (ONNX, `training_mode = 0`). Inputs: `x` [N, C, ...], `scale`,
+/// `bias`, `mean`, `var`, each [C].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BatchNorm {
+    pub epsilon: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct NormParams {
+    rows: u32,
+    len: u32,
+    inner: u32,
+    eps: f32,
+}
+
+fn check_size(op: &str, shape: &[usize]) -> Result<()> {
+    if numel(shape) > u32::MAX as usize {
+        return Err(Error::shape(
+            op,
+            "x",
+            "fewer than 2^32 elements",
+            shape_str(shape),
+        ));
+    }
+    Ok(())
+}
+
+/// `shape` with its leading 1s removed.
+fn strip_ones(shape: &[usize]) -> &[usize] {
+    let lead = shape.iter().take_while(|&&d| d == 1).count();
+    &shape[lead.min(shape.len().saturating_sub(1))..]
+}
+
+/// Checks that parameter `name` of `op` has `shape` equal to `want` (leading 1s ignored).
+fn check_param(op: &str, name: &str, shape: &[usize], want: &[usize]) -> Result<()> {
+    if strip_ones(shape) != strip_ones(want) {
+        return Err(Error::shape(op, name, shape_str(want), shape_str(shape)));
+    }
+    Ok(())
+}
+
+/// The layer norm kernel over [outer, len, inner] rows (shared by both LayerNorm ops).
+fn layernorm_dispatch(
+    ctx: &Context,
+    label: &str,
+    inputs: &[&GpuTensor],
+    out: &GpuTensor,
+    layout: (usize, usize, usize),
+    eps: f32,
+) -> Result<Prepared> {
+    let (outer, len, inner) = layout;
+    let rows = (outer * inner) as u32;
+    let has_bias = inputs.len() > 2;
+    let bias = if has_bias { inputs[2] } else { inputs[1] };
+    let p = ctx.pipeline(
+        &shader!("layernorm"),
+        "layernorm",
+        &[("HAS_BIAS", has_bias as u32 as f64)],
+    )?;
+    let params = NormParams {
+        rows,
+        len: len as u32,
+        inner: inner as u32,
+        eps,
+    };
+    let d = ctx.dispatch(
+        label,
+        &p,
+        &[inputs[0], inputs[1], bias, out],
+        &params_bytes(&params),
+        grid(rows.div_ceil(LN_WG)),
+    )?;
+    Ok(Prepared::one(d))
+}
+
+fn layernorm_cpu(
+    x: &Tensor,
+    scale: &[f32],
+    bias: Option<&[f32]>,
+    layout: (usize, usize, usize),
+    eps: f32,
+) -> Tensor {
+    let (outer, len, inner) = layout;
+    let mut y = vec![0f32; x.numel()];
+    for o in 0..outer {
+        for i in 0..inner {
+            let idx = |k: usize| (o * len + k) * inner + i;
+            let mean = (0..len).map(|k| x.data[idx(k)] as f64).sum::<f64>() / len as f64;
+            let var = (0..len)
+                .map(|k| (x.data[idx(k)] as f64 - mean).powi(2))
+                .sum::<f64>()
+                / len as f64;
+            let inv = 1.0 / (var + eps as f64).sqrt();
+            for k in 0..len {
+                let b = bias.map_or(0.0, |b| b[k] as f64);
+                y[idx(k)] = ((x.data[idx(k)] as f64 - mean) * inv * scale[k] as f64 + b) as f32;
+            }
+        }
+    }
+    Tensor {
+        shape: x.shape.clone(),
+        data: y,
+    }
+}
+
+impl LayerNorm {
+    fn layout(&self, shape: &[usize]) -> Result<(usize, usize, usize)> {
+        let a = normalize_axis("LayerNormalization", self.axis, shape.len())?;
+        Ok((numel(&shape[..a]), numel(&shape[a..]), 1))
+    }
+}
+
+impl Op for LayerNorm {
+    fn name(&self) -> &str {
+        "LayerNormalization"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        let op = "LayerNormalization";
+        expect_inputs(op, inputs.len(), 2, 3)?;
+        non_empty(op, "x", inputs[0])?;
+        check_size(op, inputs[0])?;
+        let a = normalize_axis(op, self.axis, inputs[0].len())?;
+        let normalized = &inputs[0][a..];
+        check_param(op, "scale", inputs[1], normalized)?;
+        if inputs.len() > 2 {
+            check_param(op, "bias", inputs[2], normalized)?;
+        }
+        Ok(vec![inputs[0].to_vec()])
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        self.output_shapes(&shapes)?;
+        layernorm_dispatch(
+            ctx,
+            "LayerNormalization",
+            inputs,
+            outputs[0],
+            self.layout(&inputs[0].shape)?,
+            self.epsilon,
+        )
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        self.output_shapes(&shapes)?;
+        let bias = inputs.get(2).map(|b| b.data.as_slice());
+        Ok(vec![layernorm_cpu(
+            inputs[0],
+            &inputs[1].data,
+            bias,
+            self.layout(&inputs[0].shape)?,
+            self.epsilon,
+        )])
+    }
+}
+
+impl Op for ChannelLayerNorm {
+    fn name(&self) -> &str {
+        "ChannelLayerNorm"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        let op = "ChannelLayerNorm";
+        expect_inputs(op, inputs.len(), 2, 3)?;
+        let [_, c, _, _] = dims4(inputs[0], op, "x")?;
+        non_empty(op, "x", inputs[0])?;
+        check_size(op, inputs[0])?;
+        check_param(op, "scale", inputs[1], &[c])?;
+        if inputs.len() > 2 {
+            check_param(op, "bias", inputs[2], &[c])?;
+        }
+        Ok(vec![inputs[0].to_vec()])
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        self.output_shapes(&shapes)?;
+        let [n, c, h, w] = dims4(&inputs[0].shape, "ChannelLayerNorm", "x")?;
+        layernorm_dispatch(
+            ctx,
+            "ChannelLayerNorm",
+            inputs,
+            outputs[0],
+            (n, c, h * w),
+            self.epsilon,
+        )
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        self.output_shapes(&shapes)?;
+        let [n, c, h, w] = dims4(&inputs[0].shape, "ChannelLayerNorm", "x")?;
+        let bias = inputs.get(2).map(|b| b.data.as_slice());
+        Ok(vec![layernorm_cpu(
+            inputs[0],
+            &inputs[1].data,
+            bias,
+            (n, c, h * w),
+            self.epsilon,
+        )])
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct BnParams {
+    total: u32,
+    c: u32,
+    inner: u32,
+    eps: f32,
+}
+
+const BN_INPUTS: [&str; 5] = ["x", "scale", "bias", "mean", "var"];
+
+impl Op for BatchNorm {
+    fn name(&self) -> &str {
+        "BatchNormalization"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        let op = "BatchNormalization";
+        expect_inputs(op, inputs.len(), 5, 5)?;
+        let x = inputs[0];
+        if x.len() < 2 {
+            return Err(Error::shape(
+                op,
+                "x",
+                "[N, C, ...] (rank >= 2)",
+                shape_str(x),
+            ));
+        }
+        non_empty(op, "x", x)?;
+        check_size(op, x)?;
+        for (i, name) in BN_INPUTS.iter().enumerate().skip(1) {
+            if inputs[i] != [x[1]] {
+                return Err(Error::shape(
+                    op,
+                    *name,
+                    format!("[{}]", x[1]),
+                    shape_str(inputs[i]),
+                ));
+            }
+        }
+        Ok(vec![x.to_vec()])
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        self.output_shapes(&shapes)?;
+        let x = &inputs[0].shape;
+        let total = numel(x) as u32;
+        let params = BnParams {
+            total,
+            c: x[1] as u32,
+            inner: numel(&x[2..]) as u32,
+            eps: self.epsilon,
+        };
+        let p = ctx.pipeline(&shader!("batchnorm"), "main", &[])?;
+        let bufs = [
+            inputs[0], inputs[1], inputs[2], inputs[3], inputs[4], outputs[0],
+        ];
+        let d = ctx.dispatch(
+            "BatchNormalization",
+            &p,
+            &bufs,
+            &params_bytes(&params),
+            grid(total.div_ceil(BN_WG)),
+        )?;
+        Ok(Prepared::one(d))
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        self.output_shapes(&shapes)?;
+        let x = inputs[0];
+        let (c, inner) = (x.shape[1], numel(&x.shape[2..]));
+        let [s, b, m, v] = [
+            &inputs[1].data,
+            &inputs[2].data,
+            &inputs[3].data,
+            &inputs[4].data,
+        ];
+        let data = x
+            .data
+            .iter()
+            .enumerate()
+            .map(|(i, &val)| {
+                let ch = (i / inner) % c;
+                (((val - m[ch]) as f64) / ((v[ch] + self.epsilon) as f64).sqrt() * s[ch] as f64
+                    + b[ch] as f64) as f32
+            })
+            .collect();
+        Ok(vec![Tensor {
+            shape: x.shape.clone(),
+            data,
+        }])
+    }
+}

@@ -1,1 +1,116 @@
-//! (op family under construction)
+//! ReduceMean over any set of axes (GlobalAveragePool is ReduceMean over the spatial axes).
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::layout::strides;
+use crate::ops::{params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{numel, GpuTensor, Tensor};
+
+const WG: u32 = 64;
+const MAX_RANK: usize = 8;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReduceMean {
+    /// Normalized, distinct axes.
+    pub axes: Vec<usize>,
+    pub keepdims: bool,
+}
+
+impl ReduceMean {
+    /// From an IR node whose axes shape inference has already normalized.
+    pub fn from_ir(node: &crate::graph::ir::Node, shape: &[usize]) -> Result<ReduceMean> {
+        match &node.op {
+            crate::graph::ir::Op::ReduceMean { axes, keepdims, .. } => Ok(ReduceMean {
+                axes: axes.clone().unwrap_or_else(|| (0..shape.len() as i64).collect()).iter().map(|&a| a as usize).collect(),
+                keepdims: *keepdims,
+            }),
+            _ => Err(node.err("not a ReduceMean")),
+        }
+    }
+
+    /// (shape with reduced axes set to 1, shape with kept axes set to 1).
+    fn split(&self, x: &[usize]) -> Result<(Vec<usize>, Vec<usize>)> {
+        if x.len() > MAX_RANK || self.axes.iter().any(|&a| a >= x.len()) {
+            return Err(Error::shape("ReduceMean", "input", format!("rank <= {MAX_RANK} covering axes {:?}", self.axes), format!("{x:?}")));
+        }
+        let kept = (0..x.len()).map(|i| if self.axes.contains(&i) { 1 } else { x[i] }).collect();
+        let red = (0..x.len()).map(|i| if self.axes.contains(&i) { x[i] } else { 1 }).collect();
+        Ok((kept, red))
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    n: u32,
+    rank: u32,
+    count: u32,
+    _pad: u32,
+    out_shape: [u32; MAX_RANK],
+    red_shape: [u32; MAX_RANK],
+    strides: [u32; MAX_RANK],
+}
+
+impl Op for ReduceMean {
+    fn name(&self) -> &str {
+        "ReduceMean"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        crate::ops::expect_inputs("ReduceMean", inputs.len(), 1, 1)?;
+        let x = inputs[0];
+        let (kept, red) = self.split(x)?;
+        if numel(&red) == 0 {
+            return Err(Error::shape("ReduceMean", "input", "non-empty reduced axes", format!("{x:?}")));
+        }
+        Ok(vec![if self.keepdims { kept } else { (0..x.len()).filter(|i| !self.axes.contains(i)).map(|i| x[i]).collect() }])
+    }
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let x = &inputs[0].shape;
+        let (kept, red) = self.split(x)?;
+        let st = strides(x);
+        let mut p = Params {
+            n: numel(&kept) as u32,
+            rank: x.len().max(1) as u32,
+            count: numel(&red) as u32,
+            _pad: 0,
+            out_shape: [1; MAX_RANK],
+            red_shape: [1; MAX_RANK],
+            strides: [0; MAX_RANK],
+        };
+        for k in 0..x.len() {
+            p.out_shape[k] = kept[k] as u32;
+            p.red_shape[k] = red[k] as u32;
+            p.strides[k] = st[k] as u32;
+        }
+        let pipe = ctx.pipeline(&shader!("reduce"), "main", &[])?;
+        let d = ctx.dispatch("ReduceMean", &pipe, &[inputs[0], outputs[0]], &params_bytes(&p), grid(p.n.div_ceil(WG)))?;
+        Ok(Prepared::one(d))
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0];
+        let out = self.output_shapes(&[&x.shape])?.remove(0);
+        let (kept, red) = self.split(&x.shape)?;
+        let st = strides(&x.shape);
+        let count = numel(&red);
+        let mut data = Vec::with_capacity(numel(&kept));
+        for i in 0..numel(&kept) {
+            let (mut rem, mut base) = (i, 0usize);
+            for k in (0..kept.len()).rev() {
+                base += (rem % kept[k]) * st[k] as usize;
+                rem /= kept[k];
+            }
+            let mut acc = 0f64;
+            for r in 0..count {
+                let (mut q, mut off) = (r, base);
+                for k in (0..red.len()).rev() {
+                    off += (q % red[k]) * st[k] as usize;
+                    q /= red[k];
+                }
+                acc += x.data[off] as f64;
+            }
+            data.push((acc / count as f64) as f32);
+        }
+        Ok(vec![Tensor { shape: out, data }])
+    }
+}

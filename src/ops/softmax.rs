@@ -1,1 +1,157 @@
-//! (op family under construction)
+//! Softmax and LogSoftmax along one axis (ONNX opset 13 semantics; `coerce_2d` gives the
+//! opset < 13 behaviour of flattening the dims from `axis` on into one), numerically stable
+//! (the row maximum is subtracted before `exp`).
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{numel, shape_str, GpuTensor, Tensor};
+
+const WG: u32 = 64;
+
+/// `axis` (negative counts from the end) of a rank-`rank` tensor as an index, or an error
+/// naming the op.
+pub fn normalize_axis(op: &str, axis: i64, rank: usize) -> Result<usize> {
+    let r = rank as i64;
+    let a = if axis < 0 { axis + r } else { axis };
+    if a < 0 || a >= r {
+        return Err(Error::invalid(
+            op,
+            format!("axis {axis} is out of range for a rank-{rank} tensor"),
+        ));
+    }
+    Ok(a as usize)
+}
+
+/// The tensor as [outer, len, inner] around `axis`: (prod of dims before, dim, prod after).
+pub fn split_at_axis(shape: &[usize], axis: usize) -> (usize, usize, usize) {
+    (
+        numel(&shape[..axis]),
+        shape[axis],
+        numel(&shape[axis + 1..]),
+    )
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Softmax {
+    /// ONNX `axis` (default -1); negative counts from the end.
+    pub axis: i64,
+    /// LogSoftmax instead of Softmax.
+    pub log: bool,
+    /// Opset < 13: normalise over all dims from `axis` on, flattened into one.
+    pub coerce_2d: bool,
+}
+
+impl Softmax {
+    pub fn new(axis: i64) -> Softmax {
+        Softmax {
+            axis,
+            log: false,
+            coerce_2d: false,
+        }
+    }
+    fn op_name(&self) -> &'static str {
+        if self.log {
+            "LogSoftmax"
+        } else {
+            "Softmax"
+        }
+    }
+    /// (outer, len, inner) of the rows this op normalises.
+    fn layout(&self, shape: &[usize]) -> Result<(usize, usize, usize)> {
+        let a = normalize_axis(self.op_name(), self.axis, shape.len())?;
+        let (outer, len, inner) = split_at_axis(shape, a);
+        Ok(if self.coerce_2d {
+            (outer, len * inner, 1)
+        } else {
+            (outer, len, inner)
+        })
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct SoftmaxParams {
+    rows: u32,
+    len: u32,
+    inner: u32,
+    _pad: u32,
+}
+
+impl Op for Softmax {
+    fn name(&self) -> &str {
+        self.op_name()
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        expect_inputs(self.op_name(), inputs.len(), 1, 1)?;
+        non_empty(self.op_name(), "x", inputs[0])?;
+        if numel(inputs[0]) > u32::MAX as usize {
+            return Err(Error::shape(
+                self.op_name(),
+                "x",
+                "fewer than 2^32 elements",
+                shape_str(inputs[0]),
+            ));
+        }
+        self.layout(inputs[0])?;
+        Ok(vec![inputs[0].to_vec()])
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        self.output_shapes(&[&inputs[0].shape])?;
+        let (outer, len, inner) = self.layout(&inputs[0].shape)?;
+        let rows = (outer * inner) as u32;
+        let p = ctx.pipeline(
+            &shader!("softmax"),
+            "main",
+            &[("LOG", self.log as u32 as f64)],
+        )?;
+        let params = SoftmaxParams {
+            rows,
+            len: len as u32,
+            inner: inner as u32,
+            _pad: 0,
+        };
+        let d = ctx.dispatch(
+            self.op_name(),
+            &p,
+            &[inputs[0], outputs[0]],
+            &params_bytes(&params),
+            grid(rows.div_ceil(WG)),
+        )?;
+        Ok(Prepared::one(d))
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0];
+        self.output_shapes(&[&x.shape])?;
+        let (outer, len, inner) = self.layout(&x.shape)?;
+        let mut y = vec![0f32; x.numel()];
+        for o in 0..outer {
+            for i in 0..inner {
+                let idx = |k: usize| (o * len + k) * inner + i;
+                let m = (0..len)
+                    .map(|k| x.data[idx(k)])
+                    .fold(f32::NEG_INFINITY, f32::max);
+                // f64 sum: an independent, more accurate reference than the shader's f32 one
+                let s: f64 = (0..len).map(|k| ((x.data[idx(k)] - m) as f64).exp()).sum();
+                for k in 0..len {
+                    let d = (x.data[idx(k)] - m) as f64;
+                    y[idx(k)] = if self.log {
+                        (d - s.ln()) as f32
+                    } else {
+                        (d.exp() / s) as f32
+                    };
+                }
+            }
+        }
+        Ok(vec![Tensor {
+            shape: x.shape.clone(),
+            data: y,
+        }])
+    }
+}

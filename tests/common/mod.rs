@@ -9,7 +9,9 @@ use bevrt::tensor::Tensor;
 pub fn ctx() -> Arc<Context> {
     match Context::shared() {
         Ok(c) => c,
-        Err(e) => panic!("tests need a GPU adapter (on Linux: apt-get install -y mesa-vulkan-drivers): {e}"),
+        Err(e) => panic!(
+            "tests need a GPU adapter (on Linux: apt-get install -y mesa-vulkan-drivers): {e}"
+        ),
     }
 }
 

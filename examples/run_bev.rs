@@ -1,0 +1,111 @@
+//! Segmented camera frames -> semantic BEV maps with the shipped network (docs/run_bev.md).
+//!
+//!   cargo run --release --example run_bev                 # examples/data -> ./bev_out/
+//!   cargo run --release --example run_bev -- --input DIR --out DIR [--force] [--json] ...
+//!
+//! Exit status: 0 when every frame was written, 2 when some frame was skipped (each is named
+//! on stderr and in OUT/summary.json), 1 when the run could not start.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use bevrt::bev::geometry::parse_size;
+use bevrt::bev::Rig;
+use bevrt::pipeline::{default_input, default_model, run, Log, OutputOptions, RunOptions};
+use clap::Parser;
+
+#[derive(Parser, Debug)]
+#[command(
+    about = "Run the BEV network on a Cam2BEV-layout set of segmented camera images",
+    long_about = "Run the BEV network on a Cam2BEV-layout set of segmented camera images \
+        (front/, rear/, left/, right/, optional bev+occlusion/ labels) and write per frame the \
+        BEV class map (BEV palette PNG) and a panel, plus metrics.json when labels exist.\n\n\
+        Exit status: 0 all frames written, 2 some frames skipped (named on stderr), 1 error."
+)]
+struct Args {
+    /// Input set (front/, rear/, left/, right/, optional bev+occlusion/). Never written.
+    #[arg(long, default_value_os_t = default_input())]
+    input: PathBuf,
+    /// Rig folder (front.yaml, rear.yaml, left.yaml, right.yaml, drone.yaml).
+    #[arg(long, default_value_os_t = Rig::default_dir())]
+    rig: PathBuf,
+    /// BEV network (ONNX); its input shape fixes the network size.
+    #[arg(long, default_value_os_t = default_model())]
+    model: PathBuf,
+    /// Output folder [default: ./bev_out, replaced when it holds only an earlier run's outputs].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write into an existing output folder that is not empty.
+    #[arg(long)]
+    force: bool,
+    /// Skip the panel PNGs (only BEV class maps and metrics).
+    #[arg(long)]
+    no_panels: bool,
+    /// IPM (homography) baseline only; no network.
+    #[arg(long)]
+    ipm: bool,
+    /// Network grid HxW of an --ipm run (a model fixes its own).
+    #[arg(long, value_name = "HxW")]
+    size: Option<String>,
+    /// Match numeric file stems (timestamps, ms) across cameras within T ms.
+    #[arg(long, value_name = "T")]
+    sync_tolerance_ms: Option<f64>,
+    /// Worker threads per CPU stage (0 = one per core, at most 8).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Process only the first N frames.
+    #[arg(long, value_name = "N")]
+    limit: Option<usize>,
+    /// Print the summary as one JSON line on stdout.
+    #[arg(long)]
+    json: bool,
+    /// No progress bar and no warnings (errors and the summary still print).
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let ipm_size = match args.size.as_deref().map(parse_size).transpose() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let opts = RunOptions {
+        input: args.input.clone(),
+        rig: args.rig.clone(),
+        model: (!args.ipm).then(|| args.model.clone()),
+        output: Some(OutputOptions {
+            dir: args.out.clone().unwrap_or_else(|| PathBuf::from("bev_out")),
+            force: args.force,
+            replace_own: args.out.is_none(),
+            panels: !args.no_panels,
+        }),
+        sync_tolerance_ms: args.sync_tolerance_ms,
+        threads: args.threads,
+        ipm_size,
+        progress: !args.quiet,
+        log: if args.quiet { Log::Errors } else { Log::All },
+        limit: args.limit,
+    };
+    match run(&opts) {
+        Ok(report) => {
+            if args.json {
+                println!("{}", report.summary_json());
+            } else {
+                println!("run_bev: {}", report.summary_line());
+            }
+            if report.ok() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(2)
+            }
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}

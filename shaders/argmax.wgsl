@@ -1,0 +1,39 @@
+// ArgMax / ArgMin along one axis of a tensor viewed as [outer, len, inner], u32 indices out.
+// One invocation per (outer, inner) row; neighbouring invocations read neighbouring elements.
+// Ties keep the first index (ONNX select_last_index = 0) or the last (LAST = 1).
+// MIN 1: ArgMin.
+
+override LAST: u32 = 0u;
+override MIN: u32 = 0u;
+
+struct Params {
+    rows: u32,
+    len: u32,
+    inner: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read_write> y: array<u32>;
+@group(0) @binding(2) var<uniform> p: Params;
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let r = (wid.x + wid.y * nwg.x) * 64u + lid;
+    if (r >= p.rows) { return; }
+    let o = r / p.inner;
+    let base = o * p.len * p.inner + (r - o * p.inner);
+    var best = x[base];
+    var arg = 0u;
+    for (var k = 1u; k < p.len; k++) {
+        var v = x[base + k * p.inner];
+        var b = best;
+        if (MIN == 1u) { v = -v; b = -b; }
+        if (v > b || (LAST == 1u && v == b)) {
+            best = x[base + k * p.inner];
+            arg = k;
+        }
+    }
+    y[r] = arg;
+}

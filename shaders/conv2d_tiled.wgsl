@@ -1,0 +1,111 @@
+// Register-tiled 2-D convolution for groups == 1 (any kernel size, stride, dilation, padding).
+// Each invocation computes a block of 4 output channels x 4 consecutive output pixels of one row:
+// 16 accumulators, and per (ci, ky, kx) one vec4 weight load plus 4 input loads feed 16 FMAs.
+// No workgroup memory, no barriers (they are coroutine switches on lavapipe).
+// The output-channel block comes from the workgroup id only, so every weight load has the same
+// address across a workgroup (a uniform load, broadcast, on CPU adapters); the pixel block comes
+// from the local id.
+// Weights are prepacked (conv2d_pack.wgsl) as wp[cb][ci][ky][kx] = vec4 of output channels
+// 4cb..4cb+3 (zero beyond Cout). KH, KW specialize the kernel size so its loops unroll.
+
+override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
+override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
+override WG: u32 = 64u;
+override KH: u32 = 3u;
+override KW: u32 = 3u;
+
+struct Params {
+    n: u32, cin: u32, h: u32, w: u32,
+    cout: u32, oh: u32, ow: u32, groups: u32,
+    kh: u32, kw: u32, sh: u32, sw: u32,
+    dh: u32, dw: u32, pt: u32, pl: u32,
+    cin_g: u32, cout_g: u32, blocks: u32, chunks: u32,
+    alpha: f32, beta: f32, total: u32, owb: u32,
+}
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> wp: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> bias: array<f32>;
+@group(0) @binding(3) var<storage, read> r: array<f32>;
+@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(5) var<uniform> p: Params;
+
+fn act(v: f32) -> f32 {
+    switch ACT {
+        case 1u: { return max(v, 0.0); }
+        case 2u: { return select(v * p.alpha, v, v >= 0.0); }
+        case 3u: { return clamp(v, p.alpha, p.beta); }
+        default: { return v; }
+    }
+}
+
+fn epilogue(v: f32, idx: u32) -> f32 {
+    var o = v;
+    if (RES == 1u) { o += r[idx]; }
+    o = act(o);
+    if (RES == 2u) { o += r[idx]; }
+    return o;
+}
+
+// x at (row base, column ix), 0 outside [0, w) (ix wraps for negative columns).
+fn ld(row: u32, ix: u32) -> f32 {
+    return select(0.0, x[row + min(ix, p.w - 1u)], ix < p.w);
+}
+
+fn store(co: u32, oidx: u32, ox: u32, acc: vec4<f32>) {
+    // acc holds 4 pixels of one output channel co.
+    if (co >= p.cout) { return; }
+    let b = bias[co];
+    let base = oidx + co * p.oh * p.ow;
+    if (ox < p.ow) { y[base] = epilogue(acc.x + b, base); }
+    if (ox + 1u < p.ow) { y[base + 1u] = epilogue(acc.y + b, base + 1u); }
+    if (ox + 2u < p.ow) { y[base + 2u] = epilogue(acc.z + b, base + 2u); }
+    if (ox + 3u < p.ow) { y[base + 3u] = epilogue(acc.w + b, base + 3u); }
+}
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let g = wid.x + wid.y * nwg.x;
+    if (g >= p.total) { return; }
+    let chunk = g % p.chunks;
+    let t = g / p.chunks;
+    let cb = t % p.blocks;
+    let n = t / p.blocks;
+    let pix = chunk * WG + lid;
+    if (pix >= p.oh * p.owb) { return; }
+    let oy = pix / p.owb;
+    let ox = (pix % p.owb) * 4u;
+    // Per-pixel input column of kx = 0, and the step between the 4 pixels.
+    let ix0 = ox * p.sw - p.pl;
+    let st = p.sw;
+    // a_j: output pixel j, lanes = 4 output channels.
+    var a0 = vec4<f32>(0.0);
+    var a1 = vec4<f32>(0.0);
+    var a2 = vec4<f32>(0.0);
+    var a3 = vec4<f32>(0.0);
+    for (var ci = 0u; ci < p.cin; ci++) {
+        let xc = (n * p.cin + ci) * p.h;
+        let wc = (cb * p.cin + ci) * KH;
+        for (var ky = 0u; ky < KH; ky++) {
+            let iy = oy * p.sh + ky * p.dh - p.pt;
+            if (iy >= p.h) { continue; }
+            let row = (xc + iy) * p.w;
+            let wr = (wc + ky) * KW;
+            for (var kx = 0u; kx < KW; kx++) {
+                let ix = ix0 + kx * p.dw;
+                let wv = wp[wr + kx];
+                a0 += wv * ld(row, ix);
+                a1 += wv * ld(row, ix + st);
+                a2 += wv * ld(row, ix + 2u * st);
+                a3 += wv * ld(row, ix + 3u * st);
+            }
+        }
+    }
+    let oidx = ((n * p.cout) * p.oh + oy) * p.ow + ox;
+    let co = cb * 4u;
+    store(co, oidx, ox, vec4<f32>(a0.x, a1.x, a2.x, a3.x));
+    store(co + 1u, oidx, ox, vec4<f32>(a0.y, a1.y, a2.y, a3.y));
+    store(co + 2u, oidx, ox, vec4<f32>(a0.z, a1.z, a2.z, a3.z));
+    store(co + 3u, oidx, ox, vec4<f32>(a0.w, a1.w, a2.w, a3.w));
+}

@@ -1,0 +1,24 @@
+// Repacks ConvTranspose weights [Cin, Cout, KH, KW] (groups 1) into wp[cb][ci][k][4]
+// (k = ky * KW + kx, 4 output channels per vec4, zero beyond Cout), once at prepare time.
+
+struct Params {
+    cout: u32, cin: u32, khw: u32, total: u32,
+}
+
+@group(0) @binding(0) var<storage, read> w: array<f32>;
+@group(0) @binding(1) var<storage, read_write> wp: array<f32>;
+@group(0) @binding(2) var<uniform> p: Params;
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.x + wid.y * nwg.x) * 64u + lid;
+    if (i >= p.total) { return; }
+    let lane = i % 4u;
+    var t = i / 4u;
+    let k = t % p.khw;
+    t = t / p.khw;
+    let ci = t % p.cin;
+    let co = (t / p.cin) * 4u + lane;
+    wp[i] = select(0.0, w[(ci * p.cout + min(co, p.cout - 1u)) * p.khw + k], co < p.cout);
+}

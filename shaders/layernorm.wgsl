@@ -1,0 +1,48 @@
+// Normalisation ops.
+// layernorm: rows of `len` elements with stride `inner` in a tensor viewed as [outer, len, inner]
+//   (ONNX LayerNormalization: inner = 1, len = the flattened trailing dims; channel LayerNorm of
+//   an NCHW map: len = C, inner = H * W). One invocation per row, two passes (mean, then the
+//   variance of the centred values, which is accurate where E[x^2] - E[x]^2 cancels), then
+//   y = (x - mean) / sqrt(var + eps) * scale[k] + bias[k]. Barrier-free.
+// batchnorm: inference BatchNormalization, a per-channel affine over [N, C, inner].
+
+override HAS_BIAS: u32 = 1u;
+
+struct Params {
+    rows: u32,
+    len: u32,
+    inner: u32,
+    eps: f32,
+}
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> scale: array<f32>;
+@group(0) @binding(2) var<storage, read> bias: array<f32>;
+@group(0) @binding(3) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<uniform> p: Params;
+
+@compute @workgroup_size(64)
+fn layernorm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+             @builtin(local_invocation_index) lid: u32) {
+    let r = (wid.x + wid.y * nwg.x) * 64u + lid;
+    if (r >= p.rows) { return; }
+    let o = r / p.inner;
+    let base = o * p.len * p.inner + (r - o * p.inner);
+    var s = 0.0;
+    for (var k = 0u; k < p.len; k++) {
+        s += x[base + k * p.inner];
+    }
+    let mean = s / f32(p.len);
+    var q = 0.0;
+    for (var k = 0u; k < p.len; k++) {
+        let d = x[base + k * p.inner] - mean;
+        q += d * d;
+    }
+    let inv = 1.0 / sqrt(q / f32(p.len) + p.eps);
+    for (var k = 0u; k < p.len; k++) {
+        let i = base + k * p.inner;
+        var v = (x[i] - mean) * inv * scale[k];
+        if (HAS_BIAS == 1u) { v += bias[k]; }
+        y[i] = v;
+    }
+}

@@ -1,0 +1,35 @@
+// Strided copy: dst[dst_base + sum_k i_k * dst_strides[k]] = src[src_base + sum_k i_k * src_strides[k]]
+// for every multi-index i of `shape`. One kernel serves Transpose, Slice (negative steps too),
+// Expand (stride 0), Split and Concat along any axis (each input copied into its region).
+
+struct Params {
+    n: u32,
+    rank: u32,
+    src_base: i32,
+    dst_base: i32,
+    shape: array<vec4<u32>, 2>,
+    src_strides: array<vec4<i32>, 2>,
+    dst_strides: array<vec4<i32>, 2>,
+}
+
+@group(0) @binding(0) var<storage, read> src: array<f32>;
+@group(0) @binding(1) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(2) var<uniform> p: Params;
+
+@compute @workgroup_size(256)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    if (i >= p.n) { return; }
+    var rem = i;
+    var s = p.src_base;
+    var d = p.dst_base;
+    for (var k = i32(p.rank) - 1; k >= 0; k = k - 1) {
+        let size = p.shape[k / 4][k % 4];
+        let c = i32(rem % size);
+        rem = rem / size;
+        s = s + c * p.src_strides[k / 4][k % 4];
+        d = d + c * p.dst_strides[k / 4][k % 4];
+    }
+    dst[u32(d)] = src[u32(s)];
+}

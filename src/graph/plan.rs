@@ -1,0 +1,221 @@
+//! The compiled plan (executor): built once from an optimized graph, it holds every pipeline,
+//! bind group, buffer and uploaded constant; a run writes the inputs, records every dispatch
+//! into one command encoder, submits once and reads the outputs back. A steady-state run
+//! creates no pipeline and allocates no GPU memory.
+
+use std::collections::HashMap;
+
+use crate::error::{Error, Result};
+use crate::gpu::{Context, Dispatch};
+use crate::graph::ir::*;
+use crate::graph::lower::{lower, Step};
+use crate::graph::passes::memory::{self, MemoryPlan};
+use crate::tensor::{DType as GpuDType, GpuTensor};
+
+/// Where a graph output comes from.
+enum OutSrc {
+    Gpu(GpuTensor, DType),
+    Const(HostTensor),
+}
+
+pub struct Plan {
+    pub inputs: Vec<(String, ValueId, Vec<usize>, DType)>,
+    pub outputs: Vec<(String, Vec<usize>, DType)>,
+    input_gpu: Vec<GpuTensor>,
+    out_src: Vec<OutSrc>,
+    dispatches: Vec<Dispatch>,
+    /// Node label of each dispatch (profiles).
+    pub labels: Vec<String>,
+    _keep: Vec<GpuTensor>,
+    pub memory: MemoryPlan,
+    /// Bytes of constants uploaded to the GPU.
+    pub constant_bytes: u64,
+}
+
+/// Checks every node lowers to GPU ops; returns the steps, or one error listing all problems.
+pub fn validate(g: &Graph) -> Result<Vec<Vec<Step>>> {
+    let mut steps = Vec::new();
+    let mut issues = Vec::new();
+    for i in 0..g.nodes.len() {
+        match lower(g, i) {
+            Ok(s) => steps.push(s),
+            Err(Error::Onnx { node, op, msg }) => issues.push(format!("node `{node}` ({op}): {msg}")),
+            Err(e) => issues.push(format!("node `{}` ({}): {e}", g.nodes[i].name, g.nodes[i].op.kind())),
+        }
+    }
+    for (k, &o) in g.outputs.iter().enumerate() {
+        let v = &g.values[o];
+        if v.konst.is_none() && v.dtype == DType::I64 && !produced_by_argmax(g, o) {
+            issues.push(format!("graph output `{}`: int64 values computed at run time are only supported from ArgMax", g.output_names[k]));
+        }
+    }
+    if !issues.is_empty() {
+        return Err(Error::Unsupported { items: issues });
+    }
+    Ok(steps)
+}
+
+fn produced_by_argmax(g: &Graph, v: ValueId) -> bool {
+    g.nodes.iter().any(|n| n.outputs.contains(&v) && matches!(n.op, Op::ArgMax { .. }))
+        || g.nodes.iter().any(|n| n.op.is_view() && n.outputs.contains(&v) && n.input(0).is_some_and(|i| produced_by_argmax(g, i)))
+}
+
+impl Plan {
+    pub fn compile(ctx: &Context, g: &Graph) -> Result<Plan> {
+        let steps = validate(g)?;
+        // Alias roots: views share their input's buffer.
+        let nv = g.values.len();
+        let mut root: Vec<usize> = (0..nv).collect();
+        let mut def: Vec<Option<usize>> = vec![None; nv];
+        let mut last: Vec<Option<usize>> = vec![None; nv];
+        for (i, n) in g.nodes.iter().enumerate() {
+            for &o in &n.outputs {
+                def[o] = Some(i);
+            }
+            if n.op.is_view() {
+                if let (Some(x), Some(&o)) = (n.input(0), n.outputs.first()) {
+                    if g.values[x].konst.is_none() {
+                        root[o] = root[x];
+                    }
+                }
+            }
+            for v in n.inputs.iter().flatten() {
+                last[*v] = Some(i);
+            }
+        }
+        let runtime = |v: ValueId| g.values[v].konst.is_none();
+        // Tensors of the memory plan: runtime values only.
+        let mut index = vec![usize::MAX; nv];
+        let mut tensors = Vec::new();
+        for v in 0..nv {
+            if runtime(v) && (def[v].is_some() || g.inputs.contains(&v)) {
+                index[v] = tensors.len();
+                tensors.push(v);
+            }
+        }
+        let mt: Vec<memory::Tensor> = tensors
+            .iter()
+            .map(|&v| memory::Tensor {
+                numel: g.values[v].shape.iter().product::<usize>(),
+                def: def[v],
+                root: index[root[v]],
+                pinned: g.inputs.contains(&v) || g.outputs.contains(&v),
+                last_use: last[v],
+            })
+            .collect();
+        let mplan = memory::plan(&mt, g.nodes.len());
+        // Buffers, then a view per tensor.
+        let slots: Vec<GpuTensor> = mplan.slot_numel.iter().map(|&n| ctx.empty(&[n.max(1)], GpuDType::F32)).collect::<Result<_>>()?;
+        let mut gpu: HashMap<ValueId, GpuTensor> = HashMap::new();
+        for (k, &v) in tensors.iter().enumerate() {
+            let Some(s) = mplan.slot[k] else { continue };
+            let shape = g.values[v].shape.clone();
+            let n: usize = shape.iter().product();
+            let t = if n == 0 { slots[s].clone() } else { slots[s].reshaped(shape)? };
+            gpu.insert(v, t);
+        }
+        // Constants read by GPU steps.
+        let mut constant_bytes = 0;
+        for st in steps.iter().flatten() {
+            for (v, _) in &st.inputs {
+                if let (Some(c), false) = (g.konst(*v), gpu.contains_key(v)) {
+                    let t = c.to_tensor();
+                    constant_bytes += 4 * t.numel() as u64;
+                    gpu.insert(*v, ctx.upload(&t)?);
+                }
+            }
+        }
+        // Prepare every step (pipelines, bind groups, prepacked weights).
+        let mut dispatches = Vec::new();
+        let mut labels = Vec::new();
+        let mut keep = Vec::new();
+        for st in steps.into_iter().flatten() {
+            let view = |v: ValueId, s: &Option<Vec<usize>>| -> Result<GpuTensor> {
+                let t = gpu.get(&v).ok_or_else(|| Error::invalid(&st.label, format!("value `{}` has no buffer", g.values[v].name)))?;
+                match s {
+                    Some(s) => t.reshaped(s.clone()),
+                    None => Ok(t.clone()),
+                }
+            };
+            let ins: Vec<GpuTensor> = st.inputs.iter().map(|(v, s)| view(*v, s)).collect::<Result<_>>()?;
+            let mut out = view(st.output.0, &st.output.1)?;
+            if g.values[st.output.0].dtype == DType::I64 {
+                // ArgMax writes u32 indices into the (4-byte) buffer.
+                out = relabel_u32(ctx, &out)?;
+                gpu.insert(st.output.0, out.clone());
+            }
+            let in_refs: Vec<&GpuTensor> = ins.iter().collect();
+            let p = st.op.prepare(ctx, &in_refs, &[&out]).map_err(|e| Error::onnx(&g.nodes[st.node].name, g.nodes[st.node].op.kind(), e.to_string()))?;
+            for d in p.dispatches {
+                labels.push(st.label.clone());
+                dispatches.push(d);
+            }
+            keep.extend(p.keep);
+        }
+        let mut out_src = Vec::new();
+        let mut outputs = Vec::new();
+        for (k, &o) in g.outputs.iter().enumerate() {
+            let v = &g.values[o];
+            outputs.push((g.output_names[k].clone(), v.shape.clone(), v.dtype));
+            out_src.push(match g.konst(o) {
+                Some(c) => OutSrc::Const(c.clone()),
+                None => {
+                    let t = gpu.get(&o).ok_or_else(|| Error::invalid(format!("graph output `{}`", g.output_names[k]), "has no buffer"))?;
+                    OutSrc::Gpu(t.clone(), v.dtype)
+                }
+            });
+        }
+        let mut inputs = Vec::new();
+        let mut input_gpu = Vec::new();
+        for &i in &g.inputs {
+            let v = &g.values[i];
+            inputs.push((v.name.clone(), i, v.shape.clone(), v.dtype));
+            input_gpu.push(gpu.get(&i).cloned().unwrap_or(ctx.empty(&[1], GpuDType::F32)?));
+        }
+        Ok(Plan { inputs, outputs, input_gpu, out_src, dispatches, labels, _keep: keep, memory: mplan, constant_bytes })
+    }
+
+    /// Uploads input `i` (shape and dtype checked by the caller).
+    pub fn write_input(&self, ctx: &Context, i: usize, data: &[f32]) -> Result<()> {
+        ctx.write(&self.input_gpu[i], data)
+    }
+
+    /// Records every dispatch into one encoder, submits it and waits.
+    pub fn execute(&self, ctx: &Context) -> Result<()> {
+        ctx.run(&self.dispatches)
+    }
+
+    /// Reads output `k` back into `out` (f32; int64 indices as exact floats).
+    pub fn read_output(&self, ctx: &Context, k: usize, out: &mut Vec<f32>) -> Result<()> {
+        match &self.out_src[k] {
+            OutSrc::Const(c) => {
+                *out = c.as_f32();
+            }
+            OutSrc::Gpu(t, DType::I64) => {
+                let words = ctx.download_u32(t)?;
+                out.clear();
+                out.extend(words.iter().map(|&w| w as f32));
+            }
+            OutSrc::Gpu(t, _) => {
+                out.resize(t.numel(), 0.0);
+                ctx.read_words(t, bytemuck::cast_slice_mut(out.as_mut_slice()))?;
+            }
+        }
+        Ok(())
+    }
+
+    pub fn dispatch_count(&self) -> usize {
+        self.dispatches.len()
+    }
+
+    pub fn dispatches(&self) -> &[Dispatch] {
+        &self.dispatches
+    }
+}
+
+/// The same buffer labelled as u32 (ArgMax indices).
+fn relabel_u32(_ctx: &Context, t: &GpuTensor) -> Result<GpuTensor> {
+    let mut u = t.clone();
+    u.dtype = GpuDType::U32;
+    Ok(u)
+}

@@ -1,0 +1,23 @@
+//! The BEV pipeline above `bev` and `session`: a Cam2BEV-layout set of segmented camera
+//! frames -> PNG decode -> palette one-hot on the network grid -> network run -> argmax ->
+//! BEV palette PNGs and panels, with the IPM baseline and scores beside it; decode and encode
+//! run on worker threads that overlap the network (see [`run`]).
+//!
+//! `examples/run_bev` and `examples/evaluate` are thin command lines over [`run::run`] and
+//! [`evaluate::evaluate`]. A later front end (a segmenter turning RGB frames into class
+//! images, issue 9) slots in before the one-hot stage: the decode stage hands the network
+//! stage class maps on the network grid, whatever produced them.
+
+pub mod evaluate;
+mod font;
+pub mod network;
+pub mod outdir;
+pub mod panel;
+pub mod run;
+pub mod scores;
+
+pub use evaluate::{evaluate, EvalOptions, EvalReport};
+pub use network::BevNetwork;
+pub use outdir::OutputDir;
+pub use run::{default_input, default_model, run, FrameFailure, Log, OutputOptions, RunOptions, RunReport};
+pub use scores::Scores;

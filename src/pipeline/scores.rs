@@ -1,0 +1,81 @@
+//! Scores of a run: one confusion matrix for the network and one for the IPM baseline, summed
+//! over every labelled frame, on the network's output grid; their JSON and table forms.
+
+use crate::bev::metrics::ConfusionMatrix;
+
+#[derive(Debug, Clone)]
+pub struct Scores {
+    pub class_names: Vec<String>,
+    /// Labelled frames scored.
+    pub frames: usize,
+    /// None in an IPM-only run.
+    pub network: Option<ConfusionMatrix>,
+    pub ipm: ConfusionMatrix,
+}
+
+/// A finite number as JSON, NaN/inf as null (a class absent from labels and predictions).
+pub fn json_f64(x: f64) -> String {
+    if x.is_finite() {
+        // Four decimals of a percentage are plenty and keep the line readable.
+        let r = (x * 1e4).round() / 1e4;
+        serde_json::Number::from_f64(if r == 0.0 { 0.0 } else { r })
+            .map(|n| n.to_string())
+            .unwrap_or_else(|| "null".into())
+    } else {
+        "null".into()
+    }
+}
+
+pub fn json_str(s: &str) -> String {
+    serde_json::Value::String(s.to_string()).to_string()
+}
+
+impl Scores {
+    pub fn new(class_names: Vec<String>, with_network: bool) -> Scores {
+        let n = class_names.len();
+        Scores {
+            class_names,
+            frames: 0,
+            network: with_network.then(|| ConfusionMatrix::new(n)),
+            ipm: ConfusionMatrix::new(n),
+        }
+    }
+
+    pub fn merge(&mut self, other: &Scores) -> crate::Result<()> {
+        self.frames += other.frames;
+        self.ipm.merge(&other.ipm)?;
+        if let (Some(a), Some(b)) = (self.network.as_mut(), other.network.as_ref()) {
+            a.merge(b)?;
+        }
+        Ok(())
+    }
+
+    /// `{"miou": .., "iou": {"road": .., ...}}` (percent, classes in palette order).
+    pub fn matrix_json(&self, cm: &ConfusionMatrix) -> String {
+        let iou = cm.iou();
+        let per: Vec<String> = self
+            .class_names
+            .iter()
+            .zip(&iou)
+            .map(|(n, v)| format!("{}: {}", json_str(n), json_f64(*v)))
+            .collect();
+        format!("{{\"miou\": {}, \"iou\": {{{}}}}}", json_f64(cm.miou()), per.join(", "))
+    }
+
+    /// A per-class IoU table (percent), network and IPM side by side.
+    pub fn table(&self) -> String {
+        let width = self.class_names.iter().map(|n| n.len()).max().unwrap_or(5).max(5);
+        let cell = |v: f64| if v.is_finite() { format!("{v:>8.2}") } else { format!("{:>8}", "-") };
+        let net = self.network.as_ref().map(|c| c.iou());
+        let ipm = self.ipm.iou();
+        let mut s = format!("{:<width$}  {:>8}  {:>8}\n", "class", "network", "IPM");
+        for (i, name) in self.class_names.iter().enumerate() {
+            let n = net.as_ref().map(|v| cell(v[i])).unwrap_or_else(|| format!("{:>8}", "-"));
+            s.push_str(&format!("{name:<width$}  {n}  {}\n", cell(ipm[i])));
+        }
+        let nm = self.network.as_ref().map(|c| cell(c.miou())).unwrap_or_else(|| format!("{:>8}", "-"));
+        s.push_str(&format!("{:<width$}  {nm}  {}\n", "mIoU", cell(self.ipm.miou())));
+        s.push_str(&format!("(IoU in percent over {} frames, one confusion matrix per model)", self.frames));
+        s
+    }
+}

@@ -1,0 +1,25 @@
+//! Shared by the ONNX tests (included with `mod`): comparing a result to a reference.
+
+#![allow(dead_code)]
+
+/// max |got - want| <= 1e-4 * max |want| (an absolute 1e-6 floor for all-zero references);
+/// returns the error ratio on failure.
+pub fn close(got: &[f32], want: &[f32]) -> Result<(), String> {
+    if got.len() != want.len() {
+        return Err(format!("{} values, expected {}", got.len(), want.len()));
+    }
+    let scale = want.iter().fold(0f32, |m, v| if v.is_finite() { m.max(v.abs()) } else { m });
+    let tol = (1e-4 * scale).max(1e-6);
+    let mut worst = (0f32, 0usize);
+    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+        let same_special = (g.is_nan() && w.is_nan()) || (g.is_infinite() && g == w);
+        let d = if same_special { 0.0 } else { (g - w).abs() };
+        if d.is_nan() || d > worst.0 {
+            worst = (if d.is_nan() { f32::INFINITY } else { d }, i);
+        }
+    }
+    if worst.0 > tol {
+        return Err(format!("max error {} at {} (got {}, want {}), tolerance {tol}", worst.0, worst.1, got[worst.1], want[worst.1]));
+    }
+    Ok(())
+}

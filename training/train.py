@@ -1,0 +1,202 @@
+"""Train the BEV network on a make_dataset folder; checkpoint, evaluate, export the best model.
+
+    python train.py --data /work/data/train_set --name main [--resume] [--budget-min 95]
+
+DATA holds train/ and val/ split folders. Every --ckpt-every steps runs/NAME/ckpt.pt is written
+(atomically); every --eval-every steps the val mIoU is computed and, when it improves,
+runs/NAME/best.pt is written and exported to weights/ (unless --no-export), so a model is always
+there. The learning rate follows a cosine from --lr to --lr-min over the training-time budget
+(--budget-min; the elapsed training time is kept in the checkpoint, so --resume continues the
+schedule), or over --steps when that comes first.
+"""
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+from data import BEV_CLASSES, class_weights, load_split, one_hot  # noqa: E402
+from evaluate import iou_table  # noqa: E402
+from geometry import load_homographies  # noqa: E402
+from model import UNetXST, count_params, flops_per_frame  # noqa: E402
+
+REPO = os.path.abspath(os.path.join(HERE, ".."))
+
+
+def log(fh, **kv):
+    kv["time"] = time.strftime("%H:%M:%S", time.gmtime())
+    line = json.dumps(kv)
+    print(line, flush=True)
+    fh.write(line + "\n")
+    fh.flush()
+
+
+def save(path, obj):
+    tmp = path + ".tmp"
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def confusion(model, cams, label, homs, batch=16):
+    """[10,10] confusion (rows = truth, cols = prediction) over a split."""
+    n = 10
+    cm = torch.zeros(n * n, dtype=torch.int64)
+    model.eval()
+    with torch.no_grad():
+        for i in range(0, len(cams), batch):
+            x = one_hot(torch.from_numpy(cams[i : i + batch]))
+            pred = model.forward_batch(x, homs).argmax(1)
+            y = torch.from_numpy(label[i : i + batch]).long()
+            cm += torch.bincount((y * n + pred).reshape(-1), minlength=n * n)
+    model.train()
+    return cm.reshape(n, n).numpy()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", required=True, help="folder with train/ and val/ split folders")
+    ap.add_argument("--name", default="main")
+    ap.add_argument("--size", default="64x128", help="network HxW (1:2)")
+    ap.add_argument("--filters", default="16,32,64,128")
+    ap.add_argument("--win", type=int, default=4)
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--lr-min", type=float, default=2e-5)
+    ap.add_argument("--warmup", type=int, default=100)
+    ap.add_argument("--wd", type=float, default=1e-6)
+    ap.add_argument("--steps", type=int, default=100000)
+    ap.add_argument("--budget-min", type=float, default=95.0, help="training-time budget for the schedule")
+    ap.add_argument("--ckpt-every", type=int, default=100)
+    ap.add_argument("--eval-every", type=int, default=250)
+    # 1 by default: on the shared 2-core box two threads were 2-4x slower per step than one
+    # (measured 5-13 s vs 1.6-2.8 s with other jobs running), the barrier waits on a busy core.
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--homographies", help="JSON from examples/ipm --print-homographies (default: run it, "
+                    "else training/geometry.py)")
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--no-export", action="store_true")
+    ap.add_argument("--export-to", default=os.path.join(REPO, "weights", "bev_unetxst.onnx"))
+    a = ap.parse_args()
+
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    h, w = (int(v) for v in a.size.split("x"))
+    run = os.path.join(HERE, "runs", a.name)
+    os.makedirs(run, exist_ok=True)
+    ckpt_path, best_path = os.path.join(run, "ckpt.pt"), os.path.join(run, "best.pt")
+    fh = open(os.path.join(run, "log.jsonl"), "a")
+
+    t0 = time.time()
+    tr_cams, tr_lab, _ = load_split(os.path.join(a.data, "train"), h, w)
+    va_cams, va_lab, _ = load_split(os.path.join(a.data, "val"), h, w)
+    wts, shares = class_weights(tr_lab)
+    log(fh, event="data", train=len(tr_cams), val=len(va_cams), load_s=round(time.time() - t0, 1),
+        shares={c: round(float(f), 6) for c, f in zip(BEV_CLASSES, shares)},
+        weights={c: round(float(v), 3) for c, v in zip(BEV_CLASSES, wts)})
+
+    resume = a.resume and os.path.exists(ckpt_path)
+    ck = torch.load(ckpt_path, map_location="cpu", weights_only=False) if resume else None
+    if ck:
+        cfg = ck["config"]
+        homs_np, hsrc = np.array(ck["homographies"], np.float32), ck["homography_source"]
+    else:
+        cfg = {"h": h, "w": w, "filters": [int(v) for v in a.filters.split(",")], "win": a.win,
+               "batch": a.batch, "lr": a.lr, "lr_min": a.lr_min, "wd": a.wd, "betas": [0.9, 0.99],
+               "warmup": a.warmup, "budget_min": a.budget_min, "seed": a.seed, "data": os.path.abspath(a.data)}
+        homs_np, hsrc = load_homographies(os.path.join(REPO, "rigs", "cam2bev_1_FRLR"), h, w, repo=REPO,
+                                          json_path=a.homographies)
+    homs = torch.from_numpy(homs_np)
+    model = UNetXST(cfg["h"], cfg["w"], tuple(cfg["filters"]), win=cfg["win"])
+    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"], betas=tuple(cfg["betas"]), weight_decay=cfg["wd"])
+    step, elapsed, best = 0, 0.0, None
+    if ck:
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["opt"])
+        step, elapsed, best = ck["step"], ck["elapsed"], ck.get("best_val")
+    log(fh, event="start", resume=bool(ck), step=step, params=count_params(model),
+        gflop_per_frame=round(flops_per_frame(model) / 1e9, 3), homographies=hsrc, config=cfg)
+
+    weight_t = torch.tensor(wts, dtype=torch.float32)
+    rng = np.random.default_rng(cfg["seed"] + step)
+    budget_s = cfg["budget_min"] * 60
+
+    def lr_at(step, elapsed):
+        if step < cfg["warmup"]:
+            return cfg["lr"] * (step + 1) / cfg["warmup"]
+        p = min(1.0, max(elapsed / budget_s, step / a.steps))
+        return cfg["lr_min"] + 0.5 * (cfg["lr"] - cfg["lr_min"]) * (1 + math.cos(math.pi * p))
+
+    def checkpoint(path):
+        save(path, {"model": model.state_dict(), "opt": opt.state_dict(), "step": step, "elapsed": elapsed,
+                    "config": cfg, "homographies": homs_np.tolist(), "homography_source": hsrc,
+                    "class_weights": wts.tolist(), "class_shares": shares.tolist(), "best_val": best})
+
+    def export_best():
+        from export import write_all
+
+        meta = write_all(model, a.export_to, homs_np, hsrc, cfg, step, best)
+        log(fh, event="export", step=step, path=a.export_to, max_abs_diff=meta["onnxruntime_check"]["max_abs_diff"])
+
+    def evaluate():
+        nonlocal best
+        te = time.time()
+        iou, miou = iou_table(confusion(model, va_cams, va_lab, homs))
+        improved = best is None or miou > best["miou"]
+        log(fh, event="val", step=step, miou=miou, iou=iou, eval_s=round(time.time() - te, 1), improved=improved)
+        if improved:
+            best = {"miou": miou, "iou": iou, "step": step}
+            checkpoint(best_path)
+            if not a.no_export:
+                try:
+                    export_best()
+                except Exception as e:  # a failed export must not stop the run; the .pt is saved
+                    log(fh, event="export_failed", step=step, error=repr(e))
+            model.train()
+
+    model.train()
+    n = len(tr_cams)
+    order, pos = rng.permutation(n), 0
+    run_loss, t_log = 0.0, time.time()
+    while step < a.steps and elapsed < budget_s:
+        ts = time.time()
+        if pos + cfg["batch"] > n:
+            order, pos = rng.permutation(n), 0
+        idx = np.sort(order[pos : pos + cfg["batch"]])
+        pos += cfg["batch"]
+        x = one_hot(torch.from_numpy(tr_cams[idx]))
+        y = torch.from_numpy(tr_lab[idx]).long()
+        for g in opt.param_groups:
+            g["lr"] = lr_at(step, elapsed)
+        loss = F.cross_entropy(model.forward_batch(x, homs), y, weight=weight_t)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+        elapsed += time.time() - ts
+        run_loss += loss.item()
+        if step % 20 == 0:
+            log(fh, event="train", step=step, loss=round(run_loss / 20, 4), lr=round(opt.param_groups[0]["lr"], 7),
+                s_per_step=round((time.time() - t_log) / 20, 3), elapsed_min=round(elapsed / 60, 1))
+            run_loss, t_log = 0.0, time.time()
+        if step % a.ckpt_every == 0:
+            checkpoint(ckpt_path)
+        if step % a.eval_every == 0:
+            evaluate()
+    checkpoint(ckpt_path)
+    if best is None or best["step"] != step:
+        evaluate()
+    log(fh, event="done", step=step, elapsed_min=round(elapsed / 60, 1), best=best)
+
+
+if __name__ == "__main__":
+    main()
