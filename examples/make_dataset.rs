@@ -33,6 +33,9 @@ struct Args {
     /// Allow writing into a non-empty --out (its train/val/test folders are replaced).
     #[arg(long)]
     force: bool,
+    /// Also write photo-like renders of the cameras to <camera>-rgb/ (same file names).
+    #[arg(long)]
+    rgb: bool,
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -43,7 +46,14 @@ fn run(args: Args) -> bevrt::Result<()> {
     let rig_dir = args.rig.clone().unwrap_or_else(Rig::default_dir);
     let rig = Rig::load(&rig_dir)?;
     let renderer = Renderer::new(&rig)?;
-    let opts = DatasetOptions { out: args.out.clone(), frames: args.frames, seed: args.seed, split, force: args.force };
+    let opts = DatasetOptions {
+        out: args.out.clone(),
+        frames: args.frames,
+        seed: args.seed,
+        split,
+        force: args.force,
+        rgb: args.rgb,
+    };
     let bar = ProgressBar::new(args.frames);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {per_sec}  eta {eta}")
@@ -55,10 +65,15 @@ fn run(args: Args) -> bevrt::Result<()> {
     let secs = start.elapsed().as_secs_f64();
     let shares = summary.class_shares();
     if args.json {
-        let classes: serde_json::Map<String, serde_json::Value> =
-            Class::ALL.iter().map(|c| (c.name().to_string(), serde_json::json!(shares[c.index()]))).collect();
-        let splits: serde_json::Map<String, serde_json::Value> =
-            SPLITS.iter().zip(summary.counts).map(|(s, n)| (s.to_string(), serde_json::json!(n))).collect();
+        let classes: serde_json::Map<String, serde_json::Value> = Class::ALL
+            .iter()
+            .map(|c| (c.name().to_string(), serde_json::json!(shares[c.index()])))
+            .collect();
+        let splits: serde_json::Map<String, serde_json::Value> = SPLITS
+            .iter()
+            .zip(summary.counts)
+            .map(|(s, n)| (s.to_string(), serde_json::json!(n)))
+            .collect();
         let doc = serde_json::json!({
             "out": args.out.display().to_string(),
             "rig": rig_dir.display().to_string(),

@@ -1,21 +1,25 @@
 // Fused windowed multi-head self-attention core (Swin-style windows), barrier-free: one
-// invocation per (batch, head, query token, chunk of CH output dims). It walks the keys of its
-// window once with an online softmax (running max, running sum, rescaled accumulator), so the
-// score matrix never exists in memory.
+// workgroup per (batch, head, window, chunk of CH output dims), one invocation per query token
+// of the window. Each invocation walks the window's keys once with an online softmax (running
+// max, running sum, rescaled accumulator), so the score matrix never exists in memory. The key
+// walk depends on the workgroup only, so key/value addresses are uniform across the workgroup
+// and no branch in the loop diverges: lavapipe then loads each key once for all invocations
+// instead of gathering per lane; the Swin mask is applied as a select, not a branch.
 //
 // Geometry: the map (H, W) is zero-padded to (Hp, Wp), multiples of the window WS, then rolled
-// by (-sh, -sw) (torch.roll); windows tile the rolled map. A query at original (r, c) sits at
-// rolled ((r - sh) mod Hp, (c - sw) mod Wp); a key at rolled (kr, kc) comes from original
-// ((kr + sh) mod Hp, (kc + sw) mod Wp). Keys from the padding are excluded; with MASK = 1 keys
-// whose Swin region label differs from the query's are excluded too. Writing the result at
-// the query's original position is the inverse roll and the crop.
+// by (-sh, -sw) (torch.roll); windows tile the rolled map. A token at rolled (r, c) comes from
+// original ((r + sh) mod Hp, (c + sw) mod Wp); tokens from the padding are excluded as keys and
+// produce no output. With MASK = 1, keys whose Swin region label differs from the query's are
+// excluded. Writing each result at the query's original position is the inverse roll and crop.
 //
-// q/k/v: [N, 3, heads, H*W, D] (attention_proj.wgsl LAYOUT 1). out: NCHW [N, heads*D, H*W].
+// q/k/v: [N, 3, heads, H*W, D4] (attention_proj.wgsl LAYOUT 1; D4 = D rounded up to a multiple
+// of 4, the padding dims hold 0), read as vec4s. out: NCHW [N, heads*D, H*W].
 
 override D: u32 = 32u;     // head dim
-override QD: u32 = 32u;    // min(D, 64): dims of q kept in registers
-override CH: u32 = 32u;    // output dims per invocation, min(D, 32)
-override WS: u32 = 8u;     // window size
+override N4: u32 = 8u;     // D4 / 4: vec4s per token
+override QN: u32 = 8u;     // min(N4, 16): vec4s of q kept in registers
+override CH: u32 = 8u;     // vec4s of output per workgroup, min(N4, 8)
+override WS: u32 = 8u;     // window size; the workgroup has WS * WS invocations
 override MASK: u32 = 0u;   // Swin shifted-window mask
 
 struct Params {
@@ -29,11 +33,11 @@ struct Params {
     sw: u32,
     chunks: u32,
     scale: f32,
-    _pad0: u32,
-    _pad1: u32,
+    groups: u32,
+    _pad: u32,
 }
 
-@group(0) @binding(0) var<storage, read> qkv: array<f32>;
+@group(0) @binding(0) var<storage, read> qkv: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
 @group(0) @binding(2) var<uniform> p: Params;
 
@@ -41,84 +45,89 @@ struct Params {
 // [size - s, size); a single region when that axis is not shifted.
 fn region(v: u32, size: u32, s: u32) -> u32 {
     if (s == 0u) { return 0u; }
-    if (v < size - WS) { return 0u; }
-    if (v < size - s) { return 1u; }
-    return 2u;
+    return select(select(2u, 1u, v < size - s), 0u, v < size - WS);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WS * WS)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 64u + lid;
-    let hw = p.h * p.w;
-    let total = p.n * p.heads * hw * p.chunks;
-    if (i >= total) { return; }
-    // chunk fastest, then token: neighbouring invocations share a window and its keys
-    let chunk = i % p.chunks;
-    let t = i / p.chunks;
-    let tok = t % hw;
-    let nh = t / hw;
+    let g = wid.x + wid.y * nwg.x;
+    if (g >= p.groups) { return; }
+    let nwx = p.wp / WS;
+    let nwin = (p.hp / WS) * nwx;
+    let chunk = g % p.chunks;
+    let t = g / p.chunks;
+    let win = t % nwin;
+    let nh = t / nwin;
     let head = nh % p.heads;
     let n = nh / p.heads;
-    let r = tok / p.w;
-    let c = tok - r * p.w;
-    let rr = (r + p.hp - p.sh) % p.hp;
-    let rc = (c + p.wp - p.sw) % p.wp;
-    let wr0 = (rr / WS) * WS;
-    let wc0 = (rc / WS) * WS;
+    let r0 = (win / nwx) * WS;
+    let c0 = (win % nwx) * WS;
+
+    let rr = r0 + lid / WS;
+    let rc = c0 + lid % WS;
+    let qrow = (rr + p.sh) % p.hp;
+    let qcol = (rc + p.sw) % p.wp;
+    if (qrow >= p.h || qcol >= p.w) { return; }
+    let tok = qrow * p.w + qcol;
     let label = region(rr, p.hp, p.sh) * 3u + region(rc, p.wp, p.sw);
 
-    let plane = hw * D;
+    let hw = p.h * p.w;
+    let plane = hw * N4;
     let qbase = ((n * 3u) * p.heads + head) * plane;
     let kbase = qbase + p.heads * plane;
     let vbase = kbase + p.heads * plane;
     let j0 = chunk * CH;
 
-    var qv: array<f32, 64>;
-    let qoff = qbase + tok * D;
-    for (var j = 0u; j < QD; j++) {
+    var qv: array<vec4<f32>, 16>;
+    let qoff = qbase + tok * N4;
+    for (var j = 0u; j < QN; j++) {
         qv[j] = qkv[qoff + j] * p.scale;
     }
 
-    var m = -3.0e38;
+    var m = -1.0e30;
     var l = 0.0;
-    var acc: array<f32, 32>;
+    var acc: array<vec4<f32>, 8>;
     for (var j = 0u; j < CH; j++) {
-        acc[j] = 0.0;
+        acc[j] = vec4<f32>(0.0);
     }
     for (var kk = 0u; kk < WS * WS; kk++) {
-        let kr = wr0 + kk / WS;
-        let kc = wc0 + kk % WS;
+        let kr = r0 + kk / WS;
+        let kc = c0 + kk % WS;
         let orow = (kr + p.sh) % p.hp;
         let ocol = (kc + p.sw) % p.wp;
-        if (orow >= p.h || ocol >= p.w) { continue; }
-        if (MASK == 1u && region(kr, p.hp, p.sh) * 3u + region(kc, p.wp, p.sw) != label) { continue; }
+        if (orow >= p.h || ocol >= p.w) { continue; } // uniform: the same for the whole workgroup
         let ktok = orow * p.w + ocol;
-        let koff = kbase + ktok * D;
-        var s = 0.0;
-        for (var j = 0u; j < QD; j++) {
-            s += qv[j] * qkv[koff + j];
+        let koff = kbase + ktok * N4;
+        var s4 = vec4<f32>(0.0);
+        for (var j = 0u; j < QN; j++) {
+            s4 += qv[j] * qkv[koff + j];
         }
-        for (var j = QD; j < D; j++) {
-            s += qkv[qoff + j] * p.scale * qkv[koff + j];
+        for (var j = QN; j < N4; j++) {
+            s4 += qkv[qoff + j] * p.scale * qkv[koff + j];
+        }
+        var s = s4.x + s4.y + s4.z + s4.w;
+        if (MASK == 1u) {
+            let klabel = region(kr, p.hp, p.sh) * 3u + region(kc, p.wp, p.sw);
+            s = select(s, -3.0e38, klabel != label); // exp(-3e38 - m) == 0 below
         }
         let m_new = max(m, s);
         let corr = exp(m - m_new);
         let e = exp(s - m_new);
         l = l * corr + e;
         m = m_new;
-        let voff = vbase + ktok * D + j0;
+        let voff = vbase + ktok * N4 + j0;
         for (var j = 0u; j < CH; j++) {
-            if (j0 + j < D) {
-                acc[j] = acc[j] * corr + e * qkv[voff + j];
-            }
+            acc[j] = acc[j] * corr + e * qkv[voff + min(j, N4 - 1u - j0)];
         }
     }
     let inv = 1.0 / l;
-    let obase = (n * p.heads * D + head * D + j0) * hw + tok;
+    let obase = (n * p.heads * D + head * D + j0 * 4u) * hw + tok;
     for (var j = 0u; j < CH; j++) {
-        if (j0 + j < D) {
-            out[obase + j * hw] = acc[j] * inv;
+        for (var e = 0u; e < 4u; e++) {
+            if (j0 * 4u + j * 4u + e < D) {
+                out[obase + (j * 4u + e) * hw] = acc[j][e] * inv;
+            }
         }
     }
 }

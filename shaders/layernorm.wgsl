@@ -1,9 +1,9 @@
 // Normalisation ops.
 // layernorm: rows of `len` elements with stride `inner` in a tensor viewed as [outer, len, inner]
 //   (ONNX LayerNormalization: inner = 1, len = the flattened trailing dims; channel LayerNorm of
-//   an NCHW map: len = C, inner = H * W). One invocation per row, two passes (mean, then the
-//   variance of the centred values, which is accurate where E[x^2] - E[x]^2 cancels), then
-//   y = (x - mean) / sqrt(var + eps) * scale[k] + bias[k]. Barrier-free.
+//   an NCHW map: len = C, inner = H * W). One invocation per row, two passes over it (shifted
+//   sums for mean and variance, then the write): y = (x - mean) / sqrt(var + eps) * scale[k]
+//   + bias[k]. Barrier-free; neighbouring invocations read neighbouring elements when inner > 1.
 // batchnorm: inference BatchNormalization, a per-channel affine over [N, C, inner].
 
 override HAS_BIAS: u32 = 1u;
@@ -28,17 +28,19 @@ fn layernorm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
     if (r >= p.rows) { return; }
     let o = r / p.inner;
     let base = o * p.len * p.inner + (r - o * p.inner);
+    // One pass for mean and variance, on values shifted by the row's first element: the shift
+    // keeps E[(x-k)^2] - E[x-k]^2 from cancelling when the mean is large against the spread.
+    let shift = x[base];
     var s = 0.0;
-    for (var k = 0u; k < p.len; k++) {
-        s += x[base + k * p.inner];
-    }
-    let mean = s / f32(p.len);
     var q = 0.0;
     for (var k = 0u; k < p.len; k++) {
-        let d = x[base + k * p.inner] - mean;
+        let d = x[base + k * p.inner] - shift;
+        s += d;
         q += d * d;
     }
-    let inv = 1.0 / sqrt(q / f32(p.len) + p.eps);
+    let ms = s / f32(p.len);
+    let mean = shift + ms;
+    let inv = 1.0 / sqrt(max(q / f32(p.len) - ms * ms, 0.0) + p.eps);
     for (var k = 0u; k < p.len; k++) {
         let i = base + k * p.inner;
         var v = (x[i] - mean) * inv * scale[k];

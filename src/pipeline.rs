@@ -19,5 +19,7 @@ pub mod scores;
 pub use evaluate::{evaluate, EvalOptions, EvalReport};
 pub use network::BevNetwork;
 pub use outdir::OutputDir;
-pub use run::{default_input, default_model, run, FrameFailure, Log, OutputOptions, RunOptions, RunReport};
+pub use run::{
+    default_input, default_model, run, FrameFailure, Log, OutputOptions, RunOptions, RunReport,
+};
 pub use scores::Scores;

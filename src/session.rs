@@ -179,6 +179,27 @@ impl Session {
         Ok(out)
     }
 
+    /// GPU time of one run per dispatch (each dispatch timed in its own pass with timestamp
+    /// queries), summed per op kind: (op, total ms, dispatches), slowest first; and the total.
+    pub fn profile(&mut self) -> Result<(Vec<(String, f64, usize)>, f64)> {
+        let prof = crate::gpu::profiler::Profiler::new(&self.ctx, self.plan.dispatch_count().max(1))?;
+        let times = self.ctx.run_profiled(self.plan.dispatches(), &prof)?;
+        let mut by_op: HashMap<String, (f64, usize)> = HashMap::new();
+        let mut total = 0.0;
+        for (i, (_, ms)) in times.iter().enumerate() {
+            let label = &self.plan.labels[i];
+            // Labels are "node (Op)": group by the op.
+            let op = label.rsplit_once(" (").map(|(_, o)| o.trim_end_matches(')').to_string()).unwrap_or_else(|| label.clone());
+            let e = by_op.entry(op).or_default();
+            e.0 += ms;
+            e.1 += 1;
+            total += ms;
+        }
+        let mut v: Vec<(String, f64, usize)> = by_op.into_iter().map(|(k, (ms, n))| (k, ms, n)).collect();
+        v.sort_by(|a, b| b.1.total_cmp(&a.1));
+        Ok((v, total))
+    }
+
     /// Like `run` but returns host tensors with the model's dtypes (int64 for ArgMax).
     pub fn run_typed(&mut self, inputs: &HashMap<String, Tensor>) -> Result<HashMap<String, HostTensor>> {
         let out = self.run(inputs)?;

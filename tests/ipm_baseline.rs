@@ -344,7 +344,7 @@ fn run_set_writes_bev_pngs_and_guards_the_output() {
     // f1's rear image is corrupt: named, skipped, f0 still written.
     std::fs::write(input.join("rear/f1.png"), b"\x89PNG\r\n\x1a\nbroken").unwrap();
     let out = d.join("out");
-    let rep = run_set(&f.rig, &input, &out, Some((128, 256)), false, None, None).unwrap();
+    let rep = run_set(&f.rig, &input, &out, Some((128, 256)), false, None, false).unwrap();
     assert_eq!(rep.written, vec![out.join("f0.png")]);
     assert_eq!(rep.failed_frames, 1);
     assert!(
@@ -365,25 +365,24 @@ fn run_set_writes_bev_pngs_and_guards_the_output() {
         )
     );
     // A non-empty output folder is refused without force; the input is never an output.
-    let e = run_set(&f.rig, &input, &out, None, false, None, None)
+    let e = run_set(&f.rig, &input, &out, None, false, None, false)
         .unwrap_err()
         .to_string();
     assert!(e.contains("--force"), "{e}");
     // The GPU backend writes the same files.
-    let ctx = bevrt::gpu::Context::shared().expect("a GPU adapter");
-    let rep = run_set(
-        &f.rig,
-        &input,
-        &out,
-        Some((128, 256)),
-        true,
-        None,
-        Some(ctx),
-    )
-    .unwrap();
+    let rep = run_set(&f.rig, &input, &out, Some((128, 256)), true, None, true).unwrap();
     assert_eq!(rep.written, vec![out.join("f0.png")]);
     assert_eq!(read_rgb8(&out.join("f0.png")).unwrap(), img);
-    assert!(run_set(&f.rig, &input, &input.join("front"), None, true, None, None).is_err());
+    assert!(run_set(
+        &f.rig,
+        &input,
+        &input.join("front"),
+        None,
+        true,
+        None,
+        false
+    )
+    .is_err());
     assert!(!out.read_dir().unwrap().any(|e| e
         .unwrap()
         .file_name()

@@ -57,8 +57,9 @@ fn window_attention_matches_cpu_twin() {
         (1, 12, 13, 19, 8, 3, 4),
         (1, 4, 1, 1, 4, 0, 1),
         (1, 4, 3, 10, 4, 1, 1), // H smaller than the window: only W is shifted
-        (1, 80, 9, 6, 4, 2, 2), // head dim 40: q partly outside registers, two output chunks
-        (1, 2, 5, 5, 1, 0, 2),  // window 1: each token attends only to itself
+        (1, 80, 9, 6, 4, 2, 2), // head dim 40: two output chunks
+        (1, 2, 5, 5, 1, 0, 2),  // window 1: each token attends only to itself; head dim 1
+        (1, 136, 5, 6, 4, 1, 1), // head dim 136: q beyond the register cache, five chunks
     ];
     for (n, c, h, w, window, shift, heads) in cases {
         let x = rng.tensor(&[n, c, h, w]);

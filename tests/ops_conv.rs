@@ -38,7 +38,7 @@ fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, c: &Case, kernels: &[Option<C
         let op = Conv2d { kernel: k, ..c.op.clone() };
         let got = ctx.download(&run(ctx, &op, &grefs).unwrap()[0]).unwrap();
         assert_eq!(got.shape, want.shape);
-        assert_close(&format!("{:?} x{:?} w{:?} {:?}", op.kernel_for(), c.x, c.w, c.op), &got.data, &want.data, 1e-4);
+        assert_close(&format!("{:?} x{:?} w{:?} {:?}", op.kernel_for(&c.x, &c.w), c.x, c.w, c.op), &got.data, &want.data, 1e-4);
     }
 }
 
@@ -46,7 +46,7 @@ fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, c: &Case, kernels: &[Option<C
 fn dense_convs_match_cpu_twin() {
     let ctx = ctx();
     let mut rng = Rng::new(10);
-    let all = [Some(ConvKernel::Direct), None];
+    let all = [Some(ConvKernel::Direct), Some(ConvKernel::Tiled), None];
     let cases = [
         Case { x: [1, 3, 7, 13], w: [5, 3, 3, 3], op: conv(1, 1, [1, 1, 1, 1], 1, true) },
         Case { x: [2, 4, 1, 1], w: [6, 4, 1, 1], op: conv(1, 1, [0; 4], 1, false) },
@@ -72,7 +72,7 @@ fn dense_convs_match_cpu_twin() {
 fn grouped_and_depthwise_convs_match_cpu_twin() {
     let ctx = ctx();
     let mut rng = Rng::new(11);
-    let all = [Some(ConvKernel::Direct), None];
+    let all = [Some(ConvKernel::Direct), Some(ConvKernel::Tiled), None];
     let cases = [
         Case { x: [1, 4, 7, 13], w: [6, 2, 3, 3], op: conv(1, 1, [1, 1, 1, 1], 2, true) },
         Case { x: [2, 8, 9, 10], w: [8, 1, 3, 3], op: conv(1, 1, [1, 1, 1, 1], 8, true) },
@@ -91,7 +91,7 @@ fn fused_epilogues_match_cpu_twin() {
     let mut rng = Rng::new(12);
     let acts = [None, Some(Unary::Relu), Some(Unary::LeakyRelu { alpha: 0.2 }), Some(Unary::Clip { min: -0.5, max: 0.7 })];
     let residuals = [None, Some(Residual::BeforeActivation), Some(Residual::AfterActivation)];
-    let all = [Some(ConvKernel::Direct), None];
+    let all = [Some(ConvKernel::Direct), Some(ConvKernel::Tiled), None];
     for (i, act) in acts.iter().enumerate() {
         for res in residuals {
             let epilogue = Epilogue { activation: *act, residual: res };

@@ -66,13 +66,20 @@ fn options(input: &Path, out: &Path, model: bool) -> RunOptions {
     o.ipm_size = Some((64, 128));
     o.threads = 2;
     o.log = Log::Off;
-    o.output = Some(OutputOptions { dir: out.to_path_buf(), force: false, replace_own: false, panels: true });
+    o.output = Some(OutputOptions {
+        dir: out.to_path_buf(),
+        force: false,
+        replace_own: false,
+        panels: true,
+    });
     o
 }
 
 fn files_in(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = match std::fs::read_dir(dir) {
-        Ok(rd) => rd.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect(),
+        Ok(rd) => rd
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect(),
         Err(_) => Vec::new(),
     };
     v.sort();
@@ -82,22 +89,38 @@ fn files_in(dir: &Path) -> Vec<String> {
 /// Share of equal pixels of two RGB images of the same size.
 fn agreement(a: &Path, b: &Path) -> f64 {
     let (x, y) = (read_rgb8(a).unwrap(), read_rgb8(b).unwrap());
-    assert_eq!((x.width, x.height), (y.width, y.height), "{} vs {}", a.display(), b.display());
-    let same = x.data.chunks(3).zip(y.data.chunks(3)).filter(|(p, q)| p == q).count();
+    assert_eq!(
+        (x.width, x.height),
+        (y.width, y.height),
+        "{} vs {}",
+        a.display(),
+        b.display()
+    );
+    let same = x
+        .data
+        .chunks(3)
+        .zip(y.data.chunks(3))
+        .filter(|(p, q)| p == q)
+        .count();
     same as f64 / (x.width * x.height) as f64
 }
 
 fn assert_no_temp_files(dir: &Path) {
     for (p, _) in snapshot(dir) {
         let n = p.file_name().unwrap().to_string_lossy().into_owned();
-        assert!(!n.contains(".tmp"), "temporary file left behind: {}", p.display());
+        assert!(
+            !n.contains(".tmp"),
+            "temporary file left behind: {}",
+            p.display()
+        );
     }
 }
 
 fn ipm_reference(input: &Path, dir: &Path) -> PathBuf {
     let out = dir.join("reference");
     let rig = bevrt::bev::Rig::load_default().unwrap();
-    let r = bevrt::bev::ipm::run_set(&rig, input, &out, Some((64, 128)), false, None).unwrap();
+    let r =
+        bevrt::bev::ipm::run_set(&rig, input, &out, Some((64, 128)), false, None, false).unwrap();
     assert!(!r.written.is_empty());
     out
 }
@@ -116,7 +139,11 @@ fn network_output_matches_onnxruntime() {
         let got = out.join("bev").join(format!("{stem}.png"));
         let want = fixtures().join("expected").join(format!("{stem}.png"));
         let a = agreement(&got, &want);
-        assert!(a >= 0.999, "frame {stem}: {:.4} of cells agree with onnxruntime", a);
+        assert!(
+            a >= 0.999,
+            "frame {stem}: {:.4} of cells agree with onnxruntime",
+            a
+        );
         let panel = read_rgb8(&out.join("panels").join(format!("{stem}.png"))).unwrap();
         let layout = bevrt::pipeline::panel::PanelLayout::new(64, 128);
         assert_eq!((panel.width, panel.height), (layout.width, layout.height));
@@ -131,7 +158,10 @@ fn network_output_matches_onnxruntime() {
     assert_eq!(metrics["frames"], 2);
     let miou = metrics["network"]["miou"].as_f64().unwrap();
     assert!((miou - net.miou()).abs() < 1e-3);
-    assert!(metrics["ipm"]["iou"]["road"].as_f64().unwrap() > 50.0, "{metrics}");
+    assert!(
+        metrics["ipm"]["iou"]["road"].as_f64().unwrap() > 50.0,
+        "{metrics}"
+    );
     assert!(report.summary_line().contains("mIoU"));
     let js: serde_json::Value = serde_json::from_str(&report.summary_json()).unwrap();
     assert_eq!(js["frames"], 2);
@@ -151,10 +181,22 @@ fn ipm_only_matches_the_sequential_baseline() {
     let report = run(&o).unwrap();
     assert!(report.ok());
     assert_eq!(report.frames, 2);
-    assert_eq!(files_in(&out), vec![".bevrt-run_bev", "ipm", "metrics.json", "panels", "summary.json"]);
+    assert_eq!(
+        files_in(&out),
+        vec![
+            ".bevrt-run_bev",
+            "ipm",
+            "metrics.json",
+            "panels",
+            "summary.json"
+        ]
+    );
     let reference = ipm_reference(&input, &dir);
     for stem in ["0000", "0001"] {
-        let a = agreement(&out.join("ipm").join(format!("{stem}.png")), &reference.join(format!("{stem}.png")));
+        let a = agreement(
+            &out.join("ipm").join(format!("{stem}.png")),
+            &reference.join(format!("{stem}.png")),
+        );
         assert_eq!(a, 1.0, "frame {stem}");
     }
     let sc = report.scores.unwrap();
@@ -176,7 +218,13 @@ fn corrupt_image_skips_only_its_frame() {
     assert_eq!(report.frames, 1);
     assert_eq!(report.failed.len(), 1, "{:?}", report.failed);
     assert_eq!(report.failed[0].frame, "0001");
-    assert!(report.failed[0].message.contains(&bad.display().to_string()), "{}", report.failed[0].message);
+    assert!(
+        report.failed[0]
+            .message
+            .contains(&bad.display().to_string()),
+        "{}",
+        report.failed[0].message
+    );
     assert_eq!(files_in(&out.join("ipm")), vec!["0000.png"]);
     assert_eq!(files_in(&out.join("panels")), vec!["0000.png"]);
     assert!(!report.ok());
@@ -187,7 +235,10 @@ fn corrupt_image_skips_only_its_frame() {
     let report = run(&o).unwrap();
     assert_eq!(report.frames, 0);
     assert_eq!(report.failed.len(), 2);
-    assert!(report.failed.iter().any(|f| f.message.contains(&garbage.display().to_string())));
+    assert!(report
+        .failed
+        .iter()
+        .any(|f| f.message.contains(&garbage.display().to_string())));
     assert_no_temp_files(&out);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -202,7 +253,11 @@ fn missing_camera_file_is_named_and_skipped() {
     assert_eq!(report.frames, 1);
     assert_eq!(report.failed.len(), 1);
     assert_eq!(report.failed[0].frame, "0000");
-    assert!(report.failed[0].message.contains("left/0000.png"), "{}", report.failed[0].message);
+    assert!(
+        report.failed[0].message.contains("left/0000.png"),
+        "{}",
+        report.failed[0].message
+    );
     assert_eq!(files_in(&out.join("ipm")), vec!["0001.png"]);
     let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
     assert!(summary.contains("left/0000.png"));
@@ -211,7 +266,11 @@ fn missing_camera_file_is_named_and_skipped() {
     let out2 = dir.join("out2");
     let report = run(&options(&input, &out2, false)).unwrap();
     assert_eq!(report.frames, 1);
-    assert!(report.warnings.iter().any(|w| w.contains("0001")), "{:?}", report.warnings);
+    assert!(
+        report.warnings.iter().any(|w| w.contains("0001")),
+        "{:?}",
+        report.warnings
+    );
     assert!(report.scores.is_none());
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -236,7 +295,8 @@ fn camera_images_of_other_sizes_are_resized() {
     let input = fixture_set(&dir);
     for stem in ["0000", "0001"] {
         resize_png(&input.join("front").join(format!("{stem}.png")), 482, 302); // half size
-        resize_png(&input.join("rear").join(format!("{stem}.png")), 1928, 1208); // double
+        resize_png(&input.join("rear").join(format!("{stem}.png")), 1928, 1208);
+        // double
     }
     let out = dir.join("out");
     let report = run(&options(&input, &out, true)).unwrap();
@@ -256,7 +316,10 @@ fn camera_images_of_other_sizes_are_resized() {
     assert_eq!(report.frames, 1);
     assert_eq!(report.failed.len(), 1);
     let msg = &report.failed[0].message;
-    assert!(msg.contains("bev+occlusion/0001.png") && msg.contains("482x302"), "{msg}");
+    assert!(
+        msg.contains("bev+occlusion/0001.png") && msg.contains("482x302"),
+        "{msg}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -293,9 +356,14 @@ fn existing_output_folder_needs_force() {
     o.output.as_mut().unwrap().panels = false;
     let report = run(&o).unwrap();
     assert_eq!(report.frames, 2);
-    assert!(!empty.join("panels").exists(), "old outputs are removed when the folder is replaced");
+    assert!(
+        !empty.join("panels").exists(),
+        "old outputs are removed when the folder is replaced"
+    );
     // The input folder is never an output folder.
-    let err = run(&options(&input, &input.join("out"), false)).unwrap_err().to_string();
+    let err = run(&options(&input, &input.join("out"), false))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("input"), "{err}");
     assert!(!input.join("out").exists());
     let _ = std::fs::remove_dir_all(&dir);
@@ -320,10 +388,18 @@ fn unknown_colours_are_counted_and_warned_per_file() {
     let out = dir.join("out");
     let report: RunReport = run(&options(&input, &out, false)).unwrap();
     assert!(report.ok());
-    let cam_w: Vec<&String> = report.warnings.iter().filter(|w| w.contains(&cam.display().to_string())).collect();
+    let cam_w: Vec<&String> = report
+        .warnings
+        .iter()
+        .filter(|w| w.contains(&cam.display().to_string()))
+        .collect();
     assert_eq!(cam_w.len(), 1, "{:?}", report.warnings);
     assert!(cam_w[0].contains("1000 of 582256 pixels"), "{}", cam_w[0]);
-    let lab_w: Vec<&String> = report.warnings.iter().filter(|w| w.contains(&label.display().to_string())).collect();
+    let lab_w: Vec<&String> = report
+        .warnings
+        .iter()
+        .filter(|w| w.contains(&label.display().to_string()))
+        .collect();
     assert_eq!(lab_w.len(), 1);
     assert!(lab_w[0].contains("96400 of"), "{}", lab_w[0]);
     // Unknown label cells are not scored: on the 64x128 grid, rows 61..100 of 482 cropped rows.
@@ -341,11 +417,20 @@ fn numeric_stems_match_within_the_sync_tolerance() {
     let src = fixtures().join("set");
     let input = dir.join("set");
     // Timestamps: each camera a few ms off the front camera; frame 1 far off in `rear`.
-    let offsets = [("front", [1000, 1100]), ("rear", [1003, 1190]), ("left", [998, 1101]), ("right", [1004, 1096])];
+    let offsets = [
+        ("front", [1000, 1100]),
+        ("rear", [1003, 1190]),
+        ("left", [998, 1101]),
+        ("right", [1004, 1096]),
+    ];
     for (cam, ts) in offsets {
         std::fs::create_dir_all(input.join(cam)).unwrap();
         for (k, t) in ts.iter().enumerate() {
-            std::fs::copy(src.join(cam).join(format!("000{k}.png")), input.join(cam).join(format!("{t}.png"))).unwrap();
+            std::fs::copy(
+                src.join(cam).join(format!("000{k}.png")),
+                input.join(cam).join(format!("{t}.png")),
+            )
+            .unwrap();
         }
     }
     let out = dir.join("out");
@@ -356,8 +441,16 @@ fn numeric_stems_match_within_the_sync_tolerance() {
     let report = run(&o).unwrap();
     assert_eq!(report.frame_names, vec!["1000"]);
     assert_eq!(report.failed.len(), 1);
-    assert!(report.failed[0].message.contains("1100") && report.failed[0].message.contains("rear"), "{:?}", report.failed);
-    assert!(report.warnings.iter().any(|w| w.contains("rear/1190.png")), "{:?}", report.warnings);
+    assert!(
+        report.failed[0].message.contains("1100") && report.failed[0].message.contains("rear"),
+        "{:?}",
+        report.failed
+    );
+    assert!(
+        report.warnings.iter().any(|w| w.contains("rear/1190.png")),
+        "{:?}",
+        report.warnings
+    );
     assert_eq!(files_in(&out.join("ipm")), vec!["1000.png"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -368,7 +461,10 @@ fn built_example() -> PathBuf {
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .status()
         .unwrap();
-    assert!(status.success(), "cargo build --release --example run_bev failed");
+    assert!(
+        status.success(),
+        "cargo build --release --example run_bev failed"
+    );
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/release/examples/run_bev")
 }
 
@@ -379,11 +475,17 @@ fn binary_no_argument_default_and_exit_status() {
     let exe = built_example();
     let dir = temp("binary");
     for round in 0..2 {
-        let o = std::process::Command::new(&exe).current_dir(&dir).output().unwrap();
+        let o = std::process::Command::new(&exe)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
         let stderr = String::from_utf8_lossy(&o.stderr);
         let stdout = String::from_utf8_lossy(&o.stdout);
         assert!(o.status.success(), "round {round}: {stdout}\n{stderr}");
-        assert!(stdout.contains("frames/s") && stdout.contains("bev_out"), "{stdout}");
+        assert!(
+            stdout.contains("frames/s") && stdout.contains("bev_out"),
+            "{stdout}"
+        );
         let bev = files_in(&dir.join("bev_out").join("bev"));
         assert!(!bev.is_empty());
         assert_eq!(bev, files_in(&dir.join("bev_out").join("panels")));
@@ -404,7 +506,8 @@ fn binary_no_argument_default_and_exit_status() {
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains(&bad.display().to_string()), "{stderr}");
     let stdout = String::from_utf8_lossy(&o.stdout);
-    let js: serde_json::Value = serde_json::from_str(stdout.trim().lines().last().unwrap()).unwrap();
+    let js: serde_json::Value =
+        serde_json::from_str(stdout.trim().lines().last().unwrap()).unwrap();
     assert_eq!(js["frames"], 1);
     assert_eq!(js["failed"], 1);
     // An explicit --out that holds files is refused (exit 1) and left alone.

@@ -11,7 +11,9 @@ use bevrt::bev::rig::Rig;
 use bevrt::synth::classes::{cam, BEV_COLORS};
 use bevrt::synth::dataset::{parse_split, split_counts, DatasetOptions, LABEL_DIR};
 use bevrt::synth::scene::EGO;
-use bevrt::synth::{generate_frame, write_dataset, Class, Ground, Object, Rect, Renderer, Scene};
+use bevrt::synth::{
+    generate_frame, write_dataset, Class, Ground, Lighting, Object, Rect, Renderer, Scene,
+};
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
@@ -26,7 +28,15 @@ fn palette(name: &str) -> Vec<(usize, String, [u8; 3])> {
         .filter(|l| !l.trim().is_empty() && !l.starts_with('#'))
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            (f[0].parse().unwrap(), f[1].to_string(), [f[2].parse().unwrap(), f[3].parse().unwrap(), f[4].parse().unwrap()])
+            (
+                f[0].parse().unwrap(),
+                f[1].to_string(),
+                [
+                    f[2].parse().unwrap(),
+                    f[3].parse().unwrap(),
+                    f[4].parse().unwrap(),
+                ],
+            )
         })
         .collect()
 }
@@ -47,32 +57,57 @@ fn class_colours_match_the_palette_files() {
     }
     let input = palette("cam2bev_input_10.csv");
     for (color, class) in cam::ALL {
-        assert!(input.iter().any(|r| r.2 == color && r.1 == class), "{color:?} is not a `{class}` colour of the input palette");
+        assert!(
+            input.iter().any(|r| r.2 == color && r.1 == class),
+            "{color:?} is not a `{class}` colour of the input palette"
+        );
     }
 }
 
 #[test]
 fn every_pixel_has_an_exact_palette_colour() {
     let rig = Rig::load_default().unwrap();
-    let input: HashSet<[u8; 3]> = palette("cam2bev_input_10.csv").into_iter().map(|r| r.2).collect();
-    let bev: HashSet<[u8; 3]> = palette("cam2bev_bev_9_occl.csv").into_iter().map(|r| r.2).collect();
+    let input: HashSet<[u8; 3]> = palette("cam2bev_input_10.csv")
+        .into_iter()
+        .map(|r| r.2)
+        .collect();
+    let bev: HashSet<[u8; 3]> = palette("cam2bev_bev_9_occl.csv")
+        .into_iter()
+        .map(|r| r.2)
+        .collect();
     for index in 0..2 {
         let f = generate_frame(&rig, 11, index).unwrap();
         assert_eq!(f.cameras.len(), 4);
         for (img, c) in f.cameras.iter().zip(&rig.cameras) {
-            assert_eq!((img.width() as f64, img.height() as f64), (2.0 * c.px, 2.0 * c.py));
+            assert_eq!(
+                (img.width() as f64, img.height() as f64),
+                (2.0 * c.px, 2.0 * c.py)
+            );
             let mut seen = HashSet::new();
             for p in img.pixels() {
                 seen.insert(p.0);
             }
             for s in &seen {
-                assert!(input.contains(s), "camera {} pixel colour {s:?} is not in the input palette", c.name);
+                assert!(
+                    input.contains(s),
+                    "camera {} pixel colour {s:?} is not in the input palette",
+                    c.name
+                );
             }
-            assert!(seen.len() >= 4, "camera {} shows only {} colours", c.name, seen.len());
+            assert!(
+                seen.len() >= 4,
+                "camera {} shows only {} colours",
+                c.name,
+                seen.len()
+            );
         }
         assert_eq!((f.bev.width(), f.bev.height()), (964, 604));
         for p in f.bev.pixels() {
-            assert!(bev.contains(&p.0), "label colour {:?} is not in the BEV palette", p.0);
+            assert!(
+                bev.contains(&p.0),
+                "label colour {:?} is not in the BEV palette",
+                p.0
+            );
         }
     }
 }
@@ -80,8 +115,14 @@ fn every_pixel_has_an_exact_palette_colour() {
 #[test]
 fn frames_are_identical_whatever_the_thread_count() {
     let rig = Rig::load_default().unwrap();
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let three = rayon::ThreadPoolBuilder::new()
+        .num_threads(3)
+        .build()
+        .unwrap();
     let a = one.install(|| generate_frame(&rig, 5, 17).unwrap());
     let b = three.install(|| generate_frame(&rig, 5, 17).unwrap());
     assert!(a == b, "frame differs between 1 and 3 threads");
@@ -115,10 +156,23 @@ fn dataset_layout_split_and_determinism() {
     let renderer = Renderer::new(&rig).unwrap();
     let out_a = tmp_dir("layout_a");
     let out_b = tmp_dir("layout_b");
-    let opts = |out: &Path| DatasetOptions { out: out.to_path_buf(), frames: 5, seed: 42, split: [0.6, 0.2, 0.2], force: false };
+    let opts = |out: &Path| DatasetOptions {
+        out: out.to_path_buf(),
+        frames: 5,
+        seed: 42,
+        split: [0.6, 0.2, 0.2],
+        force: false,
+        rgb: false,
+    };
     let calls = std::sync::atomic::AtomicU64::new(0);
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
     let sa = one
         .install(|| {
             write_dataset(&renderer, &opts(&out_a), || {
@@ -126,7 +180,9 @@ fn dataset_layout_split_and_determinism() {
             })
         })
         .unwrap();
-    let sb = two.install(|| write_dataset(&renderer, &opts(&out_b), || {})).unwrap();
+    let sb = two
+        .install(|| write_dataset(&renderer, &opts(&out_b), || {}))
+        .unwrap();
     assert_eq!(calls.into_inner(), 5);
     assert_eq!(sa.counts, [3, 1, 1]);
     assert_eq!(sa, sb);
@@ -153,21 +209,42 @@ fn dataset_layout_split_and_determinism() {
     }
     // The label file holds the frame that generate_frame makes.
     let f = generate_frame(&rig, 42, 3).unwrap();
-    let label = image::load_from_memory(&ta["val/bev+occlusion/000003.png"]).unwrap().to_rgb8();
+    let label = image::load_from_memory(&ta["val/bev+occlusion/000003.png"])
+        .unwrap()
+        .to_rgb8();
     assert!(label == f.bev);
-    let front = image::load_from_memory(&ta["val/front/000003.png"]).unwrap().to_rgb8();
+    let front = image::load_from_memory(&ta["val/front/000003.png"])
+        .unwrap()
+        .to_rgb8();
     assert!(front == f.cameras[0]);
 
     // A non-empty folder is refused without --force and replaced with it.
-    let err = write_dataset(&renderer, &opts(&out_a), || {}).unwrap_err().to_string();
-    assert!(err.contains("not empty") && err.contains("--force"), "{err}");
+    let err = write_dataset(&renderer, &opts(&out_a), || {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("not empty") && err.contains("--force"),
+        "{err}"
+    );
     let stray = out_a.join("README.txt");
     std::fs::write(&stray, "user file").unwrap();
-    let all_test = DatasetOptions { frames: 2, split: [0.0, 0.0, 1.0], force: true, ..opts(&out_a) };
+    let all_test = DatasetOptions {
+        frames: 2,
+        split: [0.0, 0.0, 1.0],
+        force: true,
+        rgb: true,
+        ..opts(&out_a)
+    };
     let s = write_dataset(&renderer, &all_test, || {}).unwrap();
     assert_eq!(s.counts, [0, 0, 2]);
     let t = tree(&out_a);
-    assert_eq!(t.len(), 11, "{:?}", t.keys().collect::<Vec<_>>());
+    assert_eq!(t.len(), 19, "{:?}", t.keys().collect::<Vec<_>>());
+    for cam in ["front", "rear", "left", "right"] {
+        let rgb = image::load_from_memory(&t[&format!("test/{cam}-rgb/000001.png")]).unwrap();
+        assert_eq!((rgb.width(), rgb.height()), (964, 604));
+        // The class images do not change when RGB renders are asked for.
+        assert!(t[&format!("test/{cam}/000001.png")] == ta[&format!("train/{cam}/000001.png")]);
+    }
     assert!(t.contains_key("README.txt") && t.contains_key("test/bev+occlusion/000001.png"));
     assert!(!out_a.join("train").exists() && !out_a.join("val").exists());
     let _ = std::fs::remove_dir_all(&out_a);
@@ -182,31 +259,60 @@ fn split_counts_add_up_and_bad_arguments_are_refused() {
     assert_eq!(split_counts(4, [0.0, 0.0, 1.0]), [0, 0, 4]);
     assert_eq!(split_counts(3, [0.8, 0.1, 0.1]), [2, 1, 0]);
     for n in 1..60u64 {
-        for s in [[0.8, 0.1, 0.1], [0.7, 0.2, 0.1], [1.0, 0.0, 0.0], [0.0, 3.0, 1.0], [0.33, 0.33, 0.34]] {
+        for s in [
+            [0.8, 0.1, 0.1],
+            [0.7, 0.2, 0.1],
+            [1.0, 0.0, 0.0],
+            [0.0, 3.0, 1.0],
+            [0.33, 0.33, 0.34],
+        ] {
             let c = split_counts(n, s);
             assert_eq!(c.iter().sum::<u64>(), n, "{n} {s:?}");
             let total: f64 = s.iter().sum();
             for i in 0..3 {
-                assert!((c[i] as f64 - n as f64 * s[i] / total).abs() <= 1.0, "{n} {s:?} {c:?}");
+                assert!(
+                    (c[i] as f64 - n as f64 * s[i] / total).abs() <= 1.0,
+                    "{n} {s:?} {c:?}"
+                );
             }
         }
     }
     assert_eq!(parse_split("0.8,0.1,0.1").unwrap(), [0.8, 0.1, 0.1]);
     assert_eq!(parse_split("0, 0, 1").unwrap(), [0.0, 0.0, 1.0]);
-    for bad in ["0.8,0.2", "1,2,3,4", "a,b,c", "-1,1,1", "0,0,0", "1,nan,1", "1,inf,1", ""] {
+    for bad in [
+        "0.8,0.2", "1,2,3,4", "a,b,c", "-1,1,1", "0,0,0", "1,nan,1", "1,inf,1", "",
+    ] {
         let e = parse_split(bad).unwrap_err().to_string();
         assert!(e.contains("--split"), "`{bad}`: {e}");
     }
     let rig = Rig::load_default().unwrap();
     let renderer = Renderer::new(&rig).unwrap();
     let out = tmp_dir("bad");
-    let zero = DatasetOptions { out: out.clone(), frames: 0, seed: 1, split: [0.8, 0.1, 0.1], force: false };
-    let e = write_dataset(&renderer, &zero, || {}).unwrap_err().to_string();
+    let zero = DatasetOptions {
+        out: out.clone(),
+        frames: 0,
+        seed: 1,
+        split: [0.8, 0.1, 0.1],
+        force: false,
+        rgb: false,
+    };
+    let e = write_dataset(&renderer, &zero, || {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--frames"), "{e}");
-    let neg = DatasetOptions { frames: 1, split: [0.5, -0.5, 1.0], ..zero.clone() };
-    assert!(write_dataset(&renderer, &neg, || {}).unwrap_err().to_string().contains("--split"));
+    let neg = DatasetOptions {
+        frames: 1,
+        split: [0.5, -0.5, 1.0],
+        ..zero.clone()
+    };
+    assert!(write_dataset(&renderer, &neg, || {})
+        .unwrap_err()
+        .to_string()
+        .contains("--split"));
     assert!(!out.exists(), "a refused run created {}", out.display());
-    let e = Rig::load(&root().join("no_such_rig")).unwrap_err().to_string();
+    let e = Rig::load(&root().join("no_such_rig"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("no_such_rig"), "{e}");
 }
 
@@ -214,10 +320,34 @@ fn split_counts_add_up_and_bad_arguments_are_refused() {
 fn cube_scene() -> Scene {
     let mut scene = Scene::empty(Ground::Terrain);
     scene.ego = Some(EGO);
-    let cube = Rect { center: DVec2::new(10.0, 0.0), yaw: 0.3, half_len: 1.0, half_wid: 1.0 };
-    scene.objects.push(Object { rect: cube, z0: 0.0, z1: 2.0, class: Class::Obstacle, color: cam::WALL, group: 1 });
-    let bus = Rect { center: DVec2::new(-2.0, 6.0), yaw: 0.0, half_len: 6.0, half_wid: 1.25 };
-    scene.objects.push(Object { rect: bus, z0: 0.0, z1: 3.2, class: Class::Bus, color: cam::BUS, group: 2 });
+    let cube = Rect {
+        center: DVec2::new(10.0, 0.0),
+        yaw: 0.3,
+        half_len: 1.0,
+        half_wid: 1.0,
+    };
+    scene.objects.push(Object {
+        rect: cube,
+        z0: 0.0,
+        z1: 2.0,
+        class: Class::Obstacle,
+        color: cam::WALL,
+        group: 1,
+    });
+    let bus = Rect {
+        center: DVec2::new(-2.0, 6.0),
+        yaw: 0.0,
+        half_len: 6.0,
+        half_wid: 1.25,
+    };
+    scene.objects.push(Object {
+        rect: bus,
+        z0: 0.0,
+        z1: 3.2,
+        class: Class::Bus,
+        color: cam::BUS,
+        group: 2,
+    });
     scene
 }
 
@@ -228,19 +358,33 @@ fn brute_force_label(rig: &Rig, scene: &Scene, grid: &BevGrid, r: usize, c: usiz
     if scene.ego.unwrap().contains(g) {
         return Class::Car;
     }
-    let owner = scene.objects.iter().filter(|o| o.rect.contains(g)).max_by(|a, b| a.z1.total_cmp(&b.z1));
+    let owner = scene
+        .objects
+        .iter()
+        .filter(|o| o.rect.contains(g))
+        .max_by(|a, b| a.z1.total_cmp(&b.z1));
     let (class, target, group) = match owner {
         Some(o) => (o.class, DVec3::new(g.x, g.y, o.z1), o.group),
         None => (Class::Vegetation, DVec3::new(g.x, g.y, 0.0), 0),
     };
     for p in &rig.cameras {
         let m = CameraModel::new(p);
-        let Some(px) = m.project(target) else { continue };
-        if px.x < -0.5 || px.x >= m.width as f64 - 0.5 || px.y < -0.5 || px.y >= m.height as f64 - 0.5 {
+        let Some(px) = m.project(target) else {
+            continue;
+        };
+        if px.x < -0.5
+            || px.x >= m.width as f64 - 0.5
+            || px.y < -0.5
+            || px.y >= m.height as f64 - 0.5
+        {
             continue;
         }
         let c0 = m.center();
-        let blocked = scene.objects.iter().filter(|o| o.group != group).any(|o| segment_enters(c0, target, o));
+        let blocked = scene
+            .objects
+            .iter()
+            .filter(|o| o.group != group)
+            .any(|o| segment_enters(c0, target, o));
         if !blocked {
             return class;
         }
@@ -252,14 +396,20 @@ fn brute_force_label(rig: &Rig, scene: &Scene, grid: &BevGrid, r: usize, c: usiz
 /// apart on the part of the segment that comes within the box's circumcircle (2D).
 fn segment_enters(a: DVec3, b: DVec3, o: &Object) -> bool {
     let radius = o.rect.half_len.hypot(o.rect.half_wid);
-    let (p, d) = (DVec2::new(a.x, a.y) - o.rect.center, DVec2::new(b.x - a.x, b.y - a.y));
+    let (p, d) = (
+        DVec2::new(a.x, a.y) - o.rect.center,
+        DVec2::new(b.x - a.x, b.y - a.y),
+    );
     // |p + t d|^2 <= r^2
     let (qa, qb, qc) = (d.dot(d), 2.0 * p.dot(d), p.dot(p) - radius * radius);
     let disc = qb * qb - 4.0 * qa * qc;
     if qa == 0.0 || disc < 0.0 {
         return false;
     }
-    let (t0, t1) = (((-qb - disc.sqrt()) / (2.0 * qa)).max(0.0), ((-qb + disc.sqrt()) / (2.0 * qa)).min(1.0));
+    let (t0, t1) = (
+        ((-qb - disc.sqrt()) / (2.0 * qa)).max(0.0),
+        ((-qb + disc.sqrt()) / (2.0 * qa)).min(1.0),
+    );
     if t0 >= t1 {
         return false;
     }
@@ -316,10 +466,23 @@ fn occlusion_matches_brute_force_ray_casting() {
             })
         })
         .collect();
-    let occluded = f.bev.pixels().filter(|p| p.0 == Class::Occluded.bev_color()).count();
-    eprintln!("{occluded} occluded cells, {} differ from the brute force: {:?}", mismatches.len(), mismatches);
+    let occluded = f
+        .bev
+        .pixels()
+        .filter(|p| p.0 == Class::Occluded.bev_color())
+        .count();
+    eprintln!(
+        "{occluded} occluded cells, {} differ from the brute force: {:?}",
+        mismatches.len(),
+        mismatches
+    );
     assert!(occluded > 20_000, "only {occluded} occluded cells");
-    assert!(mismatches.len() <= 20, "{} cells differ from the brute force, e.g. {:?}", mismatches.len(), &mismatches[..mismatches.len().min(10)]);
+    assert!(
+        mismatches.len() <= 20,
+        "{} cells differ from the brute force, e.g. {:?}",
+        mismatches.len(),
+        &mismatches[..mismatches.len().min(10)]
+    );
 }
 
 #[test]
@@ -338,11 +501,20 @@ fn camera_rays_hit_what_is_in_front_of_them() {
     // (independent check: march the ray in 1 cm steps).
     let cube = cube_scene().objects[0];
     let c0 = m.center();
-    for (u, v) in [(400, 300), (560, 330), (482, 360), (300, 310), (650, 290), (482, 250), (482, 230)] {
+    for (u, v) in [
+        (400, 300),
+        (560, 330),
+        (482, 360),
+        (300, 310),
+        (650, 290),
+        (482, 250),
+        (482, 230),
+    ] {
         let d = m.pixel_ray(u as f64, v as f64);
-        let hit = (1..4000).map(|k| c0 + d * (k as f64 * 0.01)).take_while(|q| q.z > 0.0).any(|q| {
-            cube.rect.contains(DVec2::new(q.x, q.y)) && q.z < cube.z1
-        });
+        let hit = (1..4000)
+            .map(|k| c0 + d * (k as f64 * 0.01))
+            .take_while(|q| q.z > 0.0)
+            .any(|q| cube.rect.contains(DVec2::new(q.x, q.y)) && q.z < cube.z1);
         let px = front.get_pixel(u, v).0;
         assert_eq!(px == cam::WALL, hit, "pixel ({u}, {v}) = {px:?}");
     }
@@ -355,7 +527,10 @@ fn camera_rays_hit_what_is_in_front_of_them() {
 fn every_class_appears_in_forty_frames() {
     let rig = Rig::load_default().unwrap();
     let renderer = Renderer::new(&rig).unwrap();
-    let counts: Vec<[u64; 10]> = (0..40u64).into_par_iter().map(|i| renderer.render(&Scene::random(1, i)).class_counts()).collect();
+    let counts: Vec<[u64; 10]> = (0..40u64)
+        .into_par_iter()
+        .map(|i| renderer.render(&Scene::random(1, i)).class_counts())
+        .collect();
     let mut total = [0u64; 10];
     for c in &counts {
         for k in 0..10 {
@@ -363,7 +538,11 @@ fn every_class_appears_in_forty_frames() {
         }
     }
     for c in Class::ALL {
-        assert!(total[c.index()] > 0, "class {} missing in 40 frames: {total:?}", c.name());
+        assert!(
+            total[c.index()] > 0,
+            "class {} missing in 40 frames: {total:?}",
+            c.name()
+        );
     }
     assert_eq!(total.iter().sum::<u64>(), 40 * 964 * 604);
     // Road users stand where they belong: every vehicle's centre is on road or parking.
@@ -372,8 +551,76 @@ fn every_class_appears_in_forty_frames() {
         for o in &s.objects {
             if matches!(o.class, Class::Car | Class::Truck | Class::Bus) {
                 let g = s.ground_at(o.rect.center);
-                assert!(matches!(g, Ground::Road | Ground::Parking), "frame {i}: {:?} centre on {g:?}", o.class);
+                assert!(
+                    matches!(g, Ground::Road | Ground::Parking),
+                    "frame {i}: {:?} centre on {g:?}",
+                    o.class
+                );
             }
+        }
+    }
+}
+
+#[test]
+fn rgb_renders_are_deterministic_and_follow_the_classes() {
+    let rig = Rig::load_default().unwrap();
+    let renderer = Renderer::new(&rig).unwrap();
+    let scene = Scene::random(3, 2);
+    let light = Lighting::random(3, 2);
+    assert!(
+        light != Lighting::random(3, 3),
+        "the light does not change per frame"
+    );
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let a = one.install(|| renderer.render_with(&scene, Some(&light)));
+    let b = renderer.render_with(&scene, Some(&light));
+    assert!(a == b, "RGB renders differ between thread counts");
+    let plain = renderer.render(&scene);
+    assert!(plain.rgb.is_empty());
+    assert!(plain.cameras == a.cameras && plain.bev == a.bev);
+    assert_eq!(a.rgb.len(), 4);
+    let mean = |cls: &image::RgbImage, rgb: &image::RgbImage, colors: &[[u8; 3]]| {
+        let (mut sum, mut n) = ([0f64; 3], 0usize);
+        for (c, p) in cls.pixels().zip(rgb.pixels()) {
+            if colors.contains(&c.0) {
+                for i in 0..3 {
+                    sum[i] += p.0[i] as f64;
+                }
+                n += 1;
+            }
+        }
+        (sum.map(|s| s / n.max(1) as f64), n)
+    };
+    for (cls, rgb) in a.cameras.iter().zip(&a.rgb) {
+        assert_eq!(cls.dimensions(), rgb.dimensions());
+        let distinct: HashSet<[u8; 3]> = rgb.pixels().map(|p| p.0).collect();
+        assert!(
+            distinct.len() > 2000,
+            "only {} colours: not photo-like",
+            distinct.len()
+        );
+        let (sky, n_sky) = mean(cls, rgb, &[cam::SKY]);
+        assert!(
+            n_sky > 1000 && sky[2] > sky[0],
+            "sky is not blue-ish: {sky:?}"
+        );
+        let (road, n_road) = mean(cls, rgb, &[cam::ROAD]);
+        let (walk, n_walk) = mean(cls, rgb, &[cam::SIDEWALK]);
+        if n_road > 1000 && n_walk > 1000 {
+            assert!(
+                road.iter().sum::<f64>() < walk.iter().sum::<f64>(),
+                "road {road:?} vs sidewalk {walk:?}"
+            );
+        }
+        let (green, n_green) = mean(cls, rgb, &[cam::TERRAIN, cam::VEGETATION]);
+        if n_green > 1000 {
+            assert!(
+                green[1] > green[2] && green[1] > green[0],
+                "vegetation is not green: {green:?}"
+            );
         }
     }
 }

@@ -105,15 +105,20 @@ def normalized_homographies(rig_dir, h, w):
 
 def ipm_json(repo, rig_dir, h, w):
     """Run the runtime's ipm example (the source of truth); None if it is not available."""
-    cmd = [
-        "cargo", "run", "--release", "--quiet", "--example", "ipm", "--",
-        "--rig", rig_dir, "--print-homographies", "--size", f"{h}x{w}",
-    ]
-    try:
-        r = subprocess.run(cmd, cwd=repo, capture_output=True, text=True, timeout=1800)
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    if r.returncode != 0:
+    repo, rig_dir = os.path.abspath(repo), os.path.abspath(rig_dir)
+    args = ["--rig", rig_dir, "--print-homographies", "--size", f"{h}x{w}"]
+    built = os.path.join(repo, "target", "release", "examples", "ipm")
+    # the built example first: `cargo run` would rebuild (and wait on) a crate others are editing
+    cmds = ([[built] + args] if os.path.exists(built) else []) + [
+        ["cargo", "run", "--release", "--quiet", "--example", "ipm", "--"] + args]
+    for cmd in cmds:
+        try:
+            r = subprocess.run(cmd, cwd=repo, capture_output=True, text=True, timeout=1800)
+        except (OSError, subprocess.TimeoutExpired):
+            continue
+        if r.returncode == 0:
+            break
+    else:
         return None
     lines = [l for l in r.stdout.strip().splitlines() if l.strip().startswith("{")]
     if not lines:

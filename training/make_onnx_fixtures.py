@@ -192,6 +192,8 @@ def node_cases():
             continue
         if "_expanded" in base:
             continue  # function-expanded variants exercise other ops
+        if base.startswith(("constant_pad", "gather_elements")):
+            continue  # Pad and GatherElements, other ops sharing a name prefix
         d = os.path.join(NODE_OUT, c.name)
         os.makedirs(d)
         with open(os.path.join(d, "model.onnx"), "wb") as f:
@@ -208,7 +210,10 @@ def node_cases():
                 t = v if isinstance(v, TensorProto) else numpy_helper.from_array(np.asarray(v), vis[j].name)
                 with open(os.path.join(ds, f"{kind}_{j}.pb"), "wb") as f:
                     f.write(t.SerializeToString())
-        if not ok:
+        size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(d) for f in fs)
+        if not ok or size > 256_000:
+            # Non-tensor inputs, or too large to commit (listed in docs/onnx.md).
+            print(f"skipped {c.name} ({'non-tensor values' if not ok else f'{size} bytes'})")
             shutil.rmtree(d)
             continue
         kept += 1

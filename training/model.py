@@ -69,8 +69,11 @@ class WindowBlock(nn.Module):
         self.fc1 = nn.Linear(c, c * mlp_ratio)
         self.fc2 = nn.Linear(c * mlp_ratio, c)
 
-    def forward(self, x):
-        b, c, h, w, s = self.b, self.c, self.h, self.w, self.win
+    def forward(self, x, b=None):
+        # b is a Python int (the export's static batch of 4 cameras unless given), so the
+        # traced graph has constant shapes
+        b = self.b if b is None else b
+        c, h, w, s = self.c, self.h, self.w, self.win
         nh, nw, hd = h // s, w // s, c // self.heads
         n, t = b * nh * nw, s * s
         # [B,C,H,W] -> windows [B*nh*nw, s*s, C]
@@ -141,10 +144,7 @@ class UNetXST(nn.Module):
             grid = ipm_grid(h_t, getattr(self, f"centres{l}"), hl, wl)  # [4, hl, wl, 2]
             grid = grid.repeat_interleave(b, 0)  # camera-major, like x
             w_ = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-            att = self.att[l]
-            att.b = 4 * b
-            bev = att(w_)
-            att.b = 4
+            bev = self.att[l](w_, 4 * b)
             # [4B, C, ..] camera-major -> [B, 4C, ..] with camera-major channels
             bev = bev.reshape(4, b, c, hl, wl).transpose(0, 1).reshape(b, 4 * c, hl, wl)
             fused.append(self.fuse[l](bev))

@@ -354,7 +354,7 @@ pub fn prepare_out_dir(out: &Path, force: bool) -> Result<()> {
 /// Runs the CPU baseline on every frame of a Cam2BEV-layout set and writes
 /// `out/<frame>.png` in BEV palette colours. `size`: network grid (h, w), None = native.
 /// A frame that cannot be read is reported and skipped; the others are still written.
-/// `gpu`: run the GPU baseline on this context (None = the CPU baseline; same output).
+/// `gpu`: run the GPU baseline (shared context; false = the CPU baseline; same output).
 pub fn run_set(
     rig: &Rig,
     input: &Path,
@@ -362,7 +362,7 @@ pub fn run_set(
     size: Option<(usize, usize)>,
     force: bool,
     sync_tolerance_ms: Option<f64>,
-    gpu: Option<std::sync::Arc<crate::gpu::Context>>,
+    gpu: bool,
 ) -> Result<SetReport> {
     let in_pal = Palette::input_default()?;
     let bev_pal = Palette::bev_default()?;
@@ -375,6 +375,11 @@ pub fn run_set(
         ));
     }
     prepare_out_dir(out, force)?;
+    let gpu = if gpu {
+        Some(crate::gpu::Context::shared()?)
+    } else {
+        None
+    };
     let grid = BevGrid::from_drone(&rig.drone);
     let og = match size {
         Some((h, w)) => OutputGrid::network(&grid, h, w)?,

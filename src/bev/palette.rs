@@ -20,8 +20,8 @@ pub struct Palette {
     classes: Vec<String>,
     /// Every colour listed for each class, in file order; the first is the output colour.
     colours: Vec<Vec<[u8; 3]>>,
-    /// rgb24 -> class index or UNKNOWN.
-    lut: Box<[u8]>,
+    /// rgb24 -> class index or UNKNOWN (16 MiB, shared by clones).
+    lut: std::sync::Arc<[u8]>,
 }
 
 impl std::fmt::Debug for Palette {
@@ -67,7 +67,7 @@ impl Palette {
         };
         let mut classes: Vec<Option<String>> = Vec::new();
         let mut colours: Vec<Vec<[u8; 3]>> = Vec::new();
-        let mut lut = vec![UNKNOWN; 1 << 24].into_boxed_slice();
+        let mut lut = vec![UNKNOWN; 1 << 24];
         for (i, raw) in text.lines().enumerate() {
             let lineno = i + 1;
             let line = raw.trim();
@@ -161,7 +161,7 @@ impl Palette {
             file: file.to_path_buf(),
             classes: names,
             colours,
-            lut,
+            lut: lut.into(),
         })
     }
 

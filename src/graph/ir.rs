@@ -152,6 +152,7 @@ pub enum Binary {
 pub enum ResizeMode {
     Nearest,
     Linear,
+    Cubic,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -178,6 +179,7 @@ pub struct ResizeAttrs {
     pub coord: CoordMode,
     pub nearest: NearestMode,
     pub exclude_outside: bool,
+    pub cubic_coeff_a: f32,
     pub extrapolation_value: f32,
     pub antialias: bool,
     pub axes: Option<Vec<i64>>,

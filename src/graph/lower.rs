@@ -67,6 +67,10 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
             return Err(node.err(format!("input `{}` is {} at run time; GPU ops take float32", g.values[*v].name, g.values[*v].dtype.name())));
         }
     }
+    // Nothing to compute for empty outputs.
+    if node.outputs.iter().all(|&o| g.values[o].shape.iter().product::<usize>() == 0) {
+        return Ok(vec![]);
+    }
     match &node.op {
         _ if node.op.is_view() => Ok(vec![]),
         Op::Conv { w, group, epi } => {
@@ -91,7 +95,9 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
                     activation: epi.act.map(Into::into),
                     residual: epi.residual.map(|before| if before { ops::conv::Residual::BeforeActivation } else { ops::conv::Residual::AfterActivation }),
                 },
-                kernel: None,
+                // The tiled kernel packs the weights once at prepare time, so weights computed
+                // (or fed) at run time take the direct kernel.
+                kernel: if node.input(1).is_some_and(|v| g.konst(v).is_some()) { None } else { Some(ops::conv::ConvKernel::Direct) },
             };
             let view4 = |v: ValueId| -> Option<Vec<usize>> {
                 let s = shape(v);
@@ -106,6 +112,67 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
             }
             let out = y.ok_or_else(|| node.err("has no output"))?;
             Ok(vec![Step { node: idx, label, op: Box::new(conv), inputs, output: (out, view4(out)) }])
+        }
+        Op::ConvTranspose { w, group, output_padding, .. } => {
+            let xs = shape(x()?);
+            let n = xs.len() - 2;
+            if n > 2 {
+                return Err(node.err(format!("{n}-D transposed convolution (only 1-D and 2-D)")));
+            }
+            // Pads were resolved by shape inference (output_shape and auto_pad included).
+            let (pads, stride, dil, op) = if n == 2 {
+                ([w.pads[0], w.pads[1], w.pads[2], w.pads[3]], [w.strides[0], w.strides[1]], [w.dilations[0], w.dilations[1]], [output_padding[0], output_padding[1]])
+            } else {
+                ([0, w.pads[0], 0, w.pads[1]], [1, w.strides[0]], [1, w.dilations[0]], [0, output_padding[0]])
+            };
+            let ct = ops::conv_transpose::ConvTranspose2d {
+                stride,
+                dilation: dil,
+                pads,
+                output_padding: op,
+                output_shape: None,
+                same_upper: false,
+                groups: *group,
+                bias: node.input(2).is_some(),
+                epilogue: ops::conv::Epilogue::none(),
+                kernel: if node.input(1).is_some_and(|v| g.konst(v).is_some()) {
+                    None
+                } else {
+                    Some(ops::conv_transpose::ConvTransposeKernel::Direct)
+                },
+            };
+            let view4 = |v: ValueId| -> Option<Vec<usize>> {
+                let s = shape(v);
+                (n == 1).then(|| vec![s[0], s[1], 1, s[2]])
+            };
+            let mut inputs = vec![(x()?, view4(x()?)), (req(node, 1)?, view4(req(node, 1)?))];
+            if let Some(b) = node.input(2) {
+                inputs.push((b, None));
+            }
+            let out = y.ok_or_else(|| node.err("has no output"))?;
+            Ok(vec![Step { node: idx, label, op: Box::new(ct), inputs, output: (out, view4(out)) }])
+        }
+        Op::MatMul => {
+            let mut ins = vec![x()?, req(node, 1)?];
+            if let Some(b) = node.input(2) {
+                ins.push(b);
+            }
+            step(Box::new(ops::matmul::MatMul { bias: node.input(2).is_some(), epilogue: ops::conv::Epilogue::none() }), ins)
+        }
+        Op::Gemm { alpha, beta, trans_a, trans_b } => {
+            let mut ins = vec![x()?, req(node, 1)?];
+            if let Some(c) = node.input(2) {
+                ins.push(c);
+            }
+            let op = ops::matmul::Gemm {
+                alpha: *alpha,
+                beta: *beta,
+                trans_a: *trans_a,
+                trans_b: *trans_b,
+                c: node.input(2).is_some(),
+                epilogue: ops::conv::Epilogue::none(),
+            };
+            step(Box::new(op), ins)
         }
         Op::Unary(u) => step(Box::new(ew::Unary::from(*u)), vec![x()?]),
         Op::Binary(b) => step(Box::new(ew::Binary::from(*b)), vec![x()?, req(node, 1)?]),
@@ -185,6 +252,8 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
                 scales: r.scales.clone(),
                 roi: r.roi.clone(),
                 extrapolation_value: r.extrapolation_value,
+                cubic_coeff_a: r.cubic_coeff_a,
+                exclude_outside: r.exclude_outside,
                 out_shape: shape(y.unwrap_or(0)),
             };
             step(Box::new(op), vec![x()?])
@@ -197,7 +266,14 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
             if let Some(b) = node.input(2) {
                 ins.push(b);
             }
-            step(Box::new(ops::norm::LayerNorm { axis: *axis, epsilon: *epsilon }), ins)
+            let mut steps = step(Box::new(ops::norm::LayerNorm { axis: *axis, epsilon: *epsilon }), ins)?;
+            // Optional Mean / InvStdDev outputs.
+            let a = norm_axis(node, *axis, shape(x()?).len())?;
+            for (k, &o) in node.outputs.iter().enumerate().skip(1) {
+                let op = ops::reduce::RowStats { axis: a, inv_std: k == 2, epsilon: *epsilon };
+                steps.push(Step { node: idx, label: label.clone(), op: Box::new(op), inputs: vec![(x()?, None)], output: (o, None) });
+            }
+            Ok(steps)
         }
         Op::ArgMax { axis, keepdims, select_last_index } => step(
             Box::new(ops::argmax::ArgMax { axis: *axis, keepdims: *keepdims, select_last_index: *select_last_index, min: false }),

@@ -159,6 +159,9 @@ impl Plan {
             outputs.push((g.output_names[k].clone(), v.shape.clone(), v.dtype));
             out_src.push(match g.konst(o) {
                 Some(c) => OutSrc::Const(c.clone()),
+                None if v.shape.iter().product::<usize>() == 0 => {
+                    OutSrc::Const(HostTensor { shape: v.shape.clone(), data: match v.dtype { DType::F32 => Data::F32(vec![]), DType::I64 => Data::I64(vec![]) } })
+                }
                 None => {
                     let t = gpu.get(&o).ok_or_else(|| Error::invalid(format!("graph output `{}`", g.output_names[k]), "has no buffer"))?;
                     OutSrc::Gpu(t.clone(), v.dtype)
@@ -177,6 +180,9 @@ impl Plan {
 
     /// Uploads input `i` (shape and dtype checked by the caller).
     pub fn write_input(&self, ctx: &Context, i: usize, data: &[f32]) -> Result<()> {
+        if data.is_empty() {
+            return Ok(()); // an empty input has a placeholder buffer and no readers
+        }
         ctx.write(&self.input_gpu[i], data)
     }
 

@@ -526,7 +526,10 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                     }
                 }
             }
-            vec![x]
+            let stats: Vec<usize> = (0..x.len()).map(|i| if i < a { x[i] } else { 1 }).collect();
+            let mut out = vec![x];
+            out.extend(std::iter::repeat_n(stats, node.outputs.len().saturating_sub(1)));
+            out
         }
         Op::ReduceMean { axes, keepdims, noop_with_empty_axes } => {
             let x = s0()?;

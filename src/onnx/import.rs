@@ -69,7 +69,7 @@ pub fn import_bytes(bytes: &[u8], dir: Option<&Path>, what: &str, opts: &ImportO
         // IR without opset_import means opset 1.
         None => return Err(Error::Unsupported { items: vec![format!("{what}: the model declares no default-domain opset")] }),
     };
-    let mut imp = Importer { g: Graph::default(), names: HashMap::new(), issues: Vec::new(), opset, what: what.to_string() };
+    let mut imp = Importer { g: Graph::default(), names: HashMap::new(), issues: Vec::new(), opset };
     imp.graph(graph, dir, opts)?;
     if !imp.issues.is_empty() {
         return Err(Error::Unsupported { items: imp.issues });
@@ -82,7 +82,6 @@ struct Importer {
     names: HashMap<String, ValueId>,
     issues: Vec<String>,
     opset: i64,
-    what: String,
 }
 
 fn dtype_of(t: i32) -> Option<DType> {
@@ -157,28 +156,46 @@ impl Importer {
                     continue;
                 }
             };
-            let shape = match opts.input_shapes.get(&vi.name) {
-                Some(s) => s.clone(),
-                None => {
-                    let mut s = Vec::new();
-                    let mut symbolic = Vec::new();
-                    for d in tt.shape.as_ref().map(|s| s.dim.as_slice()).unwrap_or(&[]) {
-                        match &d.value {
-                            Some(proto::DimValue::DimValue(v)) if *v >= 0 => s.push(*v as usize),
-                            Some(proto::DimValue::DimParam(p)) => symbolic.push(p.clone()),
-                            _ => symbolic.push("?".into()),
-                        }
+            let mut declared = Vec::new();
+            let mut symbolic = Vec::new();
+            for d in tt.shape.as_ref().map(|s| s.dim.as_slice()).unwrap_or(&[]) {
+                match &d.value {
+                    Some(proto::DimValue::DimValue(v)) if *v >= 0 => declared.push(Some(*v as usize)),
+                    Some(proto::DimValue::DimParam(p)) => {
+                        symbolic.push(p.clone());
+                        declared.push(None);
                     }
+                    _ => {
+                        symbolic.push("?".into());
+                        declared.push(None);
+                    }
+                }
+            }
+            let show = |d: &[Option<usize>]| {
+                let v: Vec<String> = d.iter().map(|x| x.map(|v| v.to_string()).unwrap_or_else(|| "?".into())).collect();
+                format!("[{}]", v.join(", "))
+            };
+            let shape = match opts.input_shapes.get(&vi.name) {
+                // A given shape fills symbolic dims; it must agree with every static one.
+                Some(s) => {
+                    let fits = tt.shape.is_none()
+                        || (s.len() == declared.len() && s.iter().zip(&declared).all(|(a, b)| b.is_none_or(|b| b == *a)));
+                    if !fits {
+                        return Err(Error::shape("model input", &vi.name, show(&declared), format!("{s:?}")));
+                    }
+                    s.clone()
+                }
+                None => {
                     if tt.shape.is_none() || !symbolic.is_empty() {
                         return Err(Error::invalid(
                             format!("graph input `{}`", vi.name),
                             format!(
-                                "its shape is not static ({}); give it at load time (run_onnx takes it from the --input file, the library from SessionOptions::input_shapes)",
-                                if tt.shape.is_none() { "no shape declared".to_string() } else { format!("symbolic dims {symbolic:?}") }
+                                "its shape is not static ({}); give it at load time (run_onnx takes it from the --input file, the library from SessionOptions::import.input_shapes)",
+                                if tt.shape.is_none() { "no shape declared".to_string() } else { format!("{} with symbolic dims {symbolic:?}", show(&declared)) }
                             ),
                         ));
                     }
-                    s
+                    declared.iter().map(|d| d.unwrap_or(0)).collect()
                 }
             };
             let id = self.g.add_value(&vi.name, dtype);
@@ -266,6 +283,7 @@ impl Importer {
             // Optional extra outputs the runtime does not produce.
             let max_out = match &op {
                 Op::Split { .. } => usize::MAX,
+                Op::LayerNorm { .. } => 3,
                 _ => 1,
             };
             if let Some((k, _)) = outputs.iter().find(|(k, _)| *k >= max_out) {
@@ -405,7 +423,8 @@ impl Importer {
                 let mode = match a.string("mode").as_deref() {
                     None | Some("nearest") => ResizeMode::Nearest,
                     Some("linear") => ResizeMode::Linear,
-                    Some(o) => return self.bad(name, t, format!("mode `{o}` (supported: nearest, linear)")),
+                    Some("cubic") => ResizeMode::Cubic,
+                    Some(o) => return self.bad(name, t, format!("mode `{o}` (supported: nearest, linear, cubic)")),
                 };
                 let coord = match a.string("coordinate_transformation_mode").as_deref() {
                     None | Some("half_pixel") => CoordMode::HalfPixel,
@@ -436,6 +455,7 @@ impl Importer {
                     coord,
                     nearest,
                     exclude_outside: a.int("exclude_outside", 0) != 0,
+                    cubic_coeff_a: a.float("cubic_coeff_a", -0.75),
                     extrapolation_value: a.float("extrapolation_value", 0.0),
                     antialias,
                     axes: a.ints("axes"),
@@ -712,4 +732,30 @@ pub fn declared_input_types(bytes: &[u8]) -> Result<Vec<(String, i32)>> {
         .filter(|i| !inits.contains(i.name.as_str()))
         .map(|i| (i.name.clone(), i.r#type.as_ref().and_then(|t| t.tensor_type.as_ref()).map(|t| t.elem_type).unwrap_or(0)))
         .collect())
+}
+
+/// Graph inputs that a node reads in a parameter slot (Clip bounds, Resize roi/scales/sizes,
+/// Reshape/Expand shapes, Slice/Split/Squeeze/Unsqueeze/ReduceMean axes and sizes, Gather
+/// indices): this runtime needs those constant, so a caller binds them with
+/// `ImportOptions::constant_inputs` (the conformance harness does).
+pub fn parameter_inputs(bytes: &[u8]) -> Result<std::collections::HashSet<String>> {
+    let m = proto::ModelProto::decode(bytes).map_err(|e| Error::data("model", format!("not an ONNX model: {e}")))?;
+    let g = m.graph.unwrap_or_default();
+    let mut out = std::collections::HashSet::new();
+    for n in &g.node {
+        let slots: &[usize] = match n.op_type.as_str() {
+            "Clip" => &[1, 2],
+            "Resize" => &[1, 2, 3],
+            "Reshape" | "Expand" | "Split" | "Squeeze" | "Unsqueeze" | "ReduceMean" | "Gather" => &[1],
+            "Slice" => &[1, 2, 3, 4],
+            "ConstantOfShape" => &[0],
+            _ => &[],
+        };
+        for &k in slots {
+            if let Some(name) = n.input.get(k).filter(|s| !s.is_empty()) {
+                out.insert(name.clone());
+            }
+        }
+    }
+    Ok(out)
 }

@@ -15,6 +15,14 @@
 //!   (the wrapped-around strips) are masked as in Swin's shifted-window attention mask;
 //!   without it, wrapped tokens attend to each other freely;
 //! - per window and head: softmax(q k^T / sqrt(d)) v; then y = W_out o + b_out.
+//!
+//! Kernel layout: q/k/v live head-major as [N, 3, heads, H*W, D4] (D rounded up to a multiple
+//! of 4, the extra dims zero) so the core reads vec4s. The core runs one workgroup per
+//! (batch, head, window, 32-dim output chunk) and one invocation per query of the window
+//! (w * w invocations: `prepare` rejects windows over the adapter's per-workgroup limit, 32 on
+//! lavapipe); the key walk depends only on the workgroup, so key loads are uniform and no branch
+//! in the loop diverges (the Swin mask is a select). The two intermediates are allocated once
+//! in `prepare` and kept in `Prepared.keep`.
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
@@ -22,11 +30,13 @@ use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{dims4, numel, shape_str, DType, GpuTensor, Tensor};
 
-const WG: u32 = 64;
-/// Output dims of one core invocation (the shader's accumulator array).
-const CHUNK: usize = 32;
-/// Dims of q the core keeps in registers.
-const Q_REGS: usize = 64;
+/// Output rows and pixels one projection workgroup covers (8 rows x 64 invocations x 8 pixels).
+const PROJ_ROWS: usize = 8;
+const PROJ_PIXELS: usize = 512;
+/// Output vec4s of one core workgroup (the shader's accumulator array).
+const CHUNK4: usize = 8;
+/// vec4s of q the core keeps in registers.
+const Q_REGS4: usize = 16;
 
 /// Inputs: `x` [N, C, H, W], `w_qkv` [3C, C] (or [3C, C, 1, 1]), `b_qkv` [3C], `w_out` [C, C]
 /// (or [C, C, 1, 1]), `b_out` [C]. Output [N, C, H, W].
@@ -71,12 +81,15 @@ fn matrix(shape: &[usize]) -> Option<(usize, usize)> {
 struct ProjParams {
     n: u32,
     cin: u32,
-    cout: u32,
+    rows: u32,
     hw: u32,
     heads: u32,
     d: u32,
+    d4: u32,
     oblocks: u32,
-    pblocks: u32,
+    pchunks: u32,
+    groups: u32,
+    _pad: [u32; 2],
 }
 
 #[repr(C)]
@@ -92,7 +105,8 @@ struct CoreParams {
     sw: u32,
     chunks: u32,
     scale: f32,
-    _pad: [u32; 2],
+    groups: u32,
+    _pad: u32,
 }
 
 impl Op for WindowAttention {
@@ -175,48 +189,64 @@ impl Op for WindowAttention {
         let [n, c, h, w] = dims4(&inputs[0].shape, "WindowAttention", "x")?;
         let (hw, d) = (h * w, c / self.heads);
         let ((hp, sh), (wp, sw)) = (self.axis(h), self.axis(w));
-        let qkv = ctx.empty(&[n, 3, self.heads, hw, d], DType::F32)?;
+        let d4 = d.div_ceil(4) * 4;
+        let n4 = d4 / 4;
+        let qkv = ctx.empty(&[n, 3, self.heads, hw, d4], DType::F32)?;
         let attn = ctx.empty(&[n, c, h, w], DType::F32)?;
+        let mut prepared = Prepared::default();
 
-        let proj = |cin: usize,
-                    cout: usize,
-                    layout: u32|
-         -> Result<(std::sync::Arc<crate::gpu::Pipeline>, ProjParams)> {
-            let p = ctx.pipeline(
+        // Projections: `rows` output rows (padded head-major rows for the q/k/v layout).
+        let project = |label: &str,
+                       layout: u32,
+                       rows: usize,
+                       bufs: [&GpuTensor; 4]|
+         -> Result<crate::gpu::Dispatch> {
+            let pipe = ctx.pipeline(
                 &shader!("attention_proj"),
                 "main",
                 &[("LAYOUT", layout as f64)],
             )?;
+            let (oblocks, pchunks) = (rows.div_ceil(PROJ_ROWS), hw.div_ceil(PROJ_PIXELS));
             let params = ProjParams {
                 n: n as u32,
-                cin: cin as u32,
-                cout: cout as u32,
+                cin: c as u32,
+                rows: rows as u32,
                 hw: hw as u32,
                 heads: self.heads as u32,
                 d: d as u32,
-                oblocks: cout.div_ceil(4) as u32,
-                pblocks: hw.div_ceil(4) as u32,
+                d4: d4 as u32,
+                oblocks: oblocks as u32,
+                pchunks: pchunks as u32,
+                groups: (n * oblocks * pchunks) as u32,
+                _pad: [0; 2],
             };
-            Ok((p, params))
+            let groups = grid(params.groups);
+            ctx.dispatch(label, &pipe, &bufs, &params_bytes(&params), groups)
         };
-        let groups = |pp: &ProjParams| grid((pp.n * pp.oblocks * pp.pblocks).div_ceil(WG));
-        let mut prepared = Prepared::default();
-
-        let (p1, pp1) = proj(c, 3 * c, 1)?;
-        let d1 = ctx.dispatch(
+        let rows = 3 * self.heads * d4;
+        prepared.dispatches.push(project(
             "WindowAttention qkv",
-            &p1,
-            &[inputs[0], inputs[1], inputs[2], &qkv],
-            &params_bytes(&pp1),
-            groups(&pp1),
-        )?;
-        prepared.dispatches.push(d1);
+            1,
+            rows,
+            [inputs[0], inputs[1], inputs[2], &qkv],
+        )?);
 
-        let chunks = d.div_ceil(CHUNK);
+        let invocations = self.window * self.window;
+        if invocations > ctx.limits.max_compute_invocations_per_workgroup as usize {
+            return Err(Error::invalid(
+                "WindowAttention",
+                format!(
+                    "window {} needs {invocations} invocations per workgroup, over the adapter's limit of {}",
+                    self.window, ctx.limits.max_compute_invocations_per_workgroup
+                ),
+            ));
+        }
+        let chunks = n4.div_ceil(CHUNK4);
         let consts = [
             ("D", d as f64),
-            ("QD", d.min(Q_REGS) as f64),
-            ("CH", d.min(CHUNK) as f64),
+            ("N4", n4 as f64),
+            ("QN", n4.min(Q_REGS4) as f64),
+            ("CH", n4.min(CHUNK4) as f64),
             ("WS", self.window as f64),
             ("MASK", (self.swin_mask && (sh > 0 || sw > 0)) as u32 as f64),
         ];
@@ -232,27 +262,24 @@ impl Op for WindowAttention {
             sw: sw as u32,
             chunks: chunks as u32,
             scale: 1.0 / (d as f32).sqrt(),
-            _pad: [0; 2],
+            groups: (n * self.heads * (hp / self.window) * (wp / self.window) * chunks) as u32,
+            _pad: 0,
         };
-        let invocations = (n * self.heads * hw * chunks) as u32;
         let d2 = ctx.dispatch(
             "WindowAttention core",
             &core,
             &[&qkv, &attn],
             &params_bytes(&cp),
-            grid(invocations.div_ceil(WG)),
+            grid(cp.groups),
         )?;
         prepared.dispatches.push(d2);
 
-        let (p3, pp3) = proj(c, c, 0)?;
-        let d3 = ctx.dispatch(
+        prepared.dispatches.push(project(
             "WindowAttention out",
-            &p3,
-            &[&attn, inputs[3], inputs[4], outputs[0]],
-            &params_bytes(&pp3),
-            groups(&pp3),
-        )?;
-        prepared.dispatches.push(d3);
+            0,
+            c,
+            [&attn, inputs[3], inputs[4], outputs[0]],
+        )?);
         prepared.keep = vec![qkv, attn];
         Ok(prepared)
     }

@@ -98,6 +98,8 @@ impl Epilogue {
 pub enum ConvKernel {
     Direct,
     Tiled,
+    Row8,
+    K3,
     Grouped,
 }
 
@@ -177,17 +179,78 @@ struct PackParams {
 /// Output pixels per invocation in the tiled and grouped kernels (the shaders' block width).
 const PX: usize = 4;
 
+/// Output rows and 4-channel blocks per invocation of conv2d_k3.wgsl (generated with them).
+const K3_ROWS: usize = 1;
+const K3_CB: usize = 1;
+
+/// vec4 weight slots in conv2d_row8.wgsl's uniform block (64 KiB minus the 64-byte header).
+const ROW8_WEIGHTS: usize = 4092;
+
+/// Header of conv2d_row8.wgsl's uniform block; its weights follow.
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct Row8Params {
+    n: u32,
+    cin: u32,
+    h: u32,
+    w: u32,
+    cout: u32,
+    oh: u32,
+    ow: u32,
+    pt: u32,
+    blocks: u32,
+    chunks: u32,
+    total: u32,
+    owb: u32,
+    cb0: u32,
+    alpha: f32,
+    beta: f32,
+    _pad: u32,
+}
+
 impl Conv2d {
     fn n_inputs(&self) -> usize {
         2 + self.bias as usize + self.epilogue.residual.is_some() as usize
     }
 
-    /// The kernel `prepare` uses for this op's attributes (the shape does not change the choice).
-    pub fn kernel_for(&self) -> ConvKernel {
+    /// True when the row8 kernel applies: dense, stride 1, dilation 1, input rows of whole
+    /// vec4s, and a left pad / kernel width its 16-column row window covers.
+    fn row8_fits(&self, x: &[usize], w: &[usize]) -> bool {
+        let pl = self.pads[1];
+        self.groups == 1
+            && self.stride == [1, 1]
+            && self.dilation == [1, 1]
+            && x.len() == 4
+            && w.len() == 4
+            && x[3] % 4 == 0
+            && pl <= 4
+            && w[3] <= pl + 5
+            && w[1] * w[2] * w[3] <= ROW8_WEIGHTS
+    }
+
+    /// True when the hand-unrolled 3x3 kernel applies (3x3 "same"-style convs on vec4 rows).
+    fn k3_fits(&self, x: &[usize], w: &[usize]) -> bool {
+        self.row8_fits(x, w) && w[2] == 3 && w[3] == 3 && self.pads[1] == 1 && w[1] * 9 * K3_CB <= ROW8_WEIGHTS
+    }
+
+    /// The kernel `prepare` uses for these shapes (a forced kernel that does not apply falls
+    /// back to the automatic choice).
+    pub fn kernel_for(&self, x: &[usize], w: &[usize]) -> ConvKernel {
+        let auto = if self.groups > 1 {
+            ConvKernel::Grouped
+        } else if self.k3_fits(x, w) {
+            ConvKernel::K3
+        } else if self.row8_fits(x, w) {
+            ConvKernel::Row8
+        } else {
+            ConvKernel::Tiled
+        };
         match self.kernel {
-            Some(k) if k != ConvKernel::Tiled || self.groups == 1 => k,
-            _ if self.groups == 1 => ConvKernel::Tiled,
-            _ => ConvKernel::Grouped,
+            Some(ConvKernel::Direct) => ConvKernel::Direct,
+            Some(ConvKernel::Tiled) if self.groups == 1 => ConvKernel::Tiled,
+            Some(ConvKernel::Row8) if self.row8_fits(x, w) => ConvKernel::Row8,
+            Some(ConvKernel::K3) if self.k3_fits(x, w) => ConvKernel::K3,
+            _ => auto,
         }
     }
 
@@ -260,9 +323,15 @@ fn workgroup(ctx: &Context) -> u32 {
 }
 
 /// The pipeline for one conv shader with its specialization constants.
-fn conv_pipeline(ctx: &Context, kernel: ConvKernel, act: u32, res: u32, wg: u32, kh: usize, kw: usize) -> Result<Arc<Pipeline>> {
+fn conv_pipeline(ctx: &Context, kernel: ConvKernel, act: u32, res: u32, wg: u32, kh: usize, kw: usize, pl: usize) -> Result<Arc<Pipeline>> {
     let base = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
     match kernel {
+        ConvKernel::K3 => ctx.pipeline(&shader!("conv2d_k3"), "main", &base),
+        ConvKernel::Row8 => ctx.pipeline(
+            &shader!("conv2d_row8"),
+            "main",
+            &[base[0], base[1], base[2], ("KH", kh as f64), ("KW", kw as f64), ("PL", pl as f64)],
+        ),
         ConvKernel::Direct => ctx.pipeline(&shader!("conv2d_direct"), "main", &base),
         ConvKernel::Tiled => ctx.pipeline(&shader!("conv2d_tiled"), "main", &[base[0], base[1], base[2], ("KH", kh as f64), ("KW", kw as f64)]),
         ConvKernel::Grouped => {
@@ -310,19 +379,25 @@ impl Op for Conv2d {
         };
         // Bound but never read when RES == 0 (x is read-only like the residual binding).
         let resid = if self.epilogue.residual.is_some() { inputs[inputs.len() - 1] } else { x };
-        let kernel = self.kernel_for();
+        let kernel = self.kernel_for(&x.shape, &w.shape);
         let wg = workgroup(ctx);
+        if matches!(kernel, ConvKernel::Row8 | ConvKernel::K3) {
+            let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1])?;
+            let (rows, cbg) = if kernel == ConvKernel::K3 { (K3_ROWS, K3_CB) } else { (1, 1) };
+            let dispatches = row8_dispatches(ctx, &pipe, [x, &bias, resid, y], w, xs, os, self.pads[0], alpha, beta, wg, rows, cbg)?;
+            return Ok(Prepared { dispatches, keep });
+        }
         let mut p = self.params(xs, ws, os, alpha, beta);
-        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3])?;
+        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1])?;
         let groups = match kernel {
             ConvKernel::Direct => {
                 p.total = (os[0] * os[1] * os[2] * os[3]) as u32;
                 p.total.div_ceil(wg)
             }
-            ConvKernel::Tiled | ConvKernel::Grouped => {
+            ConvKernel::Tiled | ConvKernel::Grouped | ConvKernel::Row8 | ConvKernel::K3 => {
                 p.owb = os[3].div_ceil(PX) as u32;
                 p.chunks = (os[2] as u32 * p.owb).div_ceil(wg);
-                p.blocks = if kernel == ConvKernel::Tiled { os[1].div_ceil(4) as u32 } else { os[1] as u32 };
+                p.blocks = if kernel == ConvKernel::Grouped { os[1] as u32 } else { os[1].div_ceil(4) as u32 };
                 p.total = os[0] as u32 * p.blocks * p.chunks;
                 p.total
             }
@@ -397,4 +472,74 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
     let d = ctx.dispatch("Conv pack weights", &pipe, &[w, &packed], &params_bytes(&pp), grid(total.div_ceil(64)))?;
     ctx.run(&[d])?;
     Ok(packed)
+}
+
+/// The row8 kernel's dispatches: output channels split into groups of 4-channel blocks whose
+/// weights fit one 64 KiB uniform block each. Weights are read back and packed on the CPU, once.
+#[allow(clippy::too_many_arguments)]
+fn row8_dispatches(
+    ctx: &Context,
+    pipe: &Arc<Pipeline>,
+    [x, bias, resid, y]: [&GpuTensor; 4],
+    w: &GpuTensor,
+    xs: [usize; 4],
+    os: [usize; 4],
+    pt: usize,
+    alpha: f32,
+    beta: f32,
+    wg: u32,
+    rows: usize,
+    cbg: usize,
+) -> Result<Vec<crate::gpu::Dispatch>> {
+    let wt = ctx.download(w)?;
+    let [cout, cin, kh, kw] = dims4(&w.shape, "Conv", "w")?;
+    let per_block = cin * kh * kw;
+    let cbs = cout.div_ceil(4);
+    // Whole groups of `cbg` blocks per dispatch (k3_fits guarantees at least one fits).
+    let blocks_per = ((ROW8_WEIGHTS / per_block) / cbg).max(1) * cbg;
+    let owb = os[3].div_ceil(8) as u32;
+    let chunks = (os[2].div_ceil(rows) as u32 * owb).div_ceil(wg);
+    let mut out = Vec::new();
+    let mut cb0 = 0;
+    while cb0 < cbs {
+        let blocks = blocks_per.min(cbs - cb0);
+        let groups = blocks.div_ceil(cbg);
+        let header = Row8Params {
+            n: xs[0] as u32,
+            cin: cin as u32,
+            h: xs[2] as u32,
+            w: xs[3] as u32,
+            cout: cout as u32,
+            oh: os[2] as u32,
+            ow: os[3] as u32,
+            pt: pt as u32,
+            blocks: groups as u32,
+            chunks,
+            total: xs[0] as u32 * groups as u32 * chunks,
+            owb,
+            cb0: cb0 as u32,
+            alpha,
+            beta,
+            _pad: 0,
+        };
+        // wt[((cbl * cin + ci) * kh + ky) * kw + kx][lane] = w[4 (cb0 + cbl) + lane, ci, ky, kx]
+        let mut packed = vec![0f32; ROW8_WEIGHTS * 4];
+        for cbl in 0..blocks {
+            for lane in 0..4 {
+                let co = (cb0 + cbl) * 4 + lane;
+                if co >= cout {
+                    continue;
+                }
+                for k in 0..per_block {
+                    packed[(cbl * per_block + k) * 4 + lane] = wt.data[co * per_block + k];
+                }
+            }
+        }
+        let mut bytes = params_bytes(&header);
+        bytes.extend_from_slice(bytemuck::cast_slice(&packed));
+        let label = format!("Conv {kh}x{kw} co {}..{}", cb0 * 4, ((cb0 + blocks) * 4).min(cout));
+        out.push(ctx.dispatch(label, pipe, &[x, bias, resid, y], &bytes, grid(header.total))?);
+        cb0 += blocks;
+    }
+    Ok(out)
 }

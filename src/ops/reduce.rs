@@ -114,3 +114,70 @@ impl Op for ReduceMean {
         Ok(vec![Tensor { shape: out, data }])
     }
 }
+
+/// Row statistics over the dims from `axis` on: LayerNormalization's Mean and InvStdDev outputs
+/// (shape: the input's with dims from `axis` set to 1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RowStats {
+    pub axis: usize,
+    pub inv_std: bool,
+    pub epsilon: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct StatsParams {
+    rows: u32,
+    len: u32,
+    eps: f32,
+    _pad: u32,
+}
+
+impl RowStats {
+    fn rows_len(&self, x: &[usize]) -> Result<(usize, usize)> {
+        if self.axis >= x.len() {
+            return Err(Error::shape("LayerNormalization stats", "input", format!("rank > {}", self.axis), format!("{x:?}")));
+        }
+        Ok((numel(&x[..self.axis]), numel(&x[self.axis..])))
+    }
+}
+
+impl Op for RowStats {
+    fn name(&self) -> &str {
+        if self.inv_std {
+            "InvStdDev"
+        } else {
+            "Mean"
+        }
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        crate::ops::expect_inputs(self.name(), inputs.len(), 1, 1)?;
+        let x = inputs[0];
+        self.rows_len(x)?;
+        Ok(vec![(0..x.len()).map(|i| if i < self.axis { x[i] } else { 1 }).collect()])
+    }
+    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+        let (rows, len) = self.rows_len(&inputs[0].shape)?;
+        let p = StatsParams { rows: rows as u32, len: len as u32, eps: self.epsilon, _pad: 0 };
+        let pipe = ctx.pipeline(&shader!("row_stats"), "main", &[("INV_STD", self.inv_std as u32 as f64)])?;
+        let d = ctx.dispatch(self.name(), &pipe, &[inputs[0], outputs[0]], &params_bytes(&p), grid((rows as u32).div_ceil(WG)))?;
+        Ok(Prepared::one(d))
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0];
+        let (rows, len) = self.rows_len(&x.shape)?;
+        let out = self.output_shapes(&[&x.shape])?.remove(0);
+        let data = (0..rows)
+            .map(|r| {
+                let row = &x.data[r * len..(r + 1) * len];
+                let mean = row.iter().map(|&v| v as f64).sum::<f64>() / len as f64;
+                if !self.inv_std {
+                    return mean as f32;
+                }
+                let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / len as f64;
+                (1.0 / (var + self.epsilon as f64).sqrt()) as f32
+            })
+            .collect();
+        Ok(vec![Tensor { shape: out, data }])
+    }
+}

@@ -23,34 +23,55 @@ pub struct Resize {
     /// Per-dim roi: all starts, then all ends (tf_crop_and_resize only).
     pub roi: Vec<f32>,
     pub extrapolation_value: f32,
+    /// Cubic convolution coefficient (ONNX `cubic_coeff_a`, default -0.75).
+    pub cubic_coeff_a: f32,
+    /// Cubic: taps outside the input get weight 0 and the rest are renormalized.
+    pub exclude_outside: bool,
     pub out_shape: Vec<usize>,
 }
 
-/// One output coordinate's source: two input indices and their weights; `i0 < 0` = extrapolate.
-type Tap = [f32; 4];
+/// One output coordinate's source: up to 4 input indices and their weights; `idx[0] < 0`
+/// marks an extrapolated cell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tap {
+    pub idx: [f32; 4],
+    pub w: [f32; 4],
+}
+
+const EXTRAPOLATE: Tap = Tap { idx: [-1.0; 4], w: [0.0; 4] };
+
+/// The cubic convolution weights of offsets -1, 0, 1, 2 at fraction `t` (coefficient `a`).
+fn cubic_weights(t: f32, a: f32) -> [f32; 4] {
+    let near = |x: f32| ((a + 2.0) * x - (a + 3.0)) * x * x + 1.0;
+    let far = |x: f32| ((a * x - 5.0 * a) * x + 8.0 * a) * x - 4.0 * a;
+    [far(t + 1.0), near(t), near(1.0 - t), far(2.0 - t)]
+}
 
 impl Resize {
     fn source_coord(&self, k: usize, x: usize, len_in: usize, len_out: usize) -> f32 {
         let s = self.scales[k];
         let x = x as f32;
-        let (li, lo) = (len_in as f32, len_out as f32);
+        // As the ONNX reference: the resized length in the formulas is scale * input length
+        // (a float), not the rounded output size.
+        let (li, lo_int) = (len_in as f32, len_out as f32);
+        let lo = s * li;
         match self.coord {
             CoordMode::HalfPixel => (x + 0.5) / s - 0.5,
             CoordMode::HalfPixelSymmetric => {
-                let adjustment = lo / (s * li);
+                let adjustment = lo_int / lo;
                 let center = li / 2.0;
                 let offset = center * (1.0 - adjustment);
                 offset + (x + 0.5) / s - 0.5
             }
             CoordMode::PytorchHalfPixel => {
-                if len_out > 1 {
+                if lo != 1.0 {
                     (x + 0.5) / s - 0.5
                 } else {
-                    0.0
+                    -0.5
                 }
             }
             CoordMode::AlignCorners => {
-                if len_out == 1 {
+                if lo == 1.0 {
                     0.0
                 } else {
                     x * (li - 1.0) / (lo - 1.0)
@@ -60,7 +81,7 @@ impl Resize {
             CoordMode::TfCropAndResize => {
                 let r = self.scales.len();
                 let (a, b) = (self.roi[k], self.roi[r + k]);
-                if len_out > 1 {
+                if lo != 1.0 {
                     a * (li - 1.0) + x * (b - a) * (li - 1.0) / (lo - 1.0)
                 } else {
                     0.5 * (a + b) * (li - 1.0)
@@ -69,30 +90,44 @@ impl Resize {
         }
     }
 
-    /// The taps of every output coordinate of every dim, concatenated, and each dim's offset.
-    pub fn taps(&self, input: &[usize]) -> Result<(Vec<Tap>, Vec<usize>)> {
+    /// Taps used per coordinate of dim k.
+    fn count(&self, k: usize, input: &[usize]) -> usize {
+        let identity = input[k] == self.out_shape[k] && self.scales[k] == 1.0 && self.coord != CoordMode::TfCropAndResize;
+        match self.mode {
+            _ if identity => 1,
+            ResizeMode::Nearest => 1,
+            ResizeMode::Linear => 2,
+            ResizeMode::Cubic => 4,
+        }
+    }
+
+    /// The taps of every output coordinate of every dim, concatenated, each dim's offset and
+    /// tap count.
+    pub fn taps(&self, input: &[usize]) -> Result<(Vec<Tap>, Vec<usize>, Vec<usize>)> {
         let r = input.len();
         if self.scales.len() != r || self.out_shape.len() != r || (self.coord == CoordMode::TfCropAndResize && self.roi.len() != 2 * r) {
             return Err(Error::shape("Resize", "input", format!("rank {} (scales {:?})", self.scales.len(), self.scales), format!("{input:?}")));
         }
         let mut taps = Vec::new();
         let mut offs = Vec::new();
+        let mut counts = Vec::new();
         for k in 0..r {
             offs.push(taps.len());
+            let count = self.count(k, input);
+            counts.push(count);
             let (li, lo) = (input[k], self.out_shape[k]);
-            let identity = li == lo && self.scales[k] == 1.0 && self.coord != CoordMode::TfCropAndResize;
+            let max = (li - 1) as f32;
             for x in 0..lo {
-                if identity {
-                    taps.push([x as f32, x as f32, 1.0, 0.0]);
+                if count == 1 && self.mode != ResizeMode::Nearest {
+                    taps.push(Tap { idx: [x as f32, 0.0, 0.0, 0.0], w: [1.0, 0.0, 0.0, 0.0] });
                     continue;
                 }
                 let c = self.source_coord(k, x, li, lo);
-                let max = (li - 1) as f32;
                 if self.coord == CoordMode::TfCropAndResize && (c < 0.0 || c > max) {
-                    taps.push([-1.0, -1.0, 0.0, 0.0]);
+                    taps.push(EXTRAPOLATE);
                     continue;
                 }
-                match self.mode {
+                let tap = match self.mode {
                     ResizeMode::Nearest => {
                         let f = c.floor();
                         let frac = c - f;
@@ -102,20 +137,38 @@ impl Resize {
                             NearestMode::Floor => f,
                             NearestMode::Ceil => c.ceil(),
                         };
-                        let i = v.clamp(0.0, max);
-                        taps.push([i, i, 1.0, 0.0]);
+                        Tap { idx: [v.clamp(0.0, max), 0.0, 0.0, 0.0], w: [1.0, 0.0, 0.0, 0.0] }
                     }
                     ResizeMode::Linear => {
                         let c = c.clamp(0.0, max);
                         let i0 = c.floor();
-                        let i1 = (i0 + 1.0).min(max);
                         let w1 = c - i0;
-                        taps.push([i0, i1, 1.0 - w1, w1]);
+                        Tap { idx: [i0, (i0 + 1.0).min(max), 0.0, 0.0], w: [1.0 - w1, w1, 0.0, 0.0] }
                     }
-                }
+                    ResizeMode::Cubic => {
+                        let f = c.floor();
+                        let mut w = cubic_weights(c - f, self.cubic_coeff_a);
+                        let mut idx = [0f32; 4];
+                        for j in 0..4 {
+                            let s = f - 1.0 + j as f32;
+                            if self.exclude_outside && (s < 0.0 || s > max) {
+                                w[j] = 0.0;
+                            }
+                            idx[j] = s.clamp(0.0, max);
+                        }
+                        if self.exclude_outside {
+                            let sum: f32 = w.iter().sum();
+                            if sum != 0.0 {
+                                w.iter_mut().for_each(|v| *v /= sum);
+                            }
+                        }
+                        Tap { idx, w }
+                    }
+                };
+                taps.push(tap);
             }
         }
-        Ok((taps, offs))
+        Ok((taps, offs, counts))
     }
 }
 
@@ -129,6 +182,7 @@ struct Params {
     out_shape: [u32; MAX_RANK],
     in_strides: [u32; MAX_RANK],
     offsets: [u32; MAX_RANK],
+    counts: [u32; MAX_RANK],
 }
 
 impl Op for Resize {
@@ -145,9 +199,11 @@ impl Op for Resize {
     }
     fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
         let x = &inputs[0].shape;
-        let (taps, offs) = self.taps(x)?;
-        let flat: Vec<f32> = taps.iter().flatten().copied().collect();
-        let taps_t = ctx.upload(&Tensor { shape: vec![flat.len()], data: flat })?;
+        let (taps, offs, counts) = self.taps(x)?;
+        let idx: Vec<f32> = taps.iter().flat_map(|t| t.idx).collect();
+        let wts: Vec<f32> = taps.iter().flat_map(|t| t.w).collect();
+        let idx_t = ctx.upload(&Tensor { shape: vec![idx.len()], data: idx })?;
+        let wts_t = ctx.upload(&Tensor { shape: vec![wts.len()], data: wts })?;
         let st = strides(x);
         let mut p = Params {
             n: outputs[0].numel() as u32,
@@ -157,43 +213,45 @@ impl Op for Resize {
             out_shape: [1; MAX_RANK],
             in_strides: [0; MAX_RANK],
             offsets: [0; MAX_RANK],
+            counts: [1; MAX_RANK],
         };
         for k in 0..x.len() {
             p.out_shape[k] = self.out_shape[k] as u32;
             p.in_strides[k] = st[k] as u32;
             p.offsets[k] = offs[k] as u32;
+            p.counts[k] = counts[k] as u32;
         }
         let pipe = ctx.pipeline(&shader!("resize"), "main", &[])?;
-        let d = ctx.dispatch("Resize", &pipe, &[inputs[0], &taps_t, outputs[0]], &params_bytes(&p), grid(p.n.div_ceil(WG)))?;
-        Ok(Prepared { dispatches: vec![d], keep: vec![taps_t] })
+        let d = ctx.dispatch("Resize", &pipe, &[inputs[0], &idx_t, &wts_t, outputs[0]], &params_bytes(&p), grid(p.n.div_ceil(WG)))?;
+        Ok(Prepared { dispatches: vec![d], keep: vec![idx_t, wts_t] })
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
-        let (taps, offs) = self.taps(&x.shape)?;
+        let (taps, offs, counts) = self.taps(&x.shape)?;
         let st = strides(&x.shape);
         let r = x.shape.len();
         let n = numel(&self.out_shape);
+        let total: usize = counts.iter().product();
         let mut data = Vec::with_capacity(n);
         for i in 0..n {
-            let mut coord = vec![0usize; r];
+            let mut e = vec![EXTRAPOLATE; r];
             let mut rem = i;
             for k in (0..r).rev() {
-                coord[k] = rem % self.out_shape[k];
+                e[k] = taps[offs[k] + rem % self.out_shape[k]];
                 rem /= self.out_shape[k];
             }
-            let e: Vec<Tap> = (0..r).map(|k| taps[offs[k] + coord[k]]).collect();
-            if e.iter().any(|t| t[0] < 0.0) {
+            if e.iter().any(|t| t.idx[0] < 0.0) {
                 data.push(self.extrapolation_value);
                 continue;
             }
             let mut acc = 0f64;
-            for t in 0..(1usize << r) {
-                let mut w = 1f64;
-                let mut off = 0usize;
+            for t in 0..total {
+                let (mut q, mut w, mut off) = (t, 1f64, 0usize);
                 for k in 0..r {
-                    let hi = (t >> k) & 1 == 1;
-                    w *= if hi { e[k][3] } else { e[k][2] } as f64;
-                    off += (if hi { e[k][1] } else { e[k][0] }) as usize * st[k] as usize;
+                    let j = q % counts[k];
+                    q /= counts[k];
+                    w *= e[k].w[j] as f64;
+                    off += e[k].idx[j] as usize * st[k] as usize;
                 }
                 if w != 0.0 {
                     acc += w * x.data[off] as f64;

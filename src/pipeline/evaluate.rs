@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use super::run::{run, Log, RunOptions, RunReport};
 use super::scores::{json_f64, Scores};
-use crate::bev::frames::LABEL_DIR;
+use crate::bev::frames::{discover, LABEL_DIR};
 use crate::bev::rig::Rig;
 use crate::{Error, Result};
 
@@ -60,7 +60,12 @@ impl EvalReport {
     /// `{"frames": N, "network": {"miou": .., "iou": {..}}, "ipm": {..}, "ms_per_frame": ..}`,
     /// IoU in percent.
     pub fn json(&self) -> String {
-        let net = self.scores.network.as_ref().map(|n| self.scores.matrix_json(n)).unwrap_or("null".into());
+        let net = self
+            .scores
+            .network
+            .as_ref()
+            .map(|n| self.scores.matrix_json(n))
+            .unwrap_or("null".into());
         format!(
             "{{\"frames\": {}, \"network\": {}, \"ipm\": {}, \"ms_per_frame\": {}}}",
             self.scores.frames,
@@ -90,6 +95,17 @@ fn png_stems(dir: &Path) -> Result<BTreeSet<String>> {
     Ok(out)
 }
 
+fn bad_split(data: &Path, problems: &[String]) -> Error {
+    Error::data(
+        data,
+        format!(
+            "{} problem(s) in the split:\n  {}",
+            problems.len(),
+            problems.join("\n  ")
+        ),
+    )
+}
+
 pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     let data = &opts.data;
     if !data.is_dir() {
@@ -97,8 +113,33 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     }
     let label_dir = data.join(LABEL_DIR);
     if !label_dir.is_dir() {
-        return Err(Error::data(&label_dir, format!("label folder `{LABEL_DIR}/` missing; evaluation needs labels")));
+        return Err(Error::data(
+            &label_dir,
+            format!("label folder `{LABEL_DIR}/` missing; evaluation needs labels"),
+        ));
     }
+    // Structural problems first (cheap, before the model is compiled): frames missing in a
+    // folder, missing labels, labels of no frame.
+    let rig = Rig::load(&opts.rig)?;
+    let set = discover(data, &rig.camera_names(), None)?;
+    let mut problems = set.problems.clone();
+    let frames: BTreeSet<&str> = set.frames.iter().map(|f| f.name.as_str()).collect();
+    let mut camera_stems = BTreeSet::new();
+    for cam in rig.camera_names() {
+        camera_stems.extend(png_stems(&data.join(cam))?);
+    }
+    for stem in png_stems(&label_dir)? {
+        if !frames.contains(stem.as_str()) && !camera_stems.contains(&stem) {
+            problems.push(format!(
+                "{}: no camera images of that name",
+                label_dir.join(format!("{stem}.png")).display()
+            ));
+        }
+    }
+    if !problems.is_empty() {
+        return Err(bad_split(data, &problems));
+    }
+
     let mut ro = RunOptions::new(data);
     ro.rig = opts.rig.clone();
     ro.model = Some(opts.model.clone());
@@ -106,33 +147,25 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     ro.progress = opts.progress;
     ro.log = Log::Off;
     let report = run(&ro)?;
-
+    // Per-frame problems: unreadable images, labels of the wrong size or with colours
+    // outside the BEV palette.
     let mut problems: Vec<String> = report.failed.iter().map(|f| f.message.clone()).collect();
     for w in &report.warnings {
-        let is_label_problem = w.contains("outside the BEV palette") || w.contains("no label");
-        if is_label_problem {
+        if w.contains("outside the BEV palette") || w.contains("no label") {
             problems.push(w.clone());
         } else if opts.log {
             eprintln!("warning: {w}");
         }
     }
-    // Labels that no frame uses (discovery names frames missing in a camera or label only).
-    let frames: BTreeSet<&str> = report.frame_names.iter().map(String::as_str).collect();
-    let failed: BTreeSet<&str> = report.failed.iter().map(|f| f.frame.as_str()).collect();
-    for stem in png_stems(&label_dir)? {
-        if !frames.contains(stem.as_str()) && !failed.contains(stem.as_str()) {
-            problems.push(format!("{}: no camera images of that name", label_dir.join(format!("{stem}.png")).display()));
-        }
-    }
     if !problems.is_empty() {
-        return Err(Error::data(
-            data,
-            format!("{} problem(s) in the split:\n  {}", problems.len(), problems.join("\n  ")),
-        ));
+        return Err(bad_split(data, &problems));
     }
     let scores = report
         .scores
         .clone()
         .ok_or_else(|| Error::data(data, "no labelled frame could be scored"))?;
-    Ok(EvalReport { run: report, scores })
+    Ok(EvalReport {
+        run: report,
+        scores,
+    })
 }

@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 
 use crate::bev::geometry::{rows, RigGeometry};
 use crate::bev::rig::{Rig, STANDARD_CAMERAS};
+use crate::session::Session;
+use crate::tensor::Tensor;
 use crate::{Error, Result};
 
 pub const HOMOGRAPHIES: &str = "homographies";
@@ -22,24 +24,142 @@ pub struct BevNetwork {
     pub out_classes: usize,
     /// H_norm of the four cameras, row-major, front/rear/left/right.
     pub homographies: Vec<f32>,
+    session: Session,
+    /// Session input index of each camera (front, rear, left, right) and of `homographies`.
+    camera_inputs: [usize; 4],
+    homography_input: usize,
+    logits_output: usize,
+    out: Tensor,
+}
+
+fn shape_str(s: &[usize]) -> String {
+    format!("{s:?}")
 }
 
 impl BevNetwork {
+    /// Loads and compiles the model and checks its interface; the network size comes from the
+    /// camera inputs' shape, the homographies from the rig at that size.
     pub fn load(file: &Path, rig: &Rig) -> Result<BevNetwork> {
-        let _ = (file, rig, STANDARD_CAMERAS, HOMOGRAPHIES, LOGITS);
-        Err(Error::invalid("session", "not available yet"))
+        if !file.is_file() {
+            return Err(Error::data(
+                file,
+                "model file not found (the shipped network is weights/bev_unetxst.onnx; pass --model FILE, or --ipm for the baseline only)",
+            ));
+        }
+        let session = Session::load(file)?;
+        let bad =
+            |what: &str, msg: String| Error::invalid(format!("{}: {what}", file.display()), msg);
+        let find = |name: &str| session.inputs().iter().position(|i| i.name == name);
+        let names: Vec<String> = session
+            .inputs()
+            .iter()
+            .map(|i| format!("{} {}", i.name, shape_str(&i.shape)))
+            .collect();
+        let mut camera_inputs = [0usize; 4];
+        let mut dims: Option<[usize; 4]> = None;
+        for (k, cam) in STANDARD_CAMERAS.iter().enumerate() {
+            let i = find(cam).ok_or_else(|| {
+                bad(&format!("input `{cam}`"), format!("missing; a BEV network takes front, rear, left, right and homographies (this model: {})", names.join(", ")))
+            })?;
+            let shape = &session.inputs()[i].shape;
+            let d = match shape.as_slice() {
+                [1, c, h, w] if *c > 0 && *h > 0 && *w > 0 => [1, *c, *h, *w],
+                _ => {
+                    return Err(bad(
+                        &format!("input `{cam}`"),
+                        format!("expected [1, C, h, w], got {}", shape_str(shape)),
+                    ))
+                }
+            };
+            if let Some(prev) = dims {
+                if prev != d {
+                    return Err(bad(
+                        &format!("input `{cam}`"),
+                        format!(
+                            "shape {} differs from `front` {}",
+                            shape_str(&d),
+                            shape_str(&prev)
+                        ),
+                    ));
+                }
+            }
+            dims = Some(d);
+            camera_inputs[k] = i;
+        }
+        let [_, c, h, w] = dims.unwrap_or([1, 0, 0, 0]);
+        let homography_input = find(HOMOGRAPHIES).ok_or_else(|| {
+            bad(
+                "input `homographies`",
+                format!("missing (this model: {})", names.join(", ")),
+            )
+        })?;
+        let hs = &session.inputs()[homography_input].shape;
+        if hs.as_slice() != [4, 3, 3] {
+            return Err(bad(
+                "input `homographies`",
+                format!("expected [4, 3, 3], got {}", shape_str(hs)),
+            ));
+        }
+        if session.inputs().len() != 5 {
+            return Err(bad(
+                "inputs",
+                format!(
+                    "expected exactly front, rear, left, right, homographies; got {}",
+                    names.join(", ")
+                ),
+            ));
+        }
+        let logits_output = match session.outputs().iter().position(|o| o.name == LOGITS) {
+            Some(k) => k,
+            None if session.outputs().len() == 1 => 0,
+            None => return Err(bad("output `logits`", "missing".into())),
+        };
+        let os = &session.outputs()[logits_output].shape;
+        let k = match os.as_slice() {
+            [1, k, oh, ow] if (*oh, *ow) == (h, w) && *k > 0 => *k,
+            _ => {
+                return Err(bad(
+                    "output `logits`",
+                    format!("expected [1, K, {h}, {w}], got {}", shape_str(os)),
+                ))
+            }
+        };
+        let homographies = Self::rig_homographies(rig, (h, w))?;
+        Ok(BevNetwork {
+            file: file.to_path_buf(),
+            size: (h, w),
+            in_classes: c,
+            out_classes: k,
+            homographies,
+            session,
+            camera_inputs,
+            homography_input,
+            logits_output,
+            out: Tensor {
+                shape: vec![],
+                data: vec![],
+            },
+        })
     }
 
+    /// The session (for reports: dispatch count, memory, ops).
+    pub fn session(&self) -> &Session {
+        &self.session
+    }
     /// H_norm of the standard cameras at `size`, as the model's `homographies` input.
     pub fn rig_homographies(rig: &Rig, size: (usize, usize)) -> Result<Vec<f32>> {
         let geo = RigGeometry::new(rig, Some(size))?;
         let mut out = Vec::with_capacity(36);
         for name in STANDARD_CAMERAS {
-            let i = rig.cameras.iter().position(|c| c.name == name).ok_or_else(|| Error::Config {
-                file: rig.dir.clone(),
-                key: name.into(),
-                msg: "the network needs this camera in the rig".into(),
-            })?;
+            let i = rig
+                .cameras
+                .iter()
+                .position(|c| c.name == name)
+                .ok_or_else(|| Error::Config {
+                    file: rig.dir.clone(),
+                    key: name.into(),
+                    msg: "the network needs this camera in the rig".into(),
+                })?;
             for r in rows(&geo.bev_to_camera_normalized[i]) {
                 out.extend(r.iter().map(|&v| v as f32));
             }
@@ -49,8 +169,39 @@ impl BevNetwork {
 
     /// One frame: `one_hot` = the four camera planes [4][C][h][w] in network input order;
     /// `logits` receives [K][h][w].
-    pub fn run(&mut self, one_hot: &[f32], logits: &mut [f32]) -> Result<()> {
-        let _ = (one_hot, logits);
-        Err(Error::invalid("session", "not available yet"))
+    pub fn run(&mut self, one_hot: &[f32], logits: &mut Vec<f32>) -> Result<()> {
+        let (h, w) = self.size;
+        let plane = self.in_classes * h * w;
+        if one_hot.len() != 4 * plane {
+            return Err(Error::shape(
+                "BEV network",
+                "camera one-hot",
+                format!("4 x {plane} values"),
+                format!("{}", one_hot.len()),
+            ));
+        }
+        // The repeated-run path: straight into the plan's input buffers, no Tensor copies
+        // (shapes were checked at load).
+        let (plan, ctx) = (self.session.plan(), self.session.context());
+        for (k, &i) in self.camera_inputs.iter().enumerate() {
+            plan.write_input(ctx, i, &one_hot[k * plane..(k + 1) * plane])?;
+        }
+        plan.write_input(ctx, self.homography_input, &self.homographies)?;
+        self.session.execute()?;
+        std::mem::swap(&mut self.out.data, logits);
+        let r = self
+            .session
+            .read_output_into(self.logits_output, &mut self.out);
+        std::mem::swap(&mut self.out.data, logits);
+        r?;
+        if logits.len() != self.out_classes * h * w {
+            return Err(Error::shape(
+                "BEV network",
+                LOGITS,
+                format!("{} values", self.out_classes * h * w),
+                format!("{}", logits.len()),
+            ));
+        }
+        Ok(())
     }
 }

@@ -67,13 +67,18 @@ impl OutputDir {
             }
         }
         std::fs::create_dir_all(root).map_err(|e| Error::io(root, e))?;
-        write_atomic(&root.join(MARKER), b"written by bevrt run_bev / evaluate; \
-            a folder holding only this run's outputs may be replaced by the next run\n")?;
+        write_atomic(
+            &root.join(MARKER),
+            b"written by bevrt run_bev / evaluate; \
+            a folder holding only this run's outputs may be replaced by the next run\n",
+        )?;
         for d in subdirs {
             let p = root.join(d);
             std::fs::create_dir_all(&p).map_err(|e| Error::io(&p, e))?;
         }
-        Ok(OutputDir { root: root.to_path_buf() })
+        Ok(OutputDir {
+            root: root.to_path_buf(),
+        })
     }
 
     pub fn path(&self, rel: &str) -> PathBuf {
@@ -92,7 +97,9 @@ fn list(dir: &Path) -> Result<Vec<PathBuf>> {
 }
 
 fn name_of(p: &Path) -> String {
-    p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
 
 /// A leftover of an interrupted atomic write (`.NAME.tmpPID`).
@@ -168,12 +175,23 @@ pub fn encode_png(width: usize, height: usize, rgb: &[u8], out: &mut Vec<u8>) ->
     }
     out.clear();
     image::codecs::png::PngEncoder::new(&mut *out)
-        .write_image(rgb, width as u32, height as u32, image::ExtendedColorType::Rgb8)
+        .write_image(
+            rgb,
+            width as u32,
+            height as u32,
+            image::ExtendedColorType::Rgb8,
+        )
         .map_err(|e| Error::invalid("PNG encoder", e.to_string()))
 }
 
 /// Encodes and writes an RGB8 PNG atomically; `scratch` is reused between calls.
-pub fn write_png(path: &Path, width: usize, height: usize, rgb: &[u8], scratch: &mut Vec<u8>) -> Result<()> {
+pub fn write_png(
+    path: &Path,
+    width: usize,
+    height: usize,
+    rgb: &[u8],
+    scratch: &mut Vec<u8>,
+) -> Result<()> {
     encode_png(width, height, rgb, scratch).map_err(|e| Error::data(path, e.to_string()))?;
     write_atomic(path, scratch)
 }
@@ -181,13 +199,21 @@ pub fn write_png(path: &Path, width: usize, height: usize, rgb: &[u8], scratch: 
 /// Resolves `p` as far as it exists (the rest appended), so a folder that does not exist
 /// yet can still be compared with another.
 fn resolve(p: &Path) -> Option<PathBuf> {
-    let mut existing = if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() };
+    let mut existing = if p.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        p.to_path_buf()
+    };
     let mut rest = Vec::new();
     while !existing.exists() {
         let name = existing.file_name()?.to_os_string();
         let parent = existing.parent()?;
         rest.push(name);
-        existing = if parent.as_os_str().is_empty() { PathBuf::from(".") } else { parent.to_path_buf() };
+        existing = if parent.as_os_str().is_empty() {
+            PathBuf::from(".")
+        } else {
+            parent.to_path_buf()
+        };
     }
     let mut r = existing.canonicalize().ok()?;
     for n in rest.into_iter().rev() {

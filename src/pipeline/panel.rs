@@ -40,12 +40,24 @@ impl PanelLayout {
         let caption_h = GLYPH_H * font_scale + 6;
         let width = COLUMNS * tile_w + (COLUMNS + 1) * GAP;
         let height = 2 * (caption_h + tile_h) + 3 * GAP;
-        PanelLayout { h, w, tile_h, tile_w, caption_h, font_scale, width, height }
+        PanelLayout {
+            h,
+            w,
+            tile_h,
+            tile_w,
+            caption_h,
+            font_scale,
+            width,
+            height,
+        }
     }
 
     /// Top-left pixel of the caption bar of tile (row, col); the image follows below it.
     fn origin(&self, row: usize, col: usize) -> (usize, usize) {
-        (GAP + col * (self.tile_w + GAP), GAP + row * (self.caption_h + self.tile_h + GAP))
+        (
+            GAP + col * (self.tile_w + GAP),
+            GAP + row * (self.caption_h + self.tile_h + GAP),
+        )
     }
 }
 
@@ -86,15 +98,30 @@ impl Panel {
         let classes = (0..bev_palette.num_classes())
             .map(|c| {
                 let name = bev_palette.class_name(c).unwrap_or("?").to_uppercase();
-                (name, bev_palette.colour_of(c).unwrap_or(INVALID_CLASS_COLOUR))
+                (
+                    name,
+                    bev_palette.colour_of(c).unwrap_or(INVALID_CLASS_COLOUR),
+                )
             })
             .collect();
-        Panel { layout, input: lut(input_palette), bev: lut(bev_palette), classes }
+        Panel {
+            layout,
+            input: lut(input_palette),
+            bev: lut(bev_palette),
+            classes,
+        }
     }
 
     /// Renders the panel into `out` (RGB8, layout.width x layout.height, reused).
     pub fn render(&self, content: &PanelContent, out: &mut Vec<u8>) {
-        render(&self.layout, content, &self.input, &self.bev, &self.classes, out)
+        render(
+            &self.layout,
+            content,
+            &self.input,
+            &self.bev,
+            &self.classes,
+            out,
+        )
     }
 }
 
@@ -112,11 +139,35 @@ fn render(
         px.copy_from_slice(&BACKGROUND);
     }
     for (col, (name, classes)) in content.cameras.iter().take(COLUMNS).enumerate() {
-        tile(layout, out, 0, col, &name.to_uppercase(), Some(classes), input_palette);
+        tile(
+            layout,
+            out,
+            0,
+            col,
+            &name.to_uppercase(),
+            Some(classes),
+            input_palette,
+        );
     }
-    tile(layout, out, 1, 0, &content.ipm_caption, Some(content.ipm), bev_palette);
+    tile(
+        layout,
+        out,
+        1,
+        0,
+        &content.ipm_caption,
+        Some(content.ipm),
+        bev_palette,
+    );
     match content.network {
-        Some(n) => tile(layout, out, 1, 1, &content.network_caption, Some(n), bev_palette),
+        Some(n) => tile(
+            layout,
+            out,
+            1,
+            1,
+            &content.network_caption,
+            Some(n),
+            bev_palette,
+        ),
         None => tile(layout, out, 1, 1, "NETWORK: NOT RUN", None, bev_palette),
     }
     match content.label {
@@ -160,11 +211,23 @@ fn tile(
 
 fn legend(layout: &PanelLayout, out: &mut [u8], classes: &[(String, [u8; 3])]) {
     let (x0, y0) = layout.origin(1, 3);
-    draw_text(out, layout.width, x0 + 4, y0 + 3, "CLASSES", layout.font_scale, TEXT);
+    draw_text(
+        out,
+        layout.width,
+        x0 + 4,
+        y0 + 3,
+        "CLASSES",
+        layout.font_scale,
+        TEXT,
+    );
     let n = classes.len().max(1);
     let row_h = (layout.tile_h / n).max(1);
     // Scale 2 only when the rows are tall enough for it.
-    let s = if row_h >= 2 * GLYPH_H + 4 { layout.font_scale } else { 1 };
+    let s = if row_h >= 2 * GLYPH_H + 4 {
+        layout.font_scale
+    } else {
+        1
+    };
     let sw = (row_h.saturating_sub(2)).clamp(1, 4 * GLYPH_H);
     for (c, (name, rgb)) in classes.iter().enumerate() {
         let y = y0 + layout.caption_h + c * row_h;

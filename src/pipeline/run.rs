@@ -97,7 +97,10 @@ impl RunOptions {
 
 /// The shipped network.
 pub fn default_model() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/weights/bev_unetxst.onnx"))
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/weights/bev_unetxst.onnx"
+    ))
 }
 
 /// The shipped sample set.
@@ -161,7 +164,11 @@ impl RunReport {
                     sc.ipm.miou(),
                     sc.frames
                 )),
-                None => s.push_str(&format!(", IPM baseline mIoU {:.2} % over {} labelled frames", sc.ipm.miou(), sc.frames)),
+                None => s.push_str(&format!(
+                    ", IPM baseline mIoU {:.2} % over {} labelled frames",
+                    sc.ipm.miou(),
+                    sc.frames
+                )),
             }
         }
         if let Some(o) = &self.out {
@@ -177,9 +184,19 @@ impl RunReport {
             format!("\"failed\": {}", self.failed.len()),
             format!("\"seconds\": {}", json_f64(self.seconds)),
             format!("\"frames_per_s\": {}", json_f64(self.frames_per_s)),
-            format!("\"network_ms_per_frame\": {}", json_f64(self.network_ms_per_frame)),
+            format!(
+                "\"network_ms_per_frame\": {}",
+                json_f64(self.network_ms_per_frame)
+            ),
             format!("\"size\": [{}, {}]", self.size.0, self.size.1),
-            format!("\"mode\": {}", json_str(if self.model.is_some() { "network" } else { "ipm" })),
+            format!(
+                "\"mode\": {}",
+                json_str(if self.model.is_some() {
+                    "network"
+                } else {
+                    "ipm"
+                })
+            ),
         ];
         if let Some(sc) = &self.scores {
             let miou = sc.network.as_ref().map(|n| n.miou()).unwrap_or(f64::NAN);
@@ -189,7 +206,10 @@ impl RunReport {
         }
         f.push(format!(
             "\"out\": {}",
-            self.out.as_ref().map(|o| json_str(&o.display().to_string())).unwrap_or("null".into())
+            self.out
+                .as_ref()
+                .map(|o| json_str(&o.display().to_string()))
+                .unwrap_or("null".into())
         ));
         format!("{{{}}}", f.join(", "))
     }
@@ -209,7 +229,13 @@ impl RunReport {
         let failed: Vec<String> = self
             .failed
             .iter()
-            .map(|x| format!("{{\"frame\": {}, \"error\": {}}}", json_str(&x.frame), json_str(&x.message)))
+            .map(|x| {
+                format!(
+                    "{{\"frame\": {}, \"error\": {}}}",
+                    json_str(&x.frame),
+                    json_str(&x.message)
+                )
+            })
             .collect();
         let warnings: Vec<String> = self.warnings.iter().map(|w| json_str(w)).collect();
         let names: Vec<String> = self.frame_names.iter().map(|w| json_str(w)).collect();
@@ -245,7 +271,10 @@ struct Setup {
 
 impl Setup {
     fn baseline(&self, sizes: &[(usize, usize)]) -> Result<Arc<IpmBaseline>> {
-        let mut map = self.baselines.lock().map_err(|_| Error::invalid("IPM baseline", "cache poisoned"))?;
+        let mut map = self
+            .baselines
+            .lock()
+            .map_err(|_| Error::invalid("IPM baseline", "cache poisoned"))?;
         if let Some(b) = map.get(sizes) {
             return Ok(b.clone());
         }
@@ -289,7 +318,12 @@ struct DecodeScratch {
     resizers: HashMap<(usize, usize), CropResize>,
 }
 
-fn decode_frame(setup: &Setup, frame: &Frame, slot: &mut Slot, scratch: &mut DecodeScratch) -> Result<()> {
+fn decode_frame(
+    setup: &Setup,
+    frame: &Frame,
+    slot: &mut Slot,
+    scratch: &mut DecodeScratch,
+) -> Result<()> {
     let (h, w) = setup.size;
     let ncam = frame.camera_paths.len();
     scratch.native.resize_with(ncam, Vec::new);
@@ -299,7 +333,9 @@ fn decode_frame(setup: &Setup, frame: &Frame, slot: &mut Slot, scratch: &mut Dec
         if img.width == 0 || img.height == 0 {
             return Err(Error::data(path, "image has no pixels"));
         }
-        let unknown = setup.input_palette.encode_classes(&img.data, &mut scratch.native[k])?;
+        let unknown = setup
+            .input_palette
+            .encode_classes(&img.data, &mut scratch.native[k])?;
         if unknown > 0 {
             slot.warnings.push(format!(
                 "{}: {unknown} of {} pixels have colours outside the input palette ({}); they encode to all-zero one-hot",
@@ -314,13 +350,16 @@ fn decode_frame(setup: &Setup, frame: &Frame, slot: &mut Slot, scratch: &mut Dec
     let plane = h * w;
     let c = setup.in_classes;
     slot.cams.resize_with(setup.net_cameras.len(), Vec::new);
-    slot.one_hot.resize(setup.net_cameras.len() * c * plane, 0.0);
+    slot.one_hot
+        .resize(setup.net_cameras.len() * c * plane, 0.0);
     slot.one_hot.fill(0.0);
     for (n, &k) in setup.net_cameras.iter().enumerate() {
         let (sh, sw) = sizes[k];
         let cr = match scratch.resizers.entry((sh, sw)) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(e) => e.insert(CropResize::new(sh, sw, h, w)?),
+            std::collections::hash_map::Entry::Vacant(e) => {
+                e.insert(CropResize::new(sh, sw, h, w)?)
+            }
         };
         cr.apply_into(&scratch.native[k], &mut slot.cams[n])?;
         let base = n * c * plane;
@@ -367,7 +406,9 @@ fn decode_frame(setup: &Setup, frame: &Frame, slot: &mut Slot, scratch: &mut Dec
 /// Per encode worker: scores and a frame-level matrix for the panel caption.
 struct EncodeState {
     scores: Scores,
-    frame_cm: ConfusionMatrix,
+    /// This frame's matrices (network, IPM), added to `scores` once its files are written.
+    frame_net: ConfusionMatrix,
+    frame_ipm: ConfusionMatrix,
     written: usize,
     best: Vec<f32>,
 }
@@ -401,34 +442,63 @@ fn encode_frame(
     slot: &mut Slot,
     st: &mut EncodeState,
 ) -> Result<()> {
-    let (h, w) = setup.size;
     if has_net {
         argmax_into(&slot.logits, setup.out_classes, &mut st.best, &mut slot.net);
     }
-    let mut frame_miou = None;
     if slot.has_label {
-        st.scores.frames += 1;
-        st.scores.ipm.add(&slot.ipm, &slot.label)?;
-        if let Some(n) = st.scores.network.as_mut() {
-            n.add(&slot.net, &slot.label)?;
-            st.frame_cm.counts.fill(0);
-            st.frame_cm.add(&slot.net, &slot.label)?;
-            frame_miou = Some(st.frame_cm.miou());
+        st.frame_ipm.counts.fill(0);
+        st.frame_ipm.ignored = 0;
+        st.frame_ipm.add(&slot.ipm, &slot.label)?;
+        st.frame_net.counts.fill(0);
+        st.frame_net.ignored = 0;
+        if has_net {
+            st.frame_net.add(&slot.net, &slot.label)?;
         }
     }
-    let Some((dir, panel)) = out else { return Ok(()) };
-    let (sub, map) = if has_net { ("bev", &slot.net) } else { ("ipm", &slot.ipm) };
+    write_outputs(setup, out, has_net, slot, st)?;
+    if slot.has_label {
+        st.scores.frames += 1;
+        st.scores.ipm.merge(&st.frame_ipm)?;
+        if let Some(n) = st.scores.network.as_mut() {
+            n.merge(&st.frame_net)?;
+        }
+    }
+    Ok(())
+}
+
+fn write_outputs(
+    setup: &Setup,
+    out: Option<(&OutputDir, Option<&Panel>)>,
+    has_net: bool,
+    slot: &mut Slot,
+    st: &mut EncodeState,
+) -> Result<()> {
+    let (h, w) = setup.size;
+    let Some((dir, panel)) = out else {
+        return Ok(());
+    };
+    let (sub, map) = if has_net {
+        ("bev", &slot.net)
+    } else {
+        ("ipm", &slot.ipm)
+    };
     setup.bev_palette.decode(map, &mut slot.rgb);
     let path = dir.path(sub).join(format!("{}.png", slot.name));
     outdir::write_png(&path, w, h, &slot.rgb, &mut slot.png)?;
     st.written += 1;
     if let Some(panel) = panel {
-        let names: Vec<&str> = setup.net_cameras.iter().map(|&k| setup.rig.cameras[k].name.as_str()).collect();
-        let cams: Vec<(&str, &[u8])> = names.iter().zip(&slot.cams).map(|(n, c)| (*n, c.as_slice())).collect();
+        let names: Vec<&str> = setup
+            .net_cameras
+            .iter()
+            .map(|&k| setup.rig.cameras[k].name.as_str())
+            .collect();
+        let cams: Vec<(&str, &[u8])> = names
+            .iter()
+            .zip(&slot.cams)
+            .map(|(n, c)| (*n, c.as_slice()))
+            .collect();
         let ipm_frame = if slot.has_label {
-            st.frame_cm.counts.fill(0);
-            st.frame_cm.add(&slot.ipm, &slot.label)?;
-            format!("IPM BASELINE  MIOU {:.1}", st.frame_cm.miou())
+            format!("IPM BASELINE  MIOU {:.1}", st.frame_ipm.miou())
         } else {
             "IPM BASELINE".to_string()
         };
@@ -437,15 +507,22 @@ fn encode_frame(
             ipm: &slot.ipm,
             network: has_net.then_some(slot.net.as_slice()),
             label: slot.has_label.then_some(slot.label.as_slice()),
-            network_caption: match frame_miou {
-                Some(m) => format!("NETWORK  MIOU {m:.1}"),
-                None => "NETWORK".into(),
+            network_caption: if slot.has_label && has_net {
+                format!("NETWORK  MIOU {:.1}", st.frame_net.miou())
+            } else {
+                "NETWORK".into()
             },
             ipm_caption: ipm_frame,
         };
         panel.render(&content, &mut slot.rgb);
         let path = dir.path("panels").join(format!("{}.png", slot.name));
-        outdir::write_png(&path, panel.layout.width, panel.layout.height, &slot.rgb, &mut slot.png)?;
+        outdir::write_png(
+            &path,
+            panel.layout.width,
+            panel.layout.height,
+            &slot.rgb,
+            &mut slot.png,
+        )?;
         st.written += 1;
     }
     Ok(())
@@ -455,7 +532,10 @@ fn worker_count(threads: usize) -> usize {
     if threads > 0 {
         return threads.min(64);
     }
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2).clamp(1, 8)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(2)
+        .clamp(1, 8)
 }
 
 /// Splits discovery problems into skipped frames (failures) and warnings.
@@ -469,7 +549,10 @@ fn classify_problems(set: &FrameSet) -> (Vec<FrameFailure>, Vec<String>) {
                 .and_then(|r| r.split('`').next())
                 .unwrap_or("")
                 .to_string();
-            failed.push(FrameFailure { frame, message: p.clone() });
+            failed.push(FrameFailure {
+                frame,
+                message: p.clone(),
+            });
         } else {
             warnings.push(p.clone());
         }
@@ -487,11 +570,16 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let camera_names: Vec<&str> = rig.camera_names();
     let mut net_cameras = Vec::new();
     for name in STANDARD_CAMERAS {
-        net_cameras.push(camera_names.iter().position(|c| *c == name).ok_or_else(|| Error::Config {
-            file: rig.dir.clone(),
-            key: name.into(),
-            msg: "run_bev needs the four standard cameras front, rear, left, right".into(),
-        })?);
+        net_cameras.push(
+            camera_names
+                .iter()
+                .position(|c| *c == name)
+                .ok_or_else(|| Error::Config {
+                    file: rig.dir.clone(),
+                    key: name.into(),
+                    msg: "run_bev needs the four standard cameras front, rear, left, right".into(),
+                })?,
+        );
     }
     let set = discover(&opts.input, &camera_names, opts.sync_tolerance_ms)?;
     let (mut failed, mut warnings) = classify_problems(&set);
@@ -515,10 +603,18 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         Some(m) => Some(BevNetwork::load(m, &rig)?),
         None => None,
     };
-    let load_seconds = if network.is_some() { load_start.elapsed().as_secs_f64() } else { 0.0 };
+    let load_seconds = if network.is_some() {
+        load_start.elapsed().as_secs_f64()
+    } else {
+        0.0
+    };
     let (size, in_classes, out_classes) = match &network {
         Some(n) => (n.size, n.in_classes, n.out_classes),
-        None => (opts.ipm_size.unwrap_or(DEFAULT_IPM_SIZE), input_palette.num_classes(), bev_palette.num_classes()),
+        None => (
+            opts.ipm_size.unwrap_or(DEFAULT_IPM_SIZE),
+            input_palette.num_classes(),
+            bev_palette.num_classes(),
+        ),
     };
     if in_classes != input_palette.num_classes() {
         return Err(Error::invalid(
@@ -552,12 +648,22 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
                 (false, true) => &["ipm", "panels"],
                 (false, false) => &["ipm"],
             };
-            Some(OutputDir::prepare(&o.dir, &opts.input, o.force, o.replace_own, subdirs)?)
+            Some(OutputDir::prepare(
+                &o.dir,
+                &opts.input,
+                o.force,
+                o.replace_own,
+                subdirs,
+            )?)
         }
         None => None,
     };
     let panel = match &opts.output {
-        Some(o) if o.panels => Some(Panel::new(PanelLayout::new(size.0, size.1), &input_palette, &bev_palette)),
+        Some(o) if o.panels => Some(Panel::new(
+            PanelLayout::new(size.0, size.1),
+            &input_palette,
+            &bev_palette,
+        )),
         _ => None,
     };
     let class_names = bev_palette.class_names().to_vec();
@@ -609,102 +715,123 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let mut net_ms_total = 0.0;
     let mut net_runs = 0usize;
 
-    let encoded: Vec<Result<EncodeState>> = std::thread::scope(|s| {
-        // Decode workers.
-        for _ in 0..workers {
-            let (setup, frames, next, free_rx, decoded_tx) = (&setup, &frames, &next, &free_rx, decoded_tx.clone());
-            s.spawn(move || {
-                let mut scratch = DecodeScratch::default();
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= frames.len() {
-                        break;
-                    }
-                    let slot = free_rx.lock().ok().and_then(|rx| rx.recv().ok());
-                    let Some(mut slot) = slot else { break };
-                    slot.index = i;
-                    slot.name.clear();
-                    slot.name.push_str(&frames[i].name);
-                    slot.warnings.clear();
-                    slot.error = None;
-                    slot.network_ms = 0.0;
-                    if let Err(e) = decode_frame(setup, frames[i], &mut slot, &mut scratch) {
-                        slot.error = Some(e.to_string());
-                    }
-                    if decoded_tx.send(slot).is_err() {
-                        break;
-                    }
-                }
-            });
-        }
-        drop(decoded_tx);
-        // Encode workers.
-        let mut handles = Vec::new();
-        for _ in 0..workers {
-            let (setup, encode_rx, free_tx, results, out_dir, panel, bar, log) =
-                (&setup, &encode_rx, free_tx.clone(), &results, &out_dir, &panel, &bar, &log);
-            let class_names = class_names.clone();
-            handles.push(s.spawn(move || -> Result<EncodeState> {
-                let n = class_names.len();
-                let mut st = EncodeState {
-                    scores: Scores::new(class_names, has_net),
-                    frame_cm: ConfusionMatrix::new(n),
-                    written: 0,
-                    best: Vec::new(),
-                };
-                loop {
-                    let slot = encode_rx.lock().ok().and_then(|rx| rx.recv().ok());
-                    let Some(mut slot) = slot else { break };
-                    for w in &slot.warnings {
-                        log(&format!("warning: {w}"), true);
-                    }
-                    if slot.error.is_none() {
-                        let out = out_dir.as_ref().map(|d| (d, panel.as_ref()));
-                        if let Err(e) = encode_frame(setup, out, has_net, &mut slot, &mut st) {
+    let encoded: Vec<Result<EncodeState>> =
+        std::thread::scope(|s| {
+            // Decode workers.
+            let mut decoders = Vec::new();
+            for _ in 0..workers {
+                let (setup, frames, next, free_rx, decoded_tx) =
+                    (&setup, &frames, &next, &free_rx, decoded_tx.clone());
+                decoders.push(s.spawn(move || {
+                    let mut scratch = DecodeScratch::default();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        if i >= frames.len() {
+                            break;
+                        }
+                        let slot = free_rx.lock().ok().and_then(|rx| rx.recv().ok());
+                        let Some(mut slot) = slot else { break };
+                        slot.index = i;
+                        slot.name.clear();
+                        slot.name.push_str(&frames[i].name);
+                        slot.warnings.clear();
+                        slot.error = None;
+                        slot.network_ms = 0.0;
+                        if let Err(e) = decode_frame(setup, frames[i], &mut slot, &mut scratch) {
                             slot.error = Some(e.to_string());
                         }
+                        if decoded_tx.send(slot).is_err() {
+                            break;
+                        }
                     }
-                    if let Some(e) = &slot.error {
-                        log(&format!("error: frame `{}` skipped: {e}", slot.name), false);
-                    }
-                    if let Ok(mut r) = results.lock() {
-                        r.push((slot.index, slot.name.clone(), slot.error.clone()));
+                }));
+            }
+            drop(decoded_tx);
+            // Encode workers.
+            let mut handles = Vec::new();
+            for _ in 0..workers {
+                let (setup, encode_rx, free_tx, results, out_dir, panel, bar, log) = (
+                    &setup,
+                    &encode_rx,
+                    free_tx.clone(),
+                    &results,
+                    &out_dir,
+                    &panel,
+                    &bar,
+                    &log,
+                );
+                let class_names = class_names.clone();
+                handles.push(s.spawn(move || -> Result<EncodeState> {
+                    let n = class_names.len();
+                    let mut st = EncodeState {
+                        scores: Scores::new(class_names, has_net),
+                        frame_net: ConfusionMatrix::new(n),
+                        frame_ipm: ConfusionMatrix::new(n),
+                        written: 0,
+                        best: Vec::new(),
+                    };
+                    loop {
+                        let slot = encode_rx.lock().ok().and_then(|rx| rx.recv().ok());
+                        let Some(mut slot) = slot else { break };
                         for w in &slot.warnings {
-                            r.push((usize::MAX, w.clone(), None));
+                            log(&format!("warning: {w}"), true);
                         }
+                        if slot.error.is_none() {
+                            let out = out_dir.as_ref().map(|d| (d, panel.as_ref()));
+                            if let Err(e) = encode_frame(setup, out, has_net, &mut slot, &mut st) {
+                                slot.error = Some(e.to_string());
+                            }
+                        }
+                        if let Some(e) = &slot.error {
+                            log(&format!("error: frame `{}` skipped: {e}", slot.name), false);
+                        }
+                        if let Ok(mut r) = results.lock() {
+                            r.push((slot.index, slot.name.clone(), slot.error.clone()));
+                            for w in &slot.warnings {
+                                r.push((usize::MAX, w.clone(), None));
+                            }
+                        }
+                        bar.inc(1);
+                        let _ = free_tx.send(slot);
                     }
-                    bar.inc(1);
-                    let _ = free_tx.send(slot);
-                }
-                Ok(st)
-            }));
-        }
+                    Ok(st)
+                }));
+            }
+            // Only the encoders return slots: when they are gone, the decoders must not wait.
+        drop(free_tx);
         // The network stage, on this thread: frames in the order they finish decoding.
-        for mut slot in decoded_rx.iter() {
-            if slot.error.is_none() {
-                if let Some(net) = network.as_mut() {
-                    let t = Instant::now();
-                    slot.logits.resize(setup.out_classes * size.0 * size.1, 0.0);
-                    match net.run(&slot.one_hot, &mut slot.logits) {
-                        Ok(()) => {
-                            slot.network_ms = t.elapsed().as_secs_f64() * 1e3;
-                            net_ms_total += slot.network_ms;
-                            net_runs += 1;
+            for mut slot in decoded_rx.iter() {
+                if slot.error.is_none() {
+                    if let Some(net) = network.as_mut() {
+                        let t = Instant::now();
+                        match net.run(&slot.one_hot, &mut slot.logits) {
+                            Ok(()) => {
+                                slot.network_ms = t.elapsed().as_secs_f64() * 1e3;
+                                net_ms_total += slot.network_ms;
+                                net_runs += 1;
+                            }
+                            Err(e) => slot.error = Some(format!("network: {e}")),
                         }
-                        Err(e) => slot.error = Some(format!("network: {e}")),
                     }
                 }
+                if encode_tx.send(slot).is_err() {
+                    break;
+                }
             }
-            if encode_tx.send(slot).is_err() {
-                break;
+            drop(encode_tx);
+            let mut results: Vec<Result<EncodeState>> = Vec::new();
+            for d in decoders {
+                if d.join().is_err() {
+                    results.push(Err(Error::invalid("run_bev", "a decode worker panicked")));
+                }
             }
-        }
-        drop(encode_tx);
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or_else(|_| Err(Error::invalid("run_bev", "an encode worker panicked"))))
-            .collect()
-    });
+            for h in handles {
+                results.push(h.join().unwrap_or_else(|_| {
+                    Err(Error::invalid("run_bev", "an encode worker panicked"))
+                }));
+            }
+            results
+        });
     bar.finish_and_clear();
     let seconds = start.elapsed().as_secs_f64();
 
@@ -715,13 +842,18 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         scores.merge(&st.scores)?;
         written += st.written;
     }
-    let mut results = results.into_inner().map_err(|_| Error::invalid("run_bev", "results poisoned"))?;
+    let mut results = results
+        .into_inner()
+        .map_err(|_| Error::invalid("run_bev", "results poisoned"))?;
     results.sort_by(|a, b| a.0.cmp(&b.0).then_with(|| a.1.cmp(&b.1)));
     let mut frame_names = Vec::new();
     for (i, name, err) in results {
         match (i, err) {
             (usize::MAX, _) => warnings.push(name),
-            (_, Some(message)) => failed.push(FrameFailure { frame: name, message }),
+            (_, Some(message)) => failed.push(FrameFailure {
+                frame: name,
+                message,
+            }),
             (_, None) => frame_names.push(name),
         }
     }
@@ -732,9 +864,17 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         failed,
         warnings,
         seconds,
-        frames_per_s: if seconds > 0.0 { processed as f64 / seconds } else { 0.0 },
+        frames_per_s: if seconds > 0.0 {
+            processed as f64 / seconds
+        } else {
+            0.0
+        },
         load_seconds,
-        network_ms_per_frame: if net_runs > 0 { net_ms_total / net_runs as f64 } else { 0.0 },
+        network_ms_per_frame: if net_runs > 0 {
+            net_ms_total / net_runs as f64
+        } else {
+            0.0
+        },
         scores: (set.has_labels && scores.frames > 0).then_some(scores),
         out: out_dir.as_ref().map(|d| d.root.clone()),
         size,
@@ -745,7 +885,10 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         if let Some(m) = report.metrics_json() {
             outdir::write_atomic(&dir.path("metrics.json"), format!("{m}\n").as_bytes())?;
         }
-        outdir::write_atomic(&dir.path("summary.json"), report.summary_file_json().as_bytes())?;
+        outdir::write_atomic(
+            &dir.path("summary.json"),
+            report.summary_file_json().as_bytes(),
+        )?;
     }
     Ok(report)
 }

@@ -59,23 +59,53 @@ impl Scores {
             .zip(&iou)
             .map(|(n, v)| format!("{}: {}", json_str(n), json_f64(*v)))
             .collect();
-        format!("{{\"miou\": {}, \"iou\": {{{}}}}}", json_f64(cm.miou()), per.join(", "))
+        format!(
+            "{{\"miou\": {}, \"iou\": {{{}}}}}",
+            json_f64(cm.miou()),
+            per.join(", ")
+        )
     }
 
     /// A per-class IoU table (percent), network and IPM side by side.
     pub fn table(&self) -> String {
-        let width = self.class_names.iter().map(|n| n.len()).max().unwrap_or(5).max(5);
-        let cell = |v: f64| if v.is_finite() { format!("{v:>8.2}") } else { format!("{:>8}", "-") };
+        let width = self
+            .class_names
+            .iter()
+            .map(|n| n.len())
+            .max()
+            .unwrap_or(5)
+            .max(5);
+        let cell = |v: f64| {
+            if v.is_finite() {
+                format!("{v:>8.2}")
+            } else {
+                format!("{:>8}", "-")
+            }
+        };
         let net = self.network.as_ref().map(|c| c.iou());
         let ipm = self.ipm.iou();
         let mut s = format!("{:<width$}  {:>8}  {:>8}\n", "class", "network", "IPM");
         for (i, name) in self.class_names.iter().enumerate() {
-            let n = net.as_ref().map(|v| cell(v[i])).unwrap_or_else(|| format!("{:>8}", "-"));
+            let n = net
+                .as_ref()
+                .map(|v| cell(v[i]))
+                .unwrap_or_else(|| format!("{:>8}", "-"));
             s.push_str(&format!("{name:<width$}  {n}  {}\n", cell(ipm[i])));
         }
-        let nm = self.network.as_ref().map(|c| cell(c.miou())).unwrap_or_else(|| format!("{:>8}", "-"));
-        s.push_str(&format!("{:<width$}  {nm}  {}\n", "mIoU", cell(self.ipm.miou())));
-        s.push_str(&format!("(IoU in percent over {} frames, one confusion matrix per model)", self.frames));
+        let nm = self
+            .network
+            .as_ref()
+            .map(|c| cell(c.miou()))
+            .unwrap_or_else(|| format!("{:>8}", "-"));
+        s.push_str(&format!(
+            "{:<width$}  {nm}  {}\n",
+            "mIoU",
+            cell(self.ipm.miou())
+        ));
+        s.push_str(&format!(
+            "(IoU in percent over {} frames, one confusion matrix per model)",
+            self.frames
+        ));
         s
     }
 }

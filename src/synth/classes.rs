@@ -37,8 +37,18 @@ impl Class {
 
     /// Name as in the palette CSVs.
     pub fn name(self) -> &'static str {
-        ["road", "sidewalk", "person", "car", "truck", "bus", "two-wheeler", "obstacle", "vegetation", "occluded"]
-            [self as usize]
+        [
+            "road",
+            "sidewalk",
+            "person",
+            "car",
+            "truck",
+            "bus",
+            "two-wheeler",
+            "obstacle",
+            "vegetation",
+            "occluded",
+        ][self as usize]
     }
 
     /// The label colour: the first colour the BEV palette lists for the class.

@@ -13,6 +13,7 @@ use image::{ExtendedColorType, ImageEncoder, RgbImage};
 use rayon::prelude::*;
 
 use super::classes::NUM_CLASSES;
+use super::photo::Lighting;
 use super::render::Renderer;
 use super::scene::Scene;
 use crate::{Error, Result};
@@ -22,6 +23,9 @@ pub const SPLITS: [&str; 3] = ["train", "val", "test"];
 
 /// The label folder of every split.
 pub const LABEL_DIR: &str = "bev+occlusion";
+
+/// Suffix of the photo-like camera folders (`front-rgb`, ...), written with `--rgb`.
+pub const RGB_SUFFIX: &str = "-rgb";
 
 /// What to generate.
 #[derive(Debug, Clone)]
@@ -33,6 +37,8 @@ pub struct DatasetOptions {
     pub split: [f64; 3],
     /// Allow writing into a non-empty `out` (its train/val/test folders are replaced).
     pub force: bool,
+    /// Also write photo-like renders to `<camera>-rgb/` beside each camera folder.
+    pub rgb: bool,
 }
 
 /// What was generated.
@@ -63,15 +69,27 @@ pub fn parse_split(text: &str) -> Result<[f64; 3]> {
     let bad = |msg: String| Error::invalid("--split", msg);
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     if parts.len() != 3 {
-        return Err(bad(format!("expected three shares `train,val,test` (e.g. 0.8,0.1,0.1), got `{text}`")));
+        return Err(bad(format!(
+            "expected three shares `train,val,test` (e.g. 0.8,0.1,0.1), got `{text}`"
+        )));
     }
     let mut out = [0.0; 3];
     for (i, p) in parts.iter().enumerate() {
-        let v: f64 = p.parse().map_err(|_| bad(format!("`{p}` ({} share) is not a number", SPLITS[i])))?;
+        let v: f64 = p
+            .parse()
+            .map_err(|_| bad(format!("`{p}` ({} share) is not a number", SPLITS[i])))?;
         if !v.is_finite() || v < 0.0 {
-            return Err(bad(format!("the {} share must be a non-negative number, got `{p}`", SPLITS[i])));
+            return Err(bad(format!(
+                "the {} share must be a non-negative number, got `{p}`",
+                SPLITS[i]
+            )));
         }
         out[i] = v;
+    }
+    if !(out.iter().sum::<f64>() > 0.0) {
+        return Err(bad(format!(
+            "the shares must have a positive sum, got `{text}`"
+        )));
     }
     check_split(out)
 }
@@ -80,11 +98,20 @@ pub fn parse_split(text: &str) -> Result<[f64; 3]> {
 pub fn check_split(split: [f64; 3]) -> Result<[f64; 3]> {
     for (i, v) in split.iter().enumerate() {
         if !v.is_finite() || *v < 0.0 {
-            return Err(Error::invalid("--split", format!("the {} share must be a non-negative number, got {v}", SPLITS[i])));
+            return Err(Error::invalid(
+                "--split",
+                format!(
+                    "the {} share must be a non-negative number, got {v}",
+                    SPLITS[i]
+                ),
+            ));
         }
     }
     if !(split.iter().sum::<f64>() > 0.0) {
-        return Err(Error::invalid("--split", format!("the shares must have a positive sum, got {split:?}")));
+        return Err(Error::invalid(
+            "--split",
+            format!("the shares must have a positive sum, got {split:?}"),
+        ));
     }
     Ok(split)
 }
@@ -95,7 +122,9 @@ pub fn check_split(split: [f64; 3]) -> Result<[f64; 3]> {
 pub fn split_counts(n: u64, split: [f64; 3]) -> [u64; 3] {
     let s: f64 = split.iter().sum();
     let c1 = ((n as f64) * split[0] / s).round().min(n as f64) as u64;
-    let c2 = ((n as f64) * (split[0] + split[1]) / s).round().min(n as f64) as u64;
+    let c2 = ((n as f64) * (split[0] + split[1]) / s)
+        .round()
+        .min(n as f64) as u64;
     let c2 = c2.max(c1);
     [c1, c2 - c1, n - c2]
 }
@@ -126,9 +155,15 @@ pub fn prepare_output(opts: &DatasetOptions) -> Result<[u64; 3]> {
     let out = &opts.out;
     if out.exists() {
         if !out.is_dir() {
-            return Err(Error::invalid(format!("--out {}", out.display()), "exists and is not a folder"));
+            return Err(Error::invalid(
+                format!("--out {}", out.display()),
+                "exists and is not a folder",
+            ));
         }
-        let non_empty = fs::read_dir(out).map_err(|e| Error::io(out, e))?.next().is_some();
+        let non_empty = fs::read_dir(out)
+            .map_err(|e| Error::io(out, e))?
+            .next()
+            .is_some();
         if non_empty && !opts.force {
             return Err(Error::invalid(
                 format!("--out {}", out.display()),
@@ -151,7 +186,12 @@ pub fn prepare_output(opts: &DatasetOptions) -> Result<[u64; 3]> {
 pub fn encode_png(img: &RgbImage) -> Result<Vec<u8>> {
     let mut bytes = Vec::with_capacity(img.as_raw().len() / 8);
     PngEncoder::new_with_quality(&mut bytes, CompressionType::Fast, FilterType::Sub)
-        .write_image(img.as_raw(), img.width(), img.height(), ExtendedColorType::Rgb8)
+        .write_image(
+            img.as_raw(),
+            img.width(),
+            img.height(),
+            ExtendedColorType::Rgb8,
+        )
         .map_err(|e| Error::invalid("png encoder", e.to_string()))?;
     Ok(bytes)
 }
@@ -179,6 +219,14 @@ pub fn write_dataset(
     let counts = prepare_output(opts)?;
     let mut folders: Vec<String> = renderer.camera_names().to_vec();
     folders.push(LABEL_DIR.to_string());
+    if opts.rgb {
+        folders.extend(
+            renderer
+                .camera_names()
+                .iter()
+                .map(|c| format!("{c}{RGB_SUFFIX}")),
+        );
+    }
     for (si, s) in SPLITS.iter().enumerate() {
         if counts[si] == 0 {
             continue;
@@ -196,10 +244,17 @@ pub fn write_dataset(
         }
         let result = (|| -> Result<()> {
             let scene = Scene::random(opts.seed, index);
-            let frame = renderer.render(&scene);
+            let lighting = opts.rgb.then(|| Lighting::random(opts.seed, index));
+            let frame = renderer.render_with(&scene, lighting.as_ref());
             let split_dir = opts.out.join(SPLITS[split_of(index, counts)]);
             let name = frame_name(index);
-            for (img, folder) in frame.cameras.iter().chain(std::iter::once(&frame.bev)).zip(&folders) {
+            for (img, folder) in frame
+                .cameras
+                .iter()
+                .chain(std::iter::once(&frame.bev))
+                .chain(frame.rgb.iter())
+                .zip(&folders)
+            {
                 write_atomic(&split_dir.join(folder).join(&name), &encode_png(img)?)?;
             }
             for (a, c) in pixels.iter().zip(frame.class_counts()) {
@@ -226,5 +281,8 @@ pub fn write_dataset(
     for (o, a) in class_pixels.iter_mut().zip(&pixels) {
         *o = a.load(Ordering::Relaxed);
     }
-    Ok(DatasetSummary { counts, class_pixels })
+    Ok(DatasetSummary {
+        counts,
+        class_pixels,
+    })
 }

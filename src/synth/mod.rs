@@ -5,14 +5,17 @@
 //! - [`render`]: ray casting a scene into camera images and the BEV label.
 //! - [`dataset`]: splits, file names and writing a whole dataset.
 //! - [`classes`]: the classes and their exact palette colours.
+//! - [`photo`]: photo-like shading of the camera rays (`--rgb`).
 
 pub mod classes;
 pub mod dataset;
+pub mod photo;
 pub mod render;
 pub mod scene;
 
 pub use classes::{Class, NUM_CLASSES};
 pub use dataset::{write_dataset, DatasetOptions, DatasetSummary};
+pub use photo::Lighting;
 pub use render::{FrameImages, Renderer};
 pub use scene::{Ground, Object, Piece, Rect, Road, Scene, Side};
 

@@ -18,16 +18,19 @@ use glam::{DMat3, DVec2, DVec3};
 use image::RgbImage;
 
 use super::classes::{cam, Class, NUM_CLASSES};
-use super::scene::{Object, Scene};
+use super::photo::{object_albedo, Hit, Lighting};
+use super::scene::{Ground, Object, Scene};
 use crate::bev::geometry::{BevGrid, CameraModel};
 use crate::bev::rig::Rig;
 use crate::{Error, Result};
 
-/// One frame's images: the cameras in rig order, and the BEV label with occlusion.
+/// One frame's images: the cameras in rig order, the BEV label with occlusion, and (only
+/// when asked for) photo-like renders of the cameras in rig order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameImages {
     pub cameras: Vec<RgbImage>,
     pub bev: RgbImage,
+    pub rgb: Vec<RgbImage>,
 }
 
 impl FrameImages {
@@ -92,12 +95,20 @@ impl Boxed {
     #[inline]
     fn local_point(&self, p: DVec3) -> [f64; 3] {
         let q = DVec2::new(p.x, p.y) - self.center;
-        [self.cos * q.x + self.sin * q.y, -self.sin * q.x + self.cos * q.y, p.z]
+        [
+            self.cos * q.x + self.sin * q.y,
+            -self.sin * q.x + self.cos * q.y,
+            p.z,
+        ]
     }
 
     #[inline]
     fn local_dir(&self, d: DVec3) -> [f64; 3] {
-        [self.cos * d.x + self.sin * d.y, -self.sin * d.x + self.cos * d.y, d.z]
+        [
+            self.cos * d.x + self.sin * d.y,
+            -self.sin * d.x + self.cos * d.y,
+            d.z,
+        ]
     }
 }
 
@@ -105,20 +116,32 @@ impl Boxed {
 /// empty (near > far) when it misses.
 #[inline(always)]
 fn slab(o: &[f64; 3], d: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3]) -> (f64, f64) {
+    let (tn, tf, _) = slab_axis(o, d, lo, hi);
+    (tn, tf)
+}
+
+/// [`slab`], plus the axis of the face where the line enters the box.
+#[inline(always)]
+fn slab_axis(o: &[f64; 3], d: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3]) -> (f64, f64, usize) {
     let mut tn = f64::NEG_INFINITY;
     let mut tf = f64::INFINITY;
+    let mut axis = 0;
     for a in 0..3 {
         if d[a] != 0.0 {
             let inv = 1.0 / d[a];
             let t1 = (lo[a] - o[a]) * inv;
             let t2 = (hi[a] - o[a]) * inv;
-            tn = tn.max(t1.min(t2));
+            let near = t1.min(t2);
+            if near > tn {
+                tn = near;
+                axis = a;
+            }
             tf = tf.min(t1.max(t2));
         } else if o[a] < lo[a] || o[a] > hi[a] {
-            return (f64::INFINITY, f64::NEG_INFINITY);
+            return (f64::INFINITY, f64::NEG_INFINITY, 0);
         }
     }
-    (tn, tf)
+    (tn, tf, axis)
 }
 
 /// Tolerance (in segment parameter) below which a segment only touches a box.
@@ -201,7 +224,12 @@ impl Culled {
                 }
             }
         }
-        Culled { origin, u_range, row_start, idx }
+        Culled {
+            origin,
+            u_range,
+            row_start,
+            idx,
+        }
     }
 
     #[inline]
@@ -220,14 +248,20 @@ impl Renderer {
     pub fn new(rig: &Rig) -> Result<Renderer> {
         let grid = BevGrid::from_drone(&rig.drone);
         if grid.width == 0 || grid.height == 0 {
-            return Err(Error::invalid("rig drone camera", "gives an empty BEV grid"));
+            return Err(Error::invalid(
+                "rig drone camera",
+                "gives an empty BEV grid",
+            ));
         }
         let mut cams = Vec::new();
         let mut names = Vec::new();
         for p in &rig.cameras {
             let m = CameraModel::new(p);
             if m.width == 0 || m.height == 0 {
-                return Err(Error::invalid(format!("rig camera `{}`", p.name), "has an empty image (px or py is 0)"));
+                return Err(Error::invalid(
+                    format!("rig camera `{}`", p.name),
+                    "has an empty image (px or py is 0)",
+                ));
             }
             let kinv = m.k.inverse();
             cams.push(CamGeom {
@@ -253,33 +287,69 @@ impl Renderer {
 
     /// Renders every camera image and the BEV label of `scene`.
     pub fn render(&self, scene: &Scene) -> FrameImages {
+        self.render_with(scene, None)
+    }
+
+    /// [`Renderer::render`], plus photo-like camera images under `lighting` when given
+    /// (the class images and the label are the same either way).
+    pub fn render_with(&self, scene: &Scene, lighting: Option<&Lighting>) -> FrameImages {
         let boxes: Vec<Boxed> = scene.objects.iter().map(Boxed::new).collect();
-        let culled: Vec<Culled> = self.cams.iter().map(|c| Culled::new(c, &boxes, &scene.objects)).collect();
-        let (cameras, bev) = rayon::join(
+        let culled: Vec<Culled> = self
+            .cams
+            .iter()
+            .map(|c| Culled::new(c, &boxes, &scene.objects))
+            .collect();
+        let albedo: Vec<[f64; 3]> = match lighting {
+            Some(l) => scene
+                .objects
+                .iter()
+                .enumerate()
+                .map(|(k, o)| object_albedo(o, k, l.salt))
+                .collect(),
+            None => Vec::new(),
+        };
+        let photo = lighting.map(|l| (l, albedo.as_slice()));
+        let (images, bev) = rayon::join(
             || {
                 use rayon::prelude::*;
                 (0..self.cams.len())
                     .into_par_iter()
-                    .map(|i| self.render_camera(scene, &boxes, i, &culled[i]))
+                    .map(|i| self.render_camera(scene, &boxes, i, &culled[i], photo))
                     .collect::<Vec<_>>()
             },
             || self.render_bev(scene, &boxes, &culled),
         );
-        FrameImages { cameras, bev }
+        let mut cameras = Vec::with_capacity(images.len());
+        let mut rgb = Vec::new();
+        for (class_img, photo_img) in images {
+            cameras.push(class_img);
+            rgb.extend(photo_img);
+        }
+        FrameImages { cameras, bev, rgb }
     }
 
-    fn render_camera(&self, scene: &Scene, boxes: &[Boxed], ci: usize, cull: &Culled) -> RgbImage {
+    fn render_camera(
+        &self,
+        scene: &Scene,
+        boxes: &[Boxed],
+        ci: usize,
+        cull: &Culled,
+        photo: Option<(&Lighting, &[[f64; 3]])>,
+    ) -> (RgbImage, Option<RgbImage>) {
         let cam = &self.cams[ci];
-        let mut img = RgbImage::new(cam.width as u32, cam.height as u32);
+        let (w, h) = (cam.width, cam.height);
+        let mut img = RgbImage::new(w as u32, h as u32);
+        let mut photo_img = photo.map(|_| RgbImage::new(w as u32, h as u32));
         let c = cam.center;
         let buf: &mut [u8] = &mut img;
-        for v in 0..cam.height {
+        let mut photo_buf: Option<&mut [u8]> = photo_img.as_mut().map(|p| &mut **p);
+        for v in 0..h {
             let cands = cull.row(v);
-            let row = &mut buf[v * cam.width * 3..(v + 1) * cam.width * 3];
-            for u in 0..cam.width {
+            for u in 0..w {
                 let d = cam.pix_to_dir * DVec3::new(u as f64, v as f64, 1.0);
                 let mut best_t = if d.z < 0.0 { -c.z / d.z } else { f64::INFINITY };
                 let mut best: Option<usize> = None;
+                let mut best_axis = 2;
                 let uf = u as f64;
                 for &i in cands {
                     let i = i as usize;
@@ -288,27 +358,75 @@ impl Renderer {
                         continue;
                     }
                     let b = &boxes[i];
-                    let (tn, tf) = slab(&cull.origin[i], &b.local_dir(d), &b.lo, &b.hi);
+                    let (tn, tf, axis) = slab_axis(&cull.origin[i], &b.local_dir(d), &b.lo, &b.hi);
                     if tn <= tf && tf > 0.0 {
                         let t = tn.max(0.0);
                         if t < best_t {
                             best_t = t;
                             best = Some(i);
+                            best_axis = axis;
                         }
                     }
                 }
+                let mut ground = None;
                 let color = match best {
                     Some(i) => boxes[i].color,
                     None if best_t.is_finite() => {
                         let p = c + d * best_t;
-                        scene.ground_at(DVec2::new(p.x, p.y)).camera_color()
+                        let g = scene.ground_at(DVec2::new(p.x, p.y));
+                        ground = Some(g);
+                        g.camera_color()
                     }
                     None => cam::SKY,
                 };
-                row[u * 3..u * 3 + 3].copy_from_slice(&color);
+                let k = (v * w + u) * 3;
+                buf[k..k + 3].copy_from_slice(&color);
+                if let (Some((light, albedo)), Some(pb)) = (photo, photo_buf.as_deref_mut()) {
+                    // Sensor noise differs per camera: the camera is part of the pixel key.
+                    let pixel = (u, v + ci * 65536);
+                    let rgb = match (best, ground) {
+                        (None, None) => light.sky(d, pixel),
+                        _ => {
+                            let point = c + d * best_t;
+                            let distance = best_t * d.length();
+                            let hit = match best {
+                                Some(i) => {
+                                    let b = &boxes[i];
+                                    let dl = b.local_dir(d);
+                                    let sign = if dl[best_axis] > 0.0 { -1.0 } else { 1.0 };
+                                    let normal = match best_axis {
+                                        0 => DVec3::new(b.cos, b.sin, 0.0) * sign,
+                                        1 => DVec3::new(-b.sin, b.cos, 0.0) * sign,
+                                        _ => DVec3::new(0.0, 0.0, sign),
+                                    };
+                                    Hit {
+                                        object: Some((&scene.objects[i], albedo[i])),
+                                        ground: Ground::Road,
+                                        point,
+                                        normal,
+                                        local: b.local_point(point),
+                                        axis: best_axis,
+                                        distance,
+                                    }
+                                }
+                                None => Hit {
+                                    object: None,
+                                    ground: ground.unwrap_or(Ground::Road),
+                                    point,
+                                    normal: DVec3::Z,
+                                    local: [0.0; 3],
+                                    axis: 2,
+                                    distance,
+                                },
+                            };
+                            light.shade(&hit, pixel)
+                        }
+                    };
+                    pb[k..k + 3].copy_from_slice(&rgb);
+                }
             }
         }
-        img
+        (img, photo_img)
     }
 
     /// Top-down owner of every BEV cell: index of the highest object whose footprint
@@ -336,7 +454,12 @@ impl Renderer {
 
     /// Cell range [c0, c1) x [r0, r1) holding the points (clamped to the grid).
     fn cell_range(&self, pts: &[DVec2]) -> (usize, usize, usize, usize) {
-        let (mut umin, mut umax, mut vmin, mut vmax) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        let (mut umin, mut umax, mut vmin, mut vmax) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
         for p in pts {
             let q = self.grid.ground_to_pixel(p.x, p.y);
             umin = umin.min(q.x);
@@ -365,7 +488,11 @@ impl Renderer {
                 let (class, target, group) = if scene.ego.is_some_and(|e| e.contains(g)) {
                     (Class::Car, None, None)
                 } else if o == u32::MAX {
-                    (scene.ground_at(g).class(), Some(DVec3::new(g.x, g.y, 0.0)), None)
+                    (
+                        scene.ground_at(g).class(),
+                        Some(DVec3::new(g.x, g.y, 0.0)),
+                        None,
+                    )
                 } else {
                     let ob = &scene.objects[o as usize];
                     (ob.class, Some(DVec3::new(g.x, g.y, ob.z1)), Some(ob.group))
@@ -374,7 +501,11 @@ impl Renderer {
                     None => true,
                     Some(p) => self.visible(p, group, boxes, culled),
                 };
-                let color = if seen { class.bev_color() } else { Class::Occluded.bev_color() };
+                let color = if seen {
+                    class.bev_color()
+                } else {
+                    Class::Occluded.bev_color()
+                };
                 let k = (r * w + col) * 3;
                 buf[k..k + 3].copy_from_slice(&color);
             }
@@ -391,7 +522,11 @@ impl Renderer {
                 continue;
             }
             let (u, v) = (q.x / q.z, q.y / q.z);
-            if !(u >= -0.5 && u < cam.width as f64 - 0.5 && v >= -0.5 && v < cam.height as f64 - 0.5) {
+            if !(u >= -0.5
+                && u < cam.width as f64 - 0.5
+                && v >= -0.5
+                && v < cam.height as f64 - 0.5)
+            {
                 continue;
             }
             let row = ((v + 0.5).floor() as usize).min(cam.height - 1);

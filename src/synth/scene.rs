@@ -49,7 +49,12 @@ pub enum Piece {
     Line { a: DVec2, b: DVec2 },
     /// Circular arc around `c` of radius `r`, starting at polar angle `a0` and sweeping
     /// `sweep` radians (positive: counter-clockwise).
-    Arc { c: DVec2, r: f64, a0: f64, sweep: f64 },
+    Arc {
+        c: DVec2,
+        r: f64,
+        a0: f64,
+        sweep: f64,
+    },
 }
 
 impl Piece {
@@ -154,6 +159,21 @@ impl Road {
         self.pieces.iter().map(Piece::length).sum()
     }
 
+    /// Arclength of the centreline point nearest `p` (to 0.25 m).
+    pub fn nearest_s(&self, p: DVec2) -> f64 {
+        let len = self.length();
+        let steps = (len / 0.25).ceil() as usize;
+        let mut best = (f64::INFINITY, 0.0);
+        for k in 0..=steps {
+            let s = len * k as f64 / steps.max(1) as f64;
+            let d = (self.frame_at(s, 0.0).0 - p).length_squared();
+            if d < best.0 {
+                best = (d, s);
+            }
+        }
+        best.1
+    }
+
     /// Point and unit tangent at arclength `s` along the whole road (clamped to it),
     /// offset `d` to the left.
     pub fn frame_at(&self, s: f64, d: f64) -> (DVec2, DVec2) {
@@ -232,7 +252,12 @@ impl Rect {
         let (s, c) = self.yaw.sin_cos();
         let ax = DVec2::new(c, s) * self.half_len;
         let ay = DVec2::new(-s, c) * self.half_wid;
-        [self.center + ax + ay, self.center + ax - ay, self.center - ax - ay, self.center - ax + ay]
+        [
+            self.center + ax + ay,
+            self.center + ax - ay,
+            self.center - ax - ay,
+            self.center - ax + ay,
+        ]
     }
 
     /// Separating-axis test for two oriented rectangles, grown by `margin` metres.
@@ -289,12 +314,23 @@ pub struct Scene {
 
 /// The ego vehicle of the 1_FRLR rig: 4.5 m x 1.9 m, centred between the front (x = 1.7)
 /// and rear (x = -0.6) camera mounts.
-pub const EGO: Rect = Rect { center: DVec2::new(0.55, 0.0), yaw: 0.0, half_len: 2.25, half_wid: 0.95 };
+pub const EGO: Rect = Rect {
+    center: DVec2::new(0.55, 0.0),
+    yaw: 0.0,
+    half_len: 2.25,
+    half_wid: 0.95,
+};
 
 impl Scene {
     /// An empty scene: `background` everywhere, no objects, no ego.
     pub fn empty(background: Ground) -> Scene {
-        Scene { roads: Vec::new(), lots: Vec::new(), background, objects: Vec::new(), ego: None }
+        Scene {
+            roads: Vec::new(),
+            lots: Vec::new(),
+            background,
+            objects: Vec::new(),
+            ego: None,
+        }
     }
 
     /// Ground at a point.
@@ -333,31 +369,65 @@ struct Dims {
     hgt: (f64, f64),
 }
 
-const CAR: Dims = Dims { len: (3.8, 5.0), wid: (1.7, 2.0), hgt: (1.4, 1.7) };
-const VAN: Dims = Dims { len: (4.8, 5.8), wid: (1.9, 2.1), hgt: (1.9, 2.4) };
-const TRUCK: Dims = Dims { len: (6.5, 10.0), wid: (2.3, 2.55), hgt: (2.9, 3.6) };
-const BUS: Dims = Dims { len: (10.5, 13.0), wid: (2.45, 2.55), hgt: (3.0, 3.4) };
+const CAR: Dims = Dims {
+    len: (3.8, 5.0),
+    wid: (1.7, 2.0),
+    hgt: (1.4, 1.7),
+};
+const VAN: Dims = Dims {
+    len: (4.8, 5.8),
+    wid: (1.9, 2.1),
+    hgt: (1.9, 2.4),
+};
+const TRUCK: Dims = Dims {
+    len: (6.5, 10.0),
+    wid: (2.3, 2.55),
+    hgt: (2.9, 3.6),
+};
+const BUS: Dims = Dims {
+    len: (10.5, 13.0),
+    wid: (2.45, 2.55),
+    hgt: (3.0, 3.4),
+};
 
 /// Half the side of the square, around the ego vehicle, in which road users and
 /// roadside objects are placed: covers the BEV (70.6 m x 44.2 m for 1_FRLR) and what
 /// the cameras see beyond it.
 const PLACE_RADIUS: f64 = 55.0;
 
+/// Length of road drawn before and after the ego (well beyond what any camera resolves).
+const FAR: f64 = 220.0;
+
 struct Builder<'a> {
     rng: &'a mut ChaCha8Rng,
     scene: Scene,
     /// Footprints reserved so far (objects and the ego), for overlap rejection.
     taken: Vec<Rect>,
+    /// Area beside the ego kept free of vehicles in some frames: a vehicle right beside
+    /// the cameras hides most of a side view, and a dataset of only such frames teaches
+    /// little.
+    clear: Option<Rect>,
     next_group: u32,
 }
 
 impl<'a> Builder<'a> {
     fn new(rng: &'a mut ChaCha8Rng) -> Self {
-        let background = if rng.random_bool(0.3) { Ground::Vegetation } else { Ground::Terrain };
+        let background = if rng.random_bool(0.3) {
+            Ground::Vegetation
+        } else {
+            Ground::Terrain
+        };
         Builder {
             rng,
-            scene: Scene { roads: Vec::new(), lots: Vec::new(), background, objects: Vec::new(), ego: Some(EGO) },
+            scene: Scene {
+                roads: Vec::new(),
+                lots: Vec::new(),
+                background,
+                objects: Vec::new(),
+                ego: Some(EGO),
+            },
             taken: vec![grow(EGO, 0.6)],
+            clear: None,
             next_group: 0,
         }
     }
@@ -374,15 +444,33 @@ impl<'a> Builder<'a> {
     }
 
     fn side(&mut self, urban: bool) -> Side {
-        let sidewalk = if urban || self.chance(0.7) { self.u(1.5, 4.0) } else { 0.0 };
-        let parking = if sidewalk > 0.0 && self.chance(0.3) { self.u(2.2, 2.6) } else { 0.0 };
+        let sidewalk = if urban || self.chance(0.7) {
+            self.u(1.5, 4.0)
+        } else {
+            0.0
+        };
+        let parking = if sidewalk > 0.0 && self.chance(0.3) {
+            self.u(2.2, 2.6)
+        } else {
+            0.0
+        };
         Side { parking, sidewalk }
     }
 
     fn build(mut self) -> Scene {
         let urban = self.chance(0.65);
+        if self.chance(0.6) {
+            self.clear = Some(Rect {
+                center: DVec2::new(0.5, 0.0),
+                yaw: 0.0,
+                half_len: 7.0,
+                half_wid: 6.0,
+            });
+        }
         // Main road: the ego drives in one of the right-hand lanes.
-        let lanes = *[2u32, 2, 3, 4, 4].get(self.rng.random_range(0..5)).unwrap_or(&2);
+        let lanes = *[2u32, 2, 3, 4, 4]
+            .get(self.rng.random_range(0..5))
+            .unwrap_or(&2);
         let lane_width = self.u(2.9, 3.7);
         let hw = lanes as f64 * lane_width * 0.5;
         let right_lanes = lanes.div_ceil(2).max(1);
@@ -393,25 +481,40 @@ impl<'a> Builder<'a> {
         let left = dir.perp();
         // Centreline point beside the ego.
         let c0 = -left * ego_off;
-        let far = 220.0;
+        let far = FAR;
         let layout = self.rng.random_range(0..100);
         let mut main_pieces = Vec::new();
         if layout < 18 {
             // Curve ahead: straight up to s0, an arc, straight again.
             let s0 = self.u(4.0, 30.0);
             let r = self.u(18.0, 60.0);
-            let turn = self.u(45f64, 90f64).to_radians() * if self.chance(0.5) { 1.0 } else { -1.0 };
+            let turn =
+                self.u(45f64, 90f64).to_radians() * if self.chance(0.5) { 1.0 } else { -1.0 };
             let start = c0 + dir * s0;
-            main_pieces.push(Piece::Line { a: c0 - dir * far, b: start });
+            main_pieces.push(Piece::Line {
+                a: c0 - dir * far,
+                b: start,
+            });
             // Centre of the arc on the side the road turns to.
             let c = start + left * r * turn.signum();
             let a0 = (start - c).y.atan2((start - c).x);
-            let arc = Piece::Arc { c, r, a0, sweep: turn };
+            let arc = Piece::Arc {
+                c,
+                r,
+                a0,
+                sweep: turn,
+            };
             let (end, end_dir) = arc.frame_at(arc.length(), 0.0);
             main_pieces.push(arc);
-            main_pieces.push(Piece::Line { a: end, b: end + end_dir * far });
+            main_pieces.push(Piece::Line {
+                a: end,
+                b: end + end_dir * far,
+            });
         } else {
-            main_pieces.push(Piece::Line { a: c0 - dir * far, b: c0 + dir * far });
+            main_pieces.push(Piece::Line {
+                a: c0 - dir * far,
+                b: c0 + dir * far,
+            });
         }
         let main = Road {
             pieces: main_pieces,
@@ -430,14 +533,26 @@ impl<'a> Builder<'a> {
             let lanes2 = *[2u32, 2, 4].get(self.rng.random_range(0..3)).unwrap_or(&2);
             let lw2 = self.u(2.8, 3.6);
             let piece = if layout < 48 {
-                Piece::Line { a: centre - cdir * far, b: centre + cdir * far }
+                Piece::Line {
+                    a: centre - cdir * far,
+                    b: centre + cdir * far,
+                }
             } else {
                 let sign = if self.chance(0.5) { 1.0 } else { -1.0 };
-                Piece::Line { a: centre, b: centre + cdir * far * sign }
+                Piece::Line {
+                    a: centre,
+                    b: centre + cdir * far * sign,
+                }
             };
             let side_l = self.side(urban);
             let side_r = self.side(urban);
-            self.scene.roads.push(Road { pieces: vec![piece], lanes: lanes2, lane_width: lw2, left: side_l, right: side_r });
+            self.scene.roads.push(Road {
+                pieces: vec![piece],
+                lanes: lanes2,
+                lane_width: lw2,
+                left: side_l,
+                right: side_r,
+            });
         }
 
         if self.chance(0.3) {
@@ -470,7 +585,14 @@ impl<'a> Builder<'a> {
     }
 
     fn push(&mut self, rect: Rect, z0: f64, z1: f64, class: Class, color: [u8; 3], group: u32) {
-        self.scene.objects.push(Object { rect, z0, z1, class, color, group });
+        self.scene.objects.push(Object {
+            rect,
+            z0,
+            z1,
+            class,
+            color,
+            group,
+        });
     }
 
     /// True if the footprint's corners, edge midpoints and centre all lie on ground that
@@ -482,13 +604,18 @@ impl<'a> Builder<'a> {
             pts.push(c[i]);
             pts.push((c[i] + c[(i + 1) % 4]) * 0.5);
         }
-        pts.iter().all(|&p| matches!(self.scene.ground_at(p), Ground::Terrain | Ground::Vegetation))
+        pts.iter().all(|&p| {
+            matches!(
+                self.scene.ground_at(p),
+                Ground::Terrain | Ground::Vegetation
+            )
+        })
     }
 
-    /// Arclength of the main road's point nearest the ego (the line piece starts `far`
+    /// Arclength of the main road's point nearest the ego (its first piece starts [`FAR`]
     /// metres behind it).
     fn ego_s(&self) -> f64 {
-        220.0
+        FAR
     }
 
     fn parking_lot(&mut self) {
@@ -500,7 +627,12 @@ impl<'a> Builder<'a> {
         let s = self.ego_s() + self.u(-25.0, 25.0);
         let off = road.half_width() + side.width() + depth * 0.5 + 0.2;
         let (p, t) = road.frame_at(s, if left { off } else { -off });
-        let lot = Rect { center: p, yaw: t.y.atan2(t.x), half_len: len * 0.5, half_wid: depth * 0.5 };
+        let lot = Rect {
+            center: p,
+            yaw: t.y.atan2(t.x),
+            half_len: len * 0.5,
+            half_wid: depth * 0.5,
+        };
         self.scene.lots.push(lot);
         // Parked cars in rows across the lot, nose to the road.
         let rows = ((depth - 1.0) / 5.5).floor().max(1.0) as i32;
@@ -559,12 +691,25 @@ impl<'a> Builder<'a> {
                         let front = self.u(8.0, 25.0);
                         let depth = self.u(8.0, 18.0);
                         let height = self.u(5.0, 18.0);
-                        let setback = if self.chance(0.5) { self.u(0.3, 2.0) } else { self.u(2.0, 10.0) };
+                        let setback = if self.chance(0.5) {
+                            self.u(0.3, 2.0)
+                        } else {
+                            self.u(2.0, 10.0)
+                        };
                         let off = edge + setback + depth * 0.5;
                         let (c, t) = road.frame_at(s + front * 0.5, sgn * off);
-                        let rect = Rect { center: c, yaw: t.y.atan2(t.x), half_len: front * 0.5, half_wid: depth * 0.5 };
+                        let rect = Rect {
+                            center: c,
+                            yaw: t.y.atan2(t.x),
+                            half_len: front * 0.5,
+                            half_wid: depth * 0.5,
+                        };
                         if self.off_road(&rect) && self.reserve(rect, 0.2) {
-                            let color = if self.chance(0.85) { cam::BUILDING } else { cam::WALL };
+                            let color = if self.chance(0.85) {
+                                cam::BUILDING
+                            } else {
+                                cam::WALL
+                            };
                             let g = self.group();
                             self.push(rect, 0.0, height, Class::Obstacle, color, g);
                         }
@@ -579,7 +724,12 @@ impl<'a> Builder<'a> {
                         };
                         let off = edge + 0.3 + thick;
                         let (c, t) = road.frame_at(s + l * 0.5, sgn * off);
-                        let rect = Rect { center: c, yaw: t.y.atan2(t.x), half_len: l * 0.5, half_wid: thick * 0.5 };
+                        let rect = Rect {
+                            center: c,
+                            yaw: t.y.atan2(t.x),
+                            half_len: l * 0.5,
+                            half_wid: thick * 0.5,
+                        };
                         if self.off_road(&rect) && self.reserve(rect, 0.05) {
                             let g = self.group();
                             self.push(rect, 0.0, h, Class::Obstacle, color, g);
@@ -589,10 +739,15 @@ impl<'a> Builder<'a> {
                         // Hedge.
                         let l = self.u(4.0, 15.0);
                         let w = self.u(0.8, 1.6);
-                        let h = self.u(0.8, 1.8);
+                        let h = self.u(0.6, 1.6);
                         let off = edge + 0.3 + w * 0.5 + self.u(0.0, 2.0);
                         let (c, t) = road.frame_at(s + l * 0.5, sgn * off);
-                        let rect = Rect { center: c, yaw: t.y.atan2(t.x), half_len: l * 0.5, half_wid: w * 0.5 };
+                        let rect = Rect {
+                            center: c,
+                            yaw: t.y.atan2(t.x),
+                            half_len: l * 0.5,
+                            half_wid: w * 0.5,
+                        };
                         if self.off_road(&rect) && self.reserve(rect, 0.05) {
                             let g = self.group();
                             self.push(rect, 0.0, h, Class::Vegetation, cam::VEGETATION, g);
@@ -609,10 +764,20 @@ impl<'a> Builder<'a> {
                         };
                         let (c, t) = road.frame_at(s, sgn * off);
                         let yaw = t.y.atan2(t.x) + self.u(0.0, 1.5);
-                        let trunk = Rect { center: c, yaw, half_len: 0.18, half_wid: 0.18 };
+                        let trunk = Rect {
+                            center: c,
+                            yaw,
+                            half_len: 0.18,
+                            half_wid: 0.18,
+                        };
                         let base = self.u(2.2, 3.5);
                         let top = base + self.u(2.5, 6.0);
-                        let crown_rect = Rect { center: c, yaw, half_len: crown * 0.5, half_wid: crown * 0.5 };
+                        let crown_rect = Rect {
+                            center: c,
+                            yaw,
+                            half_len: crown * 0.5,
+                            half_wid: crown * 0.5,
+                        };
                         let ok_ground = on_walk || self.off_road(&trunk);
                         if ok_ground && self.reserve(trunk, 0.3) {
                             let g = self.group();
@@ -625,15 +790,29 @@ impl<'a> Builder<'a> {
                         let off = curb + 0.4;
                         let (c, t) = road.frame_at(s, sgn * off);
                         let yaw = t.y.atan2(t.x);
-                        let pole = Rect { center: c, yaw, half_len: 0.1, half_wid: 0.1 };
+                        let pole = Rect {
+                            center: c,
+                            yaw,
+                            half_len: 0.1,
+                            half_wid: 0.1,
+                        };
                         let h = self.u(2.5, 6.0);
                         if side.sidewalk > 0.0 && self.reserve(pole, 0.3) {
                             let g = self.group();
                             self.push(pole, 0.0, h, Class::Obstacle, cam::POLE, g);
                             let head = self.rng.random_range(0..3);
                             if head > 0 {
-                                let color = if head == 1 { cam::TRAFFIC_SIGN } else { cam::TRAFFIC_LIGHT };
-                                let plate = Rect { center: c, yaw: yaw + std::f64::consts::FRAC_PI_2, half_len: 0.35, half_wid: 0.06 };
+                                let color = if head == 1 {
+                                    cam::TRAFFIC_SIGN
+                                } else {
+                                    cam::TRAFFIC_LIGHT
+                                };
+                                let plate = Rect {
+                                    center: c,
+                                    yaw: yaw + std::f64::consts::FRAC_PI_2,
+                                    half_len: 0.35,
+                                    half_wid: 0.06,
+                                };
                                 self.push(plate, h - 0.8, h, Class::Obstacle, color, g);
                             }
                         }
@@ -649,7 +828,15 @@ impl<'a> Builder<'a> {
     }
 
     /// Places a road user of size `dims` at arclength `s`, lateral offset `d` on `road`.
-    fn vehicle(&mut self, road: &Road, s: f64, d: f64, class: Class, dims: &Dims, color: [u8; 3]) -> Option<f64> {
+    fn vehicle(
+        &mut self,
+        road: &Road,
+        s: f64,
+        d: f64,
+        class: Class,
+        dims: &Dims,
+        color: [u8; 3],
+    ) -> Option<f64> {
         let l = self.u(dims.len.0, dims.len.1);
         let w = self.u(dims.wid.0, dims.wid.1);
         let h = self.u(dims.hgt.0, dims.hgt.1);
@@ -658,7 +845,15 @@ impl<'a> Builder<'a> {
             return None;
         }
         let yaw = t.y.atan2(t.x) + self.u(-0.04, 0.04);
-        let rect = Rect { center: c, yaw, half_len: l * 0.5, half_wid: w * 0.5 };
+        let rect = Rect {
+            center: c,
+            yaw,
+            half_len: l * 0.5,
+            half_wid: w * 0.5,
+        };
+        if self.clear.is_some_and(|z| z.overlaps(&rect, 0.0)) {
+            return None;
+        }
         if self.reserve(rect, 0.3) {
             let g = self.group();
             self.push(rect, 0.0, h, class, color, g);
@@ -672,22 +867,46 @@ impl<'a> Builder<'a> {
         let r = self.rng.random_range(0..100);
         match r {
             0..=66 => (Class::Car, &CAR, cam::CAR),
-            67..=74 => (Class::Car, &VAN, if self.chance(0.5) { cam::CAR } else { cam::TRAILER }),
+            67..=74 => (
+                Class::Car,
+                &VAN,
+                if self.chance(0.5) {
+                    cam::CAR
+                } else {
+                    cam::TRAILER
+                },
+            ),
             75..=86 => (Class::Truck, &TRUCK, cam::TRUCK),
-            _ => (Class::Bus, &BUS, if self.chance(0.8) { cam::BUS } else { cam::CARAVAN }),
+            _ => (
+                Class::Bus,
+                &BUS,
+                if self.chance(0.8) {
+                    cam::BUS
+                } else {
+                    cam::CARAVAN
+                },
+            ),
         }
     }
 
     /// Moving traffic in every lane of every road.
     fn traffic(&mut self) {
         let roads = self.scene.roads.clone();
-        let density = self.u(0.15, 0.6);
+        let density = self.u(0.1, 0.5);
         for (ri, road) in roads.iter().enumerate() {
             let len = road.length();
             for lane in 0..road.lanes {
                 let d = -road.half_width() + (lane as f64 + 0.5) * road.lane_width;
-                let mut s = if ri == 0 { self.ego_s() - PLACE_RADIUS } else { 0.0 };
-                let end = if ri == 0 { self.ego_s() + PLACE_RADIUS } else { len };
+                let mut s = if ri == 0 {
+                    self.ego_s() - PLACE_RADIUS
+                } else {
+                    0.0
+                };
+                let end = if ri == 0 {
+                    self.ego_s() + PLACE_RADIUS
+                } else {
+                    len
+                };
                 // The first gap is short so that some vehicles come close to the ego.
                 s += self.u(0.0, 10.0);
                 while s < end {
@@ -728,14 +947,18 @@ impl<'a> Builder<'a> {
                         continue;
                     }
                     let mut step = self.u(0.8, 2.0);
-                    if self.chance(0.65) {
+                    if self.chance(0.45) {
                         let r = self.rng.random_range(0..100);
                         let (class, dims, color) = match r {
                             0..=84 => (Class::Car, &CAR, cam::CAR),
                             85..=93 => (Class::Car, &VAN, cam::TRAILER),
                             _ => (Class::Truck, &TRUCK, cam::TRUCK),
                         };
-                        let dims = Dims { len: dims.len, wid: (dims.wid.0, dims.wid.1.min(side.parking)), hgt: dims.hgt };
+                        let dims = Dims {
+                            len: dims.len,
+                            wid: (dims.wid.0, dims.wid.1.min(side.parking)),
+                            hgt: dims.hgt,
+                        };
                         if let Some(l) = self.vehicle(road, s, d, class, &dims, color) {
                             step += l;
                         } else {
@@ -753,7 +976,12 @@ impl<'a> Builder<'a> {
     fn person_at(&mut self, c: DVec2) -> bool {
         let w = self.u(0.4, 0.65);
         let h = self.u(1.5, 1.95);
-        let rect = Rect { center: c, yaw: self.u(0.0, 3.14), half_len: w * 0.5, half_wid: w * 0.4 };
+        let rect = Rect {
+            center: c,
+            yaw: self.u(0.0, 3.14),
+            half_len: w * 0.5,
+            half_wid: w * 0.4,
+        };
         if Self::in_range(c) && self.reserve(rect, 0.1) {
             let g = self.group();
             self.push(rect, 0.0, h, Class::Person, cam::PERSON, g);
@@ -772,11 +1000,7 @@ impl<'a> Builder<'a> {
             let left = self.chance(0.5);
             let side = if left { road.left } else { road.right };
             let sgn = if left { 1.0 } else { -1.0 };
-            let s = if std::ptr::eq(road, &roads[0]) {
-                self.ego_s() + self.u(-32.0, 32.0)
-            } else {
-                self.u(0.0, 40.0)
-            };
+            let s = road.nearest_s(DVec2::ZERO) + self.u(-32.0, 32.0);
             let on_road = side.sidewalk <= 0.0 || self.chance(0.12);
             let d = if on_road {
                 self.u(-road.half_width(), road.half_width())
@@ -799,8 +1023,7 @@ impl<'a> Builder<'a> {
         let n = self.rng.random_range(1..5);
         for _ in 0..n {
             let road = &roads[self.rng.random_range(0..roads.len())];
-            let main = std::ptr::eq(road, &roads[0]);
-            let s = if main { self.ego_s() + self.u(-32.0, 32.0) } else { self.u(0.0, 40.0) };
+            let s = road.nearest_s(DVec2::ZERO) + self.u(-32.0, 32.0);
             let ridden = self.chance(0.7);
             let left = self.chance(0.5);
             let side = if left { road.left } else { road.right };
@@ -811,15 +1034,29 @@ impl<'a> Builder<'a> {
                 sgn * (road.half_width() + side.parking + self.u(0.5, side.sidewalk.max(0.6)))
             };
             let motor = self.chance(0.4);
-            let (len, color) = if motor { (self.u(1.9, 2.3), cam::MOTORCYCLE) } else { (self.u(1.6, 1.9), cam::BICYCLE) };
+            let (len, color) = if motor {
+                (self.u(1.9, 2.3), cam::MOTORCYCLE)
+            } else {
+                (self.u(1.6, 1.9), cam::BICYCLE)
+            };
             let (c, t) = road.frame_at(s, d);
-            let rect = Rect { center: c, yaw: t.y.atan2(t.x), half_len: len * 0.5, half_wid: 0.35 };
+            let rect = Rect {
+                center: c,
+                yaw: t.y.atan2(t.x),
+                half_len: len * 0.5,
+                half_wid: 0.35,
+            };
             if Self::in_range(c) && self.reserve(rect, 0.2) {
                 let g = self.group();
                 let frame_h = if motor { 1.15 } else { 1.05 };
                 self.push(rect, 0.0, frame_h, Class::TwoWheeler, color, g);
                 if ridden {
-                    let rider = Rect { center: c, yaw: rect.yaw, half_len: 0.3, half_wid: 0.25 };
+                    let rider = Rect {
+                        center: c,
+                        yaw: rect.yaw,
+                        half_len: 0.3,
+                        half_wid: 0.25,
+                    };
                     let top = frame_h + self.u(0.65, 0.8);
                     self.push(rider, frame_h - 0.3, top, Class::TwoWheeler, cam::RIDER, g);
                 }
@@ -829,5 +1066,9 @@ impl<'a> Builder<'a> {
 }
 
 fn grow(r: Rect, m: f64) -> Rect {
-    Rect { half_len: r.half_len + m, half_wid: r.half_wid + m, ..r }
+    Rect {
+        half_len: r.half_len + m,
+        half_wid: r.half_wid + m,
+        ..r
+    }
 }

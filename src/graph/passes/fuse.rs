@@ -15,13 +15,50 @@ pub struct FuseStats {
     pub batchnorm_to_affine: usize,
     pub conv_activation: usize,
     pub conv_residual: usize,
+    pub matmul_bias: usize,
 }
 
 pub fn run(g: &mut Graph) -> FuseStats {
     let mut st = FuseStats::default();
     batchnorm(g, &mut st);
     conv_epilogues(g, &mut st);
+    matmul_bias(g, &mut st);
     st
+}
+
+/// MatMul -> Add(bias broadcastable to the product) becomes one MatMul with a bias input.
+fn matmul_bias(g: &mut Graph, st: &mut FuseStats) {
+    let mut i = 0;
+    while i < g.nodes.len() {
+        if !matches!(g.nodes[i].op, Op::MatMul) || g.nodes[i].inputs.len() != 2 {
+            i += 1;
+            continue;
+        }
+        let y = g.nodes[i].outputs[0];
+        let uses = g.use_counts();
+        let next = g.nodes.iter().position(|n| n.inputs.contains(&Some(y)));
+        let Some(ni) = next.filter(|_| single_use(g, &uses, y)) else {
+            i += 1;
+            continue;
+        };
+        let add = g.nodes[ni].clone();
+        let other = if add.input(0) == Some(y) { add.input(1) } else { add.input(0) };
+        let fits = matches!(add.op, Op::Binary(Binary::Add))
+            && other.is_some_and(|b| {
+                let ys = &g.values[y].shape;
+                crate::graph::shapes::broadcast(&add, &g.values[b].shape, ys).ok().as_ref() == Some(ys) && add.input(0) != add.input(1)
+            });
+        if !fits {
+            i += 1;
+            continue;
+        }
+        let mut mm = g.nodes.remove(i);
+        mm.inputs.push(other);
+        mm.outputs = add.outputs.clone();
+        // The bias must exist when the product runs: the fused node takes the Add's place.
+        g.nodes[ni - 1] = mm;
+        st.matmul_bias += 1;
+    }
 }
 
 /// True when `v` is read by exactly one node and is no graph output.

@@ -1,0 +1,162 @@
+//! Kernel benchmark: median ms and GFLOP/s per kernel and shape on the current adapter.
+//!
+//! `cargo run --release --example bench_kernels [-- --samples N --filter TEXT]`
+//!
+//! GPU time comes from timestamp queries around a compute pass that repeats the op's dispatches
+//! (where the adapter has TIMESTAMP_QUERY); wall time is submit-to-completion of one run.
+use std::time::Instant;
+
+use bevrt::gpu::{Context, Profiler};
+use bevrt::ops::conv::{Conv2d, ConvKernel, Epilogue};
+use bevrt::ops::conv_transpose::{ConvTranspose2d, ConvTransposeKernel};
+use bevrt::ops::elementwise::{Binary, Unary};
+use bevrt::ops::matmul::MatMul;
+use bevrt::ops::Op;
+use bevrt::tensor::{DType, Tensor};
+use clap::Parser;
+
+#[derive(Parser)]
+#[command(about = "Benchmark the conv / conv-transpose / matmul / elementwise kernels")]
+struct Args {
+    /// Timed samples per case (the median is printed).
+    #[arg(long, default_value_t = 5)]
+    samples: usize,
+    /// Run only the cases whose name contains this text.
+    #[arg(long)]
+    filter: Option<String>,
+}
+
+struct Case {
+    name: String,
+    op: Box<dyn Op>,
+    inputs: Vec<Vec<usize>>,
+    flops: f64,
+}
+
+fn conv_case(name: &str, x: [usize; 4], w: [usize; 4], op: Conv2d) -> Case {
+    let out = op.output_shape(&x, &w).expect("bench shapes are valid");
+    let flops = 2.0 * (out.iter().product::<usize>() * w[1] * w[2] * w[3]) as f64;
+    let mut inputs = vec![x.to_vec(), w.to_vec()];
+    if op.bias {
+        inputs.push(vec![w[0]]);
+    }
+    Case { name: format!("{name} {x:?} * {w:?} ({:?})", op.kernel_for(&x, &w)), op: Box::new(op), inputs, flops }
+}
+
+fn cases() -> Vec<Case> {
+    let relu = Epilogue::act(Unary::Relu);
+    let same = Conv2d { pads: [1, 1, 1, 1], bias: true, epilogue: relu, ..Default::default() };
+    let mut v = vec![
+        conv_case("conv3x3", [1, 64, 128, 256], [64, 64, 3, 3], same.clone()),
+        conv_case("conv3x3 row8", [1, 64, 128, 256], [64, 64, 3, 3], Conv2d { kernel: Some(ConvKernel::Row8), ..same.clone() }),
+        conv_case("conv3x3 tiled4x4", [1, 64, 128, 256], [64, 64, 3, 3], Conv2d { kernel: Some(ConvKernel::Tiled), ..same.clone() }),
+        conv_case("conv3x3 naive", [1, 64, 128, 256], [64, 64, 3, 3], Conv2d { kernel: Some(ConvKernel::Direct), ..same.clone() }),
+        conv_case("conv3x3 s2", [1, 64, 128, 256], [128, 64, 3, 3], Conv2d { stride: [2, 2], ..same.clone() }),
+        conv_case("conv3x3 16->16", [4, 16, 128, 256], [16, 16, 3, 3], same.clone()),
+        conv_case("conv1x1", [1, 64, 128, 256], [64, 64, 1, 1], Conv2d { bias: true, ..Default::default() }),
+        conv_case("depthwise3x3", [1, 64, 128, 256], [64, 1, 3, 3], Conv2d { groups: 64, ..same.clone() }),
+    ];
+    for (kernel, tag) in [(None, ""), (Some(ConvTransposeKernel::Direct), " naive")] {
+        let op = ConvTranspose2d { stride: [2, 2], bias: true, kernel, ..Default::default() };
+        let (x, w) = ([1usize, 64, 64, 128], [64usize, 32, 2, 2]);
+        let (out, pads) = op.resolve(&x, &w).expect("valid");
+        let flops = 2.0 * (x.iter().product::<usize>() * w[1] * 4) as f64;
+        let name = format!("convT2x2s2{tag} {x:?} * {w:?} ({:?})", op.kernel_for(&w, out, pads, &x));
+        v.push(Case { name, op: Box::new(op), inputs: vec![x.to_vec(), w.to_vec(), vec![32]], flops });
+    }
+    v.push(Case {
+        name: "matmul 512^3".into(),
+        op: Box::new(MatMul::default()),
+        inputs: vec![vec![512, 512], vec![512, 512]],
+        flops: 2.0 * 512f64.powi(3),
+    });
+    let big = vec![1, 64, 128, 256];
+    let n = big.iter().product::<usize>() as f64;
+    v.push(Case { name: format!("relu {big:?}"), op: Box::new(Unary::Relu), inputs: vec![big.clone()], flops: n });
+    v.push(Case { name: format!("add {big:?}"), op: Box::new(Binary::Add), inputs: vec![big.clone(), big.clone()], flops: n });
+    v.push(Case { name: format!("add bias [1, 64, 1, 1]"), op: Box::new(Binary::Add), inputs: vec![big.clone(), vec![1, 64, 1, 1]], flops: n });
+    v
+}
+
+/// CPU seconds this process (lavapipe's worker threads included) has used, from /proc (Linux);
+/// on a shared, busy machine it measures a kernel's cost better than wall time does.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn main() -> bevrt::Result<()> {
+    env_logger::init();
+    let args = Args::parse();
+    let ctx = Context::shared()?;
+    println!("adapter: {}", ctx.describe());
+    let prof = if ctx.has_timestamps() { Some(Profiler::new(&ctx, 1)?) } else { None };
+    println!(
+        "{:<70} {:>10} {:>10} {:>10} {:>9} {:>9} {:>11}",
+        "kernel / shape", "gpu ms", "wall ms", "cpu ms", "GFLOP/s", "(wall)", "(per cpu-s)"
+    );
+    let mut seed = 1u32;
+    for case in cases() {
+        if args.filter.as_ref().is_some_and(|f| !case.name.contains(f.as_str())) {
+            continue;
+        }
+        let inputs = case
+            .inputs
+            .iter()
+            .map(|s| {
+                let n: usize = s.iter().product();
+                let data = (0..n)
+                    .map(|_| {
+                        seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                        (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+                    })
+                    .collect();
+                ctx.upload(&Tensor::new(s.clone(), data)?)
+            })
+            .collect::<bevrt::Result<Vec<_>>>()?;
+        let refs: Vec<_> = inputs.iter().collect();
+        let shapes: Vec<&[usize]> = case.inputs.iter().map(|s| s.as_slice()).collect();
+        let out_shape = case.op.output_shapes(&shapes)?.remove(0);
+        let out = ctx.empty(&out_shape, DType::F32)?;
+        let prepared = case.op.prepare(&ctx, &refs, &[&out])?;
+        ctx.run(&prepared.dispatches)?; // warm-up: pipeline, caches
+        let mut wall = Vec::new();
+        let mut gpu = Vec::new();
+        let cpu0 = cpu_seconds();
+        for _ in 0..args.samples.max(1) {
+            let t = Instant::now();
+            ctx.run(&prepared.dispatches)?;
+            wall.push(t.elapsed().as_secs_f64() * 1e3);
+            if let Some(p) = &prof {
+                gpu.push(ctx.run_timed(&prepared.dispatches, p)?);
+            }
+        }
+        // Each sample runs the op twice (once timed by the wall clock, once by timestamps).
+        let runs = args.samples.max(1) * if prof.is_some() { 2 } else { 1 };
+        let cpu = match (cpu0, cpu_seconds()) {
+            (Some(a), Some(b)) => (b - a) * 1e3 / runs as f64,
+            _ => f64::NAN,
+        };
+        let wall = median(wall);
+        let gpu = if gpu.is_empty() { f64::NAN } else { median(gpu) };
+        let best = if gpu.is_nan() { wall } else { gpu };
+        println!(
+            "{:<70} {:>10.3} {:>10.3} {:>10.1} {:>9.2} {:>9.2} {:>11.2}",
+            case.name,
+            gpu,
+            wall,
+            cpu,
+            case.flops / best / 1e6,
+            case.flops / wall / 1e6,
+            case.flops / cpu / 1e6
+        );
+    }
+    Ok(())
+}

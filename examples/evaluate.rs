@@ -1,0 +1,68 @@
+//! Network vs IPM baseline on one labelled split: a per-class IoU table for both.
+//!
+//!   cargo run --release --example evaluate -- --data DIR --model FILE [--json]
+//!
+//! DIR holds front/, rear/, left/, right/, bev+occlusion/ (one split of make_dataset). One
+//! confusion matrix per model summed over the split, IoU_c = TP / (TP + FP + FN), scored on
+//! the network's output grid. With --json the last stdout line is
+//! `{"frames": N, "network": {"miou": .., "iou": {..}}, "ipm": {..}, "ms_per_frame": ..}`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use bevrt::bev::Rig;
+use bevrt::pipeline::{default_model, evaluate, EvalOptions};
+use clap::Parser;
+
+#[derive(Parser, Debug)]
+#[command(about = "Per-class IoU of the BEV network and the IPM baseline on one labelled split")]
+struct Args {
+    /// Split folder: front/, rear/, left/, right/, bev+occlusion/.
+    #[arg(long)]
+    data: PathBuf,
+    /// BEV network (ONNX).
+    #[arg(long, default_value_os_t = default_model())]
+    model: PathBuf,
+    /// Rig folder.
+    #[arg(long, default_value_os_t = Rig::default_dir())]
+    rig: PathBuf,
+    /// Worker threads per CPU stage (0 = one per core, at most 8).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Print the result as one JSON object on the last stdout line.
+    #[arg(long)]
+    json: bool,
+    /// No progress bar and no warnings.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn main() -> ExitCode {
+    let a = Args::parse();
+    let mut opts = EvalOptions::new(&a.data, &a.model);
+    opts.rig = a.rig.clone();
+    opts.threads = a.threads;
+    opts.progress = !a.quiet;
+    opts.log = !a.quiet;
+    match evaluate(&opts) {
+        Ok(r) => {
+            println!("{}", r.table());
+            println!(
+                "{} frames, network {:.1} ms per frame ({}x{} grid), {}",
+                r.frames(),
+                r.ms_per_frame(),
+                r.run.size.0,
+                r.run.size.1,
+                a.model.display()
+            );
+            if a.json {
+                println!("{}", r.json());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,149 @@
+//! Runs an ONNX model on the GPU: inputs from .npy files, every graph output written as
+//! DIR/<name>.npy.
+//!
+//! `cargo run --release --example run_onnx -- MODEL --input NAME=FILE.npy [--input ...]
+//!  --output-dir DIR [--bench N] [--profile] [--info] [--weights FILE.safetensors]`
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::Parser;
+
+use bevrt::graph::ir::{DType, HostTensor};
+use bevrt::onnx::npy;
+use bevrt::session::{Session, SessionOptions};
+use bevrt::tensor::Tensor;
+use bevrt::{Error, Result};
+
+#[derive(Parser)]
+#[command(about = "Run an ONNX model on the GPU (wgpu) with .npy inputs and outputs")]
+struct Args {
+    /// The .onnx model (external data files are read from its folder).
+    model: PathBuf,
+    /// A graph input: NAME=FILE.npy (float32). Repeat for every input.
+    #[arg(long = "input", value_name = "NAME=FILE.npy")]
+    inputs: Vec<String>,
+    /// Where each graph output is written as <name>.npy.
+    #[arg(long)]
+    output_dir: PathBuf,
+    /// After one warm-up run, time N runs (upload, run, read-back) and print one JSON line.
+    #[arg(long, value_name = "N")]
+    bench: Option<usize>,
+    /// Print a per-op GPU time table (timestamp queries).
+    #[arg(long)]
+    profile: bool,
+    /// Print the adapter and what loading did (folding, fusions, memory plan).
+    #[arg(long)]
+    info: bool,
+    /// A safetensors file whose tensors replace or supply initializers of the same name.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn run(args: Args) -> Result<()> {
+    let mut feeds: HashMap<String, Tensor> = HashMap::new();
+    let mut opts = SessionOptions::default();
+    opts.import.weights = args.weights.clone();
+    for spec in &args.inputs {
+        let (name, file) = spec
+            .split_once('=')
+            .ok_or_else(|| Error::invalid(format!("--input {spec}"), "expected NAME=FILE.npy"))?;
+        let t = npy::read(std::path::Path::new(file), false)?;
+        opts.import.input_shapes.insert(name.to_string(), t.shape.clone());
+        if feeds.insert(name.to_string(), t.to_tensor()).is_some() {
+            return Err(Error::invalid(format!("--input {name}"), "given twice"));
+        }
+    }
+    let mut s = match Session::load_with(&args.model, &opts) {
+        // An input the model does not have: say which inputs it does have.
+        Err(e) => return Err(e),
+        Ok(s) => s,
+    };
+    if args.info {
+        let r = s.report();
+        eprintln!("adapter: {}", s.context().describe());
+        eprintln!("model: {} (opset {}, producer `{}`)", args.model.display(), r.opset, r.producer);
+        eprintln!(
+            "nodes: {} imported, {} folded, {} removed, {} after passes; {} dispatches",
+            r.nodes_imported, r.nodes_folded, r.nodes_removed, r.nodes_final, r.dispatches
+        );
+        eprintln!("fusions: {:?}", r.fusions);
+        eprintln!(
+            "memory: {:.2} MiB activations with reuse ({:.2} MiB without), {:.2} MiB constants",
+            r.peak_activation_bytes as f64 / 1048576.0,
+            r.naive_activation_bytes as f64 / 1048576.0,
+            r.constant_bytes as f64 / 1048576.0
+        );
+        eprintln!("ops: {:?}", r.ops);
+        for i in s.inputs() {
+            eprintln!("input  {} {:?} {}", i.name, i.shape, i.dtype.name());
+        }
+        for o in s.outputs() {
+            eprintln!("output {} {:?} {}", o.name, o.shape, o.dtype.name());
+        }
+    }
+    let out = s.run(&feeds)?;
+    std::fs::create_dir_all(&args.output_dir).map_err(|e| Error::io(&args.output_dir, e))?;
+    for o in s.outputs() {
+        let t = &out[&o.name];
+        let h = match o.dtype {
+            DType::I64 => HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect()),
+            DType::F32 => HostTensor::f32(t.shape.clone(), t.data.clone()),
+        };
+        npy::write(&args.output_dir.join(format!("{}.npy", npy::file_name(&o.name))), &h)?;
+    }
+    if let Some(n) = args.bench {
+        if n == 0 {
+            return Err(Error::invalid("--bench", "N must be at least 1"));
+        }
+        let names: Vec<String> = s.inputs().iter().map(|i| i.name.clone()).collect();
+        let mut outs: Vec<Tensor> = (0..s.outputs().len()).map(|_| Tensor { shape: vec![], data: vec![] }).collect();
+        let mut frame = |s: &mut Session| -> Result<()> {
+            for name in &names {
+                s.set_input(name, &feeds[name])?;
+            }
+            s.execute()?;
+            for (k, o) in outs.iter_mut().enumerate() {
+                s.read_output_into(k, o)?;
+            }
+            Ok(())
+        };
+        frame(&mut s)?; // warm-up
+        let mut ms = Vec::with_capacity(n);
+        for _ in 0..n {
+            let t = Instant::now();
+            frame(&mut s)?;
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        ms.sort_by(f64::total_cmp);
+        println!("{{\"median_ms\": {:.3}, \"p90_ms\": {:.3}, \"runs\": {n}}}", percentile(&ms, 0.5), percentile(&ms, 0.9));
+    }
+    if args.profile {
+        let (rows, total) = s.profile()?;
+        eprintln!("{:<24} {:>10} {:>7} {:>11}", "op", "GPU ms", "share", "dispatches");
+        for (op, t, k) in &rows {
+            eprintln!("{op:<24} {t:>10.3} {:>6.1}% {k:>11}", 100.0 * t / total.max(1e-12));
+        }
+        eprintln!("{:<24} {total:>10.3}", "total (one pass per dispatch)");
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    env_logger::init();
+    let args = Args::parse();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

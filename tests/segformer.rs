@@ -1,0 +1,177 @@
+//! SegFormer parity (issue 9): SegformerForSemanticSegmentation graphs exported by
+//! torch.onnx.export (dynamo at opset 18, dynamo=False at opset 17), a MiT-b0-shaped model at
+//! 256x512 and a small one at 72x136 (not a multiple of 32), run by the runtime vs onnxruntime
+//! within 1e-4 relative to max |ref|.
+//!
+//! The fixtures (tests/fixtures/segformer/<case>/, made by training/segformer_fixtures.py) hold
+//! the graph with its large initializers as external data in `weights.bin`, which is not
+//! committed: this test regenerates it from weights.json with the same SplitMix64 generator
+//! (tests/common `Rng`) into a temp folder beside a copy of model.onnx, which also exercises the
+//! importer's external-data path.
+
+mod common;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use bevrt::onnx::npy;
+use bevrt::session::Session;
+use bevrt::tensor::Tensor;
+use common::Rng;
+use serde::Deserialize;
+
+#[derive(Deserialize)]
+struct Spec {
+    input: Generated,
+    output: Named,
+    weights_file: String,
+    weights_bytes: usize,
+    tensors: Vec<WeightSpec>,
+}
+
+#[derive(Deserialize)]
+struct Generated {
+    name: String,
+    shape: Vec<usize>,
+    seed: u64,
+    scale: f32,
+    offset_value: f32,
+}
+
+#[derive(Deserialize)]
+struct Named {
+    name: String,
+    shape: Vec<usize>,
+}
+
+#[derive(Deserialize)]
+struct WeightSpec {
+    name: String,
+    offset: usize,
+    count: usize,
+    seed: u64,
+    scale: f32,
+    offset_value: f32,
+    head: Vec<f32>,
+}
+
+/// offset + scale * u, u uniform in [-1, 1): the same f32 arithmetic as the Python script.
+fn generate(seed: u64, count: usize, scale: f32, offset: f32) -> Vec<f32> {
+    let mut rng = Rng::new(seed);
+    (0..count).map(|_| offset + scale * rng.uniform()).collect()
+}
+
+/// A temp folder removed on drop (also when the test panics).
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn parity(case: &str) {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/segformer")
+        .join(case);
+    let text = std::fs::read_to_string(src.join("weights.json")).unwrap_or_else(|e| {
+        panic!("{case}: weights.json: {e} (run training/segformer_fixtures.py)")
+    });
+    let spec: Spec =
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{case}: weights.json: {e}"));
+
+    // Regenerate weights.bin; check each tensor's first values so a generator mismatch is not
+    // mistaken for a runtime bug.
+    let mut bytes = vec![0u8; spec.weights_bytes];
+    for t in &spec.tensors {
+        let v = generate(t.seed, t.count, t.scale, t.offset_value);
+        assert_eq!(
+            &v[..t.head.len()],
+            &t.head[..],
+            "{case}: generated values of `{}` differ from the Python generator's",
+            t.name
+        );
+        let dst = bytes
+            .get_mut(t.offset..t.offset + 4 * t.count)
+            .unwrap_or_else(|| panic!("{case}: tensor `{}` lies outside weights.bin", t.name));
+        for (d, x) in dst.chunks_exact_mut(4).zip(&v) {
+            d.copy_from_slice(&x.to_le_bytes());
+        }
+    }
+    let tmp = TempDir(
+        std::env::temp_dir().join(format!("bevrt_segformer_{case}_{}", std::process::id())),
+    );
+    std::fs::create_dir_all(&tmp.0).expect("temp dir");
+    std::fs::copy(src.join("model.onnx"), tmp.0.join("model.onnx")).expect("copy model.onnx");
+    std::fs::write(tmp.0.join(&spec.weights_file), &bytes).expect("write weights.bin");
+
+    let mut session = Session::load(tmp.0.join("model.onnx")).unwrap_or_else(|e| {
+        panic!("{case}: the runtime cannot load this SegFormer export (external data `weights.bin` beside it): {e}")
+    });
+    let report = session.report();
+    println!(
+        "{case}: {} nodes imported -> {} after passes, {} dispatches, fusions {:?}",
+        report.nodes_imported, report.nodes_final, report.dispatches, report.fusions
+    );
+
+    let n: usize = spec.input.shape.iter().product();
+    let x = Tensor::new(
+        spec.input.shape.clone(),
+        generate(
+            spec.input.seed,
+            n,
+            spec.input.scale,
+            spec.input.offset_value,
+        ),
+    )
+    .expect("input tensor");
+    let want = npy::read(&src.join("output.npy"), false)
+        .unwrap_or_else(|e| panic!("{case}: output.npy: {e}"));
+    assert_eq!(
+        want.shape, spec.output.shape,
+        "{case}: output.npy shape vs weights.json"
+    );
+
+    let t0 = std::time::Instant::now();
+    let out = session
+        .run(&HashMap::from([(spec.input.name.clone(), x)]))
+        .unwrap_or_else(|e| panic!("{case}: run failed: {e}"));
+    println!(
+        "{case}: first run {:.0} ms",
+        t0.elapsed().as_secs_f64() * 1e3
+    );
+    let got = out.get(&spec.output.name).unwrap_or_else(|| {
+        panic!(
+            "{case}: no output `{}` (outputs: {:?})",
+            spec.output.name,
+            out.keys().collect::<Vec<_>>()
+        )
+    });
+    assert_eq!(got.shape, spec.output.shape, "{case}: logits shape");
+    common::assert_close(
+        &format!("{case} logits"),
+        &got.data,
+        &want.to_tensor().data,
+        1e-4,
+    );
+}
+
+#[test]
+fn segformer_b0_256x512_dynamo_matches_onnxruntime() {
+    parity("b0_256x512_dynamo");
+}
+
+#[test]
+fn segformer_b0_256x512_legacy_matches_onnxruntime() {
+    parity("b0_256x512_legacy");
+}
+
+#[test]
+fn segformer_small_72x136_dynamo_matches_onnxruntime() {
+    parity("small_72x136_dynamo");
+}
+
+#[test]
+fn segformer_small_72x136_legacy_matches_onnxruntime() {
+    parity("small_72x136_legacy");
+}
