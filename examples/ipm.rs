@@ -54,11 +54,6 @@ fn run(args: &Args) -> bevrt::Result<()> {
             "nothing to do: pass --print-homographies, or --input SETDIR --out DIR",
         ));
     };
-    let gpu = if args.cpu {
-        None
-    } else {
-        Some(bevrt::gpu::Context::shared()?)
-    };
     let report = run_set(
         &rig,
         input,
@@ -66,7 +61,7 @@ fn run(args: &Args) -> bevrt::Result<()> {
         size,
         args.force,
         args.sync_tolerance_ms,
-        gpu,
+        !args.cpu,
     )?;
     for p in &report.problems {
         eprintln!("warning: {p}");

@@ -1,6 +1,6 @@
 // 3x3 convolution, stride 1, dilation 1, pad-left 1, groups 1, W % 4 == 0: the U-Net's workhorse.
-// Each invocation computes 1 output row(s) x 8 consecutive output pixels x 4 output channels
-// (8 vec4 accumulators). Per input channel and input row it loads the row window
+// Each invocation computes 2 output row(s) x 8 consecutive output pixels x 4 output channels
+// (16 vec4 accumulators). Per input channel and input row it loads the row window
 // [ox0 - 4, ox0 + 12) as four vec4s and reuses it for every kernel tap and output row it feeds;
 // weights come from the 64 KiB uniform block (one vector gather per component on lavapipe,
 // where a storage load is a per-lane loop). No workgroup memory, no barriers.
@@ -80,9 +80,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let cbl = (t % p.blocks) * 1u;
     let n = t / p.blocks;
     let pix = chunk * WG + lid;
-    let rows = (p.oh + 0u) / 1u;
+    let rows = (p.oh + 1u) / 2u;
     if (pix >= rows * p.owb) { return; }
-    let oy = (pix / p.owb) * 1u;
+    let oy = (pix / p.owb) * 2u;
     let ox = (pix % p.owb) * 8u;
     let w4 = p.w / 4u;
     let b0 = ox / 4u - 1u; // window block of column ox - 4 (wraps at the left edge)
@@ -94,6 +94,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var a0_0_5 = vec4<f32>(0.0);
     var a0_0_6 = vec4<f32>(0.0);
     var a0_0_7 = vec4<f32>(0.0);
+    var a1_0_0 = vec4<f32>(0.0);
+    var a1_0_1 = vec4<f32>(0.0);
+    var a1_0_2 = vec4<f32>(0.0);
+    var a1_0_3 = vec4<f32>(0.0);
+    var a1_0_4 = vec4<f32>(0.0);
+    var a1_0_5 = vec4<f32>(0.0);
+    var a1_0_6 = vec4<f32>(0.0);
+    var a1_0_7 = vec4<f32>(0.0);
     for (var ci = 0u; ci < p.cin; ci++) {
         let plane = (n * p.cin + ci) * p.h * w4;
         let wb0 = ((cbl + 0u) * p.cin + ci) * 9u;
@@ -164,6 +172,33 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             a0_0_5 += w0_0_2 * v2.z;
             a0_0_6 += w0_0_2 * v2.w;
             a0_0_7 += w0_0_2 * v3.x;
+            let w1_0_0 = p.wt[wb0 + 0u];
+            let w1_0_1 = p.wt[wb0 + 1u];
+            let w1_0_2 = p.wt[wb0 + 2u];
+            a1_0_0 += w1_0_0 * v0.w;
+            a1_0_1 += w1_0_0 * v1.x;
+            a1_0_2 += w1_0_0 * v1.y;
+            a1_0_3 += w1_0_0 * v1.z;
+            a1_0_4 += w1_0_0 * v1.w;
+            a1_0_5 += w1_0_0 * v2.x;
+            a1_0_6 += w1_0_0 * v2.y;
+            a1_0_7 += w1_0_0 * v2.z;
+            a1_0_0 += w1_0_1 * v1.x;
+            a1_0_1 += w1_0_1 * v1.y;
+            a1_0_2 += w1_0_1 * v1.z;
+            a1_0_3 += w1_0_1 * v1.w;
+            a1_0_4 += w1_0_1 * v2.x;
+            a1_0_5 += w1_0_1 * v2.y;
+            a1_0_6 += w1_0_1 * v2.z;
+            a1_0_7 += w1_0_1 * v2.w;
+            a1_0_0 += w1_0_2 * v1.y;
+            a1_0_1 += w1_0_2 * v1.z;
+            a1_0_2 += w1_0_2 * v1.w;
+            a1_0_3 += w1_0_2 * v2.x;
+            a1_0_4 += w1_0_2 * v2.y;
+            a1_0_5 += w1_0_2 * v2.z;
+            a1_0_6 += w1_0_2 * v2.w;
+            a1_0_7 += w1_0_2 * v3.x;
         }
         {
             let iy = oy + 2u - p.pt;
@@ -198,10 +233,75 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             a0_0_5 += w0_0_2 * v2.z;
             a0_0_6 += w0_0_2 * v2.w;
             a0_0_7 += w0_0_2 * v3.x;
+            let w1_0_0 = p.wt[wb0 + 3u];
+            let w1_0_1 = p.wt[wb0 + 4u];
+            let w1_0_2 = p.wt[wb0 + 5u];
+            a1_0_0 += w1_0_0 * v0.w;
+            a1_0_1 += w1_0_0 * v1.x;
+            a1_0_2 += w1_0_0 * v1.y;
+            a1_0_3 += w1_0_0 * v1.z;
+            a1_0_4 += w1_0_0 * v1.w;
+            a1_0_5 += w1_0_0 * v2.x;
+            a1_0_6 += w1_0_0 * v2.y;
+            a1_0_7 += w1_0_0 * v2.z;
+            a1_0_0 += w1_0_1 * v1.x;
+            a1_0_1 += w1_0_1 * v1.y;
+            a1_0_2 += w1_0_1 * v1.z;
+            a1_0_3 += w1_0_1 * v1.w;
+            a1_0_4 += w1_0_1 * v2.x;
+            a1_0_5 += w1_0_1 * v2.y;
+            a1_0_6 += w1_0_1 * v2.z;
+            a1_0_7 += w1_0_1 * v2.w;
+            a1_0_0 += w1_0_2 * v1.y;
+            a1_0_1 += w1_0_2 * v1.z;
+            a1_0_2 += w1_0_2 * v1.w;
+            a1_0_3 += w1_0_2 * v2.x;
+            a1_0_4 += w1_0_2 * v2.y;
+            a1_0_5 += w1_0_2 * v2.z;
+            a1_0_6 += w1_0_2 * v2.w;
+            a1_0_7 += w1_0_2 * v3.x;
+        }
+        {
+            let iy = oy + 3u - p.pt;
+            let v0 = ldv(plane, iy, b0 + 0u, w4);
+            let v1 = ldv(plane, iy, b0 + 1u, w4);
+            let v2 = ldv(plane, iy, b0 + 2u, w4);
+            let v3 = ldv(plane, iy, b0 + 3u, w4);
+            let w1_0_0 = p.wt[wb0 + 6u];
+            let w1_0_1 = p.wt[wb0 + 7u];
+            let w1_0_2 = p.wt[wb0 + 8u];
+            a1_0_0 += w1_0_0 * v0.w;
+            a1_0_1 += w1_0_0 * v1.x;
+            a1_0_2 += w1_0_0 * v1.y;
+            a1_0_3 += w1_0_0 * v1.z;
+            a1_0_4 += w1_0_0 * v1.w;
+            a1_0_5 += w1_0_0 * v2.x;
+            a1_0_6 += w1_0_0 * v2.y;
+            a1_0_7 += w1_0_0 * v2.z;
+            a1_0_0 += w1_0_1 * v1.x;
+            a1_0_1 += w1_0_1 * v1.y;
+            a1_0_2 += w1_0_1 * v1.z;
+            a1_0_3 += w1_0_1 * v1.w;
+            a1_0_4 += w1_0_1 * v2.x;
+            a1_0_5 += w1_0_1 * v2.y;
+            a1_0_6 += w1_0_1 * v2.z;
+            a1_0_7 += w1_0_1 * v2.w;
+            a1_0_0 += w1_0_2 * v1.y;
+            a1_0_1 += w1_0_2 * v1.z;
+            a1_0_2 += w1_0_2 * v1.w;
+            a1_0_3 += w1_0_2 * v2.x;
+            a1_0_4 += w1_0_2 * v2.y;
+            a1_0_5 += w1_0_2 * v2.z;
+            a1_0_6 += w1_0_2 * v2.w;
+            a1_0_7 += w1_0_2 * v3.x;
         }
     }
     store((p.cb0 + cbl + 0u) * 4u + 0u, oy + 0u, ox, n, vec4<f32>(a0_0_0.x, a0_0_1.x, a0_0_2.x, a0_0_3.x), vec4<f32>(a0_0_4.x, a0_0_5.x, a0_0_6.x, a0_0_7.x));
     store((p.cb0 + cbl + 0u) * 4u + 1u, oy + 0u, ox, n, vec4<f32>(a0_0_0.y, a0_0_1.y, a0_0_2.y, a0_0_3.y), vec4<f32>(a0_0_4.y, a0_0_5.y, a0_0_6.y, a0_0_7.y));
     store((p.cb0 + cbl + 0u) * 4u + 2u, oy + 0u, ox, n, vec4<f32>(a0_0_0.z, a0_0_1.z, a0_0_2.z, a0_0_3.z), vec4<f32>(a0_0_4.z, a0_0_5.z, a0_0_6.z, a0_0_7.z));
     store((p.cb0 + cbl + 0u) * 4u + 3u, oy + 0u, ox, n, vec4<f32>(a0_0_0.w, a0_0_1.w, a0_0_2.w, a0_0_3.w), vec4<f32>(a0_0_4.w, a0_0_5.w, a0_0_6.w, a0_0_7.w));
+    store((p.cb0 + cbl + 0u) * 4u + 0u, oy + 1u, ox, n, vec4<f32>(a1_0_0.x, a1_0_1.x, a1_0_2.x, a1_0_3.x), vec4<f32>(a1_0_4.x, a1_0_5.x, a1_0_6.x, a1_0_7.x));
+    store((p.cb0 + cbl + 0u) * 4u + 1u, oy + 1u, ox, n, vec4<f32>(a1_0_0.y, a1_0_1.y, a1_0_2.y, a1_0_3.y), vec4<f32>(a1_0_4.y, a1_0_5.y, a1_0_6.y, a1_0_7.y));
+    store((p.cb0 + cbl + 0u) * 4u + 2u, oy + 1u, ox, n, vec4<f32>(a1_0_0.z, a1_0_1.z, a1_0_2.z, a1_0_3.z), vec4<f32>(a1_0_4.z, a1_0_5.z, a1_0_6.z, a1_0_7.z));
+    store((p.cb0 + cbl + 0u) * 4u + 3u, oy + 1u, ox, n, vec4<f32>(a1_0_0.w, a1_0_1.w, a1_0_2.w, a1_0_3.w), vec4<f32>(a1_0_4.w, a1_0_5.w, a1_0_6.w, a1_0_7.w));
 }

@@ -19,6 +19,7 @@ const LEFT_OUT: &[(&str, &str)] = &[
     ("test_averagepool_2d_ceil_last_window_starts_on_pad", "the stored reference is rounded to 4 decimals (0.2841); ours and onnxruntime give 0.2840444, 2e-4 relative off the rounded value"),
     ("test_batchnorm_epsilon_training_mode", "training_mode=1 (batch statistics); this is an inference runtime"),
     ("test_batchnorm_example_training_mode", "training_mode=1 (batch statistics); this is an inference runtime"),
+    ("test_convtranspose_3d", "3-D transposed convolution; the kernels are 2-D (1-D runs as 2-D)"),
     ("test_gridsample_volumetric_bilinear_align_corners_0", "5-D (volumetric) GridSample; the warp kernel samples 2-D maps"),
     ("test_gridsample_volumetric_bilinear_align_corners_1", "5-D (volumetric) GridSample; the warp kernel samples 2-D maps"),
     ("test_gridsample_volumetric_nearest_align_corners_0", "5-D (volumetric) GridSample; the warp kernel samples 2-D maps"),

@@ -148,12 +148,18 @@ fn parity(case: &str) {
         )
     });
     assert_eq!(got.shape, spec.output.shape, "{case}: logits shape");
-    common::assert_close(
-        &format!("{case} logits"),
-        &got.data,
-        &want.to_tensor().data,
-        1e-4,
+    let want = want.to_tensor().data;
+    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let err = got
+        .data
+        .iter()
+        .zip(&want)
+        .fold(0f32, |m, (g, w)| m.max((g - w).abs()));
+    println!(
+        "{case}: max |got - ref| = {err:.3e} = {:.3e} x max |ref| ({scale:.4})",
+        err / scale
     );
+    common::assert_close(&format!("{case} logits"), &got.data, &want, 1e-4);
 }
 
 #[test]

@@ -208,12 +208,17 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                     None
                 };
                 if let Some(t) = target {
+                    // A target past the full output is reached with extra output padding
+                    // (those cells get no kernel contribution, as onnxruntime computes).
+                    if t > full {
+                        output_padding[i] += (t - full) as usize;
+                    }
                     let total = (full - t).max(0) as usize;
                     let (b, e) = if auto == AutoPad::SameUpper { (total / 2, total - total / 2) } else { (total - total / 2, total / 2) };
                     w.pads[i] = b;
                     w.pads[i + n] = e;
                 }
-                let o = full - (w.pads[i] + w.pads[i + n]) as i64;
+                let o = full.max(target.unwrap_or(0)) - (w.pads[i] + w.pads[i + n]) as i64;
                 if o <= 0 {
                     return Err(node.err("output would be empty"));
                 }

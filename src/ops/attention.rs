@@ -36,7 +36,7 @@ const PROJ_PIXELS: usize = 512;
 /// Output vec4s of one core workgroup (the shader's accumulator array).
 const CHUNK4: usize = 8;
 /// vec4s of q the core keeps in registers.
-const Q_REGS4: usize = 16;
+const Q_REGS4: usize = 8;
 
 /// Inputs: `x` [N, C, H, W], `w_qkv` [3C, C] (or [3C, C, 1, 1]), `b_qkv` [3C], `w_out` [C, C]
 /// (or [C, C, 1, 1]), `b_out` [C]. Output [N, C, H, W].

@@ -180,7 +180,7 @@ struct PackParams {
 const PX: usize = 4;
 
 /// Output rows and 4-channel blocks per invocation of conv2d_k3.wgsl (generated with them).
-const K3_ROWS: usize = 1;
+const K3_ROWS: usize = 2;
 const K3_CB: usize = 1;
 
 /// vec4 weight slots in conv2d_row8.wgsl's uniform block (64 KiB minus the 64-byte header).

@@ -11,7 +11,7 @@ const GAP: usize = 4;
 const COLUMNS: usize = 4;
 
 /// Sizes of a panel for a network grid of h x w (tiles scaled by whole factors to a
-/// readable width of about 256..512 pixels).
+/// readable width of about 384..512 pixels).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PanelLayout {
     pub h: usize,
@@ -28,8 +28,8 @@ pub struct PanelLayout {
 impl PanelLayout {
     pub fn new(h: usize, w: usize) -> PanelLayout {
         let (h, w) = (h.max(1), w.max(1));
-        let (num, den) = if w < 256 {
-            (256usize.div_ceil(w), 1)
+        let (num, den) = if w < 384 {
+            (384usize.div_ceil(w), 1)
         } else if w > 512 {
             (1, w.div_ceil(512))
         } else {
