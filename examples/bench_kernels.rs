@@ -40,29 +40,105 @@ fn conv_case(name: &str, x: [usize; 4], w: [usize; 4], op: Conv2d) -> Case {
     if op.bias {
         inputs.push(vec![w[0]]);
     }
-    Case { name: format!("{name} {x:?} * {w:?} ({:?})", op.kernel_for(&x, &w)), op: Box::new(op), inputs, flops }
+    Case {
+        name: format!("{name} {x:?} * {w:?} ({:?})", op.kernel_for(&x, &w)),
+        op: Box::new(op),
+        inputs,
+        flops,
+    }
 }
 
 fn cases() -> Vec<Case> {
     let relu = Epilogue::act(Unary::Relu);
-    let same = Conv2d { pads: [1, 1, 1, 1], bias: true, epilogue: relu, ..Default::default() };
+    let same = Conv2d {
+        pads: [1, 1, 1, 1],
+        bias: true,
+        epilogue: relu,
+        ..Default::default()
+    };
     let mut v = vec![
         conv_case("conv3x3", [1, 64, 128, 256], [64, 64, 3, 3], same.clone()),
-        conv_case("conv3x3 row8", [1, 64, 128, 256], [64, 64, 3, 3], Conv2d { kernel: Some(ConvKernel::Row8), ..same.clone() }),
-        conv_case("conv3x3 tiled4x4", [1, 64, 128, 256], [64, 64, 3, 3], Conv2d { kernel: Some(ConvKernel::Tiled), ..same.clone() }),
-        conv_case("conv3x3 naive", [1, 64, 128, 256], [64, 64, 3, 3], Conv2d { kernel: Some(ConvKernel::Direct), ..same.clone() }),
-        conv_case("conv3x3 s2", [1, 64, 128, 256], [128, 64, 3, 3], Conv2d { stride: [2, 2], ..same.clone() }),
-        conv_case("conv3x3 16->16", [4, 16, 128, 256], [16, 16, 3, 3], same.clone()),
-        conv_case("conv1x1", [1, 64, 128, 256], [64, 64, 1, 1], Conv2d { bias: true, ..Default::default() }),
-        conv_case("depthwise3x3", [1, 64, 128, 256], [64, 1, 3, 3], Conv2d { groups: 64, ..same.clone() }),
+        conv_case(
+            "conv3x3 row8",
+            [1, 64, 128, 256],
+            [64, 64, 3, 3],
+            Conv2d {
+                kernel: Some(ConvKernel::Row8),
+                ..same.clone()
+            },
+        ),
+        conv_case(
+            "conv3x3 tiled4x4",
+            [1, 64, 128, 256],
+            [64, 64, 3, 3],
+            Conv2d {
+                kernel: Some(ConvKernel::Tiled),
+                ..same.clone()
+            },
+        ),
+        conv_case(
+            "conv3x3 naive",
+            [1, 64, 128, 256],
+            [64, 64, 3, 3],
+            Conv2d {
+                kernel: Some(ConvKernel::Direct),
+                ..same.clone()
+            },
+        ),
+        conv_case(
+            "conv3x3 s2",
+            [1, 64, 128, 256],
+            [128, 64, 3, 3],
+            Conv2d {
+                stride: [2, 2],
+                ..same.clone()
+            },
+        ),
+        conv_case(
+            "conv3x3 16->16",
+            [4, 16, 128, 256],
+            [16, 16, 3, 3],
+            same.clone(),
+        ),
+        conv_case(
+            "conv1x1",
+            [1, 64, 128, 256],
+            [64, 64, 1, 1],
+            Conv2d {
+                bias: true,
+                ..Default::default()
+            },
+        ),
+        conv_case(
+            "depthwise3x3",
+            [1, 64, 128, 256],
+            [64, 1, 3, 3],
+            Conv2d {
+                groups: 64,
+                ..same.clone()
+            },
+        ),
     ];
     for (kernel, tag) in [(None, ""), (Some(ConvTransposeKernel::Direct), " naive")] {
-        let op = ConvTranspose2d { stride: [2, 2], bias: true, kernel, ..Default::default() };
+        let op = ConvTranspose2d {
+            stride: [2, 2],
+            bias: true,
+            kernel,
+            ..Default::default()
+        };
         let (x, w) = ([1usize, 64, 64, 128], [64usize, 32, 2, 2]);
         let (out, pads) = op.resolve(&x, &w).expect("valid");
         let flops = 2.0 * (x.iter().product::<usize>() * w[1] * 4) as f64;
-        let name = format!("convT2x2s2{tag} {x:?} * {w:?} ({:?})", op.kernel_for(&w, out, pads, &x));
-        v.push(Case { name, op: Box::new(op), inputs: vec![x.to_vec(), w.to_vec(), vec![32]], flops });
+        let name = format!(
+            "convT2x2s2{tag} {x:?} * {w:?} ({:?})",
+            op.kernel_for(&w, out, pads, &x)
+        );
+        v.push(Case {
+            name,
+            op: Box::new(op),
+            inputs: vec![x.to_vec(), w.to_vec(), vec![32]],
+            flops,
+        });
     }
     v.push(Case {
         name: "matmul 512^3".into(),
@@ -72,9 +148,24 @@ fn cases() -> Vec<Case> {
     });
     let big = vec![1, 64, 128, 256];
     let n = big.iter().product::<usize>() as f64;
-    v.push(Case { name: format!("relu {big:?}"), op: Box::new(Unary::Relu), inputs: vec![big.clone()], flops: n });
-    v.push(Case { name: format!("add {big:?}"), op: Box::new(Binary::Add), inputs: vec![big.clone(), big.clone()], flops: n });
-    v.push(Case { name: format!("add bias [1, 64, 1, 1]"), op: Box::new(Binary::Add), inputs: vec![big.clone(), vec![1, 64, 1, 1]], flops: n });
+    v.push(Case {
+        name: format!("relu {big:?}"),
+        op: Box::new(Unary::Relu),
+        inputs: vec![big.clone()],
+        flops: n,
+    });
+    v.push(Case {
+        name: format!("add {big:?}"),
+        op: Box::new(Binary::Add),
+        inputs: vec![big.clone(), big.clone()],
+        flops: n,
+    });
+    v.push(Case {
+        name: format!("add bias [1, 64, 1, 1]"),
+        op: Box::new(Binary::Add),
+        inputs: vec![big.clone(), vec![1, 64, 1, 1]],
+        flops: n,
+    });
     v
 }
 
@@ -97,14 +188,22 @@ fn main() -> bevrt::Result<()> {
     let args = Args::parse();
     let ctx = Context::shared()?;
     println!("adapter: {}", ctx.describe());
-    let prof = if ctx.has_timestamps() { Some(Profiler::new(&ctx, 1)?) } else { None };
+    let prof = if ctx.has_timestamps() {
+        Some(Profiler::new(&ctx, 1)?)
+    } else {
+        None
+    };
     println!(
         "{:<70} {:>10} {:>10} {:>10} {:>9} {:>9} {:>11}",
         "kernel / shape", "gpu ms", "wall ms", "cpu ms", "GFLOP/s", "(wall)", "(per cpu-s)"
     );
     let mut seed = 1u32;
     for case in cases() {
-        if args.filter.as_ref().is_some_and(|f| !case.name.contains(f.as_str())) {
+        if args
+            .filter
+            .as_ref()
+            .is_some_and(|f| !case.name.contains(f.as_str()))
+        {
             continue;
         }
         let inputs = case
@@ -145,7 +244,11 @@ fn main() -> bevrt::Result<()> {
             _ => f64::NAN,
         };
         let wall = median(wall);
-        let gpu = if gpu.is_empty() { f64::NAN } else { median(gpu) };
+        let gpu = if gpu.is_empty() {
+            f64::NAN
+        } else {
+            median(gpu)
+        };
         let best = if gpu.is_nan() { wall } else { gpu };
         println!(
             "{:<70} {:>10.3} {:>10.3} {:>10.1} {:>9.2} {:>9.2} {:>11.2}",

@@ -56,7 +56,9 @@ fn run(args: Args) -> Result<()> {
             .split_once('=')
             .ok_or_else(|| Error::invalid(format!("--input {spec}"), "expected NAME=FILE.npy"))?;
         let t = npy::read(std::path::Path::new(file), false)?;
-        opts.import.input_shapes.insert(name.to_string(), t.shape.clone());
+        opts.import
+            .input_shapes
+            .insert(name.to_string(), t.shape.clone());
         if feeds.insert(name.to_string(), t.to_tensor()).is_some() {
             return Err(Error::invalid(format!("--input {name}"), "given twice"));
         }
@@ -69,7 +71,12 @@ fn run(args: Args) -> Result<()> {
     if args.info {
         let r = s.report();
         eprintln!("adapter: {}", s.context().describe());
-        eprintln!("model: {} (opset {}, producer `{}`)", args.model.display(), r.opset, r.producer);
+        eprintln!(
+            "model: {} (opset {}, producer `{}`)",
+            args.model.display(),
+            r.opset,
+            r.producer
+        );
         eprintln!(
             "nodes: {} imported, {} folded, {} removed, {} after passes; {} dispatches",
             r.nodes_imported, r.nodes_folded, r.nodes_removed, r.nodes_final, r.dispatches
@@ -94,17 +101,29 @@ fn run(args: Args) -> Result<()> {
     for o in s.outputs() {
         let t = &out[&o.name];
         let h = match o.dtype {
-            DType::I64 => HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect()),
+            DType::I64 => {
+                HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect())
+            }
             DType::F32 => HostTensor::f32(t.shape.clone(), t.data.clone()),
         };
-        npy::write(&args.output_dir.join(format!("{}.npy", npy::file_name(&o.name))), &h)?;
+        npy::write(
+            &args
+                .output_dir
+                .join(format!("{}.npy", npy::file_name(&o.name))),
+            &h,
+        )?;
     }
     if let Some(n) = args.bench {
         if n == 0 {
             return Err(Error::invalid("--bench", "N must be at least 1"));
         }
         let names: Vec<String> = s.inputs().iter().map(|i| i.name.clone()).collect();
-        let mut outs: Vec<Tensor> = (0..s.outputs().len()).map(|_| Tensor { shape: vec![], data: vec![] }).collect();
+        let mut outs: Vec<Tensor> = (0..s.outputs().len())
+            .map(|_| Tensor {
+                shape: vec![],
+                data: vec![],
+            })
+            .collect();
         let mut frame = |s: &mut Session| -> Result<()> {
             for name in &names {
                 s.set_input(name, &feeds[name])?;
@@ -123,13 +142,23 @@ fn run(args: Args) -> Result<()> {
             ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
         ms.sort_by(f64::total_cmp);
-        println!("{{\"median_ms\": {:.3}, \"p90_ms\": {:.3}, \"runs\": {n}}}", percentile(&ms, 0.5), percentile(&ms, 0.9));
+        println!(
+            "{{\"median_ms\": {:.3}, \"p90_ms\": {:.3}, \"runs\": {n}}}",
+            percentile(&ms, 0.5),
+            percentile(&ms, 0.9)
+        );
     }
     if args.profile {
         let (rows, total) = s.profile()?;
-        eprintln!("{:<24} {:>10} {:>7} {:>11}", "op", "GPU ms", "share", "dispatches");
+        eprintln!(
+            "{:<24} {:>10} {:>7} {:>11}",
+            "op", "GPU ms", "share", "dispatches"
+        );
         for (op, t, k) in &rows {
-            eprintln!("{op:<24} {t:>10.3} {:>6.1}% {k:>11}", 100.0 * t / total.max(1e-12));
+            eprintln!(
+                "{op:<24} {t:>10.3} {:>6.1}% {k:>11}",
+                100.0 * t / total.max(1e-12)
+            );
         }
         eprintln!("{:<24} {total:>10.3}", "total (one pass per dispatch)");
     }

@@ -33,3 +33,4 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     }
     dst[u32(d)] = src[u32(s)];
 }
+

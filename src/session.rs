@@ -68,7 +68,12 @@ pub struct Session {
 /// Import + passes: the optimized graph (no GPU needed).
 pub fn optimize(model: onnx::Model, opts: &SessionOptions) -> Result<(Graph, LoadReport)> {
     let mut g = model.graph;
-    let mut r = LoadReport { producer: model.producer, opset: model.opset, nodes_imported: g.nodes.len(), ..Default::default() };
+    let mut r = LoadReport {
+        producer: model.producer,
+        opset: model.opset,
+        nodes_imported: g.nodes.len(),
+        ..Default::default()
+    };
     r.nodes_folded = fold::run(&mut g)?;
     r.nodes_removed = dce::run(&mut g);
     if !opts.no_fuse {
@@ -112,9 +117,31 @@ impl Session {
         report.peak_activation_bytes = plan.memory.peak_bytes;
         report.naive_activation_bytes = plan.memory.naive_bytes;
         report.constant_bytes = plan.constant_bytes;
-        let inputs = plan.inputs.iter().map(|(n, _, s, d)| TensorInfo { name: n.clone(), shape: s.clone(), dtype: *d }).collect();
-        let outputs = plan.outputs.iter().map(|(n, s, d)| TensorInfo { name: n.clone(), shape: s.clone(), dtype: *d }).collect();
-        Ok(Session { ctx, plan, inputs, outputs, report })
+        let inputs = plan
+            .inputs
+            .iter()
+            .map(|(n, _, s, d)| TensorInfo {
+                name: n.clone(),
+                shape: s.clone(),
+                dtype: *d,
+            })
+            .collect();
+        let outputs = plan
+            .outputs
+            .iter()
+            .map(|(n, s, d)| TensorInfo {
+                name: n.clone(),
+                shape: s.clone(),
+                dtype: *d,
+            })
+            .collect();
+        Ok(Session {
+            ctx,
+            plan,
+            inputs,
+            outputs,
+            report,
+        })
     }
 
     pub fn inputs(&self) -> &[TensorInfo] {
@@ -137,14 +164,28 @@ impl Session {
     pub fn set_input(&mut self, name: &str, t: &Tensor) -> Result<()> {
         let Some(i) = self.inputs.iter().position(|x| x.name == name) else {
             let names: Vec<&str> = self.inputs.iter().map(|x| x.name.as_str()).collect();
-            return Err(Error::invalid(format!("input `{name}`"), format!("the model has no such input (its inputs: {names:?})")));
+            return Err(Error::invalid(
+                format!("input `{name}`"),
+                format!("the model has no such input (its inputs: {names:?})"),
+            ));
         };
         let info = &self.inputs[i];
         if t.shape != info.shape {
-            return Err(Error::shape("Session::run", name, format!("{:?}", info.shape), format!("{:?}", t.shape)));
+            return Err(Error::shape(
+                "Session::run",
+                name,
+                format!("{:?}", info.shape),
+                format!("{:?}", t.shape),
+            ));
         }
         if info.dtype != DType::F32 {
-            return Err(Error::invalid(format!("input `{name}`"), format!("is {} in the model; bind it with SessionOptions::import.constant_inputs", info.dtype.name())));
+            return Err(Error::invalid(
+                format!("input `{name}`"),
+                format!(
+                    "is {} in the model; bind it with SessionOptions::import.constant_inputs",
+                    info.dtype.name()
+                ),
+            ));
         }
         self.plan.write_input(&self.ctx, i, &t.data)
     }
@@ -167,12 +208,18 @@ impl Session {
             self.set_input(name, &inputs[name])?;
         }
         if let Some(missing) = self.inputs.iter().find(|i| !inputs.contains_key(&i.name)) {
-            return Err(Error::invalid(format!("input `{}`", missing.name), format!("is missing (shape {:?})", missing.shape)));
+            return Err(Error::invalid(
+                format!("input `{}`", missing.name),
+                format!("is missing (shape {:?})", missing.shape),
+            ));
         }
         self.execute()?;
         let mut out = HashMap::new();
         for k in 0..self.outputs.len() {
-            let mut t = Tensor { shape: vec![], data: vec![] };
+            let mut t = Tensor {
+                shape: vec![],
+                data: vec![],
+            };
             self.read_output_into(k, &mut t)?;
             out.insert(self.outputs[k].name.clone(), t);
         }
@@ -182,32 +229,47 @@ impl Session {
     /// GPU time of one run per dispatch (each dispatch timed in its own pass with timestamp
     /// queries), summed per op kind: (op, total ms, dispatches), slowest first; and the total.
     pub fn profile(&mut self) -> Result<(Vec<(String, f64, usize)>, f64)> {
-        let prof = crate::gpu::profiler::Profiler::new(&self.ctx, self.plan.dispatch_count().max(1))?;
+        let prof =
+            crate::gpu::profiler::Profiler::new(&self.ctx, self.plan.dispatch_count().max(1))?;
         let times = self.ctx.run_profiled(self.plan.dispatches(), &prof)?;
         let mut by_op: HashMap<String, (f64, usize)> = HashMap::new();
         let mut total = 0.0;
         for (i, (_, ms)) in times.iter().enumerate() {
             let label = &self.plan.labels[i];
             // Labels are "node (Op)": group by the op.
-            let op = label.rsplit_once(" (").map(|(_, o)| o.trim_end_matches(')').to_string()).unwrap_or_else(|| label.clone());
+            let op = label
+                .rsplit_once(" (")
+                .map(|(_, o)| o.trim_end_matches(')').to_string())
+                .unwrap_or_else(|| label.clone());
             let e = by_op.entry(op).or_default();
             e.0 += ms;
             e.1 += 1;
             total += ms;
         }
-        let mut v: Vec<(String, f64, usize)> = by_op.into_iter().map(|(k, (ms, n))| (k, ms, n)).collect();
+        let mut v: Vec<(String, f64, usize)> =
+            by_op.into_iter().map(|(k, (ms, n))| (k, ms, n)).collect();
         v.sort_by(|a, b| b.1.total_cmp(&a.1));
         Ok((v, total))
     }
 
     /// Like `run` but returns host tensors with the model's dtypes (int64 for ArgMax).
-    pub fn run_typed(&mut self, inputs: &HashMap<String, Tensor>) -> Result<HashMap<String, HostTensor>> {
+    pub fn run_typed(
+        &mut self,
+        inputs: &HashMap<String, Tensor>,
+    ) -> Result<HashMap<String, HostTensor>> {
         let out = self.run(inputs)?;
         Ok(out
             .into_iter()
             .map(|(name, t)| {
-                let int = self.outputs.iter().any(|o| o.name == name && o.dtype == DType::I64);
-                let h = if int { HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect()) } else { HostTensor::from(t) };
+                let int = self
+                    .outputs
+                    .iter()
+                    .any(|o| o.name == name && o.dtype == DType::I64);
+                let h = if int {
+                    HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect())
+                } else {
+                    HostTensor::from(t)
+                };
                 (name, h)
             })
             .collect())

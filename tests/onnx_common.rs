@@ -8,7 +8,9 @@ pub fn close(got: &[f32], want: &[f32]) -> Result<(), String> {
     if got.len() != want.len() {
         return Err(format!("{} values, expected {}", got.len(), want.len()));
     }
-    let scale = want.iter().fold(0f32, |m, v| if v.is_finite() { m.max(v.abs()) } else { m });
+    let scale = want
+        .iter()
+        .fold(0f32, |m, v| if v.is_finite() { m.max(v.abs()) } else { m });
     let tol = (1e-4 * scale).max(1e-6);
     let mut worst = (0f32, 0usize);
     for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
@@ -19,7 +21,10 @@ pub fn close(got: &[f32], want: &[f32]) -> Result<(), String> {
         }
     }
     if worst.0 > tol {
-        return Err(format!("max error {} at {} (got {}, want {}), tolerance {tol}", worst.0, worst.1, got[worst.1], want[worst.1]));
+        return Err(format!(
+            "max error {} at {} (got {}, want {}), tolerance {tol}",
+            worst.0, worst.1, got[worst.1], want[worst.1]
+        ));
     }
     Ok(())
 }

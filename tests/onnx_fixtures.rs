@@ -20,10 +20,14 @@ fn run_case(dir: &Path) -> Result<(), String> {
     }
     let out = s.run(&inputs).map_err(|e| e.to_string())?;
     for (k, info) in s.outputs().iter().enumerate() {
-        let want = npy::read(&dir.join(format!("output_{k}.npy")), true).map_err(|e| e.to_string())?;
+        let want =
+            npy::read(&dir.join(format!("output_{k}.npy")), true).map_err(|e| e.to_string())?;
         let got = &out[&info.name];
         if got.shape != want.shape {
-            return Err(format!("output {}: shape {:?}, expected {:?}", info.name, got.shape, want.shape));
+            return Err(format!(
+                "output {}: shape {:?}, expected {:?}",
+                info.name, got.shape, want.shape
+            ));
         }
         match &want.data {
             Data::I64(v) => {
@@ -32,7 +36,8 @@ fn run_case(dir: &Path) -> Result<(), String> {
                     return Err(format!("output {}: indices differ", info.name));
                 }
             }
-            Data::F32(w) => onnx_common::close(&got.data, w).map_err(|e| format!("output {}: {e}", info.name))?,
+            Data::F32(w) => onnx_common::close(&got.data, w)
+                .map_err(|e| format!("output {}: {e}", info.name))?,
         }
     }
     Ok(())
@@ -41,12 +46,25 @@ fn run_case(dir: &Path) -> Result<(), String> {
 #[test]
 fn onnx_single_op_fixtures_match_onnxruntime() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/onnx");
-    let mut dirs: Vec<_> = std::fs::read_dir(&root).expect("fixtures dir").flatten().map(|e| e.path()).filter(|p| p.is_dir()).collect();
+    let mut dirs: Vec<_> = std::fs::read_dir(&root)
+        .expect("fixtures dir")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
     dirs.sort();
-    assert!(dirs.len() >= 80, "expected the generated fixtures, found {}", dirs.len());
+    assert!(
+        dirs.len() >= 80,
+        "expected the generated fixtures, found {}",
+        dirs.len()
+    );
     let mut failed = Vec::new();
     for d in &dirs {
-        let name = d.file_name().unwrap_or_default().to_string_lossy().to_string();
+        let name = d
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .to_string();
         match run_case(d) {
             Ok(()) => println!("ok   {name}"),
             Err(e) => {
@@ -55,6 +73,10 @@ fn onnx_single_op_fixtures_match_onnxruntime() {
             }
         }
     }
-    println!("{} of {} fixtures pass", dirs.len() - failed.len(), dirs.len());
+    println!(
+        "{} of {} fixtures pass",
+        dirs.len() - failed.len(),
+        dirs.len()
+    );
     assert!(failed.is_empty(), "failing fixtures: {failed:?}");
 }

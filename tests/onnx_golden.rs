@@ -13,8 +13,10 @@ use bevrt::session::Session;
 
 fn check(name: &str) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/golden");
-    let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(root.join("manifest.json")).expect("manifest")).expect("json");
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("manifest.json")).expect("manifest"),
+    )
+    .expect("json");
     let entry = &manifest[name];
     let model = root.join(entry["model"].as_str().expect("model file"));
     let mut s = Session::load(&model).unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -26,10 +28,16 @@ fn check(name: &str) {
     }
     let out = s.run(&inputs).unwrap_or_else(|e| panic!("{name}: {e}"));
     for o in s.outputs() {
-        let want = npy::read(&dir.join("expected").join(format!("{}.npy", npy::file_name(&o.name))), false).expect("expected npy");
+        let want = npy::read(
+            &dir.join("expected")
+                .join(format!("{}.npy", npy::file_name(&o.name))),
+            false,
+        )
+        .expect("expected npy");
         let got = &out[&o.name];
         assert_eq!(got.shape, want.shape, "{name}: output {}", o.name);
-        onnx_common::close(&got.data, &want.as_f32()).unwrap_or_else(|e| panic!("{name}: output {}: {e}", o.name));
+        onnx_common::close(&got.data, &want.as_f32())
+            .unwrap_or_else(|e| panic!("{name}: output {}: {e}", o.name));
     }
     println!("{name}: {:?}", s.report());
 }

@@ -37,13 +37,53 @@ const LEFT_OUT: &[(&str, &str)] = &[
 
 fn op_of(case: &str) -> String {
     const OPS: &[&str] = &[
-        "convtranspose", "conv", "leakyrelu", "relu", "clip", "add", "sub", "mul", "div", "pow", "sqrt", "erf", "gelu",
-        "sigmoid", "tanh", "concat", "split", "slice", "gather", "shape", "constant", "identity", "reshape", "transpose",
-        "flatten", "squeeze", "unsqueeze", "expand", "maxpool", "averagepool", "globalaveragepool", "batchnorm", "matmul",
-        "gemm", "softmax", "layer_normalization", "reduce_mean", "gridsample", "resize", "argmax",
+        "convtranspose",
+        "conv",
+        "leakyrelu",
+        "relu",
+        "clip",
+        "add",
+        "sub",
+        "mul",
+        "div",
+        "pow",
+        "sqrt",
+        "erf",
+        "gelu",
+        "sigmoid",
+        "tanh",
+        "concat",
+        "split",
+        "slice",
+        "gather",
+        "shape",
+        "constant",
+        "identity",
+        "reshape",
+        "transpose",
+        "flatten",
+        "squeeze",
+        "unsqueeze",
+        "expand",
+        "maxpool",
+        "averagepool",
+        "globalaveragepool",
+        "batchnorm",
+        "matmul",
+        "gemm",
+        "softmax",
+        "layer_normalization",
+        "reduce_mean",
+        "gridsample",
+        "resize",
+        "argmax",
     ];
     let base = case.trim_start_matches("test_");
-    OPS.iter().filter(|o| base == **o || base.starts_with(&format!("{o}_"))).max_by_key(|o| o.len()).map(|s| s.to_string()).unwrap_or_default()
+    OPS.iter()
+        .filter(|o| base == **o || base.starts_with(&format!("{o}_")))
+        .max_by_key(|o| o.len())
+        .map(|s| s.to_string())
+        .unwrap_or_default()
 }
 
 fn run_case(dir: &Path) -> Result<(), String> {
@@ -55,9 +95,15 @@ fn run_case(dir: &Path) -> Result<(), String> {
     let mut feeds = HashMap::new();
     for (k, (name, ty)) in types.iter().enumerate() {
         let p = ds.join(format!("input_{k}.pb"));
-        let t = tensor_from_bytes(&std::fs::read(&p).map_err(|e| e.to_string())?, &p.display().to_string()).map_err(|e| e.to_string())?;
+        let t = tensor_from_bytes(
+            &std::fs::read(&p).map_err(|e| e.to_string())?,
+            &p.display().to_string(),
+        )
+        .map_err(|e| e.to_string())?;
         if *ty == data_type::FLOAT && !params.contains(name) {
-            opts.import.input_shapes.insert(name.clone(), t.shape.clone());
+            opts.import
+                .input_shapes
+                .insert(name.clone(), t.shape.clone());
             feeds.insert(name.clone(), t.to_tensor());
         } else {
             opts.import.constant_inputs.insert(name.clone(), t);
@@ -67,10 +113,14 @@ fn run_case(dir: &Path) -> Result<(), String> {
     let out = s.run(&feeds).map_err(|e| e.to_string())?;
     for (k, info) in s.outputs().iter().enumerate() {
         let p = ds.join(format!("output_{k}.pb"));
-        let want = tensor_from_bytes(&std::fs::read(&p).map_err(|e| e.to_string())?, "output").map_err(|e| e.to_string())?;
+        let want = tensor_from_bytes(&std::fs::read(&p).map_err(|e| e.to_string())?, "output")
+            .map_err(|e| e.to_string())?;
         let got = &out[&info.name];
         if got.shape != want.shape {
-            return Err(format!("output {k}: shape {:?}, expected {:?}", got.shape, want.shape));
+            return Err(format!(
+                "output {k}: shape {:?}, expected {:?}",
+                got.shape, want.shape
+            ));
         }
         match &want.data {
             Data::I64(v) => {
@@ -79,7 +129,9 @@ fn run_case(dir: &Path) -> Result<(), String> {
                     return Err(format!("output {k}: integer values differ"));
                 }
             }
-            Data::F32(w) => onnx_common::close(&got.data, w).map_err(|e| format!("output {k}: {e}"))?,
+            Data::F32(w) => {
+                onnx_common::close(&got.data, w).map_err(|e| format!("output {k}: {e}"))?
+            }
         }
     }
     Ok(())
@@ -88,14 +140,27 @@ fn run_case(dir: &Path) -> Result<(), String> {
 #[test]
 fn onnx_node_conformance() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/onnx_node");
-    let mut dirs: Vec<_> = std::fs::read_dir(&root).expect("onnx_node fixtures").flatten().map(|e| e.path()).filter(|p| p.is_dir()).collect();
+    let mut dirs: Vec<_> = std::fs::read_dir(&root)
+        .expect("onnx_node fixtures")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
     dirs.sort();
-    assert!(dirs.len() > 200, "expected the copied conformance cases, found {}", dirs.len());
+    assert!(
+        dirs.len() > 200,
+        "expected the copied conformance cases, found {}",
+        dirs.len()
+    );
     let left_out: HashMap<&str, &str> = LEFT_OUT.iter().copied().collect();
     let mut per_op: BTreeMap<String, (usize, usize, usize)> = BTreeMap::new();
     let mut failed = Vec::new();
     for d in &dirs {
-        let name = d.file_name().unwrap_or_default().to_string_lossy().to_string();
+        let name = d
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .to_string();
         let e = per_op.entry(op_of(&name)).or_default();
         if let Some(why) = left_out.get(name.as_str()) {
             e.2 += 1;
@@ -117,5 +182,9 @@ fn onnx_node_conformance() {
     }
     let (p, r): (usize, usize) = per_op.values().fold((0, 0), |a, v| (a.0 + v.0, a.1 + v.1));
     println!("total: {p} of {r} pass, {} left out", LEFT_OUT.len());
-    assert!(failed.is_empty(), "{} conformance cases fail: {failed:?}", failed.len());
+    assert!(
+        failed.is_empty(),
+        "{} conformance cases fail: {failed:?}",
+        failed.len()
+    );
 }

@@ -17,7 +17,10 @@ use bevrt::tensor::Tensor;
 use bevrt::Error;
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/onnx").join(name).join("model.onnx")
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/onnx")
+        .join(name)
+        .join("model.onnx")
 }
 
 fn tmpdir(tag: &str) -> PathBuf {
@@ -34,7 +37,13 @@ fn vi(name: &str, shape: &[i64]) -> ValueInfoProto {
             tensor_type: Some(TypeProtoTensor {
                 elem_type: data_type::FLOAT,
                 shape: Some(TensorShapeProto {
-                    dim: shape.iter().map(|&d| Dimension { value: Some(DimValue::DimValue(d)), denotation: String::new() }).collect(),
+                    dim: shape
+                        .iter()
+                        .map(|&d| Dimension {
+                            value: Some(DimValue::DimValue(d)),
+                            denotation: String::new(),
+                        })
+                        .collect(),
                 }),
             }),
             denotation: String::new(),
@@ -43,7 +52,13 @@ fn vi(name: &str, shape: &[i64]) -> ValueInfoProto {
     }
 }
 
-fn node(op: &str, name: &str, inputs: &[&str], outputs: &[&str], attrs: Vec<AttributeProto>) -> NodeProto {
+fn node(
+    op: &str,
+    name: &str,
+    inputs: &[&str],
+    outputs: &[&str],
+    attrs: Vec<AttributeProto>,
+) -> NodeProto {
     NodeProto {
         input: inputs.iter().map(|s| s.to_string()).collect(),
         output: outputs.iter().map(|s| s.to_string()).collect(),
@@ -55,18 +70,45 @@ fn node(op: &str, name: &str, inputs: &[&str], outputs: &[&str], attrs: Vec<Attr
 }
 
 fn int_attr(name: &str, v: i64) -> AttributeProto {
-    AttributeProto { name: name.into(), r#type: attribute_type::INT, i: v, ..Default::default() }
+    AttributeProto {
+        name: name.into(),
+        r#type: attribute_type::INT,
+        i: v,
+        ..Default::default()
+    }
 }
 
 fn f32_tensor(name: &str, dims: &[i64], v: &[f32]) -> TensorProto {
-    TensorProto { name: name.into(), dims: dims.to_vec(), data_type: data_type::FLOAT, float_data: v.to_vec(), ..Default::default() }
+    TensorProto {
+        name: name.into(),
+        dims: dims.to_vec(),
+        data_type: data_type::FLOAT,
+        float_data: v.to_vec(),
+        ..Default::default()
+    }
 }
 
-fn model(nodes: Vec<NodeProto>, inits: Vec<TensorProto>, inputs: Vec<ValueInfoProto>, outputs: Vec<ValueInfoProto>, opset: i64) -> Vec<u8> {
+fn model(
+    nodes: Vec<NodeProto>,
+    inits: Vec<TensorProto>,
+    inputs: Vec<ValueInfoProto>,
+    outputs: Vec<ValueInfoProto>,
+    opset: i64,
+) -> Vec<u8> {
     ModelProto {
         ir_version: 8,
-        opset_import: vec![OperatorSetIdProto { domain: String::new(), version: opset }],
-        graph: Some(GraphProto { node: nodes, name: "g".into(), initializer: inits, input: inputs, output: outputs, ..Default::default() }),
+        opset_import: vec![OperatorSetIdProto {
+            domain: String::new(),
+            version: opset,
+        }],
+        graph: Some(GraphProto {
+            node: nodes,
+            name: "g".into(),
+            initializer: inits,
+            input: inputs,
+            output: outputs,
+            ..Default::default()
+        }),
         ..Default::default()
     }
     .encode_to_vec()
@@ -83,15 +125,27 @@ fn affine_model(inline_w: bool) -> Vec<u8> {
             data_type: data_type::FLOAT,
             data_location: DATA_LOCATION_EXTERNAL,
             external_data: vec![
-                StringStringEntryProto { key: "location".into(), value: "weights.bin".into() },
-                StringStringEntryProto { key: "offset".into(), value: "4".into() },
-                StringStringEntryProto { key: "length".into(), value: "12".into() },
+                StringStringEntryProto {
+                    key: "location".into(),
+                    value: "weights.bin".into(),
+                },
+                StringStringEntryProto {
+                    key: "offset".into(),
+                    value: "4".into(),
+                },
+                StringStringEntryProto {
+                    key: "length".into(),
+                    value: "12".into(),
+                },
             ],
             ..Default::default()
         }
     };
     model(
-        vec![node("Mul", "mul", &["x", "w"], &["m"], vec![]), node("Add", "add", &["m", "b"], &["y"], vec![])],
+        vec![
+            node("Mul", "mul", &["x", "w"], &["m"], vec![]),
+            node("Add", "add", &["m", "b"], &["y"], vec![]),
+        ],
         vec![w, f32_tensor("b", &[3], &[0.5, -0.5, 0.25])],
         vec![vi("x", &[2, 3])],
         vec![vi("y", &[])],
@@ -113,35 +167,67 @@ fn run1(s: &mut Session, t: Tensor) -> bevrt::Result<Tensor> {
 #[test]
 fn truncated_and_non_onnx_files_are_clear_errors() {
     let bytes = std::fs::read(fixture("conv_3x3_pad1")).expect("fixture");
-    for bad in [&bytes[..bytes.len() / 2], &b"this is not a model"[..], &[][..]] {
+    for bad in [
+        &bytes[..bytes.len() / 2],
+        &b"this is not a model"[..],
+        &[][..],
+    ] {
         let e = Session::from_bytes(bad).err().expect("must fail");
         assert!(e.to_string().contains("not an ONNX model"), "{e}");
     }
-    let e = Session::load("/nonexistent/model.onnx").err().expect("must fail");
+    let e = Session::load("/nonexistent/model.onnx")
+        .err()
+        .expect("must fail");
     assert!(e.to_string().contains("/nonexistent/model.onnx"), "{e}");
 }
 
 #[test]
 fn missing_initializer_names_the_node_and_tensor() {
-    let m = model(vec![node("Mul", "scale", &["x", "w"], &["y"], vec![])], vec![], vec![vi("x", &[2, 3])], vec![vi("y", &[])], 17);
-    let e = Session::from_bytes(&m).err().expect("must fail").to_string();
+    let m = model(
+        vec![node("Mul", "scale", &["x", "w"], &["y"], vec![])],
+        vec![],
+        vec![vi("x", &[2, 3])],
+        vec![vi("y", &[])],
+        17,
+    );
+    let e = Session::from_bytes(&m)
+        .err()
+        .expect("must fail")
+        .to_string();
     assert!(e.contains("scale") && e.contains("`w`"), "{e}");
 }
 
 #[test]
 fn wrong_input_name_shape_and_missing_input() {
     let mut s = Session::from_bytes(&affine_model(true)).expect("load");
-    let e = s.run(&HashMap::from([("nope".to_string(), x23())])).err().expect("must fail").to_string();
+    let e = s
+        .run(&HashMap::from([("nope".to_string(), x23())]))
+        .err()
+        .expect("must fail")
+        .to_string();
     assert!(e.contains("nope") && e.contains("\"x\""), "{e}");
-    let e = s.run(&HashMap::from([("x".to_string(), Tensor::zeros(&[3, 2]))])).err().expect("must fail").to_string();
-    assert!(e.contains("`x`") && e.contains("[2, 3]") && e.contains("[3, 2]"), "{e}");
+    let e = s
+        .run(&HashMap::from([("x".to_string(), Tensor::zeros(&[3, 2]))]))
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(
+        e.contains("`x`") && e.contains("[2, 3]") && e.contains("[3, 2]"),
+        "{e}"
+    );
     let e = s.run(&HashMap::new()).err().expect("must fail").to_string();
     assert!(e.contains("`x`") && e.contains("missing"), "{e}");
     // A declared static shape that the caller contradicts at load time.
     let mut o = SessionOptions::default();
     o.import.input_shapes.insert("x".into(), vec![4, 3]);
-    let e = Session::from_bytes_with(&affine_model(true), &o).err().expect("must fail").to_string();
-    assert!(e.contains("`x`") && e.contains("[2, 3]") && e.contains("[4, 3]"), "{e}");
+    let e = Session::from_bytes_with(&affine_model(true), &o)
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(
+        e.contains("`x`") && e.contains("[2, 3]") && e.contains("[4, 3]"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -158,7 +244,10 @@ fn npy_that_is_not_float32_or_is_malformed_is_an_error() {
     // Round trip of a float32 file.
     let f = d.join("f.npy");
     npy::write(&f, &HostTensor::f32(vec![2, 2], vec![1.0, -2.0, 3.5, 0.0])).expect("write");
-    assert_eq!(npy::read(&f, false).expect("read"), HostTensor::f32(vec![2, 2], vec![1.0, -2.0, 3.5, 0.0]));
+    assert_eq!(
+        npy::read(&f, false).expect("read"),
+        HostTensor::f32(vec![2, 2], vec![1.0, -2.0, 3.5, 0.0])
+    );
     assert_eq!(npy::file_name("a/b:c.d-e_f"), "a_b_c.d-e_f");
 }
 
@@ -168,7 +257,13 @@ fn unsupported_model_lists_every_offending_node() {
         vec![
             node("Relu", "ok", &["x"], &["r"], vec![]),
             node("Foo", "mystery", &["r"], &["f"], vec![]),
-            node("Resize", "aa", &["f", "", "s"], &["z"], vec![int_attr("antialias", 1)]),
+            node(
+                "Resize",
+                "aa",
+                &["f", "", "s"],
+                &["z"],
+                vec![int_attr("antialias", 1)],
+            ),
             node("NonMaxSuppression", "nms", &["z"], &["y"], vec![]),
         ],
         vec![f32_tensor("s", &[2], &[2.0, 2.0])],
@@ -180,14 +275,27 @@ fn unsupported_model_lists_every_offending_node() {
         Err(Error::Unsupported { items }) => {
             let all = items.join("\n");
             assert_eq!(items.len(), 3, "{all}");
-            for want in ["`mystery` (Foo)", "`aa` (Resize): antialias=1", "`nms` (NonMaxSuppression)"] {
+            for want in [
+                "`mystery` (Foo)",
+                "`aa` (Resize): antialias=1",
+                "`nms` (NonMaxSuppression)",
+            ] {
                 assert!(all.contains(want), "missing {want} in {all}");
             }
         }
         other => panic!("expected Unsupported, got {:?}", other.err()),
     }
-    let old = model(vec![node("Relu", "r", &["x"], &["y"], vec![])], vec![], vec![vi("x", &[2, 3])], vec![vi("y", &[])], 9);
-    let e = Session::from_bytes(&old).err().expect("must fail").to_string();
+    let old = model(
+        vec![node("Relu", "r", &["x"], &["y"], vec![])],
+        vec![],
+        vec![vi("x", &[2, 3])],
+        vec![vi("y", &[])],
+        9,
+    );
+    let e = Session::from_bytes(&old)
+        .err()
+        .expect("must fail")
+        .to_string();
     assert!(e.contains("opset 9") && e.contains("11"), "{e}");
 }
 
@@ -207,11 +315,18 @@ fn external_data_and_safetensors_weights() {
     assert_eq!(a.data, b.data);
     assert_eq!(a.data, vec![1.5, 3.5, 9.25, -0.5, -4.5, -8.75]);
     // External data without a folder (bytes) is a clear error.
-    let e = Session::from_bytes(&affine_model(false)).err().expect("must fail").to_string();
+    let e = Session::from_bytes(&affine_model(false))
+        .err()
+        .expect("must fail")
+        .to_string();
     assert!(e.contains("external data"), "{e}");
     // A safetensors file replaces `w` by name.
-    let w: Vec<u8> = [10.0f32, 20.0, 30.0].iter().flat_map(|v| v.to_le_bytes()).collect();
-    let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![3], &w).expect("view");
+    let w: Vec<u8> = [10.0f32, 20.0, 30.0]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let view =
+        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![3], &w).expect("view");
     let st = safetensors::serialize([("w", view)], None).expect("serialize");
     std::fs::write(d.join("w.safetensors"), st).expect("write");
     let mut o = SessionOptions::default();
@@ -231,7 +346,10 @@ fn steady_state_runs_allocate_nothing_and_are_bit_identical() {
         .enumerate()
         .map(|(k, i)| {
             let p = dir.parent().expect("dir").join(format!("input_{k}.npy"));
-            (i.name.clone(), npy::read(&p, false).expect("npy").to_tensor())
+            (
+                i.name.clone(),
+                npy::read(&p, false).expect("npy").to_tensor(),
+            )
         })
         .collect();
     let first = s.run(&inputs).expect("run");
@@ -243,8 +361,16 @@ fn steady_state_runs_allocate_nothing_and_are_bit_identical() {
             assert_eq!(t.data, again[k].data, "output {k} differs between runs");
         }
     }
-    assert_eq!(ctx.pipelines_created(), pipes, "steady-state runs created pipelines");
-    assert_eq!(ctx.buffers_allocated(), bufs, "steady-state runs allocated GPU buffers");
+    assert_eq!(
+        ctx.pipelines_created(),
+        pipes,
+        "steady-state runs created pipelines"
+    );
+    assert_eq!(
+        ctx.buffers_allocated(),
+        bufs,
+        "steady-state runs allocated GPU buffers"
+    );
     let f = s.report().fusions;
     assert_eq!((f.conv_residual, f.conv_activation), (1, 1), "{f:?}");
     assert_eq!(s.report().dispatches, 1);
@@ -254,7 +380,11 @@ fn steady_state_runs_allocate_nothing_and_are_bit_identical() {
 fn passes_fold_shape_chains_fuse_and_reuse_memory() {
     let s = Session::load(fixture("shape_chain_reshape")).expect("load");
     let r = s.report();
-    assert_eq!(r.nodes_final, 1, "only the Reshape view remains: {:?}", r.ops);
+    assert_eq!(
+        r.nodes_final, 1,
+        "only the Reshape view remains: {:?}",
+        r.ops
+    );
     assert_eq!(r.dispatches, 0);
     let s = Session::load(fixture("conv_bn_fused")).expect("load");
     assert_eq!(s.report().fusions.batchnorm_into_conv, 1);
@@ -262,17 +392,45 @@ fn passes_fold_shape_chains_fuse_and_reuse_memory() {
     // A chain of same-shape ops reuses two buffers between input and output.
     let chain: Vec<NodeProto> = (0..6)
         .map(|i| {
-            let a = if i == 0 { "x".to_string() } else { format!("t{i}") };
-            let b = if i == 5 { "y".to_string() } else { format!("t{}", i + 1) };
-            node(if i % 2 == 0 { "Sigmoid" } else { "Tanh" }, &format!("n{i}"), &[&a], &[&b], vec![])
+            let a = if i == 0 {
+                "x".to_string()
+            } else {
+                format!("t{i}")
+            };
+            let b = if i == 5 {
+                "y".to_string()
+            } else {
+                format!("t{}", i + 1)
+            };
+            node(
+                if i % 2 == 0 { "Sigmoid" } else { "Tanh" },
+                &format!("n{i}"),
+                &[&a],
+                &[&b],
+                vec![],
+            )
         })
         .collect();
-    let m = model(chain, vec![], vec![vi("x", &[4, 64])], vec![vi("y", &[])], 17);
+    let m = model(
+        chain,
+        vec![],
+        vec![vi("x", &[4, 64])],
+        vec![vi("y", &[])],
+        17,
+    );
     let mut s = Session::from_bytes(&m).expect("load");
     let r = s.report().clone();
     assert_eq!(r.naive_activation_bytes, 7 * 4 * 256);
-    assert_eq!(r.peak_activation_bytes, 4 * 4 * 256, "input + output + 2 reused: {r:?}");
-    let x = Tensor::new(vec![4, 64], (0..256).map(|i| (i as f32 - 128.0) / 40.0).collect()).expect("shape");
+    assert_eq!(
+        r.peak_activation_bytes,
+        4 * 4 * 256,
+        "input + output + 2 reused: {r:?}"
+    );
+    let x = Tensor::new(
+        vec![4, 64],
+        (0..256).map(|i| (i as f32 - 128.0) / 40.0).collect(),
+    )
+    .expect("shape");
     let y = run1(&mut s, x.clone()).expect("run");
     let want: Vec<f32> = x
         .data
@@ -280,10 +438,79 @@ fn passes_fold_shape_chains_fuse_and_reuse_memory() {
         .map(|&v| {
             let mut v = v;
             for i in 0..6 {
-                v = if i % 2 == 0 { 1.0 / (1.0 + (-v).exp()) } else { v.tanh() };
+                v = if i % 2 == 0 {
+                    1.0 / (1.0 + (-v).exp())
+                } else {
+                    v.tanh()
+                };
             }
             v
         })
         .collect();
     onnx_common::close(&y.data, &want).expect("chain result");
+}
+
+#[test]
+fn initializers_from_typed_fields_and_raw_data() {
+    // Reshape target as int32_data, scale as double_data, bias as raw little-endian float32.
+    let shape = TensorProto {
+        name: "s".into(),
+        dims: vec![2],
+        data_type: data_type::INT32,
+        int32_data: vec![3, -1],
+        ..Default::default()
+    };
+    let scale = TensorProto {
+        name: "k".into(),
+        dims: vec![1],
+        data_type: data_type::DOUBLE,
+        double_data: vec![2.0],
+        ..Default::default()
+    };
+    let raw: Vec<u8> = [0.5f32, -1.0]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let bias = TensorProto {
+        name: "b".into(),
+        dims: vec![2],
+        data_type: data_type::FLOAT,
+        raw_data: raw,
+        ..Default::default()
+    };
+    let m = model(
+        vec![
+            node("Reshape", "r", &["x", "s"], &["t"], vec![]),
+            node("Mul", "m", &["t", "k"], &["u"], vec![]),
+            node("Add", "a", &["u", "b"], &["y"], vec![]),
+        ],
+        vec![shape, scale, bias],
+        vec![vi("x", &[2, 3])],
+        vec![vi("y", &[])],
+        13,
+    );
+    let mut s = Session::from_bytes(&m).expect("load");
+    assert_eq!(s.outputs()[0].shape, vec![3, 2]);
+    let y = run1(&mut s, x23()).expect("run");
+    assert_eq!(y.data, vec![2.5, 3.0, 6.5, -3.0, -3.5, -7.0]);
+    // A raw_data length that does not match the dims is an error naming the tensor.
+    let bad = TensorProto {
+        name: "b".into(),
+        dims: vec![3],
+        data_type: data_type::FLOAT,
+        raw_data: vec![0; 8],
+        ..Default::default()
+    };
+    let m = model(
+        vec![node("Add", "a", &["x", "b"], &["y"], vec![])],
+        vec![bad],
+        vec![vi("x", &[2, 3])],
+        vec![vi("y", &[])],
+        13,
+    );
+    let e = Session::from_bytes(&m)
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(e.contains("`b`") && e.contains("raw_data"), "{e}");
 }

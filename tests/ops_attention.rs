@@ -306,3 +306,32 @@ fn window_attention_matches_torch_swin() {
         );
     }
 }
+
+#[test]
+fn window_over_the_workgroup_limit_is_an_error() {
+    let ctx = ctx();
+    let limit = ctx
+        .limits
+        .max_compute_invocations_per_workgroup
+        .min(ctx.limits.max_compute_workgroup_size_x) as usize;
+    let window = (limit as f64).sqrt() as usize + 1;
+    let mut rng = Rng::new(46);
+    let x = rng.tensor(&[1, 4, 2, 2]);
+    let wt = weights(&mut rng, 4);
+    let g: Vec<GpuTensor> = [&x, &wt.w_qkv, &wt.b_qkv, &wt.w_out, &wt.b_out]
+        .iter()
+        .map(|t| ctx.upload(t).unwrap())
+        .collect();
+    let e = match run(
+        &ctx,
+        &WindowAttention::new(window, 0, 1),
+        &g.iter().collect::<Vec<_>>(),
+    ) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("window {window} should exceed the limit {limit}"),
+    };
+    assert!(
+        e.contains("WindowAttention") && e.contains(&format!("window {window}")),
+        "{e}"
+    );
+}

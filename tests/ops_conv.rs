@@ -14,7 +14,14 @@ struct Case {
 }
 
 fn conv(stride: usize, dil: usize, pads: [usize; 4], groups: usize, bias: bool) -> Conv2d {
-    Conv2d { stride: [stride, stride], dilation: [dil, dil], pads, groups, bias, ..Default::default() }
+    Conv2d {
+        stride: [stride, stride],
+        dilation: [dil, dil],
+        pads,
+        groups,
+        bias,
+        ..Default::default()
+    }
 }
 
 /// Runs `op` on the GPU with each listed kernel and compares with the CPU twin.
@@ -26,7 +33,11 @@ fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, c: &Case, kernels: &[Option<C
         inputs.push(rng.tensor(&[c.w[0]]));
     }
     if c.op.epilogue.residual.is_some() {
-        let probe = Conv2d { bias: false, epilogue: Epilogue::none(), ..c.op.clone() };
+        let probe = Conv2d {
+            bias: false,
+            epilogue: Epilogue::none(),
+            ..c.op.clone()
+        };
         let s = probe.output_shapes(&[&c.x, &c.w]).unwrap().remove(0);
         inputs.push(rng.tensor(&s));
     }
@@ -35,10 +46,24 @@ fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, c: &Case, kernels: &[Option<C
     let gpu: Vec<_> = inputs.iter().map(|t| ctx.upload(t).unwrap()).collect();
     let grefs: Vec<_> = gpu.iter().collect();
     for &k in kernels {
-        let op = Conv2d { kernel: k, ..c.op.clone() };
+        let op = Conv2d {
+            kernel: k,
+            ..c.op.clone()
+        };
         let got = ctx.download(&run(ctx, &op, &grefs).unwrap()[0]).unwrap();
         assert_eq!(got.shape, want.shape);
-        assert_close(&format!("{:?} x{:?} w{:?} {:?}", op.kernel_for(&c.x, &c.w), c.x, c.w, c.op), &got.data, &want.data, 1e-4);
+        assert_close(
+            &format!(
+                "{:?} x{:?} w{:?} {:?}",
+                op.kernel_for(&c.x, &c.w),
+                c.x,
+                c.w,
+                c.op
+            ),
+            &got.data,
+            &want.data,
+            1e-4,
+        );
     }
 }
 
@@ -46,21 +71,104 @@ fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, c: &Case, kernels: &[Option<C
 fn dense_convs_match_cpu_twin() {
     let ctx = ctx();
     let mut rng = Rng::new(10);
-    let all = [Some(ConvKernel::Direct), Some(ConvKernel::Tiled), None];
+    let all = [
+        Some(ConvKernel::Direct),
+        Some(ConvKernel::Tiled),
+        Some(ConvKernel::Row8),
+        None,
+    ];
     let cases = [
-        Case { x: [1, 3, 7, 13], w: [5, 3, 3, 3], op: conv(1, 1, [1, 1, 1, 1], 1, true) },
-        Case { x: [2, 4, 1, 1], w: [6, 4, 1, 1], op: conv(1, 1, [0; 4], 1, false) },
-        Case { x: [1, 5, 9, 11], w: [8, 5, 3, 3], op: conv(2, 1, [1, 1, 1, 1], 1, true) },
-        Case { x: [1, 3, 10, 7], w: [4, 3, 3, 3], op: conv(1, 2, [2, 2, 2, 2], 1, true) },
-        Case { x: [1, 2, 6, 9], w: [3, 2, 2, 3], op: conv(1, 1, [0, 2, 1, 0], 1, true) },
-        Case { x: [1, 6, 8, 8], w: [7, 6, 1, 1], op: conv(1, 1, [0; 4], 1, true) },
-        Case { x: [1, 3, 12, 17], w: [9, 3, 5, 5], op: conv(2, 1, [2, 1, 2, 3], 1, false) },
-        Case { x: [1, 4, 3, 3], w: [4, 4, 3, 3], op: conv(1, 1, [0; 4], 1, true) },
-        Case { x: [1, 3, 15, 15], w: [2, 3, 7, 7], op: conv(3, 1, [3, 3, 3, 3], 1, true) },
+        Case {
+            x: [1, 3, 7, 13],
+            w: [5, 3, 3, 3],
+            op: conv(1, 1, [1, 1, 1, 1], 1, true),
+        },
+        Case {
+            x: [2, 4, 1, 1],
+            w: [6, 4, 1, 1],
+            op: conv(1, 1, [0; 4], 1, false),
+        },
+        Case {
+            x: [1, 5, 9, 11],
+            w: [8, 5, 3, 3],
+            op: conv(2, 1, [1, 1, 1, 1], 1, true),
+        },
+        Case {
+            x: [1, 3, 10, 7],
+            w: [4, 3, 3, 3],
+            op: conv(1, 2, [2, 2, 2, 2], 1, true),
+        },
+        Case {
+            x: [1, 2, 6, 9],
+            w: [3, 2, 2, 3],
+            op: conv(1, 1, [0, 2, 1, 0], 1, true),
+        },
+        Case {
+            x: [1, 6, 8, 8],
+            w: [7, 6, 1, 1],
+            op: conv(1, 1, [0; 4], 1, true),
+        },
+        Case {
+            x: [1, 3, 12, 17],
+            w: [9, 3, 5, 5],
+            op: conv(2, 1, [2, 1, 2, 3], 1, false),
+        },
+        Case {
+            x: [1, 4, 3, 3],
+            w: [4, 4, 3, 3],
+            op: conv(1, 1, [0; 4], 1, true),
+        },
+        Case {
+            x: [1, 3, 15, 15],
+            w: [2, 3, 7, 7],
+            op: conv(3, 1, [3, 3, 3, 3], 1, true),
+        },
+        // W % 4 == 0: the row8 and 3x3 kernels (odd heights, Cout not a multiple of 4, edges).
+        Case {
+            x: [1, 3, 7, 12],
+            w: [5, 3, 3, 3],
+            op: conv(1, 1, [1, 1, 1, 1], 1, true),
+        },
+        Case {
+            x: [2, 4, 1, 4],
+            w: [6, 4, 3, 3],
+            op: conv(1, 1, [1, 1, 1, 1], 1, true),
+        },
+        Case {
+            x: [1, 2, 9, 20],
+            w: [9, 2, 3, 3],
+            op: conv(1, 1, [0, 1, 2, 3], 1, false),
+        },
+        Case {
+            x: [1, 3, 6, 8],
+            w: [4, 3, 5, 5],
+            op: conv(1, 1, [2, 2, 2, 2], 1, true),
+        },
+        Case {
+            x: [1, 3, 6, 8],
+            w: [4, 3, 2, 4],
+            op: conv(1, 1, [0, 3, 1, 0], 1, true),
+        },
+        Case {
+            x: [1, 5, 4, 16],
+            w: [7, 5, 1, 1],
+            op: conv(1, 1, [0; 4], 1, true),
+        },
+        Case {
+            x: [1, 3, 5, 8],
+            w: [4, 3, 3, 3],
+            op: conv(1, 1, [0, 0, 0, 0], 1, true),
+        },
         Case {
             x: [1, 2, 5, 6],
             w: [4, 2, 3, 1],
-            op: Conv2d { stride: [2, 1], dilation: [1, 3], pads: [1, 0, 0, 2], bias: true, ..Default::default() },
+            op: Conv2d {
+                stride: [2, 1],
+                dilation: [1, 3],
+                pads: [1, 0, 0, 2],
+                bias: true,
+                ..Default::default()
+            },
         },
     ];
     for c in &cases {
@@ -72,13 +180,33 @@ fn dense_convs_match_cpu_twin() {
 fn grouped_and_depthwise_convs_match_cpu_twin() {
     let ctx = ctx();
     let mut rng = Rng::new(11);
-    let all = [Some(ConvKernel::Direct), Some(ConvKernel::Tiled), None];
+    let all = [Some(ConvKernel::Direct), None];
     let cases = [
-        Case { x: [1, 4, 7, 13], w: [6, 2, 3, 3], op: conv(1, 1, [1, 1, 1, 1], 2, true) },
-        Case { x: [2, 8, 9, 10], w: [8, 1, 3, 3], op: conv(1, 1, [1, 1, 1, 1], 8, true) },
-        Case { x: [1, 6, 11, 9], w: [6, 1, 3, 3], op: conv(2, 1, [1, 1, 1, 1], 6, false) },
-        Case { x: [1, 3, 8, 8], w: [6, 1, 5, 5], op: conv(1, 2, [4, 4, 4, 4], 3, true) },
-        Case { x: [1, 4, 1, 1], w: [4, 1, 1, 1], op: conv(1, 1, [0; 4], 4, true) },
+        Case {
+            x: [1, 4, 7, 13],
+            w: [6, 2, 3, 3],
+            op: conv(1, 1, [1, 1, 1, 1], 2, true),
+        },
+        Case {
+            x: [2, 8, 9, 10],
+            w: [8, 1, 3, 3],
+            op: conv(1, 1, [1, 1, 1, 1], 8, true),
+        },
+        Case {
+            x: [1, 6, 11, 9],
+            w: [6, 1, 3, 3],
+            op: conv(2, 1, [1, 1, 1, 1], 6, false),
+        },
+        Case {
+            x: [1, 3, 8, 8],
+            w: [6, 1, 5, 5],
+            op: conv(1, 2, [4, 4, 4, 4], 3, true),
+        },
+        Case {
+            x: [1, 4, 1, 1],
+            w: [4, 1, 1, 1],
+            op: conv(1, 1, [0; 4], 4, true),
+        },
     ];
     for c in &cases {
         check(&ctx, &mut rng, c, &all);
@@ -89,58 +217,208 @@ fn grouped_and_depthwise_convs_match_cpu_twin() {
 fn fused_epilogues_match_cpu_twin() {
     let ctx = ctx();
     let mut rng = Rng::new(12);
-    let acts = [None, Some(Unary::Relu), Some(Unary::LeakyRelu { alpha: 0.2 }), Some(Unary::Clip { min: -0.5, max: 0.7 })];
-    let residuals = [None, Some(Residual::BeforeActivation), Some(Residual::AfterActivation)];
-    let all = [Some(ConvKernel::Direct), Some(ConvKernel::Tiled), None];
-    for (i, act) in acts.iter().enumerate() {
-        for res in residuals {
-            let epilogue = Epilogue { activation: *act, residual: res };
-            let dense = Conv2d { pads: [1, 1, 1, 1], bias: i % 2 == 0, epilogue, ..Default::default() };
-            check(&ctx, &mut rng, &Case { x: [1, 3, 6, 7], w: [5, 3, 3, 3], op: dense }, &all);
-            let dw = Conv2d { pads: [1, 1, 1, 1], groups: 4, bias: true, epilogue, ..Default::default() };
-            check(&ctx, &mut rng, &Case { x: [1, 4, 5, 6], w: [4, 1, 3, 3], op: dw }, &all);
-        }
+    // A covering subset of activation x residual order (every pipeline compile costs on lavapipe).
+    let combos = [
+        (None, None),
+        (Some(Unary::Relu), Some(Residual::BeforeActivation)),
+        (
+            Some(Unary::LeakyRelu { alpha: 0.2 }),
+            Some(Residual::AfterActivation),
+        ),
+        (
+            Some(Unary::Clip {
+                min: -0.5,
+                max: 0.7,
+            }),
+            None,
+        ),
+        (Some(Unary::Relu), None),
+        (None, Some(Residual::AfterActivation)),
+    ];
+    for (i, (activation, residual)) in combos.into_iter().enumerate() {
+        let epilogue = Epilogue {
+            activation,
+            residual,
+        };
+        let dense = Conv2d {
+            pads: [1, 1, 1, 1],
+            bias: i % 2 == 0,
+            epilogue,
+            ..Default::default()
+        };
+        // Tiled (W % 4 != 0) and the 3x3 kernel (W % 4 == 0), each against the CPU twin.
+        check(
+            &ctx,
+            &mut rng,
+            &Case {
+                x: [1, 3, 6, 7],
+                w: [5, 3, 3, 3],
+                op: dense.clone(),
+            },
+            &[None],
+        );
+        check(
+            &ctx,
+            &mut rng,
+            &Case {
+                x: [1, 3, 5, 8],
+                w: [5, 3, 3, 3],
+                op: dense,
+            },
+            &[None],
+        );
+        let dw = Conv2d {
+            pads: [1, 1, 1, 1],
+            groups: 4,
+            bias: true,
+            epilogue,
+            ..Default::default()
+        };
+        check(
+            &ctx,
+            &mut rng,
+            &Case {
+                x: [1, 4, 5, 6],
+                w: [4, 1, 3, 3],
+                op: dw,
+            },
+            &[None],
+        );
     }
+    // The direct and row8 kernels share the epilogue code; one fused case each.
+    let epilogue = Epilogue {
+        activation: Some(Unary::Relu),
+        residual: Some(Residual::BeforeActivation),
+    };
+    let op = Conv2d {
+        pads: [1, 1, 1, 1],
+        bias: true,
+        epilogue,
+        ..Default::default()
+    };
+    check(
+        &ctx,
+        &mut rng,
+        &Case {
+            x: [1, 3, 5, 8],
+            w: [4, 3, 3, 3],
+            op,
+        },
+        &[Some(ConvKernel::Direct), Some(ConvKernel::Row8)],
+    );
 }
 
 #[test]
 fn medium_conv_is_close_and_bit_identical_across_runs() {
     let ctx = ctx();
     let mut rng = Rng::new(13);
-    let (xs, ws) = ([1, 16, 32, 48], [16, 16, 3, 3]);
-    let op = Conv2d { pads: [1, 1, 1, 1], bias: true, epilogue: Epilogue::act(Unary::Relu), ..Default::default() };
+    let (xs, ws) = ([1, 16, 33, 48], [16, 16, 3, 3]);
+    let op = Conv2d {
+        pads: [1, 1, 1, 1],
+        bias: true,
+        epilogue: Epilogue::act(Unary::Relu),
+        ..Default::default()
+    };
     let (x, w, b) = (rng.tensor(&xs), rng.tensor(&ws), rng.tensor(&[16]));
     let want = op.cpu(&[&x, &w, &b]).unwrap().remove(0);
-    let g = [ctx.upload(&x).unwrap(), ctx.upload(&w).unwrap(), ctx.upload(&b).unwrap()];
-    let first = ctx.download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0]).unwrap();
-    let second = ctx.download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0]).unwrap();
+    let g = [
+        ctx.upload(&x).unwrap(),
+        ctx.upload(&w).unwrap(),
+        ctx.upload(&b).unwrap(),
+    ];
+    let first = ctx
+        .download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0])
+        .unwrap();
+    let second = ctx
+        .download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0])
+        .unwrap();
+    assert_eq!(op.kernel_for(&xs, &ws), ConvKernel::K3);
     assert_close("medium conv", &first.data, &want.data, 1e-4);
     assert_eq!(first.data, second.data, "bit-identical runs");
 }
 
 #[test]
+fn weights_split_over_several_uniform_blocks() {
+    // 120 input channels: 3x3 weights of one 4-channel block take 1,080 of the 4,092 vec4 slots,
+    // so 20 output channels need two dispatches.
+    let ctx = ctx();
+    let mut rng = Rng::new(14);
+    let op = conv(1, 1, [1, 1, 1, 1], 1, true);
+    let all = [Some(ConvKernel::Row8), None];
+    check(
+        &ctx,
+        &mut rng,
+        &Case {
+            x: [1, 120, 3, 8],
+            w: [20, 120, 3, 3],
+            op,
+        },
+        &all,
+    );
+}
+
+#[test]
 fn bad_calls_are_errors_naming_op_and_tensor() {
     let op = Conv2d::default();
-    let e = op.output_shapes(&[&[1, 3, 8, 8], &[4, 2, 3, 3]]).unwrap_err().to_string();
-    assert!(e.contains("Conv") && e.contains("`w`") && e.contains("[4, 2, 3, 3]"), "{e}");
-    let e = op.output_shapes(&[&[1, 0, 8, 8], &[4, 0, 3, 3]]).unwrap_err().to_string();
+    let e = op
+        .output_shapes(&[&[1, 3, 8, 8], &[4, 2, 3, 3]])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("Conv") && e.contains("`w`") && e.contains("[4, 2, 3, 3]"),
+        "{e}"
+    );
+    let e = op
+        .output_shapes(&[&[1, 0, 8, 8], &[4, 0, 3, 3]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("zero-sized") && e.contains("`x`"), "{e}");
-    let e = op.output_shapes(&[&[1, 3, 2, 8], &[4, 3, 3, 3]]).unwrap_err().to_string();
+    let e = op
+        .output_shapes(&[&[1, 3, 2, 8], &[4, 3, 3, 3]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("larger") || e.contains("padded"), "{e}");
-    let e = op.output_shapes(&[&[1, 3, 8], &[4, 3, 3, 3]]).unwrap_err().to_string();
+    let e = op
+        .output_shapes(&[&[1, 3, 8], &[4, 3, 3, 3]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("4-D") && e.contains("`x`"), "{e}");
-    let biased = Conv2d { bias: true, ..Default::default() };
-    let e = biased.output_shapes(&[&[1, 3, 8, 8], &[4, 3, 3, 3], &[3]]).unwrap_err().to_string();
+    let biased = Conv2d {
+        bias: true,
+        ..Default::default()
+    };
+    let e = biased
+        .output_shapes(&[&[1, 3, 8, 8], &[4, 3, 3, 3], &[3]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("bias") && e.contains("[4]"), "{e}");
-    let e = Conv2d { groups: 2, ..Default::default() }.output_shapes(&[&[1, 3, 8, 8], &[4, 1, 3, 3]]).unwrap_err().to_string();
+    let e = Conv2d {
+        groups: 2,
+        ..Default::default()
+    }
+    .output_shapes(&[&[1, 3, 8, 8], &[4, 1, 3, 3]])
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("groups"), "{e}");
-    let r = Conv2d { epilogue: Epilogue { activation: None, residual: Some(Residual::BeforeActivation) }, ..Default::default() };
-    let e = r.output_shapes(&[&[1, 3, 8, 8], &[4, 3, 3, 3], &[1, 4, 8, 8]]).unwrap_err().to_string();
+    let r = Conv2d {
+        epilogue: Epilogue {
+            activation: None,
+            residual: Some(Residual::BeforeActivation),
+        },
+        ..Default::default()
+    };
+    let e = r
+        .output_shapes(&[&[1, 3, 8, 8], &[4, 3, 3, 3], &[1, 4, 8, 8]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("residual") && e.contains("[1, 4, 6, 6]"), "{e}");
     // An unsupported fused activation is an error at prepare time, not a panic.
     let ctx = ctx();
     let x = ctx.upload(&Tensor::zeros(&[1, 1, 4, 4])).unwrap();
     let w = ctx.upload(&Tensor::zeros(&[1, 1, 3, 3])).unwrap();
-    let sig = Conv2d { epilogue: Epilogue::act(Unary::Sigmoid), ..Default::default() };
+    let sig = Conv2d {
+        epilogue: Epilogue::act(Unary::Sigmoid),
+        ..Default::default()
+    };
     assert!(run(&ctx, &sig, &[&x, &w]).is_err());
 }

@@ -8,7 +8,14 @@ use bevrt::ops::{run, Op};
 use bevrt::tensor::Tensor;
 use common::*;
 
-fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, x: [usize; 4], w: [usize; 4], op: &ConvTranspose2d, expect: ConvTransposeKernel) -> Vec<usize> {
+fn check(
+    ctx: &bevrt::gpu::Context,
+    rng: &mut Rng,
+    x: [usize; 4],
+    w: [usize; 4],
+    op: &ConvTranspose2d,
+    expect: ConvTransposeKernel,
+) -> Vec<usize> {
     let mut inputs = vec![rng.tensor(&x), rng.tensor(&w)];
     let (out, pads) = op.resolve(&x, &w).unwrap();
     if op.bias {
@@ -17,7 +24,11 @@ fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, x: [usize; 4], w: [usize; 4],
     if op.epilogue.residual.is_some() {
         inputs.push(rng.tensor(&out));
     }
-    assert_eq!(op.kernel_for(&w, out, pads, &x), expect, "{op:?} x{x:?} w{w:?}");
+    assert_eq!(
+        op.kernel_for(&w, out, pads, &x),
+        expect,
+        "{op:?} x{x:?} w{w:?}"
+    );
     let refs: Vec<&Tensor> = inputs.iter().collect();
     let want = op.cpu(&refs).unwrap().remove(0);
     let gpu: Vec<_> = inputs.iter().map(|t| ctx.upload(t).unwrap()).collect();
@@ -27,16 +38,31 @@ fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, x: [usize; 4], w: [usize; 4],
         kernels.push(ConvTransposeKernel::K2S2);
     }
     for k in kernels {
-        let forced = ConvTranspose2d { kernel: Some(k), ..op.clone() };
-        let got = ctx.download(&run(ctx, &forced, &grefs).unwrap()[0]).unwrap();
+        let forced = ConvTranspose2d {
+            kernel: Some(k),
+            ..op.clone()
+        };
+        let got = ctx
+            .download(&run(ctx, &forced, &grefs).unwrap()[0])
+            .unwrap();
         assert_eq!(got.shape, want.shape);
-        assert_close(&format!("{k:?} x{x:?} w{w:?} {op:?}"), &got.data, &want.data, 1e-4);
+        assert_close(
+            &format!("{k:?} x{x:?} w{w:?} {op:?}"),
+            &got.data,
+            &want.data,
+            1e-4,
+        );
     }
     want.shape
 }
 
 fn ct(stride: usize, pads: [usize; 4], bias: bool) -> ConvTranspose2d {
-    ConvTranspose2d { stride: [stride, stride], pads, bias, ..Default::default() }
+    ConvTranspose2d {
+        stride: [stride, stride],
+        pads,
+        bias,
+        ..Default::default()
+    }
 }
 
 #[test]
@@ -44,16 +70,75 @@ fn general_transposed_convs_match_cpu_twin() {
     let ctx = ctx();
     let mut rng = Rng::new(20);
     use ConvTransposeKernel::Direct;
-    assert_eq!(check(&ctx, &mut rng, [1, 3, 5, 7], [3, 4, 3, 3], &ct(1, [0; 4], true), Direct), [1, 4, 7, 9]);
-    assert_eq!(check(&ctx, &mut rng, [1, 3, 5, 7], [3, 2, 3, 3], &ct(2, [1, 1, 1, 1], true), Direct), [1, 2, 9, 13]);
-    check(&ctx, &mut rng, [2, 2, 1, 1], [2, 3, 3, 3], &ct(2, [0; 4], false), Direct);
-    check(&ctx, &mut rng, [1, 4, 6, 5], [4, 3, 4, 4], &ct(2, [1, 0, 2, 1], true), Direct);
-    let dil = ConvTranspose2d { stride: [2, 3], dilation: [2, 1], output_padding: [1, 2], bias: true, ..Default::default() };
+    assert_eq!(
+        check(
+            &ctx,
+            &mut rng,
+            [1, 3, 5, 7],
+            [3, 4, 3, 3],
+            &ct(1, [0; 4], true),
+            Direct
+        ),
+        [1, 4, 7, 9]
+    );
+    assert_eq!(
+        check(
+            &ctx,
+            &mut rng,
+            [1, 3, 5, 7],
+            [3, 2, 3, 3],
+            &ct(2, [1, 1, 1, 1], true),
+            Direct
+        ),
+        [1, 2, 9, 13]
+    );
+    check(
+        &ctx,
+        &mut rng,
+        [2, 2, 1, 1],
+        [2, 3, 3, 3],
+        &ct(2, [0; 4], false),
+        Direct,
+    );
+    check(
+        &ctx,
+        &mut rng,
+        [1, 4, 6, 5],
+        [4, 3, 4, 4],
+        &ct(2, [1, 0, 2, 1], true),
+        Direct,
+    );
+    let dil = ConvTranspose2d {
+        stride: [2, 3],
+        dilation: [2, 1],
+        output_padding: [1, 2],
+        bias: true,
+        ..Default::default()
+    };
     check(&ctx, &mut rng, [1, 2, 4, 5], [2, 3, 3, 2], &dil, Direct);
-    let grouped = ConvTranspose2d { stride: [2, 2], groups: 2, pads: [1, 1, 1, 1], output_padding: [1, 1], bias: true, ..Default::default() };
+    let grouped = ConvTranspose2d {
+        stride: [2, 2],
+        groups: 2,
+        pads: [1, 1, 1, 1],
+        output_padding: [1, 1],
+        bias: true,
+        ..Default::default()
+    };
     check(&ctx, &mut rng, [1, 4, 5, 6], [4, 3, 3, 3], &grouped, Direct);
-    let depthwise = ConvTranspose2d { stride: [2, 2], groups: 4, bias: true, ..Default::default() };
-    check(&ctx, &mut rng, [1, 4, 3, 5], [4, 1, 2, 2], &depthwise, Direct);
+    let depthwise = ConvTranspose2d {
+        stride: [2, 2],
+        groups: 4,
+        bias: true,
+        ..Default::default()
+    };
+    check(
+        &ctx,
+        &mut rng,
+        [1, 4, 3, 5],
+        [4, 1, 2, 2],
+        &depthwise,
+        Direct,
+    );
 }
 
 #[test]
@@ -61,26 +146,99 @@ fn k2s2_fast_path_matches_cpu_twin() {
     let ctx = ctx();
     let mut rng = Rng::new(21);
     use ConvTransposeKernel::K2S2;
-    assert_eq!(check(&ctx, &mut rng, [1, 8, 4, 6], [8, 4, 2, 2], &ct(2, [0; 4], true), K2S2), [1, 4, 8, 12]);
-    check(&ctx, &mut rng, [2, 3, 7, 13], [3, 5, 2, 2], &ct(2, [0; 4], false), K2S2);
-    check(&ctx, &mut rng, [1, 5, 1, 1], [5, 7, 2, 2], &ct(2, [0; 4], true), K2S2);
+    assert_eq!(
+        check(
+            &ctx,
+            &mut rng,
+            [1, 8, 4, 6],
+            [8, 4, 2, 2],
+            &ct(2, [0; 4], true),
+            K2S2
+        ),
+        [1, 4, 8, 12]
+    );
+    check(
+        &ctx,
+        &mut rng,
+        [2, 3, 7, 13],
+        [3, 5, 2, 2],
+        &ct(2, [0; 4], false),
+        K2S2,
+    );
+    check(
+        &ctx,
+        &mut rng,
+        [1, 5, 1, 1],
+        [5, 7, 2, 2],
+        &ct(2, [0; 4], true),
+        K2S2,
+    );
     // Pads crop the output; the fast path still covers every output pixel.
-    check(&ctx, &mut rng, [1, 4, 5, 5], [4, 6, 2, 2], &ct(2, [1, 0, 0, 1], true), K2S2);
+    check(
+        &ctx,
+        &mut rng,
+        [1, 4, 5, 5],
+        [4, 6, 2, 2],
+        &ct(2, [1, 0, 0, 1], true),
+        K2S2,
+    );
     // Output padding beyond the end pad leaves pixels with no input: the gather kernel takes it.
-    let op = ConvTranspose2d { stride: [2, 2], output_padding: [1, 1], bias: true, ..Default::default() };
-    check(&ctx, &mut rng, [1, 4, 3, 4], [4, 4, 2, 2], &op, ConvTransposeKernel::Direct);
+    let op = ConvTranspose2d {
+        stride: [2, 2],
+        output_padding: [1, 1],
+        bias: true,
+        ..Default::default()
+    };
+    check(
+        &ctx,
+        &mut rng,
+        [1, 4, 3, 4],
+        [4, 4, 2, 2],
+        &op,
+        ConvTransposeKernel::Direct,
+    );
     // A medium decoder shape with the fused epilogue, twice: bit-identical.
-    for residual in [None, Some(Residual::BeforeActivation), Some(Residual::AfterActivation)] {
-        let op = ConvTranspose2d { epilogue: Epilogue { activation: Some(Unary::Relu), residual }, ..ct(2, [0; 4], true) };
+    for residual in [
+        None,
+        Some(Residual::BeforeActivation),
+        Some(Residual::AfterActivation),
+    ] {
+        let op = ConvTranspose2d {
+            epilogue: Epilogue {
+                activation: Some(Unary::Relu),
+                residual,
+            },
+            ..ct(2, [0; 4], true)
+        };
         check(&ctx, &mut rng, [1, 32, 16, 24], [32, 16, 2, 2], &op, K2S2);
     }
-    let op = ConvTranspose2d { epilogue: Epilogue::act(Unary::LeakyRelu { alpha: 0.1 }), ..ct(2, [0; 4], true) };
-    let (x, w, b) = (rng.tensor(&[1, 16, 8, 8]), rng.tensor(&[16, 8, 2, 2]), rng.tensor(&[8]));
-    let g = [ctx.upload(&x).unwrap(), ctx.upload(&w).unwrap(), ctx.upload(&b).unwrap()];
-    let a = ctx.download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0]).unwrap();
-    let again = ctx.download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0]).unwrap();
+    let op = ConvTranspose2d {
+        epilogue: Epilogue::act(Unary::LeakyRelu { alpha: 0.1 }),
+        ..ct(2, [0; 4], true)
+    };
+    let (x, w, b) = (
+        rng.tensor(&[1, 16, 8, 8]),
+        rng.tensor(&[16, 8, 2, 2]),
+        rng.tensor(&[8]),
+    );
+    let g = [
+        ctx.upload(&x).unwrap(),
+        ctx.upload(&w).unwrap(),
+        ctx.upload(&b).unwrap(),
+    ];
+    let a = ctx
+        .download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0])
+        .unwrap();
+    let again = ctx
+        .download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0])
+        .unwrap();
     assert_eq!(a.data, again.data, "bit-identical runs");
-    assert_close("leaky k2s2", &a.data, &op.cpu(&[&x, &w, &b]).unwrap()[0].data, 1e-4);
+    assert_close(
+        "leaky k2s2",
+        &a.data,
+        &op.cpu(&[&x, &w, &b]).unwrap()[0].data,
+        1e-4,
+    );
 }
 
 #[test]
@@ -89,29 +247,71 @@ fn output_shape_attribute_sets_the_pads() {
     let ctx = ctx();
     // Full extent 2 * (5 - 1) + 3 = 11; asking for 10 trims one pixel: at the begin by default,
     // at the end with SAME_UPPER.
-    let lower = ConvTranspose2d { stride: [2, 2], output_shape: Some([10, 11]), bias: true, ..Default::default() };
-    assert_eq!(lower.resolve(&[1, 2, 5, 5], &[2, 3, 3, 3]).unwrap(), ([1, 3, 10, 11], [1, 0, 0, 0]));
-    let upper = ConvTranspose2d { same_upper: true, ..lower.clone() };
-    assert_eq!(upper.resolve(&[1, 2, 5, 5], &[2, 3, 3, 3]).unwrap(), ([1, 3, 10, 11], [0, 0, 1, 0]));
+    let lower = ConvTranspose2d {
+        stride: [2, 2],
+        output_shape: Some([10, 11]),
+        bias: true,
+        ..Default::default()
+    };
+    assert_eq!(
+        lower.resolve(&[1, 2, 5, 5], &[2, 3, 3, 3]).unwrap(),
+        ([1, 3, 10, 11], [1, 0, 0, 0])
+    );
+    let upper = ConvTranspose2d {
+        same_upper: true,
+        ..lower.clone()
+    };
+    assert_eq!(
+        upper.resolve(&[1, 2, 5, 5], &[2, 3, 3, 3]).unwrap(),
+        ([1, 3, 10, 11], [0, 0, 1, 0])
+    );
     for op in [lower, upper] {
-        check(&ctx, &mut rng, [1, 2, 5, 5], [2, 3, 3, 3], &op, ConvTransposeKernel::Direct);
+        check(
+            &ctx,
+            &mut rng,
+            [1, 2, 5, 5],
+            [2, 3, 3, 3],
+            &op,
+            ConvTransposeKernel::Direct,
+        );
     }
 }
 
 #[test]
 fn bad_calls_are_errors_naming_op_and_tensor() {
     let op = ConvTranspose2d::default();
-    let e = op.output_shapes(&[&[1, 3, 4, 4], &[2, 3, 2, 2]]).unwrap_err().to_string();
-    assert!(e.contains("ConvTranspose") && e.contains("`w`") && e.contains("[2, 3, 2, 2]"), "{e}");
-    let e = op.output_shapes(&[&[1, 3, 0, 4], &[3, 3, 2, 2]]).unwrap_err().to_string();
-    assert!(e.contains("zero-sized"), "{e}");
-    let e = ct(1, [2, 2, 2, 2], false).output_shapes(&[&[1, 3, 1, 1], &[3, 3, 2, 2]]).unwrap_err().to_string();
-    assert!(e.contains("pads"), "{e}");
-    let e = ConvTranspose2d { output_shape: Some([40, 40]), ..Default::default() }
-        .output_shapes(&[&[1, 3, 4, 4], &[3, 3, 2, 2]])
+    let e = op
+        .output_shapes(&[&[1, 3, 4, 4], &[2, 3, 2, 2]])
         .unwrap_err()
         .to_string();
+    assert!(
+        e.contains("ConvTranspose") && e.contains("`w`") && e.contains("[2, 3, 2, 2]"),
+        "{e}"
+    );
+    let e = op
+        .output_shapes(&[&[1, 3, 0, 4], &[3, 3, 2, 2]])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("zero-sized"), "{e}");
+    let e = ct(1, [2, 2, 2, 2], false)
+        .output_shapes(&[&[1, 3, 1, 1], &[3, 3, 2, 2]])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("pads"), "{e}");
+    let e = ConvTranspose2d {
+        output_shape: Some([40, 40]),
+        ..Default::default()
+    }
+    .output_shapes(&[&[1, 3, 4, 4], &[3, 3, 2, 2]])
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("output_shape"), "{e}");
-    let e = ConvTranspose2d { bias: true, ..Default::default() }.output_shapes(&[&[1, 3, 4, 4], &[3, 3, 2, 2], &[2]]).unwrap_err().to_string();
+    let e = ConvTranspose2d {
+        bias: true,
+        ..Default::default()
+    }
+    .output_shapes(&[&[1, 3, 4, 4], &[3, 3, 2, 2], &[2]])
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("bias") && e.contains("[3]"), "{e}");
 }

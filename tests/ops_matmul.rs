@@ -8,7 +8,13 @@ use bevrt::ops::{run, Op};
 use bevrt::tensor::Tensor;
 use common::*;
 
-fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, op: &dyn Op, shapes: &[&[usize]], want_shape: &[usize]) -> Vec<f32> {
+fn check(
+    ctx: &bevrt::gpu::Context,
+    rng: &mut Rng,
+    op: &dyn Op,
+    shapes: &[&[usize]],
+    want_shape: &[usize],
+) -> Vec<f32> {
     let inputs: Vec<Tensor> = shapes.iter().map(|s| rng.tensor(s)).collect();
     let refs: Vec<&Tensor> = inputs.iter().collect();
     let want = op.cpu(&refs).unwrap().remove(0);
@@ -17,7 +23,12 @@ fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, op: &dyn Op, shapes: &[&[usiz
     let grefs: Vec<_> = gpu.iter().collect();
     let got = ctx.download(&run(ctx, op, &grefs).unwrap()[0]).unwrap();
     assert_eq!(got.shape, want.shape);
-    assert_close(&format!("{} {shapes:?}", op.name()), &got.data, &want.data, 1e-4);
+    assert_close(
+        &format!("{} {shapes:?}", op.name()),
+        &got.data,
+        &want.data,
+        1e-4,
+    );
     got.data
 }
 
@@ -47,14 +58,52 @@ fn matmul_broadcasts_and_promotes_like_onnx() {
 fn matmul_fused_bias_and_epilogue() {
     let ctx = ctx();
     let mut rng = Rng::new(31);
-    let bias = MatMul { bias: true, epilogue: Epilogue::none() };
-    check(&ctx, &mut rng, &bias, &[&[2, 7, 5], &[5, 9], &[9]], &[2, 7, 9]);
-    check(&ctx, &mut rng, &bias, &[&[2, 7, 5], &[5, 9], &[7, 1]], &[2, 7, 9]);
-    check(&ctx, &mut rng, &bias, &[&[2, 7, 5], &[5, 9], &[2, 7, 9]], &[2, 7, 9]);
+    let bias = MatMul {
+        bias: true,
+        epilogue: Epilogue::none(),
+    };
+    check(
+        &ctx,
+        &mut rng,
+        &bias,
+        &[&[2, 7, 5], &[5, 9], &[9]],
+        &[2, 7, 9],
+    );
+    check(
+        &ctx,
+        &mut rng,
+        &bias,
+        &[&[2, 7, 5], &[5, 9], &[7, 1]],
+        &[2, 7, 9],
+    );
+    check(
+        &ctx,
+        &mut rng,
+        &bias,
+        &[&[2, 7, 5], &[5, 9], &[2, 7, 9]],
+        &[2, 7, 9],
+    );
     check(&ctx, &mut rng, &bias, &[&[6], &[6, 7], &[7]], &[7]);
-    for act in [Unary::Relu, Unary::LeakyRelu { alpha: 0.3 }, Unary::Clip { min: -0.2, max: 0.4 }] {
-        for residual in [None, Some(Residual::BeforeActivation), Some(Residual::AfterActivation)] {
-            let op = MatMul { bias: true, epilogue: Epilogue { activation: Some(act), residual } };
+    for act in [
+        Unary::Relu,
+        Unary::LeakyRelu { alpha: 0.3 },
+        Unary::Clip {
+            min: -0.2,
+            max: 0.4,
+        },
+    ] {
+        for residual in [
+            None,
+            Some(Residual::BeforeActivation),
+            Some(Residual::AfterActivation),
+        ] {
+            let op = MatMul {
+                bias: true,
+                epilogue: Epilogue {
+                    activation: Some(act),
+                    residual,
+                },
+            };
             let mut shapes: Vec<&[usize]> = vec![&[3, 10, 6], &[6, 13], &[13]];
             if residual.is_some() {
                 shapes.push(&[3, 10, 13]);
@@ -69,17 +118,38 @@ fn gemm_alpha_beta_transposes_and_c_broadcast() {
     let ctx = ctx();
     let mut rng = Rng::new(32);
     for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
-        let op = Gemm { alpha: 0.7, beta: -1.3, trans_a: ta, trans_b: tb, c: true, epilogue: Epilogue::none() };
+        let op = Gemm {
+            alpha: 0.7,
+            beta: -1.3,
+            trans_a: ta,
+            trans_b: tb,
+            c: true,
+            epilogue: Epilogue::none(),
+        };
         let a: &[usize] = if ta { &[6, 9] } else { &[9, 6] };
         let b: &[usize] = if tb { &[11, 6] } else { &[6, 11] };
         for c in [&[11][..], &[9, 1], &[9, 11], &[1], &[1, 11]] {
             check(&ctx, &mut rng, &op, &[a, b, c], &[9, 11]);
         }
     }
-    let plain = Gemm { alpha: 2.0, ..Default::default() };
+    let plain = Gemm {
+        alpha: 2.0,
+        ..Default::default()
+    };
     check(&ctx, &mut rng, &plain, &[&[5, 3], &[3, 4]], &[5, 4]);
-    let relu = Gemm { trans_b: true, c: true, epilogue: Epilogue::act(Unary::Relu), ..Default::default() };
-    check(&ctx, &mut rng, &relu, &[&[4, 32], &[10, 32], &[10]], &[4, 10]);
+    let relu = Gemm {
+        trans_b: true,
+        c: true,
+        epilogue: Epilogue::act(Unary::Relu),
+        ..Default::default()
+    };
+    check(
+        &ctx,
+        &mut rng,
+        &relu,
+        &[&[4, 32], &[10, 32], &[10]],
+        &[4, 10],
+    );
 }
 
 #[test]
@@ -89,24 +159,63 @@ fn medium_matmul_is_close_and_bit_identical() {
     let op = MatMul::default();
     let (a, b) = (rng.tensor(&[96, 128]), rng.tensor(&[128, 80]));
     let g = [ctx.upload(&a).unwrap(), ctx.upload(&b).unwrap()];
-    let first = ctx.download(&run(&ctx, &op, &[&g[0], &g[1]]).unwrap()[0]).unwrap();
-    let second = ctx.download(&run(&ctx, &op, &[&g[0], &g[1]]).unwrap()[0]).unwrap();
-    assert_close("96x128x80", &first.data, &op.cpu(&[&a, &b]).unwrap()[0].data, 1e-4);
+    let first = ctx
+        .download(&run(&ctx, &op, &[&g[0], &g[1]]).unwrap()[0])
+        .unwrap();
+    let second = ctx
+        .download(&run(&ctx, &op, &[&g[0], &g[1]]).unwrap()[0])
+        .unwrap();
+    assert_close(
+        "96x128x80",
+        &first.data,
+        &op.cpu(&[&a, &b]).unwrap()[0].data,
+        1e-4,
+    );
     assert_eq!(first.data, second.data, "bit-identical runs");
 }
 
 #[test]
 fn bad_calls_are_errors_naming_op_and_tensor() {
-    let e = MatMul::default().output_shapes(&[&[3, 4], &[5, 6]]).unwrap_err().to_string();
-    assert!(e.contains("MatMul") && e.contains("`b`") && e.contains("[5, 6]"), "{e}");
-    let e = MatMul::default().output_shapes(&[&[2, 3, 4], &[3, 4, 6]]).unwrap_err().to_string();
+    let e = MatMul::default()
+        .output_shapes(&[&[3, 4], &[5, 6]])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("MatMul") && e.contains("`b`") && e.contains("[5, 6]"),
+        "{e}"
+    );
+    let e = MatMul::default()
+        .output_shapes(&[&[2, 3, 4], &[3, 4, 6]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("MatMul") && e.contains("broadcastable"), "{e}");
-    let e = MatMul::default().output_shapes(&[&[0, 4], &[4, 6]]).unwrap_err().to_string();
+    let e = MatMul::default()
+        .output_shapes(&[&[0, 4], &[4, 6]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("zero-sized"), "{e}");
-    let e = MatMul { bias: true, ..Default::default() }.output_shapes(&[&[3, 4], &[4, 6], &[3, 6, 1]]).unwrap_err().to_string();
+    let e = MatMul {
+        bias: true,
+        ..Default::default()
+    }
+    .output_shapes(&[&[3, 4], &[4, 6], &[3, 6, 1]])
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("`C`") && e.contains("[3, 6]"), "{e}");
-    let e = Gemm::default().output_shapes(&[&[3, 4, 1], &[4, 6]]).unwrap_err().to_string();
-    assert!(e.contains("Gemm") && e.contains("`A`") && e.contains("2-D"), "{e}");
-    let e = Gemm { trans_a: true, ..Default::default() }.output_shapes(&[&[3, 4], &[4, 6]]).unwrap_err().to_string();
+    let e = Gemm::default()
+        .output_shapes(&[&[3, 4, 1], &[4, 6]])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("Gemm") && e.contains("`A`") && e.contains("2-D"),
+        "{e}"
+    );
+    let e = Gemm {
+        trans_a: true,
+        ..Default::default()
+    }
+    .output_shapes(&[&[3, 4], &[4, 6]])
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("Gemm") && e.contains("`B`"), "{e}");
 }

@@ -181,3 +181,57 @@ fn segformer_small_72x136_dynamo_matches_onnxruntime() {
 fn segformer_small_72x136_legacy_matches_onnxruntime() {
     parity("small_72x136_legacy");
 }
+
+#[derive(Deserialize)]
+struct ShippedSpec {
+    model: String,
+    input: Named,
+    output: Named,
+}
+
+/// The shipped segmenter (weights/segformer_tiny.onnx, trained by training/segformer_train.py)
+/// on one photo-like camera frame, vs onnxruntime's logits on the same normalised pixels.
+#[test]
+fn shipped_segmenter_matches_onnxruntime() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = root.join("tests/fixtures/segformer/shipped_tiny");
+    let text = std::fs::read_to_string(dir.join("spec.json")).unwrap_or_else(|e| {
+        panic!("shipped_tiny/spec.json: {e} (run training/segformer_fixtures.py --shipped)")
+    });
+    let spec: ShippedSpec = serde_json::from_str(&text).expect("shipped_tiny/spec.json");
+    let mut session = Session::load(root.join(&spec.model)).unwrap_or_else(|e| {
+        panic!(
+            "{}: the runtime cannot load the shipped segmenter: {e}",
+            spec.model
+        )
+    });
+    let img = image::open(dir.join("input.png"))
+        .expect("shipped_tiny/input.png")
+        .to_rgb8();
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    assert_eq!(
+        spec.input.shape,
+        vec![1, 3, h, w],
+        "input.png size vs the model's input"
+    );
+    // (v / 255 - mean) / std in f32, as the Python reference.
+    const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+    const STD: [f32; 3] = [0.229, 0.224, 0.225];
+    let mut x = vec![0f32; 3 * h * w];
+    for (i, p) in img.pixels().enumerate() {
+        for c in 0..3 {
+            x[c * h * w + i] = (p[c] as f32 / 255.0 - MEAN[c]) / STD[c];
+        }
+    }
+    let x = Tensor::new(spec.input.shape.clone(), x).expect("input tensor");
+    let out = session
+        .run(&HashMap::from([(spec.input.name.clone(), x)]))
+        .expect("run");
+    let got = &out[&spec.output.name];
+    let want = npy::read(&dir.join("output.npy"), false)
+        .expect("shipped_tiny/output.npy")
+        .to_tensor();
+    assert_eq!(got.shape, spec.output.shape, "logits shape");
+    assert_eq!(want.shape, spec.output.shape, "output.npy shape");
+    common::assert_close("shipped segmenter logits", &got.data, &want.data, 1e-4);
+}

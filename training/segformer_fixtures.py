@@ -16,6 +16,9 @@ committed fixtures stay small (the B0 weights alone are ~15 MB). Each tensor kee
 a uniform spread with its own std, so BatchNorm variances stay positive and constants stay constant.
 
     /work/venv/bin/python training/segformer_fixtures.py [--out tests/fixtures/segformer] [--only CASE]
+    /work/venv/bin/python training/segformer_fixtures.py --shipped weights/segformer_tiny.onnx FRAME.png
+
+The second form writes shipped_tiny/ (input.png + onnxruntime logits) for the shipped segmenter.
 """
 
 import argparse
@@ -200,13 +203,44 @@ def make(case, exporter, out_root):
     print(f"{name}: {len(model.graph.node)} nodes, ops {ops}, weights {len(blob)} B, logits {list(logits.shape)} max|ref| {np.abs(logits).max():.4g}")
 
 
+def make_shipped(model_path, image_path, out_root):
+    """tests/fixtures/segformer/shipped_tiny/: one real photo-like camera frame (input.png, already
+    at the segmenter's input size) and onnxruntime's logits of the shipped segmenter on it."""
+    from PIL import Image
+
+    sess = ort.InferenceSession(model_path, providers=["CPUExecutionProvider"])
+    inp = sess.get_inputs()[0]
+    _, _, h, w = inp.shape
+    img = Image.open(image_path).convert("RGB").resize((w, h), Image.BILINEAR)
+    out = os.path.join(out_root, "shipped_tiny")
+    os.makedirs(out, exist_ok=True)
+    img.save(os.path.join(out, "input.png"))
+    rgb = np.asarray(img).astype(np.float32).transpose(2, 0, 1)[None]
+    # Same f32 arithmetic as the Rust test: (v / 255 - mean) / std.
+    mean = np.array([0.485, 0.456, 0.406], np.float32).reshape(1, 3, 1, 1)
+    std = np.array([0.229, 0.224, 0.225], np.float32).reshape(1, 3, 1, 1)
+    x = ((rgb / np.float32(255.0)) - mean) / std
+    (logits,) = sess.run(None, {inp.name: x.astype(np.float32)})
+    np.save(os.path.join(out, "output.npy"), logits.astype(np.float32))
+    with open(os.path.join(out, "spec.json"), "w") as f:
+        json.dump(dict(model="weights/segformer_tiny.onnx", image=os.path.basename(image_path),
+                       input=dict(name=inp.name, shape=[1, 3, h, w]), output=dict(name=sess.get_outputs()[0].name, shape=list(logits.shape)),
+                       onnxruntime=ort.__version__), f, indent=1)
+    print(f"shipped_tiny: logits {list(logits.shape)} max|ref| {np.abs(logits).max():.4g}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     here = os.path.dirname(os.path.abspath(__file__))
     ap.add_argument("--out", default=os.path.join(here, "..", "tests", "fixtures", "segformer"))
     ap.add_argument("--only", help="one case directory name, e.g. small_72x136_dynamo")
+    ap.add_argument("--shipped", nargs=2, metavar=("MODEL", "IMAGE"),
+                    help="only the shipped-segmenter fixture: weights/segformer_tiny.onnx and one -rgb camera frame")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    if args.shipped:
+        make_shipped(args.shipped[0], args.shipped[1], args.out)
+        return
     for case in CASES:
         for exporter in EXPORTERS:
             if args.only and args.only != f"{case}_{exporter}":

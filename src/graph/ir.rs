@@ -57,10 +57,16 @@ pub struct HostTensor {
 
 impl HostTensor {
     pub fn f32(shape: Vec<usize>, v: Vec<f32>) -> HostTensor {
-        HostTensor { shape, data: Data::F32(v) }
+        HostTensor {
+            shape,
+            data: Data::F32(v),
+        }
     }
     pub fn i64(shape: Vec<usize>, v: Vec<i64>) -> HostTensor {
-        HostTensor { shape, data: Data::I64(v) }
+        HostTensor {
+            shape,
+            data: Data::I64(v),
+        }
     }
     pub fn dtype(&self) -> DType {
         self.data.dtype()
@@ -83,13 +89,19 @@ impl HostTensor {
         }
     }
     pub fn to_tensor(&self) -> crate::tensor::Tensor {
-        crate::tensor::Tensor { shape: self.shape.clone(), data: self.as_f32() }
+        crate::tensor::Tensor {
+            shape: self.shape.clone(),
+            data: self.as_f32(),
+        }
     }
 }
 
 impl From<crate::tensor::Tensor> for HostTensor {
     fn from(t: crate::tensor::Tensor) -> HostTensor {
-        HostTensor { shape: t.shape, data: Data::F32(t.data) }
+        HostTensor {
+            shape: t.shape,
+            data: Data::F32(t.data),
+        }
     }
 }
 
@@ -201,47 +213,123 @@ pub struct Epilogue {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Op {
-    Conv { w: Window, group: usize, epi: Epilogue },
-    ConvTranspose { w: Window, group: usize, output_padding: Vec<usize>, output_shape: Vec<usize> },
+    Conv {
+        w: Window,
+        group: usize,
+        epi: Epilogue,
+    },
+    ConvTranspose {
+        w: Window,
+        group: usize,
+        output_padding: Vec<usize>,
+        output_shape: Vec<usize>,
+    },
     Unary(Unary),
     Binary(Binary),
-    Concat { axis: i64 },
+    Concat {
+        axis: i64,
+    },
     /// `split` sizes come from the attribute (opset < 13), the second input or an even split.
-    Split { axis: i64, split: Vec<usize>, num_outputs: usize },
+    Split {
+        axis: i64,
+        split: Vec<usize>,
+        num_outputs: usize,
+    },
     /// starts/ends/axes/steps from inputs 1..4 (constant) after shape inference.
-    Slice { starts: Vec<i64>, ends: Vec<i64>, axes: Vec<i64>, steps: Vec<i64> },
-    Gather { axis: i64 },
-    Shape { start: i64, end: Option<i64> },
+    Slice {
+        starts: Vec<i64>,
+        ends: Vec<i64>,
+        axes: Vec<i64>,
+        steps: Vec<i64>,
+    },
+    Gather {
+        axis: i64,
+    },
+    Shape {
+        start: i64,
+        end: Option<i64>,
+    },
     Identity,
-    Reshape { allowzero: bool },
-    Transpose { perm: Vec<usize> },
-    Flatten { axis: i64 },
-    Squeeze { axes: Option<Vec<i64>> },
-    Unsqueeze { axes: Option<Vec<i64>> },
+    Reshape {
+        allowzero: bool,
+    },
+    Transpose {
+        perm: Vec<usize>,
+    },
+    Flatten {
+        axis: i64,
+    },
+    Squeeze {
+        axes: Option<Vec<i64>>,
+    },
+    Unsqueeze {
+        axes: Option<Vec<i64>>,
+    },
     Expand,
-    MaxPool { w: Window, ceil_mode: bool, storage_order: i64 },
-    AveragePool { w: Window, ceil_mode: bool, count_include_pad: bool },
+    MaxPool {
+        w: Window,
+        ceil_mode: bool,
+        storage_order: i64,
+    },
+    AveragePool {
+        w: Window,
+        ceil_mode: bool,
+        count_include_pad: bool,
+    },
     GlobalAveragePool,
-    BatchNorm { epsilon: f32 },
+    BatchNorm {
+        epsilon: f32,
+    },
     MatMul,
-    Gemm { alpha: f32, beta: f32, trans_a: bool, trans_b: bool },
+    Gemm {
+        alpha: f32,
+        beta: f32,
+        trans_a: bool,
+        trans_b: bool,
+    },
     /// `legacy`: opset < 13 semantics (the dims from `axis` on are flattened into one).
-    Softmax { axis: i64, legacy: bool },
-    LayerNorm { axis: i64, epsilon: f32 },
-    ReduceMean { axes: Option<Vec<i64>>, keepdims: bool, noop_with_empty_axes: bool },
+    Softmax {
+        axis: i64,
+        legacy: bool,
+    },
+    LayerNorm {
+        axis: i64,
+        epsilon: f32,
+    },
+    ReduceMean {
+        axes: Option<Vec<i64>>,
+        keepdims: bool,
+        noop_with_empty_axes: bool,
+    },
     /// mode: 0 bilinear, 1 nearest, 2 bicubic.
-    GridSample { mode: u8, padding: GridPadding, align_corners: bool },
+    GridSample {
+        mode: u8,
+        padding: GridPadding,
+        align_corners: bool,
+    },
     Resize(Box<ResizeAttrs>),
-    ArgMax { axis: i64, keepdims: bool, select_last_index: bool },
+    ArgMax {
+        axis: i64,
+        keepdims: bool,
+        select_last_index: bool,
+    },
     /// Constant-only helpers torch export emits around shapes; always folded on the CPU.
-    Cast { to: DType },
-    ConstantOfShape { value: HostTensor },
+    Cast {
+        to: DType,
+    },
+    ConstantOfShape {
+        value: HostTensor,
+    },
     Equal,
     Where,
     Range,
     /// Fused by `passes::fuse`: GridSample of `x` with a grid computed from a per-camera 3x3
     /// homography (input 1, shape (N, 3, 3), normalized output -> normalized input).
-    IpmWarp { out_h: usize, out_w: usize, nearest: bool },
+    IpmWarp {
+        out_h: usize,
+        out_w: usize,
+        nearest: bool,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -317,7 +405,11 @@ impl Op {
     pub fn is_view(&self) -> bool {
         matches!(
             self,
-            Op::Identity | Op::Reshape { .. } | Op::Flatten { .. } | Op::Squeeze { .. } | Op::Unsqueeze { .. }
+            Op::Identity
+                | Op::Reshape { .. }
+                | Op::Flatten { .. }
+                | Op::Squeeze { .. }
+                | Op::Unsqueeze { .. }
         )
     }
 
@@ -325,7 +417,12 @@ impl Op {
     pub fn const_only(&self) -> bool {
         matches!(
             self,
-            Op::Shape { .. } | Op::Cast { .. } | Op::ConstantOfShape { .. } | Op::Equal | Op::Where | Op::Range
+            Op::Shape { .. }
+                | Op::Cast { .. }
+                | Op::ConstantOfShape { .. }
+                | Op::Equal
+                | Op::Where
+                | Op::Range
         )
     }
 }
@@ -361,7 +458,13 @@ pub struct Graph {
 
 impl Graph {
     pub fn add_value(&mut self, name: impl Into<String>, dtype: DType) -> ValueId {
-        self.values.push(Value { name: name.into(), shape: Vec::new(), known: false, dtype, konst: None });
+        self.values.push(Value {
+            name: name.into(),
+            shape: Vec::new(),
+            known: false,
+            dtype,
+            konst: None,
+        });
         self.values.len() - 1
     }
 
@@ -446,7 +549,9 @@ pub fn norm_axis(node: &Node, axis: i64, rank: usize) -> Result<usize> {
     let r = rank as i64;
     let a = if axis < 0 { axis + r } else { axis };
     if a < 0 || a >= r.max(1) {
-        return Err(node.err(format!("axis {axis} is out of range for a rank-{rank} tensor")));
+        return Err(node.err(format!(
+            "axis {axis} is out of range for a rank-{rank} tensor"
+        )));
     }
     Ok(a as usize)
 }

@@ -47,7 +47,8 @@ impl From<Binary> for ew::Binary {
 }
 
 fn req(node: &Node, i: usize) -> Result<ValueId> {
-    node.input(i).ok_or_else(|| node.err(format!("input {i} is required")))
+    node.input(i)
+        .ok_or_else(|| node.err(format!("input {i} is required")))
 }
 
 /// The GPU steps computing node `idx` (empty for views).
@@ -58,17 +59,31 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
     let y = node.outputs.first().copied();
     let step = |op: Box<dyn ops::Op>, inputs: Vec<ValueId>| -> Result<Vec<Step>> {
         let out = y.ok_or_else(|| node.err("has no output"))?;
-        Ok(vec![Step { node: idx, label: label.clone(), op, inputs: inputs.into_iter().map(|v| (v, None)).collect(), output: (out, None) }])
+        Ok(vec![Step {
+            node: idx,
+            label: label.clone(),
+            op,
+            inputs: inputs.into_iter().map(|v| (v, None)).collect(),
+            output: (out, None),
+        }])
     };
     let x = || req(node, 0);
     // Every data input of a GPU op must be float32 at run time.
     for v in node.inputs.iter().flatten() {
         if g.values[*v].dtype != DType::F32 && g.values[*v].konst.is_none() && !node.op.is_view() {
-            return Err(node.err(format!("input `{}` is {} at run time; GPU ops take float32", g.values[*v].name, g.values[*v].dtype.name())));
+            return Err(node.err(format!(
+                "input `{}` is {} at run time; GPU ops take float32",
+                g.values[*v].name,
+                g.values[*v].dtype.name()
+            )));
         }
     }
     // Nothing to compute for empty outputs.
-    if node.outputs.iter().all(|&o| g.values[o].shape.iter().product::<usize>() == 0) {
+    if node
+        .outputs
+        .iter()
+        .all(|&o| g.values[o].shape.iter().product::<usize>() == 0)
+    {
         return Ok(vec![]);
     }
     match &node.op {
@@ -80,9 +95,19 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
                 return Err(node.err(format!("{n}-D convolution (only 1-D and 2-D)")));
             }
             let (kh, pads, stride, dil) = if n == 2 {
-                (w.kernel_shape[0], [w.pads[0], w.pads[1], w.pads[2], w.pads[3]], [w.strides[0], w.strides[1]], [w.dilations[0], w.dilations[1]])
+                (
+                    w.kernel_shape[0],
+                    [w.pads[0], w.pads[1], w.pads[2], w.pads[3]],
+                    [w.strides[0], w.strides[1]],
+                    [w.dilations[0], w.dilations[1]],
+                )
             } else {
-                (1, [0, w.pads[0], 0, w.pads[1]], [1, w.strides[0]], [1, w.dilations[0]])
+                (
+                    1,
+                    [0, w.pads[0], 0, w.pads[1]],
+                    [1, w.strides[0]],
+                    [1, w.dilations[0]],
+                )
             };
             let _ = kh;
             let conv = ops::conv::Conv2d {
@@ -93,11 +118,21 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
                 bias: node.input(2).is_some(),
                 epilogue: ops::conv::Epilogue {
                     activation: epi.act.map(Into::into),
-                    residual: epi.residual.map(|before| if before { ops::conv::Residual::BeforeActivation } else { ops::conv::Residual::AfterActivation }),
+                    residual: epi.residual.map(|before| {
+                        if before {
+                            ops::conv::Residual::BeforeActivation
+                        } else {
+                            ops::conv::Residual::AfterActivation
+                        }
+                    }),
                 },
                 // The tiled kernel packs the weights once at prepare time, so weights computed
                 // (or fed) at run time take the direct kernel.
-                kernel: if node.input(1).is_some_and(|v| g.konst(v).is_some()) { None } else { Some(ops::conv::ConvKernel::Direct) },
+                kernel: if node.input(1).is_some_and(|v| g.konst(v).is_some()) {
+                    None
+                } else {
+                    Some(ops::conv::ConvKernel::Direct)
+                },
             };
             let view4 = |v: ValueId| -> Option<Vec<usize>> {
                 let s = shape(v);
@@ -111,9 +146,20 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
                 inputs.push((r, view4(r)));
             }
             let out = y.ok_or_else(|| node.err("has no output"))?;
-            Ok(vec![Step { node: idx, label, op: Box::new(conv), inputs, output: (out, view4(out)) }])
+            Ok(vec![Step {
+                node: idx,
+                label,
+                op: Box::new(conv),
+                inputs,
+                output: (out, view4(out)),
+            }])
         }
-        Op::ConvTranspose { w, group, output_padding, .. } => {
+        Op::ConvTranspose {
+            w,
+            group,
+            output_padding,
+            ..
+        } => {
             let xs = shape(x()?);
             let n = xs.len() - 2;
             if n > 2 {
@@ -121,9 +167,19 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
             }
             // Pads were resolved by shape inference (output_shape and auto_pad included).
             let (pads, stride, dil, op) = if n == 2 {
-                ([w.pads[0], w.pads[1], w.pads[2], w.pads[3]], [w.strides[0], w.strides[1]], [w.dilations[0], w.dilations[1]], [output_padding[0], output_padding[1]])
+                (
+                    [w.pads[0], w.pads[1], w.pads[2], w.pads[3]],
+                    [w.strides[0], w.strides[1]],
+                    [w.dilations[0], w.dilations[1]],
+                    [output_padding[0], output_padding[1]],
+                )
             } else {
-                ([0, w.pads[0], 0, w.pads[1]], [1, w.strides[0]], [1, w.dilations[0]], [0, output_padding[0]])
+                (
+                    [0, w.pads[0], 0, w.pads[1]],
+                    [1, w.strides[0]],
+                    [1, w.dilations[0]],
+                    [0, output_padding[0]],
+                )
             };
             let ct = ops::conv_transpose::ConvTranspose2d {
                 stride,
@@ -150,16 +206,33 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
                 inputs.push((b, None));
             }
             let out = y.ok_or_else(|| node.err("has no output"))?;
-            Ok(vec![Step { node: idx, label, op: Box::new(ct), inputs, output: (out, view4(out)) }])
+            Ok(vec![Step {
+                node: idx,
+                label,
+                op: Box::new(ct),
+                inputs,
+                output: (out, view4(out)),
+            }])
         }
         Op::MatMul => {
             let mut ins = vec![x()?, req(node, 1)?];
             if let Some(b) = node.input(2) {
                 ins.push(b);
             }
-            step(Box::new(ops::matmul::MatMul { bias: node.input(2).is_some(), epilogue: ops::conv::Epilogue::none() }), ins)
+            step(
+                Box::new(ops::matmul::MatMul {
+                    bias: node.input(2).is_some(),
+                    epilogue: ops::conv::Epilogue::none(),
+                }),
+                ins,
+            )
         }
-        Op::Gemm { alpha, beta, trans_a, trans_b } => {
+        Op::Gemm {
+            alpha,
+            beta,
+            trans_a,
+            trans_b,
+        } => {
             let mut ins = vec![x()?, req(node, 1)?];
             if let Some(c) = node.input(2) {
                 ins.push(c);
@@ -194,8 +267,18 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
                 if len == 0 {
                     continue;
                 }
-                let op = ops::layout::StridedCopy::Slice { starts, steps: vec![1; xs.len()], out: shape(out) };
-                steps.push(Step { node: idx, label: label.clone(), op: Box::new(op), inputs: vec![(x()?, None)], output: (out, None) });
+                let op = ops::layout::StridedCopy::Slice {
+                    starts,
+                    steps: vec![1; xs.len()],
+                    out: shape(out),
+                };
+                steps.push(Step {
+                    node: idx,
+                    label: label.clone(),
+                    op: Box::new(op),
+                    inputs: vec![(x()?, None)],
+                    output: (out, None),
+                });
             }
             Ok(steps)
         }
@@ -204,22 +287,50 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
             if out.iter().product::<usize>() == 0 {
                 return Ok(vec![]);
             }
-            step(Box::new(ops::layout::StridedCopy::Slice { starts: starts.clone(), steps: steps.clone(), out }), vec![x()?])
+            step(
+                Box::new(ops::layout::StridedCopy::Slice {
+                    starts: starts.clone(),
+                    steps: steps.clone(),
+                    out,
+                }),
+                vec![x()?],
+            )
         }
-        Op::Transpose { perm } => step(Box::new(ops::layout::StridedCopy::Transpose { perm: perm.clone() }), vec![x()?]),
-        Op::Expand => step(Box::new(ops::layout::StridedCopy::Expand { out: shape(y.unwrap_or(0)) }), vec![x()?]),
+        Op::Transpose { perm } => step(
+            Box::new(ops::layout::StridedCopy::Transpose { perm: perm.clone() }),
+            vec![x()?],
+        ),
+        Op::Expand => step(
+            Box::new(ops::layout::StridedCopy::Expand {
+                out: shape(y.unwrap_or(0)),
+            }),
+            vec![x()?],
+        ),
         Op::Gather { axis } => {
             let xs = shape(x()?);
             let a = norm_axis(node, *axis, xs.len())?;
             let iv = req(node, 1)?;
             let Some(idx_t) = g.konst(iv) else {
-                return Err(node.err("indices computed at run time (only constant indices are supported)"));
+                return Err(
+                    node.err("indices computed at run time (only constant indices are supported)")
+                );
             };
-            step(Box::new(ops::layout::Gather { axis: a, indices: idx_t.as_i64(), indices_shape: idx_t.shape.clone() }), vec![x()?])
+            step(
+                Box::new(ops::layout::Gather {
+                    axis: a,
+                    indices: idx_t.as_i64(),
+                    indices_shape: idx_t.shape.clone(),
+                }),
+                vec![x()?],
+            )
         }
         Op::MaxPool { w, .. } | Op::AveragePool { w, .. } => {
             let kind = match &node.op {
-                Op::AveragePool { count_include_pad, .. } => ops::pool::PoolKind::Average { count_include_pad: *count_include_pad },
+                Op::AveragePool {
+                    count_include_pad, ..
+                } => ops::pool::PoolKind::Average {
+                    count_include_pad: *count_include_pad,
+                },
                 _ => ops::pool::PoolKind::Max,
             };
             let out = shape(y.unwrap_or(0));
@@ -235,7 +346,13 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
         }
         Op::GlobalAveragePool => {
             let r = shape(x()?).len();
-            step(Box::new(ops::reduce::ReduceMean { axes: (2..r).collect(), keepdims: true }), vec![x()?])
+            step(
+                Box::new(ops::reduce::ReduceMean {
+                    axes: (2..r).collect(),
+                    keepdims: true,
+                }),
+                vec![x()?],
+            )
         }
         Op::ReduceMean { .. } => {
             let op = ops::reduce::ReduceMean::from_ir(node, &shape(x()?))?;
@@ -258,28 +375,62 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
             };
             step(Box::new(op), vec![x()?])
         }
-        Op::Softmax { axis, legacy } => {
-            step(Box::new(ops::softmax::Softmax { axis: *axis, log: false, coerce_2d: *legacy }), vec![x()?])
-        }
+        Op::Softmax { axis, legacy } => step(
+            Box::new(ops::softmax::Softmax {
+                axis: *axis,
+                log: false,
+                coerce_2d: *legacy,
+            }),
+            vec![x()?],
+        ),
         Op::LayerNorm { axis, epsilon } => {
             let mut ins = vec![x()?, req(node, 1)?];
             if let Some(b) = node.input(2) {
                 ins.push(b);
             }
-            let mut steps = step(Box::new(ops::norm::LayerNorm { axis: *axis, epsilon: *epsilon }), ins)?;
+            let mut steps = step(
+                Box::new(ops::norm::LayerNorm {
+                    axis: *axis,
+                    epsilon: *epsilon,
+                }),
+                ins,
+            )?;
             // Optional Mean / InvStdDev outputs.
             let a = norm_axis(node, *axis, shape(x()?).len())?;
             for (k, &o) in node.outputs.iter().enumerate().skip(1) {
-                let op = ops::reduce::RowStats { axis: a, inv_std: k == 2, epsilon: *epsilon };
-                steps.push(Step { node: idx, label: label.clone(), op: Box::new(op), inputs: vec![(x()?, None)], output: (o, None) });
+                let op = ops::reduce::RowStats {
+                    axis: a,
+                    inv_std: k == 2,
+                    epsilon: *epsilon,
+                };
+                steps.push(Step {
+                    node: idx,
+                    label: label.clone(),
+                    op: Box::new(op),
+                    inputs: vec![(x()?, None)],
+                    output: (o, None),
+                });
             }
             Ok(steps)
         }
-        Op::ArgMax { axis, keepdims, select_last_index } => step(
-            Box::new(ops::argmax::ArgMax { axis: *axis, keepdims: *keepdims, select_last_index: *select_last_index, min: false }),
+        Op::ArgMax {
+            axis,
+            keepdims,
+            select_last_index,
+        } => step(
+            Box::new(ops::argmax::ArgMax {
+                axis: *axis,
+                keepdims: *keepdims,
+                select_last_index: *select_last_index,
+                min: false,
+            }),
             vec![x()?],
         ),
-        Op::GridSample { mode, padding, align_corners } => {
+        Op::GridSample {
+            mode,
+            padding,
+            align_corners,
+        } => {
             let op = ops::warp::GridSample {
                 mode: match mode {
                     0 => ops::warp::Interp::Bilinear,

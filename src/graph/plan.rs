@@ -39,8 +39,14 @@ pub fn validate(g: &Graph) -> Result<Vec<Vec<Step>>> {
     for i in 0..g.nodes.len() {
         match lower(g, i) {
             Ok(s) => steps.push(s),
-            Err(Error::Onnx { node, op, msg }) => issues.push(format!("node `{node}` ({op}): {msg}")),
-            Err(e) => issues.push(format!("node `{}` ({}): {e}", g.nodes[i].name, g.nodes[i].op.kind())),
+            Err(Error::Onnx { node, op, msg }) => {
+                issues.push(format!("node `{node}` ({op}): {msg}"))
+            }
+            Err(e) => issues.push(format!(
+                "node `{}` ({}): {e}",
+                g.nodes[i].name,
+                g.nodes[i].op.kind()
+            )),
         }
     }
     for (k, &o) in g.outputs.iter().enumerate() {
@@ -56,8 +62,14 @@ pub fn validate(g: &Graph) -> Result<Vec<Vec<Step>>> {
 }
 
 fn produced_by_argmax(g: &Graph, v: ValueId) -> bool {
-    g.nodes.iter().any(|n| n.outputs.contains(&v) && matches!(n.op, Op::ArgMax { .. }))
-        || g.nodes.iter().any(|n| n.op.is_view() && n.outputs.contains(&v) && n.input(0).is_some_and(|i| produced_by_argmax(g, i)))
+    g.nodes
+        .iter()
+        .any(|n| n.outputs.contains(&v) && matches!(n.op, Op::ArgMax { .. }))
+        || g.nodes.iter().any(|n| {
+            n.op.is_view()
+                && n.outputs.contains(&v)
+                && n.input(0).is_some_and(|i| produced_by_argmax(g, i))
+        })
 }
 
 impl Plan {
@@ -105,13 +117,21 @@ impl Plan {
             .collect();
         let mplan = memory::plan(&mt, g.nodes.len());
         // Buffers, then a view per tensor.
-        let slots: Vec<GpuTensor> = mplan.slot_numel.iter().map(|&n| ctx.empty(&[n.max(1)], GpuDType::F32)).collect::<Result<_>>()?;
+        let slots: Vec<GpuTensor> = mplan
+            .slot_numel
+            .iter()
+            .map(|&n| ctx.empty(&[n.max(1)], GpuDType::F32))
+            .collect::<Result<_>>()?;
         let mut gpu: HashMap<ValueId, GpuTensor> = HashMap::new();
         for (k, &v) in tensors.iter().enumerate() {
             let Some(s) = mplan.slot[k] else { continue };
             let shape = g.values[v].shape.clone();
             let n: usize = shape.iter().product();
-            let t = if n == 0 { slots[s].clone() } else { slots[s].reshaped(shape)? };
+            let t = if n == 0 {
+                slots[s].clone()
+            } else {
+                slots[s].reshaped(shape)?
+            };
             gpu.insert(v, t);
         }
         // Constants read by GPU steps.
@@ -131,13 +151,22 @@ impl Plan {
         let mut keep = Vec::new();
         for st in steps.into_iter().flatten() {
             let view = |v: ValueId, s: &Option<Vec<usize>>| -> Result<GpuTensor> {
-                let t = gpu.get(&v).ok_or_else(|| Error::invalid(&st.label, format!("value `{}` has no buffer", g.values[v].name)))?;
+                let t = gpu.get(&v).ok_or_else(|| {
+                    Error::invalid(
+                        &st.label,
+                        format!("value `{}` has no buffer", g.values[v].name),
+                    )
+                })?;
                 match s {
                     Some(s) => t.reshaped(s.clone()),
                     None => Ok(t.clone()),
                 }
             };
-            let ins: Vec<GpuTensor> = st.inputs.iter().map(|(v, s)| view(*v, s)).collect::<Result<_>>()?;
+            let ins: Vec<GpuTensor> = st
+                .inputs
+                .iter()
+                .map(|(v, s)| view(*v, s))
+                .collect::<Result<_>>()?;
             let mut out = view(st.output.0, &st.output.1)?;
             if g.values[st.output.0].dtype == DType::I64 {
                 // ArgMax writes u32 indices into the (4-byte) buffer.
@@ -145,7 +174,13 @@ impl Plan {
                 gpu.insert(st.output.0, out.clone());
             }
             let in_refs: Vec<&GpuTensor> = ins.iter().collect();
-            let p = st.op.prepare(ctx, &in_refs, &[&out]).map_err(|e| Error::onnx(&g.nodes[st.node].name, g.nodes[st.node].op.kind(), e.to_string()))?;
+            let p = st.op.prepare(ctx, &in_refs, &[&out]).map_err(|e| {
+                Error::onnx(
+                    &g.nodes[st.node].name,
+                    g.nodes[st.node].op.kind(),
+                    e.to_string(),
+                )
+            })?;
             for d in p.dispatches {
                 labels.push(st.label.clone());
                 dispatches.push(d);
@@ -159,11 +194,20 @@ impl Plan {
             outputs.push((g.output_names[k].clone(), v.shape.clone(), v.dtype));
             out_src.push(match g.konst(o) {
                 Some(c) => OutSrc::Const(c.clone()),
-                None if v.shape.iter().product::<usize>() == 0 => {
-                    OutSrc::Const(HostTensor { shape: v.shape.clone(), data: match v.dtype { DType::F32 => Data::F32(vec![]), DType::I64 => Data::I64(vec![]) } })
-                }
+                None if v.shape.iter().product::<usize>() == 0 => OutSrc::Const(HostTensor {
+                    shape: v.shape.clone(),
+                    data: match v.dtype {
+                        DType::F32 => Data::F32(vec![]),
+                        DType::I64 => Data::I64(vec![]),
+                    },
+                }),
                 None => {
-                    let t = gpu.get(&o).ok_or_else(|| Error::invalid(format!("graph output `{}`", g.output_names[k]), "has no buffer"))?;
+                    let t = gpu.get(&o).ok_or_else(|| {
+                        Error::invalid(
+                            format!("graph output `{}`", g.output_names[k]),
+                            "has no buffer",
+                        )
+                    })?;
                     OutSrc::Gpu(t.clone(), v.dtype)
                 }
             });
@@ -173,9 +217,23 @@ impl Plan {
         for &i in &g.inputs {
             let v = &g.values[i];
             inputs.push((v.name.clone(), i, v.shape.clone(), v.dtype));
-            input_gpu.push(gpu.get(&i).cloned().unwrap_or(ctx.empty(&[1], GpuDType::F32)?));
+            input_gpu.push(
+                gpu.get(&i)
+                    .cloned()
+                    .unwrap_or(ctx.empty(&[1], GpuDType::F32)?),
+            );
         }
-        Ok(Plan { inputs, outputs, input_gpu, out_src, dispatches, labels, _keep: keep, memory: mplan, constant_bytes })
+        Ok(Plan {
+            inputs,
+            outputs,
+            input_gpu,
+            out_src,
+            dispatches,
+            labels,
+            _keep: keep,
+            memory: mplan,
+            constant_bytes,
+        })
     }
 
     /// Uploads input `i` (shape and dtype checked by the caller).

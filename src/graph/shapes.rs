@@ -16,8 +16,16 @@ pub fn broadcast(node: &Node, a: &[usize], b: &[usize]) -> Result<Vec<usize>> {
     let r = a.len().max(b.len());
     let mut out = vec![0; r];
     for i in 0..r {
-        let x = if i + a.len() >= r { a[i + a.len() - r] } else { 1 };
-        let y = if i + b.len() >= r { b[i + b.len() - r] } else { 1 };
+        let x = if i + a.len() >= r {
+            a[i + a.len() - r]
+        } else {
+            1
+        };
+        let y = if i + b.len() >= r {
+            b[i + b.len() - r]
+        } else {
+            1
+        };
         out[i] = match (x, y) {
             (x, y) if x == y => x,
             (1, y) => y,
@@ -54,7 +62,10 @@ fn const_floats(g: &Graph, node: &Node, i: usize, what: &str) -> Result<Option<V
         None => Ok(None),
         Some(v) => match g.konst(v) {
             Some(t) => Ok(Some(t.as_f32())),
-            None => Err(node.err(format!("input {i} ({what}, `{}`) must be a constant", g.values[v].name))),
+            None => Err(node.err(format!(
+                "input {i} ({what}, `{}`) must be a constant",
+                g.values[v].name
+            ))),
         },
     }
 }
@@ -67,7 +78,13 @@ fn fill(v: &mut Vec<usize>, n: usize, d: usize) {
 
 /// Fills window defaults and resolves auto_pad into explicit pads. `kernel` is the kernel's
 /// spatial shape when the op has weights.
-fn resolve_window(node: &Node, w: &mut Window, spatial: &[usize], kernel: Option<&[usize]>, transpose: bool) -> Result<()> {
+fn resolve_window(
+    node: &Node,
+    w: &mut Window,
+    spatial: &[usize],
+    kernel: Option<&[usize]>,
+    transpose: bool,
+) -> Result<()> {
     let n = spatial.len();
     if w.kernel_shape.is_empty() {
         match kernel {
@@ -78,13 +95,22 @@ fn resolve_window(node: &Node, w: &mut Window, spatial: &[usize], kernel: Option
     fill(&mut w.strides, n, 1);
     fill(&mut w.dilations, n, 1);
     fill(&mut w.pads, 2 * n, 0);
-    if w.kernel_shape.len() != n || w.strides.len() != n || w.dilations.len() != n || w.pads.len() != 2 * n {
+    if w.kernel_shape.len() != n
+        || w.strides.len() != n
+        || w.dilations.len() != n
+        || w.pads.len() != 2 * n
+    {
         return Err(node.err(format!(
             "kernel_shape {:?} / strides {:?} / dilations {:?} / pads {:?} do not fit {} spatial dims",
             w.kernel_shape, w.strides, w.dilations, w.pads, n
         )));
     }
-    if w.strides.iter().chain(&w.dilations).chain(&w.kernel_shape).any(|&s| s == 0) {
+    if w.strides
+        .iter()
+        .chain(&w.dilations)
+        .chain(&w.kernel_shape)
+        .any(|&s| s == 0)
+    {
         return Err(node.err("kernel_shape, strides and dilations must be positive"));
     }
     if !transpose && matches!(w.auto_pad, AutoPad::SameUpper | AutoPad::SameLower) {
@@ -93,7 +119,11 @@ fn resolve_window(node: &Node, w: &mut Window, spatial: &[usize], kernel: Option
             let ek = ((w.kernel_shape[i] - 1) * w.dilations[i] + 1) as i64;
             let total = ((out - 1) * w.strides[i] as i64 + ek - spatial[i] as i64).max(0) as usize;
             let small = total / 2;
-            let (b, e) = if w.auto_pad == AutoPad::SameUpper { (small, total - small) } else { (total - small, small) };
+            let (b, e) = if w.auto_pad == AutoPad::SameUpper {
+                (small, total - small)
+            } else {
+                (total - small, small)
+            };
             w.pads[i] = b;
             w.pads[i + n] = e;
         }
@@ -111,7 +141,9 @@ fn pool_out(node: &Node, w: &Window, spatial: &[usize], ceil_mode: bool) -> Resu
         let padded = spatial[i] as i64 + (w.pads[i] + w.pads[i + n]) as i64;
         let s = w.strides[i] as i64;
         if padded < ek {
-            return Err(node.err(format!("kernel extent {ek} is larger than the padded input ({padded}) on spatial dim {i}")));
+            return Err(node.err(format!(
+                "kernel extent {ek} is larger than the padded input ({padded}) on spatial dim {i}"
+            )));
         }
         let o = if matches!(w.auto_pad, AutoPad::SameUpper | AutoPad::SameLower) {
             ceil_div(spatial[i] as i64, s)
@@ -148,21 +180,32 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
     let node = g.nodes[idx].clone();
     let mut op = node.op.clone();
     let s0 = || input_shape(g, &node, 0).map(|s| s.to_vec());
-    let d0 = node.input(0).map(|v| g.values[v].dtype).unwrap_or(DType::F32);
+    let d0 = node
+        .input(0)
+        .map(|v| g.values[v].dtype)
+        .unwrap_or(DType::F32);
     let mut dtypes = vec![d0; node.outputs.len()];
     let shapes: Vec<Vec<usize>> = match &mut op {
         Op::Conv { w, group, epi } => {
             let x = s0()?;
             let k = input_shape(g, &node, 1)?.to_vec();
             if x.len() < 3 || k.len() != x.len() {
-                return Err(node.err(format!("input {x:?} and weight {k:?} must both be (N, C, spatial...) of one rank")));
+                return Err(node.err(format!(
+                    "input {x:?} and weight {k:?} must both be (N, C, spatial...) of one rank"
+                )));
             }
             if x[1] != k[1] * *group || k[0] % *group != 0 {
-                return Err(node.err(format!("input channels {} and weight {k:?} do not fit group={group}", x[1])));
+                return Err(node.err(format!(
+                    "input channels {} and weight {k:?} do not fit group={group}",
+                    x[1]
+                )));
             }
             if let Some(b) = node.input(2) {
                 if g.values[b].shape != [k[0]] {
-                    return Err(node.err(format!("bias shape {:?}, expected [{}]", g.values[b].shape, k[0])));
+                    return Err(node.err(format!(
+                        "bias shape {:?}, expected [{}]",
+                        g.values[b].shape, k[0]
+                    )));
                 }
             }
             resolve_window(&node, w, &x[2..], Some(&k[2..]), false)?;
@@ -172,7 +215,9 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                 let ek = (w.kernel_shape[i] - 1) * w.dilations[i] + 1;
                 let padded = x[2 + i] + w.pads[i] + w.pads[i + n];
                 if padded < ek {
-                    return Err(node.err(format!("kernel extent {ek} is larger than the padded input ({padded})")));
+                    return Err(node.err(format!(
+                        "kernel extent {ek} is larger than the padded input ({padded})"
+                    )));
                 }
                 out.push((padded - ek) / w.strides[i] + 1);
             }
@@ -185,7 +230,12 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             }
             vec![out]
         }
-        Op::ConvTranspose { w, group, output_padding, output_shape } => {
+        Op::ConvTranspose {
+            w,
+            group,
+            output_padding,
+            output_shape,
+        } => {
             let x = s0()?;
             let k = input_shape(g, &node, 1)?.to_vec();
             if x.len() < 3 || k.len() != x.len() || x[1] != k[0] || k[0] % *group != 0 {
@@ -196,10 +246,15 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             resolve_window(&node, w, &x[2..], Some(&k[2..]), true)?;
             fill(output_padding, n, 0);
             let mut out = vec![x[0], k[1] * *group];
-            let want: Vec<usize> = if output_shape.len() == n + 2 { output_shape[2..].to_vec() } else { output_shape.clone() };
+            let want: Vec<usize> = if output_shape.len() == n + 2 {
+                output_shape[2..].to_vec()
+            } else {
+                output_shape.clone()
+            };
             for i in 0..n {
                 let ek = ((w.kernel_shape[i] - 1) * w.dilations[i] + 1) as i64;
-                let full = w.strides[i] as i64 * (x[2 + i] as i64 - 1) + output_padding[i] as i64 + ek;
+                let full =
+                    w.strides[i] as i64 * (x[2 + i] as i64 - 1) + output_padding[i] as i64 + ek;
                 let target = if !want.is_empty() {
                     Some(want[i] as i64)
                 } else if matches!(auto, AutoPad::SameUpper | AutoPad::SameLower) {
@@ -214,7 +269,11 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                         output_padding[i] += (t - full) as usize;
                     }
                     let total = (full - t).max(0) as usize;
-                    let (b, e) = if auto == AutoPad::SameUpper { (total / 2, total - total / 2) } else { (total - total / 2, total / 2) };
+                    let (b, e) = if auto == AutoPad::SameUpper {
+                        (total / 2, total - total / 2)
+                    } else {
+                        (total - total / 2, total / 2)
+                    };
                     w.pads[i] = b;
                     w.pads[i + n] = e;
                 }
@@ -245,7 +304,10 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             vec![broadcast(&node, &s0()?, input_shape(g, &node, 1)?)?]
         }
         Op::Where => {
-            dtypes = vec![node.input(1).map(|v| g.values[v].dtype).unwrap_or(DType::F32)];
+            dtypes = vec![node
+                .input(1)
+                .map(|v| g.values[v].dtype)
+                .unwrap_or(DType::F32)];
             let s = broadcast(&node, &s0()?, input_shape(g, &node, 1)?)?;
             vec![broadcast(&node, &s, input_shape(g, &node, 2)?)?]
         }
@@ -257,13 +319,19 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             for i in 0..node.inputs.len() {
                 let s = input_shape(g, &node, i)?;
                 if s.len() != first.len() || (0..s.len()).any(|d| d != a && s[d] != first[d]) {
-                    return Err(node.err(format!("input {i} has shape {s:?}, which does not match {first:?} off axis {a}")));
+                    return Err(node.err(format!(
+                        "input {i} has shape {s:?}, which does not match {first:?} off axis {a}"
+                    )));
                 }
                 out[a] += s[a];
             }
             vec![out]
         }
-        Op::Split { axis, split, num_outputs } => {
+        Op::Split {
+            axis,
+            split,
+            num_outputs,
+        } => {
             let x = s0()?;
             let a = norm_axis(&node, *axis, x.len())?;
             if let Some(v) = const_ints(g, &node, 1, "split")? {
@@ -272,22 +340,37 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             if split.is_empty() {
                 let n = (*num_outputs).max(1);
                 let chunk = x[a].div_ceil(n);
-                *split = (0..n).map(|i| chunk.min(x[a].saturating_sub(i * chunk))).collect();
+                *split = (0..n)
+                    .map(|i| chunk.min(x[a].saturating_sub(i * chunk)))
+                    .collect();
             }
             if split.iter().sum::<usize>() != x[a] || split.len() != node.outputs.len() {
-                return Err(node.err(format!("split {split:?} does not add up to dim {} of {x:?} over {} outputs", x[a], node.outputs.len())));
+                return Err(node.err(format!(
+                    "split {split:?} does not add up to dim {} of {x:?} over {} outputs",
+                    x[a],
+                    node.outputs.len()
+                )));
             }
-            split.iter().map(|&n| {
-                let mut s = x.clone();
-                s[a] = n;
-                s
-            }).collect()
+            split
+                .iter()
+                .map(|&n| {
+                    let mut s = x.clone();
+                    s[a] = n;
+                    s
+                })
+                .collect()
         }
-        Op::Slice { starts, ends, axes, steps } => {
+        Op::Slice {
+            starts,
+            ends,
+            axes,
+            steps,
+        } => {
             let x = s0()?;
             let st = const_ints(g, &node, 1, "starts")?.unwrap_or_default();
             let en = const_ints(g, &node, 2, "ends")?.unwrap_or_default();
-            let ax = const_ints(g, &node, 3, "axes")?.unwrap_or_else(|| (0..st.len() as i64).collect());
+            let ax =
+                const_ints(g, &node, 3, "axes")?.unwrap_or_else(|| (0..st.len() as i64).collect());
             let sp = const_ints(g, &node, 4, "steps")?.unwrap_or_else(|| vec![1; st.len()]);
             if en.len() != st.len() || ax.len() != st.len() || sp.len() != st.len() {
                 return Err(node.err("starts, ends, axes and steps must have one length"));
@@ -338,8 +421,15 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             let a = norm_axis(&node, *axis, x.len())?;
             let idx = input_shape(g, &node, 1)?.to_vec();
             if let Some(t) = node.input(1).and_then(|v| g.konst(v)) {
-                if let Some(&bad) = t.as_i64().iter().find(|&&i| i < -(x[a] as i64) || i >= x[a] as i64) {
-                    return Err(node.err(format!("index {bad} is out of range for dim {a} of size {}", x[a])));
+                if let Some(&bad) = t
+                    .as_i64()
+                    .iter()
+                    .find(|&&i| i < -(x[a] as i64) || i >= x[a] as i64)
+                {
+                    return Err(node.err(format!(
+                        "index {bad} is out of range for dim {a} of size {}",
+                        x[a]
+                    )));
                 }
             }
             let mut out = x[..a].to_vec();
@@ -358,7 +448,8 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
         Op::Identity => vec![s0()?],
         Op::Reshape { allowzero } => {
             let x = s0()?;
-            let want = const_ints(g, &node, 1, "shape")?.ok_or_else(|| node.err("shape input is required"))?;
+            let want = const_ints(g, &node, 1, "shape")?
+                .ok_or_else(|| node.err("shape input is required"))?;
             let mut out = Vec::new();
             let mut infer = None;
             for (i, &d) in want.iter().enumerate() {
@@ -369,7 +460,11 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                     infer = Some(i);
                     out.push(1);
                 } else if d == 0 && !*allowzero {
-                    out.push(*x.get(i).ok_or_else(|| node.err("0 in the target shape past the input's rank"))?);
+                    out.push(
+                        *x.get(i).ok_or_else(|| {
+                            node.err("0 in the target shape past the input's rank")
+                        })?,
+                    );
                 } else if d < 0 {
                     return Err(node.err(format!("target dim {d}")));
                 } else {
@@ -385,7 +480,9 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                 out[i] = total / rest;
             }
             if out.iter().product::<usize>() != total {
-                return Err(node.err(format!("cannot reshape {x:?} ({total} elements) into {want:?}")));
+                return Err(node.err(format!(
+                    "cannot reshape {x:?} ({total} elements) into {want:?}"
+                )));
             }
             vec![out]
         }
@@ -395,8 +492,15 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                 *perm = (0..x.len()).rev().collect();
             }
             let mut seen = vec![false; x.len()];
-            if perm.len() != x.len() || perm.iter().any(|&p| p >= x.len() || std::mem::replace(&mut seen[p], true)) {
-                return Err(node.err(format!("perm {perm:?} is not a permutation of {} axes", x.len())));
+            if perm.len() != x.len()
+                || perm
+                    .iter()
+                    .any(|&p| p >= x.len() || std::mem::replace(&mut seen[p], true))
+            {
+                return Err(node.err(format!(
+                    "perm {perm:?} is not a permutation of {} axes",
+                    x.len()
+                )));
             }
             vec![perm.iter().map(|&p| x[p]).collect()]
         }
@@ -423,7 +527,10 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                 return Err(node.err(format!("cannot squeeze axis {a} of size {}", x[a])));
             }
             *axes = Some(ax.iter().map(|&a| a as i64).collect());
-            vec![(0..x.len()).filter(|i| !ax.contains(i)).map(|i| x[i]).collect()]
+            vec![(0..x.len())
+                .filter(|i| !ax.contains(i))
+                .map(|i| x[i])
+                .collect()]
         }
         Op::Unsqueeze { axes } => {
             let x = s0()?;
@@ -434,11 +541,20 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             let r = x.len() + a.len();
             let ax = norm_axes(&node, &a, r)?;
             let mut it = x.iter();
-            vec![(0..r).map(|i| if ax.contains(&i) { 1 } else { *it.next().unwrap_or(&1) }).collect()]
+            vec![(0..r)
+                .map(|i| {
+                    if ax.contains(&i) {
+                        1
+                    } else {
+                        *it.next().unwrap_or(&1)
+                    }
+                })
+                .collect()]
         }
         Op::Expand => {
             let x = s0()?;
-            let want = const_ints(g, &node, 1, "shape")?.ok_or_else(|| node.err("shape input is required"))?;
+            let want = const_ints(g, &node, 1, "shape")?
+                .ok_or_else(|| node.err("shape input is required"))?;
             let want: Vec<usize> = want.iter().map(|&d| d.max(0) as usize).collect();
             vec![broadcast(&node, &x, &want)?]
         }
@@ -480,8 +596,16 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             if a.is_empty() || b.is_empty() {
                 return Err(node.err("MatMul of a scalar"));
             }
-            let a2 = if a.len() == 1 { vec![1, a[0]] } else { a.clone() };
-            let b2 = if b.len() == 1 { vec![b[0], 1] } else { b.clone() };
+            let a2 = if a.len() == 1 {
+                vec![1, a[0]]
+            } else {
+                a.clone()
+            };
+            let b2 = if b.len() == 1 {
+                vec![b[0], 1]
+            } else {
+                b.clone()
+            };
             let (m, k) = (a2[a2.len() - 2], a2[a2.len() - 1]);
             let (k2, n) = (b2[b2.len() - 2], b2[b2.len() - 1]);
             if k != k2 {
@@ -496,7 +620,9 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             }
             vec![out]
         }
-        Op::Gemm { trans_a, trans_b, .. } => {
+        Op::Gemm {
+            trans_a, trans_b, ..
+        } => {
             let a = s0()?;
             let b = input_shape(g, &node, 1)?.to_vec();
             if a.len() != 2 || b.len() != 2 {
@@ -511,7 +637,12 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                 broadcast(&node, &g.values[c].shape, &[m, n])
                     .ok()
                     .filter(|s| s == &[m, n])
-                    .ok_or_else(|| node.err(format!("C {:?} does not broadcast to [{m}, {n}]", g.values[c].shape)))?;
+                    .ok_or_else(|| {
+                        node.err(format!(
+                            "C {:?} does not broadcast to [{m}, {n}]",
+                            g.values[c].shape
+                        ))
+                    })?;
             }
             vec![vec![m, n]]
         }
@@ -527,16 +658,26 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                 if let Some(v) = node.input(i) {
                     let s = &g.values[v].shape;
                     if broadcast(&node, s, &x[a..]).ok().as_deref() != Some(&x[a..]) {
-                        return Err(node.err(format!("input {i} shape {s:?} does not broadcast to {:?}", &x[a..])));
+                        return Err(node.err(format!(
+                            "input {i} shape {s:?} does not broadcast to {:?}",
+                            &x[a..]
+                        )));
                     }
                 }
             }
             let stats: Vec<usize> = (0..x.len()).map(|i| if i < a { x[i] } else { 1 }).collect();
             let mut out = vec![x];
-            out.extend(std::iter::repeat_n(stats, node.outputs.len().saturating_sub(1)));
+            out.extend(std::iter::repeat_n(
+                stats,
+                node.outputs.len().saturating_sub(1),
+            ));
             out
         }
-        Op::ReduceMean { axes, keepdims, noop_with_empty_axes } => {
+        Op::ReduceMean {
+            axes,
+            keepdims,
+            noop_with_empty_axes,
+        } => {
             let x = s0()?;
             if let Some(v) = const_ints(g, &node, 1, "axes")? {
                 *axes = Some(v);
@@ -549,9 +690,14 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             *axes = Some(ax.iter().map(|&a| a as i64).collect());
             *noop_with_empty_axes = false;
             let out = if *keepdims {
-                (0..x.len()).map(|i| if ax.contains(&i) { 1 } else { x[i] }).collect()
+                (0..x.len())
+                    .map(|i| if ax.contains(&i) { 1 } else { x[i] })
+                    .collect()
             } else {
-                (0..x.len()).filter(|i| !ax.contains(i)).map(|i| x[i]).collect()
+                (0..x.len())
+                    .filter(|i| !ax.contains(i))
+                    .map(|i| x[i])
+                    .collect()
             };
             vec![out]
         }
@@ -559,7 +705,9 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             let x = s0()?;
             let gs = input_shape(g, &node, 1)?.to_vec();
             if x.len() != 4 || gs.len() != 4 || gs[0] != x[0] || gs[3] != 2 {
-                return Err(node.err(format!("input {x:?} and grid {gs:?}: expected (N, C, H, W) and (N, Ho, Wo, 2)")));
+                return Err(node.err(format!(
+                    "input {x:?} and grid {gs:?}: expected (N, C, H, W) and (N, Ho, Wo, 2)"
+                )));
             }
             vec![vec![x[0], x[1], gs[1], gs[2]]]
         }
@@ -594,7 +742,11 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                 if sizes.len() != ax.len() {
                     return Err(node.err(format!("{} sizes for {} axes", sizes.len(), ax.len())));
                 }
-                let ratio: Vec<f32> = ax.iter().enumerate().map(|(k, &a)| sizes[k] as f32 / x[a] as f32).collect();
+                let ratio: Vec<f32> = ax
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &a)| sizes[k] as f32 / x[a] as f32)
+                    .collect();
                 let keep = match r.keep_aspect_ratio_policy.as_str() {
                     "not_larger" => Some(ratio.iter().cloned().fold(f32::INFINITY, f32::min)),
                     "not_smaller" => Some(ratio.iter().cloned().fold(0.0, f32::max)),
@@ -622,7 +774,11 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             }
             if r.coord == CoordMode::TfCropAndResize {
                 if roi.len() != 2 * ax.len() {
-                    return Err(node.err(format!("roi has {} values; tf_crop_and_resize needs {}", roi.len(), 2 * ax.len())));
+                    return Err(node.err(format!(
+                        "roi has {} values; tf_crop_and_resize needs {}",
+                        roi.len(),
+                        2 * ax.len()
+                    )));
                 }
                 for (k, &a) in ax.iter().enumerate() {
                     full_roi[a] = roi[k];
@@ -652,13 +808,17 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             vec![s0()?]
         }
         Op::ConstantOfShape { value } => {
-            let s = const_ints(g, &node, 0, "shape")?.ok_or_else(|| node.err("shape input is required"))?;
+            let s = const_ints(g, &node, 0, "shape")?
+                .ok_or_else(|| node.err("shape input is required"))?;
             dtypes = vec![value.dtype()];
             vec![s.iter().map(|&d| d.max(0) as usize).collect()]
         }
         Op::Range => {
             let get = |i| -> Result<f64> {
-                let t = node.input(i).and_then(|v| g.konst(v)).ok_or_else(|| node.err("start, limit and delta must be constants"))?;
+                let t = node
+                    .input(i)
+                    .and_then(|v| g.konst(v))
+                    .ok_or_else(|| node.err("start, limit and delta must be constants"))?;
                 Ok(match &t.data {
                     Data::F32(v) => v.first().map(|&x| x as f64),
                     Data::I64(v) => v.first().map(|&x| x as f64),
@@ -673,7 +833,11 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
         }
     };
     if shapes.len() != node.outputs.len() {
-        return Err(node.err(format!("{} outputs expected, the model wires {}", shapes.len(), node.outputs.len())));
+        return Err(node.err(format!(
+            "{} outputs expected, the model wires {}",
+            shapes.len(),
+            node.outputs.len()
+        )));
     }
     for (k, &o) in node.outputs.iter().enumerate() {
         let v = &mut g.values[o];

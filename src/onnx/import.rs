@@ -43,15 +43,27 @@ pub fn load(path: &Path, opts: &ImportOptions) -> Result<Model> {
 }
 
 /// Imports model bytes; `dir` is where external data files live (None: external data is an error).
-pub fn import_bytes(bytes: &[u8], dir: Option<&Path>, what: &str, opts: &ImportOptions) -> Result<Model> {
-    let model = proto::ModelProto::decode(bytes)
-        .map_err(|e| Error::data(what, format!("not an ONNX model (protobuf decode failed: {e})")))?;
+pub fn import_bytes(
+    bytes: &[u8],
+    dir: Option<&Path>,
+    what: &str,
+    opts: &ImportOptions,
+) -> Result<Model> {
+    let model = proto::ModelProto::decode(bytes).map_err(|e| {
+        Error::data(
+            what,
+            format!("not an ONNX model (protobuf decode failed: {e})"),
+        )
+    })?;
     let graph = model
         .graph
         .as_ref()
         .ok_or_else(|| Error::data(what, "not an ONNX model: it has no graph"))?;
     if graph.node.is_empty() && graph.output.is_empty() {
-        return Err(Error::data(what, "not an ONNX model: the graph has no nodes and no outputs"));
+        return Err(Error::data(
+            what,
+            "not an ONNX model: the graph has no nodes and no outputs",
+        ));
     }
     let mut opset = None;
     for o in &model.opset_import {
@@ -69,12 +81,23 @@ pub fn import_bytes(bytes: &[u8], dir: Option<&Path>, what: &str, opts: &ImportO
         // IR without opset_import means opset 1.
         None => return Err(Error::Unsupported { items: vec![format!("{what}: the model declares no default-domain opset")] }),
     };
-    let mut imp = Importer { g: Graph::default(), names: HashMap::new(), issues: Vec::new(), opset };
+    let mut imp = Importer {
+        g: Graph::default(),
+        names: HashMap::new(),
+        issues: Vec::new(),
+        opset,
+    };
     imp.graph(graph, dir, opts)?;
     if !imp.issues.is_empty() {
         return Err(Error::Unsupported { items: imp.issues });
     }
-    Ok(Model { graph: imp.g, opset, producer: format!("{} {}", model.producer_name, model.producer_version).trim().to_string() })
+    Ok(Model {
+        graph: imp.g,
+        opset,
+        producer: format!("{} {}", model.producer_name, model.producer_version)
+            .trim()
+            .to_string(),
+    })
 }
 
 struct Importer {
@@ -87,15 +110,26 @@ struct Importer {
 fn dtype_of(t: i32) -> Option<DType> {
     match t {
         dt::FLOAT | dt::DOUBLE | dt::FLOAT16 => Some(DType::F32),
-        dt::INT64 | dt::INT32 | dt::INT16 | dt::INT8 | dt::UINT8 | dt::UINT16 | dt::UINT32 | dt::UINT64 | dt::BOOL => {
-            Some(DType::I64)
-        }
+        dt::INT64
+        | dt::INT32
+        | dt::INT16
+        | dt::INT8
+        | dt::UINT8
+        | dt::UINT16
+        | dt::UINT32
+        | dt::UINT64
+        | dt::BOOL => Some(DType::I64),
         _ => None,
     }
 }
 
 impl Importer {
-    fn graph(&mut self, gp: &proto::GraphProto, dir: Option<&Path>, opts: &ImportOptions) -> Result<()> {
+    fn graph(
+        &mut self,
+        gp: &proto::GraphProto,
+        dir: Option<&Path>,
+        opts: &ImportOptions,
+    ) -> Result<()> {
         // Initializers (a safetensors file may replace or supply them).
         let mut overrides = match &opts.weights {
             Some(p) => read_safetensors(p)?,
@@ -160,7 +194,9 @@ impl Importer {
             let mut symbolic = Vec::new();
             for d in tt.shape.as_ref().map(|s| s.dim.as_slice()).unwrap_or(&[]) {
                 match &d.value {
-                    Some(proto::DimValue::DimValue(v)) if *v >= 0 => declared.push(Some(*v as usize)),
+                    Some(proto::DimValue::DimValue(v)) if *v >= 0 => {
+                        declared.push(Some(*v as usize))
+                    }
                     Some(proto::DimValue::DimParam(p)) => {
                         symbolic.push(p.clone());
                         declared.push(None);
@@ -172,16 +208,27 @@ impl Importer {
                 }
             }
             let show = |d: &[Option<usize>]| {
-                let v: Vec<String> = d.iter().map(|x| x.map(|v| v.to_string()).unwrap_or_else(|| "?".into())).collect();
+                let v: Vec<String> = d
+                    .iter()
+                    .map(|x| x.map(|v| v.to_string()).unwrap_or_else(|| "?".into()))
+                    .collect();
                 format!("[{}]", v.join(", "))
             };
             let shape = match opts.input_shapes.get(&vi.name) {
                 // A given shape fills symbolic dims; it must agree with every static one.
                 Some(s) => {
                     let fits = tt.shape.is_none()
-                        || (s.len() == declared.len() && s.iter().zip(&declared).all(|(a, b)| b.is_none_or(|b| b == *a)));
+                        || (s.len() == declared.len()
+                            && s.iter()
+                                .zip(&declared)
+                                .all(|(a, b)| b.is_none_or(|b| b == *a)));
                     if !fits {
-                        return Err(Error::shape("model input", &vi.name, show(&declared), format!("{s:?}")));
+                        return Err(Error::shape(
+                            "model input",
+                            &vi.name,
+                            show(&declared),
+                            format!("{s:?}"),
+                        ));
                     }
                     s.clone()
                 }
@@ -205,7 +252,9 @@ impl Importer {
             self.names.insert(vi.name.clone(), id);
         }
         for name in overrides.keys() {
-            log::warn!("safetensors tensor `{name}` matches no initializer or input of the model; ignored");
+            log::warn!(
+                "safetensors tensor `{name}` matches no initializer or input of the model; ignored"
+            );
         }
         for (i, n) in gp.node.iter().enumerate() {
             self.node(n, i, dir)?;
@@ -216,14 +265,23 @@ impl Importer {
                     self.g.outputs.push(id);
                     self.g.output_names.push(vi.name.clone());
                 }
-                None => return Err(Error::invalid(format!("graph output `{}`", vi.name), "is produced by no node, input or initializer")),
+                None => {
+                    return Err(Error::invalid(
+                        format!("graph output `{}`", vi.name),
+                        "is produced by no node, input or initializer",
+                    ))
+                }
             }
         }
         Ok(())
     }
 
     fn node(&mut self, n: &proto::NodeProto, index: usize, dir: Option<&Path>) -> Result<()> {
-        let name = if n.name.is_empty() { format!("{}_{index}", n.op_type) } else { n.name.clone() };
+        let name = if n.name.is_empty() {
+            format!("{}_{index}", n.op_type)
+        } else {
+            n.name.clone()
+        };
         let mut inputs = Vec::new();
         for i in &n.input {
             if i.is_empty() {
@@ -237,17 +295,25 @@ impl Importer {
                 }
             }
         }
-        let attrs = Attrs { map: n.attribute.iter().map(|a| (a.name.as_str(), a)).collect() };
+        let attrs = Attrs {
+            map: n.attribute.iter().map(|a| (a.name.as_str(), a)).collect(),
+        };
         let issues_before = self.issues.len();
         let op = if !(n.domain.is_empty() || n.domain == "ai.onnx") {
-            self.issues.push(format!("node `{name}` ({}): domain `{}` is not supported", n.op_type, n.domain));
+            self.issues.push(format!(
+                "node `{name}` ({}): domain `{}` is not supported",
+                n.op_type, n.domain
+            ));
             None
         } else {
             self.op(n, &name, &attrs, &inputs, dir)
         };
         for a in &n.attribute {
             if !a.ref_attr_name.is_empty() {
-                self.issues.push(format!("node `{name}` ({}): attribute `{}` refers to a function attribute", n.op_type, a.name));
+                self.issues.push(format!(
+                    "node `{name}` ({}): attribute `{}` refers to a function attribute",
+                    n.op_type, a.name
+                ));
             }
         }
         // Constant nodes become constant values directly.
@@ -259,7 +325,9 @@ impl Importer {
                             let id = self.g.add_const(out, h);
                             self.names.insert(out.clone(), id);
                         }
-                        Err(TensorIssue::Unsupported(m)) => self.issues.push(format!("node `{name}` (Constant): {m}")),
+                        Err(TensorIssue::Unsupported(m)) => {
+                            self.issues.push(format!("node `{name}` (Constant): {m}"))
+                        }
                         Err(TensorIssue::Bad(e)) => return Err(e),
                     }
                 }
@@ -290,7 +358,12 @@ impl Importer {
                 self.issues.push(format!("node `{name}` ({}): output {k} (`{}`) is not supported; only the first output is produced", n.op_type, n.output[*k]));
             }
             let outputs = outputs.into_iter().map(|(_, id)| id).collect();
-            self.g.nodes.push(Node { name, op, inputs, outputs });
+            self.g.nodes.push(Node {
+                name,
+                op,
+                inputs,
+                outputs,
+            });
         }
         Ok(())
     }
@@ -310,7 +383,12 @@ impl Importer {
                 AutoPad::NotSet
             }
         };
-        let us = |v: Option<Vec<i64>>| v.unwrap_or_default().into_iter().map(|x| x.max(0) as usize).collect::<Vec<_>>();
+        let us = |v: Option<Vec<i64>>| {
+            v.unwrap_or_default()
+                .into_iter()
+                .map(|x| x.max(0) as usize)
+                .collect::<Vec<_>>()
+        };
         Window {
             kernel_shape: us(a.ints("kernel_shape")),
             strides: us(a.ints("strides")),
@@ -320,15 +398,36 @@ impl Importer {
         }
     }
 
-    fn op(&mut self, n: &proto::NodeProto, name: &str, a: &Attrs, inputs: &[Option<ValueId>], dir: Option<&Path>) -> Option<Op> {
+    fn op(
+        &mut self,
+        n: &proto::NodeProto,
+        name: &str,
+        a: &Attrs,
+        inputs: &[Option<ValueId>],
+        dir: Option<&Path>,
+    ) -> Option<Op> {
         let t = n.op_type.as_str();
         let op = match t {
-            "Conv" => Op::Conv { w: self.window(name, t, a), group: a.int("group", 1).max(1) as usize, epi: Epilogue::default() },
+            "Conv" => Op::Conv {
+                w: self.window(name, t, a),
+                group: a.int("group", 1).max(1) as usize,
+                epi: Epilogue::default(),
+            },
             "ConvTranspose" => Op::ConvTranspose {
                 w: self.window(name, t, a),
                 group: a.int("group", 1).max(1) as usize,
-                output_padding: a.ints("output_padding").unwrap_or_default().into_iter().map(|x| x.max(0) as usize).collect(),
-                output_shape: a.ints("output_shape").unwrap_or_default().into_iter().map(|x| x.max(0) as usize).collect(),
+                output_padding: a
+                    .ints("output_padding")
+                    .unwrap_or_default()
+                    .into_iter()
+                    .map(|x| x.max(0) as usize)
+                    .collect(),
+                output_shape: a
+                    .ints("output_shape")
+                    .unwrap_or_default()
+                    .into_iter()
+                    .map(|x| x.max(0) as usize)
+                    .collect(),
             },
             "Relu" => Op::Unary(Unary::Relu),
             "LeakyRelu" => Op::Unary(Unary::LeakyRelu(a.float("alpha", 0.01))),
@@ -348,25 +447,61 @@ impl Importer {
             "Mul" => Op::Binary(Binary::Mul),
             "Div" => Op::Binary(Binary::Div),
             "Pow" => Op::Binary(Binary::Pow),
-            "Concat" => Op::Concat { axis: a.int("axis", 0) },
+            "Concat" => Op::Concat {
+                axis: a.int("axis", 0),
+            },
             "Split" => Op::Split {
                 axis: a.int("axis", 0),
-                split: a.ints("split").unwrap_or_default().into_iter().map(|x| x.max(0) as usize).collect(),
+                split: a
+                    .ints("split")
+                    .unwrap_or_default()
+                    .into_iter()
+                    .map(|x| x.max(0) as usize)
+                    .collect(),
                 num_outputs: n.output.len(),
             },
-            "Slice" => Op::Slice { starts: vec![], ends: vec![], axes: vec![], steps: vec![] },
-            "Gather" => Op::Gather { axis: a.int("axis", 0) },
-            "Shape" => Op::Shape { start: a.int("start", 0), end: a.get("end").map(|x| x.i) },
+            "Slice" => Op::Slice {
+                starts: vec![],
+                ends: vec![],
+                axes: vec![],
+                steps: vec![],
+            },
+            "Gather" => Op::Gather {
+                axis: a.int("axis", 0),
+            },
+            "Shape" => Op::Shape {
+                start: a.int("start", 0),
+                end: a.get("end").map(|x| x.i),
+            },
             "Identity" => Op::Identity,
-            "Reshape" => Op::Reshape { allowzero: a.int("allowzero", 0) != 0 },
-            "Transpose" => Op::Transpose { perm: a.ints("perm").unwrap_or_default().into_iter().map(|x| x.max(0) as usize).collect() },
-            "Flatten" => Op::Flatten { axis: a.int("axis", 1) },
-            "Squeeze" => Op::Squeeze { axes: a.ints("axes") },
-            "Unsqueeze" => Op::Unsqueeze { axes: a.ints("axes") },
+            "Reshape" => Op::Reshape {
+                allowzero: a.int("allowzero", 0) != 0,
+            },
+            "Transpose" => Op::Transpose {
+                perm: a
+                    .ints("perm")
+                    .unwrap_or_default()
+                    .into_iter()
+                    .map(|x| x.max(0) as usize)
+                    .collect(),
+            },
+            "Flatten" => Op::Flatten {
+                axis: a.int("axis", 1),
+            },
+            "Squeeze" => Op::Squeeze {
+                axes: a.ints("axes"),
+            },
+            "Unsqueeze" => Op::Unsqueeze {
+                axes: a.ints("axes"),
+            },
             "Expand" => Op::Expand,
             "MaxPool" => {
                 let so = a.int("storage_order", 0);
-                Op::MaxPool { w: self.window(name, t, a), ceil_mode: a.int("ceil_mode", 0) != 0, storage_order: so }
+                Op::MaxPool {
+                    w: self.window(name, t, a),
+                    ceil_mode: a.int("ceil_mode", 0) != 0,
+                    storage_order: so,
+                }
             }
             "AveragePool" => Op::AveragePool {
                 w: self.window(name, t, a),
@@ -376,9 +511,15 @@ impl Importer {
             "GlobalAveragePool" => Op::GlobalAveragePool,
             "BatchNormalization" => {
                 if a.int("training_mode", 0) != 0 {
-                    return self.bad(name, t, "training_mode=1 (only inference is supported)".into());
+                    return self.bad(
+                        name,
+                        t,
+                        "training_mode=1 (only inference is supported)".into(),
+                    );
                 }
-                Op::BatchNorm { epsilon: a.float("epsilon", 1e-5) }
+                Op::BatchNorm {
+                    epsilon: a.float("epsilon", 1e-5),
+                }
             }
             "MatMul" => Op::MatMul,
             "Gemm" => Op::Gemm {
@@ -389,15 +530,25 @@ impl Importer {
             },
             "Softmax" => {
                 let axis = a.int("axis", if self.opset >= 13 { -1 } else { 1 });
-                Op::Softmax { axis, legacy: self.opset < 13 }
+                Op::Softmax {
+                    axis,
+                    legacy: self.opset < 13,
+                }
             }
             "LayerNormalization" => {
                 if let Some(st) = a.get("stash_type") {
                     if st.i != 1 {
-                        self.unsupported(name, t, format!("stash_type {} (only 1 = float32)", st.i));
+                        self.unsupported(
+                            name,
+                            t,
+                            format!("stash_type {} (only 1 = float32)", st.i),
+                        );
                     }
                 }
-                Op::LayerNorm { axis: a.int("axis", -1), epsilon: a.float("epsilon", 1e-5) }
+                Op::LayerNorm {
+                    axis: a.int("axis", -1),
+                    epsilon: a.float("epsilon", 1e-5),
+                }
             }
             "ReduceMean" => Op::ReduceMean {
                 axes: a.ints("axes"),
@@ -409,7 +560,15 @@ impl Importer {
                     None | Some("bilinear") | Some("linear") => 0,
                     Some("nearest") => 1,
                     Some("bicubic") | Some("cubic") => 2,
-                    Some(o) => return self.bad(name, t, format!("mode `{o}` (supported: bilinear/linear, nearest, bicubic/cubic)")),
+                    Some(o) => {
+                        return self.bad(
+                            name,
+                            t,
+                            format!(
+                                "mode `{o}` (supported: bilinear/linear, nearest, bicubic/cubic)"
+                            ),
+                        )
+                    }
                 };
                 let padding = match a.string("padding_mode").as_deref() {
                     None | Some("zeros") => GridPadding::Zeros,
@@ -417,14 +576,24 @@ impl Importer {
                     Some("reflection") => GridPadding::Reflection,
                     Some(o) => return self.bad(name, t, format!("padding_mode `{o}`")),
                 };
-                Op::GridSample { mode, padding, align_corners: a.int("align_corners", 0) != 0 }
+                Op::GridSample {
+                    mode,
+                    padding,
+                    align_corners: a.int("align_corners", 0) != 0,
+                }
             }
             "Resize" => {
                 let mode = match a.string("mode").as_deref() {
                     None | Some("nearest") => ResizeMode::Nearest,
                     Some("linear") => ResizeMode::Linear,
                     Some("cubic") => ResizeMode::Cubic,
-                    Some(o) => return self.bad(name, t, format!("mode `{o}` (supported: nearest, linear, cubic)")),
+                    Some(o) => {
+                        return self.bad(
+                            name,
+                            t,
+                            format!("mode `{o}` (supported: nearest, linear, cubic)"),
+                        )
+                    }
                 };
                 let coord = match a.string("coordinate_transformation_mode").as_deref() {
                     None | Some("half_pixel") => CoordMode::HalfPixel,
@@ -433,7 +602,9 @@ impl Importer {
                     Some("align_corners") => CoordMode::AlignCorners,
                     Some("asymmetric") => CoordMode::Asymmetric,
                     Some("tf_crop_and_resize") => CoordMode::TfCropAndResize,
-                    Some(o) => return self.bad(name, t, format!("coordinate_transformation_mode `{o}`")),
+                    Some(o) => {
+                        return self.bad(name, t, format!("coordinate_transformation_mode `{o}`"))
+                    }
                 };
                 let nearest = match a.string("nearest_mode").as_deref() {
                     None | Some("round_prefer_floor") => NearestMode::RoundPreferFloor,
@@ -446,7 +617,9 @@ impl Importer {
                 if antialias {
                     self.unsupported(name, t, "antialias=1".into());
                 }
-                let policy = a.string("keep_aspect_ratio_policy").unwrap_or_else(|| "stretch".into());
+                let policy = a
+                    .string("keep_aspect_ratio_policy")
+                    .unwrap_or_else(|| "stretch".into());
                 if !["stretch", "not_larger", "not_smaller"].contains(&policy.as_str()) {
                     self.unsupported(name, t, format!("keep_aspect_ratio_policy `{policy}`"));
                 }
@@ -471,7 +644,13 @@ impl Importer {
             },
             "Cast" => match dtype_of(a.int("to", 0) as i32) {
                 Some(to) => Op::Cast { to },
-                None => return self.bad(name, t, format!("cast to {}", dt::name(a.int("to", 0) as i32))),
+                None => {
+                    return self.bad(
+                        name,
+                        t,
+                        format!("cast to {}", dt::name(a.int("to", 0) as i32)),
+                    )
+                }
             },
             "ConstantOfShape" => {
                 let value = match a.get("value").and_then(|v| v.t.as_ref()) {
@@ -528,7 +707,8 @@ impl<'a> Attrs<'a> {
         self.get(k).map(|a| a.ints.clone())
     }
     fn string(&self, k: &str) -> Option<String> {
-        self.get(k).map(|a| String::from_utf8_lossy(&a.s).into_owned())
+        self.get(k)
+            .map(|a| String::from_utf8_lossy(&a.s).into_owned())
     }
 }
 
@@ -560,10 +740,16 @@ fn constant_value(a: &Attrs, dir: Option<&Path>) -> Option<Result<HostTensor, Te
 
 /// Decodes a TensorProto (raw_data, typed fields or external data) into a host tensor:
 /// floating types become f32, integer and bool types i64.
-fn tensor_from_proto(t: &proto::TensorProto, dir: Option<&Path>) -> Result<HostTensor, TensorIssue> {
+fn tensor_from_proto(
+    t: &proto::TensorProto,
+    dir: Option<&Path>,
+) -> Result<HostTensor, TensorIssue> {
     let name = &t.name;
     if t.dims.iter().any(|&d| d < 0) {
-        return Err(TensorIssue::Bad(Error::invalid(format!("tensor `{name}`"), format!("negative dimension in {:?}", t.dims))));
+        return Err(TensorIssue::Bad(Error::invalid(
+            format!("tensor `{name}`"),
+            format!("negative dimension in {:?}", t.dims),
+        )));
     }
     let shape: Vec<usize> = t.dims.iter().map(|&d| d as usize).collect();
     let n: usize = shape.iter().product();
@@ -586,10 +772,18 @@ fn tensor_from_proto(t: &proto::TensorProto, dir: Option<&Path>) -> Result<HostT
             if raw.len() != n * $size {
                 return Err(bad_len(raw.len() / $size, "raw_data"));
             }
-            raw.chunks_exact($size).map(|c| $conv(<$ty>::from_le_bytes(c.try_into().unwrap_or_default()))).collect::<Vec<_>>()
+            raw.chunks_exact($size)
+                .map(|c| $conv(<$ty>::from_le_bytes(c.try_into().unwrap_or_default())))
+                .collect::<Vec<_>>()
         }};
     }
-    let check = |len: usize, what: &str| if len == n { Ok(()) } else { Err(bad_len(len, what)) };
+    let check = |len: usize, what: &str| {
+        if len == n {
+            Ok(())
+        } else {
+            Err(bad_len(len, what))
+        }
+    };
     let data = match t.data_type {
         dt::FLOAT => Data::F32(if use_raw {
             from_raw!(f32, 4, |x: f32| x)
@@ -615,18 +809,20 @@ fn tensor_from_proto(t: &proto::TensorProto, dir: Option<&Path>) -> Result<HostT
             check(t.int64_data.len(), "int64_data")?;
             t.int64_data.clone()
         }),
-        dt::INT32 | dt::INT16 | dt::INT8 | dt::UINT8 | dt::UINT16 | dt::BOOL => Data::I64(if use_raw {
-            match t.data_type {
-                dt::INT32 => from_raw!(i32, 4, |x: i32| x as i64),
-                dt::INT16 => from_raw!(i16, 2, |x: i16| x as i64),
-                dt::UINT16 => from_raw!(u16, 2, |x: u16| x as i64),
-                dt::INT8 => from_raw!(i8, 1, |x: i8| x as i64),
-                _ => from_raw!(u8, 1, |x: u8| x as i64),
-            }
-        } else {
-            check(t.int32_data.len(), "int32_data")?;
-            t.int32_data.iter().map(|&x| x as i64).collect()
-        }),
+        dt::INT32 | dt::INT16 | dt::INT8 | dt::UINT8 | dt::UINT16 | dt::BOOL => {
+            Data::I64(if use_raw {
+                match t.data_type {
+                    dt::INT32 => from_raw!(i32, 4, |x: i32| x as i64),
+                    dt::INT16 => from_raw!(i16, 2, |x: i16| x as i64),
+                    dt::UINT16 => from_raw!(u16, 2, |x: u16| x as i64),
+                    dt::INT8 => from_raw!(i8, 1, |x: i8| x as i64),
+                    _ => from_raw!(u8, 1, |x: u8| x as i64),
+                }
+            } else {
+                check(t.int32_data.len(), "int32_data")?;
+                t.int32_data.iter().map(|&x| x as i64).collect()
+            })
+        }
         dt::UINT32 | dt::UINT64 => Data::I64(if use_raw {
             if t.data_type == dt::UINT32 {
                 from_raw!(u32, 4, |x: u32| x as i64)
@@ -637,7 +833,12 @@ fn tensor_from_proto(t: &proto::TensorProto, dir: Option<&Path>) -> Result<HostT
             check(t.uint64_data.len(), "uint64_data")?;
             t.uint64_data.iter().map(|&x| x as i64).collect()
         }),
-        other => return Err(TensorIssue::Unsupported(format!("dtype {}", dt::name(other)))),
+        other => {
+            return Err(TensorIssue::Unsupported(format!(
+                "dtype {}",
+                dt::name(other)
+            )))
+        }
     };
     Ok(HostTensor { shape, data })
 }
@@ -670,17 +871,34 @@ fn f16_to_f32(h: u16) -> f32 {
 /// Reads a tensor's bytes from its external data file (location, offset, length).
 fn read_external(t: &proto::TensorProto, dir: Option<&Path>) -> Result<Vec<u8>> {
     let what = format!("tensor `{}` (external data)", t.name);
-    let get = |k: &str| t.external_data.iter().find(|e| e.key == k).map(|e| e.value.clone());
+    let get = |k: &str| {
+        t.external_data
+            .iter()
+            .find(|e| e.key == k)
+            .map(|e| e.value.clone())
+    };
     let location = get("location").ok_or_else(|| Error::invalid(&what, "no `location` entry"))?;
     let dir = dir.ok_or_else(|| Error::invalid(&what, "the model was loaded from bytes, so external data files cannot be found; load it from its path"))?;
     let rel = Path::new(&location);
-    if rel.is_absolute() || rel.components().any(|c| matches!(c, std::path::Component::ParentDir)) {
-        return Err(Error::invalid(&what, format!("location `{location}` must be a relative path inside the model's folder")));
+    if rel.is_absolute()
+        || rel
+            .components()
+            .any(|c| matches!(c, std::path::Component::ParentDir))
+    {
+        return Err(Error::invalid(
+            &what,
+            format!("location `{location}` must be a relative path inside the model's folder"),
+        ));
     }
     let path = dir.join(rel);
     let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
     let parse = |k: &str| -> Result<Option<usize>> {
-        get(k).map(|v| v.parse::<usize>().map_err(|_| Error::invalid(&what, format!("`{k}` = `{v}` is not a number")))).transpose()
+        get(k)
+            .map(|v| {
+                v.parse::<usize>()
+                    .map_err(|_| Error::invalid(&what, format!("`{k}` = `{v}` is not a number")))
+            })
+            .transpose()
     };
     let offset = parse("offset")?.unwrap_or(0);
     let length = parse("length")?.unwrap_or(bytes.len().saturating_sub(offset));
@@ -694,18 +912,46 @@ fn read_external(t: &proto::TensorProto, dir: Option<&Path>) -> Result<Vec<u8>> 
 pub fn read_safetensors(path: &Path) -> Result<HashMap<String, HostTensor>> {
     use safetensors::Dtype as D;
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| Error::data(path, format!("not a safetensors file: {e}")))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes)
+        .map_err(|e| Error::data(path, format!("not a safetensors file: {e}")))?;
     let mut out = HashMap::new();
     for (name, view) in st.iter() {
         let raw = view.data();
         let shape = view.shape().to_vec();
         let data = match view.dtype() {
-            D::F32 => Data::F32(raw.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()),
-            D::F64 => Data::F32(raw.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or_default()) as f32).collect()),
-            D::F16 => Data::F32(raw.chunks_exact(2).map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]]))).collect()),
-            D::I64 => Data::I64(raw.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap_or_default())).collect()),
-            D::I32 => Data::I64(raw.chunks_exact(4).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as i64).collect()),
-            other => return Err(Error::data(path, format!("tensor `{name}`: dtype {other:?} is not supported (float32/64/16, int64/32)"))),
+            D::F32 => Data::F32(
+                raw.chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+            ),
+            D::F64 => Data::F32(
+                raw.chunks_exact(8)
+                    .map(|c| f64::from_le_bytes(c.try_into().unwrap_or_default()) as f32)
+                    .collect(),
+            ),
+            D::F16 => Data::F32(
+                raw.chunks_exact(2)
+                    .map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]])))
+                    .collect(),
+            ),
+            D::I64 => Data::I64(
+                raw.chunks_exact(8)
+                    .map(|c| i64::from_le_bytes(c.try_into().unwrap_or_default()))
+                    .collect(),
+            ),
+            D::I32 => Data::I64(
+                raw.chunks_exact(4)
+                    .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as i64)
+                    .collect(),
+            ),
+            other => {
+                return Err(Error::data(
+                    path,
+                    format!(
+                    "tensor `{name}`: dtype {other:?} is not supported (float32/64/16, int64/32)"
+                ),
+                ))
+            }
         };
         out.insert(name.to_string(), HostTensor { shape, data });
     }
@@ -714,7 +960,8 @@ pub fn read_safetensors(path: &Path) -> Result<HashMap<String, HostTensor>> {
 
 /// Decodes a serialized TensorProto (the onnx backend tests' `.pb` files) into a host tensor.
 pub fn tensor_from_bytes(bytes: &[u8], what: &str) -> Result<HostTensor> {
-    let t = proto::TensorProto::decode(bytes).map_err(|e| Error::data(what, format!("not a TensorProto: {e}")))?;
+    let t = proto::TensorProto::decode(bytes)
+        .map_err(|e| Error::data(what, format!("not a TensorProto: {e}")))?;
     match tensor_from_proto(&t, None) {
         Ok(h) => Ok(h),
         Err(TensorIssue::Unsupported(m)) => Err(Error::data(what, m)),
@@ -724,13 +971,24 @@ pub fn tensor_from_bytes(bytes: &[u8], what: &str) -> Result<HostTensor> {
 
 /// The data type declared for each graph input of a model (ONNX enum values), by name.
 pub fn declared_input_types(bytes: &[u8]) -> Result<Vec<(String, i32)>> {
-    let m = proto::ModelProto::decode(bytes).map_err(|e| Error::data("model", format!("not an ONNX model: {e}")))?;
+    let m = proto::ModelProto::decode(bytes)
+        .map_err(|e| Error::data("model", format!("not an ONNX model: {e}")))?;
     let g = m.graph.unwrap_or_default();
-    let inits: std::collections::HashSet<&str> = g.initializer.iter().map(|t| t.name.as_str()).collect();
+    let inits: std::collections::HashSet<&str> =
+        g.initializer.iter().map(|t| t.name.as_str()).collect();
     Ok(g.input
         .iter()
         .filter(|i| !inits.contains(i.name.as_str()))
-        .map(|i| (i.name.clone(), i.r#type.as_ref().and_then(|t| t.tensor_type.as_ref()).map(|t| t.elem_type).unwrap_or(0)))
+        .map(|i| {
+            (
+                i.name.clone(),
+                i.r#type
+                    .as_ref()
+                    .and_then(|t| t.tensor_type.as_ref())
+                    .map(|t| t.elem_type)
+                    .unwrap_or(0),
+            )
+        })
         .collect())
 }
 
@@ -739,14 +997,17 @@ pub fn declared_input_types(bytes: &[u8]) -> Result<Vec<(String, i32)>> {
 /// indices): this runtime needs those constant, so a caller binds them with
 /// `ImportOptions::constant_inputs` (the conformance harness does).
 pub fn parameter_inputs(bytes: &[u8]) -> Result<std::collections::HashSet<String>> {
-    let m = proto::ModelProto::decode(bytes).map_err(|e| Error::data("model", format!("not an ONNX model: {e}")))?;
+    let m = proto::ModelProto::decode(bytes)
+        .map_err(|e| Error::data("model", format!("not an ONNX model: {e}")))?;
     let g = m.graph.unwrap_or_default();
     let mut out = std::collections::HashSet::new();
     for n in &g.node {
         let slots: &[usize] = match n.op_type.as_str() {
             "Clip" => &[1, 2],
             "Resize" => &[1, 2, 3],
-            "Reshape" | "Expand" | "Split" | "Squeeze" | "Unsqueeze" | "ReduceMean" | "Gather" => &[1],
+            "Reshape" | "Expand" | "Split" | "Squeeze" | "Unsqueeze" | "ReduceMean" | "Gather" => {
+                &[1]
+            }
             "Slice" => &[1, 2, 3, 4],
             "ConstantOfShape" => &[0],
             _ => &[],

@@ -12,26 +12,50 @@ use crate::graph::ir::{Data, HostTensor};
 /// any other dtype, Fortran order or a malformed file is an error naming the file.
 pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| Error::data(path, format!("not a valid .npy file: {e}")))?;
+    let npy = npyz::NpyFile::new(&bytes[..])
+        .map_err(|e| Error::data(path, format!("not a valid .npy file: {e}")))?;
     if npy.order() == npyz::Order::Fortran {
-        return Err(Error::data(path, "Fortran-order arrays are not supported (save with C order)"));
+        return Err(Error::data(
+            path,
+            "Fortran-order arrays are not supported (save with C order)",
+        ));
     }
-    let descr = npy.dtype().descr().trim_matches(|c| c == '\'' || c == '"').to_string();
+    let descr = npy
+        .dtype()
+        .descr()
+        .trim_matches(|c| c == '\'' || c == '"')
+        .to_string();
     let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
     let bad = |e: std::io::Error| Error::data(path, format!("malformed .npy data: {e}"));
     let data = match descr.as_str() {
         "<f4" => Data::F32(npy.into_vec::<f32>().map_err(bad)?),
         "<i8" if allow_int => Data::I64(npy.into_vec::<i64>().map_err(bad)?),
-        "<i4" if allow_int => Data::I64(npy.into_vec::<i32>().map_err(bad)?.into_iter().map(|v| v as i64).collect()),
+        "<i4" if allow_int => Data::I64(
+            npy.into_vec::<i32>()
+                .map_err(bad)?
+                .into_iter()
+                .map(|v| v as i64)
+                .collect(),
+        ),
         other => {
             return Err(Error::data(
                 path,
-                format!("dtype `{other}` is not supported; expected float32 (`<f4`){}", if allow_int { " or int64/int32" } else { "" }),
+                format!(
+                    "dtype `{other}` is not supported; expected float32 (`<f4`){}",
+                    if allow_int { " or int64/int32" } else { "" }
+                ),
             ))
         }
     };
     if data.len() != shape.iter().product::<usize>() {
-        return Err(Error::data(path, format!("shape {shape:?} needs {} values, the file holds {}", shape.iter().product::<usize>(), data.len())));
+        return Err(Error::data(
+            path,
+            format!(
+                "shape {shape:?} needs {} values, the file holds {}",
+                shape.iter().product::<usize>(),
+                data.len()
+            ),
+        ));
     }
     Ok(HostTensor { shape, data })
 }
@@ -44,12 +68,22 @@ pub fn write(path: &Path, t: &HostTensor) -> Result<()> {
     let mut w = BufWriter::new(file);
     match &t.data {
         Data::F32(v) => {
-            let mut n = npyz::WriteOptions::<f32>::new().default_dtype().shape(&shape).writer(&mut w).begin_nd().map_err(io)?;
+            let mut n = npyz::WriteOptions::<f32>::new()
+                .default_dtype()
+                .shape(&shape)
+                .writer(&mut w)
+                .begin_nd()
+                .map_err(io)?;
             n.extend(v.iter().copied()).map_err(io)?;
             n.finish().map_err(io)?;
         }
         Data::I64(v) => {
-            let mut n = npyz::WriteOptions::<i64>::new().default_dtype().shape(&shape).writer(&mut w).begin_nd().map_err(io)?;
+            let mut n = npyz::WriteOptions::<i64>::new()
+                .default_dtype()
+                .shape(&shape)
+                .writer(&mut w)
+                .begin_nd()
+                .map_err(io)?;
             n.extend(v.iter().copied()).map_err(io)?;
             n.finish().map_err(io)?;
         }
@@ -59,5 +93,13 @@ pub fn write(path: &Path, t: &HostTensor) -> Result<()> {
 
 /// A graph output name as a file name: characters outside [A-Za-z0-9._-] become `_`.
 pub fn file_name(name: &str) -> String {
-    name.chars().map(|c| if c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-') { c } else { '_' }).collect()
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }

@@ -232,12 +232,16 @@ impl Op for WindowAttention {
         )?);
 
         let invocations = self.window * self.window;
-        if invocations > ctx.limits.max_compute_invocations_per_workgroup as usize {
+        let limit = ctx
+            .limits
+            .max_compute_invocations_per_workgroup
+            .min(ctx.limits.max_compute_workgroup_size_x) as usize;
+        if invocations > limit {
             return Err(Error::invalid(
                 "WindowAttention",
                 format!(
-                    "window {} needs {invocations} invocations per workgroup, over the adapter's limit of {}",
-                    self.window, ctx.limits.max_compute_invocations_per_workgroup
+                    "window {} needs {invocations} invocations per workgroup, over the adapter's limit of {limit}",
+                    self.window
                 ),
             ));
         }

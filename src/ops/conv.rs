@@ -3,22 +3,33 @@
 //! Inputs, in order: `x` [N, Cin, H, W], `w` [Cout, Cin/groups, KH, KW], then `bias` [Cout] when
 //! `bias` is set, then `residual` (the output's shape) when `epilogue.residual` is set.
 //!
-//! Kernel choice (`Conv2d::kernel_for`), made once in `prepare`:
-//! - `groups == 1` -> **tiled** (`conv2d_tiled.wgsl`): register-tiled, 4 output channels x 4 output
-//!   pixels per invocation, vec4 weight loads from weights prepacked at prepare time into
-//!   [Cout/4][Cin][KH][KW][4]; kernel size specialized through override constants so its loops
-//!   unroll. 1x1 convolutions take this path too: with KH = KW = 1 it is a register-tiled matmul
-//!   (weights [Cout/4][Cin][4] times the input's [Cin, H*W]), with no im2col copy.
+//! Kernel choice (`Conv2d::kernel_for`), made once in `prepare` from the attributes and shapes:
 //! - `groups > 1` (depthwise included) -> **grouped** (`conv2d_grouped.wgsl`): 4 output pixels per
 //!   invocation, the channel uniform across the workgroup.
-//! - **direct** (`conv2d_direct.wgsl`): one output per invocation, any parameters; the reference
+//! - 3x3, stride 1, dilation 1, pad-left 1, W % 4 == 0 -> **k3** (`conv2d_k3.wgsl`): hand-unrolled,
+//!   2 output rows x 8 pixels x 4 output channels per invocation, input rows read as vec4 windows
+//!   reused across taps, weights in the 64 KiB uniform block (Cout split over several dispatches
+//!   when they do not fit).
+//! - other stride-1 dense convs on vec4 rows (pad-left <= 4, KW <= pad-left + 5; 1x1 included)
+//!   -> **row8** (`conv2d_row8.wgsl`): the same scheme, 1 row x 8 pixels x 4 channels, tap loops
+//!   specialized by override constants. A 1x1 conv here is a register-tiled matmul
+//!   (weights [Cout/4][Cin][4] times the input's [Cin, H*W]) with no im2col copy.
+//! - any other dense conv (strides, dilations, odd widths) -> **tiled** (`conv2d_tiled.wgsl`):
+//!   4 output channels x 4 output pixels per invocation, vec4 weight loads from weights prepacked
+//!   on the GPU into [Cout/4][Cin][KH][KW][4]; KH, KW specialized.
+//! - **direct** (`conv2d_direct.wgsl`): one output per invocation, any parameters: the reference
 //!   the fast kernels are measured against, selectable through `Conv2d::kernel`.
 //!
-//! None of the kernels uses workgroup memory or barriers, so the same variants serve CPU adapters
-//! (lavapipe, where a barrier is a coroutine switch) and GPUs; only the workgroup size differs per
-//! adapter (`ctx.is_cpu()`).
+//! Why these shapes (lavapipe, measured in docs/performance.md): llvmpipe runs a storage-buffer
+//! load as a loop over the SIMD lanes with a bounds branch per component, while a uniform-block
+//! load with a lane-varying index is one vector gather; so the fast kernels load whole vec4s,
+//! reuse every loaded value across many FMAs and keep weights in the uniform block. None of the
+//! kernels uses workgroup memory or barriers, so the same variants serve CPU adapters (where a
+//! barrier is a coroutine switch) and GPUs; only the workgroup size may differ per adapter
+//! (`ctx.is_cpu()`, `workgroup`).
 //!
-//! Weights must hold their values when `prepare` is called: the tiled kernel packs them then.
+//! Weights must hold their values when `prepare` is called: the tiled kernel packs them then (on
+//! the GPU) and the k3 / row8 kernels read them back once to build their uniform blocks.
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context, Pipeline};
@@ -52,23 +63,27 @@ impl Epilogue {
         Epilogue::default()
     }
     pub fn act(a: Unary) -> Epilogue {
-        Epilogue { activation: Some(a), residual: None }
+        Epilogue {
+            activation: Some(a),
+            residual: None,
+        }
     }
 
     /// Override constants and uniform parameters (ACT, RES, alpha, beta) for the shaders.
     pub(crate) fn codes(&self, op: &str) -> Result<(u32, u32, f32, f32)> {
-        let (act, alpha, beta) = match self.activation {
-            None | Some(Unary::Identity) => (0, 0.0, 0.0),
-            Some(Unary::Relu) => (1, 0.0, 0.0),
-            Some(Unary::LeakyRelu { alpha }) => (2, alpha, 0.0),
-            Some(Unary::Clip { min, max }) => (3, min, max),
-            Some(other) => {
-                return Err(Error::invalid(
+        let (act, alpha, beta) =
+            match self.activation {
+                None | Some(Unary::Identity) => (0, 0.0, 0.0),
+                Some(Unary::Relu) => (1, 0.0, 0.0),
+                Some(Unary::LeakyRelu { alpha }) => (2, alpha, 0.0),
+                Some(Unary::Clip { min, max }) => (3, min, max),
+                Some(other) => return Err(Error::invalid(
                     op,
-                    format!("fused activation {other:?} is not supported (Relu, LeakyRelu, Clip are)"),
-                ))
-            }
-        };
+                    format!(
+                        "fused activation {other:?} is not supported (Relu, LeakyRelu, Clip are)"
+                    ),
+                )),
+            };
         let res = match self.residual {
             None => 0,
             Some(Residual::BeforeActivation) => 1,
@@ -120,13 +135,27 @@ pub struct Conv2d {
 
 impl Default for Conv2d {
     fn default() -> Self {
-        Conv2d { stride: [1, 1], dilation: [1, 1], pads: [0; 4], groups: 1, bias: false, epilogue: Epilogue::none(), kernel: None }
+        Conv2d {
+            stride: [1, 1],
+            dilation: [1, 1],
+            pads: [0; 4],
+            groups: 1,
+            bias: false,
+            epilogue: Epilogue::none(),
+            kernel: None,
+        }
     }
 }
 
 /// Pads for ONNX `auto_pad` SAME_UPPER (`upper`) / SAME_LOWER along one axis: output = ceil(in / stride).
 /// Returns (begin, end).
-pub fn same_pads(input: usize, kernel: usize, stride: usize, dilation: usize, upper: bool) -> (usize, usize) {
+pub fn same_pads(
+    input: usize,
+    kernel: usize,
+    stride: usize,
+    dilation: usize,
+    upper: bool,
+) -> (usize, usize) {
     let out = input.div_ceil(stride.max(1));
     let ek = (kernel.max(1) - 1) * dilation + 1;
     let total = ((out.saturating_sub(1)) * stride + ek).saturating_sub(input);
@@ -230,7 +259,11 @@ impl Conv2d {
 
     /// True when the hand-unrolled 3x3 kernel applies (3x3 "same"-style convs on vec4 rows).
     fn k3_fits(&self, x: &[usize], w: &[usize]) -> bool {
-        self.row8_fits(x, w) && w[2] == 3 && w[3] == 3 && self.pads[1] == 1 && w[1] * 9 * K3_CB <= ROW8_WEIGHTS
+        self.row8_fits(x, w)
+            && w[2] == 3
+            && w[3] == 3
+            && self.pads[1] == 1
+            && w[1] * 9 * K3_CB <= ROW8_WEIGHTS
     }
 
     /// The kernel `prepare` uses for these shapes (a forced kernel that does not apply falls
@@ -262,18 +295,34 @@ impl Conv2d {
         non_empty(op, "x", x)?;
         non_empty(op, "w", w)?;
         if self.groups == 0 || self.stride.contains(&0) || self.dilation.contains(&0) {
-            return Err(Error::invalid(op, format!("groups, strides and dilations must be >= 1, got {self:?}")));
+            return Err(Error::invalid(
+                op,
+                format!("groups, strides and dilations must be >= 1, got {self:?}"),
+            ));
         }
         let g = self.groups;
         if cin % g != 0 || cout % g != 0 {
-            return Err(Error::shape(op, "w", format!("Cin ({cin}) and Cout ({cout}) divisible by groups ({g})"), format!("{w:?}")));
+            return Err(Error::shape(
+                op,
+                "w",
+                format!("Cin ({cin}) and Cout ({cout}) divisible by groups ({g})"),
+                format!("{w:?}"),
+            ));
         }
         if cin_g != cin / g {
-            return Err(Error::shape(op, "w", format!("[Cout, Cin/groups = {}, KH, KW]", cin / g), format!("{w:?}")));
+            return Err(Error::shape(
+                op,
+                "w",
+                format!("[Cout, Cin/groups = {}, KH, KW]", cin / g),
+                format!("{w:?}"),
+            ));
         }
         let [pt, pl, pb, pr] = self.pads;
         let (ph, pw) = (h + pt + pb, wd + pl + pr);
-        let (ekh, ekw) = ((kh - 1) * self.dilation[0] + 1, (kw - 1) * self.dilation[1] + 1);
+        let (ekh, ekw) = (
+            (kh - 1) * self.dilation[0] + 1,
+            (kw - 1) * self.dilation[1] + 1,
+        );
         if ekh > ph || ekw > pw {
             return Err(Error::shape(
                 op,
@@ -282,10 +331,22 @@ impl Conv2d {
                 format!("{w:?} (dilated {ekh}x{ekw})"),
             ));
         }
-        Ok([n, cout, (ph - ekh) / self.stride[0] + 1, (pw - ekw) / self.stride[1] + 1])
+        Ok([
+            n,
+            cout,
+            (ph - ekh) / self.stride[0] + 1,
+            (pw - ekw) / self.stride[1] + 1,
+        ])
     }
 
-    fn params(&self, x: [usize; 4], w: [usize; 4], out: [usize; 4], alpha: f32, beta: f32) -> ConvParams {
+    fn params(
+        &self,
+        x: [usize; 4],
+        w: [usize; 4],
+        out: [usize; 4],
+        alpha: f32,
+        beta: f32,
+    ) -> ConvParams {
         let u = |v: usize| v as u32;
         ConvParams {
             n: u(x[0]),
@@ -323,20 +384,54 @@ fn workgroup(ctx: &Context) -> u32 {
 }
 
 /// The pipeline for one conv shader with its specialization constants.
-fn conv_pipeline(ctx: &Context, kernel: ConvKernel, act: u32, res: u32, wg: u32, kh: usize, kw: usize, pl: usize) -> Result<Arc<Pipeline>> {
+fn conv_pipeline(
+    ctx: &Context,
+    kernel: ConvKernel,
+    act: u32,
+    res: u32,
+    wg: u32,
+    kh: usize,
+    kw: usize,
+    pl: usize,
+) -> Result<Arc<Pipeline>> {
     let base = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
     match kernel {
         ConvKernel::K3 => ctx.pipeline(&shader!("conv2d_k3"), "main", &base),
         ConvKernel::Row8 => ctx.pipeline(
             &shader!("conv2d_row8"),
             "main",
-            &[base[0], base[1], base[2], ("KH", kh as f64), ("KW", kw as f64), ("PL", pl as f64)],
+            &[
+                base[0],
+                base[1],
+                base[2],
+                ("KH", kh as f64),
+                ("KW", kw as f64),
+                ("PL", pl as f64),
+            ],
         ),
         ConvKernel::Direct => ctx.pipeline(&shader!("conv2d_direct"), "main", &base),
-        ConvKernel::Tiled => ctx.pipeline(&shader!("conv2d_tiled"), "main", &[base[0], base[1], base[2], ("KH", kh as f64), ("KW", kw as f64)]),
-        ConvKernel::Grouped => {
-            ctx.pipeline(&shader!("conv2d_grouped"), "main", &[base[0], base[1], base[2], ("KH", kh as f64), ("KW", kw as f64)])
-        }
+        ConvKernel::Tiled => ctx.pipeline(
+            &shader!("conv2d_tiled"),
+            "main",
+            &[
+                base[0],
+                base[1],
+                base[2],
+                ("KH", kh as f64),
+                ("KW", kw as f64),
+            ],
+        ),
+        ConvKernel::Grouped => ctx.pipeline(
+            &shader!("conv2d_grouped"),
+            "main",
+            &[
+                base[0],
+                base[1],
+                base[2],
+                ("KH", kh as f64),
+                ("KW", kw as f64),
+            ],
+        ),
     }
 }
 
@@ -350,19 +445,39 @@ impl Op for Conv2d {
         expect_inputs("Conv", inputs.len(), n, n)?;
         let out = self.output_shape(inputs[0], inputs[1])?;
         if self.bias && inputs[2] != [out[1]] {
-            return Err(Error::shape("Conv", "bias", format!("[{}]", out[1]), format!("{:?}", inputs[2])));
+            return Err(Error::shape(
+                "Conv",
+                "bias",
+                format!("[{}]", out[1]),
+                format!("{:?}", inputs[2]),
+            ));
         }
         if self.epilogue.residual.is_some() && inputs[n - 1] != out {
-            return Err(Error::shape("Conv", "residual", format!("{out:?} (the output shape)"), format!("{:?}", inputs[n - 1])));
+            return Err(Error::shape(
+                "Conv",
+                "residual",
+                format!("{out:?} (the output shape)"),
+                format!("{:?}", inputs[n - 1]),
+            ));
         }
         Ok(vec![out.to_vec()])
     }
 
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let out = self.output_shapes(&shapes)?;
         if outputs.len() != 1 || outputs[0].shape != out[0] {
-            return Err(Error::shape("Conv", "y", format!("{:?}", out[0]), format!("{:?}", outputs.first().map(|o| &o.shape))));
+            return Err(Error::shape(
+                "Conv",
+                "y",
+                format!("{:?}", out[0]),
+                format!("{:?}", outputs.first().map(|o| &o.shape)),
+            ));
         }
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let xs = dims4(&x.shape, "Conv", "x")?;
@@ -378,13 +493,34 @@ impl Op for Conv2d {
             z
         };
         // Bound but never read when RES == 0 (x is read-only like the residual binding).
-        let resid = if self.epilogue.residual.is_some() { inputs[inputs.len() - 1] } else { x };
+        let resid = if self.epilogue.residual.is_some() {
+            inputs[inputs.len() - 1]
+        } else {
+            x
+        };
         let kernel = self.kernel_for(&x.shape, &w.shape);
         let wg = workgroup(ctx);
         if matches!(kernel, ConvKernel::Row8 | ConvKernel::K3) {
             let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1])?;
-            let (rows, cbg) = if kernel == ConvKernel::K3 { (K3_ROWS, K3_CB) } else { (1, 1) };
-            let dispatches = row8_dispatches(ctx, &pipe, [x, &bias, resid, y], w, xs, os, self.pads[0], alpha, beta, wg, rows, cbg)?;
+            let (rows, cbg) = if kernel == ConvKernel::K3 {
+                (K3_ROWS, K3_CB)
+            } else {
+                (1, 1)
+            };
+            let dispatches = row8_dispatches(
+                ctx,
+                &pipe,
+                [x, &bias, resid, y],
+                w,
+                xs,
+                os,
+                self.pads[0],
+                alpha,
+                beta,
+                wg,
+                rows,
+                cbg,
+            )?;
             return Ok(Prepared { dispatches, keep });
         }
         let mut p = self.params(xs, ws, os, alpha, beta);
@@ -397,7 +533,11 @@ impl Op for Conv2d {
             ConvKernel::Tiled | ConvKernel::Grouped | ConvKernel::Row8 | ConvKernel::K3 => {
                 p.owb = os[3].div_ceil(PX) as u32;
                 p.chunks = (os[2] as u32 * p.owb).div_ceil(wg);
-                p.blocks = if kernel == ConvKernel::Grouped { os[1] as u32 } else { os[1].div_ceil(4) as u32 };
+                p.blocks = if kernel == ConvKernel::Grouped {
+                    os[1] as u32
+                } else {
+                    os[1].div_ceil(4) as u32
+                };
                 p.total = os[0] as u32 * p.blocks * p.chunks;
                 p.total
             }
@@ -409,8 +549,17 @@ impl Op for Conv2d {
         } else {
             w.clone()
         };
-        let d = ctx.dispatch(format!("Conv {kernel:?} {}x{}", ws[2], ws[3]), &pipe, &[x, &wbuf, &bias, resid, y], &params_bytes(&p), grid(groups))?;
-        Ok(Prepared { dispatches: vec![d], keep })
+        let d = ctx.dispatch(
+            format!("Conv {kernel:?} {}x{}", ws[2], ws[3]),
+            &pipe,
+            &[x, &wbuf, &bias, resid, y],
+            &params_bytes(&p),
+            grid(groups),
+        )?;
+        Ok(Prepared {
+            dispatches: vec![d],
+            keep,
+        })
     }
 
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -444,7 +593,8 @@ impl Op for Conv2d {
                                     if ix < 0 || ix >= wd as isize {
                                         continue;
                                     }
-                                    let xv = x.data[((b * cin + ci0 + ci) * h + iy as usize) * wd + ix as usize];
+                                    let xv = x.data[((b * cin + ci0 + ci) * h + iy as usize) * wd
+                                        + ix as usize];
                                     let wv = w.data[((co * cin_g + ci) * kh + ky) * kw + kx];
                                     acc += xv as f64 * wv as f64;
                                 }
@@ -467,9 +617,20 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
     let cb = cout.div_ceil(4);
     let packed = ctx.empty(&[cb * cin * kh * kw * 4], DType::F32)?;
     let total = (cb * cin * kh * kw * 4) as u32;
-    let pp = PackParams { cout: cout as u32, cin: cin as u32, khw: (kh * kw) as u32, total };
+    let pp = PackParams {
+        cout: cout as u32,
+        cin: cin as u32,
+        khw: (kh * kw) as u32,
+        total,
+    };
     let pipe = ctx.pipeline(&shader!("conv2d_pack"), "main", &[])?;
-    let d = ctx.dispatch("Conv pack weights", &pipe, &[w, &packed], &params_bytes(&pp), grid(total.div_ceil(64)))?;
+    let d = ctx.dispatch(
+        "Conv pack weights",
+        &pipe,
+        &[w, &packed],
+        &params_bytes(&pp),
+        grid(total.div_ceil(64)),
+    )?;
     ctx.run(&[d])?;
     Ok(packed)
 }
@@ -537,8 +698,18 @@ fn row8_dispatches(
         }
         let mut bytes = params_bytes(&header);
         bytes.extend_from_slice(bytemuck::cast_slice(&packed));
-        let label = format!("Conv {kh}x{kw} co {}..{}", cb0 * 4, ((cb0 + blocks) * 4).min(cout));
-        out.push(ctx.dispatch(label, pipe, &[x, bias, resid, y], &bytes, grid(header.total))?);
+        let label = format!(
+            "Conv {kh}x{kw} co {}..{}",
+            cb0 * 4,
+            ((cb0 + blocks) * 4).min(cout)
+        );
+        out.push(ctx.dispatch(
+            label,
+            pipe,
+            &[x, bias, resid, y],
+            &bytes,
+            grid(header.total),
+        )?);
         cb0 += blocks;
     }
     Ok(out)

@@ -90,21 +90,43 @@ impl ConvTranspose2d {
         non_empty(OP, "x", x)?;
         non_empty(OP, "w", w)?;
         if self.groups == 0 || self.stride.contains(&0) || self.dilation.contains(&0) {
-            return Err(Error::invalid(OP, format!("groups, strides and dilations must be >= 1, got {self:?}")));
+            return Err(Error::invalid(
+                OP,
+                format!("groups, strides and dilations must be >= 1, got {self:?}"),
+            ));
         }
         if wcin != cin || cin % self.groups != 0 {
-            return Err(Error::shape(OP, "w", format!("[Cin = {cin} (divisible by groups {}), Cout/groups, KH, KW]", self.groups), format!("{w:?}")));
+            return Err(Error::shape(
+                OP,
+                "w",
+                format!(
+                    "[Cin = {cin} (divisible by groups {}), Cout/groups, KH, KW]",
+                    self.groups
+                ),
+                format!("{w:?}"),
+            ));
         }
         for a in 0..2 {
             if self.output_padding[a] >= self.stride[a].max(self.dilation[a]) {
-                return Err(Error::invalid(OP, format!("output_padding {:?} must be smaller than stride or dilation", self.output_padding)));
+                return Err(Error::invalid(
+                    OP,
+                    format!(
+                        "output_padding {:?} must be smaller than stride or dilation",
+                        self.output_padding
+                    ),
+                ));
             }
         }
         let ins = [h, wd];
         let ks = [kh, kw];
         // Full (unpadded) extent per axis.
         let full: Vec<usize> = (0..2)
-            .map(|a| self.stride[a] * (ins[a] - 1) + self.output_padding[a] + (ks[a] - 1) * self.dilation[a] + 1)
+            .map(|a| {
+                self.stride[a] * (ins[a] - 1)
+                    + self.output_padding[a]
+                    + (ks[a] - 1) * self.dilation[a]
+                    + 1
+            })
             .collect();
         let pads = match self.output_shape {
             None => self.pads,
@@ -112,10 +134,19 @@ impl ConvTranspose2d {
                 let mut p = [0; 4];
                 for a in 0..2 {
                     if os[a] == 0 || os[a] > full[a] {
-                        return Err(Error::shape(OP, "output_shape", format!("1..={} along axis {a}", full[a]), format!("{os:?}")));
+                        return Err(Error::shape(
+                            OP,
+                            "output_shape",
+                            format!("1..={} along axis {a}", full[a]),
+                            format!("{os:?}"),
+                        ));
                     }
                     let total = full[a] - os[a];
-                    let (b, e) = if self.same_upper { (total / 2, total - total / 2) } else { (total - total / 2, total / 2) };
+                    let (b, e) = if self.same_upper {
+                        (total / 2, total - total / 2)
+                    } else {
+                        (total - total / 2, total / 2)
+                    };
                     p[a] = b;
                     p[a + 2] = e;
                 }
@@ -126,7 +157,12 @@ impl ConvTranspose2d {
         for a in 0..2 {
             let cut = pads[a] + pads[a + 2];
             if cut >= full[a] {
-                return Err(Error::shape(OP, "x", format!("pads {pads:?} smaller than the output extent {full:?}"), format!("{x:?}")));
+                return Err(Error::shape(
+                    OP,
+                    "x",
+                    format!("pads {pads:?} smaller than the output extent {full:?}"),
+                    format!("{x:?}"),
+                ));
             }
             out[2 + a] = full[a] - cut;
         }
@@ -134,7 +170,13 @@ impl ConvTranspose2d {
     }
 
     /// The kernel `prepare` uses for these shapes.
-    pub fn kernel_for(&self, w: &[usize], out: [usize; 4], pads: [usize; 4], x: &[usize]) -> ConvTransposeKernel {
+    pub fn kernel_for(
+        &self,
+        w: &[usize],
+        out: [usize; 4],
+        pads: [usize; 4],
+        x: &[usize],
+    ) -> ConvTransposeKernel {
         let fits = w.len() == 4
             && x.len() == 4
             && w[2] == 2
@@ -163,19 +205,39 @@ impl Op for ConvTranspose2d {
         expect_inputs(OP, inputs.len(), n, n)?;
         let (out, _) = self.resolve(inputs[0], inputs[1])?;
         if self.bias && inputs[2] != [out[1]] {
-            return Err(Error::shape(OP, "bias", format!("[{}]", out[1]), format!("{:?}", inputs[2])));
+            return Err(Error::shape(
+                OP,
+                "bias",
+                format!("[{}]", out[1]),
+                format!("{:?}", inputs[2]),
+            ));
         }
         if self.epilogue.residual.is_some() && inputs[n - 1] != out {
-            return Err(Error::shape(OP, "residual", format!("{out:?} (the output shape)"), format!("{:?}", inputs[n - 1])));
+            return Err(Error::shape(
+                OP,
+                "residual",
+                format!("{out:?} (the output shape)"),
+                format!("{:?}", inputs[n - 1]),
+            ));
         }
         Ok(vec![out.to_vec()])
     }
 
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let out = self.output_shapes(&shapes)?;
         if outputs.len() != 1 || outputs[0].shape != out[0] {
-            return Err(Error::shape(OP, "y", format!("{:?}", out[0]), format!("{:?}", outputs.first().map(|o| &o.shape))));
+            return Err(Error::shape(
+                OP,
+                "y",
+                format!("{:?}", out[0]),
+                format!("{:?}", outputs.first().map(|o| &o.shape)),
+            ));
         }
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let (os, pads) = self.resolve(&x.shape, &w.shape)?;
@@ -190,7 +252,11 @@ impl Op for ConvTranspose2d {
             keep.push(z.clone());
             z
         };
-        let resid = if self.epilogue.residual.is_some() { inputs[inputs.len() - 1] } else { x };
+        let resid = if self.epilogue.residual.is_some() {
+            inputs[inputs.len() - 1]
+        } else {
+            x
+        };
         let u = |v: usize| v as u32;
         let mut p = ConvParams {
             n: u(xs[0]),
@@ -222,7 +288,13 @@ impl Op for ConvTranspose2d {
             ConvTransposeKernel::Direct => {
                 p.total = u(os.iter().product());
                 let pipe = ctx.pipeline(&shader!("conv_transpose2d_direct"), "main", &consts)?;
-                ctx.dispatch("ConvTranspose direct", &pipe, &[x, w, &bias, resid, y], &params_bytes(&p), grid(p.total.div_ceil(wg)))?
+                ctx.dispatch(
+                    "ConvTranspose direct",
+                    &pipe,
+                    &[x, w, &bias, resid, y],
+                    &params_bytes(&p),
+                    grid(p.total.div_ceil(wg)),
+                )?
             }
             ConvTransposeKernel::K2S2 => {
                 p.blocks = u(os[1].div_ceil(4));
@@ -231,10 +303,19 @@ impl Op for ConvTranspose2d {
                 let packed = pack_weights(ctx, w, ws)?;
                 keep.push(packed.clone());
                 let pipe = ctx.pipeline(&shader!("conv_transpose2d_k2s2"), "main", &consts)?;
-                ctx.dispatch("ConvTranspose k2s2", &pipe, &[x, &packed, &bias, resid, y], &params_bytes(&p), grid(p.total))?
+                ctx.dispatch(
+                    "ConvTranspose k2s2",
+                    &pipe,
+                    &[x, &packed, &bias, resid, y],
+                    &params_bytes(&p),
+                    grid(p.total),
+                )?
             }
         };
-        Ok(Prepared { dispatches: vec![d], keep })
+        Ok(Prepared {
+            dispatches: vec![d],
+            keep,
+        })
     }
 
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -257,17 +338,21 @@ impl Op for ConvTranspose2d {
                         for cog in 0..cout_g {
                             let co = g * cout_g + cog;
                             for ky in 0..kh {
-                                let oy = (iy * self.stride[0] + ky * self.dilation[0]) as isize - pads[0] as isize;
+                                let oy = (iy * self.stride[0] + ky * self.dilation[0]) as isize
+                                    - pads[0] as isize;
                                 if oy < 0 || oy >= oh as isize {
                                     continue;
                                 }
                                 for kx in 0..kw {
-                                    let ox = (ix * self.stride[1] + kx * self.dilation[1]) as isize - pads[1] as isize;
+                                    let ox = (ix * self.stride[1] + kx * self.dilation[1]) as isize
+                                        - pads[1] as isize;
                                     if ox < 0 || ox >= ow as isize {
                                         continue;
                                     }
-                                    let wv = w.data[((ci * cout_g + cog) * kh + ky) * kw + kx] as f64;
-                                    acc[((b * cout + co) * oh + oy as usize) * ow + ox as usize] += xv * wv;
+                                    let wv =
+                                        w.data[((ci * cout_g + cog) * kh + ky) * kw + kx] as f64;
+                                    acc[((b * cout + co) * oh + oy as usize) * ow + ox as usize] +=
+                                        xv * wv;
                                 }
                             }
                         }
@@ -287,7 +372,10 @@ impl Op for ConvTranspose2d {
                 self.epilogue.apply(v, resid.map_or(0.0, |t| t.data[i]))
             })
             .collect();
-        Ok(vec![Tensor { shape: os.to_vec(), data }])
+        Ok(vec![Tensor {
+            shape: os.to_vec(),
+            data,
+        }])
     }
 }
 
@@ -296,9 +384,20 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
     let [cin, cout, kh, kw] = ws;
     let total = cout.div_ceil(4) * cin * kh * kw * 4;
     let packed = ctx.empty(&[total], DType::F32)?;
-    let pp = PackParams { cout: cout as u32, cin: cin as u32, khw: (kh * kw) as u32, total: total as u32 };
+    let pp = PackParams {
+        cout: cout as u32,
+        cin: cin as u32,
+        khw: (kh * kw) as u32,
+        total: total as u32,
+    };
     let pipe = ctx.pipeline(&shader!("conv_transpose2d_pack"), "main", &[])?;
-    let d = ctx.dispatch("ConvTranspose pack weights", &pipe, &[w, &packed], &params_bytes(&pp), grid((total as u32).div_ceil(64)))?;
+    let d = ctx.dispatch(
+        "ConvTranspose pack weights",
+        &pipe,
+        &[w, &packed],
+        &params_bytes(&pp),
+        grid((total as u32).div_ceil(64)),
+    )?;
     ctx.run(&[d])?;
     Ok(packed)
 }

@@ -33,7 +33,11 @@ pub struct Strided {
 impl Strided {
     pub fn transpose(shape: &[usize], perm: &[usize]) -> Strided {
         let st = strides(shape);
-        Strided { shape: perm.iter().map(|&p| shape[p]).collect(), base: 0, strides: perm.iter().map(|&p| st[p]).collect() }
+        Strided {
+            shape: perm.iter().map(|&p| shape[p]).collect(),
+            base: 0,
+            strides: perm.iter().map(|&p| st[p]).collect(),
+        }
     }
     /// `starts`/`steps` normalized per dimension (see shapes.rs), `out` the sliced shape.
     pub fn slice(shape: &[usize], starts: &[i64], steps: &[i64], out: &[usize]) -> Strided {
@@ -53,7 +57,11 @@ impl Strided {
             let o = i + r - shape.len();
             s[o] = if shape[i] == 1 { 0 } else { st[i] };
         }
-        Strided { shape: out.to_vec(), base: 0, strides: s }
+        Strided {
+            shape: out.to_vec(),
+            base: 0,
+            strides: s,
+        }
     }
     /// Source offsets of the first `n` output elements.
     pub fn offsets(&self, n: usize) -> Vec<usize> {
@@ -76,13 +84,18 @@ impl Strided {
         out
     }
     pub fn apply<T: Copy>(&self, src: &[T]) -> Vec<T> {
-        self.offsets(numel(&self.shape)).into_iter().map(|o| src[o]).collect()
+        self.offsets(numel(&self.shape))
+            .into_iter()
+            .map(|o| src[o])
+            .collect()
     }
 }
 
 /// Concatenation along `axis` of (data, shape) parts on the CPU.
 pub fn concat_cpu<T: Copy>(parts: &[(&[T], &[usize])], axis: usize) -> Vec<T> {
-    let Some((_, s0)) = parts.first() else { return Vec::new() };
+    let Some((_, s0)) = parts.first() else {
+        return Vec::new();
+    };
     let outer: usize = s0[..axis].iter().product();
     let mut out = Vec::new();
     for o in 0..outer {
@@ -123,7 +136,12 @@ struct CopyParams {
 
 fn check_rank(op: &str, shape: &[usize]) -> Result<()> {
     if shape.len() > MAX_RANK {
-        return Err(Error::shape(op, "input", format!("rank <= {MAX_RANK}"), format!("{shape:?}")));
+        return Err(Error::shape(
+            op,
+            "input",
+            format!("rank <= {MAX_RANK}"),
+            format!("{shape:?}"),
+        ));
     }
     Ok(())
 }
@@ -156,17 +174,100 @@ fn copy_dispatch(
         p.dst_strides[k] = dst_strides[k] as i32;
     }
     let pipe = ctx.pipeline(&shader!("strided_copy"), "main", &[])?;
+    ctx.dispatch(
+        label,
+        &pipe,
+        &[src, dst],
+        &params_bytes(&p),
+        grid((n as u32).div_ceil(WG)),
+    )
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct BlockParams {
+    n: u32,
+    chunk: u32,
+    src_stride: u32,
+    dst_stride: u32,
+    src_base: u32,
+    dst_base: u32,
+    _p: [u32; 2],
+}
+
+/// Copies `outer` contiguous blocks of `chunk` elements (the fast path of Concat and of
+/// contiguous slices): one division per element instead of one per dimension.
+#[allow(clippy::too_many_arguments)]
+fn block_dispatch(
+    ctx: &Context,
+    label: &str,
+    src: &GpuTensor,
+    dst: &GpuTensor,
+    outer: usize,
+    chunk: usize,
+    (src_base, src_stride): (usize, usize),
+    (dst_base, dst_stride): (usize, usize),
+) -> Result<crate::gpu::Dispatch> {
+    let n = outer * chunk;
+    let p = BlockParams {
+        n: n as u32,
+        chunk: chunk.max(1) as u32,
+        src_stride: src_stride as u32,
+        dst_stride: dst_stride as u32,
+        src_base: src_base as u32,
+        dst_base: dst_base as u32,
+        _p: [0; 2],
+    };
+    let pipe = ctx.pipeline(&shader!("block_copy"), "main", &[])?;
     ctx.dispatch(label, &pipe, &[src, dst], &params_bytes(&p), grid((n as u32).div_ceil(WG)))
+}
+
+/// A strided read that is `outer` contiguous blocks: (outer, chunk, base, block stride).
+/// Trailing dims must be complete and unit-stride; before them at most one strided dim.
+fn as_blocks(read: &Strided, input: &[usize]) -> Option<(usize, usize, usize, usize)> {
+    let r = read.shape.len();
+    let ist = strides(input);
+    if read.base < 0 || r == 0 || input.len() != r {
+        return None;
+    }
+    let mut k = r;
+    while k > 0 && read.strides[k - 1] == ist[k - 1] && read.shape[k - 1] == input[k - 1] {
+        k -= 1;
+    }
+    let chunk: usize = read.shape[k..].iter().product();
+    if k == 0 {
+        return Some((1, chunk, read.base as usize, 0));
+    }
+    if !read.shape[..k - 1].iter().all(|&d| d == 1) {
+        return None;
+    }
+    let d = k - 1;
+    if read.strides[d] == ist[d] {
+        // A unit-step partial range of dim d: one contiguous block.
+        return Some((1, read.shape[d] * chunk, read.base as usize, 0));
+    }
+    if read.strides[d] > 0 && k < r {
+        return Some((read.shape[d], chunk, read.base as usize, read.strides[d] as usize));
+    }
+    None
 }
 
 /// A single-input strided copy (Transpose, Slice, Expand, one Split output): the plan is
 /// built from the input shape.
 #[derive(Clone, Debug, PartialEq)]
 pub enum StridedCopy {
-    Transpose { perm: Vec<usize> },
+    Transpose {
+        perm: Vec<usize>,
+    },
     /// Normalized per-dim starts and steps and the output shape.
-    Slice { starts: Vec<i64>, steps: Vec<i64>, out: Vec<usize> },
-    Expand { out: Vec<usize> },
+    Slice {
+        starts: Vec<i64>,
+        steps: Vec<i64>,
+        out: Vec<usize>,
+    },
+    Expand {
+        out: Vec<usize>,
+    },
 }
 
 impl StridedCopy {
@@ -175,20 +276,43 @@ impl StridedCopy {
         match self {
             StridedCopy::Transpose { perm } => {
                 let mut seen = vec![false; r];
-                if perm.len() != r || perm.iter().any(|&p| p >= r || std::mem::replace(&mut seen[p], true)) {
-                    return Err(Error::shape("Transpose", "perm", format!("a permutation of {r} axes"), format!("{perm:?}")));
+                if perm.len() != r
+                    || perm
+                        .iter()
+                        .any(|&p| p >= r || std::mem::replace(&mut seen[p], true))
+                {
+                    return Err(Error::shape(
+                        "Transpose",
+                        "perm",
+                        format!("a permutation of {r} axes"),
+                        format!("{perm:?}"),
+                    ));
                 }
                 Ok(Strided::transpose(input, perm))
             }
             StridedCopy::Slice { starts, steps, out } => {
                 if starts.len() != r || steps.len() != r || out.len() != r {
-                    return Err(Error::shape("Slice", "starts", format!("{r} normalized starts/steps/output dims"), format!("{starts:?}")));
+                    return Err(Error::shape(
+                        "Slice",
+                        "starts",
+                        format!("{r} normalized starts/steps/output dims"),
+                        format!("{starts:?}"),
+                    ));
                 }
                 for k in 0..r {
                     if out[k] > 0 {
                         let last = starts[k] + (out[k] as i64 - 1) * steps[k];
-                        if starts[k] < 0 || starts[k] >= input[k] as i64 || last < 0 || last >= input[k] as i64 {
-                            return Err(Error::shape("Slice", "input", format!("dim {k} covering {}..={last}", starts[k]), format!("{input:?}")));
+                        if starts[k] < 0
+                            || starts[k] >= input[k] as i64
+                            || last < 0
+                            || last >= input[k] as i64
+                        {
+                            return Err(Error::shape(
+                                "Slice",
+                                "input",
+                                format!("dim {k} covering {}..={last}", starts[k]),
+                                format!("{input:?}"),
+                            ));
                         }
                     }
                 }
@@ -197,7 +321,12 @@ impl StridedCopy {
             StridedCopy::Expand { out } => {
                 let r2 = out.len();
                 if r2 < r || (0..r).any(|i| input[i] != 1 && input[i] != out[i + r2 - r]) {
-                    return Err(Error::shape("Expand", "input", format!("broadcastable to {out:?}"), format!("{input:?}")));
+                    return Err(Error::shape(
+                        "Expand",
+                        "input",
+                        format!("broadcastable to {out:?}"),
+                        format!("{input:?}"),
+                    ));
                 }
                 Ok(Strided::broadcast(input, out))
             }
@@ -217,17 +346,30 @@ impl Op for StridedCopy {
         crate::ops::expect_inputs(self.name(), inputs.len(), 1, 1)?;
         Ok(vec![self.plan(inputs[0])?.shape])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let plan = self.plan(&inputs[0].shape)?;
         if numel(&plan.shape) == 0 {
             return Ok(Prepared::default());
         }
-        let d = copy_dispatch(ctx, self.name(), inputs[0], outputs[0], &plan, 0, &strides(&plan.shape))?;
+        let d = match as_blocks(&plan, &inputs[0].shape) {
+            Some((outer, chunk, base, stride)) => {
+                block_dispatch(ctx, self.name(), inputs[0], outputs[0], outer, chunk, (base, stride), (0, chunk))?
+            }
+            None => copy_dispatch(ctx, self.name(), inputs[0], outputs[0], &plan, 0, &strides(&plan.shape))?,
+        };
         Ok(Prepared::one(d))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let plan = self.plan(&inputs[0].shape)?;
-        Ok(vec![Tensor { data: plan.apply(&inputs[0].data), shape: plan.shape }])
+        Ok(vec![Tensor {
+            data: plan.apply(&inputs[0].data),
+            shape: plan.shape,
+        }])
     }
 }
 
@@ -242,29 +384,51 @@ impl Op for Concat {
         "Concat"
     }
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        let first = inputs.first().ok_or_else(|| Error::invalid("Concat", "needs at least one input"))?;
+        let first = inputs
+            .first()
+            .ok_or_else(|| Error::invalid("Concat", "needs at least one input"))?;
         if self.axis >= first.len() {
-            return Err(Error::shape("Concat", "input 0", format!("rank > {}", self.axis), format!("{first:?}")));
+            return Err(Error::shape(
+                "Concat",
+                "input 0",
+                format!("rank > {}", self.axis),
+                format!("{first:?}"),
+            ));
         }
         let mut out = first.to_vec();
         out[self.axis] = 0;
         for (i, s) in inputs.iter().enumerate() {
             if s.len() != first.len() || (0..s.len()).any(|d| d != self.axis && s[d] != first[d]) {
-                return Err(Error::shape("Concat", format!("input {i}"), format!("{first:?} off axis {}", self.axis), format!("{s:?}")));
+                return Err(Error::shape(
+                    "Concat",
+                    format!("input {i}"),
+                    format!("{first:?} off axis {}", self.axis),
+                    format!("{s:?}"),
+                ));
             }
             out[self.axis] += s[self.axis];
         }
         Ok(vec![out])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let out = &outputs[0].shape;
         let ost = strides(out);
         let mut p = Prepared::default();
         let mut offset = 0i64;
         for x in inputs {
             if x.numel() > 0 {
-                let read = Strided { shape: x.shape.clone(), base: 0, strides: strides(&x.shape) };
-                p.dispatches.push(copy_dispatch(ctx, "Concat", x, outputs[0], &read, offset * ost[self.axis], &ost)?);
+                // Each input is `outer` contiguous blocks of its dims from `axis` on, placed at
+                // the output's block stride.
+                let outer: usize = x.shape[..self.axis].iter().product();
+                let chunk: usize = x.shape[self.axis..].iter().product();
+                let out_chunk: usize = out[self.axis..].iter().product();
+                let base = offset as usize * ost[self.axis] as usize;
+                p.dispatches.push(block_dispatch(ctx, "Concat", x, outputs[0], outer, chunk, (0, chunk), (base, out_chunk))?);
             }
             offset += x.shape[self.axis] as i64;
         }
@@ -273,8 +437,14 @@ impl Op for Concat {
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let out = self.output_shapes(&shapes)?.remove(0);
-        let parts: Vec<(&[f32], &[usize])> = inputs.iter().map(|t| (t.data.as_slice(), t.shape.as_slice())).collect();
-        Ok(vec![Tensor { shape: out, data: concat_cpu(&parts, self.axis) }])
+        let parts: Vec<(&[f32], &[usize])> = inputs
+            .iter()
+            .map(|t| (t.data.as_slice(), t.shape.as_slice()))
+            .collect();
+        Ok(vec![Tensor {
+            shape: out,
+            data: concat_cpu(&parts, self.axis),
+        }])
     }
 }
 
@@ -293,7 +463,12 @@ impl Gather {
             .map(|&i| {
                 let j = if i < 0 { i + dim as i64 } else { i };
                 if j < 0 || j >= dim as i64 {
-                    Err(Error::shape("Gather", "indices", format!("values in [-{dim}, {dim})"), i.to_string()))
+                    Err(Error::shape(
+                        "Gather",
+                        "indices",
+                        format!("values in [-{dim}, {dim})"),
+                        i.to_string(),
+                    ))
                 } else {
                     Ok(j)
                 }
@@ -319,10 +494,20 @@ impl Op for Gather {
         crate::ops::expect_inputs("Gather", inputs.len(), 1, 1)?;
         let x = inputs[0];
         if self.axis >= x.len() {
-            return Err(Error::shape("Gather", "data", format!("rank > {}", self.axis), format!("{x:?}")));
+            return Err(Error::shape(
+                "Gather",
+                "data",
+                format!("rank > {}", self.axis),
+                format!("{x:?}"),
+            ));
         }
         if numel(&self.indices_shape) != self.indices.len() {
-            return Err(Error::shape("Gather", "indices", format!("{} values", numel(&self.indices_shape)), self.indices.len().to_string()));
+            return Err(Error::shape(
+                "Gather",
+                "indices",
+                format!("{} values", numel(&self.indices_shape)),
+                self.indices.len().to_string(),
+            ));
         }
         self.normalized(x[self.axis])?;
         let mut out = x[..self.axis].to_vec();
@@ -330,14 +515,26 @@ impl Op for Gather {
         out.extend(&x[self.axis + 1..]);
         Ok(vec![out])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let x = &inputs[0].shape;
-        let idx: Vec<u32> = self.normalized(x[self.axis])?.into_iter().map(|i| i as u32).collect();
+        let idx: Vec<u32> = self
+            .normalized(x[self.axis])?
+            .into_iter()
+            .map(|i| i as u32)
+            .collect();
         let n = outputs[0].numel() as u32;
         if n == 0 {
             return Ok(Prepared::default());
         }
-        let idx_t = ctx.upload_u32(&[idx.len().max(1)], if idx.is_empty() { &[0] } else { &idx })?;
+        let idx_t = ctx.upload_u32(
+            &[idx.len().max(1)],
+            if idx.is_empty() { &[0] } else { &idx },
+        )?;
         let p = GatherParams {
             n,
             k: idx.len() as u32,
@@ -345,14 +542,26 @@ impl Op for Gather {
             inner: x[self.axis + 1..].iter().product::<usize>().max(1) as u32,
         };
         let pipe = ctx.pipeline(&shader!("gather"), "main", &[])?;
-        let d = ctx.dispatch("Gather", &pipe, &[inputs[0], &idx_t, outputs[0]], &params_bytes(&p), grid(n.div_ceil(WG)))?;
-        Ok(Prepared { dispatches: vec![d], keep: vec![idx_t] })
+        let d = ctx.dispatch(
+            "Gather",
+            &pipe,
+            &[inputs[0], &idx_t, outputs[0]],
+            &params_bytes(&p),
+            grid(n.div_ceil(WG)),
+        )?;
+        Ok(Prepared {
+            dispatches: vec![d],
+            keep: vec![idx_t],
+        })
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
         let out = self.output_shapes(&[&x.shape])?.remove(0);
         let idx = self.normalized(x.shape[self.axis])?;
-        Ok(vec![Tensor { shape: out, data: gather_cpu(&x.data, &x.shape, self.axis, &idx) }])
+        Ok(vec![Tensor {
+            shape: out,
+            data: gather_cpu(&x.data, &x.shape, self.axis, &idx),
+        }])
     }
 }
 

@@ -42,7 +42,14 @@ pub struct Gemm {
 
 impl Default for Gemm {
     fn default() -> Self {
-        Gemm { alpha: 1.0, beta: 1.0, trans_a: false, trans_b: false, c: false, epilogue: Epilogue::none() }
+        Gemm {
+            alpha: 1.0,
+            beta: 1.0,
+            trans_a: false,
+            trans_b: false,
+            c: false,
+            epilogue: Epilogue::none(),
+        }
     }
 }
 
@@ -77,14 +84,34 @@ fn strides(shape: &[usize]) -> Vec<usize> {
 /// Batch strides of an operand with batch dims `own` laid over the broadcast `batch`.
 fn batch_strides(own: &[usize], own_strides: &[usize], batch: &[usize]) -> Vec<usize> {
     let off = batch.len() - own.len();
-    (0..batch.len()).map(|i| if i < off || own[i - off] == 1 { 0 } else { own_strides[i - off] }).collect()
+    (0..batch.len())
+        .map(|i| {
+            if i < off || own[i - off] == 1 {
+                0
+            } else {
+                own_strides[i - off]
+            }
+        })
+        .collect()
 }
 
 /// C's strides over the output (`out`, the final shape) mapped onto (batch, m, n).
-fn c_strides(op: &str, c: &[usize], out: &[usize], batch_rank: usize, has_m: bool, has_n: bool) -> Result<(Vec<usize>, [usize; 2])> {
+fn c_strides(
+    op: &str,
+    c: &[usize],
+    out: &[usize],
+    batch_rank: usize,
+    has_m: bool,
+    has_n: bool,
+) -> Result<(Vec<usize>, [usize; 2])> {
     non_empty(op, "C", c)?;
     if broadcast_shape(op, out, c).ok().as_deref() != Some(out) {
-        return Err(Error::shape(op, "C", format!("a shape broadcastable to the output {out:?}"), format!("{c:?}")));
+        return Err(Error::shape(
+            op,
+            "C",
+            format!("a shape broadcastable to the output {out:?}"),
+            format!("{c:?}"),
+        ));
     }
     let s = broadcast_strides(c, out);
     let bs = s[..batch_rank].to_vec();
@@ -105,20 +132,43 @@ impl MatMul {
         non_empty(op, "a", a)?;
         non_empty(op, "b", b)?;
         if a.is_empty() || b.is_empty() {
-            return Err(Error::shape(op, if a.is_empty() { "a" } else { "b" }, "rank >= 1", "a scalar"));
+            return Err(Error::shape(
+                op,
+                if a.is_empty() { "a" } else { "b" },
+                "rank >= 1",
+                "a scalar",
+            ));
         }
         // 1-D promotion: a [K] -> [1, K], b [K] -> [K, 1]; the added dims leave the output.
-        let a2: Vec<usize> = if a.len() == 1 { vec![1, a[0]] } else { a.to_vec() };
-        let b2: Vec<usize> = if b.len() == 1 { vec![b[0], 1] } else { b.to_vec() };
+        let a2: Vec<usize> = if a.len() == 1 {
+            vec![1, a[0]]
+        } else {
+            a.to_vec()
+        };
+        let b2: Vec<usize> = if b.len() == 1 {
+            vec![b[0], 1]
+        } else {
+            b.to_vec()
+        };
         let (m, k) = (a2[a2.len() - 2], a2[a2.len() - 1]);
         let (kb, n) = (b2[b2.len() - 2], b2[b2.len() - 1]);
         if k != kb {
-            return Err(Error::shape(op, "b", format!("[.., {k}, N] (K = {k} from a {a:?})"), format!("{b:?}")));
+            return Err(Error::shape(
+                op,
+                "b",
+                format!("[.., {k}, N] (K = {k} from a {a:?})"),
+                format!("{b:?}"),
+            ));
         }
         let (ab, bb) = (&a2[..a2.len() - 2], &b2[..b2.len() - 2]);
         let batch = broadcast_shape(op, ab, bb)?;
         if batch.len() > MAX_BATCH_RANK {
-            return Err(Error::shape(op, "a", format!("at most {MAX_BATCH_RANK} batch dimensions"), format!("{a:?}")));
+            return Err(Error::shape(
+                op,
+                "a",
+                format!("at most {MAX_BATCH_RANK} batch dimensions"),
+                format!("{a:?}"),
+            ));
         }
         let mut out = batch.clone();
         if a.len() > 1 {
@@ -128,9 +178,25 @@ impl MatMul {
             out.push(n);
         }
         let (sa_all, sb_all) = (strides(&a2), strides(&b2));
-        let c = if self.bias { Some(c_strides(op, shapes[2], &out, batch.len(), a.len() > 1, b.len() > 1)?) } else { None };
+        let c = if self.bias {
+            Some(c_strides(
+                op,
+                shapes[2],
+                &out,
+                batch.len(),
+                a.len() > 1,
+                b.len() > 1,
+            )?)
+        } else {
+            None
+        };
         if self.epilogue.residual.is_some() && shapes[shapes.len() - 1] != out.as_slice() {
-            return Err(Error::shape(op, "residual", format!("{out:?} (the output shape)"), format!("{:?}", shapes[shapes.len() - 1])));
+            return Err(Error::shape(
+                op,
+                "residual",
+                format!("{out:?} (the output shape)"),
+                format!("{:?}", shapes[shapes.len() - 1]),
+            ));
         }
         Ok(Plan {
             a_bs: batch_strides(ab, &sa_all, &batch),
@@ -164,15 +230,37 @@ impl Gemm {
             }
             non_empty(op, t, s)?;
         }
-        let (m, k) = if self.trans_a { (a[1], a[0]) } else { (a[0], a[1]) };
-        let (kb, n) = if self.trans_b { (b[1], b[0]) } else { (b[0], b[1]) };
+        let (m, k) = if self.trans_a {
+            (a[1], a[0])
+        } else {
+            (a[0], a[1])
+        };
+        let (kb, n) = if self.trans_b {
+            (b[1], b[0])
+        } else {
+            (b[0], b[1])
+        };
         if k != kb {
-            return Err(Error::shape(op, "B", format!("K = {k} rows (from A {a:?}, transA {})", self.trans_a), format!("{b:?} (transB {})", self.trans_b)));
+            return Err(Error::shape(
+                op,
+                "B",
+                format!("K = {k} rows (from A {a:?}, transA {})", self.trans_a),
+                format!("{b:?} (transB {})", self.trans_b),
+            ));
         }
         let out = vec![m, n];
-        let c = if self.c { Some(c_strides(op, shapes[2], &out, 0, true, true)?) } else { None };
+        let c = if self.c {
+            Some(c_strides(op, shapes[2], &out, 0, true, true)?)
+        } else {
+            None
+        };
         if self.epilogue.residual.is_some() && shapes[shapes.len() - 1] != out.as_slice() {
-            return Err(Error::shape(op, "residual", format!("{out:?} (the output shape)"), format!("{:?}", shapes[shapes.len() - 1])));
+            return Err(Error::shape(
+                op,
+                "residual",
+                format!("{out:?} (the output shape)"),
+                format!("{:?}", shapes[shapes.len() - 1]),
+            ));
         }
         Ok(Plan {
             out,
@@ -221,9 +309,21 @@ struct MatmulParams {
 
 const WG: u32 = 64;
 
-fn prepare_plan(ctx: &Context, op: &str, plan: &Plan, epilogue: &Epilogue, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+fn prepare_plan(
+    ctx: &Context,
+    op: &str,
+    plan: &Plan,
+    epilogue: &Epilogue,
+    inputs: &[&GpuTensor],
+    outputs: &[&GpuTensor],
+) -> Result<Prepared> {
     if outputs.len() != 1 || outputs[0].shape != plan.out {
-        return Err(Error::shape(op, "y", format!("{:?}", plan.out), format!("{:?}", outputs.first().map(|o| &o.shape))));
+        return Err(Error::shape(
+            op,
+            "y",
+            format!("{:?}", plan.out),
+            format!("{:?}", outputs.first().map(|o| &o.shape)),
+        ));
     }
     let (act, res, act_alpha, act_beta) = epilogue.codes(op)?;
     let u = |v: usize| v as u32;
@@ -262,11 +362,26 @@ fn prepare_plan(ctx: &Context, op: &str, plan: &Plan, epilogue: &Epilogue, input
     }
     let has_c = plan.c.is_some();
     let c = if has_c { inputs[2] } else { inputs[0] };
-    let r = if epilogue.residual.is_some() { inputs[inputs.len() - 1] } else { inputs[0] };
-    let consts = [("ACT", act as f64), ("RES", res as f64), ("HAS_C", has_c as u8 as f64), ("WG", WG as f64)];
+    let r = if epilogue.residual.is_some() {
+        inputs[inputs.len() - 1]
+    } else {
+        inputs[0]
+    };
+    let consts = [
+        ("ACT", act as f64),
+        ("RES", res as f64),
+        ("HAS_C", has_c as u8 as f64),
+        ("WG", WG as f64),
+    ];
     let pipe = ctx.pipeline(&shader!("matmul"), "main", &consts)?;
     let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
-    let d = ctx.dispatch(label, &pipe, &[inputs[0], inputs[1], c, r, outputs[0]], &params_bytes(&p), grid(p.total))?;
+    let d = ctx.dispatch(
+        label,
+        &pipe,
+        &[inputs[0], inputs[1], c, r, outputs[0]],
+        &params_bytes(&p),
+        grid(p.total),
+    )?;
     Ok(Prepared::one(d))
 }
 
@@ -292,7 +407,8 @@ fn cpu_plan(plan: &Plan, epilogue: &Epilogue, inputs: &[&Tensor]) -> Tensor {
             for n in 0..plan.n {
                 let mut acc = 0f64;
                 for k in 0..plan.k {
-                    acc += a[ao + m * plan.sa[0] + k * plan.sa[1]] as f64 * b[bo + k * plan.sb[0] + n * plan.sb[1]] as f64;
+                    acc += a[ao + m * plan.sa[0] + k * plan.sa[1]] as f64
+                        * b[bo + k * plan.sb[0] + n * plan.sb[1]] as f64;
                 }
                 let mut v = plan.alpha * acc as f32;
                 if let (Some(cd), Some((_, [sm, sn]))) = (c, &plan.c) {
@@ -303,7 +419,10 @@ fn cpu_plan(plan: &Plan, epilogue: &Epilogue, inputs: &[&Tensor]) -> Tensor {
             }
         }
     }
-    Tensor { shape: plan.out.clone(), data: y }
+    Tensor {
+        shape: plan.out.clone(),
+        data: y,
+    }
 }
 
 impl Op for MatMul {
@@ -313,9 +432,21 @@ impl Op for MatMul {
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         Ok(vec![self.plan(inputs)?.out])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        prepare_plan(ctx, "MatMul", &self.plan(&shapes)?, &self.epilogue, inputs, outputs)
+        prepare_plan(
+            ctx,
+            "MatMul",
+            &self.plan(&shapes)?,
+            &self.epilogue,
+            inputs,
+            outputs,
+        )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
@@ -330,9 +461,21 @@ impl Op for Gemm {
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         Ok(vec![self.plan(inputs)?.out])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        prepare_plan(ctx, "Gemm", &self.plan(&shapes)?, &self.epilogue, inputs, outputs)
+        prepare_plan(
+            ctx,
+            "Gemm",
+            &self.plan(&shapes)?,
+            &self.epilogue,
+            inputs,
+            outputs,
+        )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();

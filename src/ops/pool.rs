@@ -42,13 +42,23 @@ impl Pool {
     fn dims(&self, x: &[usize]) -> Result<Dims> {
         let n = x.len().saturating_sub(2);
         let ok = (1..=3).contains(&n)
-            && [self.kernel.len(), self.strides.len(), self.dilations.len(), self.out_spatial.len()].iter().all(|&l| l == n)
+            && [
+                self.kernel.len(),
+                self.strides.len(),
+                self.dilations.len(),
+                self.out_spatial.len(),
+            ]
+            .iter()
+            .all(|&l| l == n)
             && self.pads.len() == 2 * n;
         if !ok {
             return Err(Error::shape(
                 "Pool",
                 "input",
-                format!("(N, C, 1 to 3 spatial dims) matching kernel {:?} / pads {:?}", self.kernel, self.pads),
+                format!(
+                    "(N, C, 1 to 3 spatial dims) matching kernel {:?} / pads {:?}",
+                    self.kernel, self.pads
+                ),
                 format!("{x:?}"),
             ));
         }
@@ -104,12 +114,22 @@ impl Op for Pool {
         out.extend(&self.out_spatial);
         Ok(vec![out])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let d = self.dims(&inputs[0].shape)?;
         let n = outputs[0].numel() as u32;
         let p = Params {
             n,
-            include_pad: matches!(self.kind, PoolKind::Average { count_include_pad: true }) as u32,
+            include_pad: matches!(
+                self.kind,
+                PoolKind::Average {
+                    count_include_pad: true
+                }
+            ) as u32,
             _p: [0; 2],
             in_size: v4(d.inp),
             out_size: v4(d.out),
@@ -121,7 +141,13 @@ impl Op for Pool {
         };
         let max = matches!(self.kind, PoolKind::Max) as u32;
         let pipe = ctx.pipeline(&shader!("pool"), "main", &[("MAX", max as f64)])?;
-        let dsp = ctx.dispatch(self.name(), &pipe, &[inputs[0], outputs[0]], &params_bytes(&p), grid(n.div_ceil(WG)))?;
+        let dsp = ctx.dispatch(
+            self.name(),
+            &pipe,
+            &[inputs[0], outputs[0]],
+            &params_bytes(&p),
+            grid(n.div_ceil(WG)),
+        )?;
         Ok(Prepared::one(dsp))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -131,12 +157,18 @@ impl Op for Pool {
         let planes = x.shape[0] * x.shape[1];
         let isz = (d.inp[0] * d.inp[1] * d.inp[2]) as usize;
         let mut data = Vec::with_capacity(numel(&out_shape));
-        let include = matches!(self.kind, PoolKind::Average { count_include_pad: true });
+        let include = matches!(
+            self.kind,
+            PoolKind::Average {
+                count_include_pad: true
+            }
+        );
         for pl in 0..planes {
             for oz in 0..d.out[0] {
                 for oy in 0..d.out[1] {
                     for ox in 0..d.out[2] {
-                        let (mut best, mut acc, mut cnt, mut found) = (f32::MIN, 0f64, 0usize, false);
+                        let (mut best, mut acc, mut cnt, mut found) =
+                            (f32::MIN, 0f64, 0usize, false);
                         for kz in 0..d.k[0] {
                             for ky in 0..d.k[1] {
                                 for kx in 0..d.k[2] {
@@ -146,14 +178,19 @@ impl Op for Pool {
                                         ox * d.s[2] - d.pb[2] + kx * d.d[2],
                                     ];
                                     if (0..3).all(|i| c[i] >= 0 && c[i] < d.inp[i]) {
-                                        let v = x.data[pl * isz + ((c[0] * d.inp[1] + c[1]) * d.inp[2] + c[2]) as usize];
+                                        let v = x.data[pl * isz
+                                            + ((c[0] * d.inp[1] + c[1]) * d.inp[2] + c[2])
+                                                as usize];
                                         if !found || v > best {
                                             best = v;
                                         }
                                         found = true;
                                         acc += v as f64;
                                         cnt += 1;
-                                    } else if include && (0..3).all(|i| c[i] >= -d.pb[i] && c[i] < d.inp[i] + d.pe[i]) {
+                                    } else if include
+                                        && (0..3)
+                                            .all(|i| c[i] >= -d.pb[i] && c[i] < d.inp[i] + d.pe[i])
+                                    {
                                         cnt += 1;
                                     }
                                 }
@@ -167,6 +204,9 @@ impl Op for Pool {
                 }
             }
         }
-        Ok(vec![Tensor { shape: out_shape, data }])
+        Ok(vec![Tensor {
+            shape: out_shape,
+            data,
+        }])
     }
 }

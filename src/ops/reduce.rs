@@ -22,7 +22,12 @@ impl ReduceMean {
     pub fn from_ir(node: &crate::graph::ir::Node, shape: &[usize]) -> Result<ReduceMean> {
         match &node.op {
             crate::graph::ir::Op::ReduceMean { axes, keepdims, .. } => Ok(ReduceMean {
-                axes: axes.clone().unwrap_or_else(|| (0..shape.len() as i64).collect()).iter().map(|&a| a as usize).collect(),
+                axes: axes
+                    .clone()
+                    .unwrap_or_else(|| (0..shape.len() as i64).collect())
+                    .iter()
+                    .map(|&a| a as usize)
+                    .collect(),
                 keepdims: *keepdims,
             }),
             _ => Err(node.err("not a ReduceMean")),
@@ -32,10 +37,19 @@ impl ReduceMean {
     /// (shape with reduced axes set to 1, shape with kept axes set to 1).
     fn split(&self, x: &[usize]) -> Result<(Vec<usize>, Vec<usize>)> {
         if x.len() > MAX_RANK || self.axes.iter().any(|&a| a >= x.len()) {
-            return Err(Error::shape("ReduceMean", "input", format!("rank <= {MAX_RANK} covering axes {:?}", self.axes), format!("{x:?}")));
+            return Err(Error::shape(
+                "ReduceMean",
+                "input",
+                format!("rank <= {MAX_RANK} covering axes {:?}", self.axes),
+                format!("{x:?}"),
+            ));
         }
-        let kept = (0..x.len()).map(|i| if self.axes.contains(&i) { 1 } else { x[i] }).collect();
-        let red = (0..x.len()).map(|i| if self.axes.contains(&i) { x[i] } else { 1 }).collect();
+        let kept = (0..x.len())
+            .map(|i| if self.axes.contains(&i) { 1 } else { x[i] })
+            .collect();
+        let red = (0..x.len())
+            .map(|i| if self.axes.contains(&i) { x[i] } else { 1 })
+            .collect();
         Ok((kept, red))
     }
 }
@@ -61,11 +75,28 @@ impl Op for ReduceMean {
         let x = inputs[0];
         let (kept, red) = self.split(x)?;
         if numel(&red) == 0 {
-            return Err(Error::shape("ReduceMean", "input", "non-empty reduced axes", format!("{x:?}")));
+            return Err(Error::shape(
+                "ReduceMean",
+                "input",
+                "non-empty reduced axes",
+                format!("{x:?}"),
+            ));
         }
-        Ok(vec![if self.keepdims { kept } else { (0..x.len()).filter(|i| !self.axes.contains(i)).map(|i| x[i]).collect() }])
+        Ok(vec![if self.keepdims {
+            kept
+        } else {
+            (0..x.len())
+                .filter(|i| !self.axes.contains(i))
+                .map(|i| x[i])
+                .collect()
+        }])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let x = &inputs[0].shape;
         let (kept, red) = self.split(x)?;
         let st = strides(x);
@@ -84,7 +115,13 @@ impl Op for ReduceMean {
             p.strides[k] = st[k] as u32;
         }
         let pipe = ctx.pipeline(&shader!("reduce"), "main", &[])?;
-        let d = ctx.dispatch("ReduceMean", &pipe, &[inputs[0], outputs[0]], &params_bytes(&p), grid(p.n.div_ceil(WG)))?;
+        let d = ctx.dispatch(
+            "ReduceMean",
+            &pipe,
+            &[inputs[0], outputs[0]],
+            &params_bytes(&p),
+            grid(p.n.div_ceil(WG)),
+        )?;
         Ok(Prepared::one(d))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -136,7 +173,12 @@ struct StatsParams {
 impl RowStats {
     fn rows_len(&self, x: &[usize]) -> Result<(usize, usize)> {
         if self.axis >= x.len() {
-            return Err(Error::shape("LayerNormalization stats", "input", format!("rank > {}", self.axis), format!("{x:?}")));
+            return Err(Error::shape(
+                "LayerNormalization stats",
+                "input",
+                format!("rank > {}", self.axis),
+                format!("{x:?}"),
+            ));
         }
         Ok((numel(&x[..self.axis]), numel(&x[self.axis..])))
     }
@@ -154,13 +196,35 @@ impl Op for RowStats {
         crate::ops::expect_inputs(self.name(), inputs.len(), 1, 1)?;
         let x = inputs[0];
         self.rows_len(x)?;
-        Ok(vec![(0..x.len()).map(|i| if i < self.axis { x[i] } else { 1 }).collect()])
+        Ok(vec![(0..x.len())
+            .map(|i| if i < self.axis { x[i] } else { 1 })
+            .collect()])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let (rows, len) = self.rows_len(&inputs[0].shape)?;
-        let p = StatsParams { rows: rows as u32, len: len as u32, eps: self.epsilon, _pad: 0 };
-        let pipe = ctx.pipeline(&shader!("row_stats"), "main", &[("INV_STD", self.inv_std as u32 as f64)])?;
-        let d = ctx.dispatch(self.name(), &pipe, &[inputs[0], outputs[0]], &params_bytes(&p), grid((rows as u32).div_ceil(WG)))?;
+        let p = StatsParams {
+            rows: rows as u32,
+            len: len as u32,
+            eps: self.epsilon,
+            _pad: 0,
+        };
+        let pipe = ctx.pipeline(
+            &shader!("row_stats"),
+            "main",
+            &[("INV_STD", self.inv_std as u32 as f64)],
+        )?;
+        let d = ctx.dispatch(
+            self.name(),
+            &pipe,
+            &[inputs[0], outputs[0]],
+            &params_bytes(&p),
+            grid((rows as u32).div_ceil(WG)),
+        )?;
         Ok(Prepared::one(d))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {

@@ -38,7 +38,10 @@ pub struct Tap {
     pub w: [f32; 4],
 }
 
-const EXTRAPOLATE: Tap = Tap { idx: [-1.0; 4], w: [0.0; 4] };
+const EXTRAPOLATE: Tap = Tap {
+    idx: [-1.0; 4],
+    w: [0.0; 4],
+};
 
 /// The cubic convolution weights of offsets -1, 0, 1, 2 at fraction `t` (coefficient `a`).
 fn cubic_weights(t: f32, a: f32) -> [f32; 4] {
@@ -92,7 +95,9 @@ impl Resize {
 
     /// Taps used per coordinate of dim k.
     fn count(&self, k: usize, input: &[usize]) -> usize {
-        let identity = input[k] == self.out_shape[k] && self.scales[k] == 1.0 && self.coord != CoordMode::TfCropAndResize;
+        let identity = input[k] == self.out_shape[k]
+            && self.scales[k] == 1.0
+            && self.coord != CoordMode::TfCropAndResize;
         match self.mode {
             _ if identity => 1,
             ResizeMode::Nearest => 1,
@@ -105,8 +110,24 @@ impl Resize {
     /// tap count.
     pub fn taps(&self, input: &[usize]) -> Result<(Vec<Tap>, Vec<usize>, Vec<usize>)> {
         let r = input.len();
-        if self.scales.len() != r || self.out_shape.len() != r || (self.coord == CoordMode::TfCropAndResize && self.roi.len() != 2 * r) {
-            return Err(Error::shape("Resize", "input", format!("rank {} (scales {:?})", self.scales.len(), self.scales), format!("{input:?}")));
+        if self.scales.len() != r
+            || self.out_shape.len() != r
+            || (self.coord == CoordMode::TfCropAndResize && self.roi.len() != 2 * r)
+        {
+            return Err(Error::shape(
+                "Resize",
+                "input",
+                format!("rank {} (scales {:?})", self.scales.len(), self.scales),
+                format!("{input:?}"),
+            ));
+        }
+        if input.contains(&0) {
+            return Err(Error::shape(
+                "Resize",
+                "input",
+                "no zero-sized dimension",
+                format!("{input:?}"),
+            ));
         }
         let mut taps = Vec::new();
         let mut offs = Vec::new();
@@ -119,7 +140,10 @@ impl Resize {
             let max = (li - 1) as f32;
             for x in 0..lo {
                 if count == 1 && self.mode != ResizeMode::Nearest {
-                    taps.push(Tap { idx: [x as f32, 0.0, 0.0, 0.0], w: [1.0, 0.0, 0.0, 0.0] });
+                    taps.push(Tap {
+                        idx: [x as f32, 0.0, 0.0, 0.0],
+                        w: [1.0, 0.0, 0.0, 0.0],
+                    });
                     continue;
                 }
                 let c = self.source_coord(k, x, li, lo);
@@ -132,18 +156,36 @@ impl Resize {
                         let f = c.floor();
                         let frac = c - f;
                         let v = match self.nearest {
-                            NearestMode::RoundPreferFloor => if frac == 0.5 { f } else { c.round() },
-                            NearestMode::RoundPreferCeil => if frac == 0.5 { f + 1.0 } else { c.round() },
+                            NearestMode::RoundPreferFloor => {
+                                if frac == 0.5 {
+                                    f
+                                } else {
+                                    c.round()
+                                }
+                            }
+                            NearestMode::RoundPreferCeil => {
+                                if frac == 0.5 {
+                                    f + 1.0
+                                } else {
+                                    c.round()
+                                }
+                            }
                             NearestMode::Floor => f,
                             NearestMode::Ceil => c.ceil(),
                         };
-                        Tap { idx: [v.clamp(0.0, max), 0.0, 0.0, 0.0], w: [1.0, 0.0, 0.0, 0.0] }
+                        Tap {
+                            idx: [v.clamp(0.0, max), 0.0, 0.0, 0.0],
+                            w: [1.0, 0.0, 0.0, 0.0],
+                        }
                     }
                     ResizeMode::Linear => {
                         let c = c.clamp(0.0, max);
                         let i0 = c.floor();
                         let w1 = c - i0;
-                        Tap { idx: [i0, (i0 + 1.0).min(max), 0.0, 0.0], w: [1.0 - w1, w1, 0.0, 0.0] }
+                        Tap {
+                            idx: [i0, (i0 + 1.0).min(max), 0.0, 0.0],
+                            w: [1.0 - w1, w1, 0.0, 0.0],
+                        }
                     }
                     ResizeMode::Cubic => {
                         let f = c.floor();
@@ -185,6 +227,22 @@ struct Params {
     counts: [u32; MAX_RANK],
 }
 
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params2d {
+    n: u32,
+    in_h: u32,
+    in_w: u32,
+    out_h: u32,
+    out_w: u32,
+    cy: u32,
+    cx: u32,
+    off_y: u32,
+    off_x: u32,
+    extrapolation: f32,
+    _p: [u32; 2],
+}
+
 impl Op for Resize {
     fn name(&self) -> &str {
         "Resize"
@@ -192,18 +250,34 @@ impl Op for Resize {
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         crate::ops::expect_inputs("Resize", inputs.len(), 1, 1)?;
         if inputs[0].len() > MAX_RANK {
-            return Err(Error::shape("Resize", "input", format!("rank <= {MAX_RANK}"), format!("{:?}", inputs[0])));
+            return Err(Error::shape(
+                "Resize",
+                "input",
+                format!("rank <= {MAX_RANK}"),
+                format!("{:?}", inputs[0]),
+            ));
         }
         self.taps(inputs[0])?;
         Ok(vec![self.out_shape.clone()])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let x = &inputs[0].shape;
         let (taps, offs, counts) = self.taps(x)?;
         let idx: Vec<f32> = taps.iter().flat_map(|t| t.idx).collect();
         let wts: Vec<f32> = taps.iter().flat_map(|t| t.w).collect();
-        let idx_t = ctx.upload(&Tensor { shape: vec![idx.len()], data: idx })?;
-        let wts_t = ctx.upload(&Tensor { shape: vec![wts.len()], data: wts })?;
+        let idx_t = ctx.upload(&Tensor {
+            shape: vec![idx.len()],
+            data: idx,
+        })?;
+        let wts_t = ctx.upload(&Tensor {
+            shape: vec![wts.len()],
+            data: wts,
+        })?;
         let st = strides(x);
         let mut p = Params {
             n: outputs[0].numel() as u32,
@@ -221,9 +295,40 @@ impl Op for Resize {
             p.offsets[k] = offs[k] as u32;
             p.counts[k] = counts[k] as u32;
         }
+        let r = x.len();
+        // Only the two trailing dims resized (NCHW images): the plane kernel.
+        let leading_identity = r >= 2
+            && (0..r - 2).all(|k| counts[k] == 1 && taps[offs[k]..offs[k] + self.out_shape[k]].iter().enumerate().all(|(c, t)| t.idx[0] == c as f32));
+        if leading_identity {
+            let q = Params2d {
+                n: p.n,
+                in_h: x[r - 2] as u32,
+                in_w: x[r - 1] as u32,
+                out_h: self.out_shape[r - 2] as u32,
+                out_w: self.out_shape[r - 1] as u32,
+                cy: counts[r - 2] as u32,
+                cx: counts[r - 1] as u32,
+                off_y: offs[r - 2] as u32,
+                off_x: offs[r - 1] as u32,
+                extrapolation: self.extrapolation_value,
+                _p: [0; 2],
+            };
+            let pipe = ctx.pipeline(&shader!("resize2d"), "main", &[])?;
+            let d = ctx.dispatch("Resize", &pipe, &[inputs[0], &idx_t, &wts_t, outputs[0]], &params_bytes(&q), grid(p.n.div_ceil(WG)))?;
+            return Ok(Prepared { dispatches: vec![d], keep: vec![idx_t, wts_t] });
+        }
         let pipe = ctx.pipeline(&shader!("resize"), "main", &[])?;
-        let d = ctx.dispatch("Resize", &pipe, &[inputs[0], &idx_t, &wts_t, outputs[0]], &params_bytes(&p), grid(p.n.div_ceil(WG)))?;
-        Ok(Prepared { dispatches: vec![d], keep: vec![idx_t, wts_t] })
+        let d = ctx.dispatch(
+            "Resize",
+            &pipe,
+            &[inputs[0], &idx_t, &wts_t, outputs[0]],
+            &params_bytes(&p),
+            grid(p.n.div_ceil(WG)),
+        )?;
+        Ok(Prepared {
+            dispatches: vec![d],
+            keep: vec![idx_t, wts_t],
+        })
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
@@ -259,6 +364,9 @@ impl Op for Resize {
             }
             data.push(acc as f32);
         }
-        Ok(vec![Tensor { shape: self.out_shape.clone(), data }])
+        Ok(vec![Tensor {
+            shape: self.out_shape.clone(),
+            data,
+        }])
     }
 }

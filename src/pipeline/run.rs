@@ -798,8 +798,8 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
                 }));
             }
             // Only the encoders return slots: when they are gone, the decoders must not wait.
-        drop(free_tx);
-        // The network stage, on this thread: frames in the order they finish decoding.
+            drop(free_tx);
+            // The network stage, on this thread: frames in the order they finish decoding.
             for mut slot in decoded_rx.iter() {
                 if slot.error.is_none() {
                     if let Some(net) = network.as_mut() {

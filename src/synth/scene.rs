@@ -188,8 +188,8 @@ impl Road {
         (DVec2::ZERO, DVec2::X)
     }
 
-    /// Ground at `p` as far as this road decides it, with a priority: road 3, parking or
-    /// sidewalk band 2, none 0. Sides are told apart by the sign of the offset.
+    /// Ground at `p` as far as this road decides it (None: not on it or its bands). Road
+    /// wins over the bands, parking over sidewalk where pieces overlap.
     #[inline]
     fn ground_at(&self, p: DVec2) -> Option<Ground> {
         let hw = self.half_width();
@@ -199,8 +199,6 @@ impl Road {
             if d <= hw {
                 return Some(Ground::Road);
             }
-            // Both sides are symmetric enough for the ground: use the wider side's bands
-            // on the side the point is on.
             let side = self.side_of(piece, p);
             let e = d - hw;
             if e <= side.parking {
@@ -212,6 +210,7 @@ impl Road {
         best
     }
 
+    /// The bands on the side of `piece` where `p` lies.
     fn side_of(&self, piece: &Piece, p: DVec2) -> Side {
         let left = match *piece {
             Piece::Line { a, b } => (b - a).perp_dot(p - a) > 0.0,

@@ -12,7 +12,10 @@ pub fn run(g: &mut Graph) -> usize {
     }
     let mut keep = vec![false; g.nodes.len()];
     for (i, n) in g.nodes.iter().enumerate().rev() {
-        let needed = n.outputs.iter().any(|&o| live[o] && g.values[o].konst.is_none());
+        let needed = n
+            .outputs
+            .iter()
+            .any(|&o| live[o] && g.values[o].konst.is_none());
         if needed {
             keep[i] = true;
             for v in n.inputs.iter().flatten() {

@@ -15,7 +15,12 @@ pub fn run(g: &mut Graph) -> Result<usize> {
         let node = &g.nodes[i];
         let outs = if matches!(node.op, Op::Shape { .. }) {
             Some(cpu::shape_of(g, node)?)
-        } else if node.inputs.iter().flatten().all(|&v| g.values[v].konst.is_some()) {
+        } else if node
+            .inputs
+            .iter()
+            .flatten()
+            .all(|&v| g.values[v].konst.is_some())
+        {
             cpu::eval(g, node)?
         } else {
             None

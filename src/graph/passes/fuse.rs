@@ -42,11 +42,19 @@ fn matmul_bias(g: &mut Graph, st: &mut FuseStats) {
             continue;
         };
         let add = g.nodes[ni].clone();
-        let other = if add.input(0) == Some(y) { add.input(1) } else { add.input(0) };
+        let other = if add.input(0) == Some(y) {
+            add.input(1)
+        } else {
+            add.input(0)
+        };
         let fits = matches!(add.op, Op::Binary(Binary::Add))
             && other.is_some_and(|b| {
                 let ys = &g.values[y].shape;
-                crate::graph::shapes::broadcast(&add, &g.values[b].shape, ys).ok().as_ref() == Some(ys) && add.input(0) != add.input(1)
+                crate::graph::shapes::broadcast(&add, &g.values[b].shape, ys)
+                    .ok()
+                    .as_ref()
+                    == Some(ys)
+                    && add.input(0) != add.input(1)
             });
         if !fits {
             i += 1;
@@ -74,13 +82,17 @@ fn batchnorm(g: &mut Graph, st: &mut FuseStats) {
             continue;
         };
         let node = g.nodes[i].clone();
-        let params: Option<Vec<Vec<f32>>> = (1..5).map(|k| node.input(k).and_then(|v| g.konst(v)).map(|t| t.as_f32())).collect();
+        let params: Option<Vec<Vec<f32>>> = (1..5)
+            .map(|k| node.input(k).and_then(|v| g.konst(v)).map(|t| t.as_f32()))
+            .collect();
         let Some(p) = params else {
             i += 1;
             continue; // non-constant statistics: left for validation to report
         };
         let (scale, bias, mean, var) = (&p[0], &p[1], &p[2], &p[3]);
-        let a: Vec<f32> = (0..scale.len()).map(|c| scale[c] / (var[c] + epsilon).sqrt()).collect();
+        let a: Vec<f32> = (0..scale.len())
+            .map(|c| scale[c] / (var[c] + epsilon).sqrt())
+            .collect();
         let b: Vec<f32> = (0..scale.len()).map(|c| bias[c] - mean[c] * a[c]).collect();
         let x = node.input(0).unwrap_or(0);
         let y = node.outputs[0];
@@ -98,7 +110,7 @@ fn batchnorm(g: &mut Graph, st: &mut FuseStats) {
             if let (true, true, Some(w), Some(cb)) = (fits, single_use(g, &uses, x), w, cb) {
                 let cout = w.shape[0];
                 if cout == a.len() {
-                    let per = w.numel() / cout.max(1);
+                    let per = (w.numel() / cout.max(1)).max(1);
                     let mut wd = w.as_f32();
                     for (k, v) in wd.iter_mut().enumerate() {
                         *v *= a[k / per];
@@ -125,13 +137,26 @@ fn batchnorm(g: &mut Graph, st: &mut FuseStats) {
         let rank = g.values[x].shape.len();
         let mut cshape = vec![a.len()];
         cshape.extend(std::iter::repeat_n(1, rank.saturating_sub(2)));
-        let aid = g.add_const(format!("{}.scale", node.name), HostTensor::f32(cshape.clone(), a));
+        let aid = g.add_const(
+            format!("{}.scale", node.name),
+            HostTensor::f32(cshape.clone(), a),
+        );
         let bid = g.add_const(format!("{}.shift", node.name), HostTensor::f32(cshape, b));
         let mid = g.add_value(format!("{}.scaled", node.name), DType::F32);
         g.values[mid].shape = g.values[x].shape.clone();
         g.values[mid].known = true;
-        let mul = Node { name: format!("{}.mul", node.name), op: Op::Binary(Binary::Mul), inputs: vec![Some(x), Some(aid)], outputs: vec![mid] };
-        let add = Node { name: format!("{}.add", node.name), op: Op::Binary(Binary::Add), inputs: vec![Some(mid), Some(bid)], outputs: vec![y] };
+        let mul = Node {
+            name: format!("{}.mul", node.name),
+            op: Op::Binary(Binary::Mul),
+            inputs: vec![Some(x), Some(aid)],
+            outputs: vec![mid],
+        };
+        let add = Node {
+            name: format!("{}.add", node.name),
+            op: Op::Binary(Binary::Add),
+            inputs: vec![Some(mid), Some(bid)],
+            outputs: vec![y],
+        };
         g.nodes.splice(i..i + 1, [mul, add]);
         st.batchnorm_to_affine += 1;
         i += 2;
@@ -157,7 +182,9 @@ fn conv_epilogues(g: &mut Graph, st: &mut FuseStats) {
         }
         let mut changed = false;
         for ci in 0..g.nodes.len() {
-            let Op::Conv { epi, .. } = g.nodes[ci].op else { continue };
+            let Op::Conv { epi, .. } = g.nodes[ci].op else {
+                continue;
+            };
             if g.values[g.nodes[ci].outputs[0]].shape.len() != 4 {
                 continue;
             }
@@ -179,7 +206,11 @@ fn conv_epilogues(g: &mut Graph, st: &mut FuseStats) {
                 break;
             }
             if let (Op::Binary(Binary::Add), None) = (&next.op, epi.residual) {
-                let other = if next.input(0) == Some(y) { next.input(1) } else { next.input(0) };
+                let other = if next.input(0) == Some(y) {
+                    next.input(1)
+                } else {
+                    next.input(0)
+                };
                 let Some(r) = other else { continue };
                 // Same shape only (no broadcast) and computed before the conv runs.
                 if g.values[r].shape != g.values[y].shape || next.input(0) == next.input(1) {

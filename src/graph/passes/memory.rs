@@ -46,7 +46,10 @@ pub fn plan(tensors: &[Tensor], n_nodes: usize) -> MemoryPlan {
     let mut slot_numel: Vec<usize> = Vec::new();
     let mut free: HashMap<usize, Vec<usize>> = HashMap::new();
     let mut naive = 0u64;
-    let take = |numel: usize, slot_numel: &mut Vec<usize>, free: &mut HashMap<usize, Vec<usize>>, reuse: bool| {
+    let take = |numel: usize,
+                slot_numel: &mut Vec<usize>,
+                free: &mut HashMap<usize, Vec<usize>>,
+                reuse: bool| {
         if reuse {
             if let Some(s) = free.get_mut(&numel).and_then(|v| v.pop()) {
                 return s;
@@ -76,7 +79,12 @@ pub fn plan(tensors: &[Tensor], n_nodes: usize) -> MemoryPlan {
     }
     for k in 0..n_nodes {
         for &i in &by_def[k] {
-            slot[i] = Some(take(tensors[i].numel, &mut slot_numel, &mut free, !pinned[i]));
+            slot[i] = Some(take(
+                tensors[i].numel,
+                &mut slot_numel,
+                &mut free,
+                !pinned[i],
+            ));
             naive += 4 * tensors[i].numel as u64;
         }
         for &i in &by_end[k] {
@@ -89,5 +97,10 @@ pub fn plan(tensors: &[Tensor], n_nodes: usize) -> MemoryPlan {
         slot[i] = slot[tensors[i].root];
     }
     let peak = slot_numel.iter().map(|&e| 4 * e.max(1) as u64).sum();
-    MemoryPlan { slot, slot_numel, peak_bytes: peak, naive_bytes: naive }
+    MemoryPlan {
+        slot,
+        slot_numel,
+        peak_bytes: peak,
+        naive_bytes: naive,
+    }
 }

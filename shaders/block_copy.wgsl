@@ -1,0 +1,26 @@
+// Block copy (Concat, contiguous slices): `outer` blocks of `chunk` contiguous elements,
+// block o read at src_base + o * src_stride and written at dst_base + o * dst_stride.
+struct BlockParams {
+    n: u32,
+    chunk: u32,
+    src_stride: u32,
+    dst_stride: u32,
+    src_base: u32,
+    dst_base: u32,
+    _p0: u32,
+    _p1: u32,
+}
+
+@group(0) @binding(0) var<storage, read> src: array<f32>;
+@group(0) @binding(1) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(2) var<uniform> p: BlockParams;
+
+@compute @workgroup_size(256)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+          @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+    if (i >= p.n) { return; }
+    let o = i / p.chunk;
+    let j = i - o * p.chunk;
+    dst[p.dst_base + o * p.dst_stride + j] = src[p.src_base + o * p.src_stride + j];
+}

@@ -1,0 +1,54 @@
+// Resize of the two trailing dims only (the NCHW case): every (plane, oy, ox) output sums
+// cy x cx taps from the per-dim tables of resize.wgsl (idx / wts at off_y + oy, off_x + ox).
+// Avoids the n-d index decomposition of the general kernel.
+
+struct Params {
+    n: u32,
+    in_h: u32,
+    in_w: u32,
+    out_h: u32,
+    out_w: u32,
+    cy: u32,
+    cx: u32,
+    off_y: u32,
+    off_x: u32,
+    extrapolation: f32,
+    _p0: u32,
+    _p1: u32,
+}
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> idx: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> wts: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<uniform> p: Params;
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = (wid.x + wid.y * nwg.x) * 64u + lid;
+    if (i >= p.n) { return; }
+    let ox = i % p.out_w;
+    let t = i / p.out_w;
+    let oy = t % p.out_h;
+    let plane = t / p.out_h;
+    let iy = idx[p.off_y + oy];
+    let ix = idx[p.off_x + ox];
+    if (iy.x < 0.0 || ix.x < 0.0) {
+        y[i] = p.extrapolation;
+        return;
+    }
+    let wy = wts[p.off_y + oy];
+    let wx = wts[p.off_x + ox];
+    let base = plane * p.in_h * p.in_w;
+    var acc = 0.0;
+    for (var a = 0u; a < p.cy; a = a + 1u) {
+        let row = base + u32(iy[a]) * p.in_w;
+        var r = 0.0;
+        for (var b = 0u; b < p.cx; b = b + 1u) {
+            r = r + wx[b] * x[row + u32(ix[b])];
+        }
+        acc = acc + wy[a] * r;
+    }
+    y[i] = acc;
+}
