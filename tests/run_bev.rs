@@ -202,6 +202,22 @@ fn ipm_only_matches_the_sequential_baseline() {
     let sc = report.scores.unwrap();
     assert!(sc.network.is_none());
     assert!(sc.ipm.miou() > 10.0);
+    // --limit, one thread, no panels: the first frame only, the same bytes.
+    let out1 = dir.join("out1");
+    let mut o = options(&input, &out1, false);
+    o.threads = 1;
+    o.limit = Some(1);
+    o.output.as_mut().unwrap().panels = false;
+    let report = run(&o).unwrap();
+    assert_eq!(report.frame_names, vec!["0000"]);
+    assert_eq!(
+        files_in(&out1),
+        vec![".bevrt-run_bev", "ipm", "metrics.json", "summary.json"]
+    );
+    assert_eq!(
+        std::fs::read(out1.join("ipm/0000.png")).unwrap(),
+        std::fs::read(out.join("ipm/0000.png")).unwrap()
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
