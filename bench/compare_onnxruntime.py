@@ -90,7 +90,7 @@ def ort_round(sess, feeds, frames):
 
 def ours_round(model, inputs, frames, warmup, out_dir):
     cmd = [BENCH, "--model", model, "--json", "--frames", str(frames), "--warmup", str(warmup),
-           "--profile-runs", "1", "--output-dir", out_dir]
+           "--gpu-runs", "1", "--profile-runs", "0", "--output-dir", out_dir]
     for name, f in inputs.items():
         cmd += ["--input", f"{name}={f}"]
     p = subprocess.run(cmd, capture_output=True, text=True)
@@ -107,8 +107,8 @@ def file_name(name):
 def shipped_inputs(model, work):
     """The real frame bench feeds the shipped network, as .npy (one warm-up, one frame)."""
     d = os.path.join(work, "shipped_inputs")
-    cmd = [BENCH, "--model", model, "--json", "--frames", "1", "--warmup", "0", "--profile-runs", "1",
-           "--write-inputs", d]
+    cmd = [BENCH, "--model", model, "--json", "--frames", "1", "--warmup", "0", "--gpu-runs", "0",
+           "--profile-runs", "0", "--write-inputs", d]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         sys.exit(f"bench --write-inputs failed (exit {p.returncode}):\n{p.stderr[-3000:]}")

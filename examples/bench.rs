@@ -52,9 +52,12 @@ struct Args {
     /// Untimed warm-up frames.
     #[arg(long, default_value_t = 3)]
     warmup: usize,
-    /// Profiled runs (each dispatch in its own timed pass) for the per-op table.
+    /// Profiled runs (each dispatch in its own timed pass) for the per-op table; 0: none.
     #[arg(long, default_value_t = 3)]
     profile_runs: usize,
+    /// Runs timed on the GPU alone (timestamps) [default: --frames]; 0: none.
+    #[arg(long)]
+    gpu_runs: Option<usize>,
     /// Write everything as one JSON line on stdout (the human report goes nowhere).
     #[arg(long)]
     json: bool,
@@ -216,8 +219,14 @@ fn run(args: Args) -> Result<()> {
             .collect();
         write_npys(dir, &named)?;
     }
-    let gpu = bench::bench_gpu(&s, args.frames)?;
-    let prof = bench::profile(&s, args.profile_runs)?;
+    let gpu = match args.gpu_runs.unwrap_or(args.frames) {
+        0 => bench::Stats::from_samples(vec![]),
+        n => bench::bench_gpu(&s, n)?,
+    };
+    let prof = match args.profile_runs {
+        0 => bench::Profile::default(),
+        n => bench::profile(&s, n)?,
+    };
     let r = s.report();
     let fps = 1e3 / wall.median_ms;
     if args.json {

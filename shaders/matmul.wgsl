@@ -5,12 +5,15 @@
 // Register tiling: each invocation computes 4 rows x 4 columns (16 accumulators). The row block
 // comes from the workgroup id, so the 4 A loads per k are uniform across the workgroup; the
 // column block from the local id. No workgroup memory, no barriers (lavapipe).
-// VEC4_B: B rows are contiguous and 16-byte aligned (N % 4 == 0): one vec4 load per k.
 
 override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
 override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
 override HAS_C: bool = false;
 override WG: u32 = 64u;
+// FLAT: one invocation per (batch, row block, column block), column blocks fastest, for narrow
+// outputs (N/4 < WG) where the default mapping (a workgroup per row block) leaves lanes idle:
+// batched attention products like [2048, 16, 16] x [16, 16] would use 4 of 64 lanes.
+override FLAT: bool = false;
 
 struct Params {
     m: u32, n: u32, k: u32, rank: u32,
@@ -70,13 +73,24 @@ fn lda(aoff: u32, m: u32, kk: u32) -> f32 {
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
     let g = wid.x + wid.y * nwg.x;
-    if (g >= p.total) { return; }
-    let chunk = g % p.chunks;
-    var t = g / p.chunks;
-    let mblk = t % p.mb;
-    let bi = t / p.mb;
-    let nblk = chunk * WG + lid;
-    if (nblk >= p.nb) { return; }
+    var mblk: u32;
+    var bi: u32;
+    var nblk: u32;
+    if (FLAT) {
+        let t = g * WG + lid;
+        if (t >= p.total) { return; }
+        nblk = t % p.nb;
+        mblk = (t / p.nb) % p.mb;
+        bi = t / (p.nb * p.mb);
+    } else {
+        if (g >= p.total) { return; }
+        let chunk = g % p.chunks;
+        let t = g / p.chunks;
+        mblk = t % p.mb;
+        bi = t / p.mb;
+        nblk = chunk * WG + lid;
+        if (nblk >= p.nb) { return; }
+    }
     // Batch offsets of A, B, C from the batch index.
     var aoff = 0u;
     var boff = 0u;

@@ -71,19 +71,20 @@ impl Epilogue {
 
     /// Override constants and uniform parameters (ACT, RES, alpha, beta) for the shaders.
     pub(crate) fn codes(&self, op: &str) -> Result<(u32, u32, f32, f32)> {
-        let (act, alpha, beta) =
-            match self.activation {
-                None | Some(Unary::Identity) => (0, 0.0, 0.0),
-                Some(Unary::Relu) => (1, 0.0, 0.0),
-                Some(Unary::LeakyRelu { alpha }) => (2, alpha, 0.0),
-                Some(Unary::Clip { min, max }) => (3, min, max),
-                Some(other) => return Err(Error::invalid(
+        let (act, alpha, beta) = match self.activation {
+            None | Some(Unary::Identity) => (0, 0.0, 0.0),
+            Some(Unary::Relu) => (1, 0.0, 0.0),
+            Some(Unary::LeakyRelu { alpha }) => (2, alpha, 0.0),
+            Some(Unary::Clip { min, max }) => (3, min, max),
+            Some(other) => {
+                return Err(Error::invalid(
                     op,
                     format!(
                         "fused activation {other:?} is not supported (Relu, LeakyRelu, Clip are)"
                     ),
-                )),
-            };
+                ))
+            }
+        };
         let res = match self.residual {
             None => 0,
             Some(Residual::BeforeActivation) => 1,

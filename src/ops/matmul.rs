@@ -347,7 +347,10 @@ fn prepare_plan(
         act_beta,
         ..Default::default()
     };
-    p.total = u(batches) * p.mb * p.chunks;
+    // Narrow outputs use the flat mapping (see matmul.wgsl): `total` counts invocations there.
+    let flat = nb < WG as usize;
+    p.total = if flat { u(batches) * p.mb * u(nb) } else { u(batches) * p.mb * p.chunks };
+    let groups = if flat { p.total.div_ceil(WG) } else { p.total };
     for (i, &d) in plan.batch.iter().enumerate() {
         p.shape[i] = u(d);
         p.a_bs[i] = u(plan.a_bs[i]);
@@ -372,6 +375,7 @@ fn prepare_plan(
         ("RES", res as f64),
         ("HAS_C", has_c as u8 as f64),
         ("WG", WG as f64),
+        ("FLAT", flat as u8 as f64),
     ];
     let pipe = ctx.pipeline(&shader!("matmul"), "main", &consts)?;
     let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
@@ -380,7 +384,7 @@ fn prepare_plan(
         &pipe,
         &[inputs[0], inputs[1], c, r, outputs[0]],
         &params_bytes(&p),
-        grid(p.total),
+        grid(groups),
     )?;
     Ok(Prepared::one(d))
 }
