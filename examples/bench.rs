@@ -260,6 +260,8 @@ fn run(args: Args) -> Result<()> {
             "gpu_p90_ms": gpu.p90_ms,
             "gpu_ms": gpu.samples_ms,
             "dispatches": r.dispatches,
+            "fusions": format!("{:?}", r.fusions),
+            "graph_ops": r.ops,
             "peak_activation_bytes": r.peak_activation_bytes,
             "naive_activation_bytes": r.naive_activation_bytes,
             "constant_bytes": r.constant_bytes,
@@ -287,6 +289,7 @@ fn run(args: Args) -> Result<()> {
         "GPU      median {:.2} ms, p90 {:.2} ms (timestamps, one pass)",
         gpu.median_ms, gpu.p90_ms
     );
+    println!("fusions  {:?}", r.fusions);
     println!(
         "memory   {:.2} MiB peak GPU = {:.2} MiB activations (liveness reuse; {:.2} MiB without) + {:.2} MiB constants",
         mib(r.peak_activation_bytes + r.constant_bytes),

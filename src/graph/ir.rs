@@ -330,6 +330,13 @@ pub enum Op {
         out_w: usize,
         nearest: bool,
     },
+    /// Fused by `passes::fuse`: multi-head attention over token rows. Inputs q, k, v
+    /// [n, t, heads * d] (head `h` owns channels h d .. (h + 1) d); output
+    /// [n, t, heads * d] = per (n, head): softmax(q k^T * scale) v.
+    TokenAttention {
+        heads: usize,
+        scale: f32,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -398,6 +405,7 @@ impl Op {
             Op::Where => "Where",
             Op::Range => "Range",
             Op::IpmWarp { .. } => "IpmWarp",
+            Op::TokenAttention { .. } => "TokenAttention",
         }
     }
 

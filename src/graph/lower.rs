@@ -446,6 +446,31 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
             };
             step(Box::new(op), vec![x()?, req(node, 1)?])
         }
+        Op::IpmWarp {
+            out_h,
+            out_w,
+            nearest,
+        } => {
+            let op = ops::warp::IpmWarp {
+                out_h: *out_h,
+                out_w: *out_w,
+                mode: if *nearest {
+                    ops::warp::Interp::Nearest
+                } else {
+                    ops::warp::Interp::Bilinear
+                },
+                padding: ops::warp::Padding::Zeros,
+                align_corners: false,
+            };
+            step(Box::new(op), vec![x()?, req(node, 1)?])
+        }
+        Op::TokenAttention { heads, scale } => step(
+            Box::new(ops::token_attention::TokenAttention {
+                heads: *heads,
+                scale: *scale,
+            }),
+            vec![x()?, req(node, 1)?, req(node, 2)?],
+        ),
         Op::BatchNorm { epsilon } => {
             let ins: Vec<ValueId> = (0..5).map(|i| req(node, i)).collect::<Result<_>>()?;
             step(Box::new(ops::norm::BatchNorm { epsilon: *epsilon }), ins)

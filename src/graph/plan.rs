@@ -223,6 +223,11 @@ impl Plan {
                     .unwrap_or(ctx.empty(&[1], GpuDType::F32)?),
             );
         }
+        // Bind groups do not own pooled buffers: the plan must hold every slot and constant, or
+        // they go back to the pool at the end of compile and the next allocation (another
+        // session, a one-off op) would share them with this plan.
+        keep.extend(slots);
+        keep.extend(gpu.into_values());
         Ok(Plan {
             inputs,
             outputs,

@@ -715,6 +715,7 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
             let x = s0()?;
             vec![vec![x[0], x[1], *out_h, *out_w]]
         }
+        Op::TokenAttention { .. } => vec![s0()?],
         Op::Resize(r) => {
             let x = s0()?;
             let rank = x.len();

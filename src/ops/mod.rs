@@ -24,6 +24,7 @@ pub mod pool;
 pub mod reduce;
 pub mod resize;
 pub mod softmax;
+pub mod token_attention;
 pub mod warp;
 
 /// What `prepare` hands back: the dispatches to record, in order, and any GPU tensors they need

@@ -3,7 +3,15 @@
 //!   any other BatchNormalization becomes a per-channel Mul + Add with constant operands;
 //! - Conv -> Relu / LeakyRelu / Clip and Conv -> Add (residual) become one Conv with an
 //!   epilogue (in either order: Conv -> Add -> Relu or Conv -> Relu -> Add).
-//! A pattern only fires when the intermediate value has no other reader and is not a graph output.
+//! - MatMul -> Add(bias) becomes one MatMul with a bias input;
+//! - GridSample whose grid is a homography applied to the constant output cell centres
+//!   (Transpose -> MatMul -> Slice/Clip/Slice -> Div -> Reshape, docs/model.md) becomes IpmWarp
+//!   of (feature, homography); the grid chain is then dead unless read elsewhere;
+//! - the multi-head attention core torch exports (Reshape -> Transpose of q, k, v -> MatMul ->
+//!   Mul(scale) -> Softmax -> MatMul -> Transpose -> Reshape) becomes TokenAttention of the
+//!   three [n, t, C] projections.
+//! A pattern only fires when the intermediate value has no other reader and is not a graph
+//! output (the grid chain excepted: it is only rerouted around, never rewritten).
 
 use std::sync::Arc;
 
@@ -16,6 +24,8 @@ pub struct FuseStats {
     pub conv_activation: usize,
     pub conv_residual: usize,
     pub matmul_bias: usize,
+    pub ipm_warp: usize,
+    pub token_attention: usize,
 }
 
 pub fn run(g: &mut Graph) -> FuseStats {
@@ -23,7 +33,229 @@ pub fn run(g: &mut Graph) -> FuseStats {
     batchnorm(g, &mut st);
     conv_epilogues(g, &mut st);
     matmul_bias(g, &mut st);
+    ipm_warp(g, &mut st);
+    token_attention(g, &mut st);
     st
+}
+
+/// Largest Clip lower bound still accepted as "keep z positive" (a guard, not a real clamp).
+const MAX_Z_EPS: f32 = 1e-3;
+/// How far the constant cell centres may be from the IpmWarp's own.
+const CENTRE_TOL: f32 = 1e-6;
+
+/// The node producing `v`, if it has op kind matching `f`.
+fn producer<'a>(
+    g: &'a Graph,
+    prod: &std::collections::HashMap<ValueId, usize>,
+    v: Option<ValueId>,
+    f: impl Fn(&Op) -> bool,
+) -> Option<&'a Node> {
+    let n = &g.nodes[*prod.get(&v?)?];
+    f(&n.op).then_some(n)
+}
+
+/// A Slice over the full rank-3 `p` keeping `lo..hi` of the last axis.
+fn is_last_axis_slice(g: &Graph, n: &Node, p: ValueId, lo: i64, hi: i64) -> bool {
+    let Op::Slice {
+        starts,
+        ends,
+        steps,
+        ..
+    } = &n.op
+    else {
+        return false;
+    };
+    let s = g.shape(p);
+    n.input(0) == Some(p)
+        && s.len() == 3
+        && starts == &[0, 0, lo]
+        && ends == &[s[0] as i64, s[1] as i64, hi]
+        && steps == &[1, 1, 1]
+}
+
+/// True when `c` is the [h * w, 3] table of normalized cell centres (x_j, y_i, 1), row-major,
+/// that IpmWarp uses for an h x w output (align_corners = false).
+fn is_cell_centres(c: &HostTensor, h: usize, w: usize) -> bool {
+    if c.shape != [h * w, 3] || c.dtype() != DType::F32 {
+        return false;
+    }
+    let d = c.as_f32();
+    (0..h).all(|i| {
+        (0..w).all(|j| {
+            let r = &d[(i * w + j) * 3..(i * w + j) * 3 + 3];
+            let x = (2 * j + 1) as f64 / w as f64 - 1.0;
+            let y = (2 * i + 1) as f64 / h as f64 - 1.0;
+            (r[0] as f64 - x).abs() <= CENTRE_TOL as f64
+                && (r[1] as f64 - y).abs() <= CENTRE_TOL as f64
+                && (r[2] - 1.0).abs() <= CENTRE_TOL
+        })
+    })
+}
+
+/// GridSample(feature, grid(H)) -> IpmWarp(feature, H); see docs/onnx.md for why the two agree.
+fn ipm_warp(g: &mut Graph, st: &mut FuseStats) {
+    let prod = g.producers();
+    for gi in 0..g.nodes.len() {
+        let Op::GridSample {
+            mode,
+            padding: GridPadding::Zeros,
+            align_corners: false,
+        } = g.nodes[gi].op
+        else {
+            continue;
+        };
+        if mode > 1 {
+            continue; // bicubic: IpmWarp has no such mode here
+        }
+        let Some(h) = match_homography_grid(g, &prod, &g.nodes[gi]) else {
+            continue;
+        };
+        let gs = g.shape(g.nodes[gi].input(1).unwrap_or(0)).to_vec();
+        let node = &mut g.nodes[gi];
+        node.op = Op::IpmWarp {
+            out_h: gs[1],
+            out_w: gs[2],
+            nearest: mode == 1,
+        };
+        node.inputs[1] = Some(h);
+        node.inputs.truncate(2);
+        st.ipm_warp += 1;
+    }
+}
+
+/// The homography value H when `gsn`'s grid is Reshape(Div(Slice(P, 0:2), Clip(Slice(P, 2:3),
+/// eps)), [B, h, w, 2]) with P = MatMul(centres, Transpose(H, [0, 2, 1])).
+fn match_homography_grid(
+    g: &Graph,
+    prod: &std::collections::HashMap<ValueId, usize>,
+    gsn: &Node,
+) -> Option<ValueId> {
+    let feature = gsn.input(0)?;
+    let grid = gsn.input(1)?;
+    let gs = g.shape(grid);
+    let fs = g.shape(feature);
+    if gs.len() != 4 || gs[3] != 2 || fs.len() != 4 || fs[0] != gs[0] {
+        return None;
+    }
+    let (b, h, w) = (gs[0], gs[1], gs[2]);
+    let reshape = producer(g, prod, Some(grid), |o| matches!(o, Op::Reshape { .. }))?;
+    let div = producer(g, prod, reshape.input(0), |o| {
+        matches!(o, Op::Binary(Binary::Div))
+    })?;
+    if g.shape(div.outputs[0]) != [b, h * w, 2] {
+        return None;
+    }
+    let clip = producer(g, prod, div.input(1), |o| match o {
+        Op::Unary(Unary::Clip(lo, hi)) => *lo > 0.0 && *lo <= MAX_Z_EPS && *hi == f32::INFINITY,
+        _ => false,
+    })?;
+    let zs = producer(g, prod, clip.input(0), |o| matches!(o, Op::Slice { .. }))?;
+    let xys = producer(g, prod, div.input(0), |o| matches!(o, Op::Slice { .. }))?;
+    let p = zs.input(0)?;
+    if g.shape(p) != [b, h * w, 3]
+        || !is_last_axis_slice(g, zs, p, 2, 3)
+        || !is_last_axis_slice(g, xys, p, 0, 2)
+    {
+        return None;
+    }
+    let mm = producer(g, prod, Some(p), |o| matches!(o, Op::MatMul))?;
+    if mm.inputs.len() != 2 || !is_cell_centres(g.konst(mm.input(0)?)?, h, w) {
+        return None;
+    }
+    let tr = producer(
+        g,
+        prod,
+        mm.input(1),
+        |o| matches!(o, Op::Transpose { perm } if perm == &[0, 2, 1]),
+    )?;
+    let hv = tr.input(0)?;
+    (g.shape(hv) == [b, 3, 3] && g.values[hv].dtype == DType::F32).then_some(hv)
+}
+
+/// The multi-head attention core -> TokenAttention(q, k, v).
+fn token_attention(g: &mut Graph, st: &mut FuseStats) {
+    let prod = g.producers();
+    let uses = g.use_counts();
+    for ri in 0..g.nodes.len() {
+        if !matches!(g.nodes[ri].op, Op::Reshape { .. }) {
+            continue;
+        }
+        let Some((qkv, heads, scale)) = match_attention(g, &prod, &uses, &g.nodes[ri]) else {
+            continue;
+        };
+        let node = &mut g.nodes[ri];
+        node.op = Op::TokenAttention { heads, scale };
+        node.inputs = qkv.into_iter().map(Some).collect();
+        st.token_attention += 1;
+    }
+}
+
+/// ([q, k, v], heads, scale) when `out` = Reshape(Transpose(MatMul(Softmax(Mul(MatMul(
+/// Transpose(Reshape(q), [0,2,1,3]), Transpose(Reshape(k), [0,2,3,1])), scale)),
+/// Transpose(Reshape(v), [0,2,1,3])), [0,2,1,3]), [n, t, C]) with every intermediate read once.
+fn match_attention(
+    g: &Graph,
+    prod: &std::collections::HashMap<ValueId, usize>,
+    uses: &[usize],
+    out: &Node,
+) -> Option<([ValueId; 3], usize, f32)> {
+    let once = |n: &Node| single_use(g, uses, n.outputs[0]).then_some(());
+    let perm = |p: &'static [usize]| move |o: &Op| matches!(o, Op::Transpose { perm } if perm == p);
+    let os = g.shape(out.outputs[0]).to_vec();
+    let t4 = producer(g, prod, out.input(0), perm(&[0, 2, 1, 3]))?;
+    once(t4)?;
+    let av = producer(g, prod, t4.input(0), |o| matches!(o, Op::MatMul))?;
+    once(av)?;
+    if av.inputs.len() != 2 {
+        return None;
+    }
+    let sm = producer(g, prod, av.input(0), |o| matches!(o, Op::Softmax { .. }))?;
+    once(sm)?;
+    let Op::Softmax { axis, .. } = sm.op else {
+        return None;
+    };
+    if axis != -1 && axis != 3 {
+        return None;
+    }
+    let mul = producer(g, prod, sm.input(0), |o| {
+        matches!(o, Op::Binary(Binary::Mul))
+    })?;
+    once(mul)?;
+    let scalar = |v: Option<ValueId>| {
+        v.and_then(|v| g.konst(v))
+            .filter(|t| t.numel() == 1 && t.dtype() == DType::F32)
+            .map(|t| t.as_f32()[0])
+    };
+    let (sv, scale) = match (scalar(mul.input(0)), scalar(mul.input(1))) {
+        (_, Some(s)) => (mul.input(0), s),
+        (Some(s), None) => (mul.input(1), s),
+        _ => return None,
+    };
+    let qk = producer(g, prod, sv, |o| matches!(o, Op::MatMul))?;
+    once(qk)?;
+    if qk.inputs.len() != 2 {
+        return None;
+    }
+    // Each of q, k, v: Transpose(Reshape(x [n, t, C] -> [n, t, heads, d]), perm).
+    let split = |v: Option<ValueId>, p: &'static [usize]| -> Option<(ValueId, usize)> {
+        let tr = producer(g, prod, v, perm(p))?;
+        once(tr)?;
+        let rs = producer(g, prod, tr.input(0), |o| matches!(o, Op::Reshape { .. }))?;
+        once(rs)?;
+        let x = rs.input(0)?;
+        let (xs, rsh) = (g.shape(x), g.shape(rs.outputs[0]));
+        (xs.len() == 3
+            && rsh.len() == 4
+            && xs == os
+            && rsh[..2] == xs[..2]
+            && rsh[2] * rsh[3] == xs[2]
+            && g.values[x].dtype == DType::F32)
+            .then_some((x, rsh[2]))
+    };
+    let (q, hq) = split(qk.input(0), &[0, 2, 1, 3])?;
+    let (k, hk) = split(qk.input(1), &[0, 2, 3, 1])?;
+    let (v, hv) = split(av.input(1), &[0, 2, 1, 3])?;
+    (hq == hk && hk == hv).then_some(([q, k, v], hq, scale))
 }
 
 /// MatMul -> Add(bias broadcastable to the product) becomes one MatMul with a bias input.

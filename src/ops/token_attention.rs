@@ -1,0 +1,168 @@
+//! Multi-head attention over token rows: the core of the windowed-attention subgraph that torch
+//! exports (Reshape -> Transpose -> MatMul -> Mul -> Softmax -> MatMul -> Transpose -> Reshape),
+//! fused by `graph::passes::fuse` into one barrier-free dispatch (`shaders/token_attention.wgsl`:
+//! one invocation per (row block, head, query), online softmax over the keys, no score matrix
+//! in memory).
+//!
+//! Inputs q, k, v [n, t, C] (C = heads * d; head `h` owns channels h d .. (h + 1) d).
+//! Output [n, t, C]: per row block and head, softmax((q k^T) * scale) v.
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{numel, shape_str, GpuTensor, Tensor};
+
+/// Output vec4s one workgroup accumulates (the shader's named registers).
+const CHUNK4: usize = 8;
+/// Queries per workgroup at most.
+const MAX_WG: usize = 64;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TokenAttention {
+    pub heads: usize,
+    /// Multiplies q k^T before the softmax (1 / sqrt(d) in the usual attention).
+    pub scale: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    n: u32,
+    t: u32,
+    c: u32,
+    heads: u32,
+    chunks: u32,
+    qblocks: u32,
+    groups: u32,
+    scale: f32,
+}
+
+impl TokenAttention {
+    /// (n, t, c, d) of valid inputs.
+    fn dims(&self, inputs: &[&[usize]]) -> Result<(usize, usize, usize, usize)> {
+        let op = "TokenAttention";
+        expect_inputs(op, inputs.len(), 3, 3)?;
+        let [n, t, c] = match inputs[0] {
+            [n, t, c] => [*n, *t, *c],
+            s => return Err(Error::shape(op, "q", "[n, t, C]", shape_str(s))),
+        };
+        non_empty(op, "q", inputs[0])?;
+        for (name, s) in [("k", inputs[1]), ("v", inputs[2])] {
+            if s != inputs[0] {
+                return Err(Error::shape(op, name, shape_str(inputs[0]), shape_str(s)));
+            }
+        }
+        if self.heads == 0 || c % self.heads != 0 {
+            return Err(Error::invalid(
+                op,
+                format!("{} heads do not divide the {c} channels of `q`", self.heads),
+            ));
+        }
+        if numel(inputs[0]) > u32::MAX as usize {
+            return Err(Error::shape(
+                op,
+                "q",
+                "fewer than 2^32 elements",
+                shape_str(inputs[0]),
+            ));
+        }
+        Ok((n, t, c, c / self.heads))
+    }
+}
+
+impl Op for TokenAttention {
+    fn name(&self) -> &str {
+        "TokenAttention"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        self.dims(inputs)?;
+        Ok(vec![inputs[0].to_vec()])
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        let (n, t, c, d) = self.dims(&shapes)?;
+        if outputs[0].shape != inputs[0].shape {
+            return Err(Error::shape(
+                "TokenAttention",
+                "output",
+                shape_str(&inputs[0].shape),
+                shape_str(&outputs[0].shape),
+            ));
+        }
+        let n4 = d.div_ceil(4);
+        let ch = n4.min(CHUNK4);
+        let chunks = n4.div_ceil(ch);
+        let wg = t.min(MAX_WG);
+        let qblocks = t.div_ceil(wg);
+        let groups = n * self.heads * chunks * qblocks;
+        let pipeline = ctx.pipeline(
+            &shader!("token_attention"),
+            "main",
+            &[
+                ("D", d as f64),
+                ("N4", n4 as f64),
+                ("QN", n4.min(8) as f64),
+                ("CH", ch as f64),
+                ("WG", wg as f64),
+            ],
+        )?;
+        let params = Params {
+            n: n as u32,
+            t: t as u32,
+            c: c as u32,
+            heads: self.heads as u32,
+            chunks: chunks as u32,
+            qblocks: qblocks as u32,
+            groups: groups as u32,
+            scale: self.scale,
+        };
+        let dsp = ctx.dispatch(
+            "TokenAttention",
+            &pipeline,
+            &[inputs[0], inputs[1], inputs[2], outputs[0]],
+            &params_bytes(&params),
+            grid(groups as u32),
+        )?;
+        Ok(Prepared::one(dsp))
+    }
+    /// The reference: scores materialized, softmax with the max subtracted, then the weighted
+    /// sum (in f64).
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
+        let (n, t, c, d) = self.dims(&shapes)?;
+        let (q, k, v) = (&inputs[0].data, &inputs[1].data, &inputs[2].data);
+        let mut out = vec![0f32; n * t * c];
+        let mut s = vec![0f64; t];
+        for b in 0..n {
+            for h in 0..self.heads {
+                for i in 0..t {
+                    let qi = (b * t + i) * c + h * d;
+                    for (j, sj) in s.iter_mut().enumerate() {
+                        let kj = (b * t + j) * c + h * d;
+                        let dot: f64 = (0..d).map(|e| q[qi + e] as f64 * k[kj + e] as f64).sum();
+                        *sj = dot * self.scale as f64;
+                    }
+                    let mx = s.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                    let den: f64 = s.iter().map(|x| (x - mx).exp()).sum();
+                    for e in 0..d {
+                        let mut acc = 0f64;
+                        for (j, sj) in s.iter().enumerate() {
+                            acc += (sj - mx).exp() * v[(b * t + j) * c + h * d + e] as f64;
+                        }
+                        out[qi + e] = (acc / den) as f32;
+                    }
+                }
+            }
+        }
+        Ok(vec![Tensor {
+            shape: inputs[0].shape.clone(),
+            data: out,
+        }])
+    }
+}
