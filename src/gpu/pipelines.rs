@@ -95,16 +95,10 @@ impl Context {
             return Ok(m.clone());
         }
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let desc = wgpu::ShaderModuleDescriptor {
+        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(shader.name),
             source: wgpu::ShaderSource::Wgsl(shader.source.into()),
-        };
-        let module = if std::env::var_os("BEVRT_UNCHECKED").is_some() {
-            // SAFETY: experiment toggle; see docs/performance.md.
-            unsafe { self.device.create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked()) }
-        } else {
-            self.device.create_shader_module(desc)
-        };
+        });
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("compiling shaders/{}.wgsl: {e}", shader.name)));
         }
