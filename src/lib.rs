@@ -15,3 +15,8 @@ pub mod synth;
 pub mod tensor;
 
 pub use error::{Error, Result};
+
+/// The README's library example, compiled as a doc test so it cannot rot.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
