@@ -11,8 +11,14 @@ fn main() {
     };
     println!("adapter: {}", ctx.describe());
     println!("cpu adapter: {}", ctx.is_cpu());
-    println!("max storage buffer binding: {} bytes", ctx.limits.max_storage_buffer_binding_size);
+    println!(
+        "max storage buffer binding: {} bytes",
+        ctx.limits.max_storage_buffer_binding_size
+    );
     println!("max buffer: {} bytes", ctx.limits.max_buffer_size);
-    println!("max invocations per workgroup: {}", ctx.limits.max_compute_invocations_per_workgroup);
+    println!(
+        "max invocations per workgroup: {}",
+        ctx.limits.max_compute_invocations_per_workgroup
+    );
     println!("features: {:?}", ctx.features);
 }

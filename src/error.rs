@@ -22,7 +22,11 @@ pub enum Error {
 
     /// A configuration file (rig YAML, palette CSV, class map) with a bad or missing key.
     #[error("{file}: key `{key}`: {msg}")]
-    Config { file: PathBuf, key: String, msg: String },
+    Config {
+        file: PathBuf,
+        key: String,
+        msg: String,
+    },
 
     /// A data file (image, label, .npy) that cannot be used.
     #[error("{file}: {msg}")]
@@ -30,11 +34,20 @@ pub enum Error {
 
     /// A tensor handed to an op has the wrong shape or the op's attributes do not fit it.
     #[error("{op}: tensor `{tensor}`: expected {expected}, got {got}")]
-    Shape { op: String, tensor: String, expected: String, got: String },
+    Shape {
+        op: String,
+        tensor: String,
+        expected: String,
+        got: String,
+    },
 
     /// A problem with one ONNX node.
     #[error("ONNX node `{node}` ({op}): {msg}")]
-    Onnx { node: String, op: String, msg: String },
+    Onnx {
+        node: String,
+        op: String,
+        msg: String,
+    },
 
     /// Every unsupported op / attribute / dtype of a model, found at load time.
     #[error("model uses what this runtime does not support:\n  {}", .items.join("\n  "))]
@@ -47,10 +60,16 @@ pub enum Error {
 
 impl Error {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io {
+            path: path.into(),
+            source,
+        }
     }
     pub fn invalid(what: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Invalid { what: what.into(), msg: msg.into() }
+        Error::Invalid {
+            what: what.into(),
+            msg: msg.into(),
+        }
     }
     pub fn shape(
         op: impl Into<String>,
@@ -58,12 +77,24 @@ impl Error {
         expected: impl Into<String>,
         got: impl Into<String>,
     ) -> Self {
-        Error::Shape { op: op.into(), tensor: tensor.into(), expected: expected.into(), got: got.into() }
+        Error::Shape {
+            op: op.into(),
+            tensor: tensor.into(),
+            expected: expected.into(),
+            got: got.into(),
+        }
     }
     pub fn data(file: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
-        Error::Data { file: file.into(), msg: msg.into() }
+        Error::Data {
+            file: file.into(),
+            msg: msg.into(),
+        }
     }
     pub fn onnx(node: impl Into<String>, op: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Onnx { node: node.into(), op: op.into(), msg: msg.into() }
+        Error::Onnx {
+            node: node.into(),
+            op: op.into(),
+            msg: msg.into(),
+        }
     }
 }

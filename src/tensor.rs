@@ -36,13 +36,20 @@ impl Tensor {
         if numel(&shape) != data.len() {
             return Err(Error::invalid(
                 "tensor",
-                format!("shape {shape:?} needs {} values, got {}", numel(&shape), data.len()),
+                format!(
+                    "shape {shape:?} needs {} values, got {}",
+                    numel(&shape),
+                    data.len()
+                ),
             ));
         }
         Ok(Tensor { shape, data })
     }
     pub fn zeros(shape: &[usize]) -> Tensor {
-        Tensor { shape: shape.to_vec(), data: vec![0.0; numel(shape)] }
+        Tensor {
+            shape: shape.to_vec(),
+            data: vec![0.0; numel(shape)],
+        }
     }
     pub fn numel(&self) -> usize {
         self.data.len()
@@ -63,7 +70,12 @@ impl Tensor {
 pub fn dims4(shape: &[usize], op: &str, name: &str) -> Result<[usize; 4]> {
     match shape {
         [n, c, h, w] => Ok([*n, *c, *h, *w]),
-        _ => Err(Error::shape(op, name, "a 4-D (N, C, H, W) tensor", shape_str(shape))),
+        _ => Err(Error::shape(
+            op,
+            name,
+            "a 4-D (N, C, H, W) tensor",
+            shape_str(shape),
+        )),
     }
 }
 
@@ -96,9 +108,18 @@ impl GpuTensor {
     /// A view of the same buffer with another shape of the same element count (reshape is free).
     pub fn reshaped(&self, shape: Vec<usize>) -> Result<GpuTensor> {
         if numel(&shape) != self.numel() {
-            return Err(Error::shape("reshape", "input", format!("{} elements", self.numel()), shape_str(&shape)));
+            return Err(Error::shape(
+                "reshape",
+                "input",
+                format!("{} elements", self.numel()),
+                shape_str(&shape),
+            ));
         }
-        Ok(GpuTensor { shape, dtype: self.dtype, buf: self.buf.clone() })
+        Ok(GpuTensor {
+            shape,
+            dtype: self.dtype,
+            buf: self.buf.clone(),
+        })
     }
     /// True when both share one buffer.
     pub fn same_buffer(&self, other: &GpuTensor) -> bool {
@@ -109,7 +130,8 @@ impl GpuTensor {
 const TENSOR_USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
     .union(wgpu::BufferUsages::COPY_SRC)
     .union(wgpu::BufferUsages::COPY_DST);
-const READBACK_USAGE: wgpu::BufferUsages = wgpu::BufferUsages::MAP_READ.union(wgpu::BufferUsages::COPY_DST);
+const READBACK_USAGE: wgpu::BufferUsages =
+    wgpu::BufferUsages::MAP_READ.union(wgpu::BufferUsages::COPY_DST);
 
 impl Context {
     /// An uninitialised (pool-recycled) GPU tensor; ops overwrite every element.
@@ -122,7 +144,11 @@ impl Context {
             )));
         }
         let buf = self.pool.get(&self.device, bytes, TENSOR_USAGE);
-        Ok(GpuTensor { shape: shape.to_vec(), dtype, buf: Arc::new(buf) })
+        Ok(GpuTensor {
+            shape: shape.to_vec(),
+            dtype,
+            buf: Arc::new(buf),
+        })
     }
 
     pub fn upload(&self, t: &Tensor) -> Result<GpuTensor> {
@@ -133,20 +159,34 @@ impl Context {
 
     pub fn upload_u32(&self, shape: &[usize], data: &[u32]) -> Result<GpuTensor> {
         if numel(shape) != data.len() {
-            return Err(Error::invalid("upload", format!("shape {shape:?} needs {} values, got {}", numel(shape), data.len())));
+            return Err(Error::invalid(
+                "upload",
+                format!(
+                    "shape {shape:?} needs {} values, got {}",
+                    numel(shape),
+                    data.len()
+                ),
+            ));
         }
         let g = self.empty(shape, DType::U32)?;
-        self.queue.write_buffer(g.buffer(), 0, bytemuck::cast_slice(data));
+        self.queue
+            .write_buffer(g.buffer(), 0, bytemuck::cast_slice(data));
         Ok(g)
     }
 
     /// Overwrites a GPU tensor's contents (same element count).
     pub fn write(&self, g: &GpuTensor, data: &[f32]) -> Result<()> {
         if data.len() != g.numel() {
-            return Err(Error::shape("write", "data", format!("{} values for {:?}", g.numel(), g.shape), data.len().to_string()));
+            return Err(Error::shape(
+                "write",
+                "data",
+                format!("{} values for {:?}", g.numel(), g.shape),
+                data.len().to_string(),
+            ));
         }
         if !data.is_empty() {
-            self.queue.write_buffer(g.buffer(), 0, bytemuck::cast_slice(data));
+            self.queue
+                .write_buffer(g.buffer(), 0, bytemuck::cast_slice(data));
         }
         Ok(())
     }
@@ -155,7 +195,10 @@ impl Context {
     pub fn download(&self, g: &GpuTensor) -> Result<Tensor> {
         let mut data = vec![0f32; g.numel()];
         self.read_words(g, bytemuck::cast_slice_mut(&mut data))?;
-        Ok(Tensor { shape: g.shape.clone(), data })
+        Ok(Tensor {
+            shape: g.shape.clone(),
+            data,
+        })
     }
 
     pub fn download_u32(&self, g: &GpuTensor) -> Result<Vec<u32>> {
@@ -167,14 +210,21 @@ impl Context {
     /// Copies a tensor's 4-byte words into `out` (len = numel) through a pooled staging buffer.
     pub fn read_words(&self, g: &GpuTensor, out: &mut [u32]) -> Result<()> {
         if out.len() != g.numel() {
-            return Err(Error::invalid("download", format!("output holds {} words, tensor has {}", out.len(), g.numel())));
+            return Err(Error::invalid(
+                "download",
+                format!("output holds {} words, tensor has {}", out.len(), g.numel()),
+            ));
         }
         if out.is_empty() {
             return Ok(());
         }
         let bytes = g.bytes();
         let staging = self.pool.get(&self.device, bytes, READBACK_USAGE);
-        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("readback"),
+            });
         enc.copy_buffer_to_buffer(g.buffer(), 0, staging.buffer(), 0, bytes);
         self.queue.submit([enc.finish()]);
         let slice = staging.buffer().slice(0..bytes);
@@ -187,7 +237,9 @@ impl Context {
             .map_err(|_| Error::Gpu("read-back: map callback never ran".into()))?
             .map_err(|e| Error::Gpu(format!("read-back: {e}")))?;
         {
-            let view = slice.get_mapped_range().map_err(|e| Error::Gpu(format!("read-back: {e}")))?;
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("read-back: {e}")))?;
             out.copy_from_slice(bytemuck::cast_slice(&view));
         }
         staging.buffer().unmap();

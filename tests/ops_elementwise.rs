@@ -11,7 +11,10 @@ fn unary_ops_match_cpu_twin() {
     let ops = [
         Unary::Relu,
         Unary::LeakyRelu { alpha: 0.1 },
-        Unary::Clip { min: -0.3, max: 0.5 },
+        Unary::Clip {
+            min: -0.3,
+            max: 0.5,
+        },
         Unary::Sigmoid,
         Unary::Tanh,
         Unary::Erf,
@@ -21,7 +24,10 @@ fn unary_ops_match_cpu_twin() {
         Unary::Exp,
         Unary::Abs,
         Unary::Identity,
-        Unary::Affine { alpha: 2.0, beta: -1.0 },
+        Unary::Affine {
+            alpha: 2.0,
+            beta: -1.0,
+        },
     ];
     for shape in [vec![1], vec![7, 13], vec![2, 3, 5, 9], vec![1, 1, 300, 257]] {
         let mut x = rng.tensor(&shape);
@@ -36,8 +42,15 @@ fn unary_ops_match_cpu_twin() {
         }
         let sq: Vec<f32> = x.data.iter().map(|v| v.abs()).collect();
         let xs = bevrt::tensor::Tensor::new(shape.clone(), sq).unwrap();
-        let got = ctx.download(&run(&ctx, &Unary::Sqrt, &[&ctx.upload(&xs).unwrap()]).unwrap()[0]).unwrap();
-        assert_close("sqrt", &got.data, &Unary::Sqrt.cpu(&[&xs]).unwrap()[0].data, 1e-5);
+        let got = ctx
+            .download(&run(&ctx, &Unary::Sqrt, &[&ctx.upload(&xs).unwrap()]).unwrap()[0])
+            .unwrap();
+        assert_close(
+            "sqrt",
+            &got.data,
+            &Unary::Sqrt.cpu(&[&xs]).unwrap()[0].data,
+            1e-5,
+        );
     }
 }
 
@@ -59,23 +72,54 @@ fn binary_ops_broadcast_like_numpy() {
             *v = v.abs() + 0.5; // keeps Div and Pow well conditioned
         }
         let (ga, gb) = (ctx.upload(&a).unwrap(), ctx.upload(&b).unwrap());
-        for op in [Binary::Add, Binary::Sub, Binary::Mul, Binary::Div, Binary::Max, Binary::Min] {
-            let got = ctx.download(&run(&ctx, &op, &[&ga, &gb]).unwrap()[0]).unwrap();
+        for op in [
+            Binary::Add,
+            Binary::Sub,
+            Binary::Mul,
+            Binary::Div,
+            Binary::Max,
+            Binary::Min,
+        ] {
+            let got = ctx
+                .download(&run(&ctx, &op, &[&ga, &gb]).unwrap()[0])
+                .unwrap();
             let want = &op.cpu(&[&a, &b]).unwrap()[0];
             assert_eq!(got.shape, want.shape, "{op:?} {sa:?} {sb:?}");
-            assert_close(&format!("{op:?} {sa:?} {sb:?}"), &got.data, &want.data, 1e-5);
+            assert_close(
+                &format!("{op:?} {sa:?} {sb:?}"),
+                &got.data,
+                &want.data,
+                1e-5,
+            );
         }
-        let pa = bevrt::tensor::Tensor::new(a.shape.clone(), a.data.iter().map(|v| v.abs() + 0.1).collect()).unwrap();
-        let got = ctx.download(&run(&ctx, &Binary::Pow, &[&ctx.upload(&pa).unwrap(), &gb]).unwrap()[0]).unwrap();
-        assert_close("pow", &got.data, &Binary::Pow.cpu(&[&pa, &b]).unwrap()[0].data, 1e-4);
+        let pa = bevrt::tensor::Tensor::new(
+            a.shape.clone(),
+            a.data.iter().map(|v| v.abs() + 0.1).collect(),
+        )
+        .unwrap();
+        let got = ctx
+            .download(&run(&ctx, &Binary::Pow, &[&ctx.upload(&pa).unwrap(), &gb]).unwrap()[0])
+            .unwrap();
+        assert_close(
+            "pow",
+            &got.data,
+            &Binary::Pow.cpu(&[&pa, &b]).unwrap()[0].data,
+            1e-4,
+        );
     }
 }
 
 #[test]
 fn bad_shapes_are_errors_naming_the_op() {
-    let e = Binary::Add.output_shapes(&[&[2, 3], &[4, 3]]).unwrap_err().to_string();
+    let e = Binary::Add
+        .output_shapes(&[&[2, 3], &[4, 3]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("Add") && e.contains("[4, 3]"), "{e}");
-    let e = Unary::Relu.output_shapes(&[&[2, 0]]).unwrap_err().to_string();
+    let e = Unary::Relu
+        .output_shapes(&[&[2, 0]])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("zero-sized"), "{e}");
 }
 
@@ -89,7 +133,9 @@ fn steady_state_allocates_nothing() {
     for _ in 0..4 {
         let y = run(&ctx, &Unary::Relu, &[&gx]).unwrap();
         let a = ctx.download(&y[0]).unwrap();
-        let again = ctx.download(&run(&ctx, &Unary::Relu, &[&gx]).unwrap()[0]).unwrap();
+        let again = ctx
+            .download(&run(&ctx, &Unary::Relu, &[&gx]).unwrap()[0])
+            .unwrap();
         assert_eq!(a.data, again.data, "bit-identical runs");
         // The first iteration is the warm-up that fills the pipeline cache and buffer pool.
         counts.get_or_insert((ctx.pipelines_created(), ctx.buffers_allocated()));

@@ -5,7 +5,10 @@ fn every_shader_validates_with_naga() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
     let mut count = 0;
     let mut failures = Vec::new();
-    let mut entries: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut entries: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     entries.sort();
     for path in entries {
         if path.extension().and_then(|e| e.to_str()) != Some("wgsl") {
@@ -16,15 +19,30 @@ fn every_shader_validates_with_naga() {
         let module = match naga::front::wgsl::parse_str(&src) {
             Ok(m) => m,
             Err(e) => {
-                failures.push(format!("{}: parse: {}", path.display(), e.emit_to_string(&src)));
+                failures.push(format!(
+                    "{}: parse: {}",
+                    path.display(),
+                    e.emit_to_string(&src)
+                ));
                 continue;
             }
         };
-        let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
+        let mut v = naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::all(),
+        );
         if let Err(e) = v.validate(&module) {
-            failures.push(format!("{}: validate: {}", path.display(), e.emit_to_string(&src)));
+            failures.push(format!(
+                "{}: validate: {}",
+                path.display(),
+                e.emit_to_string(&src)
+            ));
         }
     }
-    assert!(failures.is_empty(), "invalid shaders:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "invalid shaders:\n{}",
+        failures.join("\n")
+    );
     assert!(count >= 2, "expected shader files in {}", dir.display());
 }

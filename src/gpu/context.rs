@@ -71,10 +71,21 @@ impl Context {
             .await
             .map_err(|e| Error::Gpu(format!("request_device on `{}`: {e}", info.name)))?;
         log::info!("GPU adapter: {}", describe(&info));
-        Ok(Context { device, queue, info, features, limits, pipelines: PipelineCache::default(), pool: BufferPool::default() })
+        Ok(Context {
+            device,
+            queue,
+            info,
+            features,
+            limits,
+            pipelines: PipelineCache::default(),
+            pool: BufferPool::default(),
+        })
     }
 
-    async fn choose_adapter(instance: &wgpu::Instance, backends: wgpu::Backends) -> Result<wgpu::Adapter> {
+    async fn choose_adapter(
+        instance: &wgpu::Instance,
+        backends: wgpu::Backends,
+    ) -> Result<wgpu::Adapter> {
         let adapters = instance.enumerate_adapters(backends).await;
         if let Ok(name) = std::env::var("WGPU_ADAPTER_NAME") {
             let want = name.to_lowercase();
@@ -91,7 +102,10 @@ impl Context {
         }
         let power_preference = wgpu::PowerPreference::from_env().unwrap_or_default();
         if let Ok(a) = instance
-            .request_adapter(&wgpu::RequestAdapterOptions { power_preference, ..Default::default() })
+            .request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference,
+                ..Default::default()
+            })
             .await
         {
             // lavapipe shows up on both Vulkan and GL; the GL one lacks most features.
@@ -111,7 +125,10 @@ impl Context {
             };
             (backend, kind)
         };
-        adapters.into_iter().min_by_key(rank).ok_or_else(|| Error::NoAdapter(NO_ADAPTER_HELP.into()))
+        adapters
+            .into_iter()
+            .min_by_key(rank)
+            .ok_or_else(|| Error::NoAdapter(NO_ADAPTER_HELP.into()))
     }
 
     /// One line: adapter name, device type, backend, driver.
@@ -131,7 +148,10 @@ impl Context {
     /// Blocks until all submitted work is done; reports a lost device as an error.
     pub fn wait(&self) -> Result<()> {
         self.device
-            .poll(wgpu::PollType::Wait { submission_index: None, timeout: None })
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: None,
+            })
             .map(|_| ())
             .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))
     }
@@ -148,5 +168,8 @@ impl Context {
 }
 
 fn describe(i: &wgpu::AdapterInfo) -> String {
-    format!("{} ({:?}, {:?} backend, driver {} {})", i.name, i.device_type, i.backend, i.driver, i.driver_info)
+    format!(
+        "{} ({:?}, {:?} backend, driver {} {})",
+        i.name, i.device_type, i.backend, i.driver, i.driver_info
+    )
 }

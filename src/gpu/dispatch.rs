@@ -58,25 +58,37 @@ impl Context {
                 )));
             }
         }
-        if workgroups.iter().any(|&g| g > self.limits.max_compute_workgroups_per_dimension) {
-            return Err(Error::Gpu(format!("{label}: grid {workgroups:?} exceeds the adapter limit")));
+        if workgroups
+            .iter()
+            .any(|&g| g > self.limits.max_compute_workgroups_per_dimension)
+        {
+            return Err(Error::Gpu(format!(
+                "{label}: grid {workgroups:?} exceeds the adapter limit"
+            )));
         }
         let params_buf = (!params.is_empty()).then(|| {
             let mut bytes = params.to_vec();
             bytes.resize(bytes.len().div_ceil(16) * 16, 0);
-            self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(&label),
-                contents: &bytes,
-                usage: wgpu::BufferUsages::UNIFORM,
-            })
+            self.device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(&label),
+                    contents: &bytes,
+                    usage: wgpu::BufferUsages::UNIFORM,
+                })
         });
         let mut entries: Vec<wgpu::BindGroupEntry> = buffers
             .iter()
             .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.binding() })
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.binding(),
+            })
             .collect();
         if let Some(p) = &params_buf {
-            entries.push(wgpu::BindGroupEntry { binding: buffers.len() as u32, resource: p.as_entire_binding() });
+            entries.push(wgpu::BindGroupEntry {
+                binding: buffers.len() as u32,
+                resource: p.as_entire_binding(),
+            });
         }
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -85,14 +97,30 @@ impl Context {
             entries: &entries,
         });
         if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(Error::Gpu(format!("{label}: bind group for `{}`: {e}", pipeline.key)));
+            return Err(Error::Gpu(format!(
+                "{label}: bind group for `{}`: {e}",
+                pipeline.key
+            )));
         }
-        Ok(Dispatch { label, pipeline: pipeline.clone(), bind_group, workgroups, _params: params_buf })
+        Ok(Dispatch {
+            label,
+            pipeline: pipeline.clone(),
+            bind_group,
+            workgroups,
+            _params: params_buf,
+        })
     }
 
     /// Records dispatches into one compute pass of `encoder`.
-    pub fn encode<'a>(&self, encoder: &mut wgpu::CommandEncoder, dispatches: impl IntoIterator<Item = &'a Dispatch>) {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("bevrt"), timestamp_writes: None });
+    pub fn encode<'a>(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        dispatches: impl IntoIterator<Item = &'a Dispatch>,
+    ) {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("bevrt"),
+            timestamp_writes: None,
+        });
         for d in dispatches {
             pass.set_pipeline(&d.pipeline.pipeline);
             pass.set_bind_group(0, &d.bind_group, &[]);
@@ -102,7 +130,11 @@ impl Context {
 
     /// Runs dispatches in order: one encoder, one pass, one submit; waits for completion.
     pub fn run<'a>(&self, dispatches: impl IntoIterator<Item = &'a Dispatch>) -> Result<()> {
-        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("bevrt run") });
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("bevrt run"),
+            });
         self.encode(&mut encoder, dispatches);
         self.queue.submit([encoder.finish()]);
         self.wait()

@@ -26,7 +26,12 @@ macro_rules! shader {
     ($name:literal) => {
         $crate::gpu::Shader {
             name: $name,
-            source: include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $name, ".wgsl")),
+            source: include_str!(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/shaders/",
+                $name,
+                ".wgsl"
+            )),
         }
     };
 }
@@ -59,7 +64,12 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 impl Context {
     /// The pipeline for `shader`'s `entry` with the given override constants; compiled on first
     /// use, then shared. Constants are matched by their WGSL identifier.
-    pub fn pipeline(&self, shader: &Shader, entry: &str, constants: &[(&str, f64)]) -> Result<Arc<Pipeline>> {
+    pub fn pipeline(
+        &self,
+        shader: &Shader,
+        entry: &str,
+        constants: &[(&str, f64)],
+    ) -> Result<Arc<Pipeline>> {
         let mut key = format!("{}::{}", shader.name, entry);
         for (k, v) in constants {
             key.push_str(&format!(" {k}={v}"));
@@ -69,22 +79,28 @@ impl Context {
         }
         let module = self.module(shader)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(&key),
-            layout: None,
-            module: &module,
-            entry_point: Some(entry),
-            compilation_options: wgpu::PipelineCompilationOptions {
-                constants,
-                zero_initialize_workgroup_memory: false,
-            },
-            cache: None,
-        });
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(&key),
+                layout: None,
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants,
+                    zero_initialize_workgroup_memory: false,
+                },
+                cache: None,
+            });
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("creating pipeline `{key}`: {e}")));
         }
         let layout = pipeline.get_bind_group_layout(0);
-        let p = Arc::new(Pipeline { key: key.clone(), pipeline, layout });
+        let p = Arc::new(Pipeline {
+            key: key.clone(),
+            pipeline,
+            layout,
+        });
         self.pipelines.created.fetch_add(1, Ordering::Relaxed);
         lock(&self.pipelines.pipelines).insert(key, p.clone());
         Ok(p)
@@ -95,12 +111,17 @@ impl Context {
             return Ok(m.clone());
         }
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(shader.name),
-            source: wgpu::ShaderSource::Wgsl(shader.source.into()),
-        });
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(shader.name),
+                source: wgpu::ShaderSource::Wgsl(shader.source.into()),
+            });
         if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(Error::Gpu(format!("compiling shaders/{}.wgsl: {e}", shader.name)));
+            return Err(Error::Gpu(format!(
+                "compiling shaders/{}.wgsl: {e}",
+                shader.name
+            )));
         }
         let module = Arc::new(module);
         lock(&self.pipelines.modules).insert(shader.name, module.clone());

@@ -34,7 +34,9 @@ pub struct PooledBuffer {
 impl PooledBuffer {
     pub fn buffer(&self) -> &wgpu::Buffer {
         // Only `drop` takes the buffer out.
-        self.buffer.as_ref().expect("pooled buffer present until drop")
+        self.buffer
+            .as_ref()
+            .expect("pooled buffer present until drop")
     }
     pub fn size(&self) -> u64 {
         self.key.0
@@ -55,7 +57,12 @@ impl BufferPool {
         self.inner.allocated.load(Ordering::Relaxed)
     }
 
-    pub(crate) fn get(&self, device: &wgpu::Device, bytes: u64, usage: wgpu::BufferUsages) -> PooledBuffer {
+    pub(crate) fn get(
+        &self,
+        device: &wgpu::Device,
+        bytes: u64,
+        usage: wgpu::BufferUsages,
+    ) -> PooledBuffer {
         let key = (round_size(bytes), usage.bits());
         let reused = {
             let mut free = self.inner.free.lock().unwrap_or_else(|p| p.into_inner());
@@ -70,6 +77,10 @@ impl BufferPool {
                 mapped_at_creation: false,
             })
         });
-        PooledBuffer { buffer: Some(buffer), key, pool: self.inner.clone() }
+        PooledBuffer {
+            buffer: Some(buffer),
+            key,
+            pool: self.inner.clone(),
+        }
     }
 }

@@ -17,7 +17,10 @@ pub struct Profiler {
 impl Profiler {
     pub fn new(ctx: &Context, capacity: usize) -> Result<Profiler> {
         if !ctx.has_timestamps() {
-            return Err(Error::Gpu(format!("adapter `{}` has no TIMESTAMP_QUERY feature", ctx.info.name)));
+            return Err(Error::Gpu(format!(
+                "adapter `{}` has no TIMESTAMP_QUERY feature",
+                ctx.info.name
+            )));
         }
         let capacity = capacity.max(1) as u32;
         let count = capacity * 2;
@@ -57,7 +60,9 @@ impl Profiler {
             .map_err(|_| Error::Gpu("timestamp read-back never completed".into()))?
             .map_err(|e| Error::Gpu(format!("timestamp read-back: {e}")))?;
         let ticks = {
-            let view = slice.get_mapped_range().map_err(|e| Error::Gpu(format!("timestamp read-back: {e}")))?;
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("timestamp read-back: {e}")))?;
             bytemuck::cast_slice::<u8, u64>(&view).to_vec()
         };
         self.readback.unmap();
@@ -71,11 +76,26 @@ impl Profiler {
 
 impl Context {
     /// Runs every dispatch in its own timed pass; returns (label, GPU ms) per dispatch.
-    pub fn run_profiled(&self, dispatches: &[Dispatch], prof: &Profiler) -> Result<Vec<(String, f64)>> {
+    pub fn run_profiled(
+        &self,
+        dispatches: &[Dispatch],
+        prof: &Profiler,
+    ) -> Result<Vec<(String, f64)>> {
         if dispatches.len() as u32 > prof.capacity {
-            return Err(Error::invalid("profiler", format!("{} dispatches, capacity {}", dispatches.len(), prof.capacity)));
+            return Err(Error::invalid(
+                "profiler",
+                format!(
+                    "{} dispatches, capacity {}",
+                    dispatches.len(),
+                    prof.capacity
+                ),
+            ));
         }
-        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("profiled run") });
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("profiled run"),
+            });
         for (i, d) in dispatches.iter().enumerate() {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(&d.label),
@@ -94,12 +114,20 @@ impl Context {
         enc.copy_buffer_to_buffer(&prof.resolve, 0, &prof.readback, 0, count as u64 * 8);
         self.queue.submit([enc.finish()]);
         let ticks = prof.read(self, count)?;
-        Ok(dispatches.iter().enumerate().map(|(i, d)| (d.label.clone(), prof.ms(ticks[2 * i], ticks[2 * i + 1]))).collect())
+        Ok(dispatches
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (d.label.clone(), prof.ms(ticks[2 * i], ticks[2 * i + 1])))
+            .collect())
     }
 
     /// Runs the dispatches in one timed pass (as `run` does) and returns its GPU time in ms.
     pub fn run_timed(&self, dispatches: &[Dispatch], prof: &Profiler) -> Result<f64> {
-        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("timed run") });
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("timed run"),
+            });
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("bevrt timed"),

@@ -13,8 +13,13 @@ const MAX_RANK: usize = 8;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Unary {
     Relu,
-    LeakyRelu { alpha: f32 },
-    Clip { min: f32, max: f32 },
+    LeakyRelu {
+        alpha: f32,
+    },
+    Clip {
+        min: f32,
+        max: f32,
+    },
     Sigmoid,
     Tanh,
     Erf,
@@ -28,7 +33,10 @@ pub enum Unary {
     Abs,
     Identity,
     /// alpha * x + beta
-    Affine { alpha: f32, beta: f32 },
+    Affine {
+        alpha: f32,
+        beta: f32,
+    },
 }
 
 impl Unary {
@@ -126,17 +134,36 @@ impl Op for Unary {
         non_empty("Unary", "x", inputs[0])?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let (code, alpha, beta) = self.code();
         let n = inputs[0].numel() as u32;
         let p = ctx.pipeline(&shader!("unary"), "main", &[("OP", code as f64)])?;
-        let params = UnaryParams { n, alpha, beta, _pad: 0 };
-        let d = ctx.dispatch(format!("{self:?}"), &p, &[inputs[0], outputs[0]], &params_bytes(&params), grid(n.div_ceil(WG)))?;
+        let params = UnaryParams {
+            n,
+            alpha,
+            beta,
+            _pad: 0,
+        };
+        let d = ctx.dispatch(
+            format!("{self:?}"),
+            &p,
+            &[inputs[0], outputs[0]],
+            &params_bytes(&params),
+            grid(n.div_ceil(WG)),
+        )?;
         Ok(Prepared::one(d))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
-        Ok(vec![Tensor { shape: x.shape.clone(), data: x.data.iter().map(|&v| self.apply(v)).collect() }])
+        Ok(vec![Tensor {
+            shape: x.shape.clone(),
+            data: x.data.iter().map(|&v| self.apply(v)).collect(),
+        }])
     }
 }
 
@@ -173,14 +200,27 @@ pub fn broadcast_shape(op: &str, a: &[usize], b: &[usize]) -> Result<Vec<usize>>
     let rank = a.len().max(b.len());
     let mut out = vec![0; rank];
     for i in 0..rank {
-        let da = if i + a.len() >= rank { a[i + a.len() - rank] } else { 1 };
-        let db = if i + b.len() >= rank { b[i + b.len() - rank] } else { 1 };
+        let da = if i + a.len() >= rank {
+            a[i + a.len() - rank]
+        } else {
+            1
+        };
+        let db = if i + b.len() >= rank {
+            b[i + b.len() - rank]
+        } else {
+            1
+        };
         out[i] = match (da, db) {
             (x, y) if x == y => x,
             (1, y) => y,
             (x, 1) => x,
             _ => {
-                return Err(Error::shape(op, "b", format!("a shape broadcastable with {a:?}"), format!("{b:?}")));
+                return Err(Error::shape(
+                    op,
+                    "b",
+                    format!("a shape broadcastable with {a:?}"),
+                    format!("{b:?}"),
+                ));
             }
         };
     }
@@ -221,13 +261,26 @@ impl Op for Binary {
         non_empty("Binary", "b", inputs[1])?;
         let out = broadcast_shape(&format!("{self:?}"), inputs[0], inputs[1])?;
         if out.len() > MAX_RANK {
-            return Err(Error::shape(format!("{self:?}"), "a", format!("rank <= {MAX_RANK}"), format!("{out:?}")));
+            return Err(Error::shape(
+                format!("{self:?}"),
+                "a",
+                format!("rank <= {MAX_RANK}"),
+                format!("{out:?}"),
+            ));
         }
         Ok(vec![out])
     }
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared> {
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
         let out = &outputs[0].shape;
-        let (sa, sb) = (broadcast_strides(&inputs[0].shape, out), broadcast_strides(&inputs[1].shape, out));
+        let (sa, sb) = (
+            broadcast_strides(&inputs[0].shape, out),
+            broadcast_strides(&inputs[1].shape, out),
+        );
         let mut params = BinaryParams {
             n: numel(out) as u32,
             rank: out.len().max(1) as u32,
@@ -254,7 +307,10 @@ impl Op for Binary {
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (a, b) = (inputs[0], inputs[1]);
         let out = broadcast_shape(&format!("{self:?}"), &a.shape, &b.shape)?;
-        let (sa, sb) = (broadcast_strides(&a.shape, &out), broadcast_strides(&b.shape, &out));
+        let (sa, sb) = (
+            broadcast_strides(&a.shape, &out),
+            broadcast_strides(&b.shape, &out),
+        );
         let n = numel(&out);
         let mut data = Vec::with_capacity(n);
         for i in 0..n {

@@ -219,7 +219,13 @@ fn block_dispatch(
         _p: [0; 2],
     };
     let pipe = ctx.pipeline(&shader!("block_copy"), "main", &[])?;
-    ctx.dispatch(label, &pipe, &[src, dst], &params_bytes(&p), grid((n as u32).div_ceil(WG)))
+    ctx.dispatch(
+        label,
+        &pipe,
+        &[src, dst],
+        &params_bytes(&p),
+        grid((n as u32).div_ceil(WG)),
+    )
 }
 
 /// A strided read that is `outer` contiguous blocks: (outer, chunk, base, block stride).
@@ -247,7 +253,12 @@ fn as_blocks(read: &Strided, input: &[usize]) -> Option<(usize, usize, usize, us
         return Some((1, read.shape[d] * chunk, read.base as usize, 0));
     }
     if read.strides[d] > 0 && k < r {
-        return Some((read.shape[d], chunk, read.base as usize, read.strides[d] as usize));
+        return Some((
+            read.shape[d],
+            chunk,
+            read.base as usize,
+            read.strides[d] as usize,
+        ));
     }
     None
 }
@@ -357,10 +368,25 @@ impl Op for StridedCopy {
             return Ok(Prepared::default());
         }
         let d = match as_blocks(&plan, &inputs[0].shape) {
-            Some((outer, chunk, base, stride)) => {
-                block_dispatch(ctx, self.name(), inputs[0], outputs[0], outer, chunk, (base, stride), (0, chunk))?
-            }
-            None => copy_dispatch(ctx, self.name(), inputs[0], outputs[0], &plan, 0, &strides(&plan.shape))?,
+            Some((outer, chunk, base, stride)) => block_dispatch(
+                ctx,
+                self.name(),
+                inputs[0],
+                outputs[0],
+                outer,
+                chunk,
+                (base, stride),
+                (0, chunk),
+            )?,
+            None => copy_dispatch(
+                ctx,
+                self.name(),
+                inputs[0],
+                outputs[0],
+                &plan,
+                0,
+                &strides(&plan.shape),
+            )?,
         };
         Ok(Prepared::one(d))
     }
@@ -428,7 +454,16 @@ impl Op for Concat {
                 let chunk: usize = x.shape[self.axis..].iter().product();
                 let out_chunk: usize = out[self.axis..].iter().product();
                 let base = offset as usize * ost[self.axis] as usize;
-                p.dispatches.push(block_dispatch(ctx, "Concat", x, outputs[0], outer, chunk, (0, chunk), (base, out_chunk))?);
+                p.dispatches.push(block_dispatch(
+                    ctx,
+                    "Concat",
+                    x,
+                    outputs[0],
+                    outer,
+                    chunk,
+                    (0, chunk),
+                    (base, out_chunk),
+                )?);
             }
             offset += x.shape[self.axis] as i64;
         }

@@ -349,7 +349,11 @@ fn prepare_plan(
     };
     // Narrow outputs use the flat mapping (see matmul.wgsl): `total` counts invocations there.
     let flat = nb < WG as usize;
-    p.total = if flat { u(batches) * p.mb * u(nb) } else { u(batches) * p.mb * p.chunks };
+    p.total = if flat {
+        u(batches) * p.mb * u(nb)
+    } else {
+        u(batches) * p.mb * p.chunks
+    };
     let groups = if flat { p.total.div_ceil(WG) } else { p.total };
     for (i, &d) in plan.batch.iter().enumerate() {
         p.shape[i] = u(d);

@@ -37,7 +37,10 @@ pub struct Prepared {
 
 impl Prepared {
     pub fn one(d: Dispatch) -> Prepared {
-        Prepared { dispatches: vec![d], keep: Vec::new() }
+        Prepared {
+            dispatches: vec![d],
+            keep: Vec::new(),
+        }
     }
 }
 
@@ -55,7 +58,12 @@ pub trait Op {
     }
 
     /// Builds the dispatches that compute `outputs` from `inputs` (called once per plan).
-    fn prepare(&self, ctx: &Context, inputs: &[&GpuTensor], outputs: &[&GpuTensor]) -> Result<Prepared>;
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared>;
 
     /// The CPU reference. Index outputs (argmax) are returned as exact f32 values.
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>>;
@@ -80,8 +88,15 @@ pub fn run(ctx: &Context, op: &dyn Op, inputs: &[&GpuTensor]) -> Result<Vec<GpuT
 /// Checks the number of inputs an op was given.
 pub fn expect_inputs(op: &str, inputs: usize, min: usize, max: usize) -> Result<()> {
     if inputs < min || inputs > max {
-        let want = if min == max { format!("{min}") } else { format!("{min} to {max}") };
-        return Err(Error::invalid(op, format!("expected {want} inputs, got {inputs}")));
+        let want = if min == max {
+            format!("{min}")
+        } else {
+            format!("{min} to {max}")
+        };
+        return Err(Error::invalid(
+            op,
+            format!("expected {want} inputs, got {inputs}"),
+        ));
     }
     Ok(())
 }
@@ -89,7 +104,12 @@ pub fn expect_inputs(op: &str, inputs: usize, min: usize, max: usize) -> Result<
 /// Rejects zero-sized dimensions, which no kernel dispatches for.
 pub fn non_empty(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
     if shape.iter().any(|&d| d == 0) {
-        return Err(Error::shape(op, tensor, "no zero-sized dimension", format!("{shape:?}")));
+        return Err(Error::shape(
+            op,
+            tensor,
+            "no zero-sized dimension",
+            format!("{shape:?}"),
+        ));
     }
     Ok(())
 }

@@ -298,7 +298,13 @@ impl Op for Resize {
         let r = x.len();
         // Only the two trailing dims resized (NCHW images): the plane kernel.
         let leading_identity = r >= 2
-            && (0..r - 2).all(|k| counts[k] == 1 && taps[offs[k]..offs[k] + self.out_shape[k]].iter().enumerate().all(|(c, t)| t.idx[0] == c as f32));
+            && (0..r - 2).all(|k| {
+                counts[k] == 1
+                    && taps[offs[k]..offs[k] + self.out_shape[k]]
+                        .iter()
+                        .enumerate()
+                        .all(|(c, t)| t.idx[0] == c as f32)
+            });
         if leading_identity {
             let q = Params2d {
                 n: p.n,
@@ -314,8 +320,17 @@ impl Op for Resize {
                 _p: [0; 2],
             };
             let pipe = ctx.pipeline(&shader!("resize2d"), "main", &[])?;
-            let d = ctx.dispatch("Resize", &pipe, &[inputs[0], &idx_t, &wts_t, outputs[0]], &params_bytes(&q), grid(p.n.div_ceil(WG)))?;
-            return Ok(Prepared { dispatches: vec![d], keep: vec![idx_t, wts_t] });
+            let d = ctx.dispatch(
+                "Resize",
+                &pipe,
+                &[inputs[0], &idx_t, &wts_t, outputs[0]],
+                &params_bytes(&q),
+                grid(p.n.div_ceil(WG)),
+            )?;
+            return Ok(Prepared {
+                dispatches: vec![d],
+                keep: vec![idx_t, wts_t],
+            });
         }
         let pipe = ctx.pipeline(&shader!("resize"), "main", &[])?;
         let d = ctx.dispatch(
