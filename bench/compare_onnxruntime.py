@@ -54,8 +54,7 @@ def gflop(path):
         if ins[0] is None or ins[1] is None or out is None:
             unknown.append(n.name or n.op_type)
             continue
-        w = ins[1]
-        group = next((a.i for a in n.attribute if a.name == "group"), 1)
+        w = ins[1]  # weights already carry the group split: Ci/g (Conv), Co/g (ConvTranspose)
         if n.op_type == "Conv":  # out [N, Co, ...], w [Co, Ci/g, k...]
             macs += numel(out) * numel(w[1:])
         elif n.op_type == "ConvTranspose":  # in [N, Ci, ...], w [Ci, Co/g, k...]
@@ -67,7 +66,6 @@ def gflop(path):
             ta = next((a.i for a in n.attribute if a.name == "transA"), 0)
             k = ins[0][0] if ta else ins[0][1]
             macs += numel(out) * k
-    del group
     return 2 * macs / 1e9, unknown
 
 
@@ -116,8 +114,9 @@ def shipped_inputs(model, work):
 
 
 def npy_inputs(path, d):
-    names = [i.name for i in onnx.load(path, load_external_data=False).graph.input]
-    inits = {t.name for t in onnx.load(path, load_external_data=False).graph.initializer}
+    g = onnx.load(path, load_external_data=False).graph
+    names = [i.name for i in g.input]
+    inits = {t.name for t in g.initializer}
     files = {n: os.path.join(d, file_name(n) + ".npy") for n in names if n not in inits}
     missing = [f for f in files.values() if not os.path.isfile(f)]
     if missing:

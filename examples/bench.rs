@@ -17,13 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
-// `crate::session`, `crate::error`, ... resolve to the library's modules, so the library-ready
-// timing module compiles here until lib.rs declares `pub mod bench` (then: `use bevrt::bench`).
-#[allow(unused_imports)]
-use bevrt::{error, gpu, session, tensor};
-#[path = "../src/bench.rs"]
-#[allow(dead_code)]
-mod bench;
+use bevrt::bench;
 
 use bevrt::bev::geometry::CropResize;
 use bevrt::bev::imageio::read_rgb8;

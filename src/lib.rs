@@ -3,6 +3,7 @@
 //! Layers, each using only those below it (see docs/architecture.md):
 //! `pipeline` -> `synth` / `bev` / `session` -> `graph` / `onnx` -> `ops` -> `tensor` -> `gpu` -> `error`.
 
+pub mod bench;
 pub mod bev;
 pub mod error;
 pub mod gpu;
