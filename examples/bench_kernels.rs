@@ -140,6 +140,30 @@ fn cases() -> Vec<Case> {
             flops,
         });
     }
+    // The BEV decoder's upsampling: 3x3, stride 2, pads 1, output_padding 1.
+    for (kernel, tag) in [(None, ""), (Some(ConvTransposeKernel::Direct), " naive")] {
+        let op = ConvTranspose2d {
+            stride: [2, 2],
+            pads: [1; 4],
+            output_padding: [1, 1],
+            bias: true,
+            kernel,
+            ..Default::default()
+        };
+        let (x, w) = ([1usize, 64, 64, 128], [64usize, 32, 3, 3]);
+        let (out, pads) = op.resolve(&x, &w).expect("valid");
+        let flops = 2.0 * (x.iter().product::<usize>() * w[1] * 9) as f64;
+        let name = format!(
+            "convT3x3s2{tag} {x:?} * {w:?} ({:?})",
+            op.kernel_for(&w, out, pads, &x)
+        );
+        v.push(Case {
+            name,
+            op: Box::new(op),
+            inputs: vec![x.to_vec(), w.to_vec(), vec![32]],
+            flops,
+        });
+    }
     v.push(Case {
         name: "matmul 512^3".into(),
         op: Box::new(MatMul::default()),

@@ -2,6 +2,7 @@
 //!
 //!   cargo run --release --example run_bev                 # examples/data -> ./bev_out/
 //!   cargo run --release --example run_bev -- --input DIR --out DIR [--force] [--json] ...
+//!   cargo run --release --example run_bev -- --rgb --input DIR [--segmenter FILE] [--class-map FILE]
 //!
 //! Exit status: 0 when every frame was written, 2 when some frame was skipped (each is named
 //! on stderr and in OUT/summary.json), 1 when the run could not start.
@@ -11,6 +12,8 @@ use std::process::ExitCode;
 
 use bevrt::bev::geometry::parse_size;
 use bevrt::bev::Rig;
+use bevrt::pipeline::run::RgbOptions;
+use bevrt::pipeline::segmenter::{default_class_map, default_segmenter};
 use bevrt::pipeline::{default_input, default_model, run, Log, OutputOptions, RunOptions};
 use clap::Parser;
 
@@ -62,6 +65,17 @@ struct Args {
     /// No progress bar and no warnings (errors and the summary still print).
     #[arg(long, short)]
     quiet: bool,
+    /// Camera frames are RGB photos (in <camera>-rgb/ when present, else <camera>/): segment
+    /// each with --segmenter first, map its classes with --class-map, then run the BEV network.
+    #[arg(long)]
+    rgb: bool,
+    /// Segmenter of an --rgb run (ONNX, input [1, 3, H, W] RGB, output logits [1, C, h, w]).
+    #[arg(long, value_name = "FILE", default_value_os_t = default_segmenter(), requires = "rgb")]
+    segmenter: PathBuf,
+    /// Segmenter class -> input class CSV of an --rgb run
+    /// (segmenter_index,segmenter_class,input_index,input_class).
+    #[arg(long, value_name = "FILE", default_value_os_t = default_class_map(), requires = "rgb")]
+    class_map: PathBuf,
 }
 
 fn main() -> ExitCode {
@@ -89,6 +103,10 @@ fn main() -> ExitCode {
         progress: !args.quiet,
         log: if args.quiet { Log::Errors } else { Log::All },
         limit: args.limit,
+        rgb: args.rgb.then(|| RgbOptions {
+            segmenter: args.segmenter.clone(),
+            class_map: args.class_map.clone(),
+        }),
     };
     match run(&opts) {
         Ok(report) => {

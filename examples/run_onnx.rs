@@ -40,6 +40,9 @@ struct Args {
     /// A safetensors file whose tensors replace or supply initializers of the same name.
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Skip the IpmWarp and TokenAttention subgraph fusions (to measure them).
+    #[arg(long)]
+    no_subgraph_fusions: bool,
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -51,6 +54,7 @@ fn run(args: Args) -> Result<()> {
     let mut feeds: HashMap<String, Tensor> = HashMap::new();
     let mut opts = SessionOptions::default();
     opts.import.weights = args.weights.clone();
+    opts.no_subgraph_fusions = args.no_subgraph_fusions;
     for spec in &args.inputs {
         let (name, file) = spec
             .split_once('=')

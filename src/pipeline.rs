@@ -4,9 +4,9 @@
 //! run on worker threads that overlap the network (see [`run`]).
 //!
 //! `examples/run_bev` and `examples/evaluate` are thin command lines over [`run::run`] and
-//! [`evaluate::evaluate`]. A later front end (a segmenter turning RGB frames into class
-//! images, issue 9) slots in before the one-hot stage: the decode stage hands the network
-//! stage class maps on the network grid, whatever produced them.
+//! [`evaluate::evaluate`]. With `--rgb` ([`run::RgbOptions`]) the decode stage first turns
+//! each RGB camera frame into a class image with a [`segmenter::Segmenter`]; everything after
+//! it is unchanged.
 
 pub mod evaluate;
 mod font;
@@ -15,6 +15,7 @@ pub mod outdir;
 pub mod panel;
 pub mod run;
 pub mod scores;
+pub mod segmenter;
 
 pub use evaluate::{evaluate, EvalOptions, EvalReport};
 pub use network::BevNetwork;
@@ -23,3 +24,4 @@ pub use run::{
     default_input, default_model, run, FrameFailure, Log, OutputOptions, RunOptions, RunReport,
 };
 pub use scores::Scores;
+pub use segmenter::{ClassMap, Segmenter};

@@ -38,6 +38,9 @@ pub struct SessionOptions {
     pub import: ImportOptions,
     /// Skip the fusion pass (for debugging / comparing).
     pub no_fuse: bool,
+    /// Keep the local fusions but skip the subgraph ones (GridSample-from-homography ->
+    /// IpmWarp, attention core -> TokenAttention), for before/after comparisons.
+    pub no_subgraph_fusions: bool,
 }
 
 /// What the passes did, for `--info`-style reports.
@@ -77,7 +80,7 @@ pub fn optimize(model: onnx::Model, opts: &SessionOptions) -> Result<(Graph, Loa
     r.nodes_folded = fold::run(&mut g)?;
     r.nodes_removed = dce::run(&mut g);
     if !opts.no_fuse {
-        r.fusions = fuse::run(&mut g);
+        r.fusions = fuse::run_with(&mut g, !opts.no_subgraph_fusions);
         r.nodes_removed += dce::run(&mut g);
     }
     r.nodes_final = g.nodes.len();

@@ -1,5 +1,5 @@
-//! conv_transpose2d: the gather kernel and the 2x2-stride-2 fast path against the CPU twin
-//! (which scatters: an independent formulation).
+//! conv_transpose2d: the gather kernel and the stride-2 fast paths (k2s2, s2) against the CPU
+//! twin (which scatters: an independent formulation).
 mod common;
 use bevrt::ops::conv::{Epilogue, Residual};
 use bevrt::ops::conv_transpose::{ConvTranspose2d, ConvTransposeKernel};
@@ -34,8 +34,8 @@ fn check(
     let gpu: Vec<_> = inputs.iter().map(|t| ctx.upload(t).unwrap()).collect();
     let grefs: Vec<_> = gpu.iter().collect();
     let mut kernels = vec![ConvTransposeKernel::Direct];
-    if expect == ConvTransposeKernel::K2S2 {
-        kernels.push(ConvTransposeKernel::K2S2);
+    if expect != ConvTransposeKernel::Direct {
+        kernels.push(expect);
     }
     for k in kernels {
         let forced = ConvTranspose2d {
@@ -69,7 +69,7 @@ fn ct(stride: usize, pads: [usize; 4], bias: bool) -> ConvTranspose2d {
 fn general_transposed_convs_match_cpu_twin() {
     let ctx = ctx();
     let mut rng = Rng::new(20);
-    use ConvTransposeKernel::Direct;
+    use ConvTransposeKernel::{Direct, S2};
     assert_eq!(
         check(
             &ctx,
@@ -88,7 +88,7 @@ fn general_transposed_convs_match_cpu_twin() {
             [1, 3, 5, 7],
             [3, 2, 3, 3],
             &ct(2, [1, 1, 1, 1], true),
-            Direct
+            S2
         ),
         [1, 2, 9, 13]
     );
@@ -98,7 +98,7 @@ fn general_transposed_convs_match_cpu_twin() {
         [2, 2, 1, 1],
         [2, 3, 3, 3],
         &ct(2, [0; 4], false),
-        Direct,
+        S2,
     );
     check(
         &ctx,
@@ -106,7 +106,7 @@ fn general_transposed_convs_match_cpu_twin() {
         [1, 4, 6, 5],
         [4, 3, 4, 4],
         &ct(2, [1, 0, 2, 1], true),
-        Direct,
+        S2,
     );
     let dil = ConvTranspose2d {
         stride: [2, 3],
@@ -182,7 +182,7 @@ fn k2s2_fast_path_matches_cpu_twin() {
         &ct(2, [1, 0, 0, 1], true),
         K2S2,
     );
-    // Output padding beyond the end pad leaves pixels with no input: the gather kernel takes it.
+    // Output padding beyond the end pad leaves pixels with no input: the general s2 kernel takes it.
     let op = ConvTranspose2d {
         stride: [2, 2],
         output_padding: [1, 1],
@@ -195,7 +195,7 @@ fn k2s2_fast_path_matches_cpu_twin() {
         [1, 4, 3, 4],
         [4, 4, 2, 2],
         &op,
-        ConvTransposeKernel::Direct,
+        ConvTransposeKernel::S2,
     );
     // A medium decoder shape with the fused epilogue, twice: bit-identical.
     for residual in [
@@ -242,6 +242,150 @@ fn k2s2_fast_path_matches_cpu_twin() {
 }
 
 #[test]
+fn s2_fast_path_matches_cpu_twin() {
+    let ctx = ctx();
+    let mut rng = Rng::new(23);
+    use ConvTransposeKernel::S2;
+    let s2 = |pads: usize, out_pad: usize, bias: bool| ConvTranspose2d {
+        stride: [2, 2],
+        pads: [pads; 4],
+        output_padding: [out_pad; 2],
+        bias,
+        ..Default::default()
+    };
+    // The BEV decoder's three upsamplings (3x3, pads 1, output_padding 1) at reduced channels.
+    for (x, w, out) in [
+        ([1, 24, 8, 16], [24, 12, 3, 3], [1, 12, 16, 32]),
+        ([1, 12, 16, 32], [12, 8, 3, 3], [1, 8, 32, 64]),
+        ([1, 8, 32, 64], [8, 4, 3, 3], [1, 4, 64, 128]),
+    ] {
+        assert_eq!(check(&ctx, &mut rng, x, w, &s2(1, 1, true), S2), out);
+    }
+    // Odd sizes, Cout not a multiple of 4, batch 2, every pads / output_padding / bias mix.
+    for pads in [0, 1] {
+        for out_pad in [0, 1] {
+            for bias in [false, true] {
+                check(
+                    &ctx,
+                    &mut rng,
+                    [2, 5, 7, 9],
+                    [5, 7, 3, 3],
+                    &s2(pads, out_pad, bias),
+                    S2,
+                );
+            }
+        }
+    }
+    // Asymmetric pads, odd output, a 1x1 input, other kernel sizes.
+    check(
+        &ctx,
+        &mut rng,
+        [1, 3, 5, 6],
+        [3, 5, 3, 3],
+        &ct(2, [0, 1, 1, 0], true),
+        S2,
+    );
+    check(
+        &ctx,
+        &mut rng,
+        [1, 6, 1, 1],
+        [6, 3, 3, 3],
+        &s2(1, 1, true),
+        S2,
+    );
+    check(
+        &ctx,
+        &mut rng,
+        [1, 4, 6, 5],
+        [4, 6, 5, 4],
+        &ct(2, [2, 1, 2, 2], true),
+        S2,
+    );
+    check(
+        &ctx,
+        &mut rng,
+        [1, 4, 6, 5],
+        [4, 6, 1, 3],
+        &ct(2, [0, 1, 0, 0], false),
+        S2,
+    );
+    // Pads larger than the kernel reach: taps above / left of the input are skipped.
+    check(
+        &ctx,
+        &mut rng,
+        [1, 3, 6, 7],
+        [3, 4, 3, 3],
+        &ct(2, [3, 3, 2, 2], true),
+        S2,
+    );
+    // With the fused epilogue (each residual placement, leaky ReLU), and bit-identical reruns.
+    for residual in [
+        None,
+        Some(Residual::BeforeActivation),
+        Some(Residual::AfterActivation),
+    ] {
+        let op = ConvTranspose2d {
+            epilogue: Epilogue {
+                activation: Some(Unary::Relu),
+                residual,
+            },
+            ..s2(1, 1, true)
+        };
+        check(&ctx, &mut rng, [1, 16, 9, 11], [16, 10, 3, 3], &op, S2);
+    }
+    let op = ConvTranspose2d {
+        epilogue: Epilogue::act(Unary::LeakyRelu { alpha: 0.1 }),
+        ..s2(1, 1, true)
+    };
+    let (x, w, b) = (
+        rng.tensor(&[1, 8, 6, 10]),
+        rng.tensor(&[8, 8, 3, 3]),
+        rng.tensor(&[8]),
+    );
+    let g = [
+        ctx.upload(&x).unwrap(),
+        ctx.upload(&w).unwrap(),
+        ctx.upload(&b).unwrap(),
+    ];
+    let a = ctx
+        .download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0])
+        .unwrap();
+    let again = ctx
+        .download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0])
+        .unwrap();
+    assert_eq!(a.data, again.data, "bit-identical runs");
+    assert_close(
+        "leaky s2",
+        &a.data,
+        &op.cpu(&[&x, &w, &b]).unwrap()[0].data,
+        1e-4,
+    );
+    // Other strides, dilation and groups keep the gather kernel even when s2 is forced.
+    for op in [
+        ConvTranspose2d {
+            stride: [2, 1],
+            kernel: Some(S2),
+            ..Default::default()
+        },
+        ConvTranspose2d {
+            stride: [2, 2],
+            dilation: [2, 2],
+            kernel: Some(S2),
+            ..Default::default()
+        },
+    ] {
+        check(
+            &ctx,
+            &mut rng,
+            [1, 2, 4, 5],
+            [2, 3, 3, 3],
+            &op,
+            ConvTransposeKernel::Direct,
+        );
+    }
+}
+
+#[test]
 fn output_shape_attribute_sets_the_pads() {
     let mut rng = Rng::new(22);
     let ctx = ctx();
@@ -272,7 +416,7 @@ fn output_shape_attribute_sets_the_pads() {
             [1, 2, 5, 5],
             [2, 3, 3, 3],
             &op,
-            ConvTransposeKernel::Direct,
+            ConvTransposeKernel::S2,
         );
     }
 }

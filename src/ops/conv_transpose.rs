@@ -13,9 +13,14 @@
 //!   output pixel covered by an input (output_padding <= end pad): each output pixel has exactly
 //!   one contributing input pixel; an invocation reads one input pixel and writes its 2x2 block
 //!   for 4 output channels from weights prepacked at prepare time.
+//! - **s2** (`conv_transpose2d_s2.wgsl`): stride 2, dilation 1, groups 1, any kernel size, pads
+//!   and output padding (the decoder's 3x3 upsampling): an invocation computes a 2x2 output quad
+//!   (the 4 stride phases, each looping only over its own taps) for 4 output channels from the
+//!   same prepacked weights.
 //! - **direct** (`conv_transpose2d_direct.wgsl`): gather form, any parameters, deterministic.
 //!
-//! Weights must hold their values when `prepare` is called (the k2s2 kernel packs them then).
+//! Weights must hold their values when `prepare` is called (the k2s2 and s2 kernels pack them
+//! then).
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
@@ -29,6 +34,7 @@ use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 pub enum ConvTransposeKernel {
     Direct,
     K2S2,
+    S2,
 }
 
 /// ONNX `ConvTranspose` attributes. `pads` is [top, left, bottom, right] (ONNX's
@@ -177,20 +183,24 @@ impl ConvTranspose2d {
         pads: [usize; 4],
         x: &[usize],
     ) -> ConvTransposeKernel {
-        let fits = w.len() == 4
+        let s2 = w.len() == 4
             && x.len() == 4
-            && w[2] == 2
-            && w[3] == 2
             && self.stride == [2, 2]
             && self.dilation == [1, 1]
-            && self.groups == 1
+            && self.groups == 1;
+        let k2s2 = s2
+            && w[2] == 2
+            && w[3] == 2
             && out[2] + pads[0] <= 2 * x[2]
             && out[3] + pads[1] <= 2 * x[3];
+        use ConvTransposeKernel::*;
         match self.kernel {
-            Some(ConvTransposeKernel::K2S2) if fits => ConvTransposeKernel::K2S2,
-            Some(_) => ConvTransposeKernel::Direct,
-            None if fits => ConvTransposeKernel::K2S2,
-            None => ConvTransposeKernel::Direct,
+            Some(K2S2) if k2s2 => K2S2,
+            Some(S2) if s2 => S2,
+            Some(_) => Direct,
+            None if k2s2 => K2S2,
+            None if s2 => S2,
+            None => Direct,
         }
     }
 }
@@ -305,6 +315,35 @@ impl Op for ConvTranspose2d {
                 let pipe = ctx.pipeline(&shader!("conv_transpose2d_k2s2"), "main", &consts)?;
                 ctx.dispatch(
                     "ConvTranspose k2s2",
+                    &pipe,
+                    &[x, &packed, &bias, resid, y],
+                    &params_bytes(&p),
+                    grid(p.total),
+                )?
+            }
+            ConvTransposeKernel::S2 => {
+                p.blocks = u(os[1].div_ceil(4));
+                p.chunks = u(os[2].div_ceil(2) * os[3].div_ceil(2)).div_ceil(wg);
+                p.total = u(xs[0]) * p.blocks * p.chunks;
+                let packed = pack_weights(ctx, w, ws)?;
+                keep.push(packed.clone());
+                // 3x3: the entry that shares input loads between taps, specialized on the
+                // pads' parity (which window cell feeds which tap).
+                let pipe = if ws[2] == 3 && ws[3] == 3 {
+                    let e = |pad: usize| (2 - pad % 2) as f64;
+                    let k3 = [
+                        consts[0],
+                        consts[1],
+                        consts[2],
+                        ("EY", e(pads[0])),
+                        ("EX", e(pads[1])),
+                    ];
+                    ctx.pipeline(&shader!("conv_transpose2d_s2"), "main_k3", &k3)?
+                } else {
+                    ctx.pipeline(&shader!("conv_transpose2d_s2"), "main", &consts)?
+                };
+                ctx.dispatch(
+                    "ConvTranspose s2",
                     &pipe,
                     &[x, &packed, &bias, resid, y],
                     &params_bytes(&p),

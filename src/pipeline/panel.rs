@@ -1,6 +1,7 @@
 //! The per-frame panel a person looks at: the four camera inputs as the network sees them
 //! (cropped and resized, input palette) on the top row; the IPM baseline, the network output,
 //! the label (when there is one) and a class legend on the bottom row; each tile captioned.
+//! With `--rgb` a first row shows the RGB frames the segmentation came from.
 
 use super::font::{draw_text, text_width, GLYPH_H};
 use crate::bev::palette::{Palette, INVALID_CLASS_COLOUR};
@@ -23,10 +24,21 @@ pub struct PanelLayout {
     pub font_scale: usize,
     pub width: usize,
     pub height: usize,
+    /// Tile rows: 2, or 3 with the RGB row on top.
+    pub rows: usize,
 }
 
 impl PanelLayout {
     pub fn new(h: usize, w: usize) -> PanelLayout {
+        Self::with_rows(h, w, 2)
+    }
+
+    /// The `--rgb` layout: RGB frames, their segmentation, then the BEV row.
+    pub fn with_rgb_row(h: usize, w: usize) -> PanelLayout {
+        Self::with_rows(h, w, 3)
+    }
+
+    fn with_rows(h: usize, w: usize, rows: usize) -> PanelLayout {
         let (h, w) = (h.max(1), w.max(1));
         let (num, den) = if w < 384 {
             (384usize.div_ceil(w), 1)
@@ -39,7 +51,7 @@ impl PanelLayout {
         let font_scale = if tile_w >= 384 { 2 } else { 1 };
         let caption_h = GLYPH_H * font_scale + 6;
         let width = COLUMNS * tile_w + (COLUMNS + 1) * GAP;
-        let height = 2 * (caption_h + tile_h) + 3 * GAP;
+        let height = rows * (caption_h + tile_h) + (rows + 1) * GAP;
         PanelLayout {
             h,
             w,
@@ -49,6 +61,7 @@ impl PanelLayout {
             font_scale,
             width,
             height,
+            rows,
         }
     }
 
@@ -63,6 +76,9 @@ impl PanelLayout {
 
 /// What one panel shows; all maps are class indices on the network grid (h·w).
 pub struct PanelContent<'a> {
+    /// `--rgb`: the RGB frames (RGB8, h·w·3, camera order of `cameras`), shown on a row above
+    /// the segmentation when the layout has it; empty otherwise.
+    pub rgb: Vec<&'a [u8]>,
     /// (camera name, input-palette classes) in rig order; up to four are shown.
     pub cameras: Vec<(&'a str, &'a [u8])>,
     pub ipm: &'a [u8],
@@ -138,21 +154,46 @@ fn render(
     for px in out.chunks_exact_mut(3) {
         px.copy_from_slice(&BACKGROUND);
     }
+    // Row of the camera classes; the BEV row follows it.
+    let top = usize::from(layout.rows > 2);
+    if top == 1 {
+        for (col, ((name, _), rgb)) in content
+            .cameras
+            .iter()
+            .zip(&content.rgb)
+            .take(COLUMNS)
+            .enumerate()
+        {
+            rgb_tile(
+                layout,
+                out,
+                col,
+                &format!("{} RGB", name.to_uppercase()),
+                rgb,
+            );
+        }
+    }
     for (col, (name, classes)) in content.cameras.iter().take(COLUMNS).enumerate() {
+        let caption = if top == 1 {
+            format!("{} SEGMENTED", name.to_uppercase())
+        } else {
+            name.to_uppercase()
+        };
         tile(
             layout,
             out,
-            0,
+            top,
             col,
-            &name.to_uppercase(),
+            &caption,
             Some(classes),
             input_palette,
         );
     }
+    let bev_row = top + 1;
     tile(
         layout,
         out,
-        1,
+        bev_row,
         0,
         &content.ipm_caption,
         Some(content.ipm),
@@ -162,17 +203,25 @@ fn render(
         Some(n) => tile(
             layout,
             out,
-            1,
+            bev_row,
             1,
             &content.network_caption,
             Some(n),
             bev_palette,
         ),
-        None => tile(layout, out, 1, 1, "NETWORK: NOT RUN", None, bev_palette),
+        None => tile(
+            layout,
+            out,
+            bev_row,
+            1,
+            "NETWORK: NOT RUN",
+            None,
+            bev_palette,
+        ),
     }
     match content.label {
-        Some(l) => tile(layout, out, 1, 2, "LABEL", Some(l), bev_palette),
-        None => tile(layout, out, 1, 2, "NO LABEL", None, bev_palette),
+        Some(l) => tile(layout, out, bev_row, 2, "LABEL", Some(l), bev_palette),
+        None => tile(layout, out, bev_row, 2, "NO LABEL", None, bev_palette),
     }
     legend(layout, out, bev_names);
 }
@@ -209,8 +258,30 @@ fn tile(
     }
 }
 
+/// An RGB8 image tile (h·w·3) on the top row.
+fn rgb_tile(layout: &PanelLayout, out: &mut [u8], col: usize, caption: &str, rgb: &[u8]) {
+    let (x0, y0) = layout.origin(0, col);
+    let s = layout.font_scale;
+    let max_chars = layout.tile_w / (super::font::ADVANCE * s);
+    let caption: String = caption.chars().take(max_chars).collect();
+    let tx = x0 + (layout.tile_w.saturating_sub(text_width(&caption, s))) / 2;
+    draw_text(out, layout.width, tx, y0 + 3, &caption, s, TEXT);
+    if rgb.len() != layout.h * layout.w * 3 {
+        return;
+    }
+    let iy = y0 + layout.caption_h;
+    for r in 0..layout.tile_h {
+        let sr = r * layout.h / layout.tile_h;
+        let dst = ((iy + r) * layout.width + x0) * 3;
+        for c in 0..layout.tile_w {
+            let i = (sr * layout.w + c * layout.w / layout.tile_w) * 3;
+            out[dst + 3 * c..dst + 3 * c + 3].copy_from_slice(&rgb[i..i + 3]);
+        }
+    }
+}
+
 fn legend(layout: &PanelLayout, out: &mut [u8], classes: &[(String, [u8; 3])]) {
-    let (x0, y0) = layout.origin(1, 3);
+    let (x0, y0) = layout.origin(layout.rows - 1, 3);
     draw_text(
         out,
         layout.width,

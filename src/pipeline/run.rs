@@ -1,7 +1,8 @@
 //! The frame engine shared by run_bev and evaluate:
 //!
-//!   decode workers (N threads)    read the PNGs, palette-encode, crop + resize to the network
-//!                                 grid, one-hot, IPM baseline, label
+//!   decode workers (N threads)    read the PNGs, palette-encode (`--rgb`: segment the RGB
+//!                                 frame instead), crop + resize to the network grid, one-hot,
+//!                                 IPM baseline, label
 //!   network stage (caller thread) one session run per frame, as soon as a frame is decoded
 //!   encode workers (N threads)    argmax, scores, palette PNG, panel PNG (atomic writes)
 //!
@@ -21,6 +22,7 @@ use super::network::BevNetwork;
 use super::outdir::{self, OutputDir};
 use super::panel::{Panel, PanelContent, PanelLayout};
 use super::scores::{json_f64, json_str, Scores};
+use super::segmenter::{SegScratch, Segmenter};
 use crate::bev::frames::{discover, Frame, FrameSet, LABEL_DIR};
 use crate::bev::geometry::{BevGrid, CropResize};
 use crate::bev::imageio::read_rgb8;
@@ -75,6 +77,42 @@ pub struct RunOptions {
     pub log: Log,
     /// Process at most this many frames (in set order).
     pub limit: Option<usize>,
+    /// RGB camera frames: segment each with a segmenter first (`run_bev --rgb`).
+    pub rgb: Option<RgbOptions>,
+}
+
+/// The RGB front end: which segmenter and class map (see [`super::segmenter`]).
+#[derive(Debug, Clone)]
+pub struct RgbOptions {
+    pub segmenter: PathBuf,
+    pub class_map: PathBuf,
+}
+
+impl Default for RgbOptions {
+    /// The shipped segmenter and its identity class map.
+    fn default() -> Self {
+        RgbOptions {
+            segmenter: super::segmenter::default_segmenter(),
+            class_map: super::segmenter::default_class_map(),
+        }
+    }
+}
+
+/// The camera folder of each rig camera in an RGB set: `<camera>-rgb/` when present (a
+/// dataset written with `make_dataset --rgb`, whose `<camera>/` holds the class images),
+/// else `<camera>/`.
+pub fn rgb_camera_folders(input: &Path, cameras: &[&str]) -> Vec<String> {
+    cameras
+        .iter()
+        .map(|c| {
+            let rgb = format!("{c}-rgb");
+            if input.join(&rgb).is_dir() {
+                rgb
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
 }
 
 impl RunOptions {
@@ -91,6 +129,7 @@ impl RunOptions {
             progress: false,
             log: Log::Off,
             limit: None,
+            rgb: None,
         }
     }
 }
@@ -138,6 +177,8 @@ pub struct RunReport {
     /// Network grid (h, w).
     pub size: (usize, usize),
     pub model: Option<PathBuf>,
+    /// `--rgb`: the segmenter and class map used.
+    pub segmenter: Option<RgbOptions>,
     /// Files written (class maps and panels), in no particular order.
     pub written: usize,
 }
@@ -240,9 +281,14 @@ impl RunReport {
         let warnings: Vec<String> = self.warnings.iter().map(|w| json_str(w)).collect();
         let names: Vec<String> = self.frame_names.iter().map(|w| json_str(w)).collect();
         format!(
-            "{{\"summary\": {},\n \"model\": {},\n \"load_seconds\": {},\n \"frame_names\": [{}],\n \"failed\": [{}],\n \"warnings\": [{}]}}\n",
+            "{{\"summary\": {},\n \"model\": {},\n \"segmenter\": {},\n \"load_seconds\": {},\n \"frame_names\": [{}],\n \"failed\": [{}],\n \"warnings\": [{}]}}\n",
             self.summary_json(),
             self.model.as_ref().map(|m| json_str(&m.display().to_string())).unwrap_or("null".into()),
+            self.segmenter.as_ref().map(|r| format!(
+                "{{\"model\": {}, \"class_map\": {}}}",
+                json_str(&r.segmenter.display().to_string()),
+                json_str(&r.class_map.display().to_string())
+            )).unwrap_or("null".into()),
             json_f64(self.load_seconds),
             names.join(", "),
             failed.join(",\n  "),
@@ -267,6 +313,8 @@ struct Setup {
     baselines: Mutex<HashMap<Vec<(usize, usize)>, Arc<IpmBaseline>>>,
     in_classes: usize,
     out_classes: usize,
+    /// `--rgb`: camera files are RGB frames, segmented into input classes first.
+    segmenter: Option<Segmenter>,
 }
 
 impl Setup {
@@ -299,6 +347,8 @@ struct Slot {
     one_hot: Vec<f32>,
     /// Per network camera, input classes on the network grid (for the panel).
     cams: Vec<Vec<u8>>,
+    /// `--rgb`: per network camera, the RGB frame on the network grid (RGB8, for the panel).
+    rgb_cams: Vec<Vec<u8>>,
     ipm: Vec<u8>,
     label: Vec<u8>,
     has_label: bool,
@@ -316,6 +366,9 @@ struct Slot {
 struct DecodeScratch {
     native: Vec<Vec<u8>>,
     resizers: HashMap<(usize, usize), CropResize>,
+    /// `--rgb`: the decoded RGB frames and the segmenter's buffers.
+    rgb: Vec<Vec<u8>>,
+    seg: SegScratch,
 }
 
 fn decode_frame(
@@ -328,10 +381,18 @@ fn decode_frame(
     let ncam = frame.camera_paths.len();
     scratch.native.resize_with(ncam, Vec::new);
     let mut sizes = Vec::with_capacity(ncam);
+    scratch.rgb.resize_with(ncam, Vec::new);
     for (k, path) in frame.camera_paths.iter().enumerate() {
         let img = read_rgb8(path)?;
         if img.width == 0 || img.height == 0 {
             return Err(Error::data(path, "image has no pixels"));
+        }
+        if let Some(seg) = &setup.segmenter {
+            seg.segment(&img, &mut scratch.seg, &mut scratch.native[k])
+                .map_err(|e| Error::data(path, format!("segmenter: {e}")))?;
+            sizes.push((img.height, img.width));
+            scratch.rgb[k] = img.data;
+            continue;
         }
         let unknown = setup
             .input_palette
@@ -362,6 +423,10 @@ fn decode_frame(
             }
         };
         cr.apply_into(&scratch.native[k], &mut slot.cams[n])?;
+        if setup.segmenter.is_some() {
+            slot.rgb_cams.resize_with(setup.net_cameras.len(), Vec::new);
+            cr.apply_interleaved(&scratch.rgb[k], 3, &mut slot.rgb_cams[n])?;
+        }
         let base = n * c * plane;
         for (i, &cls) in slot.cams[n].iter().enumerate() {
             if (cls as usize) < c {
@@ -503,6 +568,11 @@ fn write_outputs(
             "IPM BASELINE".to_string()
         };
         let content = PanelContent {
+            rgb: if setup.segmenter.is_some() {
+                slot.rgb_cams.iter().map(Vec::as_slice).collect()
+            } else {
+                Vec::new()
+            },
             cameras: cams,
             ipm: &slot.ipm,
             network: has_net.then_some(slot.net.as_slice()),
@@ -581,7 +651,17 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
                 })?,
         );
     }
-    let set = discover(&opts.input, &camera_names, opts.sync_tolerance_ms)?;
+    // `--rgb`: the segmenter (and its class map) load first: a bad one stops the run.
+    let segmenter = match &opts.rgb {
+        Some(r) => Some(Segmenter::load(&r.segmenter, &r.class_map, &input_palette)?),
+        None => None,
+    };
+    let folders = match &opts.rgb {
+        Some(_) => rgb_camera_folders(&opts.input, &camera_names),
+        None => camera_names.iter().map(|c| c.to_string()).collect(),
+    };
+    let folder_refs: Vec<&str> = folders.iter().map(String::as_str).collect();
+    let set = discover(&opts.input, &folder_refs, opts.sync_tolerance_ms)?;
     let (mut failed, mut warnings) = classify_problems(&set);
     if opts.log != Log::Off {
         for f in &failed {
@@ -660,7 +740,11 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     };
     let panel = match &opts.output {
         Some(o) if o.panels => Some(Panel::new(
-            PanelLayout::new(size.0, size.1),
+            if segmenter.is_some() {
+                PanelLayout::with_rgb_row(size.0, size.1)
+            } else {
+                PanelLayout::new(size.0, size.1)
+            },
             &input_palette,
             &bev_palette,
         )),
@@ -679,6 +763,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         baselines: Mutex::new(HashMap::new()),
         in_classes,
         out_classes,
+        segmenter,
     };
 
     let workers = worker_count(opts.threads);
@@ -879,6 +964,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         out: out_dir.as_ref().map(|d| d.root.clone()),
         size,
         model: opts.model.clone(),
+        segmenter: opts.rgb.clone(),
         written,
     };
     if let Some(dir) = &out_dir {

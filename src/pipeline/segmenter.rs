@@ -31,7 +31,10 @@ pub fn default_segmenter() -> PathBuf {
 
 /// The shipped segmenter's class map (one to one).
 pub fn default_class_map() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/palettes/identity10.csv"))
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/palettes/identity10.csv"
+    ))
 }
 
 /// Segmenter class -> input class, from a CSV `segmenter_index,segmenter_class,input_index,
@@ -74,13 +77,22 @@ impl ClassMap {
                 ));
             }
             let seg: usize = f[0].parse().map_err(|_| {
-                line_err(n, format!("segmenter_index `{}` is not a non-negative integer", f[0]))
+                line_err(
+                    n,
+                    format!("segmenter_index `{}` is not a non-negative integer", f[0]),
+                )
             })?;
             if seg > 4096 {
-                return Err(line_err(n, format!("segmenter_index {seg} is implausibly large")));
+                return Err(line_err(
+                    n,
+                    format!("segmenter_index {seg} is implausibly large"),
+                ));
             }
             let inp: usize = f[2].parse().map_err(|_| {
-                line_err(n, format!("input_index `{}` is not a non-negative integer", f[2]))
+                line_err(
+                    n,
+                    format!("input_index `{}` is not a non-negative integer", f[2]),
+                )
             })?;
             let Some(name) = input_palette.class_name(inp) else {
                 return Err(line_err(
@@ -95,14 +107,21 @@ impl ClassMap {
             if !name.eq_ignore_ascii_case(f[3]) {
                 return Err(line_err(
                     n,
-                    format!("input_class `{}` does not match input class {inp} `{name}` of {}", f[3], input_palette.file.display()),
+                    format!(
+                        "input_class `{}` does not match input class {inp} `{name}` of {}",
+                        f[3],
+                        input_palette.file.display()
+                    ),
                 ));
             }
             if rows.len() <= seg {
                 rows.resize(seg + 1, None);
             }
             if rows[seg].is_some() {
-                return Err(line_err(n, format!("segmenter_index {seg} is mapped twice")));
+                return Err(line_err(
+                    n,
+                    format!("segmenter_index {seg} is mapped twice"),
+                ));
             }
             rows[seg] = Some((inp as u8, f[1].to_string()));
         }
@@ -188,12 +207,14 @@ impl Taps {
 
     #[inline]
     fn of(&self, i: usize) -> (usize, &[f32]) {
-        (self.start[i], &self.w[i * self.max..i * self.max + self.len[i]])
+        (
+            self.start[i],
+            &self.w[i * self.max..i * self.max + self.len[i]],
+        )
     }
 }
 
 /// Per-thread buffers of [`Segmenter::segment`] (reused across frames).
-#[derive(Default)]
 pub struct SegScratch {
     input: Tensor,
     logits: Tensor,
@@ -202,6 +223,23 @@ pub struct SegScratch {
     best: Vec<f32>,
     /// Raw argmax (segmenter classes) before the class map, native size.
     pub raw: Vec<u8>,
+}
+
+impl Default for SegScratch {
+    fn default() -> Self {
+        let empty = || Tensor {
+            shape: Vec::new(),
+            data: Vec::new(),
+        };
+        SegScratch {
+            input: empty(),
+            logits: empty(),
+            rows: Vec::new(),
+            taps: Vec::new(),
+            best: Vec::new(),
+            raw: Vec::new(),
+        }
+    }
 }
 
 struct Model {
@@ -235,13 +273,21 @@ impl Segmenter {
         }
         let class_map = ClassMap::load(class_map, input_palette)?;
         let session = Session::load(file)?;
-        let bad = |what: String, msg: String| Error::invalid(format!("{}: {what}", file.display()), msg);
+        let bad =
+            |what: String, msg: String| Error::invalid(format!("{}: {what}", file.display()), msg);
         let ins = session.inputs();
         if ins.len() != 1 {
-            let names: Vec<String> = ins.iter().map(|i| format!("`{}` {:?}", i.name, i.shape)).collect();
+            let names: Vec<String> = ins
+                .iter()
+                .map(|i| format!("`{}` {:?}", i.name, i.shape))
+                .collect();
             return Err(bad(
                 "inputs".into(),
-                format!("a segmenter takes one input [1, 3, H, W] (RGB); this model has {}: {}", ins.len(), names.join(", ")),
+                format!(
+                    "a segmenter takes one input [1, 3, H, W] (RGB); this model has {}: {}",
+                    ins.len(),
+                    names.join(", ")
+                ),
             ));
         }
         let input = ins[0].name.clone();
@@ -276,6 +322,12 @@ impl Segmenter {
                 ))
             }
         };
+        if c > 256 {
+            return Err(bad(
+                format!("output `{oname}`"),
+                format!("has {c} classes; at most 256 are supported"),
+            ));
+        }
         if c != class_map.map.len() {
             return Err(bad(
                 format!("output `{oname}`"),
@@ -389,10 +441,19 @@ impl Segmenter {
         // vertical blend, argmax and class map.
         s.rows.clear();
         s.rows.resize(c * lh * iw, 0.0);
-        for (plane, dst) in s.logits.data.chunks_exact(lw).zip(s.rows.chunks_exact_mut(iw)) {
+        for (plane, dst) in s
+            .logits
+            .data
+            .chunks_exact(lw)
+            .zip(s.rows.chunks_exact_mut(iw))
+        {
             for (x, d) in dst.iter_mut().enumerate() {
                 let (j0, ws) = ux.of(x);
-                *d = ws.iter().enumerate().map(|(t, &wt)| wt * plane[j0 + t]).sum();
+                *d = ws
+                    .iter()
+                    .enumerate()
+                    .map(|(t, &wt)| wt * plane[j0 + t])
+                    .sum();
             }
         }
         out.clear();

@@ -28,13 +28,22 @@ pub struct FuseStats {
     pub token_attention: usize,
 }
 
+/// Every fusion.
 pub fn run(g: &mut Graph) -> FuseStats {
+    run_with(g, true)
+}
+
+/// The local fusions, plus the two subgraph fusions (IpmWarp, TokenAttention) when `subgraphs`
+/// (off only to measure or debug them).
+pub fn run_with(g: &mut Graph, subgraphs: bool) -> FuseStats {
     let mut st = FuseStats::default();
     batchnorm(g, &mut st);
     conv_epilogues(g, &mut st);
     matmul_bias(g, &mut st);
-    ipm_warp(g, &mut st);
-    token_attention(g, &mut st);
+    if subgraphs {
+        ipm_warp(g, &mut st);
+        token_attention(g, &mut st);
+    }
     st
 }
 

@@ -1,0 +1,239 @@
+//! run_bev --rgb: the segmenter front end (bevrt::pipeline::segmenter) and the pipeline run on
+//! a tiny synthetic RGB set (bevrt::synth, `rgb: true`).
+//!
+//! References: the generator's class images of the same frames (the segmentation must agree
+//! with them on most pixels: measured 96 % pixel accuracy here, asserted > 90 %), PIL's bilinear
+//! resize weights (analytic triangle filter), the class-map file format.
+
+use std::path::{Path, PathBuf};
+
+use bevrt::bev::imageio::read_rgb8;
+use bevrt::bev::palette::Palette;
+use bevrt::bev::Rig;
+use bevrt::pipeline::panel::PanelLayout;
+use bevrt::pipeline::run::RgbOptions;
+use bevrt::pipeline::segmenter::{
+    default_class_map, default_segmenter, ClassMap, SegScratch, Segmenter, Taps,
+};
+use bevrt::pipeline::{run, Log, OutputOptions, RunOptions};
+use bevrt::synth::{write_dataset, DatasetOptions, Renderer};
+
+/// A fresh, empty temporary folder for one test.
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("bevrt-run_bev_rgb-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A 2-frame RGB test split; returns the split folder (front/, front-rgb/, ...).
+fn rgb_set(root: &Path) -> PathBuf {
+    let rig = Rig::load(&Rig::default_dir()).unwrap();
+    let renderer = Renderer::new(&rig).unwrap();
+    let opts = DatasetOptions {
+        out: root.join("set"),
+        frames: 2,
+        seed: 77,
+        split: [0.0, 0.0, 1.0],
+        force: false,
+        rgb: true,
+    };
+    write_dataset(&renderer, &opts, || {}).unwrap();
+    root.join("set").join("test")
+}
+
+/// Pixel accuracy and mIoU (%, classes present in either) of the segmenter on every camera
+/// image of `set` against its class images (colours outside the palette ignored).
+fn segmenter_scores(seg: &Segmenter, set: &Path, palette: &Palette) -> (f64, f64, usize) {
+    let n = palette.num_classes();
+    let mut conf = vec![0u64; n * n];
+    let mut scratch = SegScratch::default();
+    let (mut out, mut truth) = (Vec::new(), Vec::new());
+    let mut images = 0;
+    for cam in ["front", "rear", "left", "right"] {
+        let mut names: Vec<PathBuf> = std::fs::read_dir(set.join(format!("{cam}-rgb")))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        names.sort();
+        for p in names {
+            let rgb = read_rgb8(&p).unwrap();
+            let cls = read_rgb8(&set.join(cam).join(p.file_name().unwrap())).unwrap();
+            assert_eq!((rgb.width, rgb.height), (cls.width, cls.height));
+            seg.segment(&rgb, &mut scratch, &mut out).unwrap();
+            // Deterministic: a second run gives the same classes.
+            let first = out.clone();
+            seg.segment(&rgb, &mut scratch, &mut out).unwrap();
+            assert_eq!(
+                first,
+                out,
+                "{}: segmentation not deterministic",
+                p.display()
+            );
+            palette.encode_classes(&cls.data, &mut truth).unwrap();
+            assert_eq!(out.len(), truth.len());
+            for (&o, &t) in out.iter().zip(&truth) {
+                if (t as usize) < n {
+                    conf[t as usize * n + o as usize] += 1;
+                }
+            }
+            images += 1;
+        }
+    }
+    let total: u64 = conf.iter().sum();
+    let correct: u64 = (0..n).map(|c| conf[c * n + c]).sum();
+    let mut ious = Vec::new();
+    for c in 0..n {
+        let tp = conf[c * n + c];
+        let row: u64 = (0..n).map(|k| conf[c * n + k]).sum();
+        let col: u64 = (0..n).map(|k| conf[k * n + c]).sum();
+        let union = row + col - tp;
+        if union > 0 {
+            ious.push(tp as f64 / union as f64);
+        }
+    }
+    let miou = 100.0 * ious.iter().sum::<f64>() / ious.len().max(1) as f64;
+    (100.0 * correct as f64 / total.max(1) as f64, miou, images)
+}
+
+#[test]
+fn rgb_run_writes_bev_and_segmentation_agrees_with_class_images() {
+    let root = temp("run");
+    let set = rgb_set(&root);
+    let palette = Palette::input_default().unwrap();
+
+    let seg = Segmenter::load(&default_segmenter(), &default_class_map(), &palette).unwrap();
+    assert_eq!(seg.input_size, (128, 256));
+    assert_eq!(seg.classes, 10);
+    let (acc, miou, images) = segmenter_scores(&seg, &set, &palette);
+    eprintln!("segmenter on {images} camera images: pixel accuracy {acc:.2} %, mIoU {miou:.2} %");
+    assert_eq!(images, 8);
+    assert!(acc > 90.0, "segmenter pixel accuracy {acc:.2} %");
+
+    // Optional: the same measurement on a bigger set (docs/run_bev.md's figures).
+    if let Ok(dir) = std::env::var("BEVRT_RGB_MEASURE") {
+        let (acc, miou, images) = segmenter_scores(&seg, Path::new(&dir), &palette);
+        eprintln!("{dir}: {images} camera images: pixel accuracy {acc:.2} %, mIoU {miou:.2} %");
+    }
+    drop(seg);
+
+    let out = root.join("out");
+    let mut o = RunOptions::new(&set);
+    o.threads = 2;
+    o.log = Log::Off;
+    o.rgb = Some(RgbOptions::default());
+    o.output = Some(OutputOptions {
+        dir: out.clone(),
+        force: false,
+        replace_own: false,
+        panels: true,
+    });
+    let report = run(&o).unwrap();
+    assert!(report.ok(), "{:?}", report.failed);
+    assert_eq!(report.frames, 2);
+    let layout = PanelLayout::with_rgb_row(report.size.0, report.size.1);
+    for name in ["000000", "000001"] {
+        let bev = read_rgb8(&out.join("bev").join(format!("{name}.png"))).unwrap();
+        assert_eq!((bev.height, bev.width), report.size);
+        let panel = read_rgb8(&out.join("panels").join(format!("{name}.png"))).unwrap();
+        assert_eq!((panel.width, panel.height), (layout.width, layout.height));
+    }
+    let sc = report.scores.as_ref().expect("the set has labels");
+    assert_eq!(sc.frames, 2);
+    let net = sc.network.as_ref().unwrap().miou();
+    eprintln!("BEV mIoU from the segmenter's output: {net:.2} %");
+    // The network on the segmentation does clearly better than chance over 10 classes.
+    assert!(net > 15.0, "BEV mIoU {net:.2} %");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn bad_class_map_and_bad_segmenter_are_named_errors() {
+    let root = temp("bad");
+    let set = rgb_set(&root);
+    // Line 7 (after 5 comment lines and a good row) has an unknown input class.
+    let bad = root.join("bad_map.csv");
+    let mut text = std::fs::read_to_string(default_class_map()).unwrap();
+    let rows: Vec<&str> = text.lines().collect();
+    let header = rows.iter().take_while(|l| l.starts_with('#')).count();
+    let mut lines: Vec<String> = rows.iter().map(|s| s.to_string()).collect();
+    lines[header + 1] = "1,sidewalk,12,sidewalk".into();
+    text = lines.join("\n");
+    std::fs::write(&bad, &text).unwrap();
+    let bad_line = header + 2;
+
+    let mut o = RunOptions::new(&set);
+    o.threads = 1;
+    o.rgb = Some(RgbOptions {
+        segmenter: default_segmenter(),
+        class_map: bad.clone(),
+    });
+    let e = run(&o).unwrap_err().to_string();
+    assert!(e.contains("bad_map.csv"), "{e}");
+    assert!(e.contains(&format!("line {bad_line}")), "{e}");
+    assert!(e.contains("input_index 12"), "{e}");
+
+    // Parse errors: wrong field count, duplicate and missing classes.
+    let palette = Palette::input_default().unwrap();
+    let f = Path::new("map.csv");
+    let e = ClassMap::parse("# c\n0,road,0\n", f, &palette)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("map.csv") && e.contains("line 2") && e.contains("4 fields"),
+        "{e}"
+    );
+    let e = ClassMap::parse("0,road,0,road\n0,road,0,road\n", f, &palette)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("line 2") && e.contains("twice"), "{e}");
+    let e = ClassMap::parse("0,road,0,road\n2,person,2,person\n", f, &palette)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("segmenter class 1"), "{e}");
+    let e = ClassMap::parse("0,road,0,car\n", f, &palette)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("line 1") && e.contains("`car`"), "{e}");
+    // The shipped Cityscapes map parses: 19 classes, road -> road, sky -> sky.
+    let cs = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("palettes/cityscapes19_to_10.csv");
+    let m = ClassMap::load(&cs, &palette).unwrap();
+    assert_eq!(m.map.len(), 19);
+    assert_eq!((m.map[0], m.map[10]), (0, 9));
+
+    // A model with another interface (the BEV network: five inputs) names the model and inputs.
+    let bev = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/bev_unetxst.onnx");
+    o.rgb = Some(RgbOptions {
+        segmenter: bev,
+        class_map: default_class_map(),
+    });
+    let e = run(&o)
+        .err()
+        .expect("a BEV network is no segmenter")
+        .to_string();
+    assert!(
+        e.contains("bev_unetxst.onnx") && e.contains("inputs") && e.contains("front"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn bilinear_taps_match_pil_triangle_filter() {
+    // Shrinking 4 -> 2 (PIL BILINEAR, support 2): output 0 at centre 1.0 reads inputs 0..2 with
+    // triangle weights 0.75, 0.75, 0.25 (normalised /1.75).
+    let t = Taps::bilinear(4, 2);
+    assert_eq!((t.start[0], t.len[0]), (0, 3));
+    let w = &t.w[..3];
+    for (g, e) in w.iter().zip([0.75f32 / 1.75, 0.75 / 1.75, 0.25 / 1.75]) {
+        assert!((g - e).abs() < 1e-6, "{w:?}");
+    }
+    // Enlarging 2 -> 8: plain half-pixel bilinear (PyTorch align_corners=False), clamped:
+    // output 0 -> input 0; output 3 at source 0.375 -> 0.625·in0 + 0.375·in1.
+    let t = Taps::bilinear(2, 8);
+    assert_eq!((t.start[0], t.len[0], t.w[0]), (0, 1, 1.0));
+    let m = t.max;
+    assert_eq!(t.start[3], 0);
+    assert!((t.w[3 * m] - 0.625).abs() < 1e-6 && (t.w[3 * m + 1] - 0.375).abs() < 1e-6);
+    assert_eq!((t.start[7], t.len[7]), (1, 1));
+}
