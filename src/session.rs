@@ -41,6 +41,8 @@ pub struct SessionOptions {
     /// Keep the local fusions but skip the subgraph ones (GridSample-from-homography ->
     /// IpmWarp, attention core -> TokenAttention), for before/after comparisons.
     pub no_subgraph_fusions: bool,
+    /// The GPU context to run on; `None` = the process-wide shared one (`Context::shared`).
+    pub context: Option<Arc<Context>>,
 }
 
 /// What the passes did, for `--info`-style reports.
@@ -114,7 +116,10 @@ impl Session {
         // Validation happens inside compile before any GPU object is created; but check it
         // before even opening the adapter so a bad model fails without a GPU.
         crate::graph::plan::validate(&g)?;
-        let ctx = Context::shared()?;
+        let ctx = match &opts.context {
+            Some(c) => c.clone(),
+            None => Context::shared()?,
+        };
         let plan = Plan::compile(&ctx, &g)?;
         report.dispatches = plan.dispatch_count();
         report.peak_activation_bytes = plan.memory.peak_bytes;

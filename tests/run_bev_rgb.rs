@@ -138,6 +138,11 @@ fn rgb_run_writes_bev_and_segmentation_agrees_with_class_images() {
         let panel = read_rgb8(&out.join("panels").join(format!("{name}.png"))).unwrap();
         assert_eq!((panel.width, panel.height), (layout.width, layout.height));
     }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let used = summary["segmenter"]["model"].as_str().unwrap();
+    assert!(used.ends_with("segformer_tiny.onnx"), "{used}");
+    assert_eq!(summary["summary"]["frames"], 2);
     let sc = report.scores.as_ref().expect("the set has labels");
     assert_eq!(sc.frames, 2);
     let net = sc.network.as_ref().unwrap().miou();

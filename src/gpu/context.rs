@@ -173,3 +173,9 @@ fn describe(i: &wgpu::AdapterInfo) -> String {
         i.name, i.device_type, i.backend, i.driver, i.driver_info
     )
 }
+
+impl std::fmt::Debug for Context {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Context").field("adapter", &self.describe()).finish_non_exhaustive()
+    }
+}
