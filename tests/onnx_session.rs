@@ -342,7 +342,9 @@ fn steady_state_runs_allocate_nothing_and_are_bit_identical() {
     // Its own context: the counters below are per context, and the other tests of this file
     // create pipelines and buffers on the shared one at the same time.
     let opts = bevrt::session::SessionOptions {
-        context: Some(std::sync::Arc::new(bevrt::gpu::Context::new().expect("adapter"))),
+        context: Some(std::sync::Arc::new(
+            bevrt::gpu::Context::new().expect("adapter"),
+        )),
         ..Default::default()
     };
     let mut s = Session::load_with(&dir, &opts).expect("load");

@@ -17,7 +17,10 @@ fn shipped_network_argmax_matches_onnxruntime() {
     let (h, w) = net.size;
     let pal = Palette::input_default().expect("palette");
     let fixtures = root.join("tests/fixtures/shipped_argmax");
-    let mut names: Vec<_> = std::fs::read_dir(&fixtures).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut names: Vec<_> = std::fs::read_dir(&fixtures)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     names.sort();
     assert!(names.len() >= 4, "reference maps in {}", fixtures.display());
     let (mut agree, mut total) = (0usize, 0usize);
@@ -26,10 +29,19 @@ fn shipped_network_argmax_matches_onnxruntime() {
         let stem = npy.file_stem().unwrap().to_str().unwrap();
         let mut one_hot = vec![0f32; 4 * 10 * h * w];
         for (k, cam) in ["front", "rear", "left", "right"].iter().enumerate() {
-            let img = read_rgb8(&root.join("examples/data").join(cam).join(format!("{stem}.png"))).unwrap();
+            let img = read_rgb8(
+                &root
+                    .join("examples/data")
+                    .join(cam)
+                    .join(format!("{stem}.png")),
+            )
+            .unwrap();
             let mut classes = Vec::new();
             let unknown = pal.encode_classes(&img.data, &mut classes).unwrap();
-            assert_eq!(unknown, 0, "{cam}/{stem}: sample frames use palette colours only");
+            assert_eq!(
+                unknown, 0,
+                "{cam}/{stem}: sample frames use palette colours only"
+            );
             let cr = CropResize::new(img.height, img.width, h, w).unwrap();
             for (i, &c) in cr.apply(&classes).unwrap().iter().enumerate() {
                 one_hot[(k * 10 + c as usize) * h * w + i] = 1.0;
@@ -51,5 +63,9 @@ fn shipped_network_argmax_matches_onnxruntime() {
         }
     }
     let share = agree as f64 / total as f64;
-    assert!(share >= 0.999, "argmax agrees on {:.4} % of {total} cells", share * 100.0);
+    assert!(
+        share >= 0.999,
+        "argmax agrees on {:.4} % of {total} cells",
+        share * 100.0
+    );
 }

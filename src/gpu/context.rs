@@ -176,6 +176,8 @@ fn describe(i: &wgpu::AdapterInfo) -> String {
 
 impl std::fmt::Debug for Context {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Context").field("adapter", &self.describe()).finish_non_exhaustive()
+        f.debug_struct("Context")
+            .field("adapter", &self.describe())
+            .finish_non_exhaustive()
     }
 }

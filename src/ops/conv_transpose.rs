@@ -4,9 +4,10 @@
 //! Inputs, in order: `x` [N, Cin, H, W], `w` [Cin, Cout/groups, KH, KW], then `bias` [Cout] when
 //! `bias` is set, then `residual` (the output's shape) when `epilogue.residual` is set.
 //!
-//! Output size per axis (ONNX): `stride * (in - 1) + output_padding + (k - 1) * dilation + 1
-//! - pad_begin - pad_end`; with `output_shape` set, the pads are derived from it instead
-//! (SAME_UPPER puts the odd pixel at the end, otherwise at the begin, as ONNX specifies).
+//! Output size per axis (ONNX):
+//! `stride * (in - 1) + output_padding + (k - 1) * dilation + 1 - pad_begin - pad_end`;
+//! with `output_shape` set, the pads are derived from it instead (SAME_UPPER puts the odd
+//! pixel at the end, otherwise at the begin, as ONNX specifies).
 //!
 //! Kernel choice (`ConvTranspose2d::kernel_for`):
 //! - **k2s2** (`conv_transpose2d_k2s2.wgsl`): 2x2 kernel, stride 2, dilation 1, groups 1, every
