@@ -7,7 +7,6 @@
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Instant;
 
 use clap::Parser;
 
@@ -43,11 +42,6 @@ struct Args {
     /// Skip the IpmWarp and TokenAttention subgraph fusions (to measure them).
     #[arg(long)]
     no_subgraph_fusions: bool,
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
 }
 
 fn run(args: Args) -> Result<()> {
@@ -121,35 +115,12 @@ fn run(args: Args) -> Result<()> {
         if n == 0 {
             return Err(Error::invalid("--bench", "N must be at least 1"));
         }
-        let names: Vec<String> = s.inputs().iter().map(|i| i.name.clone()).collect();
-        let mut outs: Vec<Tensor> = (0..s.outputs().len())
-            .map(|_| Tensor {
-                shape: vec![],
-                data: vec![],
-            })
-            .collect();
-        let mut frame = |s: &mut Session| -> Result<()> {
-            for name in &names {
-                s.set_input(name, &feeds[name])?;
-            }
-            s.execute()?;
-            for (k, o) in outs.iter_mut().enumerate() {
-                s.read_output_into(k, o)?;
-            }
-            Ok(())
-        };
-        frame(&mut s)?; // warm-up
-        let mut ms = Vec::with_capacity(n);
-        for _ in 0..n {
-            let t = Instant::now();
-            frame(&mut s)?;
-            ms.push(t.elapsed().as_secs_f64() * 1e3);
-        }
-        ms.sort_by(f64::total_cmp);
+        // The same loop as `examples/bench` (src/bench.rs), so both report the same median.
+        let mut frame = bevrt::bench::Frame::new(&s, &feeds)?;
+        let stats = bevrt::bench::bench_frames(&mut s, &mut frame, 1, n)?;
         println!(
             "{{\"median_ms\": {:.3}, \"p90_ms\": {:.3}, \"runs\": {n}}}",
-            percentile(&ms, 0.5),
-            percentile(&ms, 0.9)
+            stats.median_ms, stats.p90_ms
         );
     }
     if args.profile {
