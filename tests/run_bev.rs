@@ -481,7 +481,16 @@ fn built_example() -> PathBuf {
         status.success(),
         "cargo build --release --example run_bev failed"
     );
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/release/examples/run_bev")
+    // This test binary lives in <target>/release/deps/; the example in <target>/release/examples/
+    // (so a CARGO_TARGET_DIR elsewhere works too).
+    let exe = std::env::current_exe().unwrap();
+    let release = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("target/release");
+    release
+        .join("examples")
+        .join(format!("run_bev{}", std::env::consts::EXE_SUFFIX))
 }
 
 /// The README's first command: no arguments, shipped network, rig and sample set -> ./bev_out;
