@@ -252,7 +252,7 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
         Op::Concat { axis } => {
             let a = norm_axis(node, *axis, shape(x()?).len())?;
             let ins: Vec<ValueId> = node.inputs.iter().flatten().copied().collect();
-            step(Box::new(ops::layout::Concat { axis: a }), ins)
+            step(Box::new(ops::concat::Concat { axis: a as i64 }), ins)
         }
         Op::Split { axis, split, .. } => {
             let xs = shape(x()?);
