@@ -34,7 +34,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context, Pipeline};
 use crate::ops::elementwise::Unary;
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 use std::sync::Arc;
@@ -472,14 +472,7 @@ impl Op for Conv2d {
     ) -> Result<Prepared> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let out = self.output_shapes(&shapes)?;
-        if outputs.len() != 1 || outputs[0].shape != out[0] {
-            return Err(Error::shape(
-                "Conv",
-                "y",
-                format!("{:?}", out[0]),
-                format!("{:?}", outputs.first().map(|o| &o.shape)),
-            ));
-        }
+        check_output("Conv", outputs, &out[0])?;
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let xs = dims4(&x.shape, "Conv", "x")?;
         let ws = dims4(&w.shape, "Conv", "w")?;

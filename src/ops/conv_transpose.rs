@@ -26,7 +26,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::conv::{ConvParams, Epilogue};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 
@@ -242,14 +242,7 @@ impl Op for ConvTranspose2d {
     ) -> Result<Prepared> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let out = self.output_shapes(&shapes)?;
-        if outputs.len() != 1 || outputs[0].shape != out[0] {
-            return Err(Error::shape(
-                OP,
-                "y",
-                format!("{:?}", out[0]),
-                format!("{:?}", outputs.first().map(|o| &o.shape)),
-            ));
-        }
+        check_output(OP, outputs, &out[0])?;
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let (os, pads) = self.resolve(&x.shape, &w.shape)?;
         let xs = dims4(&x.shape, OP, "x")?;

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::conv::Epilogue;
 use crate::ops::elementwise::{broadcast_shape, broadcast_strides};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
 
@@ -317,14 +317,7 @@ fn prepare_plan(
     inputs: &[&GpuTensor],
     outputs: &[&GpuTensor],
 ) -> Result<Prepared> {
-    if outputs.len() != 1 || outputs[0].shape != plan.out {
-        return Err(Error::shape(
-            op,
-            "y",
-            format!("{:?}", plan.out),
-            format!("{:?}", outputs.first().map(|o| &o.shape)),
-        ));
-    }
+    check_output(op, outputs, &plan.out)?;
     let (act, res, act_alpha, act_beta) = epilogue.codes(op)?;
     let u = |v: usize| v as u32;
     let batches: usize = plan.batch.iter().product();

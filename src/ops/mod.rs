@@ -101,6 +101,19 @@ pub fn expect_inputs(op: &str, inputs: usize, min: usize, max: usize) -> Result<
     Ok(())
 }
 
+/// Checks that `prepare` was handed exactly one output of the shape the op's rule gives.
+pub fn check_output(op: &str, outputs: &[&GpuTensor], expected: &[usize]) -> Result<()> {
+    if outputs.len() != 1 || outputs[0].shape != expected {
+        return Err(Error::shape(
+            op,
+            "y",
+            format!("{expected:?}"),
+            format!("{:?}", outputs.iter().map(|o| &o.shape).collect::<Vec<_>>()),
+        ));
+    }
+    Ok(())
+}
+
 /// Rejects zero-sized dimensions, which no kernel dispatches for.
 pub fn non_empty(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
     if shape.iter().any(|&d| d == 0) {
