@@ -1,6 +1,7 @@
 """Train the BEV network on a make_dataset folder; checkpoint, evaluate, export the best model.
 
     python train.py --data /work/data/train_set --name main [--resume] [--budget-min 95]
+    python train.py --data /work/data/train_set --name ft --init-from runs/main/best.pt --lr 4e-4
 
 DATA holds train/ and val/ split folders. Every --ckpt-every steps runs/NAME/ckpt.pt is written
 (atomically); every --eval-every steps the val mIoU is computed and, when it improves,
@@ -84,6 +85,8 @@ def main():
     ap.add_argument("--homographies", help="JSON from examples/ipm --print-homographies (default: run it, "
                     "else training/geometry.py)")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--init-from", help="warm start: take the network weights (and its size, filters, window and "
+                    "homographies) from this checkpoint, with a fresh optimizer and learning-rate schedule")
     ap.add_argument("--no-export", action="store_true")
     ap.add_argument("--export-to", default=os.path.join(REPO, "weights", "bev_unetxst.onnx"))
     a = ap.parse_args()
@@ -106,6 +109,9 @@ def main():
 
     resume = a.resume and os.path.exists(ckpt_path)
     ck = torch.load(ckpt_path, map_location="cpu", weights_only=False) if resume else None
+    init = None
+    if a.init_from and not ck:
+        init = torch.load(a.init_from, map_location="cpu", weights_only=False)
     if ck:
         cfg = ck["config"]
         homs_np, hsrc = np.array(ck["homographies"], np.float32), ck["homography_source"]
@@ -115,6 +121,13 @@ def main():
                "warmup": a.warmup, "budget_min": a.budget_min, "seed": a.seed, "data": os.path.abspath(a.data)}
         homs_np, hsrc = load_homographies(os.path.join(REPO, "rigs", "cam2bev_1_FRLR"), h, w, repo=REPO,
                                           json_path=a.homographies)
+        if init:
+            # The architecture and geometry are the warm start's; only the schedule is new.
+            for k in ("h", "w", "filters", "win"):
+                cfg[k] = init["config"][k]
+            cfg["init_from"] = {"path": os.path.abspath(a.init_from), "step": init["step"],
+                                "best_val": init.get("best_val")}
+            homs_np, hsrc = np.array(init["homographies"], np.float32), init["homography_source"]
     homs = torch.from_numpy(homs_np)
     model = UNetXST(cfg["h"], cfg["w"], tuple(cfg["filters"]), win=cfg["win"])
     opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"], betas=tuple(cfg["betas"]), weight_decay=cfg["wd"])
@@ -123,6 +136,8 @@ def main():
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         step, elapsed, best = ck["step"], ck["elapsed"], ck.get("best_val")
+    elif init:
+        model.load_state_dict(init["model"])
     log(fh, event="start", resume=bool(ck), step=step, params=count_params(model),
         gflop_per_frame=round(flops_per_frame(model) / 1e9, 3), homographies=hsrc, config=cfg)
 

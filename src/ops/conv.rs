@@ -209,8 +209,10 @@ struct PackParams {
 /// Output pixels per invocation in the tiled and grouped kernels (the shaders' block width).
 const PX: usize = 4;
 
-/// Output rows and 4-channel blocks per invocation of conv2d_k3.wgsl (generated with them).
-const K3_ROWS: usize = 2;
+/// Output rows, pixels and 4-channel blocks per invocation of conv2d_k3.wgsl
+/// (scripts/gen_conv2d_k3.py --rows K3_ROWS --px K3_PX generates it).
+const K3_ROWS: usize = 4;
+const K3_PX: usize = 16;
 const K3_CB: usize = 1;
 
 /// vec4 weight slots in conv2d_row8.wgsl's uniform block (64 KiB minus the 64-byte header).
@@ -264,6 +266,8 @@ impl Conv2d {
             && w[2] == 3
             && w[3] == 3
             && self.pads[1] == 1
+            // vec4 stores: whole vec4s per output row (OW = W + pl + pr - 2)
+            && (x[3] + self.pads[1] + self.pads[3]) % 4 == 2
             && w[1] * 9 * K3_CB <= ROW8_WEIGHTS
     }
 
@@ -496,10 +500,10 @@ impl Op for Conv2d {
         let wg = workgroup(ctx);
         if matches!(kernel, ConvKernel::Row8 | ConvKernel::K3) {
             let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1])?;
-            let (rows, cbg) = if kernel == ConvKernel::K3 {
-                (K3_ROWS, K3_CB)
+            let (rows, px, cbg) = if kernel == ConvKernel::K3 {
+                (K3_ROWS, K3_PX, K3_CB)
             } else {
-                (1, 1)
+                (1, 8, 1)
             };
             let dispatches = row8_dispatches(
                 ctx,
@@ -513,6 +517,7 @@ impl Op for Conv2d {
                 beta,
                 wg,
                 rows,
+                px,
                 cbg,
             )?;
             return Ok(Prepared { dispatches, keep });
@@ -644,6 +649,7 @@ fn row8_dispatches(
     beta: f32,
     wg: u32,
     rows: usize,
+    px: usize,
     cbg: usize,
 ) -> Result<Vec<crate::gpu::Dispatch>> {
     let wt = ctx.download(w)?;
@@ -652,7 +658,7 @@ fn row8_dispatches(
     let cbs = cout.div_ceil(4);
     // Whole groups of `cbg` blocks per dispatch (k3_fits guarantees at least one fits).
     let blocks_per = ((ROW8_WEIGHTS / per_block) / cbg).max(1) * cbg;
-    let owb = os[3].div_ceil(8) as u32;
+    let owb = os[3].div_ceil(px) as u32;
     let chunks = (os[2].div_ceil(rows) as u32 * owb).div_ceil(wg);
     let mut out = Vec::new();
     let mut cb0 = 0;
