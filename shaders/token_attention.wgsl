@@ -1,10 +1,11 @@
 // Multi-head attention over token rows, barrier-free: one workgroup per (row block n, head,
 // chunk of 8 output vec4s, block of WG queries), one invocation per query. Each invocation walks
-// the T keys of its row block once with an online softmax (running max, running sum, rescaled
+// the TK keys of its row block once with an online softmax (running max, running sum, rescaled
 // accumulator), so the [T, T] score matrix never exists in memory. Key and value addresses
 // depend on the workgroup only, so their loads are uniform across it.
 //
-// q, k, v, out: [n, T, C] token-major, C = heads * D; head h owns channels h D .. (h + 1) D.
+// q, out: [n, T, C] and k, v: [n, TK, C] token-major (TK < T where keys come from a reduced
+// sequence), C = heads * D; head h owns channels h D .. (h + 1) D.
 // Scalars are gathered into vec4s (dims past D read 0), so any D and C work.
 
 override D: u32 = 16u;   // head dim
@@ -22,6 +23,7 @@ struct Params {
     qblocks: u32,
     groups: u32,
     scale: f32,
+    tk: u32,
 }
 
 @group(0) @binding(0) var<storage, read> q: array<f32>;
@@ -70,6 +72,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let i = qb * WG + lid;
     if (i >= p.t) { return; }
     let row0 = n * p.t;
+    let krow0 = n * p.tk;
     let hoff = head * D;
     let qoff = (row0 + i) * p.c + hoff;
     let j0 = chunk * CH;
@@ -103,8 +106,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var a5 = vec4<f32>(0.0);
     var a6 = vec4<f32>(0.0);
     var a7 = vec4<f32>(0.0);
-    for (var kk = 0u; kk < p.t; kk++) {
-        let koff = (row0 + kk) * p.c + hoff;
+    for (var kk = 0u; kk < p.tk; kk++) {
+        let koff = (krow0 + kk) * p.c + hoff;
         var s4 = vec4<f32>(0.0);
         if (QN > 0u) { s4 += q0 * load_k(koff, 0u); }
         if (QN > 1u) { s4 += q1 * load_k(koff, 1u); }

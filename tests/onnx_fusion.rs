@@ -10,7 +10,7 @@ mod onnx_common;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use bevrt::graph::ir::{Op, Unary};
+use bevrt::graph::ir::{DType, Op, Unary};
 use bevrt::graph::passes::fuse;
 use bevrt::onnx::{self, npy};
 use bevrt::ops::token_attention::TokenAttention;
@@ -37,34 +37,38 @@ fn gpu_op(op: &TokenAttention, inputs: &[&Tensor]) -> Tensor {
 #[test]
 fn token_attention_matches_cpu_twin() {
     let mut rng = Rng::new(31);
-    // (n, t, C, heads): the shipped model's levels, head dims that are not multiples of 4,
-    // more than 8 vec4s per head (two output chunks) and more queries than one workgroup.
+    // (n, t, tk, C, heads): the shipped model's levels, head dims that are not multiples of 4,
+    // more than 8 vec4s per head (two output chunks), more queries than one workgroup, and
+    // keys from a reduced sequence (tk < t, SegFormer's efficient attention; tk = 1 too).
     let cases = [
-        (6, 16, 16, 1),
-        (3, 16, 64, 4),
-        (2, 16, 128, 8),
-        (4, 16, 4, 1),
-        (2, 7, 12, 3),
-        (3, 5, 10, 2),
-        (2, 9, 80, 1),
-        (1, 70, 24, 2),
+        (6, 16, 16, 16, 1),
+        (3, 16, 16, 64, 4),
+        (2, 16, 16, 128, 8),
+        (4, 16, 16, 4, 1),
+        (2, 7, 7, 12, 3),
+        (3, 5, 5, 10, 2),
+        (2, 9, 9, 80, 1),
+        (1, 70, 70, 24, 2),
+        (1, 612, 8, 16, 1),
+        (2, 70, 9, 64, 2),
+        (1, 33, 1, 20, 5),
     ];
-    for (n, t, c, heads) in cases {
+    for (n, t, tk, c, heads) in cases {
         let d = c / heads;
         let scale = 1.0 / (d as f32).sqrt();
         let op = TokenAttention { heads, scale };
         // Scaled up so the softmax is far from uniform.
-        let mut mk = |s: f32| {
-            let mut x = rng.tensor(&[n, t, c]);
+        let mut mk = |rows: usize, s: f32| {
+            let mut x = rng.tensor(&[n, rows, c]);
             x.data.iter_mut().for_each(|v| *v *= s);
             x
         };
-        let (q, k, v) = (mk(3.0), mk(3.0), mk(1.0));
+        let (q, k, v) = (mk(t, 3.0), mk(tk, 3.0), mk(tk, 1.0));
         let want = op.cpu(&[&q, &k, &v]).expect("cpu").remove(0);
         let got = gpu_op(&op, &[&q, &k, &v]);
         assert_eq!(got.shape, vec![n, t, c]);
         common::assert_close(
-            &format!("token attention n{n} t{t} C{c} heads{heads}"),
+            &format!("token attention n{n} t{t} tk{tk} C{c} heads{heads}"),
             &got.data,
             &want.data,
             1e-5,
@@ -322,6 +326,27 @@ fn matchers_reject_lookalikes() {
     }
     let st = fuse::run(&mut g);
     assert_eq!(st.token_attention, 0, "softmax over axis 2: {st:?}");
+
+    // Every Erf of the exported exact GELU fuses; with 0.6 in place of the 0.5 none does.
+    let erfs = base
+        .nodes
+        .iter()
+        .filter(|n| n.op == Op::Unary(Unary::Erf))
+        .count();
+    assert!(erfs > 0, "the golden model's MLPs use exact GELU");
+    let mut g = base.clone();
+    assert_eq!(fuse::run(&mut g).gelu, erfs);
+    let mut g = base.clone();
+    for id in 0..g.values.len() {
+        let half = g
+            .konst(id)
+            .is_some_and(|t| t.numel() == 1 && t.dtype() == DType::F32 && t.as_f32()[0] == 0.5);
+        if half {
+            g.set_const(id, bevrt::graph::HostTensor::f32(vec![], vec![0.6]));
+        }
+    }
+    let st = fuse::run(&mut g);
+    assert_eq!(st.gelu, 0, "x * 0.6 * (1 + erf): {st:?}");
 }
 
 /// Regression: a plan used to drop its intermediate and constant buffers after compiling

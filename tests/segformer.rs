@@ -70,7 +70,9 @@ impl Drop for TempDir {
     }
 }
 
-fn parity(case: &str) {
+/// `blocks`: transformer blocks in the model; each one's attention (with sequence reduction) and
+/// Mix-FFN GELU must be fused, whichever exporter wrote the graph.
+fn parity(case: &str, blocks: usize) {
     let src = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/segformer")
         .join(case);
@@ -112,6 +114,12 @@ fn parity(case: &str) {
     println!(
         "{case}: {} nodes imported -> {} after passes, {} dispatches, fusions {:?}",
         report.nodes_imported, report.nodes_final, report.dispatches, report.fusions
+    );
+    assert_eq!(
+        (report.fusions.token_attention, report.fusions.gelu),
+        (blocks, blocks),
+        "{case}: attention and GELU fusions per block: {:?}",
+        report.fusions
     );
 
     let n: usize = spec.input.shape.iter().product();
@@ -164,22 +172,22 @@ fn parity(case: &str) {
 
 #[test]
 fn segformer_b0_256x512_dynamo_matches_onnxruntime() {
-    parity("b0_256x512_dynamo");
+    parity("b0_256x512_dynamo", 8);
 }
 
 #[test]
 fn segformer_b0_256x512_legacy_matches_onnxruntime() {
-    parity("b0_256x512_legacy");
+    parity("b0_256x512_legacy", 8);
 }
 
 #[test]
 fn segformer_small_72x136_dynamo_matches_onnxruntime() {
-    parity("small_72x136_dynamo");
+    parity("small_72x136_dynamo", 4);
 }
 
 #[test]
 fn segformer_small_72x136_legacy_matches_onnxruntime() {
-    parity("small_72x136_legacy");
+    parity("small_72x136_legacy", 4);
 }
 
 #[derive(Deserialize)]

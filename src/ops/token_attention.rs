@@ -4,8 +4,9 @@
 //! one invocation per (row block, head, query), online softmax over the keys, no score matrix
 //! in memory).
 //!
-//! Inputs q, k, v [n, t, C] (C = heads * d; head `h` owns channels h d .. (h + 1) d).
-//! Output [n, t, C]: per row block and head, softmax((q k^T) * scale) v.
+//! Inputs q [n, t, C], k and v [n, tk, C] (C = heads * d; head `h` owns channels h d ..
+//! (h + 1) d; tk differs from t where keys come from a reduced sequence, as in SegFormer's
+//! efficient self-attention). Output [n, t, C]: per row block and head, softmax((q k^T) * scale) v.
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
@@ -36,11 +37,13 @@ struct Params {
     qblocks: u32,
     groups: u32,
     scale: f32,
+    tk: u32,
+    _pad: [u32; 3],
 }
 
 impl TokenAttention {
-    /// (n, t, c, d) of valid inputs.
-    fn dims(&self, inputs: &[&[usize]]) -> Result<(usize, usize, usize, usize)> {
+    /// (n, t, tk, c, d) of valid inputs.
+    fn dims(&self, inputs: &[&[usize]]) -> Result<(usize, usize, usize, usize, usize)> {
         let op = "TokenAttention";
         expect_inputs(op, inputs.len(), 3, 3)?;
         let [n, t, c] = match inputs[0] {
@@ -48,10 +51,24 @@ impl TokenAttention {
             s => return Err(Error::shape(op, "q", "[n, t, C]", shape_str(s))),
         };
         non_empty(op, "q", inputs[0])?;
-        for (name, s) in [("k", inputs[1]), ("v", inputs[2])] {
-            if s != inputs[0] {
-                return Err(Error::shape(op, name, shape_str(inputs[0]), shape_str(s)));
+        let tk = match inputs[1] {
+            [kn, tk, kc] if *kn == n && *kc == c && *tk > 0 => *tk,
+            s => {
+                return Err(Error::shape(
+                    op,
+                    "k",
+                    format!("[{n}, tk >= 1, {c}]"),
+                    shape_str(s),
+                ))
             }
+        };
+        if inputs[2] != inputs[1] {
+            return Err(Error::shape(
+                op,
+                "v",
+                shape_str(inputs[1]),
+                shape_str(inputs[2]),
+            ));
         }
         if self.heads == 0 || c % self.heads != 0 {
             return Err(Error::invalid(
@@ -67,7 +84,7 @@ impl TokenAttention {
                 shape_str(inputs[0]),
             ));
         }
-        Ok((n, t, c, c / self.heads))
+        Ok((n, t, tk, c, c / self.heads))
     }
 }
 
@@ -86,7 +103,7 @@ impl Op for TokenAttention {
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let (n, t, c, d) = self.dims(&shapes)?;
+        let (n, t, tk, c, d) = self.dims(&shapes)?;
         if outputs[0].shape != inputs[0].shape {
             return Err(Error::shape(
                 "TokenAttention",
@@ -121,6 +138,8 @@ impl Op for TokenAttention {
             qblocks: qblocks as u32,
             groups: groups as u32,
             scale: self.scale,
+            tk: tk as u32,
+            _pad: [0; 3],
         };
         let dsp = ctx.dispatch(
             "TokenAttention",
@@ -135,16 +154,16 @@ impl Op for TokenAttention {
     /// sum (in f64).
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let (n, t, c, d) = self.dims(&shapes)?;
+        let (n, t, tk, c, d) = self.dims(&shapes)?;
         let (q, k, v) = (&inputs[0].data, &inputs[1].data, &inputs[2].data);
         let mut out = vec![0f32; n * t * c];
-        let mut s = vec![0f64; t];
+        let mut s = vec![0f64; tk];
         for b in 0..n {
             for h in 0..self.heads {
                 for i in 0..t {
                     let qi = (b * t + i) * c + h * d;
                     for (j, sj) in s.iter_mut().enumerate() {
-                        let kj = (b * t + j) * c + h * d;
+                        let kj = (b * tk + j) * c + h * d;
                         let dot: f64 = (0..d).map(|e| q[qi + e] as f64 * k[kj + e] as f64).sum();
                         *sj = dot * self.scale as f64;
                     }
@@ -153,7 +172,7 @@ impl Op for TokenAttention {
                     for e in 0..d {
                         let mut acc = 0f64;
                         for (j, sj) in s.iter().enumerate() {
-                            acc += (sj - mx).exp() * v[(b * t + j) * c + h * d + e] as f64;
+                            acc += (sj - mx).exp() * v[(b * tk + j) * c + h * d + e] as f64;
                         }
                         out[qi + e] = (acc / den) as f32;
                     }

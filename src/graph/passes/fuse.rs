@@ -7,9 +7,13 @@
 //! - GridSample whose grid is a homography applied to the constant output cell centres
 //!   (Transpose -> MatMul -> Slice/Clip/Slice -> Div -> Reshape, docs/model.md) becomes IpmWarp
 //!   of (feature, homography); the grid chain is then dead unless read elsewhere;
+//! - exact GELU as torch exports it below opset 20 (Div(x, sqrt 2) -> Erf -> Add(1) -> Mul(x)
+//!   -> Mul(0.5), the two Muls in either order) becomes one Gelu;
 //! - the multi-head attention core torch exports (Reshape -> Transpose of q, k, v -> MatMul ->
 //!   Mul(scale) -> Softmax -> MatMul -> Transpose -> Reshape) becomes TokenAttention of the
-//!   three [n, t, C] projections.
+//!   three [n, t, C] projections; also the forms transformers' SegFormer exports: the scale on q
+//!   and k before the product, k^T through Reshape/Transpose/Reshape (dynamo), a no-op Reshape
+//!   after the second MatMul, and k, v from a reduced sequence ([n, tk, C], efficient attention).
 //! A pattern only fires when the intermediate value has no other reader and is not a graph
 //! output (the grid chain excepted: it is only rerouted around, never rewritten).
 
@@ -26,6 +30,7 @@ pub struct FuseStats {
     pub matmul_bias: usize,
     pub ipm_warp: usize,
     pub token_attention: usize,
+    pub gelu: usize,
 }
 
 /// Every fusion.
@@ -38,6 +43,7 @@ pub fn run(g: &mut Graph) -> FuseStats {
 pub fn run_with(g: &mut Graph, subgraphs: bool) -> FuseStats {
     let mut st = FuseStats::default();
     batchnorm(g, &mut st);
+    gelu(g, &mut st);
     conv_epilogues(g, &mut st);
     matmul_bias(g, &mut st);
     if subgraphs {
@@ -199,9 +205,42 @@ fn token_attention(g: &mut Graph, st: &mut FuseStats) {
     }
 }
 
-/// ([q, k, v], heads, scale) when `out` = Reshape(Transpose(MatMul(Softmax(Mul(MatMul(
-/// Transpose(Reshape(q), [0,2,1,3]), Transpose(Reshape(k), [0,2,3,1])), scale)),
-/// Transpose(Reshape(v), [0,2,1,3])), [0,2,1,3]), [n, t, C]) with every intermediate read once.
+/// The scalar f32 constant `v`, if it is one.
+fn scalar(g: &Graph, v: Option<ValueId>) -> Option<f32> {
+    v.and_then(|v| g.konst(v))
+        .filter(|t| t.numel() == 1 && t.dtype() == DType::F32)
+        .map(|t| t.as_f32()[0])
+}
+
+/// `v` = Mul(x, s) / Mul(s, x) / Div(x, s) with a scalar constant s, read once: (x, factor);
+/// anything else: (v, 1).
+fn strip_scale(
+    g: &Graph,
+    prod: &std::collections::HashMap<ValueId, usize>,
+    uses: &[usize],
+    v: Option<ValueId>,
+) -> (Option<ValueId>, f32) {
+    let Some(n) = producer(g, prod, v, |o| {
+        matches!(o, Op::Binary(Binary::Mul | Binary::Div))
+    }) else {
+        return (v, 1.0);
+    };
+    if !single_use(g, uses, n.outputs[0]) {
+        return (v, 1.0);
+    }
+    let div = matches!(n.op, Op::Binary(Binary::Div));
+    match (scalar(g, n.input(0)), scalar(g, n.input(1))) {
+        (_, Some(s)) if div && s != 0.0 => (n.input(0), 1.0 / s),
+        (_, Some(s)) if !div => (n.input(0), s),
+        (Some(s), None) if !div => (n.input(1), s),
+        _ => (v, 1.0),
+    }
+}
+
+/// ([q, k, v], heads, scale) when `out` = Reshape(Transpose(MatMul(Softmax(scale *
+/// MatMul(Q, K)), V), [0,2,1,3]), [n, t, C]) with Q = Transpose(Reshape(q), [0,2,1,3]),
+/// V likewise, K = k's heads transposed (see `split_kt`), the scale a scalar Mul/Div of the
+/// scores or of Q and K, and every intermediate read once. k and v may have fewer tokens than q.
 fn match_attention(
     g: &Graph,
     prod: &std::collections::HashMap<ValueId, usize>,
@@ -211,9 +250,20 @@ fn match_attention(
     let once = |n: &Node| single_use(g, uses, n.outputs[0]).then_some(());
     let perm = |p: &'static [usize]| move |o: &Op| matches!(o, Op::Transpose { perm } if perm == p);
     let os = g.shape(out.outputs[0]).to_vec();
+    if os.len() != 3 {
+        return None;
+    }
     let t4 = producer(g, prod, out.input(0), perm(&[0, 2, 1, 3]))?;
     once(t4)?;
-    let av = producer(g, prod, t4.input(0), |o| matches!(o, Op::MatMul))?;
+    let mut av_out = t4.input(0);
+    // transformers' eager attention reshapes the product to its own shape (legacy export)
+    if let Some(rs) = producer(g, prod, av_out, |o| matches!(o, Op::Reshape { .. })) {
+        let x = rs.input(0)?;
+        if g.shape(x) == g.shape(rs.outputs[0]) && single_use(g, uses, rs.outputs[0]) {
+            av_out = Some(x);
+        }
+    }
+    let av = producer(g, prod, av_out, |o| matches!(o, Op::MatMul))?;
     once(av)?;
     if av.inputs.len() != 2 {
         return None;
@@ -226,45 +276,158 @@ fn match_attention(
     if axis != -1 && axis != 3 {
         return None;
     }
-    let mul = producer(g, prod, sm.input(0), |o| {
-        matches!(o, Op::Binary(Binary::Mul))
-    })?;
-    once(mul)?;
-    let scalar = |v: Option<ValueId>| {
-        v.and_then(|v| g.konst(v))
-            .filter(|t| t.numel() == 1 && t.dtype() == DType::F32)
-            .map(|t| t.as_f32()[0])
-    };
-    let (sv, scale) = match (scalar(mul.input(0)), scalar(mul.input(1))) {
-        (_, Some(s)) => (mul.input(0), s),
-        (Some(s), None) => (mul.input(1), s),
-        _ => return None,
-    };
-    let qk = producer(g, prod, sv, |o| matches!(o, Op::MatMul))?;
+    let (scores, s_scores) = strip_scale(g, prod, uses, sm.input(0));
+    let qk = producer(g, prod, scores, |o| matches!(o, Op::MatMul))?;
     once(qk)?;
     if qk.inputs.len() != 2 {
         return None;
     }
-    // Each of q, k, v: Transpose(Reshape(x [n, t, C] -> [n, t, heads, d]), perm).
-    let split = |v: Option<ValueId>, p: &'static [usize]| -> Option<(ValueId, usize)> {
-        let tr = producer(g, prod, v, perm(p))?;
+    let (qt, s_q) = strip_scale(g, prod, uses, qk.input(0));
+    let (kt, s_k) = strip_scale(g, prod, uses, qk.input(1));
+    // Each of q, v: Transpose(Reshape(x [n, t, C] -> [n, t, heads, d]), [0, 2, 1, 3]).
+    let split = |v: Option<ValueId>| -> Option<(ValueId, usize)> {
+        let tr = producer(g, prod, v, perm(&[0, 2, 1, 3]))?;
         once(tr)?;
-        let rs = producer(g, prod, tr.input(0), |o| matches!(o, Op::Reshape { .. }))?;
-        once(rs)?;
-        let x = rs.input(0)?;
-        let (xs, rsh) = (g.shape(x), g.shape(rs.outputs[0]));
-        (xs.len() == 3
-            && rsh.len() == 4
-            && xs == os
-            && rsh[..2] == xs[..2]
-            && rsh[2] * rsh[3] == xs[2]
-            && g.values[x].dtype == DType::F32)
-            .then_some((x, rsh[2]))
+        heads_of(g, prod, uses, tr.input(0))
     };
-    let (q, hq) = split(qk.input(0), &[0, 2, 1, 3])?;
-    let (k, hk) = split(qk.input(1), &[0, 2, 3, 1])?;
-    let (v, hv) = split(av.input(1), &[0, 2, 1, 3])?;
-    (hq == hk && hk == hv).then_some(([q, k, v], hq, scale))
+    let (q, hq) = split(qt)?;
+    let (k, hk) = split_kt(g, prod, uses, kt)?;
+    let (v, hv) = split(av.input(1))?;
+    let (qs, ks) = (g.shape(q), g.shape(k));
+    let fits = qs == os.as_slice()
+        && ks.len() == 3
+        && ks[0] == os[0]
+        && ks[2] == os[2]
+        && g.shape(v) == ks
+        && hq == hk
+        && hk == hv;
+    fits.then_some(([q, k, v], hq, s_scores * s_q * s_k))
+}
+
+/// (x, heads) when `v` = Reshape(x [n, t, C] -> [n, t, heads, d]), read once, x f32.
+fn heads_of(
+    g: &Graph,
+    prod: &std::collections::HashMap<ValueId, usize>,
+    uses: &[usize],
+    v: Option<ValueId>,
+) -> Option<(ValueId, usize)> {
+    let rs = producer(g, prod, v, |o| matches!(o, Op::Reshape { .. }))?;
+    single_use(g, uses, rs.outputs[0]).then_some(())?;
+    let x = rs.input(0)?;
+    let (xs, rsh) = (g.shape(x), g.shape(rs.outputs[0]));
+    (xs.len() == 3
+        && rsh.len() == 4
+        && rsh[..2] == xs[..2]
+        && rsh[2] * rsh[3] == xs[2]
+        && g.values[x].dtype == DType::F32)
+        .then_some((x, rsh[2]))
+}
+
+/// (k, heads) when `v` is k's heads transposed to [n, heads, d, tk]: either
+/// Transpose(Reshape(k), [0,2,3,1]) or, as the dynamo exporter writes k.transpose(-1, -2),
+/// Reshape(Transpose(Reshape(Transpose(Reshape(k), [0,2,1,3]) -> [n heads, tk, d]), [0,2,1])
+/// -> [n, heads, d, tk]).
+fn split_kt(
+    g: &Graph,
+    prod: &std::collections::HashMap<ValueId, usize>,
+    uses: &[usize],
+    v: Option<ValueId>,
+) -> Option<(ValueId, usize)> {
+    let once = |n: &Node| single_use(g, uses, n.outputs[0]).then_some(());
+    let perm = |p: &'static [usize]| move |o: &Op| matches!(o, Op::Transpose { perm } if perm == p);
+    if let Some(tr) = producer(g, prod, v, perm(&[0, 2, 3, 1])) {
+        once(tr)?;
+        return heads_of(g, prod, uses, tr.input(0));
+    }
+    let r3 = producer(g, prod, v, |o| matches!(o, Op::Reshape { .. }))?;
+    once(r3)?;
+    let t2 = producer(g, prod, r3.input(0), perm(&[0, 2, 1]))?;
+    once(t2)?;
+    let r2 = producer(g, prod, t2.input(0), |o| matches!(o, Op::Reshape { .. }))?;
+    once(r2)?;
+    let t1 = producer(g, prod, r2.input(0), perm(&[0, 2, 1, 3]))?;
+    once(t1)?;
+    let (k, heads) = heads_of(g, prod, uses, t1.input(0))?;
+    let s1 = g.shape(t1.outputs[0]); // [n, heads, tk, d]
+    let (s2, s3) = (g.shape(r2.outputs[0]), g.shape(r3.outputs[0]));
+    (s1.len() == 4 && s2 == [s1[0] * s1[1], s1[2], s1[3]] && s3 == [s1[0], s1[1], s1[3], s1[2]])
+        .then_some((k, heads))
+}
+
+/// Exact GELU, x * 0.5 * (1 + erf(x / sqrt 2)), written out in five nodes -> Gelu(x).
+fn gelu(g: &mut Graph, st: &mut FuseStats) {
+    let near = |v: Option<f32>, want: f32| v.is_some_and(|v| (v - want).abs() <= 1e-5 * want);
+    let prod = g.producers();
+    let uses = g.use_counts();
+    let mut consumer = vec![None; g.values.len()];
+    for (i, n) in g.nodes.iter().enumerate() {
+        for v in n.inputs.iter().flatten() {
+            consumer[*v] = Some(i);
+        }
+    }
+    // The single reader of `v` when it is a Binary `b` of `v` and something else: (node, other).
+    let next = |v: ValueId, b: Binary| -> Option<(usize, Option<ValueId>)> {
+        if !single_use(g, &uses, v) {
+            return None;
+        }
+        let ni = consumer[v]?;
+        let n = &g.nodes[ni];
+        if n.op != Op::Binary(b) || n.input(0) == n.input(1) {
+            return None;
+        }
+        Some((
+            ni,
+            if n.input(0) == Some(v) {
+                n.input(1)
+            } else {
+                n.input(0)
+            },
+        ))
+    };
+    let mut rewrites = Vec::new();
+    for e in &g.nodes {
+        if e.op != Op::Unary(Unary::Erf) {
+            continue;
+        }
+        // x / sqrt 2 (or x * (1 / sqrt 2))
+        let Some(d) = producer(g, &prod, e.input(0), |o| {
+            matches!(o, Op::Binary(Binary::Div | Binary::Mul))
+        }) else {
+            continue;
+        };
+        let want = if d.op == Op::Binary(Binary::Div) {
+            std::f32::consts::SQRT_2
+        } else {
+            std::f32::consts::FRAC_1_SQRT_2
+        };
+        if !single_use(g, &uses, d.outputs[0]) || !near(scalar(g, d.input(1)), want) {
+            continue;
+        }
+        let Some(x) = d.input(0) else { continue };
+        let Some((ai, one)) = next(e.outputs[0], Binary::Add) else {
+            continue;
+        };
+        if !near(scalar(g, one), 1.0) {
+            continue;
+        }
+        // (1 + erf) * x * 0.5 with the two Muls in either order
+        let Some((m1, o1)) = next(g.nodes[ai].outputs[0], Binary::Mul) else {
+            continue;
+        };
+        let Some((m2, o2)) = next(g.nodes[m1].outputs[0], Binary::Mul) else {
+            continue;
+        };
+        let half = |o: Option<ValueId>| near(scalar(g, o), 0.5);
+        if (o1 == Some(x) && half(o2)) || (half(o1) && o2 == Some(x)) {
+            rewrites.push((m2, x));
+        }
+    }
+    for (m2, x) in rewrites {
+        let n = &mut g.nodes[m2];
+        n.op = Op::Unary(Unary::Gelu { tanh: false });
+        n.inputs = vec![Some(x)];
+        st.gelu += 1;
+    }
 }
 
 /// MatMul -> Add(bias broadcastable to the product) becomes one MatMul with a bias input.
