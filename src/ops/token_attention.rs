@@ -2,7 +2,8 @@
 //! exports (Reshape -> Transpose -> MatMul -> Mul -> Softmax -> MatMul -> Transpose -> Reshape),
 //! fused by `graph::passes::fuse` into one barrier-free dispatch (`shaders/token_attention.wgsl`:
 //! one invocation per (row block, head, query), online softmax over the keys, no score matrix
-//! in memory).
+//! in memory; `token_attention_v4.wgsl`, the same with vec4 loads, when head slices are whole
+//! vec4s).
 //!
 //! Inputs q [n, t, C], k and v [n, tk, C] (C = heads * d; head `h` owns channels h d ..
 //! (h + 1) d; tk differs from t where keys come from a reduced sequence, as in SegFormer's
@@ -118,8 +119,14 @@ impl Op for TokenAttention {
         let wg = t.min(MAX_WG);
         let qblocks = t.div_ceil(wg);
         let groups = n * self.heads * chunks * qblocks;
+        // Whole vec4 head slices: the vec4 variant (a quarter of the load instructions).
+        let shader = if d % 4 == 0 && c % 4 == 0 {
+            shader!("token_attention_v4")
+        } else {
+            shader!("token_attention")
+        };
         let pipeline = ctx.pipeline(
-            &shader!("token_attention"),
+            &shader,
             "main",
             &[
                 ("D", d as f64),
