@@ -37,7 +37,9 @@ fn matmul_broadcasts_and_promotes_like_onnx() {
     let ctx = ctx();
     let mut rng = Rng::new(30);
     let mm = MatMul::default();
-    let cases: [(&[&[usize]], &[usize]); 10] = [
+    // The last five are vec4-eligible (row-major, K and N multiples of 4: matmul_v4.wgsl),
+    // with M not a multiple of 4 and broadcast batches among them.
+    let cases: [(&[&[usize]], &[usize]); 15] = [
         (&[&[7, 13], &[13, 5]], &[7, 5]),
         (&[&[1, 1], &[1, 1]], &[1, 1]),
         (&[&[3, 9, 6], &[3, 6, 11]], &[3, 9, 11]),
@@ -48,6 +50,11 @@ fn matmul_broadcasts_and_promotes_like_onnx() {
         (&[&[9], &[9]], &[]),
         (&[&[5], &[2, 5, 3]], &[2, 3]),
         (&[&[33, 17], &[17, 70]], &[33, 70]),
+        (&[&[7, 12], &[12, 8]], &[7, 8]),
+        (&[&[3, 9, 16], &[16, 20]], &[3, 9, 20]),
+        (&[&[2, 1, 5, 8], &[3, 8, 4]], &[2, 3, 5, 4]),
+        (&[&[40, 16, 32], &[32, 16]], &[40, 16, 16]),
+        (&[&[1, 4], &[4, 260]], &[1, 260]),
     ];
     for (shapes, out) in cases {
         check(&ctx, &mut rng, &mm, shapes, out);
@@ -104,11 +111,15 @@ fn matmul_fused_bias_and_epilogue() {
                     residual,
                 },
             };
-            let mut shapes: Vec<&[usize]> = vec![&[3, 10, 6], &[6, 13], &[13]];
-            if residual.is_some() {
-                shapes.push(&[3, 10, 13]);
+            // scalar kernel (K = 6, N = 13), then the vec4 one (K = 8, N = 12)
+            for (k, n) in [(6, 13), (8, 12)] {
+                let (a, w, bias, out) = ([3, 10, k], [k, n], [n], [3, 10, n]);
+                let mut shapes: Vec<&[usize]> = vec![&a, &w, &bias];
+                if residual.is_some() {
+                    shapes.push(&out);
+                }
+                check(&ctx, &mut rng, &op, &shapes, &out);
             }
-            check(&ctx, &mut rng, &op, &shapes, &[3, 10, 13]);
         }
     }
 }

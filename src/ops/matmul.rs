@@ -3,7 +3,8 @@
 //! (activation, residual add) fused, so `MatMul + Add (+ Relu)` is one dispatch.
 //!
 //! One shader (`matmul.wgsl`) serves both: A, B and C are read through element strides, so
-//! transposes and broadcast batch dimensions cost nothing; each invocation computes a 4 x 4
+//! transposes and broadcast batch dimensions cost nothing (`matmul_v4.wgsl`, the same with vec4
+//! loads, takes row-major operands with K and N multiples of 4); each invocation computes a 4 x 4
 //! output block with uniform loads of A (the row block comes from the workgroup id) and no
 //! workgroup memory or barriers (see docs/performance.md).
 //!
@@ -374,7 +375,20 @@ fn prepare_plan(
         ("WG", WG as f64),
         ("FLAT", flat as u8 as f64),
     ];
-    let pipe = ctx.pipeline(&shader!("matmul"), "main", &consts)?;
+    // Row-major A and B whose rows start on vec4s: the vec4-load variant.
+    let v4 = plan.sa[1] == 1
+        && plan.sb[1] == 1
+        && plan.k % 4 == 0
+        && plan.n % 4 == 0
+        && plan.sa[0] % 4 == 0
+        && plan.sb[0] % 4 == 0
+        && plan.a_bs.iter().chain(&plan.b_bs).all(|s| s % 4 == 0);
+    let shader = if v4 {
+        shader!("matmul_v4")
+    } else {
+        shader!("matmul")
+    };
+    let pipe = ctx.pipeline(&shader, "main", &consts)?;
     let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
     let d = ctx.dispatch(
         label,
