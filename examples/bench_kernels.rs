@@ -95,6 +95,16 @@ fn cases() -> Vec<Case> {
             },
         ),
         conv_case(
+            "conv3x3 s2 tiled4x4",
+            [1, 64, 128, 256],
+            [128, 64, 3, 3],
+            Conv2d {
+                stride: [2, 2],
+                kernel: Some(ConvKernel::Tiled),
+                ..same.clone()
+            },
+        ),
+        conv_case(
             "conv3x3 16->16",
             [4, 16, 128, 256],
             [16, 16, 3, 3],

@@ -78,6 +78,17 @@ fn dense_convs_match_cpu_twin() {
         None,
     ];
     let cases = [
+        // stride 2 on vec4 rows: the k3s2 kernel (odd height, bottom/right pads 1 and 0)
+        Case {
+            x: [2, 6, 13, 24],
+            w: [7, 6, 3, 3],
+            op: conv(2, 1, [1, 1, 1, 1], 1, true),
+        },
+        Case {
+            x: [1, 5, 9, 16],
+            w: [8, 5, 3, 3],
+            op: conv(2, 1, [1, 1, 0, 0], 1, false),
+        },
         Case {
             x: [1, 3, 7, 13],
             w: [5, 3, 3, 3],
@@ -333,6 +344,11 @@ fn medium_conv_is_close_and_bit_identical_across_runs() {
         .download(&run(&ctx, &op, &[&g[0], &g[1], &g[2]]).unwrap()[0])
         .unwrap();
     assert_eq!(op.kernel_for(&xs, &ws), ConvKernel::K3);
+    let s2 = Conv2d {
+        stride: [2, 2],
+        ..op.clone()
+    };
+    assert_eq!(s2.kernel_for(&xs, &ws), ConvKernel::K3s2);
     assert_close("medium conv", &first.data, &want.data, 1e-4);
     assert_eq!(first.data, second.data, "bit-identical runs");
 }
