@@ -15,8 +15,11 @@ struct Params {
     cout: u32, oh: u32, ow: u32, pt: u32,
     blocks: u32, chunks: u32, total: u32, owb: u32,
     cb0: u32, alpha: f32, beta: f32, _pad: u32,
-    // wt[((cbl * cin + ci) * 3 + ky) * 3 + kx] = vec4 over output channels 4 (cb0 + cbl) .. + 3.
-    wt: array<vec4<f32>, 4092>,
+    // This dispatch's input channels ci0 .. ci0 + ncin of cin (the op splits Cin into chunks
+    // whose weights fit, accumulating through the residual binding).
+    ci0: u32, ncin: u32, _p1: u32, _p2: u32,
+    // wt[((cbl * ncin + ci) * 3 + ky) * 3 + kx] = vec4 over output channels 4 (cb0 + cbl) .. + 3.
+    wt: array<vec4<f32>, 4091>,
 }
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
@@ -130,9 +133,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var a3_13 = vec4<f32>(0.0);
     var a3_14 = vec4<f32>(0.0);
     var a3_15 = vec4<f32>(0.0);
-    for (var ci = 0u; ci < p.cin; ci++) {
-        let plane = (n * p.cin + ci) * p.h * w4;
-        let wb = (cbl * p.cin + ci) * 9u;
+    for (var ci = 0u; ci < p.ncin; ci++) {
+        let plane = (n * p.cin + p.ci0 + ci) * p.h * w4;
+        let wb = (cbl * p.ncin + ci) * 9u;
         let w00 = p.wt[wb + 0u];
         let w01 = p.wt[wb + 1u];
         let w02 = p.wt[wb + 2u];

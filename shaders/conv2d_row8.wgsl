@@ -22,9 +22,12 @@ struct Params {
     cout: u32, oh: u32, ow: u32, pt: u32,
     blocks: u32, chunks: u32, total: u32, owb: u32,
     cb0: u32, alpha: f32, beta: f32, _pad: u32,
-    // This dispatch's weights: wt[((cbl * cin + ci) * KH + ky) * KW + kx] = vec4 over the output
+    // This dispatch's input channels ci0 .. ci0 + ncin of cin (the op splits Cin into chunks
+    // whose weights fit, accumulating through the residual binding).
+    ci0: u32, ncin: u32, _p1: u32, _p2: u32,
+    // This dispatch's weights: wt[((cbl * ncin + ci) * KH + ky) * KW + kx] = vec4 over the output
     // channels 4 (cb0 + cbl) .. + 3 (zero beyond Cout).
-    wt: array<vec4<f32>, 4092>,
+    wt: array<vec4<f32>, 4091>,
 }
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
@@ -90,9 +93,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var a5 = vec4<f32>(0.0);
     var a6 = vec4<f32>(0.0);
     var a7 = vec4<f32>(0.0);
-    for (var ci = 0u; ci < p.cin; ci++) {
-        let xc = (n * p.cin + ci) * p.h;
-        let wc = (cbl * p.cin + ci) * KH;
+    for (var ci = 0u; ci < p.ncin; ci++) {
+        let xc = (n * p.cin + p.ci0 + ci) * p.h;
+        let wc = (cbl * p.ncin + ci) * KH;
         for (var ky = 0u; ky < KH; ky++) {
             let iy = oy + ky - p.pt;
             if (iy >= p.h) { continue; }

@@ -354,6 +354,50 @@ fn medium_conv_is_close_and_bit_identical_across_runs() {
 }
 
 #[test]
+fn input_channels_split_over_chunks_accumulate() {
+    // 3x3 weights of one 4-channel block over 1,000 (520) input channels take 9,000 (4,680) of the
+    // 4,091 uniform vec4 slots: Cin is split into 3 (2) chunks whose partial sums ping-pong
+    // through the residual binding. With a residual after the activation it cannot be chunked
+    // and another kernel runs; every variant must match the twin.
+    let ctx = ctx();
+    let mut rng = Rng::new(15);
+    for (cin, stride, residual) in [
+        (1000, 1, None),
+        (520, 1, Some(Residual::BeforeActivation)),
+        (520, 2, None),
+        (520, 1, Some(Residual::AfterActivation)),
+    ] {
+        let op = Conv2d {
+            stride: [stride, stride],
+            pads: [1, 1, 1, 1],
+            bias: true,
+            epilogue: Epilogue {
+                activation: Some(Unary::Relu),
+                residual,
+            },
+            ..Default::default()
+        };
+        let (xs, ws) = ([1, cin, 5, 16], [6, cin, 3, 3]);
+        let want_kernel = match (stride, residual) {
+            (_, Some(Residual::AfterActivation)) => ConvKernel::Tiled,
+            (1, _) => ConvKernel::K3,
+            _ => ConvKernel::K3s2,
+        };
+        assert_eq!(
+            op.kernel_for(&xs, &ws),
+            want_kernel,
+            "cin {cin} {residual:?}"
+        );
+        check(
+            &ctx,
+            &mut rng,
+            &Case { x: xs, w: ws, op },
+            &[None, Some(ConvKernel::Row8)],
+        );
+    }
+}
+
+#[test]
 fn weights_split_over_several_uniform_blocks() {
     // 120 input channels: 3x3 weights of one 4-channel block take 1,080 of the 4,092 vec4 slots,
     // so 20 output channels need two dispatches.

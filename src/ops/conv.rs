@@ -218,8 +218,8 @@ const K3_ROWS: usize = 4;
 const K3_PX: usize = 16;
 const K3_CB: usize = 1;
 
-/// vec4 weight slots in conv2d_row8.wgsl's uniform block (64 KiB minus the 64-byte header).
-const ROW8_WEIGHTS: usize = 4092;
+/// vec4 weight slots in the row8 / k3 shaders' uniform block (64 KiB minus the 80-byte header).
+const ROW8_WEIGHTS: usize = 4091;
 
 /// Header of conv2d_row8.wgsl's uniform block; its weights follow.
 #[repr(C)]
@@ -241,6 +241,9 @@ struct Row8Params {
     alpha: f32,
     beta: f32,
     _pad: u32,
+    ci0: u32,
+    ncin: u32,
+    _p: [u32; 2],
 }
 
 impl Conv2d {
@@ -260,7 +263,24 @@ impl Conv2d {
             && x[3] % 4 == 0
             && pl <= 4
             && w[3] <= pl + 5
-            && w[1] * w[2] * w[3] <= ROW8_WEIGHTS
+            && self.cin_chunk(w, 1).is_some()
+    }
+
+    /// Input channels per dispatch of the uniform-weight kernels (row8, k3, k3s2): all of them
+    /// when a 4-channel block's weights fit the uniform block, else the largest chunk that fits.
+    /// Chunks accumulate through the residual binding (before the activation), so a residual
+    /// added after the activation cannot be chunked.
+    fn cin_chunk(&self, w: &[usize], cbg: usize) -> Option<usize> {
+        let per_ci = w[2] * w[3] * cbg;
+        if w[1] * per_ci <= ROW8_WEIGHTS {
+            Some(w[1])
+        } else if per_ci <= ROW8_WEIGHTS
+            && self.epilogue.residual != Some(Residual::AfterActivation)
+        {
+            Some(ROW8_WEIGHTS / per_ci)
+        } else {
+            None
+        }
     }
 
     /// True when the hand-unrolled 3x3 kernel applies (3x3 "same"-style convs on vec4 rows).
@@ -271,7 +291,7 @@ impl Conv2d {
             && self.pads[1] == 1
             // vec4 stores: whole vec4s per output row (OW = W + pl + pr - 2)
             && (x[3] + self.pads[1] + self.pads[3]) % 4 == 2
-            && w[1] * 9 * K3_CB <= ROW8_WEIGHTS
+            && self.cin_chunk(w, K3_CB).is_some()
     }
 
     /// True when the stride-2 3x3 kernel applies (conv2d_k3s2.wgsl): like `k3_fits` at stride 2.
@@ -290,7 +310,7 @@ impl Conv2d {
             && self.pads[1] == 1
             && x[3] + self.pads[1] + self.pads[3] >= 3
             && ow % 4 == 0
-            && w[1] * 9 * K3_CB <= ROW8_WEIGHTS
+            && self.cin_chunk(w, K3_CB).is_some()
     }
 
     /// The kernel `prepare` uses for these shapes (a forced kernel that does not apply falls
@@ -525,27 +545,66 @@ impl Op for Conv2d {
         let kernel = self.kernel_for(&x.shape, &w.shape);
         let wg = workgroup(ctx);
         if matches!(kernel, ConvKernel::Row8 | ConvKernel::K3 | ConvKernel::K3s2) {
-            let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1])?;
             let (rows, px, cbg) = if kernel == ConvKernel::Row8 {
                 (1, 8, 1)
             } else {
                 (K3_ROWS, K3_PX, K3_CB)
             };
-            let dispatches = row8_dispatches(
-                ctx,
-                &pipe,
-                [x, &bias, resid, y],
-                w,
+            let chunk = self.cin_chunk(&ws, cbg).ok_or_else(|| {
+                Error::invalid("Conv", format!("{kernel:?}: the weights {ws:?} do not fit"))
+            })?;
+            let wt = ctx.download(w)?;
+            let geo = UniformGeometry {
                 xs,
                 os,
-                self.pads[0],
+                pt: self.pads[0],
                 alpha,
                 beta,
                 wg,
                 rows,
                 px,
                 cbg,
-            )?;
+            };
+            let pipe =
+                |act, res| conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1]);
+            let cin = ws[1];
+            if chunk >= cin {
+                let pipe = pipe(act, res)?;
+                let dispatches =
+                    row8_dispatches(ctx, &pipe, [x, &bias, resid, y], &wt, &geo, 0, cin)?;
+                return Ok(Prepared { dispatches, keep });
+            }
+            // Cin in chunks: partial sums ping-pong between two temporaries through the
+            // residual binding (added before the activation); the bias (and a before-activation
+            // residual) enter with the first chunk, the activation with the last.
+            let zero = ctx.upload(&Tensor::zeros(&[os[1]]))?;
+            let temps = [
+                ctx.empty(&y.shape, DType::F32)?,
+                ctx.empty(&y.shape, DType::F32)?,
+            ];
+            let (first, mid, last) = (pipe(0, res)?, pipe(0, 1)?, pipe(act, 1)?);
+            let n = cin.div_ceil(chunk);
+            let mut dispatches = Vec::new();
+            for c in 0..n {
+                let (ci0, ncin) = (c * chunk, chunk.min(cin - c * chunk));
+                let out = if c + 1 == n { y } else { &temps[c % 2] };
+                let (b, r, p) = match c {
+                    0 => (&bias, resid, &first),
+                    _ if c + 1 == n => (&zero, &temps[(c - 1) % 2], &last),
+                    _ => (&zero, &temps[(c - 1) % 2], &mid),
+                };
+                dispatches.extend(row8_dispatches(
+                    ctx,
+                    p,
+                    [x, b, r, out],
+                    &wt,
+                    &geo,
+                    ci0,
+                    ncin,
+                )?);
+            }
+            keep.push(zero);
+            keep.extend(temps);
             return Ok(Prepared { dispatches, keep });
         }
         let mut p = self.params(xs, ws, os, alpha, beta);
@@ -664,14 +723,8 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
     Ok(packed)
 }
 
-/// The row8 kernel's dispatches: output channels split into groups of 4-channel blocks whose
-/// weights fit one 64 KiB uniform block each. Weights are read back and packed on the CPU, once.
-#[allow(clippy::too_many_arguments)]
-fn row8_dispatches(
-    ctx: &Context,
-    pipe: &Arc<Pipeline>,
-    [x, bias, resid, y]: [&GpuTensor; 4],
-    w: &GpuTensor,
+/// Shapes and launch geometry shared by the uniform-weight kernels' dispatches.
+struct UniformGeometry {
     xs: [usize; 4],
     os: [usize; 4],
     pt: usize,
@@ -681,20 +734,33 @@ fn row8_dispatches(
     rows: usize,
     px: usize,
     cbg: usize,
+}
+
+/// The row8 / k3 kernels' dispatches over input channels ci0 .. ci0 + ncin: output channels
+/// split into groups of 4-channel blocks whose weights fit one 64 KiB uniform block each.
+/// Weights (read back once by the caller) are packed on the CPU, once.
+fn row8_dispatches(
+    ctx: &Context,
+    pipe: &Arc<Pipeline>,
+    [x, bias, resid, y]: [&GpuTensor; 4],
+    wt: &Tensor,
+    g: &UniformGeometry,
+    ci0: usize,
+    ncin: usize,
 ) -> Result<Vec<crate::gpu::Dispatch>> {
-    let wt = ctx.download(w)?;
-    let [cout, cin, kh, kw] = dims4(&w.shape, "Conv", "w")?;
-    let per_block = cin * kh * kw;
+    let [cout, cin, kh, kw] = dims4(&wt.shape, "Conv", "w")?;
+    let (xs, os) = (g.xs, g.os);
+    let per_block = ncin * kh * kw;
     let cbs = cout.div_ceil(4);
-    // Whole groups of `cbg` blocks per dispatch (k3_fits guarantees at least one fits).
-    let blocks_per = ((ROW8_WEIGHTS / per_block) / cbg).max(1) * cbg;
-    let owb = os[3].div_ceil(px) as u32;
-    let chunks = (os[2].div_ceil(rows) as u32 * owb).div_ceil(wg);
+    // Whole groups of `cbg` blocks per dispatch (cin_chunk guarantees at least one fits).
+    let blocks_per = ((ROW8_WEIGHTS / per_block) / g.cbg).max(1) * g.cbg;
+    let owb = os[3].div_ceil(g.px) as u32;
+    let chunks = (os[2].div_ceil(g.rows) as u32 * owb).div_ceil(g.wg);
     let mut out = Vec::new();
     let mut cb0 = 0;
     while cb0 < cbs {
         let blocks = blocks_per.min(cbs - cb0);
-        let groups = blocks.div_ceil(cbg);
+        let groups = blocks.div_ceil(g.cbg);
         let header = Row8Params {
             n: xs[0] as u32,
             cin: cin as u32,
@@ -703,36 +769,50 @@ fn row8_dispatches(
             cout: cout as u32,
             oh: os[2] as u32,
             ow: os[3] as u32,
-            pt: pt as u32,
+            pt: g.pt as u32,
             blocks: groups as u32,
             chunks,
             total: xs[0] as u32 * groups as u32 * chunks,
             owb,
             cb0: cb0 as u32,
-            alpha,
-            beta,
+            alpha: g.alpha,
+            beta: g.beta,
             _pad: 0,
+            ci0: ci0 as u32,
+            ncin: ncin as u32,
+            _p: [0; 2],
         };
-        // wt[((cbl * cin + ci) * kh + ky) * kw + kx][lane] = w[4 (cb0 + cbl) + lane, ci, ky, kx]
+        // wt[((cbl * ncin + ci) * kh + ky) * kw + kx][lane] = w[4 (cb0 + cbl) + lane, ci0 + ci, ky, kx]
         let mut packed = vec![0f32; ROW8_WEIGHTS * 4];
+        let taps = kh * kw;
         for cbl in 0..blocks {
             for lane in 0..4 {
                 let co = (cb0 + cbl) * 4 + lane;
                 if co >= cout {
                     continue;
                 }
-                for k in 0..per_block {
-                    packed[(cbl * per_block + k) * 4 + lane] = wt.data[co * per_block + k];
+                let src = &wt.data[(co * cin + ci0) * taps..(co * cin + ci0 + ncin) * taps];
+                for (k, v) in src.iter().enumerate() {
+                    packed[(cbl * per_block + k) * 4 + lane] = *v;
                 }
             }
         }
         let mut bytes = params_bytes(&header);
         bytes.extend_from_slice(bytemuck::cast_slice(&packed));
-        let label = format!(
-            "Conv {kh}x{kw} co {}..{}",
-            cb0 * 4,
-            ((cb0 + blocks) * 4).min(cout)
-        );
+        let label = if ncin < cin {
+            format!(
+                "Conv {kh}x{kw} co {}..{} ci {ci0}..{}",
+                cb0 * 4,
+                ((cb0 + blocks) * 4).min(cout),
+                ci0 + ncin
+            )
+        } else {
+            format!(
+                "Conv {kh}x{kw} co {}..{}",
+                cb0 * 4,
+                ((cb0 + blocks) * 4).min(cout)
+            )
+        };
         out.push(ctx.dispatch(
             label,
             pipe,
