@@ -1,9 +1,14 @@
 // Strided copy: dst[dst_base + sum_k i_k * dst_strides[k]] = src[src_base + sum_k i_k * src_strides[k]]
 // for every multi-index i of `shape`. One kernel serves Transpose, Slice (negative steps too),
 // Expand (stride 0), Split and Concat along any axis (each input copied into its region).
+// Each invocation copies RUN consecutive elements of the last axis (RUN divides its size): the
+// multi-index decode (an integer division per axis, scalar per lane on a CPU) is paid once per
+// run instead of once per element.
+
+override RUN: u32 = 1u;
 
 struct Params {
-    n: u32,
+    n: u32, // invocations: elements / RUN
     rank: u32,
     src_base: i32,
     dst_base: i32,
@@ -19,9 +24,9 @@ struct Params {
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
-    if (i >= p.n) { return; }
-    var rem = i;
+    let inv = (wid.x + wid.y * nwg.x) * 256u + lid;
+    if (inv >= p.n) { return; }
+    var rem = inv * RUN;
     var s = p.src_base;
     var d = p.dst_base;
     for (var k = i32(p.rank) - 1; k >= 0; k = k - 1) {
@@ -31,6 +36,11 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         s = s + c * p.src_strides[k / 4][k % 4];
         d = d + c * p.dst_strides[k / 4][k % 4];
     }
-    dst[u32(d)] = src[u32(s)];
+    let last = max(i32(p.rank) - 1, 0);
+    let ss = p.src_strides[last / 4][last % 4];
+    let ds = p.dst_strides[last / 4][last % 4];
+    for (var j = 0; j < i32(RUN); j++) {
+        dst[u32(d + j * ds)] = src[u32(s + j * ss)];
+    }
 }
 

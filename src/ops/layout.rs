@@ -159,8 +159,14 @@ fn copy_dispatch(
 ) -> Result<crate::gpu::Dispatch> {
     check_rank(label, &read.shape)?;
     let n = numel(&read.shape);
+    // Elements per invocation along the last axis (see strided_copy.wgsl).
+    let run = match read.shape.last() {
+        Some(&l) => [16, 8, 4, 2].into_iter().find(|r| l % r == 0).unwrap_or(1),
+        None => 1,
+    };
+    let invocations = (n / run) as u32;
     let mut p = CopyParams {
-        n: n as u32,
+        n: invocations,
         rank: read.shape.len() as u32,
         src_base: read.base as i32,
         dst_base: dst_base as i32,
@@ -173,13 +179,13 @@ fn copy_dispatch(
         p.src_strides[k] = read.strides[k] as i32;
         p.dst_strides[k] = dst_strides[k] as i32;
     }
-    let pipe = ctx.pipeline(&shader!("strided_copy"), "main", &[])?;
+    let pipe = ctx.pipeline(&shader!("strided_copy"), "main", &[("RUN", run as f64)])?;
     ctx.dispatch(
         label,
         &pipe,
         &[src, dst],
         &params_bytes(&p),
-        grid((n as u32).div_ceil(WG)),
+        grid(invocations.div_ceil(WG)),
     )
 }
 
