@@ -2,10 +2,15 @@
 // out[i] = a[ia] op b[ib], where ia, ib come from the output coordinate and per-input strides
 // (stride 0 on broadcast dimensions). OP: 0 add, 1 sub, 2 mul, 3 div, 4 pow, 5 max, 6 min.
 
+// Each invocation computes RUN consecutive elements of the last axis (RUN divides its size), so
+// the coordinate decode (an integer division per axis, scalar per lane on a CPU) is paid once
+// per run.
+
 override OP: u32 = 0u;
+override RUN: u32 = 1u;
 
 struct Params {
-    n: u32,
+    n: u32, // invocations: elements / RUN
     rank: u32,
     _pad0: u32,
     _pad1: u32,
@@ -39,8 +44,9 @@ fn combine(x: f32, y: f32) -> f32 {
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
-    if (i >= p.n) { return; }
+    let inv = (wid.x + wid.y * nwg.x) * 256u + lid;
+    if (inv >= p.n) { return; }
+    let i = inv * RUN;
     var rem = i;
     var ia = 0u;
     var ib = 0u;
@@ -52,5 +58,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         ia = ia + c * p.a_strides[du / 4u][du % 4u];
         ib = ib + c * p.b_strides[du / 4u][du % 4u];
     }
-    out[i] = combine(a[ia], b[ib]);
+    let last = p.rank - 1u;
+    let sa = p.a_strides[last / 4u][last % 4u];
+    let sb = p.b_strides[last / 4u][last % 4u];
+    for (var j = 0u; j < RUN; j++) {
+        out[i + j] = combine(a[ia + j * sa], b[ib + j * sb]);
+    }
 }

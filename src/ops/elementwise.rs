@@ -281,8 +281,14 @@ impl Op for Binary {
             broadcast_strides(&inputs[0].shape, out),
             broadcast_strides(&inputs[1].shape, out),
         );
+        // Elements per invocation along the last axis (see binary.wgsl).
+        let last = out.last().copied().unwrap_or(1);
+        let run = [16, 8, 4, 2]
+            .into_iter()
+            .find(|r| last % r == 0)
+            .unwrap_or(1);
         let mut params = BinaryParams {
-            n: numel(out) as u32,
+            n: (numel(out) / run) as u32,
             rank: out.len().max(1) as u32,
             _pad: [0; 2],
             shape: [1; MAX_RANK],
@@ -294,7 +300,11 @@ impl Op for Binary {
             params.a_strides[i] = sa[i] as u32;
             params.b_strides[i] = sb[i] as u32;
         }
-        let p = ctx.pipeline(&shader!("binary"), "main", &[("OP", self.code() as f64)])?;
+        let p = ctx.pipeline(
+            &shader!("binary"),
+            "main",
+            &[("OP", self.code() as f64), ("RUN", run as f64)],
+        )?;
         let d = ctx.dispatch(
             format!("{self:?}"),
             &p,
