@@ -56,15 +56,16 @@ fn ldv(plane: u32, iy: u32, cb: u32, w4: u32) -> vec4<f32> {
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    if (g >= p.total) { return; }
-    let chunk = g % p.chunks;
-    let t = g / p.chunks;
-    let cbl = t % p.blocks;
-    let n = t / p.blocks;
-    let pix = chunk * WG + lid;
+    // One invocation per (n, channel block, pixel block), pixel blocks fastest; `total` counts
+    // invocations. Lanes may span channel blocks (their weight gathers are per lane anyway), so
+    // small maps still fill the SIMD lanes.
+    let t = (wid.x + wid.y * nwg.x) * WG + lid;
+    if (t >= p.total) { return; }
     let rows = (p.oh + 3u) / 4u;
-    if (pix >= rows * p.owb) { return; }
+    let per = rows * p.owb;
+    let pix = t % per;
+    let cbl = (t / per) % p.blocks;
+    let n = t / (per * p.blocks);
     let oy = (pix / p.owb) * 4u;
     let ox = (pix % p.owb) * 16u;
     let w4 = p.w / 4u;

@@ -564,6 +564,7 @@ impl Op for Conv2d {
                 rows,
                 px,
                 cbg,
+                flat: kernel != ConvKernel::Row8,
             };
             let pipe =
                 |act, res| conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1]);
@@ -734,6 +735,9 @@ struct UniformGeometry {
     rows: usize,
     px: usize,
     cbg: usize,
+    /// The k3 kernels' mapping: one invocation per (n, block, pixel block) and `total` counts
+    /// invocations (row8: a workgroup per (n, block, chunk of pixel blocks)).
+    flat: bool,
 }
 
 /// The row8 / k3 kernels' dispatches over input channels ci0 .. ci0 + ncin: output channels
@@ -761,6 +765,12 @@ fn row8_dispatches(
     while cb0 < cbs {
         let blocks = blocks_per.min(cbs - cb0);
         let groups = blocks.div_ceil(g.cbg);
+        let pix_blocks = os[2].div_ceil(g.rows) as u32 * owb;
+        let total = if g.flat {
+            xs[0] as u32 * groups as u32 * pix_blocks
+        } else {
+            xs[0] as u32 * groups as u32 * chunks
+        };
         let header = Row8Params {
             n: xs[0] as u32,
             cin: cin as u32,
@@ -772,7 +782,7 @@ fn row8_dispatches(
             pt: g.pt as u32,
             blocks: groups as u32,
             chunks,
-            total: xs[0] as u32 * groups as u32 * chunks,
+            total,
             owb,
             cb0: cb0 as u32,
             alpha: g.alpha,
@@ -818,7 +828,7 @@ fn row8_dispatches(
             pipe,
             &[x, bias, resid, y],
             &bytes,
-            grid(header.total),
+            grid(if g.flat { total.div_ceil(g.wg) } else { total }),
         )?);
         cb0 += blocks;
     }
