@@ -2,8 +2,10 @@
 // N % 4 == 0 (every row starts on a vec4): each invocation computes 4 rows x 4 columns and per
 // 4 k loads 4 vec4s of A (one per row, along k) and 4 of B (one per k, along n) for 64 FMAs,
 // where matmul.wgsl loads 32 scalars. On lavapipe a storage load costs a per-lane loop whatever
-// its width, so this is ~4x fewer load instructions. Same mapping, epilogue and parameters as
-// matmul.wgsl (see there); the strides sak = sbn = 1 are implied.
+// its width, so this is ~4x fewer load instructions. WIDE (M >= 8, N % 8 == 0): 8 rows x 8
+// columns per invocation, 16 vec4 loads per 4 k for 256 FMAs. Same mapping, epilogue and
+// parameters as matmul.wgsl (see there; mb, nb count blocks of this kernel's size); the strides
+// sak = sbn = 1 are implied.
 
 override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
 override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
@@ -13,6 +15,7 @@ override WG: u32 = 64u;
 // outputs (N/4 < WG) where the default mapping (a workgroup per row block) leaves lanes idle:
 // batched attention products like [2048, 16, 16] x [16, 16] would use 4 of 64 lanes.
 override FLAT: bool = false;
+override WIDE: bool = false;
 
 struct Params {
     m: u32, n: u32, k: u32, rank: u32,
@@ -97,12 +100,25 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         boff += ix * p.b_bs[d / 4][d % 4];
         coff += ix * p.c_bs[d / 4][d % 4];
     }
-    let m0 = mblk * 4u;
-    let n0 = nblk * 4u;
+    let bs = select(4u, 8u, WIDE);
+    let m0 = mblk * bs;
+    let n0 = nblk * bs;
     var c0 = vec4<f32>(0.0);
     var c1 = vec4<f32>(0.0);
     var c2 = vec4<f32>(0.0);
     var c3 = vec4<f32>(0.0);
+    var c4 = vec4<f32>(0.0);
+    var c5 = vec4<f32>(0.0);
+    var c6 = vec4<f32>(0.0);
+    var c7 = vec4<f32>(0.0);
+    var d0 = vec4<f32>(0.0);
+    var d1 = vec4<f32>(0.0);
+    var d2 = vec4<f32>(0.0);
+    var d3 = vec4<f32>(0.0);
+    var d4 = vec4<f32>(0.0);
+    var d5 = vec4<f32>(0.0);
+    var d6 = vec4<f32>(0.0);
+    var d7 = vec4<f32>(0.0);
     for (var kk = 0u; kk < p.k; kk += 4u) {
         let bb = (boff + kk * p.sbk + n0) / 4u;
         let s4 = p.sbk / 4u;
@@ -118,10 +134,46 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         c1 += a1.x * b0 + a1.y * b1 + a1.z * b2 + a1.w * b3;
         c2 += a2.x * b0 + a2.y * b1 + a2.z * b2 + a2.w * b3;
         c3 += a3.x * b0 + a3.y * b1 + a3.z * b2 + a3.w * b3;
+        if (WIDE) {
+            let e0 = b[bb + 1u];
+            let e1 = b[bb + s4 + 1u];
+            let e2 = b[bb + 2u * s4 + 1u];
+            let e3 = b[bb + 3u * s4 + 1u];
+            let a4 = lda4(aoff, m0 + 4u, kk);
+            let a5 = lda4(aoff, m0 + 5u, kk);
+            let a6 = lda4(aoff, m0 + 6u, kk);
+            let a7 = lda4(aoff, m0 + 7u, kk);
+            c4 += a4.x * b0 + a4.y * b1 + a4.z * b2 + a4.w * b3;
+            c5 += a5.x * b0 + a5.y * b1 + a5.z * b2 + a5.w * b3;
+            c6 += a6.x * b0 + a6.y * b1 + a6.z * b2 + a6.w * b3;
+            c7 += a7.x * b0 + a7.y * b1 + a7.z * b2 + a7.w * b3;
+            d0 += a0.x * e0 + a0.y * e1 + a0.z * e2 + a0.w * e3;
+            d1 += a1.x * e0 + a1.y * e1 + a1.z * e2 + a1.w * e3;
+            d2 += a2.x * e0 + a2.y * e1 + a2.z * e2 + a2.w * e3;
+            d3 += a3.x * e0 + a3.y * e1 + a3.z * e2 + a3.w * e3;
+            d4 += a4.x * e0 + a4.y * e1 + a4.z * e2 + a4.w * e3;
+            d5 += a5.x * e0 + a5.y * e1 + a5.z * e2 + a5.w * e3;
+            d6 += a6.x * e0 + a6.y * e1 + a6.z * e2 + a6.w * e3;
+            d7 += a7.x * e0 + a7.y * e1 + a7.z * e2 + a7.w * e3;
+        }
     }
     let yoff = bi * p.m * p.n;
     store_row(c0, coff, m0, n0, yoff);
     store_row(c1, coff, m0 + 1u, n0, yoff);
     store_row(c2, coff, m0 + 2u, n0, yoff);
     store_row(c3, coff, m0 + 3u, n0, yoff);
+    if (WIDE) {
+        store_row(c4, coff, m0 + 4u, n0, yoff);
+        store_row(c5, coff, m0 + 5u, n0, yoff);
+        store_row(c6, coff, m0 + 6u, n0, yoff);
+        store_row(c7, coff, m0 + 7u, n0, yoff);
+        store_row(d0, coff, m0, n0 + 4u, yoff);
+        store_row(d1, coff, m0 + 1u, n0 + 4u, yoff);
+        store_row(d2, coff, m0 + 2u, n0 + 4u, yoff);
+        store_row(d3, coff, m0 + 3u, n0 + 4u, yoff);
+        store_row(d4, coff, m0 + 4u, n0 + 4u, yoff);
+        store_row(d5, coff, m0 + 5u, n0 + 4u, yoff);
+        store_row(d6, coff, m0 + 6u, n0 + 4u, yoff);
+        store_row(d7, coff, m0 + 7u, n0 + 4u, yoff);
+    }
 }

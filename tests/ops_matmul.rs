@@ -37,9 +37,10 @@ fn matmul_broadcasts_and_promotes_like_onnx() {
     let ctx = ctx();
     let mut rng = Rng::new(30);
     let mm = MatMul::default();
-    // The last five are vec4-eligible (row-major, K and N multiples of 4: matmul_v4.wgsl),
-    // with M not a multiple of 4 and broadcast batches among them.
-    let cases: [(&[&[usize]], &[usize]); 15] = [
+    // The last six are vec4-eligible (row-major, K and N multiples of 4: matmul_v4.wgsl),
+    // with M not a multiple of 4 and broadcast batches among them; two take its 8 x 8 blocks
+    // (M >= 8, N % 8 == 0), one with M = 13.
+    let cases: [(&[&[usize]], &[usize]); 16] = [
         (&[&[7, 13], &[13, 5]], &[7, 5]),
         (&[&[1, 1], &[1, 1]], &[1, 1]),
         (&[&[3, 9, 6], &[3, 6, 11]], &[3, 9, 11]),
@@ -55,6 +56,7 @@ fn matmul_broadcasts_and_promotes_like_onnx() {
         (&[&[2, 1, 5, 8], &[3, 8, 4]], &[2, 3, 5, 4]),
         (&[&[40, 16, 32], &[32, 16]], &[40, 16, 16]),
         (&[&[1, 4], &[4, 260]], &[1, 260]),
+        (&[&[2, 13, 8], &[8, 24]], &[2, 13, 24]),
     ];
     for (shapes, out) in cases {
         check(&ctx, &mut rng, &mm, shapes, out);
@@ -111,8 +113,8 @@ fn matmul_fused_bias_and_epilogue() {
                     residual,
                 },
             };
-            // scalar kernel (K = 6, N = 13), then the vec4 one (K = 8, N = 12)
-            for (k, n) in [(6, 13), (8, 12)] {
+            // scalar kernel (K = 6, N = 13), the vec4 one (K = 8, N = 12), its 8 x 8 blocks (N = 16)
+            for (k, n) in [(6, 13), (8, 12), (8, 16)] {
                 let (a, w, bias, out) = ([3, 10, k], [k, n], [n], [3, 10, n]);
                 let mut shapes: Vec<&[usize]> = vec![&a, &w, &bias];
                 if residual.is_some() {

@@ -321,14 +321,25 @@ fn prepare_plan(
     check_output(op, outputs, &plan.out)?;
     let (act, res, act_alpha, act_beta) = epilogue.codes(op)?;
     let u = |v: usize| v as u32;
+    // Row-major A and B whose rows start on vec4s: the vec4-load variant.
+    let v4 = plan.sa[1] == 1
+        && plan.sb[1] == 1
+        && plan.k % 4 == 0
+        && plan.n % 4 == 0
+        && plan.sa[0] % 4 == 0
+        && plan.sb[0] % 4 == 0
+        && plan.a_bs.iter().chain(&plan.b_bs).all(|s| s % 4 == 0);
+    // 8 x 8 blocks where they fill (matmul_v4.wgsl's WIDE).
+    let wide = v4 && plan.m >= 8 && plan.n % 8 == 0;
+    let bs = if wide { 8 } else { 4 };
     let batches: usize = plan.batch.iter().product();
-    let nb = plan.n.div_ceil(4);
+    let nb = plan.n.div_ceil(bs);
     let mut p = MatmulParams {
         m: u(plan.m),
         n: u(plan.n),
         k: u(plan.k),
         rank: u(plan.batch.len()),
-        mb: u(plan.m.div_ceil(4)),
+        mb: u(plan.m.div_ceil(bs)),
         nb: u(nb),
         chunks: u(nb).div_ceil(WG),
         sam: u(plan.sa[0]),
@@ -375,20 +386,18 @@ fn prepare_plan(
         ("WG", WG as f64),
         ("FLAT", flat as u8 as f64),
     ];
-    // Row-major A and B whose rows start on vec4s: the vec4-load variant.
-    let v4 = plan.sa[1] == 1
-        && plan.sb[1] == 1
-        && plan.k % 4 == 0
-        && plan.n % 4 == 0
-        && plan.sa[0] % 4 == 0
-        && plan.sb[0] % 4 == 0
-        && plan.a_bs.iter().chain(&plan.b_bs).all(|s| s % 4 == 0);
+    let wide_const = [("WIDE", wide as u8 as f64)];
     let shader = if v4 {
         shader!("matmul_v4")
     } else {
         shader!("matmul")
     };
-    let pipe = ctx.pipeline(&shader, "main", &consts)?;
+    let all: Vec<(&str, f64)> = consts
+        .iter()
+        .chain(if v4 { &wide_const[..] } else { &[] })
+        .copied()
+        .collect();
+    let pipe = ctx.pipeline(&shader, "main", &all)?;
     let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
     let d = ctx.dispatch(
         label,
