@@ -425,9 +425,12 @@ impl Conv2d {
 }
 
 /// Workgroup size of the conv kernels per adapter (tuned on lavapipe; see docs/performance.md).
+/// Conv workgroup size per adapter kind. On lavapipe a workgroup is one coroutine looping over
+/// its 8-lane groups: 16 (two lane groups) measured 15 - 20 % faster than 64 on the shipped
+/// network (more, smaller work items to spread over the threads; docs/performance.md).
 fn workgroup(ctx: &Context) -> u32 {
     if ctx.is_cpu() {
-        64
+        16
     } else {
         64
     }
