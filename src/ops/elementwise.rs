@@ -281,12 +281,7 @@ impl Op for Binary {
             broadcast_strides(&inputs[0].shape, out),
             broadcast_strides(&inputs[1].shape, out),
         );
-        // Elements per invocation along the last axis (see binary.wgsl).
-        let last = out.last().copied().unwrap_or(1);
-        let run = [16, 8, 4, 2]
-            .into_iter()
-            .find(|r| last % r == 0)
-            .unwrap_or(1);
+        let run = crate::ops::last_axis_run(out);
         let mut params = BinaryParams {
             n: (numel(out) / run) as u32,
             rank: out.len().max(1) as u32,

@@ -159,11 +159,7 @@ fn copy_dispatch(
 ) -> Result<crate::gpu::Dispatch> {
     check_rank(label, &read.shape)?;
     let n = numel(&read.shape);
-    // Elements per invocation along the last axis (see strided_copy.wgsl).
-    let run = match read.shape.last() {
-        Some(&l) => [16, 8, 4, 2].into_iter().find(|r| l % r == 0).unwrap_or(1),
-        None => 1,
-    };
+    let run = crate::ops::last_axis_run(&read.shape);
     let invocations = (n / run) as u32;
     let mut p = CopyParams {
         n: invocations,

@@ -379,25 +379,20 @@ fn prepare_plan(
     } else {
         inputs[0]
     };
-    let consts = [
+    let mut consts = vec![
         ("ACT", act as f64),
         ("RES", res as f64),
         ("HAS_C", has_c as u8 as f64),
         ("WG", WG as f64),
         ("FLAT", flat as u8 as f64),
     ];
-    let wide_const = [("WIDE", wide as u8 as f64)];
     let shader = if v4 {
+        consts.push(("WIDE", wide as u8 as f64));
         shader!("matmul_v4")
     } else {
         shader!("matmul")
     };
-    let all: Vec<(&str, f64)> = consts
-        .iter()
-        .chain(if v4 { &wide_const[..] } else { &[] })
-        .copied()
-        .collect();
-    let pipe = ctx.pipeline(&shader, "main", &all)?;
+    let pipe = ctx.pipeline(&shader, "main", &consts)?;
     let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
     let d = ctx.dispatch(
         label,

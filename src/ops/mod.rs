@@ -127,6 +127,17 @@ pub fn non_empty(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
     Ok(())
 }
 
+/// Elements one invocation handles along the last axis in the flat elementwise kernels
+/// (binary.wgsl, strided_copy.wgsl): the largest of 16, 8, 4, 2 dividing it, else 1, so the
+/// per-axis index decode is paid once per run.
+pub fn last_axis_run(shape: &[usize]) -> usize {
+    let last = shape.last().copied().unwrap_or(1);
+    [16, 8, 4, 2]
+        .into_iter()
+        .find(|r| last % r == 0)
+        .unwrap_or(1)
+}
+
 /// Bytes of a `#[repr(C)]` parameter struct for the uniform at the end of a bind group.
 pub fn params_bytes<T: bytemuck::Pod>(p: &T) -> Vec<u8> {
     bytemuck::bytes_of(p).to_vec()
