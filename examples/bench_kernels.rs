@@ -33,7 +33,7 @@ struct Case {
     flops: f64,
 }
 
-fn conv_case(name: &str, x: [usize; 4], w: [usize; 4], op: Conv2d) -> Case {
+fn conv_case(ctx: &Context, name: &str, x: [usize; 4], w: [usize; 4], op: Conv2d) -> Case {
     let out = op.output_shape(&x, &w).expect("bench shapes are valid");
     let flops = 2.0 * (out.iter().product::<usize>() * w[1] * w[2] * w[3]) as f64;
     let mut inputs = vec![x.to_vec(), w.to_vec()];
@@ -41,14 +41,14 @@ fn conv_case(name: &str, x: [usize; 4], w: [usize; 4], op: Conv2d) -> Case {
         inputs.push(vec![w[0]]);
     }
     Case {
-        name: format!("{name} {x:?} * {w:?} ({:?})", op.kernel_for(&x, &w)),
+        name: format!("{name} {x:?} * {w:?} ({:?})", op.kernel_on(ctx, &x, &w)),
         op: Box::new(op),
         inputs,
         flops,
     }
 }
 
-fn cases() -> Vec<Case> {
+fn cases(ctx: &Context) -> Vec<Case> {
     let relu = Epilogue::act(Unary::Relu);
     let same = Conv2d {
         pads: [1, 1, 1, 1],
@@ -57,8 +57,25 @@ fn cases() -> Vec<Case> {
         ..Default::default()
     };
     let mut v = vec![
-        conv_case("conv3x3", [1, 64, 128, 256], [64, 64, 3, 3], same.clone()),
         conv_case(
+            ctx,
+            "conv3x3",
+            [1, 64, 128, 256],
+            [64, 64, 3, 3],
+            same.clone(),
+        ),
+        conv_case(
+            ctx,
+            "conv3x3 k3",
+            [1, 64, 128, 256],
+            [64, 64, 3, 3],
+            Conv2d {
+                kernel: Some(ConvKernel::K3),
+                ..same.clone()
+            },
+        ),
+        conv_case(
+            ctx,
             "conv3x3 row8",
             [1, 64, 128, 256],
             [64, 64, 3, 3],
@@ -68,6 +85,7 @@ fn cases() -> Vec<Case> {
             },
         ),
         conv_case(
+            ctx,
             "conv3x3 tiled4x4",
             [1, 64, 128, 256],
             [64, 64, 3, 3],
@@ -77,6 +95,7 @@ fn cases() -> Vec<Case> {
             },
         ),
         conv_case(
+            ctx,
             "conv3x3 naive",
             [1, 64, 128, 256],
             [64, 64, 3, 3],
@@ -86,6 +105,7 @@ fn cases() -> Vec<Case> {
             },
         ),
         conv_case(
+            ctx,
             "conv3x3 s2",
             [1, 64, 128, 256],
             [128, 64, 3, 3],
@@ -95,6 +115,7 @@ fn cases() -> Vec<Case> {
             },
         ),
         conv_case(
+            ctx,
             "conv3x3 s2 tiled4x4",
             [1, 64, 128, 256],
             [128, 64, 3, 3],
@@ -105,12 +126,14 @@ fn cases() -> Vec<Case> {
             },
         ),
         conv_case(
+            ctx,
             "conv3x3 16->16",
             [4, 16, 128, 256],
             [16, 16, 3, 3],
             same.clone(),
         ),
         conv_case(
+            ctx,
             "conv1x1",
             [1, 64, 128, 256],
             [64, 64, 1, 1],
@@ -120,6 +143,7 @@ fn cases() -> Vec<Case> {
             },
         ),
         conv_case(
+            ctx,
             "depthwise3x3",
             [1, 64, 128, 256],
             [64, 1, 3, 3],
@@ -232,7 +256,7 @@ fn main() -> bevrt::Result<()> {
         "kernel / shape", "gpu ms", "wall ms", "cpu ms", "GFLOP/s", "(wall)", "(per cpu-s)"
     );
     let mut seed = 1u32;
-    for case in cases() {
+    for case in cases(&ctx) {
         if args
             .filter
             .as_ref()

@@ -17,6 +17,10 @@ fn main() {
     );
     println!("max buffer: {} bytes", ctx.limits.max_buffer_size);
     println!(
+        "max uniform buffer binding: {} bytes",
+        ctx.limits.max_uniform_buffer_binding_size
+    );
+    println!(
         "max invocations per workgroup: {}",
         ctx.limits.max_compute_invocations_per_workgroup
     );

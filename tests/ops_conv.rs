@@ -55,7 +55,7 @@ fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, c: &Case, kernels: &[Option<C
         assert_close(
             &format!(
                 "{:?} x{:?} w{:?} {:?}",
-                op.kernel_for(&c.x, &c.w),
+                op.kernel_on(ctx, &c.x, &c.w),
                 c.x,
                 c.w,
                 c.op
@@ -351,6 +351,60 @@ fn medium_conv_is_close_and_bit_identical_across_runs() {
     assert_eq!(s2.kernel_for(&xs, &ws), ConvKernel::K3s2);
     assert_close("medium conv", &first.data, &want.data, 1e-4);
     assert_eq!(first.data, second.data, "bit-identical runs");
+}
+
+#[test]
+fn subgroup_k3_matches_cpu_twin_and_plain_k3() {
+    // conv2d_k3sg(16): 8 lanes = 2 pixel groups of 32 (16) x 4 blocks of 4 output channels.
+    // Shapes cover partial pixel units (W 4..340), partial lane groups (Cout 1, 6, 20, 36), odd heights,
+    // batches, Cin chunks (200 channels x 4 blocks x 9 taps > 4,091 slots) and both residuals.
+    let ctx = ctx();
+    let mut rng = Rng::new(21);
+    let relu = Some(Unary::Relu);
+    for (x, w, residual) in [
+        ([1, 1, 1, 4], [1, 1, 3, 3], None),
+        ([1, 3, 7, 12], [6, 3, 3, 3], None),
+        (
+            [2, 16, 9, 52],
+            [20, 16, 3, 3],
+            Some(Residual::BeforeActivation),
+        ),
+        (
+            [1, 8, 5, 100],
+            [36, 8, 3, 3],
+            Some(Residual::AfterActivation),
+        ),
+        ([4, 10, 16, 48], [16, 10, 3, 3], None),
+        ([1, 200, 3, 20], [8, 200, 3, 3], None),
+        (
+            [1, 200, 6, 8],
+            [5, 200, 3, 3],
+            Some(Residual::BeforeActivation),
+        ),
+    ] {
+        let op = Conv2d {
+            pads: [1, 1, 1, 1],
+            bias: true,
+            epilogue: Epilogue {
+                activation: relu,
+                residual,
+            },
+            ..Default::default()
+        };
+        if ctx.has_subgroups_of_8() {
+            assert_eq!(
+                op.kernel_on(&ctx, &x, &w),
+                ConvKernel::K3sg,
+                "x{x:?} w{w:?}"
+            );
+        }
+        check(
+            &ctx,
+            &mut rng,
+            &Case { x, w, op },
+            &[Some(ConvKernel::K3sg), Some(ConvKernel::K3)],
+        );
+    }
 }
 
 #[test]

@@ -26,6 +26,7 @@ fn wanted_features() -> wgpu::Features {
         | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS
         | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES
         | wgpu::Features::SHADER_F16
+        | wgpu::Features::SUBGROUP
 }
 
 const NO_ADAPTER_HELP: &str = "wgpu found no usable adapter. On Debian/Ubuntu install the \
@@ -139,6 +140,14 @@ impl Context {
     /// True on CPU adapters (lavapipe, SwiftShader, WARP): kernels choose barrier-free variants there.
     pub fn is_cpu(&self) -> bool {
         self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    /// True when subgroups are exactly 8 lanes (one SIMD vector on lavapipe): the kernels that
+    /// share loads between lanes by broadcast (conv2d_k3sg.wgsl) assume that layout.
+    pub fn has_subgroups_of_8(&self) -> bool {
+        self.features.contains(wgpu::Features::SUBGROUP)
+            && self.info.subgroup_min_size == 8
+            && self.info.subgroup_max_size == 8
     }
 
     pub fn has_timestamps(&self) -> bool {

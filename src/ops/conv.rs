@@ -119,6 +119,9 @@ pub enum ConvKernel {
     K3,
     /// `K3` for stride 2 (the encoders' downscaling convs).
     K3s2,
+    /// `K3` for adapters with 8-lane subgroups (lavapipe): lanes share the input window loads
+    /// by broadcast (conv2d_k3sg.wgsl). Chosen in `prepare` where `kernel_for` says `K3`.
+    K3sg,
     Grouped,
 }
 
@@ -218,6 +221,22 @@ const K3_ROWS: usize = 4;
 const K3_PX: usize = 16;
 const K3_CB: usize = 1;
 
+/// conv2d_k3sg.wgsl's and conv2d_k3sg16.wgsl's shape (scripts/gen_conv2d_k3_sg.py --rows
+/// K3SG_ROWS --px P --lanes K3SG_LANES, P = 32 and 16): a subgroup of 8 lanes covers K3SG_ROWS
+/// rows x (8 / K3SG_LANES) x P pixels x K3SG_LANES blocks of 4 output channels.
+const K3SG_ROWS: usize = 2;
+const K3SG_LANES: usize = 4;
+
+/// Pixels per lane of the subgroup k3 kernel for an output width: 32 (faster per pixel) where
+/// whole 64-pixel units cover the row, 16 on narrow or ragged rows where 64 would waste lanes.
+fn k3sg_px(ow: usize) -> usize {
+    if ow % 64 == 0 || ow > 320 {
+        32
+    } else {
+        16
+    }
+}
+
 /// vec4 weight slots in the row8 / k3 shaders' uniform block (64 KiB minus the 80-byte header).
 const ROW8_WEIGHTS: usize = 4091;
 
@@ -277,7 +296,10 @@ impl Conv2d {
         } else if per_ci <= ROW8_WEIGHTS
             && self.epilogue.residual != Some(Residual::AfterActivation)
         {
-            Some(ROW8_WEIGHTS / per_ci)
+            // Even chunks: 128 channels as 64 + 64 rather than 113 + 15 (same passes, and no
+            // nearly empty last one).
+            let n = w[1].div_ceil(ROW8_WEIGHTS / per_ci);
+            Some(w[1].div_ceil(n))
         } else {
             None
         }
@@ -292,6 +314,16 @@ impl Conv2d {
             // vec4 stores: whole vec4s per output row (OW = W + pl + pr - 2)
             && (x[3] + self.pads[1] + self.pads[3]) % 4 == 2
             && self.cin_chunk(w, K3_CB).is_some()
+    }
+
+    /// The kernel on this adapter: `kernel_for`, with `K3` taken by `K3sg` where the adapter
+    /// has 8-lane subgroups (unless `K3` itself is forced).
+    pub fn kernel_on(&self, ctx: &Context, x: &[usize], w: &[usize]) -> ConvKernel {
+        let sg = ctx.has_subgroups_of_8() && self.cin_chunk(w, K3SG_LANES).is_some();
+        match self.kernel_for(x, w) {
+            ConvKernel::K3 if sg && self.kernel != Some(ConvKernel::K3) => ConvKernel::K3sg,
+            k => k,
+        }
     }
 
     /// True when the stride-2 3x3 kernel applies (conv2d_k3s2.wgsl): like `k3_fits` at stride 2.
@@ -446,11 +478,14 @@ fn conv_pipeline(
     kh: usize,
     kw: usize,
     pl: usize,
+    px: usize,
 ) -> Result<Arc<Pipeline>> {
     let base = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
     match kernel {
         ConvKernel::K3 => ctx.pipeline(&shader!("conv2d_k3"), "main", &base),
         ConvKernel::K3s2 => ctx.pipeline(&shader!("conv2d_k3s2"), "main", &base),
+        ConvKernel::K3sg if px == 16 => ctx.pipeline(&shader!("conv2d_k3sg16"), "main", &base),
+        ConvKernel::K3sg => ctx.pipeline(&shader!("conv2d_k3sg"), "main", &base),
         ConvKernel::Row8 => ctx.pipeline(
             &shader!("conv2d_row8"),
             "main",
@@ -545,13 +580,16 @@ impl Op for Conv2d {
         } else {
             x
         };
-        let kernel = self.kernel_for(&x.shape, &w.shape);
+        let kernel = self.kernel_on(ctx, &x.shape, &w.shape);
         let wg = workgroup(ctx);
-        if matches!(kernel, ConvKernel::Row8 | ConvKernel::K3 | ConvKernel::K3s2) {
-            let (rows, px, cbg) = if kernel == ConvKernel::Row8 {
-                (1, 8, 1)
-            } else {
-                (K3_ROWS, K3_PX, K3_CB)
+        if matches!(
+            kernel,
+            ConvKernel::Row8 | ConvKernel::K3 | ConvKernel::K3s2 | ConvKernel::K3sg
+        ) {
+            let (rows, px, cbg) = match kernel {
+                ConvKernel::Row8 => (1, 8, 1),
+                ConvKernel::K3sg => (K3SG_ROWS, k3sg_px(os[3]) * 8 / K3SG_LANES, K3SG_LANES),
+                _ => (K3_ROWS, K3_PX, K3_CB),
             };
             let chunk = self.cin_chunk(&ws, cbg).ok_or_else(|| {
                 Error::invalid("Conv", format!("{kernel:?}: the weights {ws:?} do not fit"))
@@ -568,9 +606,22 @@ impl Op for Conv2d {
                 px,
                 cbg,
                 flat: kernel != ConvKernel::Row8,
+                subgroup: kernel == ConvKernel::K3sg,
             };
-            let pipe =
-                |act, res| conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1]);
+            let lane_px = px * K3SG_LANES / 8;
+            let pipe = |act, res| {
+                conv_pipeline(
+                    ctx,
+                    kernel,
+                    act,
+                    res,
+                    wg,
+                    ws[2],
+                    ws[3],
+                    self.pads[1],
+                    lane_px,
+                )
+            };
             let cin = ws[1];
             if chunk >= cin {
                 let pipe = pipe(act, res)?;
@@ -612,7 +663,7 @@ impl Op for Conv2d {
             return Ok(Prepared { dispatches, keep });
         }
         let mut p = self.params(xs, ws, os, alpha, beta);
-        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1])?;
+        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1], 0)?;
         let groups = match kernel {
             ConvKernel::Direct => {
                 p.total = (os[0] * os[1] * os[2] * os[3]) as u32;
@@ -622,7 +673,8 @@ impl Op for Conv2d {
             | ConvKernel::Grouped
             | ConvKernel::Row8
             | ConvKernel::K3
-            | ConvKernel::K3s2 => {
+            | ConvKernel::K3s2
+            | ConvKernel::K3sg => {
                 p.owb = os[3].div_ceil(PX) as u32;
                 p.chunks = (os[2] as u32 * p.owb).div_ceil(wg);
                 p.blocks = if kernel == ConvKernel::Grouped {
@@ -741,6 +793,9 @@ struct UniformGeometry {
     /// The k3 kernels' mapping: one invocation per (n, block, pixel block) and `total` counts
     /// invocations (row8: a workgroup per (n, block, chunk of pixel blocks)).
     flat: bool,
+    /// conv2d_k3sg: one 8-lane subgroup per (n, group of `cbg` blocks, pixel block); the header
+    /// carries the block count (`blocks`) and the group count (`chunks`).
+    subgroup: bool,
 }
 
 /// The row8 / k3 kernels' dispatches over input channels ci0 .. ci0 + ncin: output channels
@@ -769,7 +824,9 @@ fn row8_dispatches(
         let blocks = blocks_per.min(cbs - cb0);
         let groups = blocks.div_ceil(g.cbg);
         let pix_blocks = os[2].div_ceil(g.rows) as u32 * owb;
-        let total = if g.flat {
+        let total = if g.subgroup {
+            xs[0] as u32 * groups as u32 * pix_blocks * 8
+        } else if g.flat {
             xs[0] as u32 * groups as u32 * pix_blocks
         } else {
             xs[0] as u32 * groups as u32 * chunks
@@ -783,8 +840,8 @@ fn row8_dispatches(
             oh: os[2] as u32,
             ow: os[3] as u32,
             pt: g.pt as u32,
-            blocks: groups as u32,
-            chunks,
+            blocks: if g.subgroup { blocks } else { groups } as u32,
+            chunks: if g.subgroup { groups as u32 } else { chunks },
             total,
             owb,
             cb0: cb0 as u32,
