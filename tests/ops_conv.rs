@@ -408,6 +408,42 @@ fn subgroup_k3_matches_cpu_twin_and_plain_k3() {
 }
 
 #[test]
+fn subgroup_k3_stride2_matches_cpu_twin_and_plain_k3s2() {
+    // conv2d_k3s2sg: 2 rows x 2 x 16 output pixels x 4 blocks per subgroup, stride 2; odd and
+    // even input sizes, pads 1/1 and 1/0 (the "same" and PyTorch-style downscales), Cin chunks.
+    let ctx = ctx();
+    let mut rng = Rng::new(22);
+    for (x, w, pads) in [
+        ([1, 1, 2, 8], [1, 1, 3, 3], [1, 1, 1, 1]),
+        ([1, 3, 7, 16], [6, 3, 3, 3], [1, 1, 1, 1]),
+        ([2, 16, 9, 64], [20, 16, 3, 3], [1, 1, 0, 0]),
+        ([1, 8, 5, 104], [36, 8, 3, 3], [1, 1, 1, 1]),
+        ([1, 200, 6, 24], [8, 200, 3, 3], [1, 1, 1, 1]),
+    ] {
+        let op = Conv2d {
+            stride: [2, 2],
+            pads,
+            bias: true,
+            epilogue: Epilogue::act(Unary::Relu),
+            ..Default::default()
+        };
+        if ctx.has_subgroups_of_8() {
+            assert_eq!(
+                op.kernel_on(&ctx, &x, &w),
+                ConvKernel::K3s2sg,
+                "x{x:?} w{w:?}"
+            );
+        }
+        check(
+            &ctx,
+            &mut rng,
+            &Case { x, w, op },
+            &[Some(ConvKernel::K3s2sg), Some(ConvKernel::K3s2)],
+        );
+    }
+}
+
+#[test]
 fn input_channels_split_over_chunks_accumulate() {
     // 3x3 weights of one 4-channel block over 1,000 (520) input channels take 9,000 (4,680) of the
     // 4,091 uniform vec4 slots: Cin is split into 3 (2) chunks whose partial sums ping-pong

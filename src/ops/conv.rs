@@ -122,6 +122,8 @@ pub enum ConvKernel {
     /// `K3` for adapters with 8-lane subgroups (lavapipe): lanes share the input window loads
     /// by broadcast (conv2d_k3sg.wgsl). Chosen in `prepare` where `kernel_for` says `K3`.
     K3sg,
+    /// `K3s2` for adapters with 8-lane subgroups (conv2d_k3s2sg.wgsl, 16 pixels per lane).
+    K3s2sg,
     Grouped,
 }
 
@@ -322,6 +324,7 @@ impl Conv2d {
         let sg = ctx.has_subgroups_of_8() && self.cin_chunk(w, K3SG_LANES).is_some();
         match self.kernel_for(x, w) {
             ConvKernel::K3 if sg && self.kernel != Some(ConvKernel::K3) => ConvKernel::K3sg,
+            ConvKernel::K3s2 if sg && self.kernel != Some(ConvKernel::K3s2) => ConvKernel::K3s2sg,
             k => k,
         }
     }
@@ -486,6 +489,7 @@ fn conv_pipeline(
         ConvKernel::K3s2 => ctx.pipeline(&shader!("conv2d_k3s2"), "main", &base),
         ConvKernel::K3sg if px == 16 => ctx.pipeline(&shader!("conv2d_k3sg16"), "main", &base),
         ConvKernel::K3sg => ctx.pipeline(&shader!("conv2d_k3sg"), "main", &base),
+        ConvKernel::K3s2sg => ctx.pipeline(&shader!("conv2d_k3s2sg"), "main", &base),
         ConvKernel::Row8 => ctx.pipeline(
             &shader!("conv2d_row8"),
             "main",
@@ -584,11 +588,16 @@ impl Op for Conv2d {
         let wg = workgroup(ctx);
         if matches!(
             kernel,
-            ConvKernel::Row8 | ConvKernel::K3 | ConvKernel::K3s2 | ConvKernel::K3sg
+            ConvKernel::Row8
+                | ConvKernel::K3
+                | ConvKernel::K3s2
+                | ConvKernel::K3sg
+                | ConvKernel::K3s2sg
         ) {
             let (rows, px, cbg) = match kernel {
                 ConvKernel::Row8 => (1, 8, 1),
                 ConvKernel::K3sg => (K3SG_ROWS, k3sg_px(os[3]) * 8 / K3SG_LANES, K3SG_LANES),
+                ConvKernel::K3s2sg => (K3SG_ROWS, 16 * 8 / K3SG_LANES, K3SG_LANES),
                 _ => (K3_ROWS, K3_PX, K3_CB),
             };
             let chunk = self.cin_chunk(&ws, cbg).ok_or_else(|| {
@@ -606,7 +615,7 @@ impl Op for Conv2d {
                 px,
                 cbg,
                 flat: kernel != ConvKernel::Row8,
-                subgroup: kernel == ConvKernel::K3sg,
+                subgroup: matches!(kernel, ConvKernel::K3sg | ConvKernel::K3s2sg),
             };
             let lane_px = px * K3SG_LANES / 8;
             let pipe = |act, res| {
@@ -674,7 +683,8 @@ impl Op for Conv2d {
             | ConvKernel::Row8
             | ConvKernel::K3
             | ConvKernel::K3s2
-            | ConvKernel::K3sg => {
+            | ConvKernel::K3sg
+            | ConvKernel::K3s2sg => {
                 p.owb = os[3].div_ceil(PX) as u32;
                 p.chunks = (os[2] as u32 * p.owb).div_ceil(wg);
                 p.blocks = if kernel == ConvKernel::Grouped {
