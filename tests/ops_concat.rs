@@ -15,6 +15,9 @@ fn concat_matches_cpu_twin_on_every_axis() {
         vec![2, 3, 5, 9],
         vec![1, 1, 1, 1],
         vec![2, 4, 3, 1, 2],
+        // whole runs of 16 words per chunk (concat_run.wgsl) on the inner axes
+        vec![2, 3, 4, 8],
+        vec![3, 2, 16, 12],
     ] {
         let r = base.len() as i64;
         for axis in -r..r {

@@ -11,6 +11,8 @@ use crate::shader;
 use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
 
 const WG: u32 = 256;
+/// concat_run.wgsl's workgroup size (each invocation copies 16 words).
+const RUN_WG: u32 = 64;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Concat {
@@ -98,6 +100,7 @@ impl Op for Concat {
         let a = self.axis_of(out.len())?;
         let inner = numel(&out[a + 1..]);
         let p = ctx.pipeline(&shader!("concat"), "main", &[])?;
+        let run = ctx.pipeline(&shader!("concat_run"), "main", &[])?;
         let mut prepared = Prepared::default();
         let mut offset = 0;
         for (i, x) in inputs.iter().enumerate() {
@@ -118,12 +121,26 @@ impl Op for Concat {
                     out_chunk: (out[a] * inner) as u32,
                     offset: (offset * inner) as u32,
                 };
+                // Runs of 16 words that never cross a chunk: the vec4 fast path.
+                let fast =
+                    params.chunk % 16 == 0 && params.out_chunk % 4 == 0 && params.offset % 4 == 0;
+                let (pipe, params, groups) = if fast {
+                    let v4 = ConcatParams {
+                        n: n / 4,
+                        chunk: params.chunk / 4,
+                        out_chunk: params.out_chunk / 4,
+                        offset: params.offset / 4,
+                    };
+                    (&run, v4, n.div_ceil(16 * RUN_WG))
+                } else {
+                    (&p, params, n.div_ceil(WG))
+                };
                 prepared.dispatches.push(ctx.dispatch(
                     "Concat",
-                    &p,
+                    pipe,
                     &[x, outputs[0]],
                     &params_bytes(&params),
-                    grid(n.div_ceil(WG)),
+                    grid(groups),
                 )?);
             }
             offset += x.shape[a];

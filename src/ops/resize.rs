@@ -305,6 +305,31 @@ impl Op for Resize {
                         .enumerate()
                         .all(|(c, t)| t.idx[0] == c as f32)
             });
+        // Nearest 2x upscale of both trailing dims (U-Net upsampling): output c reads c / 2.
+        let doubles = |k: usize| {
+            counts[k] == 1
+                && self.out_shape[k] == 2 * x[k]
+                && taps[offs[k]..offs[k] + self.out_shape[k]]
+                    .iter()
+                    .enumerate()
+                    .all(|(c, t)| t.idx[0] == (c / 2) as f32 && t.w[0] == 1.0)
+        };
+        if leading_identity && doubles(r - 2) && doubles(r - 1) && x[r - 1] % 4 == 0 {
+            let n4 = (inputs[0].numel() / 4) as u32;
+            let q = [n4, x[r - 2] as u32, (x[r - 1] / 4) as u32, 0];
+            let pipe = ctx.pipeline(&shader!("resize_nearest2x"), "main", &[])?;
+            let d = ctx.dispatch(
+                "Resize nearest 2x",
+                &pipe,
+                &[inputs[0], outputs[0]],
+                &params_bytes(&q),
+                grid(n4.div_ceil(WG)),
+            )?;
+            return Ok(Prepared {
+                dispatches: vec![d],
+                keep: vec![],
+            });
+        }
         if leading_identity {
             let q = Params2d {
                 n: p.n,
