@@ -408,6 +408,39 @@ fn subgroup_k3_matches_cpu_twin_and_plain_k3() {
 }
 
 #[test]
+fn subgroup_1x1_matches_cpu_twin_and_row8() {
+    // conv2d_k1sg: 2 rows x 2 x 16 pixels x 4 blocks per subgroup, no padding; partial units,
+    // partial lane groups, Cin chunks (1,200 channels x 4 blocks > 4,091 slots), residuals.
+    let ctx = ctx();
+    let mut rng = Rng::new(23);
+    for (x, w, residual) in [
+        ([1, 1, 1, 4], [1, 1, 1, 1], None),
+        ([1, 32, 7, 36], [16, 32, 1, 1], None),
+        ([2, 10, 5, 64], [20, 10, 1, 1], Some(Residual::BeforeActivation)),
+        ([1, 8, 3, 12], [36, 8, 1, 1], Some(Residual::AfterActivation)),
+        ([1, 1200, 2, 8], [6, 1200, 1, 1], None),
+    ] {
+        let op = Conv2d {
+            bias: true,
+            epilogue: Epilogue {
+                activation: Some(Unary::Relu),
+                residual,
+            },
+            ..Default::default()
+        };
+        if ctx.has_subgroups_of_8() {
+            assert_eq!(op.kernel_on(&ctx, &x, &w), ConvKernel::K1sg, "x{x:?} w{w:?}");
+        }
+        check(
+            &ctx,
+            &mut rng,
+            &Case { x, w, op },
+            &[Some(ConvKernel::K1sg), Some(ConvKernel::Row8)],
+        );
+    }
+}
+
+#[test]
 fn subgroup_k3_stride2_matches_cpu_twin_and_plain_k3s2() {
     // conv2d_k3s2sg: 2 rows x 2 x 16 output pixels x 4 blocks per subgroup, stride 2; odd and
     // even input sizes, pads 1/1 and 1/0 (the "same" and PyTorch-style downscales), Cin chunks.

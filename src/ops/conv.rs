@@ -124,6 +124,8 @@ pub enum ConvKernel {
     K3sg,
     /// `K3s2` for adapters with 8-lane subgroups (conv2d_k3s2sg.wgsl, 16 pixels per lane).
     K3s2sg,
+    /// Unpadded 1x1 convs on adapters with 8-lane subgroups (conv2d_k1sg.wgsl), else `Row8`.
+    K1sg,
     Grouped,
 }
 
@@ -325,6 +327,15 @@ impl Conv2d {
         match self.kernel_for(x, w) {
             ConvKernel::K3 if sg && self.kernel != Some(ConvKernel::K3) => ConvKernel::K3sg,
             ConvKernel::K3s2 if sg && self.kernel != Some(ConvKernel::K3s2) => ConvKernel::K3s2sg,
+            ConvKernel::Row8
+                if sg
+                    && self.kernel.is_none_or(|k| k == ConvKernel::K1sg)
+                    && w[2] == 1
+                    && w[3] == 1
+                    && self.pads == [0; 4] =>
+            {
+                ConvKernel::K1sg
+            }
             k => k,
         }
     }
@@ -490,6 +501,7 @@ fn conv_pipeline(
         ConvKernel::K3sg if px == 16 => ctx.pipeline(&shader!("conv2d_k3sg16"), "main", &base),
         ConvKernel::K3sg => ctx.pipeline(&shader!("conv2d_k3sg"), "main", &base),
         ConvKernel::K3s2sg => ctx.pipeline(&shader!("conv2d_k3s2sg"), "main", &base),
+        ConvKernel::K1sg => ctx.pipeline(&shader!("conv2d_k1sg"), "main", &base),
         ConvKernel::Row8 => ctx.pipeline(
             &shader!("conv2d_row8"),
             "main",
@@ -593,11 +605,14 @@ impl Op for Conv2d {
                 | ConvKernel::K3s2
                 | ConvKernel::K3sg
                 | ConvKernel::K3s2sg
+                | ConvKernel::K1sg
         ) {
             let (rows, px, cbg) = match kernel {
                 ConvKernel::Row8 => (1, 8, 1),
                 ConvKernel::K3sg => (K3SG_ROWS, k3sg_px(os[3]) * 8 / K3SG_LANES, K3SG_LANES),
-                ConvKernel::K3s2sg => (K3SG_ROWS, 16 * 8 / K3SG_LANES, K3SG_LANES),
+                ConvKernel::K3s2sg | ConvKernel::K1sg => {
+                    (K3SG_ROWS, 16 * 8 / K3SG_LANES, K3SG_LANES)
+                }
                 _ => (K3_ROWS, K3_PX, K3_CB),
             };
             let chunk = self.cin_chunk(&ws, cbg).ok_or_else(|| {
@@ -615,7 +630,10 @@ impl Op for Conv2d {
                 px,
                 cbg,
                 flat: kernel != ConvKernel::Row8,
-                subgroup: matches!(kernel, ConvKernel::K3sg | ConvKernel::K3s2sg),
+                subgroup: matches!(
+                    kernel,
+                    ConvKernel::K3sg | ConvKernel::K3s2sg | ConvKernel::K1sg
+                ),
             };
             let lane_px = px * K3SG_LANES / 8;
             let pipe = |act, res| {
@@ -684,7 +702,8 @@ impl Op for Conv2d {
             | ConvKernel::K3
             | ConvKernel::K3s2
             | ConvKernel::K3sg
-            | ConvKernel::K3s2sg => {
+            | ConvKernel::K3s2sg
+            | ConvKernel::K1sg => {
                 p.owb = os[3].div_ceil(PX) as u32;
                 p.chunks = (os[2] as u32 * p.owb).div_ceil(wg);
                 p.blocks = if kernel == ConvKernel::Grouped {
