@@ -416,8 +416,16 @@ fn subgroup_1x1_matches_cpu_twin_and_row8() {
     for (x, w, residual) in [
         ([1, 1, 1, 4], [1, 1, 1, 1], None),
         ([1, 32, 7, 36], [16, 32, 1, 1], None),
-        ([2, 10, 5, 64], [20, 10, 1, 1], Some(Residual::BeforeActivation)),
-        ([1, 8, 3, 12], [36, 8, 1, 1], Some(Residual::AfterActivation)),
+        (
+            [2, 10, 5, 64],
+            [20, 10, 1, 1],
+            Some(Residual::BeforeActivation),
+        ),
+        (
+            [1, 8, 3, 12],
+            [36, 8, 1, 1],
+            Some(Residual::AfterActivation),
+        ),
         ([1, 1200, 2, 8], [6, 1200, 1, 1], None),
     ] {
         let op = Conv2d {
@@ -429,7 +437,11 @@ fn subgroup_1x1_matches_cpu_twin_and_row8() {
             ..Default::default()
         };
         if ctx.has_subgroups_of_8() {
-            assert_eq!(op.kernel_on(&ctx, &x, &w), ConvKernel::K1sg, "x{x:?} w{w:?}");
+            assert_eq!(
+                op.kernel_on(&ctx, &x, &w),
+                ConvKernel::K1sg,
+                "x{x:?} w{w:?}"
+            );
         }
         check(
             &ctx,

@@ -24,11 +24,21 @@ fn check(
     if op.epilogue.residual.is_some() {
         inputs.push(rng.tensor(&out));
     }
-    assert_eq!(
-        op.kernel_for(&w, out, pads, &x),
-        expect,
-        "{op:?} x{x:?} w{w:?}"
-    );
+    // The phase-conv path takes over the doubling k3 / k2 cases (the rule restated here).
+    let phases = op.stride == [2, 2]
+        && op.groups == 1
+        && op.dilation == [1, 1]
+        && op.epilogue.residual.is_none()
+        && out[2] == 2 * x[2]
+        && out[3] == 2 * x[3]
+        && x[3] % 4 == 0
+        && ((w[2..] == [3, 3] && pads == [1; 4]) || (w[2..] == [2, 2] && pads == [0; 4]));
+    let auto = op.kernel_for(&w, out, pads, &x);
+    if phases {
+        assert_eq!(auto, ConvTransposeKernel::Phases, "{op:?} x{x:?} w{w:?}");
+    } else {
+        assert_eq!(auto, expect, "{op:?} x{x:?} w{w:?}");
+    }
     let refs: Vec<&Tensor> = inputs.iter().collect();
     let want = op.cpu(&refs).unwrap().remove(0);
     let gpu: Vec<_> = inputs.iter().map(|t| ctx.upload(t).unwrap()).collect();
@@ -36,6 +46,9 @@ fn check(
     let mut kernels = vec![ConvTransposeKernel::Direct];
     if expect != ConvTransposeKernel::Direct {
         kernels.push(expect);
+    }
+    if phases {
+        kernels.push(ConvTransposeKernel::Phases);
     }
     for k in kernels {
         let forced = ConvTranspose2d {
@@ -458,4 +471,34 @@ fn bad_calls_are_errors_naming_op_and_tensor() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("bias") && e.contains("[3]"), "{e}");
+}
+
+#[test]
+fn phase_conv_path_matches_cpu_twin() {
+    // ConvTransposeKernel::Phases: batches, odd heights, cout not a multiple of 4, with and
+    // without bias, ReLU in the epilogue, for both the k3 / pad 1 / output_padding 1 and the
+    // k2 / pad 0 doubling.
+    let ctx = ctx();
+    let mut rng = Rng::new(27);
+    for (x, w, pads, out_pad, bias) in [
+        ([2, 5, 3, 8], [5, 3, 3, 3], 1, 1, true),
+        ([1, 7, 1, 4], [7, 6, 3, 3], 1, 1, false),
+        ([3, 4, 5, 12], [4, 5, 2, 2], 0, 0, true),
+    ] {
+        let op = ConvTranspose2d {
+            stride: [2, 2],
+            pads: [pads; 4],
+            output_padding: [out_pad; 2],
+            bias,
+            epilogue: Epilogue::act(Unary::Relu),
+            ..Default::default()
+        };
+        let expect = if w[2] == 3 {
+            ConvTransposeKernel::S2
+        } else {
+            ConvTransposeKernel::K2S2
+        };
+        let out = check(&ctx, &mut rng, x, w, &op, expect);
+        assert_eq!(out, vec![x[0], w[1], 2 * x[2], 2 * x[3]]);
+    }
 }

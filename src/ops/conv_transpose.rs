@@ -36,6 +36,11 @@ pub enum ConvTransposeKernel {
     Direct,
     K2S2,
     S2,
+    /// Output = 2 x input with k3 / pads 1 / output_padding 1 or k2 / pads 0, no residual: a
+    /// dense conv over the input to the 4 stride phases' channels (2x2 taps or 1x1, weights
+    /// rearranged at prepare time, bias and activation in its epilogue), then
+    /// pixel_shuffle2x2.wgsl interleaves the phases. The conv runs on the fast conv kernels.
+    Phases,
 }
 
 /// ONNX `ConvTranspose` attributes. `pads` is [top, left, bottom, right] (ONNX's
@@ -194,8 +199,16 @@ impl ConvTranspose2d {
             && w[3] == 2
             && out[2] + pads[0] <= 2 * x[2]
             && out[3] + pads[1] <= 2 * x[3];
+        let doubles = s2 && out[2] == 2 * x[2] && out[3] == 2 * x[3];
+        let phases = doubles
+            && self.epilogue.residual.is_none()
+            && x[3] % 4 == 0
+            && ((w[2] == 3 && w[3] == 3 && pads == [1, 1, 1, 1])
+                || (w[2] == 2 && w[3] == 2 && pads == [0; 4]));
         use ConvTransposeKernel::*;
         match self.kernel {
+            Some(Phases) if phases => Phases,
+            None if phases => Phases,
             Some(K2S2) if k2s2 => K2S2,
             Some(S2) if s2 => S2,
             Some(_) => Direct,
@@ -203,6 +216,79 @@ impl ConvTranspose2d {
             None if s2 => S2,
             None => Direct,
         }
+    }
+}
+
+impl ConvTranspose2d {
+    /// The `Phases` kernel: output pixel (2 m + a, 2 n + b) is a conv of the input at
+    /// (m + dy, n + dx), dy, dx in {0, 1}, with the taps of phase (a, b): k3 / pad 1 maps
+    /// (a, dy) to ky = [[1, -], [2, 0]][a][dy] (`-`: no tap), k2 / pad 0 has the single tap
+    /// ky = a at dy = 0 (a 1x1 conv). Both axes alike.
+    fn prepare_phases(
+        &self,
+        ctx: &Context,
+        [x, w, bias, y]: [&GpuTensor; 4],
+        mut keep: Vec<GpuTensor>,
+    ) -> Result<Prepared> {
+        let [n, cin, h, wd] = dims4(&x.shape, OP, "x")?;
+        let [_, cout, k, _] = dims4(&w.shape, OP, "w")?;
+        let wt = ctx.download(w)?;
+        let b = ctx.download(bias)?;
+        let taps = if k == 3 { 2 } else { 1 };
+        let tap = |a: usize, d: usize| -> Option<usize> {
+            match (k, a, d) {
+                (3, 0, 0) => Some(1),
+                (3, 1, 0) => Some(2),
+                (3, 1, 1) => Some(0),
+                (2, a, 0) => Some(a),
+                _ => None,
+            }
+        };
+        // conv weights [4 Cout, Cin, taps, taps], output channel (2 a + b) Cout + co
+        let mut cw = Tensor::zeros(&[4 * cout, cin, taps, taps]);
+        for a in 0..2 {
+            for bb in 0..2 {
+                for co in 0..cout {
+                    let oc = (2 * a + bb) * cout + co;
+                    for ci in 0..cin {
+                        for dy in 0..taps {
+                            for dx in 0..taps {
+                                if let (Some(ky), Some(kx)) = (tap(a, dy), tap(bb, dx)) {
+                                    cw.data[((oc * cin + ci) * taps + dy) * taps + dx] =
+                                        wt.data[((ci * cout + co) * k + ky) * k + kx];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let cb = Tensor {
+            shape: vec![4 * cout],
+            data: (0..4).flat_map(|_| b.data.iter().copied()).collect(),
+        };
+        let conv = crate::ops::conv::Conv2d {
+            pads: if taps == 2 { [0, 0, 1, 1] } else { [0; 4] },
+            bias: true,
+            epilogue: self.epilogue,
+            ..Default::default()
+        };
+        let (cw, cb) = (ctx.upload(&cw)?, ctx.upload(&cb)?);
+        let t = ctx.empty(&[n, 4 * cout, h, wd], DType::F32)?;
+        let mut prepared = conv.prepare(ctx, &[x, &cw, &cb], &[&t])?;
+        let n4 = (n * cout * h * wd / 4) as u32;
+        let params = [n4, cout as u32, h as u32, (wd / 4) as u32];
+        let pipe = ctx.pipeline(&shader!("pixel_shuffle2x2"), "main", &[])?;
+        prepared.dispatches.push(ctx.dispatch(
+            "ConvTranspose phases: pixel shuffle",
+            &pipe,
+            &[&t, y],
+            &params_bytes(&params),
+            grid(n4.div_ceil(64)),
+        )?);
+        keep.extend([cw, cb, t]);
+        prepared.keep.extend(keep);
+        Ok(prepared)
     }
 }
 
@@ -288,6 +374,9 @@ impl Op for ConvTranspose2d {
         let wg = 64u32;
         let consts = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
         let kernel = self.kernel_for(&w.shape, os, pads, &x.shape);
+        if kernel == ConvTransposeKernel::Phases {
+            return self.prepare_phases(ctx, [x, w, &bias, y], keep);
+        }
         let d = match kernel {
             ConvTransposeKernel::Direct => {
                 p.total = u(os.iter().product());
@@ -300,6 +389,7 @@ impl Op for ConvTranspose2d {
                     grid(p.total.div_ceil(wg)),
                 )?
             }
+            ConvTransposeKernel::Phases => unreachable!("prepared above"),
             ConvTransposeKernel::K2S2 => {
                 p.blocks = u(os[1].div_ceil(4));
                 p.chunks = u(xs[2] * xs[3]).div_ceil(wg);
