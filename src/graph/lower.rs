@@ -191,10 +191,14 @@ pub fn lower(g: &Graph, idx: usize) -> Result<Vec<Step>> {
                 groups: *group,
                 bias: node.input(2).is_some(),
                 epilogue: ops::conv::Epilogue::none(),
-                kernel: if node.input(1).is_some_and(|v| g.konst(v).is_some()) {
-                    None
-                } else {
+                // The fast kernels pack the weights at prepare time (the phase path the bias
+                // too), so run-time weights take the direct kernel, a run-time bias the s2 one.
+                kernel: if !node.input(1).is_some_and(|v| g.konst(v).is_some()) {
                     Some(ops::conv_transpose::ConvTransposeKernel::Direct)
+                } else if node.input(2).is_some_and(|v| g.konst(v).is_none()) {
+                    Some(ops::conv_transpose::ConvTransposeKernel::S2)
+                } else {
+                    None
                 },
             };
             let view4 = |v: ValueId| -> Option<Vec<usize>> {
