@@ -116,6 +116,17 @@ fn cases(ctx: &Context) -> Vec<Case> {
         ),
         conv_case(
             ctx,
+            "conv3x3 s2 k3s2",
+            [1, 64, 128, 256],
+            [128, 64, 3, 3],
+            Conv2d {
+                stride: [2, 2],
+                kernel: Some(ConvKernel::K3s2),
+                ..same.clone()
+            },
+        ),
+        conv_case(
+            ctx,
             "conv3x3 s2 tiled4x4",
             [1, 64, 128, 256],
             [128, 64, 3, 3],
@@ -144,6 +155,17 @@ fn cases(ctx: &Context) -> Vec<Case> {
         ),
         conv_case(
             ctx,
+            "conv1x1 row8",
+            [1, 64, 128, 256],
+            [64, 64, 1, 1],
+            Conv2d {
+                bias: true,
+                kernel: Some(ConvKernel::Row8),
+                ..Default::default()
+            },
+        ),
+        conv_case(
+            ctx,
             "depthwise3x3",
             [1, 64, 128, 256],
             [64, 1, 3, 3],
@@ -153,7 +175,11 @@ fn cases(ctx: &Context) -> Vec<Case> {
             },
         ),
     ];
-    for (kernel, tag) in [(None, ""), (Some(ConvTransposeKernel::Direct), " naive")] {
+    for (kernel, tag) in [
+        (None, ""),
+        (Some(ConvTransposeKernel::K2S2), " k2s2"),
+        (Some(ConvTransposeKernel::Direct), " naive"),
+    ] {
         let op = ConvTranspose2d {
             stride: [2, 2],
             bias: true,
@@ -175,7 +201,11 @@ fn cases(ctx: &Context) -> Vec<Case> {
         });
     }
     // The BEV decoder's upsampling: 3x3, stride 2, pads 1, output_padding 1.
-    for (kernel, tag) in [(None, ""), (Some(ConvTransposeKernel::Direct), " naive")] {
+    for (kernel, tag) in [
+        (None, ""),
+        (Some(ConvTransposeKernel::S2), " s2"),
+        (Some(ConvTransposeKernel::Direct), " naive"),
+    ] {
         let op = ConvTranspose2d {
             stride: [2, 2],
             pads: [1; 4],
