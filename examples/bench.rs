@@ -40,6 +40,9 @@ struct Args {
     /// The .onnx model [default: the shipped network weights/bev_unetxst.onnx].
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Take each op's default kernel instead of the autotuned one (see docs/performance.md).
+    #[arg(long)]
+    no_autotune: bool,
     /// Timed frames (after the warm-up).
     #[arg(long, default_value_t = 20)]
     frames: usize,
@@ -177,7 +180,10 @@ fn mib(b: u64) -> f64 {
 
 fn run(args: Args) -> Result<()> {
     let model = args.model.clone().unwrap_or_else(default_model);
-    let mut opts = SessionOptions::default();
+    let mut opts = SessionOptions {
+        no_autotune: args.no_autotune,
+        ..Default::default()
+    };
     let given = npy_inputs(&args.inputs, &mut opts)?;
     let t_load = std::time::Instant::now();
     let mut s = Session::load_with(&model, &opts)?;
@@ -242,6 +248,8 @@ fn run(args: Args) -> Result<()> {
             "adapter": s.context().describe(),
             "inputs": source,
             "load_ms": load_ms,
+            "autotune_cache": r.autotune_cache.as_ref().map(|p| p.display().to_string()),
+            "autotune_entries": r.autotune_entries,
             "runs": args.frames,
             "warmup": args.warmup,
             "median_ms": wall.median_ms,
@@ -275,6 +283,15 @@ fn run(args: Args) -> Result<()> {
         "load     {load_ms:.0} ms; {} dispatches; {} frames after {} warm-up",
         r.dispatches, args.frames, args.warmup
     );
+    match &r.autotune_cache {
+        Some(p) => println!(
+            "autotune {} entries in {} (compile {:.0} ms)",
+            r.autotune_entries,
+            p.display(),
+            r.compile_ms
+        ),
+        None => println!("autotune off (compile {:.0} ms)", r.compile_ms),
+    }
     println!(
         "frame    median {:.2} ms, p90 {:.2} ms, min {:.2} ms (upload + run + read-back); {fps:.2} frames/s",
         wall.median_ms, wall.p90_ms, wall.min_ms

@@ -42,6 +42,9 @@ struct Args {
     /// Skip the IpmWarp and TokenAttention subgraph fusions (to measure them).
     #[arg(long)]
     no_subgraph_fusions: bool,
+    /// Take each op's default kernel instead of the autotuned one.
+    #[arg(long)]
+    no_autotune: bool,
 }
 
 fn run(args: Args) -> Result<()> {
@@ -49,6 +52,7 @@ fn run(args: Args) -> Result<()> {
     let mut opts = SessionOptions::default();
     opts.import.weights = args.weights.clone();
     opts.no_subgraph_fusions = args.no_subgraph_fusions;
+    opts.no_autotune = args.no_autotune;
     for spec in &args.inputs {
         let (name, file) = spec
             .split_once('=')

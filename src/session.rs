@@ -17,6 +17,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
+use crate::gpu::autotune::TuneCache;
 use crate::gpu::Context;
 use crate::graph::ir::{DType, Graph, HostTensor};
 use crate::graph::passes::{dce, fold, fuse};
@@ -43,6 +44,9 @@ pub struct SessionOptions {
     pub no_subgraph_fusions: bool,
     /// The GPU context to run on; `None` = the process-wide shared one (`Context::shared`).
     pub context: Option<Arc<Context>>,
+    /// Skip the kernel-variant autotune (`gpu::autotune`) and take each op's first choice.
+    /// The autotune also stays off with `BEVRT_AUTOTUNE=0`.
+    pub no_autotune: bool,
 }
 
 /// What the passes did, for `--info`-style reports.
@@ -60,6 +64,11 @@ pub struct LoadReport {
     pub naive_activation_bytes: u64,
     pub constant_bytes: u64,
     pub ops: Vec<(String, usize)>,
+    /// The autotune cache file (None: autotune off), its entries after loading, and the
+    /// milliseconds the load spent compiling (autotune included).
+    pub autotune_cache: Option<std::path::PathBuf>,
+    pub autotune_entries: usize,
+    pub compile_ms: f64,
 }
 
 pub struct Session {
@@ -120,7 +129,20 @@ impl Session {
             Some(c) => c.clone(),
             None => Context::shared()?,
         };
-        let plan = Plan::compile(&ctx, &g)?;
+        let tune_off = opts.no_autotune || std::env::var("BEVRT_AUTOTUNE").is_ok_and(|v| v == "0");
+        let start = std::time::Instant::now();
+        let plan = if tune_off {
+            Plan::compile(&ctx, &g)?
+        } else {
+            let path = crate::gpu::autotune::cache_path();
+            let mut cache = TuneCache::open(path.clone());
+            let plan = Plan::compile_with(&ctx, &g, Some(&mut cache))?;
+            cache.save();
+            report.autotune_cache = path;
+            report.autotune_entries = cache.len();
+            plan
+        };
+        report.compile_ms = start.elapsed().as_secs_f64() * 1e3;
         report.dispatches = plan.dispatch_count();
         report.peak_activation_bytes = plan.memory.peak_bytes;
         report.naive_activation_bytes = plan.memory.naive_bytes;

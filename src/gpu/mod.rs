@@ -1,6 +1,8 @@
 //! Everything wgpu, in one place: the context (adapter, device, limits, features), the
-//! pipeline cache, prepared dispatches, the buffer pool and the GPU-time profiler.
+//! pipeline cache, prepared dispatches, the buffer pool, the GPU-time profiler and the
+//! kernel-variant autotune cache.
 
+pub mod autotune;
 pub mod context;
 pub mod dispatch;
 pub mod pipelines;

@@ -6,6 +6,7 @@
 use std::collections::HashMap;
 
 use crate::error::{Error, Result};
+use crate::gpu::autotune::TuneCache;
 use crate::gpu::{Context, Dispatch};
 use crate::graph::ir::*;
 use crate::graph::lower::{lower, Step};
@@ -74,6 +75,17 @@ fn produced_by_argmax(g: &Graph, v: ValueId) -> bool {
 
 impl Plan {
     pub fn compile(ctx: &Context, g: &Graph) -> Result<Plan> {
+        Self::compile_with(ctx, g, None)
+    }
+
+    /// `compile`, choosing among an op's interchangeable kernels (`Op::variants`) by the
+    /// autotune cache: a cached choice is taken as is; otherwise every variant is prepared on
+    /// the step's real buffers, timed, and the fastest kept and recorded.
+    pub fn compile_with(
+        ctx: &Context,
+        g: &Graph,
+        mut tune: Option<&mut TuneCache>,
+    ) -> Result<Plan> {
         let steps = validate(g)?;
         // Alias roots: views share their input's buffer.
         let nv = g.values.len();
@@ -174,13 +186,43 @@ impl Plan {
                 gpu.insert(st.output.0, out.clone());
             }
             let in_refs: Vec<&GpuTensor> = ins.iter().collect();
-            let p = st.op.prepare(ctx, &in_refs, &[&out]).map_err(|e| {
+            let node_err = |e: Error| {
                 Error::onnx(
                     &g.nodes[st.node].name,
                     g.nodes[st.node].op.kind(),
                     e.to_string(),
                 )
-            })?;
+            };
+            let shapes: Vec<&[usize]> = in_refs.iter().map(|t| t.shape.as_slice()).collect();
+            let variants = match tune.as_deref() {
+                Some(_) => st.op.variants(ctx, &shapes).filter(|v| v.1.len() > 1),
+                None => None,
+            };
+            let p = match (tune.as_deref_mut(), variants) {
+                (Some(cache), Some((signature, ops))) => {
+                    let key = format!("{} | {signature}", ctx.describe());
+                    let cached = cache
+                        .get(&key)
+                        .and_then(|name| ops.iter().position(|(n, _)| n == name));
+                    if let Some(i) = cached {
+                        ops[i].1.prepare(ctx, &in_refs, &[&out]).map_err(node_err)?
+                    } else {
+                        let mut prepared = ops
+                            .iter()
+                            .map(|(_, op)| op.prepare(ctx, &in_refs, &[&out]))
+                            .collect::<Result<Vec<_>>>()
+                            .map_err(node_err)?;
+                        let named: Vec<(&str, &[Dispatch])> = ops
+                            .iter()
+                            .zip(&prepared)
+                            .map(|((n, _), p)| (n.as_str(), p.dispatches.as_slice()))
+                            .collect();
+                        let i = cache.measure(ctx, &key, &named).map_err(node_err)?;
+                        prepared.swap_remove(i)
+                    }
+                }
+                _ => st.op.prepare(ctx, &in_refs, &[&out]).map_err(node_err)?,
+            };
             for d in p.dispatches {
                 labels.push(st.label.clone());
                 dispatches.push(d);

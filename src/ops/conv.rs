@@ -634,6 +634,7 @@ impl Op for Conv2d {
                     kernel,
                     ConvKernel::K3sg | ConvKernel::K3s2sg | ConvKernel::K1sg
                 ),
+                kernel,
             };
             let lane_px = px * K3SG_LANES / 8;
             let pipe = |act, res| {
@@ -735,6 +736,38 @@ impl Op for Conv2d {
         })
     }
 
+    /// The fast kernels and the plainer ones they replace, where several apply (a forced
+    /// kernel is no choice).
+    fn variants(&self, ctx: &Context, inputs: &[&[usize]]) -> Option<crate::ops::Variants> {
+        use ConvKernel::*;
+        if self.kernel.is_some() || inputs.len() < 2 {
+            return None;
+        }
+        let (x, w) = (inputs[0], inputs[1]);
+        let kernels: &[ConvKernel] = match self.kernel_on(ctx, x, w) {
+            K3sg => &[K3sg, K3, Row8],
+            K3 => &[K3, Row8],
+            K3s2sg => &[K3s2sg, K3s2],
+            K1sg => &[K1sg, Row8],
+            _ => return None,
+        };
+        let signature = format!(
+            "Conv x{x:?} w{w:?} stride {:?} dilation {:?} pads {:?} groups {} bias {} {:?}",
+            self.stride, self.dilation, self.pads, self.groups, self.bias, self.epilogue
+        );
+        let ops = kernels
+            .iter()
+            .map(|&k| {
+                let op = Conv2d {
+                    kernel: Some(k),
+                    ..self.clone()
+                };
+                (format!("{k:?}"), Box::new(op) as Box<dyn Op>)
+            })
+            .collect();
+        Some((signature, ops))
+    }
+
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let out = self.output_shapes(&shapes)?;
@@ -825,6 +858,8 @@ struct UniformGeometry {
     /// conv2d_k3sg: one 8-lane subgroup per (n, group of `cbg` blocks, pixel block); the header
     /// carries the block count (`blocks`) and the group count (`chunks`).
     subgroup: bool,
+    /// For the dispatch labels (profiles, autotune checks).
+    kernel: ConvKernel,
 }
 
 /// The row8 / k3 kernels' dispatches over input channels ci0 .. ci0 + ncin: output channels
@@ -900,14 +935,16 @@ fn row8_dispatches(
         bytes.extend_from_slice(bytemuck::cast_slice(&packed));
         let label = if ncin < cin {
             format!(
-                "Conv {kh}x{kw} co {}..{} ci {ci0}..{}",
+                "Conv {:?} {kh}x{kw} co {}..{} ci {ci0}..{}",
+                g.kernel,
                 cb0 * 4,
                 ((cb0 + blocks) * 4).min(cout),
                 ci0 + ncin
             )
         } else {
             format!(
-                "Conv {kh}x{kw} co {}..{}",
+                "Conv {:?} {kh}x{kw} co {}..{}",
+                g.kernel,
                 cb0 * 4,
                 ((cb0 + blocks) * 4).min(cout)
             )

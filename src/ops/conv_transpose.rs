@@ -276,6 +276,9 @@ impl ConvTranspose2d {
         let (cw, cb) = (ctx.upload(&cw)?, ctx.upload(&cb)?);
         let t = ctx.empty(&[n, 4 * cout, h, wd], DType::F32)?;
         let mut prepared = conv.prepare(ctx, &[x, &cw, &cb], &[&t])?;
+        for d in &mut prepared.dispatches {
+            d.label = format!("ConvTranspose phases: {}", d.label);
+        }
         let n4 = (n * cout * h * wd / 4) as u32;
         let params = [n4, cout as u32, h as u32, (wd / 4) as u32];
         let pipe = ctx.pipeline(&shader!("pixel_shuffle2x2"), "main", &[])?;

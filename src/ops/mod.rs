@@ -67,7 +67,18 @@ pub trait Op {
 
     /// The CPU reference. Index outputs (argmax) are returned as exact f32 values.
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>>;
+
+    /// Interchangeable kernels for these input shapes on this adapter, for the autotune
+    /// (`gpu::autotune`): a signature naming the op, its attributes and shapes, and each
+    /// variant by name, the one the op would pick first. None (the default) when there is no
+    /// choice to make.
+    fn variants(&self, _ctx: &Context, _inputs: &[&[usize]]) -> Option<Variants> {
+        None
+    }
 }
+
+/// `Op::variants`: (signature, [(variant name, the op forced to it)]).
+pub type Variants = (String, Vec<(String, Box<dyn Op>)>);
 
 /// Runs an op once on GPU tensors: allocates outputs from the pool, prepares, runs, waits.
 /// Convenient for tests and one-off calls; plans prepare once and reuse.
