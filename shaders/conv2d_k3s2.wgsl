@@ -13,12 +13,13 @@ override WG: u32 = 64u;
 struct Params {
     n: u32, cin: u32, h: u32, w: u32,
     cout: u32, oh: u32, ow: u32, pt: u32,
+    // blocks / chunks / total / owb: the kernel's work mapping (see its main).
     blocks: u32, chunks: u32, total: u32, owb: u32,
     cb0: u32, alpha: f32, beta: f32, _pad: u32,
     // This dispatch's input channels ci0 .. ci0 + ncin of cin (the op splits Cin into chunks
     // whose weights fit, accumulating through the residual binding).
     ci0: u32, ncin: u32, _p1: u32, _p2: u32,
-    // wt[((cbl * ncin + ci) * 3 + ky) * 3 + kx] = vec4 over output channels 4 (cb0 + cbl) .. + 3.
+    // wt[((cbl * ncin + ci) * KH + ky) * KW + kx] = vec4 over output channels 4 (cb0 + cbl) .. + 3.
     wt: array<vec4<f32>, 4091>,
 }
 

@@ -8,16 +8,18 @@
 
 override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
 override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
-override WG: u32 = 16u; // a multiple of 8
+override WG: u32 = 16u;
 
 struct Params {
     n: u32, cin: u32, h: u32, w: u32,
     cout: u32, oh: u32, ow: u32, pt: u32,
-    // blocks: 4-channel blocks in this dispatch; chunks: groups of 4 of them; total: invocations.
+    // blocks / chunks / total / owb: the kernel's work mapping (see its main).
     blocks: u32, chunks: u32, total: u32, owb: u32,
     cb0: u32, alpha: f32, beta: f32, _pad: u32,
+    // This dispatch's input channels ci0 .. ci0 + ncin of cin (the op splits Cin into chunks
+    // whose weights fit, accumulating through the residual binding).
     ci0: u32, ncin: u32, _p1: u32, _p2: u32,
-    // wt[((cbl * ncin + ci) * 3 + ky) * 3 + kx] = vec4 over output channels 4 (cb0 + cbl) .. + 3.
+    // wt[((cbl * ncin + ci) * KH + ky) * KW + kx] = vec4 over output channels 4 (cb0 + cbl) .. + 3.
     wt: array<vec4<f32>, 4091>,
 }
 
@@ -36,6 +38,7 @@ fn act(v: vec4<f32>) -> vec4<f32> {
     }
 }
 
+// Bias, residual and activation of the 4 output pixels at vec4 index i4; stored when in range.
 fn put(i4: u32, ok: bool, v: vec4<f32>, bv: f32) {
     if (!ok) { return; }
     var o = v + vec4<f32>(bv);
@@ -55,7 +58,8 @@ fn ldv(plane: u32, iy: u32, cb: u32, w4: u32) -> vec4<f32> {
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
     // One subgroup per (n, block group, pixel unit), pixel units fastest. Lanes past `total`
-    // compute a clamped unit and store nothing.
+    // compute a clamped unit and store nothing. p.blocks: 4-channel blocks in this dispatch,
+    // p.chunks: groups of 4 of them, p.total: invocations (8 per subgroup), WG a multiple of 8.
     let t = (wid.x + wid.y * nwg.x) * WG + lid;
     let live = t < p.total;
     let sg = min(t, p.total - 1u) / 8u;
@@ -481,8 +485,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             a1_15 = a1_15 + w22 * v8.w;
         }
     }
-    let co0 = (p.cb0 + cbl) * 4u;
     let ok = live && cbl_raw < p.blocks;
+    let co0 = (p.cb0 + cbl) * 4u;
     if (ok && co0 + 0u < p.cout) {
         let bv = bias[co0 + 0u];
         let base0 = (((n * p.cout + co0 + 0u) * p.oh + oy + 0u) * p.ow + ox) / 4u;
