@@ -142,13 +142,15 @@ impl Context {
         self.info.device_type == wgpu::DeviceType::Cpu
     }
 
-    /// True when subgroups are exactly 8 lanes (one SIMD vector on lavapipe): the kernels that
-    /// share loads between lanes by broadcast (conv2d_k3sg.wgsl) assume that layout.
+    /// True on a CPU adapter whose subgroups are exactly 8 lanes (lavapipe: one SIMD vector of
+    /// 8 consecutive local invocations): the kernels that share loads between lanes by
+    /// broadcast (conv2d_k3sg.wgsl) assume that layout, which Vulkan does not promise on GPUs.
     /// `BEVRT_SUBGROUPS=0` turns them off (A/B measurements, or a driver that misbehaves).
     pub fn has_subgroups_of_8(&self) -> bool {
         static OFF: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
         let off = *OFF.get_or_init(|| std::env::var("BEVRT_SUBGROUPS").is_ok_and(|v| v == "0"));
-        !off && self.features.contains(wgpu::Features::SUBGROUP)
+        !off && self.is_cpu()
+            && self.features.contains(wgpu::Features::SUBGROUP)
             && self.info.subgroup_min_size == 8
             && self.info.subgroup_max_size == 8
     }
