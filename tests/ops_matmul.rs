@@ -127,6 +127,42 @@ fn matmul_fused_bias_and_epilogue() {
 }
 
 #[test]
+fn matmul_with_a_shared_b_matches_cpu_twin() {
+    // matmul_sg.wgsl (8-lane subgroups; elsewhere the same shapes take matmul_v4): a 2-D B for
+    // every row of a flattened A, rows not a multiple of the 64 a subgroup covers, several
+    // column blocks, bias rows, residuals; and shapes next to it that must not take it
+    // (batched B, broadcast A, a bias that is not a row, N % 8 != 0) - all against the twin.
+    let ctx = ctx();
+    let mut rng = Rng::new(38);
+    let plain = MatMul::default();
+    let bias = MatMul {
+        bias: true,
+        ..Default::default()
+    };
+    let res = MatMul {
+        bias: true,
+        epilogue: Epilogue {
+            activation: Some(Unary::Relu),
+            residual: Some(Residual::AfterActivation),
+        },
+    };
+    let cases: [(&MatMul, &[&[usize]], &[usize]); 9] = [
+        (&bias, &[&[3, 16, 16], &[16, 32], &[32]], &[3, 16, 32]),
+        (&bias, &[&[2, 5, 128], &[128, 136], &[136]], &[2, 5, 136]),
+        (&plain, &[&[7, 4], &[4, 8]], &[7, 8]),
+        (&plain, &[&[130, 12], &[12, 24]], &[130, 24]),
+        (&res, &[&[9, 12], &[12, 8], &[8], &[9, 8]], &[9, 8]),
+        (&plain, &[&[3, 4, 8], &[3, 8, 8]], &[3, 4, 8]),
+        (&plain, &[&[1, 4, 8], &[3, 8, 8]], &[3, 4, 8]),
+        (&bias, &[&[2, 4, 8], &[8, 8], &[2, 4, 8]], &[2, 4, 8]),
+        (&plain, &[&[2, 4, 8], &[8, 12]], &[2, 4, 12]),
+    ];
+    for (op, shapes, out) in cases {
+        check(&ctx, &mut rng, op, shapes, out);
+    }
+}
+
+#[test]
 fn gemm_alpha_beta_transposes_and_c_broadcast() {
     let ctx = ctx();
     let mut rng = Rng::new(32);

@@ -310,6 +310,94 @@ struct MatmulParams {
 
 const WG: u32 = 64;
 
+/// True when matmul_sg.wgsl applies: one 2-D row-major B for every row of a contiguous A
+/// (flattened to [rows, K]), C absent or a bias row [N], K % 4 == 0, N % 8 == 0,
+/// alpha = beta = 1.
+fn shared_b_fits(plan: &Plan) -> bool {
+    let (m, n, k) = (plan.m, plan.n, plan.k);
+    let mut contiguous = m * k;
+    let mut a_flat = true;
+    for (d, &s) in plan.batch.iter().zip(&plan.a_bs).rev() {
+        a_flat &= s == contiguous || *d == 1;
+        contiguous *= d;
+    }
+    let c_row = match &plan.c {
+        None => true,
+        Some((bs, [sm, sn])) => *sm == 0 && *sn == 1 && bs.iter().all(|&s| s == 0),
+    };
+    a_flat
+        && c_row
+        && plan.sa == [k, 1]
+        && plan.sb == [n, 1]
+        && plan.b_bs.iter().all(|&s| s == 0)
+        && k % 4 == 0
+        && n % 8 == 0
+        && plan.alpha == 1.0
+        && plan.beta == 1.0
+}
+
+/// The matmul_sg.wgsl dispatch: 8-lane subgroups sharing B loads by broadcast.
+fn shared_b(
+    ctx: &Context,
+    plan: &Plan,
+    [act, res]: [u32; 2],
+    [act_alpha, act_beta]: [f32; 2],
+    inputs: &[&GpuTensor],
+    outputs: &[&GpuTensor],
+) -> Result<Prepared> {
+    let rows = plan.batch.iter().product::<usize>() * plan.m;
+    let nb = plan.n / 8;
+    let total = (rows.div_ceil(64) * nb * 8) as u32;
+    #[repr(C)]
+    #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+    struct SgParams {
+        rows: u32,
+        k4: u32,
+        n4: u32,
+        nb: u32,
+        total: u32,
+        act_alpha: f32,
+        act_beta: f32,
+        _p: u32,
+    }
+    let p = SgParams {
+        rows: rows as u32,
+        k4: (plan.k / 4) as u32,
+        n4: (plan.n / 4) as u32,
+        nb: nb as u32,
+        total,
+        act_alpha,
+        act_beta,
+        _p: 0,
+    };
+    let has_c = plan.c.is_some();
+    let c = if has_c { inputs[2] } else { inputs[0] };
+    let r = if res != 0 {
+        inputs[inputs.len() - 1]
+    } else {
+        inputs[0]
+    };
+    let consts = [
+        ("ACT", act as f64),
+        ("RES", res as f64),
+        ("HAS_C", has_c as u8 as f64),
+        ("WG", SG_WG as f64),
+    ];
+    let pipe = ctx.pipeline(&shader!("matmul_sg"), "main", &consts)?;
+    let d = ctx.dispatch(
+        format!("MatMul sg {}x{}x{} x{rows} rows", plan.m, plan.n, plan.k),
+        &pipe,
+        &[inputs[0], inputs[1], c, r, outputs[0]],
+        &params_bytes(&p),
+        grid(total.div_ceil(SG_WG)),
+    )?;
+    Ok(Prepared::one(d))
+}
+
+/// matmul_sg.wgsl's workgroup: two subgroups (lavapipe runs a workgroup as one coroutine over
+/// its 8-lane groups; small workgroups spread better over the threads, as for the convs).
+const SG_WG: u32 = 16;
+
 fn prepare_plan(
     ctx: &Context,
     op: &str,
@@ -320,6 +408,16 @@ fn prepare_plan(
 ) -> Result<Prepared> {
     check_output(op, outputs, &plan.out)?;
     let (act, res, act_alpha, act_beta) = epilogue.codes(op)?;
+    if ctx.has_subgroups_of_8() && shared_b_fits(plan) {
+        return shared_b(
+            ctx,
+            plan,
+            [act, res],
+            [act_alpha, act_beta],
+            inputs,
+            outputs,
+        );
+    }
     let u = |v: usize| v as u32;
     // Row-major A and B whose rows start on vec4s: the vec4-load variant.
     let v4 = plan.sa[1] == 1
