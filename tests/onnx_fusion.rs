@@ -52,6 +52,11 @@ fn token_attention_matches_cpu_twin() {
         (1, 612, 8, 16, 1),
         (2, 70, 9, 64, 2),
         (1, 33, 1, 20, 5),
+        // the 8-lane subgroup kernel (T % 8 == 0, D <= 32): keys not a multiple of 8, the
+        // largest head, a second query block with whole subgroups past T, a single key
+        (2, 24, 13, 32, 1),
+        (1, 72, 72, 24, 1),
+        (1, 8, 1, 8, 2),
     ];
     for (n, t, tk, c, heads) in cases {
         let d = c / heads;

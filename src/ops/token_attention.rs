@@ -119,23 +119,33 @@ impl Op for TokenAttention {
         let wg = t.min(MAX_WG);
         let qblocks = t.div_ceil(wg);
         let groups = n * self.heads * chunks * qblocks;
-        // Whole vec4 head slices: the vec4 variant (a quarter of the load instructions).
-        let shader = if d % 4 == 0 && c % 4 == 0 {
-            shader!("token_attention_v4")
+        // 8-lane subgroups of 8 queries sharing key / value loads (lavapipe), else whole vec4
+        // head slices: the vec4 variant (a quarter of the load instructions), else scalar.
+        let vec4 = d % 4 == 0 && c % 4 == 0;
+        let pipeline = if vec4 && ctx.has_subgroups_of_8() && d <= 32 && t % 8 == 0 {
+            ctx.pipeline(
+                &shader!("token_attention_sg"),
+                "main",
+                &[("N4", n4 as f64), ("WG", wg as f64)],
+            )?
         } else {
-            shader!("token_attention")
+            let shader = if vec4 {
+                shader!("token_attention_v4")
+            } else {
+                shader!("token_attention")
+            };
+            ctx.pipeline(
+                &shader,
+                "main",
+                &[
+                    ("D", d as f64),
+                    ("N4", n4 as f64),
+                    ("QN", n4.min(8) as f64),
+                    ("CH", ch as f64),
+                    ("WG", wg as f64),
+                ],
+            )?
         };
-        let pipeline = ctx.pipeline(
-            &shader,
-            "main",
-            &[
-                ("D", d as f64),
-                ("N4", n4 as f64),
-                ("QN", n4.min(8) as f64),
-                ("CH", ch as f64),
-                ("WG", wg as f64),
-            ],
-        )?;
         let params = Params {
             n: n as u32,
             t: t as u32,
