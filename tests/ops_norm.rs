@@ -8,13 +8,16 @@ use bevrt::ops::{run, Op};
 use bevrt::tensor::Tensor;
 use common::*;
 
-const SHAPES: [&[usize]; 6] = [
+const SHAPES: [&[usize]; 8] = [
     &[1],
     &[7, 13],
     &[2, 3, 5, 9],
     &[1, 1, 1, 1],
     &[3, 1, 17, 4],
     &[2, 6, 31, 33],
+    // rows of whole vec4s (layernorm_v4.wgsl on the trailing axes): token rows of 32 and 512
+    &[5, 16, 32],
+    &[2, 3, 8],
 ];
 
 fn scaled(rng: &mut Rng, shape: &[usize], k: f32, offset: f32) -> Tensor {

@@ -74,6 +74,9 @@ fn check_param(op: &str, name: &str, shape: &[usize], want: &[usize]) -> Result<
     Ok(())
 }
 
+/// layernorm_v4.wgsl's workgroup size (small workgroups spread better over lavapipe's threads).
+const LN4_WG: u32 = 16;
+
 /// The layer norm kernel over [outer, len, inner] rows (shared by both LayerNorm ops).
 fn layernorm_dispatch(
     ctx: &Context,
@@ -87,11 +90,21 @@ fn layernorm_dispatch(
     let rows = (outer * inner) as u32;
     let has_bias = inputs.len() > 2;
     let bias = if has_bias { inputs[2] } else { inputs[1] };
-    let p = ctx.pipeline(
-        &shader!("layernorm"),
-        "layernorm",
-        &[("HAS_BIAS", has_bias as u32 as f64)],
-    )?;
+    // Contiguous rows of whole vec4s: the vec4 kernel (a quarter of the loads).
+    let v4 = inner == 1 && len % 4 == 0;
+    let (p, wg) = if v4 {
+        let consts = [("HAS_BIAS", has_bias as u32 as f64), ("WG", LN4_WG as f64)];
+        (
+            ctx.pipeline(&shader!("layernorm_v4"), "main", &consts)?,
+            LN4_WG,
+        )
+    } else {
+        let consts = [("HAS_BIAS", has_bias as u32 as f64)];
+        (
+            ctx.pipeline(&shader!("layernorm"), "layernorm", &consts)?,
+            LN_WG,
+        )
+    };
     let params = NormParams {
         rows,
         len: len as u32,
@@ -103,7 +116,7 @@ fn layernorm_dispatch(
         &p,
         &[inputs[0], inputs[1], bias, out],
         &params_bytes(&params),
-        grid(rows.div_ceil(LN_WG)),
+        grid(rows.div_ceil(wg)),
     )?;
     Ok(Prepared::one(d))
 }

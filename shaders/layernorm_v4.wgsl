@@ -1,0 +1,46 @@
+// layernorm.wgsl's row kernel for contiguous rows (inner = 1) of whole vec4s (len % 4 == 0):
+// the same two passes (shifted sums, then the write) with vec4 loads and stores of x, scale
+// and bias. On lavapipe a storage load is a per-lane loop whatever its width, so this issues a
+// quarter of the loads (the attention blocks' token LayerNorms: rows of 16 - 128 channels).
+
+override HAS_BIAS: u32 = 1u;
+override WG: u32 = 16u;
+
+struct Params {
+    rows: u32,
+    len: u32,
+    inner: u32,
+    eps: f32,
+}
+
+@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> scale: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> y: array<vec4<f32>>;
+@group(0) @binding(4) var<uniform> p: Params;
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let r = (wid.x + wid.y * nwg.x) * WG + lid;
+    if (r >= p.rows) { return; }
+    let len4 = p.len / 4u;
+    let base = r * len4;
+    let shift = x[base].x;
+    var s = vec4<f32>(0.0);
+    var q = vec4<f32>(0.0);
+    for (var k = 0u; k < len4; k++) {
+        let d = x[base + k] - vec4<f32>(shift);
+        s += d;
+        q += d * d;
+    }
+    let n = f32(p.len);
+    let ms = (s.x + s.y + s.z + s.w) / n;
+    let mean = shift + ms;
+    let inv = 1.0 / sqrt(max((q.x + q.y + q.z + q.w) / n - ms * ms, 0.0) + p.eps);
+    for (var k = 0u; k < len4; k++) {
+        var v = (x[base + k] - vec4<f32>(mean)) * inv * scale[k];
+        if (HAS_BIAS == 1u) { v += bias[k]; }
+        y[base + k] = v;
+    }
+}
