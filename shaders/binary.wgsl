@@ -65,3 +65,24 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         out[i + j] = combine(a[ia + j * sa], b[ib + j * sb]);
     }
 }
+
+// The vec4 entry, for two operands of the output's own shape (no broadcast) and whole vec4s:
+// 4 vec4s per invocation, no coordinate decode (on lavapipe a storage access is a per-lane loop
+// whatever its width). p.n counts vec4s here. Only this entry uses a4 / b4 / out4.
+@group(0) @binding(0) var<storage, read> a4: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> b4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> out4: array<vec4<f32>>;
+
+@compute @workgroup_size(16)
+fn main_v4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+           @builtin(local_invocation_index) lid: u32) {
+    let i4 = ((wid.x + wid.y * nwg.x) * 16u + lid) * 4u;
+    for (var k = 0u; k < 4u; k++) {
+        if (i4 + k < p.n) {
+            let x = a4[i4 + k];
+            let y = b4[i4 + k];
+            out4[i4 + k] = vec4<f32>(combine(x.x, y.x), combine(x.y, y.y), combine(x.z, y.z),
+                                     combine(x.w, y.w));
+        }
+    }
+}

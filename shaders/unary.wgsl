@@ -51,3 +51,22 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     if (i >= p.n) { return; }
     y[i] = apply(x[i]);
 }
+
+// The vec4 entry, for tensors of whole vec4s (the op checks numel % 4 == 0): the same function
+// per component, with vec4 loads and stores and 4 vec4s per invocation (on lavapipe a storage
+// access is a per-lane loop whatever its width). p.n counts vec4s here. Only this entry uses
+// x4 / y4, only `main` uses x / y, so the shared binding slots never meet in one pipeline.
+@group(0) @binding(0) var<storage, read> x4: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read_write> y4: array<vec4<f32>>;
+
+@compute @workgroup_size(16)
+fn main_v4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+           @builtin(local_invocation_index) lid: u32) {
+    let i4 = ((wid.x + wid.y * nwg.x) * 16u + lid) * 4u;
+    for (var k = 0u; k < 4u; k++) {
+        if (i4 + k < p.n) {
+            let v = x4[i4 + k];
+            y4[i4 + k] = vec4<f32>(apply(v.x), apply(v.y), apply(v.z), apply(v.w));
+        }
+    }
+}

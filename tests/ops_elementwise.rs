@@ -29,7 +29,16 @@ fn unary_ops_match_cpu_twin() {
             beta: -1.0,
         },
     ];
-    for shape in [vec![1], vec![7, 13], vec![2, 3, 5, 9], vec![1, 1, 300, 257]] {
+    // odd sizes take the scalar entry; whole vec4s (4, 12, 4,100 elements: partial runs of 16) the vec4 one
+    for shape in [
+        vec![1],
+        vec![7, 13],
+        vec![2, 3, 5, 9],
+        vec![1, 1, 300, 257],
+        vec![4],
+        vec![3, 4],
+        vec![2, 50, 41, 1],
+    ] {
         let mut x = rng.tensor(&shape);
         for v in &mut x.data {
             *v *= 3.0;
@@ -58,8 +67,11 @@ fn unary_ops_match_cpu_twin() {
 fn binary_ops_broadcast_like_numpy() {
     let ctx = ctx();
     let mut rng = Rng::new(2);
-    let cases: [(&[usize], &[usize]); 6] = [
+    let cases: [(&[usize], &[usize]); 8] = [
         (&[7, 13], &[7, 13]),
+        // same shapes of whole vec4s: binary.wgsl's vec4 entry (a partial last run of 16)
+        (&[3, 4], &[3, 4]),
+        (&[2, 50, 41], &[2, 50, 41]),
         (&[2, 3, 4, 5], &[3, 1, 1]),
         (&[1, 4, 1, 6], &[3, 1, 5, 1]),
         (&[5], &[2, 3, 5]),

@@ -8,6 +8,8 @@ use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
 
 const WG: u32 = 256;
+/// unary.wgsl's and binary.wgsl's `main_v4` workgroup size (4 vec4s per invocation).
+const UNARY_V4_WG: u32 = 16;
 const MAX_RANK: usize = 8;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -141,8 +143,16 @@ impl Op for Unary {
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
         let (code, alpha, beta) = self.code();
-        let n = inputs[0].numel() as u32;
-        let p = ctx.pipeline(&shader!("unary"), "main", &[("OP", code as f64)])?;
+        let numel = inputs[0].numel();
+        // Whole vec4s: the vec4 entry, 16 elements per invocation (a quarter of the loads).
+        let v4 = numel % 4 == 0;
+        let (entry, n, groups) = if v4 {
+            let n4 = (numel / 4) as u32;
+            ("main_v4", n4, n4.div_ceil(4 * UNARY_V4_WG))
+        } else {
+            ("main", numel as u32, (numel as u32).div_ceil(WG))
+        };
+        let p = ctx.pipeline(&shader!("unary"), entry, &[("OP", code as f64)])?;
         let params = UnaryParams {
             n,
             alpha,
@@ -154,7 +164,7 @@ impl Op for Unary {
             &p,
             &[inputs[0], outputs[0]],
             &params_bytes(&params),
-            grid(n.div_ceil(WG)),
+            grid(groups),
         )?;
         Ok(Prepared::one(d))
     }
@@ -281,6 +291,27 @@ impl Op for Binary {
             broadcast_strides(&inputs[0].shape, out),
             broadcast_strides(&inputs[1].shape, out),
         );
+        if inputs[0].shape == *out && inputs[1].shape == *out && numel(out) % 4 == 0 {
+            // Same shapes, whole vec4s: the vec4 entry (a quarter of the loads, no decode).
+            let n4 = (numel(out) / 4) as u32;
+            let params = BinaryParams {
+                n: n4,
+                rank: 1,
+                _pad: [0; 2],
+                shape: [1; MAX_RANK],
+                a_strides: [0; MAX_RANK],
+                b_strides: [0; MAX_RANK],
+            };
+            let p = ctx.pipeline(&shader!("binary"), "main_v4", &[("OP", self.code() as f64)])?;
+            let d = ctx.dispatch(
+                format!("{self:?}"),
+                &p,
+                &[inputs[0], inputs[1], outputs[0]],
+                &params_bytes(&params),
+                grid(n4.div_ceil(4 * UNARY_V4_WG)),
+            )?;
+            return Ok(Prepared::one(d));
+        }
         let run = crate::ops::last_axis_run(out);
         let mut params = BinaryParams {
             n: (numel(out) / run) as u32,
