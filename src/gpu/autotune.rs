@@ -20,8 +20,11 @@ use std::time::Instant;
 use crate::error::Result;
 use crate::gpu::{Context, Dispatch};
 
-/// Timed runs per candidate (after one untimed run); the minimum is kept.
-const RUNS: usize = 3;
+/// Timed rounds (each runs every candidate once, after one untimed run each); per candidate
+/// the minimum is kept.
+const ROUNDS: usize = 5;
+/// How much faster than the op's first choice another kernel must measure to replace it.
+const MARGIN: f64 = 0.1;
 
 pub struct TuneCache {
     path: Option<PathBuf>,
@@ -69,31 +72,38 @@ impl TuneCache {
         self.map.get(key).map(String::as_str)
     }
 
-    /// Times every candidate (its name and prepared dispatches) on the GPU, records the
-    /// fastest under `key` and returns its index.
+    /// Times every candidate (its name and prepared dispatches; the op's own first choice
+    /// first) on the GPU, records the fastest under `key` and returns its index. Rounds
+    /// alternate the candidates and each keeps its best time, so a burst of load elsewhere on
+    /// the machine hits them alike; another candidate replaces the first choice only when it
+    /// is faster by more than `MARGIN`, so noise cannot pin a worse kernel into the cache.
     pub fn measure(
         &mut self,
         ctx: &Context,
         key: &str,
         candidates: &[(&str, &[Dispatch])],
     ) -> Result<usize> {
-        let mut best = (f64::INFINITY, 0);
-        for (i, &(_, dispatches)) in candidates.iter().enumerate() {
-            ctx.run(dispatches)?;
-            let mut t = f64::INFINITY;
-            for _ in 0..RUNS {
+        for &(_, dispatches) in candidates {
+            ctx.run(dispatches)?; // warm-up: first-use costs out of the timing
+        }
+        let mut best = vec![f64::INFINITY; candidates.len()];
+        for _ in 0..ROUNDS {
+            for (i, &(_, dispatches)) in candidates.iter().enumerate() {
                 let start = Instant::now();
                 ctx.run(dispatches)?;
-                t = t.min(start.elapsed().as_secs_f64());
+                best[i] = best[i].min(start.elapsed().as_secs_f64());
             }
-            if t < best.0 {
-                best = (t, i);
+        }
+        let mut pick = 0;
+        for (i, &t) in best.iter().enumerate().skip(1) {
+            if t < best[pick].min(best[0] * (1.0 - MARGIN)) {
+                pick = i;
             }
         }
         self.map
-            .insert(key.to_string(), candidates[best.1].0.to_string());
+            .insert(key.to_string(), candidates[pick].0.to_string());
         self.dirty = true;
-        Ok(best.1)
+        Ok(pick)
     }
 
     /// Writes the cache back when it changed (atomically: a temporary file, then a rename).
