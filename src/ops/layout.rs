@@ -158,6 +158,9 @@ fn copy_dispatch(
     dst_strides: &[i64],
 ) -> Result<crate::gpu::Dispatch> {
     check_rank(label, &read.shape)?;
+    if let Some(d) = transpose4_dispatch(ctx, label, src, dst, read, dst_base, dst_strides)? {
+        return Ok(d);
+    }
     let n = numel(&read.shape);
     let run = crate::ops::last_axis_run(&read.shape);
     let invocations = (n / run) as u32;
@@ -183,6 +186,77 @@ fn copy_dispatch(
         &params_bytes(&p),
         grid(invocations.div_ceil(WG)),
     )
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Transpose4Params {
+    copy: CopyParams,
+    s_l: i32,
+    d_a: i32,
+    _p: [u32; 2],
+}
+
+/// transpose4.wgsl where it applies: the destination's last axis L is contiguous there and
+/// strided in the source, the source's contiguous axis A is another axis, both of a length
+/// divisible by 4, and every base and stride a multiple of 4 (aligned vec4s on both sides).
+fn transpose4_dispatch(
+    ctx: &Context,
+    label: &str,
+    src: &GpuTensor,
+    dst: &GpuTensor,
+    read: &Strided,
+    dst_base: i64,
+    dst_strides: &[i64],
+) -> Result<Option<crate::gpu::Dispatch>> {
+    let r = read.shape.len();
+    if r < 2 || dst_strides[r - 1] != 1 || read.strides[r - 1] == 1 {
+        return Ok(None);
+    }
+    let l = r - 1;
+    let Some(a) = (0..l).find(|&k| read.strides[k] == 1 && read.shape[k] > 1) else {
+        return Ok(None);
+    };
+    let aligned = src.numel() % 4 == 0
+        && dst.numel() % 4 == 0
+        && read.base % 4 == 0
+        && dst_base % 4 == 0
+        && read.shape[a] % 4 == 0
+        && read.shape[l] % 4 == 0
+        && (0..r).all(|k| k == a || read.strides[k] % 4 == 0)
+        && (0..r).all(|k| k == l || dst_strides[k] % 4 == 0);
+    if !aligned {
+        return Ok(None);
+    }
+    let mut p = CopyParams {
+        n: (numel(&read.shape) / 16) as u32,
+        rank: r as u32,
+        src_base: read.base as i32,
+        dst_base: dst_base as i32,
+        shape: [1; MAX_RANK],
+        src_strides: [0; MAX_RANK],
+        dst_strides: [0; MAX_RANK],
+    };
+    for k in 0..r {
+        let step = if k == a || k == l { 4 } else { 1 };
+        p.shape[k] = (read.shape[k] / step) as u32;
+        p.src_strides[k] = (read.strides[k] * step as i64) as i32;
+        p.dst_strides[k] = (dst_strides[k] * step as i64) as i32;
+    }
+    let params = Transpose4Params {
+        copy: p,
+        s_l: read.strides[l] as i32,
+        d_a: dst_strides[a] as i32,
+        _p: [0; 2],
+    };
+    let pipe = ctx.pipeline(&shader!("transpose4"), "main", &[])?;
+    Ok(Some(ctx.dispatch(
+        label,
+        &pipe,
+        &[src, dst],
+        &params_bytes(&params),
+        grid(params.copy.n.div_ceil(64)),
+    )?))
 }
 
 #[repr(C)]
