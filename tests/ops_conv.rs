@@ -355,7 +355,8 @@ fn medium_conv_is_close_and_bit_identical_across_runs() {
 
 #[test]
 fn subgroup_k3_matches_cpu_twin_and_plain_k3() {
-    // conv2d_k3sg(16): 8 lanes = 2 pixel groups of 32 (16) x 4 blocks of 4 output channels.
+    // conv2d_k3sg(16): 8 lanes = 2 pixel groups of 32 (16) x 4 blocks of 4 output channels;
+    // conv2d_k3sg_l2: 4 pixel groups of 16 x 2 blocks.
     // Shapes cover partial pixel units (W 4..340), partial lane groups (Cout 1, 6, 20, 36), odd heights,
     // batches, Cin chunks (200 channels x 4 blocks x 9 taps > 4,091 slots) and both residuals.
     let ctx = ctx();
@@ -402,7 +403,11 @@ fn subgroup_k3_matches_cpu_twin_and_plain_k3() {
             &ctx,
             &mut rng,
             &Case { x, w, op },
-            &[Some(ConvKernel::K3sg), Some(ConvKernel::K3)],
+            &[
+                Some(ConvKernel::K3sg),
+                Some(ConvKernel::K3sgL2),
+                Some(ConvKernel::K3),
+            ],
         );
     }
 }

@@ -124,6 +124,9 @@ pub enum ConvKernel {
     K3sg,
     /// `K3s2` for adapters with 8-lane subgroups (conv2d_k3s2sg.wgsl, 16 pixels per lane).
     K3s2sg,
+    /// `K3sg` with 2 output-channel blocks x 4 pixel groups per subgroup (conv2d_k3sg_l2.wgsl):
+    /// half the weights per dispatch, so Cin up to 227 needs no chunks (an autotune candidate).
+    K3sgL2,
     /// Unpadded 1x1 convs on adapters with 8-lane subgroups (conv2d_k1sg.wgsl), else `Row8`.
     K1sg,
     Grouped,
@@ -325,6 +328,7 @@ impl Conv2d {
     pub fn kernel_on(&self, ctx: &Context, x: &[usize], w: &[usize]) -> ConvKernel {
         let sg = ctx.has_subgroups_of_8() && self.cin_chunk(w, K3SG_LANES).is_some();
         match self.kernel_for(x, w) {
+            ConvKernel::K3 if sg && self.kernel == Some(ConvKernel::K3sgL2) => ConvKernel::K3sgL2,
             ConvKernel::K3 if sg && self.kernel != Some(ConvKernel::K3) => ConvKernel::K3sg,
             ConvKernel::K3s2 if sg && self.kernel != Some(ConvKernel::K3s2) => ConvKernel::K3s2sg,
             ConvKernel::Row8
@@ -501,6 +505,7 @@ fn conv_pipeline(
         ConvKernel::K3s2 => ctx.pipeline(&shader!("conv2d_k3s2"), "main", &base),
         ConvKernel::K3sg if px == 16 => ctx.pipeline(&shader!("conv2d_k3sg16"), "main", &base),
         ConvKernel::K3sg => ctx.pipeline(&shader!("conv2d_k3sg"), "main", &base),
+        ConvKernel::K3sgL2 => ctx.pipeline(&shader!("conv2d_k3sg_l2"), "main", &base),
         ConvKernel::K3s2sg => ctx.pipeline(&shader!("conv2d_k3s2sg"), "main", &base),
         ConvKernel::K1sg => ctx.pipeline(&shader!("conv2d_k1sg"), "main", &base),
         ConvKernel::Row8 => ctx.pipeline(
@@ -605,6 +610,7 @@ impl Op for Conv2d {
                 | ConvKernel::K3
                 | ConvKernel::K3s2
                 | ConvKernel::K3sg
+                | ConvKernel::K3sgL2
                 | ConvKernel::K3s2sg
                 | ConvKernel::K1sg
         ) {
@@ -614,6 +620,7 @@ impl Op for Conv2d {
                 ConvKernel::K3s2sg | ConvKernel::K1sg => {
                     (K3SG_ROWS, 16 * 8 / K3SG_LANES, K3SG_LANES)
                 }
+                ConvKernel::K3sgL2 => (K3SG_ROWS, 16 * 4, 2),
                 _ => (K3_ROWS, K3_PX, K3_CB),
             };
             let chunk = self.cin_chunk(&ws, cbg).ok_or_else(|| {
@@ -633,7 +640,7 @@ impl Op for Conv2d {
                 flat: kernel != ConvKernel::Row8,
                 subgroup: matches!(
                     kernel,
-                    ConvKernel::K3sg | ConvKernel::K3s2sg | ConvKernel::K1sg
+                    ConvKernel::K3sg | ConvKernel::K3sgL2 | ConvKernel::K3s2sg | ConvKernel::K1sg
                 ),
                 kernel,
             };
@@ -704,6 +711,7 @@ impl Op for Conv2d {
             | ConvKernel::K3
             | ConvKernel::K3s2
             | ConvKernel::K3sg
+            | ConvKernel::K3sgL2
             | ConvKernel::K3s2sg
             | ConvKernel::K1sg => {
                 p.owb = os[3].div_ceil(PX) as u32;
@@ -746,7 +754,7 @@ impl Op for Conv2d {
         }
         let (x, w) = (inputs[0], inputs[1]);
         let kernels: &[ConvKernel] = match self.kernel_on(ctx, x, w) {
-            K3sg => &[K3sg, K3, Row8],
+            K3sg => &[K3sg, K3sgL2, K3, Row8],
             K3 => &[K3, Row8],
             K3s2sg => &[K3s2sg, K3s2],
             K1sg => &[K1sg, Row8],
