@@ -200,7 +200,10 @@ impl Plan {
             };
             let p = match (tune.as_deref_mut(), variants) {
                 (Some(cache), Some((signature, ops))) => {
-                    let key = format!("{} | {signature}", ctx.describe());
+                    // The candidates belong to the key: a run with other kernels available
+                    // (BEVRT_SUBGROUPS=0, another adapter) must not reuse or overwrite this choice.
+                    let names: Vec<&str> = ops.iter().map(|(n, _)| n.as_str()).collect();
+                    let key = format!("{} | {signature} | {}", ctx.describe(), names.join(" / "));
                     let cached = cache
                         .get(&key)
                         .and_then(|name| ops.iter().position(|(n, _)| n == name));
