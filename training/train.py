@@ -5,8 +5,10 @@
 
 DATA holds train/ and val/ split folders. Every --ckpt-every steps runs/NAME/ckpt.pt is written
 (atomically); every --eval-every steps the val mIoU is computed and, when it improves,
-runs/NAME/best.pt is written and exported to weights/ (unless --no-export), so a model is always
-there. The learning rate follows a cosine from --lr to --lr-min over the training-time budget
+runs/NAME/best.pt is written and exported to runs/NAME/export/bev_unetxst.onnx (unless
+--no-export; --export-to elsewhere), so a model is always there. Not to weights/: the shipped
+model changes only when someone copies a better export there (a run in progress must not replace
+what the tests and fixtures were made with). The learning rate follows a cosine from --lr to --lr-min over the training-time budget
 (--budget-min; the elapsed training time is kept in the checkpoint, so --resume continues the
 schedule), or over --steps when that comes first.
 """
@@ -88,13 +90,14 @@ def main():
     ap.add_argument("--init-from", help="warm start: take the network weights (and its size, filters, window and "
                     "homographies) from this checkpoint, with a fresh optimizer and learning-rate schedule")
     ap.add_argument("--no-export", action="store_true")
-    ap.add_argument("--export-to", default=os.path.join(REPO, "weights", "bev_unetxst.onnx"))
+    ap.add_argument("--export-to", help="ONNX path of the best model [default: runs/NAME/export/bev_unetxst.onnx]")
     a = ap.parse_args()
 
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     h, w = (int(v) for v in a.size.split("x"))
     run = os.path.join(HERE, "runs", a.name)
+    a.export_to = a.export_to or os.path.join(run, "export", "bev_unetxst.onnx")
     os.makedirs(run, exist_ok=True)
     ckpt_path, best_path = os.path.join(run, "ckpt.pt"), os.path.join(run, "best.pt")
     fh = open(os.path.join(run, "log.jsonl"), "a")
