@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes shaders/conv2d_k3.wgsl: the hand-unrolled 3x3 convolution, R output rows x P output
-pixels x 4 output channels per invocation (src/ops/conv.rs's K3_ROWS / K3_PX must match).
+pixels x 4 output channels per invocation (src/ops/conv.rs's ConvKernel::uniform_shape must match).
 
     python3 scripts/gen_conv2d_k3.py [--rows 4] [--px 16] > shaders/conv2d_k3.wgsl
     python3 scripts/gen_conv2d_k3.py --stride 2 --rows 4 --px 16 > shaders/conv2d_k3s2.wgsl

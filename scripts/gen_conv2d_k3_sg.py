@@ -11,7 +11,7 @@ its input window (each loads 1 / G of it), and each lane applies its own 4 outpu
 weights (uniform block) to the whole window. Per input channel and input row a lane issues
 ceil(NV / G) storage loads instead of NV. No workgroup memory, no barriers; every lane stays
 alive to the end (broadcasts need the whole subgroup), and lanes past the edge just skip stores.
-src/ops/conv.rs's K3SG_* constants must match the arguments.
+src/ops/conv.rs's ConvKernel::uniform_shape must match the arguments (its px: lane pixels x pixel groups).
 """
 import argparse
 

@@ -222,25 +222,40 @@ struct PackParams {
 /// Output pixels per invocation in the tiled and grouped kernels (the shaders' block width).
 const PX: usize = 4;
 
-/// Output rows, pixels and 4-channel blocks per invocation of conv2d_k3.wgsl and
-/// conv2d_k3s2.wgsl (scripts/gen_conv2d_k3.py [--stride 2] --rows K3_ROWS --px K3_PX makes them).
-const K3_ROWS: usize = 4;
-const K3_PX: usize = 16;
-const K3_CB: usize = 1;
-
-/// conv2d_k3sg.wgsl's and conv2d_k3sg16.wgsl's shape (scripts/gen_conv2d_k3_sg.py --rows
-/// K3SG_ROWS --px P --lanes K3SG_LANES, P = 32 and 16): a subgroup of 8 lanes covers K3SG_ROWS
-/// rows x (8 / K3SG_LANES) x P pixels x K3SG_LANES blocks of 4 output channels.
-const K3SG_ROWS: usize = 2;
+/// The subgroup kernels' lane split (scripts/gen_conv2d_k3_sg.py --lanes): 4 blocks of 4 output
+/// channels x 2 pixel groups per 8-lane subgroup (k3sg_l2: 2 x 4).
 const K3SG_LANES: usize = 4;
 
-/// Pixels per lane of the subgroup k3 kernel for an output width: 32 (faster per pixel) where
-/// whole 64-pixel units cover the row, 16 on narrow or ragged rows where 64 would waste lanes.
-fn k3sg_px(ow: usize) -> usize {
-    if ow % 64 == 0 || ow > 320 {
-        32
-    } else {
-        16
+/// Work shape of a uniform-weight kernel (row8 and the generated k3 family): output rows, output
+/// pixels and 4-channel blocks one work item covers (an invocation; a subgroup for the `*sg`
+/// kernels), and whether items are 8-lane subgroups.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct UniformShape {
+    rows: usize,
+    px: usize,
+    cbg: usize,
+    subgroup: bool,
+}
+
+impl ConvKernel {
+    /// The uniform-weight kernels' work shape for an output width (the subgroup k3 kernel has a
+    /// 32-pixel-per-lane variant where whole 64-pixel units cover the row, 16 elsewhere);
+    /// None for the other kernels. Must match the generator arguments in the shader headers.
+    fn uniform_shape(self, ow: usize) -> Option<UniformShape> {
+        let (rows, px, cbg, subgroup) = match self {
+            ConvKernel::Row8 => (1, 8, 1, false),
+            ConvKernel::K3 | ConvKernel::K3s2 => (4, 16, 1, false),
+            ConvKernel::K3sg if ow % 64 == 0 || ow > 320 => (2, 64, K3SG_LANES, true),
+            ConvKernel::K3sg | ConvKernel::K3s2sg | ConvKernel::K1sg => (2, 32, K3SG_LANES, true),
+            ConvKernel::K3sgL2 => (2, 64, 2, true),
+            _ => return None,
+        };
+        Some(UniformShape {
+            rows,
+            px,
+            cbg,
+            subgroup,
+        })
     }
 }
 
@@ -320,7 +335,7 @@ impl Conv2d {
             && self.pads[1] == 1
             // vec4 stores: whole vec4s per output row (OW = W + pl + pr - 2)
             && (x[3] + self.pads[1] + self.pads[3]) % 4 == 2
-            && self.cin_chunk(w, K3_CB).is_some()
+            && self.cin_chunk(w, 1).is_some()
     }
 
     /// The kernel on this adapter: `kernel_for`, with `K3` taken by `K3sg` where the adapter
@@ -360,7 +375,7 @@ impl Conv2d {
             && self.pads[1] == 1
             && x[3] + self.pads[1] + self.pads[3] >= 3
             && ow % 4 == 0
-            && self.cin_chunk(w, K3_CB).is_some()
+            && self.cin_chunk(w, 1).is_some()
     }
 
     /// The kernel `prepare` uses for these shapes (a forced kernel that does not apply falls
@@ -497,13 +512,16 @@ fn conv_pipeline(
     kh: usize,
     kw: usize,
     pl: usize,
-    px: usize,
+    ow: usize,
 ) -> Result<Arc<Pipeline>> {
     let base = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
     match kernel {
         ConvKernel::K3 => ctx.pipeline(&shader!("conv2d_k3"), "main", &base),
         ConvKernel::K3s2 => ctx.pipeline(&shader!("conv2d_k3s2"), "main", &base),
-        ConvKernel::K3sg if px == 16 => ctx.pipeline(&shader!("conv2d_k3sg16"), "main", &base),
+        // 32-pixel units: the 16-pixels-per-lane variant (narrow or ragged rows)
+        ConvKernel::K3sg if kernel.uniform_shape(ow).is_some_and(|u| u.px == 32) => {
+            ctx.pipeline(&shader!("conv2d_k3sg16"), "main", &base)
+        }
         ConvKernel::K3sg => ctx.pipeline(&shader!("conv2d_k3sg"), "main", &base),
         ConvKernel::K3sgL2 => ctx.pipeline(&shader!("conv2d_k3sg_l2"), "main", &base),
         ConvKernel::K3s2sg => ctx.pipeline(&shader!("conv2d_k3s2sg"), "main", &base),
@@ -604,25 +622,8 @@ impl Op for Conv2d {
         };
         let kernel = self.kernel_on(ctx, &x.shape, &w.shape);
         let wg = workgroup(ctx);
-        if matches!(
-            kernel,
-            ConvKernel::Row8
-                | ConvKernel::K3
-                | ConvKernel::K3s2
-                | ConvKernel::K3sg
-                | ConvKernel::K3sgL2
-                | ConvKernel::K3s2sg
-                | ConvKernel::K1sg
-        ) {
-            let (rows, px, cbg) = match kernel {
-                ConvKernel::Row8 => (1, 8, 1),
-                ConvKernel::K3sg => (K3SG_ROWS, k3sg_px(os[3]) * 8 / K3SG_LANES, K3SG_LANES),
-                ConvKernel::K3s2sg | ConvKernel::K1sg => {
-                    (K3SG_ROWS, 16 * 8 / K3SG_LANES, K3SG_LANES)
-                }
-                ConvKernel::K3sgL2 => (K3SG_ROWS, 16 * 4, 2),
-                _ => (K3_ROWS, K3_PX, K3_CB),
-            };
+        if let Some(shape) = kernel.uniform_shape(os[3]) {
+            let cbg = shape.cbg;
             let chunk = self.cin_chunk(&ws, cbg).ok_or_else(|| {
                 Error::invalid("Conv", format!("{kernel:?}: the weights {ws:?} do not fit"))
             })?;
@@ -634,29 +635,11 @@ impl Op for Conv2d {
                 alpha,
                 beta,
                 wg,
-                rows,
-                px,
-                cbg,
-                flat: kernel != ConvKernel::Row8,
-                subgroup: matches!(
-                    kernel,
-                    ConvKernel::K3sg | ConvKernel::K3sgL2 | ConvKernel::K3s2sg | ConvKernel::K1sg
-                ),
+                shape,
                 kernel,
             };
-            let lane_px = px * K3SG_LANES / 8;
             let pipe = |act, res| {
-                conv_pipeline(
-                    ctx,
-                    kernel,
-                    act,
-                    res,
-                    wg,
-                    ws[2],
-                    ws[3],
-                    self.pads[1],
-                    lane_px,
-                )
+                conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1], os[3])
             };
             let cin = ws[1];
             if chunk >= cin {
@@ -699,21 +682,14 @@ impl Op for Conv2d {
             return Ok(Prepared { dispatches, keep });
         }
         let mut p = self.params(xs, ws, os, alpha, beta);
-        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1], 0)?;
+        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1], os[3])?;
         let groups = match kernel {
             ConvKernel::Direct => {
                 p.total = (os[0] * os[1] * os[2] * os[3]) as u32;
                 p.total.div_ceil(wg)
             }
-            ConvKernel::Tiled
-            | ConvKernel::Grouped
-            | ConvKernel::Row8
-            | ConvKernel::K3
-            | ConvKernel::K3s2
-            | ConvKernel::K3sg
-            | ConvKernel::K3sgL2
-            | ConvKernel::K3s2sg
-            | ConvKernel::K1sg => {
+            // Tiled and Grouped (the uniform-weight kernels returned above).
+            _ => {
                 p.owb = os[3].div_ceil(PX) as u32;
                 p.chunks = (os[2] as u32 * p.owb).div_ceil(wg);
                 p.blocks = if kernel == ConvKernel::Grouped {
@@ -858,15 +834,11 @@ struct UniformGeometry {
     alpha: f32,
     beta: f32,
     wg: u32,
-    rows: usize,
-    px: usize,
-    cbg: usize,
-    /// The k3 kernels' mapping: one invocation per (n, block, pixel block) and `total` counts
-    /// invocations (row8: a workgroup per (n, block, chunk of pixel blocks)).
-    flat: bool,
-    /// conv2d_k3sg: one 8-lane subgroup per (n, group of `cbg` blocks, pixel block); the header
-    /// carries the block count (`blocks`) and the group count (`chunks`).
-    subgroup: bool,
+    /// The kernel's work shape; row8 maps a workgroup per (n, block, chunk of pixel blocks),
+    /// the k3 kernels one invocation per (n, block, pixel block) (`total` counts invocations),
+    /// the `*sg` kernels one 8-lane subgroup per (n, group of `cbg` blocks, pixel block), with
+    /// the header carrying the block count (`blocks`) and the group count (`chunks`).
+    shape: UniformShape,
     /// For the dispatch labels (profiles, autotune checks).
     kernel: ConvKernel,
 }
@@ -887,19 +859,27 @@ fn row8_dispatches(
     let (xs, os) = (g.xs, g.os);
     let per_block = ncin * kh * kw;
     let cbs = cout.div_ceil(4);
+    let UniformShape {
+        rows,
+        px,
+        cbg,
+        subgroup,
+    } = g.shape;
     // Whole groups of `cbg` blocks per dispatch (cin_chunk guarantees at least one fits).
-    let blocks_per = ((ROW8_WEIGHTS / per_block) / g.cbg).max(1) * g.cbg;
-    let owb = os[3].div_ceil(g.px) as u32;
-    let chunks = (os[2].div_ceil(g.rows) as u32 * owb).div_ceil(g.wg);
+    let blocks_per = ((ROW8_WEIGHTS / per_block) / cbg).max(1) * cbg;
+    // Only row8 maps workgroups to chunks of pixel blocks; the k3 family counts work items.
+    let flat = g.kernel != ConvKernel::Row8;
+    let owb = os[3].div_ceil(px) as u32;
+    let chunks = (os[2].div_ceil(rows) as u32 * owb).div_ceil(g.wg);
     let mut out = Vec::new();
     let mut cb0 = 0;
     while cb0 < cbs {
         let blocks = blocks_per.min(cbs - cb0);
-        let groups = blocks.div_ceil(g.cbg);
-        let pix_blocks = os[2].div_ceil(g.rows) as u32 * owb;
-        let total = if g.subgroup {
+        let groups = blocks.div_ceil(cbg);
+        let pix_blocks = os[2].div_ceil(rows) as u32 * owb;
+        let total = if subgroup {
             xs[0] as u32 * groups as u32 * pix_blocks * 8
-        } else if g.flat {
+        } else if flat {
             xs[0] as u32 * groups as u32 * pix_blocks
         } else {
             xs[0] as u32 * groups as u32 * chunks
@@ -913,8 +893,8 @@ fn row8_dispatches(
             oh: os[2] as u32,
             ow: os[3] as u32,
             pt: g.pt as u32,
-            blocks: if g.subgroup { blocks } else { groups } as u32,
-            chunks: if g.subgroup { groups as u32 } else { chunks },
+            blocks: if subgroup { blocks } else { groups } as u32,
+            chunks: if subgroup { groups as u32 } else { chunks },
             total,
             owb,
             cb0: cb0 as u32,
@@ -963,7 +943,7 @@ fn row8_dispatches(
             pipe,
             &[x, bias, resid, y],
             &bytes,
-            grid(if g.flat { total.div_ceil(g.wg) } else { total }),
+            grid(if flat { total.div_ceil(g.wg) } else { total }),
         )?);
         cb0 += blocks;
     }

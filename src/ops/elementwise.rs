@@ -287,10 +287,6 @@ impl Op for Binary {
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
         let out = &outputs[0].shape;
-        let (sa, sb) = (
-            broadcast_strides(&inputs[0].shape, out),
-            broadcast_strides(&inputs[1].shape, out),
-        );
         if inputs[0].shape == *out && inputs[1].shape == *out && numel(out) % 4 == 0 {
             // Same shapes, whole vec4s: the vec4 entry (a quarter of the loads, no decode).
             let n4 = (numel(out) / 4) as u32;
@@ -312,6 +308,10 @@ impl Op for Binary {
             )?;
             return Ok(Prepared::one(d));
         }
+        let (sa, sb) = (
+            broadcast_strides(&inputs[0].shape, out),
+            broadcast_strides(&inputs[1].shape, out),
+        );
         let run = crate::ops::last_axis_run(out);
         let mut params = BinaryParams {
             n: (numel(out) / run) as u32,

@@ -336,14 +336,14 @@ fn shared_b_fits(plan: &Plan) -> bool {
         && plan.beta == 1.0
 }
 
-/// The matmul_sg.wgsl dispatch: 8-lane subgroups sharing B loads by broadcast.
+/// The matmul_sg.wgsl dispatch: 8-lane subgroups sharing B loads by broadcast. `bindings`:
+/// a, b, c (or a stand-in), residual (or a stand-in), y, as prepare_plan binds them.
 fn shared_b(
     ctx: &Context,
     plan: &Plan,
     [act, res]: [u32; 2],
     [act_alpha, act_beta]: [f32; 2],
-    inputs: &[&GpuTensor],
-    outputs: &[&GpuTensor],
+    bindings: [&GpuTensor; 5],
 ) -> Result<Prepared> {
     let rows = plan.batch.iter().product::<usize>() * plan.m;
     let nb = plan.n / 8;
@@ -370,24 +370,17 @@ fn shared_b(
         act_beta,
         _p: 0,
     };
-    let has_c = plan.c.is_some();
-    let c = if has_c { inputs[2] } else { inputs[0] };
-    let r = if res != 0 {
-        inputs[inputs.len() - 1]
-    } else {
-        inputs[0]
-    };
     let consts = [
         ("ACT", act as f64),
         ("RES", res as f64),
-        ("HAS_C", has_c as u8 as f64),
+        ("HAS_C", plan.c.is_some() as u8 as f64),
         ("WG", SG_WG as f64),
     ];
     let pipe = ctx.pipeline(&shader!("matmul_sg"), "main", &consts)?;
     let d = ctx.dispatch(
         format!("MatMul sg {}x{}x{} x{rows} rows", plan.m, plan.n, plan.k),
         &pipe,
-        &[inputs[0], inputs[1], c, r, outputs[0]],
+        &bindings,
         &params_bytes(&p),
         grid(total.div_ceil(SG_WG)),
     )?;
@@ -408,15 +401,17 @@ fn prepare_plan(
 ) -> Result<Prepared> {
     check_output(op, outputs, &plan.out)?;
     let (act, res, act_alpha, act_beta) = epilogue.codes(op)?;
+    let has_c = plan.c.is_some();
+    // Bound but not read without C / a residual.
+    let c = if has_c { inputs[2] } else { inputs[0] };
+    let r = if epilogue.residual.is_some() {
+        inputs[inputs.len() - 1]
+    } else {
+        inputs[0]
+    };
+    let bindings = [inputs[0], inputs[1], c, r, outputs[0]];
     if ctx.has_subgroups_of_8() && shared_b_fits(plan) {
-        return shared_b(
-            ctx,
-            plan,
-            [act, res],
-            [act_alpha, act_beta],
-            inputs,
-            outputs,
-        );
+        return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
     }
     let u = |v: usize| v as u32;
     // Row-major A and B whose rows start on vec4s: the vec4-load variant.
@@ -470,13 +465,6 @@ fn prepare_plan(
             p.c_bs[i] = u(s);
         }
     }
-    let has_c = plan.c.is_some();
-    let c = if has_c { inputs[2] } else { inputs[0] };
-    let r = if epilogue.residual.is_some() {
-        inputs[inputs.len() - 1]
-    } else {
-        inputs[0]
-    };
     let mut consts = vec![
         ("ACT", act as f64),
         ("RES", res as f64),
@@ -492,13 +480,7 @@ fn prepare_plan(
     };
     let pipe = ctx.pipeline(&shader, "main", &consts)?;
     let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
-    let d = ctx.dispatch(
-        label,
-        &pipe,
-        &[inputs[0], inputs[1], c, r, outputs[0]],
-        &params_bytes(&p),
-        grid(groups),
-    )?;
+    let d = ctx.dispatch(label, &pipe, &bindings, &params_bytes(&p), grid(groups))?;
     Ok(Prepared::one(d))
 }
 
