@@ -102,21 +102,30 @@ fn npy_inputs(specs: &[String], opts: &mut SessionOptions) -> Result<HashMap<Str
 }
 
 /// [1, C, h, w] camera inputs and [4, 3, 3] homographies: the interface of BevNetwork.
-fn bev_size(inputs: &[TensorInfo]) -> Option<(usize, usize, usize)> {
+/// Returns (C, h, w, f): the output grid is h/f x w/f (`f` from the `logits` shape).
+fn bev_size(inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Option<(usize, usize, usize, usize)> {
     let shape = |n: &str| inputs.iter().find(|i| i.name == n).map(|i| i.shape.clone());
     if inputs.len() != 5 || shape(HOMOGRAPHIES)? != [4, 3, 3] {
         return None;
     }
     match shape("front")?.as_slice() {
         &[1, c, h, w] if CAMERAS.iter().all(|k| shape(k) == Some(vec![1, c, h, w])) => {
-            Some((c, h, w))
+            let f = match outputs.first().map(|o| o.shape.as_slice()) {
+                Some(&[1, _, oh, ow]) if oh > 0 && h % oh == 0 && ow * (h / oh) == w => h / oh,
+                _ => 1,
+            };
+            Some((c, h, w, f))
         }
         _ => None,
     }
 }
 
 /// One real frame: each camera PNG -> classes -> network-grid crop/resize -> one-hot.
-fn bev_inputs(args: &Args, c: usize, h: usize, w: usize) -> Result<HashMap<String, Tensor>> {
+fn bev_inputs(
+    args: &Args,
+    c: usize,
+    (h, w, f): (usize, usize, usize),
+) -> Result<HashMap<String, Tensor>> {
     let palette = Palette::input_default()?;
     if palette.num_classes() != c {
         return Err(Error::invalid(
@@ -143,7 +152,8 @@ fn bev_inputs(args: &Args, c: usize, h: usize, w: usize) -> Result<HashMap<Strin
         }
         feeds.insert(cam.to_string(), Tensor::new(vec![1, c, h, w], one_hot)?);
     }
-    let homs = BevNetwork::rig_homographies(&rig, (h, w))?;
+    // the homographies of the output grid (the cameras may be a multiple of it)
+    let homs = BevNetwork::rig_homographies(&rig, (h / f, w / f))?;
     feeds.insert(HOMOGRAPHIES.to_string(), Tensor::new(vec![4, 3, 3], homs)?);
     Ok(feeds)
 }
@@ -190,14 +200,14 @@ fn run(args: Args) -> Result<()> {
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
     let (feeds, source) = if !given.is_empty() {
         (given, "npy".to_string())
-    } else if let Some((c, h, w)) = bev_size(s.inputs()) {
+    } else if let Some((c, h, w, f)) = bev_size(s.inputs(), s.outputs()) {
         let src = format!(
             "BEV frame {}/*/{}.png one-hot + rig {} homographies",
             args.data.display(),
             args.frame,
             args.rig.display()
         );
-        (bev_inputs(&args, c, h, w)?, src)
+        (bev_inputs(&args, c, (h, w, f))?, src)
     } else {
         (
             random_inputs(s.inputs(), args.seed)?,

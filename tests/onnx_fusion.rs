@@ -242,6 +242,17 @@ fn golden_unetxst_fuses_warps_and_attention() {
     );
 }
 
+/// The fifth GridSample (the one-hot cameras warped onto the output grid) fuses too.
+#[test]
+fn golden_unetxst_2x_fuses_five_warps() {
+    compare(
+        &root().join("tests/fixtures/golden/unetxst2x_tiny.onnx"),
+        Some("unetxst2x_tiny"),
+        5,
+        4,
+    );
+}
+
 #[test]
 fn golden_unet_has_nothing_to_fuse_and_still_matches() {
     compare(

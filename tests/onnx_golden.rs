@@ -51,3 +51,10 @@ fn golden_unet_matches_onnxruntime() {
 fn golden_unetxst_matches_onnxruntime() {
     check("unetxst_tiny");
 }
+
+/// Cameras at twice the grid: a stride-2 stem and a GridSample whose input is larger than its
+/// grid (the IPM skip), the shape of the shipped network since session 4.
+#[test]
+fn golden_unetxst_2x_cameras_matches_onnxruntime() {
+    check("unetxst2x_tiny");
+}

@@ -547,3 +547,75 @@ fn binary_no_argument_default_and_exit_status() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A network whose cameras come in at twice its grid (tests/fixtures/golden/unetxst2x_tiny:
+/// cameras 64x128, grid 32x64): the pipeline resizes the cameras to the input size, feeds the
+/// homographies of the grid, and writes maps, panels and scores on the grid. Reference: the
+/// same model run directly through a Session on inputs built here from the notes' crop/resize.
+#[test]
+fn cameras_larger_than_the_grid() {
+    use bevrt::bev::geometry::CropResize;
+    use bevrt::bev::{Palette, Rig};
+    use bevrt::pipeline::network::BevNetwork;
+    use bevrt::tensor::Tensor;
+    use std::collections::HashMap;
+
+    let model =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/golden/unetxst2x_tiny.onnx");
+    let dir = temp("cameras2x");
+    let input = fixtures().join("set");
+    let out = dir.join("out");
+    let mut o = options(&input, &out, true);
+    o.model = Some(model.clone());
+    let report = run(&o).unwrap();
+    assert!(report.ok(), "{:?}", report.failed);
+    assert_eq!(report.size, (32, 64));
+
+    let rig = Rig::load_default().unwrap();
+    let pal = Palette::input_default().unwrap();
+    let bev_pal = Palette::bev_default().unwrap();
+    let mut s = bevrt::session::Session::load(&model).unwrap();
+    for stem in ["0000", "0001"] {
+        let mut feeds = HashMap::new();
+        for cam in ["front", "rear", "left", "right"] {
+            let img = read_rgb8(&input.join(cam).join(format!("{stem}.png"))).unwrap();
+            let mut classes = Vec::new();
+            pal.encode_classes(&img.data, &mut classes).unwrap();
+            let grid = CropResize::new(img.height, img.width, 64, 128)
+                .unwrap()
+                .apply(&classes)
+                .unwrap();
+            let mut one_hot = vec![0f32; 10 * 64 * 128];
+            for (i, &c) in grid.iter().enumerate() {
+                if (c as usize) < 10 {
+                    one_hot[c as usize * 64 * 128 + i] = 1.0;
+                }
+            }
+            feeds.insert(
+                cam.to_string(),
+                Tensor::new(vec![1, 10, 64, 128], one_hot).unwrap(),
+            );
+        }
+        let homs = BevNetwork::rig_homographies(&rig, (32, 64)).unwrap();
+        feeds.insert(
+            "homographies".to_string(),
+            Tensor::new(vec![4, 3, 3], homs).unwrap(),
+        );
+        let logits = &s.run(&feeds).unwrap()["logits"];
+        assert_eq!(logits.shape, vec![1, 10, 32, 64]);
+        let mut want = Vec::new();
+        bevrt::pipeline::run::argmax_into(&logits.data, 10, &mut Vec::new(), &mut want);
+        let got = read_rgb8(&out.join("bev").join(format!("{stem}.png"))).unwrap();
+        assert_eq!((got.width, got.height), (64, 32));
+        let mut got_classes = Vec::new();
+        bev_pal.encode_classes(&got.data, &mut got_classes).unwrap();
+        assert_eq!(got_classes, want, "frame {stem}");
+        let panel = read_rgb8(&out.join("panels").join(format!("{stem}.png"))).unwrap();
+        let layout = bevrt::pipeline::panel::PanelLayout::new(32, 64);
+        assert_eq!((panel.width, panel.height), (layout.width, layout.height));
+    }
+    let sc = report.scores.as_ref().expect("labels exist");
+    let net = sc.network.as_ref().unwrap();
+    assert_eq!(net.total() + net.ignored, 2 * 32 * 64);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -15,6 +15,7 @@ fn shipped_network_argmax_matches_onnxruntime() {
     let rig = Rig::load(&Rig::default_dir()).expect("rig");
     let mut net = BevNetwork::load(&root.join("weights/bev_unetxst.onnx"), &rig).expect("model");
     let (h, w) = net.size;
+    let (ih, iw) = net.input_size;
     let pal = Palette::input_default().expect("palette");
     let fixtures = root.join("tests/fixtures/shipped_argmax");
     let mut names: Vec<_> = std::fs::read_dir(&fixtures)
@@ -27,7 +28,7 @@ fn shipped_network_argmax_matches_onnxruntime() {
     let mut logits = Vec::new();
     for npy in &names {
         let stem = npy.file_stem().unwrap().to_str().unwrap();
-        let mut one_hot = vec![0f32; 4 * 10 * h * w];
+        let mut one_hot = vec![0f32; 4 * 10 * ih * iw];
         for (k, cam) in ["front", "rear", "left", "right"].iter().enumerate() {
             let img = read_rgb8(
                 &root
@@ -42,9 +43,9 @@ fn shipped_network_argmax_matches_onnxruntime() {
                 unknown, 0,
                 "{cam}/{stem}: sample frames use palette colours only"
             );
-            let cr = CropResize::new(img.height, img.width, h, w).unwrap();
+            let cr = CropResize::new(img.height, img.width, ih, iw).unwrap();
             for (i, &c) in cr.apply(&classes).unwrap().iter().enumerate() {
-                one_hot[(k * 10 + c as usize) * h * w + i] = 1.0;
+                one_hot[(k * 10 + c as usize) * ih * iw + i] = 1.0;
             }
         }
         net.run(&one_hot, &mut logits).unwrap();

@@ -81,6 +81,8 @@ def main():
     hj = json.load(open(os.path.join(os.path.dirname(a.model), meta["homographies"])))
     homs = np.stack([np.array(hj["cameras"][c]["bev_to_camera_normalized"]) for c in CAMERAS]).astype(np.float32)
     cams, label, names = load_split(a.data, h, w)
+    ih, iw = meta["inputs"]["front"][2:]  # cameras at a multiple of the grid (in_factor models)
+    net_cams = cams if (ih, iw) == (h, w) else load_split(a.data, ih, iw)[0]
     so = ort.SessionOptions()
     so.intra_op_num_threads = 2
     sess = ort.InferenceSession(a.model, so, providers=["CPUExecutionProvider"])
@@ -88,7 +90,7 @@ def main():
     cm_net = np.zeros((10, 10), np.int64)
     for i in range(len(cams)):
         # one-hot; an index outside the palette (255) gives all zeros, as in training
-        feeds = {c: (cams[i, k][None, None] == classes).astype(np.float32) for k, c in enumerate(CAMERAS)}
+        feeds = {c: (net_cams[i, k][None, None] == classes).astype(np.float32) for k, c in enumerate(CAMERAS)}
         feeds["homographies"] = homs
         (logits,) = sess.run(["logits"], feeds)
         cm_net += confusion(label[i], logits[0].argmax(0))

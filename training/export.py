@@ -20,7 +20,7 @@ sys.path.insert(0, HERE)
 
 from data import BEV_CLASSES, INPUT_CLASSES  # noqa: E402
 from geometry import CAMERAS  # noqa: E402
-from model import UNetXST, count_params, flops_per_frame  # noqa: E402
+from model import build, count_params, flops_per_frame  # noqa: E402
 
 INPUT_NAMES = list(CAMERAS) + ["homographies"]
 
@@ -28,7 +28,7 @@ INPUT_NAMES = list(CAMERAS) + ["homographies"]
 def export_onnx(model, path, opset=17):
     """Trace with the legacy exporter (dynamo=False): one static graph, no Shape chains."""
     model.eval()
-    h, w = model.h, model.w
+    h, w = model.in_h, model.in_w
     cams = tuple(torch.zeros(1, 10, h, w) for _ in CAMERAS)
     homs = torch.eye(3).expand(4, 3, 3).contiguous()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
@@ -66,7 +66,7 @@ def verify(model, path, homographies, tol=1e-4):
     onnx.checker.check_model(m)
     ops = sorted({n.op_type for n in m.graph.node})
     sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
-    feeds = random_inputs(model.h, model.w, homographies)
+    feeds = random_inputs(model.in_h, model.in_w, homographies)
     (got,) = sess.run(["logits"], feeds)
     with torch.no_grad():
         want = model(*[torch.from_numpy(feeds[c]) for c in INPUT_NAMES]).numpy()
@@ -97,7 +97,7 @@ def write_all(model, out, homs, hsrc, cfg, step, val):
         json.dump(homographies_json(homs, hsrc), f, indent=1)
     meta = {
         "model": os.path.basename(out),
-        "inputs": {c: [1, 10, cfg["h"], cfg["w"]] for c in CAMERAS} | {"homographies": [4, 3, 3]},
+        "inputs": {c: [1, 10, model.in_h, model.in_w] for c in CAMERAS} | {"homographies": [4, 3, 3]},
         "outputs": {"logits": [1, 10, cfg["h"], cfg["w"]]},
         "input_classes": INPUT_CLASSES,
         "output_classes": BEV_CLASSES,
@@ -121,7 +121,7 @@ def main():
     a = ap.parse_args()
     ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
     cfg = ck["config"]
-    model = UNetXST(cfg["h"], cfg["w"], tuple(cfg["filters"]), win=cfg["win"])
+    model = build(cfg)
     model.load_state_dict(ck["model"])
     homs = np.array(ck["homographies"], dtype=np.float32)
     meta = write_all(model, a.out, homs, ck.get("homography_source", ""), cfg, ck["step"], ck.get("best_val"))

@@ -3,11 +3,14 @@
     python golden.py                      # tiny fixtures -> tests/fixtures/golden/
     python golden.py --bench DIR          # bench-size models (4 x 10x128x256, 16/32/64/128) -> DIR
 
-Two PyTorch models with random weights (fixed seed), exported with opset 17 (dynamo=False):
+Three PyTorch models with random weights (fixed seed), exported with opset 17 (dynamo=False):
   unetxst_*  the shipped architecture (model.UNetXST): shared per-camera conv encoder, per level a
              GridSample warp whose grid is computed in the graph from the `homographies` input,
              windowed multi-head attention block, concat fusion conv, ConvTranspose decoder with
              additive skips; every LayerNorm / bias is randomised so none is folded away.
+  unetxst2x_* the same with the cameras at twice the grid (stride-2 stem conv, in_factor 2) and
+             the IPM skip (the one-hot cameras warped onto the output grid, concatenated into the
+             last decoder conv and the classifier): a fifth GridSample, input larger than its grid.
   unet_*     a plain conv-only 4-camera U-Net: separate encoder weights per camera, per-level
              concat fusion, decoder with ConvTranspose (k2 s2) and Resize (nearest x2)
              upsampling and concat skips.
@@ -170,6 +173,10 @@ def build(h, w, filters, head_dim, out_dir, suffix, write_inputs=True):
     xst = randomise(UNetXST(h, w, filters, win=4, head_dim=head_dim), SEED)
     feeds = camera_inputs(h, w, SEED, one_hot=True) | {"homographies": homs}
     manifest[f"unetxst_{suffix}"] = export(xst, feeds, out_dir, f"unetxst_{suffix}", write_inputs)
+    # the camera-at-2x variant (stride-2 stem, IPM skip into the decoder): cameras at 2h x 2w
+    xst2 = randomise(UNetXST(h, w, filters, win=4, head_dim=head_dim, in_factor=2, stem=4, ipm_skip=True), SEED + 2)
+    feeds = camera_inputs(2 * h, 2 * w, SEED + 2, one_hot=True) | {"homographies": homs}
+    manifest[f"unetxst2x_{suffix}"] = export(xst2, feeds, out_dir, f"unetxst2x_{suffix}", write_inputs)
     unet = randomise(PlainUNet(filters), SEED + 1)
     feeds = camera_inputs(h, w, SEED + 1, one_hot=False)
     manifest[f"unet_{suffix}"] = export(unet, feeds, out_dir, f"unet_{suffix}", write_inputs)

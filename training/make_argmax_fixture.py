@@ -21,8 +21,9 @@ OUT = os.path.join(ROOT, "tests", "fixtures", "shipped_argmax")
 
 def main():
     sess = ort.InferenceSession(MODEL, providers=["CPUExecutionProvider"])
-    h, w = sess.get_inputs()[0].shape[2:]
-    with open(os.path.join(ROOT, "weights", f"homographies_{h}x{w}.json")) as f:
+    h, w = sess.get_inputs()[0].shape[2:]  # camera input size
+    oh_, ow_ = sess.get_outputs()[0].shape[2:]  # the BEV grid (h / f, w / f)
+    with open(os.path.join(ROOT, "weights", f"homographies_{oh_}x{ow_}.json")) as f:
         hom = json.load(f)["cameras"]
     H = np.array([hom[c]["bev_to_camera_normalized"] for c in data.CAMERAS], np.float32)
     os.makedirs(OUT, exist_ok=True)
@@ -35,7 +36,7 @@ def main():
             feeds[cam] = oh[None]
         logits = sess.run(["logits"], feeds)[0]
         np.save(os.path.join(OUT, n.replace(".png", ".npy")), logits[0].argmax(0).astype(np.uint8))
-    print(f"{len(names)} frames at {h}x{w} -> {OUT}")
+    print(f"{len(names)} frames, cameras {h}x{w}, grid {oh_}x{ow_} -> {OUT}")
 
 
 if __name__ == "__main__":

@@ -12,6 +12,17 @@ data, and each level is a single batched conv). Per level l (size h/2^l x w/2^l)
 Decoder: from the deepest fused map, ConvTranspose(3, stride 2)+ReLU, + fused map of the level
 above, conv3x3+ReLU; 1x1 classifier at full size.
 
+Options (config keys, all off in the first models):
+  in_factor 2  the cameras come in at 2x the BEV grid (e.g. 128x256 for a 64x128 grid); a stem
+               conv3x3 stride 2 + ReLU (10 -> 10 + stem channels) brings them to the level-0 size,
+               so the network sees the detail a 64x128 camera image loses (a person is ~1 pixel);
+  ipm_skip     the raw one-hot cameras, warped straight onto the output grid (the IPM image, 4 x 10
+               channels), are concatenated to the inputs of the last decoder conv and of the
+               classifier: the flat classes the IPM reads from the camera pixel need not survive
+               the encoder.
+Both are added function-preserving by `grow_state` (identity stem, zero weights on the new
+channels), so a trained model warm-starts at its own score.
+
 All reshapes use Python ints fixed at construction, so the traced graph has no Shape chains.
 """
 
@@ -96,14 +107,22 @@ def conv_relu(cin, cout, stride=1):
 
 
 class UNetXST(nn.Module):
-    def __init__(self, h=64, w=128, filters=(16, 32, 64, 128), n_in=10, n_out=10, win=4, head_dim=16):
+    def __init__(self, h=64, w=128, filters=(16, 32, 64, 128), n_in=10, n_out=10, win=4, head_dim=16,
+                 in_factor=1, stem=0, ipm_skip=False):
         super().__init__()
         self.h, self.w, self.filters, self.win = h, w, tuple(filters), win
+        assert in_factor in (1, 2)
+        self.in_factor, self.ipm_skip, self.n_in = in_factor, bool(ipm_skip), n_in
+        self.in_h, self.in_w = h * in_factor, w * in_factor
         levels = len(filters)
         assert h % (2 ** (levels - 1) * win) == 0 and w % (2 ** (levels - 1) * win) == 0
         self.sizes = [(h >> l, w >> l) for l in range(levels)]
         enc, att, fuse = [], [], []
         cin = n_in
+        self.stem = None
+        if in_factor == 2:
+            self.stem = conv_relu(n_in, n_in + stem, 2)
+            cin = n_in + stem
         for l, c in enumerate(filters):
             enc.append(nn.Sequential(conv_relu(cin, c, 1 if l == 0 else 2), conv_relu(c, c)))
             att.append(WindowBlock(c, max(1, c // head_dim), win, self.sizes[l]))
@@ -113,23 +132,37 @@ class UNetXST(nn.Module):
         self.up = nn.ModuleList(
             nn.ConvTranspose2d(filters[l + 1], filters[l], 3, 2, 1, output_padding=1) for l in range(levels - 1)
         )
-        self.dec = nn.ModuleList(conv_relu(filters[l], filters[l]) for l in range(levels - 1))
-        self.cls = nn.Conv2d(filters[0], n_out, 1)
+        skip = 4 * n_in if self.ipm_skip else 0
+        self.dec = nn.ModuleList(conv_relu(filters[l] + (skip if l == 0 else 0), filters[l]) for l in range(levels - 1))
+        self.cls = nn.Conv2d(filters[0] + skip, n_out, 1)
         for l, (hl, wl) in enumerate(self.sizes):
             self.register_buffer(f"centres{l}", bev_cell_centres(hl, wl), persistent=False)
 
     def forward(self, front, rear, left, right, homographies):
         x = torch.cat([front, rear, left, right], 0)  # [4, 10, h, w], batch = camera
         h_t = homographies.transpose(1, 2)
+        ipm = None
+        if self.ipm_skip:
+            ipm = warp(x, h_t, self.centres0, self.h, self.w).reshape(1, 4 * self.n_in, self.h, self.w)
+        if self.stem is not None:
+            x = self.stem(x)
         fused = []
         for l, (hl, wl) in enumerate(self.sizes):
             x = self.enc[l](x)
             bev = self.att[l](warp(x, h_t, getattr(self, f"centres{l}"), hl, wl))
             # [4, C, hl, wl] -> [1, 4C, hl, wl] is the channel concat of the cameras in order
             fused.append(self.fuse[l](bev.reshape(1, 4 * self.filters[l], hl, wl)))
+        return self.decode(fused, ipm)
+
+    def decode(self, fused, ipm):
         d = fused[-1]
         for l in range(len(self.sizes) - 2, -1, -1):
-            d = self.dec[l](F.relu(self.up[l](d)) + fused[l])
+            d = F.relu(self.up[l](d)) + fused[l]
+            if l == 0 and ipm is not None:
+                d = torch.cat([d, ipm], 1)
+            d = self.dec[l](d)
+        if ipm is not None:
+            d = torch.cat([d, ipm], 1)
         return self.cls(d)
 
     def forward_batch(self, cams, homographies):
@@ -137,6 +170,13 @@ class UNetXST(nn.Module):
         b = cams.shape[0]
         x = cams.transpose(0, 1).reshape(4 * b, *cams.shape[2:])  # camera-major: [4B, 10, h, w]
         h_t = homographies.transpose(1, 2)
+        ipm = None
+        if self.ipm_skip:
+            grid = ipm_grid(h_t, self.centres0, self.h, self.w).repeat_interleave(b, 0)
+            ipm = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+            ipm = ipm.reshape(4, b, self.n_in, self.h, self.w).transpose(0, 1).reshape(b, 4 * self.n_in, self.h, self.w)
+        if self.stem is not None:
+            x = self.stem(x)
         fused = []
         for l, (hl, wl) in enumerate(self.sizes):
             x = self.enc[l](x)
@@ -148,10 +188,42 @@ class UNetXST(nn.Module):
             # [4B, C, ..] camera-major -> [B, 4C, ..] with camera-major channels
             bev = bev.reshape(4, b, c, hl, wl).transpose(0, 1).reshape(b, 4 * c, hl, wl)
             fused.append(self.fuse[l](bev))
-        d = fused[-1]
-        for l in range(len(self.sizes) - 2, -1, -1):
-            d = self.dec[l](F.relu(self.up[l](d)) + fused[l])
-        return self.cls(d)
+        return self.decode(fused, ipm)
+
+
+def build(cfg):
+    """The network of a checkpoint / metadata config (older configs lack the option keys)."""
+    return UNetXST(cfg["h"], cfg["w"], tuple(cfg["filters"]), win=cfg["win"], in_factor=cfg.get("in_factor", 1),
+                   stem=cfg.get("stem", 0), ipm_skip=cfg.get("ipm_skip", False))
+
+
+def grow_state(model, old):
+    """Load state dict `old` (a smaller config) into `model`, function-preserving: tensors of equal
+    shape are copied; a conv whose input grew keeps its weights on the leading channels and gets
+    zeros on the new ones; a new stem is the identity on the n_in class channels (centre tap 1;
+    ReLU passes one-hot values) with its extra channels left at their random init; the extra
+    channels feed the next conv through zero weights, so they start silent."""
+    new = model.state_dict()
+    for k, v in new.items():
+        if k in old and old[k].shape == v.shape:
+            new[k] = old[k].clone()
+        elif k in old and v.dim() == 4 and old[k].shape[0] == v.shape[0] and old[k].shape[2:] == v.shape[2:]:
+            t = torch.zeros_like(v)
+            t[:, : old[k].shape[1]] = old[k]
+            new[k] = t
+        elif k.startswith("stem.") and k.endswith("weight"):
+            t = v.clone()
+            t[: model.n_in] = 0
+            for c in range(model.n_in):
+                t[c, c, 1, 1] = 1.0
+            new[k] = t
+        elif k.startswith("stem.") and k.endswith("bias"):
+            t = v.clone()
+            t[: model.n_in] = 0
+            new[k] = t
+        elif k in old:
+            raise ValueError(f"cannot grow {k}: {tuple(old[k].shape)} -> {tuple(v.shape)}")
+    model.load_state_dict(new)
 
 
 def count_params(m):
@@ -186,7 +258,7 @@ def flops_per_frame(m):
             hooks.append(mod.register_forward_hook(lin_hook))
         elif isinstance(mod, WindowBlock):
             hooks.append(mod.register_forward_hook(att_hook))
-    cams = [torch.zeros(1, 10, m.h, m.w) for _ in range(4)]
+    cams = [torch.zeros(1, 10, m.in_h, m.in_w) for _ in range(4)]
     with torch.no_grad():
         m(*cams, torch.eye(3).expand(4, 3, 3).contiguous())
     for hk in hooks:

@@ -30,7 +30,7 @@ sys.path.insert(0, HERE)
 from data import BEV_CLASSES, class_weights, load_split, one_hot  # noqa: E402
 from evaluate import iou_table  # noqa: E402
 from geometry import load_homographies  # noqa: E402
-from model import UNetXST, count_params, flops_per_frame  # noqa: E402
+from model import build, count_params, flops_per_frame, grow_state  # noqa: E402
 
 REPO = os.path.abspath(os.path.join(HERE, ".."))
 
@@ -71,6 +71,11 @@ def main():
     ap.add_argument("--size", default="64x128", help="network HxW (1:2)")
     ap.add_argument("--filters", default="16,32,64,128")
     ap.add_argument("--win", type=int, default=4)
+    ap.add_argument("--in-factor", type=int, default=1, choices=(1, 2),
+                    help="cameras at this multiple of --size (2: a stride-2 stem conv brings them down)")
+    ap.add_argument("--stem", type=int, default=16, help="extra stem channels beside the 10 identity ones")
+    ap.add_argument("--ipm-skip", action="store_true", help="warped one-hot cameras into the last decoder conv "
+                    "and the classifier")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--lr-min", type=float, default=2e-5)
@@ -103,8 +108,22 @@ def main():
     fh = open(os.path.join(run, "log.jsonl"), "a")
 
     t0 = time.time()
-    tr_cams, tr_lab, _ = load_split(os.path.join(a.data, "train"), h, w)
-    va_cams, va_lab, _ = load_split(os.path.join(a.data, "val"), h, w)
+    # the architecture (and so the camera size) is the checkpoint's when resuming
+    ck_cfg = None
+    if a.resume and os.path.exists(ckpt_path):
+        ck_cfg = torch.load(ckpt_path, map_location="cpu", weights_only=False)["config"]
+    f_in = (ck_cfg or {}).get("in_factor", 1) if ck_cfg else a.in_factor
+    if ck_cfg:
+        h, w = ck_cfg["h"], ck_cfg["w"]
+
+    def split(name):
+        cams, lab, _ = load_split(os.path.join(a.data, name), h, w)
+        if f_in != 1:
+            cams, _, _ = load_split(os.path.join(a.data, name), h * f_in, w * f_in)
+        return cams, lab
+
+    tr_cams, tr_lab = split("train")
+    va_cams, va_lab = split("val")
     wts, shares = class_weights(tr_lab)
     log(fh, event="data", train=len(tr_cams), val=len(va_cams), load_s=round(time.time() - t0, 1),
         shares={c: round(float(f), 6) for c, f in zip(BEV_CLASSES, shares)},
@@ -120,19 +139,21 @@ def main():
         homs_np, hsrc = np.array(ck["homographies"], np.float32), ck["homography_source"]
     else:
         cfg = {"h": h, "w": w, "filters": [int(v) for v in a.filters.split(",")], "win": a.win,
+               "in_factor": a.in_factor, "stem": a.stem if a.in_factor == 2 else 0, "ipm_skip": a.ipm_skip,
                "batch": a.batch, "lr": a.lr, "lr_min": a.lr_min, "wd": a.wd, "betas": [0.9, 0.99],
                "warmup": a.warmup, "budget_min": a.budget_min, "seed": a.seed, "data": os.path.abspath(a.data)}
         homs_np, hsrc = load_homographies(os.path.join(REPO, "rigs", "cam2bev_1_FRLR"), h, w, repo=REPO,
                                           json_path=a.homographies)
         if init:
-            # The architecture and geometry are the warm start's; only the schedule is new.
+            # The architecture and geometry are the warm start's (grown by the options given
+            # here: in_factor / stem / ipm_skip); the schedule is new.
             for k in ("h", "w", "filters", "win"):
                 cfg[k] = init["config"][k]
             cfg["init_from"] = {"path": os.path.abspath(a.init_from), "step": init["step"],
                                 "best_val": init.get("best_val")}
             homs_np, hsrc = np.array(init["homographies"], np.float32), init["homography_source"]
     homs = torch.from_numpy(homs_np)
-    model = UNetXST(cfg["h"], cfg["w"], tuple(cfg["filters"]), win=cfg["win"])
+    model = build(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"], betas=tuple(cfg["betas"]), weight_decay=cfg["wd"])
     step, elapsed, best = 0, 0.0, None
     if ck:
@@ -140,7 +161,7 @@ def main():
         opt.load_state_dict(ck["opt"])
         step, elapsed, best = ck["step"], ck["elapsed"], ck.get("best_val")
     elif init:
-        model.load_state_dict(init["model"])
+        grow_state(model, init["model"])
     log(fh, event="start", resume=bool(ck), step=step, params=count_params(model),
         gflop_per_frame=round(flops_per_frame(model) / 1e9, 3), homographies=hsrc, config=cfg)
 

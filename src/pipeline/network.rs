@@ -1,7 +1,9 @@
 //! The BEV network stage: an ONNX model with the uNetXST interface run through
 //! [`crate::session::Session`]. Inputs `front`, `rear`, `left`, `right` [1, C, h, w] (one-hot
 //! camera classes) and `homographies` [4, 3, 3] (H_norm per camera at the network size, from
-//! the rig); output `logits` [1, K, h, w]. The network size is read from the model.
+//! the rig); output `logits` [1, K, h, w]. The sizes are read from the model: the cameras may
+//! come in at a whole multiple of the output grid (a model with a stride-2 stem takes 128x256
+//! cameras for a 64x128 BEV grid); the homographies are those of the output grid.
 
 use std::path::{Path, PathBuf};
 
@@ -16,8 +18,10 @@ pub const LOGITS: &str = "logits";
 
 pub struct BevNetwork {
     pub file: PathBuf,
-    /// Network size (h, w).
+    /// Network (output) grid (h, w): the BEV map and its homographies.
     pub size: (usize, usize),
+    /// Camera input size (h, w): `size` times a whole factor (1 for the first models).
+    pub input_size: (usize, usize),
     /// One-hot classes per camera input (C).
     pub in_classes: usize,
     /// Output classes (K).
@@ -115,19 +119,27 @@ impl BevNetwork {
             None => return Err(bad("output `logits`", "missing".into())),
         };
         let os = &session.outputs()[logits_output].shape;
-        let k = match os.as_slice() {
-            [1, k, oh, ow] if (*oh, *ow) == (h, w) && *k > 0 => *k,
+        // The output grid is the camera size divided by a whole factor, the same on both axes.
+        let whole = |oh: usize, ow: usize| {
+            oh > 0 && ow > 0 && h % oh == 0 && w % ow == 0 && h / oh == w / ow
+        };
+        let (k, oh, ow) = match os.as_slice() {
+            [1, k, oh, ow] if *k > 0 && whole(*oh, *ow) => (*k, *oh, *ow),
             _ => {
                 return Err(bad(
                     "output `logits`",
-                    format!("expected [1, K, {h}, {w}], got {}", shape_str(os)),
+                    format!(
+                        "expected [1, K, {h}/f, {w}/f] for a whole factor f (the camera inputs are {h}x{w}), got {}",
+                        shape_str(os)
+                    ),
                 ))
             }
         };
-        let homographies = Self::rig_homographies(rig, (h, w))?;
+        let homographies = Self::rig_homographies(rig, (oh, ow))?;
         Ok(BevNetwork {
             file: file.to_path_buf(),
-            size: (h, w),
+            size: (oh, ow),
+            input_size: (h, w),
             in_classes: c,
             out_classes: k,
             homographies,
@@ -167,11 +179,11 @@ impl BevNetwork {
         Ok(out)
     }
 
-    /// One frame: `one_hot` = the four camera planes [4][C][h][w] in network input order;
-    /// `logits` receives [K][h][w].
+    /// One frame: `one_hot` = the four camera planes [4][C][H][W] (`input_size`) in network
+    /// input order; `logits` receives [K][h][w] (`size`).
     pub fn run(&mut self, one_hot: &[f32], logits: &mut Vec<f32>) -> Result<()> {
-        let (h, w) = self.size;
-        let plane = self.in_classes * h * w;
+        let (ih, iw) = self.input_size;
+        let plane = self.in_classes * ih * iw;
         if one_hot.len() != 4 * plane {
             return Err(Error::shape(
                 "BEV network",
@@ -194,6 +206,7 @@ impl BevNetwork {
             .read_output_into(self.logits_output, &mut self.out);
         std::mem::swap(&mut self.out.data, logits);
         r?;
+        let (h, w) = self.size;
         if logits.len() != self.out_classes * h * w {
             return Err(Error::shape(
                 "BEV network",

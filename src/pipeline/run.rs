@@ -303,8 +303,10 @@ struct Setup {
     input_palette: Palette,
     bev_palette: Palette,
     grid: BevGrid,
-    /// Network grid (h, w).
+    /// Network grid (h, w): the BEV maps, labels, IPM baseline and panels.
     size: (usize, usize),
+    /// Camera input size of the network (`size` times a whole factor).
+    input_size: (usize, usize),
     /// Folder index (rig camera order) of each network camera input (front, rear, left, right).
     net_cameras: Vec<usize>,
     label_resize: CropResize,
@@ -343,7 +345,7 @@ impl Setup {
 struct Slot {
     index: usize,
     name: String,
-    /// Network input: [cameras][C][h][w].
+    /// Network input: [cameras][C][H][W] (the network's camera input size).
     one_hot: Vec<f32>,
     /// Per network camera, input classes on the network grid (for the panel).
     cams: Vec<Vec<u8>>,
@@ -365,10 +367,27 @@ struct Slot {
 #[derive(Default)]
 struct DecodeScratch {
     native: Vec<Vec<u8>>,
-    resizers: HashMap<(usize, usize), CropResize>,
+    /// Keyed by (source h, w, target h, w).
+    resizers: HashMap<(usize, usize, usize, usize), CropResize>,
+    /// A camera's classes at the network's input size when that differs from the grid.
+    input_cams: Vec<u8>,
     /// `--rgb`: the decoded RGB frames and the segmenter's buffers.
     rgb: Vec<Vec<u8>>,
     seg: SegScratch,
+}
+
+/// The crop/resize table from `src` to `dst` (h, w), built on first use.
+fn resizer(
+    tables: &mut HashMap<(usize, usize, usize, usize), CropResize>,
+    src: (usize, usize),
+    dst: (usize, usize),
+) -> Result<&mut CropResize> {
+    Ok(match tables.entry((src.0, src.1, dst.0, dst.1)) {
+        std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+        std::collections::hash_map::Entry::Vacant(e) => {
+            e.insert(CropResize::new(src.0, src.1, dst.0, dst.1)?)
+        }
+    })
 }
 
 fn decode_frame(
@@ -407,30 +426,35 @@ fn decode_frame(
         }
         sizes.push((img.height, img.width));
     }
-    // Camera classes on the network grid, then the one-hot planes.
+    // Camera classes on the network grid (the panel), then the one-hot planes at the
+    // network's input size (resized from the native image again when that differs).
     let plane = h * w;
+    let (ih, iw) = setup.input_size;
+    let in_plane = ih * iw;
     let c = setup.in_classes;
     slot.cams.resize_with(setup.net_cameras.len(), Vec::new);
     slot.one_hot
-        .resize(setup.net_cameras.len() * c * plane, 0.0);
+        .resize(setup.net_cameras.len() * c * in_plane, 0.0);
     slot.one_hot.fill(0.0);
     for (n, &k) in setup.net_cameras.iter().enumerate() {
         let (sh, sw) = sizes[k];
-        let cr = match scratch.resizers.entry((sh, sw)) {
-            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(e) => {
-                e.insert(CropResize::new(sh, sw, h, w)?)
-            }
-        };
+        let cr = resizer(&mut scratch.resizers, (sh, sw), (h, w))?;
         cr.apply_into(&scratch.native[k], &mut slot.cams[n])?;
         if setup.segmenter.is_some() {
             slot.rgb_cams.resize_with(setup.net_cameras.len(), Vec::new);
             cr.apply_interleaved(&scratch.rgb[k], 3, &mut slot.rgb_cams[n])?;
         }
-        let base = n * c * plane;
-        for (i, &cls) in slot.cams[n].iter().enumerate() {
+        let classes: &[u8] = if setup.input_size == setup.size {
+            &slot.cams[n]
+        } else {
+            resizer(&mut scratch.resizers, (sh, sw), setup.input_size)?
+                .apply_into(&scratch.native[k], &mut scratch.input_cams)?;
+            &scratch.input_cams
+        };
+        let base = n * c * in_plane;
+        for (i, &cls) in classes.iter().enumerate() {
             if (cls as usize) < c {
-                slot.one_hot[base + cls as usize * plane + i] = 1.0;
+                slot.one_hot[base + cls as usize * in_plane + i] = 1.0;
             }
         }
     }
@@ -688,13 +712,17 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     } else {
         0.0
     };
-    let (size, in_classes, out_classes) = match &network {
-        Some(n) => (n.size, n.in_classes, n.out_classes),
-        None => (
-            opts.ipm_size.unwrap_or(DEFAULT_IPM_SIZE),
-            input_palette.num_classes(),
-            bev_palette.num_classes(),
-        ),
+    let (size, input_size, in_classes, out_classes) = match &network {
+        Some(n) => (n.size, n.input_size, n.in_classes, n.out_classes),
+        None => {
+            let size = opts.ipm_size.unwrap_or(DEFAULT_IPM_SIZE);
+            (
+                size,
+                size,
+                input_palette.num_classes(),
+                bev_palette.num_classes(),
+            )
+        }
     };
     if in_classes != input_palette.num_classes() {
         return Err(Error::invalid(
@@ -757,6 +785,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         bev_palette,
         grid,
         size,
+        input_size,
         net_cameras,
         label_resize,
         out_grid,
