@@ -25,7 +25,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 from export import export_onnx, verify  # noqa: E402
-from model import UNetXST  # noqa: E402
+from model import build  # noqa: E402
 
 
 def initializers(path):
@@ -45,7 +45,7 @@ def main():
                     if "cameras" in hjson else hjson["homographies"], np.float32)
 
     torch.manual_seed(0)
-    model = UNetXST(cfg["h"], cfg["w"], tuple(cfg["filters"]), win=cfg["win"])
+    model = build(cfg)
     with torch.no_grad():  # distinct values everywhere: the exporter merges equal constants (fresh norms)
         for p in model.parameters():
             p.normal_()
