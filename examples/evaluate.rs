@@ -48,11 +48,13 @@ fn main() -> ExitCode {
         Ok(r) => {
             println!("{}", r.table());
             println!(
-                "{} frames, network {:.1} ms per frame ({}x{} grid), {}",
+                "{} frames, network {:.1} ms per frame ({}x{} grid, cameras {}x{}), {}",
                 r.frames(),
                 r.ms_per_frame(),
                 r.run.size.0,
                 r.run.size.1,
+                r.run.input_size.0,
+                r.run.input_size.1,
                 a.model.display()
             );
             if a.json {

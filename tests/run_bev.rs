@@ -570,6 +570,9 @@ fn cameras_larger_than_the_grid() {
     let report = run(&o).unwrap();
     assert!(report.ok(), "{:?}", report.failed);
     assert_eq!(report.size, (32, 64));
+    assert_eq!(report.input_size, (64, 128));
+    let js: serde_json::Value = serde_json::from_str(&report.summary_json()).unwrap();
+    assert_eq!(js["input_size"], serde_json::json!([64, 128]));
 
     let rig = Rig::load_default().unwrap();
     let pal = Palette::input_default().unwrap();

@@ -176,6 +176,8 @@ pub struct RunReport {
     pub out: Option<PathBuf>,
     /// Network grid (h, w).
     pub size: (usize, usize),
+    /// The network's camera input size (h, w): `size` times a whole factor.
+    pub input_size: (usize, usize),
     pub model: Option<PathBuf>,
     /// `--rgb`: the segmenter and class map used.
     pub segmenter: Option<RgbOptions>,
@@ -230,6 +232,10 @@ impl RunReport {
                 json_f64(self.network_ms_per_frame)
             ),
             format!("\"size\": [{}, {}]", self.size.0, self.size.1),
+            format!(
+                "\"input_size\": [{}, {}]",
+                self.input_size.0, self.input_size.1
+            ),
             format!(
                 "\"mode\": {}",
                 json_str(if self.model.is_some() {
@@ -992,6 +998,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         scores: (set.has_labels && scores.frames > 0).then_some(scores),
         out: out_dir.as_ref().map(|d| d.root.clone()),
         size,
+        input_size,
         model: opts.model.clone(),
         segmenter: opts.rgb.clone(),
         written,
