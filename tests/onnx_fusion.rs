@@ -265,7 +265,8 @@ fn golden_unet_has_nothing_to_fuse_and_still_matches() {
 
 #[test]
 fn shipped_model_fuses_warps_and_attention() {
-    compare(&root().join("weights/bev_unetxst.onnx"), None, 4, 4);
+    // four level warps and the IPM skip (the one-hot cameras onto the output grid)
+    compare(&root().join("weights/bev_unetxst.onnx"), None, 5, 4);
 }
 
 /// The optimized (unfused) IR of the golden uNetXST model, for matcher tests.
