@@ -64,6 +64,10 @@ fn shipped_network_argmax_matches_onnxruntime() {
         }
     }
     let share = agree as f64 / total as f64;
+    println!(
+        "argmax agrees with onnxruntime on {agree} of {total} cells ({:.4} %)",
+        share * 100.0
+    );
     assert!(
         share >= 0.999,
         "argmax agrees on {:.4} % of {total} cells",
