@@ -41,8 +41,8 @@ fn shape_str(s: &[usize]) -> String {
 }
 
 impl BevNetwork {
-    /// Loads and compiles the model and checks its interface; the network size comes from the
-    /// camera inputs' shape, the homographies from the rig at that size.
+    /// Loads and compiles the model and checks its interface; the camera size comes from the
+    /// camera inputs' shape, the grid from `logits`, the homographies from the rig at the grid.
     pub fn load(file: &Path, rig: &Rig) -> Result<BevNetwork> {
         if !file.is_file() {
             return Err(Error::data(
