@@ -24,7 +24,7 @@ use bevrt::bev::imageio::read_rgb8;
 use bevrt::bev::{Palette, Rig};
 use bevrt::graph::ir::{DType, HostTensor};
 use bevrt::onnx::npy;
-use bevrt::pipeline::network::{BevNetwork, HOMOGRAPHIES};
+use bevrt::pipeline::network::{grid_factor, BevNetwork, HOMOGRAPHIES};
 use bevrt::pipeline::{default_input, default_model};
 use bevrt::session::{Session, SessionOptions, TensorInfo};
 use bevrt::tensor::Tensor;
@@ -111,7 +111,7 @@ fn bev_size(inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Option<(usize, usi
     match shape("front")?.as_slice() {
         &[1, c, h, w] if CAMERAS.iter().all(|k| shape(k) == Some(vec![1, c, h, w])) => {
             let f = match outputs.first().map(|o| o.shape.as_slice()) {
-                Some(&[1, _, oh, ow]) if oh > 0 && h % oh == 0 && ow * (h / oh) == w => h / oh,
+                Some(&[1, _, oh, ow]) => grid_factor((h, w), (oh, ow)).unwrap_or(1),
                 _ => 1,
             };
             Some((c, h, w, f))

@@ -32,7 +32,8 @@ struct Args {
     /// Rig folder (front.yaml, rear.yaml, left.yaml, right.yaml, drone.yaml).
     #[arg(long, default_value_os_t = Rig::default_dir())]
     rig: PathBuf,
-    /// BEV network (ONNX); its input shape fixes the network size.
+    /// BEV network (ONNX); its `logits` shape fixes the network grid, its camera inputs may be a
+    /// whole multiple of it.
     #[arg(long, default_value_os_t = default_model())]
     model: PathBuf,
     /// Output folder [default: ./bev_out, replaced when it holds only an earlier run's outputs].

@@ -107,14 +107,16 @@ def main():
     ckpt_path, best_path = os.path.join(run, "ckpt.pt"), os.path.join(run, "best.pt")
     fh = open(os.path.join(run, "log.jsonl"), "a")
 
-    t0 = time.time()
-    # the architecture (and so the camera size) is the checkpoint's when resuming
-    ck_cfg = None
-    if a.resume and os.path.exists(ckpt_path):
-        ck_cfg = torch.load(ckpt_path, map_location="cpu", weights_only=False)["config"]
-    f_in = (ck_cfg or {}).get("in_factor", 1) if ck_cfg else a.in_factor
-    if ck_cfg:
-        h, w = ck_cfg["h"], ck_cfg["w"]
+    # The checkpoints first: the grid (and the camera size) are a resumed or warm-started
+    # model's own, and the data is loaded at them.
+    resume = a.resume and os.path.exists(ckpt_path)
+    ck = torch.load(ckpt_path, map_location="cpu", weights_only=False) if resume else None
+    init = None
+    if a.init_from and not ck:
+        init = torch.load(a.init_from, map_location="cpu", weights_only=False)
+    if ck or init:
+        h, w = ((ck or init)["config"][k] for k in ("h", "w"))
+    f_in = ck["config"].get("in_factor", 1) if ck else a.in_factor
 
     def split(name):
         cams, lab, _ = load_split(os.path.join(a.data, name), h, w)
@@ -122,6 +124,7 @@ def main():
             cams, _, _ = load_split(os.path.join(a.data, name), h * f_in, w * f_in)
         return cams, lab
 
+    t0 = time.time()
     tr_cams, tr_lab = split("train")
     va_cams, va_lab = split("val")
     wts, shares = class_weights(tr_lab)
@@ -129,11 +132,6 @@ def main():
         shares={c: round(float(f), 6) for c, f in zip(BEV_CLASSES, shares)},
         weights={c: round(float(v), 3) for c, v in zip(BEV_CLASSES, wts)})
 
-    resume = a.resume and os.path.exists(ckpt_path)
-    ck = torch.load(ckpt_path, map_location="cpu", weights_only=False) if resume else None
-    init = None
-    if a.init_from and not ck:
-        init = torch.load(a.init_from, map_location="cpu", weights_only=False)
     if ck:
         cfg = ck["config"]
         homs_np, hsrc = np.array(ck["homographies"], np.float32), ck["homography_source"]

@@ -36,6 +36,13 @@ pub struct BevNetwork {
     out: Tensor,
 }
 
+/// The whole factor f with `camera` = f x `grid` on both axes (1 when they are equal): the
+/// cameras of a BEV network may come in at a multiple of its output grid.
+pub fn grid_factor(camera: (usize, usize), grid: (usize, usize)) -> Option<usize> {
+    let ((h, w), (oh, ow)) = (camera, grid);
+    (oh > 0 && ow > 0 && h % oh == 0 && w % ow == 0 && h / oh == w / ow).then(|| h / oh)
+}
+
 fn shape_str(s: &[usize]) -> String {
     format!("{s:?}")
 }
@@ -119,12 +126,10 @@ impl BevNetwork {
             None => return Err(bad("output `logits`", "missing".into())),
         };
         let os = &session.outputs()[logits_output].shape;
-        // The output grid is the camera size divided by a whole factor, the same on both axes.
-        let whole = |oh: usize, ow: usize| {
-            oh > 0 && ow > 0 && h % oh == 0 && w % ow == 0 && h / oh == w / ow
-        };
         let (k, oh, ow) = match os.as_slice() {
-            [1, k, oh, ow] if *k > 0 && whole(*oh, *ow) => (*k, *oh, *ow),
+            [1, k, oh, ow] if *k > 0 && grid_factor((h, w), (*oh, *ow)).is_some() => {
+                (*k, *oh, *ow)
+            }
             _ => {
                 return Err(bad(
                     "output `logits`",
@@ -216,5 +221,19 @@ impl BevNetwork {
             ));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::grid_factor;
+
+    #[test]
+    fn grid_factor_is_whole_and_the_same_on_both_axes() {
+        assert_eq!(grid_factor((64, 128), (64, 128)), Some(1));
+        assert_eq!(grid_factor((128, 256), (64, 128)), Some(2));
+        assert_eq!(grid_factor((128, 256), (64, 64)), None); // 2 vs 4
+        assert_eq!(grid_factor((100, 200), (64, 128)), None); // not whole
+        assert_eq!(grid_factor((64, 128), (0, 128)), None);
     }
 }
