@@ -211,15 +211,12 @@ def grow_state(model, old):
             t = torch.zeros_like(v)
             t[:, : old[k].shape[1]] = old[k]
             new[k] = t
-        elif k.startswith("stem.") and k.endswith("weight"):
+        elif k.startswith("stem."):  # weight [n_in + stem, n_in, 3, 3] or bias
             t = v.clone()
             t[: model.n_in] = 0
-            for c in range(model.n_in):
-                t[c, c, 1, 1] = 1.0
-            new[k] = t
-        elif k.startswith("stem.") and k.endswith("bias"):
-            t = v.clone()
-            t[: model.n_in] = 0
+            if t.dim() == 4:
+                for c in range(model.n_in):
+                    t[c, c, 1, 1] = 1.0
             new[k] = t
         elif k in old:
             raise ValueError(f"cannot grow {k}: {tuple(old[k].shape)} -> {tuple(v.shape)}")
