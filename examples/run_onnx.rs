@@ -106,7 +106,7 @@ fn run(args: Args) -> Result<()> {
             DType::I64 => {
                 HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect())
             }
-            DType::F32 => HostTensor::f32(t.shape.clone(), t.data.clone()),
+            _ => HostTensor::f32(t.shape.clone(), t.data.clone()),
         };
         npy::write(
             &args

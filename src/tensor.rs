@@ -7,13 +7,26 @@ use crate::error::{Error, Result};
 use crate::gpu::pool::PooledBuffer;
 use crate::gpu::Context;
 
-/// Element type of a GPU buffer. Every element is 4 bytes; f32 is the compute type, u32 holds
-/// indices (argmax) and i32 integer tensors.
+/// Element type, one vocabulary for the graph and the GPU. f32 is the compute type; i64 carries
+/// shapes, indices and axes (host-side: folded on the CPU, never a GPU buffer); u32 holds GPU
+/// indices (argmax) and i32 integer GPU tensors. Every GPU element is 4 bytes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum DType {
     F32,
+    I64,
     U32,
     I32,
+}
+
+impl DType {
+    pub fn name(self) -> &'static str {
+        match self {
+            DType::F32 => "float32",
+            DType::I64 => "int64",
+            DType::U32 => "uint32",
+            DType::I32 => "int32",
+        }
+    }
 }
 
 pub fn numel(shape: &[usize]) -> usize {
@@ -244,5 +257,87 @@ impl Context {
         }
         staging.buffer().unmap();
         Ok(())
+    }
+}
+
+/// Host data of a constant or an I/O tensor.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Data {
+    F32(Vec<f32>),
+    I64(Vec<i64>),
+}
+
+impl Data {
+    pub fn len(&self) -> usize {
+        match self {
+            Data::F32(v) => v.len(),
+            Data::I64(v) => v.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    pub fn dtype(&self) -> DType {
+        match self {
+            Data::F32(_) => DType::F32,
+            Data::I64(_) => DType::I64,
+        }
+    }
+}
+
+/// A host tensor of either dtype: constants, graph inputs and outputs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostTensor {
+    pub shape: Vec<usize>,
+    pub data: Data,
+}
+
+impl HostTensor {
+    pub fn f32(shape: Vec<usize>, v: Vec<f32>) -> HostTensor {
+        HostTensor {
+            shape,
+            data: Data::F32(v),
+        }
+    }
+    pub fn i64(shape: Vec<usize>, v: Vec<i64>) -> HostTensor {
+        HostTensor {
+            shape,
+            data: Data::I64(v),
+        }
+    }
+    pub fn dtype(&self) -> DType {
+        self.data.dtype()
+    }
+    pub fn numel(&self) -> usize {
+        self.data.len()
+    }
+    /// Values as i64 (f32 truncated), for attribute-like inputs.
+    pub fn as_i64(&self) -> Vec<i64> {
+        match &self.data {
+            Data::I64(v) => v.clone(),
+            Data::F32(v) => v.iter().map(|&x| x as i64).collect(),
+        }
+    }
+    /// Values as f32 (i64 converted), e.g. for indices read back as floats.
+    pub fn as_f32(&self) -> Vec<f32> {
+        match &self.data {
+            Data::F32(v) => v.clone(),
+            Data::I64(v) => v.iter().map(|&x| x as f32).collect(),
+        }
+    }
+    pub fn to_tensor(&self) -> Tensor {
+        Tensor {
+            shape: self.shape.clone(),
+            data: self.as_f32(),
+        }
+    }
+}
+
+impl From<Tensor> for HostTensor {
+    fn from(t: Tensor) -> HostTensor {
+        HostTensor {
+            shape: t.shape,
+            data: Data::F32(t.data),
+        }
     }
 }

@@ -292,7 +292,7 @@ fn matchers_reject_lookalikes() {
     let cid = g
         .nodes
         .iter()
-        .filter(|n| matches!(n.op, Op::MatMul) && n.inputs.len() == 2)
+        .filter(|n| matches!(n.op, Op::MatMul(_)) && n.inputs.len() == 2)
         .find_map(|n| {
             let c = n.input(0)?;
             (g.konst(c).is_some() && g.shape(c).len() == 2 && g.shape(c)[1] == 3).then_some(c)
@@ -310,8 +310,11 @@ fn matchers_reject_lookalikes() {
     for bounds in [(0.5, f32::INFINITY), (1e-6, 10.0)] {
         let mut g = base.clone();
         for n in &mut g.nodes {
-            if let Op::Unary(Unary::Clip(..)) = n.op {
-                n.op = Op::Unary(Unary::Clip(bounds.0, bounds.1));
+            if let Op::Unary(Unary::Clip { .. }) = n.op {
+                n.op = Op::Unary(Unary::Clip {
+                    min: bounds.0,
+                    max: bounds.1,
+                });
             }
         }
         let st = fuse::run(&mut g);
@@ -335,10 +338,7 @@ fn matchers_reject_lookalikes() {
     let mut g = base.clone();
     for n in &mut g.nodes {
         if matches!(n.op, Op::Softmax { .. }) {
-            n.op = Op::Softmax {
-                axis: 2,
-                legacy: false,
-            };
+            n.op = Op::Softmax(bevrt::ops::softmax::Softmax::new(2));
         }
     }
     let st = fuse::run(&mut g);

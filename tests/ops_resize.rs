@@ -1,8 +1,8 @@
 //! Resize kernels against the CPU twin: the nearest 2x fast path (resize_nearest2x.wgsl) where
 //! it applies, and the shapes / modes next to it that must take the general kernels.
 mod common;
-use bevrt::graph::ir::{CoordMode, NearestMode, ResizeMode};
 use bevrt::ops::resize::Resize;
+use bevrt::ops::resize::{CoordMode, NearestMode, ResizeMode};
 use bevrt::ops::{run, Op};
 use common::*;
 

@@ -4,106 +4,14 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use crate::error::{Error, Result};
+use crate::error::Error;
+use crate::ops;
+pub use crate::ops::conv::{Epilogue, Residual};
+pub use crate::ops::elementwise::{Binary, Unary};
+use crate::ops::node::{Built, GraphOp, Input, NodeCx, OnnxNode};
+use crate::ops::shape_math::ShapeMath;
 
-/// Element type of an IR value. f32 is the compute type; i64 carries shapes, indices and axes
-/// (folded on the CPU) and the indices ArgMax produces.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum DType {
-    F32,
-    I64,
-}
-
-impl DType {
-    pub fn name(self) -> &'static str {
-        match self {
-            DType::F32 => "float32",
-            DType::I64 => "int64",
-        }
-    }
-}
-
-/// Host data of a constant or an I/O tensor.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Data {
-    F32(Vec<f32>),
-    I64(Vec<i64>),
-}
-
-impl Data {
-    pub fn len(&self) -> usize {
-        match self {
-            Data::F32(v) => v.len(),
-            Data::I64(v) => v.len(),
-        }
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-    pub fn dtype(&self) -> DType {
-        match self {
-            Data::F32(_) => DType::F32,
-            Data::I64(_) => DType::I64,
-        }
-    }
-}
-
-/// A host tensor of either dtype: constants, graph inputs and outputs.
-#[derive(Clone, Debug, PartialEq)]
-pub struct HostTensor {
-    pub shape: Vec<usize>,
-    pub data: Data,
-}
-
-impl HostTensor {
-    pub fn f32(shape: Vec<usize>, v: Vec<f32>) -> HostTensor {
-        HostTensor {
-            shape,
-            data: Data::F32(v),
-        }
-    }
-    pub fn i64(shape: Vec<usize>, v: Vec<i64>) -> HostTensor {
-        HostTensor {
-            shape,
-            data: Data::I64(v),
-        }
-    }
-    pub fn dtype(&self) -> DType {
-        self.data.dtype()
-    }
-    pub fn numel(&self) -> usize {
-        self.data.len()
-    }
-    /// Values as i64 (f32 truncated), for attribute-like inputs.
-    pub fn as_i64(&self) -> Vec<i64> {
-        match &self.data {
-            Data::I64(v) => v.clone(),
-            Data::F32(v) => v.iter().map(|&x| x as i64).collect(),
-        }
-    }
-    /// Values as f32 (i64 converted), e.g. for indices read back as floats.
-    pub fn as_f32(&self) -> Vec<f32> {
-        match &self.data {
-            Data::F32(v) => v.clone(),
-            Data::I64(v) => v.iter().map(|&x| x as f32).collect(),
-        }
-    }
-    pub fn to_tensor(&self) -> crate::tensor::Tensor {
-        crate::tensor::Tensor {
-            shape: self.shape.clone(),
-            data: self.as_f32(),
-        }
-    }
-}
-
-impl From<crate::tensor::Tensor> for HostTensor {
-    fn from(t: crate::tensor::Tensor) -> HostTensor {
-        HostTensor {
-            shape: t.shape,
-            data: Data::F32(t.data),
-        }
-    }
-}
+pub use crate::tensor::{DType, Data, HostTensor};
 
 pub type ValueId = usize;
 
@@ -119,319 +27,170 @@ pub struct Value {
     pub konst: Option<Arc<HostTensor>>,
 }
 
-/// ONNX `auto_pad`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum AutoPad {
-    NotSet,
-    SameUpper,
-    SameLower,
-    Valid,
+/// Every op of the IR, each the op's own type from `crate::ops` (its file holds its ONNX
+/// constructor, shape and dtype rule, CPU twin and kernels). This macro is the one place that
+/// lists them; everything else calls the op through [`GraphOp`].
+macro_rules! graph_ops {
+    ($($variant:ident($ty:ty),)*) => {
+        #[derive(Clone, Debug, PartialEq)]
+        pub enum Op {
+            $($variant($ty),)*
+        }
+
+        impl Op {
+            /// The op behind the trait every stage calls.
+            pub fn graph_op(&self) -> &dyn GraphOp {
+                match self {
+                    $(Op::$variant(o) => o,)*
+                }
+            }
+            pub fn graph_op_mut(&mut self) -> &mut dyn GraphOp {
+                match self {
+                    $(Op::$variant(o) => o,)*
+                }
+            }
+        }
+    };
 }
 
-/// Attributes shared by Conv, ConvTranspose and the pools (spatial ops).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Window {
-    pub kernel_shape: Vec<usize>,
-    pub strides: Vec<usize>,
-    /// ONNX order: all begins, then all ends.
-    pub pads: Vec<usize>,
-    pub dilations: Vec<usize>,
-    pub auto_pad: AutoPad,
+graph_ops! {
+    Conv(ops::conv::ConvNode),
+    ConvTranspose(ops::conv_transpose::ConvTransposeNode),
+    Unary(ops::elementwise::Unary),
+    Binary(ops::elementwise::Binary),
+    Concat(ops::concat::Concat),
+    Split(ops::layout::Split),
+    Slice(ops::layout::Slice),
+    Gather(ops::layout::GatherNode),
+    Transpose(ops::layout::TransposeNode),
+    Expand(ops::layout::Expand),
+    View(ops::view::View),
+    ShapeMath(ops::shape_math::ShapeMath),
+    Pool(ops::pool::PoolNode),
+    BatchNorm(ops::norm::BatchNorm),
+    LayerNorm(ops::norm::LayerNorm),
+    MatMul(ops::matmul::MatMul),
+    Gemm(ops::matmul::Gemm),
+    Softmax(ops::softmax::Softmax),
+    ReduceMean(ops::reduce::ReduceMeanNode),
+    GridSample(ops::warp::GridSample),
+    Resize(ops::resize::ResizeNode),
+    ArgMax(ops::argmax::ArgMax),
+    IpmWarp(ops::warp::IpmWarp),
+    TokenAttention(ops::token_attention::TokenAttention),
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Unary {
-    Relu,
-    LeakyRelu(f32),
-    Clip(f32, f32),
-    Sqrt,
-    Erf,
-    Gelu { tanh: bool },
-    Sigmoid,
-    Tanh,
-}
+/// How an ONNX op type becomes an [`Op`]: one line per ONNX name.
+type Constructor = fn(&OnnxNode) -> Built<Op>;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Binary {
-    Add,
-    Sub,
-    Mul,
-    Div,
-    Pow,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ResizeMode {
-    Nearest,
-    Linear,
-    Cubic,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum CoordMode {
-    HalfPixel,
-    HalfPixelSymmetric,
-    PytorchHalfPixel,
-    AlignCorners,
-    Asymmetric,
-    TfCropAndResize,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum NearestMode {
-    RoundPreferFloor,
-    RoundPreferCeil,
-    Floor,
-    Ceil,
-}
-
-#[derive(Clone, Debug, PartialEq)]
-pub struct ResizeAttrs {
-    pub mode: ResizeMode,
-    pub coord: CoordMode,
-    pub nearest: NearestMode,
-    pub exclude_outside: bool,
-    pub cubic_coeff_a: f32,
-    pub extrapolation_value: f32,
-    pub antialias: bool,
-    pub axes: Option<Vec<i64>>,
-    pub keep_aspect_ratio_policy: String,
-    /// Per-dimension scale, filled by shape inference from `scales` or `sizes`.
-    pub scales: Vec<f32>,
-    pub roi: Vec<f32>,
-}
-
-/// What a fused Conv does after the convolution (and bias).
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct Epilogue {
-    /// Relu, LeakyRelu or Clip (the ones the conv kernels fuse).
-    pub act: Option<Unary>,
-    /// Input 3 (after X, W, B, where B may be omitted) is added; `Some(true)`: before the
-    /// activation (Conv -> Add -> Relu), `Some(false)`: after it (Conv -> Relu -> Add).
-    pub residual: Option<bool>,
-}
-
-#[derive(Clone, Debug, PartialEq)]
-pub enum Op {
-    Conv {
-        w: Window,
-        group: usize,
-        epi: Epilogue,
-    },
-    ConvTranspose {
-        w: Window,
-        group: usize,
-        output_padding: Vec<usize>,
-        output_shape: Vec<usize>,
-    },
-    Unary(Unary),
-    Binary(Binary),
-    Concat {
-        axis: i64,
-    },
-    /// `split` sizes come from the attribute (opset < 13), the second input or an even split.
-    Split {
-        axis: i64,
-        split: Vec<usize>,
-        num_outputs: usize,
-    },
-    /// starts/ends/axes/steps from inputs 1..4 (constant) after shape inference.
-    Slice {
-        starts: Vec<i64>,
-        ends: Vec<i64>,
-        axes: Vec<i64>,
-        steps: Vec<i64>,
-    },
-    Gather {
-        axis: i64,
-    },
-    Shape {
-        start: i64,
-        end: Option<i64>,
-    },
-    Identity,
-    Reshape {
-        allowzero: bool,
-    },
-    Transpose {
-        perm: Vec<usize>,
-    },
-    Flatten {
-        axis: i64,
-    },
-    Squeeze {
-        axes: Option<Vec<i64>>,
-    },
-    Unsqueeze {
-        axes: Option<Vec<i64>>,
-    },
-    Expand,
-    MaxPool {
-        w: Window,
-        ceil_mode: bool,
-        storage_order: i64,
-    },
-    AveragePool {
-        w: Window,
-        ceil_mode: bool,
-        count_include_pad: bool,
-    },
-    GlobalAveragePool,
-    BatchNorm {
-        epsilon: f32,
-    },
-    MatMul,
-    Gemm {
-        alpha: f32,
-        beta: f32,
-        trans_a: bool,
-        trans_b: bool,
-    },
-    /// `legacy`: opset < 13 semantics (the dims from `axis` on are flattened into one).
-    Softmax {
-        axis: i64,
-        legacy: bool,
-    },
-    LayerNorm {
-        axis: i64,
-        epsilon: f32,
-    },
-    ReduceMean {
-        axes: Option<Vec<i64>>,
-        keepdims: bool,
-        noop_with_empty_axes: bool,
-    },
-    /// mode: 0 bilinear, 1 nearest, 2 bicubic.
-    GridSample {
-        mode: u8,
-        padding: GridPadding,
-        align_corners: bool,
-    },
-    Resize(Box<ResizeAttrs>),
-    ArgMax {
-        axis: i64,
-        keepdims: bool,
-        select_last_index: bool,
-    },
-    /// Constant-only helpers torch export emits around shapes; always folded on the CPU.
-    Cast {
-        to: DType,
-    },
-    ConstantOfShape {
-        value: HostTensor,
-    },
-    Equal,
-    Where,
-    Range,
-    /// Fused by `passes::fuse`: GridSample of `x` with a grid computed from a per-camera 3x3
-    /// homography (input 1, shape (N, 3, 3), normalized output -> normalized input).
-    IpmWarp {
-        out_h: usize,
-        out_w: usize,
-        nearest: bool,
-    },
-    /// Fused by `passes::fuse`: multi-head attention over token rows. Inputs q, k, v
-    /// [n, t, heads * d] (head `h` owns channels h d .. (h + 1) d); output
-    /// [n, t, heads * d] = per (n, head): softmax(q k^T * scale) v.
-    TokenAttention {
-        heads: usize,
-        scale: f32,
-    },
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum GridPadding {
-    Zeros,
-    Border,
-    Reflection,
-}
+const REGISTRY: &[(&str, Constructor)] = &[
+    ("Conv", |n| ops::conv::ConvNode::from_onnx(n).map(Op::Conv)),
+    ("ConvTranspose", |n| {
+        ops::conv_transpose::ConvTransposeNode::from_onnx(n).map(Op::ConvTranspose)
+    }),
+    ("Relu", |n| Unary::from_onnx(n).map(Op::Unary)),
+    ("LeakyRelu", |n| Unary::from_onnx(n).map(Op::Unary)),
+    ("Clip", |n| Unary::from_onnx(n).map(Op::Unary)),
+    ("Sqrt", |n| Unary::from_onnx(n).map(Op::Unary)),
+    ("Erf", |n| Unary::from_onnx(n).map(Op::Unary)),
+    ("Sigmoid", |n| Unary::from_onnx(n).map(Op::Unary)),
+    ("Tanh", |n| Unary::from_onnx(n).map(Op::Unary)),
+    ("Gelu", |n| Unary::from_onnx(n).map(Op::Unary)),
+    ("Add", |n| Binary::from_onnx(n).map(Op::Binary)),
+    ("Sub", |n| Binary::from_onnx(n).map(Op::Binary)),
+    ("Mul", |n| Binary::from_onnx(n).map(Op::Binary)),
+    ("Div", |n| Binary::from_onnx(n).map(Op::Binary)),
+    ("Pow", |n| Binary::from_onnx(n).map(Op::Binary)),
+    ("Concat", |n| {
+        ops::concat::Concat::from_onnx(n).map(Op::Concat)
+    }),
+    ("Split", |n| ops::layout::Split::from_onnx(n).map(Op::Split)),
+    ("Slice", |_| Ok(Op::Slice(ops::layout::Slice::default()))),
+    ("Gather", |n| {
+        Ok(Op::Gather(ops::layout::GatherNode {
+            axis: n.attrs.int("axis", 0),
+        }))
+    }),
+    ("Transpose", |n| {
+        Ok(Op::Transpose(ops::layout::TransposeNode {
+            perm: n.sizes("perm"),
+        }))
+    }),
+    ("Expand", |_| Ok(Op::Expand(ops::layout::Expand))),
+    ("Identity", |n| ops::view::View::from_onnx(n).map(Op::View)),
+    ("Reshape", |n| ops::view::View::from_onnx(n).map(Op::View)),
+    ("Flatten", |n| ops::view::View::from_onnx(n).map(Op::View)),
+    ("Squeeze", |n| ops::view::View::from_onnx(n).map(Op::View)),
+    ("Unsqueeze", |n| ops::view::View::from_onnx(n).map(Op::View)),
+    ("Shape", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
+    ("Cast", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
+    ("ConstantOfShape", |n| {
+        ShapeMath::from_onnx(n).map(Op::ShapeMath)
+    }),
+    ("Equal", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
+    ("Where", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
+    ("Range", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
+    ("MaxPool", |n| {
+        ops::pool::PoolNode::from_onnx(n).map(Op::Pool)
+    }),
+    ("AveragePool", |n| {
+        ops::pool::PoolNode::from_onnx(n).map(Op::Pool)
+    }),
+    ("GlobalAveragePool", |n| {
+        ops::pool::PoolNode::from_onnx(n).map(Op::Pool)
+    }),
+    ("BatchNormalization", |n| {
+        ops::norm::BatchNorm::from_onnx(n).map(Op::BatchNorm)
+    }),
+    ("LayerNormalization", |n| {
+        ops::norm::LayerNorm::from_onnx(n).map(Op::LayerNorm)
+    }),
+    ("MatMul", |_| Ok(Op::MatMul(ops::matmul::MatMul::default()))),
+    ("Gemm", |n| ops::matmul::Gemm::from_onnx(n).map(Op::Gemm)),
+    ("Softmax", |n| {
+        ops::softmax::Softmax::from_onnx(n).map(Op::Softmax)
+    }),
+    ("ReduceMean", |n| {
+        ops::reduce::ReduceMeanNode::from_onnx(n).map(Op::ReduceMean)
+    }),
+    ("GridSample", |n| {
+        ops::warp::GridSample::from_onnx(n).map(Op::GridSample)
+    }),
+    ("Resize", |n| {
+        ops::resize::ResizeNode::from_onnx(n).map(Op::Resize)
+    }),
+    ("ArgMax", |n| {
+        ops::argmax::ArgMax::from_onnx(n).map(Op::ArgMax)
+    }),
+];
 
 impl Op {
+    /// The op for an ONNX node of the default domain; None when the op type is not supported.
+    pub fn from_onnx(n: &OnnxNode) -> Option<Built<Op>> {
+        REGISTRY
+            .iter()
+            .find(|(name, _)| *name == n.op_type)
+            .map(|(_, make)| make(n))
+    }
+
+    /// Every ONNX op type the importer maps.
+    pub fn onnx_names() -> impl Iterator<Item = &'static str> {
+        REGISTRY.iter().map(|(name, _)| *name)
+    }
+
     /// The ONNX op type (or the fused op's name) for errors and profiles.
     pub fn kind(&self) -> &'static str {
-        match self {
-            Op::Conv { epi, .. } => match (epi.residual, epi.act.is_some()) {
-                (None, false) => "Conv",
-                (None, true) => "Conv+Act",
-                (Some(_), false) => "Conv+Add",
-                (Some(true), true) => "Conv+Add+Act",
-                (Some(false), true) => "Conv+Act+Add",
-            },
-            Op::ConvTranspose { .. } => "ConvTranspose",
-            Op::Unary(u) => match u {
-                Unary::Relu => "Relu",
-                Unary::LeakyRelu(_) => "LeakyRelu",
-                Unary::Clip(..) => "Clip",
-                Unary::Sqrt => "Sqrt",
-                Unary::Erf => "Erf",
-                Unary::Gelu { .. } => "Gelu",
-                Unary::Sigmoid => "Sigmoid",
-                Unary::Tanh => "Tanh",
-            },
-            Op::Binary(b) => match b {
-                Binary::Add => "Add",
-                Binary::Sub => "Sub",
-                Binary::Mul => "Mul",
-                Binary::Div => "Div",
-                Binary::Pow => "Pow",
-            },
-            Op::Concat { .. } => "Concat",
-            Op::Split { .. } => "Split",
-            Op::Slice { .. } => "Slice",
-            Op::Gather { .. } => "Gather",
-            Op::Shape { .. } => "Shape",
-            Op::Identity => "Identity",
-            Op::Reshape { .. } => "Reshape",
-            Op::Transpose { .. } => "Transpose",
-            Op::Flatten { .. } => "Flatten",
-            Op::Squeeze { .. } => "Squeeze",
-            Op::Unsqueeze { .. } => "Unsqueeze",
-            Op::Expand => "Expand",
-            Op::MaxPool { .. } => "MaxPool",
-            Op::AveragePool { .. } => "AveragePool",
-            Op::GlobalAveragePool => "GlobalAveragePool",
-            Op::BatchNorm { .. } => "BatchNormalization",
-            Op::MatMul => "MatMul",
-            Op::Gemm { .. } => "Gemm",
-            Op::Softmax { .. } => "Softmax",
-            Op::LayerNorm { .. } => "LayerNormalization",
-            Op::ReduceMean { .. } => "ReduceMean",
-            Op::GridSample { .. } => "GridSample",
-            Op::Resize(_) => "Resize",
-            Op::ArgMax { .. } => "ArgMax",
-            Op::Cast { .. } => "Cast",
-            Op::ConstantOfShape { .. } => "ConstantOfShape",
-            Op::Equal => "Equal",
-            Op::Where => "Where",
-            Op::Range => "Range",
-            Op::IpmWarp { .. } => "IpmWarp",
-            Op::TokenAttention { .. } => "TokenAttention",
-        }
+        self.graph_op().kind()
     }
 
     /// Ops that only move or relabel data: on the GPU they are views of their input's buffer.
     pub fn is_view(&self) -> bool {
-        matches!(
-            self,
-            Op::Identity
-                | Op::Reshape { .. }
-                | Op::Flatten { .. }
-                | Op::Squeeze { .. }
-                | Op::Unsqueeze { .. }
-        )
+        self.graph_op().is_view()
     }
 
     /// Ops this runtime evaluates only when every input is constant (shape arithmetic).
     pub fn const_only(&self) -> bool {
-        matches!(
-            self,
-            Op::Shape { .. }
-                | Op::Cast { .. }
-                | Op::ConstantOfShape { .. }
-                | Op::Equal
-                | Op::Where
-                | Op::Range
-        )
+        self.graph_op().const_only()
     }
 }
 
@@ -540,6 +299,35 @@ impl Graph {
         }
     }
 
+    /// Node `idx` as its op sees it (input shapes, dtypes and constants; output shapes).
+    pub fn node_cx(&self, idx: usize) -> NodeCx<'_> {
+        let node = &self.nodes[idx];
+        NodeCx {
+            name: &node.name,
+            kind: node.op.kind(),
+            inputs: node
+                .inputs
+                .iter()
+                .map(|i| {
+                    i.map(|v| {
+                        let v = &self.values[v];
+                        Input {
+                            name: &v.name,
+                            shape: &v.shape,
+                            dtype: v.dtype,
+                            konst: v.konst.as_deref(),
+                        }
+                    })
+                })
+                .collect(),
+            outputs: node
+                .outputs
+                .iter()
+                .map(|&o| (self.values[o].shape.as_slice(), self.values[o].dtype))
+                .collect(),
+        }
+    }
+
     /// Count of nodes by op kind, for reports.
     pub fn op_histogram(&self) -> Vec<(String, usize)> {
         let mut m: HashMap<&str, usize> = HashMap::new();
@@ -550,16 +338,4 @@ impl Graph {
         v.sort();
         v
     }
-}
-
-/// Resolves a possibly negative axis against a rank, naming the node on error.
-pub fn norm_axis(node: &Node, axis: i64, rank: usize) -> Result<usize> {
-    let r = rank as i64;
-    let a = if axis < 0 { axis + r } else { axis };
-    if a < 0 || a >= r.max(1) {
-        return Err(node.err(format!(
-            "axis {axis} is out of range for a rank-{rank} tensor"
-        )));
-    }
-    Ok(a as usize)
 }

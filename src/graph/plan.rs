@@ -243,7 +243,7 @@ impl Plan {
                     shape: v.shape.clone(),
                     data: match v.dtype {
                         DType::F32 => Data::F32(vec![]),
-                        DType::I64 => Data::I64(vec![]),
+                        _ => Data::I64(vec![]),
                     },
                 }),
                 None => {

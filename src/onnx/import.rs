@@ -10,6 +10,8 @@ use prost::Message;
 use crate::error::{Error, Result};
 use crate::graph::ir::*;
 use crate::onnx::proto::{self, attribute_type as at, data_type as dt};
+use crate::ops::node::{Attributes, OnnxNode};
+use std::cell::RefCell;
 
 /// The oldest default-domain opset the importer accepts.
 pub const MIN_OPSET: i64 = 11;
@@ -297,6 +299,7 @@ impl Importer {
         }
         let attrs = Attrs {
             map: n.attribute.iter().map(|a| (a.name.as_str(), a)).collect(),
+            dir,
         };
         let issues_before = self.issues.len();
         let op = if !(n.domain.is_empty() || n.domain == "ai.onnx") {
@@ -305,8 +308,13 @@ impl Importer {
                 n.op_type, n.domain
             ));
             None
+        } else if n.op_type == "Constant" {
+            if constant_value(&attrs, dir).is_none() {
+                self.unsupported(&name, "Constant", "no value / value_float(s) / value_int(s) attribute (sparse and string constants are unsupported)".into());
+            }
+            None
         } else {
-            self.op(n, &name, &attrs, &inputs, dir)
+            self.op(n, &name, &attrs)
         };
         for a in &n.attribute {
             if !a.ref_attr_name.is_empty() {
@@ -339,21 +347,14 @@ impl Importer {
             if o.is_empty() {
                 continue;
             }
-            let dtype = match (&op, k) {
-                (Some(Op::ArgMax { .. } | Op::Shape { .. }), _) => DType::I64,
-                _ => DType::F32, // refined by shape inference
-            };
+            let dtype = DType::F32; // set by shape inference
             let id = self.g.add_value(o, dtype);
             self.names.insert(o.clone(), id);
             outputs.push((k, id));
         }
         if let Some(op) = op {
             // Optional extra outputs the runtime does not produce.
-            let max_out = match &op {
-                Op::Split { .. } => usize::MAX,
-                Op::LayerNorm { .. } => 3,
-                _ => 1,
-            };
+            let max_out = op.graph_op().max_outputs();
             if let Some((k, _)) = outputs.iter().find(|(k, _)| *k >= max_out) {
                 self.issues.push(format!("node `{name}` ({}): output {k} (`{}`) is not supported; only the first output is produced", n.op_type, n.output[*k]));
             }
@@ -372,325 +373,64 @@ impl Importer {
         self.issues.push(format!("node `{node}` ({op}): {msg}"));
     }
 
-    fn window(&mut self, name: &str, op: &str, a: &Attrs) -> Window {
-        let auto_pad = match a.string("auto_pad").as_deref() {
-            None | Some("NOTSET") => AutoPad::NotSet,
-            Some("SAME_UPPER") => AutoPad::SameUpper,
-            Some("SAME_LOWER") => AutoPad::SameLower,
-            Some("VALID") => AutoPad::Valid,
-            Some(o) => {
-                self.unsupported(name, op, format!("auto_pad `{o}`"));
-                AutoPad::NotSet
-            }
-        };
-        let us = |v: Option<Vec<i64>>| {
-            v.unwrap_or_default()
-                .into_iter()
-                .map(|x| x.max(0) as usize)
-                .collect::<Vec<_>>()
-        };
-        Window {
-            kernel_shape: us(a.ints("kernel_shape")),
-            strides: us(a.ints("strides")),
-            pads: us(a.ints("pads")),
-            dilations: us(a.ints("dilations")),
-            auto_pad,
-        }
-    }
-
-    fn op(
-        &mut self,
-        n: &proto::NodeProto,
-        name: &str,
-        a: &Attrs,
-        inputs: &[Option<ValueId>],
-        dir: Option<&Path>,
-    ) -> Option<Op> {
+    /// The op of a default-domain node, from the op registry (`ir::Op::from_onnx`); every
+    /// issue the op's constructor finds is recorded.
+    fn op(&mut self, n: &proto::NodeProto, name: &str, attrs: &Attrs) -> Option<Op> {
         let t = n.op_type.as_str();
-        let op = match t {
-            "Conv" => Op::Conv {
-                w: self.window(name, t, a),
-                group: a.int("group", 1).max(1) as usize,
-                epi: Epilogue::default(),
-            },
-            "ConvTranspose" => Op::ConvTranspose {
-                w: self.window(name, t, a),
-                group: a.int("group", 1).max(1) as usize,
-                output_padding: a
-                    .ints("output_padding")
-                    .unwrap_or_default()
-                    .into_iter()
-                    .map(|x| x.max(0) as usize)
-                    .collect(),
-                output_shape: a
-                    .ints("output_shape")
-                    .unwrap_or_default()
-                    .into_iter()
-                    .map(|x| x.max(0) as usize)
-                    .collect(),
-            },
-            "Relu" => Op::Unary(Unary::Relu),
-            "LeakyRelu" => Op::Unary(Unary::LeakyRelu(a.float("alpha", 0.01))),
-            // min/max are inputs since opset 11; shape inference reads them.
-            "Clip" => Op::Unary(Unary::Clip(f32::NEG_INFINITY, f32::INFINITY)),
-            "Sqrt" => Op::Unary(Unary::Sqrt),
-            "Erf" => Op::Unary(Unary::Erf),
-            "Sigmoid" => Op::Unary(Unary::Sigmoid),
-            "Tanh" => Op::Unary(Unary::Tanh),
-            "Gelu" => match a.string("approximate").as_deref() {
-                None | Some("none") => Op::Unary(Unary::Gelu { tanh: false }),
-                Some("tanh") => Op::Unary(Unary::Gelu { tanh: true }),
-                Some(o) => return self.bad(name, t, format!("approximate `{o}`")),
-            },
-            "Add" => Op::Binary(Binary::Add),
-            "Sub" => Op::Binary(Binary::Sub),
-            "Mul" => Op::Binary(Binary::Mul),
-            "Div" => Op::Binary(Binary::Div),
-            "Pow" => Op::Binary(Binary::Pow),
-            "Concat" => Op::Concat {
-                axis: a.int("axis", 0),
-            },
-            "Split" => Op::Split {
-                axis: a.int("axis", 0),
-                split: a
-                    .ints("split")
-                    .unwrap_or_default()
-                    .into_iter()
-                    .map(|x| x.max(0) as usize)
-                    .collect(),
-                num_outputs: n.output.len(),
-            },
-            "Slice" => Op::Slice {
-                starts: vec![],
-                ends: vec![],
-                axes: vec![],
-                steps: vec![],
-            },
-            "Gather" => Op::Gather {
-                axis: a.int("axis", 0),
-            },
-            "Shape" => Op::Shape {
-                start: a.int("start", 0),
-                end: a.get("end").map(|x| x.i),
-            },
-            "Identity" => Op::Identity,
-            "Reshape" => Op::Reshape {
-                allowzero: a.int("allowzero", 0) != 0,
-            },
-            "Transpose" => Op::Transpose {
-                perm: a
-                    .ints("perm")
-                    .unwrap_or_default()
-                    .into_iter()
-                    .map(|x| x.max(0) as usize)
-                    .collect(),
-            },
-            "Flatten" => Op::Flatten {
-                axis: a.int("axis", 1),
-            },
-            "Squeeze" => Op::Squeeze {
-                axes: a.ints("axes"),
-            },
-            "Unsqueeze" => Op::Unsqueeze {
-                axes: a.ints("axes"),
-            },
-            "Expand" => Op::Expand,
-            "MaxPool" => {
-                let so = a.int("storage_order", 0);
-                Op::MaxPool {
-                    w: self.window(name, t, a),
-                    ceil_mode: a.int("ceil_mode", 0) != 0,
-                    storage_order: so,
-                }
-            }
-            "AveragePool" => Op::AveragePool {
-                w: self.window(name, t, a),
-                ceil_mode: a.int("ceil_mode", 0) != 0,
-                count_include_pad: a.int("count_include_pad", 0) != 0,
-            },
-            "GlobalAveragePool" => Op::GlobalAveragePool,
-            "BatchNormalization" => {
-                if a.int("training_mode", 0) != 0 {
-                    return self.bad(
-                        name,
-                        t,
-                        "training_mode=1 (only inference is supported)".into(),
-                    );
-                }
-                Op::BatchNorm {
-                    epsilon: a.float("epsilon", 1e-5),
-                }
-            }
-            "MatMul" => Op::MatMul,
-            "Gemm" => Op::Gemm {
-                alpha: a.float("alpha", 1.0),
-                beta: a.float("beta", 1.0),
-                trans_a: a.int("transA", 0) != 0,
-                trans_b: a.int("transB", 0) != 0,
-            },
-            "Softmax" => {
-                let axis = a.int("axis", if self.opset >= 13 { -1 } else { 1 });
-                Op::Softmax {
-                    axis,
-                    legacy: self.opset < 13,
-                }
-            }
-            "LayerNormalization" => {
-                if let Some(st) = a.get("stash_type") {
-                    if st.i != 1 {
-                        self.unsupported(
-                            name,
-                            t,
-                            format!("stash_type {} (only 1 = float32)", st.i),
-                        );
-                    }
-                }
-                Op::LayerNorm {
-                    axis: a.int("axis", -1),
-                    epsilon: a.float("epsilon", 1e-5),
-                }
-            }
-            "ReduceMean" => Op::ReduceMean {
-                axes: a.ints("axes"),
-                keepdims: a.int("keepdims", 1) != 0,
-                noop_with_empty_axes: a.int("noop_with_empty_axes", 0) != 0,
-            },
-            "GridSample" => {
-                let mode = match a.string("mode").as_deref() {
-                    None | Some("bilinear") | Some("linear") => 0,
-                    Some("nearest") => 1,
-                    Some("bicubic") | Some("cubic") => 2,
-                    Some(o) => {
-                        return self.bad(
-                            name,
-                            t,
-                            format!(
-                                "mode `{o}` (supported: bilinear/linear, nearest, bicubic/cubic)"
-                            ),
-                        )
-                    }
-                };
-                let padding = match a.string("padding_mode").as_deref() {
-                    None | Some("zeros") => GridPadding::Zeros,
-                    Some("border") => GridPadding::Border,
-                    Some("reflection") => GridPadding::Reflection,
-                    Some(o) => return self.bad(name, t, format!("padding_mode `{o}`")),
-                };
-                Op::GridSample {
-                    mode,
-                    padding,
-                    align_corners: a.int("align_corners", 0) != 0,
-                }
-            }
-            "Resize" => {
-                let mode = match a.string("mode").as_deref() {
-                    None | Some("nearest") => ResizeMode::Nearest,
-                    Some("linear") => ResizeMode::Linear,
-                    Some("cubic") => ResizeMode::Cubic,
-                    Some(o) => {
-                        return self.bad(
-                            name,
-                            t,
-                            format!("mode `{o}` (supported: nearest, linear, cubic)"),
-                        )
-                    }
-                };
-                let coord = match a.string("coordinate_transformation_mode").as_deref() {
-                    None | Some("half_pixel") => CoordMode::HalfPixel,
-                    Some("half_pixel_symmetric") => CoordMode::HalfPixelSymmetric,
-                    Some("pytorch_half_pixel") => CoordMode::PytorchHalfPixel,
-                    Some("align_corners") => CoordMode::AlignCorners,
-                    Some("asymmetric") => CoordMode::Asymmetric,
-                    Some("tf_crop_and_resize") => CoordMode::TfCropAndResize,
-                    Some(o) => {
-                        return self.bad(name, t, format!("coordinate_transformation_mode `{o}`"))
-                    }
-                };
-                let nearest = match a.string("nearest_mode").as_deref() {
-                    None | Some("round_prefer_floor") => NearestMode::RoundPreferFloor,
-                    Some("round_prefer_ceil") => NearestMode::RoundPreferCeil,
-                    Some("floor") => NearestMode::Floor,
-                    Some("ceil") => NearestMode::Ceil,
-                    Some(o) => return self.bad(name, t, format!("nearest_mode `{o}`")),
-                };
-                let antialias = a.int("antialias", 0) != 0;
-                if antialias {
-                    self.unsupported(name, t, "antialias=1".into());
-                }
-                let policy = a
-                    .string("keep_aspect_ratio_policy")
-                    .unwrap_or_else(|| "stretch".into());
-                if !["stretch", "not_larger", "not_smaller"].contains(&policy.as_str()) {
-                    self.unsupported(name, t, format!("keep_aspect_ratio_policy `{policy}`"));
-                }
-                Op::Resize(Box::new(ResizeAttrs {
-                    mode,
-                    coord,
-                    nearest,
-                    exclude_outside: a.int("exclude_outside", 0) != 0,
-                    cubic_coeff_a: a.float("cubic_coeff_a", -0.75),
-                    extrapolation_value: a.float("extrapolation_value", 0.0),
-                    antialias,
-                    axes: a.ints("axes"),
-                    keep_aspect_ratio_policy: policy,
-                    scales: vec![],
-                    roi: vec![],
-                }))
-            }
-            "ArgMax" => Op::ArgMax {
-                axis: a.int("axis", 0),
-                keepdims: a.int("keepdims", 1) != 0,
-                select_last_index: a.int("select_last_index", 0) != 0,
-            },
-            "Cast" => match dtype_of(a.int("to", 0) as i32) {
-                Some(to) => Op::Cast { to },
-                None => {
-                    return self.bad(
-                        name,
-                        t,
-                        format!("cast to {}", dt::name(a.int("to", 0) as i32)),
-                    )
-                }
-            },
-            "ConstantOfShape" => {
-                let value = match a.get("value").and_then(|v| v.t.as_ref()) {
-                    None => HostTensor::f32(vec![1], vec![0.0]),
-                    Some(tp) => match tensor_from_proto(tp, dir) {
-                        Ok(h) => h,
-                        Err(TensorIssue::Unsupported(m)) => return self.bad(name, t, m),
-                        Err(TensorIssue::Bad(e)) => return self.bad(name, t, e.to_string()),
-                    },
-                };
-                Op::ConstantOfShape { value }
-            }
-            "Equal" => Op::Equal,
-            "Where" => Op::Where,
-            "Range" => Op::Range,
-            "Constant" => {
-                if constant_value(a, dir).is_none() {
-                    return self.bad(name, t, "no value / value_float(s) / value_int(s) attribute (sparse and string constants are unsupported)".into());
-                }
-                Op::Identity
-            }
-            _ => return self.bad(name, t, "op type is not supported".into()),
+        let on = OnnxNode {
+            op_type: t,
+            opset: self.opset,
+            n_outputs: n.output.len(),
+            attrs,
+            dtype_of: |code| i32::try_from(code).ok().and_then(dtype_of),
+            issues: RefCell::new(Vec::new()),
         };
-        let _ = inputs;
-        if let Op::MaxPool { storage_order, .. } = &op {
-            if *storage_order != 0 && n.output.len() > 1 {
-                self.unsupported(name, t, "storage_order=1 with the Indices output".into());
+        let op = match Op::from_onnx(&on) {
+            None => Err("op type is not supported".to_string()),
+            Some(r) => r,
+        };
+        for m in on.issues.into_inner() {
+            self.unsupported(name, t, m);
+        }
+        match op {
+            Ok(op) => Some(op),
+            Err(m) => {
+                self.unsupported(name, t, m);
+                None
             }
         }
-        Some(op)
-    }
-
-    fn bad(&mut self, name: &str, op: &str, msg: String) -> Option<Op> {
-        self.unsupported(name, op, msg);
-        None
     }
 }
 
 struct Attrs<'a> {
     map: HashMap<&'a str, &'a proto::AttributeProto>,
+    /// Where external data of tensor attributes lives.
+    dir: Option<&'a Path>,
+}
+
+impl Attributes for Attrs<'_> {
+    fn has(&self, k: &str) -> bool {
+        self.get(k).is_some()
+    }
+    fn int(&self, k: &str, d: i64) -> i64 {
+        Attrs::int(self, k, d)
+    }
+    fn float(&self, k: &str, d: f32) -> f32 {
+        Attrs::float(self, k, d)
+    }
+    fn ints(&self, k: &str) -> Option<Vec<i64>> {
+        Attrs::ints(self, k)
+    }
+    fn string(&self, k: &str) -> Option<String> {
+        Attrs::string(self, k)
+    }
+    fn tensor(&self, k: &str) -> Option<std::result::Result<HostTensor, String>> {
+        let tp = self.get(k)?.t.as_ref()?;
+        Some(tensor_from_proto(tp, self.dir).map_err(|e| match e {
+            TensorIssue::Unsupported(m) => m,
+            TensorIssue::Bad(e) => e.to_string(),
+        }))
+    }
 }
 
 impl<'a> Attrs<'a> {

@@ -133,3 +133,39 @@ impl Op for ArgMax {
         Ok(vec![Tensor { shape: out, data }])
     }
 }
+
+// ---- The graph node: ONNX `ArgMax` is this op (int64 indices in the graph) ----
+
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+
+impl ArgMax {
+    pub fn from_onnx(n: &OnnxNode) -> Built<ArgMax> {
+        Ok(ArgMax {
+            axis: n.attrs.int("axis", 0),
+            keepdims: n.attrs.int("keepdims", 1) != 0,
+            select_last_index: n.flag("select_last_index"),
+            min: false,
+        })
+    }
+}
+
+impl GraphOp for ArgMax {
+    fn kind(&self) -> &'static str {
+        "ArgMax"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.shape(0)?;
+        let a = cx.axis(self.axis, x.len())?;
+        self.axis = a as i64;
+        let mut out = x.to_vec();
+        if self.keepdims {
+            out[a] = 1;
+        } else {
+            out.remove(a);
+        }
+        Ok(vec![(out, DType::I64)])
+    }
+    fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
+        Ok(vec![Kernel::new(*self, [0])])
+    }
+}

@@ -163,3 +163,75 @@ impl Op for Concat {
         Ok(vec![Tensor { shape: out, data }])
     }
 }
+
+// ---- The graph node: ONNX `Concat` is this op (either dtype when folded) ----
+
+use crate::ops::layout::concat_cpu;
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::tensor::{Data, HostTensor};
+
+impl Concat {
+    pub fn from_onnx(n: &OnnxNode) -> Built<Concat> {
+        Ok(Concat {
+            axis: n.attrs.int("axis", 0),
+        })
+    }
+}
+
+fn concat_data<T: Copy>(parts: &[(Vec<T>, &[usize])], axis: usize) -> Vec<T> {
+    let views: Vec<(&[T], &[usize])> = parts.iter().map(|(d, s)| (d.as_slice(), *s)).collect();
+    concat_cpu(&views, axis)
+}
+
+impl GraphOp for Concat {
+    fn kind(&self) -> &'static str {
+        "Concat"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let first = cx.input(0)?;
+        let a = cx.axis(self.axis, first.shape.len())?;
+        let mut out = first.shape.to_vec();
+        out[a] = 0;
+        for i in 0..cx.inputs.len() {
+            let s = cx.shape(i)?;
+            if s.len() != first.shape.len()
+                || (0..s.len()).any(|d| d != a && s[d] != first.shape[d])
+            {
+                return Err(cx.err(format!(
+                    "input {i} has shape {s:?}, which does not match {:?} off axis {a}",
+                    first.shape
+                )));
+            }
+            out[a] += s[a];
+        }
+        Ok(vec![(out, first.dtype)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let all: Option<Vec<&HostTensor>> = (0..cx.inputs.len()).map(|i| cx.konst(i)).collect();
+        let Some(all) = all else { return Ok(None) };
+        let a = cx.axis(self.axis, all[0].shape.len())?;
+        let data = match cx.out_dtype(0) {
+            DType::I64 => Data::I64(concat_data(
+                &all.iter()
+                    .map(|t| (t.as_i64(), t.shape.as_slice()))
+                    .collect::<Vec<_>>(),
+                a,
+            )),
+            _ => Data::F32(concat_data(
+                &all.iter()
+                    .map(|t| (t.as_f32(), t.shape.as_slice()))
+                    .collect::<Vec<_>>(),
+                a,
+            )),
+        };
+        Ok(Some(vec![HostTensor {
+            shape: cx.out_shape(0).to_vec(),
+            data,
+        }]))
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let a = cx.axis(self.axis, cx.shape(0)?.len())?;
+        let op = Concat { axis: a as i64 };
+        Ok(vec![Kernel::over_present(op, cx)])
+    }
+}

@@ -949,3 +949,122 @@ fn row8_dispatches(
     }
     Ok(out)
 }
+
+// ---- The graph node: ONNX `Conv` (1-D and 2-D), with the epilogue fusions give it ----
+
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::ops::window::Window;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ConvNode {
+    pub w: Window,
+    pub group: usize,
+    /// Set by fusion; a residual is the node's input 3 (after X, W and an optional B).
+    pub epilogue: Epilogue,
+}
+
+impl ConvNode {
+    pub fn from_onnx(n: &OnnxNode) -> Built<ConvNode> {
+        Ok(ConvNode {
+            w: Window::from_onnx(n),
+            group: n.attrs.int("group", 1).max(1) as usize,
+            epilogue: Epilogue::none(),
+        })
+    }
+}
+
+/// A 1-D tensor [N, C, L] seen as the 2-D [N, C, 1, L].
+pub(crate) fn view_1d_as_2d(s: &[usize]) -> Option<Vec<usize>> {
+    (s.len() == 3).then(|| vec![s[0], s[1], 1, s[2]])
+}
+
+impl GraphOp for ConvNode {
+    fn kind(&self) -> &'static str {
+        match (self.epilogue.residual, self.epilogue.activation.is_some()) {
+            (None, false) => "Conv",
+            (None, true) => "Conv+Act",
+            (Some(_), false) => "Conv+Add",
+            (Some(Residual::BeforeActivation), true) => "Conv+Add+Act",
+            (Some(Residual::AfterActivation), true) => "Conv+Act+Add",
+        }
+    }
+
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let (x, k) = (cx.shape(0)?, cx.shape(1)?);
+        let group = self.group;
+        if x.len() < 3 || k.len() != x.len() {
+            return Err(cx.err(format!(
+                "input {x:?} and weight {k:?} must both be (N, C, spatial...) of one rank"
+            )));
+        }
+        if x[1] != k[1] * group || k[0] % group != 0 {
+            return Err(cx.err(format!(
+                "input channels {} and weight {k:?} do not fit group={group}",
+                x[1]
+            )));
+        }
+        if let Some(b) = cx.opt(2) {
+            if b.shape != [k[0]] {
+                return Err(cx.err(format!("bias shape {:?}, expected [{}]", b.shape, k[0])));
+            }
+        }
+        self.w.resolve(cx, &x[2..], Some(&k[2..]), false)?;
+        let w = &self.w;
+        let mut out = vec![x[0], k[0]];
+        let n = x.len() - 2;
+        for i in 0..n {
+            let ek = w.extent(i);
+            let padded = x[2 + i] + w.pads[i] + w.pads[i + n];
+            if padded < ek {
+                return Err(cx.err(format!(
+                    "kernel extent {ek} is larger than the padded input ({padded})"
+                )));
+            }
+            out.push((padded - ek) / w.strides[i] + 1);
+        }
+        if self.epilogue.residual.is_some() {
+            if let Some(r) = cx.opt(3) {
+                if r.shape != out {
+                    return Err(cx.err("residual shape differs from the output"));
+                }
+            }
+        }
+        Ok(vec![(out, DType::F32)])
+    }
+
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let n = cx.shape(0)?.len() - 2;
+        if n > 2 {
+            return Err(cx.err(format!("{n}-D convolution (only 1-D and 2-D)")));
+        }
+        let (pads, stride, dilation) = self.w.as_2d();
+        let conv = Conv2d {
+            stride,
+            dilation,
+            pads,
+            groups: self.group,
+            bias: cx.has(2),
+            epilogue: self.epilogue,
+            // The tiled kernel packs the weights once at prepare time, so weights computed
+            // (or fed) at run time take the direct kernel.
+            kernel: if cx.is_const(1) {
+                None
+            } else {
+                Some(ConvKernel::Direct)
+            },
+        };
+        let view = |i: usize| cx.opt(i).and_then(|v| view_1d_as_2d(v.shape));
+        let mut inputs = vec![(0, view(0)), (1, view(1))];
+        if cx.has(2) {
+            inputs.push((2, None));
+        }
+        if cx.has(3) {
+            inputs.push((3, view(3)));
+        }
+        Ok(vec![Kernel {
+            op: Box::new(conv),
+            inputs,
+            output: (0, view_1d_as_2d(cx.out_shape(0))),
+        }])
+    }
+}

@@ -527,3 +527,130 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
     ctx.run(&[d])?;
     Ok(packed)
 }
+
+// ---- The graph node: ONNX `ConvTranspose` (1-D and 2-D) ----
+
+use crate::ops::conv::view_1d_as_2d;
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::ops::window::{AutoPad, Window};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ConvTransposeNode {
+    pub w: Window,
+    pub group: usize,
+    pub output_padding: Vec<usize>,
+    /// Cleared by `infer`, which turns it into pads and output padding.
+    pub output_shape: Vec<usize>,
+}
+
+impl ConvTransposeNode {
+    pub fn from_onnx(n: &OnnxNode) -> Built<ConvTransposeNode> {
+        Ok(ConvTransposeNode {
+            w: Window::from_onnx(n),
+            group: n.attrs.int("group", 1).max(1) as usize,
+            output_padding: n.sizes("output_padding"),
+            output_shape: n.sizes("output_shape"),
+        })
+    }
+}
+
+impl GraphOp for ConvTransposeNode {
+    fn kind(&self) -> &'static str {
+        "ConvTranspose"
+    }
+
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let (x, k) = (cx.shape(0)?, cx.shape(1)?);
+        let group = self.group;
+        if x.len() < 3 || k.len() != x.len() || x[1] != k[0] || k[0] % group != 0 {
+            return Err(cx.err(format!("input {x:?} and weight {k:?} do not fit (weight is (C, M/group, k...)), group={group}")));
+        }
+        let n = x.len() - 2;
+        let auto = self.w.auto_pad;
+        self.w.resolve(cx, &x[2..], Some(&k[2..]), true)?;
+        if self.output_padding.is_empty() {
+            self.output_padding = vec![0; n];
+        }
+        let (w, output_padding) = (&mut self.w, &mut self.output_padding);
+        let mut out = vec![x[0], k[1] * group];
+        let want: Vec<usize> = if self.output_shape.len() == n + 2 {
+            self.output_shape[2..].to_vec()
+        } else {
+            self.output_shape.clone()
+        };
+        for i in 0..n {
+            let ek = w.extent(i) as i64;
+            let full = w.strides[i] as i64 * (x[2 + i] as i64 - 1) + output_padding[i] as i64 + ek;
+            let target = if !want.is_empty() {
+                Some(want[i] as i64)
+            } else if matches!(auto, AutoPad::SameUpper | AutoPad::SameLower) {
+                Some((x[2 + i] * w.strides[i]) as i64)
+            } else {
+                None
+            };
+            if let Some(t) = target {
+                // A target past the full output is reached with extra output padding (those
+                // cells get no kernel contribution, as onnxruntime computes).
+                if t > full {
+                    output_padding[i] += (t - full) as usize;
+                }
+                let total = (full - t).max(0) as usize;
+                let (b, e) = if auto == AutoPad::SameUpper {
+                    (total / 2, total - total / 2)
+                } else {
+                    (total - total / 2, total / 2)
+                };
+                w.pads[i] = b;
+                w.pads[i + n] = e;
+            }
+            let o = full.max(target.unwrap_or(0)) - (w.pads[i] + w.pads[i + n]) as i64;
+            if o <= 0 {
+                return Err(cx.err("output would be empty"));
+            }
+            out.push(o as usize);
+        }
+        w.auto_pad = AutoPad::NotSet;
+        self.output_shape.clear();
+        Ok(vec![(out, DType::F32)])
+    }
+
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let n = cx.shape(0)?.len() - 2;
+        if n > 2 {
+            return Err(cx.err(format!("{n}-D transposed convolution (only 1-D and 2-D)")));
+        }
+        // Pads were resolved by `infer` (output_shape and auto_pad included).
+        let (pads, stride, dilation) = self.w.as_2d();
+        let op = &self.output_padding;
+        let ct = ConvTranspose2d {
+            stride,
+            dilation,
+            pads,
+            output_padding: if n == 2 { [op[0], op[1]] } else { [0, op[0]] },
+            output_shape: None,
+            same_upper: false,
+            groups: self.group,
+            bias: cx.has(2),
+            epilogue: Epilogue::none(),
+            // The fast kernels pack the weights at prepare time (the phase path the bias too),
+            // so run-time weights take the direct kernel, a run-time bias the s2 one.
+            kernel: if !cx.is_const(1) {
+                Some(ConvTransposeKernel::Direct)
+            } else if cx.has(2) && !cx.is_const(2) {
+                Some(ConvTransposeKernel::S2)
+            } else {
+                None
+            },
+        };
+        let view = |i: usize| cx.opt(i).and_then(|v| view_1d_as_2d(v.shape));
+        let mut inputs = vec![(0, view(0)), (1, view(1))];
+        if cx.has(2) {
+            inputs.push((2, None));
+        }
+        Ok(vec![Kernel {
+            op: Box::new(ct),
+            inputs,
+            output: (0, view_1d_as_2d(cx.out_shape(0))),
+        }])
+    }
+}

@@ -207,34 +207,14 @@ impl Binary {
 
 /// The numpy broadcast of two shapes, or an error naming both.
 pub fn broadcast_shape(op: &str, a: &[usize], b: &[usize]) -> Result<Vec<usize>> {
-    let rank = a.len().max(b.len());
-    let mut out = vec![0; rank];
-    for i in 0..rank {
-        let da = if i + a.len() >= rank {
-            a[i + a.len() - rank]
-        } else {
-            1
-        };
-        let db = if i + b.len() >= rank {
-            b[i + b.len() - rank]
-        } else {
-            1
-        };
-        out[i] = match (da, db) {
-            (x, y) if x == y => x,
-            (1, y) => y,
-            (x, 1) => x,
-            _ => {
-                return Err(Error::shape(
-                    op,
-                    "b",
-                    format!("a shape broadcastable with {a:?}"),
-                    format!("{b:?}"),
-                ));
-            }
-        };
-    }
-    Ok(out)
+    crate::ops::node::broadcast(a, b).ok_or_else(|| {
+        Error::shape(
+            op,
+            "b",
+            format!("a shape broadcastable with {a:?}"),
+            format!("{b:?}"),
+        )
+    })
 }
 
 /// Element strides of `shape` laid over `out` (broadcast dimensions get stride 0).
@@ -360,5 +340,172 @@ impl Op for Binary {
             data.push(self.apply(a.data[ia], b.data[ib]));
         }
         Ok(vec![Tensor { shape: out, data }])
+    }
+}
+
+// ---- The graph nodes: the unary and binary ONNX ops are these enums themselves ----
+
+use crate::ops::layout::Strided;
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::tensor::{Data, HostTensor};
+
+impl Unary {
+    /// The ONNX unary ops (Clip's bounds are inputs since opset 11: `infer` reads them).
+    pub fn from_onnx(n: &OnnxNode) -> Built<Unary> {
+        Ok(match n.op_type {
+            "Relu" => Unary::Relu,
+            "LeakyRelu" => Unary::LeakyRelu {
+                alpha: n.attrs.float("alpha", 0.01),
+            },
+            "Clip" => Unary::Clip {
+                min: f32::NEG_INFINITY,
+                max: f32::INFINITY,
+            },
+            "Sqrt" => Unary::Sqrt,
+            "Erf" => Unary::Erf,
+            "Sigmoid" => Unary::Sigmoid,
+            "Tanh" => Unary::Tanh,
+            "Gelu" => match n.attrs.string("approximate").as_deref() {
+                None | Some("none") => Unary::Gelu,
+                Some("tanh") => Unary::GeluTanh,
+                Some(o) => return Err(format!("approximate `{o}`")),
+            },
+            other => return Err(format!("{other} is not a unary op")),
+        })
+    }
+
+    /// The activations the conv and matmul epilogues apply.
+    pub fn fuses_into_epilogue(&self) -> bool {
+        matches!(
+            self,
+            Unary::Relu | Unary::LeakyRelu { .. } | Unary::Clip { .. }
+        )
+    }
+}
+
+impl GraphOp for Unary {
+    fn kind(&self) -> &'static str {
+        match self {
+            Unary::Relu => "Relu",
+            Unary::LeakyRelu { .. } => "LeakyRelu",
+            Unary::Clip { .. } => "Clip",
+            Unary::Sigmoid => "Sigmoid",
+            Unary::Tanh => "Tanh",
+            Unary::Erf => "Erf",
+            Unary::Gelu | Unary::GeluTanh => "Gelu",
+            Unary::Sqrt => "Sqrt",
+            Unary::Neg => "Neg",
+            Unary::Exp => "Exp",
+            Unary::Abs => "Abs",
+            Unary::Identity => "Identity",
+            Unary::Affine { .. } => "Affine",
+        }
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        if let Unary::Clip { min, max } = self {
+            if let Some(v) = cx.const_floats(1, "min")? {
+                *min = v.first().copied().unwrap_or(f32::NEG_INFINITY);
+            }
+            if let Some(v) = cx.const_floats(2, "max")? {
+                *max = v.first().copied().unwrap_or(f32::INFINITY);
+            }
+        }
+        let x = cx.input(0)?;
+        Ok(vec![(x.shape.to_vec(), x.dtype)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let Some(x) = cx.konst(0) else {
+            return Ok(None);
+        };
+        let data = x.as_f32().iter().map(|&v| self.apply(v)).collect();
+        Ok(Some(vec![HostTensor::f32(cx.out_shape(0).to_vec(), data)]))
+    }
+    fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
+        Ok(vec![Kernel::new(*self, [0])])
+    }
+}
+
+impl Binary {
+    pub fn from_onnx(n: &OnnxNode) -> Built<Binary> {
+        Ok(match n.op_type {
+            "Add" => Binary::Add,
+            "Sub" => Binary::Sub,
+            "Mul" => Binary::Mul,
+            "Div" => Binary::Div,
+            "Pow" => Binary::Pow,
+            "Max" => Binary::Max,
+            "Min" => Binary::Min,
+            other => return Err(format!("{other} is not a binary op")),
+        })
+    }
+
+    /// The integer form (folded shape arithmetic).
+    pub fn apply_i64(&self, x: i64, y: i64) -> i64 {
+        match self {
+            Binary::Add => x.wrapping_add(y),
+            Binary::Sub => x.wrapping_sub(y),
+            Binary::Mul => x.wrapping_mul(y),
+            // ONNX integer Div truncates toward zero; a zero divisor yields 0 rather than a panic.
+            Binary::Div => x.checked_div(y).unwrap_or(0),
+            Binary::Pow => {
+                if y < 0 {
+                    0
+                } else {
+                    x.wrapping_pow(y.min(u32::MAX as i64) as u32)
+                }
+            }
+            Binary::Max => x.max(y),
+            Binary::Min => x.min(y),
+        }
+    }
+}
+
+/// Per input, the input element each output element reads under numpy broadcasting.
+pub fn broadcast_offsets(out: &[usize], ins: &[&[usize]]) -> Vec<Vec<usize>> {
+    let n: usize = out.iter().product();
+    ins.iter()
+        .map(|s| Strided::broadcast(s, out).offsets(n))
+        .collect()
+}
+
+impl GraphOp for Binary {
+    fn kind(&self) -> &'static str {
+        match self {
+            Binary::Add => "Add",
+            Binary::Sub => "Sub",
+            Binary::Mul => "Mul",
+            Binary::Div => "Div",
+            Binary::Pow => "Pow",
+            Binary::Max => "Max",
+            Binary::Min => "Min",
+        }
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.input(0)?;
+        Ok(vec![(cx.broadcast(x.shape, cx.shape(1)?)?, x.dtype)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let (Some(a), Some(b)) = (cx.konst(0), cx.konst(1)) else {
+            return Ok(None);
+        };
+        let o = cx.out_shape(0);
+        let idx = broadcast_offsets(o, &[&a.shape, &b.shape]);
+        let pairs = idx[0].iter().zip(&idx[1]);
+        let data = match (&a.data, &b.data) {
+            (Data::I64(x), Data::I64(y)) => {
+                Data::I64(pairs.map(|(&i, &j)| self.apply_i64(x[i], y[j])).collect())
+            }
+            _ => {
+                let (x, y) = (a.as_f32(), b.as_f32());
+                Data::F32(pairs.map(|(&i, &j)| self.apply(x[i], y[j])).collect())
+            }
+        };
+        Ok(Some(vec![HostTensor {
+            shape: o.to_vec(),
+            data,
+        }]))
+    }
+    fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
+        Ok(vec![Kernel::new(*self, [0, 1])])
     }
 }

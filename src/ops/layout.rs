@@ -594,3 +594,362 @@ impl Op for Gather {
 
 /// Output element type of the layout ops (always f32 on the GPU).
 pub const OUT_DTYPE: DType = DType::F32;
+
+// ---- The graph nodes: Split, Slice, Gather, Transpose, Expand (strided copies on the GPU,
+// strided gathers of either dtype when folded) ----
+
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::tensor::{Data, HostTensor};
+
+impl Strided {
+    /// Applies the gather to host data of either dtype.
+    pub fn apply_data(&self, d: &Data) -> Data {
+        match d {
+            Data::F32(v) => Data::F32(self.apply(v)),
+            Data::I64(v) => Data::I64(self.apply(v)),
+        }
+    }
+}
+
+/// A folded single output of a layout op.
+fn folded(cx: &NodeCx, data: Data) -> Result<Option<Vec<HostTensor>>> {
+    Ok(Some(vec![HostTensor {
+        shape: cx.out_shape(0).to_vec(),
+        data,
+    }]))
+}
+
+/// `split` sizes come from the attribute (opset < 13), the second input or an even split.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Split {
+    pub axis: i64,
+    pub split: Vec<usize>,
+    pub num_outputs: usize,
+}
+
+impl Split {
+    pub fn from_onnx(n: &OnnxNode) -> Built<Split> {
+        Ok(Split {
+            axis: n.attrs.int("axis", 0),
+            split: n.sizes("split"),
+            num_outputs: n.n_outputs,
+        })
+    }
+    /// The start offsets along the axis and a slice per output: (starts, steps).
+    fn parts(&self, cx: &NodeCx, rank: usize) -> Result<Vec<(Vec<i64>, Vec<i64>)>> {
+        let a = cx.axis(self.axis, rank)?;
+        let mut start = 0i64;
+        Ok(self
+            .split
+            .iter()
+            .map(|&len| {
+                let mut starts = vec![0i64; rank];
+                starts[a] = start;
+                start += len as i64;
+                (starts, vec![1; rank])
+            })
+            .collect())
+    }
+}
+
+impl GraphOp for Split {
+    fn kind(&self) -> &'static str {
+        "Split"
+    }
+    fn max_outputs(&self) -> usize {
+        usize::MAX
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.input(0)?;
+        let a = cx.axis(self.axis, x.shape.len())?;
+        let d = x.shape[a];
+        if let Some(v) = cx.const_ints(1, "split")? {
+            self.split = v.into_iter().map(|x| x.max(0) as usize).collect();
+        }
+        if self.split.is_empty() {
+            let n = self.num_outputs.max(1);
+            let chunk = d.div_ceil(n);
+            self.split = (0..n)
+                .map(|i| chunk.min(d.saturating_sub(i * chunk)))
+                .collect();
+        }
+        if self.split.iter().sum::<usize>() != d || self.split.len() != cx.outputs.len() {
+            return Err(cx.err(format!(
+                "split {:?} does not add up to dim {d} of {:?} over {} outputs",
+                self.split,
+                x.shape,
+                cx.outputs.len()
+            )));
+        }
+        Ok(self
+            .split
+            .iter()
+            .map(|&n| {
+                let mut s = x.shape.to_vec();
+                s[a] = n;
+                (s, x.dtype)
+            })
+            .collect())
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let Some(x) = cx.konst(0) else {
+            return Ok(None);
+        };
+        let parts = self.parts(cx, x.shape.len())?;
+        Ok(Some(
+            parts
+                .iter()
+                .enumerate()
+                .map(|(k, (starts, steps))| {
+                    let out = cx.out_shape(k);
+                    let st = Strided::slice(&x.shape, starts, steps, out);
+                    HostTensor {
+                        shape: out.to_vec(),
+                        data: st.apply_data(&x.data),
+                    }
+                })
+                .collect(),
+        ))
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let parts = self.parts(cx, cx.shape(0)?.len())?;
+        Ok(parts
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| self.split[*k] > 0)
+            .map(|(k, (starts, steps))| Kernel {
+                op: Box::new(StridedCopy::Slice {
+                    starts,
+                    steps,
+                    out: cx.out_shape(k).to_vec(),
+                }),
+                inputs: vec![(0, None)],
+                output: (k, None),
+            })
+            .collect())
+    }
+}
+
+/// starts/ends/axes/steps come from inputs 1..4 (constant); `infer` resolves them per axis.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Slice {
+    pub starts: Vec<i64>,
+    pub ends: Vec<i64>,
+    pub axes: Vec<i64>,
+    pub steps: Vec<i64>,
+}
+
+impl GraphOp for Slice {
+    fn kind(&self) -> &'static str {
+        "Slice"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let xin = cx.input(0)?;
+        let x = xin.shape;
+        let st = cx.const_ints(1, "starts")?.unwrap_or_default();
+        let en = cx.const_ints(2, "ends")?.unwrap_or_default();
+        let ax = cx
+            .const_ints(3, "axes")?
+            .unwrap_or_else(|| (0..st.len() as i64).collect());
+        let sp = cx
+            .const_ints(4, "steps")?
+            .unwrap_or_else(|| vec![1; st.len()]);
+        if en.len() != st.len() || ax.len() != st.len() || sp.len() != st.len() {
+            return Err(cx.err("starts, ends, axes and steps must have one length"));
+        }
+        let r = x.len();
+        let mut fs: Vec<i64> = vec![0; r];
+        let mut fe: Vec<i64> = x.iter().map(|&d| d as i64).collect();
+        let mut fp: Vec<i64> = vec![1; r];
+        let mut out = x.to_vec();
+        for (k, &a) in cx.axes(&ax, r)?.iter().enumerate() {
+            let d = x[a] as i64;
+            let step = sp[k];
+            if step == 0 {
+                return Err(cx.err("a step of 0"));
+            }
+            let s = if st[k] < 0 { st[k] + d } else { st[k] };
+            let e = if en[k] < 0 { en[k] + d } else { en[k] };
+            let (s, e, len) = if step > 0 {
+                let (s, e) = (s.clamp(0, d), e.clamp(0, d));
+                (s, e, if e > s { (e - s + step - 1) / step } else { 0 })
+            } else {
+                let (s, e) = (s.clamp(0, d - 1), e.clamp(-1, d - 1));
+                (s, e, if s > e { (s - e - step - 1) / -step } else { 0 })
+            };
+            fs[a] = s;
+            fe[a] = e;
+            fp[a] = step;
+            out[a] = len as usize;
+        }
+        *self = Slice {
+            starts: fs,
+            ends: fe,
+            axes: (0..r as i64).collect(),
+            steps: fp,
+        };
+        Ok(vec![(out, xin.dtype)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let Some(x) = cx.konst(0) else {
+            return Ok(None);
+        };
+        let st = Strided::slice(&x.shape, &self.starts, &self.steps, cx.out_shape(0));
+        folded(cx, st.apply_data(&x.data))
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let op = StridedCopy::Slice {
+            starts: self.starts.clone(),
+            steps: self.steps.clone(),
+            out: cx.out_shape(0).to_vec(),
+        };
+        Ok(vec![Kernel::new(op, [0])])
+    }
+}
+
+/// ONNX `Gather` (constant indices on the GPU).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GatherNode {
+    pub axis: i64,
+}
+
+impl GraphOp for GatherNode {
+    fn kind(&self) -> &'static str {
+        "Gather"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let xin = cx.input(0)?;
+        let x = xin.shape;
+        let a = cx.axis(self.axis, x.len())?;
+        let idx = cx.shape(1)?;
+        if let Some(t) = cx.konst(1) {
+            if let Some(&bad) = t
+                .as_i64()
+                .iter()
+                .find(|&&i| i < -(x[a] as i64) || i >= x[a] as i64)
+            {
+                return Err(cx.err(format!(
+                    "index {bad} is out of range for dim {a} of size {}",
+                    x[a]
+                )));
+            }
+        }
+        let mut out = x[..a].to_vec();
+        out.extend(idx);
+        out.extend(&x[a + 1..]);
+        Ok(vec![(out, xin.dtype)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let (Some(x), Some(idx)) = (cx.konst(0), cx.konst(1)) else {
+            return Ok(None);
+        };
+        let a = cx.axis(self.axis, x.shape.len())?;
+        let d = x.shape[a] as i64;
+        let idx: Vec<i64> = idx
+            .as_i64()
+            .iter()
+            .map(|&i| if i < 0 { i + d } else { i })
+            .collect();
+        folded(
+            cx,
+            match &x.data {
+                Data::F32(v) => Data::F32(gather_cpu(v, &x.shape, a, &idx)),
+                Data::I64(v) => Data::I64(gather_cpu(v, &x.shape, a, &idx)),
+            },
+        )
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let a = cx.axis(self.axis, cx.shape(0)?.len())?;
+        let Some(idx) = cx.konst(1) else {
+            return Err(
+                cx.err("indices computed at run time (only constant indices are supported)")
+            );
+        };
+        let op = Gather {
+            axis: a,
+            indices: idx.as_i64(),
+            indices_shape: idx.shape.clone(),
+        };
+        Ok(vec![Kernel::new(op, [0])])
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct TransposeNode {
+    /// Empty until `infer`: then the reversed axes.
+    pub perm: Vec<usize>,
+}
+
+impl GraphOp for TransposeNode {
+    fn kind(&self) -> &'static str {
+        "Transpose"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let xin = cx.input(0)?;
+        let x = xin.shape;
+        let perm = &mut self.perm;
+        if perm.is_empty() {
+            *perm = (0..x.len()).rev().collect();
+        }
+        let mut seen = vec![false; x.len()];
+        if perm.len() != x.len()
+            || perm
+                .iter()
+                .any(|&p| p >= x.len() || std::mem::replace(&mut seen[p], true))
+        {
+            return Err(cx.err(format!(
+                "perm {perm:?} is not a permutation of {} axes",
+                x.len()
+            )));
+        }
+        Ok(vec![(perm.iter().map(|&p| x[p]).collect(), xin.dtype)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let Some(x) = cx.konst(0) else {
+            return Ok(None);
+        };
+        folded(
+            cx,
+            Strided::transpose(&x.shape, &self.perm).apply_data(&x.data),
+        )
+    }
+    fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let op = StridedCopy::Transpose {
+            perm: self.perm.clone(),
+        };
+        Ok(vec![Kernel::new(op, [0])])
+    }
+}
+
+/// ONNX `Expand`: the target shape is input 1 (constant).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Expand;
+
+impl GraphOp for Expand {
+    fn kind(&self) -> &'static str {
+        "Expand"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.input(0)?;
+        let want = cx
+            .const_ints(1, "shape")?
+            .ok_or_else(|| cx.err("shape input is required"))?;
+        let want: Vec<usize> = want.iter().map(|&d| d.max(0) as usize).collect();
+        Ok(vec![(cx.broadcast(x.shape, &want)?, x.dtype)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let Some(x) = cx.konst(0) else {
+            return Ok(None);
+        };
+        folded(
+            cx,
+            Strided::broadcast(&x.shape, cx.out_shape(0)).apply_data(&x.data),
+        )
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let op = StridedCopy::Expand {
+            out: cx.out_shape(0).to_vec(),
+        };
+        Ok(vec![Kernel::new(op, [0])])
+    }
+}

@@ -581,3 +581,101 @@ impl Op for Gemm {
         Ok(vec![cpu_plan(&self.plan(&shapes)?, &self.epilogue, inputs)])
     }
 }
+
+// ---- The graph nodes: ONNX `MatMul` (a fused bias is input 2) and `Gemm` are these ops ----
+
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::tensor::DType;
+
+impl GraphOp for MatMul {
+    fn kind(&self) -> &'static str {
+        "MatMul"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let (a, b) = (cx.shape(0)?, cx.shape(1)?);
+        if a.is_empty() || b.is_empty() {
+            return Err(cx.err("MatMul of a scalar"));
+        }
+        let a2 = if a.len() == 1 {
+            vec![1, a[0]]
+        } else {
+            a.to_vec()
+        };
+        let b2 = if b.len() == 1 {
+            vec![b[0], 1]
+        } else {
+            b.to_vec()
+        };
+        let (m, k) = (a2[a2.len() - 2], a2[a2.len() - 1]);
+        let (k2, n) = (b2[b2.len() - 2], b2[b2.len() - 1]);
+        if k != k2 {
+            return Err(cx.err(format!("inner dims differ: {a:?} x {b:?}")));
+        }
+        let mut out = cx.broadcast(&a2[..a2.len() - 2], &b2[..b2.len() - 2])?;
+        if a.len() > 1 {
+            out.push(m);
+        }
+        if b.len() > 1 {
+            out.push(n);
+        }
+        Ok(vec![(out, DType::F32)])
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let op = MatMul {
+            bias: cx.has(2),
+            epilogue: self.epilogue,
+        };
+        Ok(vec![Kernel::over_present(op, cx)])
+    }
+}
+
+impl Gemm {
+    pub fn from_onnx(n: &OnnxNode) -> Built<Gemm> {
+        Ok(Gemm {
+            alpha: n.attrs.float("alpha", 1.0),
+            beta: n.attrs.float("beta", 1.0),
+            trans_a: n.flag("transA"),
+            trans_b: n.flag("transB"),
+            c: false,
+            epilogue: Epilogue::none(),
+        })
+    }
+}
+
+impl GraphOp for Gemm {
+    fn kind(&self) -> &'static str {
+        "Gemm"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let (a, b) = (cx.shape(0)?, cx.shape(1)?);
+        if a.len() != 2 || b.len() != 2 {
+            return Err(cx.err(format!("A {a:?} and B {b:?} must be 2-D")));
+        }
+        let (m, k) = if self.trans_a {
+            (a[1], a[0])
+        } else {
+            (a[0], a[1])
+        };
+        let (k2, n) = if self.trans_b {
+            (b[1], b[0])
+        } else {
+            (b[0], b[1])
+        };
+        if k != k2 {
+            return Err(cx.err(format!("inner dims differ: A {a:?}, B {b:?}")));
+        }
+        if let Some(c) = cx.opt(2) {
+            if crate::ops::node::broadcast(c.shape, &[m, n]).as_deref() != Some(&[m, n]) {
+                return Err(cx.err(format!("C {:?} does not broadcast to [{m}, {n}]", c.shape)));
+            }
+        }
+        Ok(vec![(vec![m, n], DType::F32)])
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let op = Gemm {
+            c: cx.has(2),
+            ..self.clone()
+        };
+        Ok(vec![Kernel::over_present(op, cx)])
+    }
+}

@@ -19,13 +19,17 @@ pub mod conv_transpose;
 pub mod elementwise;
 pub mod layout;
 pub mod matmul;
+pub mod node;
 pub mod norm;
 pub mod pool;
 pub mod reduce;
 pub mod resize;
+pub mod shape_math;
 pub mod softmax;
 pub mod token_attention;
+pub mod view;
 pub mod warp;
+pub mod window;
 
 /// What `prepare` hands back: the dispatches to record, in order, and any GPU tensors they need
 /// kept alive (prepacked weights, scratch space).

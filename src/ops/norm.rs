@@ -352,3 +352,109 @@ impl Op for BatchNorm {
         }])
     }
 }
+
+// ---- The graph nodes: ONNX `BatchNormalization` (inference) and `LayerNormalization` ----
+
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::ops::reduce::RowStats;
+use crate::tensor::DType;
+
+impl BatchNorm {
+    pub fn from_onnx(n: &OnnxNode) -> Built<BatchNorm> {
+        if n.flag("training_mode") {
+            return Err("training_mode=1 (only inference is supported)".into());
+        }
+        Ok(BatchNorm {
+            epsilon: n.attrs.float("epsilon", 1e-5),
+        })
+    }
+}
+
+impl GraphOp for BatchNorm {
+    fn kind(&self) -> &'static str {
+        "BatchNormalization"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.shape(0)?;
+        if x.len() < 2 {
+            return Err(cx.err("input must be (N, C, ...)"));
+        }
+        for i in 1..5 {
+            if cx.shape(i)? != [x[1]] {
+                return Err(cx.err(format!("input {i} must have shape [{}]", x[1])));
+            }
+        }
+        Ok(vec![(x.to_vec(), DType::F32)])
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        for i in 0..5 {
+            cx.input(i)?;
+        }
+        Ok(vec![Kernel::new(*self, 0..5)])
+    }
+}
+
+impl LayerNorm {
+    pub fn from_onnx(n: &OnnxNode) -> Built<LayerNorm> {
+        if n.attrs.has("stash_type") && n.attrs.int("stash_type", 1) != 1 {
+            n.unsupported(format!(
+                "stash_type {} (only 1 = float32)",
+                n.attrs.int("stash_type", 1)
+            ));
+        }
+        Ok(LayerNorm {
+            axis: n.attrs.int("axis", -1),
+            epsilon: n.attrs.float("epsilon", 1e-5),
+        })
+    }
+}
+
+impl GraphOp for LayerNorm {
+    fn kind(&self) -> &'static str {
+        "LayerNormalization"
+    }
+    /// Y, and the optional Mean and InvStdDev.
+    fn max_outputs(&self) -> usize {
+        3
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.shape(0)?;
+        let a = cx.axis(self.axis, x.len())?;
+        for i in 1..3 {
+            if let Some(v) = cx.opt(i) {
+                if crate::ops::node::broadcast(v.shape, &x[a..]).as_deref() != Some(&x[a..]) {
+                    return Err(cx.err(format!(
+                        "input {i} shape {:?} does not broadcast to {:?}",
+                        v.shape,
+                        &x[a..]
+                    )));
+                }
+            }
+        }
+        let stats: Vec<usize> = (0..x.len()).map(|i| if i < a { x[i] } else { 1 }).collect();
+        let mut out = vec![(x.to_vec(), DType::F32)];
+        out.extend(std::iter::repeat_n(
+            (stats, DType::F32),
+            cx.outputs.len().saturating_sub(1),
+        ));
+        Ok(out)
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        cx.input(1)?;
+        let mut ks = vec![Kernel::over_present(*self, cx)];
+        let a = cx.axis(self.axis, cx.shape(0)?.len())?;
+        for k in 1..cx.outputs.len() {
+            let op = RowStats {
+                axis: a,
+                inv_std: k == 2,
+                epsilon: self.epsilon,
+            };
+            ks.push(Kernel {
+                op: Box::new(op),
+                inputs: vec![(0, None)],
+                output: (k, None),
+            });
+        }
+        Ok(ks)
+    }
+}

@@ -210,3 +210,95 @@ impl Op for Pool {
         }])
     }
 }
+
+// ---- The graph node: ONNX MaxPool, AveragePool, GlobalAveragePool ----
+
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::ops::reduce::ReduceMean;
+use crate::ops::window::{AutoPad, Window};
+use crate::tensor::DType;
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum PoolNode {
+    Window {
+        kind: PoolKind,
+        w: Window,
+        ceil_mode: bool,
+    },
+    GlobalAverage,
+}
+
+impl PoolNode {
+    pub fn from_onnx(n: &OnnxNode) -> Built<PoolNode> {
+        let kind = match n.op_type {
+            "GlobalAveragePool" => return Ok(PoolNode::GlobalAverage),
+            "MaxPool" => {
+                if n.attrs.int("storage_order", 0) != 0 && n.n_outputs > 1 {
+                    n.unsupported("storage_order=1 with the Indices output");
+                }
+                PoolKind::Max
+            }
+            "AveragePool" => PoolKind::Average {
+                count_include_pad: n.flag("count_include_pad"),
+            },
+            other => return Err(format!("{other} is not a pool")),
+        };
+        Ok(PoolNode::Window {
+            kind,
+            w: Window::from_onnx(n),
+            ceil_mode: n.flag("ceil_mode"),
+        })
+    }
+}
+
+impl GraphOp for PoolNode {
+    fn kind(&self) -> &'static str {
+        match self {
+            PoolNode::Window {
+                kind: PoolKind::Max,
+                ..
+            } => "MaxPool",
+            PoolNode::Window { .. } => "AveragePool",
+            PoolNode::GlobalAverage => "GlobalAveragePool",
+        }
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.shape(0)?;
+        if x.len() < 3 {
+            return Err(cx.err(format!("input {x:?} must be (N, C, spatial...)")));
+        }
+        let mut out = x[..2].to_vec();
+        match self {
+            PoolNode::Window { w, ceil_mode, .. } => {
+                w.resolve(cx, &x[2..], None, false)?;
+                out.extend(w.pool_out(cx, &x[2..], *ceil_mode)?);
+                w.auto_pad = AutoPad::NotSet;
+            }
+            PoolNode::GlobalAverage => out.extend(std::iter::repeat_n(1, x.len() - 2)),
+        }
+        Ok(vec![(out, DType::F32)])
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        Ok(vec![match self {
+            PoolNode::Window { kind, w, .. } => {
+                let p = Pool {
+                    kind: *kind,
+                    kernel: w.kernel_shape.clone(),
+                    strides: w.strides.clone(),
+                    pads: w.pads.clone(),
+                    dilations: w.dilations.clone(),
+                    out_spatial: cx.out_shape(0)[2..].to_vec(),
+                };
+                Kernel::new(p, [0])
+            }
+            PoolNode::GlobalAverage => {
+                let r = cx.shape(0)?.len();
+                let op = ReduceMean {
+                    axes: (2..r).collect(),
+                    keepdims: true,
+                };
+                Kernel::new(op, [0])
+            }
+        }])
+    }
+}

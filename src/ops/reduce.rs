@@ -18,22 +18,6 @@ pub struct ReduceMean {
 }
 
 impl ReduceMean {
-    /// From an IR node whose axes shape inference has already normalized.
-    pub fn from_ir(node: &crate::graph::ir::Node, shape: &[usize]) -> Result<ReduceMean> {
-        match &node.op {
-            crate::graph::ir::Op::ReduceMean { axes, keepdims, .. } => Ok(ReduceMean {
-                axes: axes
-                    .clone()
-                    .unwrap_or_else(|| (0..shape.len() as i64).collect())
-                    .iter()
-                    .map(|&a| a as usize)
-                    .collect(),
-                keepdims: *keepdims,
-            }),
-            _ => Err(node.err("not a ReduceMean")),
-        }
-    }
-
     /// (shape with reduced axes set to 1, shape with kept axes set to 1).
     fn split(&self, x: &[usize]) -> Result<(Vec<usize>, Vec<usize>)> {
         if x.len() > MAX_RANK || self.axes.iter().any(|&a| a >= x.len()) {
@@ -243,5 +227,89 @@ impl Op for RowStats {
             })
             .collect();
         Ok(vec![Tensor { shape: out, data }])
+    }
+}
+
+// ---- The graph node: ONNX `ReduceMean` (axes from the attribute or, since opset 18, input 1) ----
+
+use crate::ops::elementwise::Unary;
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::tensor::{DType, HostTensor};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReduceMeanNode {
+    /// After `infer`: the normalized axes to reduce (empty: a copy).
+    pub axes: Option<Vec<i64>>,
+    pub keepdims: bool,
+    pub noop_with_empty_axes: bool,
+}
+
+impl ReduceMeanNode {
+    pub fn from_onnx(n: &OnnxNode) -> Built<ReduceMeanNode> {
+        Ok(ReduceMeanNode {
+            axes: n.attrs.ints("axes"),
+            keepdims: n.attrs.int("keepdims", 1) != 0,
+            noop_with_empty_axes: n.flag("noop_with_empty_axes"),
+        })
+    }
+    fn op(&self, rank: usize) -> ReduceMean {
+        ReduceMean {
+            axes: self
+                .axes
+                .clone()
+                .unwrap_or_else(|| (0..rank as i64).collect())
+                .iter()
+                .map(|&a| a as usize)
+                .collect(),
+            keepdims: self.keepdims,
+        }
+    }
+}
+
+impl GraphOp for ReduceMeanNode {
+    fn kind(&self) -> &'static str {
+        "ReduceMean"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.shape(0)?;
+        if let Some(v) = cx.const_ints(1, "axes")? {
+            self.axes = Some(v);
+        }
+        let ax = match self.axes.as_deref() {
+            Some(a) if !a.is_empty() => cx.axes(a, x.len())?,
+            _ if self.noop_with_empty_axes => vec![],
+            _ => (0..x.len()).collect(),
+        };
+        self.axes = Some(ax.iter().map(|&a| a as i64).collect());
+        self.noop_with_empty_axes = false;
+        let out = if self.keepdims {
+            (0..x.len())
+                .map(|i| if ax.contains(&i) { 1 } else { x[i] })
+                .collect()
+        } else {
+            (0..x.len())
+                .filter(|i| !ax.contains(i))
+                .map(|i| x[i])
+                .collect()
+        };
+        Ok(vec![(out, DType::F32)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let Some(x) = cx.konst(0) else {
+            return Ok(None);
+        };
+        let t = x.to_tensor();
+        let r = self.op(t.shape.len()).cpu(&[&t])?.remove(0);
+        Ok(Some(vec![HostTensor::f32(
+            cx.out_shape(0).to_vec(),
+            r.data,
+        )]))
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let op = self.op(cx.shape(0)?.len());
+        if op.axes.is_empty() {
+            return Ok(vec![Kernel::new(Unary::Identity, [0])]);
+        }
+        Ok(vec![Kernel::new(op, [0])])
     }
 }

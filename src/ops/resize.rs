@@ -4,7 +4,6 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
-use crate::graph::ir::{CoordMode, NearestMode, ResizeMode};
 use crate::ops::layout::strides;
 use crate::ops::{params_bytes, Op, Prepared};
 use crate::shader;
@@ -12,6 +11,31 @@ use crate::tensor::{numel, GpuTensor, Tensor};
 
 const WG: u32 = 64;
 const MAX_RANK: usize = 8;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResizeMode {
+    Nearest,
+    Linear,
+    Cubic,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CoordMode {
+    HalfPixel,
+    HalfPixelSymmetric,
+    PytorchHalfPixel,
+    AlignCorners,
+    Asymmetric,
+    TfCropAndResize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NearestMode {
+    RoundPreferFloor,
+    RoundPreferCeil,
+    Floor,
+    Ceil,
+}
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Resize {
@@ -408,5 +432,170 @@ impl Op for Resize {
             shape: self.out_shape.clone(),
             data,
         }])
+    }
+}
+
+// ---- The graph node: ONNX `Resize` (scales or sizes from constant inputs) ----
+
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::tensor::DType;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResizeNode {
+    pub mode: ResizeMode,
+    pub coord: CoordMode,
+    pub nearest: NearestMode,
+    pub exclude_outside: bool,
+    pub cubic_coeff_a: f32,
+    pub extrapolation_value: f32,
+    /// Cleared by `infer`, which expands scales and roi to every dim.
+    pub axes: Option<Vec<i64>>,
+    pub keep_aspect_ratio_policy: String,
+    /// Per-dimension scale, filled by `infer` from `scales` or `sizes`.
+    pub scales: Vec<f32>,
+    pub roi: Vec<f32>,
+}
+
+impl ResizeNode {
+    pub fn from_onnx(n: &OnnxNode) -> Built<ResizeNode> {
+        let a = n.attrs;
+        let mode = match a.string("mode").as_deref() {
+            None | Some("nearest") => ResizeMode::Nearest,
+            Some("linear") => ResizeMode::Linear,
+            Some("cubic") => ResizeMode::Cubic,
+            Some(o) => return Err(format!("mode `{o}` (supported: nearest, linear, cubic)")),
+        };
+        let coord = match a.string("coordinate_transformation_mode").as_deref() {
+            None | Some("half_pixel") => CoordMode::HalfPixel,
+            Some("half_pixel_symmetric") => CoordMode::HalfPixelSymmetric,
+            Some("pytorch_half_pixel") => CoordMode::PytorchHalfPixel,
+            Some("align_corners") => CoordMode::AlignCorners,
+            Some("asymmetric") => CoordMode::Asymmetric,
+            Some("tf_crop_and_resize") => CoordMode::TfCropAndResize,
+            Some(o) => return Err(format!("coordinate_transformation_mode `{o}`")),
+        };
+        let nearest = match a.string("nearest_mode").as_deref() {
+            None | Some("round_prefer_floor") => NearestMode::RoundPreferFloor,
+            Some("round_prefer_ceil") => NearestMode::RoundPreferCeil,
+            Some("floor") => NearestMode::Floor,
+            Some("ceil") => NearestMode::Ceil,
+            Some(o) => return Err(format!("nearest_mode `{o}`")),
+        };
+        if n.flag("antialias") {
+            n.unsupported("antialias=1");
+        }
+        let policy = a
+            .string("keep_aspect_ratio_policy")
+            .unwrap_or_else(|| "stretch".into());
+        if !["stretch", "not_larger", "not_smaller"].contains(&policy.as_str()) {
+            n.unsupported(format!("keep_aspect_ratio_policy `{policy}`"));
+        }
+        Ok(ResizeNode {
+            mode,
+            coord,
+            nearest,
+            exclude_outside: n.flag("exclude_outside"),
+            cubic_coeff_a: a.float("cubic_coeff_a", -0.75),
+            extrapolation_value: a.float("extrapolation_value", 0.0),
+            axes: a.ints("axes"),
+            keep_aspect_ratio_policy: policy,
+            scales: vec![],
+            roi: vec![],
+        })
+    }
+}
+
+impl GraphOp for ResizeNode {
+    fn kind(&self) -> &'static str {
+        "Resize"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.shape(0)?;
+        let rank = x.len();
+        let ax = match &self.axes {
+            Some(a) => cx.axes(a, rank)?,
+            None => (0..rank).collect(),
+        };
+        let roi = cx.const_floats(1, "roi")?.unwrap_or_default();
+        let scales = cx.const_floats(2, "scales")?.unwrap_or_default();
+        let sizes = cx.const_ints(3, "sizes")?.unwrap_or_default();
+        let mut sc = vec![1f32; rank];
+        let mut out = x.to_vec();
+        if !scales.is_empty() {
+            if scales.len() != ax.len() {
+                return Err(cx.err(format!("{} scales for {} axes", scales.len(), ax.len())));
+            }
+            for (k, &a) in ax.iter().enumerate() {
+                if scales[k] <= 0.0 {
+                    return Err(cx.err(format!("scale {} must be positive", scales[k])));
+                }
+                sc[a] = scales[k];
+                out[a] = (x[a] as f32 * scales[k]).floor() as usize;
+            }
+        } else if !sizes.is_empty() {
+            if sizes.len() != ax.len() {
+                return Err(cx.err(format!("{} sizes for {} axes", sizes.len(), ax.len())));
+            }
+            let ratio: Vec<f32> = ax
+                .iter()
+                .enumerate()
+                .map(|(k, &a)| sizes[k] as f32 / x[a] as f32)
+                .collect();
+            let keep = match self.keep_aspect_ratio_policy.as_str() {
+                "not_larger" => Some(ratio.iter().cloned().fold(f32::INFINITY, f32::min)),
+                "not_smaller" => Some(ratio.iter().cloned().fold(0.0, f32::max)),
+                _ => None,
+            };
+            for (k, &a) in ax.iter().enumerate() {
+                match keep {
+                    Some(s) => {
+                        sc[a] = s;
+                        out[a] = (s * x[a] as f32).round() as usize;
+                    }
+                    None => {
+                        sc[a] = ratio[k];
+                        out[a] = sizes[k].max(0) as usize;
+                    }
+                }
+            }
+        } else {
+            return Err(cx.err("either scales or sizes must be given"));
+        }
+        // roi: starts then ends for the listed axes; expand to all dims.
+        let mut full_roi = vec![0f32; 2 * rank];
+        for a in 0..rank {
+            full_roi[rank + a] = 1.0;
+        }
+        if self.coord == CoordMode::TfCropAndResize {
+            if roi.len() != 2 * ax.len() {
+                return Err(cx.err(format!(
+                    "roi has {} values; tf_crop_and_resize needs {}",
+                    roi.len(),
+                    2 * ax.len()
+                )));
+            }
+            for (k, &a) in ax.iter().enumerate() {
+                full_roi[a] = roi[k];
+                full_roi[rank + a] = roi[ax.len() + k];
+            }
+        }
+        self.scales = sc;
+        self.roi = full_roi;
+        self.axes = None;
+        Ok(vec![(out, DType::F32)])
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let op = Resize {
+            mode: self.mode,
+            coord: self.coord,
+            nearest: self.nearest,
+            scales: self.scales.clone(),
+            roi: self.roi.clone(),
+            extrapolation_value: self.extrapolation_value,
+            cubic_coeff_a: self.cubic_coeff_a,
+            exclude_outside: self.exclude_outside,
+            out_shape: cx.out_shape(0).to_vec(),
+        };
+        Ok(vec![Kernel::new(op, [0])])
     }
 }

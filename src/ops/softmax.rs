@@ -155,3 +155,38 @@ impl Op for Softmax {
         }])
     }
 }
+
+// ---- The graph node: ONNX `Softmax` is this op ----
+
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::tensor::DType;
+
+impl Softmax {
+    /// Opset < 13: default axis 1 and the dims from `axis` on flattened into one.
+    pub fn from_onnx(n: &OnnxNode) -> Built<Softmax> {
+        let legacy = n.opset < 13;
+        Ok(Softmax {
+            axis: n.attrs.int("axis", if legacy { 1 } else { -1 }),
+            log: false,
+            coerce_2d: legacy,
+        })
+    }
+}
+
+impl GraphOp for Softmax {
+    fn kind(&self) -> &'static str {
+        if self.log {
+            "LogSoftmax"
+        } else {
+            "Softmax"
+        }
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.shape(0)?;
+        cx.axis(self.axis, x.len())?;
+        Ok(vec![(x.to_vec(), DType::F32)])
+    }
+    fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
+        Ok(vec![Kernel::new(*self, [0])])
+    }
+}

@@ -202,3 +202,23 @@ impl Op for TokenAttention {
         }])
     }
 }
+
+// ---- The graph node: made by the attention fusion (passes::fuse), inputs q, k, v ----
+
+use crate::ops::node::{GraphOp, Kernel, NodeCx, Outputs};
+use crate::tensor::DType;
+
+impl GraphOp for TokenAttention {
+    fn kind(&self) -> &'static str {
+        "TokenAttention"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        Ok(vec![(cx.shape(0)?.to_vec(), DType::F32)])
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        for i in 0..3 {
+            cx.input(i)?;
+        }
+        Ok(vec![Kernel::new(*self, 0..3)])
+    }
+}

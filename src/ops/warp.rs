@@ -496,3 +496,69 @@ fn cubic_coeffs(t: f32) -> [f32; 4] {
     let c2 = |x: f32| ((A * x - 5.0 * A) * x + 8.0 * A) * x - 4.0 * A;
     [c2(t + 1.0), c1(t), c1(1.0 - t), c2(2.0 - t)]
 }
+
+// ---- The graph nodes: ONNX `GridSample`, and IpmWarp (made by the homography-grid fusion) ----
+
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::tensor::DType;
+
+impl GridSample {
+    pub fn from_onnx(n: &OnnxNode) -> Built<GridSample> {
+        let mode = match n.attrs.string("mode").as_deref() {
+            None | Some("bilinear") | Some("linear") => Interp::Bilinear,
+            Some("nearest") => Interp::Nearest,
+            Some("bicubic") | Some("cubic") => Interp::Bicubic,
+            Some(o) => {
+                return Err(format!(
+                    "mode `{o}` (supported: bilinear/linear, nearest, bicubic/cubic)"
+                ))
+            }
+        };
+        let padding = match n.attrs.string("padding_mode").as_deref() {
+            None | Some("zeros") => Padding::Zeros,
+            Some("border") => Padding::Border,
+            Some("reflection") => Padding::Reflection,
+            Some(o) => return Err(format!("padding_mode `{o}`")),
+        };
+        Ok(GridSample {
+            mode,
+            padding,
+            align_corners: n.flag("align_corners"),
+        })
+    }
+}
+
+impl GraphOp for GridSample {
+    fn kind(&self) -> &'static str {
+        "GridSample"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let (x, gs) = (cx.shape(0)?, cx.shape(1)?);
+        if x.len() != 4 || gs.len() != 4 || gs[0] != x[0] || gs[3] != 2 {
+            return Err(cx.err(format!(
+                "input {x:?} and grid {gs:?}: expected (N, C, H, W) and (N, Ho, Wo, 2)"
+            )));
+        }
+        Ok(vec![(vec![x[0], x[1], gs[1], gs[2]], DType::F32)])
+    }
+    fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
+        Ok(vec![Kernel::new(*self, [0, 1])])
+    }
+}
+
+impl GraphOp for IpmWarp {
+    fn kind(&self) -> &'static str {
+        "IpmWarp"
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.shape(0)?;
+        if x.len() != 4 {
+            return Err(cx.err(format!("input {x:?}: expected (N, C, H, W)")));
+        }
+        Ok(vec![(vec![x[0], x[1], self.out_h, self.out_w], DType::F32)])
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        cx.input(1)?;
+        Ok(vec![Kernel::new(*self, [0, 1])])
+    }
+}

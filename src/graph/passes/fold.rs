@@ -1,11 +1,12 @@
 //! Shape inference interleaved with constant folding: walks the nodes in order, infers each
 //! node's output shapes (which may read constants produced just before, e.g. a Reshape whose
-//! target shape comes out of Shape -> Gather -> Concat) and evaluates on the CPU every node
-//! whose inputs are all constant (Shape always: shapes are static).
+//! target shape comes out of Shape -> Gather -> Concat) and evaluates on the CPU
+//! (`GraphOp::fold`, the op's CPU twin) every node whose inputs are all constant (Shape always:
+//! shapes are static).
 
 use crate::error::Result;
 use crate::graph::ir::*;
-use crate::graph::{cpu, shapes};
+use crate::graph::shapes;
 
 /// Returns the number of nodes folded into constants.
 pub fn run(g: &mut Graph) -> Result<usize> {
@@ -13,19 +14,16 @@ pub fn run(g: &mut Graph) -> Result<usize> {
     for i in 0..g.nodes.len() {
         shapes::infer_node(g, i)?;
         let node = &g.nodes[i];
-        let outs = if matches!(node.op, Op::Shape { .. }) {
-            Some(cpu::shape_of(g, node)?)
-        } else if node
+        let op = node.op.graph_op();
+        let all_const = node
             .inputs
             .iter()
             .flatten()
-            .all(|&v| g.values[v].konst.is_some())
-        {
-            cpu::eval(g, node)?
-        } else {
-            None
-        };
-        if let Some(outs) = outs {
+            .all(|&v| g.values[v].konst.is_some());
+        if !(op.folds_from_shapes() || all_const) {
+            continue;
+        }
+        if let Some(outs) = op.fold(&g.node_cx(i))? {
             let ids = g.nodes[i].outputs.clone();
             for (id, t) in ids.into_iter().zip(outs) {
                 g.set_const(id, t);

@@ -1,4 +1,5 @@
-//! Fusions, each a local pattern over nodes in topological order:
+//! Fusions, each a rule of the rewriter (`graph::rewrite`): matched backwards from the node whose
+//! outputs the fused node takes over, applied to a fixed point:
 //! - BatchNormalization after a Conv with constant weights is folded into the weights and bias;
 //!   any other BatchNormalization becomes a per-channel Mul + Add with constant operands;
 //! - Conv -> Relu / LeakyRelu / Clip and Conv -> Add (residual) become one Conv with an
@@ -17,9 +18,11 @@
 //! A pattern only fires when the intermediate value has no other reader and is not a graph
 //! output (the grid chain excepted: it is only rerouted around, never rewritten).
 
-use std::sync::Arc;
-
 use crate::graph::ir::*;
+use crate::graph::rewrite::{self, Rewriter, Rule};
+use crate::ops::layout::{Slice, TransposeNode};
+use crate::ops::view::View;
+use crate::ops::warp::{Interp, IpmWarp, Padding};
 
 #[derive(Debug, Default, Clone, Copy)]
 pub struct FuseStats {
@@ -38,19 +41,37 @@ pub fn run(g: &mut Graph) -> FuseStats {
     run_with(g, true)
 }
 
+/// The local rules, in the order they are tried at a node.
+const LOCAL: [Rule; 6] = [
+    batchnorm_into_conv,
+    batchnorm_to_affine,
+    gelu,
+    conv_activation,
+    conv_residual,
+    matmul_bias,
+];
+/// The subgraph rules.
+const SUBGRAPH: [Rule; 2] = [ipm_warp, token_attention];
+
 /// The local fusions, plus the two subgraph fusions (IpmWarp, TokenAttention) when `subgraphs`
 /// (off only to measure or debug them).
 pub fn run_with(g: &mut Graph, subgraphs: bool) -> FuseStats {
-    let mut st = FuseStats::default();
-    batchnorm(g, &mut st);
-    gelu(g, &mut st);
-    conv_epilogues(g, &mut st);
-    matmul_bias(g, &mut st);
+    let mut rules = LOCAL.to_vec();
     if subgraphs {
-        ipm_warp(g, &mut st);
-        token_attention(g, &mut st);
+        rules.extend(SUBGRAPH);
     }
-    st
+    let n = rewrite::run(g, &rules);
+    let at = |k: usize| n.get(k).copied().unwrap_or(0);
+    FuseStats {
+        batchnorm_into_conv: at(0),
+        batchnorm_to_affine: at(1),
+        gelu: at(2),
+        conv_activation: at(3),
+        conv_residual: at(4),
+        matmul_bias: at(5),
+        ipm_warp: at(6),
+        token_attention: at(7),
+    }
 }
 
 /// Largest Clip lower bound still accepted as "keep z positive" (a guard, not a real clamp).
@@ -58,29 +79,315 @@ const MAX_Z_EPS: f32 = 1e-3;
 /// How far the constant cell centres may be from the IpmWarp's own.
 const CENTRE_TOL: f32 = 1e-6;
 
-/// The node producing `v`, if it has op kind matching `f`.
-fn producer<'a>(
-    g: &'a Graph,
-    prod: &std::collections::HashMap<ValueId, usize>,
-    v: Option<ValueId>,
-    f: impl Fn(&Op) -> bool,
-) -> Option<&'a Node> {
-    let n = &g.nodes[*prod.get(&v?)?];
-    f(&n.op).then_some(n)
+fn is_reshape(o: &Op) -> bool {
+    matches!(o, Op::View(View::Reshape { .. }))
+}
+fn is_matmul(o: &Op) -> bool {
+    matches!(o, Op::MatMul(_))
+}
+fn is_slice(o: &Op) -> bool {
+    matches!(o, Op::Slice(_))
+}
+fn is_binary(o: &Op, b: Binary) -> bool {
+    *o == Op::Binary(b)
+}
+fn transpose(p: &'static [usize]) -> impl Fn(&Op) -> bool {
+    move |o| matches!(o, Op::Transpose(TransposeNode { perm }) if perm == p)
+}
+
+/// The two operands of a binary node, each way round: (this, other).
+fn operands(n: &Node) -> [(Option<ValueId>, Option<ValueId>); 2] {
+    [(n.input(0), n.input(1)), (n.input(1), n.input(0))]
+}
+
+/// GridSample(feature, grid(H)) -> IpmWarp(feature, H); see docs/onnx.md for why the two agree.
+fn ipm_warp(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::GridSample(gs) = n.op else {
+        return false;
+    };
+    if gs.padding != Padding::Zeros || gs.align_corners || gs.mode == Interp::Bicubic {
+        return false; // IpmWarp has no such mode here
+    }
+    let Some(h) = match_homography_grid(rw, n) else {
+        return false;
+    };
+    let (feature, grid) = (n.input(0), rw.shape(n.input(1).unwrap_or(0)).to_vec());
+    let op = IpmWarp {
+        out_h: grid[1],
+        out_w: grid[2],
+        mode: gs.mode,
+        padding: Padding::Zeros,
+        align_corners: false,
+    };
+    rw.replace(root, Op::IpmWarp(op), vec![feature, Some(h)]);
+    true
+}
+
+/// The multi-head attention core -> TokenAttention(q, k, v).
+fn token_attention(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    if !is_reshape(&n.op) {
+        return false;
+    }
+    let Some((qkv, heads, scale)) = match_attention(rw, n) else {
+        return false;
+    };
+    let op = crate::ops::token_attention::TokenAttention { heads, scale };
+    rw.replace(
+        root,
+        Op::TokenAttention(op),
+        qkv.into_iter().map(Some).collect(),
+    );
+    true
+}
+
+/// Exact GELU, x * 0.5 * (1 + erf(x / sqrt 2)), written out in five nodes -> Gelu(x); the root
+/// is the last Mul (the two Muls in either order).
+fn gelu(rw: &mut Rewriter, root: usize) -> bool {
+    let near = |v: Option<f32>, want: f32| v.is_some_and(|v| (v - want).abs() <= 1e-5 * want);
+    let distinct = |n: &Node| n.input(0) != n.input(1);
+    let n = rw.node(root);
+    if !is_binary(&n.op, Binary::Mul) || !distinct(n) {
+        return false;
+    }
+    let mul = |o: &Op| is_binary(o, Binary::Mul);
+    let mut found = None;
+    for (m1v, o2) in operands(n) {
+        let Some(m1) = rw.sole_producer(m1v, mul).filter(|m| distinct(m)) else {
+            continue;
+        };
+        for (av, o1) in operands(m1) {
+            let add = |o: &Op| is_binary(o, Binary::Add);
+            let Some(add) = rw.sole_producer(av, add).filter(|m| distinct(m)) else {
+                continue;
+            };
+            for (ev, one) in operands(add) {
+                let Some(erf) = rw.sole_producer(ev, |o| *o == Op::Unary(Unary::Erf)) else {
+                    continue;
+                };
+                // x / sqrt 2 (or x * (1 / sqrt 2))
+                let Some(d) = rw.sole_producer(erf.input(0), |o| {
+                    is_binary(o, Binary::Div) || is_binary(o, Binary::Mul)
+                }) else {
+                    continue;
+                };
+                let want = if is_binary(&d.op, Binary::Div) {
+                    std::f32::consts::SQRT_2
+                } else {
+                    std::f32::consts::FRAC_1_SQRT_2
+                };
+                let x = d.input(0);
+                let half = |o: Option<ValueId>| near(rw.scalar(o), 0.5);
+                if near(rw.scalar(d.input(1)), want)
+                    && near(rw.scalar(one), 1.0)
+                    && ((o1 == x && half(o2)) || (half(o1) && o2 == x))
+                {
+                    found = x;
+                }
+            }
+        }
+    }
+    let Some(x) = found else { return false };
+    rw.replace(root, Op::Unary(Unary::Gelu), vec![Some(x)]);
+    true
+}
+
+/// MatMul -> Add(bias broadcastable to the product) becomes one MatMul with a bias input.
+fn matmul_bias(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    if !is_binary(&n.op, Binary::Add) || n.input(0) == n.input(1) {
+        return false;
+    }
+    for (y, bias) in operands(n) {
+        let Some(mm) = rw.sole_producer(y, is_matmul) else {
+            continue;
+        };
+        let Some(b) = bias else { continue };
+        let ys = rw.shape(mm.outputs[0]);
+        if mm.inputs.len() != 2
+            || crate::ops::node::broadcast(rw.shape(b), ys).as_deref() != Some(ys)
+        {
+            continue;
+        }
+        let (op, mut inputs) = (mm.op.clone(), mm.inputs.clone());
+        inputs.push(bias);
+        rw.replace(root, op, inputs);
+        return true;
+    }
+    false
+}
+
+/// The per-channel scale and shift of a BatchNormalization with constant statistics.
+fn batchnorm_affine(rw: &Rewriter, n: &Node) -> Option<(Vec<f32>, Vec<f32>)> {
+    let Op::BatchNorm(bn) = n.op else { return None };
+    let p: Vec<Vec<f32>> = (1..5)
+        .map(|k| n.input(k).and_then(|v| rw.konst(v)).map(|t| t.as_f32()))
+        .collect::<Option<_>>()?; // non-constant statistics: left for validation to report
+    let (scale, bias, mean, var) = (&p[0], &p[1], &p[2], &p[3]);
+    let a: Vec<f32> = (0..scale.len())
+        .map(|c| scale[c] / (var[c] + bn.epsilon).sqrt())
+        .collect();
+    let b: Vec<f32> = (0..scale.len()).map(|c| bias[c] - mean[c] * a[c]).collect();
+    Some((a, b))
+}
+
+/// BatchNormalization after a Conv (no epilogue yet) with constant weights and bias: folded
+/// into the weights and bias.
+fn batchnorm_into_conv(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Some((a, b)) = batchnorm_affine(rw, n) else {
+        return false;
+    };
+    let plain = |o: &Op| matches!(o, Op::Conv(c) if c.epilogue == Epilogue::none());
+    let Some(conv) = rw.sole_producer(n.input(0), plain) else {
+        return false;
+    };
+    let Some(w) = conv.input(1).and_then(|v| rw.konst(v)) else {
+        return false;
+    };
+    let cb = match conv.input(2) {
+        None => None,
+        Some(v) => match rw.konst(v) {
+            Some(t) => Some(t.as_f32()),
+            None => return false,
+        },
+    };
+    let cout = w.shape[0];
+    if cout != a.len() {
+        return false;
+    }
+    let per = (w.numel() / cout.max(1)).max(1);
+    let mut wd = w.as_f32();
+    for (k, v) in wd.iter_mut().enumerate() {
+        *v *= a[k / per];
+    }
+    let cb = cb.unwrap_or_else(|| vec![0.0; cout]);
+    let nb: Vec<f32> = (0..cout).map(|c| cb[c] * a[c] + b[c]).collect();
+    let (wshape, name, op, x) = (
+        w.shape.clone(),
+        conv.name.clone(),
+        conv.op.clone(),
+        conv.input(0),
+    );
+    let wid = rw.add_const(
+        format!("{name}.bn_folded_weight"),
+        HostTensor::f32(wshape, wd),
+    );
+    let bid = rw.add_const(
+        format!("{name}.bn_folded_bias"),
+        HostTensor::f32(vec![cout], nb),
+    );
+    rw.replace(root, op, vec![x, Some(wid), Some(bid)]);
+    true
+}
+
+/// Any other BatchNormalization with constant statistics: a per-channel Mul + Add with
+/// constant operands shaped [C, 1, ...].
+fn batchnorm_to_affine(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Some((a, b)) = batchnorm_affine(rw, n) else {
+        return false;
+    };
+    let (name, x, y) = (n.name.clone(), n.input(0), n.outputs[0]);
+    let xs = rw.shape(x.unwrap_or(0)).to_vec();
+    let mut cshape = vec![a.len()];
+    cshape.extend(std::iter::repeat_n(1, xs.len().saturating_sub(2)));
+    let aid = rw.add_const(format!("{name}.scale"), HostTensor::f32(cshape.clone(), a));
+    let bid = rw.add_const(format!("{name}.shift"), HostTensor::f32(cshape, b));
+    let mid = rw.add_value(format!("{name}.scaled"), xs);
+    let mul = Node {
+        name: format!("{name}.mul"),
+        op: Op::Binary(Binary::Mul),
+        inputs: vec![x, Some(aid)],
+        outputs: vec![mid],
+    };
+    let add = Node {
+        name: format!("{name}.add"),
+        op: Op::Binary(Binary::Add),
+        inputs: vec![Some(mid), Some(bid)],
+        outputs: vec![y],
+    };
+    rw.replace_with(root, vec![mul], add);
+    true
+}
+
+/// The 4-D Conv producing `v`, read only by its reader.
+fn conv_feeding<'a>(rw: &'a Rewriter, v: Option<ValueId>) -> Option<&'a Node> {
+    rw.sole_producer(v, |o| matches!(o, Op::Conv(_)))
+        .filter(|c| rw.shape(c.outputs[0]).len() == 4)
+}
+
+/// Conv -> Relu / LeakyRelu / Clip: the activation joins the conv's epilogue.
+fn conv_activation(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::Unary(act) = n.op else { return false };
+    if !act.fuses_into_epilogue() {
+        return false;
+    }
+    let Some(conv) = conv_feeding(rw, n.input(0)) else {
+        return false;
+    };
+    let Op::Conv(mut c) = conv.op.clone() else {
+        return false;
+    };
+    if c.epilogue.activation.is_some() {
+        return false;
+    }
+    c.epilogue.activation = Some(act);
+    let inputs = conv.inputs.clone();
+    rw.replace(root, Op::Conv(c), inputs);
+    true
+}
+
+/// Conv -> Add(same-shape r) or Conv -> Relu -> Add(r): the add joins the conv's epilogue (r
+/// is computed before the fused conv runs: it takes the Add's place). Of two convs, the one
+/// earlier in the order takes the add.
+fn conv_residual(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    if !is_binary(&n.op, Binary::Add) || n.input(0) == n.input(1) {
+        return false;
+    }
+    let mut best: Option<(&Node, ValueId)> = None;
+    for (y, r) in operands(n) {
+        let (Some(conv), Some(r)) = (conv_feeding(rw, y), r) else {
+            continue;
+        };
+        let fits = matches!(&conv.op, Op::Conv(c) if c.epilogue.residual.is_none())
+            && rw.shape(r) == rw.shape(conv.outputs[0]);
+        let earlier = |b: &Node| rw.position(conv.outputs[0]) < rw.position(b.outputs[0]);
+        if fits && best.is_none_or(|(b, _)| earlier(b)) {
+            best = Some((conv, r));
+        }
+    }
+    let Some((conv, r)) = best else { return false };
+    let Op::Conv(mut c) = conv.op.clone() else {
+        return false;
+    };
+    c.epilogue.residual = Some(if c.epilogue.activation.is_none() {
+        Residual::BeforeActivation
+    } else {
+        Residual::AfterActivation
+    });
+    let mut inputs = conv.inputs.clone();
+    inputs.resize(3, None);
+    inputs.push(Some(r));
+    rw.replace(root, Op::Conv(c), inputs);
+    true
 }
 
 /// A Slice over the full rank-3 `p` keeping `lo..hi` of the last axis.
-fn is_last_axis_slice(g: &Graph, n: &Node, p: ValueId, lo: i64, hi: i64) -> bool {
-    let Op::Slice {
+fn is_last_axis_slice(rw: &Rewriter, n: &Node, p: ValueId, lo: i64, hi: i64) -> bool {
+    let Op::Slice(Slice {
         starts,
         ends,
         steps,
         ..
-    } = &n.op
+    }) = &n.op
     else {
         return false;
     };
-    let s = g.shape(p);
+    let s = rw.shape(p);
     n.input(0) == Some(p)
         && s.len() == 3
         && starts == &[0, 0, lo]
@@ -107,129 +414,59 @@ fn is_cell_centres(c: &HostTensor, h: usize, w: usize) -> bool {
     })
 }
 
-/// GridSample(feature, grid(H)) -> IpmWarp(feature, H); see docs/onnx.md for why the two agree.
-fn ipm_warp(g: &mut Graph, st: &mut FuseStats) {
-    let prod = g.producers();
-    for gi in 0..g.nodes.len() {
-        let Op::GridSample {
-            mode,
-            padding: GridPadding::Zeros,
-            align_corners: false,
-        } = g.nodes[gi].op
-        else {
-            continue;
-        };
-        if mode > 1 {
-            continue; // bicubic: IpmWarp has no such mode here
-        }
-        let Some(h) = match_homography_grid(g, &prod, &g.nodes[gi]) else {
-            continue;
-        };
-        let gs = g.shape(g.nodes[gi].input(1).unwrap_or(0)).to_vec();
-        let node = &mut g.nodes[gi];
-        node.op = Op::IpmWarp {
-            out_h: gs[1],
-            out_w: gs[2],
-            nearest: mode == 1,
-        };
-        node.inputs[1] = Some(h);
-        node.inputs.truncate(2);
-        st.ipm_warp += 1;
-    }
-}
-
 /// The homography value H when `gsn`'s grid is Reshape(Div(Slice(P, 0:2), Clip(Slice(P, 2:3),
 /// eps)), [B, h, w, 2]) with P = MatMul(centres, Transpose(H, [0, 2, 1])).
-fn match_homography_grid(
-    g: &Graph,
-    prod: &std::collections::HashMap<ValueId, usize>,
-    gsn: &Node,
-) -> Option<ValueId> {
+fn match_homography_grid(rw: &Rewriter, gsn: &Node) -> Option<ValueId> {
     let feature = gsn.input(0)?;
     let grid = gsn.input(1)?;
-    let gs = g.shape(grid);
-    let fs = g.shape(feature);
+    let gs = rw.shape(grid);
+    let fs = rw.shape(feature);
     if gs.len() != 4 || gs[3] != 2 || fs.len() != 4 || fs[0] != gs[0] {
         return None;
     }
     let (b, h, w) = (gs[0], gs[1], gs[2]);
-    let reshape = producer(g, prod, Some(grid), |o| matches!(o, Op::Reshape { .. }))?;
-    let div = producer(g, prod, reshape.input(0), |o| {
-        matches!(o, Op::Binary(Binary::Div))
-    })?;
-    if g.shape(div.outputs[0]) != [b, h * w, 2] {
+    let reshape = rw.producer(Some(grid), is_reshape)?;
+    let div = rw.producer(reshape.input(0), |o| is_binary(o, Binary::Div))?;
+    if rw.shape(div.outputs[0]) != [b, h * w, 2] {
         return None;
     }
-    let clip = producer(g, prod, div.input(1), |o| match o {
-        Op::Unary(Unary::Clip(lo, hi)) => *lo > 0.0 && *lo <= MAX_Z_EPS && *hi == f32::INFINITY,
+    let clip = rw.producer(div.input(1), |o| match o {
+        Op::Unary(Unary::Clip { min, max }) => {
+            *min > 0.0 && *min <= MAX_Z_EPS && *max == f32::INFINITY
+        }
         _ => false,
     })?;
-    let zs = producer(g, prod, clip.input(0), |o| matches!(o, Op::Slice { .. }))?;
-    let xys = producer(g, prod, div.input(0), |o| matches!(o, Op::Slice { .. }))?;
+    let zs = rw.producer(clip.input(0), is_slice)?;
+    let xys = rw.producer(div.input(0), is_slice)?;
     let p = zs.input(0)?;
-    if g.shape(p) != [b, h * w, 3]
-        || !is_last_axis_slice(g, zs, p, 2, 3)
-        || !is_last_axis_slice(g, xys, p, 0, 2)
+    if rw.shape(p) != [b, h * w, 3]
+        || !is_last_axis_slice(rw, zs, p, 2, 3)
+        || !is_last_axis_slice(rw, xys, p, 0, 2)
     {
         return None;
     }
-    let mm = producer(g, prod, Some(p), |o| matches!(o, Op::MatMul))?;
-    if mm.inputs.len() != 2 || !is_cell_centres(g.konst(mm.input(0)?)?, h, w) {
+    let mm = rw.producer(Some(p), is_matmul)?;
+    if mm.inputs.len() != 2 || !is_cell_centres(rw.konst(mm.input(0)?)?, h, w) {
         return None;
     }
-    let tr = producer(
-        g,
-        prod,
-        mm.input(1),
-        |o| matches!(o, Op::Transpose { perm } if perm == &[0, 2, 1]),
-    )?;
+    let tr = rw.producer(mm.input(1), transpose(&[0, 2, 1]))?;
     let hv = tr.input(0)?;
-    (g.shape(hv) == [b, 3, 3] && g.values[hv].dtype == DType::F32).then_some(hv)
-}
-
-/// The multi-head attention core -> TokenAttention(q, k, v).
-fn token_attention(g: &mut Graph, st: &mut FuseStats) {
-    let prod = g.producers();
-    let uses = g.use_counts();
-    for ri in 0..g.nodes.len() {
-        if !matches!(g.nodes[ri].op, Op::Reshape { .. }) {
-            continue;
-        }
-        let Some((qkv, heads, scale)) = match_attention(g, &prod, &uses, &g.nodes[ri]) else {
-            continue;
-        };
-        let node = &mut g.nodes[ri];
-        node.op = Op::TokenAttention { heads, scale };
-        node.inputs = qkv.into_iter().map(Some).collect();
-        st.token_attention += 1;
-    }
-}
-
-/// The scalar f32 constant `v`, if it is one.
-fn scalar(g: &Graph, v: Option<ValueId>) -> Option<f32> {
-    v.and_then(|v| g.konst(v))
-        .filter(|t| t.numel() == 1 && t.dtype() == DType::F32)
-        .map(|t| t.as_f32()[0])
+    (rw.shape(hv) == [b, 3, 3] && rw.graph().values[hv].dtype == DType::F32).then_some(hv)
 }
 
 /// `v` = Mul(x, s) / Mul(s, x) / Div(x, s) with a scalar constant s, read once: (x, factor);
 /// anything else: (v, 1).
-fn strip_scale(
-    g: &Graph,
-    prod: &std::collections::HashMap<ValueId, usize>,
-    uses: &[usize],
-    v: Option<ValueId>,
-) -> (Option<ValueId>, f32) {
-    let Some(n) = producer(g, prod, v, |o| {
-        matches!(o, Op::Binary(Binary::Mul | Binary::Div))
+fn strip_scale(rw: &Rewriter, v: Option<ValueId>) -> (Option<ValueId>, f32) {
+    let Some(n) = rw.producer(v, |o| {
+        is_binary(o, Binary::Mul) || is_binary(o, Binary::Div)
     }) else {
         return (v, 1.0);
     };
-    if !single_use(g, uses, n.outputs[0]) {
+    if !rw.single_use(n.outputs[0]) {
         return (v, 1.0);
     }
-    let div = matches!(n.op, Op::Binary(Binary::Div));
-    match (scalar(g, n.input(0)), scalar(g, n.input(1))) {
+    let div = is_binary(&n.op, Binary::Div);
+    match (rw.scalar(n.input(0)), rw.scalar(n.input(1))) {
         (_, Some(s)) if div && s != 0.0 => (n.input(0), 1.0 / s),
         (_, Some(s)) if !div => (n.input(0), s),
         (Some(s), None) if !div => (n.input(1), s),
@@ -241,85 +478,74 @@ fn strip_scale(
 /// MatMul(Q, K)), V), [0,2,1,3]), [n, t, C]) with Q = Transpose(Reshape(q), [0,2,1,3]),
 /// V likewise, K = k's heads transposed (see `split_kt`), the scale a scalar Mul/Div of the
 /// scores or of Q and K, and every intermediate read once. k and v may have fewer tokens than q.
-fn match_attention(
-    g: &Graph,
-    prod: &std::collections::HashMap<ValueId, usize>,
-    uses: &[usize],
-    out: &Node,
-) -> Option<([ValueId; 3], usize, f32)> {
-    let once = |n: &Node| single_use(g, uses, n.outputs[0]).then_some(());
-    let perm = |p: &'static [usize]| move |o: &Op| matches!(o, Op::Transpose { perm } if perm == p);
-    let os = g.shape(out.outputs[0]).to_vec();
+fn match_attention(rw: &Rewriter, out: &Node) -> Option<([ValueId; 3], usize, f32)> {
+    let once = |n: &Node| rw.single_use(n.outputs[0]).then_some(());
+    let os = rw.shape(out.outputs[0]).to_vec();
     if os.len() != 3 {
         return None;
     }
-    let t4 = producer(g, prod, out.input(0), perm(&[0, 2, 1, 3]))?;
+    let t4 = rw.producer(out.input(0), transpose(&[0, 2, 1, 3]))?;
     once(t4)?;
     let mut av_out = t4.input(0);
     // transformers' eager attention reshapes the product to its own shape (legacy export)
-    if let Some(rs) = producer(g, prod, av_out, |o| matches!(o, Op::Reshape { .. })) {
+    if let Some(rs) = rw.producer(av_out, is_reshape) {
         let x = rs.input(0)?;
-        if g.shape(x) == g.shape(rs.outputs[0]) && single_use(g, uses, rs.outputs[0]) {
+        if rw.shape(x) == rw.shape(rs.outputs[0]) && rw.single_use(rs.outputs[0]) {
             av_out = Some(x);
         }
     }
-    let av = producer(g, prod, av_out, |o| matches!(o, Op::MatMul))?;
+    let av = rw.producer(av_out, is_matmul)?;
     once(av)?;
     if av.inputs.len() != 2 {
         return None;
     }
-    let sm = producer(g, prod, av.input(0), |o| matches!(o, Op::Softmax { .. }))?;
+    let sm = rw.producer(av.input(0), |o| matches!(o, Op::Softmax(_)))?;
     once(sm)?;
-    let Op::Softmax { axis, .. } = sm.op else {
+    let Op::Softmax(softmax) = sm.op else {
         return None;
     };
-    if axis != -1 && axis != 3 {
+    if (softmax.axis != -1 && softmax.axis != 3) || softmax.log {
         return None;
     }
-    let (scores, s_scores) = strip_scale(g, prod, uses, sm.input(0));
-    let qk = producer(g, prod, scores, |o| matches!(o, Op::MatMul))?;
+    let (scores, s_scores) = strip_scale(rw, sm.input(0));
+    let qk = rw.producer(scores, is_matmul)?;
     once(qk)?;
     if qk.inputs.len() != 2 {
         return None;
     }
-    let (qt, s_q) = strip_scale(g, prod, uses, qk.input(0));
-    let (kt, s_k) = strip_scale(g, prod, uses, qk.input(1));
+    let (qt, s_q) = strip_scale(rw, qk.input(0));
+    let (kt, s_k) = strip_scale(rw, qk.input(1));
     // Each of q, v: Transpose(Reshape(x [n, t, C] -> [n, t, heads, d]), [0, 2, 1, 3]).
     let split = |v: Option<ValueId>| -> Option<(ValueId, usize)> {
-        let tr = producer(g, prod, v, perm(&[0, 2, 1, 3]))?;
+        let tr = rw.producer(v, transpose(&[0, 2, 1, 3]))?;
         once(tr)?;
-        heads_of(g, prod, uses, tr.input(0))
+        heads_of(rw, tr.input(0))
     };
     let (q, hq) = split(qt)?;
-    let (k, hk) = split_kt(g, prod, uses, kt)?;
+    let (k, hk) = split_kt(rw, kt)?;
     let (v, hv) = split(av.input(1))?;
-    let (qs, ks) = (g.shape(q), g.shape(k));
+    let (qs, ks) = (rw.shape(q), rw.shape(k));
     let fits = qs == os.as_slice()
         && ks.len() == 3
         && ks[0] == os[0]
         && ks[2] == os[2]
-        && g.shape(v) == ks
+        && rw.shape(v) == ks
         && hq == hk
         && hk == hv;
     fits.then_some(([q, k, v], hq, s_scores * s_q * s_k))
 }
 
 /// (x, heads) when `v` = Reshape(x [n, t, C] -> [n, t, heads, d]), read once, x f32.
-fn heads_of(
-    g: &Graph,
-    prod: &std::collections::HashMap<ValueId, usize>,
-    uses: &[usize],
-    v: Option<ValueId>,
-) -> Option<(ValueId, usize)> {
-    let rs = producer(g, prod, v, |o| matches!(o, Op::Reshape { .. }))?;
-    single_use(g, uses, rs.outputs[0]).then_some(())?;
+fn heads_of(rw: &Rewriter, v: Option<ValueId>) -> Option<(ValueId, usize)> {
+    let rs = rw.producer(v, is_reshape)?;
+    rw.single_use(rs.outputs[0]).then_some(())?;
     let x = rs.input(0)?;
-    let (xs, rsh) = (g.shape(x), g.shape(rs.outputs[0]));
+    let (xs, rsh) = (rw.shape(x), rw.shape(rs.outputs[0]));
     (xs.len() == 3
         && rsh.len() == 4
         && rsh[..2] == xs[..2]
         && rsh[2] * rsh[3] == xs[2]
-        && g.values[x].dtype == DType::F32)
+        && rw.graph().values[x].dtype == DType::F32)
         .then_some((x, rsh[2]))
 }
 
@@ -327,316 +553,23 @@ fn heads_of(
 /// Transpose(Reshape(k), [0,2,3,1]) or, as the dynamo exporter writes k.transpose(-1, -2),
 /// Reshape(Transpose(Reshape(Transpose(Reshape(k), [0,2,1,3]) -> [n heads, tk, d]), [0,2,1])
 /// -> [n, heads, d, tk]).
-fn split_kt(
-    g: &Graph,
-    prod: &std::collections::HashMap<ValueId, usize>,
-    uses: &[usize],
-    v: Option<ValueId>,
-) -> Option<(ValueId, usize)> {
-    let once = |n: &Node| single_use(g, uses, n.outputs[0]).then_some(());
-    let perm = |p: &'static [usize]| move |o: &Op| matches!(o, Op::Transpose { perm } if perm == p);
-    if let Some(tr) = producer(g, prod, v, perm(&[0, 2, 3, 1])) {
+fn split_kt(rw: &Rewriter, v: Option<ValueId>) -> Option<(ValueId, usize)> {
+    let once = |n: &Node| rw.single_use(n.outputs[0]).then_some(());
+    if let Some(tr) = rw.producer(v, transpose(&[0, 2, 3, 1])) {
         once(tr)?;
-        return heads_of(g, prod, uses, tr.input(0));
+        return heads_of(rw, tr.input(0));
     }
-    let r3 = producer(g, prod, v, |o| matches!(o, Op::Reshape { .. }))?;
+    let r3 = rw.producer(v, is_reshape)?;
     once(r3)?;
-    let t2 = producer(g, prod, r3.input(0), perm(&[0, 2, 1]))?;
+    let t2 = rw.producer(r3.input(0), transpose(&[0, 2, 1]))?;
     once(t2)?;
-    let r2 = producer(g, prod, t2.input(0), |o| matches!(o, Op::Reshape { .. }))?;
+    let r2 = rw.producer(t2.input(0), is_reshape)?;
     once(r2)?;
-    let t1 = producer(g, prod, r2.input(0), perm(&[0, 2, 1, 3]))?;
+    let t1 = rw.producer(r2.input(0), transpose(&[0, 2, 1, 3]))?;
     once(t1)?;
-    let (k, heads) = heads_of(g, prod, uses, t1.input(0))?;
-    let s1 = g.shape(t1.outputs[0]); // [n, heads, tk, d]
-    let (s2, s3) = (g.shape(r2.outputs[0]), g.shape(r3.outputs[0]));
+    let (k, heads) = heads_of(rw, t1.input(0))?;
+    let s1 = rw.shape(t1.outputs[0]); // [n, heads, tk, d]
+    let (s2, s3) = (rw.shape(r2.outputs[0]), rw.shape(r3.outputs[0]));
     (s1.len() == 4 && s2 == [s1[0] * s1[1], s1[2], s1[3]] && s3 == [s1[0], s1[1], s1[3], s1[2]])
         .then_some((k, heads))
-}
-
-/// Exact GELU, x * 0.5 * (1 + erf(x / sqrt 2)), written out in five nodes -> Gelu(x).
-fn gelu(g: &mut Graph, st: &mut FuseStats) {
-    let near = |v: Option<f32>, want: f32| v.is_some_and(|v| (v - want).abs() <= 1e-5 * want);
-    let prod = g.producers();
-    let uses = g.use_counts();
-    let mut consumer = vec![None; g.values.len()];
-    for (i, n) in g.nodes.iter().enumerate() {
-        for v in n.inputs.iter().flatten() {
-            consumer[*v] = Some(i);
-        }
-    }
-    // The single reader of `v` when it is a Binary `b` of `v` and something else: (node, other).
-    let next = |v: ValueId, b: Binary| -> Option<(usize, Option<ValueId>)> {
-        if !single_use(g, &uses, v) {
-            return None;
-        }
-        let ni = consumer[v]?;
-        let n = &g.nodes[ni];
-        if n.op != Op::Binary(b) || n.input(0) == n.input(1) {
-            return None;
-        }
-        Some((
-            ni,
-            if n.input(0) == Some(v) {
-                n.input(1)
-            } else {
-                n.input(0)
-            },
-        ))
-    };
-    let mut rewrites = Vec::new();
-    for e in &g.nodes {
-        if e.op != Op::Unary(Unary::Erf) {
-            continue;
-        }
-        // x / sqrt 2 (or x * (1 / sqrt 2))
-        let Some(d) = producer(g, &prod, e.input(0), |o| {
-            matches!(o, Op::Binary(Binary::Div | Binary::Mul))
-        }) else {
-            continue;
-        };
-        let want = if d.op == Op::Binary(Binary::Div) {
-            std::f32::consts::SQRT_2
-        } else {
-            std::f32::consts::FRAC_1_SQRT_2
-        };
-        if !single_use(g, &uses, d.outputs[0]) || !near(scalar(g, d.input(1)), want) {
-            continue;
-        }
-        let Some(x) = d.input(0) else { continue };
-        let Some((ai, one)) = next(e.outputs[0], Binary::Add) else {
-            continue;
-        };
-        if !near(scalar(g, one), 1.0) {
-            continue;
-        }
-        // (1 + erf) * x * 0.5 with the two Muls in either order
-        let Some((m1, o1)) = next(g.nodes[ai].outputs[0], Binary::Mul) else {
-            continue;
-        };
-        let Some((m2, o2)) = next(g.nodes[m1].outputs[0], Binary::Mul) else {
-            continue;
-        };
-        let half = |o: Option<ValueId>| near(scalar(g, o), 0.5);
-        if (o1 == Some(x) && half(o2)) || (half(o1) && o2 == Some(x)) {
-            rewrites.push((m2, x));
-        }
-    }
-    for (m2, x) in rewrites {
-        let n = &mut g.nodes[m2];
-        n.op = Op::Unary(Unary::Gelu { tanh: false });
-        n.inputs = vec![Some(x)];
-        st.gelu += 1;
-    }
-}
-
-/// MatMul -> Add(bias broadcastable to the product) becomes one MatMul with a bias input.
-fn matmul_bias(g: &mut Graph, st: &mut FuseStats) {
-    let mut i = 0;
-    while i < g.nodes.len() {
-        if !matches!(g.nodes[i].op, Op::MatMul) || g.nodes[i].inputs.len() != 2 {
-            i += 1;
-            continue;
-        }
-        let y = g.nodes[i].outputs[0];
-        let uses = g.use_counts();
-        let next = g.nodes.iter().position(|n| n.inputs.contains(&Some(y)));
-        let Some(ni) = next.filter(|_| single_use(g, &uses, y)) else {
-            i += 1;
-            continue;
-        };
-        let add = g.nodes[ni].clone();
-        let other = if add.input(0) == Some(y) {
-            add.input(1)
-        } else {
-            add.input(0)
-        };
-        let fits = matches!(add.op, Op::Binary(Binary::Add))
-            && other.is_some_and(|b| {
-                let ys = &g.values[y].shape;
-                crate::graph::shapes::broadcast(&add, &g.values[b].shape, ys)
-                    .ok()
-                    .as_ref()
-                    == Some(ys)
-                    && add.input(0) != add.input(1)
-            });
-        if !fits {
-            i += 1;
-            continue;
-        }
-        let mut mm = g.nodes.remove(i);
-        mm.inputs.push(other);
-        mm.outputs = add.outputs.clone();
-        // The bias must exist when the product runs: the fused node takes the Add's place.
-        g.nodes[ni - 1] = mm;
-        st.matmul_bias += 1;
-    }
-}
-
-/// True when `v` is read by exactly one node and is no graph output.
-fn single_use(g: &Graph, uses: &[usize], v: ValueId) -> bool {
-    uses[v] == 1 && !g.outputs.contains(&v)
-}
-
-fn batchnorm(g: &mut Graph, st: &mut FuseStats) {
-    let mut i = 0;
-    while i < g.nodes.len() {
-        let Op::BatchNorm { epsilon } = g.nodes[i].op else {
-            i += 1;
-            continue;
-        };
-        let node = g.nodes[i].clone();
-        let params: Option<Vec<Vec<f32>>> = (1..5)
-            .map(|k| node.input(k).and_then(|v| g.konst(v)).map(|t| t.as_f32()))
-            .collect();
-        let Some(p) = params else {
-            i += 1;
-            continue; // non-constant statistics: left for validation to report
-        };
-        let (scale, bias, mean, var) = (&p[0], &p[1], &p[2], &p[3]);
-        let a: Vec<f32> = (0..scale.len())
-            .map(|c| scale[c] / (var[c] + epsilon).sqrt())
-            .collect();
-        let b: Vec<f32> = (0..scale.len()).map(|c| bias[c] - mean[c] * a[c]).collect();
-        let x = node.input(0).unwrap_or(0);
-        let y = node.outputs[0];
-        let uses = g.use_counts();
-        let prod = g.producers();
-        // Into a preceding Conv with constant weights (and bias).
-        if let Some(&pi) = prod.get(&x) {
-            let conv = &g.nodes[pi];
-            let fits = matches!(&conv.op, Op::Conv { epi, .. } if epi.act.is_none() && epi.residual.is_none());
-            let w = conv.input(1).and_then(|v| g.konst(v)).cloned();
-            let cb = match conv.input(2) {
-                None => Some(None),
-                Some(v) => g.konst(v).map(|t| Some(t.as_f32())),
-            };
-            if let (true, true, Some(w), Some(cb)) = (fits, single_use(g, &uses, x), w, cb) {
-                let cout = w.shape[0];
-                if cout == a.len() {
-                    let per = (w.numel() / cout.max(1)).max(1);
-                    let mut wd = w.as_f32();
-                    for (k, v) in wd.iter_mut().enumerate() {
-                        *v *= a[k / per];
-                    }
-                    let cb = cb.unwrap_or_else(|| vec![0.0; cout]);
-                    let nb: Vec<f32> = (0..cout).map(|c| cb[c] * a[c] + b[c]).collect();
-                    let wname = format!("{}.bn_folded_weight", conv.name);
-                    let bname = format!("{}.bn_folded_bias", conv.name);
-                    let wid = g.add_const(wname, HostTensor::f32(w.shape.clone(), wd));
-                    let bid = g.add_const(bname, HostTensor::f32(vec![cout], nb));
-                    let conv = &mut g.nodes[pi];
-                    conv.inputs.resize(3, None);
-                    conv.inputs[1] = Some(wid);
-                    conv.inputs[2] = Some(bid);
-                    conv.outputs = vec![y];
-                    g.values[y].shape = g.values[x].shape.clone();
-                    g.nodes.remove(i);
-                    st.batchnorm_into_conv += 1;
-                    continue;
-                }
-            }
-        }
-        // Otherwise a per-channel affine: y = x * a + b with a, b shaped [C, 1, ...].
-        let rank = g.values[x].shape.len();
-        let mut cshape = vec![a.len()];
-        cshape.extend(std::iter::repeat_n(1, rank.saturating_sub(2)));
-        let aid = g.add_const(
-            format!("{}.scale", node.name),
-            HostTensor::f32(cshape.clone(), a),
-        );
-        let bid = g.add_const(format!("{}.shift", node.name), HostTensor::f32(cshape, b));
-        let mid = g.add_value(format!("{}.scaled", node.name), DType::F32);
-        g.values[mid].shape = g.values[x].shape.clone();
-        g.values[mid].known = true;
-        let mul = Node {
-            name: format!("{}.mul", node.name),
-            op: Op::Binary(Binary::Mul),
-            inputs: vec![Some(x), Some(aid)],
-            outputs: vec![mid],
-        };
-        let add = Node {
-            name: format!("{}.add", node.name),
-            op: Op::Binary(Binary::Add),
-            inputs: vec![Some(mid), Some(bid)],
-            outputs: vec![y],
-        };
-        g.nodes.splice(i..i + 1, [mul, add]);
-        st.batchnorm_to_affine += 1;
-        i += 2;
-    }
-    let _ = Arc::<HostTensor>::strong_count; // (HostTensor constants are shared via Arc in Value)
-}
-
-fn fusable_act(op: &Op) -> Option<Unary> {
-    match op {
-        Op::Unary(u @ (Unary::Relu | Unary::LeakyRelu(_) | Unary::Clip(..))) => Some(*u),
-        _ => None,
-    }
-}
-
-fn conv_epilogues(g: &mut Graph, st: &mut FuseStats) {
-    loop {
-        let uses = g.use_counts();
-        let mut consumer = vec![None; g.values.len()];
-        for (i, n) in g.nodes.iter().enumerate() {
-            for v in n.inputs.iter().flatten() {
-                consumer[*v] = Some(i);
-            }
-        }
-        let mut changed = false;
-        for ci in 0..g.nodes.len() {
-            let Op::Conv { epi, .. } = g.nodes[ci].op else {
-                continue;
-            };
-            if g.values[g.nodes[ci].outputs[0]].shape.len() != 4 {
-                continue;
-            }
-            let y = g.nodes[ci].outputs[0];
-            if !single_use(g, &uses, y) {
-                continue;
-            }
-            let Some(ni) = consumer[y] else { continue };
-            let next = g.nodes[ni].clone();
-            if let (Some(act), None) = (fusable_act(&next.op), epi.act) {
-                let conv = &mut g.nodes[ci];
-                if let Op::Conv { epi, .. } = &mut conv.op {
-                    epi.act = Some(act);
-                }
-                conv.outputs = next.outputs.clone();
-                g.nodes.remove(ni);
-                st.conv_activation += 1;
-                changed = true;
-                break;
-            }
-            if let (Op::Binary(Binary::Add), None) = (&next.op, epi.residual) {
-                let other = if next.input(0) == Some(y) {
-                    next.input(1)
-                } else {
-                    next.input(0)
-                };
-                let Some(r) = other else { continue };
-                // Same shape only (no broadcast) and computed before the conv runs.
-                if g.values[r].shape != g.values[y].shape || next.input(0) == next.input(1) {
-                    continue;
-                }
-                let conv = &mut g.nodes[ci];
-                if let Op::Conv { epi, .. } = &mut conv.op {
-                    epi.residual = Some(epi.act.is_none());
-                }
-                conv.inputs.resize(3, None);
-                conv.inputs.push(Some(r));
-                conv.outputs = next.outputs.clone();
-                // The residual must be available at the conv: move the conv to the add's slot.
-                let node = g.nodes.remove(ci);
-                g.nodes[ni - 1] = node;
-                st.conv_residual += 1;
-                changed = true;
-                break;
-            }
-        }
-        if !changed {
-            break;
-        }
-    }
 }

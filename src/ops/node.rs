@@ -1,0 +1,245 @@
+//! The graph side of an op: every op of the IR implements [`GraphOp`] in its own file, next to
+//! its kernels. The op is built from the ONNX attributes ([`OnnxNode`]), states its output shapes
+//! and dtypes (reading constant inputs where they decide a shape), evaluates itself on constant
+//! inputs (constant folding: its CPU twin) and lowers itself to the GPU ops that compute it.
+//! The graph layer drives ops only through this trait; it sees a node through a [`NodeCx`]
+//! (inputs' shapes, dtypes, constants), so this layer knows nothing of the graph.
+
+use std::cell::RefCell;
+
+use crate::error::{Error, Result};
+use crate::ops::Op as GpuOp;
+use crate::tensor::{DType, HostTensor};
+
+/// What an op sees of one input of its node.
+#[derive(Clone, Copy, Debug)]
+pub struct Input<'a> {
+    pub name: &'a str,
+    pub shape: &'a [usize],
+    pub dtype: DType,
+    pub konst: Option<&'a HostTensor>,
+}
+
+/// A node as its op sees it.
+pub struct NodeCx<'a> {
+    pub name: &'a str,
+    pub kind: &'a str,
+    /// `None` for an omitted optional input.
+    pub inputs: Vec<Option<Input<'a>>>,
+    /// Output shapes and dtypes (known once `infer` ran); the count is the node's wiring.
+    pub outputs: Vec<(&'a [usize], DType)>,
+}
+
+impl<'a> NodeCx<'a> {
+    pub fn err(&self, msg: impl Into<String>) -> Error {
+        Error::onnx(self.name, self.kind, msg)
+    }
+    /// Input `i` when the node has it.
+    pub fn opt(&self, i: usize) -> Option<&Input<'a>> {
+        self.inputs.get(i).and_then(|x| x.as_ref())
+    }
+    pub fn has(&self, i: usize) -> bool {
+        self.opt(i).is_some()
+    }
+    /// Input `i`, required.
+    pub fn input(&self, i: usize) -> Result<&Input<'a>> {
+        self.opt(i)
+            .ok_or_else(|| self.err(format!("input {i} is required")))
+    }
+    pub fn shape(&self, i: usize) -> Result<&'a [usize]> {
+        Ok(self.input(i)?.shape)
+    }
+    /// Input `i`'s constant value, when it has one.
+    pub fn konst(&self, i: usize) -> Option<&'a HostTensor> {
+        self.opt(i).and_then(|x| x.konst)
+    }
+    pub fn is_const(&self, i: usize) -> bool {
+        self.konst(i).is_some()
+    }
+    /// The constant values of input `i` as integers; None when the input is omitted; an error
+    /// naming it when it is computed at run time.
+    pub fn const_ints(&self, i: usize, what: &str) -> Result<Option<Vec<i64>>> {
+        match self.opt(i) {
+            None => Ok(None),
+            Some(x) => match x.konst {
+                Some(t) => Ok(Some(t.as_i64())),
+                None => Err(self.err(format!(
+                    "input {i} ({what}, `{}`) is computed at run time; this runtime needs it constant (static shapes)",
+                    x.name
+                ))),
+            },
+        }
+    }
+    pub fn const_floats(&self, i: usize, what: &str) -> Result<Option<Vec<f32>>> {
+        match self.opt(i) {
+            None => Ok(None),
+            Some(x) => match x.konst {
+                Some(t) => Ok(Some(t.as_f32())),
+                None => Err(self.err(format!(
+                    "input {i} ({what}, `{}`) must be a constant",
+                    x.name
+                ))),
+            },
+        }
+    }
+    pub fn out_shape(&self, k: usize) -> &'a [usize] {
+        self.outputs.get(k).map(|o| o.0).unwrap_or(&[])
+    }
+    pub fn out_dtype(&self, k: usize) -> DType {
+        self.outputs.get(k).map(|o| o.1).unwrap_or(DType::F32)
+    }
+    /// Resolves a possibly negative axis against a rank.
+    pub fn axis(&self, axis: i64, rank: usize) -> Result<usize> {
+        let r = rank as i64;
+        let a = if axis < 0 { axis + r } else { axis };
+        if a < 0 || a >= r.max(1) {
+            return Err(self.err(format!(
+                "axis {axis} is out of range for a rank-{rank} tensor"
+            )));
+        }
+        Ok(a as usize)
+    }
+    /// Normalizes a list of axes against `rank` (negative allowed), rejecting duplicates.
+    pub fn axes(&self, axes: &[i64], rank: usize) -> Result<Vec<usize>> {
+        let mut out = Vec::new();
+        for &a in axes {
+            let x = self.axis(a, rank)?;
+            if out.contains(&x) {
+                return Err(self.err(format!("axis {a} is repeated")));
+            }
+            out.push(x);
+        }
+        Ok(out)
+    }
+    /// Numpy broadcasting of two shapes.
+    pub fn broadcast(&self, a: &[usize], b: &[usize]) -> Result<Vec<usize>> {
+        broadcast(a, b).ok_or_else(|| self.err(format!("shapes {a:?} and {b:?} do not broadcast")))
+    }
+}
+
+/// Numpy broadcasting of two shapes; None when they do not broadcast.
+pub fn broadcast(a: &[usize], b: &[usize]) -> Option<Vec<usize>> {
+    let r = a.len().max(b.len());
+    let dim = |s: &[usize], i: usize| {
+        if i + s.len() >= r {
+            s[i + s.len() - r]
+        } else {
+            1
+        }
+    };
+    (0..r)
+        .map(|i| match (dim(a, i), dim(b, i)) {
+            (x, y) if x == y => Some(x),
+            (1, y) => Some(y),
+            (x, 1) => Some(x),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Output shapes and dtypes of a node, in output order.
+pub type Outputs = Vec<(Vec<usize>, DType)>;
+
+/// One GPU op of a lowered node: reads node inputs by index (each optionally viewed with another
+/// shape) and writes one node output (optionally through a view).
+pub struct Kernel {
+    pub op: Box<dyn GpuOp>,
+    pub inputs: Vec<(usize, Option<Vec<usize>>)>,
+    pub output: (usize, Option<Vec<usize>>),
+}
+
+impl Kernel {
+    /// `op` reading the given node inputs as they are, writing output 0.
+    pub fn new(op: impl GpuOp + 'static, inputs: impl IntoIterator<Item = usize>) -> Kernel {
+        Kernel {
+            op: Box::new(op),
+            inputs: inputs.into_iter().map(|i| (i, None)).collect(),
+            output: (0, None),
+        }
+    }
+    /// `op` reading every input the node has (omitted optional ones skipped).
+    pub fn over_present(op: impl GpuOp + 'static, cx: &NodeCx) -> Kernel {
+        Kernel::new(op, (0..cx.inputs.len()).filter(|&i| cx.has(i)))
+    }
+}
+
+/// The interface of an op in the graph IR.
+pub trait GraphOp {
+    /// The ONNX op type (or the fused op's name) for errors and profiles.
+    fn kind(&self) -> &'static str;
+    /// Output shapes and dtypes; may resolve the op's parameters from constant inputs (Reshape's
+    /// shape, Slice's starts) and store them, so later stages read them from the op.
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs>;
+    /// The CPU twin on constant inputs (constant folding); `Ok(None)`: not folded, the op runs
+    /// on the GPU with its constant inputs uploaded once.
+    fn fold(&self, _cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        Ok(None)
+    }
+    /// True for ops that fold from shapes alone, whatever their inputs (Shape).
+    fn folds_from_shapes(&self) -> bool {
+        false
+    }
+    /// The GPU ops computing the node (empty for views).
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>>;
+    /// Ops that only relabel data: on the GPU they are views of their input's buffer.
+    fn is_view(&self) -> bool {
+        false
+    }
+    /// Ops evaluated only when every input is constant (shape arithmetic).
+    fn const_only(&self) -> bool {
+        false
+    }
+    /// How many outputs the runtime produces (optional extra ones are refused at import).
+    fn max_outputs(&self) -> usize {
+        1
+    }
+    /// Lowering for ops that are folded or never run on the GPU.
+    fn no_kernel(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        Err(cx.err(format!("{} has no GPU kernel in this build", self.kind())))
+    }
+}
+
+/// ONNX node attributes, as the importer reads them.
+pub trait Attributes {
+    fn has(&self, k: &str) -> bool;
+    fn int(&self, k: &str, default: i64) -> i64;
+    fn float(&self, k: &str, default: f32) -> f32;
+    fn ints(&self, k: &str) -> Option<Vec<i64>>;
+    fn string(&self, k: &str) -> Option<String>;
+    /// A tensor attribute; Err names what is unsupported about it.
+    fn tensor(&self, k: &str) -> Option<std::result::Result<HostTensor, String>>;
+}
+
+/// An ONNX node as an op's constructor sees it. A constructor returns Err(message) when the node
+/// cannot run at all, and records with [`OnnxNode::unsupported`] what else it refuses, so that
+/// every issue of a model is reported at once.
+pub struct OnnxNode<'a> {
+    pub op_type: &'a str,
+    pub opset: i64,
+    pub n_outputs: usize,
+    pub attrs: &'a dyn Attributes,
+    /// Our dtype for an ONNX dtype code (`Cast`'s `to`); the importer knows the codes.
+    pub dtype_of: fn(i64) -> Option<DType>,
+    pub issues: RefCell<Vec<String>>,
+}
+
+impl OnnxNode<'_> {
+    pub fn unsupported(&self, msg: impl Into<String>) {
+        self.issues.borrow_mut().push(msg.into());
+    }
+    /// Non-negative integers of an ints attribute (empty when absent).
+    pub fn sizes(&self, k: &str) -> Vec<usize> {
+        self.attrs
+            .ints(k)
+            .unwrap_or_default()
+            .into_iter()
+            .map(|x| x.max(0) as usize)
+            .collect()
+    }
+    pub fn flag(&self, k: &str) -> bool {
+        self.attrs.int(k, 0) != 0
+    }
+}
+
+/// What a constructor returns.
+pub type Built<T> = std::result::Result<T, String>;

@@ -1,0 +1,208 @@
+//! Shape arithmetic that torch export emits around shapes (Shape, Cast, ConstantOfShape, Equal,
+//! Where, Range): evaluated on the CPU when every input is constant (Shape always: shapes are
+//! static), never run on the GPU.
+
+use crate::error::Result;
+use crate::ops::elementwise::broadcast_offsets;
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::tensor::{DType, Data, HostTensor};
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum ShapeMath {
+    Shape { start: i64, end: Option<i64> },
+    Cast { to: DType },
+    ConstantOfShape { value: HostTensor },
+    Equal,
+    Where,
+    Range,
+}
+
+impl ShapeMath {
+    pub fn from_onnx(n: &OnnxNode) -> Built<ShapeMath> {
+        Ok(match n.op_type {
+            "Shape" => ShapeMath::Shape {
+                start: n.attrs.int("start", 0),
+                end: n.attrs.has("end").then(|| n.attrs.int("end", 0)),
+            },
+            "Cast" => {
+                let to = n.attrs.int("to", 0);
+                ShapeMath::Cast {
+                    to: (n.dtype_of)(to).ok_or_else(|| format!("cast to dtype code {to}"))?,
+                }
+            }
+            "ConstantOfShape" => ShapeMath::ConstantOfShape {
+                value: match n.attrs.tensor("value") {
+                    None => HostTensor::f32(vec![1], vec![0.0]),
+                    Some(t) => t?,
+                },
+            },
+            "Equal" => ShapeMath::Equal,
+            "Where" => ShapeMath::Where,
+            "Range" => ShapeMath::Range,
+            other => return Err(format!("{other} is not a shape op")),
+        })
+    }
+}
+
+/// `start..end` of a rank-`r` shape, as Shape clamps them.
+fn shape_range(start: i64, end: Option<i64>, r: usize) -> (usize, usize) {
+    let r = r as i64;
+    let c = |v: i64| (if v < 0 { v + r } else { v }).clamp(0, r) as usize;
+    let (a, b) = (c(start), c(end.unwrap_or(r)));
+    (a, b.max(a))
+}
+
+fn first_f64(t: &HostTensor) -> f64 {
+    match &t.data {
+        Data::F32(v) => v.first().map(|&x| x as f64),
+        Data::I64(v) => v.first().map(|&x| x as f64),
+    }
+    .unwrap_or(0.0)
+}
+
+fn cast(t: &HostTensor, to: DType) -> Data {
+    match (to, &t.data) {
+        (DType::I64, Data::I64(v)) => Data::I64(v.clone()),
+        (DType::I64, Data::F32(v)) => Data::I64(v.iter().map(|&x| x as i64).collect()),
+        (_, Data::F32(v)) => Data::F32(v.clone()),
+        (_, Data::I64(v)) => Data::F32(v.iter().map(|&x| x as f32).collect()),
+    }
+}
+
+impl GraphOp for ShapeMath {
+    fn kind(&self) -> &'static str {
+        match self {
+            ShapeMath::Shape { .. } => "Shape",
+            ShapeMath::Cast { .. } => "Cast",
+            ShapeMath::ConstantOfShape { .. } => "ConstantOfShape",
+            ShapeMath::Equal => "Equal",
+            ShapeMath::Where => "Where",
+            ShapeMath::Range => "Range",
+        }
+    }
+    fn const_only(&self) -> bool {
+        true
+    }
+    fn folds_from_shapes(&self) -> bool {
+        matches!(self, ShapeMath::Shape { .. })
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        Ok(vec![match self {
+            ShapeMath::Shape { start, end } => {
+                let (a, b) = shape_range(*start, *end, cx.shape(0)?.len());
+                (vec![b - a], DType::I64)
+            }
+            ShapeMath::Cast { to } => (cx.shape(0)?.to_vec(), *to),
+            ShapeMath::ConstantOfShape { value } => {
+                let s = cx
+                    .const_ints(0, "shape")?
+                    .ok_or_else(|| cx.err("shape input is required"))?;
+                (
+                    s.iter().map(|&d| d.max(0) as usize).collect(),
+                    value.dtype(),
+                )
+            }
+            ShapeMath::Equal => (cx.broadcast(cx.shape(0)?, cx.shape(1)?)?, DType::I64),
+            ShapeMath::Where => {
+                let s = cx.broadcast(cx.shape(0)?, cx.shape(1)?)?;
+                (cx.broadcast(&s, cx.shape(2)?)?, cx.input(1)?.dtype)
+            }
+            ShapeMath::Range => {
+                let get = |i| -> Result<f64> {
+                    cx.konst(i)
+                        .map(first_f64)
+                        .ok_or_else(|| cx.err("start, limit and delta must be constants"))
+                };
+                let (s, l, d) = (get(0)?, get(1)?, get(2)?);
+                if d == 0.0 {
+                    return Err(cx.err("delta 0"));
+                }
+                (
+                    vec![((l - s) / d).ceil().max(0.0) as usize],
+                    cx.input(0)?.dtype,
+                )
+            }
+        }])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let out = cx.out_shape(0).to_vec();
+        let one = |data: Data| {
+            Ok(Some(vec![HostTensor {
+                shape: out.clone(),
+                data,
+            }]))
+        };
+        if let ShapeMath::Shape { start, end } = self {
+            let s = cx.shape(0)?;
+            let (a, b) = shape_range(*start, *end, s.len());
+            let dims: Vec<i64> = s[a..b].iter().map(|&d| d as i64).collect();
+            return one(Data::I64(dims));
+        }
+        let ins: Option<Vec<&HostTensor>> = (0..cx.inputs.len()).map(|i| cx.konst(i)).collect();
+        let Some(ins) = ins else { return Ok(None) };
+        let n: usize = out.iter().product();
+        match self {
+            ShapeMath::Shape { .. } => unreachable!("handled above"),
+            ShapeMath::Cast { to } => one(cast(ins[0], *to)),
+            ShapeMath::ConstantOfShape { value } => one(match &value.data {
+                Data::F32(v) => Data::F32(vec![v.first().copied().unwrap_or(0.0); n]),
+                Data::I64(v) => Data::I64(vec![v.first().copied().unwrap_or(0); n]),
+            }),
+            ShapeMath::Equal => {
+                let (x, y) = (ins[0], ins[1]);
+                let idx = broadcast_offsets(&out, &[&x.shape, &y.shape]);
+                let pairs = idx[0].iter().zip(&idx[1]);
+                let eq: Vec<i64> = if x.dtype() == DType::I64 && y.dtype() == DType::I64 {
+                    let (a, c) = (x.as_i64(), y.as_i64());
+                    pairs.map(|(&i, &j)| (a[i] == c[j]) as i64).collect()
+                } else {
+                    let (a, c) = (x.as_f32(), y.as_f32());
+                    pairs.map(|(&i, &j)| (a[i] == c[j]) as i64).collect()
+                };
+                one(Data::I64(eq))
+            }
+            ShapeMath::Where => {
+                let idx = broadcast_offsets(&out, &[&ins[0].shape, &ins[1].shape, &ins[2].shape]);
+                let c = ins[0].as_i64();
+                let pick = |k: usize| c[idx[0][k]] != 0;
+                one(match cx.out_dtype(0) {
+                    DType::I64 => {
+                        let (a, b) = (ins[1].as_i64(), ins[2].as_i64());
+                        Data::I64(
+                            (0..n)
+                                .map(|k| if pick(k) { a[idx[1][k]] } else { b[idx[2][k]] })
+                                .collect(),
+                        )
+                    }
+                    _ => {
+                        let (a, b) = (ins[1].as_f32(), ins[2].as_f32());
+                        Data::F32(
+                            (0..n)
+                                .map(|k| if pick(k) { a[idx[1][k]] } else { b[idx[2][k]] })
+                                .collect(),
+                        )
+                    }
+                })
+            }
+            ShapeMath::Range => {
+                let (s, d) = (ins[0], ins[2]);
+                one(match (&s.data, &d.data) {
+                    (Data::I64(s), Data::I64(d)) => {
+                        let (s0, d0) = (
+                            s.first().copied().unwrap_or(0),
+                            d.first().copied().unwrap_or(0),
+                        );
+                        Data::I64((0..n as i64).map(|k| s0 + k * d0).collect())
+                    }
+                    _ => {
+                        let (s0, d0) = (first_f64(s) as f32, first_f64(d) as f32);
+                        Data::F32((0..n).map(|k| s0 + k as f32 * d0).collect())
+                    }
+                })
+            }
+        }
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        self.no_kernel(cx)
+    }
+}
