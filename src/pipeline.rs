@@ -8,20 +8,24 @@
 //! each RGB camera frame into a class image with a [`segmenter::Segmenter`]; everything after
 //! it is unchanged.
 
+mod decode;
+mod encode;
 pub mod evaluate;
 mod font;
 pub mod network;
 pub mod outdir;
 pub mod panel;
+pub mod report;
 pub mod run;
 pub mod scores;
 pub mod segmenter;
+mod validate;
+mod workers;
 
 pub use evaluate::{evaluate, EvalOptions, EvalReport};
 pub use network::BevNetwork;
 pub use outdir::OutputDir;
-pub use run::{
-    default_input, default_model, run, FrameFailure, Log, OutputOptions, RunOptions, RunReport,
-};
+pub use report::{FrameError, FrameErrorKind, Stage};
+pub use run::{default_input, default_model, run, Log, OutputOptions, RunOptions, RunReport};
 pub use scores::Scores;
 pub use segmenter::{ClassMap, Segmenter};

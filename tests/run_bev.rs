@@ -236,10 +236,10 @@ fn corrupt_image_skips_only_its_frame() {
     assert_eq!(report.failed[0].frame, "0001");
     assert!(
         report.failed[0]
-            .message
+            .message()
             .contains(&bad.display().to_string()),
         "{}",
-        report.failed[0].message
+        report.failed[0].message()
     );
     assert_eq!(files_in(&out.join("ipm")), vec!["0000.png"]);
     assert_eq!(files_in(&out.join("panels")), vec!["0000.png"]);
@@ -254,7 +254,7 @@ fn corrupt_image_skips_only_its_frame() {
     assert!(report
         .failed
         .iter()
-        .any(|f| f.message.contains(&garbage.display().to_string())));
+        .any(|f| f.message().contains(&garbage.display().to_string())));
     assert_no_temp_files(&out);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -270,9 +270,9 @@ fn missing_camera_file_is_named_and_skipped() {
     assert_eq!(report.failed.len(), 1);
     assert_eq!(report.failed[0].frame, "0000");
     assert!(
-        report.failed[0].message.contains("left/0000.png"),
+        report.failed[0].message().contains("left/0000.png"),
         "{}",
-        report.failed[0].message
+        report.failed[0].message()
     );
     assert_eq!(files_in(&out.join("ipm")), vec!["0001.png"]);
     let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
@@ -331,7 +331,7 @@ fn camera_images_of_other_sizes_are_resized() {
     let report = run(&options(&input, &out2, false)).unwrap();
     assert_eq!(report.frames, 1);
     assert_eq!(report.failed.len(), 1);
-    let msg = &report.failed[0].message;
+    let msg = &report.failed[0].message();
     assert!(
         msg.contains("bev+occlusion/0001.png") && msg.contains("482x302"),
         "{msg}"
@@ -458,7 +458,7 @@ fn numeric_stems_match_within_the_sync_tolerance() {
     assert_eq!(report.frame_names, vec!["1000"]);
     assert_eq!(report.failed.len(), 1);
     assert!(
-        report.failed[0].message.contains("1100") && report.failed[0].message.contains("rear"),
+        report.failed[0].message().contains("1100") && report.failed[0].message().contains("rear"),
         "{:?}",
         report.failed
     );

@@ -10,6 +10,7 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
+use super::report::FrameError;
 use super::run::{run, Log, RunOptions, RunReport};
 use super::scores::{json_f64, Scores};
 use crate::bev::frames::{discover, LABEL_DIR};
@@ -149,7 +150,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     let report = run(&ro)?;
     // Per-frame problems: unreadable images, labels of the wrong size or with colours
     // outside the BEV palette.
-    let mut problems: Vec<String> = report.failed.iter().map(|f| f.message.clone()).collect();
+    let mut problems: Vec<String> = report.failed.iter().map(FrameError::message).collect();
     for w in &report.warnings {
         if w.contains("outside the BEV palette") || w.contains("no label") {
             problems.push(w.clone());

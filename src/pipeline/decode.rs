@@ -1,0 +1,195 @@
+//! The decode stage of the worker pipeline: one frame's PNGs -> palette classes (`--rgb`:
+//! segmented from the RGB frame) -> crop + resize to the network grid -> one-hot planes at the
+//! network's input size, the IPM baseline and the label, into a recycled [`Slot`].
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use super::segmenter::SegScratch;
+use super::validate::Setup;
+use super::workers::Slot;
+use crate::bev::frames::Frame;
+use crate::bev::geometry::CropResize;
+use crate::bev::imageio::read_rgb8;
+use crate::bev::palette::Palette;
+use crate::{Error, Result};
+
+/// Per decode worker: reused scratch and crop/resize tables.
+#[derive(Default)]
+pub(super) struct DecodeScratch {
+    native: Vec<Vec<u8>>,
+    /// Keyed by (source h, w, target h, w).
+    resizers: HashMap<(usize, usize, usize, usize), CropResize>,
+    /// A camera's classes at the network's input size when that differs from the grid.
+    input_cams: Vec<u8>,
+    /// `--rgb`: the decoded RGB frames and the segmenter's buffers.
+    rgb: Vec<Vec<u8>>,
+    seg: SegScratch,
+}
+
+/// The crop/resize table from `src` to `dst` (h, w), built on first use.
+fn resizer(
+    tables: &mut HashMap<(usize, usize, usize, usize), CropResize>,
+    src: (usize, usize),
+    dst: (usize, usize),
+) -> Result<&mut CropResize> {
+    Ok(match tables.entry((src.0, src.1, dst.0, dst.1)) {
+        std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+        std::collections::hash_map::Entry::Vacant(e) => {
+            e.insert(CropResize::new(src.0, src.1, dst.0, dst.1)?)
+        }
+    })
+}
+
+/// The warning for an image with `unknown` of its `pixels` outside `palette`.
+fn outside_palette(
+    path: &Path,
+    unknown: usize,
+    pixels: usize,
+    which: &str,
+    palette: &Palette,
+    effect: &str,
+) -> String {
+    format!(
+        "{}: {unknown} of {pixels} pixels have colours outside the {which} palette ({}); {effect}",
+        path.display(),
+        palette.file.display()
+    )
+}
+
+/// Decodes `frame` into `slot`: its cameras, the IPM baseline and its label.
+pub(super) fn decode_frame(
+    setup: &Setup,
+    frame: &Frame,
+    slot: &mut Slot,
+    scratch: &mut DecodeScratch,
+) -> Result<()> {
+    let sizes = read_cameras(setup, frame, slot, scratch)?;
+    camera_planes(setup, &sizes, slot, scratch)?;
+    // The IPM baseline from the native class images, on the network grid.
+    let baseline = setup.baseline(&sizes)?;
+    slot.ipm.resize(setup.size.0 * setup.size.1, 0);
+    let refs: Vec<&[u8]> = scratch.native.iter().map(Vec::as_slice).collect();
+    baseline.run(&refs, &mut slot.ipm)?;
+    read_label(setup, frame, slot, scratch)
+}
+
+/// Each camera's classes at its native size into `scratch.native` (`--rgb`: segmented, the
+/// RGB frame kept in `scratch.rgb`); the native sizes (h, w).
+fn read_cameras(
+    setup: &Setup,
+    frame: &Frame,
+    slot: &mut Slot,
+    scratch: &mut DecodeScratch,
+) -> Result<Vec<(usize, usize)>> {
+    let ncam = frame.camera_paths.len();
+    scratch.native.resize_with(ncam, Vec::new);
+    let mut sizes = Vec::with_capacity(ncam);
+    scratch.rgb.resize_with(ncam, Vec::new);
+    for (k, path) in frame.camera_paths.iter().enumerate() {
+        let img = read_rgb8(path)?;
+        if img.width == 0 || img.height == 0 {
+            return Err(Error::data(path, "image has no pixels"));
+        }
+        if let Some(seg) = &setup.segmenter {
+            seg.segment(&img, &mut scratch.seg, &mut scratch.native[k])
+                .map_err(|e| Error::data(path, format!("segmenter: {e}")))?;
+            sizes.push((img.height, img.width));
+            scratch.rgb[k] = img.data;
+            continue;
+        }
+        let palette = &setup.input_palette;
+        let unknown = palette.encode_classes(&img.data, &mut scratch.native[k])?;
+        if unknown > 0 {
+            slot.warnings.push(outside_palette(
+                path,
+                unknown,
+                img.width * img.height,
+                "input",
+                palette,
+                "they encode to all-zero one-hot",
+            ));
+        }
+        sizes.push((img.height, img.width));
+    }
+    Ok(sizes)
+}
+
+/// Camera classes on the network grid (the panel), then the one-hot planes at the network's
+/// input size (resized from the native image again when that differs).
+fn camera_planes(
+    setup: &Setup,
+    sizes: &[(usize, usize)],
+    slot: &mut Slot,
+    scratch: &mut DecodeScratch,
+) -> Result<()> {
+    let (h, w) = setup.size;
+    let (ih, iw) = setup.input_size;
+    let in_plane = ih * iw;
+    let c = setup.in_classes;
+    slot.cams.resize_with(setup.net_cameras.len(), Vec::new);
+    slot.one_hot
+        .resize(setup.net_cameras.len() * c * in_plane, 0.0);
+    slot.one_hot.fill(0.0);
+    for (n, &k) in setup.net_cameras.iter().enumerate() {
+        let (sh, sw) = sizes[k];
+        let cr = resizer(&mut scratch.resizers, (sh, sw), (h, w))?;
+        cr.apply_into(&scratch.native[k], &mut slot.cams[n])?;
+        if setup.segmenter.is_some() {
+            slot.rgb_cams.resize_with(setup.net_cameras.len(), Vec::new);
+            cr.apply_interleaved(&scratch.rgb[k], 3, &mut slot.rgb_cams[n])?;
+        }
+        let classes: &[u8] = if setup.input_size == setup.size {
+            &slot.cams[n]
+        } else {
+            resizer(&mut scratch.resizers, (sh, sw), setup.input_size)?
+                .apply_into(&scratch.native[k], &mut scratch.input_cams)?;
+            &scratch.input_cams
+        };
+        let base = n * c * in_plane;
+        for (i, &cls) in classes.iter().enumerate() {
+            if (cls as usize) < c {
+                slot.one_hot[base + cls as usize * in_plane + i] = 1.0;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The label, native BEV grid -> network grid (same crop and resize as the notes).
+fn read_label(
+    setup: &Setup,
+    frame: &Frame,
+    slot: &mut Slot,
+    scratch: &mut DecodeScratch,
+) -> Result<()> {
+    slot.has_label = false;
+    let Some(path) = &frame.label else {
+        return Ok(());
+    };
+    let img = read_rgb8(path)?;
+    if (img.height, img.width) != (setup.grid.height, setup.grid.width) {
+        return Err(Error::data(
+            path,
+            format!(
+                "label is {}x{} (WxH); the rig's BEV grid is {}x{}",
+                img.width, img.height, setup.grid.width, setup.grid.height
+            ),
+        ));
+    }
+    let native = &mut scratch.native[0];
+    let unknown = setup.bev_palette.encode_classes(&img.data, native)?;
+    if unknown > 0 {
+        slot.warnings.push(outside_palette(
+            path,
+            unknown,
+            img.width * img.height,
+            "BEV",
+            &setup.bev_palette,
+            "those cells are not scored",
+        ));
+    }
+    setup.label_resize.apply_into(native, &mut slot.label)?;
+    slot.has_label = true;
+    Ok(())
+}

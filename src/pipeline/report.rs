@@ -1,0 +1,343 @@
+//! Stage 4 of a run, the report: what each frame came to ([`FrameError`] for a frame that was
+//! skipped), the [`RunReport`] with its one-line and JSON summaries, and the report files
+//! (`metrics.json`, `summary.json`) of an output folder.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use super::outdir::{self, OutputDir};
+use super::run::RgbOptions;
+use super::scores::{json_f64, json_str, Scores};
+use crate::{Error, Result};
+
+/// The stage of a run at which a frame was given up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Frame discovery: the frame is not in every camera folder (or not within the sync
+    /// tolerance).
+    Discover,
+    /// Reading its PNGs, segmenting (`--rgb`), resizing, the IPM baseline, its label.
+    Decode,
+    /// The network run.
+    Network,
+    /// Scores and the output PNGs.
+    Encode,
+}
+
+/// Why a frame was given up.
+#[derive(Debug, Clone)]
+pub enum FrameErrorKind {
+    /// Discovery skipped it; discovery's own line (which names the frame and the missing
+    /// files).
+    Incomplete(String),
+    /// A file of the frame could not be used, or a step on it failed (shared so that the
+    /// report stays `Clone`).
+    Failed(Arc<Error>),
+}
+
+/// A frame that was not processed: which, at which stage, and why (naming the file).
+#[derive(Debug, Clone)]
+pub struct FrameError {
+    pub frame: String,
+    pub stage: Stage,
+    pub kind: FrameErrorKind,
+}
+
+impl FrameError {
+    /// A frame given up at `stage` because of `error`.
+    pub fn new(frame: &str, stage: Stage, error: Error) -> FrameError {
+        FrameError {
+            frame: frame.to_string(),
+            stage,
+            kind: FrameErrorKind::Failed(Arc::new(error)),
+        }
+    }
+
+    /// The text of the report, `summary.json`'s `"error"` and evaluate's problem list.
+    pub fn message(&self) -> String {
+        match (&self.kind, self.stage) {
+            (FrameErrorKind::Incomplete(text), _) => text.clone(),
+            (FrameErrorKind::Failed(e), Stage::Network) => format!("network: {e}"),
+            (FrameErrorKind::Failed(e), _) => e.to_string(),
+        }
+    }
+
+    /// The stderr line (`--log`): discovery's line as it is, any other failure with the frame.
+    pub fn log_line(&self) -> String {
+        match self.kind {
+            FrameErrorKind::Incomplete(_) => format!("error: {}", self.message()),
+            FrameErrorKind::Failed(_) => {
+                format!("error: frame `{}` skipped: {}", self.frame, self.message())
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for FrameError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message())
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    /// Frames processed (outputs written when there is an output folder).
+    pub frames: usize,
+    /// Names of the processed frames, in set order.
+    pub frame_names: Vec<String>,
+    /// Frames skipped: missing in a camera, unreadable or unusable files.
+    pub failed: Vec<FrameError>,
+    /// Non-fatal problems (colours outside the palette, missing labels, unused images).
+    pub warnings: Vec<String>,
+    /// Wall time of the frame loop (after setup and model load), seconds.
+    pub seconds: f64,
+    pub frames_per_s: f64,
+    /// Model load + compile time, seconds (0 without a model).
+    pub load_seconds: f64,
+    /// Mean time of one network run (upload, execute, download), ms; 0 without a model.
+    pub network_ms_per_frame: f64,
+    /// Scores when the set has labels (over the labelled processed frames).
+    pub scores: Option<Scores>,
+    pub out: Option<PathBuf>,
+    /// Network grid (h, w).
+    pub size: (usize, usize),
+    /// The network's camera input size (h, w): `size` times a whole factor.
+    pub input_size: (usize, usize),
+    pub model: Option<PathBuf>,
+    /// `--rgb`: the segmenter and class map used.
+    pub segmenter: Option<RgbOptions>,
+    /// Files written (class maps and panels), in no particular order.
+    pub written: usize,
+}
+
+impl RunReport {
+    pub fn ok(&self) -> bool {
+        self.failed.is_empty()
+    }
+
+    /// The one-line human summary.
+    pub fn summary_line(&self) -> String {
+        let mut s = format!(
+            "{} frames in {:.2} s, {:.2} frames/s",
+            self.frames, self.seconds, self.frames_per_s
+        );
+        if !self.failed.is_empty() {
+            s.push_str(&format!(", {} failed", self.failed.len()));
+        }
+        if let Some(sc) = &self.scores {
+            match &sc.network {
+                Some(n) => s.push_str(&format!(
+                    ", mIoU {:.2} % (IPM baseline {:.2} %) over {} labelled frames",
+                    n.miou(),
+                    sc.ipm.miou(),
+                    sc.frames
+                )),
+                None => s.push_str(&format!(
+                    ", IPM baseline mIoU {:.2} % over {} labelled frames",
+                    sc.ipm.miou(),
+                    sc.frames
+                )),
+            }
+        }
+        if let Some(o) = &self.out {
+            s.push_str(&format!(", outputs in {}", o.display()));
+        }
+        s
+    }
+
+    /// The machine-readable summary: one JSON object on one line.
+    pub fn summary_json(&self) -> String {
+        let mut f = vec![
+            format!("\"frames\": {}", self.frames),
+            format!("\"failed\": {}", self.failed.len()),
+            format!("\"seconds\": {}", json_f64(self.seconds)),
+            format!("\"frames_per_s\": {}", json_f64(self.frames_per_s)),
+            format!(
+                "\"network_ms_per_frame\": {}",
+                json_f64(self.network_ms_per_frame)
+            ),
+            format!("\"size\": [{}, {}]", self.size.0, self.size.1),
+            format!(
+                "\"input_size\": [{}, {}]",
+                self.input_size.0, self.input_size.1
+            ),
+            format!(
+                "\"mode\": {}",
+                json_str(if self.model.is_some() {
+                    "network"
+                } else {
+                    "ipm"
+                })
+            ),
+        ];
+        if let Some(sc) = &self.scores {
+            let miou = sc.network.as_ref().map(|n| n.miou()).unwrap_or(f64::NAN);
+            f.push(format!("\"labelled_frames\": {}", sc.frames));
+            f.push(format!("\"miou\": {}", json_f64(miou)));
+            f.push(format!("\"ipm_miou\": {}", json_f64(sc.ipm.miou())));
+        }
+        f.push(format!(
+            "\"out\": {}",
+            self.out
+                .as_ref()
+                .map(|o| json_str(&o.display().to_string()))
+                .unwrap_or("null".into())
+        ));
+        format!("{{{}}}", f.join(", "))
+    }
+
+    /// metrics.json: `{"frames": N, "network": {"miou", "iou"}, "ipm": {..}}`.
+    pub fn metrics_json(&self) -> Option<String> {
+        let sc = self.scores.as_ref()?;
+        let mut f = vec![format!("\"frames\": {}", sc.frames)];
+        if let Some(n) = &sc.network {
+            f.push(format!("\"network\": {}", sc.matrix_json(n)));
+        }
+        f.push(format!("\"ipm\": {}", sc.matrix_json(&sc.ipm)));
+        Some(format!("{{{}}}", f.join(", ")))
+    }
+
+    fn summary_file_json(&self) -> String {
+        let failed: Vec<String> = self
+            .failed
+            .iter()
+            .map(|x| {
+                format!(
+                    "{{\"frame\": {}, \"error\": {}}}",
+                    json_str(&x.frame),
+                    json_str(&x.message())
+                )
+            })
+            .collect();
+        let warnings: Vec<String> = self.warnings.iter().map(|w| json_str(w)).collect();
+        let names: Vec<String> = self.frame_names.iter().map(|w| json_str(w)).collect();
+        format!(
+            "{{\"summary\": {},\n \"model\": {},\n \"segmenter\": {},\n \"load_seconds\": {},\n \"frame_names\": [{}],\n \"failed\": [{}],\n \"warnings\": [{}]}}\n",
+            self.summary_json(),
+            self.model.as_ref().map(|m| json_str(&m.display().to_string())).unwrap_or("null".into()),
+            self.segmenter.as_ref().map(|r| format!(
+                "{{\"model\": {}, \"class_map\": {}}}",
+                json_str(&r.segmenter.display().to_string()),
+                json_str(&r.class_map.display().to_string())
+            )).unwrap_or("null".into()),
+            json_f64(self.load_seconds),
+            names.join(", "),
+            failed.join(",\n  "),
+            warnings.join(",\n  ")
+        )
+    }
+}
+
+/// What the frames of a run came to, gathered by the encode workers in the order they finish.
+#[derive(Default)]
+pub(super) struct Outcomes {
+    /// (index in the set, the frame's name or why it was given up).
+    frames: Vec<(usize, std::result::Result<String, FrameError>)>,
+    /// Warnings of the processed frames (colours outside the palettes, ...).
+    warnings: Vec<String>,
+}
+
+impl Outcomes {
+    pub(super) fn record(
+        &mut self,
+        index: usize,
+        name: &str,
+        error: Option<FrameError>,
+        warnings: &[String],
+    ) {
+        let outcome = match error {
+            Some(e) => Err(e),
+            None => Ok(name.to_string()),
+        };
+        self.frames.push((index, outcome));
+        self.warnings.extend(warnings.iter().cloned());
+    }
+
+    /// Set order for the frames; the warnings sorted (they arrive in no fixed order).
+    fn sorted(mut self) -> Self {
+        self.frames.sort_by_key(|f| f.0);
+        self.warnings.sort();
+        self
+    }
+}
+
+/// What the worker stage measured and gathered.
+pub(super) struct FrameTotals {
+    pub outcomes: Outcomes,
+    pub scores: Scores,
+    pub written: usize,
+    /// Wall time of the frame loop, seconds.
+    pub seconds: f64,
+    pub net_ms_total: f64,
+    pub net_runs: usize,
+}
+
+/// What the report takes from the run's setup.
+pub(super) struct ReportContext {
+    /// Frames skipped by discovery and discovery's warnings.
+    pub failed: Vec<FrameError>,
+    pub warnings: Vec<String>,
+    pub has_labels: bool,
+    pub load_seconds: f64,
+    pub size: (usize, usize),
+    pub input_size: (usize, usize),
+    pub model: Option<PathBuf>,
+    pub segmenter: Option<RgbOptions>,
+    pub out: Option<PathBuf>,
+}
+
+/// The report: discovery's skipped frames and warnings first, then the run's, in set order.
+pub(super) fn assemble(ctx: ReportContext, totals: FrameTotals) -> RunReport {
+    let ReportContext {
+        mut failed,
+        mut warnings,
+        ..
+    } = ctx;
+    let outcomes = totals.outcomes.sorted();
+    let mut frame_names = Vec::new();
+    for (_, outcome) in outcomes.frames {
+        match outcome {
+            Ok(name) => frame_names.push(name),
+            Err(e) => failed.push(e),
+        }
+    }
+    warnings.extend(outcomes.warnings);
+    let processed = frame_names.len();
+    let seconds = totals.seconds;
+    RunReport {
+        frames: processed,
+        frame_names,
+        failed,
+        warnings,
+        seconds,
+        frames_per_s: if seconds > 0.0 {
+            processed as f64 / seconds
+        } else {
+            0.0
+        },
+        load_seconds: ctx.load_seconds,
+        network_ms_per_frame: if totals.net_runs > 0 {
+            totals.net_ms_total / totals.net_runs as f64
+        } else {
+            0.0
+        },
+        scores: (ctx.has_labels && totals.scores.frames > 0).then_some(totals.scores),
+        out: ctx.out,
+        size: ctx.size,
+        input_size: ctx.input_size,
+        model: ctx.model,
+        segmenter: ctx.segmenter,
+        written: totals.written,
+    }
+}
+
+/// `metrics.json` (when scored) and `summary.json` of an output folder, atomically.
+pub(super) fn write_files(report: &RunReport, dir: &OutputDir) -> Result<()> {
+    if let Some(m) = report.metrics_json() {
+        outdir::write_atomic(&dir.path("metrics.json"), format!("{m}\n").as_bytes())?;
+    }
+    outdir::write_atomic(
+        &dir.path("summary.json"),
+        report.summary_file_json().as_bytes(),
+    )
+}
