@@ -10,7 +10,7 @@ use super::validate::Setup;
 use super::workers::Slot;
 use crate::bev::frames::Frame;
 use crate::bev::geometry::CropResize;
-use crate::bev::imageio::read_rgb8;
+use crate::bev::imageio::{read_rgb8, RgbImage};
 use crate::bev::palette::Palette;
 use crate::{Error, Result};
 
@@ -41,20 +41,26 @@ fn resizer(
     })
 }
 
-/// The warning for an image with `unknown` of its `pixels` outside `palette`.
-fn outside_palette(
-    path: &Path,
-    unknown: usize,
-    pixels: usize,
-    which: &str,
+/// Palette-encodes `img` (from `path`) into `out`; pixels outside `palette` (named `which` in
+/// the warning, with `effect` saying what becomes of them) are a warning of the frame.
+fn encode_classes(
     palette: &Palette,
-    effect: &str,
-) -> String {
-    format!(
-        "{}: {unknown} of {pixels} pixels have colours outside the {which} palette ({}); {effect}",
-        path.display(),
-        palette.file.display()
-    )
+    (which, effect): (&str, &str),
+    path: &Path,
+    img: &RgbImage,
+    out: &mut Vec<u8>,
+    warnings: &mut Vec<String>,
+) -> Result<()> {
+    let unknown = palette.encode_classes(&img.data, out)?;
+    if unknown > 0 {
+        warnings.push(format!(
+            "{}: {unknown} of {} pixels have colours outside the {which} palette ({}); {effect}",
+            path.display(),
+            img.width * img.height,
+            palette.file.display()
+        ));
+    }
+    Ok(())
 }
 
 /// Decodes `frame` into `slot`: its cameras, the IPM baseline and its label.
@@ -98,18 +104,14 @@ fn read_cameras(
             scratch.rgb[k] = img.data;
             continue;
         }
-        let palette = &setup.input_palette;
-        let unknown = palette.encode_classes(&img.data, &mut scratch.native[k])?;
-        if unknown > 0 {
-            slot.warnings.push(outside_palette(
-                path,
-                unknown,
-                img.width * img.height,
-                "input",
-                palette,
-                "they encode to all-zero one-hot",
-            ));
-        }
+        encode_classes(
+            &setup.input_palette,
+            ("input", "they encode to all-zero one-hot"),
+            path,
+            &img,
+            &mut scratch.native[k],
+            &mut slot.warnings,
+        )?;
         sizes.push((img.height, img.width));
     }
     Ok(sizes)
@@ -178,17 +180,14 @@ fn read_label(
         ));
     }
     let native = &mut scratch.native[0];
-    let unknown = setup.bev_palette.encode_classes(&img.data, native)?;
-    if unknown > 0 {
-        slot.warnings.push(outside_palette(
-            path,
-            unknown,
-            img.width * img.height,
-            "BEV",
-            &setup.bev_palette,
-            "those cells are not scored",
-        ));
-    }
+    encode_classes(
+        &setup.bev_palette,
+        ("BEV", "those cells are not scored"),
+        path,
+        &img,
+        native,
+        &mut slot.warnings,
+    )?;
     setup.label_resize.apply_into(native, &mut slot.label)?;
     slot.has_label = true;
     Ok(())

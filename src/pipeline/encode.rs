@@ -5,7 +5,7 @@ use super::outdir::{self, OutputDir};
 use super::panel::{Panel, PanelContent};
 use super::scores::Scores;
 use super::validate::Setup;
-use super::workers::Slot;
+use super::workers::{Slot, Work};
 use crate::bev::metrics::ConfusionMatrix;
 use crate::Result;
 
@@ -61,13 +61,8 @@ pub fn argmax_into(logits: &[f32], k: usize, best: &mut Vec<f32>, out: &mut Vec<
 }
 
 /// Argmax, the frame's scores and its output files.
-pub(super) fn encode_frame(
-    setup: &Setup,
-    out: Option<&Outputs>,
-    has_net: bool,
-    slot: &mut Slot,
-    st: &mut EncodeState,
-) -> Result<()> {
+pub(super) fn encode_frame(work: &Work<'_>, slot: &mut Slot, st: &mut EncodeState) -> Result<()> {
+    let (setup, has_net) = (work.setup, work.has_net);
     if has_net {
         argmax_into(&slot.logits, setup.out_classes, &mut st.best, &mut slot.net);
     }
@@ -81,7 +76,7 @@ pub(super) fn encode_frame(
             st.frame_net.add(&slot.net, &slot.label)?;
         }
     }
-    write_outputs(setup, out, has_net, slot, st)?;
+    write_outputs(work, slot, st)?;
     if slot.has_label {
         st.scores.frames += 1;
         st.scores.ipm.merge(&st.frame_ipm)?;
@@ -93,15 +88,10 @@ pub(super) fn encode_frame(
 }
 
 /// The class map (`bev/` or `ipm/`) and, with panels, the panel of a frame.
-fn write_outputs(
-    setup: &Setup,
-    out: Option<&Outputs>,
-    has_net: bool,
-    slot: &mut Slot,
-    st: &mut EncodeState,
-) -> Result<()> {
+fn write_outputs(work: &Work<'_>, slot: &mut Slot, st: &mut EncodeState) -> Result<()> {
+    let (setup, has_net) = (work.setup, work.has_net);
     let (h, w) = setup.size;
-    let Some(out) = out else {
+    let Some(out) = work.out else {
         return Ok(());
     };
     let (sub, map) = if has_net {

@@ -341,3 +341,32 @@ pub(super) fn write_files(report: &RunReport, dir: &OutputDir) -> Result<()> {
         report.summary_file_json().as_bytes(),
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_network_failure_says_network_and_names_its_frame() {
+        let e = FrameError::new("0003", Stage::Network, Error::invalid("session", "boom"));
+        assert_eq!(e.frame, "0003");
+        assert!(matches!(&e.kind, FrameErrorKind::Failed(x) if x.to_string() == "session: boom"));
+        assert_eq!(e.message(), "network: session: boom");
+        assert_eq!(e.to_string(), e.message());
+        assert_eq!(
+            e.log_line(),
+            "error: frame `0003` skipped: network: session: boom"
+        );
+        // Decode and encode failures are the error's own text.
+        let e = FrameError::new(
+            "0004",
+            Stage::Encode,
+            Error::data("out/bev/0004.png", "full"),
+        );
+        assert_eq!(e.message(), "out/bev/0004.png: full");
+        assert_eq!(
+            e.log_line(),
+            "error: frame `0004` skipped: out/bev/0004.png: full"
+        );
+    }
+}

@@ -225,3 +225,95 @@ fn prepare_outputs(opts: &RunOptions, setup: &Setup, has_net: bool) -> Result<Op
 pub fn has_label_dir(dir: &Path) -> bool {
     dir.join(LABEL_DIR).is_dir()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::scores::json_str;
+    use crate::Error;
+
+    /// The run_bev fixture set (2 frames) copied to a fresh temporary folder.
+    fn fixture_copy(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("bevrt-run-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/run_bev/set");
+        for sub in ["front", "rear", "left", "right", LABEL_DIR] {
+            std::fs::create_dir_all(dir.join("set").join(sub)).unwrap();
+            for stem in ["0000", "0001"] {
+                let file = format!("{stem}.png");
+                std::fs::copy(
+                    from.join(sub).join(&file),
+                    dir.join("set").join(sub).join(&file),
+                )
+                .unwrap();
+            }
+        }
+        dir
+    }
+
+    /// A camera PNG missing in one frame and truncated in the other: each frame is given up
+    /// with its typed error (frame, stage, cause) and the report's lines are as before.
+    #[test]
+    fn missing_and_corrupt_camera_pngs_are_typed_frame_errors() {
+        let dir = fixture_copy("typed");
+        let set = dir.join("set");
+        std::fs::remove_file(set.join("left/0000.png")).unwrap();
+        let bad = set.join("front/0001.png");
+        let bytes = std::fs::read(&bad).unwrap();
+        std::fs::write(&bad, &bytes[..bytes.len() / 3]).unwrap();
+        let mut opts = RunOptions::new(&set);
+        opts.model = None;
+        opts.ipm_size = Some((64, 128));
+        opts.threads = 2;
+        opts.output = Some(OutputOptions {
+            dir: dir.join("out"),
+            force: false,
+            replace_own: false,
+            panels: false,
+        });
+        let report = run(&opts).unwrap();
+        assert_eq!(report.frames, 0);
+        assert_eq!(report.failed.len(), 2, "{:?}", report.failed);
+
+        let missing = &report.failed[0];
+        let line = "frame `0000`: missing in left/0000.png (skipped)";
+        assert_eq!(
+            (missing.frame.as_str(), missing.stage),
+            ("0000", Stage::Discover)
+        );
+        assert!(matches!(&missing.kind, FrameErrorKind::Incomplete(t) if t == line));
+        assert_eq!(missing.message(), line);
+        assert_eq!(missing.log_line(), format!("error: {line}"));
+
+        let corrupt = &report.failed[1];
+        assert_eq!(
+            (corrupt.frame.as_str(), corrupt.stage),
+            ("0001", Stage::Decode)
+        );
+        let FrameErrorKind::Failed(e) = &corrupt.kind else {
+            panic!("{corrupt:?}");
+        };
+        assert!(
+            matches!(&**e, Error::Data { file, .. } if *file == bad),
+            "{e:?}"
+        );
+        let message = corrupt.message();
+        assert_eq!(message, e.to_string());
+        assert!(message.starts_with(&format!("{}: cannot decode image: ", bad.display())));
+        assert_eq!(
+            corrupt.log_line(),
+            format!("error: frame `0001` skipped: {message}")
+        );
+
+        let summary = std::fs::read_to_string(dir.join("out/summary.json")).unwrap();
+        let failed = format!(
+            " \"failed\": [{{\"frame\": \"0000\", \"error\": {}}},\n  {{\"frame\": \"0001\", \"error\": {}}}],\n",
+            json_str(line),
+            json_str(&message)
+        );
+        assert!(summary.contains(&failed), "{summary}");
+        assert!(report.summary_line().starts_with("0 frames in "));
+        assert!(report.summary_line().contains(" frames/s, 2 failed"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

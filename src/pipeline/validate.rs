@@ -236,27 +236,62 @@ fn check_dims(
             }
         }
     };
-    if dims.in_classes != input_palette.num_classes() {
-        return Err(Error::invalid(
-            "model",
-            format!(
-                "camera inputs have {} classes, the input palette {} has {}",
-                dims.in_classes,
-                input_palette.file.display(),
-                input_palette.num_classes()
-            ),
-        ));
-    }
-    if dims.out_classes != bev_palette.num_classes() || dims.out_classes > 255 {
-        return Err(Error::invalid(
-            "model",
-            format!(
-                "output `logits` has {} classes, the BEV palette {} has {}",
-                dims.out_classes,
-                bev_palette.file.display(),
-                bev_palette.num_classes()
-            ),
-        ));
-    }
+    check_classes(
+        "camera inputs have",
+        dims.in_classes,
+        input_palette,
+        "input",
+        true,
+    )?;
+    let fits = dims.out_classes <= 255;
+    check_classes(
+        "output `logits` has",
+        dims.out_classes,
+        bev_palette,
+        "BEV",
+        fits,
+    )?;
     Ok(dims)
+}
+
+/// The model's class count `got` (`what`: which tensor) against the `which` palette; `fits`:
+/// any other limit on it holds.
+fn check_classes(what: &str, got: usize, palette: &Palette, which: &str, fits: bool) -> Result<()> {
+    if got == palette.num_classes() && fits {
+        return Ok(());
+    }
+    Err(Error::invalid(
+        "model",
+        format!(
+            "{what} {got} classes, the {which} palette {} has {}",
+            palette.file.display(),
+            palette.num_classes()
+        ),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn discovery_skips_are_frame_errors_and_the_rest_warnings() {
+        let set = FrameSet {
+            problems: vec![
+                "frame `12` (front/12.png): no image within 5 ms in rear/ (skipped)".into(),
+                "frame `13`: no label bev+occlusion/13.png".into(),
+                "rear/14.png: matched no front frame within 5 ms (unused)".into(),
+            ],
+            ..FrameSet::default()
+        };
+        let (failed, warnings) = classify_problems(&set);
+        assert_eq!(failed.len(), 1);
+        assert_eq!(
+            (failed[0].frame.as_str(), failed[0].stage),
+            ("12", Stage::Discover)
+        );
+        assert_eq!(failed[0].message(), set.problems[0]);
+        assert_eq!(failed[0].log_line(), format!("error: {}", set.problems[0]));
+        assert_eq!(warnings, set.problems[1..]);
+    }
 }

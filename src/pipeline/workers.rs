@@ -16,7 +16,7 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::Mutex;
-use std::thread::ScopedJoinHandle;
+use std::thread::{Scope, ScopedJoinHandle};
 use std::time::Instant;
 
 use super::decode::{decode_frame, DecodeScratch};
@@ -32,25 +32,25 @@ use crate::{Error, Result};
 /// One frame's buffers; a fixed number of these circulate through the stages.
 #[derive(Default)]
 pub(super) struct Slot {
-    pub index: usize,
-    pub name: String,
+    pub(super) index: usize,
+    pub(super) name: String,
     /// Network input: [cameras][C][H][W] (the network's camera input size).
-    pub one_hot: Vec<f32>,
+    pub(super) one_hot: Vec<f32>,
     /// Per network camera, input classes on the network grid (for the panel).
-    pub cams: Vec<Vec<u8>>,
+    pub(super) cams: Vec<Vec<u8>>,
     /// `--rgb`: per network camera, the RGB frame on the network grid (RGB8, for the panel).
-    pub rgb_cams: Vec<Vec<u8>>,
-    pub ipm: Vec<u8>,
-    pub label: Vec<u8>,
-    pub has_label: bool,
-    pub logits: Vec<f32>,
-    pub net: Vec<u8>,
-    pub rgb: Vec<u8>,
-    pub png: Vec<u8>,
-    pub warnings: Vec<String>,
+    pub(super) rgb_cams: Vec<Vec<u8>>,
+    pub(super) ipm: Vec<u8>,
+    pub(super) label: Vec<u8>,
+    pub(super) has_label: bool,
+    pub(super) logits: Vec<f32>,
+    pub(super) net: Vec<u8>,
+    pub(super) rgb: Vec<u8>,
+    pub(super) png: Vec<u8>,
+    pub(super) warnings: Vec<String>,
     /// Why the frame was given up, from the stage that gave it up on.
-    pub error: Option<FrameError>,
-    pub network_ms: f64,
+    pub(super) error: Option<FrameError>,
+    pub(super) network_ms: f64,
 }
 
 impl Slot {
@@ -141,19 +141,13 @@ pub(super) fn run_frames(work: &Work<'_>, network: Option<&mut BevNetwork>) -> R
     let start = Instant::now();
     let (encoded, (net_ms_total, net_runs)) = std::thread::scope(|s| {
         let (next, free_rx, encode_rx, outcomes) = (&next, &free_rx, &encode_rx, &outcomes);
-        let decoders: Vec<_> = (0..workers)
-            .map(|_| {
-                let tx = decoded_tx.clone();
-                s.spawn(move || decode_worker(work, next, free_rx, tx))
-            })
-            .collect();
+        let decoders = spawn_workers(s, workers, &decoded_tx, move |tx| {
+            decode_worker(work, next, free_rx, tx)
+        });
         drop(decoded_tx);
-        let encoders: Vec<_> = (0..workers)
-            .map(|_| {
-                let tx = free_tx.clone();
-                s.spawn(move || encode_worker(work, encode_rx, tx, outcomes))
-            })
-            .collect();
+        let encoders = spawn_workers(s, workers, &free_tx, move |tx| {
+            encode_worker(work, encode_rx, tx, outcomes)
+        });
         // Only the encoders return slots: when they are gone, the decoders must not wait.
         drop(free_tx);
         let net = network_stage(network, decoded_rx, encode_tx);
@@ -179,6 +173,21 @@ pub(super) fn run_frames(work: &Work<'_>, network: Option<&mut BevNetwork>) -> R
         net_ms_total,
         net_runs,
     })
+}
+
+/// `n` threads running `worker`, each with its own clone of `tx`.
+fn spawn_workers<'scope, T: Send + 'scope, R: Send + 'scope>(
+    s: &'scope Scope<'scope, '_>,
+    n: usize,
+    tx: &Sender<T>,
+    worker: impl Fn(Sender<T>) -> R + Send + Copy + 'scope,
+) -> Vec<ScopedJoinHandle<'scope, R>> {
+    (0..n)
+        .map(|_| {
+            let tx = tx.clone();
+            s.spawn(move || worker(tx))
+        })
+        .collect()
 }
 
 /// A decode worker: takes the next frame and a free slot until either runs out.
@@ -251,7 +260,7 @@ fn encode_worker(
             work.progress.warning(w);
         }
         if slot.error.is_none() {
-            if let Err(e) = encode_frame(work.setup, work.out, work.has_net, &mut slot, &mut st) {
+            if let Err(e) = encode_frame(work, &mut slot, &mut st) {
                 slot.error = Some(FrameError::new(&slot.name, Stage::Encode, e));
             }
         }
