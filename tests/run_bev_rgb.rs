@@ -213,8 +213,7 @@ fn bad_class_map_and_bad_segmenter_are_named_errors() {
         class_map: default_class_map(),
     });
     let e = run(&o)
-        .err()
-        .expect("a BEV network is no segmenter")
+        .expect_err("a BEV network is no segmenter")
         .to_string();
     assert!(
         e.contains("bev_unetxst.onnx") && e.contains("inputs") && e.contains("front"),

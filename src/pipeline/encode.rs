@@ -41,7 +41,7 @@ impl EncodeState {
 /// Index of the largest of K planes per cell (first on ties): logits [K][hw] -> `out` [hw];
 /// `best` is scratch.
 pub fn argmax_into(logits: &[f32], k: usize, best: &mut Vec<f32>, out: &mut Vec<u8>) {
-    let hw = if k == 0 { 0 } else { logits.len() / k };
+    let hw = logits.len().checked_div(k).unwrap_or(0);
     out.clear();
     out.resize(hw, 0);
     if k == 0 {

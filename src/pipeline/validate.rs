@@ -18,6 +18,9 @@ use crate::bev::palette::Palette;
 use crate::bev::rig::{Rig, STANDARD_CAMERAS};
 use crate::{Error, Result};
 
+/// IPM baselines by the camera image sizes they were built for.
+type BaselineCache = Mutex<HashMap<Vec<(usize, usize)>, Arc<IpmBaseline>>>;
+
 /// Everything fixed for a run, shared read-only by the workers.
 pub(super) struct Setup {
     pub(super) rig: Rig,
@@ -33,7 +36,7 @@ pub(super) struct Setup {
     pub(super) label_resize: CropResize,
     pub(super) out_grid: OutputGrid,
     /// IPM baselines by camera image sizes (built on first use of a size combination).
-    pub(super) baselines: Mutex<HashMap<Vec<(usize, usize)>, Arc<IpmBaseline>>>,
+    baselines: BaselineCache,
     pub(super) in_classes: usize,
     pub(super) out_classes: usize,
     /// `--rgb`: camera files are RGB frames, segmented into input classes first.
