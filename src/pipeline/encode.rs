@@ -38,7 +38,7 @@ impl EncodeState {
     }
 }
 
-/// Index of the largest of K planes per cell (first on ties): logits [K][hw] -> `out` [hw];
+/// Index of the largest of K planes per cell (first on ties): `logits` `[K][hw]` -> `out` `[hw]`;
 /// `best` is scratch.
 pub fn argmax_into(logits: &[f32], k: usize, best: &mut Vec<f32>, out: &mut Vec<u8>) {
     let hw = logits.len().checked_div(k).unwrap_or(0);

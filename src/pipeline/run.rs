@@ -1,9 +1,9 @@
 //! A run of the frame engine shared by run_bev and evaluate, as four stages:
 //!
-//! 1. validate ([`super::validate`]): rig, palettes, cameras, segmenter, frame discovery, model;
+//! 1. validate (`validate`): rig, palettes, cameras, segmenter, frame discovery, model;
 //!    anything wrong stops the run before a file is written;
 //! 2. the output folder ([`super::outdir`]): prepared (or refused) before the first frame;
-//! 3. the worker pipeline ([`super::workers`]): decode workers -> network stage -> encode
+//! 3. the worker pipeline (`workers`): decode workers -> network stage -> encode
 //!    workers, frames in recycled buffers;
 //! 4. the report ([`super::report`]): what each frame came to, the summaries and the report
 //!    files.
