@@ -1,7 +1,7 @@
 //! The BEV pipeline above `bev` and `session`: a Cam2BEV-layout set of segmented camera
 //! frames -> PNG decode -> palette one-hot on the network grid -> network run -> argmax ->
 //! BEV palette PNGs and panels, with the IPM baseline and scores beside it; decode and encode
-//! run on worker threads that overlap the network (see [`run`]).
+//! run on worker threads that overlap the network (see [`run`](mod@run)).
 //!
 //! `examples/run_bev` and `examples/evaluate` are thin command lines over [`run::run`] and
 //! [`evaluate::evaluate`]. With `--rgb` ([`run::RgbOptions`]) the decode stage first turns
