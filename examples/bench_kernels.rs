@@ -249,7 +249,7 @@ fn cases(ctx: &Context) -> Vec<Case> {
         flops: n,
     });
     v.push(Case {
-        name: format!("add bias [1, 64, 1, 1]"),
+        name: "add bias [1, 64, 1, 1]".to_string(),
         op: Box::new(Binary::Add),
         inputs: vec![big.clone(), vec![1, 64, 1, 1]],
         flops: n,

@@ -65,11 +65,7 @@ fn run(args: Args) -> Result<()> {
             return Err(Error::invalid(format!("--input {name}"), "given twice"));
         }
     }
-    let mut s = match Session::load_with(&args.model, &opts) {
-        // An input the model does not have: say which inputs it does have.
-        Err(e) => return Err(e),
-        Ok(s) => s,
-    };
+    let mut s = Session::load_with(&args.model, &opts)?;
     if args.info {
         let r = s.report();
         eprintln!("adapter: {}", s.context().describe());

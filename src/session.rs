@@ -34,6 +34,9 @@ pub struct TensorInfo {
 }
 
 /// Load-time options.
+/// `Session::profile`: (op kind, total GPU ms, dispatches) slowest first, and the total ms.
+pub type Profile = (Vec<(String, f64, usize)>, f64);
+
 #[derive(Clone, Debug, Default)]
 pub struct SessionOptions {
     pub import: ImportOptions,
@@ -258,7 +261,7 @@ impl Session {
 
     /// GPU time of one run per dispatch (each dispatch timed in its own pass with timestamp
     /// queries), summed per op kind: (op, total ms, dispatches), slowest first; and the total.
-    pub fn profile(&mut self) -> Result<(Vec<(String, f64, usize)>, f64)> {
+    pub fn profile(&mut self) -> Result<Profile> {
         let prof =
             crate::gpu::profiler::Profiler::new(&self.ctx, self.plan.dispatch_count().max(1))?;
         let times = self.ctx.run_profiled(self.plan.dispatches(), &prof)?;

@@ -89,6 +89,6 @@ fn a_malformed_cache_file_is_replaced() {
     cache.save();
     let again = TuneCache::open(Some(path.clone()));
     assert_eq!(again.len(), cache.len());
-    assert!(again.len() > 0);
+    assert!(!again.is_empty());
     let _ = std::fs::remove_dir_all(path.parent().unwrap());
 }

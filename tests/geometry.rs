@@ -360,7 +360,7 @@ fn crop_resize_to_network_grid() {
     let cr = CropResize::new(604, 964, 256, 512).unwrap();
     assert_eq!((cr.row0, cr.crop_h, cr.col0, cr.crop_w), (61, 482, 0, 964));
     // src = off + floor((i + 0.5) * crop / out)
-    assert_eq!(cr.src_rows[0], 61 + 0);
+    assert_eq!(cr.src_rows[0], 61);
     assert_eq!(cr.src_rows[1], 61 + 2); // floor(1.5 * 482 / 256) = floor(2.82)
     assert_eq!(cr.src_rows[255], 61 + 481);
     assert_eq!(cr.src_cols[1], 2);

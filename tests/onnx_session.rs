@@ -202,20 +202,18 @@ fn wrong_input_name_shape_and_missing_input() {
     let mut s = Session::from_bytes(&affine_model(true)).expect("load");
     let e = s
         .run(&HashMap::from([("nope".to_string(), x23())]))
-        .err()
-        .expect("must fail")
+        .expect_err("must fail")
         .to_string();
     assert!(e.contains("nope") && e.contains("\"x\""), "{e}");
     let e = s
         .run(&HashMap::from([("x".to_string(), Tensor::zeros(&[3, 2]))]))
-        .err()
-        .expect("must fail")
+        .expect_err("must fail")
         .to_string();
     assert!(
         e.contains("`x`") && e.contains("[2, 3]") && e.contains("[3, 2]"),
         "{e}"
     );
-    let e = s.run(&HashMap::new()).err().expect("must fail").to_string();
+    let e = s.run(&HashMap::new()).expect_err("must fail").to_string();
     assert!(e.contains("`x`") && e.contains("missing"), "{e}");
     // A declared static shape that the caller contradicts at load time.
     let mut o = SessionOptions::default();
@@ -235,11 +233,11 @@ fn npy_that_is_not_float32_or_is_malformed_is_an_error() {
     let d = tmpdir("npy");
     let p = d.join("ints.npy");
     npy::write(&p, &HostTensor::i64(vec![2], vec![1, 2])).expect("write");
-    let e = npy::read(&p, false).err().expect("must fail").to_string();
+    let e = npy::read(&p, false).expect_err("must fail").to_string();
     assert!(e.contains("ints.npy") && e.contains("float32"), "{e}");
     let g = d.join("garbage.npy");
     std::fs::write(&g, b"\x93NUMPY garbage").expect("write");
-    let e = npy::read(&g, false).err().expect("must fail").to_string();
+    let e = npy::read(&g, false).expect_err("must fail").to_string();
     assert!(e.contains("garbage.npy"), "{e}");
     // Round trip of a float32 file.
     let f = d.join("f.npy");

@@ -146,7 +146,9 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
             residual: Some(Residual::AfterActivation),
         },
     };
-    let cases: [(&MatMul, &[&[usize]], &[usize]); 9] = [
+    // (op, input shapes, expected output shape)
+    type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
+    let cases: [Case; 9] = [
         (&bias, &[&[3, 16, 16], &[16, 32], &[32]], &[3, 16, 32]),
         (&bias, &[&[2, 5, 128], &[128, 136], &[136]], &[2, 5, 136]),
         (&plain, &[&[7, 4], &[4, 8]], &[7, 8]),

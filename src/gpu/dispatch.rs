@@ -49,7 +49,7 @@ impl Context {
         workgroups: [u32; 3],
     ) -> Result<Dispatch> {
         let label = label.into();
-        let max = self.limits.max_storage_buffer_binding_size as u64;
+        let max = self.limits.max_storage_buffer_binding_size;
         for (i, b) in buffers.iter().enumerate() {
             if b.bytes() > max {
                 return Err(Error::Gpu(format!(

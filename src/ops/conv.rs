@@ -348,7 +348,7 @@ impl Conv2d {
             ConvKernel::K3s2 if sg && self.kernel != Some(ConvKernel::K3s2) => ConvKernel::K3s2sg,
             ConvKernel::Row8
                 if sg
-                    && self.kernel.map_or(true, |k| k == ConvKernel::K1sg)
+                    && self.kernel.is_none_or(|k| k == ConvKernel::K1sg)
                     && w[2] == 1
                     && w[3] == 1
                     && self.pads == [0; 4] =>

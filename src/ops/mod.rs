@@ -131,7 +131,7 @@ pub fn check_output(op: &str, outputs: &[&GpuTensor], expected: &[usize]) -> Res
 
 /// Rejects zero-sized dimensions, which no kernel dispatches for.
 pub fn non_empty(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
-    if shape.iter().any(|&d| d == 0) {
+    if shape.contains(&0) {
         return Err(Error::shape(
             op,
             tensor,

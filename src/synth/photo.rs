@@ -35,7 +35,7 @@ impl Lighting {
     /// The light of frame `index` of seed `seed` (its own RNG stream: the scene of the frame
     /// does not depend on whether RGB images are made).
     pub fn random(seed: u64, index: u64) -> Lighting {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0F_11_6874);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0F11_6874);
         rng.set_stream(index);
         let az = rng.random_range(0.0..std::f64::consts::TAU);
         let el = rng.random_range(15f64..65.0).to_radians();

@@ -342,7 +342,7 @@ impl Renderer {
         let mut photo_img = photo.map(|_| RgbImage::new(w as u32, h as u32));
         let c = cam.center;
         let buf: &mut [u8] = &mut img;
-        let mut photo_buf: Option<&mut [u8]> = photo_img.as_mut().map(|p| &mut **p);
+        let mut photo_buf: Option<&mut [u8]> = photo_img.as_deref_mut();
         for v in 0..h {
             let cands = cull.row(v);
             for u in 0..w {

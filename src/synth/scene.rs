@@ -972,6 +972,8 @@ impl<'a> Builder<'a> {
         }
     }
 
+    // 3.14, not PI: the value is part of every seeded dataset (changing it moves each person).
+    #[allow(clippy::approx_constant)]
     fn person_at(&mut self, c: DVec2) -> bool {
         let w = self.u(0.4, 0.65);
         let h = self.u(1.5, 1.95);

@@ -15,6 +15,7 @@
 //!   three [n, t, C] projections; also the forms transformers' SegFormer exports: the scale on q
 //!   and k before the product, k^T through Reshape/Transpose/Reshape (dynamo), a no-op Reshape
 //!   after the second MatMul, and k, v from a reduced sequence ([n, tk, C], efficient attention).
+//!
 //! A pattern only fires when the intermediate value has no other reader and is not a graph
 //! output (the grid chain excepted: it is only rerouted around, never rewritten).
 
