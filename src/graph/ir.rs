@@ -80,86 +80,92 @@ graph_ops! {
     TokenAttention(ops::token_attention::TokenAttention),
 }
 
-/// How an ONNX op type becomes an [`Op`]: one line per ONNX name.
+/// How an ONNX op type becomes an [`Op`].
 type Constructor = fn(&OnnxNode) -> Built<Op>;
 
-const REGISTRY: &[(&str, Constructor)] = &[
-    ("Conv", |n| ops::conv::ConvNode::from_onnx(n).map(Op::Conv)),
-    ("ConvTranspose", |n| {
+/// The ONNX names each constructor takes: one line per op (family).
+const REGISTRY: &[(&[&str], Constructor)] = &[
+    (&["Conv"], |n| {
+        ops::conv::ConvNode::from_onnx(n).map(Op::Conv)
+    }),
+    (&["ConvTranspose"], |n| {
         ops::conv_transpose::ConvTransposeNode::from_onnx(n).map(Op::ConvTranspose)
     }),
-    ("Relu", |n| Unary::from_onnx(n).map(Op::Unary)),
-    ("LeakyRelu", |n| Unary::from_onnx(n).map(Op::Unary)),
-    ("Clip", |n| Unary::from_onnx(n).map(Op::Unary)),
-    ("Sqrt", |n| Unary::from_onnx(n).map(Op::Unary)),
-    ("Erf", |n| Unary::from_onnx(n).map(Op::Unary)),
-    ("Sigmoid", |n| Unary::from_onnx(n).map(Op::Unary)),
-    ("Tanh", |n| Unary::from_onnx(n).map(Op::Unary)),
-    ("Gelu", |n| Unary::from_onnx(n).map(Op::Unary)),
-    ("Add", |n| Binary::from_onnx(n).map(Op::Binary)),
-    ("Sub", |n| Binary::from_onnx(n).map(Op::Binary)),
-    ("Mul", |n| Binary::from_onnx(n).map(Op::Binary)),
-    ("Div", |n| Binary::from_onnx(n).map(Op::Binary)),
-    ("Pow", |n| Binary::from_onnx(n).map(Op::Binary)),
-    ("Concat", |n| {
+    (
+        &[
+            "Relu",
+            "LeakyRelu",
+            "Clip",
+            "Sqrt",
+            "Erf",
+            "Sigmoid",
+            "Tanh",
+            "Gelu",
+        ],
+        |n| Unary::from_onnx(n).map(Op::Unary),
+    ),
+    (&["Add", "Sub", "Mul", "Div", "Pow"], |n| {
+        Binary::from_onnx(n).map(Op::Binary)
+    }),
+    (&["Concat"], |n| {
         ops::concat::Concat::from_onnx(n).map(Op::Concat)
     }),
-    ("Split", |n| ops::layout::Split::from_onnx(n).map(Op::Split)),
-    ("Slice", |_| Ok(Op::Slice(ops::layout::Slice::default()))),
-    ("Gather", |n| {
+    (&["Split"], |n| {
+        ops::layout::Split::from_onnx(n).map(Op::Split)
+    }),
+    (&["Slice"], |_| Ok(Op::Slice(ops::layout::Slice::default()))),
+    (&["Gather"], |n| {
         Ok(Op::Gather(ops::layout::GatherNode {
             axis: n.attrs.int("axis", 0),
         }))
     }),
-    ("Transpose", |n| {
+    (&["Transpose"], |n| {
         Ok(Op::Transpose(ops::layout::TransposeNode {
             perm: n.sizes("perm"),
         }))
     }),
-    ("Expand", |_| Ok(Op::Expand(ops::layout::Expand))),
-    ("Identity", |n| ops::view::View::from_onnx(n).map(Op::View)),
-    ("Reshape", |n| ops::view::View::from_onnx(n).map(Op::View)),
-    ("Flatten", |n| ops::view::View::from_onnx(n).map(Op::View)),
-    ("Squeeze", |n| ops::view::View::from_onnx(n).map(Op::View)),
-    ("Unsqueeze", |n| ops::view::View::from_onnx(n).map(Op::View)),
-    ("Shape", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
-    ("Cast", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
-    ("ConstantOfShape", |n| {
-        ShapeMath::from_onnx(n).map(Op::ShapeMath)
-    }),
-    ("Equal", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
-    ("Where", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
-    ("Range", |n| ShapeMath::from_onnx(n).map(Op::ShapeMath)),
-    ("MaxPool", |n| {
+    (&["Expand"], |_| Ok(Op::Expand(ops::layout::Expand))),
+    (
+        &["Identity", "Reshape", "Flatten", "Squeeze", "Unsqueeze"],
+        |n| ops::view::View::from_onnx(n).map(Op::View),
+    ),
+    (
+        &[
+            "Shape",
+            "Cast",
+            "ConstantOfShape",
+            "Equal",
+            "Where",
+            "Range",
+        ],
+        |n| ShapeMath::from_onnx(n).map(Op::ShapeMath),
+    ),
+    (&["MaxPool", "AveragePool", "GlobalAveragePool"], |n| {
         ops::pool::PoolNode::from_onnx(n).map(Op::Pool)
     }),
-    ("AveragePool", |n| {
-        ops::pool::PoolNode::from_onnx(n).map(Op::Pool)
-    }),
-    ("GlobalAveragePool", |n| {
-        ops::pool::PoolNode::from_onnx(n).map(Op::Pool)
-    }),
-    ("BatchNormalization", |n| {
+    (&["BatchNormalization"], |n| {
         ops::norm::BatchNorm::from_onnx(n).map(Op::BatchNorm)
     }),
-    ("LayerNormalization", |n| {
+    (&["LayerNormalization"], |n| {
         ops::norm::LayerNorm::from_onnx(n).map(Op::LayerNorm)
     }),
-    ("MatMul", |_| Ok(Op::MatMul(ops::matmul::MatMul::default()))),
-    ("Gemm", |n| ops::matmul::Gemm::from_onnx(n).map(Op::Gemm)),
-    ("Softmax", |n| {
+    (&["MatMul"], |_| {
+        Ok(Op::MatMul(ops::matmul::MatMul::default()))
+    }),
+    (&["Gemm"], |n| ops::matmul::Gemm::from_onnx(n).map(Op::Gemm)),
+    (&["Softmax"], |n| {
         ops::softmax::Softmax::from_onnx(n).map(Op::Softmax)
     }),
-    ("ReduceMean", |n| {
+    (&["ReduceMean"], |n| {
         ops::reduce::ReduceMeanNode::from_onnx(n).map(Op::ReduceMean)
     }),
-    ("GridSample", |n| {
+    (&["GridSample"], |n| {
         ops::warp::GridSample::from_onnx(n).map(Op::GridSample)
     }),
-    ("Resize", |n| {
+    (&["Resize"], |n| {
         ops::resize::ResizeNode::from_onnx(n).map(Op::Resize)
     }),
-    ("ArgMax", |n| {
+    (&["ArgMax"], |n| {
         ops::argmax::ArgMax::from_onnx(n).map(Op::ArgMax)
     }),
 ];
@@ -169,13 +175,13 @@ impl Op {
     pub fn from_onnx(n: &OnnxNode) -> Option<Built<Op>> {
         REGISTRY
             .iter()
-            .find(|(name, _)| *name == n.op_type)
+            .find(|(names, _)| names.contains(&n.op_type))
             .map(|(_, make)| make(n))
     }
 
     /// Every ONNX op type the importer maps.
     pub fn onnx_names() -> impl Iterator<Item = &'static str> {
-        REGISTRY.iter().map(|(name, _)| *name)
+        REGISTRY.iter().flat_map(|(names, _)| names.iter().copied())
     }
 
     /// The ONNX op type (or the fused op's name) for errors and profiles.

@@ -974,8 +974,22 @@ impl ConvNode {
 }
 
 /// A 1-D tensor [N, C, L] seen as the 2-D [N, C, 1, L].
-pub(crate) fn view_1d_as_2d(s: &[usize]) -> Option<Vec<usize>> {
+fn view_1d_as_2d(s: &[usize]) -> Option<Vec<usize>> {
     (s.len() == 3).then(|| vec![s[0], s[1], 1, s[2]])
+}
+
+/// A 2-D conv kernel over the node's x, w, optional bias and optional residual (inputs 0..4),
+/// a 1-D node's tensors seen as 2-D.
+pub(crate) fn conv_kernel(op: impl Op + 'static, cx: &NodeCx) -> Kernel {
+    let view = |i: usize| cx.opt(i).and_then(|v| view_1d_as_2d(v.shape));
+    Kernel {
+        op: Box::new(op),
+        inputs: (0..4)
+            .filter(|&i| cx.has(i))
+            .map(|i| (i, if i == 2 { None } else { view(i) }))
+            .collect(),
+        output: (0, view_1d_as_2d(cx.out_shape(0))),
+    }
 }
 
 impl GraphOp for ConvNode {
@@ -1053,18 +1067,6 @@ impl GraphOp for ConvNode {
                 Some(ConvKernel::Direct)
             },
         };
-        let view = |i: usize| cx.opt(i).and_then(|v| view_1d_as_2d(v.shape));
-        let mut inputs = vec![(0, view(0)), (1, view(1))];
-        if cx.has(2) {
-            inputs.push((2, None));
-        }
-        if cx.has(3) {
-            inputs.push((3, view(3)));
-        }
-        Ok(vec![Kernel {
-            op: Box::new(conv),
-            inputs,
-            output: (0, view_1d_as_2d(cx.out_shape(0))),
-        }])
+        Ok(vec![conv_kernel(conv, cx)])
     }
 }

@@ -530,7 +530,7 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
 
 // ---- The graph node: ONNX `ConvTranspose` (1-D and 2-D) ----
 
-use crate::ops::conv::view_1d_as_2d;
+use crate::ops::conv::conv_kernel;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::ops::window::{AutoPad, Window};
 
@@ -642,15 +642,6 @@ impl GraphOp for ConvTransposeNode {
                 None
             },
         };
-        let view = |i: usize| cx.opt(i).and_then(|v| view_1d_as_2d(v.shape));
-        let mut inputs = vec![(0, view(0)), (1, view(1))];
-        if cx.has(2) {
-            inputs.push((2, None));
-        }
-        Ok(vec![Kernel {
-            op: Box::new(ct),
-            inputs,
-            output: (0, view_1d_as_2d(cx.out_shape(0))),
-        }])
+        Ok(vec![conv_kernel(ct, cx)])
     }
 }

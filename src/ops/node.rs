@@ -59,27 +59,26 @@ impl<'a> NodeCx<'a> {
     /// The constant values of input `i` as integers; None when the input is omitted; an error
     /// naming it when it is computed at run time.
     pub fn const_ints(&self, i: usize, what: &str) -> Result<Option<Vec<i64>>> {
-        match self.opt(i) {
-            None => Ok(None),
-            Some(x) => match x.konst {
-                Some(t) => Ok(Some(t.as_i64())),
-                None => Err(self.err(format!(
-                    "input {i} ({what}, `{}`) is computed at run time; this runtime needs it constant (static shapes)",
-                    x.name
-                ))),
-            },
-        }
+        self.const_input(i, what, HostTensor::as_i64)
     }
     pub fn const_floats(&self, i: usize, what: &str) -> Result<Option<Vec<f32>>> {
-        match self.opt(i) {
-            None => Ok(None),
-            Some(x) => match x.konst {
-                Some(t) => Ok(Some(t.as_f32())),
-                None => Err(self.err(format!(
-                    "input {i} ({what}, `{}`) must be a constant",
-                    x.name
-                ))),
-            },
+        self.const_input(i, what, HostTensor::as_f32)
+    }
+    fn const_input<T>(
+        &self,
+        i: usize,
+        what: &str,
+        read: fn(&HostTensor) -> T,
+    ) -> Result<Option<T>> {
+        let Some(x) = self.opt(i) else {
+            return Ok(None);
+        };
+        match x.konst {
+            Some(t) => Ok(Some(read(t))),
+            None => Err(self.err(format!(
+                "input {i} ({what}, `{}`) is computed at run time; this runtime needs it constant",
+                x.name
+            ))),
         }
     }
     pub fn out_shape(&self, k: usize) -> &'a [usize] {
