@@ -8,8 +8,10 @@ pub mod dispatch;
 pub mod pipelines;
 pub mod pool;
 pub mod profiler;
+pub mod wgsl;
 
 pub use context::Context;
 pub use dispatch::{grid, Dispatch};
-pub use pipelines::{Pipeline, Shader};
+pub use pipelines::Pipeline;
+pub use wgsl::Shader;
 pub use profiler::Profiler;

@@ -10,31 +10,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
-use crate::gpu::Context;
-
-/// A WGSL source file compiled into the binary.
-#[derive(Clone, Copy, Debug)]
-pub struct Shader {
-    /// File stem under `shaders/`, e.g. `conv2d`.
-    pub name: &'static str,
-    pub source: &'static str,
-}
-
-/// `shader!("conv2d")` embeds `shaders/conv2d.wgsl`.
-#[macro_export]
-macro_rules! shader {
-    ($name:literal) => {
-        $crate::gpu::Shader {
-            name: $name,
-            source: include_str!(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/shaders/",
-                $name,
-                ".wgsl"
-            )),
-        }
-    };
-}
+use crate::gpu::{Context, Shader};
 
 /// A compiled compute pipeline and the bind group layout derived from it (once).
 pub struct Pipeline {

@@ -260,7 +260,7 @@ impl ConvKernel {
 }
 
 /// vec4 weight slots in the row8 / k3 shaders' uniform block (64 KiB minus the 80-byte header).
-const ROW8_WEIGHTS: usize = 4091;
+pub(crate) const UNIFORM_WEIGHTS: usize = 4091;
 
 /// Header of conv2d_row8.wgsl's uniform block; its weights follow.
 #[repr(C)]
@@ -313,14 +313,14 @@ impl Conv2d {
     /// added after the activation cannot be chunked.
     fn cin_chunk(&self, w: &[usize], cbg: usize) -> Option<usize> {
         let per_ci = w[2] * w[3] * cbg;
-        if w[1] * per_ci <= ROW8_WEIGHTS {
+        if w[1] * per_ci <= UNIFORM_WEIGHTS {
             Some(w[1])
-        } else if per_ci <= ROW8_WEIGHTS
+        } else if per_ci <= UNIFORM_WEIGHTS
             && self.epilogue.residual != Some(Residual::AfterActivation)
         {
             // Even chunks: 128 channels as 64 + 64 rather than 113 + 15 (same passes, and no
             // nearly empty last one).
-            let n = w[1].div_ceil(ROW8_WEIGHTS / per_ci);
+            let n = w[1].div_ceil(UNIFORM_WEIGHTS / per_ci);
             Some(w[1].div_ceil(n))
         } else {
             None
@@ -866,7 +866,7 @@ fn row8_dispatches(
         subgroup,
     } = g.shape;
     // Whole groups of `cbg` blocks per dispatch (cin_chunk guarantees at least one fits).
-    let blocks_per = ((ROW8_WEIGHTS / per_block) / cbg).max(1) * cbg;
+    let blocks_per = ((UNIFORM_WEIGHTS / per_block) / cbg).max(1) * cbg;
     // Only row8 maps workgroups to chunks of pixel blocks; the k3 family counts work items.
     let flat = g.kernel != ConvKernel::Row8;
     let owb = os[3].div_ceil(px) as u32;
@@ -906,7 +906,7 @@ fn row8_dispatches(
             _p: [0; 2],
         };
         // wt[((cbl * ncin + ci) * kh + ky) * kw + kx][lane] = w[4 (cb0 + cbl) + lane, ci0 + ci, ky, kx]
-        let mut packed = vec![0f32; ROW8_WEIGHTS * 4];
+        let mut packed = vec![0f32; UNIFORM_WEIGHTS * 4];
         let taps = kh * kw;
         for cbl in 0..blocks {
             for lane in 0..4 {

@@ -15,16 +15,19 @@ pub mod argmax;
 pub mod attention;
 pub mod concat;
 pub mod conv;
+mod conv_gen;
 pub mod conv_transpose;
 pub mod elementwise;
 pub mod layout;
 pub mod matmul;
+mod matmul_gen;
 pub mod norm;
 pub mod pool;
 pub mod reduce;
 pub mod resize;
 pub mod softmax;
 pub mod token_attention;
+mod token_attention_gen;
 pub mod warp;
 
 /// What `prepare` hands back: the dispatches to record, in order, and any GPU tensors they need

@@ -1,0 +1,233 @@
+//! WGSL composition: a shader is a source text (a file under `shaders/`, compiled in with
+//! `include_str!`, or the output of a Rust generator) whose `#include "NAME"` lines are
+//! replaced by shared parts, once per shader name, before wgpu sees it.
+//!
+//! Parts are either files under `shaders/common/` (`#include "common/epilogue.wgsl"`) or
+//! definitions the caller hands over, named by the directive: a uniform block declared with
+//! [`wgsl_struct!`](crate::wgsl_struct) (`#include "Params"`: the Rust struct and its WGSL
+//! twin come from one definition) or a constant from Rust. An unknown name becomes a line that
+//! naga rejects with the name in its message, so a broken include fails the shader tests and
+//! `Context::pipeline` (an error, not a panic). Composition runs once per shader name (the
+//! result is cached for the life of the process); the pipeline cache keys on that name.
+
+use std::collections::HashMap;
+use std::sync::{Mutex, OnceLock};
+
+/// A composed WGSL shader: its name (the pipeline cache's and dumps' key; distinct per source)
+/// and its final text, with every include resolved.
+#[derive(Clone, Copy, Debug)]
+pub struct Shader {
+    /// The file stem under `shaders/` (`conv2d_direct`) or the generated variant's name.
+    pub name: &'static str,
+    pub source: &'static str,
+}
+
+/// The shared parts under `shaders/common/`, by include name.
+const COMMON: &[(&str, &str)] = &[];
+
+/// The include names of the shared files (for the shader tests).
+pub fn common_parts() -> impl Iterator<Item = &'static str> {
+    COMMON.iter().map(|(n, _)| *n)
+}
+
+/// Replaces each `#include "NAME"` line of `src` by the part NAME: first from `defs` (the
+/// caller's Rust-made parts), else from the shared files; parts may include further parts
+/// (each at most once per shader, so two parts can share a third).
+pub fn compose(src: &str, defs: &[(&str, String)]) -> String {
+    let mut out = String::with_capacity(src.len() + 1024);
+    let mut seen = Vec::new();
+    expand(src, defs, &mut seen, &mut out, 0);
+    out
+}
+
+fn expand<'a>(
+    src: &'a str,
+    defs: &'a [(&str, String)],
+    seen: &mut Vec<&'a str>,
+    out: &mut String,
+    depth: usize,
+) {
+    for line in src.split_inclusive('\n') {
+        let Some(name) = include_name(line) else {
+            out.push_str(line);
+            continue;
+        };
+        if seen.contains(&name) {
+            continue;
+        }
+        let part = defs
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, t)| t.as_str())
+            .or_else(|| COMMON.iter().find(|(n, _)| *n == name).map(|(_, t)| *t));
+        match part {
+            // Depth bound: a part that includes itself through others stops here.
+            Some(text) if depth < 8 => {
+                seen.push(name);
+                expand(text, defs, seen, out, depth + 1);
+                if !out.ends_with('\n') {
+                    out.push('\n');
+                }
+            }
+            _ => out.push_str(&format!("unresolved_include \"{name}\";\n")),
+        }
+    }
+}
+
+/// NAME of a line `#include "NAME"` (leading and trailing white space allowed).
+fn include_name(line: &str) -> Option<&str> {
+    let rest = line.trim().strip_prefix("#include")?.trim();
+    rest.strip_prefix('"')?.strip_suffix('"')
+}
+
+/// Composed sources by shader name, each built once and kept for the process (a bounded set:
+/// one per shader file or generated variant).
+fn cache() -> &'static Mutex<HashMap<&'static str, &'static str>> {
+    static CACHE: OnceLock<Mutex<HashMap<&'static str, &'static str>>> = OnceLock::new();
+    CACHE.get_or_init(Default::default)
+}
+
+impl Shader {
+    /// The shader `name` whose text `build` makes (composing it); built on first use only.
+    pub fn cached(name: &'static str, build: impl FnOnce() -> String) -> Shader {
+        let mut map = cache().lock().unwrap_or_else(|p| p.into_inner());
+        let source = *map
+            .entry(name)
+            .or_insert_with(|| Box::leak(build().into_boxed_str()));
+        Shader { name, source }
+    }
+
+    /// A hand-written shader file's text with its includes resolved against `defs`.
+    pub fn hand(
+        name: &'static str,
+        raw: &'static str,
+        defs: impl FnOnce() -> Vec<(&'static str, String)>,
+    ) -> Shader {
+        Shader::cached(name, || compose(raw, &defs()))
+    }
+}
+
+/// `shader!("conv2d_direct")` is `shaders/conv2d_direct.wgsl`, composed;
+/// `shader!("conv2d_direct", ConvParams)` also defines the part `Params` (the
+/// [`wgsl_struct!`](crate::wgsl_struct) type's WGSL declaration) for its `#include "Params"`.
+#[macro_export]
+macro_rules! shader {
+    ($name:literal $(, $params:ty)* $(,)?) => {
+        $crate::gpu::Shader::hand(
+            $name,
+            include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $name, ".wgsl")),
+            || vec![$(("Params", <$params as $crate::gpu::wgsl::WgslStruct>::wgsl("Params")),)*],
+        )
+    };
+}
+
+/// A host struct that has a WGSL twin (see [`wgsl_struct!`](crate::wgsl_struct)).
+pub trait WgslStruct: bytemuck::Pod {
+    /// `struct NAME { field: type, ... }` in the Rust field order.
+    fn wgsl(name: &str) -> String;
+}
+
+/// The WGSL spelling of a field type (only types whose uniform layout matches `#[repr(C)]`).
+pub trait WgslType {
+    fn wgsl() -> String;
+}
+
+impl WgslType for u32 {
+    fn wgsl() -> String {
+        "u32".into()
+    }
+}
+impl WgslType for i32 {
+    fn wgsl() -> String {
+        "i32".into()
+    }
+}
+impl WgslType for f32 {
+    fn wgsl() -> String {
+        "f32".into()
+    }
+}
+impl WgslType for [f32; 4] {
+    fn wgsl() -> String {
+        "vec4<f32>".into()
+    }
+}
+impl WgslType for [u32; 4] {
+    fn wgsl() -> String {
+        "vec4<u32>".into()
+    }
+}
+impl WgslType for [i32; 4] {
+    fn wgsl() -> String {
+        "vec4<i32>".into()
+    }
+}
+impl<const N: usize> WgslType for [[f32; 4]; N] {
+    fn wgsl() -> String {
+        format!("array<vec4<f32>, {N}>")
+    }
+}
+impl<const N: usize> WgslType for [[u32; 4]; N] {
+    fn wgsl() -> String {
+        format!("array<vec4<u32>, {N}>")
+    }
+}
+impl<const N: usize> WgslType for [[i32; 4]; N] {
+    fn wgsl() -> String {
+        format!("array<vec4<i32>, {N}>")
+    }
+}
+
+/// Declares a `#[repr(C)]` Pod uniform struct and its WGSL declaration from one field list,
+/// so host and shader layouts cannot drift; shaders take it as `#include "Params"`.
+/// A doc comment on a field becomes a `//` comment in the WGSL.
+#[macro_export]
+macro_rules! wgsl_struct {
+    (
+        $(#[$meta:meta])*
+        $vis:vis struct $name:ident {
+            $($(#[doc = $doc:literal])* $fvis:vis $field:ident : $ty:ty),* $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[repr(C)]
+        #[derive(Clone, Copy, Default, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+        $vis struct $name {
+            $($(#[doc = $doc])* $fvis $field: $ty),*
+        }
+
+        impl $crate::gpu::wgsl::WgslStruct for $name {
+            fn wgsl(name: &str) -> String {
+                let mut s = format!("struct {name} {{\n");
+                $(
+                    $(s.push_str(&format!("    //{}\n", $doc));)*
+                    s.push_str(&format!(
+                        "    {}: {},\n",
+                        stringify!($field),
+                        <$ty as $crate::gpu::wgsl::WgslType>::wgsl()
+                    ));
+                )*
+                s.push_str("}\n");
+                s
+            }
+        }
+    };
+}
+
+/// Lines of generated WGSL (the generators' writer): joined with newlines, one at the end.
+#[derive(Default)]
+pub struct Lines(Vec<String>);
+
+impl Lines {
+    pub fn w(&mut self, line: impl Into<String>) {
+        self.0.push(line.into());
+    }
+    pub fn extend(&mut self, lines: Lines) {
+        self.0.extend(lines.0);
+    }
+    pub fn finish(self) -> String {
+        let mut s = self.0.join("\n");
+        s.push('\n');
+        s
+    }
+}
