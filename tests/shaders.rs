@@ -1,42 +1,40 @@
-//! Every shader file under shaders/ parses and validates with naga.
+//! Every shader the runtime can compile, composed (includes resolved, generated variants from
+//! their tables), parses and validates with naga; and the list covers every file under shaders/.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use bevrt::gpu::wgsl;
+
+/// naga's verdict on one WGSL text: None when it parses and validates.
+fn naga_error(src: &str) -> Option<String> {
+    let module = match naga::front::wgsl::parse_str(src) {
+        Ok(m) => m,
+        Err(e) => return Some(format!("parse: {}", e.emit_to_string(src))),
+    };
+    let mut v = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::all(),
+    );
+    v.validate(&module)
+        .err()
+        .map(|e| format!("validate: {}", e.emit_to_string(src)))
+}
 
 #[test]
-fn every_shader_validates_with_naga() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
-    let mut count = 0;
+fn every_composed_shader_validates_with_naga() {
+    let all = bevrt::ops::all_shaders();
     let mut failures = Vec::new();
-    let mut entries: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    entries.sort();
-    for path in entries {
-        if path.extension().and_then(|e| e.to_str()) != Some("wgsl") {
-            continue;
-        }
-        count += 1;
-        let src = std::fs::read_to_string(&path).unwrap();
-        let module = match naga::front::wgsl::parse_str(&src) {
-            Ok(m) => m,
-            Err(e) => {
-                failures.push(format!(
-                    "{}: parse: {}",
-                    path.display(),
-                    e.emit_to_string(&src)
-                ));
-                continue;
-            }
-        };
-        let mut v = naga::valid::Validator::new(
-            naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::all(),
+    let mut names = BTreeSet::new();
+    for s in &all {
+        assert!(names.insert(s.name), "two shaders named {}", s.name);
+        assert!(
+            !s.source.contains("#include"),
+            "{}: an include left unresolved",
+            s.name
         );
-        if let Err(e) = v.validate(&module) {
-            failures.push(format!(
-                "{}: validate: {}",
-                path.display(),
-                e.emit_to_string(&src)
-            ));
+        if let Some(e) = naga_error(s.source) {
+            failures.push(format!("{}: {e}", s.name));
         }
     }
     assert!(
@@ -44,5 +42,42 @@ fn every_shader_validates_with_naga() {
         "invalid shaders:\n{}",
         failures.join("\n")
     );
-    assert!(count >= 2, "expected shader files in {}", dir.display());
+    // 37 hand-written files, 7 conv variants, matmul_sg, token_attention_sg.
+    assert!(all.len() >= 46, "only {} shaders listed", all.len());
+}
+
+#[test]
+fn the_list_covers_every_shader_file_and_shared_part() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let listed: BTreeSet<&str> = bevrt::ops::all_shaders().iter().map(|s| s.name).collect();
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let path = e.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) == Some("wgsl") {
+            let stem = path.file_stem().unwrap().to_str().unwrap();
+            assert!(listed.contains(stem), "{} is not in ops::all_shaders", path.display());
+        }
+    }
+    let parts: BTreeSet<&str> = wgsl::common_parts().collect();
+    for e in std::fs::read_dir(dir.join("common")).unwrap() {
+        let name = format!("common/{}", e.unwrap().file_name().to_str().unwrap());
+        assert!(parts.contains(name.as_str()), "{name} is not a part gpu::wgsl knows");
+    }
+}
+
+#[test]
+fn an_unknown_include_is_a_naga_error_naming_it() {
+    let src = wgsl::compose("#include \"common/nope.wgsl\"\nfn f() {}\n", &[]);
+    let e = naga_error(&src).expect("an unresolved include must not validate");
+    assert!(src.contains("common/nope.wgsl"), "{src}");
+    assert!(e.contains("unresolved_include"), "{e}");
+}
+
+#[test]
+fn includes_resolve_once_and_nest() {
+    let defs = [
+        ("a", "#include \"b\"\nconst A: u32 = 1u;\n".to_string()),
+        ("b", "const B: u32 = 2u;".to_string()),
+    ];
+    let src = wgsl::compose("#include \"a\"\n  #include \"b\"  \nfn f() {}\n", &defs);
+    assert_eq!(src, "const B: u32 = 2u;\nconst A: u32 = 1u;\nfn f() {}\n");
 }

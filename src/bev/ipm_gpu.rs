@@ -15,13 +15,13 @@ use crate::{Error, Result};
 use super::ipm::IpmBaseline;
 use super::palette::UNKNOWN;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CompositeParams {
-    cells: u32,
-    cams: u32,
-    fill: u32,
-    _pad: u32,
+crate::wgsl_struct! {
+    pub(crate) struct CompositeParams {
+        cells: u32,
+        cams: u32,
+        fill: u32,
+        _pad: u32,
+    }
 }
 
 pub struct GpuIpmBaseline {

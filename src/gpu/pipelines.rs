@@ -1,11 +1,14 @@
 //! Shader modules and compute pipelines, each created once per specialization and cached.
 //!
-//! Shaders are files under `shaders/`, compiled into the binary with `include_str!` (see the
-//! [`shader!`](crate::shader) macro). A specialization is the set of WGSL `override` constants
+//! Shaders come composed from `gpu::wgsl` (files under `shaders/` compiled in with
+//! `include_str!`, or generated; includes resolved). A shader module is compiled once per
+//! shader name; with a dump folder set (`BEVRT_DUMP_SHADERS=DIR` or
+//! [`Context::dump_shaders_to`]) each compiled shader's WGSL is written as `DIR/<name>.wgsl`. A specialization is the set of WGSL `override` constants
 //! (kernel size, workgroup size, activation, ...); the cache key is shader name + entry point +
 //! those constants, so every op that asks for the same variant shares one pipeline.
 
 use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
@@ -19,17 +22,36 @@ pub struct Pipeline {
     pub layout: wgpu::BindGroupLayout,
 }
 
-#[derive(Default)]
 pub(crate) struct PipelineCache {
-    modules: Mutex<HashMap<&'static str, Arc<wgpu::ShaderModule>>>,
+    modules: Mutex<HashMap<&'static str, (Arc<wgpu::ShaderModule>, Shader)>>,
     pipelines: Mutex<HashMap<String, Arc<Pipeline>>>,
     created: AtomicUsize,
+    /// Where compiled shaders' WGSL is written (None: nowhere).
+    dump: Mutex<Option<PathBuf>>,
+}
+
+impl Default for PipelineCache {
+    fn default() -> Self {
+        PipelineCache {
+            modules: Default::default(),
+            pipelines: Default::default(),
+            created: Default::default(),
+            dump: Mutex::new(std::env::var_os("BEVRT_DUMP_SHADERS").map(PathBuf::from)),
+        }
+    }
 }
 
 impl PipelineCache {
     pub(crate) fn created(&self) -> usize {
         self.created.load(Ordering::Relaxed)
     }
+}
+
+/// Writes `shader`'s composed WGSL as `dir/<name>.wgsl`.
+fn dump(dir: &Path, shader: &Shader) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let path = dir.join(format!("{}.wgsl", shader.name));
+    std::fs::write(&path, shader.source).map_err(|e| Error::io(&path, e))
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -82,9 +104,24 @@ impl Context {
         Ok(p)
     }
 
+    /// From now on, writes the WGSL of every shader this context compiles as
+    /// `dir/<name>.wgsl`, and at once those it has compiled already.
+    pub fn dump_shaders_to(&self, dir: &Path) -> Result<()> {
+        *lock(&self.pipelines.dump) = Some(dir.to_path_buf());
+        let compiled: Vec<Shader> = lock(&self.pipelines.modules)
+            .values()
+            .map(|(_, s)| *s)
+            .collect();
+        compiled.iter().try_for_each(|s| dump(dir, s))
+    }
+
     fn module(&self, shader: &Shader) -> Result<Arc<wgpu::ShaderModule>> {
-        if let Some(m) = lock(&self.pipelines.modules).get(shader.name) {
+        if let Some((m, _)) = lock(&self.pipelines.modules).get(shader.name) {
             return Ok(m.clone());
+        }
+        // Written before compiling, so a shader that fails to compile can be read too.
+        if let Some(dir) = lock(&self.pipelines.dump).clone() {
+            dump(&dir, shader)?;
         }
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = self
@@ -95,12 +132,12 @@ impl Context {
             });
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!(
-                "compiling shaders/{}.wgsl: {e}",
+                "compiling shader `{}` (BEVRT_DUMP_SHADERS=DIR writes its WGSL): {e}",
                 shader.name
             )));
         }
         let module = Arc::new(module);
-        lock(&self.pipelines.modules).insert(shader.name, module.clone());
+        lock(&self.pipelines.modules).insert(shader.name, (module.clone(), *shader));
         Ok(module)
     }
 }

@@ -4,8 +4,8 @@
 //!
 //! Parts are either files under `shaders/common/` (`#include "common/epilogue.wgsl"`) or
 //! definitions the caller hands over, named by the directive: a uniform block declared with
-//! [`wgsl_struct!`](crate::wgsl_struct) (`#include "Params"`: the Rust struct and its WGSL
-//! twin come from one definition) or a constant from Rust. An unknown name becomes a line that
+//! [`wgsl_struct!`](crate::wgsl_struct) (`#include "ConvParams"`: the Rust struct and its WGSL
+//! twin come from one definition) or a constant from Rust (`ops::wgsl_parts` lists them). An unknown name becomes a line that
 //! naga rejects with the name in its message, so a broken include fails the shader tests and
 //! `Context::pipeline` (an error, not a panic). Composition runs once per shader name (the
 //! result is cached for the life of the process); the pipeline cache keys on that name.
@@ -97,90 +97,67 @@ impl Shader {
         Shader { name, source }
     }
 
-    /// A hand-written shader file's text with its includes resolved against `defs`.
-    pub fn hand(
+    /// The shader `name` from `raw` (a file's or a generator's text) with its includes
+    /// resolved against `defs` (the Rust-made parts) and the shared files; composed once.
+    pub fn composed(
         name: &'static str,
-        raw: &'static str,
-        defs: impl FnOnce() -> Vec<(&'static str, String)>,
+        raw: impl FnOnce() -> String,
+        defs: fn() -> Vec<(&'static str, String)>,
     ) -> Shader {
-        Shader::cached(name, || compose(raw, &defs()))
+        Shader::cached(name, || compose(&raw(), &defs()))
     }
-}
-
-/// `shader!("conv2d_direct")` is `shaders/conv2d_direct.wgsl`, composed;
-/// `shader!("conv2d_direct", ConvParams)` also defines the part `Params` (the
-/// [`wgsl_struct!`](crate::wgsl_struct) type's WGSL declaration) for its `#include "Params"`.
-#[macro_export]
-macro_rules! shader {
-    ($name:literal $(, $params:ty)* $(,)?) => {
-        $crate::gpu::Shader::hand(
-            $name,
-            include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $name, ".wgsl")),
-            || vec![$(("Params", <$params as $crate::gpu::wgsl::WgslStruct>::wgsl("Params")),)*],
-        )
-    };
 }
 
 /// A host struct that has a WGSL twin (see [`wgsl_struct!`](crate::wgsl_struct)).
 pub trait WgslStruct: bytemuck::Pod {
-    /// `struct NAME { field: type, ... }` in the Rust field order.
-    fn wgsl(name: &str) -> String;
+    /// The struct's name, in Rust and in WGSL.
+    const NAME: &'static str;
+    /// The WGSL member lines, in the Rust field order.
+    fn members() -> String;
+    /// `struct NAME { ... }`.
+    fn wgsl() -> String {
+        format!("struct {} {{\n{}}}\n", Self::NAME, Self::members())
+    }
+    /// (field, byte offset) of each Rust field, for the layout tests.
+    fn offsets() -> Vec<(&'static str, usize)>;
 }
 
-/// The WGSL spelling of a field type (only types whose uniform layout matches `#[repr(C)]`).
+/// The WGSL member declaration(s) of a field of this Rust type (only types whose uniform
+/// layout matches `#[repr(C)]`; the layout tests compare naga's offsets with Rust's).
 pub trait WgslType {
-    fn wgsl() -> String;
+    fn decl(name: &str) -> String;
 }
 
-impl WgslType for u32 {
-    fn wgsl() -> String {
-        "u32".into()
-    }
+macro_rules! scalar {
+    ($($t:ty => $w:literal),*) => {$(
+        impl WgslType for $t {
+            fn decl(name: &str) -> String {
+                format!("    {name}: {},\n", $w)
+            }
+        }
+        /// `[T; 4]` is a vec4, `[T; 4 k]` an array of k vec4s (16-byte stride, as uniform
+        /// arrays need), other lengths N separate members name_0 .. name_{N-1} (padding).
+        impl<const N: usize> WgslType for [$t; N] {
+            fn decl(name: &str) -> String {
+                match N {
+                    4 => format!("    {name}: vec4<{}>,\n", $w),
+                    n if n % 4 == 0 => format!("    {name}: array<vec4<{}>, {}>,\n", $w, n / 4),
+                    n => (0..n).map(|i| format!("    {name}_{i}: {},\n", $w)).collect(),
+                }
+            }
+        }
+        impl<const N: usize> WgslType for [[$t; 4]; N] {
+            fn decl(name: &str) -> String {
+                format!("    {name}: array<vec4<{}>, {N}>,\n", $w)
+            }
+        }
+    )*};
 }
-impl WgslType for i32 {
-    fn wgsl() -> String {
-        "i32".into()
-    }
-}
-impl WgslType for f32 {
-    fn wgsl() -> String {
-        "f32".into()
-    }
-}
-impl WgslType for [f32; 4] {
-    fn wgsl() -> String {
-        "vec4<f32>".into()
-    }
-}
-impl WgslType for [u32; 4] {
-    fn wgsl() -> String {
-        "vec4<u32>".into()
-    }
-}
-impl WgslType for [i32; 4] {
-    fn wgsl() -> String {
-        "vec4<i32>".into()
-    }
-}
-impl<const N: usize> WgslType for [[f32; 4]; N] {
-    fn wgsl() -> String {
-        format!("array<vec4<f32>, {N}>")
-    }
-}
-impl<const N: usize> WgslType for [[u32; 4]; N] {
-    fn wgsl() -> String {
-        format!("array<vec4<u32>, {N}>")
-    }
-}
-impl<const N: usize> WgslType for [[i32; 4]; N] {
-    fn wgsl() -> String {
-        format!("array<vec4<i32>, {N}>")
-    }
-}
+scalar!(u32 => "u32", i32 => "i32", f32 => "f32");
 
 /// Declares a `#[repr(C)]` Pod uniform struct and its WGSL declaration from one field list,
-/// so host and shader layouts cannot drift; shaders take it as `#include "Params"`.
-/// A doc comment on a field becomes a `//` comment in the WGSL.
+/// so host and shader layouts cannot drift; shaders take it as `#include "NAME"` (the part
+/// list is `ops::wgsl_parts`). A field of another such struct is flattened into its members.
 #[macro_export]
 macro_rules! wgsl_struct {
     (
@@ -197,18 +174,23 @@ macro_rules! wgsl_struct {
         }
 
         impl $crate::gpu::wgsl::WgslStruct for $name {
-            fn wgsl(name: &str) -> String {
-                let mut s = format!("struct {name} {{\n");
+            const NAME: &'static str = stringify!($name);
+            fn members() -> String {
+                let mut s = String::new();
                 $(
                     $(s.push_str(&format!("    //{}\n", $doc));)*
-                    s.push_str(&format!(
-                        "    {}: {},\n",
-                        stringify!($field),
-                        <$ty as $crate::gpu::wgsl::WgslType>::wgsl()
-                    ));
+                    s.push_str(&<$ty as $crate::gpu::wgsl::WgslType>::decl(stringify!($field)));
                 )*
-                s.push_str("}\n");
                 s
+            }
+            fn offsets() -> Vec<(&'static str, usize)> {
+                vec![$((stringify!($field), std::mem::offset_of!($name, $field))),*]
+            }
+        }
+
+        impl $crate::gpu::wgsl::WgslType for $name {
+            fn decl(_name: &str) -> String {
+                <$name as $crate::gpu::wgsl::WgslStruct>::members()
             }
         }
     };

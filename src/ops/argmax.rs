@@ -43,13 +43,13 @@ impl ArgMax {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct ArgParams {
-    rows: u32,
-    len: u32,
-    inner: u32,
-    _pad: u32,
+crate::wgsl_struct! {
+    pub(crate) struct ArgParams {
+        rows: u32,
+        len: u32,
+        inner: u32,
+        _pad: u32,
+    }
 }
 
 impl Op for ArgMax {

@@ -76,37 +76,37 @@ fn matrix(shape: &[usize]) -> Option<(usize, usize)> {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct ProjParams {
-    n: u32,
-    cin: u32,
-    rows: u32,
-    hw: u32,
-    heads: u32,
-    d: u32,
-    d4: u32,
-    oblocks: u32,
-    pchunks: u32,
-    groups: u32,
-    _pad: [u32; 2],
+crate::wgsl_struct! {
+    pub(crate) struct ProjParams {
+        n: u32,
+        cin: u32,
+        rows: u32,
+        hw: u32,
+        heads: u32,
+        d: u32,
+        d4: u32,
+        oblocks: u32,
+        pchunks: u32,
+        groups: u32,
+        _pad: [u32; 2],
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CoreParams {
-    n: u32,
-    heads: u32,
-    h: u32,
-    w: u32,
-    hp: u32,
-    wp: u32,
-    sh: u32,
-    sw: u32,
-    chunks: u32,
-    scale: f32,
-    groups: u32,
-    _pad: u32,
+crate::wgsl_struct! {
+    pub(crate) struct CoreParams {
+        n: u32,
+        heads: u32,
+        h: u32,
+        w: u32,
+        hp: u32,
+        wp: u32,
+        sh: u32,
+        sw: u32,
+        chunks: u32,
+        scale: f32,
+        groups: u32,
+        _pad: u32,
+    }
 }
 
 impl Op for WindowAttention {

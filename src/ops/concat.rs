@@ -20,13 +20,13 @@ pub struct Concat {
     pub axis: i64,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct ConcatParams {
-    n: u32,
-    chunk: u32,
-    out_chunk: u32,
-    offset: u32,
+crate::wgsl_struct! {
+    pub(crate) struct ConcatParams {
+        n: u32,
+        chunk: u32,
+        out_chunk: u32,
+        offset: u32,
+    }
 }
 
 impl Concat {

@@ -34,6 +34,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context, Pipeline};
+use crate::ops::conv_gen::{self, ConvVariant};
 use crate::ops::elementwise::Unary;
 use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
@@ -180,51 +181,47 @@ pub fn same_pads(
     }
 }
 
-/// The uniform block every conv shader reads (same layout in all conv2d_*.wgsl files).
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-pub(crate) struct ConvParams {
-    pub n: u32,
-    pub cin: u32,
-    pub h: u32,
-    pub w: u32,
-    pub cout: u32,
-    pub oh: u32,
-    pub ow: u32,
-    pub groups: u32,
-    pub kh: u32,
-    pub kw: u32,
-    pub sh: u32,
-    pub sw: u32,
-    pub dh: u32,
-    pub dw: u32,
-    pub pt: u32,
-    pub pl: u32,
-    pub cin_g: u32,
-    pub cout_g: u32,
-    pub blocks: u32,
-    pub chunks: u32,
-    pub alpha: f32,
-    pub beta: f32,
-    pub total: u32,
-    pub owb: u32,
+crate::wgsl_struct! {
+    /// The uniform block every conv shader reads (same layout in all conv2d_*.wgsl files).
+    pub(crate) struct ConvParams {
+        pub n: u32,
+        pub cin: u32,
+        pub h: u32,
+        pub w: u32,
+        pub cout: u32,
+        pub oh: u32,
+        pub ow: u32,
+        pub groups: u32,
+        pub kh: u32,
+        pub kw: u32,
+        pub sh: u32,
+        pub sw: u32,
+        pub dh: u32,
+        pub dw: u32,
+        pub pt: u32,
+        pub pl: u32,
+        pub cin_g: u32,
+        pub cout_g: u32,
+        pub blocks: u32,
+        pub chunks: u32,
+        pub alpha: f32,
+        pub beta: f32,
+        pub total: u32,
+        pub owb: u32,
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct PackParams {
-    cout: u32,
-    cin: u32,
-    khw: u32,
-    total: u32,
+crate::wgsl_struct! {
+    pub(crate) struct PackParams {
+        cout: u32,
+        cin: u32,
+        khw: u32,
+        total: u32,
+    }
 }
 
 /// Output pixels per invocation in the tiled and grouped kernels (the shaders' block width).
 const PX: usize = 4;
-
-/// The subgroup kernels' lane split (scripts/gen_conv2d_k3_sg.py --lanes): 4 blocks of 4 output
-/// channels x 2 pixel groups per 8-lane subgroup (k3sg_l2: 2 x 4).
-const K3SG_LANES: usize = 4;
 
 /// Work shape of a uniform-weight kernel (row8 and the generated k3 family): output rows, output
 /// pixels and 4-channel blocks one work item covers (an invocation; a subgroup for the `*sg`
@@ -238,23 +235,38 @@ struct UniformShape {
 }
 
 impl ConvKernel {
-    /// The uniform-weight kernels' work shape for an output width (the subgroup k3 kernel has a
-    /// 32-pixel-per-lane variant where whole 64-pixel units cover the row, 16 elsewhere);
-    /// None for the other kernels. Must match the generator arguments in the shader headers.
-    fn uniform_shape(self, ow: usize) -> Option<UniformShape> {
-        let (rows, px, cbg, subgroup) = match self {
-            ConvKernel::Row8 => (1, 8, 1, false),
-            ConvKernel::K3 | ConvKernel::K3s2 => (4, 16, 1, false),
-            ConvKernel::K3sg if ow % 64 == 0 || ow > 320 => (2, 64, K3SG_LANES, true),
-            ConvKernel::K3sg | ConvKernel::K3s2sg | ConvKernel::K1sg => (2, 32, K3SG_LANES, true),
-            ConvKernel::K3sgL2 => (2, 64, 2, true),
+    /// The generated kernel that runs `self` at output width `ow` (the subgroup k3 kernel has
+    /// a 32-pixel-per-lane variant where whole 64-pixel units cover the row, 16 elsewhere).
+    fn variant(self, ow: usize) -> Option<ConvVariant> {
+        Some(match self {
+            ConvKernel::K3 => conv_gen::K3,
+            ConvKernel::K3s2 => conv_gen::K3S2,
+            ConvKernel::K3sg if ow % conv_gen::K3SG.unit_px() == 0 || ow > 320 => conv_gen::K3SG,
+            ConvKernel::K3sg => conv_gen::K3SG16,
+            ConvKernel::K3sgL2 => conv_gen::K3SG_L2,
+            ConvKernel::K3s2sg => conv_gen::K3S2SG,
+            ConvKernel::K1sg => conv_gen::K1SG,
             _ => return None,
-        };
+        })
+    }
+
+    /// The uniform-weight kernels' work shape for an output width (row8's, or the generated
+    /// variant's, from the table the generator reads); None for the other kernels.
+    fn uniform_shape(self, ow: usize) -> Option<UniformShape> {
+        if self == ConvKernel::Row8 {
+            return Some(UniformShape {
+                rows: 1,
+                px: 8,
+                cbg: 1,
+                subgroup: false,
+            });
+        }
+        let v = self.variant(ow)?;
         Some(UniformShape {
-            rows,
-            px,
-            cbg,
-            subgroup,
+            rows: v.rows,
+            px: v.unit_px(),
+            cbg: v.blocks(),
+            subgroup: v.lanes > 0,
         })
     }
 }
@@ -262,29 +274,29 @@ impl ConvKernel {
 /// vec4 weight slots in the row8 / k3 shaders' uniform block (64 KiB minus the 80-byte header).
 pub(crate) const UNIFORM_WEIGHTS: usize = 4091;
 
-/// Header of conv2d_row8.wgsl's uniform block; its weights follow.
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Row8Params {
-    n: u32,
-    cin: u32,
-    h: u32,
-    w: u32,
-    cout: u32,
-    oh: u32,
-    ow: u32,
-    pt: u32,
-    blocks: u32,
-    chunks: u32,
-    total: u32,
-    owb: u32,
-    cb0: u32,
-    alpha: f32,
-    beta: f32,
-    _pad: u32,
-    ci0: u32,
-    ncin: u32,
-    _p: [u32; 2],
+crate::wgsl_struct! {
+    /// Header of conv2d_row8.wgsl's uniform block; its weights follow.
+    pub(crate) struct Row8Params {
+        n: u32,
+        cin: u32,
+        h: u32,
+        w: u32,
+        cout: u32,
+        oh: u32,
+        ow: u32,
+        pt: u32,
+        blocks: u32,
+        chunks: u32,
+        total: u32,
+        owb: u32,
+        cb0: u32,
+        alpha: f32,
+        beta: f32,
+        _pad: u32,
+        ci0: u32,
+        ncin: u32,
+        _p: [u32; 2],
+    }
 }
 
 impl Conv2d {
@@ -341,7 +353,7 @@ impl Conv2d {
     /// The kernel on this adapter: `kernel_for`, with `K3` taken by `K3sg` where the adapter
     /// has 8-lane subgroups (unless `K3` itself is forced).
     pub fn kernel_on(&self, ctx: &Context, x: &[usize], w: &[usize]) -> ConvKernel {
-        let sg = ctx.has_subgroups_of_8() && self.cin_chunk(w, K3SG_LANES).is_some();
+        let sg = ctx.has_subgroups_of_8() && self.cin_chunk(w, conv_gen::K3SG.blocks()).is_some();
         match self.kernel_for(x, w) {
             ConvKernel::K3 if sg && self.kernel == Some(ConvKernel::K3sgL2) => ConvKernel::K3sgL2,
             ConvKernel::K3 if sg && self.kernel != Some(ConvKernel::K3) => ConvKernel::K3sg,
@@ -516,16 +528,6 @@ fn conv_pipeline(
 ) -> Result<Arc<Pipeline>> {
     let base = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
     match kernel {
-        ConvKernel::K3 => ctx.pipeline(&shader!("conv2d_k3"), "main", &base),
-        ConvKernel::K3s2 => ctx.pipeline(&shader!("conv2d_k3s2"), "main", &base),
-        // 32-pixel units: the 16-pixels-per-lane variant (narrow or ragged rows)
-        ConvKernel::K3sg if kernel.uniform_shape(ow).is_some_and(|u| u.px == 32) => {
-            ctx.pipeline(&shader!("conv2d_k3sg16"), "main", &base)
-        }
-        ConvKernel::K3sg => ctx.pipeline(&shader!("conv2d_k3sg"), "main", &base),
-        ConvKernel::K3sgL2 => ctx.pipeline(&shader!("conv2d_k3sg_l2"), "main", &base),
-        ConvKernel::K3s2sg => ctx.pipeline(&shader!("conv2d_k3s2sg"), "main", &base),
-        ConvKernel::K1sg => ctx.pipeline(&shader!("conv2d_k1sg"), "main", &base),
         ConvKernel::Row8 => ctx.pipeline(
             &shader!("conv2d_row8"),
             "main",
@@ -561,6 +563,14 @@ fn conv_pipeline(
                 ("KW", kw as f64),
             ],
         ),
+        // The generated kernels, from conv_gen's table.
+        generated => match generated.variant(ow) {
+            Some(v) => ctx.pipeline(&v.shader(), "main", &base),
+            None => Err(Error::invalid(
+                "Conv",
+                format!("{generated:?} has no generated kernel"),
+            )),
+        },
     }
 }
 

@@ -38,16 +38,17 @@ pub(crate) struct ConvVariant {
 /// Lanes of the subgroups the `*sg` variants are written for.
 const SG: usize = 8;
 
-/// Every generated conv kernel. `conv.rs` picks among them by name (`variant`).
-pub(crate) const VARIANTS: [ConvVariant; 7] = [
-    v("conv2d_k3", 4, 16, 0, 1, 3),
-    v("conv2d_k3s2", 4, 16, 0, 2, 3),
-    v("conv2d_k3sg", 2, 32, 4, 1, 3),
-    v("conv2d_k3sg16", 2, 16, 4, 1, 3),
-    v("conv2d_k3sg_l2", 2, 16, 2, 1, 3),
-    v("conv2d_k3s2sg", 2, 16, 4, 2, 3),
-    v("conv2d_k1sg", 2, 16, 4, 1, 1),
-];
+/// Every generated conv kernel; `conv.rs` maps its `ConvKernel`s onto these.
+pub(crate) const K3: ConvVariant = v("conv2d_k3", 4, 16, 0, 1, 3);
+pub(crate) const K3S2: ConvVariant = v("conv2d_k3s2", 4, 16, 0, 2, 3);
+/// 32 pixels per lane: whole 64-pixel units (wide or 64-aligned rows).
+pub(crate) const K3SG: ConvVariant = v("conv2d_k3sg", 2, 32, 4, 1, 3);
+/// 16 pixels per lane: narrow or ragged rows.
+pub(crate) const K3SG16: ConvVariant = v("conv2d_k3sg16", 2, 16, 4, 1, 3);
+pub(crate) const K3SG_L2: ConvVariant = v("conv2d_k3sg_l2", 2, 16, 2, 1, 3);
+pub(crate) const K3S2SG: ConvVariant = v("conv2d_k3s2sg", 2, 16, 4, 2, 3);
+pub(crate) const K1SG: ConvVariant = v("conv2d_k1sg", 2, 16, 4, 1, 1);
+pub(crate) const VARIANTS: [ConvVariant; 7] = [K3, K3S2, K3SG, K3SG16, K3SG_L2, K3S2SG, K1SG];
 
 const fn v(
     name: &'static str,
@@ -67,12 +68,6 @@ const fn v(
     }
 }
 
-/// The table entry called `name` (names are the table's own constants, so always found by
-/// the op; None would be a typo caught by the conv tests).
-pub(crate) fn variant(name: &str) -> Option<&'static ConvVariant> {
-    VARIANTS.iter().find(|v| v.name == name)
-}
-
 impl ConvVariant {
     /// Output pixels one work item covers along a row (an invocation, or a whole subgroup).
     pub fn unit_px(&self) -> usize {
@@ -83,9 +78,14 @@ impl ConvVariant {
         }
     }
 
+    /// Output-channel blocks one work item covers.
+    pub fn blocks(&self) -> usize {
+        self.lanes.max(1)
+    }
+
     /// The composed shader (generated on first use).
-    pub fn shader(&'static self) -> Shader {
-        Shader::cached(self.name, || self.wgsl())
+    pub fn shader(self) -> Shader {
+        Shader::composed(self.name, move || self.wgsl(), crate::ops::wgsl_parts)
     }
 
     /// vec4s of an input row window: from column S ox - 4 for 3x3 (output pixel j, tap kx
@@ -347,42 +347,3 @@ fn ldv(plane: u32, iy: u32, cb: u32, w4: u32) -> vec4<f32> {{
     )
 }
 
-#[cfg(test)]
-mod port_proof {
-    //! Temporary: the Rust generators against the committed Python output, byte for byte.
-    macro_rules! file {
-        ($n:literal) => {
-            ($n, include_str!(concat!("../../shaders/", $n, ".wgsl")))
-        };
-    }
-    #[test]
-    fn generated_text_is_the_committed_files() {
-        let files = [
-            file!("conv2d_k3"),
-            file!("conv2d_k3s2"),
-            file!("conv2d_k3sg"),
-            file!("conv2d_k3sg16"),
-            file!("conv2d_k3sg_l2"),
-            file!("conv2d_k3s2sg"),
-            file!("conv2d_k1sg"),
-            file!("matmul_sg"),
-            file!("token_attention_sg"),
-        ];
-        let mut same = 0;
-        for (name, text) in files {
-            let gen = match name {
-                "matmul_sg" => crate::ops::matmul_gen::wgsl(),
-                "token_attention_sg" => crate::ops::token_attention_gen::wgsl(),
-                n => super::variant(n).unwrap().wgsl(),
-            };
-            if gen != text {
-                std::fs::write(format!("/tmp/gen_{name}.wgsl"), &gen).unwrap();
-                eprintln!("DIFFERS: {name} (written to /tmp/gen_{name}.wgsl)");
-            } else {
-                eprintln!("identical: {name} ({} bytes)", text.len());
-                same += 1;
-            }
-        }
-        assert_eq!(same, files.len());
-    }
-}

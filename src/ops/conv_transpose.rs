@@ -79,13 +79,13 @@ impl Default for ConvTranspose2d {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct PackParams {
-    cout: u32,
-    cin: u32,
-    khw: u32,
-    total: u32,
+crate::wgsl_struct! {
+    pub(crate) struct TransposePackParams {
+        cout: u32,
+        cin: u32,
+        khw: u32,
+        total: u32,
+    }
 }
 
 const OP: &str = "ConvTranspose";
@@ -510,7 +510,7 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
     let [cin, cout, kh, kw] = ws;
     let total = cout.div_ceil(4) * cin * kh * kw * 4;
     let packed = ctx.empty(&[total], DType::F32)?;
-    let pp = PackParams {
+    let pp = TransposePackParams {
         cout: cout as u32,
         cin: cin as u32,
         khw: (kh * kw) as u32,

@@ -118,13 +118,13 @@ pub fn erf(x: f64) -> f64 {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct UnaryParams {
-    n: u32,
-    alpha: f32,
-    beta: f32,
-    _pad: u32,
+crate::wgsl_struct! {
+    pub(crate) struct UnaryParams {
+        n: u32,
+        alpha: f32,
+        beta: f32,
+        _pad: u32,
+    }
 }
 
 impl Op for Unary {
@@ -250,15 +250,15 @@ pub fn broadcast_strides(shape: &[usize], out: &[usize]) -> Vec<usize> {
     strides
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct BinaryParams {
-    n: u32,
-    rank: u32,
-    _pad: [u32; 2],
-    shape: [u32; MAX_RANK],
-    a_strides: [u32; MAX_RANK],
-    b_strides: [u32; MAX_RANK],
+crate::wgsl_struct! {
+    pub(crate) struct BinaryParams {
+        n: u32,
+        rank: u32,
+        _pad: [u32; 2],
+        shape: [u32; MAX_RANK],
+        a_strides: [u32; MAX_RANK],
+        b_strides: [u32; MAX_RANK],
+    }
 }
 
 impl Op for Binary {

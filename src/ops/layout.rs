@@ -122,16 +122,16 @@ pub fn gather_cpu<T: Copy>(data: &[T], shape: &[usize], axis: usize, idx: &[i64]
     out
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CopyParams {
-    n: u32,
-    rank: u32,
-    src_base: i32,
-    dst_base: i32,
-    shape: [u32; MAX_RANK],
-    src_strides: [i32; MAX_RANK],
-    dst_strides: [i32; MAX_RANK],
+crate::wgsl_struct! {
+    pub(crate) struct CopyParams {
+        n: u32,
+        rank: u32,
+        src_base: i32,
+        dst_base: i32,
+        shape: [u32; MAX_RANK],
+        src_strides: [i32; MAX_RANK],
+        dst_strides: [i32; MAX_RANK],
+    }
 }
 
 fn check_rank(op: &str, shape: &[usize]) -> Result<()> {
@@ -188,13 +188,13 @@ fn copy_dispatch(
     )
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Transpose4Params {
-    copy: CopyParams,
-    s_l: i32,
-    d_a: i32,
-    _p: [u32; 2],
+crate::wgsl_struct! {
+    pub(crate) struct Transpose4Params {
+        copy: CopyParams,
+        s_l: i32,
+        d_a: i32,
+        _p: [u32; 2],
+    }
 }
 
 /// transpose4.wgsl where it applies: the destination's last axis L is contiguous there and
@@ -259,16 +259,16 @@ fn transpose4_dispatch(
     )?))
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct BlockParams {
-    n: u32,
-    chunk: u32,
-    src_stride: u32,
-    dst_stride: u32,
-    src_base: u32,
-    dst_base: u32,
-    _p: [u32; 2],
+crate::wgsl_struct! {
+    pub(crate) struct BlockParams {
+        n: u32,
+        chunk: u32,
+        src_stride: u32,
+        dst_stride: u32,
+        src_base: u32,
+        dst_base: u32,
+        _p: [u32; 2],
+    }
 }
 
 /// Copies `outer` contiguous blocks of `chunk` elements (the fast path of Concat and of
@@ -504,13 +504,13 @@ impl Gather {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct GatherParams {
-    n: u32,
-    k: u32,
-    axis_dim: u32,
-    inner: u32,
+crate::wgsl_struct! {
+    pub(crate) struct GatherParams {
+        n: u32,
+        k: u32,
+        axis_dim: u32,
+        inner: u32,
+    }
 }
 
 impl Op for Gather {

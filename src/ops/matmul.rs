@@ -16,6 +16,7 @@ use crate::gpu::{grid, Context};
 use crate::ops::conv::Epilogue;
 use crate::ops::elementwise::{broadcast_shape, broadcast_strides};
 use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::matmul_gen;
 use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
 
@@ -280,32 +281,33 @@ impl Gemm {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct MatmulParams {
-    m: u32,
-    n: u32,
-    k: u32,
-    rank: u32,
-    mb: u32,
-    nb: u32,
-    chunks: u32,
-    total: u32,
-    sam: u32,
-    sak: u32,
-    sbk: u32,
-    sbn: u32,
-    scm: u32,
-    scn: u32,
-    alpha: f32,
-    beta: f32,
-    act_alpha: f32,
-    act_beta: f32,
-    _p: [u32; 2],
-    shape: [u32; MAX_BATCH_RANK],
-    a_bs: [u32; MAX_BATCH_RANK],
-    b_bs: [u32; MAX_BATCH_RANK],
-    c_bs: [u32; MAX_BATCH_RANK],
+crate::wgsl_struct! {
+    pub(crate) struct MatmulParams {
+        m: u32,
+        n: u32,
+        k: u32,
+        rank: u32,
+        mb: u32,
+        nb: u32,
+        chunks: u32,
+        total: u32,
+        sam: u32,
+        sak: u32,
+        sbk: u32,
+        sbn: u32,
+        scm: u32,
+        scn: u32,
+        gemm_alpha: f32,
+        gemm_beta: f32,
+        /// the fused activation's (common/epilogue.wgsl)
+        alpha: f32,
+        beta: f32,
+        _p: [u32; 2],
+        shape: [u32; MAX_BATCH_RANK],
+        a_bs: [u32; MAX_BATCH_RANK],
+        b_bs: [u32; MAX_BATCH_RANK],
+        c_bs: [u32; MAX_BATCH_RANK],
+    }
 }
 
 const WG: u32 = 64;
@@ -336,6 +338,22 @@ fn shared_b_fits(plan: &Plan) -> bool {
         && plan.beta == 1.0
 }
 
+crate::wgsl_struct! {
+    /// matmul_sg's uniform block.
+    pub(crate) struct SgParams {
+        rows: u32,
+        k4: u32,
+        n4: u32,
+        /// 8-column blocks
+        nb: u32,
+        /// invocations (8 per subgroup)
+        total: u32,
+        alpha: f32,
+        beta: f32,
+        _p: u32,
+    }
+}
+
 /// The matmul_sg.wgsl dispatch: 8-lane subgroups sharing B loads by broadcast. `bindings`:
 /// a, b, c (or a stand-in), residual (or a stand-in), y, as prepare_plan binds them.
 fn shared_b(
@@ -347,27 +365,16 @@ fn shared_b(
 ) -> Result<Prepared> {
     let rows = plan.batch.iter().product::<usize>() * plan.m;
     let nb = plan.n / 8;
-    let total = (rows.div_ceil(64) * nb * 8) as u32;
-    #[repr(C)]
-    #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-    struct SgParams {
-        rows: u32,
-        k4: u32,
-        n4: u32,
-        nb: u32,
-        total: u32,
-        act_alpha: f32,
-        act_beta: f32,
-        _p: u32,
-    }
+    // One subgroup (8 lanes of matmul_gen::ROWS rows) per row block and column block.
+    let total = (rows.div_ceil(8 * matmul_gen::ROWS) * nb * 8) as u32;
     let p = SgParams {
         rows: rows as u32,
         k4: (plan.k / 4) as u32,
         n4: (plan.n / 4) as u32,
         nb: nb as u32,
         total,
-        act_alpha,
-        act_beta,
+        alpha: act_alpha,
+        beta: act_beta,
         _p: 0,
     };
     let consts = [
@@ -376,7 +383,7 @@ fn shared_b(
         ("HAS_C", plan.c.is_some() as u8 as f64),
         ("WG", SG_WG as f64),
     ];
-    let pipe = ctx.pipeline(&shader!("matmul_sg"), "main", &consts)?;
+    let pipe = ctx.pipeline(&matmul_gen::shader(), "main", &consts)?;
     let d = ctx.dispatch(
         format!("MatMul sg {}x{}x{} x{rows} rows", plan.m, plan.n, plan.k),
         &pipe,
@@ -439,10 +446,10 @@ fn prepare_plan(
         sak: u(plan.sa[1]),
         sbk: u(plan.sb[0]),
         sbn: u(plan.sb[1]),
-        alpha: plan.alpha,
-        beta: plan.beta,
-        act_alpha,
-        act_beta,
+        gemm_alpha: plan.alpha,
+        gemm_beta: plan.beta,
+        alpha: act_alpha,
+        beta: act_beta,
         ..Default::default()
     };
     // Narrow outputs use the flat mapping (see matmul.wgsl): `total` counts invocations there.

@@ -17,7 +17,7 @@ pub(crate) const ROWS: usize = 8;
 
 /// The composed shader (generated on first use).
 pub(crate) fn shader() -> Shader {
-    Shader::cached("matmul_sg", wgsl)
+    Shader::composed("matmul_sg", wgsl, crate::ops::wgsl_parts)
 }
 
 pub(crate) fn wgsl() -> String {

@@ -5,10 +5,13 @@
 //!   here, so running a prepared op only records its dispatches;
 //! - the **CPU twin** (`cpu`): a plain Rust reference the tests compare against.
 //!
-//! The shaders live in `shaders/<op>*.wgsl`.
+//! The shaders live in `shaders/<op>*.wgsl` (composed by `gpu::wgsl`: `#include` of the
+//! shared parts under `shaders/common/` and of the Rust-made parts in [`wgsl_parts`]); the
+//! generated kernels next to their op (`conv_gen.rs`, `matmul_gen.rs`,
+//! `token_attention_gen.rs`). [`all_shaders`] lists every shader the runtime can compile.
 
 use crate::error::{Error, Result};
-use crate::gpu::{Context, Dispatch};
+use crate::gpu::{Context, Dispatch, Shader};
 use crate::tensor::{DType, GpuTensor, Tensor};
 
 pub mod argmax;
@@ -155,4 +158,87 @@ pub fn last_axis_run(shape: &[usize]) -> usize {
 /// Bytes of a `#[repr(C)]` parameter struct for the uniform at the end of a bind group.
 pub fn params_bytes<T: bytemuck::Pod>(p: &T) -> Vec<u8> {
     bytemuck::bytes_of(p).to_vec()
+}
+
+/// The Rust-made WGSL parts a shader can `#include` by name: the uniform structs declared with
+/// `wgsl_struct!` and the constants the host and the shaders share.
+pub(crate) fn wgsl_parts() -> Vec<(&'static str, String)> {
+    vec![(
+        "consts",
+        format!(
+            "// vec4 weight slots of the uniform-weight conv kernels (ops/conv.rs).\n\
+             const UNIFORM_WEIGHTS: u32 = {}u;\n",
+            conv::UNIFORM_WEIGHTS
+        ),
+    )]
+}
+
+/// `shader!("conv2d_direct")`: `shaders/conv2d_direct.wgsl` composed (includes resolved
+/// against `ops::wgsl_parts` and `shaders/common/`), once per process.
+#[macro_export]
+macro_rules! shader {
+    ($name:literal) => {
+        $crate::gpu::Shader::composed(
+            $name,
+            || {
+                include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $name, ".wgsl"))
+                    .to_string()
+            },
+            $crate::ops::wgsl_parts,
+        )
+    };
+}
+
+/// Every hand-written shader, as `shader!` composes it (the shader tests check the list
+/// against the files under `shaders/`).
+fn hand_shaders() -> Vec<Shader> {
+    vec![
+        crate::shader!("argmax"),
+        crate::shader!("attention"),
+        crate::shader!("attention_proj"),
+        crate::shader!("batchnorm"),
+        crate::shader!("binary"),
+        crate::shader!("block_copy"),
+        crate::shader!("concat"),
+        crate::shader!("concat_run"),
+        crate::shader!("conv2d_direct"),
+        crate::shader!("conv2d_grouped"),
+        crate::shader!("conv2d_pack"),
+        crate::shader!("conv2d_row8"),
+        crate::shader!("conv2d_tiled"),
+        crate::shader!("conv_transpose2d_direct"),
+        crate::shader!("conv_transpose2d_k2s2"),
+        crate::shader!("conv_transpose2d_pack"),
+        crate::shader!("conv_transpose2d_s2"),
+        crate::shader!("gather"),
+        crate::shader!("ipm_composite"),
+        crate::shader!("layernorm"),
+        crate::shader!("layernorm_v4"),
+        crate::shader!("matmul"),
+        crate::shader!("matmul_v4"),
+        crate::shader!("pixel_shuffle2x2"),
+        crate::shader!("pool"),
+        crate::shader!("reduce"),
+        crate::shader!("resize"),
+        crate::shader!("resize2d"),
+        crate::shader!("resize_nearest2x"),
+        crate::shader!("row_stats"),
+        crate::shader!("softmax"),
+        crate::shader!("strided_copy"),
+        crate::shader!("token_attention"),
+        crate::shader!("token_attention_v4"),
+        crate::shader!("transpose4"),
+        crate::shader!("unary"),
+        crate::shader!("warp"),
+    ]
+}
+
+/// Every shader the runtime can compile, composed: each hand-written file under `shaders/`
+/// and each generated variant (the conv table, matmul_sg, token_attention_sg).
+pub fn all_shaders() -> Vec<Shader> {
+    let mut all = hand_shaders();
+    all.extend(conv_gen::VARIANTS.iter().map(|v| v.shader()));
+    all.push(matmul_gen::shader());
+    all.push(token_attention_gen::shader());
+    all
 }

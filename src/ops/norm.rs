@@ -39,13 +39,13 @@ pub struct BatchNorm {
     pub epsilon: f32,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct NormParams {
-    rows: u32,
-    len: u32,
-    inner: u32,
-    eps: f32,
+crate::wgsl_struct! {
+    pub(crate) struct NormParams {
+        rows: u32,
+        len: u32,
+        inner: u32,
+        eps: f32,
+    }
 }
 
 fn check_size(op: &str, shape: &[usize]) -> Result<()> {
@@ -255,13 +255,13 @@ impl Op for ChannelLayerNorm {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct BnParams {
-    total: u32,
-    c: u32,
-    inner: u32,
-    eps: f32,
+crate::wgsl_struct! {
+    pub(crate) struct BnParams {
+        total: u32,
+        c: u32,
+        inner: u32,
+        eps: f32,
+    }
 }
 
 const BN_INPUTS: [&str; 5] = ["x", "scale", "bias", "mean", "var"];

@@ -81,19 +81,19 @@ impl Pool {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    include_pad: u32,
-    _p: [u32; 2],
-    in_size: [i32; 4],
-    out_size: [i32; 4],
-    kernel: [i32; 4],
-    stride: [i32; 4],
-    pad_begin: [i32; 4],
-    pad_end: [i32; 4],
-    dilation: [i32; 4],
+crate::wgsl_struct! {
+    pub(crate) struct PoolParams {
+        n: u32,
+        include_pad: u32,
+        _p: [u32; 2],
+        in_size: [i32; 4],
+        out_size: [i32; 4],
+        kernel: [i32; 4],
+        stride: [i32; 4],
+        pad_begin: [i32; 4],
+        pad_end: [i32; 4],
+        dilation: [i32; 4],
+    }
 }
 
 fn v4(a: [i32; 3]) -> [i32; 4] {
@@ -122,7 +122,7 @@ impl Op for Pool {
     ) -> Result<Prepared> {
         let d = self.dims(&inputs[0].shape)?;
         let n = outputs[0].numel() as u32;
-        let p = Params {
+        let p = PoolParams {
             n,
             include_pad: matches!(
                 self.kind,

@@ -54,16 +54,16 @@ impl ReduceMean {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    rank: u32,
-    count: u32,
-    _pad: u32,
-    out_shape: [u32; MAX_RANK],
-    red_shape: [u32; MAX_RANK],
-    strides: [u32; MAX_RANK],
+crate::wgsl_struct! {
+    pub(crate) struct ReduceParams {
+        n: u32,
+        rank: u32,
+        count: u32,
+        _pad: u32,
+        out_shape: [u32; MAX_RANK],
+        red_shape: [u32; MAX_RANK],
+        strides: [u32; MAX_RANK],
+    }
 }
 
 impl Op for ReduceMean {
@@ -100,7 +100,7 @@ impl Op for ReduceMean {
         let x = &inputs[0].shape;
         let (kept, red) = self.split(x)?;
         let st = strides(x);
-        let mut p = Params {
+        let mut p = ReduceParams {
             n: numel(&kept) as u32,
             rank: x.len().max(1) as u32,
             count: numel(&red) as u32,
@@ -161,13 +161,13 @@ pub struct RowStats {
     pub epsilon: f32,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct StatsParams {
-    rows: u32,
-    len: u32,
-    eps: f32,
-    _pad: u32,
+crate::wgsl_struct! {
+    pub(crate) struct StatsParams {
+        rows: u32,
+        len: u32,
+        eps: f32,
+        _pad: u32,
+    }
 }
 
 impl RowStats {

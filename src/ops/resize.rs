@@ -214,33 +214,33 @@ impl Resize {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    rank: u32,
-    extrapolation: f32,
-    _pad: u32,
-    out_shape: [u32; MAX_RANK],
-    in_strides: [u32; MAX_RANK],
-    offsets: [u32; MAX_RANK],
-    counts: [u32; MAX_RANK],
+crate::wgsl_struct! {
+    pub(crate) struct ResizeParams {
+        n: u32,
+        rank: u32,
+        extrapolation: f32,
+        _pad: u32,
+        out_shape: [u32; MAX_RANK],
+        in_strides: [u32; MAX_RANK],
+        offsets: [u32; MAX_RANK],
+        counts: [u32; MAX_RANK],
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params2d {
-    n: u32,
-    in_h: u32,
-    in_w: u32,
-    out_h: u32,
-    out_w: u32,
-    cy: u32,
-    cx: u32,
-    off_y: u32,
-    off_x: u32,
-    extrapolation: f32,
-    _p: [u32; 2],
+crate::wgsl_struct! {
+    pub(crate) struct Resize2dParams {
+        n: u32,
+        in_h: u32,
+        in_w: u32,
+        out_h: u32,
+        out_w: u32,
+        cy: u32,
+        cx: u32,
+        off_y: u32,
+        off_x: u32,
+        extrapolation: f32,
+        _p: [u32; 2],
+    }
 }
 
 impl Op for Resize {
@@ -279,7 +279,7 @@ impl Op for Resize {
             data: wts,
         })?;
         let st = strides(x);
-        let mut p = Params {
+        let mut p = ResizeParams {
             n: outputs[0].numel() as u32,
             rank: x.len() as u32,
             extrapolation: self.extrapolation_value,
@@ -331,7 +331,7 @@ impl Op for Resize {
             });
         }
         if leading_identity {
-            let q = Params2d {
+            let q = Resize2dParams {
                 n: p.n,
                 in_h: x[r - 2] as u32,
                 in_w: x[r - 1] as u32,

@@ -70,13 +70,13 @@ impl Softmax {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct SoftmaxParams {
-    rows: u32,
-    len: u32,
-    inner: u32,
-    _pad: u32,
+crate::wgsl_struct! {
+    pub(crate) struct SoftmaxParams {
+        rows: u32,
+        len: u32,
+        inner: u32,
+        _pad: u32,
+    }
 }
 
 impl Op for Softmax {

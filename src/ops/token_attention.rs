@@ -12,6 +12,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::token_attention_gen;
 use crate::shader;
 use crate::tensor::{numel, shape_str, GpuTensor, Tensor};
 
@@ -27,19 +28,19 @@ pub struct TokenAttention {
     pub scale: f32,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    t: u32,
-    c: u32,
-    heads: u32,
-    chunks: u32,
-    qblocks: u32,
-    groups: u32,
-    scale: f32,
-    tk: u32,
-    _pad: [u32; 3],
+crate::wgsl_struct! {
+    pub(crate) struct TokenAttentionParams {
+        n: u32,
+        t: u32,
+        c: u32,
+        heads: u32,
+        chunks: u32,
+        qblocks: u32,
+        groups: u32,
+        scale: f32,
+        tk: u32,
+        _pad: [u32; 3],
+    }
 }
 
 impl TokenAttention {
@@ -122,9 +123,11 @@ impl Op for TokenAttention {
         // 8-lane subgroups of 8 queries sharing key / value loads (lavapipe), else whole vec4
         // head slices: the vec4 variant (a quarter of the load instructions), else scalar.
         let vec4 = d % 4 == 0 && c % 4 == 0;
-        let pipeline = if vec4 && ctx.has_subgroups_of_8() && d <= 32 && t % 8 == 0 {
+        let pipeline = if vec4 && ctx.has_subgroups_of_8()
+            && d <= 4 * token_attention_gen::MAX_N4
+            && t % 8 == 0 {
             ctx.pipeline(
-                &shader!("token_attention_sg"),
+                &token_attention_gen::shader(),
                 "main",
                 &[("N4", n4 as f64), ("WG", wg as f64)],
             )?
@@ -146,7 +149,7 @@ impl Op for TokenAttention {
                 ],
             )?
         };
-        let params = Params {
+        let params = TokenAttentionParams {
             n: n as u32,
             t: t as u32,
             c: c as u32,

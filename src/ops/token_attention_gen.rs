@@ -16,7 +16,7 @@ pub(crate) const MAX_N4: usize = 8;
 
 /// The composed shader (generated on first use).
 pub(crate) fn shader() -> Shader {
-    Shader::cached("token_attention_sg", wgsl)
+    Shader::composed("token_attention_sg", wgsl, crate::ops::wgsl_parts)
 }
 
 pub(crate) fn wgsl() -> String {

@@ -124,17 +124,17 @@ pub struct GridSample {
     pub align_corners: bool,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct WarpParams {
-    n: u32,
-    c: u32,
-    hi: u32,
-    wi: u32,
-    ho: u32,
-    wo: u32,
-    h_stride: u32,
-    total: u32,
+crate::wgsl_struct! {
+    pub(crate) struct WarpParams {
+        n: u32,
+        c: u32,
+        hi: u32,
+        wi: u32,
+        ho: u32,
+        wo: u32,
+        h_stride: u32,
+        total: u32,
+    }
 }
 
 fn check_u32(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
