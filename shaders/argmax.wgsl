@@ -6,16 +6,11 @@
 override LAST: u32 = 0u;
 override MIN: u32 = 0u;
 
-struct Params {
-    rows: u32,
-    len: u32,
-    inner: u32,
-    _pad: u32,
-}
+#include "ArgParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<u32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: ArgParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

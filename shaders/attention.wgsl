@@ -22,24 +22,11 @@ override CH: u32 = 8u;     // vec4s of output per workgroup, min(N4, 8)
 override WS: u32 = 8u;     // window size; the workgroup has WS * WS invocations
 override MASK: u32 = 0u;   // Swin shifted-window mask
 
-struct Params {
-    n: u32,
-    heads: u32,
-    h: u32,
-    w: u32,
-    hp: u32,
-    wp: u32,
-    sh: u32,
-    sw: u32,
-    chunks: u32,
-    scale: f32,
-    groups: u32,
-    _pad: u32,
-}
+#include "CoreParams"
 
 @group(0) @binding(0) var<storage, read> qkv: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: CoreParams;
 
 // Swin region of a rolled coordinate along one axis: [0, size - WS), [size - WS, size - s),
 // [size - s, size); a single region when that axis is not shifted.

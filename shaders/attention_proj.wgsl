@@ -13,26 +13,13 @@
 
 override LAYOUT: u32 = 0u;
 
-struct Params {
-    n: u32,
-    cin: u32,
-    rows: u32,
-    hw: u32,
-    heads: u32,
-    d: u32,
-    d4: u32,
-    oblocks: u32,
-    pchunks: u32,
-    groups: u32,
-    _pad0: u32,
-    _pad1: u32,
-}
+#include "ProjParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> w: array<f32>;
 @group(0) @binding(2) var<storage, read> b: array<f32>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
-@group(0) @binding(4) var<uniform> p: Params;
+@group(0) @binding(4) var<uniform> p: ProjParams;
 
 // Weight row of output row r, or -1 when r is a padding row of LAYOUT 1 (or past the end).
 fn weight_row(r: u32) -> i32 {

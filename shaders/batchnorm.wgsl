@@ -1,12 +1,7 @@
 // Inference BatchNormalization over [N, C, inner]: y = (x - mean[c]) / sqrt(var[c] + eps) *
 // scale[c] + bias[c]; one invocation per element.
 
-struct Params {
-    total: u32,
-    c: u32,
-    inner: u32,
-    eps: f32,
-}
+#include "BnParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> scale: array<f32>;
@@ -14,7 +9,7 @@ struct Params {
 @group(0) @binding(3) var<storage, read> mean: array<f32>;
 @group(0) @binding(4) var<storage, read> var_: array<f32>;
 @group(0) @binding(5) var<storage, read_write> y: array<f32>;
-@group(0) @binding(6) var<uniform> p: Params;
+@group(0) @binding(6) var<uniform> p: BnParams;
 
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

@@ -9,20 +9,12 @@
 override OP: u32 = 0u;
 override RUN: u32 = 1u;
 
-struct Params {
-    n: u32, // invocations: elements / RUN
-    rank: u32,
-    _pad0: u32,
-    _pad1: u32,
-    shape: array<vec4<u32>, 2>,     // output dims, outermost first
-    a_strides: array<vec4<u32>, 2>, // element strides of a per output dim (0 = broadcast)
-    b_strides: array<vec4<u32>, 2>,
-}
+#include "BinaryParams"
 
 @group(0) @binding(0) var<storage, read> a: array<f32>;
 @group(0) @binding(1) var<storage, read> b: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
-@group(0) @binding(3) var<uniform> p: Params;
+@group(0) @binding(3) var<uniform> p: BinaryParams;
 
 fn combine(x: f32, y: f32) -> f32 {
     switch OP {

@@ -1,15 +1,6 @@
 // Block copy (Concat, contiguous slices): `outer` blocks of `chunk` contiguous elements,
 // block o read at src_base + o * src_stride and written at dst_base + o * dst_stride.
-struct BlockParams {
-    n: u32,
-    chunk: u32,
-    src_stride: u32,
-    dst_stride: u32,
-    src_base: u32,
-    dst_base: u32,
-    _p0: u32,
-    _p1: u32,
-}
+#include "BlockParams"
 
 @group(0) @binding(0) var<storage, read> src: array<f32>;
 @group(0) @binding(1) var<storage, read_write> dst: array<f32>;

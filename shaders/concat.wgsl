@@ -2,16 +2,11 @@
 // times the inner size) is copied into the output [outer, out_chunk] at column `offset`.
 // Words are copied as u32, so f32, u32 and i32 tensors all work, bit-exactly.
 
-struct Params {
-    n: u32,
-    chunk: u32,
-    out_chunk: u32,
-    offset: u32,
-}
+#include "ConcatParams"
 
 @group(0) @binding(0) var<storage, read> x: array<u32>;
 @group(0) @binding(1) var<storage, read_write> y: array<u32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: ConcatParams;
 
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

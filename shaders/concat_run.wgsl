@@ -3,26 +3,21 @@
 // output column offset and row length are whole vec4s. On lavapipe a storage access costs the
 // same per lane whatever its width, and the index division is paid once per run, not per word.
 
-struct Params {
-    n4: u32,
-    chunk4: u32,
-    out_chunk4: u32,
-    offset4: u32,
-}
+#include "ConcatParams"
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<u32>>;
 @group(0) @binding(1) var<storage, read_write> y: array<vec4<u32>>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: ConcatParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
     let i4 = ((wid.x + wid.y * nwg.x) * 64u + lid) * 4u;
-    if (i4 >= p.n4) { return; }
-    let o = i4 / p.chunk4;
-    let base = o * p.out_chunk4 + p.offset4 + (i4 - o * p.chunk4);
+    if (i4 >= p.n) { return; }
+    let o = i4 / p.chunk;
+    let base = o * p.out_chunk + p.offset + (i4 - o * p.chunk);
     for (var k = 0u; k < 4u; k++) {
-        if (i4 + k < p.n4) {
+        if (i4 + k < p.n) {
             y[base + k] = x[i4 + k];
         }
     }

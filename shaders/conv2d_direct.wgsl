@@ -4,42 +4,8 @@
 // Bindings: x [N, Cin, H, W], w [Cout, Cin/groups, KH, KW], bias [Cout] (zeros when the op has
 // none), r (residual, output shape; bound to x and never read when RES == 0), y [N, Cout, OH, OW].
 
-override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
-override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
-override WG: u32 = 64u;
-
-struct Params {
-    n: u32, cin: u32, h: u32, w: u32,
-    cout: u32, oh: u32, ow: u32, groups: u32,
-    kh: u32, kw: u32, sh: u32, sw: u32,
-    dh: u32, dw: u32, pt: u32, pl: u32,
-    cin_g: u32, cout_g: u32, blocks: u32, chunks: u32,
-    alpha: f32, beta: f32, total: u32, _pad: u32,
-}
-
-@group(0) @binding(0) var<storage, read> x: array<f32>;
+#include "common/conv.wgsl"
 @group(0) @binding(1) var<storage, read> wt: array<f32>;
-@group(0) @binding(2) var<storage, read> bias: array<f32>;
-@group(0) @binding(3) var<storage, read> r: array<f32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
-@group(0) @binding(5) var<uniform> p: Params;
-
-fn act(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return select(v * p.alpha, v, v >= 0.0); }
-        case 3u: { return clamp(v, p.alpha, p.beta); }
-        default: { return v; }
-    }
-}
-
-fn epilogue(v: f32, idx: u32) -> f32 {
-    var o = v;
-    if (RES == 1u) { o += r[idx]; }
-    o = act(o);
-    if (RES == 2u) { o += r[idx]; }
-    return o;
-}
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

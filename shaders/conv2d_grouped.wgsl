@@ -3,48 +3,12 @@
 // workgroup id, so its weights are uniform loads; the pixel block from the local id.
 // Weights in their ONNX layout [Cout, Cin/groups, KH, KW]; KH, KW specialize the kernel size.
 
-override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
-override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
-override WG: u32 = 64u;
+#include "common/conv.wgsl"
 override KH: u32 = 3u;
 override KW: u32 = 3u;
 
-struct Params {
-    n: u32, cin: u32, h: u32, w: u32,
-    cout: u32, oh: u32, ow: u32, groups: u32,
-    kh: u32, kw: u32, sh: u32, sw: u32,
-    dh: u32, dw: u32, pt: u32, pl: u32,
-    cin_g: u32, cout_g: u32, blocks: u32, chunks: u32,
-    alpha: f32, beta: f32, total: u32, owb: u32,
-}
-
-@group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> wt: array<f32>;
-@group(0) @binding(2) var<storage, read> bias: array<f32>;
-@group(0) @binding(3) var<storage, read> r: array<f32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
-@group(0) @binding(5) var<uniform> p: Params;
 
-fn act(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return select(v * p.alpha, v, v >= 0.0); }
-        case 3u: { return clamp(v, p.alpha, p.beta); }
-        default: { return v; }
-    }
-}
-
-fn epilogue(v: f32, idx: u32) -> f32 {
-    var o = v;
-    if (RES == 1u) { o += r[idx]; }
-    o = act(o);
-    if (RES == 2u) { o += r[idx]; }
-    return o;
-}
-
-fn ld(row: u32, ix: u32) -> f32 {
-    return select(0.0, x[row + min(ix, p.w - 1u)], ix < p.w);
-}
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -80,8 +44,5 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     }
     let b = bias[co];
     let base = ((n * p.cout + co) * p.oh + oy) * p.ow + ox;
-    if (ox < p.ow) { y[base] = epilogue(acc.x + b, base); }
-    if (ox + 1u < p.ow) { y[base + 1u] = epilogue(acc.y + b, base + 1u); }
-    if (ox + 2u < p.ow) { y[base + 2u] = epilogue(acc.z + b, base + 2u); }
-    if (ox + 3u < p.ow) { y[base + 3u] = epilogue(acc.w + b, base + 3u); }
+    put_row4(base, ox, acc, b);
 }

@@ -1,13 +1,11 @@
 // Repacks conv weights [Cout, Cin, KH, KW] into the register-tiled kernel's layout
 // wp[cb][ci][ky][kx][4] (4 output channels per vec4, zero beyond Cout), once at prepare time.
 
-struct Params {
-    cout: u32, cin: u32, khw: u32, total: u32,
-}
+#include "PackParams"
 
 @group(0) @binding(0) var<storage, read> w: array<f32>;
 @group(0) @binding(1) var<storage, read_write> wp: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: PackParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

@@ -10,48 +10,20 @@
 // load is one vector gather. No workgroup memory, no barriers.
 // KH, KW, PL specialize the kernel; KW == 3 with PL == 1 (the 3x3 "same" conv) is unrolled by hand.
 
-override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
-override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
+alias act_t = f32;
+#include "common/epilogue.wgsl"
 override WG: u32 = 64u;
 override KH: u32 = 3u;
 override KW: u32 = 3u;
 override PL: u32 = 1u;
 
-struct Params {
-    n: u32, cin: u32, h: u32, w: u32,
-    cout: u32, oh: u32, ow: u32, pt: u32,
-    blocks: u32, chunks: u32, total: u32, owb: u32,
-    cb0: u32, alpha: f32, beta: f32, _pad: u32,
-    // This dispatch's input channels ci0 .. ci0 + ncin of cin (the op splits Cin into chunks
-    // whose weights fit, accumulating through the residual binding).
-    ci0: u32, ncin: u32, _p1: u32, _p2: u32,
-    // This dispatch's weights: wt[((cbl * ncin + ci) * KH + ky) * KW + kx] = vec4 over the output
-    // channels 4 (cb0 + cbl) .. + 3 (zero beyond Cout).
-    wt: array<vec4<f32>, 4091>,
-}
+#include "Row8Uniform"
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> bias: array<f32>;
 @group(0) @binding(2) var<storage, read> r: array<f32>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
-@group(0) @binding(4) var<uniform> p: Params;
-
-fn act(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return select(v * p.alpha, v, v >= 0.0); }
-        case 3u: { return clamp(v, p.alpha, p.beta); }
-        default: { return v; }
-    }
-}
-
-fn epilogue(v: f32, idx: u32) -> f32 {
-    var o = v;
-    if (RES == 1u) { o += r[idx]; }
-    o = act(o);
-    if (RES == 2u) { o += r[idx]; }
-    return o;
-}
+@group(0) @binding(4) var<uniform> p: Row8Uniform;
 
 // The vec4 at input column block `cb` (column 4 * cb) of a row, zero outside the row
 // (cb wraps for negative blocks).

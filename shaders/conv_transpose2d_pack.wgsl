@@ -1,13 +1,11 @@
 // Repacks ConvTranspose weights [Cin, Cout, KH, KW] (groups 1) into wp[cb][ci][k][4]
 // (k = ky * KW + kx, 4 output channels per vec4, zero beyond Cout), once at prepare time.
 
-struct Params {
-    cout: u32, cin: u32, khw: u32, total: u32,
-}
+#include "TransposePackParams"
 
 @group(0) @binding(0) var<storage, read> w: array<f32>;
 @group(0) @binding(1) var<storage, read_write> wp: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: TransposePackParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

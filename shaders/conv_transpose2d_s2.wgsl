@@ -7,42 +7,8 @@
 // input loads between taps. Deterministic, no barriers.
 // Weights prepacked (conv_transpose2d_pack.wgsl): wp[cb][ci][ky*KW+kx] = vec4 of 4 output channels.
 
-override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
-override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
-override WG: u32 = 64u;
-
-struct Params {
-    n: u32, cin: u32, h: u32, w: u32,
-    cout: u32, oh: u32, ow: u32, groups: u32,
-    kh: u32, kw: u32, sh: u32, sw: u32,
-    dh: u32, dw: u32, pt: u32, pl: u32,
-    cin_g: u32, cout_g: u32, blocks: u32, chunks: u32,
-    alpha: f32, beta: f32, total: u32, _pad: u32,
-}
-
-@group(0) @binding(0) var<storage, read> x: array<f32>;
+#include "common/conv.wgsl"
 @group(0) @binding(1) var<storage, read> wp: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> bias: array<f32>;
-@group(0) @binding(3) var<storage, read> r: array<f32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
-@group(0) @binding(5) var<uniform> p: Params;
-
-fn act(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return select(v * p.alpha, v, v >= 0.0); }
-        case 3u: { return clamp(v, p.alpha, p.beta); }
-        default: { return v; }
-    }
-}
-
-fn epilogue(v: f32, idx: u32) -> f32 {
-    var o = v;
-    if (RES == 1u) { o += r[idx]; }
-    o = act(o);
-    if (RES == 2u) { o += r[idx]; }
-    return o;
-}
 
 // Sum for output pixel (oy, ox), 4 output channels of block cb.
 fn pixel(n: u32, cb: u32, oy: u32, ox: u32) -> vec4<f32> {
@@ -69,20 +35,6 @@ fn pixel(n: u32, cb: u32, oy: u32, ox: u32) -> vec4<f32> {
         }
     }
     return acc;
-}
-
-// Writes the 4 output channels of output pixel (oy, ox).
-fn put(n: u32, cb: u32, oy: u32, ox: u32, acc: vec4<f32>) {
-    if (oy >= p.oh || ox >= p.ow) { return; }
-    let plane = p.oh * p.ow;
-    let co = cb * 4u;
-    var idx = ((n * p.cout + co) * p.oh + oy) * p.ow + ox;
-    for (var c = 0u; c < 4u; c++) {
-        if (co + c < p.cout) {
-            y[idx] = epilogue(acc[c] + bias[co + c], idx);
-        }
-        idx += plane;
-    }
 }
 
 @compute @workgroup_size(WG)

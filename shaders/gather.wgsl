@@ -1,17 +1,12 @@
 // Gather along one axis with constant indices: the data is viewed as (outer, axis, inner), the
 // output as (outer, k, inner); out[o, j, i] = src[o, idx[j], i]. Indices are pre-normalized.
 
-struct Params {
-    n: u32,
-    k: u32,
-    axis_dim: u32,
-    inner: u32,
-}
+#include "GatherParams"
 
 @group(0) @binding(0) var<storage, read> src: array<f32>;
 @group(0) @binding(1) var<storage, read> idx: array<u32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
-@group(0) @binding(3) var<uniform> p: Params;
+@group(0) @binding(3) var<uniform> p: GatherParams;
 
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

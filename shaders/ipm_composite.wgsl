@@ -7,17 +7,12 @@
 // mask:   [B, H, W] half-space masks (1 = in the camera's half-space), fixed per rig and size.
 // out:    [H, W] class indices (u32).
 
-struct Params {
-    cells: u32,
-    cams: u32,
-    fill: u32,
-    _pad: u32,
-}
+#include "CompositeParams"
 
 @group(0) @binding(0) var<storage, read> warped: array<f32>;
 @group(0) @binding(1) var<storage, read> mask: array<u32>;
 @group(0) @binding(2) var<storage, read_write> out: array<u32>;
-@group(0) @binding(3) var<uniform> p: Params;
+@group(0) @binding(3) var<uniform> p: CompositeParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

@@ -8,18 +8,13 @@
 
 override HAS_BIAS: u32 = 1u;
 
-struct Params {
-    rows: u32,
-    len: u32,
-    inner: u32,
-    eps: f32,
-}
+#include "NormParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> scale: array<f32>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
-@group(0) @binding(4) var<uniform> p: Params;
+@group(0) @binding(4) var<uniform> p: NormParams;
 
 @compute @workgroup_size(64)
 fn layernorm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

@@ -6,51 +6,11 @@
 // comes from the workgroup id, so the 4 A loads per k are uniform across the workgroup; the
 // column block from the local id. No workgroup memory, no barriers (lavapipe).
 
-override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
-override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
-override HAS_C: bool = false;
-override WG: u32 = 64u;
-// FLAT: one invocation per (batch, row block, column block), column blocks fastest, for narrow
-// outputs (N/4 < WG) where the default mapping (a workgroup per row block) leaves lanes idle:
-// batched attention products like [2048, 16, 16] x [16, 16] would use 4 of 64 lanes.
-override FLAT: bool = false;
-
-struct Params {
-    m: u32, n: u32, k: u32, rank: u32,
-    mb: u32, nb: u32, chunks: u32, total: u32,
-    sam: u32, sak: u32, sbk: u32, sbn: u32,
-    scm: u32, scn: u32, alpha: f32, beta: f32,
-    act_alpha: f32, act_beta: f32, _p0: u32, _p1: u32,
-    shape: array<vec4<u32>, 2>, // batch dimensions, outermost first
-    a_bs: array<vec4<u32>, 2>,  // element strides per batch dimension (0 = broadcast)
-    b_bs: array<vec4<u32>, 2>,
-    c_bs: array<vec4<u32>, 2>,
-}
+#include "common/matmul.wgsl"
 
 @group(0) @binding(0) var<storage, read> a: array<f32>;
 @group(0) @binding(1) var<storage, read> b: array<f32>;
-@group(0) @binding(2) var<storage, read> c: array<f32>;
-@group(0) @binding(3) var<storage, read> r: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
-@group(0) @binding(5) var<uniform> p: Params;
-
-fn act(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return select(v * p.act_alpha, v, v >= 0.0); }
-        case 3u: { return clamp(v, p.act_alpha, p.act_beta); }
-        default: { return v; }
-    }
-}
-
-fn finish(v: f32, coff: u32, m: u32, n: u32, idx: u32) -> f32 {
-    var o = p.alpha * v;
-    if (HAS_C) { o += p.beta * c[coff + m * p.scm + n * p.scn]; }
-    if (RES == 1u) { o += r[idx]; }
-    o = act(o);
-    if (RES == 2u) { o += r[idx]; }
-    return o;
-}
 
 fn store_row(row: vec4<f32>, coff: u32, m: u32, n0: u32, yoff: u32) {
     if (m >= p.m) { return; }
@@ -72,54 +32,23 @@ fn lda(aoff: u32, m: u32, kk: u32) -> f32 {
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    var mblk: u32;
-    var bi: u32;
-    var nblk: u32;
-    if (FLAT) {
-        let t = g * WG + lid;
-        if (t >= p.total) { return; }
-        nblk = t % p.nb;
-        mblk = (t / p.nb) % p.mb;
-        bi = t / (p.nb * p.mb);
-    } else {
-        if (g >= p.total) { return; }
-        let chunk = g % p.chunks;
-        let t = g / p.chunks;
-        mblk = t % p.mb;
-        bi = t / p.mb;
-        nblk = chunk * WG + lid;
-        if (nblk >= p.nb) { return; }
-    }
-    // Batch offsets of A, B, C from the batch index.
-    var aoff = 0u;
-    var boff = 0u;
-    var coff = 0u;
-    var rem = bi;
-    for (var d = i32(p.rank) - 1; d >= 0; d--) {
-        let dim = p.shape[d / 4][d % 4];
-        let ix = rem % dim;
-        rem = rem / dim;
-        aoff += ix * p.a_bs[d / 4][d % 4];
-        boff += ix * p.b_bs[d / 4][d % 4];
-        coff += ix * p.c_bs[d / 4][d % 4];
-    }
-    let m0 = mblk * 4u;
-    let n0 = nblk * 4u;
+    let t = tile(wid.x + wid.y * nwg.x, lid);
+    if (!t.live) { return; }
+    let m0 = t.mblk * 4u;
+    let n0 = t.nblk * 4u;
     var c0 = vec4<f32>(0.0);
     var c1 = vec4<f32>(0.0);
     var c2 = vec4<f32>(0.0);
     var c3 = vec4<f32>(0.0);
     for (var kk = 0u; kk < p.k; kk++) {
-        let bv = vec4<f32>(ldb(boff, kk, n0), ldb(boff, kk, n0 + 1u), ldb(boff, kk, n0 + 2u), ldb(boff, kk, n0 + 3u));
-        c0 += lda(aoff, m0, kk) * bv;
-        c1 += lda(aoff, m0 + 1u, kk) * bv;
-        c2 += lda(aoff, m0 + 2u, kk) * bv;
-        c3 += lda(aoff, m0 + 3u, kk) * bv;
+        let bv = vec4<f32>(ldb(t.boff, kk, n0), ldb(t.boff, kk, n0 + 1u), ldb(t.boff, kk, n0 + 2u), ldb(t.boff, kk, n0 + 3u));
+        c0 += lda(t.aoff, m0, kk) * bv;
+        c1 += lda(t.aoff, m0 + 1u, kk) * bv;
+        c2 += lda(t.aoff, m0 + 2u, kk) * bv;
+        c3 += lda(t.aoff, m0 + 3u, kk) * bv;
     }
-    let yoff = bi * p.m * p.n;
-    store_row(c0, coff, m0, n0, yoff);
-    store_row(c1, coff, m0 + 1u, n0, yoff);
-    store_row(c2, coff, m0 + 2u, n0, yoff);
-    store_row(c3, coff, m0 + 3u, n0, yoff);
+    store_row(c0, t.coff, m0, n0, t.yoff);
+    store_row(c1, t.coff, m0 + 1u, n0, t.yoff);
+    store_row(c2, t.coff, m0 + 2u, n0, t.yoff);
+    store_row(c3, t.coff, m0 + 3u, n0, t.yoff);
 }

@@ -7,52 +7,12 @@
 // parameters as matmul.wgsl (see there; mb, nb count blocks of this kernel's size); the strides
 // sak = sbn = 1 are implied.
 
-override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
-override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
-override HAS_C: bool = false;
-override WG: u32 = 64u;
-// FLAT: one invocation per (batch, row block, column block), column blocks fastest, for narrow
-// outputs (N/4 < WG) where the default mapping (a workgroup per row block) leaves lanes idle:
-// batched attention products like [2048, 16, 16] x [16, 16] would use 4 of 64 lanes.
-override FLAT: bool = false;
 override WIDE: bool = false;
-
-struct Params {
-    m: u32, n: u32, k: u32, rank: u32,
-    mb: u32, nb: u32, chunks: u32, total: u32,
-    sam: u32, sak: u32, sbk: u32, sbn: u32,
-    scm: u32, scn: u32, alpha: f32, beta: f32,
-    act_alpha: f32, act_beta: f32, _p0: u32, _p1: u32,
-    shape: array<vec4<u32>, 2>, // batch dimensions, outermost first
-    a_bs: array<vec4<u32>, 2>,  // element strides per batch dimension (0 = broadcast)
-    b_bs: array<vec4<u32>, 2>,
-    c_bs: array<vec4<u32>, 2>,
-}
+#include "common/matmul.wgsl"
 
 @group(0) @binding(0) var<storage, read> a: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> b: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> c: array<f32>;
-@group(0) @binding(3) var<storage, read> r: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
-@group(0) @binding(5) var<uniform> p: Params;
-
-fn act(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return select(v * p.act_alpha, v, v >= 0.0); }
-        case 3u: { return clamp(v, p.act_alpha, p.act_beta); }
-        default: { return v; }
-    }
-}
-
-fn finish(v: f32, coff: u32, m: u32, n: u32, idx: u32) -> f32 {
-    var o = p.alpha * v;
-    if (HAS_C) { o += p.beta * c[coff + m * p.scm + n * p.scn]; }
-    if (RES == 1u) { o += r[idx]; }
-    o = act(o);
-    if (RES == 2u) { o += r[idx]; }
-    return o;
-}
 
 fn store_row(row: vec4<f32>, coff: u32, m: u32, n0: u32, yoff: u32) {
     if (m >= p.m) { return; }
@@ -69,40 +29,11 @@ fn lda4(aoff: u32, m: u32, kk: u32) -> vec4<f32> {
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    var mblk: u32;
-    var bi: u32;
-    var nblk: u32;
-    if (FLAT) {
-        let t = g * WG + lid;
-        if (t >= p.total) { return; }
-        nblk = t % p.nb;
-        mblk = (t / p.nb) % p.mb;
-        bi = t / (p.nb * p.mb);
-    } else {
-        if (g >= p.total) { return; }
-        let chunk = g % p.chunks;
-        let t = g / p.chunks;
-        mblk = t % p.mb;
-        bi = t / p.mb;
-        nblk = chunk * WG + lid;
-        if (nblk >= p.nb) { return; }
-    }
-    var aoff = 0u;
-    var boff = 0u;
-    var coff = 0u;
-    var rem = bi;
-    for (var d = i32(p.rank) - 1; d >= 0; d--) {
-        let dim = p.shape[d / 4][d % 4];
-        let ix = rem % dim;
-        rem = rem / dim;
-        aoff += ix * p.a_bs[d / 4][d % 4];
-        boff += ix * p.b_bs[d / 4][d % 4];
-        coff += ix * p.c_bs[d / 4][d % 4];
-    }
+    let t = tile(wid.x + wid.y * nwg.x, lid);
+    if (!t.live) { return; }
     let bs = select(4u, 8u, WIDE);
-    let m0 = mblk * bs;
-    let n0 = nblk * bs;
+    let m0 = t.mblk * bs;
+    let n0 = t.nblk * bs;
     var c0 = vec4<f32>(0.0);
     var c1 = vec4<f32>(0.0);
     var c2 = vec4<f32>(0.0);
@@ -120,16 +51,16 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var d6 = vec4<f32>(0.0);
     var d7 = vec4<f32>(0.0);
     for (var kk = 0u; kk < p.k; kk += 4u) {
-        let bb = (boff + kk * p.sbk + n0) / 4u;
+        let bb = (t.boff + kk * p.sbk + n0) / 4u;
         let s4 = p.sbk / 4u;
         let b0 = b[bb];
         let b1 = b[bb + s4];
         let b2 = b[bb + 2u * s4];
         let b3 = b[bb + 3u * s4];
-        let a0 = lda4(aoff, m0, kk);
-        let a1 = lda4(aoff, m0 + 1u, kk);
-        let a2 = lda4(aoff, m0 + 2u, kk);
-        let a3 = lda4(aoff, m0 + 3u, kk);
+        let a0 = lda4(t.aoff, m0, kk);
+        let a1 = lda4(t.aoff, m0 + 1u, kk);
+        let a2 = lda4(t.aoff, m0 + 2u, kk);
+        let a3 = lda4(t.aoff, m0 + 3u, kk);
         c0 += a0.x * b0 + a0.y * b1 + a0.z * b2 + a0.w * b3;
         c1 += a1.x * b0 + a1.y * b1 + a1.z * b2 + a1.w * b3;
         c2 += a2.x * b0 + a2.y * b1 + a2.z * b2 + a2.w * b3;
@@ -139,10 +70,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             let e1 = b[bb + s4 + 1u];
             let e2 = b[bb + 2u * s4 + 1u];
             let e3 = b[bb + 3u * s4 + 1u];
-            let a4 = lda4(aoff, m0 + 4u, kk);
-            let a5 = lda4(aoff, m0 + 5u, kk);
-            let a6 = lda4(aoff, m0 + 6u, kk);
-            let a7 = lda4(aoff, m0 + 7u, kk);
+            let a4 = lda4(t.aoff, m0 + 4u, kk);
+            let a5 = lda4(t.aoff, m0 + 5u, kk);
+            let a6 = lda4(t.aoff, m0 + 6u, kk);
+            let a7 = lda4(t.aoff, m0 + 7u, kk);
             c4 += a4.x * b0 + a4.y * b1 + a4.z * b2 + a4.w * b3;
             c5 += a5.x * b0 + a5.y * b1 + a5.z * b2 + a5.w * b3;
             c6 += a6.x * b0 + a6.y * b1 + a6.z * b2 + a6.w * b3;
@@ -157,23 +88,22 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             d7 += a7.x * e0 + a7.y * e1 + a7.z * e2 + a7.w * e3;
         }
     }
-    let yoff = bi * p.m * p.n;
-    store_row(c0, coff, m0, n0, yoff);
-    store_row(c1, coff, m0 + 1u, n0, yoff);
-    store_row(c2, coff, m0 + 2u, n0, yoff);
-    store_row(c3, coff, m0 + 3u, n0, yoff);
+    store_row(c0, t.coff, m0, n0, t.yoff);
+    store_row(c1, t.coff, m0 + 1u, n0, t.yoff);
+    store_row(c2, t.coff, m0 + 2u, n0, t.yoff);
+    store_row(c3, t.coff, m0 + 3u, n0, t.yoff);
     if (WIDE) {
-        store_row(c4, coff, m0 + 4u, n0, yoff);
-        store_row(c5, coff, m0 + 5u, n0, yoff);
-        store_row(c6, coff, m0 + 6u, n0, yoff);
-        store_row(c7, coff, m0 + 7u, n0, yoff);
-        store_row(d0, coff, m0, n0 + 4u, yoff);
-        store_row(d1, coff, m0 + 1u, n0 + 4u, yoff);
-        store_row(d2, coff, m0 + 2u, n0 + 4u, yoff);
-        store_row(d3, coff, m0 + 3u, n0 + 4u, yoff);
-        store_row(d4, coff, m0 + 4u, n0 + 4u, yoff);
-        store_row(d5, coff, m0 + 5u, n0 + 4u, yoff);
-        store_row(d6, coff, m0 + 6u, n0 + 4u, yoff);
-        store_row(d7, coff, m0 + 7u, n0 + 4u, yoff);
+        store_row(c4, t.coff, m0 + 4u, n0, t.yoff);
+        store_row(c5, t.coff, m0 + 5u, n0, t.yoff);
+        store_row(c6, t.coff, m0 + 6u, n0, t.yoff);
+        store_row(c7, t.coff, m0 + 7u, n0, t.yoff);
+        store_row(d0, t.coff, m0, n0 + 4u, t.yoff);
+        store_row(d1, t.coff, m0 + 1u, n0 + 4u, t.yoff);
+        store_row(d2, t.coff, m0 + 2u, n0 + 4u, t.yoff);
+        store_row(d3, t.coff, m0 + 3u, n0 + 4u, t.yoff);
+        store_row(d4, t.coff, m0 + 4u, n0 + 4u, t.yoff);
+        store_row(d5, t.coff, m0 + 5u, n0 + 4u, t.yoff);
+        store_row(d6, t.coff, m0 + 6u, n0 + 4u, t.yoff);
+        store_row(d7, t.coff, m0 + 7u, n0 + 4u, t.yoff);
     }
 }

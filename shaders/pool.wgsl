@@ -3,23 +3,11 @@
 
 override MAX: u32 = 0u;
 
-struct Params {
-    n: u32,
-    include_pad: u32,
-    _p0: u32,
-    _p1: u32,
-    in_size: vec4<i32>,
-    out_size: vec4<i32>,
-    kernel: vec4<i32>,
-    stride: vec4<i32>,
-    pad_begin: vec4<i32>,
-    pad_end: vec4<i32>,
-    dilation: vec4<i32>,
-}
+#include "PoolParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: PoolParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

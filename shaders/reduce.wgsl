@@ -1,19 +1,11 @@
 // Mean over a set of axes. The input is viewed as `shape` (full rank); kept axes index the
 // output, reduced axes (red_shape > 1 there, kept axes 1) are summed in a loop per output.
 
-struct Params {
-    n: u32,
-    rank: u32,
-    count: u32,
-    _pad: u32,
-    out_shape: array<vec4<u32>, 2>,
-    red_shape: array<vec4<u32>, 2>,
-    strides: array<vec4<u32>, 2>,
-}
+#include "ReduceParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: ReduceParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

@@ -4,22 +4,13 @@
 // used: 1 nearest or not resized, 2 linear, 4 cubic); idx.x < 0 marks an extrapolated
 // (tf_crop_and_resize) cell. Each output sums prod(count) weighted input elements.
 
-struct Params {
-    n: u32,
-    rank: u32,
-    extrapolation: f32,
-    _pad: u32,
-    out_shape: array<vec4<u32>, 2>,
-    in_strides: array<vec4<u32>, 2>,
-    offsets: array<vec4<u32>, 2>,
-    counts: array<vec4<u32>, 2>,
-}
+#include "ResizeParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> idx: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> wts: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
-@group(0) @binding(4) var<uniform> p: Params;
+@group(0) @binding(4) var<uniform> p: ResizeParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

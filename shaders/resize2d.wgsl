@@ -2,26 +2,13 @@
 // cy x cx taps from the per-dim tables of resize.wgsl (idx / wts at off_y + oy, off_x + ox).
 // Avoids the n-d index decomposition of the general kernel.
 
-struct Params {
-    n: u32,
-    in_h: u32,
-    in_w: u32,
-    out_h: u32,
-    out_w: u32,
-    cy: u32,
-    cx: u32,
-    off_y: u32,
-    off_x: u32,
-    extrapolation: f32,
-    _p0: u32,
-    _p1: u32,
-}
+#include "Resize2dParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> idx: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> wts: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
-@group(0) @binding(4) var<uniform> p: Params;
+@group(0) @binding(4) var<uniform> p: Resize2dParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

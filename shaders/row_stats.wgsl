@@ -4,16 +4,11 @@
 
 override INV_STD: u32 = 0u;
 
-struct Params {
-    rows: u32,
-    len: u32,
-    eps: f32,
-    _pad: u32,
-}
+#include "StatsParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: StatsParams;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

@@ -7,19 +7,11 @@
 
 override RUN: u32 = 1u;
 
-struct Params {
-    n: u32, // invocations: elements / RUN
-    rank: u32,
-    src_base: i32,
-    dst_base: i32,
-    shape: array<vec4<u32>, 2>,
-    src_strides: array<vec4<i32>, 2>,
-    dst_strides: array<vec4<i32>, 2>,
-}
+#include "CopyParams"
 
 @group(0) @binding(0) var<storage, read> src: array<f32>;
 @group(0) @binding(1) var<storage, read_write> dst: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: CopyParams;
 
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

@@ -9,23 +9,11 @@
 // (l = 0..3 along L) starts s + l * s_l, destination row a (along A) starts d + a * d_a.
 // Every base and stride is a multiple of 4 (whole, aligned vec4s).
 
-struct Params {
-    n: u32, // invocations: blocks
-    rank: u32,
-    src_base: i32,
-    dst_base: i32,
-    shape: array<vec4<u32>, 2>,
-    src_strides: array<vec4<i32>, 2>,
-    dst_strides: array<vec4<i32>, 2>,
-    s_l: i32,
-    d_a: i32,
-    _p0: u32,
-    _p1: u32,
-}
+#include "Transpose4Params"
 
 @group(0) @binding(0) var<storage, read> src: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> dst: array<vec4<f32>>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: Transpose4Params;
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

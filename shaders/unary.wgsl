@@ -5,16 +5,11 @@
 
 override OP: u32 = 0u;
 
-struct Params {
-    n: u32,
-    alpha: f32,
-    beta: f32,
-    _pad: u32,
-}
+#include "UnaryParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: UnaryParams;
 
 // Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7), odd-extended.
 fn erf_approx(v: f32) -> f32 {

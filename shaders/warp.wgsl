@@ -17,22 +17,12 @@ override MODE: u32 = 0u;
 override PAD: u32 = 0u;
 override ALIGN: u32 = 0u;
 
-struct Params {
-    n: u32,
-    c: u32,
-    hi: u32,
-    wi: u32,
-    ho: u32,
-    wo: u32,
-    // element stride between batches of the homography tensor: 9, or 0 when one H serves all
-    h_stride: u32,
-    total: u32,
-}
+#include "WarpParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> coords: array<f32>;
 @group(0) @binding(2) var<storage, read_write> y: array<f32>;
-@group(0) @binding(3) var<uniform> p: Params;
+@group(0) @binding(3) var<uniform> p: WarpParams;
 
 fn out_coord(i: u32, size: u32) -> f32 {
     if (ALIGN == 1u) {

@@ -17,6 +17,14 @@ pub mod tensor;
 
 pub use error::{Error, Result};
 
+/// Every shader the runtime can compile, composed (includes resolved, generated variants
+/// from their tables): what tests/shaders.rs validates with naga.
+pub fn all_shaders() -> Vec<gpu::Shader> {
+    let mut all = ops::all_shaders();
+    all.push(bev::ipm_gpu::composite_shader());
+    all
+}
+
 /// The README's library example, compiled as a doc test so it cannot rot.
 #[cfg(doctest)]
 #[doc = include_str!("../README.md")]

@@ -23,7 +23,7 @@ fn naga_error(src: &str) -> Option<String> {
 
 #[test]
 fn every_composed_shader_validates_with_naga() {
-    let all = bevrt::ops::all_shaders();
+    let all = bevrt::all_shaders();
     let mut failures = Vec::new();
     let mut names = BTreeSet::new();
     for s in &all {
@@ -49,12 +49,12 @@ fn every_composed_shader_validates_with_naga() {
 #[test]
 fn the_list_covers_every_shader_file_and_shared_part() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
-    let listed: BTreeSet<&str> = bevrt::ops::all_shaders().iter().map(|s| s.name).collect();
+    let listed: BTreeSet<&str> = bevrt::all_shaders().iter().map(|s| s.name).collect();
     for e in std::fs::read_dir(&dir).unwrap() {
         let path = e.unwrap().path();
         if path.extension().and_then(|e| e.to_str()) == Some("wgsl") {
             let stem = path.file_stem().unwrap().to_str().unwrap();
-            assert!(listed.contains(stem), "{} is not in ops::all_shaders", path.display());
+            assert!(listed.contains(stem), "{} is not in bevrt::all_shaders", path.display());
         }
     }
     let parts: BTreeSet<&str> = wgsl::common_parts().collect();

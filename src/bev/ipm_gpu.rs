@@ -8,12 +8,22 @@
 use crate::gpu::{grid, Context, Dispatch};
 use crate::ops::warp::{Interp, IpmWarp, Padding};
 use crate::ops::{params_bytes, Op};
-use crate::shader;
+use crate::gpu::wgsl::WgslStruct;
+use crate::gpu::Shader;
 use crate::tensor::{DType, GpuTensor};
 use crate::{Error, Result};
 
 use super::ipm::IpmBaseline;
 use super::palette::UNKNOWN;
+
+/// ipm_composite.wgsl, composed with this module's uniform struct.
+pub(crate) fn composite_shader() -> Shader {
+    Shader::composed(
+        "ipm_composite",
+        || include_str!("../../shaders/ipm_composite.wgsl").to_string(),
+        || vec![(CompositeParams::NAME, CompositeParams::wgsl())],
+    )
+}
 
 crate::wgsl_struct! {
     pub(crate) struct CompositeParams {
@@ -79,7 +89,7 @@ impl GpuIpmBaseline {
             align_corners: false,
         };
         let mut prepared = warp.prepare(&ctx, &[&input, &hom], &[&warped])?;
-        let pipeline = ctx.pipeline(&shader!("ipm_composite"), "main", &[])?;
+        let pipeline = ctx.pipeline(&composite_shader(), "main", &[])?;
         let params = CompositeParams {
             cells: cells as u32,
             cams: b as u32,

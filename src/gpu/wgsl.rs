@@ -23,7 +23,32 @@ pub struct Shader {
 }
 
 /// The shared parts under `shaders/common/`, by include name.
-const COMMON: &[(&str, &str)] = &[];
+const COMMON: &[(&str, &str)] = &[
+    (
+        "common/epilogue.wgsl",
+        include_str!("../../shaders/common/epilogue.wgsl"),
+    ),
+    (
+        "common/grid.wgsl",
+        include_str!("../../shaders/common/grid.wgsl"),
+    ),
+    (
+        "common/token_attention.wgsl",
+        include_str!("../../shaders/common/token_attention.wgsl"),
+    ),
+    (
+        "common/matmul.wgsl",
+        include_str!("../../shaders/common/matmul.wgsl"),
+    ),
+    (
+        "common/conv.wgsl",
+        include_str!("../../shaders/common/conv.wgsl"),
+    ),
+    (
+        "common/conv_k3.wgsl",
+        include_str!("../../shaders/common/conv_k3.wgsl"),
+    ),
+];
 
 /// The include names of the shared files (for the shader tests).
 pub fn common_parts() -> impl Iterator<Item = &'static str> {

@@ -11,6 +11,7 @@
 //! `token_attention_gen.rs`). [`all_shaders`] lists every shader the runtime can compile.
 
 use crate::error::{Error, Result};
+use crate::gpu::wgsl::WgslStruct;
 use crate::gpu::{Context, Dispatch, Shader};
 use crate::tensor::{DType, GpuTensor, Tensor};
 
@@ -160,17 +161,101 @@ pub fn params_bytes<T: bytemuck::Pod>(p: &T) -> Vec<u8> {
     bytemuck::bytes_of(p).to_vec()
 }
 
+/// Lists wgsl_struct! types as (name, WGSL declaration) parts and their layouts.
+macro_rules! wgsl_structs {
+    ($($t:ty),* $(,)?) => {
+        fn struct_parts() -> Vec<(&'static str, String)> {
+            vec![$((<$t as WgslStruct>::NAME, <$t as WgslStruct>::wgsl())),*]
+        }
+        /// (name, size, field offsets) of every part struct, for the layout test.
+        #[cfg(test)]
+        fn struct_layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
+            vec![$((
+                <$t as WgslStruct>::NAME,
+                std::mem::size_of::<$t>(),
+                <$t as WgslStruct>::offsets(),
+            )),*]
+        }
+    };
+}
+
+wgsl_structs!(
+    argmax::ArgParams,
+    attention::CoreParams,
+    attention::ProjParams,
+    norm::BnParams,
+    norm::NormParams,
+    elementwise::BinaryParams,
+    elementwise::UnaryParams,
+    layout::BlockParams,
+    layout::CopyParams,
+    layout::GatherParams,
+    layout::Transpose4Params,
+    concat::ConcatParams,
+    conv::ConvParams,
+    conv::PackParams,
+    conv::Row8Params,
+    conv_transpose::TransposePackParams,
+    matmul::MatmulParams,
+    matmul::SgParams,
+    pool::PoolParams,
+    reduce::ReduceParams,
+    reduce::StatsParams,
+    resize::ResizeParams,
+    resize::Resize2dParams,
+    softmax::SoftmaxParams,
+    token_attention::TokenAttentionParams,
+    warp::WarpParams,
+);
+
 /// The Rust-made WGSL parts a shader can `#include` by name: the uniform structs declared with
-/// `wgsl_struct!` and the constants the host and the shaders share.
+/// `wgsl_struct!`, and `Row8Uniform`, the uniform-weight conv kernels' block: the Row8Params
+/// header, then `UNIFORM_WEIGHTS` weight vec4s (`wt[((cbl * ncin + ci) * KH + ky) * KW + kx]`
+/// = the vec4 over output channels 4 (cb0 + cbl) .. + 3, zero beyond Cout).
 pub(crate) fn wgsl_parts() -> Vec<(&'static str, String)> {
-    vec![(
-        "consts",
+    let mut parts = struct_parts();
+    parts.push((
+        "Row8Uniform",
         format!(
-            "// vec4 weight slots of the uniform-weight conv kernels (ops/conv.rs).\n\
-             const UNIFORM_WEIGHTS: u32 = {}u;\n",
+            "struct Row8Uniform {{\n{}    wt: array<vec4<f32>, {}>,\n}}\n",
+            <conv::Row8Params as WgslStruct>::members(),
             conv::UNIFORM_WEIGHTS
         ),
-    )]
+    ));
+    parts
+}
+
+#[cfg(test)]
+mod tests {
+    /// Each part struct's WGSL layout (naga) is its Rust layout: size and every field offset.
+    #[test]
+    fn wgsl_structs_have_the_rust_layout() {
+        for (name, size, offsets) in super::struct_layouts() {
+            let src = super::struct_parts()
+                .into_iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, s)| s)
+                .unwrap();
+            let module = naga::front::wgsl::parse_str(&src).unwrap();
+            let mut layouter = naga::proc::Layouter::default();
+            layouter.update(module.to_ctx()).unwrap();
+            let (handle, ty) = module
+                .types
+                .iter()
+                .find(|(_, t)| t.name.as_deref() == Some(name))
+                .unwrap();
+            let naga::TypeInner::Struct { members, span } = &ty.inner else {
+                panic!("{name} is not a struct")
+            };
+            assert_eq!(layouter[handle].size as usize, size, "{name}: size");
+            assert_eq!(*span as usize, size, "{name}: span");
+            for (field, off) in offsets {
+                if let Some(m) = members.iter().find(|m| m.name.as_deref() == Some(field)) {
+                    assert_eq!(m.offset as usize, off, "{name}.{field}: offset");
+                }
+            }
+        }
+    }
 }
 
 /// `shader!("conv2d_direct")`: `shaders/conv2d_direct.wgsl` composed (includes resolved
@@ -211,7 +296,6 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("conv_transpose2d_pack"),
         crate::shader!("conv_transpose2d_s2"),
         crate::shader!("gather"),
-        crate::shader!("ipm_composite"),
         crate::shader!("layernorm"),
         crate::shader!("layernorm_v4"),
         crate::shader!("matmul"),
@@ -233,8 +317,9 @@ fn hand_shaders() -> Vec<Shader> {
     ]
 }
 
-/// Every shader the runtime can compile, composed: each hand-written file under `shaders/`
-/// and each generated variant (the conv table, matmul_sg, token_attention_sg).
+/// Every shader the ops can compile, composed: each of their files under `shaders/` and each
+/// generated variant (the conv table, matmul_sg, token_attention_sg); `crate::all_shaders`
+/// adds the layers above.
 pub fn all_shaders() -> Vec<Shader> {
     let mut all = hand_shaders();
     all.extend(conv_gen::VARIANTS.iter().map(|v| v.shader()));

@@ -1,0 +1,24 @@
+// The fused tail of conv, conv-transpose and matmul (ops/conv.rs `Epilogue`; its CPU twin is
+// `Epilogue::apply`): residual add before or after the activation. The includer declares the
+// element type (`alias act_t = f32;` or `vec4<f32>`), the residual binding `r: array<act_t>`
+// (read only when RES != 0) and a uniform `p` whose `alpha`, `beta` are the activation's.
+override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
+override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
+
+fn act(v: act_t) -> act_t {
+    switch ACT {
+        case 1u: { return max(v, act_t(0.0)); }
+        case 2u: { return select(v * p.alpha, v, v >= act_t(0.0)); }
+        case 3u: { return clamp(v, act_t(p.alpha), act_t(p.beta)); }
+        default: { return v; }
+    }
+}
+
+// v with the residual r[i] and the activation applied.
+fn epilogue(v: act_t, i: u32) -> act_t {
+    var o = v;
+    if (RES == 1u) { o += r[i]; }
+    o = act(o);
+    if (RES == 2u) { o += r[i]; }
+    return o;
+}

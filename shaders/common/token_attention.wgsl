@@ -1,0 +1,98 @@
+// The TokenAttention kernel shared by token_attention.wgsl (scalar loads, any D and C) and
+// token_attention_v4.wgsl (vec4 loads, D % 4 == 0, C % 4 == 0): one workgroup per (row block n,
+// head, chunk of CH output vec4s, block of WG queries), one invocation per query, an online
+// softmax over the TK keys. The includer declares the q, k, v, out bindings and
+// `slice(row, hoff)` (the offset of a row's head slice), `load_q` / `load_k` / `load_v` (vec4 j
+// of a slice) and `store_out` (the CH output vec4s, already scaled by 1 / l).
+override D: u32 = 16u;   // head dim
+override N4: u32 = 4u;   // ceil(D / 4)
+override QN: u32 = 4u;   // min(N4, 8): vec4s of q kept in named registers
+override CH: u32 = 4u;   // min(N4, 8): output vec4s per workgroup
+override WG: u32 = 16u;  // queries per workgroup
+
+#include "TokenAttentionParams"
+@group(0) @binding(4) var<uniform> p: TokenAttentionParams;
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let g = wid.x + wid.y * nwg.x;
+    if (g >= p.groups) { return; }
+    let qb = g % p.qblocks;
+    let r = g / p.qblocks;
+    let chunk = r % p.chunks;
+    let r2 = r / p.chunks;
+    let head = r2 % p.heads;
+    let n = r2 / p.heads;
+    let i = qb * WG + lid;
+    if (i >= p.t) { return; }
+    let row0 = n * p.t;
+    let krow0 = n * p.tk;
+    let hoff = head * D;
+    let qoff = slice(row0 + i, hoff);
+    let j0 = chunk * CH;
+
+    // q and the accumulators are named registers, not arrays: lavapipe keeps private arrays in
+    // scratch memory. QN and CH are constants, so the unused ones vanish.
+    var q0 = vec4<f32>(0.0);
+    var q1 = vec4<f32>(0.0);
+    var q2 = vec4<f32>(0.0);
+    var q3 = vec4<f32>(0.0);
+    var q4 = vec4<f32>(0.0);
+    var q5 = vec4<f32>(0.0);
+    var q6 = vec4<f32>(0.0);
+    var q7 = vec4<f32>(0.0);
+    if (QN > 0u) { q0 = load_q(qoff, 0u); }
+    if (QN > 1u) { q1 = load_q(qoff, 1u); }
+    if (QN > 2u) { q2 = load_q(qoff, 2u); }
+    if (QN > 3u) { q3 = load_q(qoff, 3u); }
+    if (QN > 4u) { q4 = load_q(qoff, 4u); }
+    if (QN > 5u) { q5 = load_q(qoff, 5u); }
+    if (QN > 6u) { q6 = load_q(qoff, 6u); }
+    if (QN > 7u) { q7 = load_q(qoff, 7u); }
+
+    var m = -1.0e30;
+    var l = 0.0;
+    var a0 = vec4<f32>(0.0);
+    var a1 = vec4<f32>(0.0);
+    var a2 = vec4<f32>(0.0);
+    var a3 = vec4<f32>(0.0);
+    var a4 = vec4<f32>(0.0);
+    var a5 = vec4<f32>(0.0);
+    var a6 = vec4<f32>(0.0);
+    var a7 = vec4<f32>(0.0);
+    for (var kk = 0u; kk < p.tk; kk++) {
+        let koff = slice(krow0 + kk, hoff);
+        var s4 = vec4<f32>(0.0);
+        if (QN > 0u) { s4 += q0 * load_k(koff, 0u); }
+        if (QN > 1u) { s4 += q1 * load_k(koff, 1u); }
+        if (QN > 2u) { s4 += q2 * load_k(koff, 2u); }
+        if (QN > 3u) { s4 += q3 * load_k(koff, 3u); }
+        if (QN > 4u) { s4 += q4 * load_k(koff, 4u); }
+        if (QN > 5u) { s4 += q5 * load_k(koff, 5u); }
+        if (QN > 6u) { s4 += q6 * load_k(koff, 6u); }
+        if (QN > 7u) { s4 += q7 * load_k(koff, 7u); }
+        for (var j = QN; j < N4; j++) {
+            s4 += load_q(qoff, j) * load_k(koff, j);
+        }
+        // the graph scales the product (MatMul -> Mul), so scale after the dot
+        let s = (s4.x + s4.y + s4.z + s4.w) * p.scale;
+        // online softmax with one exp: either the new score or the old maximum is the max
+        let dm = s - m;
+        let ed = exp(-abs(dm));
+        let corr = select(1.0, ed, dm > 0.0);
+        let e = select(ed, 1.0, dm > 0.0);
+        l = l * corr + e;
+        m = max(m, s);
+        if (CH > 0u) { a0 = a0 * corr + e * load_v(koff, j0 + 0u); }
+        if (CH > 1u) { a1 = a1 * corr + e * load_v(koff, j0 + 1u); }
+        if (CH > 2u) { a2 = a2 * corr + e * load_v(koff, j0 + 2u); }
+        if (CH > 3u) { a3 = a3 * corr + e * load_v(koff, j0 + 3u); }
+        if (CH > 4u) { a4 = a4 * corr + e * load_v(koff, j0 + 4u); }
+        if (CH > 5u) { a5 = a5 * corr + e * load_v(koff, j0 + 5u); }
+        if (CH > 6u) { a6 = a6 * corr + e * load_v(koff, j0 + 6u); }
+        if (CH > 7u) { a7 = a7 * corr + e * load_v(koff, j0 + 7u); }
+    }
+    let inv = 1.0 / l;
+    store_out(qoff, j0, inv, a0, a1, a2, a3, a4, a5, a6, a7);
+}
