@@ -2,7 +2,8 @@
 //! DIR/<name>.npy.
 //!
 //! `cargo run --release --example run_onnx -- MODEL --input NAME=FILE.npy [--input ...]
-//!  --output-dir DIR [--bench N] [--profile] [--info] [--weights FILE.safetensors]`
+//!  --output-dir DIR [--bench N] [--profile] [--info] [--weights FILE.safetensors]
+//!  [--dump-shaders DIR]`
 
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -45,6 +46,10 @@ struct Args {
     /// Take each op's default kernel instead of the autotuned one.
     #[arg(long)]
     no_autotune: bool,
+    /// Write the composed WGSL of every shader the model's pipelines use as DIR/<name>.wgsl
+    /// (the same as BEVRT_DUMP_SHADERS=DIR).
+    #[arg(long, value_name = "DIR")]
+    dump_shaders: Option<PathBuf>,
 }
 
 fn run(args: Args) -> Result<()> {
@@ -64,6 +69,10 @@ fn run(args: Args) -> Result<()> {
         if feeds.insert(name.to_string(), t.to_tensor()).is_some() {
             return Err(Error::invalid(format!("--input {name}"), "given twice"));
         }
+    }
+    if let Some(dir) = &args.dump_shaders {
+        // The session runs on the shared context; set before loading compiles the pipelines.
+        bevrt::gpu::Context::shared()?.dump_shaders_to(dir)?;
     }
     let mut s = match Session::load_with(&args.model, &opts) {
         // An input the model does not have: say which inputs it does have.
