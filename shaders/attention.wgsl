@@ -24,6 +24,7 @@ override MASK: u32 = 0u;   // Swin shifted-window mask
 
 #include "CoreParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> qkv: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
 @group(0) @binding(2) var<uniform> p: CoreParams;
@@ -36,9 +37,8 @@ fn region(v: u32, size: u32, s: u32) -> u32 {
 }
 
 @compute @workgroup_size(WS * WS)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
+fn main(gid: Grid) {
+    let g = group(gid);
     if (g >= p.groups) { return; }
     let nwx = p.wp / WS;
     let nwin = (p.hp / WS) * nwx;
@@ -51,8 +51,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let r0 = (win / nwx) * WS;
     let c0 = (win % nwx) * WS;
 
-    let rr = r0 + lid / WS;
-    let rc = c0 + lid % WS;
+    let rr = r0 + gid.lid / WS;
+    let rc = c0 + gid.lid % WS;
     let qrow = (rr + p.sh) % p.hp;
     let qcol = (rc + p.sw) % p.wp;
     if (qrow >= p.h || qcol >= p.w) { return; }

@@ -15,6 +15,7 @@ override LAYOUT: u32 = 0u;
 
 #include "ProjParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> w: array<f32>;
 @group(0) @binding(2) var<storage, read> b: array<f32>;
@@ -33,15 +34,14 @@ fn weight_row(r: u32) -> i32 {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
+fn main(gid: Grid) {
+    let g = group(gid);
     if (g >= p.groups) { return; }
     let pc = g % p.pchunks;
     let t = g / p.pchunks;
     let ob = t % p.oblocks;
     let n = t / p.oblocks;
-    let p0 = (pc * 64u + lid) * 8u;
+    let p0 = (pc * 64u + gid.lid) * 8u;
     if (p0 >= p.hw) { return; }
     let o0 = ob * 8u;
     let last_p = p.hw - 1u;

@@ -3,6 +3,7 @@
 
 #include "BnParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> scale: array<f32>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
@@ -12,9 +13,8 @@
 @group(0) @binding(6) var<uniform> p: BnParams;
 
 @compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 256u);
     if (i >= p.total) { return; }
     let c = (i / p.inner) % p.c;
     y[i] = (x[i] - mean[c]) * (scale[c] / sqrt(var_[c] + p.eps)) + bias[c];

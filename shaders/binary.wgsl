@@ -11,6 +11,7 @@ override RUN: u32 = 1u;
 
 #include "BinaryParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> a: array<f32>;
 @group(0) @binding(1) var<storage, read> b: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
@@ -34,9 +35,8 @@ fn combine(x: f32, y: f32) -> f32 {
 }
 
 @compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let inv = (wid.x + wid.y * nwg.x) * 256u + lid;
+fn main(gid: Grid) {
+    let inv = flat(gid, 256u);
     if (inv >= p.n) { return; }
     let i = inv * RUN;
     var rem = i;
@@ -66,9 +66,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 @group(0) @binding(2) var<storage, read_write> out4: array<vec4<f32>>;
 
 @compute @workgroup_size(16)
-fn main_v4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-           @builtin(local_invocation_index) lid: u32) {
-    let i4 = ((wid.x + wid.y * nwg.x) * 16u + lid) * 4u;
+fn main_v4(gid: Grid) {
+    let i4 = (flat(gid, 16u)) * 4u;
     for (var k = 0u; k < 4u; k++) {
         if (i4 + k < p.n) {
             let x = a4[i4 + k];

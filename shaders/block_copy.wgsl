@@ -2,14 +2,14 @@
 // block o read at src_base + o * src_stride and written at dst_base + o * dst_stride.
 #include "BlockParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> src: array<f32>;
 @group(0) @binding(1) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(2) var<uniform> p: BlockParams;
 
 @compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-          @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 256u);
     if (i >= p.n) { return; }
     let o = i / p.chunk;
     let j = i - o * p.chunk;

@@ -4,14 +4,14 @@
 
 #include "ConcatParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<u32>;
 @group(0) @binding(1) var<storage, read_write> y: array<u32>;
 @group(0) @binding(2) var<uniform> p: ConcatParams;
 
 @compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 256u);
     if (i >= p.n) { return; }
     let o = i / p.chunk;
     y[o * p.out_chunk + p.offset + (i - o * p.chunk)] = x[i];

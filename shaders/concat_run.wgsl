@@ -5,14 +5,14 @@
 
 #include "ConcatParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<vec4<u32>>;
 @group(0) @binding(1) var<storage, read_write> y: array<vec4<u32>>;
 @group(0) @binding(2) var<uniform> p: ConcatParams;
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i4 = ((wid.x + wid.y * nwg.x) * 64u + lid) * 4u;
+fn main(gid: Grid) {
+    let i4 = (flat(gid, 64u)) * 4u;
     if (i4 >= p.n) { return; }
     let o = i4 / p.chunk;
     let base = o * p.out_chunk + p.offset + (i4 - o * p.chunk);

@@ -7,31 +7,23 @@
 override KH: u32 = 3u;
 override KW: u32 = 3u;
 
+#include "common/grid.wgsl"
 @group(0) @binding(1) var<storage, read> wt: array<f32>;
 
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    if (g >= p.total) { return; }
-    let chunk = g % p.chunks;
-    let t = g / p.chunks;
-    let co = t % p.cout;
-    let n = t / p.cout;
-    let pix = chunk * WG + lid;
-    if (pix >= p.oh * p.owb) { return; }
-    let oy = pix / p.owb;
-    let ox = (pix % p.owb) * 4u;
-    let ix0 = ox * p.sw - p.pl;
+fn main(gid: Grid) {
+    let tile = conv_tile(gid, p.total, p.chunks, p.cout, WG, p.owb, p.oh, 4u, 1u);
+    if (!tile.live) { return; }
+    let ix0 = tile.ox * p.sw - p.pl;
     let st = p.sw;
-    let ci0 = (co / p.cout_g) * p.cin_g;
+    let ci0 = (tile.block / p.cout_g) * p.cin_g;
     var acc = vec4<f32>(0.0);
     for (var ci = 0u; ci < p.cin_g; ci++) {
-        let xc = (n * p.cin + ci0 + ci) * p.h;
-        let wc = (co * p.cin_g + ci) * KH;
+        let xc = (tile.n * p.cin + ci0 + ci) * p.h;
+        let wc = (tile.block * p.cin_g + ci) * KH;
         for (var ky = 0u; ky < KH; ky++) {
-            let iy = oy * p.sh + ky * p.dh - p.pt;
+            let iy = tile.oy * p.sh + ky * p.dh - p.pt;
             if (iy >= p.h) { continue; }
             let row = (xc + iy) * p.w;
             let wr = (wc + ky) * KW;
@@ -42,7 +34,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             }
         }
     }
-    let b = bias[co];
-    let base = ((n * p.cout + co) * p.oh + oy) * p.ow + ox;
-    put_row4(base, ox, acc, b);
+    let b = bias[tile.block];
+    let base = ((tile.n * p.cout + tile.block) * p.oh + tile.oy) * p.ow + tile.ox;
+    put_row4(base, tile.ox, acc, b);
 }

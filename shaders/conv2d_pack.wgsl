@@ -3,14 +3,14 @@
 
 #include "PackParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> w: array<f32>;
 @group(0) @binding(1) var<storage, read_write> wp: array<f32>;
 @group(0) @binding(2) var<uniform> p: PackParams;
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 64u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 64u);
     if (i >= p.total) { return; }
     // i = (((cb * cin + ci) * khw + k) * 4 + lane)
     let lane = i % 4u;

@@ -19,6 +19,7 @@ override PL: u32 = 1u;
 
 #include "Row8Uniform"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> bias: array<f32>;
 @group(0) @binding(2) var<storage, read> r: array<f32>;
@@ -42,21 +43,12 @@ fn store(co: u32, base: u32, ox: u32, a: vec4<f32>, b: vec4<f32>) {
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    if (g >= p.total) { return; }
-    let chunk = g % p.chunks;
-    let t = g / p.chunks;
-    let cbl = t % p.blocks;
-    let n = t / p.blocks;
-    let pix = chunk * WG + lid;
-    if (pix >= p.oh * p.owb) { return; }
-    let oy = pix / p.owb;
-    let ox = (pix % p.owb) * 8u;
+fn main(gid: Grid) {
+    let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, p.owb, p.oh, 8u, 1u);
+    if (!tile.live) { return; }
     let w4 = p.w / 4u;
-    let b0 = ox / 4u - 1u; // first window block (column ox - 4), wraps at the left edge
-    // a_j: output pixel ox + j, lanes = 4 output channels.
+    let b0 = tile.ox / 4u - 1u; // first window block (column tile.ox - 4), wraps at the left edge
+    // a_j: output pixel tile.ox + j, lanes = 4 output channels.
     var a0 = vec4<f32>(0.0);
     var a1 = vec4<f32>(0.0);
     var a2 = vec4<f32>(0.0);
@@ -66,10 +58,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var a6 = vec4<f32>(0.0);
     var a7 = vec4<f32>(0.0);
     for (var ci = 0u; ci < p.ncin; ci++) {
-        let xc = (n * p.cin + p.ci0 + ci) * p.h;
-        let wc = (cbl * p.ncin + ci) * KH;
+        let xc = (tile.n * p.cin + p.ci0 + ci) * p.h;
+        let wc = (tile.block * p.ncin + ci) * KH;
         for (var ky = 0u; ky < KH; ky++) {
-            let iy = oy + ky - p.pt;
+            let iy = tile.oy + ky - p.pt;
             if (iy >= p.h) { continue; }
             let row4 = (xc + iy) * w4;
             let v0 = ldv(row4, b0, w4);
@@ -123,10 +115,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             }
         }
     }
-    let base = ((n * p.cout) * p.oh + oy) * p.ow + ox;
-    let co = (p.cb0 + cbl) * 4u;
-    store(co, base, ox, vec4<f32>(a0.x, a1.x, a2.x, a3.x), vec4<f32>(a4.x, a5.x, a6.x, a7.x));
-    store(co + 1u, base, ox, vec4<f32>(a0.y, a1.y, a2.y, a3.y), vec4<f32>(a4.y, a5.y, a6.y, a7.y));
-    store(co + 2u, base, ox, vec4<f32>(a0.z, a1.z, a2.z, a3.z), vec4<f32>(a4.z, a5.z, a6.z, a7.z));
-    store(co + 3u, base, ox, vec4<f32>(a0.w, a1.w, a2.w, a3.w), vec4<f32>(a4.w, a5.w, a6.w, a7.w));
+    let base = ((tile.n * p.cout) * p.oh + tile.oy) * p.ow + tile.ox;
+    let co = (p.cb0 + tile.block) * 4u;
+    store(co, base, tile.ox, vec4<f32>(a0.x, a1.x, a2.x, a3.x), vec4<f32>(a4.x, a5.x, a6.x, a7.x));
+    store(co + 1u, base, tile.ox, vec4<f32>(a0.y, a1.y, a2.y, a3.y), vec4<f32>(a4.y, a5.y, a6.y, a7.y));
+    store(co + 2u, base, tile.ox, vec4<f32>(a0.z, a1.z, a2.z, a3.z), vec4<f32>(a4.z, a5.z, a6.z, a7.z));
+    store(co + 3u, base, tile.ox, vec4<f32>(a0.w, a1.w, a2.w, a3.w), vec4<f32>(a4.w, a5.w, a6.w, a7.w));
 }

@@ -12,6 +12,7 @@
 override KH: u32 = 3u;
 override KW: u32 = 3u;
 
+#include "common/grid.wgsl"
 @group(0) @binding(1) var<storage, read> wp: array<vec4<f32>>;
 
 
@@ -24,20 +25,11 @@ fn store(co: u32, oidx: u32, ox: u32, acc: vec4<f32>) {
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    if (g >= p.total) { return; }
-    let chunk = g % p.chunks;
-    let t = g / p.chunks;
-    let cb = t % p.blocks;
-    let n = t / p.blocks;
-    let pix = chunk * WG + lid;
-    if (pix >= p.oh * p.owb) { return; }
-    let oy = pix / p.owb;
-    let ox = (pix % p.owb) * 4u;
+fn main(gid: Grid) {
+    let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, p.owb, p.oh, 4u, 1u);
+    if (!tile.live) { return; }
     // Per-pixel input column of kx = 0, and the step between the 4 pixels.
-    let ix0 = ox * p.sw - p.pl;
+    let ix0 = tile.ox * p.sw - p.pl;
     let st = p.sw;
     // a_j: output pixel j, lanes = 4 output channels.
     var a0 = vec4<f32>(0.0);
@@ -45,10 +37,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var a2 = vec4<f32>(0.0);
     var a3 = vec4<f32>(0.0);
     for (var ci = 0u; ci < p.cin; ci++) {
-        let xc = (n * p.cin + ci) * p.h;
-        let wc = (cb * p.cin + ci) * KH;
+        let xc = (tile.n * p.cin + ci) * p.h;
+        let wc = (tile.block * p.cin + ci) * KH;
         for (var ky = 0u; ky < KH; ky++) {
-            let iy = oy * p.sh + ky * p.dh - p.pt;
+            let iy = tile.oy * p.sh + ky * p.dh - p.pt;
             if (iy >= p.h) { continue; }
             let row = (xc + iy) * p.w;
             let wr = (wc + ky) * KW;
@@ -62,10 +54,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             }
         }
     }
-    let oidx = ((n * p.cout) * p.oh + oy) * p.ow + ox;
-    let co = cb * 4u;
-    store(co, oidx, ox, vec4<f32>(a0.x, a1.x, a2.x, a3.x));
-    store(co + 1u, oidx, ox, vec4<f32>(a0.y, a1.y, a2.y, a3.y));
-    store(co + 2u, oidx, ox, vec4<f32>(a0.z, a1.z, a2.z, a3.z));
-    store(co + 3u, oidx, ox, vec4<f32>(a0.w, a1.w, a2.w, a3.w));
+    let oidx = ((tile.n * p.cout) * p.oh + tile.oy) * p.ow + tile.ox;
+    let co = tile.block * 4u;
+    store(co, oidx, tile.ox, vec4<f32>(a0.x, a1.x, a2.x, a3.x));
+    store(co + 1u, oidx, tile.ox, vec4<f32>(a0.y, a1.y, a2.y, a3.y));
+    store(co + 2u, oidx, tile.ox, vec4<f32>(a0.z, a1.z, a2.z, a3.z));
+    store(co + 3u, oidx, tile.ox, vec4<f32>(a0.w, a1.w, a2.w, a3.w));
 }

@@ -7,12 +7,12 @@
 // r (residual, output shape; bound to x and unread when RES == 0), y [N, Cout, OH, OW].
 
 #include "common/conv.wgsl"
+#include "common/grid.wgsl"
 @group(0) @binding(1) var<storage, read> wt: array<f32>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * WG + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, WG);
     if (i >= p.total) { return; }
     let ox = i % p.ow;
     var t = i / p.ow;

@@ -7,28 +7,20 @@
 // Weights prepacked (conv_transpose2d_pack.wgsl): wp[cb][ci][ky*2+kx] = vec4 of 4 output channels.
 
 #include "common/conv.wgsl"
+#include "common/grid.wgsl"
 @group(0) @binding(1) var<storage, read> wp: array<vec4<f32>>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    if (g >= p.total) { return; }
-    let chunk = g % p.chunks;
-    let t = g / p.chunks;
-    let cb = t % p.blocks;
-    let n = t / p.blocks;
-    let pix = chunk * WG + lid;
+fn main(gid: Grid) {
+    let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, p.w, p.h, 1u, 1u);
+    if (!tile.live) { return; }
     let plane = p.h * p.w;
-    if (pix >= plane) { return; }
-    let iy = pix / p.w;
-    let ix = pix % p.w;
     var a00 = vec4<f32>(0.0);
     var a01 = vec4<f32>(0.0);
     var a10 = vec4<f32>(0.0);
     var a11 = vec4<f32>(0.0);
-    var xi = n * p.cin * plane + pix;
-    var wi = cb * p.cin * 4u;
+    var xi = tile.n * p.cin * plane + (tile.oy * p.w + tile.ox);
+    var wi = tile.block * p.cin * 4u;
     for (var ci = 0u; ci < p.cin; ci++) {
         let v = x[xi];
         a00 += v * wp[wi];
@@ -38,10 +30,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         xi += plane;
         wi += 4u;
     }
-    let oy = iy * 2u - p.pt;
-    let ox = ix * 2u - p.pl;
-    put(n, cb, oy, ox, a00);
-    put(n, cb, oy, ox + 1u, a01);
-    put(n, cb, oy + 1u, ox, a10);
-    put(n, cb, oy + 1u, ox + 1u, a11);
+    let oy = tile.oy * 2u - p.pt;
+    let ox = tile.ox * 2u - p.pl;
+    put(tile.n, tile.block, oy, ox, a00);
+    put(tile.n, tile.block, oy, ox + 1u, a01);
+    put(tile.n, tile.block, oy + 1u, ox, a10);
+    put(tile.n, tile.block, oy + 1u, ox + 1u, a11);
 }

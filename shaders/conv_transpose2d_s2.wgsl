@@ -8,6 +8,7 @@
 // Weights prepacked (conv_transpose2d_pack.wgsl): wp[cb][ci][ky*KW+kx] = vec4 of 4 output channels.
 
 #include "common/conv.wgsl"
+#include "common/grid.wgsl"
 @group(0) @binding(1) var<storage, read> wp: array<vec4<f32>>;
 
 // Sum for output pixel (oy, ox), 4 output channels of block cb.
@@ -38,24 +39,13 @@ fn pixel(n: u32, cb: u32, oy: u32, ox: u32) -> vec4<f32> {
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    if (g >= p.total) { return; }
-    let chunk = g % p.chunks;
-    let t = g / p.chunks;
-    let cb = t % p.blocks;
-    let n = t / p.blocks;
-    let qw = (p.ow + 1u) / 2u;
-    let qh = (p.oh + 1u) / 2u;
-    let q = chunk * WG + lid;
-    if (q >= qw * qh) { return; }
-    let oy = (q / qw) * 2u;
-    let ox = (q % qw) * 2u;
-    put(n, cb, oy, ox, pixel(n, cb, oy, ox));
-    put(n, cb, oy, ox + 1u, pixel(n, cb, oy, ox + 1u));
-    put(n, cb, oy + 1u, ox, pixel(n, cb, oy + 1u, ox));
-    put(n, cb, oy + 1u, ox + 1u, pixel(n, cb, oy + 1u, ox + 1u));
+fn main(gid: Grid) {
+    let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, (p.ow + 1u) / 2u, (p.oh + 1u) / 2u, 2u, 2u);
+    if (!tile.live) { return; }
+    put(tile.n, tile.block, tile.oy, tile.ox, pixel(tile.n, tile.block, tile.oy, tile.ox));
+    put(tile.n, tile.block, tile.oy, tile.ox + 1u, pixel(tile.n, tile.block, tile.oy, tile.ox + 1u));
+    put(tile.n, tile.block, tile.oy + 1u, tile.ox, pixel(tile.n, tile.block, tile.oy + 1u, tile.ox));
+    put(tile.n, tile.block, tile.oy + 1u, tile.ox + 1u, pixel(tile.n, tile.block, tile.oy + 1u, tile.ox + 1u));
 }
 
 // 3x3 kernels: the quad's 4 phases read a 2x2 input window per input channel (rows top, top+1,
@@ -75,23 +65,12 @@ fn widx(dy: u32, dx: u32, r: u32, c: u32) -> u32 {
 }
 
 @compute @workgroup_size(WG)
-fn main_k3(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-           @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
-    if (g >= p.total) { return; }
-    let chunk = g % p.chunks;
-    let t = g / p.chunks;
-    let cb = t % p.blocks;
-    let n = t / p.blocks;
-    let qw = (p.ow + 1u) / 2u;
-    let qh = (p.oh + 1u) / 2u;
-    let q = chunk * WG + lid;
-    if (q >= qw * qh) { return; }
-    let oy = (q / qw) * 2u;
-    let ox = (q % qw) * 2u;
-    // Window origin: (oy + pt - EY) / 2, exact since EY has the parity of oy + pt.
-    let top = (i32(oy + p.pt) - i32(EY)) / 2;
-    let left = (i32(ox + p.pl) - i32(EX)) / 2;
+fn main_k3(gid: Grid) {
+    let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, (p.ow + 1u) / 2u, (p.oh + 1u) / 2u, 2u, 2u);
+    if (!tile.live) { return; }
+    // Window origin: (tile.oy + pt - EY) / 2, exact since EY has the parity of tile.oy + pt.
+    let top = (i32(tile.oy + p.pt) - i32(EY)) / 2;
+    let left = (i32(tile.ox + p.pl) - i32(EX)) / 2;
     // Window cells outside the input read a clamped pixel and count as zero.
     let y0 = u32(clamp(top, 0, i32(p.h) - 1));
     let y1 = u32(clamp(top + 1, 0, i32(p.h) - 1));
@@ -106,7 +85,7 @@ fn main_k3(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     let m10 = my1 && mx0;
     let m11 = my1 && mx1;
     let plane = p.h * p.w;
-    let base = n * p.cin * plane;
+    let base = tile.n * p.cin * plane;
     var i00 = base + y0 * p.w + x0;
     var i01 = base + y0 * p.w + x1;
     var i10 = base + y1 * p.w + x0;
@@ -115,7 +94,7 @@ fn main_k3(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     var a01 = vec4<f32>(0.0);
     var a10 = vec4<f32>(0.0);
     var a11 = vec4<f32>(0.0);
-    var wi = cb * p.cin * 9u;
+    var wi = tile.block * p.cin * 9u;
     for (var ci = 0u; ci < p.cin; ci++) {
         let v00 = select(0.0, x[i00], m00);
         let v01 = select(0.0, x[i01], m01);
@@ -143,8 +122,8 @@ fn main_k3(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
         i11 += plane;
         wi += 9u;
     }
-    put(n, cb, oy, ox, a00);
-    put(n, cb, oy, ox + 1u, a01);
-    put(n, cb, oy + 1u, ox, a10);
-    put(n, cb, oy + 1u, ox + 1u, a11);
+    put(tile.n, tile.block, tile.oy, tile.ox, a00);
+    put(tile.n, tile.block, tile.oy, tile.ox + 1u, a01);
+    put(tile.n, tile.block, tile.oy + 1u, tile.ox, a10);
+    put(tile.n, tile.block, tile.oy + 1u, tile.ox + 1u, a11);
 }

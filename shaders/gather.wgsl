@@ -3,15 +3,15 @@
 
 #include "GatherParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> src: array<f32>;
 @group(0) @binding(1) var<storage, read> idx: array<u32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(3) var<uniform> p: GatherParams;
 
 @compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 256u);
     if (i >= p.n) { return; }
     let inner = i % p.inner;
     let t = i / p.inner;

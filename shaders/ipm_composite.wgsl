@@ -9,15 +9,15 @@
 
 #include "CompositeParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> warped: array<f32>;
 @group(0) @binding(1) var<storage, read> mask: array<u32>;
 @group(0) @binding(2) var<storage, read_write> out: array<u32>;
 @group(0) @binding(3) var<uniform> p: CompositeParams;
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 64u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 64u);
     if (i >= p.cells) { return; }
     var cls = p.fill;
     for (var k = 0u; k < p.cams; k++) {

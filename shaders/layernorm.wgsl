@@ -10,6 +10,7 @@ override HAS_BIAS: u32 = 1u;
 
 #include "NormParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> scale: array<f32>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
@@ -17,9 +18,8 @@ override HAS_BIAS: u32 = 1u;
 @group(0) @binding(4) var<uniform> p: NormParams;
 
 @compute @workgroup_size(64)
-fn layernorm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-             @builtin(local_invocation_index) lid: u32) {
-    let r = (wid.x + wid.y * nwg.x) * 64u + lid;
+fn layernorm(gid: Grid) {
+    let r = flat(gid, 64u);
     if (r >= p.rows) { return; }
     let o = r / p.inner;
     let base = o * p.len * p.inner + (r - o * p.inner);

@@ -8,6 +8,7 @@ override WG: u32 = 16u;
 
 #include "NormParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> scale: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
@@ -15,9 +16,8 @@ override WG: u32 = 16u;
 @group(0) @binding(4) var<uniform> p: NormParams;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let r = (wid.x + wid.y * nwg.x) * WG + lid;
+fn main(gid: Grid) {
+    let r = flat(gid, WG);
     if (r >= p.rows) { return; }
     let len4 = p.len / 4u;
     let base = r * len4;

@@ -8,6 +8,7 @@
 
 #include "common/matmul.wgsl"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> a: array<f32>;
 @group(0) @binding(1) var<storage, read> b: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
@@ -30,9 +31,8 @@ fn lda(aoff: u32, m: u32, kk: u32) -> f32 {
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let t = tile(wid.x + wid.y * nwg.x, lid);
+fn main(gid: Grid) {
+    let t = tile(group(gid), gid.lid);
     if (!t.live) { return; }
     let m0 = t.mblk * 4u;
     let n0 = t.nblk * 4u;

@@ -10,6 +10,7 @@
 override WIDE: bool = false;
 #include "common/matmul.wgsl"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> a: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> b: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
@@ -27,9 +28,8 @@ fn lda4(aoff: u32, m: u32, kk: u32) -> vec4<f32> {
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let t = tile(wid.x + wid.y * nwg.x, lid);
+fn main(gid: Grid) {
+    let t = tile(group(gid), gid.lid);
     if (!t.live) { return; }
     let bs = select(4u, 8u, WIDE);
     let m0 = t.mblk * bs;

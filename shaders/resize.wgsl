@@ -6,6 +6,7 @@
 
 #include "ResizeParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> idx: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> wts: array<vec4<f32>>;
@@ -13,9 +14,8 @@
 @group(0) @binding(4) var<uniform> p: ResizeParams;
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 64u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 64u);
     if (i >= p.n) { return; }
     var entry: array<u32, 8>;
     var rem = i;

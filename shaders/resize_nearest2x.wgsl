@@ -10,14 +10,14 @@ struct Params {
     _p: u32,
 }
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> y: array<vec4<f32>>;
 @group(0) @binding(2) var<uniform> p: Params;
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 64u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 64u);
     if (i >= p.n4) { return; }
     let q = i % p.w4;
     let row = i / p.w4; // plane * in_h + iy

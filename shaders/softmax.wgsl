@@ -8,14 +8,14 @@ override LOG: u32 = 0u;
 
 #include "SoftmaxParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
 @group(0) @binding(2) var<uniform> p: SoftmaxParams;
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let r = (wid.x + wid.y * nwg.x) * 64u + lid;
+fn main(gid: Grid) {
+    let r = flat(gid, 64u);
     if (r >= p.rows) { return; }
     let o = r / p.inner;
     let base = o * p.len * p.inner + (r - o * p.inner);

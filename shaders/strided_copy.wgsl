@@ -9,14 +9,14 @@ override RUN: u32 = 1u;
 
 #include "CopyParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> src: array<f32>;
 @group(0) @binding(1) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(2) var<uniform> p: CopyParams;
 
 @compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let inv = (wid.x + wid.y * nwg.x) * 256u + lid;
+fn main(gid: Grid) {
+    let inv = flat(gid, 256u);
     if (inv >= p.n) { return; }
     var rem = inv * RUN;
     var s = p.src_base;

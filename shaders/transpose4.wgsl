@@ -11,14 +11,14 @@
 
 #include "Transpose4Params"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> src: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> dst: array<vec4<f32>>;
 @group(0) @binding(2) var<uniform> p: Transpose4Params;
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let inv = (wid.x + wid.y * nwg.x) * 64u + lid;
+fn main(gid: Grid) {
+    let inv = flat(gid, 64u);
     if (inv >= p.n) { return; }
     var rem = inv;
     var s = p.src_base;

@@ -7,6 +7,7 @@ override OP: u32 = 0u;
 
 #include "UnaryParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
 @group(0) @binding(2) var<uniform> p: UnaryParams;
@@ -40,9 +41,8 @@ fn apply(v: f32) -> f32 {
 }
 
 @compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 256u);
     if (i >= p.n) { return; }
     y[i] = apply(x[i]);
 }
@@ -55,9 +55,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 @group(0) @binding(1) var<storage, read_write> y4: array<vec4<f32>>;
 
 @compute @workgroup_size(16)
-fn main_v4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-           @builtin(local_invocation_index) lid: u32) {
-    let i4 = ((wid.x + wid.y * nwg.x) * 16u + lid) * 4u;
+fn main_v4(gid: Grid) {
+    let i4 = (flat(gid, 16u)) * 4u;
     for (var k = 0u; k < 4u; k++) {
         if (i4 + k < p.n) {
             let v = x4[i4 + k];

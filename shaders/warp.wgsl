@@ -19,6 +19,7 @@ override ALIGN: u32 = 0u;
 
 #include "WarpParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> coords: array<f32>;
 @group(0) @binding(2) var<storage, read_write> y: array<f32>;
@@ -93,9 +94,8 @@ fn cubic_coeffs(t: f32) -> vec4<f32> {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 64u + lid;
+fn main(gid: Grid) {
+    let i = flat(gid, 64u);
     if (i >= p.total) { return; }
     let plane_out = p.ho * p.wo;
     let b = i / plane_out;

@@ -15,3 +15,22 @@ fn group(g: Grid) -> u32 {
 fn flat(g: Grid, wg: u32) -> u32 {
     return group(g) * wg + g.lid;
 }
+
+// A lane's work in a conv-style grid: `total` workgroups of (image n, channel block, chunk of
+// `wg` pixel units), chunks fastest; unit u of a `wb` x `hb` grid of them is output row
+// (u / wb) * py, column (u % wb) * px. `live`: the workgroup and the unit are inside.
+struct ConvTile {
+    live: bool,
+    n: u32,
+    block: u32,
+    oy: u32,
+    ox: u32,
+}
+
+fn conv_tile(gid: Grid, total: u32, chunks: u32, blocks: u32, wg: u32, wb: u32, hb: u32,
+             px: u32, py: u32) -> ConvTile {
+    let g = group(gid);
+    let t = g / chunks;
+    let u = (g % chunks) * wg + gid.lid;
+    return ConvTile(g < total && u < wb * hb, t / blocks, t % blocks, (u / wb) * py, (u % wb) * px);
+}

@@ -11,12 +11,12 @@ override CH: u32 = 4u;   // min(N4, 8): output vec4s per workgroup
 override WG: u32 = 16u;  // queries per workgroup
 
 #include "TokenAttentionParams"
+#include "common/grid.wgsl"
 @group(0) @binding(4) var<uniform> p: TokenAttentionParams;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
+fn main(gid: Grid) {
+    let g = group(gid);
     if (g >= p.groups) { return; }
     let qb = g % p.qblocks;
     let r = g / p.qblocks;
@@ -24,7 +24,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let r2 = r / p.chunks;
     let head = r2 % p.heads;
     let n = r2 / p.heads;
-    let i = qb * WG + lid;
+    let i = qb * WG + gid.lid;
     if (i >= p.t) { return; }
     let row0 = n * p.t;
     let krow0 = n * p.tk;
