@@ -8,17 +8,11 @@ override MIN: u32 = 0u;
 
 #include "ArgParams"
 
-#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<u32>;
 @group(0) @binding(2) var<uniform> p: ArgParams;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
-    let r = flat(gid, 64u);
-    if (r >= p.rows) { return; }
-    let o = r / p.inner;
-    let base = o * p.len * p.inner + (r - o * p.inner);
+fn row(r: u32, base: u32) {
     var best = x[base];
     var arg = 0u;
     for (var k = 1u; k < p.len; k++) {
@@ -32,3 +26,5 @@ fn main(gid: Grid) {
     }
     y[r] = arg;
 }
+
+#include "common/rows.wgsl"

@@ -24,6 +24,7 @@ override MASK: u32 = 0u;   // Swin shifted-window mask
 
 #include "CoreParams"
 
+#include "common/online_softmax.wgsl"
 #include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> qkv: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
@@ -36,8 +37,7 @@ fn region(v: u32, size: u32, s: u32) -> u32 {
     return select(select(2u, 1u, v < size - s), 0u, v < size - WS);
 }
 
-@compute @workgroup_size(WS * WS)
-fn main(gid: Grid) {
+@compute @workgroup_size(WS * WS) fn main(gid: Grid) {
     let g = group(gid);
     if (g >= p.groups) { return; }
     let nwx = p.wp / WS;
@@ -123,13 +123,9 @@ fn main(gid: Grid) {
             let klabel = region(kr, p.hp, p.sh) * 3u + region(kc, p.wp, p.sw);
             s = select(s, -3.0e38, klabel != label); // exp(-3e38 - m) == 0 below
         }
-        // online softmax with one exp: either the new score or the old maximum is the max
-        let dm = s - m;
-        let ed = exp(-abs(dm));
-        let corr = select(1.0, ed, dm > 0.0);
-        let e = select(ed, 1.0, dm > 0.0);
-        l = l * corr + e;
-        m = max(m, s);
+        let ce = online_step(s, &m, &l);
+        let corr = ce.x;
+        let e = ce.y;
         let voff = vbase + ktok * N4 + j0;
         if (CH > 0u) { a0 = a0 * corr + e * qkv[voff + min(0u, N4 - 1u - j0)]; }
         if (CH > 1u) { a1 = a1 * corr + e * qkv[voff + min(1u, N4 - 1u - j0)]; }

@@ -33,8 +33,7 @@ fn weight_row(r: u32) -> i32 {
     return i32(which * p.heads * p.d + head * p.d + jd);
 }
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let g = group(gid);
     if (g >= p.groups) { return; }
     let pc = g % p.pchunks;

@@ -12,8 +12,7 @@
 @group(0) @binding(5) var<storage, read_write> y: array<f32>;
 @group(0) @binding(6) var<uniform> p: BnParams;
 
-@compute @workgroup_size(256)
-fn main(gid: Grid) {
+@compute @workgroup_size(256) fn main(gid: Grid) {
     let i = flat(gid, 256u);
     if (i >= p.total) { return; }
     let c = (i / p.inner) % p.c;

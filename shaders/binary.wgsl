@@ -34,8 +34,7 @@ fn combine(x: f32, y: f32) -> f32 {
     }
 }
 
-@compute @workgroup_size(256)
-fn main(gid: Grid) {
+@compute @workgroup_size(256) fn main(gid: Grid) {
     let inv = flat(gid, 256u);
     if (inv >= p.n) { return; }
     let i = inv * RUN;
@@ -65,8 +64,7 @@ fn main(gid: Grid) {
 @group(0) @binding(1) var<storage, read> b4: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> out4: array<vec4<f32>>;
 
-@compute @workgroup_size(16)
-fn main_v4(gid: Grid) {
+@compute @workgroup_size(16) fn main_v4(gid: Grid) {
     let i4 = (flat(gid, 16u)) * 4u;
     for (var k = 0u; k < 4u; k++) {
         if (i4 + k < p.n) {

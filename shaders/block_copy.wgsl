@@ -7,8 +7,7 @@
 @group(0) @binding(1) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(2) var<uniform> p: BlockParams;
 
-@compute @workgroup_size(256)
-fn main(gid: Grid) {
+@compute @workgroup_size(256) fn main(gid: Grid) {
     let i = flat(gid, 256u);
     if (i >= p.n) { return; }
     let o = i / p.chunk;

@@ -10,8 +10,7 @@
 @group(0) @binding(1) var<storage, read_write> y: array<vec4<u32>>;
 @group(0) @binding(2) var<uniform> p: ConcatParams;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let i4 = (flat(gid, 64u)) * 4u;
     if (i4 >= p.n) { return; }
     let o = i4 / p.chunk;

@@ -11,8 +11,7 @@ override KW: u32 = 3u;
 @group(0) @binding(1) var<storage, read> wt: array<f32>;
 
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
+@compute @workgroup_size(WG) fn main(gid: Grid) {
     let tile = conv_tile(gid, p.total, p.chunks, p.cout, WG, p.owb, p.oh, 4u, 1u);
     if (!tile.live) { return; }
     let ix0 = tile.ox * p.sw - p.pl;

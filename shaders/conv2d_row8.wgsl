@@ -42,8 +42,7 @@ fn store(co: u32, base: u32, ox: u32, a: vec4<f32>, b: vec4<f32>) {
     }
 }
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
+@compute @workgroup_size(WG) fn main(gid: Grid) {
     let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, p.owb, p.oh, 8u, 1u);
     if (!tile.live) { return; }
     let w4 = p.w / 4u;

@@ -24,8 +24,7 @@ fn store(co: u32, oidx: u32, ox: u32, acc: vec4<f32>) {
     put_row4(base, ox, acc, b);
 }
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
+@compute @workgroup_size(WG) fn main(gid: Grid) {
     let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, p.owb, p.oh, 4u, 1u);
     if (!tile.live) { return; }
     // Per-pixel input column of kx = 0, and the step between the 4 pixels.

@@ -6,20 +6,12 @@
 // Bindings: x [N, Cin, H, W], w [Cin, Cout/groups, KH, KW], bias [Cout] (zeros when absent),
 // r (residual, output shape; bound to x and unread when RES == 0), y [N, Cout, OH, OW].
 
-#include "common/conv.wgsl"
+#include "common/conv_direct.wgsl"
 #include "common/grid.wgsl"
 @group(0) @binding(1) var<storage, read> wt: array<f32>;
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
-    let i = flat(gid, WG);
-    if (i >= p.total) { return; }
-    let ox = i % p.ow;
-    var t = i / p.ow;
-    let oy = t % p.oh;
-    t = t / p.oh;
-    let co = t % p.cout;
-    let n = t / p.cout;
+// The sum for output (n, co, oy, ox), before the bias.
+fn sum(n: u32, co: u32, oy: u32, ox: u32) -> f32 {
     let g = co / p.cout_g;
     let cog = co % p.cout_g;
     var acc = 0.0;
@@ -40,5 +32,5 @@ fn main(gid: Grid) {
             }
         }
     }
-    y[i] = epilogue(acc + bias[co], i);
+    return acc;
 }

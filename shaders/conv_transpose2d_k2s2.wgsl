@@ -4,14 +4,13 @@
 // covers for 4 output channels: 16 accumulators, one input load and four vec4 weight loads
 // (uniform across the workgroup) per input channel. Deterministic, no barriers.
 // Only used when every output pixel is covered (output padding <= end padding).
-// Weights prepacked (conv_transpose2d_pack.wgsl): wp[cb][ci][ky*2+kx] = vec4 of 4 output channels.
+// Weights prepacked (conv2d_pack.wgsl, TRANSPOSE): wp[cb][ci][ky*2+kx] = vec4 of 4 output channels.
 
 #include "common/conv.wgsl"
 #include "common/grid.wgsl"
 @group(0) @binding(1) var<storage, read> wp: array<vec4<f32>>;
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
+@compute @workgroup_size(WG) fn main(gid: Grid) {
     let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, p.w, p.h, 1u, 1u);
     if (!tile.live) { return; }
     let plane = p.h * p.w;

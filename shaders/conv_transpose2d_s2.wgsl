@@ -5,7 +5,7 @@
 // from that parity, uniform across the workgroup, with no divisibility tests. Per tap and
 // input channel: one input load and one vec4 weight load (uniform); main_k3 (3x3) shares the
 // input loads between taps. Deterministic, no barriers.
-// Weights prepacked (conv_transpose2d_pack.wgsl): wp[cb][ci][ky*KW+kx] = vec4 of 4 output channels.
+// Weights prepacked (conv2d_pack.wgsl, TRANSPOSE): wp[cb][ci][ky*KW+kx] = vec4 of 4 output channels.
 
 #include "common/conv.wgsl"
 #include "common/grid.wgsl"
@@ -38,8 +38,7 @@ fn pixel(n: u32, cb: u32, oy: u32, ox: u32) -> vec4<f32> {
     return acc;
 }
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
+@compute @workgroup_size(WG) fn main(gid: Grid) {
     let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, (p.ow + 1u) / 2u, (p.oh + 1u) / 2u, 2u, 2u);
     if (!tile.live) { return; }
     put(tile.n, tile.block, tile.oy, tile.ox, pixel(tile.n, tile.block, tile.oy, tile.ox));
@@ -64,8 +63,7 @@ fn widx(dy: u32, dx: u32, r: u32, c: u32) -> u32 {
     return u32(i32(dy + EY) - 2 * i32(r)) * 3u + u32(i32(dx + EX) - 2 * i32(c));
 }
 
-@compute @workgroup_size(WG)
-fn main_k3(gid: Grid) {
+@compute @workgroup_size(WG) fn main_k3(gid: Grid) {
     let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, (p.ow + 1u) / 2u, (p.oh + 1u) / 2u, 2u, 2u);
     if (!tile.live) { return; }
     // Window origin: (tile.oy + pt - EY) / 2, exact since EY has the parity of tile.oy + pt.

@@ -9,8 +9,7 @@
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(3) var<uniform> p: GatherParams;
 
-@compute @workgroup_size(256)
-fn main(gid: Grid) {
+@compute @workgroup_size(256) fn main(gid: Grid) {
     let i = flat(gid, 256u);
     if (i >= p.n) { return; }
     let inner = i % p.inner;

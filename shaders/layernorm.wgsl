@@ -10,19 +10,13 @@ override HAS_BIAS: u32 = 1u;
 
 #include "NormParams"
 
-#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> scale: array<f32>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 @group(0) @binding(4) var<uniform> p: NormParams;
 
-@compute @workgroup_size(64)
-fn layernorm(gid: Grid) {
-    let r = flat(gid, 64u);
-    if (r >= p.rows) { return; }
-    let o = r / p.inner;
-    let base = o * p.len * p.inner + (r - o * p.inner);
+fn row(r: u32, base: u32) {
     // One pass for mean and variance, on values shifted by the row's first element: the shift
     // keeps E[(x-k)^2] - E[x-k]^2 from cancelling when the mean is large against the spread.
     let shift = x[base];
@@ -43,3 +37,5 @@ fn layernorm(gid: Grid) {
         y[i] = v;
     }
 }
+
+#include "common/rows.wgsl"

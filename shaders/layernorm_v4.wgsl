@@ -15,8 +15,7 @@ override WG: u32 = 16u;
 @group(0) @binding(3) var<storage, read_write> y: array<vec4<f32>>;
 @group(0) @binding(4) var<uniform> p: NormParams;
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
+@compute @workgroup_size(WG) fn main(gid: Grid) {
     let r = flat(gid, WG);
     if (r >= p.rows) { return; }
     let len4 = p.len / 4u;

@@ -30,8 +30,7 @@ fn lda(aoff: u32, m: u32, kk: u32) -> f32 {
     return select(0.0, a[aoff + min(m, p.m - 1u) * p.sam + kk * p.sak], m < p.m);
 }
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
+@compute @workgroup_size(WG) fn main(gid: Grid) {
     let t = tile(group(gid), gid.lid);
     if (!t.live) { return; }
     let m0 = t.mblk * 4u;

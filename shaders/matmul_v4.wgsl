@@ -27,8 +27,7 @@ fn lda4(aoff: u32, m: u32, kk: u32) -> vec4<f32> {
     return select(vec4<f32>(0.0), a[(aoff + min(m, p.m - 1u) * p.sam + kk) / 4u], m < p.m);
 }
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
+@compute @workgroup_size(WG) fn main(gid: Grid) {
     let t = tile(group(gid), gid.lid);
     if (!t.live) { return; }
     let bs = select(4u, 8u, WIDE);

@@ -10,8 +10,7 @@ override MAX: u32 = 0u;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
 @group(0) @binding(2) var<uniform> p: PoolParams;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let i = flat(gid, 64u);
     if (i >= p.n) { return; }
     let o = p.out_size;

@@ -8,8 +8,7 @@
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
 @group(0) @binding(2) var<uniform> p: ReduceParams;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let i = flat(gid, 64u);
     if (i >= p.n) { return; }
     var rem = i;

@@ -13,8 +13,7 @@
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 @group(0) @binding(4) var<uniform> p: ResizeParams;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let i = flat(gid, 64u);
     if (i >= p.n) { return; }
     var entry: array<u32, 8>;

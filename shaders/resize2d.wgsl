@@ -11,8 +11,7 @@
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 @group(0) @binding(4) var<uniform> p: Resize2dParams;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let i = flat(gid, 64u);
     if (i >= p.n) { return; }
     let ox = i % p.out_w;

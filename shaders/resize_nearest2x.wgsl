@@ -15,8 +15,7 @@ struct Params {
 @group(0) @binding(1) var<storage, read_write> y: array<vec4<f32>>;
 @group(0) @binding(2) var<uniform> p: Params;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let i = flat(gid, 64u);
     if (i >= p.n4) { return; }
     let q = i % p.w4;

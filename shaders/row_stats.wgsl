@@ -11,8 +11,7 @@ override INV_STD: u32 = 0u;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
 @group(0) @binding(2) var<uniform> p: StatsParams;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let r = flat(gid, 64u);
     if (r >= p.rows) { return; }
     let base = r * p.len;

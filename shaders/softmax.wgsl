@@ -8,17 +8,11 @@ override LOG: u32 = 0u;
 
 #include "SoftmaxParams"
 
-#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
 @group(0) @binding(2) var<uniform> p: SoftmaxParams;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
-    let r = flat(gid, 64u);
-    if (r >= p.rows) { return; }
-    let o = r / p.inner;
-    let base = o * p.len * p.inner + (r - o * p.inner);
+fn row(r: u32, base: u32) {
     var m = x[base];
     for (var k = 1u; k < p.len; k++) {
         m = max(m, x[base + k * p.inner]);
@@ -41,3 +35,5 @@ fn main(gid: Grid) {
         }
     }
 }
+
+#include "common/rows.wgsl"

@@ -14,8 +14,7 @@ override RUN: u32 = 1u;
 @group(0) @binding(1) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(2) var<uniform> p: CopyParams;
 
-@compute @workgroup_size(256)
-fn main(gid: Grid) {
+@compute @workgroup_size(256) fn main(gid: Grid) {
     let inv = flat(gid, 256u);
     if (inv >= p.n) { return; }
     var rem = inv * RUN;

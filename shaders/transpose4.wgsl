@@ -16,8 +16,7 @@
 @group(0) @binding(1) var<storage, read_write> dst: array<vec4<f32>>;
 @group(0) @binding(2) var<uniform> p: Transpose4Params;
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let inv = flat(gid, 64u);
     if (inv >= p.n) { return; }
     var rem = inv;

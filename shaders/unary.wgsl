@@ -40,8 +40,7 @@ fn apply(v: f32) -> f32 {
     }
 }
 
-@compute @workgroup_size(256)
-fn main(gid: Grid) {
+@compute @workgroup_size(256) fn main(gid: Grid) {
     let i = flat(gid, 256u);
     if (i >= p.n) { return; }
     y[i] = apply(x[i]);
@@ -54,8 +53,7 @@ fn main(gid: Grid) {
 @group(0) @binding(0) var<storage, read> x4: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> y4: array<vec4<f32>>;
 
-@compute @workgroup_size(16)
-fn main_v4(gid: Grid) {
+@compute @workgroup_size(16) fn main_v4(gid: Grid) {
     let i4 = (flat(gid, 16u)) * 4u;
     for (var k = 0u; k < 4u; k++) {
         if (i4 + k < p.n) {

@@ -93,8 +93,7 @@ fn cubic_coeffs(t: f32) -> vec4<f32> {
     return vec4<f32>(cubic2(t + 1.0), cubic1(t), cubic1(1.0 - t), cubic2(2.0 - t));
 }
 
-@compute @workgroup_size(64)
-fn main(gid: Grid) {
+@compute @workgroup_size(64) fn main(gid: Grid) {
     let i = flat(gid, 64u);
     if (i >= p.total) { return; }
     let plane_out = p.ho * p.wo;

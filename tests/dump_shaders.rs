@@ -10,16 +10,16 @@ use std::sync::Arc;
 use bevrt::gpu::Context;
 use bevrt::session::{Session, SessionOptions};
 
+/// tests/fixtures/onnx/NAME/model.onnx.
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/onnx")
-        .join(name)
-        .join("model.onnx")
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/onnx");
+    [root, name, "model.onnx"].iter().collect()
 }
 
-fn tmpdir(tag: &str) -> PathBuf {
+/// A dump folder of this process that does not exist yet (the dump creates it).
+fn fresh_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("bevrt_dump_{tag}_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    std::fs::remove_dir_all(&d).ok();
     d
 }
 
@@ -69,7 +69,7 @@ fn check(files: &BTreeMap<String, String>, prefix: &str) {
 fn loading_a_model_dumps_the_composed_shaders_it_uses() {
     // The environment variable, read when a context is created (one test in this file, so no
     // other thread reads the environment meanwhile).
-    let env_dir = tmpdir("env");
+    let env_dir = fresh_dir("env");
     std::env::set_var("BEVRT_DUMP_SHADERS", &env_dir);
     let ctx = Arc::new(Context::new().expect("adapter"));
     std::env::remove_var("BEVRT_DUMP_SHADERS");
@@ -83,7 +83,7 @@ fn loading_a_model_dumps_the_composed_shaders_it_uses() {
         ..Default::default()
     };
     Session::load_with(&fixture("softmax_axis1"), &opts).expect("load");
-    let dir = tmpdir("call");
+    let dir = fresh_dir("call");
     ctx.dump_shaders_to(&dir).expect("dump");
     let files = load_and_read(ctx, "conv_add_relu_fused", &dir);
     check(&files, "softmax");

@@ -42,8 +42,9 @@ fn every_composed_shader_validates_with_naga() {
         "invalid shaders:\n{}",
         failures.join("\n")
     );
-    // 37 hand-written files, 7 conv variants, matmul_sg, token_attention_sg.
-    assert!(all.len() >= 46, "only {} shaders listed", all.len());
+    // 36 hand-written files, 7 conv variants, matmul_sg, token_attention_sg (the other test
+    // checks that every file is listed).
+    assert!(all.len() >= 45, "only {} shaders listed", all.len());
 }
 
 #[test]

@@ -11,11 +11,11 @@ override CH: u32 = 4u;   // min(N4, 8): output vec4s per workgroup
 override WG: u32 = 16u;  // queries per workgroup
 
 #include "TokenAttentionParams"
+#include "common/online_softmax.wgsl"
 #include "common/grid.wgsl"
 @group(0) @binding(4) var<uniform> p: TokenAttentionParams;
 
-@compute @workgroup_size(WG)
-fn main(gid: Grid) {
+@compute @workgroup_size(WG) fn main(gid: Grid) {
     let g = group(gid);
     if (g >= p.groups) { return; }
     let qb = g % p.qblocks;
@@ -77,13 +77,9 @@ fn main(gid: Grid) {
         }
         // the graph scales the product (MatMul -> Mul), so scale after the dot
         let s = (s4.x + s4.y + s4.z + s4.w) * p.scale;
-        // online softmax with one exp: either the new score or the old maximum is the max
-        let dm = s - m;
-        let ed = exp(-abs(dm));
-        let corr = select(1.0, ed, dm > 0.0);
-        let e = select(ed, 1.0, dm > 0.0);
-        l = l * corr + e;
-        m = max(m, s);
+        let ce = online_step(s, &m, &l);
+        let corr = ce.x;
+        let e = ce.y;
         if (CH > 0u) { a0 = a0 * corr + e * load_v(koff, j0 + 0u); }
         if (CH > 1u) { a1 = a1 * corr + e * load_v(koff, j0 + 1u); }
         if (CH > 2u) { a2 = a2 * corr + e * load_v(koff, j0 + 2u); }

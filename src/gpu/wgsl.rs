@@ -45,6 +45,18 @@ const COMMON: &[(&str, &str)] = &[
         include_str!("../../shaders/common/conv.wgsl"),
     ),
     (
+        "common/conv_direct.wgsl",
+        include_str!("../../shaders/common/conv_direct.wgsl"),
+    ),
+    (
+        "common/online_softmax.wgsl",
+        include_str!("../../shaders/common/online_softmax.wgsl"),
+    ),
+    (
+        "common/rows.wgsl",
+        include_str!("../../shaders/common/rows.wgsl"),
+    ),
+    (
         "common/conv_k3.wgsl",
         include_str!("../../shaders/common/conv_k3.wgsl"),
     ),

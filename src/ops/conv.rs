@@ -213,10 +213,10 @@ crate::wgsl_struct! {
 
 crate::wgsl_struct! {
     pub(crate) struct PackParams {
-        cout: u32,
-        cin: u32,
-        khw: u32,
-        total: u32,
+        pub cout: u32,
+        pub cin: u32,
+        pub khw: u32,
+        pub total: u32,
     }
 }
 

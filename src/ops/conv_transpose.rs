@@ -25,7 +25,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
-use crate::ops::conv::{ConvParams, Epilogue};
+use crate::ops::conv::{ConvParams, Epilogue, PackParams};
 use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
@@ -76,15 +76,6 @@ impl Default for ConvTranspose2d {
             epilogue: Epilogue::none(),
             kernel: None,
         }
-    }
-}
-
-crate::wgsl_struct! {
-    pub(crate) struct TransposePackParams {
-        cout: u32,
-        cin: u32,
-        khw: u32,
-        total: u32,
     }
 }
 
@@ -510,13 +501,14 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
     let [cin, cout, kh, kw] = ws;
     let total = cout.div_ceil(4) * cin * kh * kw * 4;
     let packed = ctx.empty(&[total], DType::F32)?;
-    let pp = TransposePackParams {
+    let pp = PackParams {
         cout: cout as u32,
         cin: cin as u32,
         khw: (kh * kw) as u32,
         total: total as u32,
     };
-    let pipe = ctx.pipeline(&shader!("conv_transpose2d_pack"), "main", &[])?;
+    // conv2d_pack.wgsl, reading the [Cin, Cout, ...] order.
+    let pipe = ctx.pipeline(&shader!("conv2d_pack"), "main", &[("TRANSPOSE", 1.0)])?;
     let d = ctx.dispatch(
         "ConvTranspose pack weights",
         &pipe,

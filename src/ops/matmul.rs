@@ -383,7 +383,7 @@ fn shared_b(
         ("HAS_C", plan.c.is_some() as u8 as f64),
         ("WG", SG_WG as f64),
     ];
-    let pipe = ctx.pipeline(&matmul_gen::shader(), "main", &consts)?;
+    let pipe = ctx.pipeline(&crate::ops::matmul_sg(), "main", &consts)?;
     let d = ctx.dispatch(
         format!("MatMul sg {}x{}x{} x{rows} rows", plan.m, plan.n, plan.k),
         &pipe,

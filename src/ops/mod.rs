@@ -195,7 +195,6 @@ wgsl_structs!(
     conv::ConvParams,
     conv::PackParams,
     conv::Row8Params,
-    conv_transpose::TransposePackParams,
     matmul::MatmulParams,
     matmul::SgParams,
     pool::PoolParams,
@@ -293,7 +292,6 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("conv2d_tiled"),
         crate::shader!("conv_transpose2d_direct"),
         crate::shader!("conv_transpose2d_k2s2"),
-        crate::shader!("conv_transpose2d_pack"),
         crate::shader!("conv_transpose2d_s2"),
         crate::shader!("gather"),
         crate::shader!("layernorm"),
@@ -323,7 +321,17 @@ fn hand_shaders() -> Vec<Shader> {
 pub fn all_shaders() -> Vec<Shader> {
     let mut all = hand_shaders();
     all.extend(conv_gen::VARIANTS.iter().map(|v| v.shader()));
-    all.push(matmul_gen::shader());
-    all.push(token_attention_gen::shader());
+    all.push(matmul_sg());
+    all.push(token_attention_sg());
     all
+}
+
+/// The generated subgroup MatMul kernel, composed once.
+pub(crate) fn matmul_sg() -> Shader {
+    Shader::composed("matmul_sg", matmul_gen::wgsl, wgsl_parts)
+}
+
+/// The generated subgroup TokenAttention kernel, composed once.
+pub(crate) fn token_attention_sg() -> Shader {
+    Shader::composed("token_attention_sg", token_attention_gen::wgsl, wgsl_parts)
 }

@@ -101,7 +101,7 @@ fn layernorm_dispatch(
     } else {
         let consts = [("HAS_BIAS", has_bias as u32 as f64)];
         (
-            ctx.pipeline(&shader!("layernorm"), "layernorm", &consts)?,
+            ctx.pipeline(&shader!("layernorm"), "main", &consts)?,
             LN_WG,
         )
     };

@@ -127,7 +127,7 @@ impl Op for TokenAttention {
             && d <= 4 * token_attention_gen::MAX_N4
             && t % 8 == 0 {
             ctx.pipeline(
-                &token_attention_gen::shader(),
+                &crate::ops::token_attention_sg(),
                 "main",
                 &[("N4", n4 as f64), ("WG", wg as f64)],
             )?
