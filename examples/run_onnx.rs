@@ -74,11 +74,8 @@ fn run(args: Args) -> Result<()> {
         // The session runs on the shared context; set before loading compiles the pipelines.
         bevrt::gpu::Context::shared()?.dump_shaders_to(dir)?;
     }
-    let mut s = match Session::load_with(&args.model, &opts) {
-        // An input the model does not have: say which inputs it does have.
-        Err(e) => return Err(e),
-        Ok(s) => s,
-    };
+    // An input the model does not have: the error says which inputs it does have.
+    let mut s = Session::load_with(&args.model, &opts)?;
     if args.info {
         let r = s.report();
         eprintln!("adapter: {}", s.context().describe());

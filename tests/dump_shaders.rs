@@ -29,7 +29,7 @@ fn load_and_read(ctx: Arc<Context>, model: &str, dir: &Path) -> BTreeMap<String,
         context: Some(ctx),
         ..Default::default()
     };
-    Session::load_with(&fixture(model), &opts).expect("load");
+    Session::load_with(fixture(model), &opts).expect("load");
     std::fs::read_dir(dir)
         .expect("the dump folder exists")
         .map(|e| {
@@ -82,7 +82,7 @@ fn loading_a_model_dumps_the_composed_shaders_it_uses() {
         context: Some(ctx.clone()),
         ..Default::default()
     };
-    Session::load_with(&fixture("softmax_axis1"), &opts).expect("load");
+    Session::load_with(fixture("softmax_axis1"), &opts).expect("load");
     let dir = fresh_dir("call");
     ctx.dump_shaders_to(&dir).expect("dump");
     let files = load_and_read(ctx, "conv_add_relu_fused", &dir);

@@ -128,7 +128,7 @@ fn matmul_fused_bias_and_epilogue() {
 
 #[test]
 fn matmul_with_a_shared_b_matches_cpu_twin() {
-    // matmul_sg.wgsl (8-lane subgroups; elsewhere the same shapes take matmul_v4): a 2-D B for
+    // matmul_sg (8-lane subgroups; elsewhere the same shapes take matmul_v4): a 2-D B for
     // every row of a flattened A, rows not a multiple of the 64 a subgroup covers, several
     // column blocks, bias rows, residuals; and shapes next to it that must not take it
     // (batched B, broadcast A, a bias that is not a row, N % 8 != 0) - all against the twin.
@@ -146,7 +146,9 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
             residual: Some(Residual::AfterActivation),
         },
     };
-    let cases: [(&MatMul, &[&[usize]], &[usize]); 9] = [
+    // (op, input shapes, output shape)
+    type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
+    let cases: [Case; 9] = [
         (&bias, &[&[3, 16, 16], &[16, 32], &[32]], &[3, 16, 32]),
         (&bias, &[&[2, 5, 128], &[128, 136], &[136]], &[2, 5, 136]),
         (&plain, &[&[7, 4], &[4, 8]], &[7, 8]),

@@ -55,13 +55,20 @@ fn the_list_covers_every_shader_file_and_shared_part() {
         let path = e.unwrap().path();
         if path.extension().and_then(|e| e.to_str()) == Some("wgsl") {
             let stem = path.file_stem().unwrap().to_str().unwrap();
-            assert!(listed.contains(stem), "{} is not in bevrt::all_shaders", path.display());
+            assert!(
+                listed.contains(stem),
+                "{} is not in bevrt::all_shaders",
+                path.display()
+            );
         }
     }
     let parts: BTreeSet<&str> = wgsl::common_parts().collect();
     for e in std::fs::read_dir(dir.join("common")).unwrap() {
         let name = format!("common/{}", e.unwrap().file_name().to_str().unwrap());
-        assert!(parts.contains(name.as_str()), "{name} is not a part gpu::wgsl knows");
+        assert!(
+            parts.contains(name.as_str()),
+            "{name} is not a part gpu::wgsl knows"
+        );
     }
 }
 

@@ -5,11 +5,11 @@
 //! one upload, one submit and one read-back. Same result as the CPU [`IpmBaseline`] it is
 //! built from, cell for cell (tests/ipm_baseline.rs).
 
+use crate::gpu::wgsl::WgslStruct;
+use crate::gpu::Shader;
 use crate::gpu::{grid, Context, Dispatch};
 use crate::ops::warp::{Interp, IpmWarp, Padding};
 use crate::ops::{params_bytes, Op};
-use crate::gpu::wgsl::WgslStruct;
-use crate::gpu::Shader;
 use crate::tensor::{DType, GpuTensor};
 use crate::{Error, Result};
 

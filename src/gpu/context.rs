@@ -144,7 +144,7 @@ impl Context {
 
     /// True on a CPU adapter whose subgroups are exactly 8 lanes (lavapipe: one SIMD vector of
     /// 8 consecutive local invocations): the kernels that share loads between lanes by
-    /// broadcast (conv2d_k3sg.wgsl) assume that layout, which Vulkan does not promise on GPUs.
+    /// broadcast (conv2d_k3sg) assume that layout, which Vulkan does not promise on GPUs.
     /// `BEVRT_SUBGROUPS=0` turns them off (A/B measurements, or a driver that misbehaves).
     pub fn has_subgroups_of_8(&self) -> bool {
         static OFF: std::sync::OnceLock<bool> = std::sync::OnceLock::new();

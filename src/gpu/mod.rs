@@ -13,5 +13,5 @@ pub mod wgsl;
 pub use context::Context;
 pub use dispatch::{grid, Dispatch};
 pub use pipelines::Pipeline;
-pub use wgsl::Shader;
 pub use profiler::Profiler;
+pub use wgsl::Shader;

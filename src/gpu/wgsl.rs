@@ -3,12 +3,13 @@
 //! replaced by shared parts, once per shader name, before wgpu sees it.
 //!
 //! Parts are either files under `shaders/common/` (`#include "common/epilogue.wgsl"`) or
-//! definitions the caller hands over, named by the directive: a uniform block declared with
+//! definitions the caller hands over (`ops::wgsl_parts`): uniform blocks declared with
 //! [`wgsl_struct!`](crate::wgsl_struct) (`#include "ConvParams"`: the Rust struct and its WGSL
-//! twin come from one definition) or a constant from Rust (`ops::wgsl_parts` lists them). An unknown name becomes a line that
-//! naga rejects with the name in its message, so a broken include fails the shader tests and
-//! `Context::pipeline` (an error, not a panic). Composition runs once per shader name (the
-//! result is cached for the life of the process); the pipeline cache keys on that name.
+//! twin come from one definition), with host constants such as the conv weight-slot count
+//! written into them. An unknown name becomes a line that naga rejects with the name in its
+//! message, so a broken include fails the shader tests and `Context::pipeline` (an error, not a
+//! panic). Composition runs once per shader name (the result is cached for the life of the
+//! process); the pipeline cache keys on that name.
 
 use std::collections::HashMap;
 use std::sync::{Mutex, OnceLock};

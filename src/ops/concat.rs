@@ -59,7 +59,7 @@ impl Op for Concat {
             }
             out[a] += s[a];
         }
-        if out.iter().any(|&d| d == 0) {
+        if out.contains(&0) {
             return Err(Error::shape(
                 "Concat",
                 "output",

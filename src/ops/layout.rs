@@ -173,10 +173,16 @@ fn copy_dispatch(
         src_strides: [0; MAX_RANK],
         dst_strides: [0; MAX_RANK],
     };
-    for k in 0..read.shape.len() {
-        p.shape[k] = read.shape[k] as u32;
-        p.src_strides[k] = read.strides[k] as i32;
-        p.dst_strides[k] = dst_strides[k] as i32;
+    for (k, ((&n, &src), &dst)) in read
+        .shape
+        .iter()
+        .zip(&read.strides)
+        .zip(dst_strides)
+        .enumerate()
+    {
+        p.shape[k] = n as u32;
+        p.src_strides[k] = src as i32;
+        p.dst_strides[k] = dst as i32;
     }
     let pipe = ctx.pipeline(&shader!("strided_copy"), "main", &[("RUN", run as f64)])?;
     ctx.dispatch(
@@ -237,11 +243,11 @@ fn transpose4_dispatch(
         src_strides: [0; MAX_RANK],
         dst_strides: [0; MAX_RANK],
     };
-    for k in 0..r {
+    for (k, &dst) in dst_strides.iter().enumerate().take(r) {
         let step = if k == a || k == l { 4 } else { 1 };
         p.shape[k] = (read.shape[k] / step) as u32;
         p.src_strides[k] = (read.strides[k] * step as i64) as i32;
-        p.dst_strides[k] = (dst_strides[k] * step as i64) as i32;
+        p.dst_strides[k] = (dst * step as i64) as i32;
     }
     let params = Transpose4Params {
         copy: p,

@@ -15,8 +15,8 @@ use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::conv::Epilogue;
 use crate::ops::elementwise::{broadcast_shape, broadcast_strides};
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::ops::matmul_gen;
+use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
 
@@ -312,7 +312,7 @@ crate::wgsl_struct! {
 
 const WG: u32 = 64;
 
-/// True when matmul_sg.wgsl applies: one 2-D row-major B for every row of a contiguous A
+/// True when matmul_sg applies: one 2-D row-major B for every row of a contiguous A
 /// (flattened to [rows, K]), C absent or a bias row [N], K % 4 == 0, N % 8 == 0,
 /// alpha = beta = 1.
 fn shared_b_fits(plan: &Plan) -> bool {
@@ -354,7 +354,7 @@ crate::wgsl_struct! {
     }
 }
 
-/// The matmul_sg.wgsl dispatch: 8-lane subgroups sharing B loads by broadcast. `bindings`:
+/// The matmul_sg dispatch: 8-lane subgroups sharing B loads by broadcast. `bindings`:
 /// a, b, c (or a stand-in), residual (or a stand-in), y, as prepare_plan binds them.
 fn shared_b(
     ctx: &Context,
@@ -394,7 +394,7 @@ fn shared_b(
     Ok(Prepared::one(d))
 }
 
-/// matmul_sg.wgsl's workgroup: two subgroups (lavapipe runs a workgroup as one coroutine over
+/// matmul_sg's workgroup: two subgroups (lavapipe runs a workgroup as one coroutine over
 /// its 8-lane groups; small workgroups spread better over the threads, as for the convs).
 const SG_WG: u32 = 16;
 

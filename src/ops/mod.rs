@@ -134,7 +134,7 @@ pub fn check_output(op: &str, outputs: &[&GpuTensor], expected: &[usize]) -> Res
 
 /// Rejects zero-sized dimensions, which no kernel dispatches for.
 pub fn non_empty(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
-    if shape.iter().any(|&d| d == 0) {
+    if shape.contains(&0) {
         return Err(Error::shape(
             op,
             tensor,
@@ -224,39 +224,6 @@ pub(crate) fn wgsl_parts() -> Vec<(&'static str, String)> {
     parts
 }
 
-#[cfg(test)]
-mod tests {
-    /// Each part struct's WGSL layout (naga) is its Rust layout: size and every field offset.
-    #[test]
-    fn wgsl_structs_have_the_rust_layout() {
-        for (name, size, offsets) in super::struct_layouts() {
-            let src = super::struct_parts()
-                .into_iter()
-                .find(|(n, _)| *n == name)
-                .map(|(_, s)| s)
-                .unwrap();
-            let module = naga::front::wgsl::parse_str(&src).unwrap();
-            let mut layouter = naga::proc::Layouter::default();
-            layouter.update(module.to_ctx()).unwrap();
-            let (handle, ty) = module
-                .types
-                .iter()
-                .find(|(_, t)| t.name.as_deref() == Some(name))
-                .unwrap();
-            let naga::TypeInner::Struct { members, span } = &ty.inner else {
-                panic!("{name} is not a struct")
-            };
-            assert_eq!(layouter[handle].size as usize, size, "{name}: size");
-            assert_eq!(*span as usize, size, "{name}: span");
-            for (field, off) in offsets {
-                if let Some(m) = members.iter().find(|m| m.name.as_deref() == Some(field)) {
-                    assert_eq!(m.offset as usize, off, "{name}.{field}: offset");
-                }
-            }
-        }
-    }
-}
-
 /// `shader!("conv2d_direct")`: `shaders/conv2d_direct.wgsl` composed (includes resolved
 /// against `ops::wgsl_parts` and `shaders/common/`), once per process.
 #[macro_export]
@@ -265,8 +232,13 @@ macro_rules! shader {
         $crate::gpu::Shader::composed(
             $name,
             || {
-                include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $name, ".wgsl"))
-                    .to_string()
+                include_str!(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/shaders/",
+                    $name,
+                    ".wgsl"
+                ))
+                .to_string()
             },
             $crate::ops::wgsl_parts,
         )
@@ -334,4 +306,37 @@ pub(crate) fn matmul_sg() -> Shader {
 /// The generated subgroup TokenAttention kernel, composed once.
 pub(crate) fn token_attention_sg() -> Shader {
     Shader::composed("token_attention_sg", token_attention_gen::wgsl, wgsl_parts)
+}
+
+#[cfg(test)]
+mod tests {
+    /// Each part struct's WGSL layout (naga) is its Rust layout: size and every field offset.
+    #[test]
+    fn wgsl_structs_have_the_rust_layout() {
+        for (name, size, offsets) in super::struct_layouts() {
+            let src = super::struct_parts()
+                .into_iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, s)| s)
+                .unwrap();
+            let module = naga::front::wgsl::parse_str(&src).unwrap();
+            let mut layouter = naga::proc::Layouter::default();
+            layouter.update(module.to_ctx()).unwrap();
+            let (handle, ty) = module
+                .types
+                .iter()
+                .find(|(_, t)| t.name.as_deref() == Some(name))
+                .unwrap();
+            let naga::TypeInner::Struct { members, span } = &ty.inner else {
+                panic!("{name} is not a struct")
+            };
+            assert_eq!(layouter[handle].size as usize, size, "{name}: size");
+            assert_eq!(*span as usize, size, "{name}: span");
+            for (field, off) in offsets {
+                if let Some(m) = members.iter().find(|m| m.name.as_deref() == Some(field)) {
+                    assert_eq!(m.offset as usize, off, "{name}.{field}: offset");
+                }
+            }
+        }
+    }
 }

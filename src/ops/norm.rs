@@ -100,10 +100,7 @@ fn layernorm_dispatch(
         )
     } else {
         let consts = [("HAS_BIAS", has_bias as u32 as f64)];
-        (
-            ctx.pipeline(&shader!("layernorm"), "main", &consts)?,
-            LN_WG,
-        )
+        (ctx.pipeline(&shader!("layernorm"), "main", &consts)?, LN_WG)
     };
     let params = NormParams {
         rows,

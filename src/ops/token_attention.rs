@@ -11,8 +11,8 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::ops::token_attention_gen;
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{numel, shape_str, GpuTensor, Tensor};
 
@@ -123,9 +123,11 @@ impl Op for TokenAttention {
         // 8-lane subgroups of 8 queries sharing key / value loads (lavapipe), else whole vec4
         // head slices: the vec4 variant (a quarter of the load instructions), else scalar.
         let vec4 = d % 4 == 0 && c % 4 == 0;
-        let pipeline = if vec4 && ctx.has_subgroups_of_8()
+        let pipeline = if vec4
+            && ctx.has_subgroups_of_8()
             && d <= 4 * token_attention_gen::MAX_N4
-            && t % 8 == 0 {
+            && t % 8 == 0
+        {
             ctx.pipeline(
                 &crate::ops::token_attention_sg(),
                 "main",

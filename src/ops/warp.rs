@@ -381,7 +381,8 @@ pub fn ipm_source(
     let gx = out_coord(col, wo, align_corners);
     let gy = out_coord(row, ho, align_corners);
     let pz = h[6] * gx + h[7] * gy + h[8];
-    if !(pz > 0.0) {
+    // Not in front of the camera, or NaN.
+    if pz.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
         return None;
     }
     Some((
