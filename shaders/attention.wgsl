@@ -22,24 +22,13 @@ override CH: u32 = 8u;     // vec4s of output per workgroup, min(N4, 8)
 override WS: u32 = 8u;     // window size; the workgroup has WS * WS invocations
 override MASK: u32 = 0u;   // Swin shifted-window mask
 
-struct Params {
-    n: u32,
-    heads: u32,
-    h: u32,
-    w: u32,
-    hp: u32,
-    wp: u32,
-    sh: u32,
-    sw: u32,
-    chunks: u32,
-    scale: f32,
-    groups: u32,
-    _pad: u32,
-}
+#include "CoreParams"
 
+#include "common/online_softmax.wgsl"
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> qkv: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: CoreParams;
 
 // Swin region of a rolled coordinate along one axis: [0, size - WS), [size - WS, size - s),
 // [size - s, size); a single region when that axis is not shifted.
@@ -48,10 +37,8 @@ fn region(v: u32, size: u32, s: u32) -> u32 {
     return select(select(2u, 1u, v < size - s), 0u, v < size - WS);
 }
 
-@compute @workgroup_size(WS * WS)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
+@compute @workgroup_size(WS * WS) fn main(gid: Grid) {
+    let g = group(gid);
     if (g >= p.groups) { return; }
     let nwx = p.wp / WS;
     let nwin = (p.hp / WS) * nwx;
@@ -64,8 +51,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let r0 = (win / nwx) * WS;
     let c0 = (win % nwx) * WS;
 
-    let rr = r0 + lid / WS;
-    let rc = c0 + lid % WS;
+    let rr = r0 + gid.lid / WS;
+    let rc = c0 + gid.lid % WS;
     let qrow = (rr + p.sh) % p.hp;
     let qcol = (rc + p.sw) % p.wp;
     if (qrow >= p.h || qcol >= p.w) { return; }
@@ -136,13 +123,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             let klabel = region(kr, p.hp, p.sh) * 3u + region(kc, p.wp, p.sw);
             s = select(s, -3.0e38, klabel != label); // exp(-3e38 - m) == 0 below
         }
-        // online softmax with one exp: either the new score or the old maximum is the max
-        let dm = s - m;
-        let ed = exp(-abs(dm));
-        let corr = select(1.0, ed, dm > 0.0);
-        let e = select(ed, 1.0, dm > 0.0);
-        l = l * corr + e;
-        m = max(m, s);
+        let ce = online_step(s, &m, &l);
+        let corr = ce.x;
+        let e = ce.y;
         let voff = vbase + ktok * N4 + j0;
         if (CH > 0u) { a0 = a0 * corr + e * qkv[voff + min(0u, N4 - 1u - j0)]; }
         if (CH > 1u) { a1 = a1 * corr + e * qkv[voff + min(1u, N4 - 1u - j0)]; }

@@ -13,26 +13,14 @@
 
 override LAYOUT: u32 = 0u;
 
-struct Params {
-    n: u32,
-    cin: u32,
-    rows: u32,
-    hw: u32,
-    heads: u32,
-    d: u32,
-    d4: u32,
-    oblocks: u32,
-    pchunks: u32,
-    groups: u32,
-    _pad0: u32,
-    _pad1: u32,
-}
+#include "ProjParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> w: array<f32>;
 @group(0) @binding(2) var<storage, read> b: array<f32>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
-@group(0) @binding(4) var<uniform> p: Params;
+@group(0) @binding(4) var<uniform> p: ProjParams;
 
 // Weight row of output row r, or -1 when r is a padding row of LAYOUT 1 (or past the end).
 fn weight_row(r: u32) -> i32 {
@@ -45,16 +33,14 @@ fn weight_row(r: u32) -> i32 {
     return i32(which * p.heads * p.d + head * p.d + jd);
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let g = wid.x + wid.y * nwg.x;
+@compute @workgroup_size(64) fn main(gid: Grid) {
+    let g = group(gid);
     if (g >= p.groups) { return; }
     let pc = g % p.pchunks;
     let t = g / p.pchunks;
     let ob = t % p.oblocks;
     let n = t / p.oblocks;
-    let p0 = (pc * 64u + lid) * 8u;
+    let p0 = (pc * 64u + gid.lid) * 8u;
     if (p0 >= p.hw) { return; }
     let o0 = ob * 8u;
     let last_p = p.hw - 1u;

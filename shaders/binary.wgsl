@@ -9,20 +9,13 @@
 override OP: u32 = 0u;
 override RUN: u32 = 1u;
 
-struct Params {
-    n: u32, // invocations: elements / RUN
-    rank: u32,
-    _pad0: u32,
-    _pad1: u32,
-    shape: array<vec4<u32>, 2>,     // output dims, outermost first
-    a_strides: array<vec4<u32>, 2>, // element strides of a per output dim (0 = broadcast)
-    b_strides: array<vec4<u32>, 2>,
-}
+#include "BinaryParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> a: array<f32>;
 @group(0) @binding(1) var<storage, read> b: array<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
-@group(0) @binding(3) var<uniform> p: Params;
+@group(0) @binding(3) var<uniform> p: BinaryParams;
 
 fn combine(x: f32, y: f32) -> f32 {
     switch OP {
@@ -41,10 +34,8 @@ fn combine(x: f32, y: f32) -> f32 {
     }
 }
 
-@compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let inv = (wid.x + wid.y * nwg.x) * 256u + lid;
+@compute @workgroup_size(256) fn main(gid: Grid) {
+    let inv = flat(gid, 256u);
     if (inv >= p.n) { return; }
     let i = inv * RUN;
     var rem = i;
@@ -73,10 +64,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 @group(0) @binding(1) var<storage, read> b4: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> out4: array<vec4<f32>>;
 
-@compute @workgroup_size(16)
-fn main_v4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-           @builtin(local_invocation_index) lid: u32) {
-    let i4 = ((wid.x + wid.y * nwg.x) * 16u + lid) * 4u;
+@compute @workgroup_size(16) fn main_v4(gid: Grid) {
+    let i4 = (flat(gid, 16u)) * 4u;
     for (var k = 0u; k < 4u; k++) {
         if (i4 + k < p.n) {
             let x = a4[i4 + k];

@@ -6,24 +6,13 @@
 
 override LOG: u32 = 0u;
 
-struct Params {
-    rows: u32,
-    len: u32,
-    inner: u32,
-    _pad: u32,
-}
+#include "SoftmaxParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: SoftmaxParams;
 
-@compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let r = (wid.x + wid.y * nwg.x) * 64u + lid;
-    if (r >= p.rows) { return; }
-    let o = r / p.inner;
-    let base = o * p.len * p.inner + (r - o * p.inner);
+fn row(r: u32, base: u32) {
     var m = x[base];
     for (var k = 1u; k < p.len; k++) {
         m = max(m, x[base + k * p.inner]);
@@ -46,3 +35,5 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         }
     }
 }
+
+#include "common/rows.wgsl"

@@ -5,16 +5,12 @@
 
 override OP: u32 = 0u;
 
-struct Params {
-    n: u32,
-    alpha: f32,
-    beta: f32,
-    _pad: u32,
-}
+#include "UnaryParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: UnaryParams;
 
 // Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7), odd-extended.
 fn erf_approx(v: f32) -> f32 {
@@ -44,10 +40,8 @@ fn apply(v: f32) -> f32 {
     }
 }
 
-@compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid;
+@compute @workgroup_size(256) fn main(gid: Grid) {
+    let i = flat(gid, 256u);
     if (i >= p.n) { return; }
     y[i] = apply(x[i]);
 }
@@ -59,10 +53,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 @group(0) @binding(0) var<storage, read> x4: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> y4: array<vec4<f32>>;
 
-@compute @workgroup_size(16)
-fn main_v4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-           @builtin(local_invocation_index) lid: u32) {
-    let i4 = ((wid.x + wid.y * nwg.x) * 16u + lid) * 4u;
+@compute @workgroup_size(16) fn main_v4(gid: Grid) {
+    let i4 = (flat(gid, 16u)) * 4u;
     for (var k = 0u; k < 4u; k++) {
         if (i4 + k < p.n) {
             let v = x4[i4 + k];

@@ -17,22 +17,13 @@ override MODE: u32 = 0u;
 override PAD: u32 = 0u;
 override ALIGN: u32 = 0u;
 
-struct Params {
-    n: u32,
-    c: u32,
-    hi: u32,
-    wi: u32,
-    ho: u32,
-    wo: u32,
-    // element stride between batches of the homography tensor: 9, or 0 when one H serves all
-    h_stride: u32,
-    total: u32,
-}
+#include "WarpParams"
 
+#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> coords: array<f32>;
 @group(0) @binding(2) var<storage, read_write> y: array<f32>;
-@group(0) @binding(3) var<uniform> p: Params;
+@group(0) @binding(3) var<uniform> p: WarpParams;
 
 fn out_coord(i: u32, size: u32) -> f32 {
     if (ALIGN == 1u) {
@@ -102,10 +93,8 @@ fn cubic_coeffs(t: f32) -> vec4<f32> {
     return vec4<f32>(cubic2(t + 1.0), cubic1(t), cubic1(1.0 - t), cubic2(2.0 - t));
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = (wid.x + wid.y * nwg.x) * 64u + lid;
+@compute @workgroup_size(64) fn main(gid: Grid) {
+    let i = flat(gid, 64u);
     if (i >= p.total) { return; }
     let plane_out = p.ho * p.wo;
     let b = i / plane_out;

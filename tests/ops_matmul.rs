@@ -128,7 +128,7 @@ fn matmul_fused_bias_and_epilogue() {
 
 #[test]
 fn matmul_with_a_shared_b_matches_cpu_twin() {
-    // matmul_sg.wgsl (8-lane subgroups; elsewhere the same shapes take matmul_v4): a 2-D B for
+    // matmul_sg (8-lane subgroups; elsewhere the same shapes take matmul_v4): a 2-D B for
     // every row of a flattened A, rows not a multiple of the 64 a subgroup covers, several
     // column blocks, bias rows, residuals; and shapes next to it that must not take it
     // (batched B, broadcast A, a bias that is not a row, N % 8 != 0) - all against the twin.

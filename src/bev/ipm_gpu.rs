@@ -5,23 +5,33 @@
 //! one upload, one submit and one read-back. Same result as the CPU [`IpmBaseline`] it is
 //! built from, cell for cell (tests/ipm_baseline.rs).
 
+use crate::gpu::wgsl::WgslStruct;
+use crate::gpu::Shader;
 use crate::gpu::{grid, Context, Dispatch};
 use crate::ops::warp::{Interp, IpmWarp, Padding};
 use crate::ops::{params_bytes, Op};
-use crate::shader;
 use crate::tensor::{DType, GpuTensor};
 use crate::{Error, Result};
 
 use super::ipm::IpmBaseline;
 use super::palette::UNKNOWN;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CompositeParams {
-    cells: u32,
-    cams: u32,
-    fill: u32,
-    _pad: u32,
+/// ipm_composite.wgsl, composed with this module's uniform struct.
+pub(crate) fn composite_shader() -> Shader {
+    Shader::composed(
+        "ipm_composite",
+        || include_str!("../../shaders/ipm_composite.wgsl").to_string(),
+        || vec![(CompositeParams::NAME, CompositeParams::wgsl())],
+    )
+}
+
+crate::wgsl_struct! {
+    pub(crate) struct CompositeParams {
+        cells: u32,
+        cams: u32,
+        fill: u32,
+        _pad: u32,
+    }
 }
 
 pub struct GpuIpmBaseline {
@@ -79,7 +89,7 @@ impl GpuIpmBaseline {
             align_corners: false,
         };
         let mut prepared = warp.prepare(&ctx, &[&input, &hom], &[&warped])?;
-        let pipeline = ctx.pipeline(&shader!("ipm_composite"), "main", &[])?;
+        let pipeline = ctx.pipeline(&composite_shader(), "main", &[])?;
         let params = CompositeParams {
             cells: cells as u32,
             cams: b as u32,

@@ -5,20 +5,26 @@
 //!   here, so running a prepared op only records its dispatches;
 //! - the **CPU twin** (`cpu`): a plain Rust reference the tests compare against.
 //!
-//! The shaders live in `shaders/<op>*.wgsl`.
+//! The shaders live in `shaders/<op>*.wgsl` (composed by `gpu::wgsl`: `#include` of the
+//! shared parts under `shaders/common/` and of the Rust-made parts in [`wgsl_parts`]); the
+//! generated kernels next to their op (`conv_gen.rs`, `matmul_gen.rs`,
+//! `token_attention_gen.rs`). [`all_shaders`] lists every shader the runtime can compile.
 
 use crate::error::{Error, Result};
-use crate::gpu::{Context, Dispatch};
+use crate::gpu::wgsl::WgslStruct;
+use crate::gpu::{Context, Dispatch, Shader};
 use crate::tensor::{DType, GpuTensor, Tensor};
 
 pub mod argmax;
 pub mod attention;
 pub mod concat;
 pub mod conv;
+mod conv_gen;
 pub mod conv_transpose;
 pub mod elementwise;
 pub mod layout;
 pub mod matmul;
+mod matmul_gen;
 pub mod node;
 pub mod norm;
 pub mod pool;
@@ -27,6 +33,7 @@ pub mod resize;
 pub mod shape_math;
 pub mod softmax;
 pub mod token_attention;
+mod token_attention_gen;
 pub mod view;
 pub mod warp;
 pub mod window;
@@ -156,4 +163,184 @@ pub fn last_axis_run(shape: &[usize]) -> usize {
 /// Bytes of a `#[repr(C)]` parameter struct for the uniform at the end of a bind group.
 pub fn params_bytes<T: bytemuck::Pod>(p: &T) -> Vec<u8> {
     bytemuck::bytes_of(p).to_vec()
+}
+
+/// Lists wgsl_struct! types as (name, WGSL declaration) parts and their layouts.
+macro_rules! wgsl_structs {
+    ($($t:ty),* $(,)?) => {
+        fn struct_parts() -> Vec<(&'static str, String)> {
+            vec![$((<$t as WgslStruct>::NAME, <$t as WgslStruct>::wgsl())),*]
+        }
+        /// (name, size, field offsets) of every part struct, for the layout test.
+        #[cfg(test)]
+        fn struct_layouts() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
+            vec![$((
+                <$t as WgslStruct>::NAME,
+                std::mem::size_of::<$t>(),
+                <$t as WgslStruct>::offsets(),
+            )),*]
+        }
+    };
+}
+
+wgsl_structs!(
+    argmax::ArgParams,
+    attention::CoreParams,
+    attention::ProjParams,
+    norm::BnParams,
+    norm::NormParams,
+    elementwise::BinaryParams,
+    elementwise::UnaryParams,
+    layout::BlockParams,
+    layout::CopyParams,
+    layout::GatherParams,
+    layout::Transpose4Params,
+    concat::ConcatParams,
+    conv::ConvParams,
+    conv::PackParams,
+    conv::Row8Params,
+    matmul::MatmulParams,
+    matmul::SgParams,
+    pool::PoolParams,
+    reduce::ReduceParams,
+    reduce::StatsParams,
+    resize::ResizeParams,
+    resize::Resize2dParams,
+    softmax::SoftmaxParams,
+    token_attention::TokenAttentionParams,
+    warp::WarpParams,
+);
+
+/// The Rust-made WGSL parts a shader can `#include` by name: the uniform structs declared with
+/// `wgsl_struct!`, and `Row8Uniform`, the uniform-weight conv kernels' block: the Row8Params
+/// header, then `UNIFORM_WEIGHTS` weight vec4s (`wt[((cbl * ncin + ci) * KH + ky) * KW + kx]`
+/// = the vec4 over output channels 4 (cb0 + cbl) .. + 3, zero beyond Cout).
+pub(crate) fn wgsl_parts() -> Vec<(&'static str, String)> {
+    let mut parts = struct_parts();
+    parts.push((
+        "Row8Uniform",
+        format!(
+            "struct Row8Uniform {{\n{}    wt: array<vec4<f32>, {}>,\n}}\n",
+            <conv::Row8Params as WgslStruct>::members(),
+            conv::UNIFORM_WEIGHTS
+        ),
+    ));
+    parts
+}
+
+/// `shader!("conv2d_direct")`: `shaders/conv2d_direct.wgsl` composed (includes resolved
+/// against `ops::wgsl_parts` and `shaders/common/`), once per process.
+#[macro_export]
+macro_rules! shader {
+    ($name:literal) => {
+        $crate::gpu::Shader::composed(
+            $name,
+            || {
+                include_str!(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/shaders/",
+                    $name,
+                    ".wgsl"
+                ))
+                .to_string()
+            },
+            $crate::ops::wgsl_parts,
+        )
+    };
+}
+
+/// Every hand-written shader, as `shader!` composes it (the shader tests check the list
+/// against the files under `shaders/`).
+fn hand_shaders() -> Vec<Shader> {
+    vec![
+        crate::shader!("argmax"),
+        crate::shader!("attention"),
+        crate::shader!("attention_proj"),
+        crate::shader!("batchnorm"),
+        crate::shader!("binary"),
+        crate::shader!("block_copy"),
+        crate::shader!("concat"),
+        crate::shader!("concat_run"),
+        crate::shader!("conv2d_direct"),
+        crate::shader!("conv2d_grouped"),
+        crate::shader!("conv2d_pack"),
+        crate::shader!("conv2d_row8"),
+        crate::shader!("conv2d_tiled"),
+        crate::shader!("conv_transpose2d_direct"),
+        crate::shader!("conv_transpose2d_k2s2"),
+        crate::shader!("conv_transpose2d_s2"),
+        crate::shader!("gather"),
+        crate::shader!("layernorm"),
+        crate::shader!("layernorm_v4"),
+        crate::shader!("matmul"),
+        crate::shader!("matmul_v4"),
+        crate::shader!("pixel_shuffle2x2"),
+        crate::shader!("pool"),
+        crate::shader!("reduce"),
+        crate::shader!("resize"),
+        crate::shader!("resize2d"),
+        crate::shader!("resize_nearest2x"),
+        crate::shader!("row_stats"),
+        crate::shader!("softmax"),
+        crate::shader!("strided_copy"),
+        crate::shader!("token_attention"),
+        crate::shader!("token_attention_v4"),
+        crate::shader!("transpose4"),
+        crate::shader!("unary"),
+        crate::shader!("warp"),
+    ]
+}
+
+/// Every shader the ops can compile, composed: each of their files under `shaders/` and each
+/// generated variant (the conv table, matmul_sg, token_attention_sg); `crate::all_shaders`
+/// adds the layers above.
+pub fn all_shaders() -> Vec<Shader> {
+    let mut all = hand_shaders();
+    all.extend(conv_gen::VARIANTS.iter().map(|v| v.shader()));
+    all.push(matmul_sg());
+    all.push(token_attention_sg());
+    all
+}
+
+/// The generated subgroup MatMul kernel, composed once.
+pub(crate) fn matmul_sg() -> Shader {
+    Shader::composed("matmul_sg", matmul_gen::wgsl, wgsl_parts)
+}
+
+/// The generated subgroup TokenAttention kernel, composed once.
+pub(crate) fn token_attention_sg() -> Shader {
+    Shader::composed("token_attention_sg", token_attention_gen::wgsl, wgsl_parts)
+}
+
+#[cfg(test)]
+mod tests {
+    /// Each part struct's WGSL layout (naga) is its Rust layout: size and every field offset.
+    #[test]
+    fn wgsl_structs_have_the_rust_layout() {
+        for (name, size, offsets) in super::struct_layouts() {
+            let src = super::struct_parts()
+                .into_iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, s)| s)
+                .unwrap();
+            let module = naga::front::wgsl::parse_str(&src).unwrap();
+            let mut layouter = naga::proc::Layouter::default();
+            layouter.update(module.to_ctx()).unwrap();
+            let (handle, ty) = module
+                .types
+                .iter()
+                .find(|(_, t)| t.name.as_deref() == Some(name))
+                .unwrap();
+            let naga::TypeInner::Struct { members, span } = &ty.inner else {
+                panic!("{name} is not a struct")
+            };
+            assert_eq!(layouter[handle].size as usize, size, "{name}: size");
+            assert_eq!(*span as usize, size, "{name}: span");
+            for (field, off) in offsets {
+                if let Some(m) = members.iter().find(|m| m.name.as_deref() == Some(field)) {
+                    assert_eq!(m.offset as usize, off, "{name}.{field}: offset");
+                }
+            }
+        }
+    }
 }

@@ -124,17 +124,17 @@ pub struct GridSample {
     pub align_corners: bool,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct WarpParams {
-    n: u32,
-    c: u32,
-    hi: u32,
-    wi: u32,
-    ho: u32,
-    wo: u32,
-    h_stride: u32,
-    total: u32,
+crate::wgsl_struct! {
+    pub(crate) struct WarpParams {
+        n: u32,
+        c: u32,
+        hi: u32,
+        wi: u32,
+        ho: u32,
+        wo: u32,
+        h_stride: u32,
+        total: u32,
+    }
 }
 
 fn check_u32(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
@@ -381,7 +381,8 @@ pub fn ipm_source(
     let gx = out_coord(col, wo, align_corners);
     let gy = out_coord(row, ho, align_corners);
     let pz = h[6] * gx + h[7] * gy + h[8];
-    if !(pz > 0.0) {
+    // Not in front of the camera, or NaN.
+    if pz.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
         return None;
     }
     Some((
