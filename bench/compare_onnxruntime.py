@@ -125,6 +125,7 @@ def npy_inputs(path, d):
 
 
 def main():
+    global BENCH
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--models", default="/tmp/bench_models", help="bench-size golden models (made when missing)")
     ap.add_argument("--shipped", default=os.path.join(REPO, "weights", "bev_unetxst.onnx"))
@@ -135,10 +136,14 @@ def main():
     ap.add_argument("--ort-frames", type=int, default=20, help="onnxruntime timed frames per round")
     ap.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads")
     ap.add_argument("--json", help="also write the results to this file")
+    ap.add_argument("--bench-binary", default=BENCH,
+                    help="our bench binary (e.g. another checkout's, to compare two commits in one run)")
     a = ap.parse_args()
+    BENCH = a.bench_binary
     if not os.path.isfile(BENCH):
         sys.exit(f"{BENCH} missing: cargo build --release --example bench")
-    if not all(os.path.isfile(os.path.join(a.models, f"{m}.onnx")) for m in ("unet_bench", "unetxst_bench")):
+    golden = [m for m in ("unet_bench", "unetxst_bench") if not a.only or m in a.only]
+    if not all(os.path.isfile(os.path.join(a.models, f"{m}.onnx")) for m in golden):
         os.makedirs(os.path.join(a.models, "tiny"), exist_ok=True)
         subprocess.run([sys.executable, os.path.join(REPO, "training", "golden.py"),
                         "--out", os.path.join(a.models, "tiny"), "--bench", a.models], check=True)
