@@ -22,7 +22,7 @@ use bevrt::bench;
 use bevrt::bev::geometry::CropResize;
 use bevrt::bev::imageio::read_rgb8;
 use bevrt::bev::{Palette, Rig};
-use bevrt::graph::ir::{DType, HostTensor};
+use bevrt::internals::graph::ir::{DType, HostTensor};
 use bevrt::onnx::npy;
 use bevrt::pipeline::network::{grid_factor, BevNetwork, HOMOGRAPHIES};
 use bevrt::pipeline::{default_input, default_model};

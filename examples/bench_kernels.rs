@@ -6,12 +6,12 @@
 //! (where the adapter has TIMESTAMP_QUERY); wall time is submit-to-completion of one run.
 use std::time::Instant;
 
-use bevrt::gpu::{Context, Profiler};
-use bevrt::ops::conv::{Conv2d, ConvKernel, Epilogue};
-use bevrt::ops::conv_transpose::{ConvTranspose2d, ConvTransposeKernel};
-use bevrt::ops::elementwise::{Binary, Unary};
-use bevrt::ops::matmul::MatMul;
-use bevrt::ops::Op;
+use bevrt::internals::gpu::{Context, Profiler};
+use bevrt::internals::ops::conv::{Conv2d, ConvKernel, Epilogue};
+use bevrt::internals::ops::conv_transpose::{ConvTranspose2d, ConvTransposeKernel};
+use bevrt::internals::ops::elementwise::{Binary, Unary};
+use bevrt::internals::ops::matmul::MatMul;
+use bevrt::internals::ops::Op;
 use bevrt::tensor::{DType, Tensor};
 use clap::Parser;
 

@@ -2,7 +2,7 @@
 //! `cargo run --release --example info`
 
 fn main() {
-    let ctx = match bevrt::gpu::Context::new() {
+    let ctx = match bevrt::internals::gpu::Context::new() {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e}");

@@ -11,7 +11,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use bevrt::graph::ir::{DType, HostTensor};
+use bevrt::internals::graph::ir::{DType, HostTensor};
 use bevrt::onnx::npy;
 use bevrt::session::{Session, SessionOptions};
 use bevrt::tensor::Tensor;
@@ -72,7 +72,7 @@ fn run(args: Args) -> Result<()> {
     }
     if let Some(dir) = &args.dump_shaders {
         // The session runs on the shared context; set before loading compiles the pipelines.
-        bevrt::gpu::Context::shared()?.dump_shaders_to(dir)?;
+        bevrt::internals::gpu::Context::shared()?.dump_shaders_to(dir)?;
     }
     // An input the model does not have: the error says which inputs it does have.
     let mut s = Session::load_with(&args.model, &opts)?;

@@ -3,13 +3,13 @@
 mod common;
 use std::path::PathBuf;
 
-use bevrt::gpu::autotune::TuneCache;
-use bevrt::graph::plan::Plan;
+use bevrt::internals::gpu::autotune::TuneCache;
+use bevrt::internals::graph::plan::Plan;
 use bevrt::onnx::{self, ImportOptions};
 use bevrt::session::{optimize, SessionOptions};
 use common::*;
 
-fn golden_graph() -> bevrt::graph::ir::Graph {
+fn golden_graph() -> bevrt::internals::graph::ir::Graph {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/tests/fixtures/golden/unet_tiny.onnx"

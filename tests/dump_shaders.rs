@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use bevrt::gpu::Context;
+use bevrt::internals::gpu::Context;
 use bevrt::session::{Session, SessionOptions};
 
 /// tests/fixtures/onnx/NAME/model.onnx.

@@ -396,7 +396,7 @@ fn run_set_writes_bev_pngs_and_guards_the_output() {
 #[test]
 fn gpu_baseline_equals_cpu_twin_cell_for_cell() {
     use bevrt::bev::ipm_gpu::GpuIpmBaseline;
-    let ctx = bevrt::gpu::Context::shared()
+    let ctx = bevrt::internals::gpu::Context::shared()
         .expect("a GPU adapter (lavapipe: apt-get install -y mesa-vulkan-drivers)");
     let f = fixture();
     // Scene images plus damage: an unknown-colour block and a black obstacle block per camera.

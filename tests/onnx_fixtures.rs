@@ -7,7 +7,7 @@ mod onnx_common;
 use std::collections::HashMap;
 use std::path::Path;
 
-use bevrt::graph::ir::Data;
+use bevrt::internals::graph::ir::Data;
 use bevrt::onnx::npy;
 use bevrt::session::Session;
 

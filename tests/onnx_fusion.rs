@@ -10,11 +10,11 @@ mod onnx_common;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use bevrt::graph::ir::{DType, Op, Unary};
-use bevrt::graph::passes::fuse;
+use bevrt::internals::graph::ir::{DType, Op, Unary};
+use bevrt::internals::graph::passes::fuse;
+use bevrt::internals::ops::token_attention::TokenAttention;
+use bevrt::internals::ops::{self as ops_mod, Op as _};
 use bevrt::onnx::{self, npy};
-use bevrt::ops::token_attention::TokenAttention;
-use bevrt::ops::{self as ops_mod, Op as _};
 use bevrt::session::{optimize, Session, SessionOptions};
 use bevrt::tensor::Tensor;
 use common::{ctx, Rng};
@@ -270,7 +270,7 @@ fn shipped_model_fuses_warps_and_attention() {
 }
 
 /// The optimized (unfused) IR of the golden uNetXST model, for matcher tests.
-fn unfused_graph() -> bevrt::graph::Graph {
+fn unfused_graph() -> bevrt::internals::graph::Graph {
     let path = root().join("tests/fixtures/golden/unetxst_tiny.onnx");
     let model = onnx::load(&path, &Default::default()).expect("load");
     let opts = SessionOptions {
@@ -299,7 +299,7 @@ fn matchers_reject_lookalikes() {
         })
         .expect("a centres constant");
     let mut t = g.konst(cid).expect("const").clone();
-    if let bevrt::graph::Data::F32(v) = &mut t.data {
+    if let bevrt::internals::graph::Data::F32(v) = &mut t.data {
         v[3] += 1e-4;
     }
     g.set_const(cid, t);
@@ -338,7 +338,7 @@ fn matchers_reject_lookalikes() {
     let mut g = base.clone();
     for n in &mut g.nodes {
         if matches!(n.op, Op::Softmax { .. }) {
-            n.op = Op::Softmax(bevrt::ops::softmax::Softmax::new(2));
+            n.op = Op::Softmax(bevrt::internals::ops::softmax::Softmax::new(2));
         }
     }
     let st = fuse::run(&mut g);
@@ -359,7 +359,10 @@ fn matchers_reject_lookalikes() {
             .konst(id)
             .is_some_and(|t| t.numel() == 1 && t.dtype() == DType::F32 && t.as_f32()[0] == 0.5);
         if half {
-            g.set_const(id, bevrt::graph::HostTensor::f32(vec![], vec![0.6]));
+            g.set_const(
+                id,
+                bevrt::internals::graph::HostTensor::f32(vec![], vec![0.6]),
+            );
         }
     }
     let st = fuse::run(&mut g);

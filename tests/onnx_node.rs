@@ -9,7 +9,7 @@ mod onnx_common;
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-use bevrt::graph::ir::Data;
+use bevrt::internals::graph::ir::Data;
 use bevrt::onnx::import::{declared_input_types, parameter_inputs, tensor_from_bytes};
 use bevrt::onnx::proto::data_type;
 use bevrt::session::{Session, SessionOptions};

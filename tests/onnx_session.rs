@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use prost::Message;
 
-use bevrt::graph::ir::HostTensor;
+use bevrt::internals::graph::ir::HostTensor;
 use bevrt::onnx::npy;
 use bevrt::onnx::proto::*;
 use bevrt::session::{Session, SessionOptions};
@@ -341,7 +341,7 @@ fn steady_state_runs_allocate_nothing_and_are_bit_identical() {
     // create pipelines and buffers on the shared one at the same time.
     let opts = bevrt::session::SessionOptions {
         context: Some(std::sync::Arc::new(
-            bevrt::gpu::Context::new().expect("adapter"),
+            bevrt::internals::gpu::Context::new().expect("adapter"),
         )),
         ..Default::default()
     };

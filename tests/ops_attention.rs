@@ -1,7 +1,7 @@
 //! Windowed multi-head self-attention on the GPU against its CPU twin, plus analytic checks.
 mod common;
-use bevrt::ops::attention::WindowAttention;
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::attention::WindowAttention;
+use bevrt::internals::ops::{run, Op};
 use bevrt::tensor::{GpuTensor, Tensor};
 use common::*;
 

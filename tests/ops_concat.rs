@@ -1,7 +1,7 @@
 //! Concat on the GPU against its CPU twin and an index-level reference.
 mod common;
-use bevrt::ops::concat::Concat;
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::concat::Concat;
+use bevrt::internals::ops::{run, Op};
 use bevrt::tensor::{GpuTensor, Tensor};
 use common::*;
 

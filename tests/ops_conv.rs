@@ -1,8 +1,8 @@
 //! conv2d: every kernel variant against the CPU twin over many shapes and attributes.
 mod common;
-use bevrt::ops::conv::{Conv2d, ConvKernel, Epilogue, Residual};
-use bevrt::ops::elementwise::Unary;
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::conv::{Conv2d, ConvKernel, Epilogue, Residual};
+use bevrt::internals::ops::elementwise::Unary;
+use bevrt::internals::ops::{run, Op};
 use bevrt::tensor::Tensor;
 use common::*;
 
@@ -25,7 +25,12 @@ fn conv(stride: usize, dil: usize, pads: [usize; 4], groups: usize, bias: bool) 
 }
 
 /// Runs `op` on the GPU with each listed kernel and compares with the CPU twin.
-fn check(ctx: &bevrt::gpu::Context, rng: &mut Rng, c: &Case, kernels: &[Option<ConvKernel>]) {
+fn check(
+    ctx: &bevrt::internals::gpu::Context,
+    rng: &mut Rng,
+    c: &Case,
+    kernels: &[Option<ConvKernel>],
+) {
     let x = rng.tensor(&c.x);
     let w = rng.tensor(&c.w);
     let mut inputs: Vec<Tensor> = vec![x, w];

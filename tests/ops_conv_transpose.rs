@@ -1,15 +1,15 @@
 //! conv_transpose2d: the gather kernel and the stride-2 fast paths (k2s2, s2) against the CPU
 //! twin (which scatters: an independent formulation).
 mod common;
-use bevrt::ops::conv::{Epilogue, Residual};
-use bevrt::ops::conv_transpose::{ConvTranspose2d, ConvTransposeKernel};
-use bevrt::ops::elementwise::Unary;
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::conv::{Epilogue, Residual};
+use bevrt::internals::ops::conv_transpose::{ConvTranspose2d, ConvTransposeKernel};
+use bevrt::internals::ops::elementwise::Unary;
+use bevrt::internals::ops::{run, Op};
 use bevrt::tensor::Tensor;
 use common::*;
 
 fn check(
-    ctx: &bevrt::gpu::Context,
+    ctx: &bevrt::internals::gpu::Context,
     rng: &mut Rng,
     x: [usize; 4],
     w: [usize; 4],

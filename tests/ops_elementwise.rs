@@ -1,7 +1,7 @@
 //! Elementwise and broadcast ops on the GPU against their CPU twins.
 mod common;
-use bevrt::ops::elementwise::{Binary, Unary};
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::elementwise::{Binary, Unary};
+use bevrt::internals::ops::{run, Op};
 use common::*;
 
 #[test]
@@ -138,7 +138,7 @@ fn bad_shapes_are_errors_naming_the_op() {
 #[test]
 fn steady_state_allocates_nothing() {
     // Its own context: the shared one is busy with the other tests, which create pipelines.
-    let ctx = bevrt::gpu::Context::new().unwrap();
+    let ctx = bevrt::internals::gpu::Context::new().unwrap();
     let x = Rng::new(3).tensor(&[3, 5, 7]);
     let gx = ctx.upload(&x).unwrap();
     let mut counts = None;

@@ -2,8 +2,8 @@
 //! reference, with the shapes that take transpose4.wgsl (4 x 4 blocks: the window partition of
 //! the attention blocks and its reverse) and those next to it that must not.
 mod common;
-use bevrt::ops::layout::StridedCopy;
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::layout::StridedCopy;
+use bevrt::internals::ops::{run, Op};
 use common::*;
 
 #[test]

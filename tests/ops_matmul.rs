@@ -1,15 +1,15 @@
 //! MatMul (batch broadcasting, 1-D promotion, fused bias / epilogue) and Gemm (alpha, beta,
 //! transposes, C broadcast) against the CPU twin.
 mod common;
-use bevrt::ops::conv::{Epilogue, Residual};
-use bevrt::ops::elementwise::Unary;
-use bevrt::ops::matmul::{Gemm, MatMul};
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::conv::{Epilogue, Residual};
+use bevrt::internals::ops::elementwise::Unary;
+use bevrt::internals::ops::matmul::{Gemm, MatMul};
+use bevrt::internals::ops::{run, Op};
 use bevrt::tensor::Tensor;
 use common::*;
 
 fn check(
-    ctx: &bevrt::gpu::Context,
+    ctx: &bevrt::internals::gpu::Context,
     rng: &mut Rng,
     op: &dyn Op,
     shapes: &[&[usize]],

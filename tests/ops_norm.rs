@@ -1,10 +1,10 @@
 //! LayerNorm (ONNX and channel-wise), BatchNorm, Softmax and ArgMax on the GPU against their
 //! CPU twins, plus analytic checks.
 mod common;
-use bevrt::ops::argmax::ArgMax;
-use bevrt::ops::norm::{BatchNorm, ChannelLayerNorm, LayerNorm};
-use bevrt::ops::softmax::Softmax;
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::argmax::ArgMax;
+use bevrt::internals::ops::norm::{BatchNorm, ChannelLayerNorm, LayerNorm};
+use bevrt::internals::ops::softmax::Softmax;
+use bevrt::internals::ops::{run, Op};
 use bevrt::tensor::Tensor;
 use common::*;
 

@@ -1,9 +1,9 @@
 //! Resize kernels against the CPU twin: the nearest 2x fast path (resize_nearest2x.wgsl) where
 //! it applies, and the shapes / modes next to it that must take the general kernels.
 mod common;
-use bevrt::ops::resize::Resize;
-use bevrt::ops::resize::{CoordMode, NearestMode, ResizeMode};
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::resize::Resize;
+use bevrt::internals::ops::resize::{CoordMode, NearestMode, ResizeMode};
+use bevrt::internals::ops::{run, Op};
 use common::*;
 
 fn resize(x: &[usize], out: &[usize], coord: CoordMode, nearest: NearestMode) -> Resize {

@@ -1,7 +1,7 @@
 //! IPM warp and GridSample on the GPU against their CPU twins, plus analytic geometry checks.
 mod common;
-use bevrt::ops::warp::{ipm_source, unnormalize, GridSample, Interp, IpmWarp, Padding};
-use bevrt::ops::{run, Op};
+use bevrt::internals::ops::warp::{ipm_source, unnormalize, GridSample, Interp, IpmWarp, Padding};
+use bevrt::internals::ops::{run, Op};
 use bevrt::tensor::Tensor;
 use common::*;
 

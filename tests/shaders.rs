@@ -4,7 +4,7 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
-use bevrt::gpu::wgsl;
+use bevrt::internals::gpu::wgsl;
 
 /// naga's verdict on one WGSL text: None when it parses and validates.
 fn naga_error(src: &str) -> Option<String> {

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use bevrt::gpu::Context;
+use bevrt::internals::gpu::Context;
 use bevrt::tensor::Tensor;
 
 pub fn ctx() -> Arc<Context> {
