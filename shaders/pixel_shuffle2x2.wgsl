@@ -3,17 +3,12 @@
 // (2 m + a, 2 n + b) of channel c, to y [N, C, 2 H, 2 W]. Each invocation moves one vec4 of
 // every phase (4 loads) into the 2 x 2 vec4s they interleave into (4 stores). W % 4 == 0.
 
-struct Params {
-    n4: u32, // N * C * H * W / 4
-    c: u32,
-    h: u32,
-    w4: u32,
-}
+#include "ShuffleParams"
 
 #include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> t: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> y: array<vec4<f32>>;
-@group(0) @binding(2) var<uniform> p: Params;
+@group(0) @binding(2) var<uniform> p: ShuffleParams;
 
 @compute @workgroup_size(64) fn main(gid: Grid) {
     let i = flat(gid, 64u);

@@ -79,6 +79,17 @@ impl Default for ConvTranspose2d {
     }
 }
 
+crate::wgsl_struct! {
+    /// pixel_shuffle2x2's uniform block.
+    pub(crate) struct ShuffleParams {
+        /// N * C * H * W / 4
+        n4: u32,
+        c: u32,
+        h: u32,
+        w4: u32,
+    }
+}
+
 const OP: &str = "ConvTranspose";
 
 impl ConvTranspose2d {
@@ -271,7 +282,12 @@ impl ConvTranspose2d {
             d.label = format!("ConvTranspose phases: {}", d.label);
         }
         let n4 = (n * cout * h * wd / 4) as u32;
-        let params = [n4, cout as u32, h as u32, (wd / 4) as u32];
+        let params = ShuffleParams {
+            n4,
+            c: cout as u32,
+            h: h as u32,
+            w4: (wd / 4) as u32,
+        };
         let pipe = ctx.pipeline(&shader!("pixel_shuffle2x2"), "main", &[])?;
         prepared.dispatches.push(ctx.dispatch(
             "ConvTranspose phases: pixel shuffle",

@@ -215,6 +215,18 @@ impl Resize {
 }
 
 crate::wgsl_struct! {
+    /// resize_nearest2x's uniform block.
+    pub(crate) struct Nearest2xParams {
+        /// input vec4s: planes * in_h * in_w / 4
+        n4: u32,
+        in_h: u32,
+        /// in_w / 4
+        w4: u32,
+        _p: u32,
+    }
+}
+
+crate::wgsl_struct! {
     pub(crate) struct ResizeParams {
         n: u32,
         rank: u32,
@@ -316,7 +328,12 @@ impl Op for Resize {
         };
         if leading_identity && doubles(r - 2) && doubles(r - 1) && x[r - 1] % 4 == 0 {
             let n4 = (inputs[0].numel() / 4) as u32;
-            let q = [n4, x[r - 2] as u32, (x[r - 1] / 4) as u32, 0];
+            let q = Nearest2xParams {
+                n4,
+                in_h: x[r - 2] as u32,
+                w4: (x[r - 1] / 4) as u32,
+                _p: 0,
+            };
             let pipe = ctx.pipeline(&shader!("resize_nearest2x"), "main", &[])?;
             let d = ctx.dispatch(
                 "Resize nearest 2x",
