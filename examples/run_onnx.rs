@@ -11,10 +11,10 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use bevrt::internals::graph::ir::{DType, HostTensor};
 use bevrt::onnx::npy;
 use bevrt::session::{Session, SessionOptions};
 use bevrt::tensor::Tensor;
+use bevrt::HostTensor;
 use bevrt::{Error, Result};
 
 #[derive(Parser)]
@@ -22,7 +22,8 @@ use bevrt::{Error, Result};
 struct Args {
     /// The .onnx model (external data files are read from its folder).
     model: PathBuf,
-    /// A graph input: NAME=FILE.npy (float32). Repeat for every input.
+    /// A graph input: NAME=FILE.npy (float32, float16, float64, int64, int32, uint8 or bool).
+    /// Repeat for every input.
     #[arg(long = "input", value_name = "NAME=FILE.npy")]
     inputs: Vec<String>,
     /// Where each graph output is written as <name>.npy.
@@ -53,7 +54,7 @@ struct Args {
 }
 
 fn run(args: Args) -> Result<()> {
-    let mut feeds: HashMap<String, Tensor> = HashMap::new();
+    let mut feeds: HashMap<String, HostTensor> = HashMap::new();
     let mut opts = SessionOptions::default();
     opts.import.weights = args.weights.clone();
     opts.no_subgraph_fusions = args.no_subgraph_fusions;
@@ -62,11 +63,13 @@ fn run(args: Args) -> Result<()> {
         let (name, file) = spec
             .split_once('=')
             .ok_or_else(|| Error::invalid(format!("--input {spec}"), "expected NAME=FILE.npy"))?;
-        let t = npy::read(std::path::Path::new(file), false)?;
+        // Any dtype the runtime takes: float32/16/64, int64/32, uint8, bool. Integer inputs
+        // and shape-deciding ones are read on the host, a plan per distinct value.
+        let t = npy::read(std::path::Path::new(file), true)?;
         opts.import
             .input_shapes
             .insert(name.to_string(), t.shape.clone());
-        if feeds.insert(name.to_string(), t.to_tensor()).is_some() {
+        if feeds.insert(name.to_string(), t).is_some() {
             return Err(Error::invalid(format!("--input {name}"), "given twice"));
         }
     }
@@ -76,6 +79,8 @@ fn run(args: Args) -> Result<()> {
     }
     // An input the model does not have: the error says which inputs it does have.
     let mut s = Session::load_with(&args.model, &opts)?;
+    // A model with host-valued inputs compiles its plan on the first run: run before --info.
+    let out = s.run_host(&feeds)?;
     if args.info {
         let r = s.report();
         eprintln!("adapter: {}", s.context().describe());
@@ -104,21 +109,13 @@ fn run(args: Args) -> Result<()> {
             eprintln!("output {} {:?} {}", o.name, o.shape, o.dtype.name());
         }
     }
-    let out = s.run(&feeds)?;
     std::fs::create_dir_all(&args.output_dir).map_err(|e| Error::io(&args.output_dir, e))?;
     for o in s.outputs() {
-        let t = &out[&o.name];
-        let h = match o.dtype {
-            DType::I64 => {
-                HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect())
-            }
-            _ => HostTensor::f32(t.shape.clone(), t.data.clone()),
-        };
         npy::write(
             &args
                 .output_dir
                 .join(format!("{}.npy", npy::file_name(&o.name))),
-            &h,
+            &out[&o.name],
         )?;
     }
     if let Some(n) = args.bench {
@@ -126,7 +123,13 @@ fn run(args: Args) -> Result<()> {
             return Err(Error::invalid("--bench", "N must be at least 1"));
         }
         // The same loop as `examples/bench` (src/bench.rs), so both report the same median.
-        let mut frame = bevrt::bench::Frame::new(&s, &feeds)?;
+        // The plan's float inputs (host-valued ones are part of the plan).
+        let floats: HashMap<String, Tensor> = s
+            .inputs()
+            .iter()
+            .filter_map(|i| feeds.get(&i.name).map(|t| (i.name.clone(), t.to_tensor())))
+            .collect();
+        let mut frame = bevrt::bench::Frame::new(&s, &floats)?;
         let stats = bevrt::bench::bench_frames(&mut s, &mut frame, 1, n)?;
         println!(
             "{{\"median_ms\": {:.3}, \"p90_ms\": {:.3}, \"runs\": {n}}}",

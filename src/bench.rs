@@ -136,7 +136,7 @@ pub fn bench_frames(
 pub fn bench_gpu(session: &Session, n: usize) -> Result<Stats> {
     let ctx = session.context();
     let prof = Profiler::new(ctx, 1)?;
-    let dispatches = session.plan().dispatches();
+    let dispatches = session.current_plan()?.dispatches();
     let mut ms = Vec::with_capacity(n);
     for _ in 0..n {
         ms.push(ctx.run_timed(dispatches, &prof)?);
@@ -194,7 +194,7 @@ pub fn op_of_label(label: &str) -> &str {
 /// Each dispatch timed in its own pass, `runs` times; per dispatch the median over runs.
 pub fn profile(session: &Session, runs: usize) -> Result<Profile> {
     let ctx = session.context();
-    let plan = session.plan();
+    let plan = session.current_plan()?;
     let dispatches = plan.dispatches();
     let runs = runs.max(1);
     let prof = Profiler::new(ctx, dispatches.len().max(1))?;

@@ -13,7 +13,7 @@
 //! ```
 
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
@@ -25,12 +25,18 @@ use crate::graph::plan::Plan;
 use crate::onnx::{self, ImportOptions};
 use crate::tensor::Tensor;
 
-/// Name, static shape and dtype of a graph input or output.
+/// Name, shape and dtype of a graph input or output. For a model with dynamic inputs before a
+/// plan exists, `shape` has 0 where `dims` is None (a symbolic dim, set by each run's inputs).
 #[derive(Clone, Debug, PartialEq)]
 pub struct TensorInfo {
     pub name: String,
     pub shape: Vec<usize>,
     pub dtype: DType,
+    /// The declared dims: None where the model leaves a dim to the caller.
+    pub dims: Vec<Option<usize>>,
+    /// The value is read on the host (an integer input, or a shape / axes / bounds input):
+    /// each distinct value selects its own compiled plan.
+    pub host: bool,
 }
 
 /// Load-time options.
@@ -50,7 +56,13 @@ pub struct SessionOptions {
     /// Skip the kernel-variant autotune (`gpu::autotune`) and take each op's first choice.
     /// The autotune also stays off with `BEVRT_AUTOTUNE=0`.
     pub no_autotune: bool,
+    /// Compiled plans kept for a model with dynamic inputs (one per distinct input shapes and
+    /// host values, least recently used dropped first); 0 = [`DEFAULT_PLAN_CACHE`].
+    pub plan_cache: usize,
 }
+
+/// How many compiled plans a session with dynamic inputs keeps by default.
+pub const DEFAULT_PLAN_CACHE: usize = 8;
 
 /// What the passes did, for `--info`-style reports.
 #[derive(Clone, Debug, Default)]
@@ -74,12 +86,35 @@ pub struct LoadReport {
     pub compile_ms: f64,
 }
 
-pub struct Session {
-    ctx: Arc<Context>,
+/// One compiled plan and what it was compiled for.
+struct Compiled {
+    key: PlanKey,
     plan: Plan,
     inputs: Vec<TensorInfo>,
     outputs: Vec<TensorInfo>,
     report: LoadReport,
+}
+
+/// Per declared input: its shape and, for a host input, its values (as bits, exact).
+type PlanKey = Vec<(Vec<usize>, Option<Vec<u64>>)>;
+
+/// What a session with dynamic inputs recompiles from.
+struct Source {
+    bytes: Arc<Vec<u8>>,
+    dir: Option<PathBuf>,
+    what: String,
+    opts: SessionOptions,
+}
+
+pub struct Session {
+    ctx: Arc<Context>,
+    /// The model's inputs as declared.
+    declared: Vec<TensorInfo>,
+    /// Some: inputs with dynamic dims or host values, compiled per distinct key.
+    source: Option<Source>,
+    /// Most recently used last; a static session holds exactly one.
+    plans: Vec<Compiled>,
+    cap: usize,
 }
 
 /// Import + passes: the optimized graph (no GPU needed).
@@ -109,8 +144,10 @@ impl Session {
     }
 
     pub fn load_with(path: impl AsRef<Path>, opts: &SessionOptions) -> Result<Session> {
-        let model = onnx::load(path.as_ref(), &opts.import)?;
-        Self::build(model, opts)
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let dir = path.parent().map(|p| p.to_path_buf()).unwrap_or_default();
+        Self::open(bytes, Some(dir), path.display().to_string(), opts)
     }
 
     /// Loads a model from bytes (external data files are not available this way).
@@ -119,90 +156,169 @@ impl Session {
     }
 
     pub fn from_bytes_with(bytes: &[u8], opts: &SessionOptions) -> Result<Session> {
-        let model = onnx::import_bytes(bytes, None, "model bytes", &opts.import)?;
-        Self::build(model, opts)
+        Self::open(bytes.to_vec(), None, "model bytes".into(), opts)
     }
 
-    fn build(model: onnx::Model, opts: &SessionOptions) -> Result<Session> {
-        let (g, mut report) = optimize(model, opts)?;
-        // Validation happens inside compile before any GPU object is created; but check it
-        // before even opening the adapter so a bad model fails without a GPU.
-        crate::graph::plan::validate(&g)?;
-        let ctx = match &opts.context {
-            Some(c) => c.clone(),
-            None => Context::shared()?,
+    /// A static model (every input's shape known, no host input left unbound) compiles now;
+    /// one with dynamic inputs is imported now (every unsupported op reported) and compiled
+    /// per distinct input shapes and host values at run time.
+    fn open(
+        bytes: Vec<u8>,
+        dir: Option<PathBuf>,
+        what: String,
+        opts: &SessionOptions,
+    ) -> Result<Session> {
+        let declared = match declared_infos(&bytes, &what, opts) {
+            Ok(d) => d,
+            // The importer's own error names the file and what is wrong with it.
+            Err(e) => {
+                onnx::import_bytes(&bytes, dir.as_deref(), &what, &opts.import)?;
+                return Err(e);
+            }
         };
-        let tune_off = opts.no_autotune || std::env::var("BEVRT_AUTOTUNE").is_ok_and(|v| v == "0");
-        let start = std::time::Instant::now();
-        let plan = if tune_off {
-            Plan::compile(&ctx, &g)?
-        } else {
-            let path = crate::gpu::autotune::cache_path();
-            let mut cache = TuneCache::open(path.clone());
-            let plan = Plan::compile_with(&ctx, &g, Some(&mut cache))?;
-            cache.save();
-            report.autotune_cache = path;
-            report.autotune_entries = cache.len();
-            plan
-        };
-        report.compile_ms = start.elapsed().as_secs_f64() * 1e3;
-        report.dispatches = plan.dispatch_count();
-        report.peak_activation_bytes = plan.memory.peak_bytes;
-        report.naive_activation_bytes = plan.memory.naive_bytes;
-        report.constant_bytes = plan.constant_bytes;
-        let inputs = plan
-            .inputs
+        let dynamic = declared
             .iter()
-            .map(|(n, _, s, d)| TensorInfo {
-                name: n.clone(),
-                shape: s.clone(),
-                dtype: *d,
-            })
-            .collect();
-        let outputs = plan
-            .outputs
-            .iter()
-            .map(|(n, s, d)| TensorInfo {
-                name: n.clone(),
-                shape: s.clone(),
-                dtype: *d,
-            })
-            .collect();
+            .any(|i| i.host || i.dims.iter().any(Option::is_none));
+        if !dynamic {
+            let model = onnx::import_bytes(&bytes, dir.as_deref(), &what, &opts.import)?;
+            let compiled = compile(model, opts, Vec::new())?;
+            return Ok(Session {
+                ctx: context(opts)?,
+                declared,
+                source: None,
+                plans: vec![compiled],
+                cap: 1,
+            });
+        }
+        // Import once with placeholder sizes so a model that cannot run fails at load.
+        let mut probe = opts.import.clone();
+        for i in &declared {
+            if !probe.input_shapes.contains_key(&i.name)
+                && !probe.constant_inputs.contains_key(&i.name)
+            {
+                probe.input_shapes.insert(
+                    i.name.clone(),
+                    i.dims.iter().map(|d| d.unwrap_or(1)).collect(),
+                );
+            }
+        }
+        onnx::import_bytes(&bytes, dir.as_deref(), &what, &probe)?;
         Ok(Session {
-            ctx,
-            plan,
-            inputs,
-            outputs,
-            report,
+            ctx: context(opts)?,
+            declared,
+            source: Some(Source {
+                bytes: Arc::new(bytes),
+                dir,
+                what,
+                opts: opts.clone(),
+            }),
+            plans: Vec::new(),
+            cap: if opts.plan_cache == 0 {
+                DEFAULT_PLAN_CACHE
+            } else {
+                opts.plan_cache
+            },
         })
     }
 
+    /// The plan for these inputs: cached, or compiled now (dynamic models only).
+    fn select(&mut self, inputs: &HashMap<String, HostTensor>) -> Result<()> {
+        let Some(src) = &self.source else {
+            return Ok(());
+        };
+        let mut key = PlanKey::new();
+        let mut import = src.opts.import.clone();
+        for d in &self.declared {
+            let Some(t) = inputs.get(&d.name) else {
+                return Err(Error::invalid(
+                    format!("input `{}`", d.name),
+                    format!("is missing (shape {})", show_dims(&d.dims)),
+                ));
+            };
+            check_given(d, t)?;
+            import.input_shapes.insert(d.name.clone(), t.shape.clone());
+            let value = d.host.then(|| value_bits(t));
+            if d.host {
+                import.constant_inputs.insert(d.name.clone(), t.clone());
+            }
+            key.push((t.shape.clone(), value));
+        }
+        if let Some(i) = self.plans.iter().position(|c| c.key == key) {
+            let c = self.plans.remove(i);
+            self.plans.push(c);
+            return Ok(());
+        }
+        let mut opts = src.opts.clone();
+        opts.import = import;
+        let model = onnx::import_bytes(&src.bytes, src.dir.as_deref(), &src.what, &opts.import)?;
+        let compiled = compile(model, &opts, key)?;
+        if self.plans.len() >= self.cap {
+            self.plans.remove(0);
+        }
+        self.plans.push(compiled);
+        Ok(())
+    }
+
+    fn current(&self) -> Result<&Compiled> {
+        self.plans.last().ok_or_else(|| {
+            Error::invalid(
+                "session",
+                "the model has dynamic inputs and no plan yet: call run (or run_host) with every input first",
+            )
+        })
+    }
+
+    /// The inputs of the current plan (the float tensors each run uploads); for a dynamic model
+    /// before its first run, the declared inputs (`dims` None where each run decides).
     pub fn inputs(&self) -> &[TensorInfo] {
-        &self.inputs
+        self.plans.last().map_or(&self.declared, |c| &c.inputs)
     }
+    /// The model's graph inputs as declared, host-valued ones included (`host`).
+    pub fn declared_inputs(&self) -> &[TensorInfo] {
+        &self.declared
+    }
+    /// True when plans are compiled per distinct input shapes and host values.
+    pub fn is_dynamic(&self) -> bool {
+        self.source.is_some()
+    }
+    /// The outputs of the current plan (empty for a dynamic model before its first run).
     pub fn outputs(&self) -> &[TensorInfo] {
-        &self.outputs
+        self.plans.last().map_or(&[], |c| &c.outputs)
     }
+    /// What loading did (for a dynamic model: the current plan's load).
     pub fn report(&self) -> &LoadReport {
-        &self.report
+        static NONE: std::sync::OnceLock<LoadReport> = std::sync::OnceLock::new();
+        self.plans
+            .last()
+            .map_or_else(|| NONE.get_or_init(LoadReport::default), |c| &c.report)
     }
     pub fn context(&self) -> &Arc<Context> {
         &self.ctx
     }
-    pub fn plan(&self) -> &Plan {
-        &self.plan
+    /// The current plan (None for a dynamic model before its first run).
+    pub fn plan(&self) -> Option<&Plan> {
+        self.plans.last().map(|c| &c.plan)
+    }
+    /// The current plan, or an error saying a dynamic model needs a first run.
+    pub fn current_plan(&self) -> Result<&Plan> {
+        Ok(&self.current()?.plan)
+    }
+    /// Compiled plans held (dynamic models: at most `SessionOptions::plan_cache`).
+    pub fn plans_cached(&self) -> usize {
+        self.plans.len()
     }
 
-    /// Checks and uploads one input by name.
+    /// Checks and uploads one float input of the current plan by name.
     pub fn set_input(&mut self, name: &str, t: &Tensor) -> Result<()> {
-        let Some(i) = self.inputs.iter().position(|x| x.name == name) else {
-            let names: Vec<&str> = self.inputs.iter().map(|x| x.name.as_str()).collect();
+        let c = self.current()?;
+        let Some(i) = c.inputs.iter().position(|x| x.name == name) else {
+            let names: Vec<&str> = c.inputs.iter().map(|x| x.name.as_str()).collect();
             return Err(Error::invalid(
                 format!("input `{name}`"),
                 format!("the model has no such input (its inputs: {names:?})"),
             ));
         };
-        let info = &self.inputs[i];
+        let info = &c.inputs[i];
         if t.shape != info.shape {
             return Err(Error::shape(
                 "Session::run",
@@ -215,46 +331,146 @@ impl Session {
             return Err(Error::invalid(
                 format!("input `{name}`"),
                 format!(
-                    "is {} in the model; bind it with SessionOptions::import.constant_inputs",
+                    "is {} in the model; give it to run_host (or bind it with SessionOptions::import.constant_inputs)",
                     info.dtype.name()
                 ),
             ));
         }
-        self.plan.write_input(&self.ctx, i, &t.data)
+        c.plan.write_input(&self.ctx, i, &t.data)
     }
 
     /// Runs the uploaded inputs: one command buffer, one submit.
     pub fn execute(&mut self) -> Result<()> {
-        self.plan.execute(&self.ctx)
+        self.current()?.plan.execute(&self.ctx)
     }
 
     /// Reads output `k` into `out` (reusing its allocation: the no-copy path for repeated runs).
     pub fn read_output_into(&self, k: usize, out: &mut Tensor) -> Result<()> {
-        out.shape.clone_from(&self.outputs[k].shape);
-        self.plan.read_output(&self.ctx, k, &mut out.data)
+        let c = self.current()?;
+        let info = c
+            .outputs
+            .get(k)
+            .ok_or_else(|| Error::invalid("Session::read_output_into", format!("no output {k}")))?;
+        out.shape.clone_from(&info.shape);
+        c.plan.read_output(&self.ctx, k, &mut out.data)
     }
 
-    /// Runs with named inputs (every input must be given) and returns every output by name.
-    /// int64 outputs (ArgMax) come back as exact f32 values; see `outputs()[k].dtype`.
+    /// Runs with named float inputs (every input must be given) and returns every output by
+    /// name. int64 outputs (ArgMax) come back as exact f32 values; see `outputs()[k].dtype`.
+    /// Integer inputs of a dynamic model are given as exact f32 values here; `run_host` takes
+    /// them typed.
     pub fn run(&mut self, inputs: &HashMap<String, Tensor>) -> Result<HashMap<String, Tensor>> {
-        for name in inputs.keys() {
-            self.set_input(name, &inputs[name])?;
+        if self.source.is_some() {
+            let host: HashMap<String, HostTensor> = inputs
+                .iter()
+                .map(|(k, t)| {
+                    let int = self
+                        .declared
+                        .iter()
+                        .any(|d| &d.name == k && d.dtype == DType::I64);
+                    let h = if int {
+                        HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect())
+                    } else {
+                        HostTensor::from(t.clone())
+                    };
+                    (k.clone(), h)
+                })
+                .collect();
+            self.reject_unknown(inputs.keys())?;
+            self.select(&host)?;
+            return self.run_current(|name| host.get(name).map(HostTensor::to_tensor));
         }
-        if let Some(missing) = self.inputs.iter().find(|i| !inputs.contains_key(&i.name)) {
-            return Err(Error::invalid(
-                format!("input `{}`", missing.name),
-                format!("is missing (shape {:?})", missing.shape),
-            ));
+        self.reject_unknown(inputs.keys())?;
+        self.run_current(|name| inputs.get(name).cloned())
+    }
+
+    /// `run` with typed host tensors in and out (int64 / int32 / bool inputs, int64 outputs).
+    pub fn run_host(
+        &mut self,
+        inputs: &HashMap<String, HostTensor>,
+    ) -> Result<HashMap<String, HostTensor>> {
+        self.reject_unknown(inputs.keys())?;
+        if self.source.is_some() {
+            self.select(inputs)?;
+        } else {
+            for d in &self.declared {
+                if let Some(t) = inputs.get(&d.name) {
+                    check_given(d, t)?;
+                }
+            }
+        }
+        let out = self.run_current(|name| inputs.get(name).map(HostTensor::to_tensor))?;
+        let outputs = &self.current()?.outputs;
+        Ok(out
+            .into_iter()
+            .map(|(name, t)| {
+                let int = outputs
+                    .iter()
+                    .any(|o| o.name == name && o.dtype == DType::I64);
+                let h = if int {
+                    HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect())
+                } else {
+                    HostTensor::from(t)
+                };
+                (name, h)
+            })
+            .collect())
+    }
+
+    /// Like `run` but returns host tensors with the model's dtypes (int64 for ArgMax).
+    pub fn run_typed(
+        &mut self,
+        inputs: &HashMap<String, Tensor>,
+    ) -> Result<HashMap<String, HostTensor>> {
+        let host: HashMap<String, HostTensor> = inputs
+            .iter()
+            .map(|(k, t)| (k.clone(), HostTensor::from(t.clone())))
+            .collect();
+        self.run_host(&host)
+    }
+
+    fn reject_unknown<'a>(&self, names: impl Iterator<Item = &'a String>) -> Result<()> {
+        for name in names {
+            if !self.declared.iter().any(|d| &d.name == name) {
+                let names: Vec<&str> = self.declared.iter().map(|x| x.name.as_str()).collect();
+                return Err(Error::invalid(
+                    format!("input `{name}`"),
+                    format!("the model has no such input (its inputs: {names:?})"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Uploads the current plan's inputs from `get`, runs, reads every output.
+    fn run_current(
+        &mut self,
+        get: impl Fn(&str) -> Option<Tensor>,
+    ) -> Result<HashMap<String, Tensor>> {
+        let names: Vec<(String, Vec<usize>)> = self
+            .current()?
+            .inputs
+            .iter()
+            .map(|i| (i.name.clone(), i.shape.clone()))
+            .collect();
+        for (name, shape) in &names {
+            let Some(t) = get(name) else {
+                return Err(Error::invalid(
+                    format!("input `{name}`"),
+                    format!("is missing (shape {shape:?})"),
+                ));
+            };
+            self.set_input(name, &t)?;
         }
         self.execute()?;
         let mut out = HashMap::new();
-        for k in 0..self.outputs.len() {
+        for k in 0..self.outputs().len() {
             let mut t = Tensor {
                 shape: vec![],
                 data: vec![],
             };
             self.read_output_into(k, &mut t)?;
-            out.insert(self.outputs[k].name.clone(), t);
+            out.insert(self.outputs()[k].name.clone(), t);
         }
         Ok(out)
     }
@@ -262,13 +478,13 @@ impl Session {
     /// GPU time of one run per dispatch (each dispatch timed in its own pass with timestamp
     /// queries), summed per op kind: (op, total ms, dispatches), slowest first; and the total.
     pub fn profile(&mut self) -> Result<Profile> {
-        let prof =
-            crate::gpu::profiler::Profiler::new(&self.ctx, self.plan.dispatch_count().max(1))?;
-        let times = self.ctx.run_profiled(self.plan.dispatches(), &prof)?;
+        let c = self.current()?;
+        let prof = crate::gpu::profiler::Profiler::new(&self.ctx, c.plan.dispatch_count().max(1))?;
+        let times = self.ctx.run_profiled(c.plan.dispatches(), &prof)?;
         let mut by_op: HashMap<String, (f64, usize)> = HashMap::new();
         let mut total = 0.0;
         for (i, (_, ms)) in times.iter().enumerate() {
-            let label = &self.plan.labels[i];
+            let label = &c.plan.labels[i];
             // Labels are "node (Op)": group by the op.
             let op = label
                 .rsplit_once(" (")
@@ -284,27 +500,133 @@ impl Session {
         v.sort_by(|a, b| b.1.total_cmp(&a.1));
         Ok((v, total))
     }
+}
 
-    /// Like `run` but returns host tensors with the model's dtypes (int64 for ArgMax).
-    pub fn run_typed(
-        &mut self,
-        inputs: &HashMap<String, Tensor>,
-    ) -> Result<HashMap<String, HostTensor>> {
-        let out = self.run(inputs)?;
-        Ok(out
-            .into_iter()
-            .map(|(name, t)| {
-                let int = self
-                    .outputs
-                    .iter()
-                    .any(|o| o.name == name && o.dtype == DType::I64);
-                let h = if int {
-                    HostTensor::i64(t.shape.clone(), t.data.iter().map(|&v| v as i64).collect())
-                } else {
-                    HostTensor::from(t)
-                };
-                (name, h)
-            })
-            .collect())
+fn context(opts: &SessionOptions) -> Result<Arc<Context>> {
+    match &opts.context {
+        Some(c) => Ok(c.clone()),
+        None => Context::shared(),
+    }
+}
+
+/// Optimizes, validates (before any GPU object) and compiles an imported model.
+fn compile(model: onnx::Model, opts: &SessionOptions, key: PlanKey) -> Result<Compiled> {
+    let (g, mut report) = optimize(model, opts)?;
+    crate::graph::plan::validate(&g)?;
+    let ctx = context(opts)?;
+    let tune_off = opts.no_autotune || std::env::var("BEVRT_AUTOTUNE").is_ok_and(|v| v == "0");
+    let start = std::time::Instant::now();
+    let plan = if tune_off {
+        Plan::compile(&ctx, &g)?
+    } else {
+        let path = crate::gpu::autotune::cache_path();
+        let mut cache = TuneCache::open(path.clone());
+        let plan = Plan::compile_with(&ctx, &g, Some(&mut cache))?;
+        cache.save();
+        report.autotune_cache = path;
+        report.autotune_entries = cache.len();
+        plan
+    };
+    report.compile_ms = start.elapsed().as_secs_f64() * 1e3;
+    report.dispatches = plan.dispatch_count();
+    report.peak_activation_bytes = plan.memory.peak_bytes;
+    report.naive_activation_bytes = plan.memory.naive_bytes;
+    report.constant_bytes = plan.constant_bytes;
+    let info = |name: &str, shape: &[usize], dtype: DType| TensorInfo {
+        name: name.to_string(),
+        shape: shape.to_vec(),
+        dtype,
+        dims: shape.iter().map(|&d| Some(d)).collect(),
+        host: false,
+    };
+    let inputs = plan
+        .inputs
+        .iter()
+        .map(|(n, _, s, d)| info(n, s, *d))
+        .collect();
+    let outputs = plan
+        .outputs
+        .iter()
+        .map(|(n, s, d)| info(n, s, *d))
+        .collect();
+    Ok(Compiled {
+        key,
+        plan,
+        inputs,
+        outputs,
+        report,
+    })
+}
+
+/// The model's graph inputs as declared, with what the caller bound or sized at load time.
+fn declared_infos(bytes: &[u8], what: &str, opts: &SessionOptions) -> Result<Vec<TensorInfo>> {
+    let declared = onnx::import::declared_inputs(bytes).map_err(|e| match e {
+        Error::Data { msg, .. } => Error::data(what, msg),
+        e => e,
+    })?;
+    let host = onnx::import::parameter_inputs(bytes)?;
+    Ok(declared
+        .into_iter()
+        .filter(|d| !opts.import.constant_inputs.contains_key(&d.name))
+        .map(|d| {
+            let dtype = onnx::import::dtype_of_elem(d.elem_type).unwrap_or(DType::F32);
+            let dims = match opts.import.input_shapes.get(&d.name) {
+                Some(s) => s.iter().map(|&v| Some(v)).collect(),
+                None if !d.has_shape => vec![None],
+                None => d.dims,
+            };
+            TensorInfo {
+                shape: dims.iter().map(|d| d.unwrap_or(0)).collect(),
+                host: dtype != DType::F32 || host.contains(&d.name),
+                name: d.name,
+                dtype,
+                dims,
+            }
+        })
+        .collect())
+}
+
+/// A given input against its declaration: dtype, rank and every static dim.
+fn check_given(d: &TensorInfo, t: &HostTensor) -> Result<()> {
+    if t.dtype() != d.dtype {
+        return Err(Error::invalid(
+            format!("input `{}`", d.name),
+            format!(
+                "is {} in the model; the given tensor is {}",
+                d.dtype.name(),
+                t.dtype().name()
+            ),
+        ));
+    }
+    let fits = d.dims == [None]
+        || (t.shape.len() == d.dims.len()
+            && t.shape
+                .iter()
+                .zip(&d.dims)
+                .all(|(&a, b)| b.is_none_or(|b| b == a)));
+    if !fits {
+        return Err(Error::shape(
+            "Session::run",
+            &d.name,
+            show_dims(&d.dims),
+            format!("{:?}", t.shape),
+        ));
+    }
+    Ok(())
+}
+
+fn show_dims(dims: &[Option<usize>]) -> String {
+    let v: Vec<String> = dims
+        .iter()
+        .map(|d| d.map_or_else(|| "?".to_string(), |v| v.to_string()))
+        .collect();
+    format!("[{}]", v.join(", "))
+}
+
+/// A host input's values, exactly (f32 by bits), for the plan key.
+fn value_bits(t: &HostTensor) -> Vec<u64> {
+    match &t.data {
+        crate::tensor::Data::F32(v) => v.iter().map(|x| x.to_bits() as u64).collect(),
+        crate::tensor::Data::I64(v) => v.iter().map(|&x| x as u64).collect(),
     }
 }

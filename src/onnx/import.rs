@@ -185,7 +185,8 @@ impl Importer {
                 continue;
             };
             let dtype = match tt.elem_type {
-                dt::FLOAT => DType::F32,
+                // float16 / float64 inputs are converted to float32 on upload.
+                dt::FLOAT | dt::FLOAT16 | dt::DOUBLE => DType::F32,
                 dt::INT64 | dt::INT32 => DType::I64,
                 other => {
                     self.issues.push(format!("graph input `{}`: dtype {} (supported: float32; int64/int32 for constant inputs)", vi.name, dt::name(other)));
@@ -709,6 +710,56 @@ pub fn tensor_from_bytes(bytes: &[u8], what: &str) -> Result<HostTensor> {
     }
 }
 
+/// A graph input as the model declares it (initializers excluded).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeclaredInput {
+    pub name: String,
+    /// None for a symbolic, missing or negative dim; an empty list when no shape is declared.
+    pub dims: Vec<Option<usize>>,
+    pub has_shape: bool,
+    /// The ONNX element type (`proto::data_type`).
+    pub elem_type: i32,
+}
+
+/// The graph inputs of a model as declared (no initializers).
+pub fn declared_inputs(bytes: &[u8]) -> Result<Vec<DeclaredInput>> {
+    let m = proto::ModelProto::decode(bytes)
+        .map_err(|e| Error::data("model", format!("not an ONNX model: {e}")))?;
+    let g = m.graph.unwrap_or_default();
+    let inits: std::collections::HashSet<&str> =
+        g.initializer.iter().map(|t| t.name.as_str()).collect();
+    Ok(g.input
+        .iter()
+        .filter(|i| !inits.contains(i.name.as_str()))
+        .map(|i| {
+            let tt = i.r#type.as_ref().and_then(|t| t.tensor_type.as_ref());
+            let shape = tt.and_then(|t| t.shape.as_ref());
+            DeclaredInput {
+                name: i.name.clone(),
+                dims: shape
+                    .map(|s| {
+                        s.dim
+                            .iter()
+                            .map(|d| match d.value {
+                                Some(proto::DimValue::DimValue(v)) if v >= 0 => Some(v as usize),
+                                _ => None,
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default(),
+                has_shape: shape.is_some(),
+                elem_type: tt.map_or(0, |t| t.elem_type),
+            }
+        })
+        .collect())
+}
+
+/// Our dtype for an ONNX element type (floating types compute in f32, integer and bool types
+/// are i64 values); None for types the runtime does not take (strings, complex).
+pub fn dtype_of_elem(t: i32) -> Option<DType> {
+    dtype_of(t)
+}
+
 /// The data type declared for each graph input of a model (ONNX enum values), by name.
 pub fn declared_input_types(bytes: &[u8]) -> Result<Vec<(String, i32)>> {
     let m = proto::ModelProto::decode(bytes)
@@ -732,27 +783,36 @@ pub fn declared_input_types(bytes: &[u8]) -> Result<Vec<(String, i32)>> {
         .collect())
 }
 
-/// Graph inputs that a node reads in a parameter slot (Clip bounds, Resize roi/scales/sizes,
-/// Reshape/Expand shapes, Slice/Split/Squeeze/Unsqueeze/ReduceMean axes and sizes, Gather
-/// indices): this runtime needs those constant, so a caller binds them with
-/// `ImportOptions::constant_inputs` (the conformance harness does).
+/// Graph inputs that a node reads in a host slot (`GraphOp::host_inputs`: Clip bounds, Resize
+/// roi/scales/sizes, Reshape/Expand shapes, Slice/Split/Squeeze/Unsqueeze/ReduceMean axes and
+/// sizes, Gather indices, ...): a session binds those per value (a plan per distinct value).
 pub fn parameter_inputs(bytes: &[u8]) -> Result<std::collections::HashSet<String>> {
     let m = proto::ModelProto::decode(bytes)
         .map_err(|e| Error::data("model", format!("not an ONNX model: {e}")))?;
+    let opset = m
+        .opset_import
+        .iter()
+        .find(|o| o.domain.is_empty() || o.domain == "ai.onnx")
+        .map_or(MIN_OPSET, |o| o.version);
     let g = m.graph.unwrap_or_default();
     let mut out = std::collections::HashSet::new();
     for n in &g.node {
-        let slots: &[usize] = match n.op_type.as_str() {
-            "Clip" => &[1, 2],
-            "Resize" => &[1, 2, 3],
-            "Reshape" | "Expand" | "Split" | "Squeeze" | "Unsqueeze" | "ReduceMean" | "Gather" => {
-                &[1]
-            }
-            "Slice" => &[1, 2, 3, 4],
-            "ConstantOfShape" => &[0],
-            _ => &[],
+        let attrs = Attrs {
+            map: n.attribute.iter().map(|a| (a.name.as_str(), a)).collect(),
+            dir: None,
         };
-        for &k in slots {
+        let on = OnnxNode {
+            op_type: &n.op_type,
+            opset,
+            n_outputs: n.output.len(),
+            attrs: &attrs,
+            dtype_of: |code| i32::try_from(code).ok().and_then(dtype_of),
+            issues: RefCell::new(Vec::new()),
+        };
+        let Some(Ok(op)) = Op::from_onnx(&on) else {
+            continue;
+        };
+        for &k in op.graph_op().host_inputs() {
             if let Some(name) = n.input.get(k).filter(|s| !s.is_empty()) {
                 out.insert(name.clone());
             }

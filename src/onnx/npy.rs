@@ -29,7 +29,29 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
     let bad = |e: std::io::Error| Error::data(path, format!("malformed .npy data: {e}"));
     let data = match descr.as_str() {
         "<f4" => Data::F32(npy.into_vec::<f32>().map_err(bad)?),
+        // float16 and float64 compute in float32 (the graph's float type).
+        "<f2" => Data::F32(
+            npy.into_vec::<u16>()
+                .map_err(bad)?
+                .into_iter()
+                .map(f16_to_f32)
+                .collect(),
+        ),
+        "<f8" => Data::F32(
+            npy.into_vec::<f64>()
+                .map_err(bad)?
+                .into_iter()
+                .map(|v| v as f32)
+                .collect(),
+        ),
         "<i8" if allow_int => Data::I64(npy.into_vec::<i64>().map_err(bad)?),
+        "|b1" | "|u1" if allow_int => Data::I64(
+            npy.into_vec::<u8>()
+                .map_err(bad)?
+                .into_iter()
+                .map(i64::from)
+                .collect(),
+        ),
         "<i4" if allow_int => Data::I64(
             npy.into_vec::<i32>()
                 .map_err(bad)?
@@ -37,15 +59,17 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
                 .map(|v| v as i64)
                 .collect(),
         ),
-        other => {
-            return Err(Error::data(
-                path,
-                format!(
-                    "dtype `{other}` is not supported; expected float32 (`<f4`){}",
-                    if allow_int { " or int64/int32" } else { "" }
-                ),
-            ))
-        }
+        other => return Err(Error::data(
+            path,
+            format!(
+                "dtype `{other}` is not supported; expected float32 (`<f4`), float16 or float64{}",
+                if allow_int {
+                    ", int64, int32, uint8 or bool"
+                } else {
+                    ""
+                }
+            ),
+        )),
     };
     if data.len() != shape.iter().product::<usize>() {
         return Err(Error::data(
@@ -58,6 +82,25 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
         ));
     }
     Ok(HostTensor { shape, data })
+}
+
+/// IEEE half to single precision (exact: every f16 is an f32).
+fn f16_to_f32(h: u16) -> f32 {
+    let sign = ((h >> 15) as u32) << 31;
+    let exp = ((h >> 10) & 0x1f) as u32;
+    let frac = (h & 0x3ff) as u32;
+    let bits = match (exp, frac) {
+        (0, 0) => sign,
+        // Subnormal: frac * 2^-24.
+        (0, f) => {
+            let v = f as f32 * f32::powi(2.0, -24);
+            return if sign != 0 { -v } else { v };
+        }
+        (0x1f, 0) => sign | 0x7f80_0000,
+        (0x1f, f) => sign | 0x7fc0_0000 | (f << 13),
+        (e, f) => sign | ((e + 127 - 15) << 23) | (f << 13),
+    };
+    f32::from_bits(bits)
 }
 
 /// Writes a host tensor as .npy (float32 or int64).

@@ -384,6 +384,12 @@ impl Unary {
 }
 
 impl GraphOp for Unary {
+    fn host_inputs(&self) -> &'static [usize] {
+        match self {
+            Unary::Clip { .. } => &[1, 2],
+            _ => &[],
+        }
+    }
     fn kind(&self) -> &'static str {
         match self {
             Unary::Relu => "Relu",

@@ -659,6 +659,9 @@ impl Split {
 }
 
 impl GraphOp for Split {
+    fn host_inputs(&self) -> &'static [usize] {
+        &[1]
+    }
     fn kind(&self) -> &'static str {
         "Split"
     }
@@ -746,6 +749,9 @@ pub struct Slice {
 }
 
 impl GraphOp for Slice {
+    fn host_inputs(&self) -> &'static [usize] {
+        &[1, 2, 3, 4]
+    }
     fn kind(&self) -> &'static str {
         "Slice"
     }
@@ -820,6 +826,9 @@ pub struct GatherNode {
 }
 
 impl GraphOp for GatherNode {
+    fn host_inputs(&self) -> &'static [usize] {
+        &[1]
+    }
     fn kind(&self) -> &'static str {
         "Gather"
     }
@@ -932,6 +941,9 @@ impl GraphOp for TransposeNode {
 pub struct Expand;
 
 impl GraphOp for Expand {
+    fn host_inputs(&self) -> &'static [usize] {
+        &[1]
+    }
     fn kind(&self) -> &'static str {
         "Expand"
     }

@@ -174,6 +174,11 @@ pub trait GraphOp {
     fn fold(&self, _cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
         Ok(None)
     }
+    /// Input slots read on the host (shapes, axes, sizes, bounds, constant indices): at load
+    /// time they must be constants; a session binds graph inputs feeding them per value.
+    fn host_inputs(&self) -> &'static [usize] {
+        &[]
+    }
     /// True for ops that fold from shapes alone, whatever their inputs (Shape).
     fn folds_from_shapes(&self) -> bool {
         false

@@ -267,6 +267,9 @@ impl ReduceMeanNode {
 }
 
 impl GraphOp for ReduceMeanNode {
+    fn host_inputs(&self) -> &'static [usize] {
+        &[1]
+    }
     fn kind(&self) -> &'static str {
         "ReduceMean"
     }

@@ -523,6 +523,9 @@ impl ResizeNode {
 }
 
 impl GraphOp for ResizeNode {
+    fn host_inputs(&self) -> &'static [usize] {
+        &[1, 2, 3]
+    }
     fn kind(&self) -> &'static str {
         "Resize"
     }

@@ -70,6 +70,13 @@ fn cast(t: &HostTensor, to: DType) -> Data {
 }
 
 impl GraphOp for ShapeMath {
+    fn host_inputs(&self) -> &'static [usize] {
+        match self {
+            ShapeMath::ConstantOfShape { .. } => &[0],
+            ShapeMath::Range => &[0, 1, 2],
+            _ => &[],
+        }
+    }
     fn kind(&self) -> &'static str {
         match self {
             ShapeMath::Shape { .. } => "Shape",

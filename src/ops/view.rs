@@ -85,6 +85,12 @@ fn reshape(cx: &NodeCx, x: &[usize], allowzero: bool) -> Result<Vec<usize>> {
 }
 
 impl GraphOp for View {
+    fn host_inputs(&self) -> &'static [usize] {
+        match self {
+            View::Reshape { .. } | View::Squeeze { .. } | View::Unsqueeze { .. } => &[1],
+            _ => &[],
+        }
+    }
     fn kind(&self) -> &'static str {
         match self {
             View::Identity => "Identity",

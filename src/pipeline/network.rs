@@ -199,7 +199,7 @@ impl BevNetwork {
         }
         // The repeated-run path: straight into the plan's input buffers, no Tensor copies
         // (shapes were checked at load).
-        let (plan, ctx) = (self.session.plan(), self.session.context());
+        let (plan, ctx) = (self.session.current_plan()?, self.session.context());
         for (k, &i) in self.camera_inputs.iter().enumerate() {
             plan.write_input(ctx, i, &one_hot[k * plane..(k + 1) * plane])?;
         }
