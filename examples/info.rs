@@ -1,7 +1,14 @@
 //! Prints the GPU adapter the runtime picks (name, device type, backend), its limits and features.
-//! `cargo run --release --example info`
+//! `cargo run --release --example info` (`-- --ops`: the ONNX op types the importer maps, one
+//! per line, and nothing else: scripts/onnx_conformance.py reads it)
 
 fn main() {
+    if std::env::args().any(|a| a == "--ops") {
+        for name in bevrt::internals::graph::ir::Op::onnx_names() {
+            println!("{name}");
+        }
+        return;
+    }
     let ctx = match bevrt::internals::gpu::Context::new() {
         Ok(c) => c,
         Err(e) => {
