@@ -1,6 +1,7 @@
 // Elementwise binary ops with numpy broadcasting over up to 8 dimensions:
 // out[i] = a[ia] op b[ib], where ia, ib come from the output coordinate and per-input strides
-// (stride 0 on broadcast dimensions). OP: 0 add, 1 sub, 2 mul, 3 div, 4 pow, 5 max, 6 min.
+// (stride 0 on broadcast dimensions). OP: 0 add, 1 sub, 2 mul, 3 div, 4 pow, 5 max, 6 min,
+// 7 prelu (b: the slope), 8 mod (the divisor's sign, ONNX fmod=0), 9 fmod (C fmod, fmod=1).
 
 // Each invocation computes RUN consecutive elements of the last axis (RUN divides its size), so
 // the coordinate decode (an integer division per axis, scalar per lane on a CPU) is paid once
@@ -17,6 +18,18 @@ override RUN: u32 = 1u;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 @group(0) @binding(3) var<uniform> p: BinaryParams;
 
+fn is_inf(v: f32) -> bool {
+    return (bitcast<u32>(v) & 0x7fffffffu) == 0x7f800000u;
+}
+
+// C fmod: x - trunc(x / y) * y in one rounding (fma), the dividend's sign on a zero remainder;
+// a finite x over an infinite y is x (the product would be inf * 0 = NaN).
+fn fmod_c(x: f32, y: f32) -> f32 {
+    if (is_inf(y) && !is_inf(x)) { return x; }
+    let r = fma(-trunc(x / y), y, x);
+    return select(r, x * 0.0, r == 0.0);
+}
+
 fn combine(x: f32, y: f32) -> f32 {
     switch OP {
         case 0u: { return x + y; }
@@ -30,7 +43,15 @@ fn combine(x: f32, y: f32) -> f32 {
             return select(m, -m, x < 0.0 && odd && floor(y) == y);
         }
         case 5u: { return max(x, y); }
-        default: { return min(x, y); }
+        case 6u: { return min(x, y); }
+        case 7u: { return select(x, x * y, x < 0.0); }
+        case 8u: {
+            let r = fmod_c(x, y);
+            // A nonzero remainder of the other sign moves by y; a zero one takes y's sign.
+            if (r != 0.0 && ((r < 0.0) != (y < 0.0))) { return r + y; }
+            return select(r, abs(r) * sign(y), r == 0.0);
+        }
+        default: { return fmod_c(x, y); }
     }
 }
 

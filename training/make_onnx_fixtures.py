@@ -4,6 +4,10 @@
 tests/fixtures/onnx/<case>/: model.onnx, input_<k>.npy (graph inputs in order), output_<k>.npy
 (onnxruntime's results, graph outputs in order). Constant operands (weights, indices, shapes)
 are initializers, so every graph input is float32.
+tests/fixtures/onnx_zoo/<case>/: small multi-node models of the model zoos' activations
+(squeeze-excite with HardSigmoid/HardSwish at opset 11 and 14, PRelu, the variadic ops with
+broadcasting, Mod, every new unary op at opsets 11 to 21), same layout as tests/fixtures/onnx,
+several outputs per model.
 tests/fixtures/onnx_node/<case>/: the onnx backend node tests for the supported ops (model.onnx,
 test_data_set_0/{input,output}_<k>.pb), generated with onnx's own test generator.
 
@@ -22,6 +26,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 OUT = os.path.join(ROOT, "tests", "fixtures", "onnx")
+ZOO_OUT = os.path.join(ROOT, "tests", "fixtures", "onnx_zoo")
 NODE_OUT = os.path.join(ROOT, "tests", "fixtures", "onnx_node")
 rng = np.random.default_rng(1234)
 
@@ -164,10 +169,98 @@ def fixtures():
     case("argmax_last_nokeep", [N("ArgMax", ["x"], ["y"], axis=-1, keepdims=0)], {"x": rnd(3, 4, 6)})
 
 
+def zoo_case(name, nodes, inputs, outputs, consts=None, opset=11):
+    """A multi-node model (graph outputs `outputs`, all float32) with onnxruntime's results."""
+    consts = consts or {}
+    g = helper.make_graph(
+        nodes,
+        name,
+        [helper.make_tensor_value_info(k, TensorProto.FLOAT, v.shape) for k, v in inputs.items()],
+        [helper.make_tensor_value_info(o, TensorProto.FLOAT, None) for o in outputs],
+        [numpy_helper.from_array(v, k) for k, v in consts.items()],
+    )
+    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", opset)], producer_name="make_onnx_fixtures")
+    m.ir_version = 8
+    sess = ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"])
+    res = sess.run(None, inputs)
+    d = os.path.join(ZOO_OUT, name)
+    os.makedirs(d, exist_ok=True)
+    onnx.save(m, os.path.join(d, "model.onnx"))
+    for k, v in enumerate(inputs.values()):
+        np.save(os.path.join(d, f"input_{k}.npy"), v)
+    for k, v in enumerate(res):
+        np.save(os.path.join(d, f"output_{k}.npy"), v)
+
+
+def zoo_fixtures():
+    z = np.random.default_rng(4321)
+
+    def r(*shape, lo=-1.0, hi=1.0):
+        return z.uniform(lo, hi, size=shape).astype(np.float32)
+
+    # Squeeze-excite as MobileNetV3 exports it: conv -> hard-swish -> global pool -> 1x1 conv ->
+    # relu -> 1x1 conv -> hard-sigmoid -> scale. Opset 11 has no HardSwish: torch writes
+    # x * HardSigmoid(x, 1/6, 1/2) there; opset 14 has the HardSwish node.
+    for opset in (11, 14):
+        hs = ([N("HardSwish", ["c"], ["h"])] if opset >= 14 else
+              [N("HardSigmoid", ["c"], ["hg"], alpha=1.0 / 6, beta=0.5), N("Mul", ["c", "hg"], ["h"])])
+        zoo_case(f"se_hardswish_opset{opset}", [
+            N("Conv", ["x", "w0", "b0"], ["c"], pads=[1, 1, 1, 1]), *hs,
+            N("GlobalAveragePool", ["h"], ["g"]),
+            N("Conv", ["g", "w1", "b1"], ["g1"]), N("Relu", ["g1"], ["g2"]),
+            N("Conv", ["g2", "w2", "b2"], ["g3"]), N("HardSigmoid", ["g3"], ["s"], alpha=1.0 / 6, beta=0.5),
+            N("Mul", ["h", "s"], ["y"]), N("HardSigmoid", ["y"], ["y2"])],
+            {"x": r(2, 8, 10, 12, lo=-3, hi=3)}, ["y", "y2"],
+            {"w0": r(8, 8, 3, 3), "b0": r(8), "w1": r(4, 8, 1, 1), "b1": r(4), "w2": r(8, 4, 1, 1), "b2": r(8)}, opset=opset)
+    # Every new unary op on one input, at each opset from 11 to 21 where the op exists (Celu from
+    # 12, HardSwish from 14, Mish from 18); edge values (zeros, halves, large magnitudes) included.
+    ux = np.concatenate([r(2 * 3 * 5 * 7 - 14, lo=-6, hi=6),
+                         np.array([0, -0.0, 0.5, -0.5, 1.5, -2.5, 2.5, 30, -30, 89, -89, 1e-6, -1e-6, 7], np.float32)]).reshape(2, 3, 5, 7)
+    for opset in (11, 12, 13, 14, 18, 21):
+        ops = [("Elu", {"alpha": 0.7}), ("Selu", {}), ("Softplus", {}), ("Softsign", {}), ("HardSigmoid", {"alpha": 0.3, "beta": 0.4}),
+               ("Neg", {}), ("Abs", {}), ("Floor", {}), ("Ceil", {}), ("Round", {}), ("Sign", {}), ("Sin", {}), ("Cos", {}),
+               ("Reciprocal", {})]
+        if opset >= 12:
+            ops.append(("Celu", {"alpha": 1.5}))
+        if opset >= 14:
+            ops.append(("HardSwish", {}))
+        if opset >= 18:
+            ops.append(("Mish", {}))
+        nodes = [N(op, ["x"], [f"y_{op.lower()}"], **a) for op, a in ops]
+        # Exp and Log on a bounded range (Exp(89) overflows f32): Log(Exp(clip(x)) + 1).
+        nodes += [N("Clip", ["x", "lo", "hi"], ["xc"]), N("Exp", ["xc"], ["y_exp"]), N("Add", ["y_exp", "one"], ["e1"]),
+                  N("Log", ["e1"], ["y_log"])]
+        outs = [f"y_{op.lower()}" for op, _ in ops] + ["y_exp", "y_log"]
+        zoo_case(f"unary_opset{opset}", nodes, {"x": ux}, outs,
+                 {"lo": np.array(-20, np.float32), "hi": np.array(20, np.float32), "one": np.array(1, np.float32)}, opset=opset)
+    # PRelu: a per-channel slope (constant, as exported) and a graph-input slope broadcast from [W].
+    zoo_case("prelu_channel_slope", [N("PRelu", ["x", "s"], ["y"]), N("PRelu", ["x", "t"], ["y2"])],
+             {"x": r(2, 4, 5, 6, lo=-2, hi=2), "t": r(6)}, ["y", "y2"], {"s": r(4, 1, 1)}, opset=16)
+    zoo_case("prelu_opset11", [N("PRelu", ["x", "s"], ["y"])], {"x": r(1, 3, 4, 4, lo=-2, hi=2)}, ["y"], {"s": r(3, 1, 1)}, opset=11)
+    # The variadic ops with numpy broadcasting (1, 2, 3 and 4 inputs), at opsets 11 and 13.
+    va, vb, vc, vd = r(2, 3, 4), r(3, 1), r(4), r(1, 1, 1, 4)
+    for opset in (11, 13):
+        nodes, outs = [], []
+        for op in ("Sum", "Mean", "Max", "Min"):
+            for k, ins in enumerate((["a"], ["a", "b"], ["a", "b", "c"], ["b", "c", "a", "d"])):
+                nodes.append(N(op, ins, [f"{op.lower()}{k}"]))
+                outs.append(f"{op.lower()}{k}")
+        zoo_case(f"variadic_broadcast_opset{opset}", nodes, {"a": va, "b": vb, "c": vc, "d": vd}, outs, opset=opset)
+    # Mod on floats, both fmod modes, broadcasting, mixed signs, divisors away from zero.
+    ma = r(3, 4, 5, lo=-10, hi=10)
+    mb = (r(5, lo=0.5, hi=3) * np.array([1, -1, 1, -1, 1], np.float32)).astype(np.float32)
+    zoo_case("mod_fmod1_broadcast_opset13", [N("Mod", ["a", "b"], ["y"], fmod=1)], {"a": ma, "b": mb}, ["y"], opset=13)
+    # Float Mod with fmod=0 (the divisor's sign) is defined from opset 28 (onnxruntime refuses it before).
+    zoo_case("mod_fmod0_broadcast_opset28", [N("Mod", ["a", "b"], ["y"])], {"a": ma, "b": mb}, ["y"], opset=28)
+
+
 SUPPORTED = ("conv", "convtranspose", "relu", "leakyrelu", "clip", "add", "sub", "mul", "div", "pow", "sqrt", "erf", "gelu",
              "sigmoid", "tanh", "concat", "split", "slice", "gather", "shape", "constant", "identity", "reshape", "transpose",
              "flatten", "squeeze", "unsqueeze", "expand", "maxpool", "averagepool", "globalaveragepool", "batchnorm",
-             "matmul", "gemm", "softmax", "layer_normalization", "reduce_mean", "gridsample", "resize", "argmax")
+             "matmul", "gemm", "softmax", "layer_normalization", "reduce_mean", "gridsample", "resize", "argmax",
+             "hardsigmoid", "hardswish", "prelu", "elu", "selu", "celu", "softplus", "softsign", "mish", "neg", "abs",
+             "exp", "log", "reciprocal", "floor", "ceil", "round", "sign", "sin", "cos", "min", "max", "mean", "sum",
+             "mod")
 # Test-name prefixes that belong to other ops (matched by the prefixes above) or to data types
 # this runtime does not take: left out, see docs/onnx.md.
 EXCLUDE = ("test_constantofshape", "test_convinteger", "test_gathernd", "test_gather_elements", "test_matmulinteger",
@@ -225,5 +318,9 @@ if __name__ == "__main__":
     os.makedirs(OUT)
     fixtures()
     print(f"wrote {len(os.listdir(OUT))} fixtures to {OUT}")
+    shutil.rmtree(ZOO_OUT, ignore_errors=True)
+    os.makedirs(ZOO_OUT)
+    zoo_fixtures()
+    print(f"wrote {len(os.listdir(ZOO_OUT))} fixtures to {ZOO_OUT}")
     if "--no-node" not in sys.argv:
         node_cases()

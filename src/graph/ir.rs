@@ -58,6 +58,7 @@ graph_ops! {
     ConvTranspose(ops::conv_transpose::ConvTransposeNode),
     Unary(ops::elementwise::Unary),
     Binary(ops::elementwise::Binary),
+    Variadic(ops::elementwise::Variadic),
     Concat(ops::concat::Concat),
     Split(ops::layout::Split),
     Slice(ops::layout::Slice),
@@ -101,11 +102,33 @@ const REGISTRY: &[(&[&str], Constructor)] = &[
             "Sigmoid",
             "Tanh",
             "Gelu",
+            "HardSigmoid",
+            "HardSwish",
+            "Elu",
+            "Selu",
+            "Celu",
+            "Softplus",
+            "Softsign",
+            "Mish",
+            "Neg",
+            "Abs",
+            "Exp",
+            "Log",
+            "Reciprocal",
+            "Floor",
+            "Ceil",
+            "Round",
+            "Sign",
+            "Sin",
+            "Cos",
         ],
         |n| Unary::from_onnx(n).map(Op::Unary),
     ),
-    (&["Add", "Sub", "Mul", "Div", "Pow"], |n| {
+    (&["Add", "Sub", "Mul", "Div", "Pow", "PRelu", "Mod"], |n| {
         Binary::from_onnx(n).map(Op::Binary)
+    }),
+    (&["Sum", "Mean", "Max", "Min"], |n| {
+        ops::elementwise::Variadic::from_onnx(n).map(Op::Variadic)
     }),
     (&["Concat"], |n| {
         ops::concat::Concat::from_onnx(n).map(Op::Concat)

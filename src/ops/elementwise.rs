@@ -1,11 +1,13 @@
-//! Elementwise ops: unary activations (ReLU, LeakyReLU, Clip, Sigmoid, Tanh, Erf, GELU, Sqrt, ...)
-//! and binary arithmetic with numpy broadcasting (Add, Sub, Mul, Div, Pow, Max, Min).
+//! Elementwise ops: unary activations and math (ReLU, LeakyReLU, Clip, Sigmoid, Tanh, Erf, GELU,
+//! Sqrt, HardSigmoid, HardSwish, Elu, Selu, Celu, Softplus, Softsign, Mish, Log, Floor, Round,
+//! Sin, ...), binary arithmetic with numpy broadcasting (Add, Sub, Mul, Div, Pow, Max, Min,
+//! PRelu, Mod) and the variadic Sum, Mean, Max, Min (a chain of binary kernels).
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
-use crate::tensor::{numel, GpuTensor, Tensor};
+use crate::tensor::{numel, DType, GpuTensor, Tensor};
 
 const WG: u32 = 256;
 /// unary.wgsl's and binary.wgsl's `main_v4` workgroup size (4 vec4s per invocation).
@@ -39,6 +41,41 @@ pub enum Unary {
         alpha: f32,
         beta: f32,
     },
+    /// max(0, min(1, alpha * x + beta))
+    HardSigmoid {
+        alpha: f32,
+        beta: f32,
+    },
+    /// x * max(0, min(1, x / 6 + 1 / 2))
+    HardSwish,
+    /// x for x > 0, else alpha * (exp(x) - 1)
+    Elu {
+        alpha: f32,
+    },
+    /// gamma * (x for x > 0, else alpha * (exp(x) - 1))
+    Selu {
+        alpha: f32,
+        gamma: f32,
+    },
+    /// max(0, x) + min(0, alpha * (exp(x / alpha) - 1)); alpha != 0
+    Celu {
+        alpha: f32,
+    },
+    /// log(1 + exp(x))
+    Softplus,
+    /// x / (1 + |x|)
+    Softsign,
+    /// x * tanh(softplus(x))
+    Mish,
+    Log,
+    Reciprocal,
+    Floor,
+    Ceil,
+    /// Round half to even (ONNX `Round`).
+    Round,
+    Sign,
+    Sin,
+    Cos,
 }
 
 impl Unary {
@@ -58,6 +95,22 @@ impl Unary {
             Unary::Abs => (11, 0.0, 0.0),
             Unary::Identity => (12, 0.0, 0.0),
             Unary::Affine { alpha, beta } => (13, alpha, beta),
+            Unary::HardSigmoid { alpha, beta } => (14, alpha, beta),
+            Unary::HardSwish => (15, 0.0, 0.0),
+            Unary::Elu { alpha } => (16, alpha, 0.0),
+            Unary::Selu { alpha, gamma } => (17, alpha, gamma),
+            Unary::Celu { alpha } => (18, alpha, 0.0),
+            Unary::Softplus => (19, 0.0, 0.0),
+            Unary::Softsign => (20, 0.0, 0.0),
+            Unary::Mish => (21, 0.0, 0.0),
+            Unary::Log => (22, 0.0, 0.0),
+            Unary::Reciprocal => (23, 0.0, 0.0),
+            Unary::Floor => (24, 0.0, 0.0),
+            Unary::Ceil => (25, 0.0, 0.0),
+            Unary::Round => (26, 0.0, 0.0),
+            Unary::Sign => (27, 0.0, 0.0),
+            Unary::Sin => (28, 0.0, 0.0),
+            Unary::Cos => (29, 0.0, 0.0),
         }
     }
 
@@ -84,8 +137,60 @@ impl Unary {
             Unary::Abs => v.abs(),
             Unary::Identity => v,
             Unary::Affine { alpha, beta } => alpha * v + beta,
+            Unary::HardSigmoid { alpha, beta } => (alpha * v + beta).clamp(0.0, 1.0),
+            Unary::HardSwish => v * (v / 6.0 + 0.5).clamp(0.0, 1.0),
+            Unary::Elu { alpha } => {
+                if v > 0.0 {
+                    v
+                } else {
+                    alpha * v.exp_m1()
+                }
+            }
+            Unary::Selu { alpha, gamma } => {
+                gamma * if v > 0.0 { v } else { alpha * v.exp_m1() }
+            }
+            Unary::Celu { alpha } => v.max(0.0) + (alpha * (v / alpha).exp_m1()).min(0.0),
+            Unary::Softplus => softplus(v),
+            Unary::Softsign => v / (1.0 + v.abs()),
+            Unary::Mish => v * softplus(v).tanh(),
+            Unary::Log => v.ln(),
+            Unary::Reciprocal => 1.0 / v,
+            Unary::Floor => v.floor(),
+            Unary::Ceil => v.ceil(),
+            Unary::Round => v.round_ties_even(),
+            Unary::Sign => {
+                if v > 0.0 {
+                    1.0
+                } else if v < 0.0 {
+                    -1.0
+                } else {
+                    v // 0, -0 and NaN stay
+                }
+            }
+            Unary::Sin => v.sin(),
+            Unary::Cos => v.cos(),
         }
     }
+
+    /// The integer form (folded int64 constants) of the ops ONNX defines on integers; None for
+    /// the float-only ones.
+    pub fn apply_i64(&self, v: i64) -> Option<i64> {
+        Some(match *self {
+            Unary::Relu => v.max(0),
+            // Integer bounds arrive as floats (exact for the small int types ONNX clips).
+            Unary::Clip { min, max } => (v as f64).max(min as f64).min(max as f64) as i64,
+            Unary::Neg => v.wrapping_neg(),
+            Unary::Abs => v.wrapping_abs(),
+            Unary::Sign => v.signum(),
+            Unary::Identity | Unary::Floor | Unary::Ceil | Unary::Round => v,
+            _ => return None,
+        })
+    }
+}
+
+/// log(1 + exp(v)) without overflow: max(v, 0) + log1p(exp(-|v|)).
+fn softplus(v: f32) -> f32 {
+    v.max(0.0) + (-v.abs()).exp().ln_1p()
 }
 
 /// erf in f64 (W. J. Cody's rational approximations are overkill here; this series/continued
@@ -186,6 +291,12 @@ pub enum Binary {
     Pow,
     Max,
     Min,
+    /// x for x >= 0, else slope * x (the slope `b` broadcasts to x).
+    PRelu,
+    /// ONNX `Mod` with fmod = 0: the remainder takes the divisor's sign (Python's `%`).
+    Mod,
+    /// ONNX `Mod` with fmod = 1: C's fmod, the remainder takes the dividend's sign.
+    Fmod,
 }
 
 impl Binary {
@@ -198,6 +309,24 @@ impl Binary {
             Binary::Pow => x.powf(y),
             Binary::Max => x.max(y),
             Binary::Min => x.min(y),
+            Binary::PRelu => {
+                if x < 0.0 {
+                    y * x
+                } else {
+                    x
+                }
+            }
+            Binary::Mod => {
+                let r = x % y;
+                if r != 0.0 && (r < 0.0) != (y < 0.0) {
+                    r + y
+                } else if r == 0.0 {
+                    0f32.copysign(y) // a zero remainder has the divisor's sign too
+                } else {
+                    r
+                }
+            }
+            Binary::Fmod => x % y,
         }
     }
     fn code(&self) -> u32 {
@@ -350,8 +479,17 @@ use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::tensor::{Data, HostTensor};
 
 impl Unary {
-    /// The ONNX unary ops (Clip's bounds are inputs since opset 11: `infer` reads them).
+    /// The ONNX unary ops (Clip's bounds are inputs since opset 11: `infer` reads them). Every
+    /// form from opset 11 on has the same attributes (later versions only add types).
     pub fn from_onnx(n: &OnnxNode) -> Built<Unary> {
+        let finite = |k: &str, default: f32| {
+            let v = n.attrs.float(k, default);
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(format!("attribute {k} = {v}: must be finite"))
+            }
+        };
         Ok(match n.op_type {
             "Relu" => Unary::Relu,
             "LeakyRelu" => Unary::LeakyRelu {
@@ -370,6 +508,39 @@ impl Unary {
                 Some("tanh") => Unary::GeluTanh,
                 Some(o) => return Err(format!("approximate `{o}`")),
             },
+            "HardSigmoid" => Unary::HardSigmoid {
+                alpha: finite("alpha", 0.2)?,
+                beta: finite("beta", 0.5)?,
+            },
+            "HardSwish" => Unary::HardSwish,
+            "Elu" => Unary::Elu {
+                alpha: finite("alpha", 1.0)?,
+            },
+            "Selu" => Unary::Selu {
+                alpha: finite("alpha", 1.673_263_2)?,
+                gamma: finite("gamma", 1.050_701)?,
+            },
+            "Celu" => {
+                let alpha = finite("alpha", 1.0)?;
+                if alpha == 0.0 {
+                    return Err("attribute alpha = 0: Celu divides by alpha".into());
+                }
+                Unary::Celu { alpha }
+            }
+            "Softplus" => Unary::Softplus,
+            "Softsign" => Unary::Softsign,
+            "Mish" => Unary::Mish,
+            "Neg" => Unary::Neg,
+            "Abs" => Unary::Abs,
+            "Exp" => Unary::Exp,
+            "Log" => Unary::Log,
+            "Reciprocal" => Unary::Reciprocal,
+            "Floor" => Unary::Floor,
+            "Ceil" => Unary::Ceil,
+            "Round" => Unary::Round,
+            "Sign" => Unary::Sign,
+            "Sin" => Unary::Sin,
+            "Cos" => Unary::Cos,
             other => return Err(format!("{other} is not a unary op")),
         })
     }
@@ -399,6 +570,22 @@ impl GraphOp for Unary {
             Unary::Abs => "Abs",
             Unary::Identity => "Identity",
             Unary::Affine { .. } => "Affine",
+            Unary::HardSigmoid { .. } => "HardSigmoid",
+            Unary::HardSwish => "HardSwish",
+            Unary::Elu { .. } => "Elu",
+            Unary::Selu { .. } => "Selu",
+            Unary::Celu { .. } => "Celu",
+            Unary::Softplus => "Softplus",
+            Unary::Softsign => "Softsign",
+            Unary::Mish => "Mish",
+            Unary::Log => "Log",
+            Unary::Reciprocal => "Reciprocal",
+            Unary::Floor => "Floor",
+            Unary::Ceil => "Ceil",
+            Unary::Round => "Round",
+            Unary::Sign => "Sign",
+            Unary::Sin => "Sin",
+            Unary::Cos => "Cos",
         }
     }
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
@@ -417,8 +604,16 @@ impl GraphOp for Unary {
         let Some(x) = cx.konst(0) else {
             return Ok(None);
         };
+        let shape = cx.out_shape(0).to_vec();
+        if let Data::I64(v) = &x.data {
+            let data: Option<Vec<i64>> = v.iter().map(|&v| self.apply_i64(v)).collect();
+            return match data {
+                Some(d) => Ok(Some(vec![HostTensor::i64(shape, d)])),
+                None => Err(cx.err(format!("{} takes float tensors, not int64", self.kind()))),
+            };
+        }
         let data = x.as_f32().iter().map(|&v| self.apply(v)).collect();
-        Ok(Some(vec![HostTensor::f32(cx.out_shape(0).to_vec(), data)]))
+        Ok(Some(vec![HostTensor::f32(shape, data)]))
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(*self, [0])])
@@ -435,6 +630,12 @@ impl Binary {
             "Pow" => Binary::Pow,
             "Max" => Binary::Max,
             "Min" => Binary::Min,
+            "PRelu" => Binary::PRelu,
+            "Mod" => match n.attrs.int("fmod", 0) {
+                0 => Binary::Mod,
+                1 => Binary::Fmod,
+                v => return Err(format!("attribute fmod = {v}: must be 0 or 1")),
+            },
             other => return Err(format!("{other} is not a binary op")),
         })
     }
@@ -456,6 +657,20 @@ impl Binary {
             }
             Binary::Max => x.max(y),
             Binary::Min => x.min(y),
+            Binary::PRelu => {
+                if x < 0 {
+                    x.wrapping_mul(y)
+                } else {
+                    x
+                }
+            }
+            // A zero divisor yields 0 rather than a panic (undefined in ONNX).
+            Binary::Mod => match x.checked_rem(y) {
+                Some(r) if r != 0 && (r < 0) != (y < 0) => r + y,
+                Some(r) => r,
+                None => 0,
+            },
+            Binary::Fmod => x.checked_rem(y).unwrap_or(0),
         }
     }
 }
@@ -478,11 +693,22 @@ impl GraphOp for Binary {
             Binary::Pow => "Pow",
             Binary::Max => "Max",
             Binary::Min => "Min",
+            Binary::PRelu => "PRelu",
+            Binary::Mod | Binary::Fmod => "Mod",
         }
     }
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
-        Ok(vec![(cx.broadcast(x.shape, cx.shape(1)?)?, x.dtype)])
+        let out = cx.broadcast(x.shape, cx.shape(1)?)?;
+        if *self == Binary::PRelu && out != x.shape {
+            // Unidirectional broadcasting: the slope broadcasts to X, never X to the slope.
+            return Err(cx.err(format!(
+                "slope shape {:?} does not broadcast to X's shape {:?}",
+                cx.shape(1)?,
+                x.shape
+            )));
+        }
+        Ok(vec![(out, x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
         let (Some(a), Some(b)) = (cx.konst(0), cx.konst(1)) else {
@@ -507,5 +733,203 @@ impl GraphOp for Binary {
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(*self, [0, 1])])
+    }
+}
+
+// ---- The variadic ONNX ops: Sum, Mean, Max, Min of 1..N inputs, numpy broadcasting ----
+
+/// ONNX `Sum`, `Mean`, `Max`, `Min`: a left fold of the inputs with one binary op (Mean: Sum
+/// scaled by 1/N). It lowers to a chain of [`Binary`] kernels through intermediates of the
+/// partial broadcast shapes (two inputs: one Binary kernel), Mean's scale one [`Unary::Affine`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variadic {
+    Sum,
+    Mean,
+    Max,
+    Min,
+}
+
+impl Variadic {
+    pub fn from_onnx(n: &OnnxNode) -> Built<Variadic> {
+        Ok(match n.op_type {
+            "Sum" => Variadic::Sum,
+            "Mean" => Variadic::Mean,
+            "Max" => Variadic::Max,
+            "Min" => Variadic::Min,
+            other => return Err(format!("{other} is not a variadic op")),
+        })
+    }
+    /// The binary op each step of the fold applies.
+    pub fn step(&self) -> Binary {
+        match self {
+            Variadic::Sum | Variadic::Mean => Binary::Add,
+            Variadic::Max => Binary::Max,
+            Variadic::Min => Binary::Min,
+        }
+    }
+    fn out_shape(&self, inputs: &[&[usize]]) -> Result<Vec<usize>> {
+        let mut out = inputs[0].to_vec();
+        for s in &inputs[1..] {
+            out = broadcast_shape(self.kind(), &out, s)?;
+        }
+        Ok(out)
+    }
+}
+
+impl Op for Variadic {
+    fn name(&self) -> &str {
+        self.kind()
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        if inputs.is_empty() {
+            return Err(Error::invalid(self.kind(), "expected at least 1 input, got 0"));
+        }
+        for s in inputs {
+            non_empty(self.kind(), "x", s)?;
+        }
+        let out = self.out_shape(inputs)?;
+        if out.len() > MAX_RANK {
+            return Err(Error::shape(
+                self.kind(),
+                "x",
+                format!("rank <= {MAX_RANK}"),
+                format!("{out:?}"),
+            ));
+        }
+        Ok(vec![out])
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        let n = inputs.len();
+        let scale = (*self == Variadic::Mean).then(|| Unary::Affine {
+            alpha: 1.0 / n as f32,
+            beta: 0.0,
+        });
+        let mut prepared = Prepared {
+            dispatches: Vec::new(),
+            keep: Vec::new(),
+        };
+        // The partial result is input 0, then the latest intermediate; each step writes a new
+        // intermediate, the last one the output itself unless Mean's scale follows.
+        let mut temps: Vec<GpuTensor> = Vec::new();
+        for k in 1..n {
+            let a: &GpuTensor = temps.last().unwrap_or(inputs[0]);
+            let dst = if k == n - 1 && scale.is_none() {
+                None
+            } else {
+                let shape = broadcast_shape(self.kind(), &a.shape, &inputs[k].shape)?;
+                Some(ctx.empty(&shape, DType::F32)?)
+            };
+            let p = self
+                .step()
+                .prepare(ctx, &[a, inputs[k]], &[dst.as_ref().unwrap_or(outputs[0])])?;
+            prepared.dispatches.extend(p.dispatches);
+            prepared.keep.extend(p.keep);
+            temps.extend(dst);
+        }
+        let a: &GpuTensor = temps.last().unwrap_or(inputs[0]);
+        let tail = match scale {
+            Some(s) => Some(s.prepare(ctx, &[a], outputs)?),
+            // One input: a copy.
+            None if n == 1 => Some(Unary::Identity.prepare(ctx, &[a], outputs)?),
+            None => None,
+        };
+        if let Some(p) = tail {
+            prepared.dispatches.extend(p.dispatches);
+        }
+        prepared.keep.extend(temps);
+        Ok(prepared)
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let mut acc = inputs[0].clone();
+        for b in &inputs[1..] {
+            acc = self.step().cpu(&[&acc, b])?.remove(0);
+        }
+        if *self == Variadic::Mean {
+            let s = 1.0 / inputs.len() as f32;
+            acc.data.iter_mut().for_each(|v| *v *= s);
+        }
+        Ok(vec![acc])
+    }
+}
+
+impl GraphOp for Variadic {
+    fn kind(&self) -> &'static str {
+        match self {
+            Variadic::Sum => "Sum",
+            Variadic::Mean => "Mean",
+            Variadic::Max => "Max",
+            Variadic::Min => "Min",
+        }
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.input(0)?;
+        let mut out = x.shape.to_vec();
+        for i in 1..cx.inputs.len() {
+            out = cx.broadcast(&out, cx.shape(i)?)?;
+        }
+        if *self == Variadic::Mean && x.dtype != DType::F32 {
+            return Err(cx.err("Mean takes float tensors"));
+        }
+        Ok(vec![(out, x.dtype)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let Some(ins) = (0..cx.inputs.len())
+            .map(|i| cx.konst(i))
+            .collect::<Option<Vec<_>>>()
+        else {
+            return Ok(None);
+        };
+        let o = cx.out_shape(0);
+        let shapes: Vec<&[usize]> = ins.iter().map(|t| t.shape.as_slice()).collect();
+        let idx = broadcast_offsets(o, &shapes);
+        let step = self.step();
+        let data = if ins.iter().all(|t| matches!(t.data, Data::I64(_))) {
+            let vals: Vec<Vec<i64>> = ins.iter().map(|t| t.as_i64()).collect();
+            Data::I64(
+                (0..numel(o))
+                    .map(|e| {
+                        (1..ins.len()).fold(vals[0][idx[0][e]], |acc, k| {
+                            step.apply_i64(acc, vals[k][idx[k][e]])
+                        })
+                    })
+                    .collect(),
+            )
+        } else {
+            let vals: Vec<Vec<f32>> = ins.iter().map(|t| t.as_f32()).collect();
+            let scale = if *self == Variadic::Mean {
+                1.0 / ins.len() as f32
+            } else {
+                1.0
+            };
+            Data::F32(
+                (0..numel(o))
+                    .map(|e| {
+                        let acc = (1..ins.len()).fold(vals[0][idx[0][e]], |acc, k| {
+                            step.apply(acc, vals[k][idx[k][e]])
+                        });
+                        acc * scale
+                    })
+                    .collect(),
+            )
+        };
+        Ok(Some(vec![HostTensor {
+            shape: o.to_vec(),
+            data,
+        }]))
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let n = (0..cx.inputs.len()).filter(|&i| cx.has(i)).count();
+        if n != cx.inputs.len() {
+            return Err(cx.err("an input is omitted (empty name)"));
+        }
+        if n == 2 && *self != Variadic::Mean {
+            return Ok(vec![Kernel::new(self.step(), [0, 1])]);
+        }
+        Ok(vec![Kernel::new(*self, 0..n)])
     }
 }
