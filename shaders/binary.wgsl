@@ -22,12 +22,17 @@ fn is_inf(v: f32) -> bool {
     return (bitcast<u32>(v) & 0x7fffffffu) == 0x7f800000u;
 }
 
+// A zero with v's sign (by bits: compilers may fold x * 0.0 to +0).
+fn signed_zero(v: f32) -> f32 {
+    return bitcast<f32>(bitcast<u32>(v) & 0x80000000u);
+}
+
 // C fmod: x - trunc(x / y) * y in one rounding (fma), the dividend's sign on a zero remainder;
 // a finite x over an infinite y is x (the product would be inf * 0 = NaN).
 fn fmod_c(x: f32, y: f32) -> f32 {
     if (is_inf(y) && !is_inf(x)) { return x; }
     let r = fma(-trunc(x / y), y, x);
-    return select(r, x * 0.0, r == 0.0);
+    return select(r, signed_zero(x), r == 0.0);
 }
 
 fn combine(x: f32, y: f32) -> f32 {
@@ -49,7 +54,7 @@ fn combine(x: f32, y: f32) -> f32 {
             let r = fmod_c(x, y);
             // A nonzero remainder of the other sign moves by y; a zero one takes y's sign.
             if (r != 0.0 && ((r < 0.0) != (y < 0.0))) { return r + y; }
-            return select(r, abs(r) * sign(y), r == 0.0);
+            return select(r, signed_zero(y), r == 0.0);
         }
         default: { return fmod_c(x, y); }
     }

@@ -146,9 +146,7 @@ impl Unary {
                     alpha * v.exp_m1()
                 }
             }
-            Unary::Selu { alpha, gamma } => {
-                gamma * if v > 0.0 { v } else { alpha * v.exp_m1() }
-            }
+            Unary::Selu { alpha, gamma } => gamma * if v > 0.0 { v } else { alpha * v.exp_m1() },
             Unary::Celu { alpha } => v.max(0.0) + (alpha * (v / alpha).exp_m1()).min(0.0),
             Unary::Softplus => softplus(v),
             Unary::Softsign => v / (1.0 + v.abs()),
@@ -782,7 +780,10 @@ impl Op for Variadic {
     }
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         if inputs.is_empty() {
-            return Err(Error::invalid(self.kind(), "expected at least 1 input, got 0"));
+            return Err(Error::invalid(
+                self.kind(),
+                "expected at least 1 input, got 0",
+            ));
         }
         for s in inputs {
             non_empty(self.kind(), "x", s)?;
@@ -824,9 +825,9 @@ impl Op for Variadic {
                 let shape = broadcast_shape(self.kind(), &a.shape, &inputs[k].shape)?;
                 Some(ctx.empty(&shape, DType::F32)?)
             };
-            let p = self
-                .step()
-                .prepare(ctx, &[a, inputs[k]], &[dst.as_ref().unwrap_or(outputs[0])])?;
+            let p =
+                self.step()
+                    .prepare(ctx, &[a, inputs[k]], &[dst.as_ref().unwrap_or(outputs[0])])?;
             prepared.dispatches.extend(p.dispatches);
             prepared.keep.extend(p.keep);
             temps.extend(dst);
