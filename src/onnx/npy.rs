@@ -59,9 +59,10 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
                 .map(|v| v as i64)
                 .collect(),
         ),
-        other => return Err(Error::data(
-            path,
-            format!(
+        other => {
+            return Err(Error::data(
+                path,
+                format!(
                 "dtype `{other}` is not supported; expected float32 (`<f4`), float16 or float64{}",
                 if allow_int {
                     ", int64, int32, uint8 or bool"
@@ -69,7 +70,8 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
                     ""
                 }
             ),
-        )),
+            ))
+        }
     };
     if data.len() != shape.iter().product::<usize>() {
         return Err(Error::data(
