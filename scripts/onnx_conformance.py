@@ -42,8 +42,30 @@ EXCLUDED = {
     "test_resize_downsample_scales_linear_antialias": "antialias=1",
     "test_resize_downsample_sizes_cubic_antialias": "antialias=1",
     "test_resize_downsample_sizes_linear_antialias": "antialias=1",
+    "test_pow_types_int32_float32": "an integer result computed at run time from a float input (GPU tensors are float32)",
+    "test_pow_types_int64_float32": "an integer result computed at run time from a float input (GPU tensors are float32)",
     "test_averagepool_2d_ceil_last_window_starts_on_pad": "the stored reference is rounded to 4 decimals (0.2841); ours and onnxruntime give 0.2840444",
 }
+
+
+# ONNX element types the runtime does not compute in (it computes in float32 and int64).
+EXOTIC = {8: "string", 14: "complex64", 15: "complex128", 16: "bfloat16", 17: "float8e4m3fn",
+          18: "float8e4m3fnuz", 19: "float8e5m2", 20: "float8e5m2fnuz", 21: "uint4", 22: "int4",
+          23: "float4e2m1", 24: "float8e8m0", 25: "uint2", 26: "int2"}
+
+
+def exotic_type(model):
+    """The first exotic element type the case's graph uses (inputs, outputs, Cast targets)."""
+    g = model.graph
+    for vi in list(g.input) + list(g.output) + list(g.value_info):
+        t = vi.type.tensor_type.elem_type
+        if t in EXOTIC:
+            return EXOTIC[t]
+    for n in g.node:
+        for a in n.attribute:
+            if a.name == "to" and a.i in EXOTIC:
+                return EXOTIC[a.i]
+    return None
 
 
 def supported_ops():
@@ -54,6 +76,9 @@ def supported_ops():
 def close(got, want):
     if got.shape != want.shape:
         return f"shape {got.shape}, expected {want.shape}"
+    if want.dtype.kind == "f" and want.dtype != got.dtype:
+        # Compare at the reference's precision (float16 results are computed in float32).
+        got = got.astype(want.dtype)
     if want.dtype.kind in "iub":
         bad = np.flatnonzero(got.astype(np.int64).ravel() != want.astype(np.int64).ravel())
         return f"{bad.size} integer values differ (first at {bad[0]})" if bad.size else None
@@ -116,6 +141,10 @@ def main():
                 continue
             if c.name in EXCLUDED:
                 results[c.name] = ("excluded", EXCLUDED[c.name])
+                continue
+            exotic = exotic_type(c.model)
+            if exotic:
+                results[c.name] = ("excluded", f"{exotic} tensors (the runtime computes in float32 and int64)")
                 continue
             try:
                 msg = run_case(c, work)

@@ -190,16 +190,20 @@ impl Session {
                 cap: 1,
             });
         }
-        // Import once with placeholder sizes so a model that cannot run fails at load.
+        // Import once with placeholder sizes (and zeros for host values) so that a model with
+        // an op or attribute the runtime lacks fails at load, before any GPU work.
         let mut probe = opts.import.clone();
         for i in &declared {
-            if !probe.input_shapes.contains_key(&i.name)
-                && !probe.constant_inputs.contains_key(&i.name)
-            {
-                probe.input_shapes.insert(
-                    i.name.clone(),
-                    i.dims.iter().map(|d| d.unwrap_or(1)).collect(),
-                );
+            let shape: Vec<usize> = i.dims.iter().map(|d| d.unwrap_or(1)).collect();
+            if i.host {
+                let n = shape.iter().product();
+                let zeros = match i.dtype {
+                    DType::F32 => HostTensor::f32(shape, vec![0.0; n]),
+                    _ => HostTensor::i64(shape, vec![0; n]),
+                };
+                probe.constant_inputs.insert(i.name.clone(), zeros);
+            } else {
+                probe.input_shapes.insert(i.name.clone(), shape);
             }
         }
         onnx::import_bytes(&bytes, dir.as_deref(), &what, &probe)?;

@@ -8,7 +8,8 @@ use std::path::Path;
 use crate::error::{Error, Result};
 use crate::graph::ir::{Data, HostTensor};
 
-/// Reads a .npy file as a host tensor: float32 as f32, int64 / int32 as i64 (`allow_int`);
+/// Reads a .npy file as a host tensor: float32 / float16 / float64 as f32, (u)int8..64 and
+/// bool as i64 (`allow_int`);
 /// any other dtype, Fortran order or a malformed file is an error naming the file.
 pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
@@ -26,52 +27,63 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
         .trim_matches(|c| c == '\'' || c == '"')
         .to_string();
     let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
-    let bad = |e: std::io::Error| Error::data(path, format!("malformed .npy data: {e}"));
-    let data = match descr.as_str() {
-        "<f4" => Data::F32(npy.into_vec::<f32>().map_err(bad)?),
-        // float16 and float64 compute in float32 (the graph's float type).
-        "<f2" => Data::F32(
-            npy.into_vec::<u16>()
-                .map_err(bad)?
-                .into_iter()
-                .map(f16_to_f32)
-                .collect(),
-        ),
-        "<f8" => Data::F32(
-            npy.into_vec::<f64>()
-                .map_err(bad)?
-                .into_iter()
-                .map(|v| v as f32)
-                .collect(),
-        ),
-        "<i8" if allow_int => Data::I64(npy.into_vec::<i64>().map_err(bad)?),
-        "|b1" | "|u1" if allow_int => Data::I64(
-            npy.into_vec::<u8>()
-                .map_err(bad)?
-                .into_iter()
-                .map(i64::from)
-                .collect(),
-        ),
-        "<i4" if allow_int => Data::I64(
-            npy.into_vec::<i32>()
-                .map_err(bad)?
-                .into_iter()
-                .map(|v| v as i64)
-                .collect(),
-        ),
-        other => {
+    let n: usize = shape.iter().product();
+    let raw = data_offset(&bytes)
+        .and_then(|o| bytes.get(o..))
+        .ok_or_else(|| Error::data(path, "malformed .npy header"))?;
+    // Little-endian words of `w` bytes, decoded by `f` (the header fixed the element type).
+    let words = |w: usize| -> Result<std::slice::ChunksExact<'_, u8>> {
+        if raw.len() < n * w {
             return Err(Error::data(
                 path,
                 format!(
+                    "shape {shape:?} needs {} bytes of data, the file holds {}",
+                    n * w,
+                    raw.len()
+                ),
+            ));
+        }
+        Ok(raw[..n * w].chunks_exact(w))
+    };
+    let le = |c: &[u8]| c.iter().rev().fold(0u64, |acc, &b| (acc << 8) | b as u64);
+    let int = |signed_bits: Option<u32>, w: usize| -> Result<Data> {
+        Ok(Data::I64(
+            words(w)?
+                .map(|c| {
+                    let v = le(c);
+                    match signed_bits {
+                        // Sign-extend a two's-complement word.
+                        Some(bits) => ((v << (64 - bits)) as i64) >> (64 - bits),
+                        None => v as i64,
+                    }
+                })
+                .collect(),
+        ))
+    };
+    let data = match descr.as_str() {
+        "<f4" => Data::F32(words(4)?.map(|c| f32::from_bits(le(c) as u32)).collect()),
+        // float16 and float64 compute in float32 (the graph's float type).
+        "<f2" => Data::F32(words(2)?.map(|c| f16_to_f32(le(c) as u16)).collect()),
+        "<f8" => Data::F32(words(8)?.map(|c| f64::from_bits(le(c)) as f32).collect()),
+        "<i8" if allow_int => int(Some(64), 8)?,
+        "<i4" if allow_int => int(Some(32), 4)?,
+        "<i2" if allow_int => int(Some(16), 2)?,
+        "|i1" if allow_int => int(Some(8), 1)?,
+        "<u8" if allow_int => int(None, 8)?,
+        "<u4" if allow_int => int(None, 4)?,
+        "<u2" if allow_int => int(None, 2)?,
+        "|u1" | "|b1" if allow_int => int(None, 1)?,
+        other => return Err(Error::data(
+            path,
+            format!(
                 "dtype `{other}` is not supported; expected float32 (`<f4`), float16 or float64{}",
                 if allow_int {
-                    ", int64, int32, uint8 or bool"
+                    ", (u)int8 to (u)int64 or bool"
                 } else {
                     ""
                 }
             ),
-            ))
-        }
+        )),
     };
     if data.len() != shape.iter().product::<usize>() {
         return Err(Error::data(
@@ -84,6 +96,17 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
         ));
     }
     Ok(HostTensor { shape, data })
+}
+
+/// Where the array data starts: after the magic, version, header length and header.
+fn data_offset(bytes: &[u8]) -> Option<usize> {
+    if bytes.get(..6)? != b"\x93NUMPY" {
+        return None;
+    }
+    match bytes.get(6)? {
+        1 => Some(10 + u16::from_le_bytes([*bytes.get(8)?, *bytes.get(9)?]) as usize),
+        _ => Some(12 + u32::from_le_bytes(bytes.get(8..12)?.try_into().ok()?) as usize),
+    }
 }
 
 /// IEEE half to single precision (exact: every f16 is an f32).

@@ -210,6 +210,15 @@ impl GraphOp for ShapeMath {
         }
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
-        self.no_kernel(cx)
+        match self {
+            // Float to float (float16 / float64 compute in float32): a copy.
+            ShapeMath::Cast { to: DType::F32 } if cx.input(0)?.dtype == DType::F32 => {
+                Ok(vec![Kernel::new(
+                    crate::ops::elementwise::Unary::Identity,
+                    [0],
+                )])
+            }
+            _ => self.no_kernel(cx),
+        }
     }
 }
