@@ -1,7 +1,9 @@
 // Elementwise binary ops with numpy broadcasting over up to 8 dimensions:
 // out[i] = a[ia] op b[ib], where ia, ib come from the output coordinate and per-input strides
 // (stride 0 on broadcast dimensions). OP: 0 add, 1 sub, 2 mul, 3 div, 4 pow, 5 max, 6 min,
-// 7 prelu (b: the slope), 8 mod (the divisor's sign, ONNX fmod=0), 9 fmod (C fmod, fmod=1).
+// 7 prelu (b: the slope), 8 mod (the divisor's sign, ONNX fmod=0), 9 fmod (C fmod, fmod=1);
+// bool results as 0.0 / 1.0: 10 equal, 11 less, 12 less-or-equal, 13 greater, 14 greater-or-equal,
+// and on bool operands (nonzero is true) 15 and, 16 or, 17 xor.
 
 // Each invocation computes RUN consecutive elements of the last axis (RUN divides its size), so
 // the coordinate decode (an integer division per axis, scalar per lane on a CPU) is paid once
@@ -56,6 +58,14 @@ fn combine(x: f32, y: f32) -> f32 {
             if (r != 0.0 && ((r < 0.0) != (y < 0.0))) { return r + y; }
             return select(r, signed_zero(y), r == 0.0);
         }
+        case 10u: { return select(0.0, 1.0, x == y); }
+        case 11u: { return select(0.0, 1.0, x < y); }
+        case 12u: { return select(0.0, 1.0, x <= y); }
+        case 13u: { return select(0.0, 1.0, x > y); }
+        case 14u: { return select(0.0, 1.0, x >= y); }
+        case 15u: { return select(0.0, 1.0, x != 0.0 && y != 0.0); }
+        case 16u: { return select(0.0, 1.0, x != 0.0 || y != 0.0); }
+        case 17u: { return select(0.0, 1.0, (x != 0.0) != (y != 0.0)); }
         default: { return fmod_c(x, y); }
     }
 }

@@ -4,7 +4,8 @@
 // 7 gelu (tanh approximation), 8 sqrt, 9 neg, 10 exp, 11 abs, 12 copy, 13 affine (alpha*x+beta),
 // 14 hard_sigmoid(alpha, beta), 15 hard_swish, 16 elu(alpha), 17 selu(alpha, gamma),
 // 18 celu(alpha), 19 softplus, 20 softsign, 21 mish, 22 log, 23 reciprocal, 24 floor, 25 ceil,
-// 26 round (half to even), 27 sign, 28 sin, 29 cos
+// 26 round (half to even), 27 sign, 28 sin, 29 cos; bools as 0.0 / 1.0: 30 not (of a bool),
+// 31 to-bool (nonzero is true: Cast to bool)
 
 override OP: u32 = 0u;
 
@@ -74,6 +75,8 @@ fn apply(v: f32) -> f32 {
         case 27u: { return select(select(v, -1.0, v < 0.0), 1.0, v > 0.0); }
         case 28u: { return sin(v); }
         case 29u: { return cos(v); }
+        case 30u: { return select(0.0, 1.0, v == 0.0); }
+        case 31u: { return select(0.0, 1.0, v != 0.0); }
         default: { return v; }
     }
 }

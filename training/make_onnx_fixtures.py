@@ -261,6 +261,8 @@ SUPPORTED = ("conv", "convtranspose", "relu", "leakyrelu", "clip", "add", "sub",
              "hardsigmoid", "hardswish", "prelu", "elu", "selu", "celu", "softplus", "softsign", "mish", "neg", "abs",
              "exp", "log", "reciprocal", "floor", "ceil", "round", "sign", "sin", "cos", "min", "max", "mean", "sum",
              "mod")
+# Comparison and logic ops, Where, CastLike, Einsum (bools are exact 0.0 / 1.0 floats on the GPU).
+SUPPORTED += ("equal", "less", "greater", "not", "and", "or", "xor", "where", "castlike", "einsum")
 # Test-name prefixes that belong to other ops (matched by the prefixes above) or to data types
 # this runtime does not take: left out, see docs/onnx.md.
 EXCLUDE = ("test_constantofshape", "test_convinteger", "test_gathernd", "test_gather_elements", "test_matmulinteger",
@@ -287,6 +289,8 @@ def node_cases():
             continue  # function-expanded variants exercise other ops
         if base.startswith(("constant_pad", "gather_elements")):
             continue  # Pad and GatherElements, other ops sharing a name prefix
+        if base.startswith("castlike_") and any(t in base for t in ("BFLOAT16", "FLOAT8", "FLOAT4", "INT4", "INT2")):
+            continue  # CastLike to or from element types the runtime does not take (docs/onnx.md)
         d = os.path.join(NODE_OUT, c.name)
         os.makedirs(d)
         with open(os.path.join(d, "model.onnx"), "wb") as f:

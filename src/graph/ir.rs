@@ -77,6 +77,8 @@ graph_ops! {
     GridSample(ops::warp::GridSample),
     Resize(ops::resize::ResizeNode),
     ArgMax(ops::argmax::ArgMax),
+    Where(ops::select::Where),
+    Einsum(ops::einsum::Einsum),
     IpmWarp(ops::warp::IpmWarp),
     TokenAttention(ops::token_attention::TokenAttention),
 }
@@ -121,11 +123,29 @@ const REGISTRY: &[(&[&str], Constructor)] = &[
             "Sign",
             "Sin",
             "Cos",
+            "Not",
         ],
         |n| Unary::from_onnx(n).map(Op::Unary),
     ),
     (&["Add", "Sub", "Mul", "Div", "Pow", "PRelu", "Mod"], |n| {
         Binary::from_onnx(n).map(Op::Binary)
+    }),
+    (
+        &[
+            "Equal",
+            "Less",
+            "LessOrEqual",
+            "Greater",
+            "GreaterOrEqual",
+            "And",
+            "Or",
+            "Xor",
+        ],
+        |n| Binary::from_onnx(n).map(Op::Binary),
+    ),
+    (&["Where"], |_| Ok(Op::Where(ops::select::Where))),
+    (&["Einsum"], |n| {
+        ops::einsum::Einsum::from_onnx(n).map(Op::Einsum)
     }),
     (&["Sum", "Mean", "Max", "Min"], |n| {
         ops::elementwise::Variadic::from_onnx(n).map(Op::Variadic)
@@ -153,14 +173,7 @@ const REGISTRY: &[(&[&str], Constructor)] = &[
         |n| ops::view::View::from_onnx(n).map(Op::View),
     ),
     (
-        &[
-            "Shape",
-            "Cast",
-            "ConstantOfShape",
-            "Equal",
-            "Where",
-            "Range",
-        ],
+        &["Shape", "Cast", "CastLike", "ConstantOfShape", "Range"],
         |n| ShapeMath::from_onnx(n).map(Op::ShapeMath),
     ),
     (&["MaxPool", "AveragePool", "GlobalAveragePool"], |n| {

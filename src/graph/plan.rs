@@ -9,13 +9,17 @@ use crate::error::{Error, Result};
 use crate::gpu::autotune::TuneCache;
 use crate::gpu::{Context, Dispatch};
 use crate::graph::ir::*;
-use crate::graph::lower::{lower, Step};
+use crate::graph::lower::{int_repr, lower, IntRepr, Step};
 use crate::graph::passes::memory::{self, MemoryPlan};
 use crate::tensor::{DType as GpuDType, GpuTensor};
 
 /// Where a graph output comes from.
 enum OutSrc {
-    Gpu(GpuTensor, DType),
+    /// A GPU buffer; `u32`: it holds u32 indices (ArgMax), read back as exact floats.
+    Gpu {
+        t: GpuTensor,
+        u32: bool,
+    },
     Const(HostTensor),
 }
 
@@ -52,25 +56,14 @@ pub fn validate(g: &Graph) -> Result<Vec<Vec<Step>>> {
     }
     for (k, &o) in g.outputs.iter().enumerate() {
         let v = &g.values[o];
-        if v.konst.is_none() && v.dtype == DType::I64 && !produced_by_argmax(g, o) {
-            issues.push(format!("graph output `{}`: int64 values computed at run time are only supported from ArgMax", g.output_names[k]));
+        if v.konst.is_none() && v.dtype == DType::I64 && int_repr(g, o).is_none() {
+            issues.push(format!("graph output `{}`: int64 values computed at run time are only supported from ArgMax and from the ops on bools and exact small integers (comparisons, logic, Where)", g.output_names[k]));
         }
     }
     if !issues.is_empty() {
         return Err(Error::Unsupported { items: issues });
     }
     Ok(steps)
-}
-
-fn produced_by_argmax(g: &Graph, v: ValueId) -> bool {
-    g.nodes
-        .iter()
-        .any(|n| n.outputs.contains(&v) && matches!(n.op, Op::ArgMax { .. }))
-        || g.nodes.iter().any(|n| {
-            n.op.is_view()
-                && n.outputs.contains(&v)
-                && n.input(0).is_some_and(|i| produced_by_argmax(g, i))
-        })
 }
 
 impl Plan {
@@ -180,7 +173,9 @@ impl Plan {
                 .map(|(v, s)| view(*v, s))
                 .collect::<Result<_>>()?;
             let mut out = view(st.output.0, &st.output.1)?;
-            if g.values[st.output.0].dtype == DType::I64 {
+            if g.values[st.output.0].dtype == DType::I64
+                && int_repr(g, st.output.0) == Some(IntRepr::U32)
+            {
                 // ArgMax writes u32 indices into the (4-byte) buffer.
                 out = relabel_u32(ctx, &out)?;
                 gpu.insert(st.output.0, out.clone());
@@ -253,7 +248,8 @@ impl Plan {
                             "has no buffer",
                         )
                     })?;
-                    OutSrc::Gpu(t.clone(), v.dtype)
+                    let u32 = v.dtype == DType::I64 && int_repr(g, o) == Some(IntRepr::U32);
+                    OutSrc::Gpu { t: t.clone(), u32 }
                 }
             });
         }
@@ -299,18 +295,18 @@ impl Plan {
         ctx.run(&self.dispatches)
     }
 
-    /// Reads output `k` back into `out` (f32; int64 indices as exact floats).
+    /// Reads output `k` back into `out` (f32; int64 indices and bools as exact floats).
     pub fn read_output(&self, ctx: &Context, k: usize, out: &mut Vec<f32>) -> Result<()> {
         match &self.out_src[k] {
             OutSrc::Const(c) => {
                 *out = c.as_f32();
             }
-            OutSrc::Gpu(t, DType::I64) => {
+            OutSrc::Gpu { t, u32: true } => {
                 let words = ctx.download_u32(t)?;
                 out.clear();
                 out.extend(words.iter().map(|&w| w as f32));
             }
-            OutSrc::Gpu(t, _) => {
+            OutSrc::Gpu { t, u32: false } => {
                 out.resize(t.numel(), 0.0);
                 ctx.read_words(t, bytemuck::cast_slice_mut(out.as_mut_slice()))?;
             }

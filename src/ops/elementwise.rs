@@ -1,7 +1,9 @@
 //! Elementwise ops: unary activations and math (ReLU, LeakyReLU, Clip, Sigmoid, Tanh, Erf, GELU,
 //! Sqrt, HardSigmoid, HardSwish, Elu, Selu, Celu, Softplus, Softsign, Mish, Log, Floor, Round,
 //! Sin, ...), binary arithmetic with numpy broadcasting (Add, Sub, Mul, Div, Pow, Max, Min,
-//! PRelu, Mod) and the variadic Sum, Mean, Max, Min (a chain of binary kernels).
+//! PRelu, Mod), the comparisons and logic (Equal, Less, LessOrEqual, Greater, GreaterOrEqual,
+//! And, Or, Xor, Not: bools are exact 0.0 / 1.0 floats on the GPU, int64 in the graph) and the
+//! variadic Sum, Mean, Max, Min (a chain of binary kernels).
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
@@ -76,6 +78,10 @@ pub enum Unary {
     Sign,
     Sin,
     Cos,
+    /// Logical not of a bool (ONNX `Not`): 1 for 0, else 0.
+    Not,
+    /// 1 for nonzero (NaN included), else 0: a cast to bool.
+    ToBool,
 }
 
 impl Unary {
@@ -111,6 +117,8 @@ impl Unary {
             Unary::Sign => (27, 0.0, 0.0),
             Unary::Sin => (28, 0.0, 0.0),
             Unary::Cos => (29, 0.0, 0.0),
+            Unary::Not => (30, 0.0, 0.0),
+            Unary::ToBool => (31, 0.0, 0.0),
         }
     }
 
@@ -167,6 +175,8 @@ impl Unary {
             }
             Unary::Sin => v.sin(),
             Unary::Cos => v.cos(),
+            Unary::Not => bool_f32(v == 0.0),
+            Unary::ToBool => bool_f32(v != 0.0),
         }
     }
 
@@ -181,6 +191,8 @@ impl Unary {
             Unary::Abs => v.wrapping_abs(),
             Unary::Sign => v.signum(),
             Unary::Identity | Unary::Floor | Unary::Ceil | Unary::Round => v,
+            Unary::Not => (v == 0) as i64,
+            Unary::ToBool => (v != 0) as i64,
             _ => return None,
         })
     }
@@ -295,6 +307,25 @@ pub enum Binary {
     Mod,
     /// ONNX `Mod` with fmod = 1: C's fmod, the remainder takes the dividend's sign.
     Fmod,
+    // The comparisons (float or integer inputs) and the logic ops (bool inputs): bool results,
+    // 0.0 / 1.0 on the GPU.
+    Equal,
+    Less,
+    LessOrEqual,
+    Greater,
+    GreaterOrEqual,
+    And,
+    Or,
+    Xor,
+}
+
+/// A bool as the GPU holds it.
+fn bool_f32(b: bool) -> f32 {
+    if b {
+        1.0
+    } else {
+        0.0
+    }
 }
 
 impl Binary {
@@ -325,7 +356,23 @@ impl Binary {
                 }
             }
             Binary::Fmod => x % y,
+            Binary::Equal => bool_f32(x == y),
+            Binary::Less => bool_f32(x < y),
+            Binary::LessOrEqual => bool_f32(x <= y),
+            Binary::Greater => bool_f32(x > y),
+            Binary::GreaterOrEqual => bool_f32(x >= y),
+            Binary::And => bool_f32(x != 0.0 && y != 0.0),
+            Binary::Or => bool_f32(x != 0.0 || y != 0.0),
+            Binary::Xor => bool_f32((x != 0.0) != (y != 0.0)),
         }
+    }
+    /// Comparisons and logic: the result is a bool.
+    pub fn is_predicate(&self) -> bool {
+        self.code() >= Binary::Equal.code()
+    }
+    /// And, Or, Xor: bool operands.
+    pub fn is_logic(&self) -> bool {
+        matches!(self, Binary::And | Binary::Or | Binary::Xor)
     }
     fn code(&self) -> u32 {
         *self as u32
@@ -539,6 +586,7 @@ impl Unary {
             "Sign" => Unary::Sign,
             "Sin" => Unary::Sin,
             "Cos" => Unary::Cos,
+            "Not" => Unary::Not,
             other => return Err(format!("{other} is not a unary op")),
         })
     }
@@ -590,7 +638,12 @@ impl GraphOp for Unary {
             Unary::Sign => "Sign",
             Unary::Sin => "Sin",
             Unary::Cos => "Cos",
+            Unary::Not => "Not",
+            Unary::ToBool => "ToBool",
         }
+    }
+    fn exact_ints(&self) -> bool {
+        matches!(self, Unary::Not | Unary::ToBool)
     }
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         if let Unary::Clip { min, max } = self {
@@ -602,7 +655,15 @@ impl GraphOp for Unary {
             }
         }
         let x = cx.input(0)?;
-        Ok(vec![(x.shape.to_vec(), x.dtype)])
+        match self {
+            Unary::Not if x.dtype != DType::I64 => Err(cx.err(format!(
+                "input `{}` is {}; Not takes a bool tensor",
+                x.name,
+                x.dtype.name()
+            ))),
+            Unary::Not | Unary::ToBool => Ok(vec![(x.shape.to_vec(), DType::I64)]),
+            _ => Ok(vec![(x.shape.to_vec(), x.dtype)]),
+        }
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
         let Some(x) = cx.konst(0) else {
@@ -615,6 +676,10 @@ impl GraphOp for Unary {
                 Some(d) => Ok(Some(vec![HostTensor::i64(shape, d)])),
                 None => Err(cx.err(format!("{} takes float tensors, not int64", self.kind()))),
             };
+        }
+        if self.exact_ints() {
+            let data = x.as_f32().iter().map(|&v| self.apply(v) as i64).collect();
+            return Ok(Some(vec![HostTensor::i64(shape, data)]));
         }
         let data = x.as_f32().iter().map(|&v| self.apply(v)).collect();
         Ok(Some(vec![HostTensor::f32(shape, data)]))
@@ -640,6 +705,14 @@ impl Binary {
                 1 => Binary::Fmod,
                 v => return Err(format!("attribute fmod = {v}: must be 0 or 1")),
             },
+            "Equal" => Binary::Equal,
+            "Less" => Binary::Less,
+            "LessOrEqual" => Binary::LessOrEqual,
+            "Greater" => Binary::Greater,
+            "GreaterOrEqual" => Binary::GreaterOrEqual,
+            "And" => Binary::And,
+            "Or" => Binary::Or,
+            "Xor" => Binary::Xor,
             other => return Err(format!("{other} is not a binary op")),
         })
     }
@@ -675,6 +748,14 @@ impl Binary {
                 None => 0,
             },
             Binary::Fmod => x.checked_rem(y).unwrap_or(0),
+            Binary::Equal => (x == y) as i64,
+            Binary::Less => (x < y) as i64,
+            Binary::LessOrEqual => (x <= y) as i64,
+            Binary::Greater => (x > y) as i64,
+            Binary::GreaterOrEqual => (x >= y) as i64,
+            Binary::And => (x != 0 && y != 0) as i64,
+            Binary::Or => (x != 0 || y != 0) as i64,
+            Binary::Xor => ((x != 0) != (y != 0)) as i64,
         }
     }
 }
@@ -699,11 +780,39 @@ impl GraphOp for Binary {
             Binary::Min => "Min",
             Binary::PRelu => "PRelu",
             Binary::Mod | Binary::Fmod => "Mod",
+            Binary::Equal => "Equal",
+            Binary::Less => "Less",
+            Binary::LessOrEqual => "LessOrEqual",
+            Binary::Greater => "Greater",
+            Binary::GreaterOrEqual => "GreaterOrEqual",
+            Binary::And => "And",
+            Binary::Or => "Or",
+            Binary::Xor => "Xor",
         }
+    }
+    fn exact_ints(&self) -> bool {
+        self.is_predicate()
     }
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         let out = cx.broadcast(x.shape, cx.shape(1)?)?;
+        if self.is_logic() {
+            for i in 0..2 {
+                let t = cx.input(i)?;
+                if t.dtype != DType::I64 {
+                    return Err(cx.err(format!(
+                        "input {i} (`{}`) is {}; {} takes bool tensors",
+                        t.name,
+                        t.dtype.name(),
+                        self.kind()
+                    )));
+                }
+            }
+        }
+        if self.is_predicate() {
+            // bool, int64 in this runtime's dtype vocabulary
+            return Ok(vec![(out, DType::I64)]);
+        }
         if *self == Binary::PRelu && out != x.shape {
             // Unidirectional broadcasting: the slope broadcasts to X, never X to the slope.
             return Err(cx.err(format!(
@@ -724,6 +833,14 @@ impl GraphOp for Binary {
         let data = match (&a.data, &b.data) {
             (Data::I64(x), Data::I64(y)) => {
                 Data::I64(pairs.map(|(&i, &j)| self.apply_i64(x[i], y[j])).collect())
+            }
+            _ if self.is_predicate() => {
+                let (x, y) = (a.as_f32(), b.as_f32());
+                Data::I64(
+                    pairs
+                        .map(|(&i, &j)| self.apply(x[i], y[j]) as i64)
+                        .collect(),
+                )
             }
             _ => {
                 let (x, y) = (a.as_f32(), b.as_f32());

@@ -21,6 +21,7 @@ pub mod concat;
 pub mod conv;
 mod conv_gen;
 pub mod conv_transpose;
+pub mod einsum;
 pub mod elementwise;
 pub mod layout;
 pub mod matmul;
@@ -30,6 +31,7 @@ pub mod norm;
 pub mod pool;
 pub mod reduce;
 pub mod resize;
+pub mod select;
 pub mod shape_math;
 pub mod softmax;
 pub mod token_attention;
@@ -189,6 +191,7 @@ wgsl_structs!(
     attention::ProjParams,
     norm::BnParams,
     norm::NormParams,
+    einsum::EinsumParams,
     elementwise::BinaryParams,
     elementwise::UnaryParams,
     layout::BlockParams,
@@ -208,6 +211,7 @@ wgsl_structs!(
     resize::ResizeParams,
     resize::Resize2dParams,
     resize::Nearest2xParams,
+    select::WhereParams,
     softmax::SoftmaxParams,
     token_attention::TokenAttentionParams,
     warp::WarpParams,
@@ -271,6 +275,7 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("conv_transpose2d_direct"),
         crate::shader!("conv_transpose2d_k2s2"),
         crate::shader!("conv_transpose2d_s2"),
+        crate::shader!("einsum"),
         crate::shader!("gather"),
         crate::shader!("layernorm"),
         crate::shader!("layernorm_v4"),
@@ -290,6 +295,7 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("transpose4"),
         crate::shader!("unary"),
         crate::shader!("warp"),
+        crate::shader!("where"),
     ]
 }
 

@@ -197,6 +197,13 @@ pub trait GraphOp {
     fn max_outputs(&self) -> usize {
         1
     }
+    /// True for ops that compute on exact small integers held as f32 on the GPU (bool as 0.0 /
+    /// 1.0: comparisons, logic, Where): their int64 / bool outputs are such values (readable as
+    /// exact integers, graph outputs included), and their inputs may be int64 / bool values
+    /// computed at run time by ops that say the same. Other GPU ops take float32 only.
+    fn exact_ints(&self) -> bool {
+        false
+    }
     /// Lowering for ops that are folded or never run on the GPU.
     fn no_kernel(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         Err(cx.err(format!("{} has no GPU kernel in this build", self.kind())))

@@ -1,19 +1,28 @@
-//! Shape arithmetic that torch export emits around shapes (Shape, Cast, ConstantOfShape, Equal,
-//! Where, Range): evaluated on the CPU when every input is constant (Shape always: shapes are
-//! static), never run on the GPU.
+//! Shape arithmetic that torch export emits around shapes (Shape, Cast, CastLike,
+//! ConstantOfShape, Range): evaluated on the CPU when every input is constant (Shape always:
+//! shapes are static). Of these only the casts run on the GPU: between floats, from bools and
+//! exact small integers (copies), and to bool (nonzero is true).
 
 use crate::error::Result;
-use crate::ops::elementwise::broadcast_offsets;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::tensor::{DType, Data, HostTensor};
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum ShapeMath {
-    Shape { start: i64, end: Option<i64> },
-    Cast { to: DType },
-    ConstantOfShape { value: HostTensor },
-    Equal,
-    Where,
+    Shape {
+        start: i64,
+        end: Option<i64>,
+    },
+    /// `to_bool`: the ONNX target is bool (nonzero becomes 1; int64 in this runtime's dtypes).
+    Cast {
+        to: DType,
+        to_bool: bool,
+    },
+    /// Cast to input 1's dtype (a bool target casts as int64: the dtypes do not tell them apart).
+    CastLike,
+    ConstantOfShape {
+        value: HostTensor,
+    },
     Range,
 }
 
@@ -28,6 +37,7 @@ impl ShapeMath {
                 let to = n.attrs.int("to", 0);
                 ShapeMath::Cast {
                     to: (n.dtype_of)(to).ok_or_else(|| format!("cast to dtype code {to}"))?,
+                    to_bool: to == BOOL,
                 }
             }
             "ConstantOfShape" => ShapeMath::ConstantOfShape {
@@ -36,8 +46,7 @@ impl ShapeMath {
                     Some(t) => t?,
                 },
             },
-            "Equal" => ShapeMath::Equal,
-            "Where" => ShapeMath::Where,
+            "CastLike" => ShapeMath::CastLike,
             "Range" => ShapeMath::Range,
             other => return Err(format!("{other} is not a shape op")),
         })
@@ -60,8 +69,13 @@ fn first_f64(t: &HostTensor) -> f64 {
     .unwrap_or(0.0)
 }
 
-fn cast(t: &HostTensor, to: DType) -> Data {
+/// ONNX's element type code of bool.
+const BOOL: i64 = 9;
+
+fn cast(t: &HostTensor, to: DType, to_bool: bool) -> Data {
     match (to, &t.data) {
+        (_, Data::I64(v)) if to_bool => Data::I64(v.iter().map(|&x| (x != 0) as i64).collect()),
+        (_, Data::F32(v)) if to_bool => Data::I64(v.iter().map(|&x| (x != 0.0) as i64).collect()),
         (DType::I64, Data::I64(v)) => Data::I64(v.clone()),
         (DType::I64, Data::F32(v)) => Data::I64(v.iter().map(|&x| x as i64).collect()),
         (_, Data::F32(v)) => Data::F32(v.clone()),
@@ -81,11 +95,13 @@ impl GraphOp for ShapeMath {
         match self {
             ShapeMath::Shape { .. } => "Shape",
             ShapeMath::Cast { .. } => "Cast",
+            ShapeMath::CastLike => "CastLike",
             ShapeMath::ConstantOfShape { .. } => "ConstantOfShape",
-            ShapeMath::Equal => "Equal",
-            ShapeMath::Where => "Where",
             ShapeMath::Range => "Range",
         }
+    }
+    fn exact_ints(&self) -> bool {
+        matches!(self, ShapeMath::Cast { .. } | ShapeMath::CastLike)
     }
     fn const_only(&self) -> bool {
         true
@@ -99,7 +115,8 @@ impl GraphOp for ShapeMath {
                 let (a, b) = shape_range(*start, *end, cx.shape(0)?.len());
                 (vec![b - a], DType::I64)
             }
-            ShapeMath::Cast { to } => (cx.shape(0)?.to_vec(), *to),
+            ShapeMath::Cast { to, .. } => (cx.shape(0)?.to_vec(), *to),
+            ShapeMath::CastLike => (cx.shape(0)?.to_vec(), cx.input(1)?.dtype),
             ShapeMath::ConstantOfShape { value } => {
                 let s = cx
                     .const_ints(0, "shape")?
@@ -108,11 +125,6 @@ impl GraphOp for ShapeMath {
                     s.iter().map(|&d| d.max(0) as usize).collect(),
                     value.dtype(),
                 )
-            }
-            ShapeMath::Equal => (cx.broadcast(cx.shape(0)?, cx.shape(1)?)?, DType::I64),
-            ShapeMath::Where => {
-                let s = cx.broadcast(cx.shape(0)?, cx.shape(1)?)?;
-                (cx.broadcast(&s, cx.shape(2)?)?, cx.input(1)?.dtype)
             }
             ShapeMath::Range => {
                 let get = |i| -> Result<f64> {
@@ -145,52 +157,22 @@ impl GraphOp for ShapeMath {
             let dims: Vec<i64> = s[a..b].iter().map(|&d| d as i64).collect();
             return one(Data::I64(dims));
         }
-        let ins: Option<Vec<&HostTensor>> = (0..cx.inputs.len()).map(|i| cx.konst(i)).collect();
+        // CastLike reads only its target's dtype.
+        let n_data = match self {
+            ShapeMath::CastLike => 1,
+            _ => cx.inputs.len(),
+        };
+        let ins: Option<Vec<&HostTensor>> = (0..n_data).map(|i| cx.konst(i)).collect();
         let Some(ins) = ins else { return Ok(None) };
         let n: usize = out.iter().product();
         match self {
             ShapeMath::Shape { .. } => unreachable!("handled above"),
-            ShapeMath::Cast { to } => one(cast(ins[0], *to)),
+            ShapeMath::Cast { to, to_bool } => one(cast(ins[0], *to, *to_bool)),
+            ShapeMath::CastLike => one(cast(ins[0], cx.out_dtype(0), false)),
             ShapeMath::ConstantOfShape { value } => one(match &value.data {
                 Data::F32(v) => Data::F32(vec![v.first().copied().unwrap_or(0.0); n]),
                 Data::I64(v) => Data::I64(vec![v.first().copied().unwrap_or(0); n]),
             }),
-            ShapeMath::Equal => {
-                let (x, y) = (ins[0], ins[1]);
-                let idx = broadcast_offsets(&out, &[&x.shape, &y.shape]);
-                let pairs = idx[0].iter().zip(&idx[1]);
-                let eq: Vec<i64> = if x.dtype() == DType::I64 && y.dtype() == DType::I64 {
-                    let (a, c) = (x.as_i64(), y.as_i64());
-                    pairs.map(|(&i, &j)| (a[i] == c[j]) as i64).collect()
-                } else {
-                    let (a, c) = (x.as_f32(), y.as_f32());
-                    pairs.map(|(&i, &j)| (a[i] == c[j]) as i64).collect()
-                };
-                one(Data::I64(eq))
-            }
-            ShapeMath::Where => {
-                let idx = broadcast_offsets(&out, &[&ins[0].shape, &ins[1].shape, &ins[2].shape]);
-                let c = ins[0].as_i64();
-                let pick = |k: usize| c[idx[0][k]] != 0;
-                one(match cx.out_dtype(0) {
-                    DType::I64 => {
-                        let (a, b) = (ins[1].as_i64(), ins[2].as_i64());
-                        Data::I64(
-                            (0..n)
-                                .map(|k| if pick(k) { a[idx[1][k]] } else { b[idx[2][k]] })
-                                .collect(),
-                        )
-                    }
-                    _ => {
-                        let (a, b) = (ins[1].as_f32(), ins[2].as_f32());
-                        Data::F32(
-                            (0..n)
-                                .map(|k| if pick(k) { a[idx[1][k]] } else { b[idx[2][k]] })
-                                .collect(),
-                        )
-                    }
-                })
-            }
             ShapeMath::Range => {
                 let (s, d) = (ins[0], ins[2]);
                 one(match (&s.data, &d.data) {
@@ -210,15 +192,24 @@ impl GraphOp for ShapeMath {
         }
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
-        match self {
-            // Float to float (float16 / float64 compute in float32): a copy.
-            ShapeMath::Cast { to: DType::F32 } if cx.input(0)?.dtype == DType::F32 => {
-                Ok(vec![Kernel::new(
-                    crate::ops::elementwise::Unary::Identity,
-                    [0],
-                )])
-            }
-            _ => self.no_kernel(cx),
+        use crate::ops::elementwise::Unary;
+        let (to, to_bool) = match self {
+            ShapeMath::Cast { to, to_bool } => (*to, *to_bool),
+            ShapeMath::CastLike => (cx.out_dtype(0), false),
+            _ => return self.no_kernel(cx),
+        };
+        let from = cx.input(0)?.dtype;
+        if to_bool {
+            return Ok(vec![Kernel::new(Unary::ToBool, [0])]);
         }
+        if from == DType::F32 && to != DType::F32 {
+            return Err(cx.err(format!(
+                "a float32 tensor computed at run time cast to {}: GPU tensors are float32 (casts to float and bool run)",
+                to.name()
+            )));
+        }
+        // Float to float (float16 / float64 compute in float32), and bools or exact small
+        // integers (f32 on the GPU) to float or int: a copy. CastLike's target is not read.
+        Ok(vec![Kernel::new(Unary::Identity, [0])])
     }
 }
