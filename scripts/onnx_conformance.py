@@ -46,6 +46,38 @@ EXCLUDED = {
     "test_pow_types_int64_float32": "an integer result computed at run time from a float input (GPU tensors are float32)",
     "test_averagepool_2d_ceil_last_window_starts_on_pad": "the stored reference is rounded to 4 decimals (0.2841); ours and onnxruntime give 0.2840444",
 }
+# And / Or / Xor / Not cases exist only at opsets 7 and 1 (the ops are unchanged since;
+# tests/ops_logic.rs runs them at opset 13).
+OLD_OPSET = "opset {} model; the runtime takes opset 11 and later"
+EXCLUDED.update({
+    "test_and2d": OLD_OPSET.format(7),
+    "test_and3d": OLD_OPSET.format(7),
+    "test_and4d": OLD_OPSET.format(7),
+    "test_and_bcast3v1d": OLD_OPSET.format(7),
+    "test_and_bcast3v2d": OLD_OPSET.format(7),
+    "test_and_bcast4v2d": OLD_OPSET.format(7),
+    "test_and_bcast4v3d": OLD_OPSET.format(7),
+    "test_and_bcast4v4d": OLD_OPSET.format(7),
+    "test_or2d": OLD_OPSET.format(7),
+    "test_or3d": OLD_OPSET.format(7),
+    "test_or4d": OLD_OPSET.format(7),
+    "test_or_bcast3v1d": OLD_OPSET.format(7),
+    "test_or_bcast3v2d": OLD_OPSET.format(7),
+    "test_or_bcast4v2d": OLD_OPSET.format(7),
+    "test_or_bcast4v3d": OLD_OPSET.format(7),
+    "test_or_bcast4v4d": OLD_OPSET.format(7),
+    "test_xor2d": OLD_OPSET.format(7),
+    "test_xor3d": OLD_OPSET.format(7),
+    "test_xor4d": OLD_OPSET.format(7),
+    "test_xor_bcast3v1d": OLD_OPSET.format(7),
+    "test_xor_bcast3v2d": OLD_OPSET.format(7),
+    "test_xor_bcast4v2d": OLD_OPSET.format(7),
+    "test_xor_bcast4v3d": OLD_OPSET.format(7),
+    "test_xor_bcast4v4d": OLD_OPSET.format(7),
+    "test_not_2d": OLD_OPSET.format(1),
+    "test_not_3d": OLD_OPSET.format(1),
+    "test_not_4d": OLD_OPSET.format(1),
+})
 
 
 # ONNX element types the runtime does not compute in (it computes in float32 and int64).
