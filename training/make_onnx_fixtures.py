@@ -261,9 +261,11 @@ SUPPORTED = ("conv", "convtranspose", "relu", "leakyrelu", "clip", "add", "sub",
              "hardsigmoid", "hardswish", "prelu", "elu", "selu", "celu", "softplus", "softsign", "mish", "neg", "abs",
              "exp", "log", "reciprocal", "floor", "ceil", "round", "sign", "sin", "cos", "min", "max", "mean", "sum",
              "mod")
+SUPPORTED += ("pad", "constant_pad", "edge_pad", "reflect_pad", "wrap_pad", "tile", "depthtospace", "spacetodepth",
+              "tril", "triu", "gather_elements", "scatternd", "scatter_elements", "onehot", "top_k")
 # Test-name prefixes that belong to other ops (matched by the prefixes above) or to data types
 # this runtime does not take: left out, see docs/onnx.md.
-EXCLUDE = ("test_constantofshape", "test_convinteger", "test_gathernd", "test_gather_elements", "test_matmulinteger",
+EXCLUDE = ("test_constantofshape", "test_convinteger", "test_gathernd", "test_matmulinteger",
            "test_softmax_cross_entropy", "test_reshape_allowzero", "test_sequence", "test_split_to_sequence",
            "test_concatfromsequence", "test_add_uint8", "test_div_uint8", "test_mul_uint8", "test_sub_uint8",
            "test_pow_types", "test_clip_default_int8", "test_argmax_", "test_identity_opt", "test_identity_sequence",
@@ -285,8 +287,6 @@ def node_cases():
             continue
         if "_expanded" in base:
             continue  # function-expanded variants exercise other ops
-        if base.startswith(("constant_pad", "gather_elements")):
-            continue  # Pad and GatherElements, other ops sharing a name prefix
         d = os.path.join(NODE_OUT, c.name)
         os.makedirs(d)
         with open(os.path.join(d, "model.onnx"), "wb") as f:

@@ -79,6 +79,14 @@ graph_ops! {
     ArgMax(ops::argmax::ArgMax),
     IpmWarp(ops::warp::IpmWarp),
     TokenAttention(ops::token_attention::TokenAttention),
+    Pad(ops::pad::PadNode),
+    Tile(ops::tile::Tile),
+    DepthToSpace(ops::depth_to_space::DepthToSpace),
+    Trilu(ops::trilu::Trilu),
+    GatherElements(ops::gather_elements::GatherElementsNode),
+    Scatter(ops::scatter::ScatterNode),
+    OneHot(ops::one_hot::OneHotNode),
+    TopK(ops::topk::TopKNode),
 }
 
 /// How an ONNX op type becomes an [`Op`].
@@ -190,6 +198,26 @@ const REGISTRY: &[(&[&str], Constructor)] = &[
     }),
     (&["ArgMax"], |n| {
         ops::argmax::ArgMax::from_onnx(n).map(Op::ArgMax)
+    }),
+    (&["Pad"], |n| ops::pad::PadNode::from_onnx(n).map(Op::Pad)),
+    (&["Tile"], |n| ops::tile::Tile::from_onnx(n).map(Op::Tile)),
+    (&["DepthToSpace", "SpaceToDepth"], |n| {
+        ops::depth_to_space::DepthToSpace::from_onnx(n).map(Op::DepthToSpace)
+    }),
+    (&["Trilu"], |n| {
+        ops::trilu::Trilu::from_onnx(n).map(Op::Trilu)
+    }),
+    (&["GatherElements"], |n| {
+        ops::gather_elements::GatherElementsNode::from_onnx(n).map(Op::GatherElements)
+    }),
+    (&["ScatterND", "ScatterElements"], |n| {
+        ops::scatter::ScatterNode::from_onnx(n).map(Op::Scatter)
+    }),
+    (&["OneHot"], |n| {
+        ops::one_hot::OneHotNode::from_onnx(n).map(Op::OneHot)
+    }),
+    (&["TopK"], |n| {
+        ops::topk::TopKNode::from_onnx(n).map(Op::TopK)
     }),
 ];
 

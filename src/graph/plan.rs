@@ -52,8 +52,8 @@ pub fn validate(g: &Graph) -> Result<Vec<Vec<Step>>> {
     }
     for (k, &o) in g.outputs.iter().enumerate() {
         let v = &g.values[o];
-        if v.konst.is_none() && v.dtype == DType::I64 && !produced_by_argmax(g, o) {
-            issues.push(format!("graph output `{}`: int64 values computed at run time are only supported from ArgMax", g.output_names[k]));
+        if v.konst.is_none() && v.dtype == DType::I64 && !gpu_indices(g, o) {
+            issues.push(format!("graph output `{}`: int64 values computed at run time are only supported as indices (ArgMax, TopK)", g.output_names[k]));
         }
     }
     if !issues.is_empty() {
@@ -62,15 +62,16 @@ pub fn validate(g: &Graph) -> Result<Vec<Vec<Step>>> {
     Ok(steps)
 }
 
-fn produced_by_argmax(g: &Graph, v: ValueId) -> bool {
-    g.nodes
-        .iter()
-        .any(|n| n.outputs.contains(&v) && matches!(n.op, Op::ArgMax { .. }))
-        || g.nodes.iter().any(|n| {
-            n.op.is_view()
-                && n.outputs.contains(&v)
-                && n.input(0).is_some_and(|i| produced_by_argmax(g, i))
-        })
+/// True when `v` holds exact integer indices computed on the GPU: an index output of its
+/// producer (`GraphOp::index_outputs`: ArgMax's, TopK's Indices), or a view of one.
+fn gpu_indices(g: &Graph, v: ValueId) -> bool {
+    g.nodes.iter().any(|n| {
+        let Some(k) = n.outputs.iter().position(|&o| o == v) else {
+            return false;
+        };
+        n.op.graph_op().index_outputs().contains(&k)
+            || (n.op.is_view() && n.input(0).is_some_and(|i| gpu_indices(g, i)))
+    })
 }
 
 impl Plan {
@@ -181,7 +182,7 @@ impl Plan {
                 .collect::<Result<_>>()?;
             let mut out = view(st.output.0, &st.output.1)?;
             if g.values[st.output.0].dtype == DType::I64 {
-                // ArgMax writes u32 indices into the (4-byte) buffer.
+                // Index outputs (ArgMax, TopK) are u32 words in the (4-byte) buffer.
                 out = relabel_u32(ctx, &out)?;
                 gpu.insert(st.output.0, out.clone());
             }
@@ -327,7 +328,7 @@ impl Plan {
     }
 }
 
-/// The same buffer labelled as u32 (ArgMax indices).
+/// The same buffer labelled as u32 (index outputs: ArgMax, TopK).
 fn relabel_u32(_ctx: &Context, t: &GpuTensor) -> Result<GpuTensor> {
     let mut u = t.clone();
     u.dtype = GpuDType::U32;

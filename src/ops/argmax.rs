@@ -165,6 +165,9 @@ impl GraphOp for ArgMax {
         }
         Ok(vec![(out, DType::I64)])
     }
+    fn index_outputs(&self) -> &'static [usize] {
+        &[0]
+    }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(*self, [0])])
     }

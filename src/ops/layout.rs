@@ -345,6 +345,35 @@ fn as_blocks(read: &Strided, input: &[usize]) -> Option<(usize, usize, usize, us
     None
 }
 
+/// `dst` (row-major over `plan.shape`) = `src` read through `plan`: the block copy where the
+/// read is contiguous blocks, else the strided copy (transpose4 where it applies). Shared by
+/// the ops that are one strided read (Transpose, Slice, Expand, Tile, DepthToSpace, ...).
+pub fn strided_read(
+    ctx: &Context,
+    label: &str,
+    src: &GpuTensor,
+    dst: &GpuTensor,
+    plan: &Strided,
+) -> Result<Prepared> {
+    if numel(&plan.shape) == 0 {
+        return Ok(Prepared::default());
+    }
+    let d = match as_blocks(plan, &src.shape) {
+        Some((outer, chunk, base, stride)) => block_dispatch(
+            ctx,
+            label,
+            src,
+            dst,
+            outer,
+            chunk,
+            (base, stride),
+            (0, chunk),
+        )?,
+        None => copy_dispatch(ctx, label, src, dst, plan, 0, &strides(&plan.shape))?,
+    };
+    Ok(Prepared::one(d))
+}
+
 /// A single-input strided copy (Transpose, Slice, Expand, one Split output): the plan is
 /// built from the input shape.
 #[derive(Clone, Debug, PartialEq)]
@@ -446,31 +475,7 @@ impl Op for StridedCopy {
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
         let plan = self.plan(&inputs[0].shape)?;
-        if numel(&plan.shape) == 0 {
-            return Ok(Prepared::default());
-        }
-        let d = match as_blocks(&plan, &inputs[0].shape) {
-            Some((outer, chunk, base, stride)) => block_dispatch(
-                ctx,
-                self.name(),
-                inputs[0],
-                outputs[0],
-                outer,
-                chunk,
-                (base, stride),
-                (0, chunk),
-            )?,
-            None => copy_dispatch(
-                ctx,
-                self.name(),
-                inputs[0],
-                outputs[0],
-                &plan,
-                0,
-                &strides(&plan.shape),
-            )?,
-        };
-        Ok(Prepared::one(d))
+        strided_read(ctx, self.name(), inputs[0], outputs[0], &plan)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let plan = self.plan(&inputs[0].shape)?;

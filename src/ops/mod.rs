@@ -21,19 +21,27 @@ pub mod concat;
 pub mod conv;
 mod conv_gen;
 pub mod conv_transpose;
+pub mod depth_to_space;
 pub mod elementwise;
+pub mod gather_elements;
 pub mod layout;
 pub mod matmul;
 mod matmul_gen;
 pub mod node;
 pub mod norm;
+pub mod one_hot;
+pub mod pad;
 pub mod pool;
 pub mod reduce;
 pub mod resize;
+pub mod scatter;
 pub mod shape_math;
 pub mod softmax;
+pub mod tile;
 pub mod token_attention;
 mod token_attention_gen;
+pub mod topk;
+pub mod trilu;
 pub mod view;
 pub mod warp;
 pub mod window;
@@ -211,6 +219,12 @@ wgsl_structs!(
     softmax::SoftmaxParams,
     token_attention::TokenAttentionParams,
     warp::WarpParams,
+    pad::PadParams,
+    gather_elements::GatherElementsParams,
+    topk::TopKParams,
+    trilu::TriluParams,
+    one_hot::OneHotParams,
+    scatter::ScatterParams,
 );
 
 /// The Rust-made WGSL parts a shader can `#include` by name: the uniform structs declared with
@@ -272,10 +286,13 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("conv_transpose2d_k2s2"),
         crate::shader!("conv_transpose2d_s2"),
         crate::shader!("gather"),
+        crate::shader!("gather_elements"),
         crate::shader!("layernorm"),
         crate::shader!("layernorm_v4"),
         crate::shader!("matmul"),
         crate::shader!("matmul_v4"),
+        crate::shader!("one_hot"),
+        crate::shader!("pad"),
         crate::shader!("pixel_shuffle2x2"),
         crate::shader!("pool"),
         crate::shader!("reduce"),
@@ -283,11 +300,14 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("resize2d"),
         crate::shader!("resize_nearest2x"),
         crate::shader!("row_stats"),
+        crate::shader!("scatter"),
         crate::shader!("softmax"),
         crate::shader!("strided_copy"),
         crate::shader!("token_attention"),
         crate::shader!("token_attention_v4"),
+        crate::shader!("topk"),
         crate::shader!("transpose4"),
+        crate::shader!("trilu"),
         crate::shader!("unary"),
         crate::shader!("warp"),
     ]

@@ -193,6 +193,12 @@ pub trait GraphOp {
     fn const_only(&self) -> bool {
         false
     }
+    /// Outputs that hold exact integer indices computed on the GPU (int64 in the graph, u32
+    /// words in their buffers: ArgMax's, TopK's Indices); the plan labels their buffers u32
+    /// and reads them back as integers.
+    fn index_outputs(&self) -> &'static [usize] {
+        &[]
+    }
     /// How many outputs the runtime produces (optional extra ones are refused at import).
     fn max_outputs(&self) -> usize {
         1

@@ -1,0 +1,217 @@
+//! GatherElements: out[i] = data[i with its `axis` coordinate replaced by indices[i]] (the
+//! output has the indices' shape; negative indices count from the end). The indices are input
+//! 1, read on the host (like Gather's); shaders/gather_elements.wgsl on the GPU.
+
+use crate::error::{Error, Result};
+use crate::gpu::{grid, Context};
+use crate::ops::layout::{strides, MAX_RANK};
+use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
+use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::shader;
+use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+
+const WG: u32 = 256;
+
+/// Source offsets of every output element of a GatherElements of `x` along `axis`, checking
+/// the indices (shape and range); `Err` is the message.
+pub fn gather_elements_offsets(
+    x: &[usize],
+    axis: usize,
+    indices: &[i64],
+    ishape: &[usize],
+) -> std::result::Result<Vec<usize>, String> {
+    let r = x.len();
+    if ishape.len() != r || numel(ishape) != indices.len() {
+        return Err(format!(
+            "indices of shape {ishape:?} must have the rank of data {x:?}"
+        ));
+    }
+    if let Some(k) = (0..r).find(|&k| k != axis && ishape[k] > x[k]) {
+        return Err(format!(
+            "indices {ishape:?} exceed data {x:?} along axis {k}"
+        ));
+    }
+    let st = strides(x);
+    let d = x[axis] as i64;
+    let mut idx = vec![0usize; r];
+    let mut out = Vec::with_capacity(indices.len());
+    for &j in indices {
+        let j = if j < 0 { j + d } else { j };
+        if !(0..d).contains(&j) {
+            return Err(format!(
+                "index {j} is out of range for axis {axis} of size {d}"
+            ));
+        }
+        let mut s = 0i64;
+        for k in 0..r {
+            let c = if k == axis { j } else { idx[k] as i64 };
+            s += c * st[k];
+        }
+        out.push(s as usize);
+        for k in (0..r).rev() {
+            idx[k] += 1;
+            if idx[k] < ishape[k] {
+                break;
+            }
+            idx[k] = 0;
+        }
+    }
+    Ok(out)
+}
+
+/// The kernel: constant indices (negative allowed) of shape `indices_shape` along `axis`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GatherElements {
+    pub axis: usize,
+    pub indices: Vec<i64>,
+    pub indices_shape: Vec<usize>,
+}
+
+crate::wgsl_struct! {
+    pub(crate) struct GatherElementsParams {
+        n: u32,
+        rank: u32,
+        axis: u32,
+        _p: u32,
+        shape: [u32; MAX_RANK],
+        src_strides: [u32; MAX_RANK],
+    }
+}
+
+impl GatherElements {
+    fn offsets(&self, x: &[usize]) -> Result<Vec<usize>> {
+        if self.axis >= x.len() || x.len() > MAX_RANK {
+            return Err(Error::invalid(
+                "GatherElements",
+                format!("axis {} of data {x:?} (rank at most {MAX_RANK})", self.axis),
+            ));
+        }
+        gather_elements_offsets(x, self.axis, &self.indices, &self.indices_shape)
+            .map_err(|m| Error::invalid("GatherElements", m))
+    }
+}
+
+impl Op for GatherElements {
+    fn name(&self) -> &str {
+        "GatherElements"
+    }
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        expect_inputs("GatherElements", inputs.len(), 1, 1)?;
+        self.offsets(inputs[0])?;
+        Ok(vec![self.indices_shape.clone()])
+    }
+    fn prepare(
+        &self,
+        ctx: &Context,
+        inputs: &[&GpuTensor],
+        outputs: &[&GpuTensor],
+    ) -> Result<Prepared> {
+        let x = &inputs[0].shape;
+        self.offsets(x)?;
+        let n = self.indices.len() as u32;
+        if n == 0 {
+            return Ok(Prepared::default());
+        }
+        let d = x[self.axis] as i64;
+        let idx: Vec<u32> = self
+            .indices
+            .iter()
+            .map(|&j| (if j < 0 { j + d } else { j }) as u32)
+            .collect();
+        let idx_t = ctx.upload_u32(&[idx.len()], &idx)?;
+        let st = strides(x);
+        let mut p = GatherElementsParams {
+            n,
+            rank: x.len() as u32,
+            axis: self.axis as u32,
+            _p: 0,
+            shape: [1; MAX_RANK],
+            src_strides: [0; MAX_RANK],
+        };
+        for k in 0..x.len() {
+            p.shape[k] = self.indices_shape[k] as u32;
+            p.src_strides[k] = st[k] as u32;
+        }
+        let pipe = ctx.pipeline(&shader!("gather_elements"), "main", &[])?;
+        let d = ctx.dispatch(
+            "GatherElements",
+            &pipe,
+            &[inputs[0], &idx_t, outputs[0]],
+            &params_bytes(&p),
+            grid(n.div_ceil(WG)),
+        )?;
+        Ok(Prepared {
+            dispatches: vec![d],
+            keep: vec![idx_t],
+        })
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0];
+        let off = self.offsets(&x.shape)?;
+        Ok(vec![Tensor {
+            data: off.iter().map(|&o| x.data[o]).collect(),
+            shape: self.indices_shape.clone(),
+        }])
+    }
+}
+
+// ---- The graph node: ONNX `GatherElements` ----
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct GatherElementsNode {
+    pub axis: i64,
+}
+
+impl GatherElementsNode {
+    pub fn from_onnx(n: &OnnxNode) -> Built<GatherElementsNode> {
+        Ok(GatherElementsNode {
+            axis: n.attrs.int("axis", 0),
+        })
+    }
+}
+
+impl GraphOp for GatherElementsNode {
+    fn kind(&self) -> &'static str {
+        "GatherElements"
+    }
+    fn host_inputs(&self) -> &'static [usize] {
+        &[1]
+    }
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let x = cx.input(0)?;
+        let a = cx.axis(self.axis, x.shape.len())?;
+        let ishape = cx.shape(1)?;
+        if let Some(t) = cx.konst(1) {
+            gather_elements_offsets(x.shape, a, &t.as_i64(), ishape).map_err(|m| cx.err(m))?;
+        }
+        Ok(vec![(ishape.to_vec(), x.dtype)])
+    }
+    fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let (Some(x), Some(idx)) = (cx.konst(0), cx.konst(1)) else {
+            return Ok(None);
+        };
+        let a = cx.axis(self.axis, x.shape.len())?;
+        let off = gather_elements_offsets(&x.shape, a, &idx.as_i64(), &idx.shape)
+            .map_err(|m| cx.err(m))?;
+        let data = match &x.data {
+            Data::F32(v) => Data::F32(off.iter().map(|&o| v[o]).collect()),
+            Data::I64(v) => Data::I64(off.iter().map(|&o| v[o]).collect()),
+        };
+        Ok(Some(vec![HostTensor {
+            shape: idx.shape.clone(),
+            data,
+        }]))
+    }
+    fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
+        let a = cx.axis(self.axis, cx.shape(0)?.len())?;
+        let idx = cx
+            .const_ints(1, "indices")?
+            .ok_or_else(|| cx.err("input 1 (indices) is required"))?;
+        let op = GatherElements {
+            axis: a,
+            indices: idx,
+            indices_shape: cx.shape(1)?.to_vec(),
+        };
+        Ok(vec![Kernel::new(op, [0])])
+    }
+}
