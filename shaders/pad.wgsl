@@ -12,15 +12,22 @@ override MODE: u32 = 0u;
 @group(0) @binding(1) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(2) var<uniform> p: PadParams;
 
+// `c` modulo `m` in [0, m), with only non-negative operands to `%` (a negative dividend's
+// remainder came out wrong on lavapipe: tests/ops_layout_ops.rs).
+fn wrap(c: i32, m: i32) -> i32 {
+    let up = select(0, ((-c) / m + 1) * m, c < 0);
+    return (c + up) % m;
+}
+
 // Coordinate `c` of an axis of size `d` mapped into [0, d); -1: outside (constant mode).
 fn source(c: i32, d: i32) -> i32 {
     if (c >= 0 && c < d) { return c; }
     if (MODE == 0u) { return -1; }
     if (MODE == 2u) { return clamp(c, 0, d - 1); }
-    if (MODE == 3u) { return ((c % d) + d) % d; }
+    if (MODE == 3u) { return wrap(c, d); }
     if (d == 1) { return 0; }
     let period = 2 * (d - 1);
-    let m = ((c % period) + period) % period;
+    let m = wrap(c, period);
     return select(m, period - m, m >= d);
 }
 
