@@ -30,7 +30,9 @@ pub enum IntRepr {
 /// integer graph input or a value of an op that computes no integers on the GPU.
 pub fn int_repr(g: &Graph, v: ValueId) -> Option<IntRepr> {
     let n = g.nodes.iter().find(|n| n.outputs.contains(&v))?;
-    if matches!(n.op, Op::ArgMax(_)) {
+    // Index outputs (ArgMax's, TopK's Indices: `GraphOp::index_outputs`) are u32 words.
+    let k = n.outputs.iter().position(|&o| o == v)?;
+    if n.op.graph_op().index_outputs().contains(&k) {
         return Some(IntRepr::U32);
     }
     if n.op.is_view() {

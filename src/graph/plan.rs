@@ -57,7 +57,7 @@ pub fn validate(g: &Graph) -> Result<Vec<Vec<Step>>> {
     for (k, &o) in g.outputs.iter().enumerate() {
         let v = &g.values[o];
         if v.konst.is_none() && v.dtype == DType::I64 && int_repr(g, o).is_none() {
-            issues.push(format!("graph output `{}`: int64 values computed at run time are only supported from ArgMax and from the ops on bools and exact small integers (comparisons, logic, Where)", g.output_names[k]));
+            issues.push(format!("graph output `{}`: int64 values computed at run time are only supported as indices (ArgMax, TopK) and from the ops on bools and exact small integers (comparisons, logic, Where)", g.output_names[k]));
         }
     }
     if !issues.is_empty() {
@@ -176,7 +176,7 @@ impl Plan {
             if g.values[st.output.0].dtype == DType::I64
                 && int_repr(g, st.output.0) == Some(IntRepr::U32)
             {
-                // ArgMax writes u32 indices into the (4-byte) buffer.
+                // Index outputs (ArgMax, TopK) are u32 words in the (4-byte) buffer.
                 out = relabel_u32(ctx, &out)?;
                 gpu.insert(st.output.0, out.clone());
             }
@@ -323,7 +323,7 @@ impl Plan {
     }
 }
 
-/// The same buffer labelled as u32 (ArgMax indices).
+/// The same buffer labelled as u32 (index outputs: ArgMax, TopK).
 fn relabel_u32(_ctx: &Context, t: &GpuTensor) -> Result<GpuTensor> {
     let mut u = t.clone();
     u.dtype = GpuDType::U32;
