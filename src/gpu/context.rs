@@ -51,12 +51,32 @@ impl Context {
     }
 
     async fn new_async() -> Result<Context> {
-        let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all());
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-            backends,
-            ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
-        });
-        let adapter = Self::choose_adapter(&instance, backends).await?;
+        // Without WGPU_BACKEND: the primary backends first, GL only when they have no adapter.
+        // Initialising GL next to Vulkan buys nothing (lavapipe's GL adapter lacks most
+        // features) and its context lock can time out on a loaded machine.
+        let (instance, adapter) = match wgpu::Backends::from_env() {
+            Some(backends) => {
+                let instance = Self::instance(backends);
+                let adapter = Self::choose_adapter(&instance, backends).await?;
+                (instance, adapter)
+            }
+            None => {
+                let primary = Self::instance(wgpu::Backends::PRIMARY);
+                match Self::choose_adapter(&primary, wgpu::Backends::PRIMARY).await {
+                    Ok(a) => (primary, a),
+                    Err(first) => {
+                        let gl = Self::instance(wgpu::Backends::GL);
+                        // Neither: the primary backends' error says what to install.
+                        let a = Self::choose_adapter(&gl, wgpu::Backends::GL)
+                            .await
+                            .map_err(|_| first)?;
+                        (gl, a)
+                    }
+                }
+            }
+        };
+        // The device keeps what it needs; the instance may go.
+        drop(instance);
         let info = adapter.get_info();
         let features = adapter.features() & wanted_features();
         let limits = adapter.limits();
@@ -80,6 +100,13 @@ impl Context {
             limits,
             pipelines: PipelineCache::default(),
             pool: BufferPool::default(),
+        })
+    }
+
+    fn instance(backends: wgpu::Backends) -> wgpu::Instance {
+        wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
         })
     }
 
