@@ -36,13 +36,16 @@ fn run_case(dir: &Path) -> Result<usize, String> {
                 info.name, got.shape, want.shape
             ));
         }
-        let Data::F32(w) = &want.data else {
-            return Err(format!(
-                "output {}: expected a float32 reference",
-                info.name
-            ));
-        };
-        onnx_common::close(&got.data, w).map_err(|e| format!("output {}: {e}", info.name))?;
+        match &want.data {
+            // int64 references (ArgMin indices): exact
+            Data::I64(v) => {
+                if got.data != v.iter().map(|&x| x as f32).collect::<Vec<_>>() {
+                    return Err(format!("output {}: integer values differ", info.name));
+                }
+            }
+            Data::F32(w) => onnx_common::close(&got.data, w)
+                .map_err(|e| format!("output {}: {e}", info.name))?,
+        }
     }
     Ok(outputs.len())
 }

@@ -254,6 +254,80 @@ def zoo_fixtures():
     zoo_case("mod_fmod0_broadcast_opset28", [N("Mod", ["a", "b"], ["y"])], {"a": ma, "b": mb}, ["y"], opset=28)
 
 
+def reduce_norm_fixtures():
+    """The reductions and normalisations at every opset form from 11 to 21 (axes attribute
+    before opset 18, ReduceSum's before 13; LogSoftmax's coerce-2d form before 13; GroupNorm's
+    per-group scale at 18, per-channel at 21), one model per opset in tests/fixtures/onnx_zoo.
+    Outputs named i_* are int64 (ArgMin)."""
+    z = np.random.default_rng(2468)
+
+    def r(*shape, lo=-1.0, hi=1.0):
+        return z.uniform(lo, hi, size=shape).astype(np.float32)
+
+    x = r(2, 4, 3, 5, lo=-2, hi=2)
+    pos = r(2, 4, 3, 5, lo=0.5, hi=1.5)  # ReduceLogSum and ReduceProd on positive values
+    for opset in (11, 13, 17, 18, 21):
+        nodes, outs, consts = [], [], {}
+        for op in ("ReduceSum", "ReduceMean", "ReduceMax", "ReduceMin", "ReduceProd", "ReduceL1", "ReduceL2",
+                   "ReduceSumSquare", "ReduceLogSum", "ReduceLogSumExp"):
+            src = "p" if op in ("ReduceLogSum", "ReduceProd") else "x"
+            for k, (axes, keep) in enumerate((([1, 3], 1), ([-1], 0), (None, 1))):
+                o = f"{op.lower()}{k}"
+                attrs = {"keepdims": keep}
+                ins = [src]
+                if axes is not None:
+                    if opset >= 18 or (op == "ReduceSum" and opset >= 13):
+                        consts[f"ax_{o}"] = np.array(axes, np.int64)
+                        ins.append(f"ax_{o}")
+                    else:
+                        attrs["axes"] = axes
+                nodes.append(N(op, ins, [o], **attrs))
+                outs.append(o)
+        for k, axis in enumerate((1, -1)):
+            nodes.append(N("LogSoftmax", ["x"], [f"logsoftmax{k}"], axis=axis))
+            outs.append(f"logsoftmax{k}")
+        for k, (axis, ex, rev) in enumerate(((1, 0, 0), (-1, 1, 0), (2, 0, 1), (0, 1, 1))):
+            consts[f"cax{k}"] = np.array(axis, np.int64)
+            nodes.append(N("CumSum", ["x", f"cax{k}"], [f"cumsum{k}"], exclusive=ex, reverse=rev))
+            outs.append(f"cumsum{k}")
+        consts.update({"in_s": r(4), "in_b": r(4)})
+        nodes.append(N("InstanceNormalization", ["x", "in_s", "in_b"], ["instnorm"], epsilon=1e-3))
+        outs.append("instnorm")
+        for pp in (1, 2):
+            nodes.append(N("LpNormalization", ["x"], [f"lpnorm{pp}"], axis=1, p=pp))
+            outs.append(f"lpnorm{pp}")
+        if opset >= 18:
+            g = 2
+            per = 2 if opset < 21 else 4
+            consts.update({"gn_s": r(per), "gn_b": r(per)})
+            nodes.append(N("GroupNormalization", ["x", "gn_s", "gn_b"], ["groupnorm"], num_groups=g, epsilon=1e-4))
+            outs.append("groupnorm")
+        for k, (axis, keep, last) in enumerate(((1, 1, 0), (-1, 0, 1))):
+            attrs = {"axis": axis, "keepdims": keep}
+            if opset >= 12:
+                attrs["select_last_index"] = last
+            nodes.append(N("ArgMin", ["q"], [f"i_argmin{k}"], **attrs))
+            outs.append(f"i_argmin{k}")
+        inputs = {"x": x, "p": pos, "q": np.round(x * 2).astype(np.float32)}
+        g = helper.make_graph(
+            nodes, f"reduce_norm_opset{opset}",
+            [helper.make_tensor_value_info(k, TensorProto.FLOAT, v.shape) for k, v in inputs.items()],
+            [helper.make_tensor_value_info(o, TensorProto.INT64 if o.startswith("i_") else TensorProto.FLOAT, None) for o in outs],
+            [numpy_helper.from_array(v, k) for k, v in consts.items()],
+        )
+        m = helper.make_model(g, opset_imports=[helper.make_opsetid("", opset)], producer_name="make_onnx_fixtures")
+        m.ir_version = 8
+        sess = ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"])
+        res = sess.run(None, inputs)
+        d = os.path.join(ZOO_OUT, f"reduce_norm_opset{opset}")
+        os.makedirs(d, exist_ok=True)
+        onnx.save(m, os.path.join(d, "model.onnx"))
+        for k, v in enumerate(inputs.values()):
+            np.save(os.path.join(d, f"input_{k}.npy"), v)
+        for k, v in enumerate(res):
+            np.save(os.path.join(d, f"output_{k}.npy"), v)
+
+
 SUPPORTED = ("conv", "convtranspose", "relu", "leakyrelu", "clip", "add", "sub", "mul", "div", "pow", "sqrt", "erf", "gelu",
              "sigmoid", "tanh", "concat", "split", "slice", "gather", "shape", "constant", "identity", "reshape", "transpose",
              "flatten", "squeeze", "unsqueeze", "expand", "maxpool", "averagepool", "globalaveragepool", "batchnorm",
@@ -261,6 +335,8 @@ SUPPORTED = ("conv", "convtranspose", "relu", "leakyrelu", "clip", "add", "sub",
              "hardsigmoid", "hardswish", "prelu", "elu", "selu", "celu", "softplus", "softsign", "mish", "neg", "abs",
              "exp", "log", "reciprocal", "floor", "ceil", "round", "sign", "sin", "cos", "min", "max", "mean", "sum",
              "mod")
+SUPPORTED += ("reduce_sum", "reduce_max", "reduce_min", "reduce_prod", "reduce_l1", "reduce_l2", "reduce_log_sum",
+              "argmin", "logsoftmax", "cumsum", "instancenorm", "group_normalization", "lpnormalization")
 # Test-name prefixes that belong to other ops (matched by the prefixes above) or to data types
 # this runtime does not take: left out, see docs/onnx.md.
 EXCLUDE = ("test_constantofshape", "test_convinteger", "test_gathernd", "test_gather_elements", "test_matmulinteger",
@@ -321,6 +397,7 @@ if __name__ == "__main__":
     shutil.rmtree(ZOO_OUT, ignore_errors=True)
     os.makedirs(ZOO_OUT)
     zoo_fixtures()
+    reduce_norm_fixtures()
     print(f"wrote {len(os.listdir(ZOO_OUT))} fixtures to {ZOO_OUT}")
     if "--no-node" not in sys.argv:
         node_cases()

@@ -73,10 +73,13 @@ graph_ops! {
     MatMul(ops::matmul::MatMul),
     Gemm(ops::matmul::Gemm),
     Softmax(ops::softmax::Softmax),
-    ReduceMean(ops::reduce::ReduceMeanNode),
+    Reduce(ops::reduce::ReduceNode),
     GridSample(ops::warp::GridSample),
     Resize(ops::resize::ResizeNode),
     ArgMax(ops::argmax::ArgMax),
+    CumSum(ops::cumsum::CumSumNode),
+    GroupNorm(ops::group_norm::GroupNorm),
+    LpNorm(ops::lp_norm::LpNorm),
     IpmWarp(ops::warp::IpmWarp),
     TokenAttention(ops::token_attention::TokenAttention),
 }
@@ -176,20 +179,41 @@ const REGISTRY: &[(&[&str], Constructor)] = &[
         Ok(Op::MatMul(ops::matmul::MatMul::default()))
     }),
     (&["Gemm"], |n| ops::matmul::Gemm::from_onnx(n).map(Op::Gemm)),
-    (&["Softmax"], |n| {
+    (&["Softmax", "LogSoftmax"], |n| {
         ops::softmax::Softmax::from_onnx(n).map(Op::Softmax)
     }),
-    (&["ReduceMean"], |n| {
-        ops::reduce::ReduceMeanNode::from_onnx(n).map(Op::ReduceMean)
-    }),
+    (
+        &[
+            "ReduceMean",
+            "ReduceSum",
+            "ReduceSumSquare",
+            "ReduceL1",
+            "ReduceL2",
+            "ReduceMax",
+            "ReduceMin",
+            "ReduceProd",
+            "ReduceLogSum",
+            "ReduceLogSumExp",
+        ],
+        |n| ops::reduce::ReduceNode::from_onnx(n).map(Op::Reduce),
+    ),
     (&["GridSample"], |n| {
         ops::warp::GridSample::from_onnx(n).map(Op::GridSample)
     }),
     (&["Resize"], |n| {
         ops::resize::ResizeNode::from_onnx(n).map(Op::Resize)
     }),
-    (&["ArgMax"], |n| {
+    (&["ArgMax", "ArgMin"], |n| {
         ops::argmax::ArgMax::from_onnx(n).map(Op::ArgMax)
+    }),
+    (&["CumSum"], |n| {
+        ops::cumsum::CumSumNode::from_onnx(n).map(Op::CumSum)
+    }),
+    (&["InstanceNormalization", "GroupNormalization"], |n| {
+        ops::group_norm::GroupNorm::from_onnx(n).map(Op::GroupNorm)
+    }),
+    (&["LpNormalization"], |n| {
+        ops::lp_norm::LpNorm::from_onnx(n).map(Op::LpNorm)
     }),
 ];
 

@@ -134,7 +134,7 @@ impl Op for ArgMax {
     }
 }
 
-// ---- The graph node: ONNX `ArgMax` is this op (int64 indices in the graph) ----
+// ---- The graph node: ONNX `ArgMax` and `ArgMin` are this op (int64 indices in the graph) ----
 
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 
@@ -144,14 +144,14 @@ impl ArgMax {
             axis: n.attrs.int("axis", 0),
             keepdims: n.attrs.int("keepdims", 1) != 0,
             select_last_index: n.flag("select_last_index"),
-            min: false,
+            min: n.op_type == "ArgMin",
         })
     }
 }
 
 impl GraphOp for ArgMax {
     fn kind(&self) -> &'static str {
-        "ArgMax"
+        self.op_name()
     }
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.shape(0)?;

@@ -21,8 +21,11 @@ pub mod concat;
 pub mod conv;
 mod conv_gen;
 pub mod conv_transpose;
+pub mod cumsum;
 pub mod elementwise;
+pub mod group_norm;
 pub mod layout;
+pub mod lp_norm;
 pub mod matmul;
 mod matmul_gen;
 pub mod node;
@@ -200,6 +203,9 @@ wgsl_structs!(
     conv::PackParams,
     conv::Row8Params,
     conv_transpose::ShuffleParams,
+    cumsum::CumSumParams,
+    group_norm::GroupNormParams,
+    lp_norm::LpNormParams,
     matmul::MatmulParams,
     matmul::SgParams,
     pool::PoolParams,
@@ -271,9 +277,13 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("conv_transpose2d_direct"),
         crate::shader!("conv_transpose2d_k2s2"),
         crate::shader!("conv_transpose2d_s2"),
+        crate::shader!("cumsum"),
         crate::shader!("gather"),
+        crate::shader!("group_norm"),
+        crate::shader!("group_norm_stats"),
         crate::shader!("layernorm"),
         crate::shader!("layernorm_v4"),
+        crate::shader!("lp_norm"),
         crate::shader!("matmul"),
         crate::shader!("matmul_v4"),
         crate::shader!("pixel_shuffle2x2"),

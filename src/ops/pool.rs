@@ -214,7 +214,7 @@ impl Op for Pool {
 // ---- The graph node: ONNX MaxPool, AveragePool, GlobalAveragePool ----
 
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::reduce::ReduceMean;
+use crate::ops::reduce::Reduce;
 use crate::ops::window::{AutoPad, Window};
 use crate::tensor::DType;
 
@@ -293,10 +293,7 @@ impl GraphOp for PoolNode {
             }
             PoolNode::GlobalAverage => {
                 let r = cx.shape(0)?.len();
-                let op = ReduceMean {
-                    axes: (2..r).collect(),
-                    keepdims: true,
-                };
+                let op = Reduce::mean((2..r).collect(), true);
                 Kernel::new(op, [0])
             }
         }])

@@ -1,4 +1,7 @@
-//! ReduceMean over any set of axes (GlobalAveragePool is ReduceMean over the spatial axes).
+//! The ONNX reductions over any set of axes: ReduceMean (GlobalAveragePool is ReduceMean over
+//! the spatial axes), ReduceSum, ReduceSumSquare, ReduceL1, ReduceL2, ReduceMax, ReduceMin,
+//! ReduceProd, ReduceLogSum and ReduceLogSumExp; one kernel (`shaders/reduce.wgsl`, the
+//! reduction picked by an override constant) and one CPU twin.
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
@@ -10,19 +13,99 @@ use crate::tensor::{numel, GpuTensor, Tensor};
 const WG: u32 = 64;
 const MAX_RANK: usize = 8;
 
+/// Which reduction; the discriminant is the shader's `KIND` constant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReduceKind {
+    Mean = 0,
+    Sum = 1,
+    SumSquare = 2,
+    L1 = 3,
+    L2 = 4,
+    Max = 5,
+    Min = 6,
+    Prod = 7,
+    LogSum = 8,
+    LogSumExp = 9,
+}
+
+impl ReduceKind {
+    pub const ALL: [ReduceKind; 10] = [
+        ReduceKind::Mean,
+        ReduceKind::Sum,
+        ReduceKind::SumSquare,
+        ReduceKind::L1,
+        ReduceKind::L2,
+        ReduceKind::Max,
+        ReduceKind::Min,
+        ReduceKind::Prod,
+        ReduceKind::LogSum,
+        ReduceKind::LogSumExp,
+    ];
+    /// The ONNX op type.
+    pub fn onnx_name(self) -> &'static str {
+        match self {
+            ReduceKind::Mean => "ReduceMean",
+            ReduceKind::Sum => "ReduceSum",
+            ReduceKind::SumSquare => "ReduceSumSquare",
+            ReduceKind::L1 => "ReduceL1",
+            ReduceKind::L2 => "ReduceL2",
+            ReduceKind::Max => "ReduceMax",
+            ReduceKind::Min => "ReduceMin",
+            ReduceKind::Prod => "ReduceProd",
+            ReduceKind::LogSum => "ReduceLogSum",
+            ReduceKind::LogSumExp => "ReduceLogSumExp",
+        }
+    }
+    pub fn from_onnx_name(op: &str) -> Option<ReduceKind> {
+        ReduceKind::ALL.into_iter().find(|k| k.onnx_name() == op)
+    }
+    /// The reduction of `vals` (non-empty), in f64.
+    pub fn apply(self, vals: impl Iterator<Item = f64> + Clone) -> f64 {
+        let count = vals.clone().count() as f64;
+        match self {
+            ReduceKind::Mean => vals.sum::<f64>() / count,
+            ReduceKind::Sum => vals.sum(),
+            ReduceKind::SumSquare => vals.map(|v| v * v).sum(),
+            ReduceKind::L1 => vals.map(f64::abs).sum(),
+            ReduceKind::L2 => vals.map(|v| v * v).sum::<f64>().sqrt(),
+            ReduceKind::Max => vals.fold(f64::NEG_INFINITY, f64::max),
+            ReduceKind::Min => vals.fold(f64::INFINITY, f64::min),
+            ReduceKind::Prod => vals.product(),
+            ReduceKind::LogSum => vals.sum::<f64>().ln(),
+            ReduceKind::LogSumExp => {
+                let m = vals.clone().fold(f64::NEG_INFINITY, f64::max);
+                if m.is_infinite() {
+                    return m;
+                }
+                m + vals.map(|v| (v - m).exp()).sum::<f64>().ln()
+            }
+        }
+    }
+}
+
+/// A reduction over a set of axes.
 #[derive(Clone, Debug, PartialEq)]
-pub struct ReduceMean {
+pub struct Reduce {
+    pub kind: ReduceKind,
     /// Normalized, distinct axes.
     pub axes: Vec<usize>,
     pub keepdims: bool,
 }
 
-impl ReduceMean {
+impl Reduce {
+    /// ReduceMean (GlobalAveragePool).
+    pub fn mean(axes: Vec<usize>, keepdims: bool) -> Reduce {
+        Reduce {
+            kind: ReduceKind::Mean,
+            axes,
+            keepdims,
+        }
+    }
     /// (shape with reduced axes set to 1, shape with kept axes set to 1).
     fn split(&self, x: &[usize]) -> Result<(Vec<usize>, Vec<usize>)> {
         if x.len() > MAX_RANK || self.axes.iter().any(|&a| a >= x.len()) {
             return Err(Error::shape(
-                "ReduceMean",
+                self.kind.onnx_name(),
                 "input",
                 format!("rank <= {MAX_RANK} covering axes {:?}", self.axes),
                 format!("{x:?}"),
@@ -50,19 +133,28 @@ crate::wgsl_struct! {
     }
 }
 
-impl Op for ReduceMean {
+impl Op for Reduce {
     fn name(&self) -> &str {
-        "ReduceMean"
+        self.kind.onnx_name()
     }
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        crate::ops::expect_inputs("ReduceMean", inputs.len(), 1, 1)?;
+        let op = self.kind.onnx_name();
+        crate::ops::expect_inputs(op, inputs.len(), 1, 1)?;
         let x = inputs[0];
         let (kept, red) = self.split(x)?;
-        if numel(&red) == 0 {
+        if numel(&red) == 0 || numel(x) == 0 {
             return Err(Error::shape(
-                "ReduceMean",
+                op,
                 "input",
-                "non-empty reduced axes",
+                "no zero-sized dimension",
+                format!("{x:?}"),
+            ));
+        }
+        if numel(x) > u32::MAX as usize {
+            return Err(Error::shape(
+                op,
+                "input",
+                "fewer than 2^32 elements",
                 format!("{x:?}"),
             ));
         }
@@ -82,6 +174,7 @@ impl Op for ReduceMean {
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
         let x = &inputs[0].shape;
+        self.output_shapes(&[x])?;
         let (kept, red) = self.split(x)?;
         let st = strides(x);
         let mut p = ReduceParams {
@@ -98,9 +191,13 @@ impl Op for ReduceMean {
             p.red_shape[k] = red[k] as u32;
             p.strides[k] = st[k] as u32;
         }
-        let pipe = ctx.pipeline(&shader!("reduce"), "main", &[])?;
+        let pipe = ctx.pipeline(
+            &shader!("reduce"),
+            "main",
+            &[("KIND", self.kind as u32 as f64)],
+        )?;
         let d = ctx.dispatch(
-            "ReduceMean",
+            self.kind.onnx_name(),
             &pipe,
             &[inputs[0], outputs[0]],
             &params_bytes(&p),
@@ -111,29 +208,38 @@ impl Op for ReduceMean {
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
         let out = self.output_shapes(&[&x.shape])?.remove(0);
-        let (kept, red) = self.split(&x.shape)?;
-        let st = strides(&x.shape);
-        let count = numel(&red);
-        let mut data = Vec::with_capacity(numel(&kept));
-        for i in 0..numel(&kept) {
-            let (mut rem, mut base) = (i, 0usize);
-            for k in (0..kept.len()).rev() {
-                base += (rem % kept[k]) * st[k] as usize;
-                rem /= kept[k];
-            }
-            let mut acc = 0f64;
-            for r in 0..count {
-                let (mut q, mut off) = (r, base);
-                for k in (0..red.len()).rev() {
-                    off += (q % red[k]) * st[k] as usize;
-                    q /= red[k];
-                }
-                acc += x.data[off] as f64;
-            }
-            data.push((acc / count as f64) as f32);
-        }
+        let data = reduce_f64(self, &x.shape, |i| x.data[i] as f64)?
+            .into_iter()
+            .map(|v| v as f32)
+            .collect();
         Ok(vec![Tensor { shape: out, data }])
     }
+}
+
+/// The reduction of the tensor of `shape` whose element at flat index i is `at(i)`, in f64,
+/// one value per kept position (row-major).
+fn reduce_f64(op: &Reduce, shape: &[usize], at: impl Fn(usize) -> f64) -> Result<Vec<f64>> {
+    let (kept, red) = op.split(shape)?;
+    let st = strides(shape);
+    let count = numel(&red);
+    let mut data = Vec::with_capacity(numel(&kept));
+    for i in 0..numel(&kept) {
+        let (mut rem, mut base) = (i, 0usize);
+        for k in (0..kept.len()).rev() {
+            base += (rem % kept[k]) * st[k] as usize;
+            rem /= kept[k];
+        }
+        let offsets = (0..count).map(|r| {
+            let (mut q, mut off) = (r, base);
+            for k in (0..red.len()).rev() {
+                off += (q % red[k]) * st[k] as usize;
+                q /= red[k];
+            }
+            off
+        });
+        data.push(op.kind.apply(offsets.map(&at)));
+    }
+    Ok(data)
 }
 
 /// Row statistics over the dims from `axis` on: LayerNormalization's Mean and InvStdDev outputs
@@ -230,30 +336,48 @@ impl Op for RowStats {
     }
 }
 
-// ---- The graph node: ONNX `ReduceMean` (axes from the attribute or, since opset 18, input 1) ----
+// ---- The graph node: ONNX `Reduce*` (axes from the attribute or, since opset 18 (ReduceSum:
+// 13), input 1; `noop_with_empty_axes` with the input form) ----
 
 use crate::ops::elementwise::Unary;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::tensor::{DType, HostTensor};
+use crate::tensor::{DType, Data, HostTensor};
 
 #[derive(Clone, Debug, PartialEq)]
-pub struct ReduceMeanNode {
+pub struct ReduceNode {
+    pub kind: ReduceKind,
     /// After `infer`: the normalized axes to reduce (empty: a copy).
     pub axes: Option<Vec<i64>>,
     pub keepdims: bool,
     pub noop_with_empty_axes: bool,
+    /// After `infer`: the input has no elements, so the result (the reduction's identity:
+    /// 0, 1, -inf, +inf) follows from the shapes alone.
+    pub empty_input: bool,
 }
 
-impl ReduceMeanNode {
-    pub fn from_onnx(n: &OnnxNode) -> Built<ReduceMeanNode> {
-        Ok(ReduceMeanNode {
+impl ReduceNode {
+    pub fn from_onnx(n: &OnnxNode) -> Built<ReduceNode> {
+        let kind = ReduceKind::from_onnx_name(n.op_type)
+            .ok_or_else(|| format!("{} is not a reduction", n.op_type))?;
+        let keepdims = n.attrs.int("keepdims", 1);
+        if keepdims != 0 && keepdims != 1 {
+            return Err(format!("keepdims must be 0 or 1, not {keepdims}"));
+        }
+        let noop = n.attrs.int("noop_with_empty_axes", 0);
+        if noop != 0 && noop != 1 {
+            return Err(format!("noop_with_empty_axes must be 0 or 1, not {noop}"));
+        }
+        Ok(ReduceNode {
+            kind,
             axes: n.attrs.ints("axes"),
-            keepdims: n.attrs.int("keepdims", 1) != 0,
-            noop_with_empty_axes: n.flag("noop_with_empty_axes"),
+            keepdims: keepdims != 0,
+            noop_with_empty_axes: noop != 0,
+            empty_input: false,
         })
     }
-    fn op(&self, rank: usize) -> ReduceMean {
-        ReduceMean {
+    fn op(&self, rank: usize) -> Reduce {
+        Reduce {
+            kind: self.kind,
             axes: self
                 .axes
                 .clone()
@@ -266,47 +390,81 @@ impl ReduceMeanNode {
     }
 }
 
-impl GraphOp for ReduceMeanNode {
+impl GraphOp for ReduceNode {
     fn host_inputs(&self) -> &'static [usize] {
         &[1]
     }
     fn kind(&self) -> &'static str {
-        "ReduceMean"
+        self.kind.onnx_name()
     }
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
-        let x = cx.shape(0)?;
+        let x = cx.input(0)?;
+        let shape = x.shape;
         if let Some(v) = cx.const_ints(1, "axes")? {
             self.axes = Some(v);
         }
         let ax = match self.axes.as_deref() {
-            Some(a) if !a.is_empty() => cx.axes(a, x.len())?,
+            Some(a) if !a.is_empty() => cx.axes(a, shape.len())?,
             _ if self.noop_with_empty_axes => vec![],
-            _ => (0..x.len()).collect(),
+            _ => (0..shape.len()).collect(),
         };
         self.axes = Some(ax.iter().map(|&a| a as i64).collect());
         self.noop_with_empty_axes = false;
+        self.empty_input = numel(shape) == 0;
         let out = if self.keepdims {
-            (0..x.len())
-                .map(|i| if ax.contains(&i) { 1 } else { x[i] })
+            (0..shape.len())
+                .map(|i| if ax.contains(&i) { 1 } else { shape[i] })
                 .collect()
         } else {
-            (0..x.len())
+            (0..shape.len())
                 .filter(|i| !ax.contains(i))
-                .map(|i| x[i])
+                .map(|i| shape[i])
                 .collect()
         };
-        Ok(vec![(out, DType::F32)])
+        // Integer tensors (constants) reduce to integers, as ONNX's `T` says.
+        let dtype = if x.dtype == DType::I64 {
+            DType::I64
+        } else {
+            DType::F32
+        };
+        Ok(vec![(out, dtype)])
+    }
+    fn folds_from_shapes(&self) -> bool {
+        self.empty_input
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
+        let shape = cx.out_shape(0).to_vec();
+        let err = |e: Error| cx.err(e.to_string());
         let Some(x) = cx.konst(0) else {
-            return Ok(None);
+            if !self.empty_input {
+                return Ok(None);
+            }
+            // No elements: every output is the reduction of the empty set.
+            let op = self.op(cx.shape(0)?.len());
+            let r = reduce_f64(&op, cx.shape(0)?, |_| 0.0).map_err(err)?;
+            return Ok(Some(vec![match cx.out_dtype(0) {
+                DType::I64 => HostTensor::i64(shape, r.into_iter().map(|v| v as i64).collect()),
+                _ => HostTensor::f32(shape, r.into_iter().map(|v| v as f32).collect()),
+            }]));
         };
-        let t = x.to_tensor();
-        let r = self.op(t.shape.len()).cpu(&[&t])?.remove(0);
-        Ok(Some(vec![HostTensor::f32(
-            cx.out_shape(0).to_vec(),
-            r.data,
-        )]))
+        let op = self.op(x.shape.len());
+        if op.axes.is_empty() {
+            return Ok(Some(vec![HostTensor {
+                shape,
+                data: x.data.clone(),
+            }]));
+        }
+        let t = match &x.data {
+            Data::I64(v) => {
+                let r = reduce_f64(&op, &x.shape, |i| v[i] as f64).map_err(err)?;
+                HostTensor::i64(shape, r.into_iter().map(|v| v as i64).collect())
+            }
+            Data::F32(v) => {
+                let r = reduce_f64(&op, &x.shape, |i| v[i] as f64).map_err(err)?;
+                HostTensor::f32(shape, r.into_iter().map(|v| v as f32).collect())
+            }
+        };
+        Ok(Some(vec![t]))
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let op = self.op(cx.shape(0)?.len());

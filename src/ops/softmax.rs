@@ -162,12 +162,13 @@ use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::tensor::DType;
 
 impl Softmax {
-    /// Opset < 13: default axis 1 and the dims from `axis` on flattened into one.
+    /// ONNX `Softmax` and `LogSoftmax`. Opset < 13: default axis 1 and the dims from `axis` on
+    /// flattened into one.
     pub fn from_onnx(n: &OnnxNode) -> Built<Softmax> {
         let legacy = n.opset < 13;
         Ok(Softmax {
             axis: n.attrs.int("axis", if legacy { 1 } else { -1 }),
-            log: false,
+            log: n.op_type == "LogSoftmax",
             coerce_2d: legacy,
         })
     }
