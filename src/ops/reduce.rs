@@ -121,6 +121,35 @@ impl Reduce {
     }
 }
 
+impl Reduce {
+    /// `split` with adjacent axes of the same role (both kept or both reduced, size-1 axes
+    /// either) merged into one: (kept, reduced, strides), at least one axis.
+    fn merged(&self, x: &[usize]) -> Result<(Vec<usize>, Vec<usize>, Vec<usize>)> {
+        let (kept, red) = self.split(x)?;
+        let (mut k, mut r, mut role) = (vec![], vec![], vec![]);
+        for i in 0..x.len() {
+            if x[i] == 1 {
+                continue;
+            }
+            let reduced = red[i] > 1;
+            if role.last() == Some(&reduced) {
+                *k.last_mut().unwrap() *= kept[i];
+                *r.last_mut().unwrap() *= red[i];
+            } else {
+                k.push(kept[i]);
+                r.push(red[i]);
+                role.push(reduced);
+            }
+        }
+        if k.is_empty() {
+            k.push(1);
+            r.push(1);
+        }
+        let full: Vec<usize> = k.iter().zip(&r).map(|(a, b)| a * b).collect();
+        Ok((k, r, strides(&full).iter().map(|&s| s as usize).collect()))
+    }
+}
+
 crate::wgsl_struct! {
     pub(crate) struct ReduceParams {
         n: u32,
@@ -175,18 +204,17 @@ impl Op for Reduce {
     ) -> Result<Prepared> {
         let x = &inputs[0].shape;
         self.output_shapes(&[x])?;
-        let (kept, red) = self.split(x)?;
-        let st = strides(x);
+        let (kept, red, st) = self.merged(x)?;
         let mut p = ReduceParams {
             n: numel(&kept) as u32,
-            rank: x.len().max(1) as u32,
+            rank: kept.len() as u32,
             count: numel(&red) as u32,
             _pad: 0,
             out_shape: [1; MAX_RANK],
             red_shape: [1; MAX_RANK],
             strides: [0; MAX_RANK],
         };
-        for k in 0..x.len() {
+        for k in 0..kept.len() {
             p.out_shape[k] = kept[k] as u32;
             p.red_shape[k] = red[k] as u32;
             p.strides[k] = st[k] as u32;
