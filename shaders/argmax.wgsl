@@ -6,11 +6,11 @@
 override LAST: u32 = 0u;
 override MIN: u32 = 0u;
 
-#include "ArgParams"
+#include "RowParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<u32>;
-@group(0) @binding(2) var<uniform> p: ArgParams;
+@group(0) @binding(2) var<uniform> p: RowParams;
 
 fn row(r: u32, base: u32) {
     var best = x[base];

@@ -6,11 +6,11 @@
 
 override LOG: u32 = 0u;
 
-#include "SoftmaxParams"
+#include "RowParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
-@group(0) @binding(2) var<uniform> p: SoftmaxParams;
+@group(0) @binding(2) var<uniform> p: RowParams;
 
 fn row(r: u32, base: u32) {
     var m = x[base];

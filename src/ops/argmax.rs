@@ -3,14 +3,12 @@
 //! ONNX semantics: ties give the first index unless `select_last_index`; `keepdims` keeps the
 //! reduced axis as size 1.
 
-use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::softmax::{normalize_axis, split_at_axis};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::error::Result;
+use crate::gpu::Context;
+use crate::ops::softmax::{normalize_axis, rows_dispatch, split_at_axis};
+use crate::ops::{expect_inputs, fits_u32, non_empty, Op, Prepared};
 use crate::shader;
-use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
-
-const WG: u32 = 64;
+use crate::tensor::{DType, GpuTensor, Tensor};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ArgMax {
@@ -43,15 +41,6 @@ impl ArgMax {
     }
 }
 
-crate::wgsl_struct! {
-    pub(crate) struct ArgParams {
-        rows: u32,
-        len: u32,
-        inner: u32,
-        _pad: u32,
-    }
-}
-
 impl Op for ArgMax {
     fn name(&self) -> &str {
         self.op_name()
@@ -61,14 +50,7 @@ impl Op for ArgMax {
         expect_inputs(op, inputs.len(), 1, 1)?;
         let x = inputs[0];
         non_empty(op, "x", x)?;
-        if numel(x) > u32::MAX as usize {
-            return Err(Error::shape(
-                op,
-                "x",
-                "fewer than 2^32 elements",
-                shape_str(x),
-            ));
-        }
+        fits_u32(op, "x", x)?;
         let a = normalize_axis(op, self.axis, x.len())?;
         let mut out = x.to_vec();
         if self.keepdims {
@@ -89,27 +71,13 @@ impl Op for ArgMax {
     ) -> Result<Prepared> {
         self.output_shapes(&[&inputs[0].shape])?;
         let a = normalize_axis(self.op_name(), self.axis, inputs[0].shape.len())?;
-        let (outer, len, inner) = split_at_axis(&inputs[0].shape, a);
-        let rows = (outer * inner) as u32;
+        let layout = split_at_axis(&inputs[0].shape, a);
         let consts = [
             ("LAST", self.select_last_index as u32 as f64),
             ("MIN", self.min as u32 as f64),
         ];
         let p = ctx.pipeline(&shader!("argmax"), "main", &consts)?;
-        let params = ArgParams {
-            rows,
-            len: len as u32,
-            inner: inner as u32,
-            _pad: 0,
-        };
-        let d = ctx.dispatch(
-            self.op_name(),
-            &p,
-            &[inputs[0], outputs[0]],
-            &params_bytes(&params),
-            grid(rows.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+        rows_dispatch(ctx, self.op_name(), &p, [inputs[0], outputs[0]], layout)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -26,7 +26,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{expect_inputs, non_empty, params_bytes, shapes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{dims4, numel, shape_str, DType, GpuTensor, Tensor};
 
@@ -184,8 +184,7 @@ impl Op for WindowAttention {
         inputs: &[&GpuTensor],
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let [n, c, h, w] = dims4(&inputs[0].shape, "WindowAttention", "x")?;
         let (hw, d) = (h * w, c / self.heads);
         let ((hp, sh), (wp, sw)) = (self.axis(h), self.axis(w));
@@ -288,8 +287,7 @@ impl Op for WindowAttention {
         Ok(prepared)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let x = inputs[0];
         let [n, c, h, w] = x.dims4("WindowAttention", "x")?;
         let (hw, d, ws) = (h * w, c / self.heads, self.window);

@@ -6,7 +6,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::softmax::normalize_axis;
-use crate::ops::{params_bytes, Op, Prepared};
+use crate::ops::{fits_u32, non_empty, params_bytes, shapes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
 
@@ -59,22 +59,8 @@ impl Op for Concat {
             }
             out[a] += s[a];
         }
-        if out.contains(&0) {
-            return Err(Error::shape(
-                "Concat",
-                "output",
-                "no zero-sized dimension",
-                shape_str(&out),
-            ));
-        }
-        if numel(&out) > u32::MAX as usize {
-            return Err(Error::shape(
-                "Concat",
-                "output",
-                "fewer than 2^32 elements",
-                shape_str(&out),
-            ));
-        }
+        non_empty("Concat", "output", &out)?;
+        fits_u32("Concat", "output", &out)?;
         Ok(vec![out])
     }
     fn output_dtype(&self, _i: usize) -> DType {
@@ -87,8 +73,7 @@ impl Op for Concat {
         inputs: &[&GpuTensor],
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?.remove(0);
+        let out = self.output_shapes(&shapes(inputs))?.remove(0);
         if outputs[0].shape != out {
             return Err(Error::shape(
                 "Concat",
@@ -148,8 +133,7 @@ impl Op for Concat {
         Ok(prepared)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?.remove(0);
+        let out = self.output_shapes(&shapes(inputs))?.remove(0);
         let a = self.axis_of(out.len())?;
         let outer = numel(&out[..a]);
         let inner = numel(&out[a + 1..]);

@@ -36,7 +36,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{grid, Context, Pipeline};
 use crate::ops::conv_gen::{self, ConvVariant};
 use crate::ops::elementwise::Unary;
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, shapes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 use std::sync::Arc;
@@ -608,8 +608,7 @@ impl Op for Conv2d {
         inputs: &[&GpuTensor],
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?;
+        let out = self.output_shapes(&shapes(inputs))?;
         check_output("Conv", outputs, &out[0])?;
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let xs = dims4(&x.shape, "Conv", "x")?;
@@ -764,8 +763,7 @@ impl Op for Conv2d {
     }
 
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?;
+        let out = self.output_shapes(&shapes(inputs))?;
         let (x, w) = (inputs[0], inputs[1]);
         let [n, cin, h, wd] = dims4(&x.shape, "Conv", "x")?;
         let [_, cin_g, kh, kw] = dims4(&w.shape, "Conv", "w")?;

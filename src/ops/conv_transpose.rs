@@ -26,7 +26,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::conv::{ConvParams, Epilogue, PackParams};
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, shapes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 
@@ -320,8 +320,7 @@ impl Op for ConvTranspose2d {
         inputs: &[&GpuTensor],
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?;
+        let out = self.output_shapes(&shapes(inputs))?;
         check_output(OP, outputs, &out[0])?;
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let (os, pads) = self.resolve(&x.shape, &w.shape)?;
@@ -436,8 +435,7 @@ impl Op for ConvTranspose2d {
     }
 
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let (x, w) = (inputs[0], inputs[1]);
         let (os, pads) = self.resolve(&x.shape, &w.shape)?;
         let [n, cin, h, wd] = dims4(&x.shape, OP, "x")?;

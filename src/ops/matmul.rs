@@ -16,7 +16,7 @@ use crate::gpu::{grid, Context};
 use crate::ops::conv::Epilogue;
 use crate::ops::elementwise::{broadcast_shape, broadcast_strides};
 use crate::ops::matmul_gen;
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, shapes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
 
@@ -531,63 +531,36 @@ fn cpu_plan(plan: &Plan, epilogue: &Epilogue, inputs: &[&Tensor]) -> Tensor {
     }
 }
 
-impl Op for MatMul {
-    fn name(&self) -> &str {
-        "MatMul"
-    }
-    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        Ok(vec![self.plan(inputs)?.out])
-    }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        prepare_plan(
-            ctx,
-            "MatMul",
-            &self.plan(&shapes)?,
-            &self.epilogue,
-            inputs,
-            outputs,
-        )
-    }
-    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        Ok(vec![cpu_plan(&self.plan(&shapes)?, &self.epilogue, inputs)])
-    }
+/// MatMul and Gemm differ only in how they read their inputs into a [`Plan`]; from the plan on
+/// (kernel choice, dispatch, CPU twin) they are one op.
+macro_rules! planned_op {
+    ($t:ty, $name:literal) => {
+        impl Op for $t {
+            fn name(&self) -> &str {
+                $name
+            }
+            fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+                Ok(vec![self.plan(inputs)?.out])
+            }
+            fn prepare(
+                &self,
+                ctx: &Context,
+                inputs: &[&GpuTensor],
+                outputs: &[&GpuTensor],
+            ) -> Result<Prepared> {
+                let plan = self.plan(&shapes(inputs))?;
+                prepare_plan(ctx, $name, &plan, &self.epilogue, inputs, outputs)
+            }
+            fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+                let plan = self.plan(&shapes(inputs))?;
+                Ok(vec![cpu_plan(&plan, &self.epilogue, inputs)])
+            }
+        }
+    };
 }
 
-impl Op for Gemm {
-    fn name(&self) -> &str {
-        "Gemm"
-    }
-    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        Ok(vec![self.plan(inputs)?.out])
-    }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        prepare_plan(
-            ctx,
-            "Gemm",
-            &self.plan(&shapes)?,
-            &self.epilogue,
-            inputs,
-            outputs,
-        )
-    }
-    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        Ok(vec![cpu_plan(&self.plan(&shapes)?, &self.epilogue, inputs)])
-    }
-}
+planned_op!(MatMul, "MatMul");
+planned_op!(Gemm, "Gemm");
 
 // ---- The graph nodes: ONNX `MatMul` (a fused bias is input 2) and `Gemm` are these ops ----
 

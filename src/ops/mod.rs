@@ -12,8 +12,10 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::wgsl::WgslStruct;
-use crate::gpu::{Context, Dispatch, Shader};
-use crate::tensor::{DType, GpuTensor, Tensor};
+use std::sync::Arc;
+
+use crate::gpu::{grid, Context, Dispatch, Pipeline, Shader};
+use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
 
 pub mod argmax;
 pub mod attention;
@@ -53,6 +55,60 @@ impl Prepared {
             keep: Vec::new(),
         }
     }
+
+    /// The whole of a single-kernel op's `prepare`: one [`dispatch_grid`].
+    pub fn single<P: bytemuck::Pod>(
+        ctx: &Context,
+        label: impl Into<String>,
+        pipeline: &Arc<Pipeline>,
+        buffers: &[&GpuTensor],
+        params: &P,
+        groups: u32,
+    ) -> Result<Prepared> {
+        let d = dispatch_grid(ctx, label, pipeline, buffers, params, groups);
+        Ok(Prepared::one(d?))
+    }
+}
+
+/// The dispatch almost every kernel makes: `pipeline` over `buffers` with `params` as its
+/// uniform, `groups` workgroups folded into a grid by [`grid`] (the shaders' linear index).
+pub fn dispatch_grid<P: bytemuck::Pod>(
+    ctx: &Context,
+    label: impl Into<String>,
+    pipeline: &Arc<Pipeline>,
+    buffers: &[&GpuTensor],
+    params: &P,
+    groups: u32,
+) -> Result<Dispatch> {
+    ctx.dispatch(
+        label,
+        pipeline,
+        buffers,
+        &params_bytes(params),
+        grid(groups),
+    )
+}
+
+/// Anything with a shape, so that the shape helpers take GPU and CPU tensors alike.
+pub trait Shaped {
+    fn shape(&self) -> &[usize];
+}
+
+impl Shaped for GpuTensor {
+    fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+}
+
+impl Shaped for Tensor {
+    fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+}
+
+/// The shapes of `tensors`: what `prepare` and `cpu` hand `output_shapes` to validate them.
+pub fn shapes<'a, T: Shaped>(tensors: &[&'a T]) -> Vec<&'a [usize]> {
+    tensors.iter().map(|t| t.shape()).collect()
 }
 
 /// The interface every GPU op implements; the graph executor drives ops through it.
@@ -94,8 +150,7 @@ pub type Variants = (String, Vec<(String, Box<dyn Op>)>);
 /// Runs an op once on GPU tensors: allocates outputs from the pool, prepares, runs, waits.
 /// Convenient for tests and one-off calls; plans prepare once and reuse.
 pub fn run(ctx: &Context, op: &dyn Op, inputs: &[&GpuTensor]) -> Result<Vec<GpuTensor>> {
-    let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-    let out_shapes = op.output_shapes(&shapes)?;
+    let out_shapes = op.output_shapes(&shapes(inputs))?;
     let outputs = out_shapes
         .iter()
         .enumerate()
@@ -149,6 +204,19 @@ pub fn non_empty(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
     Ok(())
 }
 
+/// Rejects tensors the kernels cannot index with u32 (one invocation or element per index).
+pub fn fits_u32(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
+    if numel(shape) > u32::MAX as usize {
+        return Err(Error::shape(
+            op,
+            tensor,
+            "fewer than 2^32 elements",
+            shape_str(shape),
+        ));
+    }
+    Ok(())
+}
+
 /// Elements one invocation handles along the last axis in the flat elementwise kernels
 /// (binary.wgsl, strided_copy.wgsl): the largest of 16, 8, 4, 2 dividing it, else 1, so the
 /// per-axis index decode is paid once per run.
@@ -184,7 +252,6 @@ macro_rules! wgsl_structs {
 }
 
 wgsl_structs!(
-    argmax::ArgParams,
     attention::CoreParams,
     attention::ProjParams,
     norm::BnParams,
@@ -206,7 +273,7 @@ wgsl_structs!(
     reduce::StatsParams,
     resize::ResizeParams,
     resize::Resize2dParams,
-    softmax::SoftmaxParams,
+    softmax::RowParams,
     token_attention::TokenAttentionParams,
     warp::WarpParams,
 );

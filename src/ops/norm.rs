@@ -6,7 +6,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::softmax::normalize_axis;
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{expect_inputs, fits_u32, non_empty, params_bytes, shapes, Op, Prepared};
 use crate::shader;
 use crate::tensor::{dims4, numel, shape_str, GpuTensor, Tensor};
 
@@ -46,18 +46,6 @@ crate::wgsl_struct! {
         inner: u32,
         eps: f32,
     }
-}
-
-fn check_size(op: &str, shape: &[usize]) -> Result<()> {
-    if numel(shape) > u32::MAX as usize {
-        return Err(Error::shape(
-            op,
-            "x",
-            "fewer than 2^32 elements",
-            shape_str(shape),
-        ));
-    }
-    Ok(())
 }
 
 /// `shape` with its leading 1s removed.
@@ -163,7 +151,7 @@ impl Op for LayerNorm {
         let op = "LayerNormalization";
         expect_inputs(op, inputs.len(), 2, 3)?;
         non_empty(op, "x", inputs[0])?;
-        check_size(op, inputs[0])?;
+        fits_u32(op, "x", inputs[0])?;
         let a = normalize_axis(op, self.axis, inputs[0].len())?;
         let normalized = &inputs[0][a..];
         check_param(op, "scale", inputs[1], normalized)?;
@@ -178,8 +166,7 @@ impl Op for LayerNorm {
         inputs: &[&GpuTensor],
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         layernorm_dispatch(
             ctx,
             "LayerNormalization",
@@ -190,8 +177,7 @@ impl Op for LayerNorm {
         )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let bias = inputs.get(2).map(|b| b.data.as_slice());
         Ok(vec![layernorm_cpu(
             inputs[0],
@@ -212,7 +198,7 @@ impl Op for ChannelLayerNorm {
         expect_inputs(op, inputs.len(), 2, 3)?;
         let [_, c, _, _] = dims4(inputs[0], op, "x")?;
         non_empty(op, "x", inputs[0])?;
-        check_size(op, inputs[0])?;
+        fits_u32(op, "x", inputs[0])?;
         check_param(op, "scale", inputs[1], &[c])?;
         if inputs.len() > 2 {
             check_param(op, "bias", inputs[2], &[c])?;
@@ -225,8 +211,7 @@ impl Op for ChannelLayerNorm {
         inputs: &[&GpuTensor],
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let [n, c, h, w] = dims4(&inputs[0].shape, "ChannelLayerNorm", "x")?;
         layernorm_dispatch(
             ctx,
@@ -238,8 +223,7 @@ impl Op for ChannelLayerNorm {
         )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let [n, c, h, w] = dims4(&inputs[0].shape, "ChannelLayerNorm", "x")?;
         let bias = inputs.get(2).map(|b| b.data.as_slice());
         Ok(vec![layernorm_cpu(
@@ -280,7 +264,7 @@ impl Op for BatchNorm {
             ));
         }
         non_empty(op, "x", x)?;
-        check_size(op, x)?;
+        fits_u32(op, "x", x)?;
         for (i, name) in BN_INPUTS.iter().enumerate().skip(1) {
             if inputs[i] != [x[1]] {
                 return Err(Error::shape(
@@ -299,8 +283,7 @@ impl Op for BatchNorm {
         inputs: &[&GpuTensor],
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let x = &inputs[0].shape;
         let total = numel(x) as u32;
         let params = BnParams {
@@ -323,8 +306,7 @@ impl Op for BatchNorm {
         Ok(Prepared::one(d))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let x = inputs[0];
         let (c, inner) = (x.shape[1], numel(&x.shape[2..]));
         let [s, b, m, v] = [

@@ -3,10 +3,12 @@
 //! (the row maximum is subtracted before `exp`).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use std::sync::Arc;
+
+use crate::gpu::{Context, Pipeline};
+use crate::ops::{expect_inputs, fits_u32, non_empty, Op, Prepared};
 use crate::shader;
-use crate::tensor::{numel, shape_str, GpuTensor, Tensor};
+use crate::tensor::{numel, GpuTensor, Tensor};
 
 const WG: u32 = 64;
 
@@ -31,6 +33,35 @@ pub fn split_at_axis(shape: &[usize], axis: usize) -> (usize, usize, usize) {
         shape[axis],
         numel(&shape[axis + 1..]),
     )
+}
+
+crate::wgsl_struct! {
+    /// The uniform of the one-value-a-row kernels (argmax.wgsl, softmax.wgsl).
+    pub(crate) struct RowParams {
+        rows: u32,
+        len: u32,
+        inner: u32,
+        _pad: u32,
+    }
+}
+
+/// The one dispatch of a `common/rows.wgsl` kernel without extra parameters (ArgMax, Softmax):
+/// `x` viewed as [outer, len, inner], one invocation per (outer, inner) row, WG a workgroup.
+pub(crate) fn rows_dispatch(
+    ctx: &Context,
+    label: &str,
+    pipeline: &Arc<Pipeline>,
+    [x, y]: [&GpuTensor; 2],
+    (outer, len, inner): (usize, usize, usize),
+) -> Result<Prepared> {
+    let rows = (outer * inner) as u32;
+    let params = RowParams {
+        rows,
+        len: len as u32,
+        inner: inner as u32,
+        _pad: 0,
+    };
+    Prepared::single(ctx, label, pipeline, &[x, y], &params, rows.div_ceil(WG))
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -70,15 +101,6 @@ impl Softmax {
     }
 }
 
-crate::wgsl_struct! {
-    pub(crate) struct SoftmaxParams {
-        rows: u32,
-        len: u32,
-        inner: u32,
-        _pad: u32,
-    }
-}
-
 impl Op for Softmax {
     fn name(&self) -> &str {
         self.op_name()
@@ -86,14 +108,7 @@ impl Op for Softmax {
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs(self.op_name(), inputs.len(), 1, 1)?;
         non_empty(self.op_name(), "x", inputs[0])?;
-        if numel(inputs[0]) > u32::MAX as usize {
-            return Err(Error::shape(
-                self.op_name(),
-                "x",
-                "fewer than 2^32 elements",
-                shape_str(inputs[0]),
-            ));
-        }
+        fits_u32(self.op_name(), "x", inputs[0])?;
         self.layout(inputs[0])?;
         Ok(vec![inputs[0].to_vec()])
     }
@@ -104,27 +119,10 @@ impl Op for Softmax {
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
         self.output_shapes(&[&inputs[0].shape])?;
-        let (outer, len, inner) = self.layout(&inputs[0].shape)?;
-        let rows = (outer * inner) as u32;
-        let p = ctx.pipeline(
-            &shader!("softmax"),
-            "main",
-            &[("LOG", self.log as u32 as f64)],
-        )?;
-        let params = SoftmaxParams {
-            rows,
-            len: len as u32,
-            inner: inner as u32,
-            _pad: 0,
-        };
-        let d = ctx.dispatch(
-            self.op_name(),
-            &p,
-            &[inputs[0], outputs[0]],
-            &params_bytes(&params),
-            grid(rows.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+        let layout = self.layout(&inputs[0].shape)?;
+        let consts = [("LOG", self.log as u32 as f64)];
+        let p = ctx.pipeline(&shader!("softmax"), "main", &consts)?;
+        rows_dispatch(ctx, self.op_name(), &p, [inputs[0], outputs[0]], layout)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

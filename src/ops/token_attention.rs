@@ -12,9 +12,9 @@
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::token_attention_gen;
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{expect_inputs, fits_u32, non_empty, params_bytes, shapes, Op, Prepared};
 use crate::shader;
-use crate::tensor::{numel, shape_str, GpuTensor, Tensor};
+use crate::tensor::{shape_str, GpuTensor, Tensor};
 
 /// Output vec4s one workgroup accumulates (the shader's named registers).
 const CHUNK4: usize = 8;
@@ -78,14 +78,7 @@ impl TokenAttention {
                 format!("{} heads do not divide the {c} channels of `q`", self.heads),
             ));
         }
-        if numel(inputs[0]) > u32::MAX as usize {
-            return Err(Error::shape(
-                op,
-                "q",
-                "fewer than 2^32 elements",
-                shape_str(inputs[0]),
-            ));
-        }
+        fits_u32(op, "q", inputs[0])?;
         Ok((n, t, tk, c, c / self.heads))
     }
 }
@@ -104,8 +97,7 @@ impl Op for TokenAttention {
         inputs: &[&GpuTensor],
         outputs: &[&GpuTensor],
     ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let (n, t, tk, c, d) = self.dims(&shapes)?;
+        let (n, t, tk, c, d) = self.dims(&shapes(inputs))?;
         if outputs[0].shape != inputs[0].shape {
             return Err(Error::shape(
                 "TokenAttention",
@@ -175,8 +167,7 @@ impl Op for TokenAttention {
     /// The reference: scores materialized, softmax with the max subtracted, then the weighted
     /// sum (in f64).
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let (n, t, tk, c, d) = self.dims(&shapes)?;
+        let (n, t, tk, c, d) = self.dims(&shapes(inputs))?;
         let (q, k, v) = (&inputs[0].data, &inputs[1].data, &inputs[2].data);
         let mut out = vec![0f32; n * t * c];
         let mut s = vec![0f64; tk];

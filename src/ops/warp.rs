@@ -23,9 +23,9 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{expect_inputs, fits_u32, non_empty, params_bytes, Op, Prepared};
 use crate::shader;
-use crate::tensor::{dims4, numel, shape_str, GpuTensor, Tensor};
+use crate::tensor::{dims4, shape_str, GpuTensor, Tensor};
 
 const WG: u32 = 64;
 
@@ -137,18 +137,6 @@ crate::wgsl_struct! {
     }
 }
 
-fn check_u32(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
-    if numel(shape) > u32::MAX as usize {
-        return Err(Error::shape(
-            op,
-            tensor,
-            "fewer than 2^32 elements",
-            shape_str(shape),
-        ));
-    }
-    Ok(())
-}
-
 #[allow(clippy::too_many_arguments)]
 fn warp_dispatch(
     ctx: &Context,
@@ -214,8 +202,8 @@ impl Op for IpmWarp {
             ));
         }
         let out = vec![b, c, self.out_h, self.out_w];
-        check_u32("IpmWarp", "output", &out)?;
-        check_u32("IpmWarp", "x", inputs[0])?;
+        fits_u32("IpmWarp", "output", &out)?;
+        fits_u32("IpmWarp", "x", inputs[0])?;
         Ok(vec![out])
     }
     fn prepare(
@@ -298,8 +286,8 @@ impl Op for GridSample {
         }
         non_empty("GridSample", "grid", g)?;
         let out = vec![n, c, g[1], g[2]];
-        check_u32("GridSample", "output", &out)?;
-        check_u32("GridSample", "x", inputs[0])?;
+        fits_u32("GridSample", "output", &out)?;
+        fits_u32("GridSample", "x", inputs[0])?;
         Ok(vec![out])
     }
     fn prepare(
