@@ -6,9 +6,9 @@
 use crate::error::Result;
 use crate::gpu::Context;
 use crate::ops::softmax::{normalize_axis, rows_dispatch, split_at_axis};
-use crate::ops::{expect_inputs, fits_u32, non_empty, Op, Prepared};
+use crate::ops::{expect_inputs, fits_u32, non_empty, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{DType, GpuTensor, Tensor};
+use crate::tensor::{DType, Tensor};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ArgMax {
@@ -63,12 +63,7 @@ impl Op for ArgMax {
     fn output_dtype(&self, _i: usize) -> DType {
         DType::U32
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.output_shapes(&[&inputs[0].shape])?;
         let a = normalize_axis(self.op_name(), self.axis, inputs[0].shape.len())?;
         let layout = split_at_axis(&inputs[0].shape, a);

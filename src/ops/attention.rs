@@ -25,8 +25,8 @@
 //! in `prepare` and kept in `Prepared.keep`.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, shapes, Op, Prepared};
+use crate::gpu::Context;
+use crate::ops::{dispatch_grid, expect_inputs, non_empty, shapes, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{dims4, numel, shape_str, DType, GpuTensor, Tensor};
 
@@ -178,12 +178,7 @@ impl Op for WindowAttention {
         }
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.output_shapes(&shapes(inputs))?;
         let [n, c, h, w] = dims4(&inputs[0].shape, "WindowAttention", "x")?;
         let (hw, d) = (h * w, c / self.heads);
@@ -219,8 +214,7 @@ impl Op for WindowAttention {
                 groups: (n * oblocks * pchunks) as u32,
                 _pad: [0; 2],
             };
-            let groups = grid(params.groups);
-            ctx.dispatch(label, &pipe, &bufs, &params_bytes(&params), groups)
+            dispatch_grid(ctx, label, &pipe, &bufs, &params, params.groups)
         };
         let rows = 3 * self.heads * d4;
         prepared.dispatches.push(project(
@@ -268,12 +262,13 @@ impl Op for WindowAttention {
             groups: (n * self.heads * (hp / self.window) * (wp / self.window) * chunks) as u32,
             _pad: 0,
         };
-        let d2 = ctx.dispatch(
+        let d2 = dispatch_grid(
+            ctx,
             "WindowAttention core",
             &core,
             &[&qkv, &attn],
-            &params_bytes(&cp),
-            grid(cp.groups),
+            &cp,
+            cp.groups,
         )?;
         prepared.dispatches.push(d2);
 

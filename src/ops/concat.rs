@@ -4,11 +4,11 @@
 //! axis contribute nothing (ONNX allows them). Words are copied bit-exactly (f32/u32/i32).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::softmax::normalize_axis;
-use crate::ops::{fits_u32, non_empty, params_bytes, shapes, Op, Prepared};
+use crate::ops::{dispatch_grid, fits_u32, non_empty, shapes, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
+use crate::tensor::{numel, shape_str, DType, Tensor};
 
 const WG: u32 = 256;
 /// concat_run.wgsl's workgroup size (each invocation copies 16 words).
@@ -67,12 +67,7 @@ impl Op for Concat {
         // The executor passes inputs' dtype through; f32 is the default for a standalone call.
         DType::F32
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let out = self.output_shapes(&shapes(inputs))?.remove(0);
         if outputs[0].shape != out {
             return Err(Error::shape(
@@ -120,12 +115,13 @@ impl Op for Concat {
                 } else {
                     (&p, params, n.div_ceil(WG))
                 };
-                prepared.dispatches.push(ctx.dispatch(
+                prepared.dispatches.push(dispatch_grid(
+                    ctx,
                     "Concat",
                     pipe,
                     &[x, outputs[0]],
-                    &params_bytes(&params),
-                    grid(groups),
+                    &params,
+                    groups,
                 )?);
             }
             offset += x.shape[a];

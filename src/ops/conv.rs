@@ -36,7 +36,10 @@ use crate::error::{Error, Result};
 use crate::gpu::{grid, Context, Pipeline};
 use crate::ops::conv_gen::{self, ConvVariant};
 use crate::ops::elementwise::Unary;
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, shapes, Op, Prepared};
+use crate::ops::{
+    check_output, dispatch_grid, expect_inputs, non_empty, params_bytes, shapes, Op, Prepared,
+    Tensors,
+};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 use std::sync::Arc;
@@ -602,12 +605,7 @@ impl Op for Conv2d {
         Ok(vec![out.to_vec()])
     }
 
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let out = self.output_shapes(&shapes(inputs))?;
         check_output("Conv", outputs, &out[0])?;
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
@@ -717,12 +715,13 @@ impl Op for Conv2d {
         } else {
             w.clone()
         };
-        let d = ctx.dispatch(
+        let d = dispatch_grid(
+            ctx,
             format!("Conv {kernel:?} {}x{}", ws[2], ws[3]),
             &pipe,
             &[x, &wbuf, &bias, resid, y],
-            &params_bytes(&p),
-            grid(groups),
+            &p,
+            groups,
         )?;
         Ok(Prepared {
             dispatches: vec![d],
@@ -823,12 +822,13 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
         total,
     };
     let pipe = ctx.pipeline(&shader!("conv2d_pack"), "main", &[])?;
-    let d = ctx.dispatch(
+    let d = dispatch_grid(
+        ctx,
         "Conv pack weights",
         &pipe,
         &[w, &packed],
-        &params_bytes(&pp),
-        grid(total.div_ceil(64)),
+        &pp,
+        total.div_ceil(64),
     )?;
     ctx.run(&[d])?;
     Ok(packed)

@@ -24,9 +24,11 @@
 //! then).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::conv::{ConvParams, Epilogue, PackParams};
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, shapes, Op, Prepared};
+use crate::ops::{
+    check_output, dispatch_grid, expect_inputs, non_empty, shapes, Op, Prepared, Tensors,
+};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 
@@ -273,12 +275,13 @@ impl ConvTranspose2d {
         let n4 = (n * cout * h * wd / 4) as u32;
         let params = [n4, cout as u32, h as u32, (wd / 4) as u32];
         let pipe = ctx.pipeline(&shader!("pixel_shuffle2x2"), "main", &[])?;
-        prepared.dispatches.push(ctx.dispatch(
+        prepared.dispatches.push(dispatch_grid(
+            ctx,
             "ConvTranspose phases: pixel shuffle",
             &pipe,
             &[&t, y],
-            &params_bytes(&params),
-            grid(n4.div_ceil(64)),
+            &params,
+            n4.div_ceil(64),
         )?);
         keep.extend([cw, cb, t]);
         prepared.keep.extend(keep);
@@ -314,12 +317,7 @@ impl Op for ConvTranspose2d {
         Ok(vec![out.to_vec()])
     }
 
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let out = self.output_shapes(&shapes(inputs))?;
         check_output(OP, outputs, &out[0])?;
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
@@ -374,12 +372,13 @@ impl Op for ConvTranspose2d {
             ConvTransposeKernel::Direct => {
                 p.total = u(os.iter().product());
                 let pipe = ctx.pipeline(&shader!("conv_transpose2d_direct"), "main", &consts)?;
-                ctx.dispatch(
+                dispatch_grid(
+                    ctx,
                     "ConvTranspose direct",
                     &pipe,
                     &[x, w, &bias, resid, y],
-                    &params_bytes(&p),
-                    grid(p.total.div_ceil(wg)),
+                    &p,
+                    p.total.div_ceil(wg),
                 )?
             }
             ConvTransposeKernel::Phases => unreachable!("prepared above"),
@@ -390,12 +389,13 @@ impl Op for ConvTranspose2d {
                 let packed = pack_weights(ctx, w, ws)?;
                 keep.push(packed.clone());
                 let pipe = ctx.pipeline(&shader!("conv_transpose2d_k2s2"), "main", &consts)?;
-                ctx.dispatch(
+                dispatch_grid(
+                    ctx,
                     "ConvTranspose k2s2",
                     &pipe,
                     &[x, &packed, &bias, resid, y],
-                    &params_bytes(&p),
-                    grid(p.total),
+                    &p,
+                    p.total,
                 )?
             }
             ConvTransposeKernel::S2 => {
@@ -419,12 +419,13 @@ impl Op for ConvTranspose2d {
                 } else {
                     ctx.pipeline(&shader!("conv_transpose2d_s2"), "main", &consts)?
                 };
-                ctx.dispatch(
+                dispatch_grid(
+                    ctx,
                     "ConvTranspose s2",
                     &pipe,
                     &[x, &packed, &bias, resid, y],
-                    &params_bytes(&p),
-                    grid(p.total),
+                    &p,
+                    p.total,
                 )?
             }
         };
@@ -507,12 +508,13 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
     };
     // conv2d_pack.wgsl, reading the [Cin, Cout, ...] order.
     let pipe = ctx.pipeline(&shader!("conv2d_pack"), "main", &[("TRANSPOSE", 1.0)])?;
-    let d = ctx.dispatch(
+    let d = dispatch_grid(
+        ctx,
         "ConvTranspose pack weights",
         &pipe,
         &[w, &packed],
-        &params_bytes(&pp),
-        grid((total as u32).div_ceil(64)),
+        &pp,
+        (total as u32).div_ceil(64),
     )?;
     ctx.run(&[d])?;
     Ok(packed)

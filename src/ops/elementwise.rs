@@ -2,10 +2,10 @@
 //! and binary arithmetic with numpy broadcasting (Add, Sub, Mul, Div, Pow, Max, Min).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::gpu::Context;
+use crate::ops::{dispatch_grid, expect_inputs, non_empty, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, GpuTensor, Tensor};
+use crate::tensor::{numel, Tensor};
 
 const WG: u32 = 256;
 /// unary.wgsl's and binary.wgsl's `main_v4` workgroup size (4 vec4s per invocation).
@@ -136,12 +136,7 @@ impl Op for Unary {
         non_empty("Unary", "x", inputs[0])?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let (code, alpha, beta) = self.code();
         let numel = inputs[0].numel();
         // Whole vec4s: the vec4 entry, 16 elements per invocation (a quarter of the loads).
@@ -159,12 +154,13 @@ impl Op for Unary {
             beta,
             _pad: 0,
         };
-        let d = ctx.dispatch(
+        let d = dispatch_grid(
+            ctx,
             format!("{self:?}"),
             &p,
             &[inputs[0], outputs[0]],
-            &params_bytes(&params),
-            grid(groups),
+            &params,
+            groups,
         )?;
         Ok(Prepared::one(d))
     }
@@ -260,12 +256,7 @@ impl Op for Binary {
         }
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let out = &outputs[0].shape;
         if inputs[0].shape == *out && inputs[1].shape == *out && numel(out) % 4 == 0 {
             // Same shapes, whole vec4s: the vec4 entry (a quarter of the loads, no decode).
@@ -279,12 +270,13 @@ impl Op for Binary {
                 b_strides: [0; MAX_RANK],
             };
             let p = ctx.pipeline(&shader!("binary"), "main_v4", &[("OP", self.code() as f64)])?;
-            let d = ctx.dispatch(
+            let d = dispatch_grid(
+                ctx,
                 format!("{self:?}"),
                 &p,
                 &[inputs[0], inputs[1], outputs[0]],
-                &params_bytes(&params),
-                grid(n4.div_ceil(4 * UNARY_V4_WG)),
+                &params,
+                n4.div_ceil(4 * UNARY_V4_WG),
             )?;
             return Ok(Prepared::one(d));
         }
@@ -311,12 +303,13 @@ impl Op for Binary {
             "main",
             &[("OP", self.code() as f64), ("RUN", run as f64)],
         )?;
-        let d = ctx.dispatch(
+        let d = dispatch_grid(
+            ctx,
             format!("{self:?}"),
             &p,
             &[inputs[0], inputs[1], outputs[0]],
-            &params_bytes(&params),
-            grid(params.n.div_ceil(WG)),
+            &params,
+            params.n.div_ceil(WG),
         )?;
         Ok(Prepared::one(d))
     }

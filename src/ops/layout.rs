@@ -3,8 +3,8 @@
 //! the CPU twins and constant folding (which runs it on int64 data too).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::{params_bytes, Op, Prepared};
+use crate::gpu::Context;
+use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, DType, GpuTensor, Tensor};
 
@@ -185,13 +185,7 @@ fn copy_dispatch(
         p.dst_strides[k] = dst as i32;
     }
     let pipe = ctx.pipeline(&shader!("strided_copy"), "main", &[("RUN", run as f64)])?;
-    ctx.dispatch(
-        label,
-        &pipe,
-        &[src, dst],
-        &params_bytes(&p),
-        grid(invocations.div_ceil(WG)),
-    )
+    dispatch_grid(ctx, label, &pipe, &[src, dst], &p, invocations.div_ceil(WG))
 }
 
 crate::wgsl_struct! {
@@ -256,12 +250,13 @@ fn transpose4_dispatch(
         _p: [0; 2],
     };
     let pipe = ctx.pipeline(&shader!("transpose4"), "main", &[])?;
-    Ok(Some(ctx.dispatch(
+    Ok(Some(dispatch_grid(
+        ctx,
         label,
         &pipe,
         &[src, dst],
-        &params_bytes(&params),
-        grid(params.copy.n.div_ceil(64)),
+        &params,
+        params.copy.n.div_ceil(64),
     )?))
 }
 
@@ -301,13 +296,7 @@ fn block_dispatch(
         _p: [0; 2],
     };
     let pipe = ctx.pipeline(&shader!("block_copy"), "main", &[])?;
-    ctx.dispatch(
-        label,
-        &pipe,
-        &[src, dst],
-        &params_bytes(&p),
-        grid((n as u32).div_ceil(WG)),
-    )
+    dispatch_grid(ctx, label, &pipe, &[src, dst], &p, (n as u32).div_ceil(WG))
 }
 
 /// A strided read that is `outer` contiguous blocks: (outer, chunk, base, block stride).
@@ -439,12 +428,7 @@ impl Op for StridedCopy {
         crate::ops::expect_inputs(self.name(), inputs.len(), 1, 1)?;
         Ok(vec![self.plan(inputs[0])?.shape])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let plan = self.plan(&inputs[0].shape)?;
         if numel(&plan.shape) == 0 {
             return Ok(Prepared::default());
@@ -548,12 +532,7 @@ impl Op for Gather {
         out.extend(&x[self.axis + 1..]);
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         let idx: Vec<u32> = self
             .normalized(x[self.axis])?
@@ -575,12 +554,13 @@ impl Op for Gather {
             inner: x[self.axis + 1..].iter().product::<usize>().max(1) as u32,
         };
         let pipe = ctx.pipeline(&shader!("gather"), "main", &[])?;
-        let d = ctx.dispatch(
+        let d = dispatch_grid(
+            ctx,
             "Gather",
             &pipe,
             &[inputs[0], &idx_t, outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
+            &p,
+            n.div_ceil(WG),
         )?;
         Ok(Prepared {
             dispatches: vec![d],

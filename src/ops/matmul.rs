@@ -12,11 +12,13 @@
 //! output shape, when `epilogue.residual`)]. `Gemm`: [a, b, (c, when `c`), (residual)].
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::conv::Epilogue;
 use crate::ops::elementwise::{broadcast_shape, broadcast_strides};
 use crate::ops::matmul_gen;
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, shapes, Op, Prepared};
+use crate::ops::{
+    check_output, dispatch_grid, expect_inputs, non_empty, shapes, Op, Prepared, Tensors,
+};
 use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
 
@@ -384,12 +386,13 @@ fn shared_b(
         ("WG", SG_WG as f64),
     ];
     let pipe = ctx.pipeline(&crate::ops::matmul_sg(), "main", &consts)?;
-    let d = ctx.dispatch(
+    let d = dispatch_grid(
+        ctx,
         format!("MatMul sg {}x{}x{} x{rows} rows", plan.m, plan.n, plan.k),
         &pipe,
         &bindings,
-        &params_bytes(&p),
-        grid(total.div_ceil(SG_WG)),
+        &p,
+        total.div_ceil(SG_WG),
     )?;
     Ok(Prepared::one(d))
 }
@@ -487,7 +490,7 @@ fn prepare_plan(
     };
     let pipe = ctx.pipeline(&shader, "main", &consts)?;
     let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
-    let d = ctx.dispatch(label, &pipe, &bindings, &params_bytes(&p), grid(groups))?;
+    let d = dispatch_grid(ctx, label, &pipe, &bindings, &p, groups)?;
     Ok(Prepared::one(d))
 }
 
@@ -545,8 +548,8 @@ macro_rules! planned_op {
             fn prepare(
                 &self,
                 ctx: &Context,
-                inputs: &[&GpuTensor],
-                outputs: &[&GpuTensor],
+                inputs: &Tensors,
+                outputs: &Tensors,
             ) -> Result<Prepared> {
                 let plan = self.plan(&shapes(inputs))?;
                 prepare_plan(ctx, $name, &plan, &self.epilogue, inputs, outputs)

@@ -55,19 +55,6 @@ impl Prepared {
             keep: Vec::new(),
         }
     }
-
-    /// The whole of a single-kernel op's `prepare`: one [`dispatch_grid`].
-    pub fn single<P: bytemuck::Pod>(
-        ctx: &Context,
-        label: impl Into<String>,
-        pipeline: &Arc<Pipeline>,
-        buffers: &[&GpuTensor],
-        params: &P,
-        groups: u32,
-    ) -> Result<Prepared> {
-        let d = dispatch_grid(ctx, label, pipeline, buffers, params, groups);
-        Ok(Prepared::one(d?))
-    }
 }
 
 /// The dispatch almost every kernel makes: `pipeline` over `buffers` with `params` as its
@@ -111,6 +98,10 @@ pub fn shapes<'a, T: Shaped>(tensors: &[&'a T]) -> Vec<&'a [usize]> {
     tensors.iter().map(|t| t.shape()).collect()
 }
 
+/// Tensors as `prepare` is handed them (its inputs, its outputs), in the op's order; named so
+/// that every op's `prepare` signature reads as one line.
+pub type Tensors<'a> = [&'a GpuTensor];
+
 /// The interface every GPU op implements; the graph executor drives ops through it.
 pub trait Op {
     /// Op name used in errors and profiles, e.g. `Conv`.
@@ -125,12 +116,7 @@ pub trait Op {
     }
 
     /// Builds the dispatches that compute `outputs` from `inputs` (called once per plan).
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared>;
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared>;
 
     /// The CPU reference. Index outputs (argmax) are returned as exact f32 values.
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>>;

@@ -4,9 +4,11 @@
 //! most BatchNorms are folded into the preceding Conv at import).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::softmax::normalize_axis;
-use crate::ops::{expect_inputs, fits_u32, non_empty, params_bytes, shapes, Op, Prepared};
+use crate::ops::{
+    dispatch_grid, expect_inputs, fits_u32, non_empty, shapes, Op, Prepared, Tensors,
+};
 use crate::shader;
 use crate::tensor::{dims4, numel, shape_str, GpuTensor, Tensor};
 
@@ -96,12 +98,13 @@ fn layernorm_dispatch(
         inner: inner as u32,
         eps,
     };
-    let d = ctx.dispatch(
+    let d = dispatch_grid(
+        ctx,
         label,
         &p,
         &[inputs[0], inputs[1], bias, out],
-        &params_bytes(&params),
-        grid(rows.div_ceil(wg)),
+        &params,
+        rows.div_ceil(wg),
     )?;
     Ok(Prepared::one(d))
 }
@@ -160,12 +163,7 @@ impl Op for LayerNorm {
         }
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.output_shapes(&shapes(inputs))?;
         layernorm_dispatch(
             ctx,
@@ -205,12 +203,7 @@ impl Op for ChannelLayerNorm {
         }
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.output_shapes(&shapes(inputs))?;
         let [n, c, h, w] = dims4(&inputs[0].shape, "ChannelLayerNorm", "x")?;
         layernorm_dispatch(
@@ -277,12 +270,7 @@ impl Op for BatchNorm {
         }
         Ok(vec![x.to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.output_shapes(&shapes(inputs))?;
         let x = &inputs[0].shape;
         let total = numel(x) as u32;
@@ -296,12 +284,13 @@ impl Op for BatchNorm {
         let bufs = [
             inputs[0], inputs[1], inputs[2], inputs[3], inputs[4], outputs[0],
         ];
-        let d = ctx.dispatch(
+        let d = dispatch_grid(
+            ctx,
             "BatchNormalization",
             &p,
             &bufs,
-            &params_bytes(&params),
-            grid(total.div_ceil(BN_WG)),
+            &params,
+            total.div_ceil(BN_WG),
         )?;
         Ok(Prepared::one(d))
     }

@@ -2,10 +2,10 @@
 //! count_include_pad); output sizes come from the graph's shape inference (ceil_mode included).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::{params_bytes, Op, Prepared};
+use crate::gpu::Context;
+use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, GpuTensor, Tensor};
+use crate::tensor::{numel, Tensor};
 
 const WG: u32 = 64;
 
@@ -114,12 +114,7 @@ impl Op for Pool {
         out.extend(&self.out_spatial);
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let d = self.dims(&inputs[0].shape)?;
         let n = outputs[0].numel() as u32;
         let p = PoolParams {
@@ -141,12 +136,13 @@ impl Op for Pool {
         };
         let max = matches!(self.kind, PoolKind::Max) as u32;
         let pipe = ctx.pipeline(&shader!("pool"), "main", &[("MAX", max as f64)])?;
-        let dsp = ctx.dispatch(
+        let dsp = dispatch_grid(
+            ctx,
             self.name(),
             &pipe,
             &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
+            &p,
+            n.div_ceil(WG),
         )?;
         Ok(Prepared::one(dsp))
     }

@@ -1,11 +1,11 @@
 //! ReduceMean over any set of axes (GlobalAveragePool is ReduceMean over the spatial axes).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::layout::strides;
-use crate::ops::{params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, GpuTensor, Tensor};
+use crate::tensor::{numel, Tensor};
 
 const WG: u32 = 64;
 const MAX_RANK: usize = 8;
@@ -75,12 +75,7 @@ impl Op for ReduceMean {
                 .collect()
         }])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         let (kept, red) = self.split(x)?;
         let st = strides(x);
@@ -99,12 +94,13 @@ impl Op for ReduceMean {
             p.strides[k] = st[k] as u32;
         }
         let pipe = ctx.pipeline(&shader!("reduce"), "main", &[])?;
-        let d = ctx.dispatch(
+        let d = dispatch_grid(
+            ctx,
             "ReduceMean",
             &pipe,
             &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid(p.n.div_ceil(WG)),
+            &p,
+            p.n.div_ceil(WG),
         )?;
         Ok(Prepared::one(d))
     }
@@ -184,12 +180,7 @@ impl Op for RowStats {
             .map(|i| if i < self.axis { x[i] } else { 1 })
             .collect()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let (rows, len) = self.rows_len(&inputs[0].shape)?;
         let p = StatsParams {
             rows: rows as u32,
@@ -202,12 +193,13 @@ impl Op for RowStats {
             "main",
             &[("INV_STD", self.inv_std as u32 as f64)],
         )?;
-        let d = ctx.dispatch(
+        let d = dispatch_grid(
+            ctx,
             self.name(),
             &pipe,
             &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid((rows as u32).div_ceil(WG)),
+            &p,
+            (rows as u32).div_ceil(WG),
         )?;
         Ok(Prepared::one(d))
     }

@@ -3,11 +3,11 @@
 //! (`taps`) and shared by the shader and the CPU twin.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::layout::strides;
-use crate::ops::{params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, GpuTensor, Tensor};
+use crate::tensor::{numel, Tensor};
 
 const WG: u32 = 64;
 const MAX_RANK: usize = 8;
@@ -284,12 +284,7 @@ impl Op for Resize {
         self.taps(inputs[0])?;
         Ok(vec![self.out_shape.clone()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         let (taps, offs, counts) = self.taps(x)?;
         let idx: Vec<f32> = taps.iter().flat_map(|t| t.idx).collect();
@@ -342,12 +337,13 @@ impl Op for Resize {
             let n4 = (inputs[0].numel() / 4) as u32;
             let q = [n4, x[r - 2] as u32, (x[r - 1] / 4) as u32, 0];
             let pipe = ctx.pipeline(&shader!("resize_nearest2x"), "main", &[])?;
-            let d = ctx.dispatch(
+            let d = dispatch_grid(
+                ctx,
                 "Resize nearest 2x",
                 &pipe,
                 &[inputs[0], outputs[0]],
-                &params_bytes(&q),
-                grid(n4.div_ceil(WG)),
+                &q,
+                n4.div_ceil(WG),
             )?;
             return Ok(Prepared {
                 dispatches: vec![d],
@@ -369,12 +365,13 @@ impl Op for Resize {
                 _p: [0; 2],
             };
             let pipe = ctx.pipeline(&shader!("resize2d"), "main", &[])?;
-            let d = ctx.dispatch(
+            let d = dispatch_grid(
+                ctx,
                 "Resize",
                 &pipe,
                 &[inputs[0], &idx_t, &wts_t, outputs[0]],
-                &params_bytes(&q),
-                grid(p.n.div_ceil(WG)),
+                &q,
+                p.n.div_ceil(WG),
             )?;
             return Ok(Prepared {
                 dispatches: vec![d],
@@ -382,12 +379,13 @@ impl Op for Resize {
             });
         }
         let pipe = ctx.pipeline(&shader!("resize"), "main", &[])?;
-        let d = ctx.dispatch(
+        let d = dispatch_grid(
+            ctx,
             "Resize",
             &pipe,
             &[inputs[0], &idx_t, &wts_t, outputs[0]],
-            &params_bytes(&p),
-            grid(p.n.div_ceil(WG)),
+            &p,
+            p.n.div_ceil(WG),
         )?;
         Ok(Prepared {
             dispatches: vec![d],

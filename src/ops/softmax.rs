@@ -6,7 +6,7 @@ use crate::error::{Error, Result};
 use std::sync::Arc;
 
 use crate::gpu::{Context, Pipeline};
-use crate::ops::{expect_inputs, fits_u32, non_empty, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, fits_u32, non_empty, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
 
@@ -61,7 +61,7 @@ pub(crate) fn rows_dispatch(
         inner: inner as u32,
         _pad: 0,
     };
-    Prepared::single(ctx, label, pipeline, &[x, y], &params, rows.div_ceil(WG))
+    dispatch_grid(ctx, label, pipeline, &[x, y], &params, rows.div_ceil(WG)).map(Prepared::one)
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -112,12 +112,7 @@ impl Op for Softmax {
         self.layout(inputs[0])?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.output_shapes(&[&inputs[0].shape])?;
         let layout = self.layout(&inputs[0].shape)?;
         let consts = [("LOG", self.log as u32 as f64)];

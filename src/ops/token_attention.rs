@@ -10,11 +10,13 @@
 //! efficient self-attention). Output [n, t, C]: per row block and head, softmax((q k^T) * scale) v.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::token_attention_gen;
-use crate::ops::{expect_inputs, fits_u32, non_empty, params_bytes, shapes, Op, Prepared};
+use crate::ops::{
+    dispatch_grid, expect_inputs, fits_u32, non_empty, shapes, Op, Prepared, Tensors,
+};
 use crate::shader;
-use crate::tensor::{shape_str, GpuTensor, Tensor};
+use crate::tensor::{shape_str, Tensor};
 
 /// Output vec4s one workgroup accumulates (the shader's named registers).
 const CHUNK4: usize = 8;
@@ -91,12 +93,7 @@ impl Op for TokenAttention {
         self.dims(inputs)?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let (n, t, tk, c, d) = self.dims(&shapes(inputs))?;
         if outputs[0].shape != inputs[0].shape {
             return Err(Error::shape(
@@ -155,12 +152,13 @@ impl Op for TokenAttention {
             tk: tk as u32,
             _pad: [0; 3],
         };
-        let dsp = ctx.dispatch(
+        let dsp = dispatch_grid(
+            ctx,
             "TokenAttention",
             &pipeline,
             &[inputs[0], inputs[1], inputs[2], outputs[0]],
-            &params_bytes(&params),
-            grid(groups as u32),
+            &params,
+            groups as u32,
         )?;
         Ok(Prepared::one(dsp))
     }

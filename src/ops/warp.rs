@@ -22,8 +22,8 @@
 //! all B cameras.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, fits_u32, non_empty, params_bytes, Op, Prepared};
+use crate::gpu::Context;
+use crate::ops::{dispatch_grid, expect_inputs, fits_u32, non_empty, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{dims4, shape_str, GpuTensor, Tensor};
 
@@ -173,12 +173,13 @@ fn warp_dispatch(
         h_stride,
         total,
     };
-    let d = ctx.dispatch(
+    let d = dispatch_grid(
+        ctx,
         label,
         &pipeline,
         &[x, coords, out],
-        &params_bytes(&params),
-        grid(total.div_ceil(WG)),
+        &params,
+        total.div_ceil(WG),
     )?;
     Ok(Prepared::one(d))
 }
@@ -206,12 +207,7 @@ impl Op for IpmWarp {
         fits_u32("IpmWarp", "x", inputs[0])?;
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
         if outputs[0].shape != shapes[0] {
             return Err(Error::shape(
@@ -290,12 +286,7 @@ impl Op for GridSample {
         fits_u32("GridSample", "x", inputs[0])?;
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
         if outputs[0].shape != shapes[0] {
             return Err(Error::shape(
