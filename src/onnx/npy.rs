@@ -67,28 +67,25 @@ pub fn write(path: &Path, t: &HostTensor) -> Result<()> {
     let io = |e: std::io::Error| Error::io(path, e);
     let mut w = BufWriter::new(file);
     match &t.data {
-        Data::F32(v) => {
-            let mut n = npyz::WriteOptions::<f32>::new()
-                .default_dtype()
-                .shape(&shape)
-                .writer(&mut w)
-                .begin_nd()
-                .map_err(io)?;
-            n.extend(v.iter().copied()).map_err(io)?;
-            n.finish().map_err(io)?;
-        }
-        Data::I64(v) => {
-            let mut n = npyz::WriteOptions::<i64>::new()
-                .default_dtype()
-                .shape(&shape)
-                .writer(&mut w)
-                .begin_nd()
-                .map_err(io)?;
-            n.extend(v.iter().copied()).map_err(io)?;
-            n.finish().map_err(io)?;
-        }
+        Data::F32(v) => write_array(&mut w, &shape, v),
+        Data::I64(v) => write_array(&mut w, &shape, v),
     }
-    Ok(())
+    .map_err(io)
+}
+
+/// One .npy array of `v` in `T`'s own dtype.
+fn write_array<T: npyz::AutoSerialize + Copy>(
+    w: &mut impl std::io::Write,
+    shape: &[u64],
+    v: &[T],
+) -> std::io::Result<()> {
+    let mut n = npyz::WriteOptions::<T>::new()
+        .default_dtype()
+        .shape(shape)
+        .writer(w)
+        .begin_nd()?;
+    n.extend(v.iter().copied())?;
+    n.finish()
 }
 
 /// A graph output name as a file name: characters outside [A-Za-z0-9._-] become `_`.

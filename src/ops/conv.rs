@@ -530,42 +530,22 @@ fn conv_pipeline(
     ow: usize,
 ) -> Result<Arc<Pipeline>> {
     let base = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
+    // The uniform-weight kernels are specialized on the kernel size too (row8 on the left pad).
+    let sized = [
+        base[0],
+        base[1],
+        base[2],
+        ("KH", kh as f64),
+        ("KW", kw as f64),
+    ];
     match kernel {
-        ConvKernel::Row8 => ctx.pipeline(
-            &shader!("conv2d_row8"),
-            "main",
-            &[
-                base[0],
-                base[1],
-                base[2],
-                ("KH", kh as f64),
-                ("KW", kw as f64),
-                ("PL", pl as f64),
-            ],
-        ),
+        ConvKernel::Row8 => {
+            let row8 = [sized.as_slice(), &[("PL", pl as f64)]].concat();
+            ctx.pipeline(&shader!("conv2d_row8"), "main", &row8)
+        }
         ConvKernel::Direct => ctx.pipeline(&shader!("conv2d_direct"), "main", &base),
-        ConvKernel::Tiled => ctx.pipeline(
-            &shader!("conv2d_tiled"),
-            "main",
-            &[
-                base[0],
-                base[1],
-                base[2],
-                ("KH", kh as f64),
-                ("KW", kw as f64),
-            ],
-        ),
-        ConvKernel::Grouped => ctx.pipeline(
-            &shader!("conv2d_grouped"),
-            "main",
-            &[
-                base[0],
-                base[1],
-                base[2],
-                ("KH", kh as f64),
-                ("KW", kw as f64),
-            ],
-        ),
+        ConvKernel::Tiled => ctx.pipeline(&shader!("conv2d_tiled"), "main", &sized),
+        ConvKernel::Grouped => ctx.pipeline(&shader!("conv2d_grouped"), "main", &sized),
         // The generated kernels, from conv_gen's table.
         generated => match generated.variant(ow) {
             Some(v) => ctx.pipeline(&v.shader(), "main", &base),

@@ -154,15 +154,15 @@ impl Op for Unary {
             beta,
             _pad: 0,
         };
-        let d = dispatch_grid(
+        dispatch_grid(
             ctx,
             format!("{self:?}"),
             &p,
             &[inputs[0], outputs[0]],
             &params,
             groups,
-        )?;
-        Ok(Prepared::one(d))
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
@@ -303,15 +303,15 @@ impl Op for Binary {
             "main",
             &[("OP", self.code() as f64), ("RUN", run as f64)],
         )?;
-        let d = dispatch_grid(
+        dispatch_grid(
             ctx,
             format!("{self:?}"),
             &p,
             &[inputs[0], inputs[1], outputs[0]],
             &params,
             params.n.div_ceil(WG),
-        )?;
-        Ok(Prepared::one(d))
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (a, b) = (inputs[0], inputs[1]);

@@ -386,15 +386,15 @@ fn shared_b(
         ("WG", SG_WG as f64),
     ];
     let pipe = ctx.pipeline(&crate::ops::matmul_sg(), "main", &consts)?;
-    let d = dispatch_grid(
+    dispatch_grid(
         ctx,
         format!("MatMul sg {}x{}x{} x{rows} rows", plan.m, plan.n, plan.k),
         &pipe,
         &bindings,
         &p,
         total.div_ceil(SG_WG),
-    )?;
-    Ok(Prepared::one(d))
+    )
+    .map(Prepared::one)
 }
 
 /// matmul_sg's workgroup: two subgroups (lavapipe runs a workgroup as one coroutine over
@@ -490,8 +490,7 @@ fn prepare_plan(
     };
     let pipe = ctx.pipeline(&shader, "main", &consts)?;
     let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
-    let d = dispatch_grid(ctx, label, &pipe, &bindings, &p, groups)?;
-    Ok(Prepared::one(d))
+    dispatch_grid(ctx, label, &pipe, &bindings, &p, groups).map(Prepared::one)
 }
 
 /// The CPU twin of a plan: plain loops in f64.

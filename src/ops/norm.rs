@@ -98,15 +98,15 @@ fn layernorm_dispatch(
         inner: inner as u32,
         eps,
     };
-    let d = dispatch_grid(
+    dispatch_grid(
         ctx,
         label,
         &p,
         &[inputs[0], inputs[1], bias, out],
         &params,
         rows.div_ceil(wg),
-    )?;
-    Ok(Prepared::one(d))
+    )
+    .map(Prepared::one)
 }
 
 fn layernorm_cpu(
@@ -284,15 +284,15 @@ impl Op for BatchNorm {
         let bufs = [
             inputs[0], inputs[1], inputs[2], inputs[3], inputs[4], outputs[0],
         ];
-        let d = dispatch_grid(
+        dispatch_grid(
             ctx,
             "BatchNormalization",
             &p,
             &bufs,
             &params,
             total.div_ceil(BN_WG),
-        )?;
-        Ok(Prepared::one(d))
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         self.output_shapes(&shapes(inputs))?;

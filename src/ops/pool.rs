@@ -136,15 +136,15 @@ impl Op for Pool {
         };
         let max = matches!(self.kind, PoolKind::Max) as u32;
         let pipe = ctx.pipeline(&shader!("pool"), "main", &[("MAX", max as f64)])?;
-        let dsp = dispatch_grid(
+        dispatch_grid(
             ctx,
             self.name(),
             &pipe,
             &[inputs[0], outputs[0]],
             &p,
             n.div_ceil(WG),
-        )?;
-        Ok(Prepared::one(dsp))
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -94,15 +94,15 @@ impl Op for ReduceMean {
             p.strides[k] = st[k] as u32;
         }
         let pipe = ctx.pipeline(&shader!("reduce"), "main", &[])?;
-        let d = dispatch_grid(
+        dispatch_grid(
             ctx,
             "ReduceMean",
             &pipe,
             &[inputs[0], outputs[0]],
             &p,
             p.n.div_ceil(WG),
-        )?;
-        Ok(Prepared::one(d))
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
@@ -193,15 +193,15 @@ impl Op for RowStats {
             "main",
             &[("INV_STD", self.inv_std as u32 as f64)],
         )?;
-        let d = dispatch_grid(
+        dispatch_grid(
             ctx,
             self.name(),
             &pipe,
             &[inputs[0], outputs[0]],
             &p,
             (rows as u32).div_ceil(WG),
-        )?;
-        Ok(Prepared::one(d))
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

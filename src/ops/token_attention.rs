@@ -152,15 +152,15 @@ impl Op for TokenAttention {
             tk: tk as u32,
             _pad: [0; 3],
         };
-        let dsp = dispatch_grid(
+        dispatch_grid(
             ctx,
             "TokenAttention",
             &pipeline,
             &[inputs[0], inputs[1], inputs[2], outputs[0]],
             &params,
             groups as u32,
-        )?;
-        Ok(Prepared::one(dsp))
+        )
+        .map(Prepared::one)
     }
     /// The reference: scores materialized, softmax with the max subtracted, then the weighted
     /// sum (in f64).

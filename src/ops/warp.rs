@@ -23,7 +23,9 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::Context;
-use crate::ops::{dispatch_grid, expect_inputs, fits_u32, non_empty, Op, Prepared, Tensors};
+use crate::ops::{
+    dispatch_grid, expect_inputs, fits_u32, non_empty, shapes, Op, Prepared, Tensors,
+};
 use crate::shader;
 use crate::tensor::{dims4, shape_str, GpuTensor, Tensor};
 
@@ -137,19 +139,26 @@ crate::wgsl_struct! {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The warp.wgsl dispatch both ops make (SOURCE 0: homographies, 1: a sampling grid), after
+/// checking that `prepare` was handed the output `expected`.
 fn warp_dispatch(
     ctx: &Context,
     label: &str,
-    source: u32,
-    mode: Interp,
-    padding: Padding,
-    align: bool,
-    x: &GpuTensor,
-    coords: &GpuTensor,
-    out: &GpuTensor,
-    h_stride: u32,
+    (source, h_stride): (u32, u32),
+    s: Sampler,
+    [x, coords]: [&GpuTensor; 2],
+    outputs: &Tensors,
+    expected: &[usize],
 ) -> Result<Prepared> {
+    let out = outputs[0];
+    if out.shape != expected {
+        return Err(Error::shape(
+            label,
+            "output",
+            shape_str(expected),
+            shape_str(&out.shape),
+        ));
+    }
     let [n, c, hi, wi] = dims4(&x.shape, label, "x")?;
     let [_, _, ho, wo] = dims4(&out.shape, label, "output")?;
     let pipeline = ctx.pipeline(
@@ -157,9 +166,9 @@ fn warp_dispatch(
         "main",
         &[
             ("SOURCE", source as f64),
-            ("MODE", mode.code() as f64),
-            ("PAD", padding.code() as f64),
-            ("ALIGN", align as u32 as f64),
+            ("MODE", s.mode.code() as f64),
+            ("PAD", s.padding.code() as f64),
+            ("ALIGN", s.align_corners as u32 as f64),
         ],
     )?;
     let total = (n * ho * wo) as u32;
@@ -173,16 +182,33 @@ fn warp_dispatch(
         h_stride,
         total,
     };
-    let d = dispatch_grid(
+    dispatch_grid(
         ctx,
         label,
         &pipeline,
         &[x, coords, out],
         &params,
         total.div_ceil(WG),
-    )?;
-    Ok(Prepared::one(d))
+    )
+    .map(Prepared::one)
 }
+
+/// Both warps' sampling attributes, as the CPU twin's sampler and the shader's constants.
+macro_rules! sampler {
+    ($t:ty) => {
+        impl $t {
+            fn sampler(&self) -> Sampler {
+                Sampler {
+                    mode: self.mode,
+                    padding: self.padding,
+                    align_corners: self.align_corners,
+                }
+            }
+        }
+    };
+}
+sampler!(IpmWarp);
+sampler!(GridSample);
 
 impl Op for IpmWarp {
     fn name(&self) -> &str {
@@ -209,27 +235,17 @@ impl Op for IpmWarp {
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
-        if outputs[0].shape != shapes[0] {
-            return Err(Error::shape(
-                "IpmWarp",
-                "output",
-                shape_str(&shapes[0]),
-                shape_str(&outputs[0].shape),
-            ));
-        }
         let bh = self.homographies(&inputs[1].shape, inputs[0].shape[0])?;
         let stride = if bh == 1 { 0 } else { 9 };
+        let (x, h) = (inputs[0], inputs[1]);
         warp_dispatch(
             ctx,
             "IpmWarp",
-            0,
-            self.mode,
-            self.padding,
-            self.align_corners,
-            inputs[0],
-            inputs[1],
-            outputs[0],
-            stride,
+            (0, stride),
+            self.sampler(),
+            [x, h],
+            outputs,
+            &shapes[0],
         )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -238,11 +254,7 @@ impl Op for IpmWarp {
         let [b, c, hi, wi] = dims4(&x.shape, "IpmWarp", "x")?;
         let bh = self.homographies(&h.shape, b)?;
         let (ho, wo) = (self.out_h, self.out_w);
-        let s = Sampler {
-            mode: self.mode,
-            padding: self.padding,
-            align_corners: self.align_corners,
-        };
+        let s = self.sampler();
         let mut out = Tensor::zeros(&shapes[0]);
         for n in 0..b {
             let m = &h.data[if bh == 1 { 0 } else { n * 9 }..][..9];
@@ -288,25 +300,15 @@ impl Op for GridSample {
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
-        if outputs[0].shape != shapes[0] {
-            return Err(Error::shape(
-                "GridSample",
-                "output",
-                shape_str(&shapes[0]),
-                shape_str(&outputs[0].shape),
-            ));
-        }
+        let (x, g) = (inputs[0], inputs[1]);
         warp_dispatch(
             ctx,
             "GridSample",
-            1,
-            self.mode,
-            self.padding,
-            self.align_corners,
-            inputs[0],
-            inputs[1],
-            outputs[0],
-            0,
+            (1, 0),
+            self.sampler(),
+            [x, g],
+            outputs,
+            &shapes[0],
         )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -314,11 +316,7 @@ impl Op for GridSample {
         let (x, g) = (inputs[0], inputs[1]);
         let [n, c, hi, wi] = dims4(&x.shape, "GridSample", "x")?;
         let (ho, wo) = (g.shape[1], g.shape[2]);
-        let s = Sampler {
-            mode: self.mode,
-            padding: self.padding,
-            align_corners: self.align_corners,
-        };
+        let s = self.sampler();
         let mut out = Tensor::zeros(&shapes[0]);
         for b in 0..n {
             let src = &x.data[b * c * hi * wi..][..c * hi * wi];
