@@ -74,6 +74,52 @@ impl Epilogue {
         }
     }
 
+    /// Checks the input count of an op with this epilogue: its two operands, then the bias when
+    /// it has one, then the residual when the epilogue adds one (conv, conv_transpose, matmul).
+    pub(crate) fn expect_inputs(&self, op: &str, bias: bool, got: usize) -> Result<()> {
+        let n = 2 + bias as usize + self.residual.is_some() as usize;
+        expect_inputs(op, got, n, n)
+    }
+
+    /// The convolutions' bias ([Cout]) and residual (the output's shape) checks.
+    pub(crate) fn check_conv_extras(
+        &self,
+        op: &str,
+        bias: bool,
+        inputs: &[&[usize]],
+        out: [usize; 4],
+    ) -> Result<()> {
+        if bias && inputs[2] != [out[1]] {
+            return Err(Error::shape(
+                op,
+                "bias",
+                format!("[{}]", out[1]),
+                format!("{:?}", inputs[2]),
+            ));
+        }
+        self.check_residual(op, inputs, &out)
+    }
+
+    /// With a residual, checks that the last input (the residual) has the output's shape; the
+    /// conv, transposed conv and matmul ops take it last alike.
+    pub(crate) fn check_residual(
+        &self,
+        op: &str,
+        inputs: &[&[usize]],
+        out: &[usize],
+    ) -> Result<()> {
+        let last = inputs[inputs.len() - 1];
+        if self.residual.is_some() && last != out {
+            return Err(Error::shape(
+                op,
+                "residual",
+                format!("{out:?} (the output shape)"),
+                format!("{last:?}"),
+            ));
+        }
+        Ok(())
+    }
+
     /// Override constants and uniform parameters (ACT, RES, alpha, beta) for the shaders.
     pub(crate) fn codes(&self, op: &str) -> Result<(u32, u32, f32, f32)> {
         let (act, alpha, beta) = match self.activation {
@@ -303,10 +349,6 @@ crate::wgsl_struct! {
 }
 
 impl Conv2d {
-    fn n_inputs(&self) -> usize {
-        2 + self.bias as usize + self.epilogue.residual.is_some() as usize
-    }
-
     /// True when the row8 kernel applies: dense, stride 1, dilation 1, input rows of whole
     /// vec4s, and a left pad / kernel width its 16-column row window covers.
     fn row8_fits(&self, x: &[usize], w: &[usize]) -> bool {
@@ -563,25 +605,11 @@ impl Op for Conv2d {
     }
 
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        let n = self.n_inputs();
-        expect_inputs("Conv", inputs.len(), n, n)?;
+        self.epilogue
+            .expect_inputs("Conv", self.bias, inputs.len())?;
         let out = self.output_shape(inputs[0], inputs[1])?;
-        if self.bias && inputs[2] != [out[1]] {
-            return Err(Error::shape(
-                "Conv",
-                "bias",
-                format!("[{}]", out[1]),
-                format!("{:?}", inputs[2]),
-            ));
-        }
-        if self.epilogue.residual.is_some() && inputs[n - 1] != out {
-            return Err(Error::shape(
-                "Conv",
-                "residual",
-                format!("{out:?} (the output shape)"),
-                format!("{:?}", inputs[n - 1]),
-            ));
-        }
+        self.epilogue
+            .check_conv_extras("Conv", self.bias, inputs, out)?;
         Ok(vec![out.to_vec()])
     }
 

@@ -26,9 +26,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::conv::{ConvParams, Epilogue, PackParams};
-use crate::ops::{
-    check_output, dispatch_grid, expect_inputs, non_empty, shapes, Op, Prepared, Tensors,
-};
+use crate::ops::{check_output, dispatch_grid, non_empty, shapes, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 
@@ -84,10 +82,6 @@ impl Default for ConvTranspose2d {
 const OP: &str = "ConvTranspose";
 
 impl ConvTranspose2d {
-    fn n_inputs(&self) -> usize {
-        2 + self.bias as usize + self.epilogue.residual.is_some() as usize
-    }
-
     /// Validates attributes and shapes; returns ([N, Cout, OH, OW], resolved pads [t, l, b, r]).
     pub fn resolve(&self, x: &[usize], w: &[usize]) -> Result<([usize; 4], [usize; 4])> {
         let [n, cin, h, wd] = dims4(x, OP, "x")?;
@@ -295,25 +289,10 @@ impl Op for ConvTranspose2d {
     }
 
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        let n = self.n_inputs();
-        expect_inputs(OP, inputs.len(), n, n)?;
+        self.epilogue.expect_inputs(OP, self.bias, inputs.len())?;
         let (out, _) = self.resolve(inputs[0], inputs[1])?;
-        if self.bias && inputs[2] != [out[1]] {
-            return Err(Error::shape(
-                OP,
-                "bias",
-                format!("[{}]", out[1]),
-                format!("{:?}", inputs[2]),
-            ));
-        }
-        if self.epilogue.residual.is_some() && inputs[n - 1] != out {
-            return Err(Error::shape(
-                OP,
-                "residual",
-                format!("{out:?} (the output shape)"),
-                format!("{:?}", inputs[n - 1]),
-            ));
-        }
+        self.epilogue
+            .check_conv_extras(OP, self.bias, inputs, out)?;
         Ok(vec![out.to_vec()])
     }
 

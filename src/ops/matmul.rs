@@ -16,9 +16,7 @@ use crate::gpu::Context;
 use crate::ops::conv::Epilogue;
 use crate::ops::elementwise::{broadcast_shape, broadcast_strides};
 use crate::ops::matmul_gen;
-use crate::ops::{
-    check_output, dispatch_grid, expect_inputs, non_empty, shapes, Op, Prepared, Tensors,
-};
+use crate::ops::{check_output, dispatch_grid, non_empty, shapes, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
 
@@ -125,13 +123,9 @@ fn c_strides(
 }
 
 impl MatMul {
-    fn n_inputs(&self) -> usize {
-        2 + self.bias as usize + self.epilogue.residual.is_some() as usize
-    }
-
     fn plan(&self, shapes: &[&[usize]]) -> Result<Plan> {
         let op = "MatMul";
-        expect_inputs(op, shapes.len(), self.n_inputs(), self.n_inputs())?;
+        self.epilogue.expect_inputs(op, self.bias, shapes.len())?;
         let (a, b) = (shapes[0], shapes[1]);
         non_empty(op, "a", a)?;
         non_empty(op, "b", b)?;
@@ -194,14 +188,7 @@ impl MatMul {
         } else {
             None
         };
-        if self.epilogue.residual.is_some() && shapes[shapes.len() - 1] != out.as_slice() {
-            return Err(Error::shape(
-                op,
-                "residual",
-                format!("{out:?} (the output shape)"),
-                format!("{:?}", shapes[shapes.len() - 1]),
-            ));
-        }
+        self.epilogue.check_residual(op, shapes, &out)?;
         Ok(Plan {
             a_bs: batch_strides(ab, &sa_all, &batch),
             b_bs: batch_strides(bb, &sb_all, &batch),
@@ -219,14 +206,19 @@ impl MatMul {
     }
 }
 
-impl Gemm {
-    fn n_inputs(&self) -> usize {
-        2 + self.c as usize + self.epilogue.residual.is_some() as usize
+/// (rows, cols) of a 2-D Gemm operand as Gemm reads it: transposed when `trans`.
+fn oriented(s: &[usize], trans: bool) -> (usize, usize) {
+    if trans {
+        (s[1], s[0])
+    } else {
+        (s[0], s[1])
     }
+}
 
+impl Gemm {
     fn plan(&self, shapes: &[&[usize]]) -> Result<Plan> {
         let op = "Gemm";
-        expect_inputs(op, shapes.len(), self.n_inputs(), self.n_inputs())?;
+        self.epilogue.expect_inputs(op, self.c, shapes.len())?;
         let (a, b) = (shapes[0], shapes[1]);
         for (t, s) in [("A", a), ("B", b)] {
             if s.len() != 2 {
@@ -234,16 +226,7 @@ impl Gemm {
             }
             non_empty(op, t, s)?;
         }
-        let (m, k) = if self.trans_a {
-            (a[1], a[0])
-        } else {
-            (a[0], a[1])
-        };
-        let (kb, n) = if self.trans_b {
-            (b[1], b[0])
-        } else {
-            (b[0], b[1])
-        };
+        let ((m, k), (kb, n)) = (oriented(a, self.trans_a), oriented(b, self.trans_b));
         if k != kb {
             return Err(Error::shape(
                 op,
@@ -258,14 +241,7 @@ impl Gemm {
         } else {
             None
         };
-        if self.epilogue.residual.is_some() && shapes[shapes.len() - 1] != out.as_slice() {
-            return Err(Error::shape(
-                op,
-                "residual",
-                format!("{out:?} (the output shape)"),
-                format!("{:?}", shapes[shapes.len() - 1]),
-            ));
-        }
+        self.epilogue.check_residual(op, shapes, &out)?;
         Ok(Plan {
             out,
             batch: vec![],
@@ -633,16 +609,7 @@ impl GraphOp for Gemm {
         if a.len() != 2 || b.len() != 2 {
             return Err(cx.err(format!("A {a:?} and B {b:?} must be 2-D")));
         }
-        let (m, k) = if self.trans_a {
-            (a[1], a[0])
-        } else {
-            (a[0], a[1])
-        };
-        let (k2, n) = if self.trans_b {
-            (b[1], b[0])
-        } else {
-            (b[0], b[1])
-        };
+        let ((m, k), (k2, n)) = (oriented(a, self.trans_a), oriented(b, self.trans_b));
         if k != k2 {
             return Err(cx.err(format!("inner dims differ: A {a:?}, B {b:?}")));
         }

@@ -136,15 +136,8 @@ impl Op for Pool {
         };
         let max = matches!(self.kind, PoolKind::Max) as u32;
         let pipe = ctx.pipeline(&shader!("pool"), "main", &[("MAX", max as f64)])?;
-        dispatch_grid(
-            ctx,
-            self.name(),
-            &pipe,
-            &[inputs[0], outputs[0]],
-            &p,
-            n.div_ceil(WG),
-        )
-        .map(Prepared::one)
+        let (x, y) = (inputs[0], outputs[0]);
+        dispatch_grid(ctx, self.name(), &pipe, &[x, y], &p, n.div_ceil(WG)).map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -193,15 +193,8 @@ impl Op for RowStats {
             "main",
             &[("INV_STD", self.inv_std as u32 as f64)],
         )?;
-        dispatch_grid(
-            ctx,
-            self.name(),
-            &pipe,
-            &[inputs[0], outputs[0]],
-            &p,
-            (rows as u32).div_ceil(WG),
-        )
-        .map(Prepared::one)
+        let (x, y, groups) = (inputs[0], outputs[0], (rows as u32).div_ceil(WG));
+        dispatch_grid(ctx, self.name(), &pipe, &[x, y], &p, groups).map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

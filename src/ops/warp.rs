@@ -23,9 +23,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::Context;
-use crate::ops::{
-    dispatch_grid, expect_inputs, fits_u32, non_empty, shapes, Op, Prepared, Tensors,
-};
+use crate::ops::{dispatch_grid, expect_inputs, fits_u32, non_empty, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{dims4, shape_str, GpuTensor, Tensor};
 
