@@ -25,8 +25,8 @@
 //! in `prepare` and kept in `Prepared.keep`.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::gpu::Context;
+use crate::ops::{dispatch_grid, expect_inputs, non_empty, shapes, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{dims4, numel, shape_str, DType, GpuTensor, Tensor};
 
@@ -178,14 +178,8 @@ impl Op for WindowAttention {
         }
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        self.output_shapes(&shapes(inputs))?;
         let [n, c, h, w] = dims4(&inputs[0].shape, "WindowAttention", "x")?;
         let (hw, d) = (h * w, c / self.heads);
         let ((hp, sh), (wp, sw)) = (self.axis(h), self.axis(w));
@@ -220,8 +214,7 @@ impl Op for WindowAttention {
                 groups: (n * oblocks * pchunks) as u32,
                 _pad: [0; 2],
             };
-            let groups = grid(params.groups);
-            ctx.dispatch(label, &pipe, &bufs, &params_bytes(&params), groups)
+            dispatch_grid(ctx, label, &pipe, &bufs, &params, params.groups)
         };
         let rows = 3 * self.heads * d4;
         prepared.dispatches.push(project(
@@ -269,12 +262,13 @@ impl Op for WindowAttention {
             groups: (n * self.heads * (hp / self.window) * (wp / self.window) * chunks) as u32,
             _pad: 0,
         };
-        let d2 = ctx.dispatch(
+        let d2 = dispatch_grid(
+            ctx,
             "WindowAttention core",
             &core,
             &[&qkv, &attn],
-            &params_bytes(&cp),
-            grid(cp.groups),
+            &cp,
+            cp.groups,
         )?;
         prepared.dispatches.push(d2);
 
@@ -288,8 +282,7 @@ impl Op for WindowAttention {
         Ok(prepared)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let x = inputs[0];
         let [n, c, h, w] = x.dims4("WindowAttention", "x")?;
         let (hw, d, ws) = (h * w, c / self.heads, self.window);

@@ -4,11 +4,11 @@
 //! axis contribute nothing (ONNX allows them). Words are copied bit-exactly (f32/u32/i32).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::softmax::normalize_axis;
-use crate::ops::{params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, fits_u32, non_empty, shapes, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
+use crate::tensor::{numel, shape_str, DType, Tensor};
 
 const WG: u32 = 256;
 /// concat_run.wgsl's workgroup size (each invocation copies 16 words).
@@ -59,36 +59,16 @@ impl Op for Concat {
             }
             out[a] += s[a];
         }
-        if out.contains(&0) {
-            return Err(Error::shape(
-                "Concat",
-                "output",
-                "no zero-sized dimension",
-                shape_str(&out),
-            ));
-        }
-        if numel(&out) > u32::MAX as usize {
-            return Err(Error::shape(
-                "Concat",
-                "output",
-                "fewer than 2^32 elements",
-                shape_str(&out),
-            ));
-        }
+        non_empty("Concat", "output", &out)?;
+        fits_u32("Concat", "output", &out)?;
         Ok(vec![out])
     }
     fn output_dtype(&self, _i: usize) -> DType {
         // The executor passes inputs' dtype through; f32 is the default for a standalone call.
         DType::F32
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?.remove(0);
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        let out = self.output_shapes(&shapes(inputs))?.remove(0);
         if outputs[0].shape != out {
             return Err(Error::shape(
                 "Concat",
@@ -135,12 +115,13 @@ impl Op for Concat {
                 } else {
                     (&p, params, n.div_ceil(WG))
                 };
-                prepared.dispatches.push(ctx.dispatch(
+                prepared.dispatches.push(dispatch_grid(
+                    ctx,
                     "Concat",
                     pipe,
                     &[x, outputs[0]],
-                    &params_bytes(&params),
-                    grid(groups),
+                    &params,
+                    groups,
                 )?);
             }
             offset += x.shape[a];
@@ -148,8 +129,7 @@ impl Op for Concat {
         Ok(prepared)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?.remove(0);
+        let out = self.output_shapes(&shapes(inputs))?.remove(0);
         let a = self.axis_of(out.len())?;
         let outer = numel(&out[..a]);
         let inner = numel(&out[a + 1..]);

@@ -36,7 +36,10 @@ use crate::error::{Error, Result};
 use crate::gpu::{grid, Context, Pipeline};
 use crate::ops::conv_gen::{self, ConvVariant};
 use crate::ops::elementwise::Unary;
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{
+    check_output, dispatch_grid, expect_inputs, non_empty, params_bytes, shapes, Op, Prepared,
+    Tensors,
+};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 use std::sync::Arc;
@@ -69,6 +72,52 @@ impl Epilogue {
             activation: Some(a),
             residual: None,
         }
+    }
+
+    /// Checks the input count of an op with this epilogue: its two operands, then the bias when
+    /// it has one, then the residual when the epilogue adds one (conv, conv_transpose, matmul).
+    pub(crate) fn expect_inputs(&self, op: &str, bias: bool, got: usize) -> Result<()> {
+        let n = 2 + bias as usize + self.residual.is_some() as usize;
+        expect_inputs(op, got, n, n)
+    }
+
+    /// The convolutions' bias ([Cout]) and residual (the output's shape) checks.
+    pub(crate) fn check_conv_extras(
+        &self,
+        op: &str,
+        bias: bool,
+        inputs: &[&[usize]],
+        out: [usize; 4],
+    ) -> Result<()> {
+        if bias && inputs[2] != [out[1]] {
+            return Err(Error::shape(
+                op,
+                "bias",
+                format!("[{}]", out[1]),
+                format!("{:?}", inputs[2]),
+            ));
+        }
+        self.check_residual(op, inputs, &out)
+    }
+
+    /// With a residual, checks that the last input (the residual) has the output's shape; the
+    /// conv, transposed conv and matmul ops take it last alike.
+    pub(crate) fn check_residual(
+        &self,
+        op: &str,
+        inputs: &[&[usize]],
+        out: &[usize],
+    ) -> Result<()> {
+        let last = inputs[inputs.len() - 1];
+        if self.residual.is_some() && last != out {
+            return Err(Error::shape(
+                op,
+                "residual",
+                format!("{out:?} (the output shape)"),
+                format!("{last:?}"),
+            ));
+        }
+        Ok(())
     }
 
     /// Override constants and uniform parameters (ACT, RES, alpha, beta) for the shaders.
@@ -300,10 +349,6 @@ crate::wgsl_struct! {
 }
 
 impl Conv2d {
-    fn n_inputs(&self) -> usize {
-        2 + self.bias as usize + self.epilogue.residual.is_some() as usize
-    }
-
     /// True when the row8 kernel applies: dense, stride 1, dilation 1, input rows of whole
     /// vec4s, and a left pad / kernel width its 16-column row window covers.
     fn row8_fits(&self, x: &[usize], w: &[usize]) -> bool {
@@ -527,42 +572,22 @@ fn conv_pipeline(
     ow: usize,
 ) -> Result<Arc<Pipeline>> {
     let base = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
+    // The uniform-weight kernels are specialized on the kernel size too (row8 on the left pad).
+    let sized = [
+        base[0],
+        base[1],
+        base[2],
+        ("KH", kh as f64),
+        ("KW", kw as f64),
+    ];
     match kernel {
-        ConvKernel::Row8 => ctx.pipeline(
-            &shader!("conv2d_row8"),
-            "main",
-            &[
-                base[0],
-                base[1],
-                base[2],
-                ("KH", kh as f64),
-                ("KW", kw as f64),
-                ("PL", pl as f64),
-            ],
-        ),
+        ConvKernel::Row8 => {
+            let row8 = [sized.as_slice(), &[("PL", pl as f64)]].concat();
+            ctx.pipeline(&shader!("conv2d_row8"), "main", &row8)
+        }
         ConvKernel::Direct => ctx.pipeline(&shader!("conv2d_direct"), "main", &base),
-        ConvKernel::Tiled => ctx.pipeline(
-            &shader!("conv2d_tiled"),
-            "main",
-            &[
-                base[0],
-                base[1],
-                base[2],
-                ("KH", kh as f64),
-                ("KW", kw as f64),
-            ],
-        ),
-        ConvKernel::Grouped => ctx.pipeline(
-            &shader!("conv2d_grouped"),
-            "main",
-            &[
-                base[0],
-                base[1],
-                base[2],
-                ("KH", kh as f64),
-                ("KW", kw as f64),
-            ],
-        ),
+        ConvKernel::Tiled => ctx.pipeline(&shader!("conv2d_tiled"), "main", &sized),
+        ConvKernel::Grouped => ctx.pipeline(&shader!("conv2d_grouped"), "main", &sized),
         // The generated kernels, from conv_gen's table.
         generated => match generated.variant(ow) {
             Some(v) => ctx.pipeline(&v.shader(), "main", &base),
@@ -580,36 +605,16 @@ impl Op for Conv2d {
     }
 
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        let n = self.n_inputs();
-        expect_inputs("Conv", inputs.len(), n, n)?;
+        self.epilogue
+            .expect_inputs("Conv", self.bias, inputs.len())?;
         let out = self.output_shape(inputs[0], inputs[1])?;
-        if self.bias && inputs[2] != [out[1]] {
-            return Err(Error::shape(
-                "Conv",
-                "bias",
-                format!("[{}]", out[1]),
-                format!("{:?}", inputs[2]),
-            ));
-        }
-        if self.epilogue.residual.is_some() && inputs[n - 1] != out {
-            return Err(Error::shape(
-                "Conv",
-                "residual",
-                format!("{out:?} (the output shape)"),
-                format!("{:?}", inputs[n - 1]),
-            ));
-        }
+        self.epilogue
+            .check_conv_extras("Conv", self.bias, inputs, out)?;
         Ok(vec![out.to_vec()])
     }
 
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?;
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        let out = self.output_shapes(&shapes(inputs))?;
         check_output("Conv", outputs, &out[0])?;
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let xs = dims4(&x.shape, "Conv", "x")?;
@@ -718,12 +723,13 @@ impl Op for Conv2d {
         } else {
             w.clone()
         };
-        let d = ctx.dispatch(
+        let d = dispatch_grid(
+            ctx,
             format!("Conv {kernel:?} {}x{}", ws[2], ws[3]),
             &pipe,
             &[x, &wbuf, &bias, resid, y],
-            &params_bytes(&p),
-            grid(groups),
+            &p,
+            groups,
         )?;
         Ok(Prepared {
             dispatches: vec![d],
@@ -764,8 +770,7 @@ impl Op for Conv2d {
     }
 
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?;
+        let out = self.output_shapes(&shapes(inputs))?;
         let (x, w) = (inputs[0], inputs[1]);
         let [n, cin, h, wd] = dims4(&x.shape, "Conv", "x")?;
         let [_, cin_g, kh, kw] = dims4(&w.shape, "Conv", "w")?;
@@ -825,12 +830,13 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
         total,
     };
     let pipe = ctx.pipeline(&shader!("conv2d_pack"), "main", &[])?;
-    let d = ctx.dispatch(
+    let d = dispatch_grid(
+        ctx,
         "Conv pack weights",
         &pipe,
         &[w, &packed],
-        &params_bytes(&pp),
-        grid(total.div_ceil(64)),
+        &pp,
+        total.div_ceil(64),
     )?;
     ctx.run(&[d])?;
     Ok(packed)

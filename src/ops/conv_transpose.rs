@@ -24,9 +24,9 @@
 //! then).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::conv::{ConvParams, Epilogue, PackParams};
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{check_output, dispatch_grid, non_empty, shapes, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 
@@ -93,10 +93,6 @@ crate::wgsl_struct! {
 const OP: &str = "ConvTranspose";
 
 impl ConvTranspose2d {
-    fn n_inputs(&self) -> usize {
-        2 + self.bias as usize + self.epilogue.residual.is_some() as usize
-    }
-
     /// Validates attributes and shapes; returns ([N, Cout, OH, OW], resolved pads [t, l, b, r]).
     pub fn resolve(&self, x: &[usize], w: &[usize]) -> Result<([usize; 4], [usize; 4])> {
         let [n, cin, h, wd] = dims4(x, OP, "x")?;
@@ -289,12 +285,13 @@ impl ConvTranspose2d {
             w4: (wd / 4) as u32,
         };
         let pipe = ctx.pipeline(&shader!("pixel_shuffle2x2"), "main", &[])?;
-        prepared.dispatches.push(ctx.dispatch(
+        prepared.dispatches.push(dispatch_grid(
+            ctx,
             "ConvTranspose phases: pixel shuffle",
             &pipe,
             &[&t, y],
-            &params_bytes(&params),
-            grid(n4.div_ceil(64)),
+            &params,
+            n4.div_ceil(64),
         )?);
         keep.extend([cw, cb, t]);
         prepared.keep.extend(keep);
@@ -308,36 +305,15 @@ impl Op for ConvTranspose2d {
     }
 
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        let n = self.n_inputs();
-        expect_inputs(OP, inputs.len(), n, n)?;
+        self.epilogue.expect_inputs(OP, self.bias, inputs.len())?;
         let (out, _) = self.resolve(inputs[0], inputs[1])?;
-        if self.bias && inputs[2] != [out[1]] {
-            return Err(Error::shape(
-                OP,
-                "bias",
-                format!("[{}]", out[1]),
-                format!("{:?}", inputs[2]),
-            ));
-        }
-        if self.epilogue.residual.is_some() && inputs[n - 1] != out {
-            return Err(Error::shape(
-                OP,
-                "residual",
-                format!("{out:?} (the output shape)"),
-                format!("{:?}", inputs[n - 1]),
-            ));
-        }
+        self.epilogue
+            .check_conv_extras(OP, self.bias, inputs, out)?;
         Ok(vec![out.to_vec()])
     }
 
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let out = self.output_shapes(&shapes)?;
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        let out = self.output_shapes(&shapes(inputs))?;
         check_output(OP, outputs, &out[0])?;
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let (os, pads) = self.resolve(&x.shape, &w.shape)?;
@@ -391,12 +367,13 @@ impl Op for ConvTranspose2d {
             ConvTransposeKernel::Direct => {
                 p.total = u(os.iter().product());
                 let pipe = ctx.pipeline(&shader!("conv_transpose2d_direct"), "main", &consts)?;
-                ctx.dispatch(
+                dispatch_grid(
+                    ctx,
                     "ConvTranspose direct",
                     &pipe,
                     &[x, w, &bias, resid, y],
-                    &params_bytes(&p),
-                    grid(p.total.div_ceil(wg)),
+                    &p,
+                    p.total.div_ceil(wg),
                 )?
             }
             ConvTransposeKernel::Phases => unreachable!("prepared above"),
@@ -407,12 +384,13 @@ impl Op for ConvTranspose2d {
                 let packed = pack_weights(ctx, w, ws)?;
                 keep.push(packed.clone());
                 let pipe = ctx.pipeline(&shader!("conv_transpose2d_k2s2"), "main", &consts)?;
-                ctx.dispatch(
+                dispatch_grid(
+                    ctx,
                     "ConvTranspose k2s2",
                     &pipe,
                     &[x, &packed, &bias, resid, y],
-                    &params_bytes(&p),
-                    grid(p.total),
+                    &p,
+                    p.total,
                 )?
             }
             ConvTransposeKernel::S2 => {
@@ -436,12 +414,13 @@ impl Op for ConvTranspose2d {
                 } else {
                     ctx.pipeline(&shader!("conv_transpose2d_s2"), "main", &consts)?
                 };
-                ctx.dispatch(
+                dispatch_grid(
+                    ctx,
                     "ConvTranspose s2",
                     &pipe,
                     &[x, &packed, &bias, resid, y],
-                    &params_bytes(&p),
-                    grid(p.total),
+                    &p,
+                    p.total,
                 )?
             }
         };
@@ -452,8 +431,7 @@ impl Op for ConvTranspose2d {
     }
 
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let (x, w) = (inputs[0], inputs[1]);
         let (os, pads) = self.resolve(&x.shape, &w.shape)?;
         let [n, cin, h, wd] = dims4(&x.shape, OP, "x")?;
@@ -525,12 +503,13 @@ fn pack_weights(ctx: &Context, w: &GpuTensor, ws: [usize; 4]) -> Result<GpuTenso
     };
     // conv2d_pack.wgsl, reading the [Cin, Cout, ...] order.
     let pipe = ctx.pipeline(&shader!("conv2d_pack"), "main", &[("TRANSPOSE", 1.0)])?;
-    let d = ctx.dispatch(
+    let d = dispatch_grid(
+        ctx,
         "ConvTranspose pack weights",
         &pipe,
         &[w, &packed],
-        &params_bytes(&pp),
-        grid((total as u32).div_ceil(64)),
+        &pp,
+        (total as u32).div_ceil(64),
     )?;
     ctx.run(&[d])?;
     Ok(packed)

@@ -12,11 +12,11 @@
 //! output shape, when `epilogue.residual`)]. `Gemm`: [a, b, (c, when `c`), (residual)].
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::conv::Epilogue;
 use crate::ops::elementwise::{broadcast_shape, broadcast_strides};
 use crate::ops::matmul_gen;
-use crate::ops::{check_output, expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{check_output, dispatch_grid, non_empty, shapes, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
 
@@ -123,13 +123,9 @@ fn c_strides(
 }
 
 impl MatMul {
-    fn n_inputs(&self) -> usize {
-        2 + self.bias as usize + self.epilogue.residual.is_some() as usize
-    }
-
     fn plan(&self, shapes: &[&[usize]]) -> Result<Plan> {
         let op = "MatMul";
-        expect_inputs(op, shapes.len(), self.n_inputs(), self.n_inputs())?;
+        self.epilogue.expect_inputs(op, self.bias, shapes.len())?;
         let (a, b) = (shapes[0], shapes[1]);
         non_empty(op, "a", a)?;
         non_empty(op, "b", b)?;
@@ -192,14 +188,7 @@ impl MatMul {
         } else {
             None
         };
-        if self.epilogue.residual.is_some() && shapes[shapes.len() - 1] != out.as_slice() {
-            return Err(Error::shape(
-                op,
-                "residual",
-                format!("{out:?} (the output shape)"),
-                format!("{:?}", shapes[shapes.len() - 1]),
-            ));
-        }
+        self.epilogue.check_residual(op, shapes, &out)?;
         Ok(Plan {
             a_bs: batch_strides(ab, &sa_all, &batch),
             b_bs: batch_strides(bb, &sb_all, &batch),
@@ -217,14 +206,19 @@ impl MatMul {
     }
 }
 
-impl Gemm {
-    fn n_inputs(&self) -> usize {
-        2 + self.c as usize + self.epilogue.residual.is_some() as usize
+/// (rows, cols) of a 2-D Gemm operand as Gemm reads it: transposed when `trans`.
+fn oriented(s: &[usize], trans: bool) -> (usize, usize) {
+    if trans {
+        (s[1], s[0])
+    } else {
+        (s[0], s[1])
     }
+}
 
+impl Gemm {
     fn plan(&self, shapes: &[&[usize]]) -> Result<Plan> {
         let op = "Gemm";
-        expect_inputs(op, shapes.len(), self.n_inputs(), self.n_inputs())?;
+        self.epilogue.expect_inputs(op, self.c, shapes.len())?;
         let (a, b) = (shapes[0], shapes[1]);
         for (t, s) in [("A", a), ("B", b)] {
             if s.len() != 2 {
@@ -232,16 +226,7 @@ impl Gemm {
             }
             non_empty(op, t, s)?;
         }
-        let (m, k) = if self.trans_a {
-            (a[1], a[0])
-        } else {
-            (a[0], a[1])
-        };
-        let (kb, n) = if self.trans_b {
-            (b[1], b[0])
-        } else {
-            (b[0], b[1])
-        };
+        let ((m, k), (kb, n)) = (oriented(a, self.trans_a), oriented(b, self.trans_b));
         if k != kb {
             return Err(Error::shape(
                 op,
@@ -256,14 +241,7 @@ impl Gemm {
         } else {
             None
         };
-        if self.epilogue.residual.is_some() && shapes[shapes.len() - 1] != out.as_slice() {
-            return Err(Error::shape(
-                op,
-                "residual",
-                format!("{out:?} (the output shape)"),
-                format!("{:?}", shapes[shapes.len() - 1]),
-            ));
-        }
+        self.epilogue.check_residual(op, shapes, &out)?;
         Ok(Plan {
             out,
             batch: vec![],
@@ -384,14 +362,15 @@ fn shared_b(
         ("WG", SG_WG as f64),
     ];
     let pipe = ctx.pipeline(&crate::ops::matmul_sg(), "main", &consts)?;
-    let d = ctx.dispatch(
+    dispatch_grid(
+        ctx,
         format!("MatMul sg {}x{}x{} x{rows} rows", plan.m, plan.n, plan.k),
         &pipe,
         &bindings,
-        &params_bytes(&p),
-        grid(total.div_ceil(SG_WG)),
-    )?;
-    Ok(Prepared::one(d))
+        &p,
+        total.div_ceil(SG_WG),
+    )
+    .map(Prepared::one)
 }
 
 /// matmul_sg's workgroup: two subgroups (lavapipe runs a workgroup as one coroutine over
@@ -487,8 +466,7 @@ fn prepare_plan(
     };
     let pipe = ctx.pipeline(&shader, "main", &consts)?;
     let label = format!("{op} {}x{}x{} x{batches}", plan.m, plan.n, plan.k);
-    let d = ctx.dispatch(label, &pipe, &bindings, &params_bytes(&p), grid(groups))?;
-    Ok(Prepared::one(d))
+    dispatch_grid(ctx, label, &pipe, &bindings, &p, groups).map(Prepared::one)
 }
 
 /// The CPU twin of a plan: plain loops in f64.
@@ -531,63 +509,36 @@ fn cpu_plan(plan: &Plan, epilogue: &Epilogue, inputs: &[&Tensor]) -> Tensor {
     }
 }
 
-impl Op for MatMul {
-    fn name(&self) -> &str {
-        "MatMul"
-    }
-    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        Ok(vec![self.plan(inputs)?.out])
-    }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        prepare_plan(
-            ctx,
-            "MatMul",
-            &self.plan(&shapes)?,
-            &self.epilogue,
-            inputs,
-            outputs,
-        )
-    }
-    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        Ok(vec![cpu_plan(&self.plan(&shapes)?, &self.epilogue, inputs)])
-    }
+/// MatMul and Gemm differ only in how they read their inputs into a [`Plan`]; from the plan on
+/// (kernel choice, dispatch, CPU twin) they are one op.
+macro_rules! planned_op {
+    ($t:ty, $name:literal) => {
+        impl Op for $t {
+            fn name(&self) -> &str {
+                $name
+            }
+            fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+                Ok(vec![self.plan(inputs)?.out])
+            }
+            fn prepare(
+                &self,
+                ctx: &Context,
+                inputs: &Tensors,
+                outputs: &Tensors,
+            ) -> Result<Prepared> {
+                let plan = self.plan(&shapes(inputs))?;
+                prepare_plan(ctx, $name, &plan, &self.epilogue, inputs, outputs)
+            }
+            fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+                let plan = self.plan(&shapes(inputs))?;
+                Ok(vec![cpu_plan(&plan, &self.epilogue, inputs)])
+            }
+        }
+    };
 }
 
-impl Op for Gemm {
-    fn name(&self) -> &str {
-        "Gemm"
-    }
-    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        Ok(vec![self.plan(inputs)?.out])
-    }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        prepare_plan(
-            ctx,
-            "Gemm",
-            &self.plan(&shapes)?,
-            &self.epilogue,
-            inputs,
-            outputs,
-        )
-    }
-    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        Ok(vec![cpu_plan(&self.plan(&shapes)?, &self.epilogue, inputs)])
-    }
-}
+planned_op!(MatMul, "MatMul");
+planned_op!(Gemm, "Gemm");
 
 // ---- The graph nodes: ONNX `MatMul` (a fused bias is input 2) and `Gemm` are these ops ----
 
@@ -658,16 +609,7 @@ impl GraphOp for Gemm {
         if a.len() != 2 || b.len() != 2 {
             return Err(cx.err(format!("A {a:?} and B {b:?} must be 2-D")));
         }
-        let (m, k) = if self.trans_a {
-            (a[1], a[0])
-        } else {
-            (a[0], a[1])
-        };
-        let (k2, n) = if self.trans_b {
-            (b[1], b[0])
-        } else {
-            (b[0], b[1])
-        };
+        let ((m, k), (k2, n)) = (oriented(a, self.trans_a), oriented(b, self.trans_b));
         if k != k2 {
             return Err(cx.err(format!("inner dims differ: A {a:?}, B {b:?}")));
         }

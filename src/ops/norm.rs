@@ -4,9 +4,11 @@
 //! most BatchNorms are folded into the preceding Conv at import).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::softmax::normalize_axis;
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{
+    dispatch_grid, expect_inputs, fits_u32, non_empty, shapes, Op, Prepared, Tensors,
+};
 use crate::shader;
 use crate::tensor::{dims4, numel, shape_str, GpuTensor, Tensor};
 
@@ -46,18 +48,6 @@ crate::wgsl_struct! {
         inner: u32,
         eps: f32,
     }
-}
-
-fn check_size(op: &str, shape: &[usize]) -> Result<()> {
-    if numel(shape) > u32::MAX as usize {
-        return Err(Error::shape(
-            op,
-            "x",
-            "fewer than 2^32 elements",
-            shape_str(shape),
-        ));
-    }
-    Ok(())
 }
 
 /// `shape` with its leading 1s removed.
@@ -108,14 +98,15 @@ fn layernorm_dispatch(
         inner: inner as u32,
         eps,
     };
-    let d = ctx.dispatch(
+    dispatch_grid(
+        ctx,
         label,
         &p,
         &[inputs[0], inputs[1], bias, out],
-        &params_bytes(&params),
-        grid(rows.div_ceil(wg)),
-    )?;
-    Ok(Prepared::one(d))
+        &params,
+        rows.div_ceil(wg),
+    )
+    .map(Prepared::one)
 }
 
 fn layernorm_cpu(
@@ -163,7 +154,7 @@ impl Op for LayerNorm {
         let op = "LayerNormalization";
         expect_inputs(op, inputs.len(), 2, 3)?;
         non_empty(op, "x", inputs[0])?;
-        check_size(op, inputs[0])?;
+        fits_u32(op, "x", inputs[0])?;
         let a = normalize_axis(op, self.axis, inputs[0].len())?;
         let normalized = &inputs[0][a..];
         check_param(op, "scale", inputs[1], normalized)?;
@@ -172,14 +163,8 @@ impl Op for LayerNorm {
         }
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        self.output_shapes(&shapes(inputs))?;
         layernorm_dispatch(
             ctx,
             "LayerNormalization",
@@ -190,8 +175,7 @@ impl Op for LayerNorm {
         )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let bias = inputs.get(2).map(|b| b.data.as_slice());
         Ok(vec![layernorm_cpu(
             inputs[0],
@@ -212,21 +196,15 @@ impl Op for ChannelLayerNorm {
         expect_inputs(op, inputs.len(), 2, 3)?;
         let [_, c, _, _] = dims4(inputs[0], op, "x")?;
         non_empty(op, "x", inputs[0])?;
-        check_size(op, inputs[0])?;
+        fits_u32(op, "x", inputs[0])?;
         check_param(op, "scale", inputs[1], &[c])?;
         if inputs.len() > 2 {
             check_param(op, "bias", inputs[2], &[c])?;
         }
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        self.output_shapes(&shapes(inputs))?;
         let [n, c, h, w] = dims4(&inputs[0].shape, "ChannelLayerNorm", "x")?;
         layernorm_dispatch(
             ctx,
@@ -238,8 +216,7 @@ impl Op for ChannelLayerNorm {
         )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let [n, c, h, w] = dims4(&inputs[0].shape, "ChannelLayerNorm", "x")?;
         let bias = inputs.get(2).map(|b| b.data.as_slice());
         Ok(vec![layernorm_cpu(
@@ -280,7 +257,7 @@ impl Op for BatchNorm {
             ));
         }
         non_empty(op, "x", x)?;
-        check_size(op, x)?;
+        fits_u32(op, "x", x)?;
         for (i, name) in BN_INPUTS.iter().enumerate().skip(1) {
             if inputs[i] != [x[1]] {
                 return Err(Error::shape(
@@ -293,14 +270,8 @@ impl Op for BatchNorm {
         }
         Ok(vec![x.to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        self.output_shapes(&shapes(inputs))?;
         let x = &inputs[0].shape;
         let total = numel(x) as u32;
         let params = BnParams {
@@ -313,18 +284,18 @@ impl Op for BatchNorm {
         let bufs = [
             inputs[0], inputs[1], inputs[2], inputs[3], inputs[4], outputs[0],
         ];
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "BatchNormalization",
             &p,
             &bufs,
-            &params_bytes(&params),
-            grid(total.div_ceil(BN_WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &params,
+            total.div_ceil(BN_WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        self.output_shapes(&shapes)?;
+        self.output_shapes(&shapes(inputs))?;
         let x = inputs[0];
         let (c, inner) = (x.shape[1], numel(&x.shape[2..]));
         let [s, b, m, v] = [

@@ -4,11 +4,11 @@
 //! reduction picked by an override constant) and one CPU twin.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::layout::strides;
-use crate::ops::{params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, GpuTensor, Tensor};
+use crate::tensor::{numel, Tensor};
 
 const WG: u32 = 64;
 const MAX_RANK: usize = 8;
@@ -196,12 +196,7 @@ impl Op for Reduce {
                 .collect()
         }])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         self.output_shapes(&[x])?;
         let (kept, red, st) = self.merged(x)?;
@@ -224,14 +219,15 @@ impl Op for Reduce {
             "main",
             &[("KIND", self.kind as u32 as f64)],
         )?;
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             self.kind.onnx_name(),
             &pipe,
             &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid(p.n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &p,
+            p.n.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
@@ -318,12 +314,7 @@ impl Op for RowStats {
             .map(|i| if i < self.axis { x[i] } else { 1 })
             .collect()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let (rows, len) = self.rows_len(&inputs[0].shape)?;
         let p = StatsParams {
             rows: rows as u32,
@@ -336,14 +327,8 @@ impl Op for RowStats {
             "main",
             &[("INV_STD", self.inv_std as u32 as f64)],
         )?;
-        let d = ctx.dispatch(
-            self.name(),
-            &pipe,
-            &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid((rows as u32).div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+        let (x, y, groups) = (inputs[0], outputs[0], (rows as u32).div_ceil(WG));
+        dispatch_grid(ctx, self.name(), &pipe, &[x, y], &p, groups).map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -10,11 +10,13 @@
 //! efficient self-attention). Output [n, t, C]: per row block and head, softmax((q k^T) * scale) v.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::token_attention_gen;
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{
+    dispatch_grid, expect_inputs, fits_u32, non_empty, shapes, Op, Prepared, Tensors,
+};
 use crate::shader;
-use crate::tensor::{numel, shape_str, GpuTensor, Tensor};
+use crate::tensor::{shape_str, Tensor};
 
 /// Output vec4s one workgroup accumulates (the shader's named registers).
 const CHUNK4: usize = 8;
@@ -78,14 +80,7 @@ impl TokenAttention {
                 format!("{} heads do not divide the {c} channels of `q`", self.heads),
             ));
         }
-        if numel(inputs[0]) > u32::MAX as usize {
-            return Err(Error::shape(
-                op,
-                "q",
-                "fewer than 2^32 elements",
-                shape_str(inputs[0]),
-            ));
-        }
+        fits_u32(op, "q", inputs[0])?;
         Ok((n, t, tk, c, c / self.heads))
     }
 }
@@ -98,14 +93,8 @@ impl Op for TokenAttention {
         self.dims(inputs)?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let (n, t, tk, c, d) = self.dims(&shapes)?;
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        let (n, t, tk, c, d) = self.dims(&shapes(inputs))?;
         if outputs[0].shape != inputs[0].shape {
             return Err(Error::shape(
                 "TokenAttention",
@@ -163,20 +152,20 @@ impl Op for TokenAttention {
             tk: tk as u32,
             _pad: [0; 3],
         };
-        let dsp = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "TokenAttention",
             &pipeline,
             &[inputs[0], inputs[1], inputs[2], outputs[0]],
-            &params_bytes(&params),
-            grid(groups as u32),
-        )?;
-        Ok(Prepared::one(dsp))
+            &params,
+            groups as u32,
+        )
+        .map(Prepared::one)
     }
     /// The reference: scores materialized, softmax with the max subtracted, then the weighted
     /// sum (in f64).
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let (n, t, tk, c, d) = self.dims(&shapes)?;
+        let (n, t, tk, c, d) = self.dims(&shapes(inputs))?;
         let (q, k, v) = (&inputs[0].data, &inputs[1].data, &inputs[2].data);
         let mut out = vec![0f32; n * t * c];
         let mut s = vec![0f64; tk];

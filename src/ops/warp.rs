@@ -22,10 +22,10 @@
 //! all B cameras.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::gpu::Context;
+use crate::ops::{dispatch_grid, expect_inputs, fits_u32, non_empty, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{dims4, numel, shape_str, GpuTensor, Tensor};
+use crate::tensor::{dims4, shape_str, GpuTensor, Tensor};
 
 const WG: u32 = 64;
 
@@ -137,31 +137,26 @@ crate::wgsl_struct! {
     }
 }
 
-fn check_u32(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
-    if numel(shape) > u32::MAX as usize {
-        return Err(Error::shape(
-            op,
-            tensor,
-            "fewer than 2^32 elements",
-            shape_str(shape),
-        ));
-    }
-    Ok(())
-}
-
-#[allow(clippy::too_many_arguments)]
+/// The warp.wgsl dispatch both ops make (SOURCE 0: homographies, 1: a sampling grid), after
+/// checking that `prepare` was handed the output `expected`.
 fn warp_dispatch(
     ctx: &Context,
     label: &str,
-    source: u32,
-    mode: Interp,
-    padding: Padding,
-    align: bool,
-    x: &GpuTensor,
-    coords: &GpuTensor,
-    out: &GpuTensor,
-    h_stride: u32,
+    (source, h_stride): (u32, u32),
+    s: Sampler,
+    [x, coords]: [&GpuTensor; 2],
+    outputs: &Tensors,
+    expected: &[usize],
 ) -> Result<Prepared> {
+    let out = outputs[0];
+    if out.shape != expected {
+        return Err(Error::shape(
+            label,
+            "output",
+            shape_str(expected),
+            shape_str(&out.shape),
+        ));
+    }
     let [n, c, hi, wi] = dims4(&x.shape, label, "x")?;
     let [_, _, ho, wo] = dims4(&out.shape, label, "output")?;
     let pipeline = ctx.pipeline(
@@ -169,9 +164,9 @@ fn warp_dispatch(
         "main",
         &[
             ("SOURCE", source as f64),
-            ("MODE", mode.code() as f64),
-            ("PAD", padding.code() as f64),
-            ("ALIGN", align as u32 as f64),
+            ("MODE", s.mode.code() as f64),
+            ("PAD", s.padding.code() as f64),
+            ("ALIGN", s.align_corners as u32 as f64),
         ],
     )?;
     let total = (n * ho * wo) as u32;
@@ -185,15 +180,33 @@ fn warp_dispatch(
         h_stride,
         total,
     };
-    let d = ctx.dispatch(
+    dispatch_grid(
+        ctx,
         label,
         &pipeline,
         &[x, coords, out],
-        &params_bytes(&params),
-        grid(total.div_ceil(WG)),
-    )?;
-    Ok(Prepared::one(d))
+        &params,
+        total.div_ceil(WG),
+    )
+    .map(Prepared::one)
 }
+
+/// Both warps' sampling attributes, as the CPU twin's sampler and the shader's constants.
+macro_rules! sampler {
+    ($t:ty) => {
+        impl $t {
+            fn sampler(&self) -> Sampler {
+                Sampler {
+                    mode: self.mode,
+                    padding: self.padding,
+                    align_corners: self.align_corners,
+                }
+            }
+        }
+    };
+}
+sampler!(IpmWarp);
+sampler!(GridSample);
 
 impl Op for IpmWarp {
     fn name(&self) -> &str {
@@ -214,38 +227,23 @@ impl Op for IpmWarp {
             ));
         }
         let out = vec![b, c, self.out_h, self.out_w];
-        check_u32("IpmWarp", "output", &out)?;
-        check_u32("IpmWarp", "x", inputs[0])?;
+        fits_u32("IpmWarp", "output", &out)?;
+        fits_u32("IpmWarp", "x", inputs[0])?;
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
-        if outputs[0].shape != shapes[0] {
-            return Err(Error::shape(
-                "IpmWarp",
-                "output",
-                shape_str(&shapes[0]),
-                shape_str(&outputs[0].shape),
-            ));
-        }
         let bh = self.homographies(&inputs[1].shape, inputs[0].shape[0])?;
         let stride = if bh == 1 { 0 } else { 9 };
+        let (x, h) = (inputs[0], inputs[1]);
         warp_dispatch(
             ctx,
             "IpmWarp",
-            0,
-            self.mode,
-            self.padding,
-            self.align_corners,
-            inputs[0],
-            inputs[1],
-            outputs[0],
-            stride,
+            (0, stride),
+            self.sampler(),
+            [x, h],
+            outputs,
+            &shapes[0],
         )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -254,11 +252,7 @@ impl Op for IpmWarp {
         let [b, c, hi, wi] = dims4(&x.shape, "IpmWarp", "x")?;
         let bh = self.homographies(&h.shape, b)?;
         let (ho, wo) = (self.out_h, self.out_w);
-        let s = Sampler {
-            mode: self.mode,
-            padding: self.padding,
-            align_corners: self.align_corners,
-        };
+        let s = self.sampler();
         let mut out = Tensor::zeros(&shapes[0]);
         for n in 0..b {
             let m = &h.data[if bh == 1 { 0 } else { n * 9 }..][..9];
@@ -298,36 +292,21 @@ impl Op for GridSample {
         }
         non_empty("GridSample", "grid", g)?;
         let out = vec![n, c, g[1], g[2]];
-        check_u32("GridSample", "output", &out)?;
-        check_u32("GridSample", "x", inputs[0])?;
+        fits_u32("GridSample", "output", &out)?;
+        fits_u32("GridSample", "x", inputs[0])?;
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
-        if outputs[0].shape != shapes[0] {
-            return Err(Error::shape(
-                "GridSample",
-                "output",
-                shape_str(&shapes[0]),
-                shape_str(&outputs[0].shape),
-            ));
-        }
+        let (x, g) = (inputs[0], inputs[1]);
         warp_dispatch(
             ctx,
             "GridSample",
-            1,
-            self.mode,
-            self.padding,
-            self.align_corners,
-            inputs[0],
-            inputs[1],
-            outputs[0],
-            0,
+            (1, 0),
+            self.sampler(),
+            [x, g],
+            outputs,
+            &shapes[0],
         )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -335,11 +314,7 @@ impl Op for GridSample {
         let (x, g) = (inputs[0], inputs[1]);
         let [n, c, hi, wi] = dims4(&x.shape, "GridSample", "x")?;
         let (ho, wo) = (g.shape[1], g.shape[2]);
-        let s = Sampler {
-            mode: self.mode,
-            padding: self.padding,
-            align_corners: self.align_corners,
-        };
+        let s = self.sampler();
         let mut out = Tensor::zeros(&shapes[0]);
         for b in 0..n {
             let src = &x.data[b * c * hi * wi..][..c * hi * wi];
