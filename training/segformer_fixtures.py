@@ -3,7 +3,7 @@
 Builds SegformerForSemanticSegmentation from a SegformerConfig (offline, no download), exports it
 with torch.onnx.export (the default dynamo exporter at opset 18 and dynamo=False at opset 17) and
 writes, per case, tests/fixtures/segformer/<case>/:
-  model.onnx     the exported graph; every float initializer with >= MIN_EXTERNAL elements is moved
+  model.onnx     the exported graph; every float initializer with >= MIN_EXTERNAL (onnx_fixture_common) elements is moved
                  to external data in `weights.bin` (not committed)
   weights.json   how to regenerate weights.bin: per tensor its byte offset, element count, SplitMix64
                  seed, scale and offset (value = offset + scale * u, u uniform in [-1, 1), f32 math)
@@ -24,18 +24,14 @@ The second form writes shipped_tiny/ (input.png + onnxruntime logits) for the sh
 import argparse
 import json
 import os
-import shutil
 import tempfile
 
 import numpy as np
-import onnx
 import onnxruntime as ort
 import torch
-from onnx import numpy_helper
 from transformers import SegformerConfig, SegformerForSemanticSegmentation
 
-MIN_EXTERNAL = 64
-MASK64 = (1 << 64) - 1
+from onnx_fixture_common import write_fixture
 
 CASES = {
     # MiT-b0-shaped encoder + all-MLP decoder at 256x512.
@@ -65,23 +61,6 @@ CASES = {
     ),
 }
 EXPORTERS = {"dynamo": dict(dynamo=True, opset_version=18), "legacy": dict(dynamo=False, opset_version=17)}
-
-
-def splitmix_uniform(seed, n):
-    """n uniforms in [-1, 1) exactly as tests/common/mod.rs Rng::uniform (f32)."""
-    # Vectorised SplitMix64 in uint64 numpy arithmetic (wraps mod 2^64 like Rust's wrapping ops).
-    with np.errstate(over="ignore"):
-        k = np.arange(1, n + 1, dtype=np.uint64)
-        z = np.uint64(seed) + k * np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z = z ^ (z >> np.uint64(31))
-    top = (z >> np.uint64(40)).astype(np.float32)
-    return (top / np.float32(1 << 24)) * np.float32(2.0) - np.float32(1.0)
-
-
-def generated(seed, n, scale, offset):
-    return np.float32(offset) + np.float32(scale) * splitmix_uniform(seed, n)
 
 
 class LogitsOnly(torch.nn.Module):
@@ -126,81 +105,17 @@ def export(case, exporter, path):
         )
 
 
-def externalize(model, seed0):
-    """Moves the large float initializers to weights.bin; returns (spec, bytes)."""
-    tensors, blobs, offset = [], [], 0
-    for k, init in enumerate(model.graph.initializer):
-        if init.data_type != onnx.TensorProto.FLOAT:
-            continue
-        arr = numpy_helper.to_array(init)
-        if arr.size < MIN_EXTERNAL:
-            continue
-        a = arr.astype(np.float64)
-        scale = float(np.float32(a.std() * np.sqrt(3.0)))
-        mean = float(np.float32(a.mean()))
-        seed = seed0 + k
-        values = generated(seed, arr.size, scale, mean)
-        data = values.tobytes()
-        init.ClearField("raw_data")
-        init.ClearField("float_data")
-        init.data_location = onnx.TensorProto.EXTERNAL
-        del init.external_data[:]
-        for key, val in (("location", "weights.bin"), ("offset", str(offset)), ("length", str(len(data)))):
-            e = init.external_data.add()
-            e.key, e.value = key, val
-        tensors.append(dict(name=init.name, offset=offset, count=int(arr.size), seed=seed, scale=scale, offset_value=mean,
-                            head=[float(v) for v in values[:2]]))
-        blobs.append(data)
-        offset += len(data)
-    return tensors, b"".join(blobs)
-
-
 def make(case, exporter, out_root):
     name = f"{case}_{exporter}"
-    out = os.path.join(out_root, name)
-    os.makedirs(out, exist_ok=True)
     h, w = CASES[case]["size"]
     with tempfile.TemporaryDirectory() as tmp:
         raw = os.path.join(tmp, "raw.onnx")
         export(case, exporter, raw)
-        model = onnx.load(raw, load_external_data=True)
-        onnx.checker.check_model(model)
-        # The dynamo exporter annotates every node with stack traces and module paths (~1 MB for
-        # B0, and local file paths): not part of the graph, dropped from the committed fixture.
-        for node in model.graph.node:
-            del node.metadata_props[:]
-            node.doc_string = ""
-        tensors, blob = externalize(model, seed0=1000)
-        model_path = os.path.join(tmp, "model.onnx")
-        onnx.save(model, model_path)
-        with open(os.path.join(tmp, "weights.bin"), "wb") as f:
-            f.write(blob)
-        input_seed = 7
-        x = generated(input_seed, 3 * h * w, 2.0, 0.0).reshape(1, 3, h, w)
-        so = ort.SessionOptions()
-        # The reference is the graph as exported: no ORT fusions changing the arithmetic order.
-        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
-        sess = ort.InferenceSession(model_path, so, providers=["CPUExecutionProvider"])
-        (logits,) = sess.run(None, {sess.get_inputs()[0].name: x})
-        shutil.copy(model_path, os.path.join(out, "model.onnx"))
-    np.save(os.path.join(out, "output.npy"), logits.astype(np.float32))
-    spec = dict(
-        case=case,
-        exporter=exporter,
-        opset=EXPORTERS[exporter]["opset_version"],
-        config=CASES[case]["config"],
-        input=dict(name="pixel_values", shape=[1, 3, h, w], seed=input_seed, scale=2.0, offset_value=0.0),
-        output=dict(name="logits", shape=list(logits.shape)),
-        weights_file="weights.bin",
-        weights_bytes=len(blob),
-        tensors=tensors,
-        torch=torch.__version__,
-        onnxruntime=ort.__version__,
-    )
-    with open(os.path.join(out, "weights.json"), "w") as f:
-        json.dump(spec, f, indent=1)
+        meta = dict(case=case, exporter=exporter, opset=EXPORTERS[exporter]["opset_version"],
+                    config=CASES[case]["config"], torch=torch.__version__)
+        model, logits, nbytes = write_fixture(raw, os.path.join(out_root, name), "pixel_values", [1, 3, h, w], "logits", meta)
     ops = sorted({n.op_type for n in model.graph.node})
-    print(f"{name}: {len(model.graph.node)} nodes, ops {ops}, weights {len(blob)} B, logits {list(logits.shape)} max|ref| {np.abs(logits).max():.4g}")
+    print(f"{name}: {len(model.graph.node)} nodes, ops {ops}, weights {nbytes} B, logits {list(logits.shape)} max|ref| {np.abs(logits).max():.4g}")
 
 
 def make_shipped(model_path, image_path, out_root):
