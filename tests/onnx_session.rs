@@ -318,6 +318,17 @@ fn external_data_and_safetensors_weights() {
         .expect("must fail")
         .to_string();
     assert!(e.contains("external data"), "{e}");
+    // A file shorter than offset + length is a clear error (only the tensor's range is read).
+    std::fs::write(d.join("weights.bin"), &bin[..12]).expect("write");
+    let e = Session::load(d.join("model.onnx"))
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(
+        e.contains("offset 4 + length 12 is past the end of the file (12 bytes)"),
+        "{e}"
+    );
+    std::fs::write(d.join("weights.bin"), &bin).expect("write");
     // A safetensors file replaces `w` by name.
     let w: Vec<u8> = [10.0f32, 20.0, 30.0]
         .iter()

@@ -632,7 +632,6 @@ fn read_external(t: &proto::TensorProto, dir: Option<&Path>) -> Result<Vec<u8>> 
         ));
     }
     let path = dir.join(rel);
-    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
     let parse = |k: &str| -> Result<Option<usize>> {
         get(k)
             .map(|v| {
@@ -642,11 +641,20 @@ fn read_external(t: &proto::TensorProto, dir: Option<&Path>) -> Result<Vec<u8>> 
             .transpose()
     };
     let offset = parse("offset")?.unwrap_or(0);
-    let length = parse("length")?.unwrap_or(bytes.len().saturating_sub(offset));
-    let end = offset.checked_add(length).filter(|&e| e <= bytes.len()).ok_or_else(|| {
-        Error::data(&path, format!("{what}: offset {offset} + length {length} is past the end of the file ({} bytes)", bytes.len()))
+    // Only this tensor's bytes are read: a model's initializers usually share one file, and
+    // reading all of it per tensor made loading quadratic (20 GB read for ConvNeXt-T's 114 MB).
+    use std::io::{Read, Seek, SeekFrom};
+    let mut file = std::fs::File::open(&path).map_err(|e| Error::io(&path, e))?;
+    let size = file.metadata().map_err(|e| Error::io(&path, e))?.len() as usize;
+    let length = parse("length")?.unwrap_or(size.saturating_sub(offset));
+    offset.checked_add(length).filter(|&e| e <= size).ok_or_else(|| {
+        Error::data(&path, format!("{what}: offset {offset} + length {length} is past the end of the file ({size} bytes)"))
     })?;
-    Ok(bytes[offset..end].to_vec())
+    let mut bytes = vec![0u8; length];
+    file.seek(SeekFrom::Start(offset as u64))
+        .and_then(|_| file.read_exact(&mut bytes))
+        .map_err(|e| Error::io(&path, e))?;
+    Ok(bytes)
 }
 
 /// Reads every tensor of a safetensors file as a host tensor.
