@@ -6,69 +6,19 @@
 //! The fixtures (tests/fixtures/segformer/<case>/, made by training/segformer_fixtures.py) hold
 //! the graph with its large initializers as external data in `weights.bin`, which is not
 //! committed: this test regenerates it from weights.json with the same SplitMix64 generator
-//! (tests/common `Rng`) into a temp folder beside a copy of model.onnx, which also exercises the
-//! importer's external-data path.
+//! (tests/common `Rng`, tests/common/generated.rs `Fixture`) into a temp folder beside a copy of
+//! model.onnx, which also exercises the importer's external-data path.
 
 mod common;
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use bevrt::onnx::npy;
 use bevrt::session::Session;
 use bevrt::tensor::Tensor;
-use common::Rng;
+use common::generated::{Fixture, Named};
 use serde::Deserialize;
-
-#[derive(Deserialize)]
-struct Spec {
-    input: Generated,
-    output: Named,
-    weights_file: String,
-    weights_bytes: usize,
-    tensors: Vec<WeightSpec>,
-}
-
-#[derive(Deserialize)]
-struct Generated {
-    name: String,
-    shape: Vec<usize>,
-    seed: u64,
-    scale: f32,
-    offset_value: f32,
-}
-
-#[derive(Deserialize)]
-struct Named {
-    name: String,
-    shape: Vec<usize>,
-}
-
-#[derive(Deserialize)]
-struct WeightSpec {
-    name: String,
-    offset: usize,
-    count: usize,
-    seed: u64,
-    scale: f32,
-    offset_value: f32,
-    head: Vec<f32>,
-}
-
-/// offset + scale * u, u uniform in [-1, 1): the same f32 arithmetic as the Python script.
-fn generate(seed: u64, count: usize, scale: f32, offset: f32) -> Vec<f32> {
-    let mut rng = Rng::new(seed);
-    (0..count).map(|_| offset + scale * rng.uniform()).collect()
-}
-
-/// A temp folder removed on drop (also when the test panics).
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// `blocks`: transformer blocks in the model; each one's attention (with sequence reduction) and
 /// Mix-FFN GELU must be fused, whichever exporter wrote the graph.
@@ -76,38 +26,10 @@ fn parity(case: &str, blocks: usize) {
     let src = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/segformer")
         .join(case);
-    let text = std::fs::read_to_string(src.join("weights.json")).unwrap_or_else(|e| {
-        panic!("{case}: weights.json: {e} (run training/segformer_fixtures.py)")
-    });
-    let spec: Spec =
-        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{case}: weights.json: {e}"));
+    let fixture = Fixture::regenerate(&src, case, "training/segformer_fixtures.py");
+    let spec = &fixture.spec;
 
-    // Regenerate weights.bin; check each tensor's first values so a generator mismatch is not
-    // mistaken for a runtime bug.
-    let mut bytes = vec![0u8; spec.weights_bytes];
-    for t in &spec.tensors {
-        let v = generate(t.seed, t.count, t.scale, t.offset_value);
-        assert_eq!(
-            &v[..t.head.len()],
-            &t.head[..],
-            "{case}: generated values of `{}` differ from the Python generator's",
-            t.name
-        );
-        let dst = bytes
-            .get_mut(t.offset..t.offset + 4 * t.count)
-            .unwrap_or_else(|| panic!("{case}: tensor `{}` lies outside weights.bin", t.name));
-        for (d, x) in dst.chunks_exact_mut(4).zip(&v) {
-            d.copy_from_slice(&x.to_le_bytes());
-        }
-    }
-    let tmp = TempDir(
-        std::env::temp_dir().join(format!("bevrt_segformer_{case}_{}", std::process::id())),
-    );
-    std::fs::create_dir_all(&tmp.0).expect("temp dir");
-    std::fs::copy(src.join("model.onnx"), tmp.0.join("model.onnx")).expect("copy model.onnx");
-    std::fs::write(tmp.0.join(&spec.weights_file), &bytes).expect("write weights.bin");
-
-    let mut session = Session::load(tmp.0.join("model.onnx")).unwrap_or_else(|e| {
+    let mut session = Session::load(fixture.model()).unwrap_or_else(|e| {
         panic!("{case}: the runtime cannot load this SegFormer export (external data `weights.bin` beside it): {e}")
     });
     let report = session.report();
@@ -122,23 +44,8 @@ fn parity(case: &str, blocks: usize) {
         report.fusions
     );
 
-    let n: usize = spec.input.shape.iter().product();
-    let x = Tensor::new(
-        spec.input.shape.clone(),
-        generate(
-            spec.input.seed,
-            n,
-            spec.input.scale,
-            spec.input.offset_value,
-        ),
-    )
-    .expect("input tensor");
-    let want = npy::read(&src.join("output.npy"), false)
-        .unwrap_or_else(|e| panic!("{case}: output.npy: {e}"));
-    assert_eq!(
-        want.shape, spec.output.shape,
-        "{case}: output.npy shape vs weights.json"
-    );
+    let x = fixture.input();
+    let want = fixture.reference();
 
     let t0 = std::time::Instant::now();
     let out = session
@@ -156,7 +63,7 @@ fn parity(case: &str, blocks: usize) {
         )
     });
     assert_eq!(got.shape, spec.output.shape, "{case}: logits shape");
-    let want = want.to_tensor().data;
+    let want = want.data;
     let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
     let err = got
         .data

@@ -1,6 +1,8 @@
 //! Shared test helpers: deterministic random tensors, tolerance checks, the shared GPU context.
 #![allow(dead_code)]
 
+pub mod generated;
+
 use std::sync::Arc;
 
 use bevrt::internals::gpu::Context;
