@@ -73,9 +73,10 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
         "<u4" if allow_int => int(None, 4)?,
         "<u2" if allow_int => int(None, 2)?,
         "|u1" | "|b1" if allow_int => int(None, 1)?,
-        other => return Err(Error::data(
-            path,
-            format!(
+        other => {
+            return Err(Error::data(
+                path,
+                format!(
                 "dtype `{other}` is not supported; expected float32 (`<f4`), float16 or float64{}",
                 if allow_int {
                     ", (u)int8 to (u)int64 or bool"
@@ -83,7 +84,8 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
                     ""
                 }
             ),
-        )),
+            ))
+        }
     };
     if data.len() != shape.iter().product::<usize>() {
         return Err(Error::data(
