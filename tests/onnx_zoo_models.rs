@@ -104,11 +104,9 @@ zoo! {
     convnext_tiny_dynamo => "convnext_tiny_dynamo";
     convnext_tiny_legacy => "convnext_tiny_legacy";
     // The shifted-window attention pads the last stage's 4x4 grid to the 7x7 window and
-    // PatchMerging pads 7x7 to 8x8 (Pad, on activations: needs the GPU kernel); the attention
-    // mask is built by slice assignment (ScatterND) and masked_fill (Not), on constants only.
-    #[ignore = "needs Pad, ScatterND, Not (issue 16, in progress)"]
+    // PatchMerging pads 7x7 to 8x8 (Pad on activations, the GPU kernel); the attention mask is
+    // built by slice assignment (ScatterND) and masked_fill (Not), folded from constants.
     swin_t_dynamo => "swin_t_dynamo";
-    #[ignore = "needs Pad, ScatterND, Not (issue 16, in progress)"]
     swin_t_legacy => "swin_t_legacy";
     vit_small_dynamo => "vit_small_dynamo";
     vit_small_legacy => "vit_small_legacy";
