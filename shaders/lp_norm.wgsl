@@ -19,7 +19,8 @@ fn row(r: u32, base: u32) {
     if (P == 2u) { norm = sqrt(s); }
     for (var k = 0u; k < p.len; k++) {
         let i = base + k * p.inner;
-        y[i] = x[i] / norm;
+        // A zero row stays zero (the onnx reference's result), not 0 / 0.
+        y[i] = select(x[i] / norm, 0.0, norm == 0.0);
     }
 }
 

@@ -96,7 +96,12 @@ impl Op for LpNorm {
                     vals.map(|v| v * v).sum::<f64>().sqrt()
                 };
                 for k in 0..len {
-                    y[idx(k)] = (x.data[idx(k)] as f64 / norm) as f32;
+                    // A zero row stays zero, as the onnx reference computes.
+                    y[idx(k)] = if norm == 0.0 {
+                        0.0
+                    } else {
+                        (x.data[idx(k)] as f64 / norm) as f32
+                    };
                 }
             }
         }
