@@ -280,6 +280,8 @@ fn unsupported_model_lists_every_offending_node() {
             ] {
                 assert!(all.contains(want), "missing {want} in {all}");
             }
+            // A data-dependent output shape is named as the reason.
+            assert!(all.contains("depends on the input values"), "{all}");
         }
         other => panic!("expected Unsupported, got {:?}", other.err()),
     }

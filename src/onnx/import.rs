@@ -13,6 +13,17 @@ use crate::onnx::proto::{self, attribute_type as at, data_type as dt};
 use crate::ops::node::{Attributes, OnnxNode};
 use std::cell::RefCell;
 
+/// ONNX ops whose output shape depends on the input values; named as such when refused.
+const DATA_DEPENDENT_SHAPES: &[&str] = &[
+    "NonZero",
+    "Unique",
+    "Compress",
+    "NonMaxSuppression",
+    "Loop",
+    "If",
+    "Scan",
+];
+
 /// The oldest default-domain opset the importer accepts.
 pub const MIN_OPSET: i64 = 11;
 
@@ -387,6 +398,9 @@ impl Importer {
             issues: RefCell::new(Vec::new()),
         };
         let op = match Op::from_onnx(&on) {
+            None if DATA_DEPENDENT_SHAPES.contains(&t) => Err(
+                "op type is not supported: its output shape depends on the input values (the runtime plans every shape before running)".to_string(),
+            ),
             None => Err("op type is not supported".to_string()),
             Some(r) => r,
         };
