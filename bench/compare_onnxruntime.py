@@ -86,8 +86,8 @@ def ort_round(sess, feeds, frames):
     return ms
 
 
-def ours_round(model, inputs, frames, warmup, out_dir):
-    cmd = [BENCH, "--model", model, "--json", "--frames", str(frames), "--warmup", str(warmup),
+def ours_round(model, inputs, frames, warmup, out_dir, binary=None):
+    cmd = [binary or BENCH, "--model", model, "--json", "--frames", str(frames), "--warmup", str(warmup),
            "--gpu-runs", "1", "--profile-runs", "0", "--output-dir", out_dir]
     for name, f in inputs.items():
         cmd += ["--input", f"{name}={f}"]
@@ -138,6 +138,9 @@ def main():
     ap.add_argument("--json", help="also write the results to this file")
     ap.add_argument("--bench-binary", default=BENCH,
                     help="our bench binary (e.g. another checkout's, to compare two commits in one run)")
+    ap.add_argument("--baseline-binary",
+                    help="a second bench binary (e.g. an older commit's) timed in the same rounds "
+                         "(ort, ours, baseline, ...): its ratio is against the same onnxruntime frames")
     a = ap.parse_args()
     BENCH = a.bench_binary
     if not os.path.isfile(BENCH):
@@ -164,13 +167,16 @@ def main():
         feeds = {n: np.load(f) for n, f in files.items()}
         sess = ort_session(path, a.threads)
         ort_round(sess, feeds, 2)  # warm-up
-        ort_ms, ours_ms, gpu_ms, last = [], [], [], None
+        ort_ms, ours_ms, gpu_ms, base_ms, last = [], [], [], [], None
         out_dir = os.path.join(work, name + "_out")
         for r in range(a.rounds):
             ort_ms += ort_round(sess, feeds, a.ort_frames)
             last = ours_round(path, files, a.frames, a.warmup, out_dir)
             ours_ms += last["frame_ms"]
             gpu_ms += last["gpu_ms"]
+            if a.baseline_binary:
+                base_ms += ours_round(path, files, a.frames, a.warmup, out_dir + "_base",
+                                      a.baseline_binary)["frame_ms"]
             print(f"  {name} round {r + 1}: ort median {statistics.median(ort_ms[-a.ort_frames:]):.1f} ms, "
                   f"ours median {last['median_ms']:.1f} ms", flush=True)
         ref = sess.run(None, feeds)
@@ -187,6 +193,9 @@ def main():
                      "ort_median_ms": tm, "ratio": om / tm, "max_rel_diff": rel,
                      "ours_frames": len(ours_ms), "ort_frames": len(ort_ms),
                      "peak_gpu_bytes": last["peak_gpu_bytes"], "ops": last["ops"][:8]})
+        if base_ms:
+            bm = statistics.median(base_ms)
+            rows[-1].update({"baseline_median_ms": bm, "baseline_ratio": bm / tm})
     load = os.getloadavg()
     print(f"load average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     print()
@@ -195,6 +204,13 @@ def main():
     for r in rows:
         print(f"| {r['model']} | {r['gflop']:.2f} | {r['ours_median_ms']:.1f} | {r['ours_gpu_median_ms']:.1f} | "
               f"{r['ort_median_ms']:.1f} | {r['ratio']:.1f}x | {r['max_rel_diff']:.1e} |")
+    if a.baseline_binary:
+        print()
+        print("| model | baseline median ms | ours median ms | onnxruntime median ms | baseline ratio | ours ratio | ours / baseline |")
+        print("|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['model']} | {r['baseline_median_ms']:.1f} | {r['ours_median_ms']:.1f} | {r['ort_median_ms']:.1f} | "
+                  f"{r['baseline_ratio']:.2f}x | {r['ratio']:.2f}x | {r['ours_median_ms'] / r['baseline_median_ms']:.2f} |")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"load_after": load, "rows": rows}, f, indent=1)
