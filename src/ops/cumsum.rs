@@ -4,11 +4,11 @@
 //! a sequential f32 scan; the CPU twin sums in f64.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::softmax::{normalize_axis, split_at_axis};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, non_empty, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, shape_str, GpuTensor, Tensor};
+use crate::tensor::{numel, shape_str, Tensor};
 
 const WG: u32 = 64;
 
@@ -78,12 +78,7 @@ impl Op for CumSum {
         normalize_axis("CumSum", self.axis, x.len())?;
         Ok(vec![x.to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.output_shapes(&[&inputs[0].shape])?;
         let a = normalize_axis("CumSum", self.axis, inputs[0].shape.len())?;
         let (outer, len, inner) = split_at_axis(&inputs[0].shape, a);
@@ -99,14 +94,15 @@ impl Op for CumSum {
             inner: inner as u32,
             _pad: 0,
         };
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "CumSum",
             &p,
             &[inputs[0], outputs[0]],
-            &params_bytes(&params),
-            grid(rows.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &params,
+            rows.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -7,8 +7,8 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::layout::{strided_read, Strided};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, Op, Prepared};
-use crate::tensor::{GpuTensor, HostTensor, Tensor};
+use crate::ops::{expect_inputs, Op, Prepared, Tensors};
+use crate::tensor::{HostTensor, Tensor};
 
 /// `DepthToSpace` ([N, C, H, W] -> [N, C / b^2, H b, W b]) or, with `to_depth`, `SpaceToDepth`
 /// ([N, C, H, W] -> [N, C b^2, H / b, W / b]).
@@ -113,12 +113,7 @@ impl Op for DepthToSpace {
             .map_err(|m| Error::invalid(self.op_name(), m))?;
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let plan = self.plan(&inputs[0].shape)?;
         strided_read(ctx, self.op_name(), inputs[0], outputs[0], &plan)
     }

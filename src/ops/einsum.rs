@@ -8,12 +8,12 @@
 use std::collections::BTreeMap;
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::matmul::MatMul;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, DType, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, DType, HostTensor, Tensor};
 
 const WG: u32 = 256;
 /// Output letters and contracted letters, each at most this many.
@@ -371,12 +371,7 @@ impl Op for Einsum {
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         Ok(vec![self.layout(inputs)?.out_shape])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let l = self.layout(&shapes)?;
         let two = inputs.len() == 2;
@@ -407,14 +402,15 @@ impl Op for Einsum {
         )?;
         // One operand: it is bound as b too (never read).
         let b = if two { inputs[1] } else { inputs[0] };
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             format!("Einsum {}", self.equation),
             &pipe,
             &[inputs[0], b, outputs[0]],
-            &params_bytes(&p),
-            grid(p.n.max(1).div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &p,
+            p.n.max(1).div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();

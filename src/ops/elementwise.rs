@@ -915,12 +915,7 @@ impl Op for Variadic {
         }
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let n = inputs.len();
         let scale = (*self == Variadic::Mean).then(|| Unary::Affine {
             alpha: 1.0 / n as f32,

@@ -6,9 +6,9 @@ use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::layout::{strides, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{expect_inputs, params_bytes, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -100,12 +100,7 @@ impl Op for GatherElements {
         self.offsets(inputs[0])?;
         Ok(vec![self.indices_shape.clone()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         self.offsets(x)?;
         let n = self.indices.len() as u32;

@@ -7,9 +7,9 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
+use crate::tensor::{numel, shape_str, DType, Tensor};
 
 const WG: u32 = 64;
 
@@ -116,12 +116,7 @@ impl Op for GroupNorm {
         self.dims(inputs)?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let d = self.dims(&shapes)?;
         let rows = d.n * d.groups;

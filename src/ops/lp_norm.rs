@@ -3,11 +3,11 @@
 //! write), the rows entry shared with softmax and argmax.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::softmax::{normalize_axis, split_at_axis};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, non_empty, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, shape_str, DType, GpuTensor, Tensor};
+use crate::tensor::{numel, shape_str, DType, Tensor};
 
 const WG: u32 = 64;
 
@@ -54,12 +54,7 @@ impl Op for LpNorm {
         normalize_axis(op, self.axis, x.len())?;
         Ok(vec![x.to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.output_shapes(&[&inputs[0].shape])?;
         let a = normalize_axis("LpNormalization", self.axis, inputs[0].shape.len())?;
         let (outer, len, inner) = split_at_axis(&inputs[0].shape, a);
@@ -71,14 +66,15 @@ impl Op for LpNorm {
             inner: inner as u32,
             _pad: 0,
         };
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "LpNormalization",
             &p,
             &[inputs[0], outputs[0]],
-            &params_bytes(&params),
-            grid(rows.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &params,
+            rows.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -4,12 +4,12 @@
 //! all-off row. shaders/one_hot.wgsl on the GPU.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::ops::softmax::split_at_axis;
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -78,12 +78,7 @@ impl Op for OneHot {
         }
         Ok(vec![self.out_shape(inputs[0])?])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let out = self
             .output_shapes(&[&inputs[0].shape, &inputs[1].shape])?
             .remove(0);
@@ -99,14 +94,15 @@ impl Op for OneHot {
             _p: 0,
         };
         let pipe = ctx.pipeline(&shader!("one_hot"), "main", &[])?;
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "OneHot",
             &pipe,
             &[inputs[0], inputs[1], outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &p,
+            n.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (ind, vals) = (inputs[0], inputs[1]);

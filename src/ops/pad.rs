@@ -5,12 +5,12 @@
 //! dtype) map the same way.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::layout::MAX_RANK;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -141,12 +141,7 @@ impl Op for Pad {
             .map_err(|m| Error::invalid("Pad", m))?;
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         let out = self.output_shapes(&[x])?.remove(0);
         let n = numel(&out) as u32;
@@ -175,14 +170,15 @@ impl Op for Pad {
             PadMode::Wrap => 3,
         };
         let pipe = ctx.pipeline(&shader!("pad"), "main", &[("MODE", mode as f64)])?;
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "Pad",
             &pipe,
             &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &p,
+            n.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -7,9 +7,9 @@ use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
 use crate::ops::layout::strides;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{expect_inputs, params_bytes, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -194,12 +194,7 @@ impl Op for Scatter {
         self.check(inputs[0], inputs[1])?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.check(&inputs[0].shape, &inputs[1].shape)?;
         let n = inputs[0].numel();
         if n == 0 {

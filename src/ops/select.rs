@@ -4,12 +4,12 @@
 //! integer constants). Constant inputs fold on the CPU (int64 exactly).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::elementwise::{broadcast_offsets, broadcast_shape, broadcast_strides};
 use crate::ops::node::{GraphOp, Kernel, NodeCx, Outputs};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, non_empty, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, DType, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, DType, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
 const MAX_RANK: usize = 8;
@@ -58,12 +58,7 @@ impl Op for Where {
         }
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let out = &outputs[0].shape;
         let st: Vec<Vec<usize>> = inputs
             .iter()
@@ -85,14 +80,15 @@ impl Op for Where {
             p.y_strides[i] = st[2][i] as u32;
         }
         let pipe = ctx.pipeline(&shader!("where"), "main", &[])?;
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "Where",
             &pipe,
             &[inputs[0], inputs[1], inputs[2], outputs[0]],
-            &params_bytes(&p),
-            grid(p.n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &p,
+            p.n.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();

@@ -7,8 +7,8 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::layout::{strided_read, strides, Strided, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, Op, Prepared};
-use crate::tensor::{GpuTensor, HostTensor, Tensor};
+use crate::ops::{expect_inputs, Op, Prepared, Tensors};
+use crate::tensor::{HostTensor, Tensor};
 
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
 pub struct Tile {
@@ -74,12 +74,7 @@ impl Op for Tile {
             .map_err(|m| Error::invalid("Tile", m))?;
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let plan = self.plan(&inputs[0].shape)?;
         strided_read(ctx, "Tile", inputs[0], outputs[0], &plan)
     }

@@ -5,12 +5,12 @@
 //! its row; the values and the indices are one dispatch each.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::ops::softmax::split_at_axis;
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, DType, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, DType, Data, HostTensor, Tensor};
 
 const WG: u32 = 64;
 
@@ -108,12 +108,7 @@ impl Op for TopK {
             DType::F32
         }
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         let out = self.check(x)?;
         if numel(&out) == 0 {
@@ -132,14 +127,15 @@ impl Op for TopK {
             ("IDX", self.indices as u32 as f64),
         ];
         let pipe = ctx.pipeline(&shader!("topk"), "main", &consts)?;
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "TopK",
             &pipe,
             &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &p,
+            n.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

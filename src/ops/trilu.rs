@@ -2,11 +2,11 @@
 //! matrix in the last two dims; the rest is zero. shaders/trilu.wgsl on the GPU.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -69,12 +69,7 @@ impl Op for Trilu {
         self.check(inputs[0])?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         self.check(x)?;
         let n = numel(x) as u32;
@@ -92,14 +87,15 @@ impl Op for Trilu {
             "main",
             &[("UPPER", self.upper as u32 as f64)],
         )?;
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "Trilu",
             &pipe,
             &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &p,
+            n.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
