@@ -267,7 +267,22 @@ pub enum Data {
     I64(Vec<i64>),
 }
 
+/// `Data` of the variant `$d` has, `$e` made from its values `$v` (a Vec of either type).
+#[macro_export]
+macro_rules! map_data {
+    ($d:expr, |$v:ident| $e:expr) => {
+        match $d {
+            $crate::tensor::Data::F32($v) => $crate::tensor::Data::F32($e),
+            $crate::tensor::Data::I64($v) => $crate::tensor::Data::I64($e),
+        }
+    };
+}
+
 impl Data {
+    /// The elements at `offsets`, in that order (a gather on the host).
+    pub fn pick(&self, offsets: &[usize]) -> Data {
+        map_data!(self, |v| offsets.iter().map(|&o| v[o]).collect())
+    }
     pub fn len(&self) -> usize {
         match self {
             Data::F32(v) => v.len(),

@@ -17,7 +17,7 @@ use crate::tensor::{numel, DType, HostTensor, Tensor};
 
 const WG: u32 = 256;
 /// Output letters and contracted letters, each at most this many.
-const MAX_RANK: usize = 8;
+use crate::ops::layout::MAX_RANK;
 /// The ellipsis in a parsed term (expanded to labels `0..E` once ranks are known).
 const ELLIPSIS: u8 = b'.';
 

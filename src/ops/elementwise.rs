@@ -14,7 +14,7 @@ use crate::tensor::{numel, DType, GpuTensor, Tensor};
 const WG: u32 = 256;
 /// unary.wgsl's and binary.wgsl's `main_v4` workgroup size (4 vec4s per invocation).
 const UNARY_V4_WG: u32 = 16;
-const MAX_RANK: usize = 8;
+use crate::ops::layout::{check_rank, ranked, MAX_RANK};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Unary {
@@ -420,14 +420,7 @@ impl Op for Binary {
         non_empty("Binary", "a", inputs[0])?;
         non_empty("Binary", "b", inputs[1])?;
         let out = broadcast_shape(&format!("{self:?}"), inputs[0], inputs[1])?;
-        if out.len() > MAX_RANK {
-            return Err(Error::shape(
-                format!("{self:?}"),
-                "a",
-                format!("rank <= {MAX_RANK}"),
-                format!("{out:?}"),
-            ));
-        }
+        check_rank(&format!("{self:?}"), "a", &out)?;
         Ok(vec![out])
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
@@ -459,19 +452,14 @@ impl Op for Binary {
             broadcast_strides(&inputs[1].shape, out),
         );
         let run = crate::ops::last_axis_run(out);
-        let mut params = BinaryParams {
+        let params = BinaryParams {
             n: (numel(out) / run) as u32,
             rank: out.len().max(1) as u32,
             _pad: [0; 2],
-            shape: [1; MAX_RANK],
-            a_strides: [0; MAX_RANK],
-            b_strides: [0; MAX_RANK],
+            shape: ranked(out.iter().map(|&d| d as u32), 1),
+            a_strides: ranked(sa.iter().map(|&s| s as u32), 0),
+            b_strides: ranked(sb.iter().map(|&s| s as u32), 0),
         };
-        for i in 0..out.len() {
-            params.shape[i] = out[i] as u32;
-            params.a_strides[i] = sa[i] as u32;
-            params.b_strides[i] = sb[i] as u32;
-        }
         let p = ctx.pipeline(
             &shader!("binary"),
             "main",
@@ -905,14 +893,7 @@ impl Op for Variadic {
             non_empty(self.kind(), "x", s)?;
         }
         let out = self.out_shape(inputs)?;
-        if out.len() > MAX_RANK {
-            return Err(Error::shape(
-                self.kind(),
-                "x",
-                format!("rank <= {MAX_RANK}"),
-                format!("{out:?}"),
-            ));
-        }
+        check_rank(self.kind(), "x", &out)?;
         Ok(vec![out])
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {

@@ -4,11 +4,11 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
-use crate::ops::layout::{strides, MAX_RANK};
+use crate::ops::layout::{ranked, step_index, strides, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::ops::{expect_inputs, params_bytes, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, HostTensor, Tensor};
+use crate::tensor::{numel, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -48,13 +48,7 @@ pub fn gather_elements_offsets(
             s += c * st[k];
         }
         out.push(s as usize);
-        for k in (0..r).rev() {
-            idx[k] += 1;
-            if idx[k] < ishape[k] {
-                break;
-            }
-            idx[k] = 0;
-        }
+        step_index(&mut idx, ishape);
     }
     Ok(out)
 }
@@ -115,18 +109,14 @@ impl Op for GatherElements {
             .collect();
         let idx_t = ctx.upload_u32(&[idx.len()], &idx)?;
         let st = strides(x);
-        let mut p = GatherElementsParams {
+        let p = GatherElementsParams {
             n,
             rank: x.len() as u32,
             axis: self.axis as u32,
             _p: 0,
-            shape: [1; MAX_RANK],
-            src_strides: [0; MAX_RANK],
+            shape: ranked(self.indices_shape.iter().map(|&d| d as u32), 1),
+            src_strides: ranked(st.iter().map(|&s| s as u32), 0),
         };
-        for k in 0..x.len() {
-            p.shape[k] = self.indices_shape[k] as u32;
-            p.src_strides[k] = st[k] as u32;
-        }
         let pipe = ctx.pipeline(&shader!("gather_elements"), "main", &[])?;
         let d = ctx.dispatch(
             "GatherElements",
@@ -188,20 +178,11 @@ impl GraphOp for GatherElementsNode {
         let a = cx.axis(self.axis, x.shape.len())?;
         let off = gather_elements_offsets(&x.shape, a, &idx.as_i64(), &idx.shape)
             .map_err(|m| cx.err(m))?;
-        let data = match &x.data {
-            Data::F32(v) => Data::F32(off.iter().map(|&o| v[o]).collect()),
-            Data::I64(v) => Data::I64(off.iter().map(|&o| v[o]).collect()),
-        };
-        Ok(Some(vec![HostTensor {
-            shape: idx.shape.clone(),
-            data,
-        }]))
+        cx.folded(x.data.pick(&off))
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let a = cx.axis(self.axis, cx.shape(0)?.len())?;
-        let idx = cx
-            .const_ints(1, "indices")?
-            .ok_or_else(|| cx.err("input 1 (indices) is required"))?;
+        let idx = cx.required_ints(1, "indices")?;
         let op = GatherElements {
             axis: a,
             indices: idx,

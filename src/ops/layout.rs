@@ -21,6 +21,27 @@ pub fn strides(shape: &[usize]) -> Vec<i64> {
     s
 }
 
+/// `vals` in a uniform's `MAX_RANK` slots (one per axis), `fill` in the slots after them.
+pub fn ranked<T: Copy>(vals: impl IntoIterator<Item = T>, fill: T) -> [T; MAX_RANK] {
+    let mut out = [fill; MAX_RANK];
+    for (o, v) in out.iter_mut().zip(vals) {
+        *o = v;
+    }
+    out
+}
+
+/// Steps the row-major multi-index `idx` over `shape` to the next element (past the last: all
+/// zero again).
+pub fn step_index(idx: &mut [usize], shape: &[usize]) {
+    for k in (0..idx.len()).rev() {
+        idx[k] += 1;
+        if idx[k] < shape[k] {
+            return;
+        }
+        idx[k] = 0;
+    }
+}
+
 /// A strided read of a source tensor: element `i` (multi-index over `shape`) comes from
 /// `base + sum(i_k * strides[k])`.
 #[derive(Clone, Debug, PartialEq)]
@@ -134,11 +155,12 @@ crate::wgsl_struct! {
     }
 }
 
-fn check_rank(op: &str, shape: &[usize]) -> Result<()> {
+/// Rejects shapes of more than `MAX_RANK` axes (the kernels' uniforms hold `MAX_RANK` slots).
+pub fn check_rank(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
     if shape.len() > MAX_RANK {
         return Err(Error::shape(
             op,
-            "input",
+            tensor,
             format!("rank <= {MAX_RANK}"),
             format!("{shape:?}"),
         ));
@@ -157,7 +179,7 @@ fn copy_dispatch(
     dst_base: i64,
     dst_strides: &[i64],
 ) -> Result<crate::gpu::Dispatch> {
-    check_rank(label, &read.shape)?;
+    check_rank(label, "input", &read.shape)?;
     if let Some(d) = transpose4_dispatch(ctx, label, src, dst, read, dst_base, dst_strides)? {
         return Ok(d);
     }

@@ -89,6 +89,41 @@ pub fn dispatch_grid<P: bytemuck::Pod>(
     )
 }
 
+/// [`dispatch_grid`] of the kernels that read `inputs[0]` and write `outputs[0]`, as the one
+/// dispatch of a `prepare`.
+pub fn dispatch_io<P: bytemuck::Pod>(
+    ctx: &Context,
+    label: &str,
+    pipeline: &Arc<Pipeline>,
+    (inputs, outputs): (&Tensors, &Tensors),
+    params: &P,
+    groups: u32,
+) -> Result<Prepared> {
+    dispatch_grid(
+        ctx,
+        label,
+        pipeline,
+        &[inputs[0], outputs[0]],
+        params,
+        groups,
+    )
+    .map(Prepared::one)
+}
+
+/// The CPU twin of a one-input op: `data(x)` in the shape the op's rule gives (checked first).
+pub fn cpu_one(
+    op: &dyn Op,
+    inputs: &[&Tensor],
+    data: impl FnOnce(&Tensor) -> Result<Vec<f32>>,
+) -> Result<Vec<Tensor>> {
+    let x = inputs[0];
+    let shape = op.output_shapes(&[&x.shape])?.remove(0);
+    Ok(vec![Tensor {
+        data: data(x)?,
+        shape,
+    }])
+}
+
 /// Anything with a shape, so that the shape helpers take GPU and CPU tensors alike.
 pub trait Shaped {
     fn shape(&self) -> &[usize];

@@ -9,7 +9,7 @@ use std::cell::RefCell;
 
 use crate::error::{Error, Result};
 use crate::ops::Op as GpuOp;
-use crate::tensor::{DType, HostTensor};
+use crate::tensor::{DType, Data, HostTensor};
 
 /// What an op sees of one input of its node.
 #[derive(Clone, Copy, Debug)]
@@ -80,6 +80,35 @@ impl<'a> NodeCx<'a> {
                 x.name
             ))),
         }
+    }
+    /// The constant integers of input `i`, which the node needs (`what` names it in the error).
+    pub fn required_ints(&self, i: usize, what: &str) -> Result<Vec<i64>> {
+        self.const_ints(i, what)?
+            .ok_or_else(|| self.err(format!("input {i} ({what}) is required")))
+    }
+    /// The constant floats of input `i`, which the node needs.
+    pub fn required_floats(&self, i: usize, what: &str) -> Result<Vec<f32>> {
+        self.const_floats(i, what)?
+            .ok_or_else(|| self.err(format!("input {i} ({what}) is required")))
+    }
+    /// `GraphOp::fold` of a node with one output made from its input 0: `data(x)` in the shape
+    /// `infer` gave, when x is constant (else None).
+    pub fn fold_one(
+        &self,
+        data: impl FnOnce(&'a HostTensor) -> Result<Data>,
+    ) -> Result<Option<Vec<HostTensor>>> {
+        let Some(x) = self.konst(0) else {
+            return Ok(None);
+        };
+        self.folded(data(x)?)
+    }
+    /// What `GraphOp::fold` hands back for a node with one output: `data` in the shape `infer`
+    /// gave.
+    pub fn folded(&self, data: Data) -> Result<Option<Vec<HostTensor>>> {
+        Ok(Some(vec![HostTensor {
+            shape: self.out_shape(0).to_vec(),
+            data,
+        }]))
     }
     pub fn out_shape(&self, k: usize) -> &'a [usize] {
         self.outputs.get(k).map(|o| o.0).unwrap_or(&[])

@@ -149,9 +149,7 @@ impl GraphOp for OneHotNode {
         &[1]
     }
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
-        let depth = cx
-            .const_floats(1, "depth")?
-            .ok_or_else(|| cx.err("input 1 (depth) is required"))?;
+        let depth = cx.required_floats(1, "depth")?;
         let [d] = depth[..] else {
             return Err(cx.err(format!("depth must hold one value, got {depth:?}")));
         };
@@ -178,14 +176,8 @@ impl GraphOp for OneHotNode {
             Data::I64(v) => v.iter().map(|&x| x as f64).collect(),
         };
         let hot = self.kernel(cx)?.hot(&ind.shape, &ind64)?;
-        let data = match &vals.data {
-            Data::F32(v) => Data::F32(hot.iter().map(|&h| v[h as usize]).collect()),
-            Data::I64(v) => Data::I64(hot.iter().map(|&h| v[h as usize]).collect()),
-        };
-        Ok(Some(vec![HostTensor {
-            shape: cx.out_shape(0).to_vec(),
-            data,
-        }]))
+        let offsets: Vec<usize> = hot.iter().map(|&h| h as usize).collect();
+        cx.folded(vals.data.pick(&offsets))
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(self.kernel(cx)?, [0, 2])])

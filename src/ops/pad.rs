@@ -6,9 +6,9 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::Context;
-use crate::ops::layout::MAX_RANK;
+use crate::ops::layout::{ranked, step_index, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
+use crate::ops::{cpu_one, dispatch_io, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, Data, HostTensor, Tensor};
 
@@ -110,13 +110,7 @@ impl Pad {
                 };
             }
             v.push(s.map(|s| s as usize));
-            for k in (0..r).rev() {
-                idx[k] += 1;
-                if idx[k] < out[k] {
-                    break;
-                }
-                idx[k] = 0;
-            }
+            step_index(&mut idx, &out);
         }
         Ok(v)
     }
@@ -149,20 +143,15 @@ impl Op for Pad {
             return Ok(Prepared::default());
         }
         let r = x.len();
-        let mut p = PadParams {
+        let p = PadParams {
             n,
             rank: r as u32,
             value: self.value,
             _p: 0,
-            out_shape: [1; MAX_RANK],
-            in_shape: [1; MAX_RANK],
-            begin: [0; MAX_RANK],
+            out_shape: ranked(out.iter().map(|&d| d as u32), 1),
+            in_shape: ranked(x.iter().map(|&d| d as u32), 1),
+            begin: ranked(self.pads[..r].iter().map(|&b| b as i32), 0),
         };
-        for k in 0..r {
-            p.out_shape[k] = out[k] as u32;
-            p.in_shape[k] = x[k] as u32;
-            p.begin[k] = self.pads[k] as i32;
-        }
         let mode = match self.mode {
             PadMode::Constant => 0,
             PadMode::Reflect => 1,
@@ -170,23 +159,10 @@ impl Op for Pad {
             PadMode::Wrap => 3,
         };
         let pipe = ctx.pipeline(&shader!("pad"), "main", &[("MODE", mode as f64)])?;
-        dispatch_grid(
-            ctx,
-            "Pad",
-            &pipe,
-            &[inputs[0], outputs[0]],
-            &p,
-            n.div_ceil(WG),
-        )
-        .map(Prepared::one)
+        dispatch_io(ctx, "Pad", &pipe, (inputs, outputs), &p, n.div_ceil(WG))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let x = inputs[0];
-        let out = self.output_shapes(&[&x.shape])?.remove(0);
-        Ok(vec![Tensor {
-            data: self.apply(&x.shape, &x.data, self.value)?,
-            shape: out,
-        }])
+        cpu_one(self, inputs, |x| self.apply(&x.shape, &x.data, self.value))
     }
 }
 
@@ -254,9 +230,7 @@ impl GraphOp for PadNode {
         let x = cx.input(0)?;
         let r = x.shape.len();
         if self.from_inputs {
-            let pads = cx
-                .const_ints(1, "pads")?
-                .ok_or_else(|| cx.err("input 1 (pads) is required"))?;
+            let pads = cx.required_ints(1, "pads")?;
             let axes = match cx.const_ints(3, "axes")? {
                 Some(a) => cx.axes(&a, r)?,
                 None => (0..r).collect(),
@@ -286,18 +260,13 @@ impl GraphOp for PadNode {
         Ok(vec![(out, x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
         let k = self.kernel();
-        let data = match &x.data {
-            Data::F32(v) => Data::F32(k.apply(&x.shape, v, self.value as f32)?),
-            Data::I64(v) => Data::I64(k.apply(&x.shape, v, self.value as i64)?),
-        };
-        Ok(Some(vec![HostTensor {
-            shape: cx.out_shape(0).to_vec(),
-            data,
-        }]))
+        cx.fold_one(|x| {
+            Ok(match &x.data {
+                Data::F32(v) => Data::F32(k.apply(&x.shape, v, self.value as f32)?),
+                Data::I64(v) => Data::I64(k.apply(&x.shape, v, self.value as i64)?),
+            })
+        })
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(self.kernel(), [0])])

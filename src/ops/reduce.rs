@@ -11,7 +11,7 @@ use crate::shader;
 use crate::tensor::{numel, Tensor};
 
 const WG: u32 = 64;
-const MAX_RANK: usize = 8;
+use crate::ops::layout::MAX_RANK;
 
 /// Which reduction; the discriminant is the shader's `KIND` constant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -10,7 +10,7 @@ use crate::shader;
 use crate::tensor::{numel, Tensor};
 
 const WG: u32 = 64;
-const MAX_RANK: usize = 8;
+use crate::ops::layout::MAX_RANK;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ResizeMode {

@@ -4,10 +4,10 @@
 //! indices give the same result as the sequential reference.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::layout::strides;
+use crate::gpu::Context;
+use crate::ops::layout::{step_index, strides};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared, Tensors};
+use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, Data, HostTensor, Tensor};
 
@@ -127,13 +127,7 @@ pub fn scatter_targets(
                     s += c * st[k] as usize;
                 }
                 out.push(s);
-                for k in (0..r).rev() {
-                    idx[k] += 1;
-                    if idx[k] < ishape[k] {
-                        break;
-                    }
-                    idx[k] = 0;
-                }
+                step_index(&mut idx, ishape);
             }
             Ok(out)
         }
@@ -228,13 +222,8 @@ impl Op for Scatter {
             n: n as u32,
             _p: [0; 3],
         };
-        let d = ctx.dispatch(
-            self.name,
-            &pipe,
-            &[inputs[0], inputs[1], &first_t, &list_t, outputs[0]],
-            &params_bytes(&p),
-            grid((n as u32).div_ceil(WG)),
-        )?;
+        let bufs = [inputs[0], inputs[1], &first_t, &list_t, outputs[0]];
+        let d = dispatch_grid(ctx, self.name, &pipe, &bufs, &p, (n as u32).div_ceil(WG))?;
         Ok(Prepared {
             dispatches: vec![d],
             keep: vec![first_t, list_t],
@@ -292,9 +281,7 @@ impl ScatterNode {
                 axis: cx.axis(self.axis, x.len())?,
             }
         };
-        let idx = cx
-            .const_ints(1, "indices")?
-            .ok_or_else(|| cx.err("input 1 (indices) is required"))?;
+        let idx = cx.required_ints(1, "indices")?;
         scatter_targets(kind, x, &idx, cx.shape(1)?, cx.shape(2)?).map_err(|m| cx.err(m))
     }
 }
@@ -322,10 +309,7 @@ impl GraphOp for ScatterNode {
             (Data::I64(d), Data::I64(v)) => Data::I64(scatter_apply(self.reduction, d, v, &t)),
             _ => Data::F32(scatter_apply(self.reduction, &x.as_f32(), &u.as_f32(), &t)),
         };
-        Ok(Some(vec![HostTensor {
-            shape: x.shape.clone(),
-            data,
-        }]))
+        cx.folded(data)
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let op = Scatter {

@@ -3,7 +3,7 @@
 //! are float32, or int64 / bool values held exactly as f32 (bools from comparisons, small
 //! integer constants). Constant inputs fold on the CPU (int64 exactly).
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::gpu::Context;
 use crate::ops::elementwise::{broadcast_offsets, broadcast_shape, broadcast_strides};
 use crate::ops::node::{GraphOp, Kernel, NodeCx, Outputs};
@@ -12,7 +12,7 @@ use crate::shader;
 use crate::tensor::{numel, DType, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
-const MAX_RANK: usize = 8;
+use crate::ops::layout::{check_rank, ranked, MAX_RANK};
 /// The largest magnitude up to which every integer is exact in f32.
 const F32_EXACT: i64 = 1 << 24;
 
@@ -48,14 +48,7 @@ impl Op for Where {
             non_empty("Where", name, s)?;
         }
         let out = Self::out_shape(inputs)?;
-        if out.len() > MAX_RANK {
-            return Err(Error::shape(
-                "Where",
-                "condition",
-                format!("rank <= {MAX_RANK}"),
-                format!("{out:?}"),
-            ));
-        }
+        check_rank("Where", "condition", &out)?;
         Ok(vec![out])
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
@@ -64,21 +57,16 @@ impl Op for Where {
             .iter()
             .map(|t| broadcast_strides(&t.shape, out))
             .collect();
-        let mut p = WhereParams {
+        let st = |k: usize| ranked(st[k].iter().map(|&s| s as u32), 0);
+        let p = WhereParams {
             n: numel(out) as u32,
             rank: out.len().max(1) as u32,
             _pad: [0; 2],
-            shape: [1; MAX_RANK],
-            c_strides: [0; MAX_RANK],
-            x_strides: [0; MAX_RANK],
-            y_strides: [0; MAX_RANK],
+            shape: ranked(out.iter().map(|&d| d as u32), 1),
+            c_strides: st(0),
+            x_strides: st(1),
+            y_strides: st(2),
         };
-        for i in 0..out.len() {
-            p.shape[i] = out[i] as u32;
-            p.c_strides[i] = st[0][i] as u32;
-            p.x_strides[i] = st[1][i] as u32;
-            p.y_strides[i] = st[2][i] as u32;
-        }
         let pipe = ctx.pipeline(&shader!("where"), "main", &[])?;
         dispatch_grid(
             ctx,

@@ -7,7 +7,7 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::layout::{strided_read, strides, Strided, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, Op, Prepared, Tensors};
+use crate::ops::{cpu_one, expect_inputs, Op, Prepared, Tensors};
 use crate::tensor::{HostTensor, Tensor};
 
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
@@ -79,12 +79,7 @@ impl Op for Tile {
         strided_read(ctx, "Tile", inputs[0], outputs[0], &plan)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let x = inputs[0];
-        let out = self.output_shapes(&[&x.shape])?.remove(0);
-        Ok(vec![Tensor {
-            data: self.plan(&x.shape)?.apply(&x.data),
-            shape: out,
-        }])
+        cpu_one(self, inputs, |x| Ok(self.plan(&x.shape)?.apply(&x.data)))
     }
 }
 
@@ -105,9 +100,7 @@ impl GraphOp for Tile {
     }
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
-        let reps = cx
-            .const_ints(1, "repeats")?
-            .ok_or_else(|| cx.err("input 1 (repeats) is required"))?;
+        let reps = cx.required_ints(1, "repeats")?;
         if let Some(r) = reps.iter().find(|&&r| r < 0) {
             return Err(cx.err(format!("repeats {reps:?}: a negative count {r}")));
         }
@@ -116,13 +109,7 @@ impl GraphOp for Tile {
         Ok(vec![(out, x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        Ok(Some(vec![HostTensor {
-            shape: cx.out_shape(0).to_vec(),
-            data: self.plan(&x.shape)?.apply_data(&x.data),
-        }]))
+        cx.fold_one(|x| Ok(self.plan(&x.shape)?.apply_data(&x.data)))
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(self.clone(), [0])])

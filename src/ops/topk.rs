@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::ops::softmax::split_at_axis;
-use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
+use crate::ops::{dispatch_io, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, DType, Data, HostTensor, Tensor};
 
@@ -127,15 +127,7 @@ impl Op for TopK {
             ("IDX", self.indices as u32 as f64),
         ];
         let pipe = ctx.pipeline(&shader!("topk"), "main", &consts)?;
-        dispatch_grid(
-            ctx,
-            "TopK",
-            &pipe,
-            &[inputs[0], outputs[0]],
-            &p,
-            n.div_ceil(WG),
-        )
-        .map(Prepared::one)
+        dispatch_io(ctx, "TopK", &pipe, (inputs, outputs), &p, n.div_ceil(WG))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
@@ -237,10 +229,8 @@ impl GraphOp for TopKNode {
         };
         let (_, len, inner) = split_at_axis(&x.shape, a);
         let src = |f: usize, e: usize| (f / (k * inner) * len + e) * inner + f % inner;
-        let values = match &x.data {
-            Data::F32(v) => Data::F32(pos.iter().enumerate().map(|(f, &e)| v[src(f, e)]).collect()),
-            Data::I64(v) => Data::I64(pos.iter().enumerate().map(|(f, &e)| v[src(f, e)]).collect()),
-        };
+        let offsets: Vec<usize> = pos.iter().enumerate().map(|(f, &e)| src(f, e)).collect();
+        let values = x.data.pick(&offsets);
         let shape = cx.out_shape(0).to_vec();
         let mut outs = vec![HostTensor {
             shape: shape.clone(),

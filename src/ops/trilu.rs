@@ -4,9 +4,9 @@
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
+use crate::ops::{cpu_one, dispatch_io, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, HostTensor, Tensor};
+use crate::tensor::{numel, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -87,23 +87,10 @@ impl Op for Trilu {
             "main",
             &[("UPPER", self.upper as u32 as f64)],
         )?;
-        dispatch_grid(
-            ctx,
-            "Trilu",
-            &pipe,
-            &[inputs[0], outputs[0]],
-            &p,
-            n.div_ceil(WG),
-        )
-        .map(Prepared::one)
+        dispatch_io(ctx, "Trilu", &pipe, (inputs, outputs), &p, n.div_ceil(WG))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let x = inputs[0];
-        self.check(&x.shape)?;
-        Ok(vec![Tensor {
-            data: self.apply(&x.shape, &x.data),
-            shape: x.shape.clone(),
-        }])
+        cpu_one(self, inputs, |x| Ok(self.apply(&x.shape, &x.data)))
     }
 }
 
@@ -142,17 +129,7 @@ impl GraphOp for Trilu {
         Ok(vec![(x.shape.to_vec(), x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        let data = match &x.data {
-            Data::F32(v) => Data::F32(self.apply(&x.shape, v)),
-            Data::I64(v) => Data::I64(self.apply(&x.shape, v)),
-        };
-        Ok(Some(vec![HostTensor {
-            shape: x.shape.clone(),
-            data,
-        }]))
+        cx.fold_one(|x| Ok(crate::map_data!(&x.data, |v| self.apply(&x.shape, v))))
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(*self, [0])])
