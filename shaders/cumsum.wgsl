@@ -5,11 +5,11 @@
 override EXCLUSIVE: u32 = 0u;
 override REVERSE: u32 = 0u;
 
-#include "CumSumParams"
+#include "RowParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
-@group(0) @binding(2) var<uniform> p: CumSumParams;
+@group(0) @binding(2) var<uniform> p: RowParams;
 
 fn row(r: u32, base: u32) {
     var acc = 0.0;

@@ -3,11 +3,11 @@
 
 override P: u32 = 2u;
 
-#include "LpNormParams"
+#include "RowParams"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read_write> y: array<f32>;
-@group(0) @binding(2) var<uniform> p: LpNormParams;
+@group(0) @binding(2) var<uniform> p: RowParams;
 
 fn row(r: u32, base: u32) {
     var s = 0.0;

@@ -5,8 +5,8 @@
 
 use crate::error::Result;
 use crate::gpu::Context;
-use crate::ops::softmax::{normalize_axis, rows_dispatch, split_at_axis};
-use crate::ops::{expect_inputs, fits_u32, non_empty, Op, Prepared, Tensors};
+use crate::ops::softmax::{normalize_axis, row_input, rows_dispatch, split_at_axis};
+use crate::ops::{Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{DType, Tensor};
 
@@ -46,13 +46,8 @@ impl Op for ArgMax {
         self.op_name()
     }
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        let op = self.op_name();
-        expect_inputs(op, inputs.len(), 1, 1)?;
-        let x = inputs[0];
-        non_empty(op, "x", x)?;
-        fits_u32(op, "x", x)?;
-        let a = normalize_axis(op, self.axis, x.len())?;
-        let mut out = x.to_vec();
+        let a = row_input(self.op_name(), inputs, self.axis)?;
+        let mut out = inputs[0].to_vec();
         if self.keepdims {
             out[a] = 1;
         } else {

@@ -5,12 +5,10 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::Context;
-use crate::ops::softmax::{normalize_axis, split_at_axis};
-use crate::ops::{dispatch_grid, expect_inputs, non_empty, Op, Prepared, Tensors};
+use crate::ops::softmax::{normalize_axis, row_input, rows_dispatch, split_at_axis};
+use crate::ops::{cpu_one, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, shape_str, Tensor};
-
-const WG: u32 = 64;
+use crate::tensor::Tensor;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct CumSum {
@@ -18,15 +16,6 @@ pub struct CumSum {
     pub axis: i64,
     pub exclusive: bool,
     pub reverse: bool,
-}
-
-crate::wgsl_struct! {
-    pub(crate) struct CumSumParams {
-        rows: u32,
-        len: u32,
-        inner: u32,
-        _pad: u32,
-    }
 }
 
 impl CumSum {
@@ -64,59 +53,25 @@ impl Op for CumSum {
         "CumSum"
     }
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        expect_inputs("CumSum", inputs.len(), 1, 1)?;
-        let x = inputs[0];
-        non_empty("CumSum", "x", x)?;
-        if numel(x) > u32::MAX as usize {
-            return Err(Error::shape(
-                "CumSum",
-                "x",
-                "fewer than 2^32 elements",
-                shape_str(x),
-            ));
-        }
-        normalize_axis("CumSum", self.axis, x.len())?;
-        Ok(vec![x.to_vec()])
+        row_input("CumSum", inputs, self.axis)?;
+        Ok(vec![inputs[0].to_vec()])
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
-        self.output_shapes(&[&inputs[0].shape])?;
-        let a = normalize_axis("CumSum", self.axis, inputs[0].shape.len())?;
-        let (outer, len, inner) = split_at_axis(&inputs[0].shape, a);
-        let rows = (outer * inner) as u32;
+        let a = row_input("CumSum", &[&inputs[0].shape], self.axis)?;
         let consts = [
             ("EXCLUSIVE", self.exclusive as u32 as f64),
             ("REVERSE", self.reverse as u32 as f64),
         ];
         let p = ctx.pipeline(&shader!("cumsum"), "main", &consts)?;
-        let params = CumSumParams {
-            rows,
-            len: len as u32,
-            inner: inner as u32,
-            _pad: 0,
-        };
-        dispatch_grid(
-            ctx,
-            "CumSum",
-            &p,
-            &[inputs[0], outputs[0]],
-            &params,
-            rows.div_ceil(WG),
-        )
-        .map(Prepared::one)
+        let layout = split_at_axis(&inputs[0].shape, a);
+        rows_dispatch(ctx, "CumSum", &p, [inputs[0], outputs[0]], layout)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let x = inputs[0];
-        self.output_shapes(&[&x.shape])?;
-        let v: Vec<f64> = x.data.iter().map(|&v| v as f64).collect();
-        let data = self
-            .apply_f64(&x.shape, &v)?
-            .into_iter()
-            .map(|v| v as f32)
-            .collect();
-        Ok(vec![Tensor {
-            shape: x.shape.clone(),
-            data,
-        }])
+        cpu_one(self, inputs, |x| {
+            let v: Vec<f64> = x.data.iter().map(|&v| v as f64).collect();
+            let y = self.apply_f64(&x.shape, &v)?;
+            Ok(y.into_iter().map(|v| v as f32).collect())
+        })
     }
 }
 

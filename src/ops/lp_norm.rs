@@ -4,12 +4,10 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::Context;
-use crate::ops::softmax::{normalize_axis, split_at_axis};
-use crate::ops::{dispatch_grid, expect_inputs, non_empty, Op, Prepared, Tensors};
+use crate::ops::softmax::{normalize_axis, row_input, rows_dispatch, split_at_axis};
+use crate::ops::{cpu_one, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, shape_str, DType, Tensor};
-
-const WG: u32 = 64;
+use crate::tensor::{DType, Tensor};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LpNorm {
@@ -19,87 +17,48 @@ pub struct LpNorm {
     pub p: u32,
 }
 
-crate::wgsl_struct! {
-    pub(crate) struct LpNormParams {
-        rows: u32,
-        len: u32,
-        inner: u32,
-        _pad: u32,
-    }
-}
-
 impl Op for LpNorm {
     fn name(&self) -> &str {
         "LpNormalization"
     }
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        let op = "LpNormalization";
-        expect_inputs(op, inputs.len(), 1, 1)?;
-        let x = inputs[0];
-        non_empty(op, "x", x)?;
-        if numel(x) > u32::MAX as usize {
-            return Err(Error::shape(
-                op,
-                "x",
-                "fewer than 2^32 elements",
-                shape_str(x),
-            ));
-        }
         if self.p != 1 && self.p != 2 {
             return Err(Error::invalid(
-                op,
+                "LpNormalization",
                 format!("p must be 1 or 2, not {}", self.p),
             ));
         }
-        normalize_axis(op, self.axis, x.len())?;
-        Ok(vec![x.to_vec()])
+        row_input("LpNormalization", inputs, self.axis)?;
+        Ok(vec![inputs[0].to_vec()])
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.output_shapes(&[&inputs[0].shape])?;
         let a = normalize_axis("LpNormalization", self.axis, inputs[0].shape.len())?;
-        let (outer, len, inner) = split_at_axis(&inputs[0].shape, a);
-        let rows = (outer * inner) as u32;
+        let layout = split_at_axis(&inputs[0].shape, a);
         let p = ctx.pipeline(&shader!("lp_norm"), "main", &[("P", self.p as f64)])?;
-        let params = LpNormParams {
-            rows,
-            len: len as u32,
-            inner: inner as u32,
-            _pad: 0,
-        };
-        dispatch_grid(
-            ctx,
-            "LpNormalization",
-            &p,
-            &[inputs[0], outputs[0]],
-            &params,
-            rows.div_ceil(WG),
-        )
-        .map(Prepared::one)
+        rows_dispatch(ctx, "LpNormalization", &p, [inputs[0], outputs[0]], layout)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let x = inputs[0];
-        self.output_shapes(&[&x.shape])?;
-        let a = normalize_axis("LpNormalization", self.axis, x.shape.len())?;
-        let (outer, len, inner) = split_at_axis(&x.shape, a);
-        let mut y = vec![0f32; x.numel()];
-        for o in 0..outer {
-            for i in 0..inner {
-                let idx = |k: usize| (o * len + k) * inner + i;
-                let vals = (0..len).map(|k| x.data[idx(k)] as f64);
-                let norm = if self.p == 1 {
-                    vals.map(f64::abs).sum::<f64>()
-                } else {
-                    vals.map(|v| v * v).sum::<f64>().sqrt()
-                };
-                for k in 0..len {
-                    y[idx(k)] = (x.data[idx(k)] as f64 / norm) as f32;
+        cpu_one(self, inputs, |x| {
+            let a = normalize_axis("LpNormalization", self.axis, x.shape.len())?;
+            let (outer, len, inner) = split_at_axis(&x.shape, a);
+            let mut y = vec![0f32; x.numel()];
+            for o in 0..outer {
+                for i in 0..inner {
+                    let idx = |k: usize| (o * len + k) * inner + i;
+                    let vals = (0..len).map(|k| x.data[idx(k)] as f64);
+                    let norm = if self.p == 1 {
+                        vals.map(f64::abs).sum::<f64>()
+                    } else {
+                        vals.map(|v| v * v).sum::<f64>().sqrt()
+                    };
+                    for k in 0..len {
+                        y[idx(k)] = (x.data[idx(k)] as f64 / norm) as f32;
+                    }
                 }
             }
-        }
-        Ok(vec![Tensor {
-            shape: x.shape.clone(),
-            data: y,
-        }])
+            Ok(y)
+        })
     }
 }
 

@@ -45,6 +45,15 @@ crate::wgsl_struct! {
     }
 }
 
+/// The input check of the row kernels: one input x, not empty, indexable with u32, `axis` in
+/// its range; the axis normalized.
+pub(crate) fn row_input(op: &str, inputs: &[&[usize]], axis: i64) -> Result<usize> {
+    expect_inputs(op, inputs.len(), 1, 1)?;
+    non_empty(op, "x", inputs[0])?;
+    fits_u32(op, "x", inputs[0])?;
+    normalize_axis(op, axis, inputs[0].len())
+}
+
 /// The one dispatch of a `common/rows.wgsl` kernel without extra parameters (ArgMax, Softmax):
 /// `x` viewed as [outer, len, inner], one invocation per (outer, inner) row, WG a workgroup.
 pub(crate) fn rows_dispatch(
