@@ -110,9 +110,7 @@ crate::wgsl_struct! {
 }
 
 impl Op for WindowAttention {
-    fn name(&self) -> &str {
-        "WindowAttention"
-    }
+    crate::op_name!("WindowAttention");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         let op = "WindowAttention";
         expect_inputs(op, inputs.len(), 5, 5)?;

@@ -36,9 +36,7 @@ impl Concat {
 }
 
 impl Op for Concat {
-    fn name(&self) -> &str {
-        "Concat"
-    }
+    crate::op_name!("Concat");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         let first = inputs
             .first()

@@ -600,9 +600,7 @@ fn conv_pipeline(
 }
 
 impl Op for Conv2d {
-    fn name(&self) -> &str {
-        "Conv"
-    }
+    crate::op_name!("Conv");
 
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         self.epilogue

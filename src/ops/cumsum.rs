@@ -49,9 +49,7 @@ impl CumSum {
 }
 
 impl Op for CumSum {
-    fn name(&self) -> &str {
-        "CumSum"
-    }
+    crate::op_name!("CumSum");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         row_input("CumSum", inputs, self.axis)?;
         Ok(vec![inputs[0].to_vec()])
@@ -114,12 +112,7 @@ impl CumSumNode {
 }
 
 impl GraphOp for CumSumNode {
-    fn kind(&self) -> &'static str {
-        "CumSum"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("CumSum", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         cx.input(1)?;

@@ -365,9 +365,7 @@ fn fill(dst: &mut [u32; MAX_RANK], src: &[usize], pad: u32) {
 }
 
 impl Op for Einsum {
-    fn name(&self) -> &str {
-        "Einsum"
-    }
+    crate::op_name!("Einsum");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         Ok(vec![self.layout(inputs)?.out_shape])
     }

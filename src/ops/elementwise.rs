@@ -243,9 +243,7 @@ crate::wgsl_struct! {
 }
 
 impl Op for Unary {
-    fn name(&self) -> &str {
-        "Unary"
-    }
+    crate::op_name!("Unary");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("Unary", inputs.len(), 1, 1)?;
         non_empty("Unary", "x", inputs[0])?;
@@ -412,9 +410,7 @@ crate::wgsl_struct! {
 }
 
 impl Op for Binary {
-    fn name(&self) -> &str {
-        "Binary"
-    }
+    crate::op_name!("Binary");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("Binary", inputs.len(), 2, 2)?;
         non_empty("Binary", "a", inputs[0])?;

@@ -86,9 +86,7 @@ impl GatherElements {
 }
 
 impl Op for GatherElements {
-    fn name(&self) -> &str {
-        "GatherElements"
-    }
+    crate::op_name!("GatherElements");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("GatherElements", inputs.len(), 1, 1)?;
         self.offsets(inputs[0])?;
@@ -156,12 +154,7 @@ impl GatherElementsNode {
 }
 
 impl GraphOp for GatherElementsNode {
-    fn kind(&self) -> &'static str {
-        "GatherElements"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("GatherElements", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         let a = cx.axis(self.axis, x.shape.len())?;

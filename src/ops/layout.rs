@@ -531,9 +531,7 @@ crate::wgsl_struct! {
 }
 
 impl Op for Gather {
-    fn name(&self) -> &str {
-        "Gather"
-    }
+    crate::op_name!("Gather");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         crate::ops::expect_inputs("Gather", inputs.len(), 1, 1)?;
         let x = inputs[0];

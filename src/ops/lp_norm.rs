@@ -18,9 +18,7 @@ pub struct LpNorm {
 }
 
 impl Op for LpNorm {
-    fn name(&self) -> &str {
-        "LpNormalization"
-    }
+    crate::op_name!("LpNormalization");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         if self.p != 1 && self.p != 2 {
             return Err(Error::invalid(

@@ -145,6 +145,33 @@ impl<'a> NodeCx<'a> {
     }
 }
 
+/// The `GraphOp` items that only state facts about a node: `node_kind!("Tile", host: 1)` is its
+/// `kind` and the inputs it reads on the host (`host_inputs`).
+#[macro_export]
+macro_rules! node_kind {
+    ($kind:expr) => {
+        fn kind(&self) -> &'static str {
+            $kind
+        }
+    };
+    ($kind:expr, host: $($i:expr),+) => {
+        $crate::node_kind!($kind);
+        fn host_inputs(&self) -> &'static [usize] {
+            &[$($i),+]
+        }
+    };
+}
+
+/// `Op::name` of an op with one name: `op_name!("Pad")`.
+#[macro_export]
+macro_rules! op_name {
+    ($name:expr) => {
+        fn name(&self) -> &str {
+            $name
+        }
+    };
+}
+
 /// Numpy broadcasting of two shapes; None when they do not broadcast.
 pub fn broadcast(a: &[usize], b: &[usize]) -> Option<Vec<usize>> {
     let r = a.len().max(b.len());

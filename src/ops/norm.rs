@@ -147,9 +147,7 @@ impl LayerNorm {
 }
 
 impl Op for LayerNorm {
-    fn name(&self) -> &str {
-        "LayerNormalization"
-    }
+    crate::op_name!("LayerNormalization");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         let op = "LayerNormalization";
         expect_inputs(op, inputs.len(), 2, 3)?;
@@ -188,9 +186,7 @@ impl Op for LayerNorm {
 }
 
 impl Op for ChannelLayerNorm {
-    fn name(&self) -> &str {
-        "ChannelLayerNorm"
-    }
+    crate::op_name!("ChannelLayerNorm");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         let op = "ChannelLayerNorm";
         expect_inputs(op, inputs.len(), 2, 3)?;
@@ -241,9 +237,7 @@ crate::wgsl_struct! {
 const BN_INPUTS: [&str; 5] = ["x", "scale", "bias", "mean", "var"];
 
 impl Op for BatchNorm {
-    fn name(&self) -> &str {
-        "BatchNormalization"
-    }
+    crate::op_name!("BatchNormalization");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         let op = "BatchNormalization";
         expect_inputs(op, inputs.len(), 5, 5)?;

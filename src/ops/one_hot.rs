@@ -62,9 +62,7 @@ impl OneHot {
 }
 
 impl Op for OneHot {
-    fn name(&self) -> &str {
-        "OneHot"
-    }
+    crate::op_name!("OneHot");
     /// Inputs: indices, values ([off, on]).
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("OneHot", inputs.len(), 2, 2)?;
@@ -142,12 +140,7 @@ impl OneHotNode {
 }
 
 impl GraphOp for OneHotNode {
-    fn kind(&self) -> &'static str {
-        "OneHot"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("OneHot", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let depth = cx.required_floats(1, "depth")?;
         let [d] = depth[..] else {

@@ -125,9 +125,7 @@ impl Pad {
 }
 
 impl Op for Pad {
-    fn name(&self) -> &str {
-        "Pad"
-    }
+    crate::op_name!("Pad");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("Pad", inputs.len(), 1, 1)?;
         let out = self
@@ -220,12 +218,7 @@ impl PadNode {
 }
 
 impl GraphOp for PadNode {
-    fn kind(&self) -> &'static str {
-        "Pad"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1, 2, 3]
-    }
+    crate::node_kind!("Pad", host: 1, 2, 3);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         let r = x.shape.len();

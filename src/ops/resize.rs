@@ -280,9 +280,7 @@ crate::wgsl_struct! {
 }
 
 impl Op for Resize {
-    fn name(&self) -> &str {
-        "Resize"
-    }
+    crate::op_name!("Resize");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         crate::ops::expect_inputs("Resize", inputs.len(), 1, 1)?;
         if inputs[0].len() > MAX_RANK {

@@ -39,9 +39,7 @@ impl Where {
 }
 
 impl Op for Where {
-    fn name(&self) -> &str {
-        "Where"
-    }
+    crate::op_name!("Where");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("Where", inputs.len(), 3, 3)?;
         for (s, name) in inputs.iter().zip(["condition", "x", "y"]) {

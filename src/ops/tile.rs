@@ -64,9 +64,7 @@ impl Tile {
 }
 
 impl Op for Tile {
-    fn name(&self) -> &str {
-        "Tile"
-    }
+    crate::op_name!("Tile");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("Tile", inputs.len(), 1, 1)?;
         let out = self
@@ -92,12 +90,7 @@ impl Tile {
 }
 
 impl GraphOp for Tile {
-    fn kind(&self) -> &'static str {
-        "Tile"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("Tile", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         let reps = cx.required_ints(1, "repeats")?;

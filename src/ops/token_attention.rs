@@ -86,9 +86,7 @@ impl TokenAttention {
 }
 
 impl Op for TokenAttention {
-    fn name(&self) -> &str {
-        "TokenAttention"
-    }
+    crate::op_name!("TokenAttention");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         self.dims(inputs)?;
         Ok(vec![inputs[0].to_vec()])

@@ -177,12 +177,7 @@ impl TopKNode {
 }
 
 impl GraphOp for TopKNode {
-    fn kind(&self) -> &'static str {
-        "TopK"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("TopK", host: 1);
     fn max_outputs(&self) -> usize {
         2
     }

@@ -61,9 +61,7 @@ impl Trilu {
 }
 
 impl Op for Trilu {
-    fn name(&self) -> &str {
-        "Trilu"
-    }
+    crate::op_name!("Trilu");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("Trilu", inputs.len(), 1, 1)?;
         self.check(inputs[0])?;
@@ -106,12 +104,7 @@ impl Trilu {
 }
 
 impl GraphOp for Trilu {
-    fn kind(&self) -> &'static str {
-        "Trilu"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("Trilu", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         if x.shape.len() < 2 {

@@ -209,9 +209,7 @@ sampler!(IpmWarp);
 sampler!(GridSample);
 
 impl Op for IpmWarp {
-    fn name(&self) -> &str {
-        "IpmWarp"
-    }
+    crate::op_name!("IpmWarp");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("IpmWarp", inputs.len(), 2, 2)?;
         let [b, c, _, _] = dims4(inputs[0], "IpmWarp", "x")?;
@@ -274,9 +272,7 @@ impl Op for IpmWarp {
 }
 
 impl Op for GridSample {
-    fn name(&self) -> &str {
-        "GridSample"
-    }
+    crate::op_name!("GridSample");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("GridSample", inputs.len(), 2, 2)?;
         let [n, c, _, _] = dims4(inputs[0], "GridSample", "x")?;
