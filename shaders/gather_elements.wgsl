@@ -3,15 +3,12 @@
 
 #include "GatherElementsParams"
 
-#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> src: array<f32>;
 @group(0) @binding(1) var<storage, read> idx: array<u32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(3) var<uniform> p: GatherElementsParams;
 
-@compute @workgroup_size(256) fn main(gid: Grid) {
-    let i = flat(gid, 256u);
-    if (i >= p.n) { return; }
+fn element(i: u32) {
     var rem = i;
     var s = 0u;
     for (var k = i32(p.rank) - 1; k >= 0; k = k - 1) {
@@ -22,3 +19,5 @@
     }
     dst[i] = src[s];
 }
+
+#include "common/elements.wgsl"

@@ -4,15 +4,12 @@
 
 #include "OneHotParams"
 
-#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> indices: array<f32>;
 @group(0) @binding(1) var<storage, read> values: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(3) var<uniform> p: OneHotParams;
 
-@compute @workgroup_size(256) fn main(gid: Grid) {
-    let i = flat(gid, 256u);
-    if (i >= p.n) { return; }
+fn element(i: u32) {
     let inner = i % p.inner;
     let t = i / p.inner;
     let d = i32(t % p.depth);
@@ -21,3 +18,5 @@
     if (j < 0) { j = j + i32(p.depth); }
     dst[i] = select(values[0], values[1], j == d);
 }
+
+#include "common/elements.wgsl"

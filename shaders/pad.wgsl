@@ -7,7 +7,6 @@ override MODE: u32 = 0u;
 
 #include "PadParams"
 
-#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> src: array<f32>;
 @group(0) @binding(1) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(2) var<uniform> p: PadParams;
@@ -31,9 +30,7 @@ fn source(c: i32, d: i32) -> i32 {
     return select(m, period - m, m >= d);
 }
 
-@compute @workgroup_size(256) fn main(gid: Grid) {
-    let i = flat(gid, 256u);
-    if (i >= p.n) { return; }
+fn element(i: u32) {
     var rem = i;
     var s = 0;
     var stride = 1;
@@ -49,3 +46,5 @@ fn source(c: i32, d: i32) -> i32 {
     }
     dst[i] = select(p.value, src[u32(max(s, 0))], inside);
 }
+
+#include "common/elements.wgsl"

@@ -8,7 +8,6 @@ override REDUCTION: u32 = 0u;
 
 #include "ScatterParams"
 
-#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> data: array<f32>;
 @group(0) @binding(1) var<storage, read> updates: array<f32>;
 @group(0) @binding(2) var<storage, read> first: array<u32>;
@@ -16,9 +15,7 @@ override REDUCTION: u32 = 0u;
 @group(0) @binding(4) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(5) var<uniform> p: ScatterParams;
 
-@compute @workgroup_size(256) fn main(gid: Grid) {
-    let i = flat(gid, 256u);
-    if (i >= p.n) { return; }
+fn element(i: u32) {
     var v = data[i];
     for (var t = first[i]; t < first[i + 1u]; t++) {
         let u = updates[list[t]];
@@ -32,3 +29,5 @@ override REDUCTION: u32 = 0u;
     }
     dst[i] = v;
 }
+
+#include "common/elements.wgsl"

@@ -9,14 +9,11 @@ override IDX: u32 = 0u;
 
 #include "TopKParams"
 
-#include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> src: array<f32>;
 @group(0) @binding(1) var<storage, read_write> dst: array<u32>;
 @group(0) @binding(2) var<uniform> p: TopKParams;
 
-@compute @workgroup_size(64) fn main(gid: Grid) {
-    let i = flat(gid, 64u);
-    if (i >= p.n) { return; }
+fn element(i: u32) {
     let inner = i % p.inner;
     let t = i / p.inner;
     let e = t % p.len;
@@ -34,3 +31,5 @@ override IDX: u32 = 0u;
         dst[at] = select(bitcast<u32>(v), e, IDX == 1u);
     }
 }
+
+#include "common/elements.wgsl"

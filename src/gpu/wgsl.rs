@@ -54,6 +54,14 @@ const COMMON: &[(&str, &str)] = &[
         include_str!("../../shaders/common/online_softmax.wgsl"),
     ),
     (
+        "common/elements.wgsl",
+        include_str!("../../shaders/common/elements.wgsl"),
+    ),
+    (
+        "common/offsets.wgsl",
+        include_str!("../../shaders/common/offsets.wgsl"),
+    ),
+    (
         "common/rows.wgsl",
         include_str!("../../shaders/common/rows.wgsl"),
     ),

@@ -12,7 +12,7 @@ use crate::ops::{dispatch_io, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, DType, Data, HostTensor, Tensor};
 
-const WG: u32 = 64;
+const WG: u32 = 256;
 
 /// One output of TopK: the values or (`indices`) their positions along the axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
