@@ -160,13 +160,7 @@ impl GraphOp for DepthToSpace {
         Ok(vec![(out, x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        Ok(Some(vec![HostTensor {
-            shape: cx.out_shape(0).to_vec(),
-            data: self.plan(&x.shape)?.apply_data(&x.data),
-        }]))
+        cx.fold_one(|x| Ok(self.plan(&x.shape)?.apply_data(&x.data)))
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(*self, [0])])

@@ -3,10 +3,10 @@
 //! 1, read on the host (like Gather's); shaders/gather_elements.wgsl on the GPU.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::layout::{ranked, step_index, strides, MAX_RANK};
+use crate::gpu::Context;
+use crate::ops::layout::{index_dispatch, ranked, step_index, strides, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared, Tensors};
+use crate::ops::{expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, HostTensor, Tensor};
 
@@ -105,7 +105,6 @@ impl Op for GatherElements {
             .iter()
             .map(|&j| (if j < 0 { j + d } else { j }) as u32)
             .collect();
-        let idx_t = ctx.upload_u32(&[idx.len()], &idx)?;
         let st = strides(x);
         let p = GatherElementsParams {
             n,
@@ -116,17 +115,8 @@ impl Op for GatherElements {
             src_strides: ranked(st.iter().map(|&s| s as u32), 0),
         };
         let pipe = ctx.pipeline(&shader!("gather_elements"), "main", &[])?;
-        let d = ctx.dispatch(
-            "GatherElements",
-            &pipe,
-            &[inputs[0], &idx_t, outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared {
-            dispatches: vec![d],
-            keep: vec![idx_t],
-        })
+        let io = (inputs, outputs);
+        index_dispatch(ctx, "GatherElements", &pipe, io, &idx, &p, n.div_ceil(WG))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -7,7 +7,8 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared, Tensors};
+use crate::ops::norm::nc_input;
+use crate::ops::{expect_inputs, params_bytes, shapes, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, shape_str, DType, Tensor};
 
@@ -63,23 +64,7 @@ impl GroupNorm {
         let op = self.op_name();
         expect_inputs(op, inputs.len(), 3, 3)?;
         let x = inputs[0];
-        if x.len() < 2 {
-            return Err(Error::shape(
-                op,
-                "x",
-                "[N, C, ...] (rank >= 2)",
-                shape_str(x),
-            ));
-        }
-        non_empty(op, "x", x)?;
-        if numel(x) > u32::MAX as usize {
-            return Err(Error::shape(
-                op,
-                "x",
-                "fewer than 2^32 elements",
-                shape_str(x),
-            ));
-        }
+        nc_input(op, x)?;
         let c = x[1];
         let groups = self.groups.unwrap_or(c);
         if groups == 0 || c % groups != 0 {
@@ -117,8 +102,7 @@ impl Op for GroupNorm {
         Ok(vec![inputs[0].to_vec()])
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let d = self.dims(&shapes)?;
+        let d = self.dims(&shapes(inputs))?;
         let rows = d.n * d.groups;
         let cpg = d.c / d.groups;
         let p = GroupNormParams {
@@ -159,8 +143,7 @@ impl Op for GroupNorm {
         })
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
-        let d = self.dims(&shapes)?;
+        let d = self.dims(&shapes(inputs))?;
         let (x, scale, bias) = (&inputs[0].data, &inputs[1].data, &inputs[2].data);
         let cpg = d.c / d.groups;
         let len = cpg * d.spatial;

@@ -3,10 +3,11 @@
 //! the CPU twins and constant folding (which runs it on int64 data too).
 
 use crate::error::{Error, Result};
-use crate::gpu::Context;
+use crate::gpu::{Context, Pipeline};
 use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, DType, GpuTensor, Tensor};
+use std::sync::Arc;
 
 const WG: u32 = 256;
 /// Highest rank the strided-copy shader takes.
@@ -40,6 +41,23 @@ pub fn step_index(idx: &mut [usize], shape: &[usize]) {
         }
         idx[k] = 0;
     }
+}
+
+/// The one dispatch of the gathers by host indices (Gather, GatherElements): `idx` uploaded (one
+/// 0 when empty) and bound between `inputs[0]` and `outputs[0]`, kept by the plan.
+pub(crate) fn index_dispatch<P: bytemuck::Pod>(
+    ctx: &Context,
+    label: &str,
+    pipeline: &Arc<Pipeline>,
+    (inputs, outputs): (&Tensors, &Tensors),
+    idx: &[u32],
+    params: &P,
+    groups: u32,
+) -> Result<Prepared> {
+    let idx_t = ctx.upload_u32(&[idx.len().max(1)], if idx.is_empty() { &[0] } else { idx })?;
+    let bufs = [inputs[0], &idx_t, outputs[0]];
+    let d = dispatch_grid(ctx, label, pipeline, &bufs, params, groups)?;
+    Ok(Prepared::keeping(d, vec![idx_t]))
 }
 
 /// A strided read of a source tensor: element `i` (multi-index over `shape`) comes from
@@ -568,10 +586,6 @@ impl Op for Gather {
         if n == 0 {
             return Ok(Prepared::default());
         }
-        let idx_t = ctx.upload_u32(
-            &[idx.len().max(1)],
-            if idx.is_empty() { &[0] } else { &idx },
-        )?;
         let p = GatherParams {
             n,
             k: idx.len() as u32,
@@ -579,18 +593,15 @@ impl Op for Gather {
             inner: x[self.axis + 1..].iter().product::<usize>().max(1) as u32,
         };
         let pipe = ctx.pipeline(&shader!("gather"), "main", &[])?;
-        let d = dispatch_grid(
+        index_dispatch(
             ctx,
             "Gather",
             &pipe,
-            &[inputs[0], &idx_t, outputs[0]],
+            (inputs, outputs),
+            &idx,
             &p,
             n.div_ceil(WG),
-        )?;
-        Ok(Prepared {
-            dispatches: vec![d],
-            keep: vec![idx_t],
-        })
+        )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -63,9 +63,13 @@ pub struct Prepared {
 
 impl Prepared {
     pub fn one(d: Dispatch) -> Prepared {
+        Prepared::keeping(d, Vec::new())
+    }
+    /// One dispatch and the tensors it reads that only the plan holds (uploaded indices).
+    pub fn keeping(d: Dispatch, keep: Vec<GpuTensor>) -> Prepared {
         Prepared {
             dispatches: vec![d],
-            keep: Vec::new(),
+            keep,
         }
     }
 }
@@ -210,6 +214,17 @@ pub fn expect_inputs(op: &str, inputs: usize, min: usize, max: usize) -> Result<
         ));
     }
     Ok(())
+}
+
+/// `Op::output_shapes` of a one-input op whose shape rule `rule` says what is wrong as a message.
+pub fn one_output(
+    op: &str,
+    inputs: &[&[usize]],
+    rule: impl FnOnce(&[usize]) -> std::result::Result<Vec<usize>, String>,
+) -> Result<Vec<Vec<usize>>> {
+    expect_inputs(op, inputs.len(), 1, 1)?;
+    let out = rule(inputs[0]).map_err(|m| Error::invalid(op, m))?;
+    Ok(vec![out])
 }
 
 /// Checks that `prepare` was handed exactly one output of the shape the op's rule gives.

@@ -312,6 +312,16 @@ impl OnnxNode<'_> {
     pub fn flag(&self, k: &str) -> bool {
         self.attrs.int(k, 0) != 0
     }
+    /// A string attribute that names one of `choices` (`default` when absent); Err lists them.
+    pub fn choice<T: Copy>(&self, k: &str, default: &str, choices: &[(&str, T)]) -> Built<T> {
+        let v = self.attrs.string(k).unwrap_or_else(|| default.into());
+        if let Some(&(_, t)) = choices.iter().find(|(name, _)| *name == v) {
+            return Ok(t);
+        }
+        let names: Vec<&str> = choices.iter().map(|(name, _)| *name).collect();
+        let (last, rest) = names.split_last().unwrap_or((&"", &[]));
+        Err(format!("{k} `{v}` ({} or {last})", rest.join(", ")))
+    }
 }
 
 /// What a constructor returns.

@@ -234,6 +234,21 @@ crate::wgsl_struct! {
     }
 }
 
+/// The check of a normalisation's input x [N, C, ...]: rank 2 or more, not empty, indexable
+/// with u32.
+pub(crate) fn nc_input(op: &str, x: &[usize]) -> Result<()> {
+    if x.len() < 2 {
+        return Err(Error::shape(
+            op,
+            "x",
+            "[N, C, ...] (rank >= 2)",
+            shape_str(x),
+        ));
+    }
+    non_empty(op, "x", x)?;
+    fits_u32(op, "x", x)
+}
+
 const BN_INPUTS: [&str; 5] = ["x", "scale", "bias", "mean", "var"];
 
 impl Op for BatchNorm {
@@ -242,16 +257,7 @@ impl Op for BatchNorm {
         let op = "BatchNormalization";
         expect_inputs(op, inputs.len(), 5, 5)?;
         let x = inputs[0];
-        if x.len() < 2 {
-            return Err(Error::shape(
-                op,
-                "x",
-                "[N, C, ...] (rank >= 2)",
-                shape_str(x),
-            ));
-        }
-        non_empty(op, "x", x)?;
-        fits_u32(op, "x", x)?;
+        nc_input(op, x)?;
         for (i, name) in BN_INPUTS.iter().enumerate().skip(1) {
             if inputs[i] != [x[1]] {
                 return Err(Error::shape(

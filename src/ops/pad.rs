@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::layout::{ranked, step_index, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{cpu_one, dispatch_io, expect_inputs, Op, Prepared, Tensors};
+use crate::ops::{cpu_one, dispatch_io, one_output, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, Data, HostTensor, Tensor};
 
@@ -127,11 +127,7 @@ impl Pad {
 impl Op for Pad {
     crate::op_name!("Pad");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        expect_inputs("Pad", inputs.len(), 1, 1)?;
-        let out = self
-            .out_shape(inputs[0])
-            .map_err(|m| Error::invalid("Pad", m))?;
-        Ok(vec![out])
+        one_output("Pad", inputs, |x| self.out_shape(x))
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
@@ -175,22 +171,23 @@ pub struct PadNode {
     pub from_inputs: bool,
 }
 
+/// The `mode` attribute's values.
+const MODES: &[(&str, PadMode)] = &[
+    ("constant", PadMode::Constant),
+    ("reflect", PadMode::Reflect),
+    ("edge", PadMode::Edge),
+    ("wrap", PadMode::Wrap),
+];
+
 impl PadNode {
     pub fn from_onnx(n: &OnnxNode) -> Built<PadNode> {
-        let mode = n.attrs.string("mode").unwrap_or_else(|| "constant".into());
-        let mode = match mode.as_str() {
-            "constant" => PadMode::Constant,
-            "reflect" => PadMode::Reflect,
-            "edge" => PadMode::Edge,
-            "wrap" if n.opset >= 19 => PadMode::Wrap,
-            "wrap" => {
-                return Err(format!(
-                    "mode `wrap` is defined from opset 19 (this model: {})",
-                    n.opset
-                ))
-            }
-            m => return Err(format!("mode `{m}` (constant, reflect, edge or wrap)")),
-        };
+        let mode = n.choice("mode", "constant", MODES)?;
+        if mode == PadMode::Wrap && n.opset < 19 {
+            return Err(format!(
+                "mode `wrap` is defined from opset 19 (this model: {})",
+                n.opset
+            ));
+        }
         let from_inputs = n.opset >= 11;
         Ok(PadNode {
             mode,

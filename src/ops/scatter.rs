@@ -224,10 +224,7 @@ impl Op for Scatter {
         };
         let bufs = [inputs[0], inputs[1], &first_t, &list_t, outputs[0]];
         let d = dispatch_grid(ctx, self.name, &pipe, &bufs, &p, (n as u32).div_ceil(WG))?;
-        Ok(Prepared {
-            dispatches: vec![d],
-            keep: vec![first_t, list_t],
-        })
+        Ok(Prepared::keeping(d, vec![first_t, list_t]))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (x, u) = (inputs[0], inputs[1]);
@@ -248,17 +245,18 @@ pub struct ScatterNode {
     pub reduction: Reduction,
 }
 
+/// The `reduction` attribute's values.
+const REDUCTIONS: &[(&str, Reduction)] = &[
+    ("none", Reduction::None),
+    ("add", Reduction::Add),
+    ("mul", Reduction::Mul),
+    ("max", Reduction::Max),
+    ("min", Reduction::Min),
+];
+
 impl ScatterNode {
     pub fn from_onnx(n: &OnnxNode) -> Built<ScatterNode> {
-        let red = n.attrs.string("reduction").unwrap_or_else(|| "none".into());
-        let reduction = match red.as_str() {
-            "none" => Reduction::None,
-            "add" => Reduction::Add,
-            "mul" => Reduction::Mul,
-            "max" => Reduction::Max,
-            "min" => Reduction::Min,
-            r => return Err(format!("reduction `{r}` (none, add, mul, max or min)")),
-        };
+        let reduction = n.choice("reduction", "none", REDUCTIONS)?;
         Ok(ScatterNode {
             nd: n.op_type == "ScatterND",
             axis: n.attrs.int("axis", 0),

@@ -7,7 +7,7 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::layout::{strided_read, strides, Strided, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{cpu_one, expect_inputs, Op, Prepared, Tensors};
+use crate::ops::{cpu_one, one_output, Op, Prepared, Tensors};
 use crate::tensor::{HostTensor, Tensor};
 
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
@@ -66,11 +66,7 @@ impl Tile {
 impl Op for Tile {
     crate::op_name!("Tile");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        expect_inputs("Tile", inputs.len(), 1, 1)?;
-        let out = self
-            .out_shape(inputs[0])
-            .map_err(|m| Error::invalid("Tile", m))?;
-        Ok(vec![out])
+        one_output("Tile", inputs, |x| self.out_shape(x))
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let plan = self.plan(&inputs[0].shape)?;

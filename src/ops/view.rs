@@ -157,13 +157,7 @@ impl GraphOp for View {
         Ok(vec![(out, xin.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        Ok(Some(vec![HostTensor {
-            shape: cx.out_shape(0).to_vec(),
-            data: x.data.clone(),
-        }]))
+        cx.fold_one(|x| Ok(x.data.clone()))
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![])
