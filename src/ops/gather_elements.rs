@@ -1,16 +1,14 @@
 //! GatherElements: out[i] = data[i with its `axis` coordinate replaced by indices[i]] (the
 //! output has the indices' shape; negative indices count from the end). The indices are input
-//! 1, read on the host (like Gather's); shaders/gather_elements.wgsl on the GPU.
+//! 1, read on the host (like Gather's), which resolves every output element to its source
+//! offset; on the GPU the Gather kernel reads those (`layout::offsets_gather`).
 
 use crate::error::{Error, Result};
 use crate::gpu::Context;
-use crate::ops::layout::{index_dispatch, ranked, step_index, strides, MAX_RANK};
+use crate::ops::layout::{offsets_gather, step_index, strides, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::ops::{expect_inputs, Op, Prepared, Tensors};
-use crate::shader;
 use crate::tensor::{numel, HostTensor, Tensor};
-
-const WG: u32 = 256;
 
 /// Source offsets of every output element of a GatherElements of `x` along `axis`, checking
 /// the indices (shape and range); `Err` is the message.
@@ -61,17 +59,6 @@ pub struct GatherElements {
     pub indices_shape: Vec<usize>,
 }
 
-crate::wgsl_struct! {
-    pub(crate) struct GatherElementsParams {
-        n: u32,
-        rank: u32,
-        axis: u32,
-        _p: u32,
-        shape: [u32; MAX_RANK],
-        src_strides: [u32; MAX_RANK],
-    }
-}
-
 impl GatherElements {
     fn offsets(&self, x: &[usize]) -> Result<Vec<usize>> {
         if self.axis >= x.len() || x.len() > MAX_RANK {
@@ -93,30 +80,12 @@ impl Op for GatherElements {
         Ok(vec![self.indices_shape.clone()])
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
-        let x = &inputs[0].shape;
-        self.offsets(x)?;
-        let n = self.indices.len() as u32;
-        if n == 0 {
+        let off = self.offsets(&inputs[0].shape)?;
+        if off.is_empty() {
             return Ok(Prepared::default());
         }
-        let d = x[self.axis] as i64;
-        let idx: Vec<u32> = self
-            .indices
-            .iter()
-            .map(|&j| (if j < 0 { j + d } else { j }) as u32)
-            .collect();
-        let st = strides(x);
-        let p = GatherElementsParams {
-            n,
-            rank: x.len() as u32,
-            axis: self.axis as u32,
-            _p: 0,
-            shape: ranked(self.indices_shape.iter().map(|&d| d as u32), 1),
-            src_strides: ranked(st.iter().map(|&s| s as u32), 0),
-        };
-        let pipe = ctx.pipeline(&shader!("gather_elements"), "main", &[])?;
-        let io = (inputs, outputs);
-        index_dispatch(ctx, "GatherElements", &pipe, io, &idx, &p, n.div_ceil(WG))
+        let off: Vec<u32> = off.into_iter().map(|o| o as u32).collect();
+        offsets_gather(ctx, "GatherElements", (inputs, outputs), &off)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -60,6 +60,25 @@ pub(crate) fn index_dispatch<P: bytemuck::Pod>(
     Ok(Prepared::keeping(d, vec![idx_t]))
 }
 
+/// A gather of single elements by host-resolved offsets (GatherElements): `outputs[0][i]` =
+/// `inputs[0][offsets[i]]`, through the Gather kernel viewing the source as one axis.
+pub(crate) fn offsets_gather(
+    ctx: &Context,
+    label: &str,
+    io: (&Tensors, &Tensors),
+    offsets: &[u32],
+) -> Result<Prepared> {
+    let n = offsets.len() as u32;
+    let p = GatherParams {
+        n,
+        k: n,
+        axis_dim: io.0[0].numel() as u32,
+        inner: 1,
+    };
+    let pipe = ctx.pipeline(&shader!("gather"), "main", &[])?;
+    index_dispatch(ctx, label, &pipe, io, offsets, &p, n.div_ceil(WG))
+}
+
 /// A strided read of a source tensor: element `i` (multi-index over `shape`) comes from
 /// `base + sum(i_k * strides[k])`.
 #[derive(Clone, Debug, PartialEq)]
