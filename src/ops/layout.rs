@@ -645,19 +645,8 @@ use crate::tensor::{Data, HostTensor};
 impl Strided {
     /// Applies the gather to host data of either dtype.
     pub fn apply_data(&self, d: &Data) -> Data {
-        match d {
-            Data::F32(v) => Data::F32(self.apply(v)),
-            Data::I64(v) => Data::I64(self.apply(v)),
-        }
+        crate::map_data!(d, |v| self.apply(v))
     }
-}
-
-/// A folded single output of a layout op.
-fn folded(cx: &NodeCx, data: Data) -> Result<Option<Vec<HostTensor>>> {
-    Ok(Some(vec![HostTensor {
-        shape: cx.out_shape(0).to_vec(),
-        data,
-    }]))
 }
 
 /// `split` sizes come from the attribute (opset < 13), the second input or an even split.
@@ -838,11 +827,10 @@ impl GraphOp for Slice {
         Ok(vec![(out, xin.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        let st = Strided::slice(&x.shape, &self.starts, &self.steps, cx.out_shape(0));
-        folded(cx, st.apply_data(&x.data))
+        cx.fold_one(|x| {
+            let st = Strided::slice(&x.shape, &self.starts, &self.steps, cx.out_shape(0));
+            Ok(st.apply_data(&x.data))
+        })
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let op = StridedCopy::Slice {
@@ -900,13 +888,9 @@ impl GraphOp for GatherNode {
             .iter()
             .map(|&i| if i < 0 { i + d } else { i })
             .collect();
-        folded(
-            cx,
-            match &x.data {
-                Data::F32(v) => Data::F32(gather_cpu(v, &x.shape, a, &idx)),
-                Data::I64(v) => Data::I64(gather_cpu(v, &x.shape, a, &idx)),
-            },
-        )
+        cx.folded(crate::map_data!(&x.data, |v| gather_cpu(
+            v, &x.shape, a, &idx
+        )))
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let a = cx.axis(self.axis, cx.shape(0)?.len())?;
@@ -955,13 +939,7 @@ impl GraphOp for TransposeNode {
         Ok(vec![(perm.iter().map(|&p| x[p]).collect(), xin.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        folded(
-            cx,
-            Strided::transpose(&x.shape, &self.perm).apply_data(&x.data),
-        )
+        cx.fold_one(|x| Ok(Strided::transpose(&x.shape, &self.perm).apply_data(&x.data)))
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         let op = StridedCopy::Transpose {
@@ -991,13 +969,7 @@ impl GraphOp for Expand {
         Ok(vec![(cx.broadcast(x.shape, &want)?, x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        folded(
-            cx,
-            Strided::broadcast(&x.shape, cx.out_shape(0)).apply_data(&x.data),
-        )
+        cx.fold_one(|x| Ok(Strided::broadcast(&x.shape, cx.out_shape(0)).apply_data(&x.data)))
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let op = StridedCopy::Expand {
