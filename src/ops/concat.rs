@@ -162,9 +162,7 @@ fn concat_data<T: Copy>(parts: &[(Vec<T>, &[usize])], axis: usize) -> Vec<T> {
 }
 
 impl GraphOp for Concat {
-    fn kind(&self) -> &'static str {
-        "Concat"
-    }
+    crate::node_kind!("Concat");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let first = cx.input(0)?;
         let a = cx.axis(self.axis, first.shape.len())?;

@@ -542,9 +542,7 @@ impl ConvTransposeNode {
 }
 
 impl GraphOp for ConvTransposeNode {
-    fn kind(&self) -> &'static str {
-        "ConvTranspose"
-    }
+    crate::node_kind!("ConvTranspose");
 
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let (x, k) = (cx.shape(0)?, cx.shape(1)?);

@@ -449,9 +449,7 @@ impl Op for Einsum {
 }
 
 impl GraphOp for Einsum {
-    fn kind(&self) -> &'static str {
-        "Einsum"
-    }
+    crate::node_kind!("Einsum");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let mut shapes = Vec::new();
         for i in 0..cx.inputs.len() {

@@ -683,12 +683,7 @@ impl Split {
 }
 
 impl GraphOp for Split {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
-    fn kind(&self) -> &'static str {
-        "Split"
-    }
+    crate::node_kind!("Split", host: 1);
     fn max_outputs(&self) -> usize {
         usize::MAX
     }
@@ -773,12 +768,7 @@ pub struct Slice {
 }
 
 impl GraphOp for Slice {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1, 2, 3, 4]
-    }
-    fn kind(&self) -> &'static str {
-        "Slice"
-    }
+    crate::node_kind!("Slice", host: 1, 2, 3, 4);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let xin = cx.input(0)?;
         let x = xin.shape;
@@ -849,12 +839,7 @@ pub struct GatherNode {
 }
 
 impl GraphOp for GatherNode {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
-    fn kind(&self) -> &'static str {
-        "Gather"
-    }
+    crate::node_kind!("Gather", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let xin = cx.input(0)?;
         let x = xin.shape;
@@ -915,9 +900,7 @@ pub struct TransposeNode {
 }
 
 impl GraphOp for TransposeNode {
-    fn kind(&self) -> &'static str {
-        "Transpose"
-    }
+    crate::node_kind!("Transpose");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let xin = cx.input(0)?;
         let x = xin.shape;
@@ -954,12 +937,7 @@ impl GraphOp for TransposeNode {
 pub struct Expand;
 
 impl GraphOp for Expand {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
-    fn kind(&self) -> &'static str {
-        "Expand"
-    }
+    crate::node_kind!("Expand", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         let want = cx

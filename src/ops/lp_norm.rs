@@ -78,9 +78,7 @@ impl LpNorm {
 }
 
 impl GraphOp for LpNorm {
-    fn kind(&self) -> &'static str {
-        "LpNormalization"
-    }
+    crate::node_kind!("LpNormalization");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.shape(0)?;
         self.axis = cx.axis(self.axis, x.len())? as i64;

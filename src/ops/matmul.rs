@@ -546,9 +546,7 @@ use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::tensor::DType;
 
 impl GraphOp for MatMul {
-    fn kind(&self) -> &'static str {
-        "MatMul"
-    }
+    crate::node_kind!("MatMul");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let (a, b) = (cx.shape(0)?, cx.shape(1)?);
         if a.is_empty() || b.is_empty() {
@@ -601,9 +599,7 @@ impl Gemm {
 }
 
 impl GraphOp for Gemm {
-    fn kind(&self) -> &'static str {
-        "Gemm"
-    }
+    crate::node_kind!("Gemm");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let (a, b) = (cx.shape(0)?, cx.shape(1)?);
         if a.len() != 2 || b.len() != 2 {

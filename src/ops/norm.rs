@@ -339,9 +339,7 @@ impl BatchNorm {
 }
 
 impl GraphOp for BatchNorm {
-    fn kind(&self) -> &'static str {
-        "BatchNormalization"
-    }
+    crate::node_kind!("BatchNormalization");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.shape(0)?;
         if x.len() < 2 {
@@ -378,9 +376,7 @@ impl LayerNorm {
 }
 
 impl GraphOp for LayerNorm {
-    fn kind(&self) -> &'static str {
-        "LayerNormalization"
-    }
+    crate::node_kind!("LayerNormalization");
     /// Y, and the optional Mean and InvStdDev.
     fn max_outputs(&self) -> usize {
         3

@@ -124,6 +124,14 @@ impl Pad {
     }
 }
 
+/// The `mode` attribute's values.
+const MODES: &[(&str, PadMode)] = &[
+    ("constant", PadMode::Constant),
+    ("reflect", PadMode::Reflect),
+    ("edge", PadMode::Edge),
+    ("wrap", PadMode::Wrap),
+];
+
 impl Op for Pad {
     crate::op_name!("Pad");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
@@ -170,14 +178,6 @@ pub struct PadNode {
     pub value: f64,
     pub from_inputs: bool,
 }
-
-/// The `mode` attribute's values.
-const MODES: &[(&str, PadMode)] = &[
-    ("constant", PadMode::Constant),
-    ("reflect", PadMode::Reflect),
-    ("edge", PadMode::Edge),
-    ("wrap", PadMode::Wrap),
-];
 
 impl PadNode {
     pub fn from_onnx(n: &OnnxNode) -> Built<PadNode> {

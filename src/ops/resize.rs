@@ -519,12 +519,7 @@ impl ResizeNode {
 }
 
 impl GraphOp for ResizeNode {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1, 2, 3]
-    }
-    fn kind(&self) -> &'static str {
-        "Resize"
-    }
+    crate::node_kind!("Resize", host: 1, 2, 3);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.shape(0)?;
         let rank = x.len();

@@ -95,9 +95,7 @@ impl Op for Where {
 }
 
 impl GraphOp for Where {
-    fn kind(&self) -> &'static str {
-        "Where"
-    }
+    crate::node_kind!("Where");
     fn exact_ints(&self) -> bool {
         true
     }

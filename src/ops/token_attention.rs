@@ -201,9 +201,7 @@ use crate::ops::node::{GraphOp, Kernel, NodeCx, Outputs};
 use crate::tensor::DType;
 
 impl GraphOp for TokenAttention {
-    fn kind(&self) -> &'static str {
-        "TokenAttention"
-    }
+    crate::node_kind!("TokenAttention");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         Ok(vec![(cx.shape(0)?.to_vec(), DType::F32)])
     }

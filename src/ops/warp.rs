@@ -501,9 +501,7 @@ impl GridSample {
 }
 
 impl GraphOp for GridSample {
-    fn kind(&self) -> &'static str {
-        "GridSample"
-    }
+    crate::node_kind!("GridSample");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let (x, gs) = (cx.shape(0)?, cx.shape(1)?);
         if x.len() != 4 || gs.len() != 4 || gs[0] != x[0] || gs[3] != 2 {
@@ -519,9 +517,7 @@ impl GraphOp for GridSample {
 }
 
 impl GraphOp for IpmWarp {
-    fn kind(&self) -> &'static str {
-        "IpmWarp"
-    }
+    crate::node_kind!("IpmWarp");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.shape(0)?;
         if x.len() != 4 {
