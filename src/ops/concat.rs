@@ -36,9 +36,7 @@ impl Concat {
 }
 
 impl Op for Concat {
-    fn name(&self) -> &str {
-        "Concat"
-    }
+    crate::op_name!("Concat");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         let first = inputs
             .first()
@@ -164,9 +162,7 @@ fn concat_data<T: Copy>(parts: &[(Vec<T>, &[usize])], axis: usize) -> Vec<T> {
 }
 
 impl GraphOp for Concat {
-    fn kind(&self) -> &'static str {
-        "Concat"
-    }
+    crate::node_kind!("Concat");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let first = cx.input(0)?;
         let a = cx.axis(self.axis, first.shape.len())?;

@@ -4,13 +4,11 @@
 //! a sequential f32 scan; the CPU twin sums in f64.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::softmax::{normalize_axis, split_at_axis};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::gpu::Context;
+use crate::ops::softmax::{normalize_axis, row_input, rows_dispatch, split_at_axis};
+use crate::ops::{cpu_one, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, shape_str, GpuTensor, Tensor};
-
-const WG: u32 = 64;
+use crate::tensor::Tensor;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct CumSum {
@@ -18,15 +16,6 @@ pub struct CumSum {
     pub axis: i64,
     pub exclusive: bool,
     pub reverse: bool,
-}
-
-crate::wgsl_struct! {
-    pub(crate) struct CumSumParams {
-        rows: u32,
-        len: u32,
-        inner: u32,
-        _pad: u32,
-    }
 }
 
 impl CumSum {
@@ -60,67 +49,27 @@ impl CumSum {
 }
 
 impl Op for CumSum {
-    fn name(&self) -> &str {
-        "CumSum"
-    }
+    crate::op_name!("CumSum");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        expect_inputs("CumSum", inputs.len(), 1, 1)?;
-        let x = inputs[0];
-        non_empty("CumSum", "x", x)?;
-        if numel(x) > u32::MAX as usize {
-            return Err(Error::shape(
-                "CumSum",
-                "x",
-                "fewer than 2^32 elements",
-                shape_str(x),
-            ));
-        }
-        normalize_axis("CumSum", self.axis, x.len())?;
-        Ok(vec![x.to_vec()])
+        row_input("CumSum", inputs, self.axis)?;
+        Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        self.output_shapes(&[&inputs[0].shape])?;
-        let a = normalize_axis("CumSum", self.axis, inputs[0].shape.len())?;
-        let (outer, len, inner) = split_at_axis(&inputs[0].shape, a);
-        let rows = (outer * inner) as u32;
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        let a = row_input("CumSum", &[&inputs[0].shape], self.axis)?;
         let consts = [
             ("EXCLUSIVE", self.exclusive as u32 as f64),
             ("REVERSE", self.reverse as u32 as f64),
         ];
         let p = ctx.pipeline(&shader!("cumsum"), "main", &consts)?;
-        let params = CumSumParams {
-            rows,
-            len: len as u32,
-            inner: inner as u32,
-            _pad: 0,
-        };
-        let d = ctx.dispatch(
-            "CumSum",
-            &p,
-            &[inputs[0], outputs[0]],
-            &params_bytes(&params),
-            grid(rows.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+        let layout = split_at_axis(&inputs[0].shape, a);
+        rows_dispatch(ctx, "CumSum", &p, [inputs[0], outputs[0]], layout)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let x = inputs[0];
-        self.output_shapes(&[&x.shape])?;
-        let v: Vec<f64> = x.data.iter().map(|&v| v as f64).collect();
-        let data = self
-            .apply_f64(&x.shape, &v)?
-            .into_iter()
-            .map(|v| v as f32)
-            .collect();
-        Ok(vec![Tensor {
-            shape: x.shape.clone(),
-            data,
-        }])
+        cpu_one(self, inputs, |x| {
+            let v: Vec<f64> = x.data.iter().map(|&v| v as f64).collect();
+            let y = self.apply_f64(&x.shape, &v)?;
+            Ok(y.into_iter().map(|v| v as f32).collect())
+        })
     }
 }
 
@@ -163,12 +112,7 @@ impl CumSumNode {
 }
 
 impl GraphOp for CumSumNode {
-    fn kind(&self) -> &'static str {
-        "CumSum"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("CumSum", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         cx.input(1)?;

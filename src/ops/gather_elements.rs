@@ -1,16 +1,14 @@
 //! GatherElements: out[i] = data[i with its `axis` coordinate replaced by indices[i]] (the
 //! output has the indices' shape; negative indices count from the end). The indices are input
-//! 1, read on the host (like Gather's); shaders/gather_elements.wgsl on the GPU.
+//! 1, read on the host (like Gather's), which resolves every output element to its source
+//! offset; on the GPU the Gather kernel reads those (`layout::offsets_gather`).
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::layout::{strides, MAX_RANK};
+use crate::gpu::Context;
+use crate::ops::layout::{offsets_gather, step_index, strides, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
-use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
-
-const WG: u32 = 256;
+use crate::ops::{expect_inputs, Op, Prepared, Tensors};
+use crate::tensor::{numel, HostTensor, Tensor};
 
 /// Source offsets of every output element of a GatherElements of `x` along `axis`, checking
 /// the indices (shape and range); `Err` is the message.
@@ -48,13 +46,7 @@ pub fn gather_elements_offsets(
             s += c * st[k];
         }
         out.push(s as usize);
-        for k in (0..r).rev() {
-            idx[k] += 1;
-            if idx[k] < ishape[k] {
-                break;
-            }
-            idx[k] = 0;
-        }
+        step_index(&mut idx, ishape);
     }
     Ok(out)
 }
@@ -65,17 +57,6 @@ pub struct GatherElements {
     pub axis: usize,
     pub indices: Vec<i64>,
     pub indices_shape: Vec<usize>,
-}
-
-crate::wgsl_struct! {
-    pub(crate) struct GatherElementsParams {
-        n: u32,
-        rank: u32,
-        axis: u32,
-        _p: u32,
-        shape: [u32; MAX_RANK],
-        src_strides: [u32; MAX_RANK],
-    }
 }
 
 impl GatherElements {
@@ -92,58 +73,19 @@ impl GatherElements {
 }
 
 impl Op for GatherElements {
-    fn name(&self) -> &str {
-        "GatherElements"
-    }
+    crate::op_name!("GatherElements");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("GatherElements", inputs.len(), 1, 1)?;
         self.offsets(inputs[0])?;
         Ok(vec![self.indices_shape.clone()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
-        let x = &inputs[0].shape;
-        self.offsets(x)?;
-        let n = self.indices.len() as u32;
-        if n == 0 {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        let off = self.offsets(&inputs[0].shape)?;
+        if off.is_empty() {
             return Ok(Prepared::default());
         }
-        let d = x[self.axis] as i64;
-        let idx: Vec<u32> = self
-            .indices
-            .iter()
-            .map(|&j| (if j < 0 { j + d } else { j }) as u32)
-            .collect();
-        let idx_t = ctx.upload_u32(&[idx.len()], &idx)?;
-        let st = strides(x);
-        let mut p = GatherElementsParams {
-            n,
-            rank: x.len() as u32,
-            axis: self.axis as u32,
-            _p: 0,
-            shape: [1; MAX_RANK],
-            src_strides: [0; MAX_RANK],
-        };
-        for k in 0..x.len() {
-            p.shape[k] = self.indices_shape[k] as u32;
-            p.src_strides[k] = st[k] as u32;
-        }
-        let pipe = ctx.pipeline(&shader!("gather_elements"), "main", &[])?;
-        let d = ctx.dispatch(
-            "GatherElements",
-            &pipe,
-            &[inputs[0], &idx_t, outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared {
-            dispatches: vec![d],
-            keep: vec![idx_t],
-        })
+        let off: Vec<u32> = off.into_iter().map(|o| o as u32).collect();
+        offsets_gather(ctx, "GatherElements", (inputs, outputs), &off)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
@@ -171,12 +113,7 @@ impl GatherElementsNode {
 }
 
 impl GraphOp for GatherElementsNode {
-    fn kind(&self) -> &'static str {
-        "GatherElements"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("GatherElements", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         let a = cx.axis(self.axis, x.shape.len())?;
@@ -193,20 +130,11 @@ impl GraphOp for GatherElementsNode {
         let a = cx.axis(self.axis, x.shape.len())?;
         let off = gather_elements_offsets(&x.shape, a, &idx.as_i64(), &idx.shape)
             .map_err(|m| cx.err(m))?;
-        let data = match &x.data {
-            Data::F32(v) => Data::F32(off.iter().map(|&o| v[o]).collect()),
-            Data::I64(v) => Data::I64(off.iter().map(|&o| v[o]).collect()),
-        };
-        Ok(Some(vec![HostTensor {
-            shape: idx.shape.clone(),
-            data,
-        }]))
+        cx.folded(x.data.pick(&off))
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let a = cx.axis(self.axis, cx.shape(0)?.len())?;
-        let idx = cx
-            .const_ints(1, "indices")?
-            .ok_or_else(|| cx.err("input 1 (indices) is required"))?;
+        let idx = cx.required_ints(1, "indices")?;
         let op = GatherElements {
             axis: a,
             indices: idx,

@@ -3,10 +3,11 @@
 //! the CPU twins and constant folding (which runs it on int64 data too).
 
 use crate::error::{Error, Result};
-use crate::gpu::Context;
+use crate::gpu::{Context, Pipeline};
 use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, DType, GpuTensor, Tensor};
+use std::sync::Arc;
 
 const WG: u32 = 256;
 /// Highest rank the strided-copy shader takes.
@@ -19,6 +20,63 @@ pub fn strides(shape: &[usize]) -> Vec<i64> {
         s[i] = s[i + 1] * shape[i + 1] as i64;
     }
     s
+}
+
+/// `vals` in a uniform's `MAX_RANK` slots (one per axis), `fill` in the slots after them.
+pub fn ranked<T: Copy>(vals: impl IntoIterator<Item = T>, fill: T) -> [T; MAX_RANK] {
+    let mut out = [fill; MAX_RANK];
+    for (o, v) in out.iter_mut().zip(vals) {
+        *o = v;
+    }
+    out
+}
+
+/// Steps the row-major multi-index `idx` over `shape` to the next element (past the last: all
+/// zero again).
+pub fn step_index(idx: &mut [usize], shape: &[usize]) {
+    for k in (0..idx.len()).rev() {
+        idx[k] += 1;
+        if idx[k] < shape[k] {
+            return;
+        }
+        idx[k] = 0;
+    }
+}
+
+/// The one dispatch of the gathers by host indices (Gather, GatherElements): `idx` uploaded (one
+/// 0 when empty) and bound between `inputs[0]` and `outputs[0]`, kept by the plan.
+pub(crate) fn index_dispatch<P: bytemuck::Pod>(
+    ctx: &Context,
+    label: &str,
+    pipeline: &Arc<Pipeline>,
+    (inputs, outputs): (&Tensors, &Tensors),
+    idx: &[u32],
+    params: &P,
+    groups: u32,
+) -> Result<Prepared> {
+    let idx_t = ctx.upload_u32(&[idx.len().max(1)], if idx.is_empty() { &[0] } else { idx })?;
+    let bufs = [inputs[0], &idx_t, outputs[0]];
+    let d = dispatch_grid(ctx, label, pipeline, &bufs, params, groups)?;
+    Ok(Prepared::keeping(d, vec![idx_t]))
+}
+
+/// A gather of single elements by host-resolved offsets (GatherElements): `outputs[0][i]` =
+/// `inputs[0][offsets[i]]`, through the Gather kernel viewing the source as one axis.
+pub(crate) fn offsets_gather(
+    ctx: &Context,
+    label: &str,
+    io: (&Tensors, &Tensors),
+    offsets: &[u32],
+) -> Result<Prepared> {
+    let n = offsets.len() as u32;
+    let p = GatherParams {
+        n,
+        k: n,
+        axis_dim: io.0[0].numel() as u32,
+        inner: 1,
+    };
+    let pipe = ctx.pipeline(&shader!("gather"), "main", &[])?;
+    index_dispatch(ctx, label, &pipe, io, offsets, &p, n.div_ceil(WG))
 }
 
 /// A strided read of a source tensor: element `i` (multi-index over `shape`) comes from
@@ -134,11 +192,12 @@ crate::wgsl_struct! {
     }
 }
 
-fn check_rank(op: &str, shape: &[usize]) -> Result<()> {
+/// Rejects shapes of more than `MAX_RANK` axes (the kernels' uniforms hold `MAX_RANK` slots).
+pub fn check_rank(op: &str, tensor: &str, shape: &[usize]) -> Result<()> {
     if shape.len() > MAX_RANK {
         return Err(Error::shape(
             op,
-            "input",
+            tensor,
             format!("rank <= {MAX_RANK}"),
             format!("{shape:?}"),
         ));
@@ -157,7 +216,7 @@ fn copy_dispatch(
     dst_base: i64,
     dst_strides: &[i64],
 ) -> Result<crate::gpu::Dispatch> {
-    check_rank(label, &read.shape)?;
+    check_rank(label, "input", &read.shape)?;
     if let Some(d) = transpose4_dispatch(ctx, label, src, dst, read, dst_base, dst_strides)? {
         return Ok(d);
     }
@@ -509,9 +568,7 @@ crate::wgsl_struct! {
 }
 
 impl Op for Gather {
-    fn name(&self) -> &str {
-        "Gather"
-    }
+    crate::op_name!("Gather");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         crate::ops::expect_inputs("Gather", inputs.len(), 1, 1)?;
         let x = inputs[0];
@@ -548,10 +605,6 @@ impl Op for Gather {
         if n == 0 {
             return Ok(Prepared::default());
         }
-        let idx_t = ctx.upload_u32(
-            &[idx.len().max(1)],
-            if idx.is_empty() { &[0] } else { &idx },
-        )?;
         let p = GatherParams {
             n,
             k: idx.len() as u32,
@@ -559,18 +612,15 @@ impl Op for Gather {
             inner: x[self.axis + 1..].iter().product::<usize>().max(1) as u32,
         };
         let pipe = ctx.pipeline(&shader!("gather"), "main", &[])?;
-        let d = dispatch_grid(
+        index_dispatch(
             ctx,
             "Gather",
             &pipe,
-            &[inputs[0], &idx_t, outputs[0]],
+            (inputs, outputs),
+            &idx,
             &p,
             n.div_ceil(WG),
-        )?;
-        Ok(Prepared {
-            dispatches: vec![d],
-            keep: vec![idx_t],
-        })
+        )
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
@@ -595,19 +645,8 @@ use crate::tensor::{Data, HostTensor};
 impl Strided {
     /// Applies the gather to host data of either dtype.
     pub fn apply_data(&self, d: &Data) -> Data {
-        match d {
-            Data::F32(v) => Data::F32(self.apply(v)),
-            Data::I64(v) => Data::I64(self.apply(v)),
-        }
+        crate::map_data!(d, |v| self.apply(v))
     }
-}
-
-/// A folded single output of a layout op.
-fn folded(cx: &NodeCx, data: Data) -> Result<Option<Vec<HostTensor>>> {
-    Ok(Some(vec![HostTensor {
-        shape: cx.out_shape(0).to_vec(),
-        data,
-    }]))
 }
 
 /// `split` sizes come from the attribute (opset < 13), the second input or an even split.
@@ -644,12 +683,7 @@ impl Split {
 }
 
 impl GraphOp for Split {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
-    fn kind(&self) -> &'static str {
-        "Split"
-    }
+    crate::node_kind!("Split", host: 1);
     fn max_outputs(&self) -> usize {
         usize::MAX
     }
@@ -734,12 +768,7 @@ pub struct Slice {
 }
 
 impl GraphOp for Slice {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1, 2, 3, 4]
-    }
-    fn kind(&self) -> &'static str {
-        "Slice"
-    }
+    crate::node_kind!("Slice", host: 1, 2, 3, 4);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let xin = cx.input(0)?;
         let x = xin.shape;
@@ -788,11 +817,10 @@ impl GraphOp for Slice {
         Ok(vec![(out, xin.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        let st = Strided::slice(&x.shape, &self.starts, &self.steps, cx.out_shape(0));
-        folded(cx, st.apply_data(&x.data))
+        cx.fold_one(|x| {
+            let st = Strided::slice(&x.shape, &self.starts, &self.steps, cx.out_shape(0));
+            Ok(st.apply_data(&x.data))
+        })
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let op = StridedCopy::Slice {
@@ -811,12 +839,7 @@ pub struct GatherNode {
 }
 
 impl GraphOp for GatherNode {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
-    fn kind(&self) -> &'static str {
-        "Gather"
-    }
+    crate::node_kind!("Gather", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let xin = cx.input(0)?;
         let x = xin.shape;
@@ -850,13 +873,9 @@ impl GraphOp for GatherNode {
             .iter()
             .map(|&i| if i < 0 { i + d } else { i })
             .collect();
-        folded(
-            cx,
-            match &x.data {
-                Data::F32(v) => Data::F32(gather_cpu(v, &x.shape, a, &idx)),
-                Data::I64(v) => Data::I64(gather_cpu(v, &x.shape, a, &idx)),
-            },
-        )
+        cx.folded(crate::map_data!(&x.data, |v| gather_cpu(
+            v, &x.shape, a, &idx
+        )))
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let a = cx.axis(self.axis, cx.shape(0)?.len())?;
@@ -881,9 +900,7 @@ pub struct TransposeNode {
 }
 
 impl GraphOp for TransposeNode {
-    fn kind(&self) -> &'static str {
-        "Transpose"
-    }
+    crate::node_kind!("Transpose");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let xin = cx.input(0)?;
         let x = xin.shape;
@@ -905,13 +922,7 @@ impl GraphOp for TransposeNode {
         Ok(vec![(perm.iter().map(|&p| x[p]).collect(), xin.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        folded(
-            cx,
-            Strided::transpose(&x.shape, &self.perm).apply_data(&x.data),
-        )
+        cx.fold_one(|x| Ok(Strided::transpose(&x.shape, &self.perm).apply_data(&x.data)))
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         let op = StridedCopy::Transpose {
@@ -926,12 +937,7 @@ impl GraphOp for TransposeNode {
 pub struct Expand;
 
 impl GraphOp for Expand {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
-    fn kind(&self) -> &'static str {
-        "Expand"
-    }
+    crate::node_kind!("Expand", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         let want = cx
@@ -941,13 +947,7 @@ impl GraphOp for Expand {
         Ok(vec![(cx.broadcast(x.shape, &want)?, x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        folded(
-            cx,
-            Strided::broadcast(&x.shape, cx.out_shape(0)).apply_data(&x.data),
-        )
+        cx.fold_one(|x| Ok(Strided::broadcast(&x.shape, cx.out_shape(0)).apply_data(&x.data)))
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let op = StridedCopy::Expand {

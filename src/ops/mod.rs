@@ -63,9 +63,13 @@ pub struct Prepared {
 
 impl Prepared {
     pub fn one(d: Dispatch) -> Prepared {
+        Prepared::keeping(d, Vec::new())
+    }
+    /// One dispatch and the tensors it reads that only the plan holds (uploaded indices).
+    pub fn keeping(d: Dispatch, keep: Vec<GpuTensor>) -> Prepared {
         Prepared {
             dispatches: vec![d],
-            keep: Vec::new(),
+            keep,
         }
     }
 }
@@ -87,6 +91,41 @@ pub fn dispatch_grid<P: bytemuck::Pod>(
         &params_bytes(params),
         grid(groups),
     )
+}
+
+/// [`dispatch_grid`] of the kernels that read `inputs[0]` and write `outputs[0]`, as the one
+/// dispatch of a `prepare`.
+pub fn dispatch_io<P: bytemuck::Pod>(
+    ctx: &Context,
+    label: &str,
+    pipeline: &Arc<Pipeline>,
+    (inputs, outputs): (&Tensors, &Tensors),
+    params: &P,
+    groups: u32,
+) -> Result<Prepared> {
+    dispatch_grid(
+        ctx,
+        label,
+        pipeline,
+        &[inputs[0], outputs[0]],
+        params,
+        groups,
+    )
+    .map(Prepared::one)
+}
+
+/// The CPU twin of a one-input op: `data(x)` in the shape the op's rule gives (checked first).
+pub fn cpu_one(
+    op: &dyn Op,
+    inputs: &[&Tensor],
+    data: impl FnOnce(&Tensor) -> Result<Vec<f32>>,
+) -> Result<Vec<Tensor>> {
+    let x = inputs[0];
+    let shape = op.output_shapes(&[&x.shape])?.remove(0);
+    Ok(vec![Tensor {
+        data: data(x)?,
+        shape,
+    }])
 }
 
 /// Anything with a shape, so that the shape helpers take GPU and CPU tensors alike.
@@ -175,6 +214,17 @@ pub fn expect_inputs(op: &str, inputs: usize, min: usize, max: usize) -> Result<
         ));
     }
     Ok(())
+}
+
+/// `Op::output_shapes` of a one-input op whose shape rule `rule` says what is wrong as a message.
+pub fn one_output(
+    op: &str,
+    inputs: &[&[usize]],
+    rule: impl FnOnce(&[usize]) -> std::result::Result<Vec<usize>, String>,
+) -> Result<Vec<Vec<usize>>> {
+    expect_inputs(op, inputs.len(), 1, 1)?;
+    let out = rule(inputs[0]).map_err(|m| Error::invalid(op, m))?;
+    Ok(vec![out])
 }
 
 /// Checks that `prepare` was handed exactly one output of the shape the op's rule gives.
@@ -267,9 +317,7 @@ wgsl_structs!(
     conv::PackParams,
     conv::Row8Params,
     conv_transpose::ShuffleParams,
-    cumsum::CumSumParams,
     group_norm::GroupNormParams,
-    lp_norm::LpNormParams,
     matmul::MatmulParams,
     matmul::SgParams,
     pool::PoolParams,
@@ -283,7 +331,6 @@ wgsl_structs!(
     token_attention::TokenAttentionParams,
     warp::WarpParams,
     pad::PadParams,
-    gather_elements::GatherElementsParams,
     topk::TopKParams,
     trilu::TriluParams,
     one_hot::OneHotParams,
@@ -351,7 +398,6 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("cumsum"),
         crate::shader!("einsum"),
         crate::shader!("gather"),
-        crate::shader!("gather_elements"),
         crate::shader!("group_norm"),
         crate::shader!("group_norm_stats"),
         crate::shader!("layernorm"),

@@ -9,7 +9,7 @@ use std::cell::RefCell;
 
 use crate::error::{Error, Result};
 use crate::ops::Op as GpuOp;
-use crate::tensor::{DType, HostTensor};
+use crate::tensor::{DType, Data, HostTensor};
 
 /// What an op sees of one input of its node.
 #[derive(Clone, Copy, Debug)]
@@ -81,6 +81,35 @@ impl<'a> NodeCx<'a> {
             ))),
         }
     }
+    /// The constant integers of input `i`, which the node needs (`what` names it in the error).
+    pub fn required_ints(&self, i: usize, what: &str) -> Result<Vec<i64>> {
+        self.const_ints(i, what)?
+            .ok_or_else(|| self.err(format!("input {i} ({what}) is required")))
+    }
+    /// The constant floats of input `i`, which the node needs.
+    pub fn required_floats(&self, i: usize, what: &str) -> Result<Vec<f32>> {
+        self.const_floats(i, what)?
+            .ok_or_else(|| self.err(format!("input {i} ({what}) is required")))
+    }
+    /// `GraphOp::fold` of a node with one output made from its input 0: `data(x)` in the shape
+    /// `infer` gave, when x is constant (else None).
+    pub fn fold_one(
+        &self,
+        data: impl FnOnce(&'a HostTensor) -> Result<Data>,
+    ) -> Result<Option<Vec<HostTensor>>> {
+        let Some(x) = self.konst(0) else {
+            return Ok(None);
+        };
+        self.folded(data(x)?)
+    }
+    /// What `GraphOp::fold` hands back for a node with one output: `data` in the shape `infer`
+    /// gave.
+    pub fn folded(&self, data: Data) -> Result<Option<Vec<HostTensor>>> {
+        Ok(Some(vec![HostTensor {
+            shape: self.out_shape(0).to_vec(),
+            data,
+        }]))
+    }
     pub fn out_shape(&self, k: usize) -> &'a [usize] {
         self.outputs.get(k).map(|o| o.0).unwrap_or(&[])
     }
@@ -114,6 +143,33 @@ impl<'a> NodeCx<'a> {
     pub fn broadcast(&self, a: &[usize], b: &[usize]) -> Result<Vec<usize>> {
         broadcast(a, b).ok_or_else(|| self.err(format!("shapes {a:?} and {b:?} do not broadcast")))
     }
+}
+
+/// The `GraphOp` items that only state facts about a node: `node_kind!("Tile", host: 1)` is its
+/// `kind` and the inputs it reads on the host (`host_inputs`).
+#[macro_export]
+macro_rules! node_kind {
+    ($kind:expr) => {
+        fn kind(&self) -> &'static str {
+            $kind
+        }
+    };
+    ($kind:expr, host: $($i:expr),+) => {
+        $crate::node_kind!($kind);
+        fn host_inputs(&self) -> &'static [usize] {
+            &[$($i),+]
+        }
+    };
+}
+
+/// `Op::name` of an op with one name: `op_name!("Pad")`.
+#[macro_export]
+macro_rules! op_name {
+    ($name:expr) => {
+        fn name(&self) -> &str {
+            $name
+        }
+    };
 }
 
 /// Numpy broadcasting of two shapes; None when they do not broadcast.
@@ -255,6 +311,16 @@ impl OnnxNode<'_> {
     }
     pub fn flag(&self, k: &str) -> bool {
         self.attrs.int(k, 0) != 0
+    }
+    /// A string attribute that names one of `choices` (`default` when absent); Err lists them.
+    pub fn choice<T: Copy>(&self, k: &str, default: &str, choices: &[(&str, T)]) -> Built<T> {
+        let v = self.attrs.string(k).unwrap_or_else(|| default.into());
+        if let Some(&(_, t)) = choices.iter().find(|(name, _)| *name == v) {
+            return Ok(t);
+        }
+        let names: Vec<&str> = choices.iter().map(|(name, _)| *name).collect();
+        let (last, rest) = names.split_last().unwrap_or((&"", &[]));
+        Err(format!("{k} `{v}` ({} or {last})", rest.join(", ")))
     }
 }
 

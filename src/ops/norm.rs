@@ -147,9 +147,7 @@ impl LayerNorm {
 }
 
 impl Op for LayerNorm {
-    fn name(&self) -> &str {
-        "LayerNormalization"
-    }
+    crate::op_name!("LayerNormalization");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         let op = "LayerNormalization";
         expect_inputs(op, inputs.len(), 2, 3)?;
@@ -188,9 +186,7 @@ impl Op for LayerNorm {
 }
 
 impl Op for ChannelLayerNorm {
-    fn name(&self) -> &str {
-        "ChannelLayerNorm"
-    }
+    crate::op_name!("ChannelLayerNorm");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         let op = "ChannelLayerNorm";
         expect_inputs(op, inputs.len(), 2, 3)?;
@@ -238,26 +234,30 @@ crate::wgsl_struct! {
     }
 }
 
+/// The check of a normalisation's input x [N, C, ...]: rank 2 or more, not empty, indexable
+/// with u32.
+pub(crate) fn nc_input(op: &str, x: &[usize]) -> Result<()> {
+    if x.len() < 2 {
+        return Err(Error::shape(
+            op,
+            "x",
+            "[N, C, ...] (rank >= 2)",
+            shape_str(x),
+        ));
+    }
+    non_empty(op, "x", x)?;
+    fits_u32(op, "x", x)
+}
+
 const BN_INPUTS: [&str; 5] = ["x", "scale", "bias", "mean", "var"];
 
 impl Op for BatchNorm {
-    fn name(&self) -> &str {
-        "BatchNormalization"
-    }
+    crate::op_name!("BatchNormalization");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         let op = "BatchNormalization";
         expect_inputs(op, inputs.len(), 5, 5)?;
         let x = inputs[0];
-        if x.len() < 2 {
-            return Err(Error::shape(
-                op,
-                "x",
-                "[N, C, ...] (rank >= 2)",
-                shape_str(x),
-            ));
-        }
-        non_empty(op, "x", x)?;
-        fits_u32(op, "x", x)?;
+        nc_input(op, x)?;
         for (i, name) in BN_INPUTS.iter().enumerate().skip(1) {
             if inputs[i] != [x[1]] {
                 return Err(Error::shape(
@@ -339,9 +339,7 @@ impl BatchNorm {
 }
 
 impl GraphOp for BatchNorm {
-    fn kind(&self) -> &'static str {
-        "BatchNormalization"
-    }
+    crate::node_kind!("BatchNormalization");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.shape(0)?;
         if x.len() < 2 {
@@ -378,9 +376,7 @@ impl LayerNorm {
 }
 
 impl GraphOp for LayerNorm {
-    fn kind(&self) -> &'static str {
-        "LayerNormalization"
-    }
+    crate::node_kind!("LayerNormalization");
     /// Y, and the optional Mean and InvStdDev.
     fn max_outputs(&self) -> usize {
         3

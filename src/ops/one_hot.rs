@@ -4,12 +4,12 @@
 //! all-off row. shaders/one_hot.wgsl on the GPU.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::ops::softmax::split_at_axis;
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -62,9 +62,7 @@ impl OneHot {
 }
 
 impl Op for OneHot {
-    fn name(&self) -> &str {
-        "OneHot"
-    }
+    crate::op_name!("OneHot");
     /// Inputs: indices, values ([off, on]).
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("OneHot", inputs.len(), 2, 2)?;
@@ -78,12 +76,7 @@ impl Op for OneHot {
         }
         Ok(vec![self.out_shape(inputs[0])?])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let out = self
             .output_shapes(&[&inputs[0].shape, &inputs[1].shape])?
             .remove(0);
@@ -99,14 +92,15 @@ impl Op for OneHot {
             _p: 0,
         };
         let pipe = ctx.pipeline(&shader!("one_hot"), "main", &[])?;
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "OneHot",
             &pipe,
             &[inputs[0], inputs[1], outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &p,
+            n.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (ind, vals) = (inputs[0], inputs[1]);
@@ -146,16 +140,9 @@ impl OneHotNode {
 }
 
 impl GraphOp for OneHotNode {
-    fn kind(&self) -> &'static str {
-        "OneHot"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("OneHot", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
-        let depth = cx
-            .const_floats(1, "depth")?
-            .ok_or_else(|| cx.err("input 1 (depth) is required"))?;
+        let depth = cx.required_floats(1, "depth")?;
         let [d] = depth[..] else {
             return Err(cx.err(format!("depth must hold one value, got {depth:?}")));
         };
@@ -182,14 +169,8 @@ impl GraphOp for OneHotNode {
             Data::I64(v) => v.iter().map(|&x| x as f64).collect(),
         };
         let hot = self.kernel(cx)?.hot(&ind.shape, &ind64)?;
-        let data = match &vals.data {
-            Data::F32(v) => Data::F32(hot.iter().map(|&h| v[h as usize]).collect()),
-            Data::I64(v) => Data::I64(hot.iter().map(|&h| v[h as usize]).collect()),
-        };
-        Ok(Some(vec![HostTensor {
-            shape: cx.out_shape(0).to_vec(),
-            data,
-        }]))
+        let offsets: Vec<usize> = hot.iter().map(|&h| h as usize).collect();
+        cx.folded(vals.data.pick(&offsets))
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(self.kernel(cx)?, [0, 2])])

@@ -5,12 +5,12 @@
 //! dtype) map the same way.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::layout::MAX_RANK;
+use crate::gpu::Context;
+use crate::ops::layout::{ranked, step_index, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{cpu_one, dispatch_io, one_output, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -110,13 +110,7 @@ impl Pad {
                 };
             }
             v.push(s.map(|s| s as usize));
-            for k in (0..r).rev() {
-                idx[k] += 1;
-                if idx[k] < out[k] {
-                    break;
-                }
-                idx[k] = 0;
-            }
+            step_index(&mut idx, &out);
         }
         Ok(v)
     }
@@ -130,23 +124,20 @@ impl Pad {
     }
 }
 
+/// The `mode` attribute's values.
+const MODES: &[(&str, PadMode)] = &[
+    ("constant", PadMode::Constant),
+    ("reflect", PadMode::Reflect),
+    ("edge", PadMode::Edge),
+    ("wrap", PadMode::Wrap),
+];
+
 impl Op for Pad {
-    fn name(&self) -> &str {
-        "Pad"
-    }
+    crate::op_name!("Pad");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        expect_inputs("Pad", inputs.len(), 1, 1)?;
-        let out = self
-            .out_shape(inputs[0])
-            .map_err(|m| Error::invalid("Pad", m))?;
-        Ok(vec![out])
+        one_output("Pad", inputs, |x| self.out_shape(x))
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         let out = self.output_shapes(&[x])?.remove(0);
         let n = numel(&out) as u32;
@@ -154,20 +145,15 @@ impl Op for Pad {
             return Ok(Prepared::default());
         }
         let r = x.len();
-        let mut p = PadParams {
+        let p = PadParams {
             n,
             rank: r as u32,
             value: self.value,
             _p: 0,
-            out_shape: [1; MAX_RANK],
-            in_shape: [1; MAX_RANK],
-            begin: [0; MAX_RANK],
+            out_shape: ranked(out.iter().map(|&d| d as u32), 1),
+            in_shape: ranked(x.iter().map(|&d| d as u32), 1),
+            begin: ranked(self.pads[..r].iter().map(|&b| b as i32), 0),
         };
-        for k in 0..r {
-            p.out_shape[k] = out[k] as u32;
-            p.in_shape[k] = x[k] as u32;
-            p.begin[k] = self.pads[k] as i32;
-        }
         let mode = match self.mode {
             PadMode::Constant => 0,
             PadMode::Reflect => 1,
@@ -175,22 +161,10 @@ impl Op for Pad {
             PadMode::Wrap => 3,
         };
         let pipe = ctx.pipeline(&shader!("pad"), "main", &[("MODE", mode as f64)])?;
-        let d = ctx.dispatch(
-            "Pad",
-            &pipe,
-            &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+        dispatch_io(ctx, "Pad", &pipe, (inputs, outputs), &p, n.div_ceil(WG))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let x = inputs[0];
-        let out = self.output_shapes(&[&x.shape])?.remove(0);
-        Ok(vec![Tensor {
-            data: self.apply(&x.shape, &x.data, self.value)?,
-            shape: out,
-        }])
+        cpu_one(self, inputs, |x| self.apply(&x.shape, &x.data, self.value))
     }
 }
 
@@ -207,20 +181,13 @@ pub struct PadNode {
 
 impl PadNode {
     pub fn from_onnx(n: &OnnxNode) -> Built<PadNode> {
-        let mode = n.attrs.string("mode").unwrap_or_else(|| "constant".into());
-        let mode = match mode.as_str() {
-            "constant" => PadMode::Constant,
-            "reflect" => PadMode::Reflect,
-            "edge" => PadMode::Edge,
-            "wrap" if n.opset >= 19 => PadMode::Wrap,
-            "wrap" => {
-                return Err(format!(
-                    "mode `wrap` is defined from opset 19 (this model: {})",
-                    n.opset
-                ))
-            }
-            m => return Err(format!("mode `{m}` (constant, reflect, edge or wrap)")),
-        };
+        let mode = n.choice("mode", "constant", MODES)?;
+        if mode == PadMode::Wrap && n.opset < 19 {
+            return Err(format!(
+                "mode `wrap` is defined from opset 19 (this model: {})",
+                n.opset
+            ));
+        }
         let from_inputs = n.opset >= 11;
         Ok(PadNode {
             mode,
@@ -248,19 +215,12 @@ impl PadNode {
 }
 
 impl GraphOp for PadNode {
-    fn kind(&self) -> &'static str {
-        "Pad"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1, 2, 3]
-    }
+    crate::node_kind!("Pad", host: 1, 2, 3);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         let r = x.shape.len();
         if self.from_inputs {
-            let pads = cx
-                .const_ints(1, "pads")?
-                .ok_or_else(|| cx.err("input 1 (pads) is required"))?;
+            let pads = cx.required_ints(1, "pads")?;
             let axes = match cx.const_ints(3, "axes")? {
                 Some(a) => cx.axes(&a, r)?,
                 None => (0..r).collect(),
@@ -290,18 +250,13 @@ impl GraphOp for PadNode {
         Ok(vec![(out, x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
         let k = self.kernel();
-        let data = match &x.data {
-            Data::F32(v) => Data::F32(k.apply(&x.shape, v, self.value as f32)?),
-            Data::I64(v) => Data::I64(k.apply(&x.shape, v, self.value as i64)?),
-        };
-        Ok(Some(vec![HostTensor {
-            shape: cx.out_shape(0).to_vec(),
-            data,
-        }]))
+        cx.fold_one(|x| {
+            Ok(match &x.data {
+                Data::F32(v) => Data::F32(k.apply(&x.shape, v, self.value as f32)?),
+                Data::I64(v) => Data::I64(k.apply(&x.shape, v, self.value as i64)?),
+            })
+        })
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(self.kernel(), [0])])

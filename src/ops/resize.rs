@@ -10,7 +10,7 @@ use crate::shader;
 use crate::tensor::{numel, Tensor};
 
 const WG: u32 = 64;
-const MAX_RANK: usize = 8;
+use crate::ops::layout::MAX_RANK;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ResizeMode {
@@ -280,9 +280,7 @@ crate::wgsl_struct! {
 }
 
 impl Op for Resize {
-    fn name(&self) -> &str {
-        "Resize"
-    }
+    crate::op_name!("Resize");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         crate::ops::expect_inputs("Resize", inputs.len(), 1, 1)?;
         if inputs[0].len() > MAX_RANK {
@@ -521,12 +519,7 @@ impl ResizeNode {
 }
 
 impl GraphOp for ResizeNode {
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1, 2, 3]
-    }
-    fn kind(&self) -> &'static str {
-        "Resize"
-    }
+    crate::node_kind!("Resize", host: 1, 2, 3);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.shape(0)?;
         let rank = x.len();

@@ -4,12 +4,12 @@
 //! indices give the same result as the sequential reference.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
-use crate::ops::layout::strides;
+use crate::gpu::Context;
+use crate::ops::layout::{step_index, strides};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -127,13 +127,7 @@ pub fn scatter_targets(
                     s += c * st[k] as usize;
                 }
                 out.push(s);
-                for k in (0..r).rev() {
-                    idx[k] += 1;
-                    if idx[k] < ishape[k] {
-                        break;
-                    }
-                    idx[k] = 0;
-                }
+                step_index(&mut idx, ishape);
             }
             Ok(out)
         }
@@ -194,12 +188,7 @@ impl Op for Scatter {
         self.check(inputs[0], inputs[1])?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         self.check(&inputs[0].shape, &inputs[1].shape)?;
         let n = inputs[0].numel();
         if n == 0 {
@@ -233,17 +222,9 @@ impl Op for Scatter {
             n: n as u32,
             _p: [0; 3],
         };
-        let d = ctx.dispatch(
-            self.name,
-            &pipe,
-            &[inputs[0], inputs[1], &first_t, &list_t, outputs[0]],
-            &params_bytes(&p),
-            grid((n as u32).div_ceil(WG)),
-        )?;
-        Ok(Prepared {
-            dispatches: vec![d],
-            keep: vec![first_t, list_t],
-        })
+        let bufs = [inputs[0], inputs[1], &first_t, &list_t, outputs[0]];
+        let d = dispatch_grid(ctx, self.name, &pipe, &bufs, &p, (n as u32).div_ceil(WG))?;
+        Ok(Prepared::keeping(d, vec![first_t, list_t]))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (x, u) = (inputs[0], inputs[1]);
@@ -264,17 +245,18 @@ pub struct ScatterNode {
     pub reduction: Reduction,
 }
 
+/// The `reduction` attribute's values.
+const REDUCTIONS: &[(&str, Reduction)] = &[
+    ("none", Reduction::None),
+    ("add", Reduction::Add),
+    ("mul", Reduction::Mul),
+    ("max", Reduction::Max),
+    ("min", Reduction::Min),
+];
+
 impl ScatterNode {
     pub fn from_onnx(n: &OnnxNode) -> Built<ScatterNode> {
-        let red = n.attrs.string("reduction").unwrap_or_else(|| "none".into());
-        let reduction = match red.as_str() {
-            "none" => Reduction::None,
-            "add" => Reduction::Add,
-            "mul" => Reduction::Mul,
-            "max" => Reduction::Max,
-            "min" => Reduction::Min,
-            r => return Err(format!("reduction `{r}` (none, add, mul, max or min)")),
-        };
+        let reduction = n.choice("reduction", "none", REDUCTIONS)?;
         Ok(ScatterNode {
             nd: n.op_type == "ScatterND",
             axis: n.attrs.int("axis", 0),
@@ -297,9 +279,7 @@ impl ScatterNode {
                 axis: cx.axis(self.axis, x.len())?,
             }
         };
-        let idx = cx
-            .const_ints(1, "indices")?
-            .ok_or_else(|| cx.err("input 1 (indices) is required"))?;
+        let idx = cx.required_ints(1, "indices")?;
         scatter_targets(kind, x, &idx, cx.shape(1)?, cx.shape(2)?).map_err(|m| cx.err(m))
     }
 }
@@ -327,10 +307,7 @@ impl GraphOp for ScatterNode {
             (Data::I64(d), Data::I64(v)) => Data::I64(scatter_apply(self.reduction, d, v, &t)),
             _ => Data::F32(scatter_apply(self.reduction, &x.as_f32(), &u.as_f32(), &t)),
         };
-        Ok(Some(vec![HostTensor {
-            shape: x.shape.clone(),
-            data,
-        }]))
+        cx.folded(data)
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
         let op = Scatter {

@@ -3,16 +3,16 @@
 //! are float32, or int64 / bool values held exactly as f32 (bools from comparisons, small
 //! integer constants). Constant inputs fold on the CPU (int64 exactly).
 
-use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::error::Result;
+use crate::gpu::Context;
 use crate::ops::elementwise::{broadcast_offsets, broadcast_shape, broadcast_strides};
 use crate::ops::node::{GraphOp, Kernel, NodeCx, Outputs};
-use crate::ops::{expect_inputs, non_empty, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_grid, expect_inputs, non_empty, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, DType, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, DType, Data, HostTensor, Tensor};
 
 const WG: u32 = 256;
-const MAX_RANK: usize = 8;
+use crate::ops::layout::{check_rank, ranked, MAX_RANK};
 /// The largest magnitude up to which every integer is exact in f32.
 const F32_EXACT: i64 = 1 << 24;
 
@@ -39,60 +39,42 @@ impl Where {
 }
 
 impl Op for Where {
-    fn name(&self) -> &str {
-        "Where"
-    }
+    crate::op_name!("Where");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("Where", inputs.len(), 3, 3)?;
         for (s, name) in inputs.iter().zip(["condition", "x", "y"]) {
             non_empty("Where", name, s)?;
         }
         let out = Self::out_shape(inputs)?;
-        if out.len() > MAX_RANK {
-            return Err(Error::shape(
-                "Where",
-                "condition",
-                format!("rank <= {MAX_RANK}"),
-                format!("{out:?}"),
-            ));
-        }
+        check_rank("Where", "condition", &out)?;
         Ok(vec![out])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let out = &outputs[0].shape;
         let st: Vec<Vec<usize>> = inputs
             .iter()
             .map(|t| broadcast_strides(&t.shape, out))
             .collect();
-        let mut p = WhereParams {
+        let st = |k: usize| ranked(st[k].iter().map(|&s| s as u32), 0);
+        let p = WhereParams {
             n: numel(out) as u32,
             rank: out.len().max(1) as u32,
             _pad: [0; 2],
-            shape: [1; MAX_RANK],
-            c_strides: [0; MAX_RANK],
-            x_strides: [0; MAX_RANK],
-            y_strides: [0; MAX_RANK],
+            shape: ranked(out.iter().map(|&d| d as u32), 1),
+            c_strides: st(0),
+            x_strides: st(1),
+            y_strides: st(2),
         };
-        for i in 0..out.len() {
-            p.shape[i] = out[i] as u32;
-            p.c_strides[i] = st[0][i] as u32;
-            p.x_strides[i] = st[1][i] as u32;
-            p.y_strides[i] = st[2][i] as u32;
-        }
         let pipe = ctx.pipeline(&shader!("where"), "main", &[])?;
-        let d = ctx.dispatch(
+        dispatch_grid(
+            ctx,
             "Where",
             &pipe,
             &[inputs[0], inputs[1], inputs[2], outputs[0]],
-            &params_bytes(&p),
-            grid(p.n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+            &p,
+            p.n.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
@@ -113,9 +95,7 @@ impl Op for Where {
 }
 
 impl GraphOp for Where {
-    fn kind(&self) -> &'static str {
-        "Where"
-    }
+    crate::node_kind!("Where");
     fn exact_ints(&self) -> bool {
         true
     }

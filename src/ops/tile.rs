@@ -7,8 +7,8 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::layout::{strided_read, strides, Strided, MAX_RANK};
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, Op, Prepared};
-use crate::tensor::{GpuTensor, HostTensor, Tensor};
+use crate::ops::{cpu_one, one_output, Op, Prepared, Tensors};
+use crate::tensor::{HostTensor, Tensor};
 
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
 pub struct Tile {
@@ -64,32 +64,16 @@ impl Tile {
 }
 
 impl Op for Tile {
-    fn name(&self) -> &str {
-        "Tile"
-    }
+    crate::op_name!("Tile");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
-        expect_inputs("Tile", inputs.len(), 1, 1)?;
-        let out = self
-            .out_shape(inputs[0])
-            .map_err(|m| Error::invalid("Tile", m))?;
-        Ok(vec![out])
+        one_output("Tile", inputs, |x| self.out_shape(x))
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let plan = self.plan(&inputs[0].shape)?;
         strided_read(ctx, "Tile", inputs[0], outputs[0], &plan)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let x = inputs[0];
-        let out = self.output_shapes(&[&x.shape])?.remove(0);
-        Ok(vec![Tensor {
-            data: self.plan(&x.shape)?.apply(&x.data),
-            shape: out,
-        }])
+        cpu_one(self, inputs, |x| Ok(self.plan(&x.shape)?.apply(&x.data)))
     }
 }
 
@@ -102,17 +86,10 @@ impl Tile {
 }
 
 impl GraphOp for Tile {
-    fn kind(&self) -> &'static str {
-        "Tile"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("Tile", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
-        let reps = cx
-            .const_ints(1, "repeats")?
-            .ok_or_else(|| cx.err("input 1 (repeats) is required"))?;
+        let reps = cx.required_ints(1, "repeats")?;
         if let Some(r) = reps.iter().find(|&&r| r < 0) {
             return Err(cx.err(format!("repeats {reps:?}: a negative count {r}")));
         }
@@ -121,13 +98,7 @@ impl GraphOp for Tile {
         Ok(vec![(out, x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        Ok(Some(vec![HostTensor {
-            shape: cx.out_shape(0).to_vec(),
-            data: self.plan(&x.shape)?.apply_data(&x.data),
-        }]))
+        cx.fold_one(|x| Ok(self.plan(&x.shape)?.apply_data(&x.data)))
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(self.clone(), [0])])

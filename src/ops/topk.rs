@@ -5,14 +5,14 @@
 //! its row; the values and the indices are one dispatch each.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
 use crate::ops::softmax::split_at_axis;
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{dispatch_io, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, DType, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, DType, Data, HostTensor, Tensor};
 
-const WG: u32 = 64;
+const WG: u32 = 256;
 
 /// One output of TopK: the values or (`indices`) their positions along the axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -108,12 +108,7 @@ impl Op for TopK {
             DType::F32
         }
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         let out = self.check(x)?;
         if numel(&out) == 0 {
@@ -132,14 +127,7 @@ impl Op for TopK {
             ("IDX", self.indices as u32 as f64),
         ];
         let pipe = ctx.pipeline(&shader!("topk"), "main", &consts)?;
-        let d = ctx.dispatch(
-            "TopK",
-            &pipe,
-            &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+        dispatch_io(ctx, "TopK", &pipe, (inputs, outputs), &p, n.div_ceil(WG))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
@@ -189,12 +177,7 @@ impl TopKNode {
 }
 
 impl GraphOp for TopKNode {
-    fn kind(&self) -> &'static str {
-        "TopK"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("TopK", host: 1);
     fn max_outputs(&self) -> usize {
         2
     }
@@ -241,10 +224,8 @@ impl GraphOp for TopKNode {
         };
         let (_, len, inner) = split_at_axis(&x.shape, a);
         let src = |f: usize, e: usize| (f / (k * inner) * len + e) * inner + f % inner;
-        let values = match &x.data {
-            Data::F32(v) => Data::F32(pos.iter().enumerate().map(|(f, &e)| v[src(f, e)]).collect()),
-            Data::I64(v) => Data::I64(pos.iter().enumerate().map(|(f, &e)| v[src(f, e)]).collect()),
-        };
+        let offsets: Vec<usize> = pos.iter().enumerate().map(|(f, &e)| src(f, e)).collect();
+        let values = x.data.pick(&offsets);
         let shape = cx.out_shape(0).to_vec();
         let mut outs = vec![HostTensor {
             shape: shape.clone(),

@@ -2,11 +2,11 @@
 //! matrix in the last two dims; the rest is zero. shaders/trilu.wgsl on the GPU.
 
 use crate::error::{Error, Result};
-use crate::gpu::{grid, Context};
+use crate::gpu::Context;
 use crate::ops::node::{Built, GraphOp, Kernel, NodeCx, OnnxNode, Outputs};
-use crate::ops::{expect_inputs, params_bytes, Op, Prepared};
+use crate::ops::{cpu_one, dispatch_io, expect_inputs, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Data, GpuTensor, HostTensor, Tensor};
+use crate::tensor::{numel, HostTensor, Tensor};
 
 const WG: u32 = 256;
 
@@ -61,20 +61,13 @@ impl Trilu {
 }
 
 impl Op for Trilu {
-    fn name(&self) -> &str {
-        "Trilu"
-    }
+    crate::op_name!("Trilu");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("Trilu", inputs.len(), 1, 1)?;
         self.check(inputs[0])?;
         Ok(vec![inputs[0].to_vec()])
     }
-    fn prepare(
-        &self,
-        ctx: &Context,
-        inputs: &[&GpuTensor],
-        outputs: &[&GpuTensor],
-    ) -> Result<Prepared> {
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let x = &inputs[0].shape;
         self.check(x)?;
         let n = numel(x) as u32;
@@ -92,22 +85,10 @@ impl Op for Trilu {
             "main",
             &[("UPPER", self.upper as u32 as f64)],
         )?;
-        let d = ctx.dispatch(
-            "Trilu",
-            &pipe,
-            &[inputs[0], outputs[0]],
-            &params_bytes(&p),
-            grid(n.div_ceil(WG)),
-        )?;
-        Ok(Prepared::one(d))
+        dispatch_io(ctx, "Trilu", &pipe, (inputs, outputs), &p, n.div_ceil(WG))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let x = inputs[0];
-        self.check(&x.shape)?;
-        Ok(vec![Tensor {
-            data: self.apply(&x.shape, &x.data),
-            shape: x.shape.clone(),
-        }])
+        cpu_one(self, inputs, |x| Ok(self.apply(&x.shape, &x.data)))
     }
 }
 
@@ -123,12 +104,7 @@ impl Trilu {
 }
 
 impl GraphOp for Trilu {
-    fn kind(&self) -> &'static str {
-        "Trilu"
-    }
-    fn host_inputs(&self) -> &'static [usize] {
-        &[1]
-    }
+    crate::node_kind!("Trilu", host: 1);
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.input(0)?;
         if x.shape.len() < 2 {
@@ -146,17 +122,7 @@ impl GraphOp for Trilu {
         Ok(vec![(x.shape.to_vec(), x.dtype)])
     }
     fn fold(&self, cx: &NodeCx) -> Result<Option<Vec<HostTensor>>> {
-        let Some(x) = cx.konst(0) else {
-            return Ok(None);
-        };
-        let data = match &x.data {
-            Data::F32(v) => Data::F32(self.apply(&x.shape, v)),
-            Data::I64(v) => Data::I64(self.apply(&x.shape, v)),
-        };
-        Ok(Some(vec![HostTensor {
-            shape: x.shape.clone(),
-            data,
-        }]))
+        cx.fold_one(|x| Ok(crate::map_data!(&x.data, |v| self.apply(&x.shape, v))))
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(*self, [0])])

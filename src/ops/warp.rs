@@ -209,9 +209,7 @@ sampler!(IpmWarp);
 sampler!(GridSample);
 
 impl Op for IpmWarp {
-    fn name(&self) -> &str {
-        "IpmWarp"
-    }
+    crate::op_name!("IpmWarp");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("IpmWarp", inputs.len(), 2, 2)?;
         let [b, c, _, _] = dims4(inputs[0], "IpmWarp", "x")?;
@@ -274,9 +272,7 @@ impl Op for IpmWarp {
 }
 
 impl Op for GridSample {
-    fn name(&self) -> &str {
-        "GridSample"
-    }
+    crate::op_name!("GridSample");
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
         expect_inputs("GridSample", inputs.len(), 2, 2)?;
         let [n, c, _, _] = dims4(inputs[0], "GridSample", "x")?;
@@ -505,9 +501,7 @@ impl GridSample {
 }
 
 impl GraphOp for GridSample {
-    fn kind(&self) -> &'static str {
-        "GridSample"
-    }
+    crate::node_kind!("GridSample");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let (x, gs) = (cx.shape(0)?, cx.shape(1)?);
         if x.len() != 4 || gs.len() != 4 || gs[0] != x[0] || gs[3] != 2 {
@@ -523,9 +517,7 @@ impl GraphOp for GridSample {
 }
 
 impl GraphOp for IpmWarp {
-    fn kind(&self) -> &'static str {
-        "IpmWarp"
-    }
+    crate::node_kind!("IpmWarp");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
         let x = cx.shape(0)?;
         if x.len() != 4 {
