@@ -784,24 +784,9 @@ pub fn dtype_of_elem(t: i32) -> Option<DType> {
 
 /// The data type declared for each graph input of a model (ONNX enum values), by name.
 pub fn declared_input_types(bytes: &[u8]) -> Result<Vec<(String, i32)>> {
-    let m = proto::ModelProto::decode(bytes)
-        .map_err(|e| Error::data("model", format!("not an ONNX model: {e}")))?;
-    let g = m.graph.unwrap_or_default();
-    let inits: std::collections::HashSet<&str> =
-        g.initializer.iter().map(|t| t.name.as_str()).collect();
-    Ok(g.input
-        .iter()
-        .filter(|i| !inits.contains(i.name.as_str()))
-        .map(|i| {
-            (
-                i.name.clone(),
-                i.r#type
-                    .as_ref()
-                    .and_then(|t| t.tensor_type.as_ref())
-                    .map(|t| t.elem_type)
-                    .unwrap_or(0),
-            )
-        })
+    Ok(declared_inputs(bytes)?
+        .into_iter()
+        .map(|d| (d.name, d.elem_type))
         .collect())
 }
 

@@ -445,12 +445,7 @@ impl StridedCopy {
         let r = input.len();
         match self {
             StridedCopy::Transpose { perm } => {
-                let mut seen = vec![false; r];
-                if perm.len() != r
-                    || perm
-                        .iter()
-                        .any(|&p| p >= r || std::mem::replace(&mut seen[p], true))
-                {
+                if !is_permutation(perm, r) {
                     return Err(Error::shape(
                         "Transpose",
                         "perm",
@@ -908,12 +903,7 @@ impl GraphOp for TransposeNode {
         if perm.is_empty() {
             *perm = (0..x.len()).rev().collect();
         }
-        let mut seen = vec![false; x.len()];
-        if perm.len() != x.len()
-            || perm
-                .iter()
-                .any(|&p| p >= x.len() || std::mem::replace(&mut seen[p], true))
-        {
+        if !is_permutation(perm, x.len()) {
             return Err(cx.err(format!(
                 "perm {perm:?} is not a permutation of {} axes",
                 x.len()
@@ -955,4 +945,13 @@ impl GraphOp for Expand {
         };
         Ok(vec![Kernel::new(op, [0])])
     }
+}
+
+/// True when `perm` orders each of `rank` axes exactly once.
+pub fn is_permutation(perm: &[usize], rank: usize) -> bool {
+    let mut seen = vec![false; rank];
+    perm.len() == rank
+        && perm
+            .iter()
+            .all(|&p| p < rank && !std::mem::replace(&mut seen[p], true))
 }

@@ -380,32 +380,14 @@ impl Op for Resize {
                 _p: [0; 2],
             };
             let pipe = ctx.pipeline(&shader!("resize2d"), "main", &[])?;
-            let d = dispatch_grid(
-                ctx,
-                "Resize",
-                &pipe,
-                &[inputs[0], &idx_t, &wts_t, outputs[0]],
-                &q,
-                p.n.div_ceil(WG),
-            )?;
-            return Ok(Prepared {
-                dispatches: vec![d],
-                keep: vec![idx_t, wts_t],
-            });
+            let bufs = [inputs[0], &idx_t, &wts_t, outputs[0]];
+            let d = dispatch_grid(ctx, "Resize", &pipe, &bufs, &q, p.n.div_ceil(WG))?;
+            return Ok(Prepared::keeping(d, vec![idx_t, wts_t]));
         }
         let pipe = ctx.pipeline(&shader!("resize"), "main", &[])?;
-        let d = dispatch_grid(
-            ctx,
-            "Resize",
-            &pipe,
-            &[inputs[0], &idx_t, &wts_t, outputs[0]],
-            &p,
-            p.n.div_ceil(WG),
-        )?;
-        Ok(Prepared {
-            dispatches: vec![d],
-            keep: vec![idx_t, wts_t],
-        })
+        let bufs = [inputs[0], &idx_t, &wts_t, outputs[0]];
+        let d = dispatch_grid(ctx, "Resize", &pipe, &bufs, &p, p.n.div_ceil(WG))?;
+        Ok(Prepared::keeping(d, vec![idx_t, wts_t]))
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
