@@ -2,6 +2,7 @@
 //!
 //!   cargo run --release --example run_bev                 # examples/data -> ./bev_out/
 //!   cargo run --release --example run_bev -- --input DIR --out DIR [--force] [--json] ...
+//!   cargo run --release --example run_bev -- --input DIR --out DIR --shard K/N [--resume]
 //!   cargo run --release --example run_bev -- --rgb --input DIR [--segmenter FILE] [--class-map FILE]
 //!
 //! Exit status: 0 when every frame was written, 2 when some frame was skipped (each is named
@@ -14,7 +15,7 @@ use bevrt::bev::geometry::parse_size;
 use bevrt::bev::Rig;
 use bevrt::pipeline::run::RgbOptions;
 use bevrt::pipeline::segmenter::{default_class_map, default_segmenter};
-use bevrt::pipeline::{default_input, default_model, run, Log, OutputOptions, RunOptions};
+use bevrt::pipeline::{default_input, default_model, run, Log, OutputOptions, RunOptions, Shard};
 use clap::Parser;
 
 #[derive(Parser, Debug)]
@@ -77,11 +78,26 @@ struct Args {
     /// (segmenter_index,segmenter_class,input_index,input_class).
     #[arg(long, value_name = "FILE", default_value_os_t = default_class_map(), requires = "rgb")]
     class_map: PathBuf,
+    /// Process only shard K of N: the frames whose stem's FNV-1a 64 hash is K modulo N
+    /// (docs/scale_out.md). Writes per-frame records to OUT/frames/.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<String>,
+    /// Keep the frames whose outputs in --out are complete (record, decodable PNGs of the
+    /// right size) and redo the rest; writes into its own earlier run's folder without --force.
+    #[arg(long)]
+    resume: bool,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
     let ipm_size = match args.size.as_deref().map(parse_size).transpose() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let shard = match args.shard.as_deref().map(Shard::parse).transpose() {
         Ok(s) => s,
         Err(e) => {
             eprintln!("error: {e}");
@@ -108,6 +124,8 @@ fn main() -> ExitCode {
             segmenter: args.segmenter.clone(),
             class_map: args.class_map.clone(),
         }),
+        shard,
+        resume: args.resume,
     };
     match run(&opts) {
         Ok(report) => {

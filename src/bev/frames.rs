@@ -53,7 +53,7 @@ fn list_pngs(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
 }
 
 /// Orders stems numerically when they all are numbers, else by name.
-fn sort_stems(stems: &mut [String]) {
+pub fn sort_stems(stems: &mut [String]) {
     if stems.iter().all(|s| s.parse::<f64>().is_ok()) {
         stems.sort_by(|a, b| {
             let (x, y) = (

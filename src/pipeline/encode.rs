@@ -3,6 +3,7 @@
 
 use super::outdir::{self, OutputDir};
 use super::panel::{Panel, PanelContent};
+use super::records::{FrameRecord, RECORDS_DIR};
 use super::scores::Scores;
 use super::validate::Setup;
 use super::workers::{Slot, Work};
@@ -13,6 +14,8 @@ use crate::Result;
 pub(super) struct Outputs {
     pub dir: OutputDir,
     pub panel: Option<Panel>,
+    /// Write `frames/<frame>.json` after each frame's PNGs (`--shard`, `--resume`).
+    pub records: bool,
 }
 
 /// Per encode worker: scores and a frame-level matrix for the panel caption.
@@ -105,6 +108,26 @@ fn write_outputs(work: &Work<'_>, slot: &mut Slot, st: &mut EncodeState) -> Resu
     st.written += 1;
     if let Some(panel) = &out.panel {
         write_panel(setup, &out.dir, panel, has_net, slot, st)?;
+    }
+    if out.records {
+        // An unlabelled frame records zero matrices (it adds nothing to the scores).
+        let n = st.frame_ipm.n;
+        let (net, ipm) = if slot.has_label {
+            (st.frame_net.clone(), st.frame_ipm.clone())
+        } else {
+            (ConfusionMatrix::new(n), ConfusionMatrix::new(n))
+        };
+        let record = FrameRecord {
+            frame: slot.name.clone(),
+            labelled: slot.has_label,
+            network: has_net.then_some(net),
+            ipm,
+        };
+        let path = out
+            .dir
+            .path(RECORDS_DIR)
+            .join(format!("{}.json", slot.name));
+        outdir::write_atomic(&path, record.to_json().as_bytes())?;
     }
     Ok(())
 }

@@ -5,6 +5,9 @@
 //!   (run_bev without `--out`) and the folder holds nothing but a previous run's outputs
 //!   (our marker file, `bev/`, `ipm/`, `panels/` of PNGs, `metrics.json`, `summary.json`,
 //!   temporary files), those outputs are removed and the folder reused.
+//! - `--resume` ([`Prepare::resume`]) accepts a folder that holds nothing but an earlier run's
+//!   outputs (the same test, `frames/` of JSON records included) without `force` and removes
+//!   nothing; a folder holding anything else is refused unless `force`.
 //! - The output folder may not be, or lie inside, the input folder (never written).
 //! - Every file is written to a temporary name in the same folder and renamed, so an
 //!   interrupted run never leaves a half-written file under its final name.
@@ -18,6 +21,20 @@ pub const MARKER: &str = ".bevrt-run_bev";
 /// The files and folders a run writes at the top of its output folder.
 pub const OWN_FILES: [&str; 2] = ["metrics.json", "summary.json"];
 pub const OWN_DIRS: [&str; 3] = ["bev", "ipm", "panels"];
+/// The per-frame records of a `--shard` / `--resume` run (JSON files).
+pub const RECORDS_DIR: &str = super::records::RECORDS_DIR;
+
+/// How [`OutputDir::prepare_with`] treats an existing folder.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Prepare {
+    /// Write into an existing non-empty folder, whatever it holds.
+    pub force: bool,
+    /// Remove an earlier run's outputs first when the folder holds nothing else.
+    pub replace_own: bool,
+    /// `--resume`: write into a folder that holds nothing but an earlier run's outputs,
+    /// keeping them (wins over `replace_own`).
+    pub resume: bool,
+}
 
 /// A prepared output folder.
 #[derive(Debug, Clone)]
@@ -34,6 +51,27 @@ impl OutputDir {
         replace_own: bool,
         subdirs: &[&str],
     ) -> Result<OutputDir> {
+        let how = Prepare {
+            force,
+            replace_own,
+            resume: false,
+        };
+        OutputDir::prepare_with(root, input, how, subdirs)
+    }
+
+    /// [`OutputDir::prepare`] with `--resume`: a non-empty folder is accepted without `force`
+    /// when it holds only an earlier run's outputs, and nothing in it is removed.
+    pub fn prepare_with(
+        root: &Path,
+        input: &Path,
+        how: Prepare,
+        subdirs: &[&str],
+    ) -> Result<OutputDir> {
+        let Prepare {
+            force,
+            replace_own,
+            resume,
+        } = how;
         if is_inside(root, input) {
             return Err(Error::data(
                 root,
@@ -49,7 +87,16 @@ impl OutputDir {
             }
             let entries = list(root)?;
             if !entries.is_empty() && !force {
-                if replace_own && holds_only_own_outputs(root)? {
+                if resume {
+                    if !holds_only_own_outputs(root)? {
+                        return Err(Error::data(
+                            root,
+                            "output folder holds files that are not outputs of an earlier run_bev; \
+                             --resume writes only into its own earlier run's folder (add --force \
+                             to write into it anyway), or choose another --out",
+                        ));
+                    }
+                } else if replace_own && holds_only_own_outputs(root)? {
                     remove_own_outputs(root)?;
                 } else if replace_own {
                     return Err(Error::data(
@@ -116,6 +163,11 @@ pub fn holds_only_own_outputs(root: &Path) -> Result<bool> {
         let name = name_of(&p);
         let ok = if name == MARKER || is_temp(&name) || OWN_FILES.contains(&name.as_str()) {
             p.is_file()
+        } else if name == RECORDS_DIR && p.is_dir() {
+            list(&p)?.iter().all(|f| {
+                let n = name_of(f);
+                f.is_file() && (is_temp(&n) || n.ends_with(".json"))
+            })
         } else if OWN_DIRS.contains(&name.as_str()) && p.is_dir() {
             list(&p)?.iter().all(|f| {
                 let n = name_of(f);

@@ -8,6 +8,7 @@ use std::sync::Arc;
 use super::outdir::{self, OutputDir};
 use super::run::RgbOptions;
 use super::scores::{json_f64, json_str, Scores};
+use super::shard::Shard;
 use crate::{Error, Result};
 
 /// The stage of a run at which a frame was given up.
@@ -108,6 +109,14 @@ pub struct RunReport {
     pub segmenter: Option<RgbOptions>,
     /// Files written (class maps and panels), in no particular order.
     pub written: usize,
+    /// `--shard K/N`: the shard this run processed.
+    pub shard: Option<Shard>,
+    /// `--resume`: frames found complete in the output folder and not redone (they are in
+    /// `frames` / `frame_names` and their stored scores in `scores`).
+    pub resumed: usize,
+    /// Whether the run wrote per-frame records (`--shard` / `--resume`); summary.json then
+    /// also holds `"shard"` and `"resumed"`.
+    pub scale_out: bool,
 }
 
 impl RunReport {
@@ -123,6 +132,9 @@ impl RunReport {
         );
         if !self.failed.is_empty() {
             s.push_str(&format!(", {} failed", self.failed.len()));
+        }
+        if self.resumed > 0 {
+            s.push_str(&format!(", {} already complete (resumed)", self.resumed));
         }
         if let Some(sc) = &self.scores {
             match &sc.network {
@@ -186,18 +198,15 @@ impl RunReport {
         format!("{{{}}}", f.join(", "))
     }
 
-    /// metrics.json: `{"frames": N, "network": {"miou", "iou"}, "ipm": {..}}`.
+    /// metrics.json: `{"frames": N, "network": {"miou", "iou"}, "ipm": {..}, "classes": [..],
+    /// "network_confusion": {"counts": [[..]], "ignored": k}, "ipm_confusion": {..}}`
+    /// (see [`Scores::metrics_json`]).
     pub fn metrics_json(&self) -> Option<String> {
-        let sc = self.scores.as_ref()?;
-        let mut f = vec![format!("\"frames\": {}", sc.frames)];
-        if let Some(n) = &sc.network {
-            f.push(format!("\"network\": {}", sc.matrix_json(n)));
-        }
-        f.push(format!("\"ipm\": {}", sc.matrix_json(&sc.ipm)));
-        Some(format!("{{{}}}", f.join(", ")))
+        Some(self.scores.as_ref()?.metrics_json())
     }
 
-    fn summary_file_json(&self) -> String {
+    /// summary.json (what [`write_files`] writes).
+    pub fn summary_file_json(&self) -> String {
         let failed: Vec<String> = self
             .failed
             .iter()
@@ -211,8 +220,19 @@ impl RunReport {
             .collect();
         let warnings: Vec<String> = self.warnings.iter().map(|w| json_str(w)).collect();
         let names: Vec<String> = self.frame_names.iter().map(|w| json_str(w)).collect();
+        let scale_out = if self.scale_out {
+            format!(
+                ",\n \"shard\": {},\n \"resumed\": {}",
+                self.shard
+                    .map(|s| format!("{{\"index\": {}, \"count\": {}}}", s.index, s.count))
+                    .unwrap_or_else(|| "null".into()),
+                self.resumed
+            )
+        } else {
+            String::new()
+        };
         format!(
-            "{{\"summary\": {},\n \"model\": {},\n \"segmenter\": {},\n \"load_seconds\": {},\n \"frame_names\": [{}],\n \"failed\": [{}],\n \"warnings\": [{}]}}\n",
+            "{{\"summary\": {},\n \"model\": {},\n \"segmenter\": {},\n \"load_seconds\": {},\n \"frame_names\": [{}],\n \"failed\": [{}],\n \"warnings\": [{}]{}}}\n",
             self.summary_json(),
             self.model.as_ref().map(|m| json_str(&m.display().to_string())).unwrap_or("null".into()),
             self.segmenter.as_ref().map(|r| format!(
@@ -223,7 +243,8 @@ impl RunReport {
             json_f64(self.load_seconds),
             names.join(", "),
             failed.join(",\n  "),
-            warnings.join(",\n  ")
+            warnings.join(",\n  "),
+            scale_out
         )
     }
 }
@@ -251,6 +272,13 @@ impl Outcomes {
         };
         self.frames.push((index, outcome));
         self.warnings.extend(warnings.iter().cloned());
+    }
+
+    /// Renumbers the frames: index `i` becomes `map[i]` (a run over part of the set).
+    pub(super) fn remap(&mut self, map: &[usize]) {
+        for f in &mut self.frames {
+            f.0 = map[f.0];
+        }
     }
 
     /// Set order for the frames; the warnings sorted (they arrive in no fixed order).
@@ -284,6 +312,9 @@ pub(super) struct ReportContext {
     pub model: Option<PathBuf>,
     pub segmenter: Option<RgbOptions>,
     pub out: Option<PathBuf>,
+    pub shard: Option<Shard>,
+    pub resumed: usize,
+    pub scale_out: bool,
 }
 
 /// The report: discovery's skipped frames and warnings first, then the run's, in set order.
@@ -302,10 +333,10 @@ pub(super) fn assemble(ctx: ReportContext, totals: FrameTotals) -> RunReport {
         }
     }
     warnings.extend(outcomes.warnings);
-    let processed = frame_names.len();
+    let processed = frame_names.len() - ctx.resumed;
     let seconds = totals.seconds;
     RunReport {
-        frames: processed,
+        frames: frame_names.len(),
         frame_names,
         failed,
         warnings,
@@ -328,6 +359,9 @@ pub(super) fn assemble(ctx: ReportContext, totals: FrameTotals) -> RunReport {
         model: ctx.model,
         segmenter: ctx.segmenter,
         written: totals.written,
+        shard: ctx.shard,
+        resumed: ctx.resumed,
+        scale_out: ctx.scale_out,
     }
 }
 

@@ -14,12 +14,14 @@
 use std::path::{Path, PathBuf};
 
 use super::encode::Outputs;
-use super::outdir::OutputDir;
+use super::outdir::{OutputDir, Prepare};
 use super::panel::{Panel, PanelLayout};
+use super::records::{png_complete, FrameRecord, RECORDS_DIR};
 use super::report::{self, ReportContext};
+use super::shard::Shard;
 use super::validate::{self, Setup, Validated};
 use super::workers::{self, Progress, Work};
-use crate::bev::frames::LABEL_DIR;
+use crate::bev::frames::{Frame, LABEL_DIR};
 use crate::bev::rig::Rig;
 use crate::Result;
 
@@ -85,6 +87,11 @@ pub struct RunOptions {
     pub limit: Option<usize>,
     /// RGB camera frames: segment each with a segmenter first (`run_bev --rgb`).
     pub rgb: Option<RgbOptions>,
+    /// `--shard K/N`: only the frames whose stem hashes to shard K (docs/scale_out.md).
+    pub shard: Option<Shard>,
+    /// `--resume`: keep the frames whose outputs in the output folder are complete, redo the
+    /// rest; the folder may hold an earlier run's outputs without `force`.
+    pub resume: bool,
 }
 
 /// The RGB front end: which segmenter and class map (see [`super::segmenter`]).
@@ -136,6 +143,8 @@ impl RunOptions {
             log: Log::Off,
             limit: None,
             rgb: None,
+            shard: None,
+            resume: false,
         }
     }
 }
@@ -167,17 +176,39 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     } = validate::validate(opts)?;
     let has_net = network.is_some();
     let out = prepare_outputs(opts, &setup, has_net)?;
-    let progress = Progress::new(opts.progress, opts.log, set.frames.len());
+    let class_names = setup.bev_palette.class_names().to_vec();
+    // `--resume`: the frames already complete in the output folder, and the rest.
+    let (todo, index_of, done) = match (&out, opts.resume) {
+        (Some(o), true) => split_complete(&set.frames, o, &setup, has_net, class_names.len()),
+        _ => (
+            set.frames.clone(),
+            (0..set.frames.len()).collect(),
+            Vec::new(),
+        ),
+    };
+    let progress = Progress::new(opts.progress, opts.log, todo.len());
     let work = Work {
         setup: &setup,
-        frames: &set.frames,
+        frames: &todo,
         out: out.as_ref(),
         progress: &progress,
-        class_names: setup.bev_palette.class_names().to_vec(),
+        class_names,
         has_net,
         threads: opts.threads,
     };
-    let totals = workers::run_frames(&work, network.as_mut())?;
+    let mut totals = workers::run_frames(&work, network.as_mut())?;
+    totals.outcomes.remap(&index_of);
+    let resumed = done.len();
+    for (index, record) in done {
+        totals.outcomes.record(index, &record.frame, None, &[]);
+        if record.labelled {
+            totals.scores.frames += 1;
+            totals.scores.ipm.merge(&record.ipm)?;
+            if let (Some(a), Some(b)) = (totals.scores.network.as_mut(), &record.network) {
+                a.merge(b)?;
+            }
+        }
+    }
     let ctx = ReportContext {
         failed,
         warnings,
@@ -188,12 +219,58 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         model: opts.model.clone(),
         segmenter: opts.rgb.clone(),
         out: out.as_ref().map(|o| o.dir.root.clone()),
+        shard: opts.shard,
+        resumed,
+        scale_out: scale_out(opts),
     };
     let report = report::assemble(ctx, totals);
     if let Some(o) = &out {
         report::write_files(&report, &o.dir)?;
     }
     Ok(report)
+}
+
+/// Whether a run writes per-frame records (`frames/<frame>.json`) and the scale-out keys of
+/// summary.json.
+fn scale_out(opts: &RunOptions) -> bool {
+    opts.shard.is_some() || opts.resume
+}
+
+/// `--resume`: splits `frames` into those to process (with their index in `frames`) and those
+/// whose outputs are complete (index, stored record). Complete: `frames/<frame>.json` reads
+/// back for this run's classes and mode, and every PNG the run would write for the frame
+/// (`bev/` or `ipm/`, `panels/` when panels are on) decodes fully to its size.
+fn split_complete(
+    frames: &[Frame],
+    out: &Outputs,
+    setup: &Setup,
+    has_net: bool,
+    classes: usize,
+) -> (Vec<Frame>, Vec<usize>, Vec<(usize, FrameRecord)>) {
+    let (h, w) = setup.size;
+    let sub = if has_net { "bev" } else { "ipm" };
+    let (mut todo, mut index_of, mut done) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, f) in frames.iter().enumerate() {
+        let record = out.dir.path(RECORDS_DIR).join(format!("{}.json", f.name));
+        let complete = FrameRecord::read(&record, &f.name, classes, has_net).filter(|_| {
+            png_complete(&out.dir.path(sub).join(format!("{}.png", f.name)), w, h)
+                && out.panel.as_ref().is_none_or(|p| {
+                    png_complete(
+                        &out.dir.path("panels").join(format!("{}.png", f.name)),
+                        p.layout.width,
+                        p.layout.height,
+                    )
+                })
+        });
+        match complete {
+            Some(r) => done.push((i, r)),
+            None => {
+                todo.push(f.clone());
+                index_of.push(i);
+            }
+        }
+    }
+    (todo, index_of, done)
 }
 
 /// Stage 2: the output folder (with the subfolders this run writes) and the panel renderer;
@@ -208,7 +285,20 @@ fn prepare_outputs(opts: &RunOptions, setup: &Setup, has_net: bool) -> Result<Op
         (false, true) => &["ipm", "panels"],
         (false, false) => &["ipm"],
     };
-    let dir = OutputDir::prepare(&o.dir, &opts.input, o.force, o.replace_own, subdirs)?;
+    let mut subdirs = subdirs.to_vec();
+    if scale_out(opts) {
+        subdirs.push(RECORDS_DIR);
+    }
+    let dir = OutputDir::prepare_with(
+        &o.dir,
+        &opts.input,
+        Prepare {
+            force: o.force,
+            replace_own: o.replace_own,
+            resume: opts.resume,
+        },
+        &subdirs,
+    )?;
     let (h, w) = setup.size;
     let panel = o.panels.then(|| {
         let layout = if setup.segmenter.is_some() {
@@ -218,7 +308,11 @@ fn prepare_outputs(opts: &RunOptions, setup: &Setup, has_net: bool) -> Result<Op
         };
         Panel::new(layout, &setup.input_palette, &setup.bev_palette)
     });
-    Ok(Some(Outputs { dir, panel }))
+    Ok(Some(Outputs {
+        dir,
+        panel,
+        records: scale_out(opts),
+    }))
 }
 
 /// Whether a set folder has labels (for callers that need them).

@@ -66,6 +66,30 @@ impl Scores {
         )
     }
 
+    /// metrics.json: `{"frames": N, "network": {"miou", "iou"}, "ipm": {..}, "classes": [..],
+    /// "network_confusion": {"counts": [[..]], "ignored": k}, "ipm_confusion": {..}}`; the
+    /// confusion matrices are `counts[label][prediction]` (what `merge_bev` sums).
+    pub fn metrics_json(&self) -> String {
+        let mut f = vec![format!("\"frames\": {}", self.frames)];
+        if let Some(n) = &self.network {
+            f.push(format!("\"network\": {}", self.matrix_json(n)));
+        }
+        f.push(format!("\"ipm\": {}", self.matrix_json(&self.ipm)));
+        let names: Vec<String> = self.class_names.iter().map(|n| json_str(n)).collect();
+        f.push(format!("\"classes\": [{}]", names.join(", ")));
+        if let Some(n) = &self.network {
+            f.push(format!(
+                "\"network_confusion\": {}",
+                super::records::matrix_json(n)
+            ));
+        }
+        f.push(format!(
+            "\"ipm_confusion\": {}",
+            super::records::matrix_json(&self.ipm)
+        ));
+        format!("{{{}}}", f.join(", "))
+    }
+
     /// A per-class IoU table (percent), network and IPM side by side.
     pub fn table(&self) -> String {
         let width = self

@@ -172,7 +172,12 @@ fn discover_frames(
     };
     let folder_refs: Vec<&str> = folders.iter().map(String::as_str).collect();
     let mut set = discover(&opts.input, &folder_refs, opts.sync_tolerance_ms)?;
-    let (failed, warnings) = classify_problems(&set);
+    let (mut failed, warnings) = classify_problems(&set);
+    // `--shard`: this shard's frames (and skipped frames) only, before `--limit`.
+    if let Some(shard) = opts.shard {
+        set.frames.retain(|f| shard.contains(&f.name));
+        failed.retain(|f| shard.contains(&f.frame));
+    }
     if opts.log.errors() {
         for f in &failed {
             eprintln!("{}", f.log_line());
