@@ -1,0 +1,274 @@
+//! Scale-out (docs/scale_out.md): `--shard K/N`, `--resume` and `merge_bev` on a small
+//! generated set (bevrt::synth, 6 frames) and the fixture network of tests/fixtures/run_bev.
+//!
+//! References: the single whole run of the same set (BEV and panel PNGs byte for byte,
+//! metrics.json byte for byte after the merge).
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use bevrt::bev::Rig;
+use bevrt::pipeline::merge::{merge, MergeOptions};
+use bevrt::pipeline::{run, Log, OutputOptions, RunOptions, RunReport, Shard};
+use bevrt::synth::{write_dataset, DatasetOptions, Renderer};
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("bevrt-scale_out-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A 6-frame labelled test split (000000 .. 000005: 2 frames in each of 3 shards).
+fn generated_set(root: &Path) -> PathBuf {
+    let rig = Rig::load(&Rig::default_dir()).unwrap();
+    let renderer = Renderer::new(&rig).unwrap();
+    let opts = DatasetOptions {
+        out: root.join("data"),
+        frames: 6,
+        seed: 91,
+        split: [0.0, 0.0, 1.0],
+        force: false,
+        rgb: false,
+    };
+    write_dataset(&renderer, &opts, || {}).unwrap();
+    root.join("data").join("test")
+}
+
+fn options(input: &Path, out: &Path, shard: Option<Shard>, resume: bool) -> RunOptions {
+    let mut o = RunOptions::new(input);
+    o.model = Some(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/run_bev/warp_net.onnx"),
+    );
+    o.threads = 2;
+    o.log = Log::Off;
+    o.output = Some(OutputOptions {
+        dir: out.to_path_buf(),
+        force: false,
+        replace_own: false,
+        panels: true,
+    });
+    o.shard = shard;
+    o.resume = resume;
+    o
+}
+
+fn read(p: &Path) -> Vec<u8> {
+    std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn assert_same_outputs(a: &Path, b: &Path, frame: &str) {
+    for sub in ["bev", "panels"] {
+        let f = format!("{sub}/{frame}.png");
+        assert!(read(&a.join(&f)) == read(&b.join(&f)), "{f} differs");
+    }
+}
+
+fn shard_run(set: &Path, out: &Path, k: u64, resume: bool) -> RunReport {
+    let r = run(&options(
+        set,
+        out,
+        Some(Shard { index: k, count: 3 }),
+        resume,
+    ))
+    .unwrap();
+    assert!(r.ok(), "{:?}", r.failed);
+    r
+}
+
+#[test]
+fn shards_resume_and_exact_merge() {
+    let dir = temp("all");
+    let set = generated_set(&dir);
+    let whole_out = dir.join("whole");
+    let whole = run(&options(&set, &whole_out, None, false)).unwrap();
+    assert!(whole.ok() && whole.frames == 6, "{:?}", whole.failed);
+    assert!(
+        !whole_out.join("frames").exists(),
+        "a plain run writes no records"
+    );
+
+    // 3 shards: disjoint, covering, the same bytes.
+    let outs: Vec<PathBuf> = (0..3).map(|k| dir.join(format!("shard{k}"))).collect();
+    let mut union = BTreeSet::new();
+    for (k, out) in outs.iter().enumerate() {
+        let r = shard_run(&set, out, k as u64, false);
+        assert_eq!(r.frames, 2, "shard {k}: {:?}", r.frame_names);
+        for f in &r.frame_names {
+            assert!(Shard {
+                index: k as u64,
+                count: 3
+            }
+            .contains(f));
+            assert!(union.insert(f.clone()), "frame {f} in two shards");
+            assert_same_outputs(out, &whole_out, f);
+            assert!(out.join(format!("frames/{f}.json")).is_file());
+        }
+    }
+    assert_eq!(union.into_iter().collect::<Vec<_>>(), whole.frame_names);
+
+    // The merge: metrics.json byte for byte the whole run's.
+    let merged = dir.join("merged");
+    let mopts = |inputs: Vec<PathBuf>, out: &Path| MergeOptions {
+        inputs,
+        out: out.to_path_buf(),
+        force: false,
+        set: Some(set.clone()),
+        rig: Rig::default_dir(),
+    };
+    let m = merge(&mopts(outs.clone(), &merged)).unwrap();
+    assert!(m.complete(), "{:?} {:?}", m.missing, m.missing_shards);
+    let whole_metrics = std::fs::read_to_string(whole_out.join("metrics.json")).unwrap();
+    assert!(whole_metrics.contains("\"network_confusion\": {\"counts\": [["));
+    assert_eq!(
+        std::fs::read_to_string(merged.join("metrics.json")).unwrap(),
+        whole_metrics
+    );
+    let sc = (
+        whole.scores.as_ref().unwrap(),
+        m.report.scores.as_ref().unwrap(),
+    );
+    assert_eq!(
+        sc.0.network.as_ref().unwrap().miou().to_bits(),
+        sc.1.network.as_ref().unwrap().miou().to_bits()
+    );
+    assert_eq!(m.report.frame_names, whole.frame_names);
+    let summary = std::fs::read_to_string(merged.join("summary.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!(v["summary"]["frames"], 6);
+    assert_eq!(
+        v["summary"]["miou"].as_f64(),
+        Some(sc.0.network.as_ref().unwrap().miou()).map(|x| (x * 1e4).round() / 1e4)
+    );
+
+    // --resume: a deleted BEV map and a truncated panel are redone, nothing else.
+    let s1 = shard_run(&set, &outs[1], 1, true);
+    assert_eq!((s1.frames, s1.resumed, s1.written), (2, 2, 0));
+    let (gone, cut) = (&s1.frame_names[0], &s1.frame_names[1]);
+    std::fs::remove_file(outs[1].join(format!("bev/{gone}.png"))).unwrap();
+    let r = shard_run(&set, &outs[1], 1, true);
+    assert_eq!((r.frames, r.resumed, r.written), (2, 1, 2));
+    assert_same_outputs(&outs[1], &whole_out, gone);
+    let panel = outs[1].join(format!("panels/{cut}.png"));
+    let bytes = read(&panel);
+    std::fs::write(&panel, &bytes[..bytes.len() / 2]).unwrap();
+    let r = shard_run(&set, &outs[1], 1, true);
+    assert_eq!((r.frames, r.resumed, r.written), (2, 1, 2));
+    assert_same_outputs(&outs[1], &whole_out, cut);
+    // Nothing to redo: every frame resumed, its stored scores counted.
+    let r = shard_run(&set, &outs[1], 1, true);
+    assert_eq!((r.frames, r.resumed, r.written), (2, 2, 0));
+    assert_eq!(r.scores.as_ref().unwrap().frames, 2);
+    let merged2 = dir.join("merged2");
+    merge(&mopts(outs.clone(), &merged2)).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(merged2.join("metrics.json")).unwrap(),
+        whole_metrics
+    );
+    // Without --resume the shard's own folder is refused as before; --resume refuses a
+    // folder holding other files.
+    assert!(run(&options(
+        &set,
+        &outs[1],
+        Some(Shard { index: 1, count: 3 }),
+        false
+    ))
+    .is_err());
+    std::fs::write(outs[1].join("notes.txt"), "mine").unwrap();
+    let e = run(&options(
+        &set,
+        &outs[1],
+        Some(Shard { index: 1, count: 3 }),
+        true,
+    ))
+    .unwrap_err();
+    assert!(e.to_string().contains("--resume"), "{e}");
+    std::fs::remove_file(outs[1].join("notes.txt")).unwrap();
+
+    // merge_bev names a duplicated frame (and writes nothing) and a missing one.
+    let dup = dir.join("dup");
+    let e = merge(&mopts(
+        vec![outs[0].clone(), outs[1].clone(), whole_out.clone()],
+        &dup,
+    ))
+    .unwrap_err()
+    .to_string();
+    let f = &s1.frame_names[0];
+    assert!(
+        e.contains(&format!(
+            "frame `{f}` is in {} and {}",
+            outs[1].display(),
+            whole_out.display()
+        )),
+        "{e}"
+    );
+    assert!(!dup.join("metrics.json").exists());
+    let part = dir.join("part");
+    let m = merge(&mopts(vec![outs[0].clone(), outs[1].clone()], &part)).unwrap();
+    let shard2: Vec<String> = whole
+        .frame_names
+        .iter()
+        .filter(|f| Shard { index: 2, count: 3 }.contains(f))
+        .cloned()
+        .collect();
+    assert_eq!(m.missing, shard2);
+    assert_eq!(m.missing_shards, vec![Shard { index: 2, count: 3 }]);
+    assert!(!m.complete());
+    let summary = std::fs::read_to_string(part.join("summary.json")).unwrap();
+    assert!(
+        summary.contains(&format!(
+            "frame `{}`: in none of the merged outputs (missing)",
+            shard2[0]
+        )),
+        "{summary}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The binaries: a bad --shard is a clear error (exit 1); merge_bev's exit status.
+#[test]
+fn binaries_shard_errors_and_merge_exit_status() {
+    let status = std::process::Command::new(env!("CARGO"))
+        .args([
+            "build",
+            "--release",
+            "--quiet",
+            "--example",
+            "run_bev",
+            "--example",
+            "merge_bev",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let exe = std::env::current_exe().unwrap();
+    let examples = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .unwrap()
+        .join("examples");
+    let dir = temp("bin");
+    for bad in ["3/3", "1/0", "a/b"] {
+        let o = std::process::Command::new(examples.join("run_bev"))
+            .args(["--ipm", "--shard", bad, "--out"])
+            .arg(dir.join("o"))
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("--shard") && err.contains(bad) && err.contains("K/N"),
+            "{err}"
+        );
+    }
+    let o = std::process::Command::new(examples.join("merge_bev"))
+        .arg(dir.join("nothing-here"))
+        .arg("--out")
+        .arg(dir.join("m"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nothing-here"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
