@@ -43,8 +43,21 @@ pub struct TensorInfo {
 /// `Session::profile`: (op kind, total GPU ms, dispatches) slowest first, and the total ms.
 pub type Profile = (Vec<(String, f64, usize)>, f64);
 
+/// Told what a load is doing, one line per stage ("preparing N steps", "autotuning ...",
+/// "compiled: N pipelines ..."); `run_bev` prints them while it loads.
+#[derive(Clone)]
+pub struct LoadProgress(pub Arc<dyn Fn(&str) + Send + Sync>);
+
+impl std::fmt::Debug for LoadProgress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LoadProgress(..)")
+    }
+}
+
 #[derive(Clone, Debug, Default)]
 pub struct SessionOptions {
+    /// Where a load reports its stages (None: nowhere).
+    pub progress: Option<LoadProgress>,
     pub import: ImportOptions,
     /// Skip the fusion pass (for debugging / comparing).
     pub no_fuse: bool,
@@ -520,18 +533,37 @@ fn compile(model: onnx::Model, opts: &SessionOptions, key: PlanKey) -> Result<Co
     let ctx = context(opts)?;
     let tune_off = opts.no_autotune || std::env::var("BEVRT_AUTOTUNE").is_ok_and(|v| v == "0");
     let start = std::time::Instant::now();
+    let created_before = ctx.pipelines_created();
+    let say = |line: &str| {
+        if let Some(p) = &opts.progress {
+            (p.0)(line)
+        }
+    };
     let plan = if tune_off {
-        Plan::compile(&ctx, &g)?
+        Plan::compile_reporting(&ctx, &g, None, &say)?
     } else {
         let path = crate::gpu::autotune::cache_path();
-        let mut cache = TuneCache::open(path.clone());
-        let plan = Plan::compile_with(&ctx, &g, Some(&mut cache))?;
+        let mut cache =
+            TuneCache::open(path.clone()).with_budget(crate::gpu::autotune::budget_from_env());
+        let plan = Plan::compile_reporting(&ctx, &g, Some(&mut cache), &say)?;
         cache.save();
         report.autotune_cache = path;
         report.autotune_entries = cache.len();
         plan
     };
+    let created = ctx.pipelines_created() - created_before;
+    ctx.save_pipeline_cache();
     report.compile_ms = start.elapsed().as_secs_f64() * 1e3;
+    say(&format!(
+        "compiled: {created} pipelines created, {} dispatches, {:.1} s{}",
+        plan.dispatch_count(),
+        report.compile_ms / 1e3,
+        if ctx.has_pipeline_cache() {
+            " (driver pipeline cache on)"
+        } else {
+            ""
+        }
+    ));
     report.dispatches = plan.dispatch_count();
     report.peak_activation_bytes = plan.memory.peak_bytes;
     report.naive_activation_bytes = plan.memory.naive_bytes;

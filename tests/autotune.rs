@@ -53,23 +53,27 @@ fn choices_are_recorded_and_honoured() {
             "{key}: {v}"
         );
     }
-    // Force Row8 wherever it is a candidate: the next compile must use it there.
+    // Force each signature's last candidate (never the op's first choice): the next compile
+    // must use it there.
     let forced: std::collections::BTreeMap<String, String> = map
-        .iter()
-        .map(|(k, v)| {
-            let row8_ok = !k.contains("stride [2, 2]");
-            (k.clone(), if row8_ok { "Row8".into() } else { v.clone() })
+        .keys()
+        .map(|k| {
+            let names = k.rsplit(" | ").next().unwrap();
+            (k.clone(), names.rsplit(" / ").next().unwrap().to_string())
         })
         .collect();
     std::fs::write(&path, serde_json::to_string(&forced).unwrap()).unwrap();
     let mut cache = TuneCache::open(Some(path.clone()));
     let plan = Plan::compile_with(&ctx, &g, Some(&mut cache)).unwrap();
     let kernels = conv_kernels(&plan);
-    assert!(kernels.iter().any(|k| k == "Row8"), "{kernels:?}");
+    assert!(
+        kernels.iter().any(|k| forced.values().any(|v| v == k)),
+        "{kernels:?}"
+    );
     assert!(
         !kernels
             .iter()
-            .any(|k| k == "K3sg" || k == "K3" || k == "K1sg"),
+            .any(|k| k == "K3sg" || k == "K3s2sg" || k == "K1sg"),
         "{kernels:?}"
     );
     assert_eq!(cache.len(), n, "nothing new to measure");
@@ -91,4 +95,24 @@ fn a_malformed_cache_file_is_replaced() {
     assert_eq!(again.len(), cache.len());
     assert!(!again.is_empty());
     let _ = std::fs::remove_dir_all(path.parent().unwrap());
+}
+
+#[test]
+fn a_spent_budget_takes_first_choices_and_records_nothing() {
+    let ctx = ctx();
+    let g = golden_graph();
+    let path = temp_cache("budget");
+    let mut cache =
+        TuneCache::open(Some(path.clone())).with_budget(Some(std::time::Duration::ZERO));
+    let plan = Plan::compile_with(&ctx, &g, Some(&mut cache)).unwrap();
+    assert!(cache.is_empty(), "nothing timed");
+    assert!(
+        cache.skipped() > 0,
+        "the golden U-Net has convs with several kernels"
+    );
+    // Untuned, each op takes its first choice: the kernels of a compile without autotune.
+    let untuned = Plan::compile(&ctx, &g).unwrap();
+    assert_eq!(conv_kernels(&plan), conv_kernels(&untuned));
+    cache.save();
+    assert!(!path.exists(), "an unchanged cache is not written");
 }

@@ -10,12 +10,19 @@
 //! An unreadable or malformed file is ignored (and rewritten); a failed write only logs a
 //! warning: the cache makes loading faster, never different in result.
 //!
+//! Cold start: a load spends at most a time budget on tuning ([`TuneCache::with_budget`]; the
+//! session's is [`budget_from_env`], `BEVRT_AUTOTUNE_BUDGET_MS`, default
+//! [`DEFAULT_BUDGET_MS`]). Once it is spent, the remaining signatures take the op's first
+//! choice without timing and are not recorded, so each later load tunes a few more until the
+//! cache holds them all. Within one signature, a candidate more than [`PRUNE`] times slower
+//! than the best after the first round is not timed again (it cannot win).
+//!
 //! Every variant is tested against the CPU twin, so any choice is correct; a choice can differ
 //! between machines (or after the cache is deleted), which changes float rounding only.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use crate::error::Result;
 use crate::gpu::{Context, Dispatch};
@@ -25,11 +32,37 @@ use crate::gpu::{Context, Dispatch};
 const ROUNDS: usize = 5;
 /// How much faster than the op's first choice another kernel must measure to replace it.
 const MARGIN: f64 = 0.1;
+/// After the first timed round, candidates slower than the best by more than this factor
+/// drop out of the later rounds.
+pub const PRUNE: f64 = 1.5;
+/// The session's tuning budget per load, milliseconds (`BEVRT_AUTOTUNE_BUDGET_MS`).
+pub const DEFAULT_BUDGET_MS: u64 = 1500;
 
 pub struct TuneCache {
     path: Option<PathBuf>,
     map: BTreeMap<String, String>,
     dirty: bool,
+    /// Time this cache may spend preparing and timing candidates (None: unlimited).
+    budget: Option<Duration>,
+    spent: Duration,
+    /// Signatures left untuned because the budget was spent.
+    skipped: usize,
+}
+
+/// The tuning budget from `BEVRT_AUTOTUNE_BUDGET_MS` (milliseconds; `none` = unlimited),
+/// else [`DEFAULT_BUDGET_MS`].
+pub fn budget_from_env() -> Option<Duration> {
+    match std::env::var("BEVRT_AUTOTUNE_BUDGET_MS") {
+        Ok(v) if v.trim().eq_ignore_ascii_case("none") => None,
+        Ok(v) => match v.trim().parse::<u64>() {
+            Ok(ms) => Some(Duration::from_millis(ms)),
+            Err(_) => {
+                log::warn!("BEVRT_AUTOTUNE_BUDGET_MS={v}: not a number of milliseconds; using {DEFAULT_BUDGET_MS}");
+                Some(Duration::from_millis(DEFAULT_BUDGET_MS))
+            }
+        },
+        Err(_) => Some(Duration::from_millis(DEFAULT_BUDGET_MS)),
+    }
 }
 
 /// The cache file's path from the environment (None when no directory can be named).
@@ -57,7 +90,41 @@ impl TuneCache {
             path,
             map,
             dirty: false,
+            budget: None,
+            spent: Duration::ZERO,
+            skipped: 0,
         }
+    }
+
+    /// Limits the time this cache spends tuning (None: unlimited, the default of `open`).
+    pub fn with_budget(mut self, budget: Option<Duration>) -> TuneCache {
+        self.budget = budget;
+        self
+    }
+
+    /// True while there is budget left for another signature.
+    pub fn budget_left(&self) -> bool {
+        self.budget.is_none_or(|b| self.spent < b)
+    }
+
+    /// Counts time spent tuning (preparing candidates and timing them).
+    pub fn spend(&mut self, t: Duration) {
+        self.spent += t;
+    }
+
+    /// Time spent tuning so far.
+    pub fn spent(&self) -> Duration {
+        self.spent
+    }
+
+    /// Notes a signature left untuned (budget spent).
+    pub fn skip(&mut self) {
+        self.skipped += 1;
+    }
+
+    /// Signatures left untuned because the budget was spent.
+    pub fn skipped(&self) -> usize {
+        self.skipped
     }
 
     pub fn len(&self) -> usize {
@@ -87,11 +154,22 @@ impl TuneCache {
             ctx.run(dispatches)?; // warm-up: first-use costs out of the timing
         }
         let mut best = vec![f64::INFINITY; candidates.len()];
-        for _ in 0..ROUNDS {
+        let mut live = vec![true; candidates.len()];
+        for round in 0..ROUNDS {
             for (i, &(_, dispatches)) in candidates.iter().enumerate() {
+                if !live[i] {
+                    continue;
+                }
                 let start = Instant::now();
                 ctx.run(dispatches)?;
                 best[i] = best[i].min(start.elapsed().as_secs_f64());
+            }
+            if round == 0 {
+                let fastest = best.iter().copied().fold(f64::INFINITY, f64::min);
+                for (i, l) in live.iter_mut().enumerate() {
+                    // The first choice stays: it is what the others are compared against.
+                    *l = i == 0 || best[i] <= fastest * PRUNE;
+                }
             }
         }
         let mut pick = 0;

@@ -12,7 +12,8 @@ pub struct Context {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
-    /// Features enabled on the device (the adapter's TIMESTAMP_QUERY*, SHADER_F16 when present).
+    /// Features enabled on the device (the adapter's TIMESTAMP_QUERY*, SHADER_F16, SUBGROUP,
+    /// PIPELINE_CACHE when present).
     pub features: wgpu::Features,
     /// The adapter's own limits, requested in full (defaults cap storage bindings lower).
     pub limits: wgpu::Limits,
@@ -27,6 +28,7 @@ fn wanted_features() -> wgpu::Features {
         | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES
         | wgpu::Features::SHADER_F16
         | wgpu::Features::SUBGROUP
+        | wgpu::Features::PIPELINE_CACHE
 }
 
 const NO_ADAPTER_HELP: &str = "wgpu found no usable adapter. On Debian/Ubuntu install the \
@@ -92,13 +94,16 @@ impl Context {
             .await
             .map_err(|e| Error::Gpu(format!("request_device on `{}`: {e}", info.name)))?;
         log::info!("GPU adapter: {}", describe(&info));
+        let pipelines = PipelineCache::with_driver(crate::gpu::pipelines::driver_cache(
+            &device, &info, features,
+        ));
         Ok(Context {
             device,
             queue,
             info,
             features,
             limits,
-            pipelines: PipelineCache::default(),
+            pipelines,
             pool: BufferPool::default(),
         })
     }

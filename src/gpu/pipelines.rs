@@ -6,6 +6,17 @@
 //! [`Context::dump_shaders_to`]) each compiled shader's WGSL is written as `DIR/<name>.wgsl`. A specialization is the set of WGSL `override` constants
 //! (kernel size, workgroup size, activation, ...); the cache key is shader name + entry point +
 //! those constants, so every op that asks for the same variant shares one pipeline.
+//!
+//! Pipelines may be requested from several threads at once (the plan prepares autotune
+//! candidates in parallel): the cache stays insert-only, the first pipeline stored under a key
+//! is the one every caller gets, and `created` counts stored pipelines only.
+//!
+//! Where the device has `Features::PIPELINE_CACHE` (Vulkan), every pipeline is created through
+//! one `wgpu::PipelineCache` whose data is read at context creation from the cache folder of
+//! the autotune (`gpu::autotune::cache_path`'s folder, file named by
+//! `wgpu::util::pipeline_cache_key`: vendor and device) and written back by
+//! [`Context::save_pipeline_cache`] after a load that created pipelines. Data the driver
+//! rejects is dropped (an empty cache); `BEVRT_PIPELINE_CACHE=0` turns it off.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -28,6 +39,10 @@ pub(crate) struct PipelineCache {
     created: AtomicUsize,
     /// Where compiled shaders' WGSL is written (None: nowhere).
     dump: Mutex<Option<PathBuf>>,
+    /// The driver's pipeline cache and the file it persists to (where the device has one).
+    driver: Option<(wgpu::PipelineCache, PathBuf)>,
+    /// Pipelines created since the driver cache was last saved.
+    unsaved: AtomicUsize,
 }
 
 impl Default for PipelineCache {
@@ -37,11 +52,49 @@ impl Default for PipelineCache {
             pipelines: Default::default(),
             created: Default::default(),
             dump: Mutex::new(std::env::var_os("BEVRT_DUMP_SHADERS").map(PathBuf::from)),
+            driver: None,
+            unsaved: AtomicUsize::new(0),
         }
     }
 }
 
+/// The driver pipeline cache for `device`, initialised from its file (None where the device
+/// lacks `PIPELINE_CACHE`, the backend has no cache key, no cache folder can be named, or
+/// `BEVRT_PIPELINE_CACHE=0`).
+pub(crate) fn driver_cache(
+    device: &wgpu::Device,
+    info: &wgpu::AdapterInfo,
+    features: wgpu::Features,
+) -> Option<(wgpu::PipelineCache, PathBuf)> {
+    if !features.contains(wgpu::Features::PIPELINE_CACHE)
+        || std::env::var("BEVRT_PIPELINE_CACHE").is_ok_and(|v| v == "0")
+    {
+        return None;
+    }
+    let name = wgpu::util::pipeline_cache_key(info)?;
+    let path = crate::gpu::autotune::cache_path()?.parent()?.join(name);
+    let data = std::fs::read(&path).ok();
+    // SAFETY: the file holds only what `PipelineCache::get_data` returned for this adapter key
+    // (written by `save_pipeline_cache`, atomically); wgpu checks its header against the
+    // device and, with `fallback`, makes an empty cache from data it does not accept.
+    let cache = unsafe {
+        device.create_pipeline_cache(&wgpu::PipelineCacheDescriptor {
+            label: Some("bevrt"),
+            data: data.as_deref(),
+            fallback: true,
+        })
+    };
+    Some((cache, path))
+}
+
 impl PipelineCache {
+    pub(crate) fn with_driver(driver: Option<(wgpu::PipelineCache, PathBuf)>) -> PipelineCache {
+        PipelineCache {
+            driver,
+            ..PipelineCache::default()
+        }
+    }
+
     pub(crate) fn created(&self) -> usize {
         self.created.load(Ordering::Relaxed)
     }
@@ -88,7 +141,7 @@ impl Context {
                     constants,
                     zero_initialize_workgroup_memory: false,
                 },
-                cache: None,
+                cache: self.pipelines.driver.as_ref().map(|(c, _)| c),
             });
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::Gpu(format!("creating pipeline `{key}`: {e}")));
@@ -99,9 +152,45 @@ impl Context {
             pipeline,
             layout,
         });
+        // Another thread may have stored this key meanwhile: the first one stays.
+        let mut map = lock(&self.pipelines.pipelines);
+        if let Some(first) = map.get(&key) {
+            return Ok(first.clone());
+        }
         self.pipelines.created.fetch_add(1, Ordering::Relaxed);
-        lock(&self.pipelines.pipelines).insert(key, p.clone());
+        self.pipelines.unsaved.fetch_add(1, Ordering::Relaxed);
+        map.insert(key, p.clone());
         Ok(p)
+    }
+
+    /// True where pipelines go through a persisted driver pipeline cache.
+    pub fn has_pipeline_cache(&self) -> bool {
+        self.pipelines.driver.is_some()
+    }
+
+    /// Writes the driver pipeline cache to its file when pipelines were created since the last
+    /// save (atomically: a temporary file, then a rename). A failed write only logs a warning.
+    pub fn save_pipeline_cache(&self) {
+        let Some((cache, path)) = &self.pipelines.driver else {
+            return;
+        };
+        if self.pipelines.unsaved.swap(0, Ordering::Relaxed) == 0 {
+            return;
+        }
+        let Some(data) = cache.get_data() else {
+            return;
+        };
+        let write = || -> std::io::Result<()> {
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            let tmp = path.with_extension(format!("{}.tmp", std::process::id()));
+            std::fs::write(&tmp, &data)?;
+            std::fs::rename(&tmp, path)
+        };
+        if let Err(e) = write() {
+            log::warn!("pipeline cache {}: not written: {e}", path.display());
+        }
     }
 
     /// From now on, writes the WGSL of every shader this context compiles as
@@ -137,7 +226,8 @@ impl Context {
             )));
         }
         let module = Arc::new(module);
-        lock(&self.pipelines.modules).insert(shader.name, (module.clone(), *shader));
-        Ok(module)
+        let mut map = lock(&self.pipelines.modules);
+        let (m, _) = map.entry(shader.name).or_insert((module, *shader));
+        Ok(m.clone())
     }
 }

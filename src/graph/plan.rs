@@ -74,12 +74,29 @@ impl Plan {
     /// `compile`, choosing among an op's interchangeable kernels (`Op::variants`) by the
     /// autotune cache: a cached choice is taken as is; otherwise every variant is prepared on
     /// the step's real buffers, timed, and the fastest kept and recorded.
-    pub fn compile_with(
+    pub fn compile_with(ctx: &Context, g: &Graph, tune: Option<&mut TuneCache>) -> Result<Plan> {
+        Self::compile_reporting(ctx, g, tune, &|_| {})
+    }
+
+    /// `compile_with`, telling `progress` what it is doing (one line per stage: the steps
+    /// being prepared, each signature being autotuned), for a caller that shows a load.
+    ///
+    /// Autotune candidates of one signature are prepared in parallel (one thread each: their
+    /// shader modules and pipelines compile concurrently), then timed one after the other.
+    /// Where the cache's time budget is spent (`TuneCache::with_budget`), a signature not in
+    /// the cache takes the op's first choice and is left for a later load.
+    pub fn compile_reporting(
         ctx: &Context,
         g: &Graph,
         mut tune: Option<&mut TuneCache>,
+        progress: &dyn Fn(&str),
     ) -> Result<Plan> {
         let steps = validate(g)?;
+        progress(&format!(
+            "preparing {} steps",
+            steps.iter().map(Vec::len).sum::<usize>()
+        ));
+        let mut tuned = 0usize;
         // Alias roots: views share their input's buffer.
         let nv = g.values.len();
         let mut root: Vec<usize> = (0..nv).collect();
@@ -204,10 +221,22 @@ impl Plan {
                         .and_then(|name| ops.iter().position(|(n, _)| n == name));
                     if let Some(i) = cached {
                         ops[i].1.prepare(ctx, &in_refs, &[&out]).map_err(node_err)?
+                    } else if !cache.budget_left() {
+                        // Budget spent: the first choice (what the op picks untuned), unrecorded.
+                        cache.skip();
+                        st.op.prepare(ctx, &in_refs, &[&out]).map_err(node_err)?
                     } else {
-                        let mut prepared = ops
-                            .iter()
-                            .map(|(_, op)| op.prepare(ctx, &in_refs, &[&out]))
+                        tuned += 1;
+                        progress(&format!(
+                            "autotuning {} ({} candidates: {}; {:.1} s spent)",
+                            st.label,
+                            ops.len(),
+                            names.join(", "),
+                            cache.spent().as_secs_f64()
+                        ));
+                        let start = std::time::Instant::now();
+                        let mut prepared = prepare_parallel(ctx, &ops, &in_refs, &out)
+                            .into_iter()
                             .collect::<Result<Vec<_>>>()
                             .map_err(node_err)?;
                         let named: Vec<(&str, &[Dispatch])> = ops
@@ -215,8 +244,9 @@ impl Plan {
                             .zip(&prepared)
                             .map(|((n, _), p)| (n.as_str(), p.dispatches.as_slice()))
                             .collect();
-                        let i = cache.measure(ctx, &key, &named).map_err(node_err)?;
-                        prepared.swap_remove(i)
+                        let i = cache.measure(ctx, &key, &named);
+                        cache.spend(start.elapsed());
+                        prepared.swap_remove(i.map_err(node_err)?)
                     }
                 }
                 _ => st.op.prepare(ctx, &in_refs, &[&out]).map_err(node_err)?,
@@ -226,6 +256,18 @@ impl Plan {
                 dispatches.push(d);
             }
             keep.extend(p.keep);
+        }
+        if let Some(cache) = tune.as_deref() {
+            if tuned > 0 || cache.skipped() > 0 {
+                progress(&format!(
+                    "autotuned {tuned} signatures in {:.1} s{}",
+                    cache.spent().as_secs_f64(),
+                    match cache.skipped() {
+                        0 => String::new(),
+                        n => format!(", {n} steps left to later loads (budget spent)"),
+                    }
+                ));
+            }
         }
         let mut out_src = Vec::new();
         let mut outputs = Vec::new();
@@ -321,6 +363,26 @@ impl Plan {
     pub fn dispatches(&self) -> &[Dispatch] {
         &self.dispatches
     }
+}
+
+/// Prepares every candidate on its own thread (results in the candidates' order; a panic in
+/// one is resumed here).
+fn prepare_parallel(
+    ctx: &Context,
+    ops: &[(String, Box<dyn crate::ops::Op + Send + Sync>)],
+    inputs: &[&GpuTensor],
+    out: &GpuTensor,
+) -> Vec<Result<crate::ops::Prepared>> {
+    std::thread::scope(|s| {
+        let handles: Vec<_> = ops
+            .iter()
+            .map(|(_, op)| s.spawn(move || op.prepare(ctx, inputs, &[out])))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    })
 }
 
 /// The same buffer labelled as u32 (index outputs: ArgMax, TopK).

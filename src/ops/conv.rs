@@ -746,8 +746,10 @@ impl Op for Conv2d {
         }
         let (x, w) = (inputs[0], inputs[1]);
         let kernels: &[ConvKernel] = match self.kernel_on(ctx, x, w) {
-            K3sg => &[K3sg, K3sgL2, K3, Row8],
-            K3 => &[K3, Row8],
+            // Row8 is no candidate where a 3x3 kernel applies: k3 measured 1.2 - 1.5x faster
+            // on every such shape (docs/performance.md), and each candidate costs a driver
+            // compile on a machine's first load (docs/performance.md "Cold start").
+            K3sg => &[K3sg, K3sgL2, K3],
             K3s2sg => &[K3s2sg, K3s2],
             K1sg => &[K1sg, Row8],
             _ => return None,
@@ -763,7 +765,7 @@ impl Op for Conv2d {
                     kernel: Some(k),
                     ..self.clone()
                 };
-                (format!("{k:?}"), Box::new(op) as Box<dyn Op>)
+                (format!("{k:?}"), Box::new(op) as Box<dyn Op + Send + Sync>)
             })
             .collect();
         Some((signature, ops))

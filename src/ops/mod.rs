@@ -144,7 +144,7 @@ pub trait Op {
 }
 
 /// `Op::variants`: (signature, [(variant name, the op forced to it)]).
-pub type Variants = (String, Vec<(String, Box<dyn Op>)>);
+pub type Variants = (String, Vec<(String, Box<dyn Op + Send + Sync>)>);
 
 /// Runs an op once on GPU tensors: allocates outputs from the pool, prepares, runs, waits.
 /// Convenient for tests and one-off calls; plans prepare once and reuse.

@@ -51,13 +51,26 @@ impl BevNetwork {
     /// Loads and compiles the model and checks its interface; the camera size comes from the
     /// camera inputs' shape, the grid from `logits`, the homographies from the rig at the grid.
     pub fn load(file: &Path, rig: &Rig) -> Result<BevNetwork> {
+        Self::load_with(file, rig, None)
+    }
+
+    /// `load`, telling `progress` the load's stages (see `SessionOptions::progress`).
+    pub fn load_with(
+        file: &Path,
+        rig: &Rig,
+        progress: Option<crate::session::LoadProgress>,
+    ) -> Result<BevNetwork> {
         if !file.is_file() {
             return Err(Error::data(
                 file,
                 "model file not found (the shipped network is weights/bev_unetxst.onnx; pass --model FILE, or --ipm for the baseline only)",
             ));
         }
-        let session = Session::load(file)?;
+        let opts = crate::session::SessionOptions {
+            progress,
+            ..Default::default()
+        };
+        let session = Session::load_with(file, &opts)?;
         let bad =
             |what: &str, msg: String| Error::invalid(format!("{}: {what}", file.display()), msg);
         let find = |name: &str| session.inputs().iter().position(|i| i.name == name);

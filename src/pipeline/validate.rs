@@ -101,7 +101,17 @@ pub(super) fn validate(opts: &RunOptions) -> Result<Validated> {
     let (set, failed, warnings) = discover_frames(opts, &rig)?;
     let load_start = Instant::now();
     let network = match &opts.model {
-        Some(m) => Some(BevNetwork::load(m, &rig)?),
+        Some(m) => {
+            // What the load is doing, on stderr (a machine's first load compiles and tunes).
+            let progress = opts.progress.then(|| {
+                let line = move |what: &str| {
+                    eprintln!("[{:5.1} s] {what}", load_start.elapsed().as_secs_f64())
+                };
+                line(&format!("loading model {}", m.display()));
+                crate::session::LoadProgress(std::sync::Arc::new(line))
+            });
+            Some(BevNetwork::load_with(m, &rig, progress)?)
+        }
         None => None,
     };
     let load_seconds = if network.is_some() {
