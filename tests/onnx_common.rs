@@ -28,3 +28,53 @@ pub fn close(got: &[f32], want: &[f32]) -> Result<(), String> {
     }
     Ok(())
 }
+
+use bevrt::onnx::proto::*;
+use prost::Message;
+
+/// A tensor-typed graph input or output: `Some` dims fixed, `None` symbolic (`d{i}`).
+pub fn value_info(name: &str, elem: i32, dims: &[Option<i64>]) -> ValueInfoProto {
+    ValueInfoProto {
+        name: name.into(),
+        r#type: Some(TypeProto {
+            tensor_type: Some(TypeProtoTensor {
+                elem_type: elem,
+                shape: Some(TensorShapeProto {
+                    dim: dims
+                        .iter()
+                        .enumerate()
+                        .map(|(i, d)| Dimension {
+                            value: Some(match d {
+                                Some(v) => DimValue::DimValue(*v),
+                                None => DimValue::DimParam(format!("d{i}")),
+                            }),
+                            denotation: String::new(),
+                        })
+                        .collect(),
+                }),
+            }),
+            denotation: String::new(),
+        }),
+        doc_string: String::new(),
+    }
+}
+
+/// `value_info` with every dim fixed.
+pub fn fixed_info(name: &str, elem: i32, dims: &[i64]) -> ValueInfoProto {
+    let dims: Vec<Option<i64>> = dims.iter().map(|&d| Some(d)).collect();
+    value_info(name, elem, &dims)
+}
+
+/// The bytes of an IR-8 model of `graph` at default-domain `opset`.
+pub fn model_bytes(graph: GraphProto, opset: i64) -> Vec<u8> {
+    ModelProto {
+        ir_version: 8,
+        opset_import: vec![OperatorSetIdProto {
+            domain: String::new(),
+            version: opset,
+        }],
+        graph: Some(graph),
+        ..Default::default()
+    }
+    .encode_to_vec()
+}

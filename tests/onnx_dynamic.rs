@@ -7,8 +7,6 @@ mod onnx_common;
 
 use std::collections::HashMap;
 
-use prost::Message;
-
 use bevrt::onnx::proto::*;
 use bevrt::session::{Session, SessionOptions};
 use bevrt::{DType, HostTensor, Tensor};
@@ -16,29 +14,7 @@ use common::Rng;
 
 /// A tensor type with fixed (`Some`) and symbolic (`None`) dims.
 fn vi(name: &str, elem: i32, dims: &[Option<i64>]) -> ValueInfoProto {
-    ValueInfoProto {
-        name: name.into(),
-        r#type: Some(TypeProto {
-            tensor_type: Some(TypeProtoTensor {
-                elem_type: elem,
-                shape: Some(TensorShapeProto {
-                    dim: dims
-                        .iter()
-                        .enumerate()
-                        .map(|(i, d)| Dimension {
-                            value: Some(match d {
-                                Some(v) => DimValue::DimValue(*v),
-                                None => DimValue::DimParam(format!("d{i}")),
-                            }),
-                            denotation: String::new(),
-                        })
-                        .collect(),
-                }),
-            }),
-            denotation: String::new(),
-        }),
-        doc_string: String::new(),
-    }
+    onnx_common::value_info(name, elem, dims)
 }
 
 fn node(op: &str, inputs: &[&str], outputs: &[&str], attrs: Vec<AttributeProto>) -> NodeProto {
@@ -53,23 +29,17 @@ fn node(op: &str, inputs: &[&str], outputs: &[&str], attrs: Vec<AttributeProto>)
 }
 
 fn model(nodes: Vec<NodeProto>, inits: Vec<TensorProto>, inputs: Vec<ValueInfoProto>) -> Vec<u8> {
-    ModelProto {
-        ir_version: 8,
-        opset_import: vec![OperatorSetIdProto {
-            domain: String::new(),
-            version: 17,
-        }],
-        graph: Some(GraphProto {
+    onnx_common::model_bytes(
+        GraphProto {
             node: nodes,
             name: "g".into(),
             initializer: inits,
             input: inputs,
             output: vec![vi("y", data_type::FLOAT, &[])],
             ..Default::default()
-        }),
-        ..Default::default()
-    }
-    .encode_to_vec()
+        },
+        17,
+    )
 }
 
 /// y = relu(conv3x3(x, w) + b), x [N, 2, H, W] with N, H, W symbolic.

@@ -4,10 +4,9 @@
 //! Indices computed on the GPU as a graph output, and bad attributes reported at load with the
 //! node and op named.
 mod common;
+mod onnx_common;
 
 use std::collections::HashMap;
-
-use prost::Message;
 
 use bevrt::internals::ops::depth_to_space::DepthToSpace;
 use bevrt::internals::ops::pad::{Pad, PadMode};
@@ -20,25 +19,8 @@ use bevrt::{HostTensor, Tensor};
 use common::Rng;
 
 fn vi(name: &str, elem: i32, dims: &[usize]) -> ValueInfoProto {
-    ValueInfoProto {
-        name: name.into(),
-        r#type: Some(TypeProto {
-            tensor_type: Some(TypeProtoTensor {
-                elem_type: elem,
-                shape: Some(TensorShapeProto {
-                    dim: dims
-                        .iter()
-                        .map(|&d| Dimension {
-                            value: Some(DimValue::DimValue(d as i64)),
-                            denotation: String::new(),
-                        })
-                        .collect(),
-                }),
-            }),
-            denotation: String::new(),
-        }),
-        doc_string: String::new(),
-    }
+    let dims: Vec<i64> = dims.iter().map(|&d| d as i64).collect();
+    onnx_common::fixed_info(name, elem, &dims)
 }
 
 fn ints(name: &str, dims: &[i64], v: &[i64]) -> TensorProto {
@@ -92,13 +74,8 @@ struct Case {
 
 impl Case {
     fn bytes(&self) -> Vec<u8> {
-        ModelProto {
-            ir_version: 8,
-            opset_import: vec![OperatorSetIdProto {
-                domain: String::new(),
-                version: self.opset,
-            }],
-            graph: Some(GraphProto {
+        onnx_common::model_bytes(
+            GraphProto {
                 node: vec![NodeProto {
                     input: self.inputs.iter().map(|s| s.to_string()).collect(),
                     output: self.outputs.iter().map(|o| o.0.to_string()).collect(),
@@ -116,10 +93,9 @@ impl Case {
                     .collect(),
                 output: self.outputs.iter().map(|(n, ty)| vi(n, *ty, &[])).collect(),
                 ..Default::default()
-            }),
-            ..Default::default()
-        }
-        .encode_to_vec()
+            },
+            self.opset,
+        )
     }
     fn run(&self) -> HashMap<String, HostTensor> {
         let mut s = Session::from_bytes_with(&self.bytes(), &SessionOptions::default())

@@ -7,8 +7,6 @@ mod onnx_common;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use prost::Message;
-
 use bevrt::internals::graph::ir::HostTensor;
 use bevrt::onnx::npy;
 use bevrt::onnx::proto::*;
@@ -31,25 +29,7 @@ fn tmpdir(tag: &str) -> PathBuf {
 }
 
 fn vi(name: &str, shape: &[i64]) -> ValueInfoProto {
-    ValueInfoProto {
-        name: name.into(),
-        r#type: Some(TypeProto {
-            tensor_type: Some(TypeProtoTensor {
-                elem_type: data_type::FLOAT,
-                shape: Some(TensorShapeProto {
-                    dim: shape
-                        .iter()
-                        .map(|&d| Dimension {
-                            value: Some(DimValue::DimValue(d)),
-                            denotation: String::new(),
-                        })
-                        .collect(),
-                }),
-            }),
-            denotation: String::new(),
-        }),
-        doc_string: String::new(),
-    }
+    onnx_common::fixed_info(name, data_type::FLOAT, shape)
 }
 
 fn node(
@@ -95,23 +75,17 @@ fn model(
     outputs: Vec<ValueInfoProto>,
     opset: i64,
 ) -> Vec<u8> {
-    ModelProto {
-        ir_version: 8,
-        opset_import: vec![OperatorSetIdProto {
-            domain: String::new(),
-            version: opset,
-        }],
-        graph: Some(GraphProto {
+    onnx_common::model_bytes(
+        GraphProto {
             node: nodes,
             name: "g".into(),
             initializer: inits,
             input: inputs,
             output: outputs,
             ..Default::default()
-        }),
-        ..Default::default()
-    }
-    .encode_to_vec()
+        },
+        opset,
+    )
 }
 
 /// y = x * w + b (broadcast over a [2, 3] input).

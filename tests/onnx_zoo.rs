@@ -10,12 +10,11 @@ mod onnx_common;
 use std::collections::HashMap;
 use std::path::Path;
 
-use prost::Message;
-
 use bevrt::internals::graph::ir::Data;
 use bevrt::onnx::npy;
 use bevrt::onnx::proto::*;
 use bevrt::session::Session;
+use prost::Message;
 
 fn run_case(dir: &Path) -> Result<usize, String> {
     let mut s = Session::load(dir.join("model.onnx")).map_err(|e| e.to_string())?;
@@ -108,25 +107,7 @@ fn opset11_squeeze_excite_keeps_its_hard_sigmoids() {
 }
 
 fn vi(name: &str, shape: &[i64]) -> ValueInfoProto {
-    ValueInfoProto {
-        name: name.into(),
-        r#type: Some(TypeProto {
-            tensor_type: Some(TypeProtoTensor {
-                elem_type: data_type::FLOAT,
-                shape: Some(TensorShapeProto {
-                    dim: shape
-                        .iter()
-                        .map(|&d| Dimension {
-                            value: Some(DimValue::DimValue(d)),
-                            denotation: String::new(),
-                        })
-                        .collect(),
-                }),
-            }),
-            denotation: String::new(),
-        }),
-        doc_string: String::new(),
-    }
+    onnx_common::fixed_info(name, data_type::FLOAT, shape)
 }
 
 fn node(
@@ -166,22 +147,16 @@ fn int_attr(name: &str, v: i64) -> AttributeProto {
 
 /// A model of `nodes` over x [2, 3] and y [3] with graph outputs `outs`.
 fn model(nodes: Vec<NodeProto>, outs: &[&str]) -> Vec<u8> {
-    ModelProto {
-        ir_version: 8,
-        opset_import: vec![OperatorSetIdProto {
-            domain: String::new(),
-            version: 13,
-        }],
-        graph: Some(GraphProto {
+    onnx_common::model_bytes(
+        GraphProto {
             node: nodes,
             name: "g".into(),
             input: vec![vi("x", &[2, 3]), vi("y", &[3])],
             output: outs.iter().map(|o| vi(o, &[2, 3])).collect(),
             ..Default::default()
-        }),
-        ..Default::default()
-    }
-    .encode_to_vec()
+        },
+        13,
+    )
 }
 
 #[test]

@@ -3,10 +3,9 @@
 //! ops and come back as graph outputs (exact 0 / 1), at opset 13; the errors that remain.
 
 mod common;
+mod onnx_common;
 
 use std::collections::HashMap;
-
-use prost::Message;
 
 use bevrt::internals::ops::einsum::Einsum;
 use bevrt::internals::ops::elementwise::{Binary, Unary};
@@ -167,25 +166,7 @@ fn einsum_kernel_matches_cpu_twin() {
 // ---- Whole models: bools computed at run time ----
 
 fn vi(name: &str, elem: i32, dims: &[i64]) -> ValueInfoProto {
-    ValueInfoProto {
-        name: name.into(),
-        r#type: Some(TypeProto {
-            tensor_type: Some(TypeProtoTensor {
-                elem_type: elem,
-                shape: Some(TensorShapeProto {
-                    dim: dims
-                        .iter()
-                        .map(|&v| Dimension {
-                            value: Some(DimValue::DimValue(v)),
-                            denotation: String::new(),
-                        })
-                        .collect(),
-                }),
-            }),
-            denotation: String::new(),
-        }),
-        doc_string: String::new(),
-    }
+    onnx_common::fixed_info(name, elem, dims)
 }
 
 fn node(op: &str, inputs: &[&str], output: &str, attrs: Vec<AttributeProto>) -> NodeProto {
@@ -204,22 +185,16 @@ fn model(
     inputs: Vec<ValueInfoProto>,
     outputs: Vec<ValueInfoProto>,
 ) -> Vec<u8> {
-    ModelProto {
-        ir_version: 8,
-        opset_import: vec![OperatorSetIdProto {
-            domain: String::new(),
-            version: 13,
-        }],
-        graph: Some(GraphProto {
+    onnx_common::model_bytes(
+        GraphProto {
             node: nodes,
             name: "g".into(),
             input: inputs,
             output: outputs,
             ..Default::default()
-        }),
-        ..Default::default()
-    }
-    .encode_to_vec()
+        },
+        13,
+    )
 }
 
 fn cast_to(code: i64) -> Vec<AttributeProto> {

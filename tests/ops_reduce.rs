@@ -2,8 +2,7 @@
 //! against their CPU twins on random data, analytic checks of the twins, and load errors for
 //! bad attributes naming node and op.
 mod common;
-
-use prost::Message;
+mod onnx_common;
 
 use bevrt::internals::ops::cumsum::CumSum;
 use bevrt::internals::ops::group_norm::GroupNorm;
@@ -291,25 +290,7 @@ fn lp_norm_matches_cpu_twin_on_every_axis() {
 // ---- load errors for bad attributes ----
 
 fn vi(name: &str, shape: &[i64]) -> ValueInfoProto {
-    ValueInfoProto {
-        name: name.into(),
-        r#type: Some(TypeProto {
-            tensor_type: Some(TypeProtoTensor {
-                elem_type: data_type::FLOAT,
-                shape: Some(TensorShapeProto {
-                    dim: shape
-                        .iter()
-                        .map(|&d| Dimension {
-                            value: Some(DimValue::DimValue(d)),
-                            denotation: String::new(),
-                        })
-                        .collect(),
-                }),
-            }),
-            denotation: String::new(),
-        }),
-        doc_string: String::new(),
-    }
+    onnx_common::fixed_info(name, data_type::FLOAT, shape)
 }
 
 fn int_attr(name: &str, v: i64) -> AttributeProto {
@@ -343,13 +324,8 @@ fn node(op: &str, name: &str, inputs: &[&str], attrs: Vec<AttributeProto>) -> No
 
 fn model(nodes: Vec<NodeProto>, opset: i64) -> Vec<u8> {
     let outs = nodes.iter().map(|n| vi(&n.output[0], &[])).collect();
-    ModelProto {
-        ir_version: 8,
-        opset_import: vec![OperatorSetIdProto {
-            domain: String::new(),
-            version: opset,
-        }],
-        graph: Some(GraphProto {
+    onnx_common::model_bytes(
+        GraphProto {
             node: nodes,
             name: "g".into(),
             input: vec![vi("x", &[2, 4, 3])],
@@ -362,10 +338,9 @@ fn model(nodes: Vec<NodeProto>, opset: i64) -> Vec<u8> {
                 ..Default::default()
             }],
             ..Default::default()
-        }),
-        ..Default::default()
-    }
-    .encode_to_vec()
+        },
+        opset,
+    )
 }
 
 fn load_error(bytes: &[u8]) -> String {
