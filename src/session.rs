@@ -243,8 +243,6 @@ impl Session {
         let Some(src) = &self.source else {
             return Ok(());
         };
-        let mut key = PlanKey::new();
-        let mut import = src.opts.import.clone();
         for d in &self.declared {
             let Some(t) = inputs.get(&d.name) else {
                 return Err(Error::invalid(
@@ -253,20 +251,33 @@ impl Session {
                 ));
             };
             check_given(d, t)?;
-            import.input_shapes.insert(d.name.clone(), t.shape.clone());
-            let value = d.host.then(|| value_bits(t));
-            if d.host {
-                import.constant_inputs.insert(d.name.clone(), t.clone());
-            }
-            key.push((t.shape.clone(), value));
         }
-        if let Some(i) = self.plans.iter().position(|c| c.key == key) {
+        // A repeated key reuses its plan without building anything (the per-run path).
+        let hit = self.plans.iter().position(|c| {
+            c.key.iter().zip(&self.declared).all(|((shape, value), d)| {
+                let t = &inputs[&d.name];
+                t.shape == *shape && value.as_ref().is_none_or(|v| same_bits(t, v))
+            })
+        });
+        if let Some(i) = hit {
             let c = self.plans.remove(i);
             self.plans.push(c);
             return Ok(());
         }
+        let mut key = PlanKey::new();
         let mut opts = src.opts.clone();
-        opts.import = import;
+        for d in &self.declared {
+            let t = &inputs[&d.name];
+            opts.import
+                .input_shapes
+                .insert(d.name.clone(), t.shape.clone());
+            if d.host {
+                opts.import
+                    .constant_inputs
+                    .insert(d.name.clone(), t.clone());
+            }
+            key.push((t.shape.clone(), d.host.then(|| value_bits(t))));
+        }
         let model = onnx::import_bytes(&src.bytes, src.dir.as_deref(), &src.what, &opts.import)?;
         let compiled = compile(model, &opts, key)?;
         if self.plans.len() >= self.cap {
@@ -327,6 +338,11 @@ impl Session {
 
     /// Checks and uploads one float input of the current plan by name.
     pub fn set_input(&mut self, name: &str, t: &Tensor) -> Result<()> {
+        self.write_input(name, &t.shape, &t.data)
+    }
+
+    /// Checks one float input of the current plan by name and writes it into its buffer.
+    fn write_input(&self, name: &str, shape: &[usize], data: &[f32]) -> Result<()> {
         let c = self.current()?;
         let Some(i) = c.inputs.iter().position(|x| x.name == name) else {
             let names: Vec<&str> = c.inputs.iter().map(|x| x.name.as_str()).collect();
@@ -336,12 +352,12 @@ impl Session {
             ));
         };
         let info = &c.inputs[i];
-        if t.shape != info.shape {
+        if shape != info.shape.as_slice() {
             return Err(Error::shape(
                 "Session::run",
                 name,
                 format!("{:?}", info.shape),
-                format!("{:?}", t.shape),
+                format!("{shape:?}"),
             ));
         }
         if info.dtype != DType::F32 {
@@ -353,7 +369,7 @@ impl Session {
                 ),
             ));
         }
-        c.plan.write_input(&self.ctx, i, &t.data)
+        c.plan.write_input(&self.ctx, i, data)
     }
 
     /// Runs the uploaded inputs: one command buffer, one submit.
@@ -395,10 +411,14 @@ impl Session {
                 .collect();
             self.reject_unknown(inputs.keys())?;
             self.select(&host)?;
-            return self.run_current(|name| host.get(name).map(HostTensor::to_tensor));
+            return self.run_current(|name| host.get(name).and_then(host_f32));
         }
         self.reject_unknown(inputs.keys())?;
-        self.run_current(|name| inputs.get(name).cloned())
+        self.run_current(|name| {
+            inputs
+                .get(name)
+                .map(|t| (t.shape.as_slice(), t.data.as_slice()))
+        })
     }
 
     /// `run` with typed host tensors in and out (int64 / int32 / bool inputs, int64 outputs).
@@ -416,7 +436,7 @@ impl Session {
                 }
             }
         }
-        let out = self.run_current(|name| inputs.get(name).map(HostTensor::to_tensor))?;
+        let out = self.run_current(|name| inputs.get(name).and_then(host_f32))?;
         let outputs = &self.current()?.outputs;
         Ok(out
             .into_iter()
@@ -460,24 +480,19 @@ impl Session {
     }
 
     /// Uploads the current plan's inputs from `get`, runs, reads every output.
-    fn run_current(
+    fn run_current<'t>(
         &mut self,
-        get: impl Fn(&str) -> Option<Tensor>,
+        get: impl Fn(&str) -> Option<(&'t [usize], &'t [f32])>,
     ) -> Result<HashMap<String, Tensor>> {
-        let names: Vec<(String, Vec<usize>)> = self
-            .current()?
-            .inputs
-            .iter()
-            .map(|i| (i.name.clone(), i.shape.clone()))
-            .collect();
-        for (name, shape) in &names {
-            let Some(t) = get(name) else {
+        // Straight from the caller's data into the plan's buffers: no copies.
+        for info in &self.current()?.inputs {
+            let Some((shape, data)) = get(&info.name) else {
                 return Err(Error::invalid(
-                    format!("input `{name}`"),
-                    format!("is missing (shape {shape:?})"),
+                    format!("input `{}`", info.name),
+                    format!("is missing (shape {:?})", info.shape),
                 ));
             };
-            self.set_input(name, &t)?;
+            self.write_input(&info.name, shape, data)?;
         }
         self.execute()?;
         let mut out = HashMap::new();
@@ -657,6 +672,27 @@ fn show_dims(dims: &[Option<usize>]) -> String {
         .map(|d| d.map_or_else(|| "?".to_string(), |v| v.to_string()))
         .collect();
     format!("[{}]", v.join(", "))
+}
+
+/// The shape and data of a float host tensor (the plan's inputs are float32; host-valued
+/// inputs are part of the plan).
+fn host_f32(t: &HostTensor) -> Option<(&[usize], &[f32])> {
+    match &t.data {
+        crate::tensor::Data::F32(v) => Some((t.shape.as_slice(), v.as_slice())),
+        crate::tensor::Data::I64(_) => None,
+    }
+}
+
+/// True when `t`'s values are exactly `bits` (a plan key's host value).
+fn same_bits(t: &HostTensor, bits: &[u64]) -> bool {
+    match &t.data {
+        crate::tensor::Data::F32(v) => {
+            v.len() == bits.len() && v.iter().zip(bits).all(|(x, &b)| x.to_bits() as u64 == b)
+        }
+        crate::tensor::Data::I64(v) => {
+            v.len() == bits.len() && v.iter().zip(bits).all(|(&x, &b)| x as u64 == b)
+        }
+    }
 }
 
 /// A host input's values, exactly (f32 by bits), for the plan key.
