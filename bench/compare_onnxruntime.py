@@ -8,6 +8,12 @@ rig homographies, as written by `bench --write-inputs`), and the bench-size gold
 training/golden.py (`--bench DIR`: conv-only 4-camera U-Net `unet_bench`, uNetXST-style
 `unetxst_bench`, 4 cameras of 10x128x256, filters 16/32/64/128), generated into DIR when missing.
 
+`--suite` (issue 17) adds the models we did not design: the torchvision model zoo of
+tests/fixtures/onnx_zoo_models (both exporters; weights and inputs regenerated from their seeds,
+as scripts/zoo_bench.py does), SegFormer-B0 at 256x512 (tests/fixtures/segformer, both exporters)
+and training/suite_models.py's timm-style windowed-attention BEV network and timm MobileNetV3
+(generated into `--models`/suite when missing). Each keeps its own committed or generated input.
+
 Per model, R rounds alternate onnxruntime (CPU, 2 intra-op threads) and ours
 (`target/release/examples/bench --model M --json --frames N --input ...`, one process per round);
 a frame is inputs -> outputs on the host (ours: upload + run + read-back). The median is over
@@ -93,7 +99,7 @@ def ours_round(model, inputs, frames, warmup, out_dir, binary=None):
         cmd += ["--input", f"{name}={f}"]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
-        sys.exit(f"bench failed on {model} (exit {p.returncode}):\n{p.stderr[-3000:]}")
+        raise RuntimeError(f"bench failed on {model} (exit {p.returncode}):\n{p.stderr[-3000:]}")
     line = [x for x in p.stdout.splitlines() if x.startswith("{")][-1]
     return json.loads(line)
 
@@ -124,12 +130,44 @@ def npy_inputs(path, d):
     return files
 
 
+def fixture_models(root, work, prefix=""):
+    """Committed fixtures (model.onnx + weights.json): weights.bin and input regenerated into work."""
+    sys.path.insert(0, os.path.join(REPO, "scripts"))
+    from zoo_bench import materialize  # noqa: E402  (the one regeneration of the fixtures' weights)
+    out = []
+    for case in sorted(os.listdir(root)):
+        src = os.path.join(root, case)
+        if not os.path.isfile(os.path.join(src, "weights.json")):
+            continue
+        dst = os.path.join(work, prefix + case)
+        spec, x = materialize(src, dst)
+        np.save(os.path.join(dst, file_name(spec["input"]["name"]) + ".npy"), x)
+        out.append((prefix + case, os.path.join(dst, "model.onnx"), dst))
+    return out
+
+
+def suite_models(models_dir, work):
+    """The models we did not design (issue 17): zoo, SegFormer-B0, timm-style nets."""
+    d = os.path.join(models_dir, "suite")
+    names = ("bev_window_timm", "mobilenetv3_timm")
+    if not all(os.path.isfile(os.path.join(d, f"{n}.onnx")) for n in names):
+        subprocess.run([sys.executable, os.path.join(REPO, "training", "suite_models.py"), "--out", d], check=True)
+    out = [(n, os.path.join(d, f"{n}.onnx"), os.path.join(d, n)) for n in names]
+    out += fixture_models(os.path.join(REPO, "tests", "fixtures", "onnx_zoo_models"), work)
+    seg = os.path.join(REPO, "tests", "fixtures", "segformer")
+    out += [m for m in fixture_models(seg, work, "segformer_") if "b0_256x512" in m[0]]
+    return out
+
+
 def main():
     global BENCH
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--models", default="/tmp/bench_models", help="bench-size golden models (made when missing)")
     ap.add_argument("--shipped", default=os.path.join(REPO, "weights", "bev_unetxst.onnx"))
-    ap.add_argument("--only", nargs="*", help="model names to run (shipped, unet_bench, unetxst_bench)")
+    ap.add_argument("--only", nargs="*", help="model names to run (shipped, unet_bench, unetxst_bench, "
+                                                 "and with --suite the suite's names)")
+    ap.add_argument("--suite", action="store_true",
+                    help="also the models we did not design (zoo, SegFormer-B0, timm-style nets)")
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds per model")
     ap.add_argument("--frames", type=int, default=5, help="our timed frames per round")
     ap.add_argument("--warmup", type=int, default=1, help="our warm-up frames per round")
@@ -154,9 +192,11 @@ def main():
     models = [("shipped", a.shipped, None),
               ("unet_bench", os.path.join(a.models, "unet_bench.onnx"), os.path.join(a.models, "unet_bench")),
               ("unetxst_bench", os.path.join(a.models, "unetxst_bench.onnx"), os.path.join(a.models, "unetxst_bench"))]
+    if a.suite:
+        models += suite_models(a.models, work)
     if a.only:
         models = [m for m in models if m[0] in a.only]
-    rows = []
+    rows, failed = [], []
     load = os.getloadavg()
     print(f"load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; onnxruntime {ort.__version__}, "
           f"{a.threads} threads; {a.rounds} rounds x (ours {a.frames} frames, ort {a.ort_frames} frames)",
@@ -169,6 +209,12 @@ def main():
         ort_round(sess, feeds, 2)  # warm-up
         ort_ms, ours_ms, gpu_ms, base_ms, last = [], [], [], [], None
         out_dir = os.path.join(work, name + "_out")
+        try:
+            last = ours_round(path, files, 1, 1, out_dir)  # loads (and autotunes) once, untimed
+        except RuntimeError as e:
+            print(f"  {name}: {str(e).splitlines()[0]}\n{str(e)[-600:]}", flush=True)
+            failed.append(name)
+            continue
         for r in range(a.rounds):
             ort_ms += ort_round(sess, feeds, a.ort_frames)
             last = ours_round(path, files, a.frames, a.warmup, out_dir)
@@ -204,6 +250,10 @@ def main():
     for r in rows:
         print(f"| {r['model']} | {r['gflop']:.2f} | {r['ours_median_ms']:.1f} | {r['ours_gpu_median_ms']:.1f} | "
               f"{r['ort_median_ms']:.1f} | {r['ratio']:.1f}x | {r['max_rel_diff']:.1e} |")
+    if failed:
+        print(f"\nnot run (bench failed): {', '.join(failed)}")
+    within = sum(r["ratio"] <= 4.0 for r in rows)
+    print(f"\n{within} of {len(rows) + len(failed)} models within 4x onnxruntime CPU")
     if a.baseline_binary:
         print()
         print("| model | baseline median ms | ours median ms | onnxruntime median ms | baseline ratio | ours ratio | ours / baseline |")
