@@ -240,23 +240,9 @@ impl Context {
             });
         enc.copy_buffer_to_buffer(g.buffer(), 0, staging.buffer(), 0, bytes);
         self.queue.submit([enc.finish()]);
-        let slice = staging.buffer().slice(0..bytes);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        self.wait()?;
-        rx.recv()
-            .map_err(|_| Error::Gpu("read-back: map callback never ran".into()))?
-            .map_err(|e| Error::Gpu(format!("read-back: {e}")))?;
-        {
-            let view = slice
-                .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("read-back: {e}")))?;
-            out.copy_from_slice(bytemuck::cast_slice(&view));
-        }
-        staging.buffer().unmap();
-        Ok(())
+        self.read_mapped(staging.buffer(), bytes, "read-back", |view| {
+            out.copy_from_slice(bytemuck::cast_slice(view))
+        })
     }
 }
 

@@ -202,6 +202,34 @@ impl Context {
             .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))
     }
 
+    /// Maps the first `bytes` of a MAP_READ buffer (after the work that writes it has been
+    /// submitted), waits, hands the bytes to `read`, unmaps. `what` names the read in errors.
+    pub fn read_mapped<T>(
+        &self,
+        buffer: &wgpu::Buffer,
+        bytes: u64,
+        what: &str,
+        read: impl FnOnce(&[u8]) -> T,
+    ) -> Result<T> {
+        let slice = buffer.slice(0..bytes);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        rx.recv()
+            .map_err(|_| Error::Gpu(format!("{what}: map callback never ran")))?
+            .map_err(|e| Error::Gpu(format!("{what}: {e}")))?;
+        let value = {
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("{what}: {e}")))?;
+            read(&view)
+        };
+        buffer.unmap();
+        Ok(value)
+    }
+
     /// Number of compute pipelines created so far (tests check that steady state creates none).
     pub fn pipelines_created(&self) -> usize {
         self.pipelines.created()

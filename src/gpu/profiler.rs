@@ -50,23 +50,9 @@ impl Profiler {
 
     fn read(&self, ctx: &Context, count: u32) -> Result<Vec<u64>> {
         let bytes = count as u64 * 8;
-        let slice = self.readback.slice(0..bytes);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        ctx.wait()?;
-        rx.recv()
-            .map_err(|_| Error::Gpu("timestamp read-back never completed".into()))?
-            .map_err(|e| Error::Gpu(format!("timestamp read-back: {e}")))?;
-        let ticks = {
-            let view = slice
-                .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("timestamp read-back: {e}")))?;
-            bytemuck::cast_slice::<u8, u64>(&view).to_vec()
-        };
-        self.readback.unmap();
-        Ok(ticks)
+        ctx.read_mapped(&self.readback, bytes, "timestamp read-back", |view| {
+            bytemuck::cast_slice::<u8, u64>(view).to_vec()
+        })
     }
 
     fn ms(&self, begin: u64, end: u64) -> f64 {

@@ -204,6 +204,8 @@ scalar!(u32 => "u32", i32 => "i32", f32 => "f32");
 /// Declares a `#[repr(C)]` Pod uniform struct and its WGSL declaration from one field list,
 /// so host and shader layouts cannot drift; shaders take it as `#include "NAME"` (the part
 /// list is `ops::wgsl_parts`). A field of another such struct is flattened into its members.
+/// The ranked kernels' structs are written as their layout reads: the 16-byte row of scalars
+/// on one line, then the per-axis `[_; MAX_RANK]` arrays.
 #[macro_export]
 macro_rules! wgsl_struct {
     (

@@ -344,16 +344,10 @@ fn matmul_form(
 
 crate::wgsl_struct! {
     pub(crate) struct EinsumParams {
-        n: u32,
-        n_sum: u32,
-        rank: u32,
-        sum_rank: u32,
-        out_shape: [u32; MAX_RANK],
-        sum_shape: [u32; MAX_RANK],
-        a_out: [u32; MAX_RANK],
-        a_sum: [u32; MAX_RANK],
-        b_out: [u32; MAX_RANK],
-        b_sum: [u32; MAX_RANK],
+        n: u32, n_sum: u32, rank: u32, sum_rank: u32,
+        out_shape: [u32; MAX_RANK], sum_shape: [u32; MAX_RANK],
+        a_out: [u32; MAX_RANK], a_sum: [u32; MAX_RANK],
+        b_out: [u32; MAX_RANK], b_sum: [u32; MAX_RANK],
     }
 }
 

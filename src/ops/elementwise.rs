@@ -400,12 +400,9 @@ pub fn broadcast_strides(shape: &[usize], out: &[usize]) -> Vec<usize> {
 
 crate::wgsl_struct! {
     pub(crate) struct BinaryParams {
-        n: u32,
-        rank: u32,
-        _pad: [u32; 2],
+        n: u32, rank: u32, _pad: [u32; 2],
         shape: [u32; MAX_RANK],
-        a_strides: [u32; MAX_RANK],
-        b_strides: [u32; MAX_RANK],
+        a_strides: [u32; MAX_RANK], b_strides: [u32; MAX_RANK],
     }
 }
 

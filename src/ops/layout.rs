@@ -182,13 +182,9 @@ pub fn gather_cpu<T: Copy>(data: &[T], shape: &[usize], axis: usize, idx: &[i64]
 
 crate::wgsl_struct! {
     pub(crate) struct CopyParams {
-        n: u32,
-        rank: u32,
-        src_base: i32,
-        dst_base: i32,
+        n: u32, rank: u32, src_base: i32, dst_base: i32,
         shape: [u32; MAX_RANK],
-        src_strides: [i32; MAX_RANK],
-        dst_strides: [i32; MAX_RANK],
+        src_strides: [i32; MAX_RANK], dst_strides: [i32; MAX_RANK],
     }
 }
 

@@ -33,12 +33,8 @@ pub struct Pad {
 
 crate::wgsl_struct! {
     pub(crate) struct PadParams {
-        n: u32,
-        rank: u32,
-        value: f32,
-        _p: u32,
-        out_shape: [u32; MAX_RANK],
-        in_shape: [u32; MAX_RANK],
+        n: u32, rank: u32, value: f32, _p: u32,
+        out_shape: [u32; MAX_RANK], in_shape: [u32; MAX_RANK],
         begin: [i32; MAX_RANK],
     }
 }

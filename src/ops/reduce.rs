@@ -152,12 +152,8 @@ impl Reduce {
 
 crate::wgsl_struct! {
     pub(crate) struct ReduceParams {
-        n: u32,
-        rank: u32,
-        count: u32,
-        _pad: u32,
-        out_shape: [u32; MAX_RANK],
-        red_shape: [u32; MAX_RANK],
+        n: u32, rank: u32, count: u32, _pad: u32,
+        out_shape: [u32; MAX_RANK], red_shape: [u32; MAX_RANK],
         strides: [u32; MAX_RANK],
     }
 }

@@ -252,14 +252,9 @@ crate::wgsl_struct! {
 
 crate::wgsl_struct! {
     pub(crate) struct ResizeParams {
-        n: u32,
-        rank: u32,
-        extrapolation: f32,
-        _pad: u32,
-        out_shape: [u32; MAX_RANK],
-        in_strides: [u32; MAX_RANK],
-        offsets: [u32; MAX_RANK],
-        counts: [u32; MAX_RANK],
+        n: u32, rank: u32, extrapolation: f32, _pad: u32,
+        out_shape: [u32; MAX_RANK], in_strides: [u32; MAX_RANK],
+        offsets: [u32; MAX_RANK], counts: [u32; MAX_RANK],
     }
 }
 

@@ -21,13 +21,9 @@ pub struct Where;
 
 crate::wgsl_struct! {
     pub(crate) struct WhereParams {
-        n: u32,
-        rank: u32,
-        _pad: [u32; 2],
-        shape: [u32; MAX_RANK],
-        c_strides: [u32; MAX_RANK],
-        x_strides: [u32; MAX_RANK],
-        y_strides: [u32; MAX_RANK],
+        n: u32, rank: u32, _pad: [u32; 2],
+        shape: [u32; MAX_RANK], c_strides: [u32; MAX_RANK],
+        x_strides: [u32; MAX_RANK], y_strides: [u32; MAX_RANK],
     }
 }
 

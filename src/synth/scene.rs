@@ -174,6 +174,12 @@ impl Road {
         best.1
     }
 
+    /// A `len` x `wid` rectangle centred at arclength `s`, offset `d`, aligned with the road.
+    pub fn rect_at(&self, s: f64, d: f64, len: f64, wid: f64) -> Rect {
+        let (center, t) = self.frame_at(s, d);
+        Rect::new(center, t.y.atan2(t.x), len * 0.5, wid * 0.5)
+    }
+
     /// Point and unit tangent at arclength `s` along the whole road (clamped to it),
     /// offset `d` to the left.
     pub fn frame_at(&self, s: f64, d: f64) -> (DVec2, DVec2) {
@@ -234,6 +240,15 @@ pub struct Rect {
 }
 
 impl Rect {
+    pub const fn new(center: DVec2, yaw: f64, half_len: f64, half_wid: f64) -> Rect {
+        Rect {
+            center,
+            yaw,
+            half_len,
+            half_wid,
+        }
+    }
+
     #[inline]
     pub fn to_local(&self, p: DVec2) -> DVec2 {
         let (s, c) = self.yaw.sin_cos();
@@ -313,12 +328,7 @@ pub struct Scene {
 
 /// The ego vehicle of the 1_FRLR rig: 4.5 m x 1.9 m, centred between the front (x = 1.7)
 /// and rear (x = -0.6) camera mounts.
-pub const EGO: Rect = Rect {
-    center: DVec2::new(0.55, 0.0),
-    yaw: 0.0,
-    half_len: 2.25,
-    half_wid: 0.95,
-};
+pub const EGO: Rect = Rect::new(DVec2::new(0.55, 0.0), 0.0, 2.25, 0.95);
 
 impl Scene {
     /// An empty scene: `background` everywhere, no objects, no ego.
@@ -368,26 +378,16 @@ struct Dims {
     hgt: (f64, f64),
 }
 
-const CAR: Dims = Dims {
-    len: (3.8, 5.0),
-    wid: (1.7, 2.0),
-    hgt: (1.4, 1.7),
-};
-const VAN: Dims = Dims {
-    len: (4.8, 5.8),
-    wid: (1.9, 2.1),
-    hgt: (1.9, 2.4),
-};
-const TRUCK: Dims = Dims {
-    len: (6.5, 10.0),
-    wid: (2.3, 2.55),
-    hgt: (2.9, 3.6),
-};
-const BUS: Dims = Dims {
-    len: (10.5, 13.0),
-    wid: (2.45, 2.55),
-    hgt: (3.0, 3.4),
-};
+impl Dims {
+    const fn new(len: (f64, f64), wid: (f64, f64), hgt: (f64, f64)) -> Dims {
+        Dims { len, wid, hgt }
+    }
+}
+
+const CAR: Dims = Dims::new((3.8, 5.0), (1.7, 2.0), (1.4, 1.7));
+const VAN: Dims = Dims::new((4.8, 5.8), (1.9, 2.1), (1.9, 2.4));
+const TRUCK: Dims = Dims::new((6.5, 10.0), (2.3, 2.55), (2.9, 3.6));
+const BUS: Dims = Dims::new((10.5, 13.0), (2.45, 2.55), (3.0, 3.4));
 
 /// Half the side of the square, around the ego vehicle, in which road users and
 /// roadside objects are placed: covers the BEV (70.6 m x 44.2 m for 1_FRLR) and what
@@ -459,12 +459,7 @@ impl<'a> Builder<'a> {
     fn build(mut self) -> Scene {
         let urban = self.chance(0.65);
         if self.chance(0.6) {
-            self.clear = Some(Rect {
-                center: DVec2::new(0.5, 0.0),
-                yaw: 0.0,
-                half_len: 7.0,
-                half_wid: 6.0,
-            });
+            self.clear = Some(Rect::new(DVec2::new(0.5, 0.0), 0.0, 7.0, 6.0));
         }
         // Main road: the ego drives in one of the right-hand lanes.
         let lanes = *[2u32, 2, 3, 4, 4]
@@ -625,13 +620,7 @@ impl<'a> Builder<'a> {
         let len = self.u(15.0, 35.0);
         let s = self.ego_s() + self.u(-25.0, 25.0);
         let off = road.half_width() + side.width() + depth * 0.5 + 0.2;
-        let (p, t) = road.frame_at(s, if left { off } else { -off });
-        let lot = Rect {
-            center: p,
-            yaw: t.y.atan2(t.x),
-            half_len: len * 0.5,
-            half_wid: depth * 0.5,
-        };
+        let lot = road.rect_at(s, if left { off } else { -off }, len, depth);
         self.scene.lots.push(lot);
         // Parked cars in rows across the lot, nose to the road.
         let rows = ((depth - 1.0) / 5.5).floor().max(1.0) as i32;
@@ -651,12 +640,12 @@ impl<'a> Builder<'a> {
                 let l = self.u(dims.len.0, dims.len.1.min(5.0));
                 let w = self.u(dims.wid.0, dims.wid.1);
                 let h = self.u(dims.hgt.0, dims.hgt.1);
-                let rect = Rect {
+                let rect = Rect::new(
                     center,
-                    yaw: lot.yaw + std::f64::consts::FRAC_PI_2 + self.u(-0.05, 0.05),
-                    half_len: l * 0.5,
-                    half_wid: w * 0.5,
-                };
+                    lot.yaw + std::f64::consts::FRAC_PI_2 + self.u(-0.05, 0.05),
+                    l * 0.5,
+                    w * 0.5,
+                );
                 if Self::in_range(center) && self.reserve(rect, 0.1) {
                     let g = self.group();
                     self.push(rect, 0.0, h, Class::Car, cam::CAR, g);
@@ -696,13 +685,7 @@ impl<'a> Builder<'a> {
                             self.u(2.0, 10.0)
                         };
                         let off = edge + setback + depth * 0.5;
-                        let (c, t) = road.frame_at(s + front * 0.5, sgn * off);
-                        let rect = Rect {
-                            center: c,
-                            yaw: t.y.atan2(t.x),
-                            half_len: front * 0.5,
-                            half_wid: depth * 0.5,
-                        };
+                        let rect = road.rect_at(s + front * 0.5, sgn * off, front, depth);
                         if self.off_road(&rect) && self.reserve(rect, 0.2) {
                             let color = if self.chance(0.85) {
                                 cam::BUILDING
@@ -722,13 +705,7 @@ impl<'a> Builder<'a> {
                             _ => (cam::GUARD_RAIL, self.u(0.7, 1.0), 0.2),
                         };
                         let off = edge + 0.3 + thick;
-                        let (c, t) = road.frame_at(s + l * 0.5, sgn * off);
-                        let rect = Rect {
-                            center: c,
-                            yaw: t.y.atan2(t.x),
-                            half_len: l * 0.5,
-                            half_wid: thick * 0.5,
-                        };
+                        let rect = road.rect_at(s + l * 0.5, sgn * off, l, thick);
                         if self.off_road(&rect) && self.reserve(rect, 0.05) {
                             let g = self.group();
                             self.push(rect, 0.0, h, Class::Obstacle, color, g);
@@ -740,13 +717,7 @@ impl<'a> Builder<'a> {
                         let w = self.u(0.8, 1.6);
                         let h = self.u(0.6, 1.6);
                         let off = edge + 0.3 + w * 0.5 + self.u(0.0, 2.0);
-                        let (c, t) = road.frame_at(s + l * 0.5, sgn * off);
-                        let rect = Rect {
-                            center: c,
-                            yaw: t.y.atan2(t.x),
-                            half_len: l * 0.5,
-                            half_wid: w * 0.5,
-                        };
+                        let rect = road.rect_at(s + l * 0.5, sgn * off, l, w);
                         if self.off_road(&rect) && self.reserve(rect, 0.05) {
                             let g = self.group();
                             self.push(rect, 0.0, h, Class::Vegetation, cam::VEGETATION, g);
@@ -763,20 +734,10 @@ impl<'a> Builder<'a> {
                         };
                         let (c, t) = road.frame_at(s, sgn * off);
                         let yaw = t.y.atan2(t.x) + self.u(0.0, 1.5);
-                        let trunk = Rect {
-                            center: c,
-                            yaw,
-                            half_len: 0.18,
-                            half_wid: 0.18,
-                        };
+                        let trunk = Rect::new(c, yaw, 0.18, 0.18);
                         let base = self.u(2.2, 3.5);
                         let top = base + self.u(2.5, 6.0);
-                        let crown_rect = Rect {
-                            center: c,
-                            yaw,
-                            half_len: crown * 0.5,
-                            half_wid: crown * 0.5,
-                        };
+                        let crown_rect = Rect::new(c, yaw, crown * 0.5, crown * 0.5);
                         let ok_ground = on_walk || self.off_road(&trunk);
                         if ok_ground && self.reserve(trunk, 0.3) {
                             let g = self.group();
@@ -789,12 +750,7 @@ impl<'a> Builder<'a> {
                         let off = curb + 0.4;
                         let (c, t) = road.frame_at(s, sgn * off);
                         let yaw = t.y.atan2(t.x);
-                        let pole = Rect {
-                            center: c,
-                            yaw,
-                            half_len: 0.1,
-                            half_wid: 0.1,
-                        };
+                        let pole = Rect::new(c, yaw, 0.1, 0.1);
                         let h = self.u(2.5, 6.0);
                         if side.sidewalk > 0.0 && self.reserve(pole, 0.3) {
                             let g = self.group();
@@ -806,12 +762,8 @@ impl<'a> Builder<'a> {
                                 } else {
                                     cam::TRAFFIC_LIGHT
                                 };
-                                let plate = Rect {
-                                    center: c,
-                                    yaw: yaw + std::f64::consts::FRAC_PI_2,
-                                    half_len: 0.35,
-                                    half_wid: 0.06,
-                                };
+                                let plate =
+                                    Rect::new(c, yaw + std::f64::consts::FRAC_PI_2, 0.35, 0.06);
                                 self.push(plate, h - 0.8, h, Class::Obstacle, color, g);
                             }
                         }
@@ -844,12 +796,7 @@ impl<'a> Builder<'a> {
             return None;
         }
         let yaw = t.y.atan2(t.x) + self.u(-0.04, 0.04);
-        let rect = Rect {
-            center: c,
-            yaw,
-            half_len: l * 0.5,
-            half_wid: w * 0.5,
-        };
+        let rect = Rect::new(c, yaw, l * 0.5, w * 0.5);
         if self.clear.is_some_and(|z| z.overlaps(&rect, 0.0)) {
             return None;
         }
@@ -862,29 +809,22 @@ impl<'a> Builder<'a> {
         }
     }
 
+    /// `a` with probability `p`, else `b`.
+    fn either<T>(&mut self, p: f64, a: T, b: T) -> T {
+        if self.chance(p) {
+            a
+        } else {
+            b
+        }
+    }
+
     fn random_vehicle(&mut self) -> (Class, &'static Dims, [u8; 3]) {
         let r = self.rng.random_range(0..100);
         match r {
             0..=66 => (Class::Car, &CAR, cam::CAR),
-            67..=74 => (
-                Class::Car,
-                &VAN,
-                if self.chance(0.5) {
-                    cam::CAR
-                } else {
-                    cam::TRAILER
-                },
-            ),
+            67..=74 => (Class::Car, &VAN, self.either(0.5, cam::CAR, cam::TRAILER)),
             75..=86 => (Class::Truck, &TRUCK, cam::TRUCK),
-            _ => (
-                Class::Bus,
-                &BUS,
-                if self.chance(0.8) {
-                    cam::BUS
-                } else {
-                    cam::CARAVAN
-                },
-            ),
+            _ => (Class::Bus, &BUS, self.either(0.8, cam::BUS, cam::CARAVAN)),
         }
     }
 
@@ -977,12 +917,7 @@ impl<'a> Builder<'a> {
     fn person_at(&mut self, c: DVec2) -> bool {
         let w = self.u(0.4, 0.65);
         let h = self.u(1.5, 1.95);
-        let rect = Rect {
-            center: c,
-            yaw: self.u(0.0, 3.14),
-            half_len: w * 0.5,
-            half_wid: w * 0.4,
-        };
+        let rect = Rect::new(c, self.u(0.0, 3.14), w * 0.5, w * 0.4);
         if Self::in_range(c) && self.reserve(rect, 0.1) {
             let g = self.group();
             self.push(rect, 0.0, h, Class::Person, cam::PERSON, g);
@@ -1040,24 +975,13 @@ impl<'a> Builder<'a> {
             } else {
                 (self.u(1.6, 1.9), cam::BICYCLE)
             };
-            let (c, t) = road.frame_at(s, d);
-            let rect = Rect {
-                center: c,
-                yaw: t.y.atan2(t.x),
-                half_len: len * 0.5,
-                half_wid: 0.35,
-            };
-            if Self::in_range(c) && self.reserve(rect, 0.2) {
+            let rect = road.rect_at(s, d, len, 0.7);
+            if Self::in_range(rect.center) && self.reserve(rect, 0.2) {
                 let g = self.group();
                 let frame_h = if motor { 1.15 } else { 1.05 };
                 self.push(rect, 0.0, frame_h, Class::TwoWheeler, color, g);
                 if ridden {
-                    let rider = Rect {
-                        center: c,
-                        yaw: rect.yaw,
-                        half_len: 0.3,
-                        half_wid: 0.25,
-                    };
+                    let rider = Rect::new(rect.center, rect.yaw, 0.3, 0.25);
                     let top = frame_h + self.u(0.65, 0.8);
                     self.push(rider, frame_h - 0.3, top, Class::TwoWheeler, cam::RIDER, g);
                 }
