@@ -97,14 +97,20 @@ graph_ops! {
 /// How an ONNX op type becomes an [`Op`].
 type Constructor = fn(&OnnxNode) -> Built<Op>;
 
+/// The constructor of variant `$variant` from its type's `from_onnx`.
+macro_rules! built {
+    ($variant:ident, $ty:path) => {
+        |n| <$ty>::from_onnx(n).map(Op::$variant)
+    };
+}
+
 /// The ONNX names each constructor takes: one line per op (family).
 const REGISTRY: &[(&[&str], Constructor)] = &[
-    (&["Conv"], |n| {
-        ops::conv::ConvNode::from_onnx(n).map(Op::Conv)
-    }),
-    (&["ConvTranspose"], |n| {
-        ops::conv_transpose::ConvTransposeNode::from_onnx(n).map(Op::ConvTranspose)
-    }),
+    (&["Conv"], built!(Conv, ops::conv::ConvNode)),
+    (
+        &["ConvTranspose"],
+        built!(ConvTranspose, ops::conv_transpose::ConvTransposeNode),
+    ),
     (
         &[
             "Relu",
@@ -136,11 +142,12 @@ const REGISTRY: &[(&[&str], Constructor)] = &[
             "Cos",
             "Not",
         ],
-        |n| Unary::from_onnx(n).map(Op::Unary),
+        built!(Unary, Unary),
     ),
-    (&["Add", "Sub", "Mul", "Div", "Pow", "PRelu", "Mod"], |n| {
-        Binary::from_onnx(n).map(Op::Binary)
-    }),
+    (
+        &["Add", "Sub", "Mul", "Div", "Pow", "PRelu", "Mod"],
+        built!(Binary, Binary),
+    ),
     (
         &[
             "Equal",
@@ -152,21 +159,16 @@ const REGISTRY: &[(&[&str], Constructor)] = &[
             "Or",
             "Xor",
         ],
-        |n| Binary::from_onnx(n).map(Op::Binary),
+        built!(Binary, Binary),
     ),
     (&["Where"], |_| Ok(Op::Where(ops::select::Where))),
-    (&["Einsum"], |n| {
-        ops::einsum::Einsum::from_onnx(n).map(Op::Einsum)
-    }),
-    (&["Sum", "Mean", "Max", "Min"], |n| {
-        ops::elementwise::Variadic::from_onnx(n).map(Op::Variadic)
-    }),
-    (&["Concat"], |n| {
-        ops::concat::Concat::from_onnx(n).map(Op::Concat)
-    }),
-    (&["Split"], |n| {
-        ops::layout::Split::from_onnx(n).map(Op::Split)
-    }),
+    (&["Einsum"], built!(Einsum, ops::einsum::Einsum)),
+    (
+        &["Sum", "Mean", "Max", "Min"],
+        built!(Variadic, ops::elementwise::Variadic),
+    ),
+    (&["Concat"], built!(Concat, ops::concat::Concat)),
+    (&["Split"], built!(Split, ops::layout::Split)),
     (&["Slice"], |_| Ok(Op::Slice(ops::layout::Slice::default()))),
     (&["Gather"], |n| {
         Ok(Op::Gather(ops::layout::GatherNode {
@@ -181,28 +183,32 @@ const REGISTRY: &[(&[&str], Constructor)] = &[
     (&["Expand"], |_| Ok(Op::Expand(ops::layout::Expand))),
     (
         &["Identity", "Reshape", "Flatten", "Squeeze", "Unsqueeze"],
-        |n| ops::view::View::from_onnx(n).map(Op::View),
+        built!(View, ops::view::View),
     ),
     (
         &["Shape", "Cast", "CastLike", "ConstantOfShape", "Range"],
-        |n| ShapeMath::from_onnx(n).map(Op::ShapeMath),
+        built!(ShapeMath, ShapeMath),
     ),
-    (&["MaxPool", "AveragePool", "GlobalAveragePool"], |n| {
-        ops::pool::PoolNode::from_onnx(n).map(Op::Pool)
-    }),
-    (&["BatchNormalization"], |n| {
-        ops::norm::BatchNorm::from_onnx(n).map(Op::BatchNorm)
-    }),
-    (&["LayerNormalization"], |n| {
-        ops::norm::LayerNorm::from_onnx(n).map(Op::LayerNorm)
-    }),
+    (
+        &["MaxPool", "AveragePool", "GlobalAveragePool"],
+        built!(Pool, ops::pool::PoolNode),
+    ),
+    (
+        &["BatchNormalization"],
+        built!(BatchNorm, ops::norm::BatchNorm),
+    ),
+    (
+        &["LayerNormalization"],
+        built!(LayerNorm, ops::norm::LayerNorm),
+    ),
     (&["MatMul"], |_| {
         Ok(Op::MatMul(ops::matmul::MatMul::default()))
     }),
-    (&["Gemm"], |n| ops::matmul::Gemm::from_onnx(n).map(Op::Gemm)),
-    (&["Softmax", "LogSoftmax"], |n| {
-        ops::softmax::Softmax::from_onnx(n).map(Op::Softmax)
-    }),
+    (&["Gemm"], built!(Gemm, ops::matmul::Gemm)),
+    (
+        &["Softmax", "LogSoftmax"],
+        built!(Softmax, ops::softmax::Softmax),
+    ),
     (
         &[
             "ReduceMean",
@@ -216,46 +222,34 @@ const REGISTRY: &[(&[&str], Constructor)] = &[
             "ReduceLogSum",
             "ReduceLogSumExp",
         ],
-        |n| ops::reduce::ReduceNode::from_onnx(n).map(Op::Reduce),
+        built!(Reduce, ops::reduce::ReduceNode),
     ),
-    (&["GridSample"], |n| {
-        ops::warp::GridSample::from_onnx(n).map(Op::GridSample)
-    }),
-    (&["Resize"], |n| {
-        ops::resize::ResizeNode::from_onnx(n).map(Op::Resize)
-    }),
-    (&["ArgMax", "ArgMin"], |n| {
-        ops::argmax::ArgMax::from_onnx(n).map(Op::ArgMax)
-    }),
-    (&["Pad"], |n| ops::pad::PadNode::from_onnx(n).map(Op::Pad)),
-    (&["Tile"], |n| ops::tile::Tile::from_onnx(n).map(Op::Tile)),
-    (&["DepthToSpace", "SpaceToDepth"], |n| {
-        ops::depth_to_space::DepthToSpace::from_onnx(n).map(Op::DepthToSpace)
-    }),
-    (&["Trilu"], |n| {
-        ops::trilu::Trilu::from_onnx(n).map(Op::Trilu)
-    }),
-    (&["GatherElements"], |n| {
-        ops::gather_elements::GatherElementsNode::from_onnx(n).map(Op::GatherElements)
-    }),
-    (&["ScatterND", "ScatterElements"], |n| {
-        ops::scatter::ScatterNode::from_onnx(n).map(Op::Scatter)
-    }),
-    (&["OneHot"], |n| {
-        ops::one_hot::OneHotNode::from_onnx(n).map(Op::OneHot)
-    }),
-    (&["TopK"], |n| {
-        ops::topk::TopKNode::from_onnx(n).map(Op::TopK)
-    }),
-    (&["CumSum"], |n| {
-        ops::cumsum::CumSumNode::from_onnx(n).map(Op::CumSum)
-    }),
-    (&["InstanceNormalization", "GroupNormalization"], |n| {
-        ops::group_norm::GroupNorm::from_onnx(n).map(Op::GroupNorm)
-    }),
-    (&["LpNormalization"], |n| {
-        ops::lp_norm::LpNorm::from_onnx(n).map(Op::LpNorm)
-    }),
+    (&["GridSample"], built!(GridSample, ops::warp::GridSample)),
+    (&["Resize"], built!(Resize, ops::resize::ResizeNode)),
+    (&["ArgMax", "ArgMin"], built!(ArgMax, ops::argmax::ArgMax)),
+    (&["Pad"], built!(Pad, ops::pad::PadNode)),
+    (&["Tile"], built!(Tile, ops::tile::Tile)),
+    (
+        &["DepthToSpace", "SpaceToDepth"],
+        built!(DepthToSpace, ops::depth_to_space::DepthToSpace),
+    ),
+    (&["Trilu"], built!(Trilu, ops::trilu::Trilu)),
+    (
+        &["GatherElements"],
+        built!(GatherElements, ops::gather_elements::GatherElementsNode),
+    ),
+    (
+        &["ScatterND", "ScatterElements"],
+        built!(Scatter, ops::scatter::ScatterNode),
+    ),
+    (&["OneHot"], built!(OneHot, ops::one_hot::OneHotNode)),
+    (&["TopK"], built!(TopK, ops::topk::TopKNode)),
+    (&["CumSum"], built!(CumSum, ops::cumsum::CumSumNode)),
+    (
+        &["InstanceNormalization", "GroupNormalization"],
+        built!(GroupNorm, ops::group_norm::GroupNorm),
+    ),
+    (&["LpNormalization"], built!(LpNorm, ops::lp_norm::LpNorm)),
 ];
 
 impl Op {
