@@ -109,8 +109,8 @@ log "make_dataset: $frames frames"
 "$bin/make_dataset" --out "$work/data" --frames "$frames" --seed 1919 --split 0,0,1 --force >/dev/null
 set_dir=$work/data/test
 log "local reference run"
-"$bin/run_bev" --input "$set_dir" --out "$work/local" -q >"$work/local.txt" ||
-    fail "local run_bev failed: $(cat "$work/local.txt")"
+"$bin/run_bev" --input "$set_dir" --out "$work/local" -q >"$work/local.txt" 2>"$work/local.err" ||
+    fail "local run_bev failed: $(cat "$work/local.txt" "$work/local.err")"
 log "$(cat "$work/local.txt")"
 
 # --- 4. munge and a one-node Slurm cluster --------------------------------------------------
@@ -123,14 +123,15 @@ ctld_port=$(free_port $((16817 + RANDOM % 2000)))
 slurmd_port=$(free_port $((ctld_port + 1)))
 host=$(hostname -s)
 mkdir -p "$work/munge" "$work/slurm/state" "$work/slurm/spool"
-chmod 700 "$work/munge"
+# 711: clients (sbatch, slurmd) must reach the socket inside.
+chmod 711 "$work/munge"
 dd if=/dev/urandom of="$work/munge/munge.key" bs=1024 count=1 status=none
 chmod 400 "$work/munge/munge.key"
 sock=$work/munge/munge.socket
 # --force: the folder is ours but under /tmp, whose permissions munged otherwise refuses.
 munged --foreground --force --key-file="$work/munge/munge.key" --socket="$sock" \
     --pid-file="$work/munge/munged.pid" --log-file="$work/munge/munged.log" \
-    --seed-file="$work/munge/munged.seed" &
+    --seed-file="$work/munge/munged.seed" >"$work/munge/munged.out" 2>&1 &
 pids+=($!)
 
 export SLURM_CONF=$work/slurm/slurm.conf
@@ -157,6 +158,8 @@ JobAcctGatherType=jobacct_gather/none
 AccountingStorageType=accounting_storage/none
 MpiDefault=none
 SchedulerType=sched/builtin
+# Schedule every few seconds, not every minute: the released shard and the merge start promptly.
+SchedulerParameters=sched_interval=2
 SelectType=select/cons_tres
 SelectTypeParameters=CR_CPU
 ReturnToService=2
@@ -224,6 +227,8 @@ kept=$(records "$victim")
 ((kept >= 2)) || fail "shard $victim kept $kept frames"
 log "shard $victim killed ($st, $reason) with $kept frames complete, no summary.json; releasing it"
 scontrol release "${array}_$victim"
+# A requeued job gets a begin time two minutes ahead; start it now (only saves time).
+scontrol update jobid="${array}_$victim" StartTime=now || log "could not move its start time"
 
 # --- 7. wait for everything, then compare --------------------------------------------------
 while [[ -n "$(squeue -h -j "$array,$merge" -o %i 2>/dev/null)" ]]; do
@@ -259,7 +264,7 @@ log "$n_local PNGs (bev/ and panels/) equal byte for byte"
 
 cmp -s "$work/local/metrics.json" "$out/merged/metrics.json" ||
     fail "merged metrics.json differs from the local run's"
-for key in .miou .ipm_miou .frames; do
+for key in .summary.miou .summary.ipm_miou .summary.frames .summary.labelled_frames .frame_names; do
     a=$(jq -c "$key" "$work/local/summary.json")
     b=$(jq -c "$key" "$out/merged/summary.json")
     [[ "$a" == "$b" && "$a" != null ]] || fail "summary.json $key: local $a, merged $b"
@@ -270,7 +275,7 @@ b=$(jq -c .network.miou "$out/merged/metrics.json")
 log "merged metrics.json equals the local run's (mIoU $b)"
 
 resumed=$(jq .resumed "$out/$victim/summary.json")
-done_frames=$(jq .frames "$out/$victim/summary.json")
+done_frames=$(jq .summary.frames "$out/$victim/summary.json")
 ((resumed == kept)) || fail "shard $victim resumed $resumed frames, $kept were complete when killed"
 ((done_frames > kept)) || fail "shard $victim: $done_frames frames, $kept kept: nothing was redone"
 grep -q "restart 1" "$out"/logs/run_bev_"${array}"_"$victim".log ||
