@@ -225,9 +225,8 @@ fn shards_resume_and_exact_merge() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The binaries: a bad --shard is a clear error (exit 1); merge_bev's exit status.
-#[test]
-fn binaries_shard_errors_and_merge_exit_status() {
+/// Builds run_bev and merge_bev (release, as the tests run) and returns their folder.
+fn built_examples() -> PathBuf {
     let status = std::process::Command::new(env!("CARGO"))
         .args([
             "build",
@@ -243,11 +242,16 @@ fn binaries_shard_errors_and_merge_exit_status() {
         .unwrap();
     assert!(status.success());
     let exe = std::env::current_exe().unwrap();
-    let examples = exe
-        .parent()
+    exe.parent()
         .and_then(|d| d.parent())
         .unwrap()
-        .join("examples");
+        .join("examples")
+}
+
+/// The binaries: a bad --shard is a clear error (exit 1); merge_bev's exit status.
+#[test]
+fn binaries_shard_errors_and_merge_exit_status() {
+    let examples = built_examples();
     let dir = temp("bin");
     for bad in ["3/3", "1/0", "a/b"] {
         let o = std::process::Command::new(examples.join("run_bev"))
@@ -270,5 +274,120 @@ fn binaries_shard_errors_and_merge_exit_status() {
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("nothing-here"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// One deploy/slurm batch script run by bash with the environment Slurm gives an array task
+/// (`task`: (id, min, max, count)); `shards`: BEV_SHARDS, if set.
+fn sbatch(
+    script: &str,
+    set: &Path,
+    out: &Path,
+    task: Option<(u64, u64, u64, u64)>,
+    shards: Option<u64>,
+) -> std::process::Output {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model = root.join("tests/fixtures/run_bev/warp_net.onnx");
+    let mut c = std::process::Command::new("bash");
+    c.arg(root.join("deploy/slurm").join(script))
+        .env("BEV_INPUT", set)
+        .env("BEV_OUT", out)
+        .env("BEVRT_BIN", built_examples())
+        .env("BEV_ARGS", format!("--model {} --threads 2", model.display()))
+        .env_remove("BEV_SHARDS");
+    for k in ["ID", "MIN", "MAX", "COUNT"] {
+        c.env_remove(format!("SLURM_ARRAY_TASK_{k}"));
+    }
+    if let Some((id, min, max, count)) = task {
+        c.env("SLURM_ARRAY_TASK_ID", id.to_string())
+            .env("SLURM_ARRAY_TASK_MIN", min.to_string())
+            .env("SLURM_ARRAY_TASK_MAX", max.to_string())
+            .env("SLURM_ARRAY_TASK_COUNT", count.to_string());
+    }
+    if let Some(n) = shards {
+        c.env("BEV_SHARDS", n.to_string());
+    }
+    c.output().unwrap()
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+/// deploy/slurm without Slurm: array task K -> `--shard K/N` into OUT/K with --resume, N from
+/// the whole array or BEV_SHARDS (a partial array without it is refused), and the merge job
+/// over OUT/0..N-1 gives the whole run's metrics.json (tests/scale_out.rs above for the
+/// outputs themselves; scripts/test_slurm.sh runs the same scripts on a real cluster).
+#[test]
+fn slurm_batch_scripts_map_tasks_to_shards_and_merge() {
+    let dir = temp("slurm");
+    let set = generated_set(&dir);
+    let whole_out = dir.join("whole");
+    let whole = run(&options(&set, &whole_out, None, false)).unwrap();
+    assert!(whole.ok(), "{:?}", whole.failed);
+    let out = dir.join("out");
+    let ok = |o: &std::process::Output| {
+        assert!(
+            o.status.success(),
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        )
+    };
+
+    // Tasks 0 and 1 of the whole array 0-2: N = 3 from the array.
+    for k in 0..2 {
+        ok(&sbatch("run_bev.sbatch", &set, &out, Some((k, 0, 2, 3)), None));
+        let v = summary(&out.join(k.to_string()));
+        assert_eq!(v["shard"]["index"], k);
+        assert_eq!(v["shard"]["count"], 3);
+        let names: Vec<&str> = v["frame_names"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f.as_str().unwrap())
+            .collect();
+        let expected: Vec<&str> = whole
+            .frame_names
+            .iter()
+            .map(String::as_str)
+            .filter(|f| Shard { index: k, count: 3 }.contains(f))
+            .collect();
+        assert_eq!(names, expected, "task {k}");
+        for f in names {
+            assert_same_outputs(&out.join(k.to_string()), &whole_out, f);
+        }
+    }
+    // The merge before task 2 ran: merge_bev names the missing folder, merges nothing.
+    let o = sbatch("merge_bev.sbatch", &set, &out, None, Some(3));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains(&out.join("2").display().to_string()), "{err}");
+    assert!(!out.join("merged/metrics.json").exists());
+    // A re-submitted single task (`--array=2`) cannot tell N: refused without BEV_SHARDS.
+    let o = sbatch("run_bev.sbatch", &set, &out, Some((2, 2, 2, 1)), None);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("set BEV_SHARDS=N"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(!out.join("2").exists());
+    ok(&sbatch("run_bev.sbatch", &set, &out, Some((2, 2, 2, 1)), Some(3)));
+    assert_eq!(summary(&out.join("2"))["shard"]["index"], 2);
+    // A task run again (requeued, preempted) resumes every frame it had completed.
+    ok(&sbatch("run_bev.sbatch", &set, &out, Some((1, 0, 2, 3)), None));
+    let v = summary(&out.join("1"));
+    assert_eq!(v["resumed"], v["summary"]["frames"]);
+    // The merge job: the whole run's metrics.json, byte for byte.
+    ok(&sbatch("merge_bev.sbatch", &set, &out, None, Some(3)));
+    assert_eq!(
+        std::fs::read_to_string(out.join("merged/metrics.json")).unwrap(),
+        std::fs::read_to_string(whole_out.join("metrics.json")).unwrap()
+    );
+    assert_eq!(summary(&out.join("merged"))["frame_names"], summary(&whole_out)["frame_names"]);
+    // Outside an array the run script refuses to start.
+    let o = sbatch("run_bev.sbatch", &set, &out, None, Some(3));
+    assert_eq!(o.status.code(), Some(1));
     let _ = std::fs::remove_dir_all(&dir);
 }
