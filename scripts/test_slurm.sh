@@ -77,6 +77,11 @@ cleanup() {
     set +e
     if ((${#jobs_submitted[@]})) && [[ -n "${SLURM_CONF:-}" ]]; then
         scancel "${jobs_submitted[@]}" 2>/dev/null
+        # Let slurmd end the cancelled steps before it is stopped itself.
+        for _ in $(seq 100); do
+            [[ -z "$(squeue -h -o %i 2>/dev/null)" ]] && break
+            sleep 0.2
+        done
     fi
     # Our daemons only, by the pids we started, newest first (slurmd before slurmctld before munged).
     for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
@@ -89,6 +94,16 @@ cleanup() {
         done
         kill -9 "$p" 2>/dev/null
     done
+    # slurmstepd detaches from slurmd; one left behind (a step killed with its daemon) is
+    # found by this cluster's SLURM_CONF in its environment and ended by its pid.
+    if [[ -n "${SLURM_CONF:-}" ]]; then
+        for p in $(pgrep -x slurmstepd); do
+            if tr '\0' '\n' <"/proc/$p/environ" 2>/dev/null | grep -qx "SLURM_CONF=$SLURM_CONF"; then
+                pkill -9 -P "$p" 2>/dev/null
+                kill -9 "$p" 2>/dev/null
+            fi
+        done
+    fi
     if ((rc != 0)); then
         for f in "$work"/slurm/*.log "$work"/out/logs/*.log; do
             [[ -f "$f" ]] && { echo "--- $f (last lines)" >&2; tail -n 15 "$f" >&2; }

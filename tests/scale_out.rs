@@ -293,7 +293,10 @@ fn sbatch(
         .env("BEV_INPUT", set)
         .env("BEV_OUT", out)
         .env("BEVRT_BIN", built_examples())
-        .env("BEV_ARGS", format!("--model {} --threads 2", model.display()))
+        .env(
+            "BEV_ARGS",
+            format!("--model {} --threads 2", model.display()),
+        )
         .env_remove("BEV_SHARDS");
     for k in ["ID", "MIN", "MAX", "COUNT"] {
         c.env_remove(format!("SLURM_ARRAY_TASK_{k}"));
@@ -337,7 +340,13 @@ fn slurm_batch_scripts_map_tasks_to_shards_and_merge() {
 
     // Tasks 0 and 1 of the whole array 0-2: N = 3 from the array.
     for k in 0..2 {
-        ok(&sbatch("run_bev.sbatch", &set, &out, Some((k, 0, 2, 3)), None));
+        ok(&sbatch(
+            "run_bev.sbatch",
+            &set,
+            &out,
+            Some((k, 0, 2, 3)),
+            None,
+        ));
         let v = summary(&out.join(k.to_string()));
         assert_eq!(v["shard"]["index"], k);
         assert_eq!(v["shard"]["count"], 3);
@@ -373,10 +382,22 @@ fn slurm_batch_scripts_map_tasks_to_shards_and_merge() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(!out.join("2").exists());
-    ok(&sbatch("run_bev.sbatch", &set, &out, Some((2, 2, 2, 1)), Some(3)));
+    ok(&sbatch(
+        "run_bev.sbatch",
+        &set,
+        &out,
+        Some((2, 2, 2, 1)),
+        Some(3),
+    ));
     assert_eq!(summary(&out.join("2"))["shard"]["index"], 2);
     // A task run again (requeued, preempted) resumes every frame it had completed.
-    ok(&sbatch("run_bev.sbatch", &set, &out, Some((1, 0, 2, 3)), None));
+    ok(&sbatch(
+        "run_bev.sbatch",
+        &set,
+        &out,
+        Some((1, 0, 2, 3)),
+        None,
+    ));
     let v = summary(&out.join("1"));
     assert_eq!(v["resumed"], v["summary"]["frames"]);
     // The merge job: the whole run's metrics.json, byte for byte.
@@ -385,7 +406,10 @@ fn slurm_batch_scripts_map_tasks_to_shards_and_merge() {
         std::fs::read_to_string(out.join("merged/metrics.json")).unwrap(),
         std::fs::read_to_string(whole_out.join("metrics.json")).unwrap()
     );
-    assert_eq!(summary(&out.join("merged"))["frame_names"], summary(&whole_out)["frame_names"]);
+    assert_eq!(
+        summary(&out.join("merged"))["frame_names"],
+        summary(&whole_out)["frame_names"]
+    );
     // Outside an array the run script refuses to start.
     let o = sbatch("run_bev.sbatch", &set, &out, None, Some(3));
     assert_eq!(o.status.code(), Some(1));

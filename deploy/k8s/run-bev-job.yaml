@@ -40,7 +40,7 @@ spec:
       restartPolicy: Never
       containers:
         - name: run-bev
-          # An image with run_bev and merge_bev on PATH and a Vulkan driver (deploy/README.md).
+          # An image with run_bev and merge_bev on PATH and a Vulkan driver (docs/scale_out.md).
           image: registry.example.com/bevrt:latest
           imagePullPolicy: IfNotPresent
           command: ["/bin/sh", "-c"]
