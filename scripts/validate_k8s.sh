@@ -3,7 +3,7 @@
 # pinned release (kubernetes-validate from PyPI, strict: unknown fields are errors), then
 # checks what the schemas cannot: the shard wiring between the manifests.
 #
-#   scripts/validate_k8s.sh [FILE.yaml ...]          (default: deploy/k8s/*.yaml)
+#   scripts/validate_k8s.sh [--quiet] [FILE.yaml ...]   (default: deploy/k8s/*.yaml)
 #
 # Environment: K8S_VERSION (the schemas' release) [1.33.0]; PYTHON, a Python that has
 # kubernetes_validate and yaml [python3, else a venv made in target/k8s-venv from
@@ -12,7 +12,14 @@ set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 version=${K8S_VERSION:-1.33.0}
-files=("$@")
+opts=()
+files=()
+for a in "$@"; do
+    case $a in
+    -*) opts+=("$a") ;; # kubernetes-validate's own options (--quiet, --no-warn)
+    *) files+=("$a") ;;
+    esac
+done
 if ((${#files[@]} == 0)); then
     files=("$root"/deploy/k8s/*.yaml)
 fi
@@ -29,7 +36,7 @@ if ! "$py" -c 'import kubernetes_validate, yaml' 2>/dev/null; then
 fi
 
 echo "validate_k8s: ${#files[@]} files against Kubernetes $version (strict)"
-"$py" -m kubernetes_validate --strict --kubernetes-version "$version" "${files[@]}"
+"$py" -m kubernetes_validate --strict --kubernetes-version "$version" "${opts[@]}" "${files[@]}"
 
 # Cross-file checks: the schemas accept a Job whose shard count disagrees with its command.
 "$py" - "${files[@]}" <<'PY'
