@@ -86,6 +86,10 @@ struct Args {
     /// right size) and redo the rest; writes into its own earlier run's folder without --force.
     #[arg(long)]
     resume: bool,
+    /// Frames the network runs at once, each on its own GPU queue (0 = 2 from 16 frames on,
+    /// else 1); outputs do not depend on it.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    in_flight: usize,
 }
 
 fn main() -> ExitCode {
@@ -126,6 +130,7 @@ fn main() -> ExitCode {
         }),
         shard,
         resume: args.resume,
+        in_flight: args.in_flight,
     };
     match run(&opts) {
         Ok(report) => {

@@ -72,6 +72,10 @@ pub struct SessionOptions {
     /// Compiled plans kept for a model with dynamic inputs (one per distinct input shapes and
     /// host values, least recently used dropped first); 0 = [`DEFAULT_PLAN_CACHE`].
     pub plan_cache: usize,
+    /// Tune nothing new: the autotune cache's choices, else each op's first choice, exactly
+    /// what the load that wrote the cache ran. A second session of a model that must give the
+    /// first one's bits (run_bev's extra network streams) loads this way.
+    pub autotune_cached_only: bool,
 }
 
 /// How many compiled plans a session with dynamic inputs keeps by default.
@@ -558,8 +562,12 @@ fn compile(model: onnx::Model, opts: &SessionOptions, key: PlanKey) -> Result<Co
         Plan::compile_reporting(&ctx, &g, None, &say)?
     } else {
         let path = crate::gpu::autotune::cache_path();
-        let mut cache =
-            TuneCache::open(path.clone()).with_budget(crate::gpu::autotune::budget_from_env());
+        let budget = if opts.autotune_cached_only {
+            Some(std::time::Duration::ZERO)
+        } else {
+            crate::gpu::autotune::budget_from_env()
+        };
+        let mut cache = TuneCache::open(path.clone()).with_budget(budget);
         let plan = Plan::compile_reporting(&ctx, &g, Some(&mut cache), &say)?;
         cache.save();
         report.autotune_cache = path;

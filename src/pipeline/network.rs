@@ -60,17 +60,37 @@ impl BevNetwork {
         rig: &Rig,
         progress: Option<crate::session::LoadProgress>,
     ) -> Result<BevNetwork> {
+        let opts = crate::session::SessionOptions {
+            progress,
+            ..Default::default()
+        };
+        Self::load_opts(file, rig, &opts)
+    }
+
+    /// Another stream of the same network for frames in flight: its own GPU context (its own
+    /// queue, so its submits run beside the first stream's) and the kernels the first load
+    /// chose (`autotune_cached_only`), so both give the same bits for a frame.
+    pub fn another_stream(&self, rig: &Rig) -> Result<BevNetwork> {
+        let opts = crate::session::SessionOptions {
+            context: Some(std::sync::Arc::new(crate::gpu::Context::new()?)),
+            autotune_cached_only: true,
+            ..Default::default()
+        };
+        Self::load_opts(&self.file, rig, &opts)
+    }
+
+    fn load_opts(
+        file: &Path,
+        rig: &Rig,
+        opts: &crate::session::SessionOptions,
+    ) -> Result<BevNetwork> {
         if !file.is_file() {
             return Err(Error::data(
                 file,
                 "model file not found (the shipped network is weights/bev_unetxst.onnx; pass --model FILE, or --ipm for the baseline only)",
             ));
         }
-        let opts = crate::session::SessionOptions {
-            progress,
-            ..Default::default()
-        };
-        let session = Session::load_with(file, &opts)?;
+        let session = Session::load_with(file, opts)?;
         let bad =
             |what: &str, msg: String| Error::invalid(format!("{}: {what}", file.display()), msg);
         let find = |name: &str| session.inputs().iter().position(|i| i.name == name);

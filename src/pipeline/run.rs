@@ -14,6 +14,7 @@
 use std::path::{Path, PathBuf};
 
 use super::encode::Outputs;
+use super::network::BevNetwork;
 use super::outdir::{OutputDir, Prepare};
 use super::panel::{Panel, PanelLayout};
 use super::records::{png_complete, FrameRecord, RECORDS_DIR};
@@ -92,7 +93,24 @@ pub struct RunOptions {
     /// `--resume`: keep the frames whose outputs in the output folder are complete, redo the
     /// rest; the folder may hold an earlier run's outputs without `force`.
     pub resume: bool,
+    /// Frames the network runs at once (`--in-flight`), each stream its own session and GPU
+    /// queue; 0 = [`auto_in_flight`]. Outputs do not depend on it.
+    pub in_flight: usize,
 }
+
+/// Network streams of a run of `frames` frames when `--in-flight` is not given: two from
+/// [`IN_FLIGHT_MIN_FRAMES`] frames on (docs/run_bev.md "Throughput": about 1.4 - 1.8x the
+/// frames/s on lavapipe), else one (a short run would spend more on the second load).
+pub fn auto_in_flight(frames: usize) -> usize {
+    if frames >= IN_FLIGHT_MIN_FRAMES {
+        2
+    } else {
+        1
+    }
+}
+
+/// The set size from which a run keeps two frames in flight by default.
+pub const IN_FLIGHT_MIN_FRAMES: usize = 16;
 
 /// The RGB front end: which segmenter and class map (see [`super::segmenter`]).
 #[derive(Debug, Clone)]
@@ -145,6 +163,7 @@ impl RunOptions {
             rgb: None,
             shard: None,
             resume: false,
+            in_flight: 0,
         }
     }
 }
@@ -169,8 +188,8 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let Validated {
         setup,
         set,
-        mut network,
-        load_seconds,
+        network,
+        mut load_seconds,
         failed,
         warnings,
     } = validate::validate(opts)?;
@@ -186,6 +205,22 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
             Vec::new(),
         ),
     };
+    // Frames in flight: the extra streams load after the first (their kernels are its
+    // cached choices), before the frames start; their load counts in load_seconds.
+    let mut networks: Vec<BevNetwork> = network.into_iter().collect();
+    if let Some(first) = networks.first() {
+        let streams = match opts.in_flight {
+            0 => auto_in_flight(todo.len()),
+            n => n.min(todo.len()).max(1),
+        };
+        let t = std::time::Instant::now();
+        let rig = Rig::load(&opts.rig)?;
+        let more = (1..streams)
+            .map(|_| first.another_stream(&rig))
+            .collect::<Result<Vec<_>>>()?;
+        networks.extend(more);
+        load_seconds += t.elapsed().as_secs_f64();
+    }
     let progress = Progress::new(opts.progress, opts.log, todo.len());
     let work = Work {
         setup: &setup,
@@ -196,7 +231,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         has_net,
         threads: opts.threads,
     };
-    let mut totals = workers::run_frames(&work, network.as_mut())?;
+    let mut totals = workers::run_frames(&work, &mut networks)?;
     totals.outcomes.remap(&index_of);
     let resumed = done.len();
     for (index, record) in done {

@@ -3,7 +3,9 @@
 //!   decode workers (N threads)    [`decode_frame`]: read the PNGs, palette-encode (`--rgb`:
 //!                                 segment the RGB frame instead), crop + resize to the network
 //!                                 grid, one-hot, IPM baseline, label
-//!   network stage (caller thread) one session run per frame, as soon as a frame is decoded
+//!   network stage (caller thread) one session run per frame, as soon as a frame is decoded;
+//!                                 with several network streams (frames in flight), one
+//!                                 thread per stream, each its own session and GPU queue
 //!   encode workers (N threads)    [`encode_frame`]: argmax, scores, palette PNG, panel PNG
 //!                                 (atomic writes)
 //!
@@ -125,8 +127,8 @@ fn worker_count(threads: usize) -> usize {
 }
 
 /// Runs every frame through decode -> network -> encode; the scores, files written, timings
-/// and what each frame came to.
-pub(super) fn run_frames(work: &Work<'_>, network: Option<&mut BevNetwork>) -> Result<FrameTotals> {
+/// and what each frame came to. `networks`: the network's streams (none: IPM only).
+pub(super) fn run_frames(work: &Work<'_>, networks: &mut [BevNetwork]) -> Result<FrameTotals> {
     let workers = worker_count(work.threads);
     let next = AtomicUsize::new(0);
     let (free_tx, free_rx) = channel::<Slot>();
@@ -150,7 +152,7 @@ pub(super) fn run_frames(work: &Work<'_>, network: Option<&mut BevNetwork>) -> R
         });
         // Only the encoders return slots: when they are gone, the decoders must not wait.
         drop(free_tx);
-        let net = network_stage(network, decoded_rx, encode_tx);
+        let net = network_streams(networks, decoded_rx, encode_tx);
         (join(decoders, encoders), net)
     });
     work.progress.bar.finish_and_clear();
@@ -215,15 +217,53 @@ fn decode_worker(
     }
 }
 
-/// The network stage, on the caller's thread: frames in the order they finish decoding.
+/// The network stage: one stream on the caller's thread, or one thread per stream taking
+/// the next decoded frame, so that several frames are in flight on their own GPU queues (on
+/// lavapipe a single frame's chain of dispatches leaves cores idle at every barrier; a second
+/// frame fills them). Which stream runs a frame does not matter: the streams run the same
+/// kernels (`BevNetwork::another_stream`) and the encoders' sums do not depend on order.
 /// The total network time (ms) and the number of runs.
-fn network_stage(
-    mut network: Option<&mut BevNetwork>,
+fn network_streams(
+    networks: &mut [BevNetwork],
     decoded_rx: Receiver<Slot>,
     encode_tx: Sender<Slot>,
 ) -> (f64, usize) {
+    match networks {
+        [] => network_stage(None, || decoded_rx.recv().ok(), encode_tx),
+        [one] => network_stage(Some(one), || decoded_rx.recv().ok(), encode_tx),
+        many => {
+            let rx = Mutex::new(decoded_rx);
+            let rx = &rx;
+            std::thread::scope(|s| {
+                let streams: Vec<_> = many
+                    .iter_mut()
+                    .map(|net| {
+                        let tx = encode_tx.clone();
+                        s.spawn(move || {
+                            let next = || rx.lock().ok().and_then(|r| r.recv().ok());
+                            network_stage(Some(net), next, tx)
+                        })
+                    })
+                    .collect();
+                drop(encode_tx);
+                streams
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                    .fold((0.0, 0), |(ms, n), (m, k)| (ms + m, n + k))
+            })
+        }
+    }
+}
+
+/// One network stream: frames as `next` hands them out, in the order they finish decoding.
+/// Its network time (ms) and number of runs.
+fn network_stage(
+    mut network: Option<&mut BevNetwork>,
+    mut next: impl FnMut() -> Option<Slot>,
+    encode_tx: Sender<Slot>,
+) -> (f64, usize) {
     let (mut net_ms_total, mut net_runs) = (0.0, 0usize);
-    for mut slot in decoded_rx.iter() {
+    while let Some(mut slot) = next() {
         if slot.error.is_none() {
             if let Some(net) = network.as_mut() {
                 let t = Instant::now();
