@@ -415,3 +415,32 @@ fn slurm_batch_scripts_map_tasks_to_shards_and_merge() {
     assert_eq!(o.status.code(), Some(1));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Frames in flight (`in_flight`: several network streams, each its own session and GPU
+/// queue) give the same bytes as one stream: every PNG and metrics.json.
+#[test]
+fn frames_in_flight_give_identical_outputs() {
+    let dir = temp("inflight");
+    let set = generated_set(&dir);
+    let mut runs = Vec::new();
+    // 0: the default, one stream for a set under IN_FLIGHT_MIN_FRAMES frames.
+    for (n, streams) in [(0, 1), (3, 3)] {
+        let out = dir.join(format!("streams{n}"));
+        let mut o = options(&set, &out, None, false);
+        o.in_flight = n;
+        let r = run(&o).unwrap();
+        assert!(r.ok() && r.frames == 6, "{:?}", r.failed);
+        assert_eq!(r.network_streams, streams);
+        runs.push((out, r));
+    }
+    let ((one, r1), (three, r3)) = (&runs[0], &runs[1]);
+    assert_eq!(r1.frame_names, r3.frame_names);
+    for f in &r1.frame_names {
+        assert_same_outputs(three, one, f);
+    }
+    assert_eq!(
+        std::fs::read_to_string(three.join("metrics.json")).unwrap(),
+        std::fs::read_to_string(one.join("metrics.json")).unwrap()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -298,6 +298,7 @@ pub fn merge(opts: &MergeOptions) -> Result<MergeReport> {
         shard: None,
         resumed: 0,
         scale_out: false,
+        network_streams: 0,
     };
     for x in &inputs {
         if outdir::is_inside(&opts.out, &x.dir) {

@@ -117,6 +117,9 @@ pub struct RunReport {
     /// Whether the run wrote per-frame records (`--shard` / `--resume`); summary.json then
     /// also holds `"shard"` and `"resumed"`.
     pub scale_out: bool,
+    /// Network streams the run used (frames in flight, `RunOptions::in_flight`); 0 without a
+    /// model (and in a merge).
+    pub network_streams: usize,
 }
 
 impl RunReport {
@@ -315,6 +318,7 @@ pub(super) struct ReportContext {
     pub shard: Option<Shard>,
     pub resumed: usize,
     pub scale_out: bool,
+    pub network_streams: usize,
 }
 
 /// The report: discovery's skipped frames and warnings first, then the run's, in set order.
@@ -362,6 +366,7 @@ pub(super) fn assemble(ctx: ReportContext, totals: FrameTotals) -> RunReport {
         shard: ctx.shard,
         resumed: ctx.resumed,
         scale_out: ctx.scale_out,
+        network_streams: ctx.network_streams,
     }
 }
 

@@ -257,6 +257,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         shard: opts.shard,
         resumed,
         scale_out: scale_out(opts),
+        network_streams: networks.len(),
     };
     let report = report::assemble(ctx, totals);
     if let Some(o) = &out {
