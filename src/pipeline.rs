@@ -8,7 +8,7 @@
 //! each RGB camera frame into a class image with a [`segmenter::Segmenter`]; everything after
 //! it is unchanged.
 
-mod decode;
+pub(crate) mod decode;
 mod encode;
 pub mod evaluate;
 mod font;

@@ -541,10 +541,48 @@ fn context(opts: &SessionOptions) -> Result<Arc<Context>> {
     }
 }
 
+/// Optimizes and validates an imported model: every node must lower to GPU ops (one error
+/// listing each that does not), still without any GPU object.
+fn optimize_validated(model: onnx::Model, opts: &SessionOptions) -> Result<(Graph, LoadReport)> {
+    let (g, report) = optimize(model, opts)?;
+    crate::graph::plan::validate(&g)?;
+    Ok((g, report))
+}
+
+/// What a load decides before any GPU work ([`plan_on_host`]).
+#[derive(Debug)]
+pub struct HostPlan {
+    /// The optimized graph, as the plan would compile it.
+    pub graph: Graph,
+    /// The passes' report; the activation byte counts are the memory plan's.
+    pub report: LoadReport,
+    /// The runtime tensors (value ids) the memory plan is indexed by.
+    pub tensors: Vec<crate::graph::ValueId>,
+    pub memory: crate::graph::passes::memory::MemoryPlan,
+}
+
+/// Everything a static model's load does before it needs a device: import (`what` names the
+/// bytes in errors; no folder, so external data is an error), shape inference with constant
+/// folding, the passes, the check that every node lowers, and the memory plan. A model that
+/// passes this fails later only on the GPU itself. No adapter is opened, so it runs anywhere:
+/// the fuzz target `onnx_import` and its corpus replay (`internals::fuzzing`) use it.
+pub fn plan_on_host(bytes: &[u8], what: &str, opts: &SessionOptions) -> Result<HostPlan> {
+    let model = onnx::import_bytes(bytes, None, what, &opts.import)?;
+    let (graph, mut report) = optimize_validated(model, opts)?;
+    let (tensors, memory) = crate::graph::plan::memory_layout(&graph);
+    report.peak_activation_bytes = memory.peak_bytes;
+    report.naive_activation_bytes = memory.naive_bytes;
+    Ok(HostPlan {
+        graph,
+        report,
+        tensors,
+        memory,
+    })
+}
+
 /// Optimizes, validates (before any GPU object) and compiles an imported model.
 fn compile(model: onnx::Model, opts: &SessionOptions, key: PlanKey) -> Result<Compiled> {
-    let (g, mut report) = optimize(model, opts)?;
-    crate::graph::plan::validate(&g)?;
+    let (g, mut report) = optimize_validated(model, opts)?;
     let ctx = context(opts)?;
     let tune_off = opts.no_autotune || std::env::var("BEVRT_AUTOTUNE").is_ok_and(|v| v == "0");
     let start = std::time::Instant::now();

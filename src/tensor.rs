@@ -33,6 +33,33 @@ pub fn numel(shape: &[usize]) -> usize {
     shape.iter().product()
 }
 
+/// The most elements one tensor may hold (2^28: 1 GiB as f32, more than any GPU binds in one
+/// storage buffer under wgpu's limits). Shapes come from model files, so a size field must not
+/// be able to ask for an allocation the host cannot make: import, shape inference and `.npy`
+/// reading refuse larger tensors with an error naming the tensor.
+pub const MAX_ELEMENTS: usize = 1 << 28;
+
+/// The element count of `shape` if it is at most [`MAX_ELEMENTS`] (None: larger, or the
+/// product overflows).
+pub fn checked_numel(shape: &[usize]) -> Option<usize> {
+    shape
+        .iter()
+        .try_fold(1usize, |n, &d| n.checked_mul(d))
+        .filter(|&n| n <= MAX_ELEMENTS)
+}
+
+/// [`checked_numel`] as an error naming `what` (a tensor, value or file).
+pub fn limited_numel(shape: &[usize], what: &str) -> Result<usize> {
+    checked_numel(shape).ok_or_else(|| {
+        Error::invalid(
+            what,
+            format!(
+                "shape {shape:?} has more than {MAX_ELEMENTS} elements (the runtime's limit for one tensor)"
+            ),
+        )
+    })
+}
+
 pub fn shape_str(shape: &[usize]) -> String {
     format!("{shape:?}")
 }

@@ -37,19 +37,20 @@ fn list_pngs(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     for entry in entries {
         let path = entry.map_err(|e| Error::io(dir, e))?.path();
-        let is_png = path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("png"));
-        if !is_png || !path.is_file() {
-            continue;
-        }
-        if let Some(stem) = path.file_stem().and_then(|s| s.to_str()) {
-            if !stem.starts_with('.') {
-                out.insert(stem.to_string(), path.clone());
-            }
+        if let (Some(stem), true) = (png_stem(&path), path.is_file()) {
+            out.insert(stem.to_string(), path.clone());
         }
     }
     Ok(out)
+}
+
+/// The frame stem of a file name that discovery takes: `*.png` (any case), UTF-8, not hidden.
+pub fn png_stem(path: &Path) -> Option<&str> {
+    let is_png = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    let stem = path.file_stem().and_then(|s| s.to_str())?;
+    (is_png && !stem.starts_with('.')).then_some(stem)
 }
 
 /// Orders stems numerically when they all are numbers, else by name.
@@ -95,13 +96,32 @@ pub fn discover(dir: &Path, cameras: &[&str], sync_tolerance_ms: Option<f64>) ->
     } else {
         None
     };
+    match_frames(dir, cameras, &files, labels.as_ref(), sync_tolerance_ms)
+}
+
+/// The matching half of [`discover`], on listings already made (per camera, rig order, and
+/// the label folder's: stem -> file, as [`png_stem`] takes them): no file system access, so
+/// the fuzz target `frame_discovery` drives it with arbitrary names and timestamps.
+pub fn match_frames(
+    dir: &Path,
+    cameras: &[&str],
+    files: &[BTreeMap<String, PathBuf>],
+    labels: Option<&BTreeMap<String, PathBuf>>,
+    sync_tolerance_ms: Option<f64>,
+) -> Result<FrameSet> {
+    if cameras.is_empty() || files.len() != cameras.len() {
+        return Err(Error::invalid(
+            "frame discovery",
+            format!("{} cameras, {} listings", cameras.len(), files.len()),
+        ));
+    }
     let mut set = FrameSet {
         dir: dir.to_path_buf(),
         has_labels: labels.is_some(),
         ..Default::default()
     };
     match sync_tolerance_ms {
-        None => match_exact(&mut set, cameras, &files, labels.as_ref()),
+        None => match_exact(&mut set, cameras, files, labels),
         Some(t) => {
             if !(t >= 0.0) || !t.is_finite() {
                 return Err(Error::invalid(
@@ -109,7 +129,7 @@ pub fn discover(dir: &Path, cameras: &[&str], sync_tolerance_ms: Option<f64>) ->
                     format!("must be a finite number >= 0, got {t}"),
                 ));
             }
-            match_nearest(&mut set, cameras, &files, labels.as_ref(), t)?
+            match_nearest(&mut set, cameras, files, labels, t)?
         }
     }
     if set.frames.is_empty() {

@@ -22,13 +22,32 @@ impl RgbImage {
     }
 }
 
+/// The largest image side read (pixels). A PNG header states its size before any pixel, so a
+/// 40-byte file could otherwise ask for gigabytes; 16384 is above any camera or BEV grid.
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+
+/// The most bytes one image decode may allocate (an RGBA 16384 x 8192 frame).
+pub const MAX_IMAGE_ALLOC: u64 = 512 << 20;
+
 /// Reads an image file as RGB8 (an alpha channel is dropped, grey is expanded).
 /// A corrupt or truncated file is an error naming its path.
 pub fn read_rgb8(path: &Path) -> Result<RgbImage> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_rgb8(&bytes, path)
+}
+
+/// [`read_rgb8`] on a file's bytes (`path` names it in errors): the format is guessed from the
+/// content, and an image larger than [`MAX_IMAGE_SIDE`] on a side is refused before decoding.
+pub fn decode_rgb8(bytes: &[u8], path: &Path) -> Result<RgbImage> {
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(|e| Error::io(path, e))?
+        .map_err(|e| Error::io(path, e))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    limits.max_alloc = Some(MAX_IMAGE_ALLOC);
+    reader.limits(limits);
+    let img = reader
         .decode()
         .map_err(|e| Error::data(path, format!("cannot decode image: {e}")))?;
     let rgb = img.into_rgb8();

@@ -56,17 +56,6 @@ impl Rig {
             });
         }
         let drone = CameraParams::load(&dir.join("drone.yaml"), "drone")?;
-        check_positive(&dir.join("drone.yaml"), &drone)?;
-        if !(drone.z_cam > 0.0) {
-            return Err(Error::Config {
-                file: dir.join("drone.yaml"),
-                key: "ZCam".into(),
-                msg: format!(
-                    "the drone height must be > 0 (it sets the BEV extent), got {}",
-                    drone.z_cam
-                ),
-            });
-        }
         let mut cameras = Vec::new();
         for name in STANDARD_CAMERAS {
             cameras.push(CameraParams::load(&dir.join(format!("{name}.yaml")), name)?);
@@ -93,6 +82,24 @@ impl Rig {
                 });
             }
             cameras.push(CameraParams::load(path, name)?);
+        }
+        Rig::from_params(dir, cameras, drone)
+    }
+
+    /// A rig from parsed camera files (`dir` names them in errors), with every check of
+    /// [`Rig::load`]: the drone's intrinsics and height, each camera's intrinsics and ground
+    /// homography.
+    pub fn from_params(dir: &Path, cameras: Vec<CameraParams>, drone: CameraParams) -> Result<Rig> {
+        check_positive(&dir.join("drone.yaml"), &drone)?;
+        if !(drone.z_cam > 0.0) {
+            return Err(Error::Config {
+                file: dir.join("drone.yaml"),
+                key: "ZCam".into(),
+                msg: format!(
+                    "the drone height must be > 0 (it sets the BEV extent), got {}",
+                    drone.z_cam
+                ),
+            });
         }
         let rig = Rig {
             dir: dir.to_path_buf(),
@@ -156,13 +163,27 @@ impl Rig {
     }
 }
 
+/// Positive intrinsics, and a principal point that keeps the image (2 px x 2 py, also the
+/// drone's BEV grid) within the image size limit: the grid and the camera buffers are
+/// allocated from these numbers.
 fn check_positive(file: &Path, p: &CameraParams) -> Result<()> {
+    let max_half = f64::from(super::imageio::MAX_IMAGE_SIDE / 2);
     for (key, v) in [("fx", p.fx), ("fy", p.fy), ("px", p.px), ("py", p.py)] {
         if !(v > 0.0) {
             return Err(Error::Config {
                 file: file.to_path_buf(),
                 key: key.into(),
                 msg: format!("must be > 0 (pixels), got {v}"),
+            });
+        }
+        if matches!(key, "px" | "py") && v > max_half {
+            return Err(Error::Config {
+                file: file.to_path_buf(),
+                key: key.into(),
+                msg: format!(
+                    "{v} gives an image over {} pixels on a side (the principal point is the image centre)",
+                    super::imageio::MAX_IMAGE_SIDE
+                ),
             });
         }
     }

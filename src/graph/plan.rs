@@ -66,6 +66,53 @@ pub fn validate(g: &Graph) -> Result<Vec<Vec<Step>>> {
     Ok(steps)
 }
 
+/// The runtime tensors of `g` (values fed or computed at run time, in value order) and their
+/// memory plan (slots shared by liveness, views aliasing their input): everything the plan
+/// decides about buffers, before any GPU object exists.
+pub fn memory_layout(g: &Graph) -> (Vec<ValueId>, MemoryPlan) {
+    // Alias roots: views share their input's buffer.
+    let nv = g.values.len();
+    let mut root: Vec<usize> = (0..nv).collect();
+    let mut def: Vec<Option<usize>> = vec![None; nv];
+    let mut last: Vec<Option<usize>> = vec![None; nv];
+    for (i, n) in g.nodes.iter().enumerate() {
+        for &o in &n.outputs {
+            def[o] = Some(i);
+        }
+        if n.op.is_view() {
+            if let (Some(x), Some(&o)) = (n.input(0), n.outputs.first()) {
+                if g.values[x].konst.is_none() {
+                    root[o] = root[x];
+                }
+            }
+        }
+        for v in n.inputs.iter().flatten() {
+            last[*v] = Some(i);
+        }
+    }
+    let runtime = |v: ValueId| g.values[v].konst.is_none();
+    // Tensors of the memory plan: runtime values only.
+    let mut index = vec![usize::MAX; nv];
+    let mut tensors = Vec::new();
+    for v in 0..nv {
+        if runtime(v) && (def[v].is_some() || g.inputs.contains(&v)) {
+            index[v] = tensors.len();
+            tensors.push(v);
+        }
+    }
+    let mt: Vec<memory::Tensor> = tensors
+        .iter()
+        .map(|&v| memory::Tensor {
+            numel: g.values[v].shape.iter().product::<usize>(),
+            def: def[v],
+            root: index[root[v]],
+            pinned: g.inputs.contains(&v) || g.outputs.contains(&v),
+            last_use: last[v],
+        })
+        .collect();
+    (tensors, memory::plan(&mt, g.nodes.len()))
+}
+
 impl Plan {
     pub fn compile(ctx: &Context, g: &Graph) -> Result<Plan> {
         Self::compile_with(ctx, g, None)
@@ -97,47 +144,7 @@ impl Plan {
             steps.iter().map(Vec::len).sum::<usize>()
         ));
         let mut tuned = 0usize;
-        // Alias roots: views share their input's buffer.
-        let nv = g.values.len();
-        let mut root: Vec<usize> = (0..nv).collect();
-        let mut def: Vec<Option<usize>> = vec![None; nv];
-        let mut last: Vec<Option<usize>> = vec![None; nv];
-        for (i, n) in g.nodes.iter().enumerate() {
-            for &o in &n.outputs {
-                def[o] = Some(i);
-            }
-            if n.op.is_view() {
-                if let (Some(x), Some(&o)) = (n.input(0), n.outputs.first()) {
-                    if g.values[x].konst.is_none() {
-                        root[o] = root[x];
-                    }
-                }
-            }
-            for v in n.inputs.iter().flatten() {
-                last[*v] = Some(i);
-            }
-        }
-        let runtime = |v: ValueId| g.values[v].konst.is_none();
-        // Tensors of the memory plan: runtime values only.
-        let mut index = vec![usize::MAX; nv];
-        let mut tensors = Vec::new();
-        for v in 0..nv {
-            if runtime(v) && (def[v].is_some() || g.inputs.contains(&v)) {
-                index[v] = tensors.len();
-                tensors.push(v);
-            }
-        }
-        let mt: Vec<memory::Tensor> = tensors
-            .iter()
-            .map(|&v| memory::Tensor {
-                numel: g.values[v].shape.iter().product::<usize>(),
-                def: def[v],
-                root: index[root[v]],
-                pinned: g.inputs.contains(&v) || g.outputs.contains(&v),
-                last_use: last[v],
-            })
-            .collect();
-        let mplan = memory::plan(&mt, g.nodes.len());
+        let (tensors, mplan) = memory_layout(g);
         // Buffers, then a view per tensor.
         let slots: Vec<GpuTensor> = mplan
             .slot_numel

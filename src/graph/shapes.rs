@@ -21,6 +21,17 @@ pub fn infer_node(g: &mut Graph, idx: usize) -> Result<()> {
                 cx.outputs.len()
             )));
         }
+        // A shape from the model's numbers (Reshape, Expand, ConstantOfShape, Tile, ...) must
+        // not ask the folding or the plan for more than the limit.
+        for ((shape, _), &o) in outs.iter().zip(&g.nodes[idx].outputs) {
+            if crate::tensor::checked_numel(shape).is_none() {
+                return Err(cx.err(format!(
+                    "output `{}` would have shape {shape:?}, more than {} elements (the runtime's limit for one tensor)",
+                    g.values[o].name,
+                    crate::tensor::MAX_ELEMENTS
+                )));
+            }
+        }
         outs
     };
     let node = &mut g.nodes[idx];

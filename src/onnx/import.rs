@@ -259,6 +259,7 @@ impl Importer {
                     declared.iter().map(|d| d.unwrap_or(0)).collect()
                 }
             };
+            crate::tensor::limited_numel(&shape, &format!("graph input `{}`", vi.name))?;
             let id = self.g.add_value(&vi.name, dtype);
             self.g.values[id].shape = shape;
             self.g.values[id].known = true;
@@ -507,7 +508,9 @@ fn tensor_from_proto(
         )));
     }
     let shape: Vec<usize> = t.dims.iter().map(|&d| d as usize).collect();
-    let n: usize = shape.iter().product();
+    // Checked before any data is read: external data would otherwise be allocated by size.
+    let n = crate::tensor::limited_numel(&shape, &format!("tensor `{name}`"))
+        .map_err(TensorIssue::Bad)?;
     let external;
     let raw: &[u8] = if t.data_location == proto::DATA_LOCATION_EXTERNAL {
         external = read_external(t, dir).map_err(TensorIssue::Bad)?;
@@ -673,9 +676,14 @@ fn read_external(t: &proto::TensorProto, dir: Option<&Path>) -> Result<Vec<u8>> 
 
 /// Reads every tensor of a safetensors file as a host tensor.
 pub fn read_safetensors(path: &Path) -> Result<HashMap<String, HostTensor>> {
-    use safetensors::Dtype as D;
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes)
+    safetensors_from_bytes(&bytes, path)
+}
+
+/// [`read_safetensors`] on a file's bytes; `path` names it in errors.
+pub fn safetensors_from_bytes(bytes: &[u8], path: &Path) -> Result<HashMap<String, HostTensor>> {
+    use safetensors::Dtype as D;
+    let st = safetensors::SafeTensors::deserialize(bytes)
         .map_err(|e| Error::data(path, format!("not a safetensors file: {e}")))?;
     let mut out = HashMap::new();
     for (name, view) in st.iter() {

@@ -13,7 +13,12 @@ use crate::graph::ir::{Data, HostTensor};
 /// any other dtype, Fortran order or a malformed file is an error naming the file.
 pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let npy = npyz::NpyFile::new(&bytes[..])
+    read_bytes(&bytes, path, allow_int)
+}
+
+/// [`read`] on a file's bytes; `path` names it in errors.
+pub fn read_bytes(bytes: &[u8], path: &Path, allow_int: bool) -> Result<HostTensor> {
+    let npy = npyz::NpyFile::new(bytes)
         .map_err(|e| Error::data(path, format!("not a valid .npy file: {e}")))?;
     if npy.order() == npyz::Order::Fortran {
         return Err(Error::data(
@@ -26,13 +31,18 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
         .descr()
         .trim_matches(|c| c == '\'' || c == '"')
         .to_string();
-    let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
-    let n: usize = shape.iter().product();
-    let raw = data_offset(&bytes)
+    let shape: Vec<usize> = npy
+        .shape()
+        .iter()
+        .map(|&d| usize::try_from(d).unwrap_or(usize::MAX))
+        .collect();
+    let n = crate::tensor::limited_numel(&shape, &path.display().to_string())?;
+    let raw = data_offset(bytes)
         .and_then(|o| bytes.get(o..))
         .ok_or_else(|| Error::data(path, "malformed .npy header"))?;
     // Little-endian words of `w` bytes, decoded by `f` (the header fixed the element type).
     let words = |w: usize| -> Result<std::slice::ChunksExact<'_, u8>> {
+        // n <= MAX_ELEMENTS and w <= 8: no overflow.
         if raw.len() < n * w {
             return Err(Error::data(
                 path,
@@ -87,12 +97,11 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
             ))
         }
     };
-    if data.len() != shape.iter().product::<usize>() {
+    if data.len() != n {
         return Err(Error::data(
             path,
             format!(
-                "shape {shape:?} needs {} values, the file holds {}",
-                shape.iter().product::<usize>(),
+                "shape {shape:?} needs {n} values, the file holds {}",
                 data.len()
             ),
         ));

@@ -10,7 +10,7 @@ use super::validate::Setup;
 use super::workers::Slot;
 use crate::bev::frames::Frame;
 use crate::bev::geometry::CropResize;
-use crate::bev::imageio::{read_rgb8, RgbImage};
+use crate::bev::imageio::{decode_rgb8, read_rgb8, RgbImage};
 use crate::bev::palette::Palette;
 use crate::{Error, Result};
 
@@ -94,9 +94,7 @@ fn read_cameras(
     scratch.rgb.resize_with(ncam, Vec::new);
     for (k, path) in frame.camera_paths.iter().enumerate() {
         let img = read_rgb8(path)?;
-        if img.width == 0 || img.height == 0 {
-            return Err(Error::data(path, "image has no pixels"));
-        }
+        check_pixels(&img, path)?;
         if let Some(seg) = &setup.segmenter {
             seg.segment(&img, &mut scratch.seg, &mut scratch.native[k])
                 .map_err(|e| Error::data(path, format!("segmenter: {e}")))?;
@@ -106,7 +104,7 @@ fn read_cameras(
         }
         encode_classes(
             &setup.input_palette,
-            ("input", "they encode to all-zero one-hot"),
+            INPUT_PALETTE,
             path,
             &img,
             &mut scratch.native[k],
@@ -149,13 +147,65 @@ fn camera_planes(
             &scratch.input_cams
         };
         let base = n * c * in_plane;
-        for (i, &cls) in classes.iter().enumerate() {
-            if (cls as usize) < c {
-                slot.one_hot[base + cls as usize * in_plane + i] = 1.0;
-            }
-        }
+        one_hot_into(classes, c, &mut slot.one_hot[base..base + c * in_plane]);
     }
     Ok(())
+}
+
+/// How the input palette is named in a frame's warning, and what becomes of unknown colours.
+const INPUT_PALETTE: (&str, &str) = ("input", "they encode to all-zero one-hot");
+
+/// A decoded camera image must have pixels (the crop/resize divides by its size).
+fn check_pixels(img: &RgbImage, path: &Path) -> Result<()> {
+    if img.width == 0 || img.height == 0 {
+        return Err(Error::data(path, "image has no pixels"));
+    }
+    Ok(())
+}
+
+/// Class indices (one per pixel) -> `c` one-hot planes in `out` (zeroed by the caller; a class
+/// outside the palette leaves its pixel all zero).
+fn one_hot_into(classes: &[u8], c: usize, out: &mut [f32]) {
+    let plane = classes.len();
+    for (i, &cls) in classes.iter().enumerate() {
+        if (cls as usize) < c {
+            out[cls as usize * plane + i] = 1.0;
+        }
+    }
+}
+
+/// One camera image's bytes through the decode stage's steps, without a run's set-up:
+/// decoded (the format guessed from the content; `path` names it in errors), checked,
+/// palette-encoded, cropped and resized to `size` (h, w) and one-hot encoded into `out`
+/// (`palette.num_classes()` planes). Returns the frame warnings. The stage runs the same steps
+/// with recycled buffers (`read_cameras`, `camera_planes`); the fuzz targets `camera_png` and
+/// `camera_jpeg` run this (`internals::fuzzing`).
+pub(crate) fn camera_one_hot(
+    bytes: &[u8],
+    path: &Path,
+    palette: &Palette,
+    size: (usize, usize),
+    out: &mut Vec<f32>,
+) -> Result<Vec<String>> {
+    let img = decode_rgb8(bytes, path)?;
+    check_pixels(&img, path)?;
+    let mut native = Vec::new();
+    let mut warnings = Vec::new();
+    encode_classes(
+        palette,
+        INPUT_PALETTE,
+        path,
+        &img,
+        &mut native,
+        &mut warnings,
+    )?;
+    let mut classes = Vec::new();
+    CropResize::new(img.height, img.width, size.0, size.1)?.apply_into(&native, &mut classes)?;
+    let c = palette.num_classes();
+    out.clear();
+    out.resize(c * size.0 * size.1, 0.0);
+    one_hot_into(&classes, c, out);
+    Ok(warnings)
 }
 
 /// The label, native BEV grid -> network grid (same crop and resize as the notes).
