@@ -13,7 +13,10 @@ def out(target, name, data):
         f.write(data)
 
 for m in ["unary_relu", "softmax_axis1", "reshape_zero_minus1", "gemm_transa", "slice_basic",
-          "expand", "concat_axis1", "resize_nearest_scales", "maxpool_3x3_s2_pad1", "split_sizes"]:
+          "expand", "concat_axis1", "resize_nearest_scales", "maxpool_3x3_s2_pad1", "split_sizes",
+          "conv_3x3_pad1", "convtranspose_s2", "batchnorm", "gather_axis0", "transpose_perm",
+          "reducemean_keep", "layernorm_last", "shape_chain_reshape", "avgpool_exclude_pad_ceil",
+          "gridsample_bilinear_zeros_ac0", "argmax_axis1_keep"]:
     out("onnx_import", f"{m}.onnx", open(f"tests/fixtures/onnx/{m}/model.onnx", "rb").read())
 
 def npy(a):
