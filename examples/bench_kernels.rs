@@ -257,6 +257,97 @@ fn cases(ctx: &Context) -> Vec<Case> {
     v
 }
 
+/// The convs users' models have (issue 17: MobileNet / EfficientNet / ConvNeXt depthwise
+/// convs, the small-channel dense convs of a 10-channel camera U-Net, 1x1 convs next to the
+/// matmul kernel on the same [HW, Cin] x [Cin, Cout] product) and the 64->64 reference case,
+/// all named `user ...` so `--filter user` runs them together for same-run ratios.
+fn user_conv_cases(ctx: &Context) -> Vec<Case> {
+    let same = |k: usize, s: usize, d: usize, groups: usize| Conv2d {
+        stride: [s, s],
+        dilation: [d, d],
+        pads: [d * (k - 1) / 2; 4],
+        groups,
+        bias: true,
+        epilogue: Epilogue::act(Unary::Relu),
+        ..Default::default()
+    };
+    let mut v = vec![conv_case(
+        ctx,
+        "user ref 3x3 64->64",
+        [1, 64, 128, 256],
+        [64, 64, 3, 3],
+        same(3, 1, 1, 1),
+    )];
+    // Depthwise: (k, stride, dilation, C, H, W), each with the generated kernel (the default)
+    // and the direct grouped kernel it replaces.
+    for (k, s, d, c, h, w) in [
+        (3, 1, 1, 96, 56, 56),
+        (3, 2, 1, 96, 56, 56),
+        (5, 1, 1, 240, 28, 28),
+        (5, 2, 1, 240, 28, 28),
+        (7, 1, 1, 96, 56, 56),
+        (3, 1, 1, 32, 128, 256),
+        (3, 1, 2, 240, 28, 28),
+    ] {
+        for (kernel, tag) in [(None, ""), (Some(ConvKernel::Grouped), " grouped")] {
+            v.push(conv_case(
+                ctx,
+                &format!("user dw{k}x{k} s{s} d{d}{tag}"),
+                [1, c, h, w],
+                [c, 1, k, k],
+                Conv2d {
+                    kernel,
+                    ..same(k, s, d, c)
+                },
+            ));
+        }
+    }
+    // regnet_y_400mf-style grouped conv: groups of 8 channels.
+    for (kernel, tag) in [(None, ""), (Some(ConvKernel::Grouped), " grouped")] {
+        v.push(conv_case(
+            ctx,
+            &format!("user group8 3x3{tag}"),
+            [1, 104, 28, 28],
+            [104, 8, 3, 3],
+            Conv2d {
+                kernel,
+                ..same(3, 1, 1, 13)
+            },
+        ));
+    }
+    // Small-channel dense 3x3 convs at the camera resolution.
+    for (cin, cout, s) in [(10, 16, 1), (3, 16, 2), (16, 16, 1), (16, 24, 1), (24, 16, 1)] {
+        v.push(conv_case(
+            ctx,
+            &format!("user small {cin}->{cout} s{s}"),
+            [1, cin, 128, 256],
+            [cout, cin, 3, 3],
+            same(3, s, 1, 1),
+        ));
+    }
+    // 1x1 convs and the matmul kernel on the same product.
+    for (cin, cout, hw) in [(16, 96, 56), (96, 24, 56), (240, 40, 28), (64, 64, 128)] {
+        v.push(conv_case(
+            ctx,
+            &format!("user 1x1 {cin}->{cout}"),
+            [1, cin, hw, hw],
+            [cout, cin, 1, 1],
+            Conv2d {
+                bias: true,
+                ..Default::default()
+            },
+        ));
+        let m = hw * hw;
+        v.push(Case {
+            name: format!("user matmul [{m}, {cin}] x [{cin}, {cout}]"),
+            op: Box::new(MatMul::default()),
+            inputs: vec![vec![m, cin], vec![cin, cout]],
+            flops: 2.0 * (m * cin * cout) as f64,
+        });
+    }
+    v
+}
+
 /// CPU seconds this process (lavapipe's worker threads included) has used, from /proc (Linux);
 /// on a shared, busy machine it measures a kernel's cost better than wall time does.
 fn cpu_seconds() -> Option<f64> {
@@ -286,7 +377,7 @@ fn main() -> bevrt::Result<()> {
         "kernel / shape", "gpu ms", "wall ms", "cpu ms", "GFLOP/s", "(wall)", "(per cpu-s)"
     );
     let mut seed = 1u32;
-    for case in cases(&ctx) {
+    for case in cases(&ctx).into_iter().chain(user_conv_cases(&ctx)) {
         if args
             .filter
             .as_ref()

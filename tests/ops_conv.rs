@@ -229,6 +229,190 @@ fn grouped_and_depthwise_convs_match_cpu_twin() {
     }
 }
 
+/// The generated grouped kernels (`Dw`: conv_gen::DW_VARIANTS) against the CPU twin, the
+/// direct kernel and the grouped kernel they replace: every table entry (3x3 / 5x5 / 7x7,
+/// stride 2, dilation 2, vec4 and scalar stores), widths that are no multiple of the 16-pixel
+/// block, heights no multiple of the row block, asymmetric pads, N = 2, groups = C, groups =
+/// C / 8 (8 channels per group), a channel multiplier, every epilogue, and channel runs split
+/// over several uniform blocks.
+#[test]
+fn generated_grouped_kernels_match_cpu_twin() {
+    let ctx = ctx();
+    let mut rng = Rng::new(17);
+    let relu = Epilogue::act(Unary::Relu);
+    let with = |op: Conv2d, epilogue: Epilogue| Conv2d { epilogue, ..op };
+    let cases = [
+        // 3x3, stride 1: OW 20 (vec4 stores), pads top 0 / bottom 2, right 1.
+        Case {
+            x: [1, 8, 9, 20],
+            w: [8, 1, 3, 3],
+            op: with(conv(1, 1, [0, 1, 2, 1], 8, true), relu),
+        },
+        // OW 14 (scalar stores): right pad 3.
+        Case {
+            x: [2, 5, 7, 12],
+            w: [5, 1, 3, 3],
+            op: conv(1, 1, [1, 1, 1, 3], 5, true),
+        },
+        // stride 2: OW 12 (vec4) and 14 (scalar).
+        Case {
+            x: [2, 6, 11, 24],
+            w: [6, 1, 3, 3],
+            op: with(conv(2, 1, [1; 4], 6, true), relu),
+        },
+        Case {
+            x: [1, 7, 28, 28],
+            w: [7, 1, 3, 3],
+            op: conv(2, 1, [1; 4], 7, false),
+        },
+        // 5x5, strides 1 and 2, both store widths.
+        Case {
+            x: [1, 5, 13, 20],
+            w: [5, 1, 5, 5],
+            op: with(conv(1, 1, [2; 4], 5, true), relu),
+        },
+        Case {
+            x: [1, 3, 6, 12],
+            w: [3, 1, 5, 5],
+            op: conv(1, 1, [2, 2, 1, 4], 3, true),
+        },
+        Case {
+            x: [1, 4, 9, 16],
+            w: [4, 1, 5, 5],
+            op: conv(2, 1, [2; 4], 4, true),
+        },
+        Case {
+            x: [1, 4, 10, 28],
+            w: [4, 1, 5, 5],
+            op: conv(2, 1, [2; 4], 4, true),
+        },
+        // 7x7 (ConvNeXt), vec4 and scalar stores.
+        Case {
+            x: [1, 6, 10, 28],
+            w: [6, 1, 7, 7],
+            op: with(conv(1, 1, [3; 4], 6, true), relu),
+        },
+        Case {
+            x: [1, 3, 7, 8],
+            w: [3, 1, 7, 7],
+            op: conv(1, 1, [3, 3, 3, 1], 3, true),
+        },
+        // dilation 2 (3x3 and 5x5), vec4 and scalar stores.
+        Case {
+            x: [1, 4, 12, 20],
+            w: [4, 1, 3, 3],
+            op: with(conv(1, 2, [2; 4], 4, true), relu),
+        },
+        Case {
+            x: [1, 4, 9, 12],
+            w: [4, 1, 3, 3],
+            op: conv(1, 2, [2, 2, 2, 0], 4, false),
+        },
+        Case {
+            x: [1, 3, 12, 24],
+            w: [3, 1, 5, 5],
+            op: conv(1, 2, [4; 4], 3, true),
+        },
+        Case {
+            x: [1, 3, 12, 8],
+            w: [3, 1, 5, 5],
+            op: conv(1, 2, [4, 4, 4, 2], 3, true),
+        },
+        // groups = C / 8 (8 input and output channels per group), and a channel multiplier.
+        Case {
+            x: [1, 32, 9, 20],
+            w: [32, 8, 3, 3],
+            op: with(conv(1, 1, [1; 4], 4, true), relu),
+        },
+        Case {
+            x: [1, 16, 8, 16],
+            w: [16, 8, 3, 3],
+            op: conv(2, 1, [1; 4], 2, true),
+        },
+        Case {
+            x: [1, 4, 6, 8],
+            w: [8, 1, 3, 3],
+            op: conv(1, 1, [1; 4], 4, true),
+        },
+        // 320 channels of 7x7 (13 weight vec4s each): two uniform blocks.
+        Case {
+            x: [1, 320, 5, 8],
+            w: [320, 1, 7, 7],
+            op: conv(1, 1, [3; 4], 320, true),
+        },
+    ];
+    for c in &cases {
+        assert_eq!(
+            c.op.kernel_on(&ctx, &c.x, &c.w),
+            ConvKernel::Dw,
+            "x{:?} w{:?} {:?}",
+            c.x,
+            c.w,
+            c.op
+        );
+        check(
+            &ctx,
+            &mut rng,
+            c,
+            &[None, Some(ConvKernel::Direct), Some(ConvKernel::Grouped)],
+        );
+    }
+    // Shapes the generated kernels do not take fall back to the grouped kernel: a left pad
+    // that is not "same", odd input widths, a stride without a table entry.
+    let fallbacks = [
+        Case {
+            x: [1, 4, 6, 8],
+            w: [4, 1, 3, 3],
+            op: conv(1, 1, [1, 0, 1, 2], 4, true),
+        },
+        Case {
+            x: [1, 4, 6, 9],
+            w: [4, 1, 3, 3],
+            op: conv(1, 1, [1; 4], 4, true),
+        },
+        Case {
+            x: [1, 4, 9, 12],
+            w: [4, 1, 3, 3],
+            op: conv(3, 1, [1; 4], 4, true),
+        },
+    ];
+    for c in &fallbacks {
+        assert_eq!(c.op.kernel_on(&ctx, &c.x, &c.w), ConvKernel::Grouped);
+        check(&ctx, &mut rng, c, &[None]);
+    }
+    // Every epilogue on the generated kernel, both store widths.
+    let combos = [
+        (Some(Unary::Relu), Some(Residual::BeforeActivation)),
+        (
+            Some(Unary::LeakyRelu { alpha: 0.2 }),
+            Some(Residual::AfterActivation),
+        ),
+        (
+            Some(Unary::Clip {
+                min: -0.5,
+                max: 0.7,
+            }),
+            None,
+        ),
+        (None, Some(Residual::AfterActivation)),
+    ];
+    for (activation, residual) in combos {
+        let epilogue = Epilogue {
+            activation,
+            residual,
+        };
+        for x in [[1, 8, 7, 16], [1, 8, 7, 12]] {
+            let c = Case {
+                x,
+                w: [8, 1, 3, 3],
+                op: with(conv(1, 1, [1, 1, 1, 3], 8, true), epilogue),
+            };
+            assert_eq!(c.op.kernel_on(&ctx, &c.x, &c.w), ConvKernel::Dw);
+            check(&ctx, &mut rng, &c, &[None]);
+        }
+    }
+}
+
 #[test]
 fn fused_epilogues_match_cpu_twin() {
     let ctx = ctx();
