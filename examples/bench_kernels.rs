@@ -288,6 +288,8 @@ fn user_conv_cases(ctx: &Context) -> Vec<Case> {
         (7, 1, 1, 96, 56, 56),
         (3, 1, 1, 32, 128, 256),
         (3, 1, 2, 240, 28, 28),
+        (5, 1, 1, 240, 14, 14),
+        (7, 1, 1, 768, 7, 7),
     ] {
         for (kernel, tag) in [(None, ""), (Some(ConvKernel::Grouped), " grouped")] {
             v.push(conv_case(

@@ -231,7 +231,8 @@ fn grouped_and_depthwise_convs_match_cpu_twin() {
 
 /// The generated grouped kernels (`Dw`: conv_gen::DW_VARIANTS) against the CPU twin, the
 /// direct kernel and the grouped kernel they replace: every table entry (3x3 / 5x5 / 7x7,
-/// stride 2, dilation 2, vec4 and scalar stores), widths that are no multiple of the 16-pixel
+/// stride 2, dilation 2; vec4 loads and stores, vec4 loads and scalar stores, scalar loads and
+/// stores), widths that are no multiple of the 16-pixel
 /// block, heights no multiple of the row block, asymmetric pads, N = 2, groups = C, groups =
 /// C / 8 (8 channels per group), a channel multiplier, every epilogue, and channel runs split
 /// over several uniform blocks.
@@ -334,6 +335,48 @@ fn generated_grouped_kernels_match_cpu_twin() {
             w: [8, 1, 3, 3],
             op: conv(1, 1, [1; 4], 4, true),
         },
+        // Scalar input rows (W % 4 != 0: the 7- and 14-wide maps of the zoo's nets), every
+        // kernel size, stride 2, dilation 2, groups = C / 8.
+        Case {
+            x: [2, 6, 9, 14],
+            w: [6, 1, 3, 3],
+            op: with(conv(1, 1, [1, 1, 0, 2], 6, true), relu),
+        },
+        Case {
+            x: [1, 5, 14, 14],
+            w: [5, 1, 3, 3],
+            op: conv(2, 1, [1; 4], 5, true),
+        },
+        Case {
+            x: [1, 4, 7, 7],
+            w: [4, 1, 5, 5],
+            op: with(conv(1, 1, [2; 4], 4, true), relu),
+        },
+        Case {
+            x: [1, 4, 13, 13],
+            w: [4, 1, 5, 5],
+            op: conv(2, 1, [2; 4], 4, false),
+        },
+        Case {
+            x: [1, 3, 7, 7],
+            w: [3, 1, 7, 7],
+            op: conv(1, 1, [3; 4], 3, true),
+        },
+        Case {
+            x: [1, 3, 11, 11],
+            w: [3, 1, 3, 3],
+            op: conv(1, 2, [2; 4], 3, true),
+        },
+        Case {
+            x: [1, 2, 10, 9],
+            w: [2, 1, 5, 5],
+            op: conv(1, 2, [4, 4, 3, 4], 2, true),
+        },
+        Case {
+            x: [1, 16, 6, 10],
+            w: [16, 8, 3, 3],
+            op: conv(1, 1, [1; 4], 2, true),
+        },
         // 320 channels of 7x7 (13 weight vec4s each): two uniform blocks.
         Case {
             x: [1, 320, 5, 8],
@@ -358,7 +401,7 @@ fn generated_grouped_kernels_match_cpu_twin() {
         );
     }
     // Shapes the generated kernels do not take fall back to the grouped kernel: a left pad
-    // that is not "same", odd input widths, a stride without a table entry.
+    // that is not "same", a non-square kernel, a stride without a table entry.
     let fallbacks = [
         Case {
             x: [1, 4, 6, 8],
@@ -367,8 +410,8 @@ fn generated_grouped_kernels_match_cpu_twin() {
         },
         Case {
             x: [1, 4, 6, 9],
-            w: [4, 1, 3, 3],
-            op: conv(1, 1, [1; 4], 4, true),
+            w: [4, 1, 3, 5],
+            op: conv(1, 1, [1, 2, 1, 2], 4, true),
         },
         Case {
             x: [1, 4, 9, 12],
@@ -401,7 +444,7 @@ fn generated_grouped_kernels_match_cpu_twin() {
             activation,
             residual,
         };
-        for x in [[1, 8, 7, 16], [1, 8, 7, 12]] {
+        for x in [[1, 8, 7, 16], [1, 8, 7, 12], [1, 8, 5, 9]] {
             let c = Case {
                 x,
                 w: [8, 1, 3, 3],

@@ -5,9 +5,9 @@
 //!
 //! Kernel choice (`Conv2d::kernel_for`), made once in `prepare` from the attributes and shapes:
 //! - `groups > 1` (depthwise included) with a square kernel, stride and dilation of
-//!   `conv_gen::DW_VARIANTS` (3x3 / 5x5 / 7x7, stride 1 or 2, dilation 1 or 2), the "same"
-//!   left pad and W % 4 == 0 -> **dw** (`conv2d_dw_*`, generated): rows x 16 pixels of one
-//!   output channel per invocation, input rows read once per channel as vec4 windows, weights
+//!   `conv_gen::DW_VARIANTS` (3x3 / 5x5 / 7x7, stride 1 or 2, dilation 1 or 2) and the "same"
+//!   left pad -> **dw** (`conv2d_dw_*`, generated): rows x 16 (or 8) pixels of one output
+//!   channel per invocation, input rows read once per channel as vec4 (or scalar) windows, weights
 //!   in the uniform block; other grouped convs -> **grouped** (`conv2d_grouped.wgsl`): 4
 //!   output pixels per invocation, the channel uniform across the workgroup.
 //! - 3x3, stride 1, dilation 1, pad-left 1, W % 4 == 0, OW % 4 == 0 -> **k3** (`conv2d_k3`,
@@ -183,10 +183,10 @@ pub enum ConvKernel {
     K3sgL2,
     /// Unpadded 1x1 convs on adapters with 8-lane subgroups (conv2d_k1sg), else `Row8`.
     K1sg,
-    /// Grouped and depthwise convs (groups > 1) on vec4 input rows whose kernel size, stride,
-    /// dilation and "same" left pad have a generated kernel (`conv_gen::DW_VARIANTS`): rows x
-    /// 16 pixels of one output channel per invocation, windows loaded once as vec4s, weights
-    /// in the uniform block. Elsewhere `Grouped`.
+    /// Grouped and depthwise convs (groups > 1) whose kernel size, stride, dilation and "same"
+    /// left pad have a generated kernel (`conv_gen::DW_VARIANTS`): rows x 16 (8 on rows of W %
+    /// 4 != 0) pixels of one output channel per invocation, windows loaded once (vec4s where W
+    /// % 4 == 0), weights in the uniform block. Elsewhere `Grouped`.
     Dw,
     Grouped,
 }
@@ -446,15 +446,17 @@ impl Conv2d {
     }
 
     /// The generated grouped kernel for these shapes (`ConvKernel::Dw`), if one applies:
-    /// square kernel, stride and dilation of a table entry, its "same" left pad, input rows
-    /// of whole vec4s (the window loads), and one output channel's weights in a uniform block.
+    /// square kernel, stride and dilation of a table entry, its "same" left pad, and one output
+    /// channel's weights in a uniform block (vec4 or scalar loads and stores by the widths).
     fn dw_variant(&self, x: &[usize], w: &[usize]) -> Option<conv_gen::DwVariant> {
-        if self.groups < 2 || x.len() != 4 || w.len() != 4 || x[3] % 4 != 0 || w[2] != w[3] {
+        if self.groups < 2 || x.len() != 4 || w.len() != 4 || w[2] != w[3] {
             return None;
         }
         let [s, d] = [self.stride, self.dilation].map(|a| (a[0] == a[1]).then_some(a[0]));
         let out = self.output_shape(x, w).ok()?;
-        let v = conv_gen::DwVariant::find(w[2], s?, d?, self.pads[1], out[3] % 4 == 0)?;
+        let vin = x[3] % 4 == 0;
+        let mode = (vin, vin && out[3] % 4 == 0);
+        let v = conv_gen::DwVariant::find(w[2], s?, d?, self.pads[1], mode)?;
         (w[1] * v.nq() <= UNIFORM_WEIGHTS).then_some(v)
     }
 

@@ -306,6 +306,7 @@ fn stores(r: usize, p: usize, guard: &str) -> Lines {
 fn preamble(wg: usize) -> String {
     format!(
         "alias act_t = vec4<f32>;
+alias in_t = vec4<f32>;
 #include \"common/epilogue.wgsl\"
 override WG: u32 = {wg}u;
 #include \"common/conv_k3.wgsl\""
@@ -314,7 +315,8 @@ override WG: u32 = {wg}u;
 
 /// One generated grouped / depthwise kernel (`conv2d_dw*`): kernel size `k`, stride and
 /// dilation (both axes alike) and the block one invocation computes, `rows` x `px` output
-/// pixels of one output channel. `vstore`: vec4 stores (OW % 4 == 0), else scalar stores.
+/// pixels of one output channel. `vin`: input rows read as vec4 blocks (W % 4 == 0), else as
+/// scalars; `vstore`: vec4 stores (OW % 4 == 0), else scalar stores.
 ///
 /// Why this shape (lavapipe): a depthwise conv has only k x k multiply-adds per output, so the
 /// direct grouped kernel (4 pixels per invocation, one scalar load per tap and pixel) spends
@@ -329,6 +331,7 @@ pub(crate) struct DwVariant {
     pub dil: usize,
     pub rows: usize,
     pub px: usize,
+    pub vin: bool,
     pub vstore: bool,
 }
 
@@ -338,7 +341,7 @@ const fn dw(
     stride: usize,
     dil: usize,
     rows: usize,
-    vstore: bool,
+    (vin, vstore): (bool, bool),
 ) -> DwVariant {
     DwVariant {
         name,
@@ -346,41 +349,62 @@ const fn dw(
         stride,
         dil,
         rows,
-        px: 16,
+        // Scalar-input rows are the narrow maps (7 and 14 wide in the zoo's nets): 8 pixels.
+        px: if vin { 16 } else { 8 },
+        vin,
         vstore,
     }
 }
 
-/// Every generated grouped-conv kernel (the `_s` twins store scalars, for OW % 4 != 0):
-/// 3x3 / 5x5 / 7x7 at stride 1, 3x3 / 5x5 at stride 2 (MobileNet / EfficientNet
-/// downsampling), 3x3 / 5x5 at dilation 2 (the segmentation heads' dilated stages).
-/// 4 rows where the window is small (3x3), 2 elsewhere (LLVM compile time and registers).
-pub(crate) const DW_VARIANTS: [DwVariant; 14] = [
-    dw("conv2d_dw_k3", 3, 1, 1, 4, true),
-    dw("conv2d_dw_k3_s", 3, 1, 1, 4, false),
-    dw("conv2d_dw_k3s2", 3, 2, 1, 2, true),
-    dw("conv2d_dw_k3s2_s", 3, 2, 1, 2, false),
-    dw("conv2d_dw_k5", 5, 1, 1, 2, true),
-    dw("conv2d_dw_k5_s", 5, 1, 1, 2, false),
-    dw("conv2d_dw_k5s2", 5, 2, 1, 2, true),
-    dw("conv2d_dw_k5s2_s", 5, 2, 1, 2, false),
-    dw("conv2d_dw_k7", 7, 1, 1, 2, true),
-    dw("conv2d_dw_k7_s", 7, 1, 1, 2, false),
-    dw("conv2d_dw_k3d2", 3, 1, 2, 2, true),
-    dw("conv2d_dw_k3d2_s", 3, 1, 2, 2, false),
-    dw("conv2d_dw_k5d2", 5, 1, 2, 2, true),
-    dw("conv2d_dw_k5d2_s", 5, 1, 2, 2, false),
+/// (vin, vstore) of the three kinds of `DwVariant`.
+const V4: (bool, bool) = (true, true);
+const V4S: (bool, bool) = (true, false);
+const S: (bool, bool) = (false, false);
+
+/// Every generated grouped-conv kernel: 3x3 / 5x5 / 7x7 at stride 1, 3x3 / 5x5 at stride 2
+/// (MobileNet / EfficientNet downsampling), 3x3 / 5x5 at dilation 2 (the segmentation heads'
+/// dilated stages); each with vec4 input and stores, vec4 input and scalar stores (`_s`, OW %
+/// 4 != 0) and scalar input and stores (`_x`, W % 4 != 0). 4 rows where the window is small
+/// (3x3), 2 elsewhere (LLVM compile time and registers).
+pub(crate) const DW_VARIANTS: [DwVariant; 21] = [
+    dw("conv2d_dw_k3", 3, 1, 1, 4, V4),
+    dw("conv2d_dw_k3_s", 3, 1, 1, 4, V4S),
+    dw("conv2d_dw_k3_x", 3, 1, 1, 4, S),
+    dw("conv2d_dw_k3s2", 3, 2, 1, 2, V4),
+    dw("conv2d_dw_k3s2_s", 3, 2, 1, 2, V4S),
+    dw("conv2d_dw_k3s2_x", 3, 2, 1, 2, S),
+    dw("conv2d_dw_k5", 5, 1, 1, 2, V4),
+    dw("conv2d_dw_k5_s", 5, 1, 1, 2, V4S),
+    dw("conv2d_dw_k5_x", 5, 1, 1, 2, S),
+    dw("conv2d_dw_k5s2", 5, 2, 1, 2, V4),
+    dw("conv2d_dw_k5s2_s", 5, 2, 1, 2, V4S),
+    dw("conv2d_dw_k5s2_x", 5, 2, 1, 2, S),
+    dw("conv2d_dw_k7", 7, 1, 1, 2, V4),
+    dw("conv2d_dw_k7_s", 7, 1, 1, 2, V4S),
+    dw("conv2d_dw_k7_x", 7, 1, 1, 2, S),
+    dw("conv2d_dw_k3d2", 3, 1, 2, 2, V4),
+    dw("conv2d_dw_k3d2_s", 3, 1, 2, 2, V4S),
+    dw("conv2d_dw_k3d2_x", 3, 1, 2, 2, S),
+    dw("conv2d_dw_k5d2", 5, 1, 2, 2, V4),
+    dw("conv2d_dw_k5d2_s", 5, 1, 2, 2, V4S),
+    dw("conv2d_dw_k5d2_x", 5, 1, 2, 2, S),
 ];
 
 impl DwVariant {
     /// The table's kernel for these attributes, if any (`pl` must be the "same" pad-left
     /// dil (k - 1) / 2: the window's columns are compile-time constants).
-    pub fn find(k: usize, stride: usize, dil: usize, pl: usize, vstore: bool) -> Option<Self> {
+    pub fn find(
+        k: usize,
+        stride: usize,
+        dil: usize,
+        pl: usize,
+        (vin, vstore): (bool, bool),
+    ) -> Option<Self> {
         DW_VARIANTS.iter().copied().find(|v| {
             v.k == k
                 && v.stride == stride
                 && v.dil == dil
-                && v.vstore == vstore
+                && (v.vin, v.vstore) == (vin, vstore)
                 && pl == dil * (k - 1) / 2
         })
     }
@@ -395,21 +419,29 @@ impl DwVariant {
         Shader::composed(self.name, move || self.wgsl(), crate::ops::wgsl_parts)
     }
 
-    /// Left pad, halo blocks before the window's first column, and the window's vec4 count.
-    fn window(&self) -> (usize, usize, usize) {
+    /// Left pad, columns before the window's first column (`4 hb` with vec4 input, else the
+    /// pad itself), the elements (vec4s or scalars) of a window, and the column of output pixel
+    /// j's tap kx in the window.
+    fn window(&self) -> (usize, usize, usize, impl Fn(usize, usize) -> usize) {
         let (k, s, d, p) = (self.k, self.stride, self.dil, self.px);
         let pl = d * (k - 1) / 2;
-        let hb = pl.div_ceil(4);
-        // last column read: s (P - 1) + d (k - 1) - pl, relative to the window start 4 hb
-        let last = s * (p - 1) + d * (k - 1) + 4 * hb - pl;
-        (pl, hb, last / 4 + 1)
+        let halo = if self.vin { 4 * pl.div_ceil(4) } else { pl };
+        let col = move |j: usize, kx: usize| s * j + d * kx + halo - pl;
+        let last = col(p - 1, k - 1);
+        let n = if self.vin { last / 4 + 1 } else { last + 1 };
+        (pl, halo, n, col)
     }
 
     /// The kernel's WGSL.
     pub fn wgsl(&self) -> String {
         let (k, s, d, r, p) = (self.k, self.stride, self.dil, self.rows, self.px);
         let name = self.name;
-        let (pl, hb, nv) = self.window();
+        let (pl, halo, nv, col) = self.window();
+        let (ein, b0, w4, what) = if self.vin {
+            ("vec4<f32>", format!("{s}u * ox / 4u - {}u", halo / 4), "p.w / 4u", "vec4")
+        } else {
+            ("f32", format!("{s}u * ox - {halo}u"), "p.w", "scalar")
+        };
         let nq = self.nq();
         let nr = s * (r - 1) + d * (k - 1) + 1;
         let (elem, store) = if self.vstore {
@@ -421,14 +453,15 @@ impl DwVariant {
         o.w(format!(
             "// {name}: generated by src/ops/conv_gen.rs (k {k}, stride {s}, dilation {d}, rows {r}, px {p});
 // edit the generator.
-// Grouped / depthwise {k}x{k} convolution, stride {s}, dilation {d}, pad-left {pl}, W % 4 == 0,
-// {store} stores. Each invocation computes {r} output row(s) x {p} consecutive pixels of one
+// Grouped / depthwise {k}x{k} convolution, stride {s}, dilation {d}, pad-left {pl}, {what}
+// input loads, {store} stores. Each invocation computes {r} output row(s) x {p} consecutive pixels of one
 // output channel. Per input channel of its group it reads the {k}x{k} weights once ({nq} vec4s
 // of the uniform block: gathers on lavapipe, where a storage load is a per-lane loop) and each
-// of the {nr} input rows' {nv}-vec4 window from column {s} ox - {hw} once, reusing it for every
-// tap and output row it feeds. See docs/performance.md.
+// of the {nr} input rows' {nv}-element window from column {s} ox - {halo} once, reusing it for
+// every tap and output row it feeds. See docs/performance.md.
 
 alias act_t = {elem};
+alias in_t = {ein};
 #include \"common/epilogue.wgsl\"
 override WG: u32 = 16u;
 #include \"common/conv_k3.wgsl\"
@@ -449,10 +482,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let co = p.cb0 + cl;
     let oy = (pix / p.owb) * {r}u;
     let ox = (pix % p.owb) * {p}u;
-    let w4 = p.w / 4u;
-    let b0 = {s}u * ox / 4u - {hb}u; // the window's first block (wraps at the left edge)
+    let w4 = {w4}; // row length in input elements
+    let b0 = {b0}; // the window's first element (wraps at the left edge)
     let cg = (co / p.cm) * p.ncin; // the group's first input channel",
-            hw = 4 * hb,
             r1 = r - 1,
         ));
         for r_ in 0..r {
@@ -487,14 +519,16 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             for (orow, ky) in uses {
                 for j in 0..p {
                     for kx in 0..k {
-                        let c = s * j + d * kx + 4 * hb - pl;
-                        let t = ky * k + kx;
+                        let (c, t) = (col(j, kx), ky * k + kx);
+                        let v = if self.vin {
+                            format!("v{}.{}", c / 4, COMP[c % 4])
+                        } else {
+                            format!("v{c}")
+                        };
                         o.w(format!(
-                            "            a{orow}_{j} = a{orow}_{j} + q{}.{} * v{}.{};",
+                            "            a{orow}_{j} = a{orow}_{j} + q{}.{} * {v};",
                             t / 4,
                             COMP[t % 4],
-                            c / 4,
-                            COMP[c % 4]
                         ));
                     }
                 }
