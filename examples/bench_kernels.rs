@@ -329,19 +329,16 @@ fn user_conv_cases(ctx: &Context) -> Vec<Case> {
     }
     // 1x1 convs and the matmul kernel on the same product.
     for (cin, cout, hw) in [(16, 96, 56), (96, 24, 56), (240, 40, 28), (64, 64, 128)] {
-        for (kernel, tag) in [(None, ""), (Some(ConvKernel::K1sgL2), " l2")] {
-            v.push(conv_case(
-                ctx,
-                &format!("user 1x1 {cin}->{cout}{tag}"),
-                [1, cin, hw, hw],
-                [cout, cin, 1, 1],
-                Conv2d {
-                    bias: true,
-                    kernel,
-                    ..Default::default()
-                },
-            ));
-        }
+        v.push(conv_case(
+            ctx,
+            &format!("user 1x1 {cin}->{cout}"),
+            [1, cin, hw, hw],
+            [cout, cin, 1, 1],
+            Conv2d {
+                bias: true,
+                ..Default::default()
+            },
+        ));
         let m = hw * hw;
         v.push(Case {
             name: format!("user matmul [{m}, {cin}] x [{cin}, {cout}]"),

@@ -49,9 +49,7 @@ fn choices_are_recorded_and_honoured() {
     for (key, v) in &map {
         assert!(key.starts_with(&ctx.describe()), "{key}");
         assert!(
-            [
-                "K3sg", "K3sgL2", "K3", "Row8", "K3s2sg", "K3s2", "K1sg", "K1sgL2", "Dw", "Grouped",
-            ].contains(&v.as_str()),
+            ["K3sg", "K3sgL2", "K3", "Row8", "K3s2sg", "K3s2", "K1sg"].contains(&v.as_str()),
             "{key}: {v}"
         );
     }

@@ -679,21 +679,12 @@ fn subgroup_1x1_matches_cpu_twin_and_row8() {
                 ConvKernel::K1sg,
                 "x{x:?} w{w:?}"
             );
-            let l2 = Conv2d {
-                kernel: Some(ConvKernel::K1sgL2),
-                ..op.clone()
-            };
-            assert_eq!(l2.kernel_on(&ctx, &x, &w), ConvKernel::K1sgL2);
         }
         check(
             &ctx,
             &mut rng,
             &Case { x, w, op },
-            &[
-                Some(ConvKernel::K1sg),
-                Some(ConvKernel::K1sgL2),
-                Some(ConvKernel::Row8),
-            ],
+            &[Some(ConvKernel::K1sg), Some(ConvKernel::Row8)],
         );
     }
 }

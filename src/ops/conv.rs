@@ -183,9 +183,6 @@ pub enum ConvKernel {
     K3sgL2,
     /// Unpadded 1x1 convs on adapters with 8-lane subgroups (conv2d_k1sg), else `Row8`.
     K1sg,
-    /// `K1sg` with 2 output-channel blocks x 4 pixel groups per subgroup (conv2d_k1sg_l2): no
-    /// idle lanes where Cout % 16 == 8 (an autotune candidate).
-    K1sgL2,
     /// Grouped and depthwise convs (groups > 1) whose kernel size, stride, dilation and "same"
     /// left pad have a generated kernel (`conv_gen::DW_VARIANTS`): rows x 16 (8 on rows of W %
     /// 4 != 0) pixels of one output channel per invocation, windows loaded once (vec4s where W
@@ -307,7 +304,6 @@ impl ConvKernel {
             ConvKernel::K3sgL2 => conv_gen::K3SG_L2,
             ConvKernel::K3s2sg => conv_gen::K3S2SG,
             ConvKernel::K1sg => conv_gen::K1SG,
-            ConvKernel::K1sgL2 => conv_gen::K1SG_L2,
             _ => return None,
         })
     }
@@ -419,12 +415,12 @@ impl Conv2d {
             ConvKernel::K3s2 if sg && self.kernel != Some(ConvKernel::K3s2) => ConvKernel::K3s2sg,
             ConvKernel::Row8
                 if sg
-                    && self.kernel.is_none_or(|k| k == ConvKernel::K1sg || k == ConvKernel::K1sgL2)
+                    && self.kernel.is_none_or(|k| k == ConvKernel::K1sg)
                     && w[2] == 1
                     && w[3] == 1
                     && self.pads == [0; 4] =>
             {
-                self.kernel.unwrap_or(ConvKernel::K1sg)
+                ConvKernel::K1sg
             }
             k => k,
         }
@@ -800,7 +796,7 @@ impl Op for Conv2d {
             // compile on a machine's first load (docs/performance.md "Cold start").
             K3sg => &[K3sg, K3sgL2, K3],
             K3s2sg => &[K3s2sg, K3s2],
-            K1sg => &[K1sg, K1sgL2, Row8],
+            K1sg => &[K1sg, Row8],
             // The grouped kernel stays a candidate: where the group has many input channels
             // (few groups) its per-channel loop may win.
             Dw => &[Dw, Grouped],

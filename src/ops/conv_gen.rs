@@ -47,11 +47,7 @@ pub(crate) const K3SG16: ConvVariant = v("conv2d_k3sg16", 2, 16, 4, 1, 3);
 pub(crate) const K3SG_L2: ConvVariant = v("conv2d_k3sg_l2", 2, 16, 2, 1, 3);
 pub(crate) const K3S2SG: ConvVariant = v("conv2d_k3s2sg", 2, 16, 4, 2, 3);
 pub(crate) const K1SG: ConvVariant = v("conv2d_k1sg", 2, 16, 4, 1, 1);
-/// 2 blocks x 4 pixel groups: output channel counts of 8 (mod 16), e.g. MobileNet's 1x1
-/// projections to 24 or 40 channels, fill every lane.
-pub(crate) const K1SG_L2: ConvVariant = v("conv2d_k1sg_l2", 2, 16, 2, 1, 1);
-pub(crate) const VARIANTS: [ConvVariant; 8] =
-    [K3, K3S2, K3SG, K3SG16, K3SG_L2, K3S2SG, K1SG, K1SG_L2];
+pub(crate) const VARIANTS: [ConvVariant; 7] = [K3, K3S2, K3SG, K3SG16, K3SG_L2, K3S2SG, K1SG];
 
 const fn v(
     name: &'static str,
