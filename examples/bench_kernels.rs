@@ -340,6 +340,16 @@ fn user_conv_cases(ctx: &Context) -> Vec<Case> {
             },
         ));
         let m = hw * hw;
+        // The conv's own orientation (NCHW, N = 1): W [Cout, Cin] x X [Cin, HW], bias per row.
+        v.push(Case {
+            name: format!("user matmul [{cout}, {cin}] x [{cin}, {m}] + bias [{cout}, 1]"),
+            op: Box::new(MatMul {
+                bias: true,
+                ..Default::default()
+            }),
+            inputs: vec![vec![cout, cin], vec![cin, m], vec![cout, 1]],
+            flops: 2.0 * (m * cin * cout) as f64,
+        });
         v.push(Case {
             name: format!("user matmul [{m}, {cin}] x [{cin}, {cout}]"),
             op: Box::new(MatMul::default()),
