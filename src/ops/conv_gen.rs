@@ -364,8 +364,9 @@ const S: (bool, bool) = (false, false);
 /// Every generated grouped-conv kernel: 3x3 / 5x5 / 7x7 at stride 1, 3x3 / 5x5 at stride 2
 /// (MobileNet / EfficientNet downsampling), 3x3 / 5x5 at dilation 2 (the segmentation heads'
 /// dilated stages); each with vec4 input and stores, vec4 input and scalar stores (`_s`, OW %
-/// 4 != 0) and scalar input and stores (`_x`, W % 4 != 0). 4 rows where the window is small
-/// (3x3), 2 elsewhere (LLVM compile time and registers).
+/// 4 != 0) and scalar input and stores (`_x`, W % 4 != 0). 4 output rows at stride 1 and
+/// dilation 1 (the input rows a block reads, (rows + k - 1) / rows per output row, are its
+/// loads), 2 at stride or dilation 2 (LLVM compile time and registers).
 pub(crate) const DW_VARIANTS: [DwVariant; 21] = [
     dw("conv2d_dw_k3", 3, 1, 1, 4, V4),
     dw("conv2d_dw_k3_s", 3, 1, 1, 4, V4S),
@@ -373,15 +374,15 @@ pub(crate) const DW_VARIANTS: [DwVariant; 21] = [
     dw("conv2d_dw_k3s2", 3, 2, 1, 2, V4),
     dw("conv2d_dw_k3s2_s", 3, 2, 1, 2, V4S),
     dw("conv2d_dw_k3s2_x", 3, 2, 1, 2, S),
-    dw("conv2d_dw_k5", 5, 1, 1, 2, V4),
-    dw("conv2d_dw_k5_s", 5, 1, 1, 2, V4S),
-    dw("conv2d_dw_k5_x", 5, 1, 1, 2, S),
+    dw("conv2d_dw_k5", 5, 1, 1, 4, V4),
+    dw("conv2d_dw_k5_s", 5, 1, 1, 4, V4S),
+    dw("conv2d_dw_k5_x", 5, 1, 1, 4, S),
     dw("conv2d_dw_k5s2", 5, 2, 1, 2, V4),
     dw("conv2d_dw_k5s2_s", 5, 2, 1, 2, V4S),
     dw("conv2d_dw_k5s2_x", 5, 2, 1, 2, S),
-    dw("conv2d_dw_k7", 7, 1, 1, 2, V4),
-    dw("conv2d_dw_k7_s", 7, 1, 1, 2, V4S),
-    dw("conv2d_dw_k7_x", 7, 1, 1, 2, S),
+    dw("conv2d_dw_k7", 7, 1, 1, 4, V4),
+    dw("conv2d_dw_k7_s", 7, 1, 1, 4, V4S),
+    dw("conv2d_dw_k7_x", 7, 1, 1, 4, S),
     dw("conv2d_dw_k3d2", 3, 1, 2, 2, V4),
     dw("conv2d_dw_k3d2_s", 3, 1, 2, 2, V4S),
     dw("conv2d_dw_k3d2_x", 3, 1, 2, 2, S),
