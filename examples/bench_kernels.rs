@@ -318,7 +318,13 @@ fn user_conv_cases(ctx: &Context) -> Vec<Case> {
         ));
     }
     // Small-channel dense 3x3 convs at the camera resolution.
-    for (cin, cout, s) in [(10, 16, 1), (3, 16, 2), (16, 16, 1), (16, 24, 1), (24, 16, 1)] {
+    for (cin, cout, s) in [
+        (10, 16, 1),
+        (3, 16, 2),
+        (16, 16, 1),
+        (16, 24, 1),
+        (24, 16, 1),
+    ] {
         v.push(conv_case(
             ctx,
             &format!("user small {cin}->{cout} s{s}"),

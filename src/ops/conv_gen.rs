@@ -439,7 +439,12 @@ impl DwVariant {
         let name = self.name;
         let (pl, halo, nv, col) = self.window();
         let (ein, b0, w4, what) = if self.vin {
-            ("vec4<f32>", format!("{s}u * ox / 4u - {}u", halo / 4), "p.w / 4u", "vec4")
+            (
+                "vec4<f32>",
+                format!("{s}u * ox / 4u - {}u", halo / 4),
+                "p.w / 4u",
+                "vec4",
+            )
         } else {
             ("f32", format!("{s}u * ox - {halo}u"), "p.w", "scalar")
         };
@@ -545,7 +550,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             o.w(format!("    let okr{r_} = oy + {r_}u < p.oh;"));
             if self.vstore {
                 for q in 0..p / 4 {
-                    let vals: Vec<String> = (0..4).map(|e| format!("a{r_}_{}", 4 * q + e)).collect();
+                    let vals: Vec<String> =
+                        (0..4).map(|e| format!("a{r_}_{}", 4 * q + e)).collect();
                     o.w(format!(
                         "    put(base{r_} / 4u + {q}u, okr{r_} && ox + {}u < p.ow, vec4<f32>({}), bv);",
                         4 * q,
