@@ -670,16 +670,23 @@ impl Op for Conv2d {
                 &[("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)],
             )?;
             let wt = ctx.download(w)?;
-            let geo = DwGeometry {
+            let geo = UniformGeometry {
                 xs,
                 os,
                 pt: self.pads[0],
                 alpha,
                 beta,
                 wg,
-                groups: self.groups,
+                shape: UniformShape {
+                    rows: v.rows,
+                    px: v.px,
+                    cbg: 1,
+                    subgroup: false,
+                },
+                kernel,
             };
-            let dispatches = dw_dispatches(ctx, &pipe, [x, &bias, resid, y], &wt, &geo, v)?;
+            let bufs = [x, &bias, resid, y];
+            let dispatches = dw_dispatches(ctx, &pipe, bufs, &wt, &geo, v, self.groups)?;
             return Ok(Prepared { dispatches, keep });
         }
         if let Some(shape) = kernel.uniform_shape(os[3]) {
@@ -951,25 +958,14 @@ fn row8_dispatches(
             xs[0] as u32 * groups as u32 * chunks
         };
         let header = Row8Params {
-            n: xs[0] as u32,
-            cin: cin as u32,
-            h: xs[2] as u32,
-            w: xs[3] as u32,
-            cout: cout as u32,
-            oh: os[2] as u32,
-            ow: os[3] as u32,
-            pt: g.pt as u32,
             blocks: if subgroup { blocks } else { groups } as u32,
             chunks: if subgroup { groups as u32 } else { chunks },
             total,
             owb,
             cb0: cb0 as u32,
-            alpha: g.alpha,
-            beta: g.beta,
-            cm: 0,
             ci0: ci0 as u32,
             ncin: ncin as u32,
-            _p: [0; 2],
+            ..g.header(cout)
         };
         // wt[((cbl * ncin + ci) * kh + ky) * kw + kx][lane] = w[4 (cb0 + cbl) + lane, ci0 + ci, ky, kx]
         let mut packed = vec![0f32; UNIFORM_WEIGHTS * 4];
@@ -986,8 +982,6 @@ fn row8_dispatches(
                 }
             }
         }
-        let mut bytes = params_bytes(&header);
-        bytes.extend_from_slice(bytemuck::cast_slice(&packed));
         let label = if ncin < cin {
             format!(
                 "Conv {:?} {kh}x{kw} co {}..{} ci {ci0}..{}",
@@ -1004,27 +998,56 @@ fn row8_dispatches(
                 ((cb0 + blocks) * 4).min(cout)
             )
         };
-        out.push(ctx.dispatch(
+        let groups = if flat { total.div_ceil(g.wg) } else { total };
+        out.push(uniform_dispatch(
+            ctx,
             label,
             pipe,
-            &[x, bias, resid, y],
-            &bytes,
-            grid(if flat { total.div_ceil(g.wg) } else { total }),
+            [x, bias, resid, y],
+            &header,
+            &packed,
+            groups,
         )?);
         cb0 += blocks;
     }
     Ok(out)
 }
 
-/// Shapes and launch geometry of the generated grouped kernels' dispatches.
-struct DwGeometry {
-    xs: [usize; 4],
-    os: [usize; 4],
-    pt: usize,
-    alpha: f32,
-    beta: f32,
-    wg: u32,
-    groups: usize,
+impl UniformGeometry {
+    /// The uniform block's header fields that only depend on the shapes (the per-dispatch
+    /// ones zero).
+    fn header(&self, cout: usize) -> Row8Params {
+        let (xs, os) = (self.xs, self.os);
+        Row8Params {
+            n: xs[0] as u32,
+            cin: xs[1] as u32,
+            h: xs[2] as u32,
+            w: xs[3] as u32,
+            cout: cout as u32,
+            oh: os[2] as u32,
+            ow: os[3] as u32,
+            pt: self.pt as u32,
+            alpha: self.alpha,
+            beta: self.beta,
+            ..Default::default()
+        }
+    }
+}
+
+/// One dispatch of a uniform-weight kernel: the header, then the packed weight vec4s, as its
+/// uniform block.
+fn uniform_dispatch(
+    ctx: &Context,
+    label: String,
+    pipe: &Arc<Pipeline>,
+    bufs: [&GpuTensor; 4],
+    header: &Row8Params,
+    packed: &[f32],
+    groups: u32,
+) -> Result<crate::gpu::Dispatch> {
+    let mut bytes = params_bytes(header);
+    bytes.extend_from_slice(bytemuck::cast_slice(packed));
+    ctx.dispatch(label, pipe, &bufs, &bytes, grid(groups))
 }
 
 /// The `Dw` kernels' dispatches: output channels split into runs whose weights (the group's
@@ -1036,8 +1059,9 @@ fn dw_dispatches(
     pipe: &Arc<Pipeline>,
     [x, bias, resid, y]: [&GpuTensor; 4],
     wt: &Tensor,
-    g: &DwGeometry,
+    g: &UniformGeometry,
     v: conv_gen::DwVariant,
+    groups: usize,
 ) -> Result<Vec<crate::gpu::Dispatch>> {
     let [cout, cin_g, kh, kw] = dims4(&wt.shape, "Conv", "w")?;
     let (xs, os) = (g.xs, g.os);
@@ -1052,25 +1076,13 @@ fn dw_dispatches(
         let nc = run.min(cout - c0);
         let total = xs[0] as u32 * nc as u32 * pix_blocks;
         let header = Row8Params {
-            n: xs[0] as u32,
-            cin: xs[1] as u32,
-            h: xs[2] as u32,
-            w: xs[3] as u32,
-            cout: cout as u32,
-            oh: os[2] as u32,
-            ow: os[3] as u32,
-            pt: g.pt as u32,
             blocks: nc as u32,
-            chunks: 0,
             total,
             owb,
             cb0: c0 as u32,
-            alpha: g.alpha,
-            beta: g.beta,
-            cm: (cout / g.groups) as u32,
-            ci0: 0,
+            cm: (cout / groups) as u32,
             ncin: cin_g as u32,
-            _p: [0; 2],
+            ..g.header(cout)
         };
         let mut packed = vec![0f32; UNIFORM_WEIGHTS * 4];
         for cl in 0..nc {
@@ -1080,14 +1092,14 @@ fn dw_dispatches(
                 packed[dst..dst + taps].copy_from_slice(src);
             }
         }
-        let mut bytes = params_bytes(&header);
-        bytes.extend_from_slice(bytemuck::cast_slice(&packed));
-        out.push(ctx.dispatch(
+        out.push(uniform_dispatch(
+            ctx,
             format!("Conv Dw {kh}x{kw} co {c0}..{}", c0 + nc),
             pipe,
-            &[x, bias, resid, y],
-            &bytes,
-            grid(total.div_ceil(g.wg)),
+            [x, bias, resid, y],
+            &header,
+            &packed,
+            total.div_ceil(g.wg),
         )?);
         c0 += nc;
     }

@@ -159,26 +159,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 
 {pre}
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {{
-    // One invocation per (n, channel block, pixel block), pixel blocks fastest; `total` counts
-    // invocations. Lanes may span channel blocks (their weight gathers are per lane anyway), so
-    // small maps still fill the SIMD lanes.
-    let t = (wid.x + wid.y * nwg.x) * WG + lid;
-    if (t >= p.total) {{ return; }}
-    let rows = (p.oh + {r1}u) / {r}u;
-    let per = rows * p.owb;
-    let pix = t % per;
-    let cbl = (t / per) % p.blocks;
-    let n = t / (per * p.blocks);
-    let oy = (pix / p.owb) * {r}u;
-    let ox = (pix % p.owb) * {p}u;
+{entry}
+    // Lanes may span channel blocks (their weight gathers are per lane anyway), so small maps
+    // still fill the SIMD lanes.
     let w4 = p.w / 4u;
     let b0 = {s}u * ox / 4u - 1u; // window block of column {s} ox - 4 (wraps at the left edge)",
                 rp = r * p,
                 pre = preamble(64),
-                r1 = r - 1,
+                entry = flat_entry(r, p),
             ));
         }
         for r_ in 0..r {
@@ -299,6 +287,27 @@ fn stores(r: usize, p: usize, guard: &str) -> Lines {
         o.w("    }");
     }
     o
+}
+
+/// The entry point of the kernels with one invocation per work item (the plain k3 kernels and
+/// the grouped ones): (n, channel slot `cbl` of p.blocks, block of `r` rows x `p` pixels),
+/// pixel blocks fastest; p.total counts invocations.
+fn flat_entry(r: usize, p: usize) -> String {
+    format!(
+        "@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {{
+    let t = (wid.x + wid.y * nwg.x) * WG + lid;
+    if (t >= p.total) {{ return; }}
+    let rows = (p.oh + {r1}u) / {r}u;
+    let per = rows * p.owb;
+    let pix = t % per;
+    let cbl = (t / per) % p.blocks;
+    let n = t / (per * p.blocks);
+    let oy = (pix / p.owb) * {r}u;
+    let ox = (pix % p.owb) * {p}u;",
+        r1 = r - 1
+    )
 }
 
 /// The shared part (common/conv_k3.wgsl: uniform block, bindings, store epilogue, row
@@ -472,26 +481,14 @@ alias in_t = {ein};
 override WG: u32 = 16u;
 #include \"common/conv_k3.wgsl\"
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {{
-    // One invocation per (n, output channel, pixel block), pixel blocks fastest, so the lanes
-    // of a SIMD vector mostly share a channel. p.blocks: output channels in this dispatch
-    // (from p.cb0), p.ncin / p.cm: input / output channels per group.
-    let t = (wid.x + wid.y * nwg.x) * WG + lid;
-    if (t >= p.total) {{ return; }}
-    let rows = (p.oh + {r1}u) / {r}u;
-    let per = rows * p.owb;
-    let pix = t % per;
-    let cl = (t / per) % p.blocks;
-    let n = t / (per * p.blocks);
-    let co = p.cb0 + cl;
-    let oy = (pix / p.owb) * {r}u;
-    let ox = (pix % p.owb) * {p}u;
+{entry}
+    // cbl: an output channel here (p.blocks of them in this dispatch, from p.cb0), so the
+    // lanes of a SIMD vector mostly share one; p.ncin / p.cm: input / output channels per group.
+    let co = p.cb0 + cbl;
     let w4 = {w4}; // row length in input elements
     let b0 = {b0}; // the window's first element (wraps at the left edge)
     let cg = (co / p.cm) * p.ncin; // the group's first input channel",
-            r1 = r - 1,
+            entry = flat_entry(r, p),
         ));
         for r_ in 0..r {
             for j in 0..p {
@@ -500,7 +497,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         }
         o.w("    for (var ci = 0u; ci < p.ncin; ci++) {");
         o.w("        let plane = (n * p.cin + cg + ci) * p.h * w4;");
-        o.w(format!("        let wb = (cl * p.ncin + ci) * {nq}u;"));
+        o.w(format!("        let wb = (cbl * p.ncin + ci) * {nq}u;"));
         for q in 0..nq {
             o.w(format!("        let q{q} = p.wt[wb + {q}u];"));
         }
