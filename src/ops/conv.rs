@@ -663,6 +663,16 @@ impl Op for Conv2d {
         };
         let kernel = self.kernel_on(ctx, &x.shape, &w.shape);
         let wg = workgroup(ctx);
+        let geometry = |shape| UniformGeometry {
+            xs,
+            os,
+            pt: self.pads[0],
+            alpha,
+            beta,
+            wg,
+            shape,
+            kernel,
+        };
         if let (ConvKernel::Dw, Some(v)) = (kernel, self.dw_variant(&x.shape, &w.shape)) {
             let pipe = ctx.pipeline(
                 &v.shader(),
@@ -670,23 +680,14 @@ impl Op for Conv2d {
                 &[("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)],
             )?;
             let wt = ctx.download(w)?;
-            let geo = UniformGeometry {
-                xs,
-                os,
-                pt: self.pads[0],
-                alpha,
-                beta,
-                wg,
-                shape: UniformShape {
-                    rows: v.rows,
-                    px: v.px,
-                    cbg: 1,
-                    subgroup: false,
-                },
-                kernel,
-            };
+            let geo = geometry(UniformShape {
+                rows: v.rows,
+                px: v.px,
+                cbg: 1,
+                subgroup: false,
+            });
             let bufs = [x, &bias, resid, y];
-            let dispatches = dw_dispatches(ctx, &pipe, bufs, &wt, &geo, v, self.groups)?;
+            let dispatches = dw_dispatches((ctx, &pipe), v, &geo, self.groups, bufs, &wt)?;
             return Ok(Prepared { dispatches, keep });
         }
         if let Some(shape) = kernel.uniform_shape(os[3]) {
@@ -695,16 +696,7 @@ impl Op for Conv2d {
                 Error::invalid("Conv", format!("{kernel:?}: the weights {ws:?} do not fit"))
             })?;
             let wt = ctx.download(w)?;
-            let geo = UniformGeometry {
-                xs,
-                os,
-                pt: self.pads[0],
-                alpha,
-                beta,
-                wg,
-                shape,
-                kernel,
-            };
+            let geo = geometry(shape);
             let pipe = |act, res| {
                 conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1], os[3])
             };
@@ -1055,13 +1047,12 @@ fn uniform_dispatch(
 /// once by the caller) are packed on the CPU, once: wt[(cl * cin_g + ci) * nq + t / 4][t % 4]
 /// = w[c0 + cl, ci, t / k, t % k].
 fn dw_dispatches(
-    ctx: &Context,
-    pipe: &Arc<Pipeline>,
+    (ctx, pipe): (&Context, &Arc<Pipeline>),
+    v: conv_gen::DwVariant,
+    g: &UniformGeometry,
+    groups: usize,
     [x, bias, resid, y]: [&GpuTensor; 4],
     wt: &Tensor,
-    g: &UniformGeometry,
-    v: conv_gen::DwVariant,
-    groups: usize,
 ) -> Result<Vec<crate::gpu::Dispatch>> {
     let [cout, cin_g, kh, kw] = dims4(&wt.shape, "Conv", "w")?;
     let (xs, os) = (g.xs, g.os);

@@ -169,12 +169,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
                 entry = flat_entry(r, p),
             ));
         }
-        for r_ in 0..r {
-            for j in 0..p {
-                o.w(format!("    var a{r_}_{j} = vec4<f32>(0.0);"));
-            }
-        }
-        o.w("    for (var ci = 0u; ci < p.ncin; ci++) {");
+        accumulators(&mut o, r, p, "vec4<f32>(0.0)");
         o.w("        let plane = (n * p.cin + p.ci0 + ci) * p.h * w4;");
         o.w(format!(
             "        let wb = (cbl * p.ncin + ci) * {}u;",
@@ -287,6 +282,17 @@ fn stores(r: usize, p: usize, guard: &str) -> Lines {
         o.w("    }");
     }
     o
+}
+
+/// The accumulators a<row>_<pixel> of `r` rows x `p` pixels, set to `zero`, and the head of the
+/// loop over the input channels of this dispatch.
+fn accumulators(o: &mut Lines, r: usize, p: usize, zero: &str) {
+    for r_ in 0..r {
+        for j in 0..p {
+            o.w(format!("    var a{r_}_{j} = {zero};"));
+        }
+    }
+    o.w("    for (var ci = 0u; ci < p.ncin; ci++) {");
 }
 
 /// The entry point of the kernels with one invocation per work item (the plain k3 kernels and
@@ -490,12 +496,7 @@ override WG: u32 = 16u;
     let cg = (co / p.cm) * p.ncin; // the group's first input channel",
             entry = flat_entry(r, p),
         ));
-        for r_ in 0..r {
-            for j in 0..p {
-                o.w(format!("    var a{r_}_{j} = 0.0;"));
-            }
-        }
-        o.w("    for (var ci = 0u; ci < p.ncin; ci++) {");
+        accumulators(&mut o, r, p, "0.0");
         o.w("        let plane = (n * p.cin + cg + ci) * p.h * w4;");
         o.w(format!("        let wb = (cbl * p.ncin + ci) * {nq}u;"));
         for q in 0..nq {
