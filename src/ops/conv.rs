@@ -34,7 +34,7 @@
 //! (`ctx.is_cpu()`, `workgroup`).
 //!
 //! Weights must hold their values when `prepare` is called: the tiled kernel packs them then (on
-//! the GPU) and the k3 / row8 kernels read them back once to build their uniform blocks.
+//! the GPU) and the k3 / row8 / dw kernels read them back once to build their uniform blocks.
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context, Pipeline};
