@@ -159,34 +159,17 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 
 {pre}
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {{
-    // One invocation per (n, channel block, pixel block), pixel blocks fastest; `total` counts
-    // invocations. Lanes may span channel blocks (their weight gathers are per lane anyway), so
-    // small maps still fill the SIMD lanes.
-    let t = (wid.x + wid.y * nwg.x) * WG + lid;
-    if (t >= p.total) {{ return; }}
-    let rows = (p.oh + {r1}u) / {r}u;
-    let per = rows * p.owb;
-    let pix = t % per;
-    let cbl = (t / per) % p.blocks;
-    let n = t / (per * p.blocks);
-    let oy = (pix / p.owb) * {r}u;
-    let ox = (pix % p.owb) * {p}u;
+{entry}
+    // Lanes may span channel blocks (their weight gathers are per lane anyway), so small maps
+    // still fill the SIMD lanes.
     let w4 = p.w / 4u;
     let b0 = {s}u * ox / 4u - 1u; // window block of column {s} ox - 4 (wraps at the left edge)",
                 rp = r * p,
                 pre = preamble(64),
-                r1 = r - 1,
+                entry = flat_entry(r, p),
             ));
         }
-        for r_ in 0..r {
-            for j in 0..p {
-                o.w(format!("    var a{r_}_{j} = vec4<f32>(0.0);"));
-            }
-        }
-        o.w("    for (var ci = 0u; ci < p.ncin; ci++) {");
+        accumulators(&mut o, r, p, "vec4<f32>(0.0)");
         o.w("        let plane = (n * p.cin + p.ci0 + ci) * p.h * w4;");
         o.w(format!(
             "        let wb = (cbl * p.ncin + ci) * {}u;",
@@ -301,13 +284,287 @@ fn stores(r: usize, p: usize, guard: &str) -> Lines {
     o
 }
 
+/// The accumulators a<row>_<pixel> of `r` rows x `p` pixels, set to `zero`, and the head of the
+/// loop over the input channels of this dispatch.
+fn accumulators(o: &mut Lines, r: usize, p: usize, zero: &str) {
+    for r_ in 0..r {
+        for j in 0..p {
+            o.w(format!("    var a{r_}_{j} = {zero};"));
+        }
+    }
+    o.w("    for (var ci = 0u; ci < p.ncin; ci++) {");
+}
+
+/// The entry point of the kernels with one invocation per work item (the plain k3 kernels and
+/// the grouped ones): (n, channel slot `cbl` of p.blocks, block of `r` rows x `p` pixels),
+/// pixel blocks fastest; p.total counts invocations.
+fn flat_entry(r: usize, p: usize) -> String {
+    format!(
+        "@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {{
+    let t = (wid.x + wid.y * nwg.x) * WG + lid;
+    if (t >= p.total) {{ return; }}
+    let rows = (p.oh + {r1}u) / {r}u;
+    let per = rows * p.owb;
+    let pix = t % per;
+    let cbl = (t / per) % p.blocks;
+    let n = t / (per * p.blocks);
+    let oy = (pix / p.owb) * {r}u;
+    let ox = (pix % p.owb) * {p}u;",
+        r1 = r - 1
+    )
+}
+
 /// The shared part (common/conv_k3.wgsl: uniform block, bindings, store epilogue, row
 /// loader) and the workgroup size.
 fn preamble(wg: usize) -> String {
     format!(
         "alias act_t = vec4<f32>;
+alias in_t = vec4<f32>;
 #include \"common/epilogue.wgsl\"
 override WG: u32 = {wg}u;
 #include \"common/conv_k3.wgsl\""
     )
+}
+
+/// One generated grouped / depthwise kernel (`conv2d_dw*`): kernel size `k`, stride and
+/// dilation (both axes alike) and the block one invocation computes, `rows` x `px` output
+/// pixels of one output channel. `vin`: input rows read as vec4 blocks (W % 4 == 0), else as
+/// scalars; `vstore`: vec4 stores (OW % 4 == 0), else scalar stores.
+///
+/// Why this shape (lavapipe): a depthwise conv has only k x k multiply-adds per output, so the
+/// direct grouped kernel (4 pixels per invocation, one scalar load per tap and pixel) spends
+/// nearly all its time in storage loads. Here each input row segment is loaded once as vec4s
+/// and feeds every tap and output row it touches, and the channel's weights come from the
+/// uniform block (gathers, not per-lane loops), once per input channel of the group.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct DwVariant {
+    pub name: &'static str,
+    pub k: usize,
+    pub stride: usize,
+    pub dil: usize,
+    pub rows: usize,
+    pub px: usize,
+    pub vin: bool,
+    pub vstore: bool,
+}
+
+const fn dw(
+    name: &'static str,
+    k: usize,
+    stride: usize,
+    dil: usize,
+    rows: usize,
+    (vin, vstore): (bool, bool),
+) -> DwVariant {
+    DwVariant {
+        name,
+        k,
+        stride,
+        dil,
+        rows,
+        // Scalar-input rows are the narrow maps (7 and 14 wide in the zoo's nets): 8 pixels.
+        px: if vin { 16 } else { 8 },
+        vin,
+        vstore,
+    }
+}
+
+/// (vin, vstore) of the three kinds of `DwVariant`.
+const V4: (bool, bool) = (true, true);
+const V4S: (bool, bool) = (true, false);
+const S: (bool, bool) = (false, false);
+
+/// Every generated grouped-conv kernel: 3x3 / 5x5 / 7x7 at stride 1, 3x3 / 5x5 at stride 2
+/// (MobileNet / EfficientNet downsampling), 3x3 / 5x5 at dilation 2 (the segmentation heads'
+/// dilated stages); each with vec4 input and stores, vec4 input and scalar stores (`_s`, OW %
+/// 4 != 0) and scalar input and stores (`_x`, W % 4 != 0). 4 output rows at stride 1 and
+/// dilation 1 (the input rows a block reads, (rows + k - 1) / rows per output row, are its
+/// loads), 2 at stride or dilation 2 (LLVM compile time and registers).
+pub(crate) const DW_VARIANTS: [DwVariant; 21] = [
+    dw("conv2d_dw_k3", 3, 1, 1, 4, V4),
+    dw("conv2d_dw_k3_s", 3, 1, 1, 4, V4S),
+    dw("conv2d_dw_k3_x", 3, 1, 1, 4, S),
+    dw("conv2d_dw_k3s2", 3, 2, 1, 2, V4),
+    dw("conv2d_dw_k3s2_s", 3, 2, 1, 2, V4S),
+    dw("conv2d_dw_k3s2_x", 3, 2, 1, 2, S),
+    dw("conv2d_dw_k5", 5, 1, 1, 4, V4),
+    dw("conv2d_dw_k5_s", 5, 1, 1, 4, V4S),
+    dw("conv2d_dw_k5_x", 5, 1, 1, 4, S),
+    dw("conv2d_dw_k5s2", 5, 2, 1, 2, V4),
+    dw("conv2d_dw_k5s2_s", 5, 2, 1, 2, V4S),
+    dw("conv2d_dw_k5s2_x", 5, 2, 1, 2, S),
+    dw("conv2d_dw_k7", 7, 1, 1, 4, V4),
+    dw("conv2d_dw_k7_s", 7, 1, 1, 4, V4S),
+    dw("conv2d_dw_k7_x", 7, 1, 1, 4, S),
+    dw("conv2d_dw_k3d2", 3, 1, 2, 2, V4),
+    dw("conv2d_dw_k3d2_s", 3, 1, 2, 2, V4S),
+    dw("conv2d_dw_k3d2_x", 3, 1, 2, 2, S),
+    dw("conv2d_dw_k5d2", 5, 1, 2, 2, V4),
+    dw("conv2d_dw_k5d2_s", 5, 1, 2, 2, V4S),
+    dw("conv2d_dw_k5d2_x", 5, 1, 2, 2, S),
+];
+
+impl DwVariant {
+    /// The table's kernel for these attributes, if any (`pl` must be the "same" pad-left
+    /// dil (k - 1) / 2: the window's columns are compile-time constants).
+    pub fn find(
+        k: usize,
+        stride: usize,
+        dil: usize,
+        pl: usize,
+        (vin, vstore): (bool, bool),
+    ) -> Option<Self> {
+        DW_VARIANTS.iter().copied().find(|v| {
+            v.k == k
+                && v.stride == stride
+                && v.dil == dil
+                && (v.vin, v.vstore) == (vin, vstore)
+                && pl == dil * (k - 1) / 2
+        })
+    }
+
+    /// vec4 weight slots per (output channel, input channel of its group): the k x k taps.
+    pub fn nq(&self) -> usize {
+        (self.k * self.k).div_ceil(4)
+    }
+
+    /// The composed shader (generated on first use).
+    pub fn shader(self) -> Shader {
+        Shader::composed(self.name, move || self.wgsl(), crate::ops::wgsl_parts)
+    }
+
+    /// Left pad, columns before the window's first column (`4 hb` with vec4 input, else the
+    /// pad itself), the elements (vec4s or scalars) of a window, and the column of output pixel
+    /// j's tap kx in the window.
+    fn window(&self) -> (usize, usize, usize, impl Fn(usize, usize) -> usize) {
+        let (k, s, d, p) = (self.k, self.stride, self.dil, self.px);
+        let pl = d * (k - 1) / 2;
+        let halo = if self.vin { 4 * pl.div_ceil(4) } else { pl };
+        let col = move |j: usize, kx: usize| s * j + d * kx + halo - pl;
+        let last = col(p - 1, k - 1);
+        let n = if self.vin { last / 4 + 1 } else { last + 1 };
+        (pl, halo, n, col)
+    }
+
+    /// The kernel's WGSL.
+    pub fn wgsl(&self) -> String {
+        let (k, s, d, r, p) = (self.k, self.stride, self.dil, self.rows, self.px);
+        let name = self.name;
+        let (pl, halo, nv, col) = self.window();
+        let (ein, b0, w4, what) = if self.vin {
+            (
+                "vec4<f32>",
+                format!("{s}u * ox / 4u - {}u", halo / 4),
+                "p.w / 4u",
+                "vec4",
+            )
+        } else {
+            ("f32", format!("{s}u * ox - {halo}u"), "p.w", "scalar")
+        };
+        let nq = self.nq();
+        let nr = s * (r - 1) + d * (k - 1) + 1;
+        let (elem, store) = if self.vstore {
+            ("vec4<f32>", "vec4")
+        } else {
+            ("f32", "scalar")
+        };
+        let mut o = Lines::default();
+        o.w(format!(
+            "// {name}: generated by src/ops/conv_gen.rs (k {k}, stride {s}, dilation {d}, rows {r}, px {p});
+// edit the generator.
+// Grouped / depthwise {k}x{k} convolution, stride {s}, dilation {d}, pad-left {pl}, {what}
+// input loads, {store} stores. Each invocation computes {r} output row(s) x {p} consecutive pixels of one
+// output channel. Per input channel of its group it reads the {k}x{k} weights once ({nq} vec4s
+// of the uniform block: gathers on lavapipe, where a storage load is a per-lane loop) and each
+// of the {nr} input rows' {nv}-element window from column {s} ox - {halo} once, reusing it for
+// every tap and output row it feeds. See docs/performance.md.
+
+alias act_t = {elem};
+alias in_t = {ein};
+#include \"common/epilogue.wgsl\"
+override WG: u32 = 16u;
+#include \"common/conv_k3.wgsl\"
+
+{entry}
+    // cbl: an output channel here (p.blocks of them in this dispatch, from p.cb0), so the
+    // lanes of a SIMD vector mostly share one; p.ncin / p.cm: input / output channels per group.
+    let co = p.cb0 + cbl;
+    let w4 = {w4}; // row length in input elements
+    let b0 = {b0}; // the window's first element (wraps at the left edge)
+    let cg = (co / p.cm) * p.ncin; // the group's first input channel",
+            entry = flat_entry(r, p),
+        ));
+        accumulators(&mut o, r, p, "0.0");
+        o.w("        let plane = (n * p.cin + cg + ci) * p.h * w4;");
+        o.w(format!("        let wb = (cbl * p.ncin + ci) * {nq}u;"));
+        for q in 0..nq {
+            o.w(format!("        let q{q} = p.wt[wb + {q}u];"));
+        }
+        for ir in 0..nr {
+            // (output row, kernel row) pairs this input row feeds: ir = s orow + d ky
+            let uses: Vec<(usize, usize)> = (0..r)
+                .filter_map(|orow| {
+                    let off = ir.checked_sub(s * orow)?;
+                    (off % d == 0 && off / d < k).then_some((orow, off / d))
+                })
+                .collect();
+            if uses.is_empty() {
+                continue;
+            }
+            o.w("        {");
+            o.w(format!("            let iy = {s}u * oy + {ir}u - p.pt;"));
+            for v in 0..nv {
+                o.w(format!(
+                    "            let v{v} = ldv(plane, iy, b0 + {v}u, w4);"
+                ));
+            }
+            for (orow, ky) in uses {
+                for j in 0..p {
+                    for kx in 0..k {
+                        let (c, t) = (col(j, kx), ky * k + kx);
+                        let v = if self.vin {
+                            format!("v{}.{}", c / 4, COMP[c % 4])
+                        } else {
+                            format!("v{c}")
+                        };
+                        o.w(format!(
+                            "            a{orow}_{j} = a{orow}_{j} + q{}.{} * {v};",
+                            t / 4,
+                            COMP[t % 4],
+                        ));
+                    }
+                }
+            }
+            o.w("        }");
+        }
+        o.w("    }");
+        o.w("    let bv = bias[co];");
+        for r_ in 0..r {
+            o.w(format!(
+                "    let base{r_} = ((n * p.cout + co) * p.oh + oy + {r_}u) * p.ow + ox;"
+            ));
+            o.w(format!("    let okr{r_} = oy + {r_}u < p.oh;"));
+            if self.vstore {
+                for q in 0..p / 4 {
+                    let vals: Vec<String> =
+                        (0..4).map(|e| format!("a{r_}_{}", 4 * q + e)).collect();
+                    o.w(format!(
+                        "    put(base{r_} / 4u + {q}u, okr{r_} && ox + {}u < p.ow, vec4<f32>({}), bv);",
+                        4 * q,
+                        vals.join(", ")
+                    ));
+                }
+            } else {
+                for j in 0..p {
+                    o.w(format!(
+                        "    put(base{r_} + {j}u, okr{r_} && ox + {j}u < p.ow, a{r_}_{j}, bv);"
+                    ));
+                }
+            }
+        }
+        o.w("}");
+        o.finish()
+    }
 }
