@@ -1,16 +1,24 @@
 //! Network vs IPM baseline on one labelled split: a per-class IoU table for both.
 //!
 //!   cargo run --release --example evaluate -- --data DIR --model FILE [--json]
+//!   cargo run --release --example evaluate -- --data DIR --model FILE --rgb [--segmenter FILE] [--class-map FILE] [--json]
 //!
 //! DIR holds front/, rear/, left/, right/, bev+occlusion/ (one split of make_dataset). One
 //! confusion matrix per model summed over the split, IoU_c = TP / (TP + FP + FN), scored on
 //! the network's output grid. With --json the last stdout line is
 //! `{"frames": N, "network": {"miou": .., "iou": {..}}, "ipm": {..}, "ms_per_frame": ..}`.
+//!
+//! --rgb: the cameras are the split's photos (`<camera>-rgb/`, as make_dataset --rgb writes
+//! them), segmented first as `run_bev --rgb` does; the report is the same, and the JSON adds
+//! `"segmenter": {"miou": .., "iou": {..}, "pixel_accuracy": ..}`, the segmenter's pixel scores
+//! against the split's class images (`<camera>/`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use bevrt::bev::Rig;
+use bevrt::pipeline::run::RgbOptions;
+use bevrt::pipeline::segmenter::{default_class_map, default_segmenter};
 use bevrt::pipeline::{default_model, evaluate, EvalOptions};
 use clap::Parser;
 
@@ -29,6 +37,16 @@ struct Args {
     /// Worker threads per CPU stage (0 = one per core, at most 8).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Score from the split's RGB photos (<camera>-rgb/) through --segmenter instead of its
+    /// class images; the segmenter's own pixel mIoU is reported too.
+    #[arg(long)]
+    rgb: bool,
+    /// Segmenter of an --rgb evaluation (ONNX, input [1, 3, H, W] RGB, logits [1, C, h, w]).
+    #[arg(long, value_name = "FILE", default_value_os_t = default_segmenter(), requires = "rgb")]
+    segmenter: PathBuf,
+    /// Segmenter class -> input class CSV of an --rgb evaluation.
+    #[arg(long, value_name = "FILE", default_value_os_t = default_class_map(), requires = "rgb")]
+    class_map: PathBuf,
     /// Print the result as one JSON object on the last stdout line.
     #[arg(long)]
     json: bool,
@@ -44,6 +62,10 @@ fn main() -> ExitCode {
     opts.threads = a.threads;
     opts.progress = !a.quiet;
     opts.log = !a.quiet;
+    opts.rgb = a.rgb.then(|| RgbOptions {
+        segmenter: a.segmenter.clone(),
+        class_map: a.class_map.clone(),
+    });
     match evaluate(&opts) {
         Ok(r) => {
             println!("{}", r.table());

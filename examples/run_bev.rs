@@ -124,6 +124,7 @@ fn main() -> ExitCode {
             segmenter: args.segmenter.clone(),
             class_map: args.class_map.clone(),
         }),
+        score_segmenter: false,
         shard,
         resume: args.resume,
     };

@@ -1,11 +1,18 @@
 //! evaluate: scores on the fixture split of tests/fixtures/run_bev against an independent
 //! computation (onnxruntime's argmax in expected/, the labels cropped and resized here, the
-//! IoU formula written out), the exact JSON shape, and bad data named by file.
+//! IoU formula written out), the exact JSON shape, and bad data named by file; `--rgb` on a
+//! generated photo split against segment-first-then-evaluate and the segmenter's own scores.
+
+mod common;
 
 use std::path::{Path, PathBuf};
 
-use bevrt::bev::imageio::read_rgb8;
+use bevrt::bev::imageio::{read_rgb8, write_png_rgb8};
+use bevrt::bev::palette::Palette;
+use bevrt::pipeline::run::RgbOptions;
+use bevrt::pipeline::segmenter::{default_class_map, default_segmenter, SegScratch, Segmenter};
 use bevrt::pipeline::{evaluate, EvalOptions};
+use common::rgb::{rgb_set, segmenter_scores};
 
 fn fixtures() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/run_bev")
@@ -248,4 +255,60 @@ fn bad_data_is_reported_by_file_name() {
         .iter()
         .any(|w| w.contains(&cam.display().to_string()) && w.contains("100 of")));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn rgb_evaluation_is_segment_first_then_evaluate() {
+    let root = temp("rgb");
+    let set = rgb_set(&root);
+    let palette = Palette::input_default().unwrap();
+    let seg = Segmenter::load(&default_segmenter(), &default_class_map(), &palette).unwrap();
+    let (acc, miou, images) = segmenter_scores(&seg, &set, &palette);
+    assert_eq!(images, 8);
+
+    // The reference: the same split with each camera image replaced by the segmenter's output
+    // (palette colours), evaluated as an ordinary class-image split.
+    let segmented = root.join("segmented");
+    copy_dir(&set.join("bev+occlusion"), &segmented.join("bev+occlusion"));
+    let (mut scratch, mut classes, mut rgb) = (SegScratch::default(), Vec::new(), Vec::new());
+    for cam in ["front", "rear", "left", "right"] {
+        std::fs::create_dir_all(segmented.join(cam)).unwrap();
+        for name in ["000000.png", "000001.png"] {
+            let img = read_rgb8(&set.join(format!("{cam}-rgb")).join(name)).unwrap();
+            seg.segment(&img, &mut scratch, &mut classes).unwrap();
+            palette.decode(&classes, &mut rgb);
+            write_png_rgb8(&segmented.join(cam).join(name), img.width, img.height, &rgb).unwrap();
+        }
+    }
+    drop(seg);
+    let want = evaluate(&opts(&segmented)).unwrap();
+    let mut o = opts(&set);
+    o.rgb = Some(RgbOptions::default());
+    let got = evaluate(&o).unwrap();
+    assert_eq!(got.frames(), 2);
+    let (g, w): (serde_json::Value, serde_json::Value) = (
+        serde_json::from_str(&got.json()).unwrap(),
+        serde_json::from_str(&want.json()).unwrap(),
+    );
+    assert_eq!(g["network"], w["network"]);
+    assert_eq!(g["ipm"], w["ipm"]);
+    assert!(w.get("segmenter").is_none());
+    let s = &g["segmenter"];
+    let close = |v: &serde_json::Value, x: f64| (v.as_f64().unwrap() - x).abs() < 1e-3;
+    assert!(close(&s["miou"], miou), "{s} vs mIoU {miou}");
+    assert!(close(&s["pixel_accuracy"], acc), "{s} vs accuracy {acc}");
+    assert_eq!(s["iou"].as_object().unwrap().len(), 10, "{s}");
+    assert!(got.table().contains("segmenter"), "{}", got.table());
+    // From the class images themselves the network sees other inputs: another score.
+    let exact = evaluate(&opts(&set)).unwrap();
+    let e: serde_json::Value = serde_json::from_str(&exact.json()).unwrap();
+    assert!(e.get("segmenter").is_none());
+    assert_ne!(e["ipm"], g["ipm"]);
+
+    // A split without photos (<camera>-rgb/) cannot be scored from photos: named.
+    let mut o = opts(&fixtures().join("set"));
+    o.rgb = Some(RgbOptions::default());
+    let err = evaluate(&o).unwrap_err().to_string();
+    assert!(err.contains("front-rgb") && err.contains("make_dataset --rgb"), "{err}");
+    let _ = std::fs::remove_dir_all(&root);
 }

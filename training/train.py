@@ -91,6 +91,10 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--homographies", help="JSON from examples/ipm --print-homographies (default: run it, "
                     "else training/geometry.py)")
+    ap.add_argument("--train-seg", help="npz of training/segment_split.py (the segmenter's output for the train "
+                    "split's photos): added to the training set beside the exact class images, same labels")
+    ap.add_argument("--val-seg", help="the same for the val split: scored too, the best checkpoint is the best mean "
+                    "of the exact and the segmented val mIoU")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--init-from", help="warm start: take the network weights (and its size, filters, window and "
                     "homographies) from this checkpoint, with a fresh optimizer and learning-rate schedule")
@@ -124,9 +128,24 @@ def main():
             cams, _, _ = load_split(os.path.join(a.data, name), h * f_in, w * f_in)
         return cams, lab
 
+    def seg_cams(name, cams, seg_path):
+        """The segmenter's cameras for the frames of split `name` (same order, same labels)."""
+        z = np.load(seg_path)
+        names = list(load_split(os.path.join(a.data, name), h, w)[2])
+        if list(z["names"]) != names or z["cams"].shape[1:] != cams.shape[1:]:
+            raise ValueError(f"{seg_path}: frames {len(z['names'])} {z['cams'].shape[1:]} do not match "
+                             f"{a.data}/{name} ({len(names)} {cams.shape[1:]})")
+        return z["cams"]
+
     t0 = time.time()
     tr_cams, tr_lab = split("train")
+    if a.train_seg:
+        tr_cams = np.concatenate([tr_cams, seg_cams("train", tr_cams, a.train_seg)])
+        tr_lab = np.concatenate([tr_lab, tr_lab])
     va_cams, va_lab = split("val")
+    vals = {"val": (va_cams, va_lab)}
+    if a.val_seg:
+        vals["val_seg"] = (seg_cams("val", va_cams, a.val_seg), va_lab)
     wts, shares = class_weights(tr_lab)
     log(fh, event="data", train=len(tr_cams), val=len(va_cams), load_s=round(time.time() - t0, 1),
         shares={c: round(float(f), 6) for c, f in zip(BEV_CLASSES, shares)},
@@ -187,9 +206,14 @@ def main():
     def evaluate():
         nonlocal best
         te = time.time()
-        iou, miou = iou_table(confusion(model, va_cams, va_lab, homs))
+        per = {k: iou_table(confusion(model, c, lab, homs)) for k, (c, lab) in vals.items()}
+        # With --val-seg the mean of the exact and the segmented val mIoU, so the kept checkpoint
+        # serves both kinds of input; the per-class table logged is the exact one.
+        iou, miou = per["val"][0], float(np.mean([m for _, m in per.values()]))
         improved = best is None or miou > best["miou"]
-        log(fh, event="val", step=step, miou=miou, iou=iou, eval_s=round(time.time() - te, 1), improved=improved)
+        log(fh, event="val", step=step, miou=miou, iou=iou, eval_s=round(time.time() - te, 1), improved=improved,
+            **({"miou_exact": per["val"][1], "miou_seg": per["val_seg"][1], "iou_seg": per["val_seg"][0]}
+               if "val_seg" in per else {}))
         if improved:
             best = {"miou": miou, "iou": iou, "step": step}
             checkpoint(best_path)
@@ -200,6 +224,10 @@ def main():
                     log(fh, event="export_failed", step=step, error=repr(e))
             model.train()
 
+    if init:
+        # The warm start's own score first: with a new kind of val data (segmented inputs) it is
+        # the bar a fine-tune must beat, and what is kept if it never does.
+        evaluate()
     model.train()
     n = len(tr_cams)
     order, pos = rng.permutation(n), 0

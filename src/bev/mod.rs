@@ -1,6 +1,7 @@
 //! Camera rigs, BEV geometry (homographies), palettes, the classic IPM baseline, metrics
 //! and Cam2BEV-layout set discovery. See docs/geometry.md.
 
+pub mod carla;
 pub mod frames;
 pub mod geometry;
 pub mod imageio;

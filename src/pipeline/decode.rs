@@ -11,6 +11,7 @@ use super::workers::Slot;
 use crate::bev::frames::Frame;
 use crate::bev::geometry::CropResize;
 use crate::bev::imageio::{read_rgb8, RgbImage};
+use crate::bev::metrics::ConfusionMatrix;
 use crate::bev::palette::Palette;
 use crate::{Error, Result};
 
@@ -25,6 +26,8 @@ pub(super) struct DecodeScratch {
     /// `--rgb`: the decoded RGB frames and the segmenter's buffers.
     rgb: Vec<Vec<u8>>,
     seg: SegScratch,
+    /// `score_segmenter`: a camera's class image (the segmenter's truth), input classes.
+    truth: Vec<u8>,
 }
 
 /// The crop/resize table from `src` to `dst` (h, w), built on first use.
@@ -92,6 +95,12 @@ fn read_cameras(
     scratch.native.resize_with(ncam, Vec::new);
     let mut sizes = Vec::with_capacity(ncam);
     scratch.rgb.resize_with(ncam, Vec::new);
+    if setup.segmenter_truth.is_some() {
+        let c = setup.input_palette.num_classes();
+        let m = slot.seg_conf.get_or_insert_with(|| ConfusionMatrix::new(c));
+        m.counts.fill(0);
+        m.ignored = 0;
+    }
     for (k, path) in frame.camera_paths.iter().enumerate() {
         let img = read_rgb8(path)?;
         if img.width == 0 || img.height == 0 {
@@ -100,6 +109,9 @@ fn read_cameras(
         if let Some(seg) = &setup.segmenter {
             seg.segment(&img, &mut scratch.seg, &mut scratch.native[k])
                 .map_err(|e| Error::data(path, format!("segmenter: {e}")))?;
+            if let Some(dirs) = &setup.segmenter_truth {
+                score_segmenter(setup, &dirs[k], path, &img, slot, scratch, k)?;
+            }
             sizes.push((img.height, img.width));
             scratch.rgb[k] = img.data;
             continue;
@@ -115,6 +127,47 @@ fn read_cameras(
         sizes.push((img.height, img.width));
     }
     Ok(sizes)
+}
+
+/// Adds camera `k`'s segmentation (`scratch.native[k]`, from the photo `photo`) against its
+/// class image in `dir` (same file name) to the frame's segmenter confusion. Class-image
+/// pixels outside the input palette are not scored.
+fn score_segmenter(
+    setup: &Setup,
+    dir: &Path,
+    photo: &Path,
+    img: &RgbImage,
+    slot: &mut Slot,
+    scratch: &mut DecodeScratch,
+    k: usize,
+) -> Result<()> {
+    let path = dir.join(photo.file_name().unwrap_or_default());
+    let truth = read_rgb8(&path)?;
+    if (truth.height, truth.width) != (img.height, img.width) {
+        return Err(Error::data(
+            &path,
+            format!(
+                "class image is {}x{} (WxH), its photo {} is {}x{}",
+                truth.width,
+                truth.height,
+                photo.display(),
+                img.width,
+                img.height
+            ),
+        ));
+    }
+    encode_classes(
+        &setup.input_palette,
+        ("input", "those pixels do not score the segmenter"),
+        &path,
+        &truth,
+        &mut scratch.truth,
+        &mut slot.warnings,
+    )?;
+    if let Some(m) = slot.seg_conf.as_mut() {
+        m.add(&scratch.native[k], &scratch.truth)?;
+    }
+    Ok(())
 }
 
 /// Camera classes on the network grid (the panel), then the one-hot planes at the network's

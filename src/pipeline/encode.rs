@@ -87,6 +87,12 @@ pub(super) fn encode_frame(work: &Work<'_>, slot: &mut Slot, st: &mut EncodeStat
             n.merge(&st.frame_net)?;
         }
     }
+    if let Some(c) = &slot.seg_conf {
+        st.scores
+            .segmenter
+            .get_or_insert_with(|| ConfusionMatrix::new(c.n))
+            .merge(c)?;
+    }
     Ok(())
 }
 

@@ -6,13 +6,19 @@
 //! not match across the folders, a label of the wrong size, a label with colours outside the
 //! BEV palette, an unreadable image. Camera pixels outside the input palette are warned about
 //! per file (they encode to all-zero one-hot, as in training) but do not stop the evaluation.
+//!
+//! `rgb` (`evaluate --rgb`, issue 20): the cameras are the split's photos in `<camera>-rgb/`,
+//! segmented first exactly as `run_bev --rgb` does; the segmenter is scored too, per native
+//! pixel against the class images in `<camera>/` (its pixel mIoU over the input classes).
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use super::report::FrameError;
-use super::run::{run, Log, RunOptions, RunReport};
-use super::scores::{json_f64, Scores};
+use super::run::{rgb_camera_folders, run, Log, RgbOptions, RunOptions, RunReport};
+use super::scores::{json_f64, json_str, Scores};
+use crate::bev::metrics::ConfusionMatrix;
+use crate::bev::palette::Palette;
 use crate::bev::frames::{discover, LABEL_DIR};
 use crate::bev::rig::Rig;
 use crate::{Error, Result};
@@ -27,6 +33,8 @@ pub struct EvalOptions {
     pub progress: bool,
     /// Print warnings to stderr as they happen.
     pub log: bool,
+    /// Photos through this segmenter (`--rgb`) instead of the class images.
+    pub rgb: Option<RgbOptions>,
 }
 
 impl EvalOptions {
@@ -38,6 +46,7 @@ impl EvalOptions {
             threads: 0,
             progress: false,
             log: false,
+            rgb: None,
         }
     }
 }
@@ -46,6 +55,8 @@ impl EvalOptions {
 pub struct EvalReport {
     pub run: RunReport,
     pub scores: Scores,
+    /// `--rgb`: the input class names (the segmenter matrix's order).
+    pub input_classes: Vec<String>,
 }
 
 impl EvalReport {
@@ -58,8 +69,31 @@ impl EvalReport {
         self.run.network_ms_per_frame
     }
 
+    /// `--rgb`: the segmenter's `{"miou": .., "iou": {..}, "pixel_accuracy": ..}` (percent,
+    /// input classes), else None.
+    pub fn segmenter_json(&self) -> Option<String> {
+        let cm = self.scores.segmenter.as_ref()?;
+        let per: Vec<String> = self
+            .input_classes
+            .iter()
+            .zip(cm.iou())
+            .map(|(n, v)| format!("{}: {}", json_str(n), json_f64(v)))
+            .collect();
+        Some(format!(
+            "{{\"miou\": {}, \"iou\": {{{}}}, \"pixel_accuracy\": {}}}",
+            json_f64(cm.miou()),
+            per.join(", "),
+            json_f64(cm.pixel_accuracy())
+        ))
+    }
+
+    /// The segmenter's matrix (`--rgb`).
+    pub fn segmenter(&self) -> Option<&ConfusionMatrix> {
+        self.scores.segmenter.as_ref()
+    }
+
     /// `{"frames": N, "network": {"miou": .., "iou": {..}}, "ipm": {..}, "ms_per_frame": ..}`,
-    /// IoU in percent.
+    /// IoU in percent; `--rgb` adds `"segmenter": {"miou": .., "iou": {..}, "pixel_accuracy": ..}`.
     pub fn json(&self) -> String {
         let net = self
             .scores
@@ -67,8 +101,12 @@ impl EvalReport {
             .as_ref()
             .map(|n| self.scores.matrix_json(n))
             .unwrap_or("null".into());
+        let seg = self
+            .segmenter_json()
+            .map(|s| format!(", \"segmenter\": {s}"))
+            .unwrap_or_default();
         format!(
-            "{{\"frames\": {}, \"network\": {}, \"ipm\": {}, \"ms_per_frame\": {}}}",
+            "{{\"frames\": {}, \"network\": {}, \"ipm\": {}, \"ms_per_frame\": {}{seg}}}",
             self.scores.frames,
             net,
             self.scores.matrix_json(&self.scores.ipm),
@@ -76,8 +114,24 @@ impl EvalReport {
         )
     }
 
+    /// The per-class table; `--rgb` adds the segmenter's pixel IoU per input class.
     pub fn table(&self) -> String {
-        self.scores.table()
+        let mut t = self.scores.table();
+        if let Some(cm) = self.segmenter() {
+            let per: Vec<String> = self
+                .input_classes
+                .iter()
+                .zip(cm.iou())
+                .map(|(n, v)| format!("{n} {v:.2}"))
+                .collect();
+            t.push_str(&format!(
+                "\nsegmenter (pixel IoU %, vs the class images): mIoU {:.2}, accuracy {:.2}; {}",
+                cm.miou(),
+                cm.pixel_accuracy(),
+                per.join(", ")
+            ));
+        }
+        t
     }
 }
 
@@ -122,11 +176,16 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     // Structural problems first (cheap, before the model is compiled): frames missing in a
     // folder, missing labels, labels of no frame.
     let rig = Rig::load(&opts.rig)?;
-    let set = discover(data, &rig.camera_names(), None)?;
+    let folders: Vec<String> = match &opts.rgb {
+        Some(_) => rgb_camera_folders(data, &rig.camera_names()),
+        None => rig.camera_names().iter().map(|c| c.to_string()).collect(),
+    };
+    let folder_refs: Vec<&str> = folders.iter().map(String::as_str).collect();
+    let set = discover(data, &folder_refs, None)?;
     let mut problems = set.problems.clone();
     let frames: BTreeSet<&str> = set.frames.iter().map(|f| f.name.as_str()).collect();
     let mut camera_stems = BTreeSet::new();
-    for cam in rig.camera_names() {
+    for cam in &folders {
         camera_stems.extend(png_stems(&data.join(cam))?);
     }
     for stem in png_stems(&label_dir)? {
@@ -147,6 +206,8 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     ro.threads = opts.threads;
     ro.progress = opts.progress;
     ro.log = Log::Off;
+    ro.rgb = opts.rgb.clone();
+    ro.score_segmenter = opts.rgb.is_some();
     let report = run(&ro)?;
     // Per-frame problems: unreadable images, labels of the wrong size or with colours
     // outside the BEV palette.
@@ -168,5 +229,6 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     Ok(EvalReport {
         run: report,
         scores,
+        input_classes: Palette::input_default()?.class_names().to_vec(),
     })
 }

@@ -359,6 +359,7 @@ fn merged_scores(inputs: &[Input]) -> Result<Option<Scores>> {
             frames: m.get("frames").and_then(Value::as_u64).unwrap_or(0) as usize,
             network,
             ipm,
+            segmenter: None,
         };
         match &mut total {
             None => total = Some(sc),

@@ -87,6 +87,9 @@ pub struct RunOptions {
     pub limit: Option<usize>,
     /// RGB camera frames: segment each with a segmenter first (`run_bev --rgb`).
     pub rgb: Option<RgbOptions>,
+    /// With `rgb`: also score the segmenter's output against the set's class images in
+    /// `<camera>/` (beside `<camera>-rgb/`), per native pixel (`evaluate --rgb`).
+    pub score_segmenter: bool,
     /// `--shard K/N`: only the frames whose stem hashes to shard K (docs/scale_out.md).
     pub shard: Option<Shard>,
     /// `--resume`: keep the frames whose outputs in the output folder are complete, redo the
@@ -143,6 +146,7 @@ impl RunOptions {
             log: Log::Off,
             limit: None,
             rgb: None,
+            score_segmenter: false,
             shard: None,
             resume: false,
         }

@@ -11,6 +11,9 @@ pub struct Scores {
     /// None in an IPM-only run.
     pub network: Option<ConfusionMatrix>,
     pub ipm: ConfusionMatrix,
+    /// `evaluate --rgb`: the segmenter's input classes against the split's class images,
+    /// per camera pixel at the photos' native size (input palette order).
+    pub segmenter: Option<ConfusionMatrix>,
 }
 
 /// A finite number as JSON, NaN/inf as null (a class absent from labels and predictions).
@@ -38,6 +41,7 @@ impl Scores {
             frames: 0,
             network: with_network.then(|| ConfusionMatrix::new(n)),
             ipm: ConfusionMatrix::new(n),
+            segmenter: None,
         }
     }
 
@@ -46,6 +50,11 @@ impl Scores {
         self.ipm.merge(&other.ipm)?;
         if let (Some(a), Some(b)) = (self.network.as_mut(), other.network.as_ref()) {
             a.merge(b)?;
+        }
+        if let Some(b) = &other.segmenter {
+            self.segmenter
+                .get_or_insert_with(|| ConfusionMatrix::new(b.n))
+                .merge(b)?;
         }
         Ok(())
     }

@@ -4,6 +4,7 @@
 //! network and what discovery skipped.
 
 use std::collections::HashMap;
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -41,6 +42,9 @@ pub(super) struct Setup {
     pub(super) out_classes: usize,
     /// `--rgb`: camera files are RGB frames, segmented into input classes first.
     pub(super) segmenter: Option<Segmenter>,
+    /// `score_segmenter`: per rig camera, the folder of its class images (the segmenter's
+    /// ground truth), same file names as the photos.
+    pub(super) segmenter_truth: Option<Vec<PathBuf>>,
 }
 
 impl Setup {
@@ -98,6 +102,7 @@ pub(super) fn validate(opts: &RunOptions) -> Result<Validated> {
         Some(r) => Some(Segmenter::load(&r.segmenter, &r.class_map, &input_palette)?),
         None => None,
     };
+    let segmenter_truth = truth_folders(opts, &rig)?;
     let (set, failed, warnings) = discover_frames(opts, &rig)?;
     let load_start = Instant::now();
     let network = match &opts.model {
@@ -140,6 +145,7 @@ pub(super) fn validate(opts: &RunOptions) -> Result<Validated> {
         in_classes: dims.in_classes,
         out_classes: dims.out_classes,
         segmenter,
+        segmenter_truth,
     };
     Ok(Validated {
         setup,
@@ -149,6 +155,29 @@ pub(super) fn validate(opts: &RunOptions) -> Result<Validated> {
         failed,
         warnings,
     })
+}
+
+/// `score_segmenter`: the class-image folder of each rig camera. The photos must then be in
+/// `<camera>-rgb/`, since `<camera>/` holds the truth they are scored against.
+fn truth_folders(opts: &RunOptions, rig: &Rig) -> Result<Option<Vec<PathBuf>>> {
+    if !(opts.score_segmenter && opts.rgb.is_some()) {
+        return Ok(None);
+    }
+    let mut out = Vec::new();
+    for cam in rig.camera_names() {
+        let (truth, photos) = (opts.input.join(cam), opts.input.join(format!("{cam}-rgb")));
+        if !photos.is_dir() || !truth.is_dir() {
+            return Err(Error::data(
+                if photos.is_dir() { &truth } else { &photos },
+                format!(
+                    "scoring the segmenter needs camera `{cam}`'s photos in {cam}-rgb/ and its \
+                     class images in {cam}/ (a split of make_dataset --rgb)"
+                ),
+            ));
+        }
+        out.push(truth);
+    }
+    Ok(Some(out))
 }
 
 /// Folder index (rig camera order) of each network camera input (front, rear, left, right).

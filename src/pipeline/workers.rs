@@ -27,6 +27,7 @@ use super::run::Log;
 use super::scores::Scores;
 use super::validate::Setup;
 use crate::bev::frames::Frame;
+use crate::bev::metrics::ConfusionMatrix;
 use crate::{Error, Result};
 
 /// One frame's buffers; a fixed number of these circulate through the stages.
@@ -51,6 +52,8 @@ pub(super) struct Slot {
     /// Why the frame was given up, from the stage that gave it up on.
     pub(super) error: Option<FrameError>,
     pub(super) network_ms: f64,
+    /// `score_segmenter`: this frame's segmenter confusion (input classes, all cameras).
+    pub(super) seg_conf: Option<ConfusionMatrix>,
 }
 
 impl Slot {

@@ -1,0 +1,90 @@
+"""Segments a `make_dataset --rgb` split's photos with an ONNX segmenter (onnxruntime), so the
+BEV network can be trained on what `run_bev --rgb` feeds it (issue 20).
+
+    /work/venv/bin/python training/segment_split.py --split DATA/train --out DATA/train_seg_128x256.npz \
+        [--segmenter weights/segformer_tiny.onnx] [--size 128x256]
+
+Writes OUT (npz): `cams` uint8 [N, 4, h, w], the segmenter's input classes for every frame of
+SPLIT/<camera>-rgb/ (cameras front, rear, left, right) at the BEV network's camera size, and
+`names`; training/train.py --train-seg / --val-seg pairs them with the split's exact labels. The
+processing is the runtime's (src/pipeline/segmenter.rs): RGB resized to the segmenter input with
+PIL's antialiased bilinear, ImageNet mean/std, logits resized back to the photo's size bilinearly
+with half-pixel centres (= torch interpolate align_corners=False), argmax (first on ties); the class
+map is the identity (the shipped segmenter's classes are the input classes); then the camera
+centre crop + nearest resize of training/data.py (the runtime's CropResize). Only the pixels that
+crop/resize keeps are computed: the bilinear upsample is evaluated at those rows and columns, which
+gives the same values as upsampling the whole frame and then picking them, for 1/18 of the work.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+from PIL import Image
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from data import CAMERAS, crop_resize_index, frame_names  # noqa: E402
+from segformer_export import MEAN, STD  # noqa: E402
+
+
+def bilinear_taps(n_in, n_out, idx):
+    """Half-pixel bilinear upsample taps (n_in -> n_out, edge-clamped) at output positions idx:
+    (i0, i1, weight of i1)."""
+    src = np.maximum((idx + 0.5) * n_in / n_out - 0.5, 0.0)
+    i0 = np.minimum(np.floor(src).astype(np.int64), n_in - 1)
+    i1 = np.minimum(i0 + 1, n_in - 1)
+    return i0, i1, (src - i0).astype(np.float32)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--split", required=True, help="split folder with <camera>-rgb/ photos")
+    ap.add_argument("--out", required=True, help="output .npz (cams [N,4,h,w] uint8, names)")
+    ap.add_argument("--segmenter", default=os.path.join(HERE, "..", "weights", "segformer_tiny.onnx"))
+    ap.add_argument("--size", default="128x256", help="BEV network camera size HxW")
+    a = ap.parse_args()
+    import onnxruntime as ort
+
+    oh, ow = (int(v) for v in a.size.split("x"))
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    sess = ort.InferenceSession(a.segmenter, so, providers=["CPUExecutionProvider"])
+    inp = sess.get_inputs()[0]
+    _, _, h, w = inp.shape
+    mean = np.array(MEAN, np.float32).reshape(3, 1, 1)
+    std = np.array(STD, np.float32).reshape(3, 1, 1)
+    names = frame_names(a.split)
+    for c in CAMERAS:
+        missing = [n for n in names if not os.path.exists(os.path.join(a.split, c + "-rgb", n))]
+        if missing:
+            raise FileNotFoundError(f"{a.split}/{c}-rgb/: no photo for {len(missing)} frames, e.g. {missing[0]}")
+    cams = np.empty((len(names), len(CAMERAS), oh, ow), np.uint8)
+    taps = {}
+    t0 = time.time()
+    for i, n in enumerate(names):
+        for k, c in enumerate(CAMERAS):
+            img = Image.open(os.path.join(a.split, c + "-rgb", n)).convert("RGB")
+            x = np.asarray(img.resize((w, h), Image.BILINEAR), np.float32).transpose(2, 0, 1) / 255.0
+            logits = sess.run(None, {inp.name: ((x - mean) / std)[None]})[0][0]  # [C, lh, lw]
+            key = (img.height, img.width) + logits.shape[1:]
+            if key not in taps:
+                rows, cols = crop_resize_index(img.height, img.width, oh, ow)
+                taps[key] = (bilinear_taps(logits.shape[1], img.height, rows),
+                             bilinear_taps(logits.shape[2], img.width, cols))
+            (r0, r1, wr), (c0, c1, wc) = taps[key]
+            v = logits[:, r0] * (1 - wr)[None, :, None] + logits[:, r1] * wr[None, :, None]
+            v = v[:, :, c0] * (1 - wc)[None, None, :] + v[:, :, c1] * wc[None, None, :]
+            cams[i, k] = v.argmax(0)
+        if (i + 1) % 50 == 0:
+            print(f"{time.strftime('%H:%M:%S')} {i + 1}/{len(names)} frames ({time.time() - t0:.0f} s)", flush=True)
+    tmp = a.out + ".tmp.npz"
+    np.savez(tmp, cams=cams, names=np.array(names))
+    os.replace(tmp, a.out)
+    print(f"wrote {a.out}: {len(names)} frames, {time.time() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
