@@ -191,20 +191,25 @@ fn converted_cameras_project_like_carla_for_any_pose() {
         let model = CameraModel::new(&params);
         for _ in 0..50 {
             let p = DVec3::new(rnd(-30.0, 30.0), rnd(-30.0, 30.0), rnd(-5.0, 10.0));
+            // Points in front and imaged within a frame's width of the image (far outside,
+            // grazing rays magnify the 1e-9 degree rounding of the written angles).
             let Some((u, v)) = carla_project(&c, p) else {
                 continue;
             };
+            if !((-c[7]..2.0 * c[7]).contains(&u) && (-c[8]..2.0 * c[8]).contains(&v)) {
+                continue;
+            }
             // The rig frame mirrors y (left instead of right).
             let got = model
                 .project(DVec3::new(p.x, -p.y, p.z))
                 .unwrap_or_else(|| panic!("case {case}: {p} is in front of the CARLA camera"));
             let err = (got.x - u).abs().max((got.y - v).abs());
-            // 1e-9 degrees of angle rounding at up to ~60 m depth, in pixels.
-            assert!(err < 1e-4, "case {case} {c:?} {params:?}: {p} -> ({u}, {v}) vs {got}");
+            // The written angles are rounded to 1e-9 degrees: ~1e-8 px here.
+            assert!(err < 1e-6, "case {case} {c:?} {params:?}: {p} -> ({u}, {v}) vs {got}");
             checked += 1;
         }
     }
-    assert!(checked > 500, "{checked}");
+    assert!(checked > 300, "{checked}");
 }
 
 #[test]
