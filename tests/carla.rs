@@ -89,34 +89,44 @@ fn carla_description_of_the_known_rig_gives_its_homographies() {
             "{}",
             got.name
         );
-        assert!((got.fx - want.fx).abs() < 1e-9 && got.fy == got.fx, "{}", got.name);
+        assert!(
+            (got.fx - want.fx).abs() < 1e-9 && got.fy == got.fx,
+            "{}",
+            got.name
+        );
     }
     let d = &rig.drone;
-    assert_eq!((d.x_cam, d.y_cam, d.z_cam, d.px, d.py), (0.0, 0.0, 50.0, 482.0, 302.0));
+    assert_eq!(
+        (d.x_cam, d.y_cam, d.z_cam, d.px, d.py),
+        (0.0, 0.0, 50.0, 482.0, 302.0)
+    );
     assert!((d.fx - 682.578).abs() < 1e-9 && (d.fy - 682.578).abs() < 1e-9);
     for size in [None, Some((64, 128)), Some((128, 256))] {
         let (a, b) = (
             RigGeometry::new(&rig, size).unwrap(),
             RigGeometry::new(&known, size).unwrap(),
         );
-        assert_eq!(
-            (a.grid.height, a.grid.width),
-            (b.grid.height, b.grid.width)
-        );
+        assert_eq!((a.grid.height, a.grid.width), (b.grid.height, b.grid.width));
         for k in 0..4 {
             let d1 = max_rel_diff(&a.image_to_bev[k], &b.image_to_bev[k]);
             let d2 = max_rel_diff(
                 &a.bev_to_camera_normalized[k],
                 &b.bev_to_camera_normalized[k],
             );
-            assert!(d1 < 1e-9 && d2 < 1e-9, "camera {k} at {size:?}: {d1:e} {d2:e}");
+            assert!(
+                d1 < 1e-9 && d2 < 1e-9,
+                "camera {k} at {size:?}: {d1:e} {d2:e}"
+            );
         }
     }
     // The written files are rig files: loading the folder again gives the same cameras.
     let again = Rig::load(&dir.join("rig")).unwrap();
     assert_eq!(again.cameras, rig.cameras);
     let text = std::fs::read_to_string(dir.join("rig/left.yaml")).unwrap();
-    assert!(text.contains("yaw: 90.0") && text.contains("YCam: 0.5"), "{text}");
+    assert!(
+        text.contains("yaw: 90.0") && text.contains("YCam: 0.5"),
+        "{text}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -125,10 +135,7 @@ fn carla_description_of_the_known_rig_gives_its_homographies() {
 /// spherical form, the image's right axis the horizontal right turned about the optical axis
 /// by the roll (positive roll lowers it), up = forward x right (the frame's handedness is in
 /// the component order only); square pixels, principal point at the centre.
-fn carla_project(
-    c: &[f64; 9],
-    p: DVec3,
-) -> Option<(f64, f64)> {
+fn carla_project(c: &[f64; 9], p: DVec3) -> Option<(f64, f64)> {
     let [x, y, z, roll, pitch, yaw, fov, w, h] = *c;
     let (yw, pt, rl) = (yaw.to_radians(), pitch.to_radians(), roll.to_radians());
     let fwd = DVec3::new(pt.cos() * yw.cos(), pt.cos() * yw.sin(), pt.sin());
@@ -142,7 +149,10 @@ fn carla_project(
         return None;
     }
     let f = w / (2.0 * (fov.to_radians() / 2.0).tan());
-    Some((w / 2.0 + f * d.dot(right) / depth, h / 2.0 - f * d.dot(up) / depth))
+    Some((
+        w / 2.0 + f * d.dot(right) / depth,
+        h / 2.0 - f * d.dot(up) / depth,
+    ))
 }
 
 #[test]
@@ -205,7 +215,10 @@ fn converted_cameras_project_like_carla_for_any_pose() {
                 .unwrap_or_else(|| panic!("case {case}: {p} is in front of the CARLA camera"));
             let err = (got.x - u).abs().max((got.y - v).abs());
             // The written angles are rounded to 1e-9 degrees: ~1e-8 px here.
-            assert!(err < 1e-6, "case {case} {c:?} {params:?}: {p} -> ({u}, {v}) vs {got}");
+            assert!(
+                err < 1e-6,
+                "case {case} {c:?} {params:?}: {p} -> ({u}, {v}) vs {got}"
+            );
             checked += 1;
         }
     }

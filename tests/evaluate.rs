@@ -309,6 +309,9 @@ fn rgb_evaluation_is_segment_first_then_evaluate() {
     let mut o = opts(&fixtures().join("set"));
     o.rgb = Some(RgbOptions::default());
     let err = evaluate(&o).unwrap_err().to_string();
-    assert!(err.contains("front-rgb") && err.contains("make_dataset --rgb"), "{err}");
+    assert!(
+        err.contains("front-rgb") && err.contains("make_dataset --rgb"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -13,9 +13,7 @@ use bevrt::bev::imageio::read_rgb8;
 use bevrt::bev::palette::Palette;
 use bevrt::pipeline::panel::PanelLayout;
 use bevrt::pipeline::run::RgbOptions;
-use bevrt::pipeline::segmenter::{
-    default_class_map, default_segmenter, ClassMap, Segmenter, Taps,
-};
+use bevrt::pipeline::segmenter::{default_class_map, default_segmenter, ClassMap, Segmenter, Taps};
 use bevrt::pipeline::{run, Log, OutputOptions, RunOptions};
 use common::rgb::{rgb_set, segmenter_scores};
 

@@ -177,13 +177,18 @@ pub fn parse_carla_json(text: &str, file: &Path) -> Result<Vec<CarlaCamera>> {
         let Some(fields) = entry.as_object() else {
             return Err(err(
                 name.into(),
-                format!("camera `{name}` must be an object of {}", CARLA_KEYS.join(", ")),
+                format!(
+                    "camera `{name}` must be an object of {}",
+                    CARLA_KEYS.join(", ")
+                ),
             ));
         };
         let mut v = [0.0f64; 9];
         for (i, key) in CARLA_KEYS.iter().enumerate() {
             let k = format!("{name}.{key}");
-            let value = fields.get(*key).ok_or_else(|| err(k.clone(), "missing".into()))?;
+            let value = fields
+                .get(*key)
+                .ok_or_else(|| err(k.clone(), "missing".into()))?;
             let x = value
                 .as_f64()
                 .ok_or_else(|| err(k.clone(), format!("expected a number, got {value}")))?;

@@ -17,9 +17,9 @@ use std::path::{Path, PathBuf};
 use super::report::FrameError;
 use super::run::{rgb_camera_folders, run, Log, RgbOptions, RunOptions, RunReport};
 use super::scores::{json_f64, json_str, Scores};
+use crate::bev::frames::{discover, LABEL_DIR};
 use crate::bev::metrics::ConfusionMatrix;
 use crate::bev::palette::Palette;
-use crate::bev::frames::{discover, LABEL_DIR};
 use crate::bev::rig::Rig;
 use crate::{Error, Result};
 

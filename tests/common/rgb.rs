@@ -78,4 +78,3 @@ pub fn segmenter_scores(seg: &Segmenter, set: &Path, palette: &Palette) -> (f64,
     let miou = 100.0 * ious.iter().sum::<f64>() / ious.len().max(1) as f64;
     (100.0 * correct as f64 / total.max(1) as f64, miou, images)
 }
-
