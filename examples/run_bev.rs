@@ -128,6 +128,7 @@ fn main() -> ExitCode {
             segmenter: args.segmenter.clone(),
             class_map: args.class_map.clone(),
         }),
+        score_segmenter: false,
         shard,
         resume: args.resume,
         in_flight: args.in_flight,
