@@ -374,7 +374,9 @@ impl Session {
 
     /// Runs the uploaded inputs: one command buffer, one submit.
     pub fn execute(&mut self) -> Result<()> {
-        self.current()?.plan.execute(&self.ctx)
+        self.ctx.check()?;
+        self.current()?.plan.execute(&self.ctx)?;
+        self.ctx.check()
     }
 
     /// Reads output `k` into `out` (reusing its allocation: the no-copy path for repeated runs).
@@ -504,6 +506,8 @@ impl Session {
             self.read_output_into(k, &mut t)?;
             out.insert(self.outputs()[k].name.clone(), t);
         }
+        // A device lost or out of memory during the run: its outputs cannot be trusted.
+        self.ctx.check()?;
         Ok(out)
     }
 
@@ -546,6 +550,11 @@ fn compile(model: onnx::Model, opts: &SessionOptions, key: PlanKey) -> Result<Co
     let (g, mut report) = optimize(model, opts)?;
     crate::graph::plan::validate(&g)?;
     let ctx = context(opts)?;
+    // A lost device fails the load at once; an older unreported error is not this load's.
+    if ctx.lost().is_some() {
+        ctx.check()?;
+    }
+    let _ = ctx.check();
     let tune_off = opts.no_autotune || std::env::var("BEVRT_AUTOTUNE").is_ok_and(|v| v == "0");
     let start = std::time::Instant::now();
     let created_before = ctx.pipelines_created();
@@ -566,6 +575,8 @@ fn compile(model: onnx::Model, opts: &SessionOptions, key: PlanKey) -> Result<Co
         report.autotune_entries = cache.len();
         plan
     };
+    // Out of memory (or a lost device) while the plan's buffers and pipelines were made.
+    ctx.check()?;
     let created = ctx.pipelines_created() - created_before;
     ctx.save_pipeline_cache();
     report.compile_ms = start.elapsed().as_secs_f64() * 1e3;

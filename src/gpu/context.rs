@@ -1,7 +1,7 @@
 //! The GPU context: one instance, one adapter, one device and queue, the pipeline cache
 //! and a buffer pool. Everything that talks to wgpu directly lives under `gpu/`.
 
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::error::{Error, Result};
 use crate::gpu::pipelines::PipelineCache;
@@ -19,6 +19,29 @@ pub struct Context {
     pub limits: wgpu::Limits,
     pub(crate) pipelines: PipelineCache,
     pub(crate) pool: BufferPool,
+    /// Device loss and errors outside any error scope (out of memory in a buffer or pipeline
+    /// created off the load's thread, an internal error), written by wgpu's callbacks.
+    health: Arc<Health>,
+}
+
+/// What wgpu's device callbacks reported. wgpu's default for an uncaptured error is to panic;
+/// the handler installed in `Context::new` records it here instead, and the next
+/// [`Context::check`] turns it into an `Error`.
+#[derive(Default)]
+struct Health {
+    /// Set once the device is lost (destroyed, driver reset): every later check fails.
+    lost: Mutex<Option<String>>,
+    /// The first uncaptured error since the last check (later ones are logged only).
+    pending: Mutex<Option<String>>,
+}
+
+impl Health {
+    fn set(slot: &Mutex<Option<String>>, msg: String) {
+        let mut s = slot.lock().unwrap_or_else(|p| p.into_inner());
+        if s.is_none() {
+            *s = Some(msg);
+        }
+    }
 }
 
 /// Features we use when the adapter has them; none is required.
@@ -44,11 +67,21 @@ impl Context {
     }
 
     /// One context per process, shared (tests and examples use it to avoid re-creating devices).
+    /// A lost device is replaced by a new one on the next call, so that the next
+    /// `Session::load` after a device loss works; sessions on the lost one keep failing.
     pub fn shared() -> Result<Arc<Context>> {
-        static SHARED: OnceLock<std::result::Result<Arc<Context>, String>> = OnceLock::new();
-        SHARED
-            .get_or_init(|| Context::new().map(Arc::new).map_err(|e| e.to_string()))
-            .clone()
+        type Shared = Mutex<Option<std::result::Result<Arc<Context>, String>>>;
+        static SHARED: OnceLock<Shared> = OnceLock::new();
+        let mut slot = SHARED
+            .get_or_init(|| Mutex::new(None))
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        let stale = matches!(&*slot, Some(Ok(c)) if c.lost().is_some());
+        if slot.is_none() || stale {
+            *slot = Some(Context::new().map(Arc::new).map_err(|e| e.to_string()));
+        }
+        slot.clone()
+            .unwrap_or_else(|| Err("no context".into()))
             .map_err(Error::NoAdapter)
     }
 
@@ -94,6 +127,24 @@ impl Context {
             .await
             .map_err(|e| Error::Gpu(format!("request_device on `{}`: {e}", info.name)))?;
         log::info!("GPU adapter: {}", describe(&info));
+        let health = Arc::new(Health::default());
+        {
+            let h = health.clone();
+            device.set_device_lost_callback(move |reason, msg| {
+                log::error!("GPU device lost ({reason:?}): {msg}");
+                Health::set(&h.lost, format!("the GPU device was lost ({reason:?}): {msg}"));
+            });
+            let h = health.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                log::error!("GPU error: {e}");
+                let kind = match e {
+                    wgpu::Error::OutOfMemory { .. } => "out of GPU memory",
+                    wgpu::Error::Validation { .. } => "GPU validation error",
+                    wgpu::Error::Internal { .. } => "internal GPU error",
+                };
+                Health::set(&h.pending, format!("{kind}: {e}"));
+            }));
+        }
         let pipelines = PipelineCache::with_driver(crate::gpu::pipelines::driver_cache(
             &device, &info, features,
         ));
@@ -105,7 +156,38 @@ impl Context {
             limits,
             pipelines,
             pool: BufferPool::default(),
+            health,
         })
+    }
+
+    /// The device's loss, if it was lost (destroyed, driver reset or out of memory).
+    pub fn lost(&self) -> Option<String> {
+        self.health
+            .lost
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    /// Err when the device is lost, or when an error happened outside any error scope since
+    /// the last check (that one is reported once, then cleared: the device still works).
+    /// Loads and runs call it, so a lost device or an out-of-memory is an error, not a panic.
+    pub fn check(&self) -> Result<()> {
+        if let Some(l) = self.lost() {
+            return Err(Error::Gpu(format!(
+                "{l}; load the model again (a new Session::load makes a new device)"
+            )));
+        }
+        let pending = self
+            .health
+            .pending
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take();
+        match pending {
+            Some(e) => Err(Error::Gpu(e)),
+            None => Ok(()),
+        }
     }
 
     fn instance(backends: wgpu::Backends) -> wgpu::Instance {
