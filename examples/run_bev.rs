@@ -4,6 +4,7 @@
 //!   cargo run --release --example run_bev -- --input DIR --out DIR [--force] [--json] ...
 //!   cargo run --release --example run_bev -- --input DIR --out DIR --shard K/N [--resume]
 //!   cargo run --release --example run_bev -- --rgb --input DIR [--segmenter FILE] [--class-map FILE]
+//!   cargo run --release --example run_bev -- --input DIR --out DIR --strict-palette
 //!
 //! Exit status: 0 when every frame was written, 2 when some frame was skipped (each is named
 //! on stderr and in OUT/summary.json), 1 when the run could not start.
@@ -86,6 +87,15 @@ struct Args {
     /// right size) and redo the rest; writes into its own earlier run's folder without --force.
     #[arg(long)]
     resume: bool,
+    /// Camera and label colours within this RGB distance (Euclidean, 0-255 per channel) of a
+    /// palette colour take the nearest one's class and are counted (JPEG / resampling noise);
+    /// 0 = exact colours only.
+    #[arg(long, value_name = "D", default_value_t = bevrt::bev::palette::DEFAULT_TOLERANCE)]
+    palette_tolerance: f64,
+    /// Refuse colours that are not exactly palette colours: their frame is skipped and named
+    /// (exit status 2) instead of snapped to the nearest palette colour.
+    #[arg(long, conflicts_with = "palette_tolerance")]
+    strict_palette: bool,
 }
 
 fn main() -> ExitCode {
@@ -126,6 +136,8 @@ fn main() -> ExitCode {
         }),
         shard,
         resume: args.resume,
+        palette_tolerance: args.palette_tolerance,
+        strict_palette: args.strict_palette,
     };
     match run(&opts) {
         Ok(report) => {

@@ -28,7 +28,7 @@ mod workers;
 pub use evaluate::{evaluate, EvalOptions, EvalReport};
 pub use network::BevNetwork;
 pub use outdir::OutputDir;
-pub use report::{FrameError, FrameErrorKind, Stage};
+pub use report::{FrameError, FrameErrorKind, PaletteSummary, Stage};
 pub use run::{default_input, default_model, run, Log, OutputOptions, RunOptions, RunReport};
 pub use scores::Scores;
 pub use segmenter::{ClassMap, Segmenter};

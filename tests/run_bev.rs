@@ -400,7 +400,9 @@ fn unknown_colours_are_counted_and_warned_per_file() {
     let cam = input.join("right").join("0000.png");
     let label = input.join("bev+occlusion").join("0001.png");
     paint(&cam, [255, 0, 255], 1000);
-    paint(&label, [1, 2, 3], 964 * 100); // the first 100 rows: rows 0..61 are cropped away
+    // White: farther than the default tolerance from every BEV palette colour (a colour
+    // near one, like (1, 2, 3) near black, is snapped to it instead).
+    paint(&label, [255, 255, 255], 964 * 100); // the first 100 rows: rows 0..61 are cropped away
     let out = dir.join("out");
     let report: RunReport = run(&options(&input, &out, false)).unwrap();
     assert!(report.ok());
@@ -620,5 +622,81 @@ fn cameras_larger_than_the_grid() {
     let sc = report.scores.as_ref().expect("labels exist");
     let net = sc.network.as_ref().unwrap();
     assert_eq!(net.total() + net.ignored, 2 * 32 * 64);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Rewrites `png` as a JPEG of `quality` next to it (same stem) and removes the PNG.
+fn to_jpeg(png: &Path, quality: u8) -> PathBuf {
+    let img = read_rgb8(png).unwrap();
+    let jpg = png.with_extension("jpg");
+    let mut bytes = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality)
+        .encode(
+            &img.data,
+            img.width as u32,
+            img.height as u32,
+            image::ExtendedColorType::Rgb8,
+        )
+        .unwrap();
+    std::fs::write(&jpg, bytes).unwrap();
+    std::fs::remove_file(png).unwrap();
+    jpg
+}
+
+/// Issue 18: frames as tools write them. A JPEG camera frame and a JPEG label are found by
+/// discovery, their colours snapped to the palettes and counted (summary.json), and the maps
+/// stay close to the PNG run's; `--strict-palette` gives those frames up, naming the files.
+#[test]
+fn jpeg_frames_snap_to_the_palette_and_strict_refuses_them() {
+    let dir = temp("jpeg");
+    let png_out = dir.join("png_out");
+    let reference = run(&options(&fixtures().join("set"), &png_out, false)).unwrap();
+    assert!(reference.ok());
+    assert_eq!(reference.palette.snapped_camera_pixels, 0);
+    let input = fixture_set(&dir);
+    let cam = to_jpeg(&input.join("front").join("0000.png"), 90);
+    let label = to_jpeg(&input.join("bev+occlusion").join("0001.png"), 90);
+    let out = dir.join("out");
+    let report = run(&options(&input, &out, false)).unwrap();
+    assert!(report.ok(), "{:?}", report.failed);
+    assert_eq!(report.frames, 2);
+    let p = report.palette;
+    assert!(p.snapped_camera_pixels > 0 && p.snapped_label_pixels > 0, "{p:?}");
+    assert!(
+        report.warnings.iter().any(|w| w.contains("took the class of the nearest")),
+        "{:?}",
+        report.warnings
+    );
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!(
+        v["palette"]["snapped_camera_pixels"].as_u64(),
+        Some(p.snapped_camera_pixels)
+    );
+    assert_eq!(v["palette"]["strict"].as_bool(), Some(false));
+    // The IPM maps of the JPEG frame against the PNG run: equal but for edge pixels.
+    let share = agreement(&out.join("ipm/0000.png"), &png_out.join("ipm/0000.png"));
+    assert!(share > 0.97, "{share}");
+    assert!(read_rgb8(&out.join("ipm/0001.png")).unwrap() == read_rgb8(&png_out.join("ipm/0001.png")).unwrap());
+    // --strict-palette: both frames have a JPEG, both are given up naming it.
+    let mut o = options(&input, &dir.join("strict"), false);
+    o.strict_palette = true;
+    let strict = run(&o).unwrap();
+    assert_eq!(strict.frames, 0);
+    let msgs: Vec<String> = strict.failed.iter().map(|f| f.message()).collect();
+    assert_eq!(msgs.len(), 2, "{msgs:?}");
+    for (m, f) in msgs.iter().zip([&cam, &label]) {
+        assert!(
+            m.contains(&f.display().to_string()) && m.contains("--strict-palette"),
+            "{m}"
+        );
+    }
+    // A stem with both a PNG and a JPEG is refused before anything is written.
+    std::fs::copy(fixtures().join("set/front/0000.png"), input.join("front/0000.png")).unwrap();
+    let e = run(&options(&input, &dir.join("both"), false))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("0000.jpg and 0000.png are both frame `0000`"), "{e}");
+    assert!(!dir.join("both").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,4 +1,5 @@
-//! Discovery of a Cam2BEV-layout set: `DIR/<camera>/*.png` for every rig camera, plus an
+//! Discovery of a Cam2BEV-layout set: `DIR/<camera>/*.png` (or `.jpg` / `.jpeg`, as photo
+//! and labelling tools write them) for every rig camera, plus an
 //! optional label folder `DIR/bev+occlusion/`. Frames are matched across cameras by file
 //! stem; with a sync tolerance, numeric stems (timestamps in ms) are matched to the
 //! nearest stem of the reference camera (the first one) within the tolerance.
@@ -31,25 +32,52 @@ pub struct FrameSet {
     pub has_labels: bool,
 }
 
-/// PNG files of a folder by stem.
-fn list_pngs(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
-    let mut out = BTreeMap::new();
+/// The image files a set may hold: PNG, and JPEG as cameras and labelling tools write it.
+pub const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
+
+/// Image files of a folder by stem. Two files of one stem (`0001.png` and `0001.jpg`) are an
+/// error naming both: which one is the frame is not ours to guess.
+fn list_images(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
+    let mut out: BTreeMap<String, PathBuf> = BTreeMap::new();
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     for entry in entries {
         let path = entry.map_err(|e| Error::io(dir, e))?.path();
-        let is_png = path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("png"));
-        if !is_png || !path.is_file() {
+        let is_image = path.extension().is_some_and(|e| {
+            IMAGE_EXTENSIONS
+                .iter()
+                .any(|x| e.eq_ignore_ascii_case(x))
+        });
+        if !is_image || !path.is_file() {
             continue;
         }
         if let Some(stem) = path.file_stem().and_then(|s| s.to_str()) {
-            if !stem.starts_with('.') {
-                out.insert(stem.to_string(), path.clone());
+            if stem.starts_with('.') {
+                continue;
+            }
+            if let Some(other) = out.insert(stem.to_string(), path.clone()) {
+                let (a, b) = if other < path {
+                    (other, path.clone())
+                } else {
+                    (path.clone(), other)
+                };
+                return Err(Error::data(
+                    dir,
+                    format!(
+                        "{} and {} are both frame `{stem}`; keep one",
+                        file_name(&a),
+                        file_name(&b)
+                    ),
+                ));
             }
         }
     }
     Ok(out)
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
 
 /// Orders stems numerically when they all are numbers, else by name.
@@ -87,11 +115,11 @@ pub fn discover(dir: &Path, cameras: &[&str], sync_tolerance_ms: Option<f64>) ->
                 format!("camera folder `{cam}/` missing (a Cam2BEV set has one folder per camera)"),
             ));
         }
-        files.push(list_pngs(&d)?);
+        files.push(list_images(&d)?);
     }
     let label_dir = dir.join(LABEL_DIR);
     let labels = if label_dir.is_dir() {
-        Some(list_pngs(&label_dir)?)
+        Some(list_images(&label_dir)?)
     } else {
         None
     };
@@ -114,7 +142,7 @@ pub fn discover(dir: &Path, cameras: &[&str], sync_tolerance_ms: Option<f64>) ->
     }
     if set.frames.is_empty() {
         let mut msg = format!(
-            "no complete frame (a PNG with the same name in each of {})",
+            "no complete frame (a PNG or JPEG with the same name in each of {})",
             cameras.join("/, ")
         );
         msg.push('/');
@@ -264,8 +292,10 @@ fn match_nearest(
         for (i, (_, stem)) in lists[c].iter().enumerate() {
             if !used[c][i] {
                 set.problems.push(format!(
-                    "{}/{stem}.png: matched no {} frame within {tol} ms (unused)",
-                    cameras[c], cameras[0]
+                    "{}/{}: matched no {} frame within {tol} ms (unused)",
+                    cameras[c],
+                    file_name(&files[c][stem]),
+                    cameras[0]
                 ));
             }
         }

@@ -1,4 +1,4 @@
-//! PNG reading and atomic PNG writing for class images (RGB8).
+//! Image reading (PNG, JPEG) and atomic PNG writing for class images (RGB8).
 
 use std::path::{Path, PathBuf};
 

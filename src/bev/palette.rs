@@ -1,6 +1,12 @@
 //! Class palettes: CSV files of `index,class,r,g,b,source` lines (`#` comments), where
 //! several colours may name one class. Colours are matched exactly through a 24-bit lookup
 //! table built once, so encoding an image is one table read per pixel.
+//!
+//! Images as tools write them (JPEG, resampled) carry colours a little off the palette. A
+//! palette given a tolerance ([`Palette::with_tolerance`]) maps such a colour to the class of
+//! the nearest palette colour (Euclidean distance in 8-bit RGB) when that is at most the
+//! tolerance away, through a second 24-bit table built once; the encoders count those pixels
+//! apart from the exact ones and from the ones still outside.
 
 use std::path::{Path, PathBuf};
 
@@ -13,6 +19,23 @@ pub const UNKNOWN: u8 = 255;
 /// (magenta, in no Cam2BEV palette).
 pub const INVALID_CLASS_COLOUR: [u8; 3] = [255, 0, 255];
 
+/// The default tolerance of `run_bev` (Euclidean distance in 8-bit RGB): what JPEG at the
+/// usual qualities and bilinear resampling add to flat class colours away from their edges
+/// (docs/reliability.md "Labels and photos as tools write them" has the measurements).
+pub const DEFAULT_TOLERANCE: f64 = 32.0;
+
+/// The largest tolerance accepted: beyond it the nearest colour says little about the class
+/// (and the distances no longer fit the table builder's 16-bit scratch).
+pub const MAX_TOLERANCE: f64 = 128.0;
+
+/// What encoding an image found: pixels of no class, and pixels that took the class of a
+/// palette colour within the tolerance (not exactly on it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PixelCounts {
+    pub unknown: usize,
+    pub snapped: usize,
+}
+
 #[derive(Clone)]
 pub struct Palette {
     pub file: PathBuf,
@@ -22,6 +45,10 @@ pub struct Palette {
     colours: Vec<Vec<[u8; 3]>>,
     /// rgb24 -> class index or UNKNOWN (16 MiB, shared by clones).
     lut: std::sync::Arc<[u8]>,
+    /// With a tolerance: rgb24 -> class of the nearest palette colour within it, or UNKNOWN
+    /// (read only where `lut` has UNKNOWN).
+    near: Option<std::sync::Arc<[u8]>>,
+    tolerance: f64,
 }
 
 impl std::fmt::Debug for Palette {
@@ -162,7 +189,44 @@ impl Palette {
             classes: names,
             colours,
             lut: lut.into(),
+            near: None,
+            tolerance: 0.0,
         })
+    }
+
+    /// This palette, mapping colours within `tolerance` (Euclidean distance in 8-bit RGB) of a
+    /// palette colour to the class of the nearest one (ties: the lower class index). 0 = exact
+    /// matches only. Builds a 16 MiB table once (well under a second), shared by clones.
+    pub fn with_tolerance(mut self, tolerance: f64) -> Result<Palette> {
+        if !(0.0..=MAX_TOLERANCE).contains(&tolerance) {
+            return Err(Error::invalid(
+                "palette tolerance",
+                format!("must be a number from 0 to {MAX_TOLERANCE} (RGB distance), got {tolerance}"),
+            ));
+        }
+        self.tolerance = tolerance;
+        self.near = (tolerance >= 1.0).then(|| nearest_table(&self.colours, tolerance).into());
+        Ok(self)
+    }
+
+    /// The tolerance of [`Palette::with_tolerance`] (0: exact colours only).
+    pub fn tolerance(&self) -> f64 {
+        if self.near.is_some() {
+            self.tolerance
+        } else {
+            0.0
+        }
+    }
+
+    /// The class of one pixel and whether it was snapped (not exactly a palette colour).
+    #[inline]
+    fn lookup(&self, p: &[u8]) -> (u8, bool) {
+        let i = rgb24([p[0], p[1], p[2]]);
+        let c = self.lut[i];
+        match &self.near {
+            Some(near) if c == UNKNOWN => (near[i], near[i] != UNKNOWN),
+            _ => (c, false),
+        }
     }
 
     pub fn num_classes(&self) -> usize {
@@ -200,16 +264,22 @@ impl Palette {
     /// RGB8 interleaved pixels -> class indices (UNKNOWN for colours outside the palette).
     /// `out` is resized to the pixel count and reused. Returns the unknown-pixel count.
     pub fn encode_classes(&self, rgb: &[u8], out: &mut Vec<u8>) -> Result<usize> {
+        Ok(self.encode_classes_counted(rgb, out)?.unknown)
+    }
+
+    /// [`Palette::encode_classes`], also counting the pixels snapped within the tolerance.
+    pub fn encode_classes_counted(&self, rgb: &[u8], out: &mut Vec<u8>) -> Result<PixelCounts> {
         check_rgb(rgb)?;
         out.clear();
         out.reserve(rgb.len() / 3);
-        let mut unknown = 0usize;
+        let mut n = PixelCounts::default();
         for p in rgb.chunks_exact(3) {
-            let c = self.lut[rgb24([p[0], p[1], p[2]])];
-            unknown += (c == UNKNOWN) as usize;
+            let (c, snapped) = self.lookup(p);
+            n.unknown += (c == UNKNOWN) as usize;
+            n.snapped += snapped as usize;
             out.push(c);
         }
-        Ok(unknown)
+        Ok(n)
     }
 
     /// RGB8 interleaved pixels (h·w of them) -> one-hot f32 CHW (`num_classes` planes of
@@ -230,7 +300,7 @@ impl Palette {
         out.fill(0.0);
         let mut unknown = 0usize;
         for (i, p) in rgb.chunks_exact(3).enumerate() {
-            let c = self.lut[rgb24([p[0], p[1], p[2]])];
+            let (c, _) = self.lookup(p);
             if c == UNKNOWN {
                 unknown += 1;
             } else {
@@ -269,6 +339,43 @@ impl Palette {
             })
             .collect()
     }
+}
+
+/// rgb24 -> class of the nearest colour of `colours` within `tolerance`, else UNKNOWN. Each
+/// colour's cube of side 2·tolerance is visited once, keeping per entry the smallest squared
+/// distance seen (a 32 MiB scratch dropped on return); classes are visited by index, their
+/// colours in file order, and only a strictly nearer colour replaces an entry, so a tie goes
+/// to the lower class index.
+fn nearest_table(colours: &[Vec<[u8; 3]>], tolerance: f64) -> Vec<u8> {
+    let r = tolerance.floor() as i32;
+    let limit = (tolerance * tolerance).floor() as u32;
+    let mut table = vec![UNKNOWN; 1 << 24];
+    let mut best = vec![u16::MAX; 1 << 24];
+    let axis = |v: u8| (v as i32 - r).max(0)..=(v as i32 + r).min(255);
+    for (class, list) in colours.iter().enumerate() {
+        for c in list {
+            for x in axis(c[0]) {
+                let dx = (x - c[0] as i32).pow(2) as u32;
+                for y in axis(c[1]) {
+                    let dxy = dx + (y - c[1] as i32).pow(2) as u32;
+                    if dxy > limit {
+                        continue;
+                    }
+                    let row = ((x as usize) << 16) | ((y as usize) << 8);
+                    for z in axis(c[2]) {
+                        let d = dxy + (z - c[2] as i32).pow(2) as u32;
+                        let i = row | z as usize;
+                        // `limit` <= MAX_TOLERANCE² < u16::MAX.
+                        if d <= limit && (d as u16) < best[i] {
+                            best[i] = d as u16;
+                            table[i] = class as u8;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    table
 }
 
 fn check_rgb(rgb: &[u8]) -> Result<()> {

@@ -1,4 +1,4 @@
-//! The decode stage of the worker pipeline: one frame's PNGs -> palette classes (`--rgb`:
+//! The decode stage of the worker pipeline: one frame's images (PNG or JPEG) -> palette classes (`--rgb`:
 //! segmented from the RGB frame) -> crop + resize to the network grid -> one-hot planes at the
 //! network's input size, the IPM baseline and the label, into a recycled [`Slot`].
 
@@ -11,7 +11,6 @@ use super::workers::Slot;
 use crate::bev::frames::Frame;
 use crate::bev::geometry::CropResize;
 use crate::bev::imageio::{read_rgb8, RgbImage};
-use crate::bev::palette::Palette;
 use crate::{Error, Result};
 
 /// Per decode worker: reused scratch and crop/resize tables.
@@ -41,25 +40,78 @@ fn resizer(
     })
 }
 
-/// Palette-encodes `img` (from `path`) into `out`; pixels outside `palette` (named `which` in
-/// the warning, with `effect` saying what becomes of them) are a warning of the frame.
+/// Which image a palette encodes: the camera frames (input palette) or the label (BEV).
+#[derive(Clone, Copy)]
+pub(super) enum Which {
+    Camera,
+    Label,
+}
+
+/// Pixels snapped to a palette colour, per [`Which`]. Atomics, so that the decode workers add
+/// to them straight from the shared setup (integer sums: the totals do not depend on the
+/// thread count or order).
+#[derive(Default)]
+pub(super) struct PaletteCounts {
+    camera: std::sync::atomic::AtomicU64,
+    label: std::sync::atomic::AtomicU64,
+}
+
+impl PaletteCounts {
+    fn add(&self, which: Which, n: usize) {
+        if n > 0 {
+            let c = match which {
+                Which::Camera => &self.camera,
+                Which::Label => &self.label,
+            };
+            c.fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    /// (camera pixels, label pixels) snapped so far.
+    pub(super) fn totals(&self) -> (u64, u64) {
+        let get = |c: &std::sync::atomic::AtomicU64| c.load(std::sync::atomic::Ordering::Relaxed);
+        (get(&self.camera), get(&self.label))
+    }
+}
+
+/// Palette-encodes `img` (from `path`) into `out`. Pixels snapped to a palette colour within
+/// the tolerance are counted in `setup.palette_counts`; pixels outside the palette are a
+/// warning of the frame, or with `--strict-palette` (no tolerance) an error that gives the
+/// frame up.
 fn encode_classes(
-    palette: &Palette,
-    (which, effect): (&str, &str),
+    setup: &Setup,
+    which: Which,
     path: &Path,
     img: &RgbImage,
     out: &mut Vec<u8>,
     warnings: &mut Vec<String>,
 ) -> Result<()> {
-    let unknown = palette.encode_classes(&img.data, out)?;
-    if unknown > 0 {
+    let (palette, name, effect) = match which {
+        Which::Camera => (&setup.input_palette, "input", "they encode to all-zero one-hot"),
+        Which::Label => (&setup.bev_palette, "BEV", "those cells are not scored"),
+    };
+    let n = palette.encode_classes_counted(&img.data, out)?;
+    let total = img.width * img.height;
+    if n.unknown > 0 && setup.strict_palette {
+        return Err(Error::data(
+            path,
+            format!(
+                "{} of {total} pixels have colours that are not exactly in the {name} palette \
+                 ({}); --strict-palette refuses them",
+                n.unknown,
+                palette.file.display()
+            ),
+        ));
+    }
+    if n.unknown > 0 {
         warnings.push(format!(
-            "{}: {unknown} of {} pixels have colours outside the {which} palette ({}); {effect}",
+            "{}: {} of {total} pixels have colours outside the {name} palette ({}); {effect}",
             path.display(),
-            img.width * img.height,
+            n.unknown,
             palette.file.display()
         ));
     }
+    setup.palette_counts.add(which, n.snapped);
     Ok(())
 }
 
@@ -105,8 +157,8 @@ fn read_cameras(
             continue;
         }
         encode_classes(
-            &setup.input_palette,
-            ("input", "they encode to all-zero one-hot"),
+            setup,
+            Which::Camera,
             path,
             &img,
             &mut scratch.native[k],
@@ -181,8 +233,8 @@ fn read_label(
     }
     let native = &mut scratch.native[0];
     encode_classes(
-        &setup.bev_palette,
-        ("BEV", "those cells are not scored"),
+        setup,
+        Which::Label,
         path,
         &img,
         native,

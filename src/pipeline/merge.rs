@@ -14,7 +14,7 @@ use serde_json::Value;
 
 use super::outdir::{self, OutputDir};
 use super::records::parse_matrix;
-use super::report::{FrameError, FrameErrorKind, RunReport, Stage};
+use super::report::{FrameError, FrameErrorKind, PaletteSummary, RunReport, Stage};
 use super::run::RgbOptions;
 use super::scores::Scores;
 use super::shard::Shard;
@@ -145,6 +145,8 @@ pub fn merge(opts: &MergeOptions) -> Result<MergeReport> {
     let mut names = Vec::new();
     let mut failed = Vec::new();
     let mut warnings = Vec::new();
+    // Pixels snapped to the palettes (camera, label), summed over the inputs.
+    let mut snapped = (0u64, 0u64);
     for x in &inputs {
         for n in strings(x.file.get("frame_names")) {
             seen.entry(n.clone()).or_default().push(&x.dir);
@@ -175,7 +177,24 @@ pub fn merge(opts: &MergeOptions) -> Result<MergeReport> {
             });
         }
         warnings.extend(strings(x.file.get("warnings")));
+        let palette = x.file.get("palette");
+        let count = |key: &str| palette.and_then(|p| p.get(key)).and_then(Value::as_u64);
+        snapped.0 += count("snapped_camera_pixels").unwrap_or(0);
+        snapped.1 += count("snapped_label_pixels").unwrap_or(0);
     }
+    let first_palette = first.file.get("palette");
+    let palette = PaletteSummary {
+        tolerance: first_palette
+            .and_then(|p| p.get("tolerance"))
+            .and_then(Value::as_f64)
+            .unwrap_or(0.0),
+        strict: first_palette
+            .and_then(|p| p.get("strict"))
+            .and_then(Value::as_bool)
+            .unwrap_or(false),
+        snapped_camera_pixels: snapped.0,
+        snapped_label_pixels: snapped.1,
+    };
     let dups: Vec<String> = seen
         .iter()
         .filter(|(_, dirs)| dirs.len() > 1)
@@ -298,6 +317,7 @@ pub fn merge(opts: &MergeOptions) -> Result<MergeReport> {
         shard: None,
         resumed: 0,
         scale_out: false,
+        palette,
     };
     for x in &inputs {
         if outdir::is_inside(&opts.out, &x.dir) {

@@ -117,6 +117,44 @@ pub struct RunReport {
     /// Whether the run wrote per-frame records (`--shard` / `--resume`); summary.json then
     /// also holds `"shard"` and `"resumed"`.
     pub scale_out: bool,
+    /// How colours were matched to the palettes and how many pixels were snapped.
+    pub palette: PaletteSummary,
+}
+
+/// Palette matching of a run (summary.json `"palette"`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PaletteSummary {
+    /// Colours within this RGB distance of a palette colour took its class (0: exact only).
+    pub tolerance: f64,
+    /// `--strict-palette`: colours off the palette gave their frame up.
+    pub strict: bool,
+    /// Camera / label pixels not exactly on the palette that took the nearest colour's class.
+    pub snapped_camera_pixels: u64,
+    pub snapped_label_pixels: u64,
+}
+
+impl PaletteSummary {
+    fn json(&self) -> String {
+        format!(
+            "{{\"tolerance\": {}, \"strict\": {}, \"snapped_camera_pixels\": {}, \"snapped_label_pixels\": {}}}",
+            json_f64(self.tolerance),
+            self.strict,
+            self.snapped_camera_pixels,
+            self.snapped_label_pixels
+        )
+    }
+
+    /// The run's one warning about snapped pixels, None when there were none.
+    fn warning(&self) -> Option<String> {
+        let (c, l) = (self.snapped_camera_pixels, self.snapped_label_pixels);
+        (c + l > 0).then(|| {
+            format!(
+                "{c} camera and {l} label pixels were not exactly palette colours and took the \
+                 class of the nearest one within RGB distance {} (--strict-palette refuses them)",
+                self.tolerance
+            )
+        })
+    }
 }
 
 impl RunReport {
@@ -135,6 +173,10 @@ impl RunReport {
         }
         if self.resumed > 0 {
             s.push_str(&format!(", {} already complete (resumed)", self.resumed));
+        }
+        let snapped = self.palette.snapped_camera_pixels + self.palette.snapped_label_pixels;
+        if snapped > 0 {
+            s.push_str(&format!(", {snapped} pixels snapped to the palettes"));
         }
         if let Some(sc) = &self.scores {
             match &sc.network {
@@ -232,7 +274,7 @@ impl RunReport {
             String::new()
         };
         format!(
-            "{{\"summary\": {},\n \"model\": {},\n \"segmenter\": {},\n \"load_seconds\": {},\n \"frame_names\": [{}],\n \"failed\": [{}],\n \"warnings\": [{}]{}}}\n",
+            "{{\"summary\": {},\n \"model\": {},\n \"segmenter\": {},\n \"load_seconds\": {},\n \"frame_names\": [{}],\n \"failed\": [{}],\n \"warnings\": [{}],\n \"palette\": {}{}}}\n",
             self.summary_json(),
             self.model.as_ref().map(|m| json_str(&m.display().to_string())).unwrap_or("null".into()),
             self.segmenter.as_ref().map(|r| format!(
@@ -244,6 +286,7 @@ impl RunReport {
             names.join(", "),
             failed.join(",\n  "),
             warnings.join(",\n  "),
+            self.palette.json(),
             scale_out
         )
     }
@@ -315,6 +358,7 @@ pub(super) struct ReportContext {
     pub shard: Option<Shard>,
     pub resumed: usize,
     pub scale_out: bool,
+    pub palette: PaletteSummary,
 }
 
 /// The report: discovery's skipped frames and warnings first, then the run's, in set order.
@@ -333,6 +377,7 @@ pub(super) fn assemble(ctx: ReportContext, totals: FrameTotals) -> RunReport {
         }
     }
     warnings.extend(outcomes.warnings);
+    warnings.extend(ctx.palette.warning());
     let processed = frame_names.len() - ctx.resumed;
     let seconds = totals.seconds;
     RunReport {
@@ -362,6 +407,7 @@ pub(super) fn assemble(ctx: ReportContext, totals: FrameTotals) -> RunReport {
         shard: ctx.shard,
         resumed: ctx.resumed,
         scale_out: ctx.scale_out,
+        palette: ctx.palette,
     }
 }
 

@@ -92,6 +92,12 @@ pub struct RunOptions {
     /// `--resume`: keep the frames whose outputs in the output folder are complete, redo the
     /// rest; the folder may hold an earlier run's outputs without `force`.
     pub resume: bool,
+    /// Colours within this distance (Euclidean, 8-bit RGB) of a palette colour take the class
+    /// of the nearest one and are counted (JPEG / resampling noise); 0 = exact colours only.
+    pub palette_tolerance: f64,
+    /// `--strict-palette`: a colour not exactly in its palette gives its frame up (the
+    /// tolerance is then unused).
+    pub strict_palette: bool,
 }
 
 /// The RGB front end: which segmenter and class map (see [`super::segmenter`]).
@@ -145,6 +151,8 @@ impl RunOptions {
             rgb: None,
             shard: None,
             resume: false,
+            palette_tolerance: crate::bev::palette::DEFAULT_TOLERANCE,
+            strict_palette: false,
         }
     }
 }
@@ -222,12 +230,24 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         shard: opts.shard,
         resumed,
         scale_out: scale_out(opts),
+        palette: palette_summary(opts, &setup),
     };
     let report = report::assemble(ctx, totals);
     if let Some(o) = &out {
         report::write_files(&report, &o.dir)?;
     }
     Ok(report)
+}
+
+/// The palette mode and what it snapped (the frames processed by this run, not resumed ones).
+fn palette_summary(opts: &RunOptions, setup: &Setup) -> report::PaletteSummary {
+    let (camera, label) = setup.palette_counts.totals();
+    report::PaletteSummary {
+        tolerance: setup.input_palette.tolerance(),
+        strict: opts.strict_palette,
+        snapped_camera_pixels: camera,
+        snapped_label_pixels: label,
+    }
 }
 
 /// Whether a run writes per-frame records (`frames/<frame>.json`) and the scale-out keys of

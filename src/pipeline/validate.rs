@@ -7,6 +7,7 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
+use super::decode::PaletteCounts;
 use super::network::BevNetwork;
 use super::report::{FrameError, FrameErrorKind, Stage};
 use super::run::{rgb_camera_folders, RunOptions, DEFAULT_IPM_SIZE};
@@ -41,6 +42,10 @@ pub(super) struct Setup {
     pub(super) out_classes: usize,
     /// `--rgb`: camera files are RGB frames, segmented into input classes first.
     pub(super) segmenter: Option<Segmenter>,
+    /// `--strict-palette`: a colour not exactly in its palette gives its frame up.
+    pub(super) strict_palette: bool,
+    /// Pixels snapped to a palette colour within the tolerance, summed by the decode workers.
+    pub(super) palette_counts: PaletteCounts,
 }
 
 impl Setup {
@@ -90,8 +95,14 @@ pub(super) struct Validated {
 /// model and its sizes against the palettes.
 pub(super) fn validate(opts: &RunOptions) -> Result<Validated> {
     let rig = Rig::load(&opts.rig)?;
-    let input_palette = Palette::input_default()?;
-    let bev_palette = Palette::bev_default()?;
+    // --strict-palette: exact colours only; else the nearest within the tolerance.
+    let tolerance = if opts.strict_palette {
+        0.0
+    } else {
+        opts.palette_tolerance
+    };
+    let input_palette = Palette::input_default()?.with_tolerance(tolerance)?;
+    let bev_palette = Palette::bev_default()?.with_tolerance(tolerance)?;
     let net_cameras = network_cameras(&rig)?;
     // `--rgb`: the segmenter (and its class map) load first: a bad one stops the run.
     let segmenter = match &opts.rgb {
@@ -140,6 +151,8 @@ pub(super) fn validate(opts: &RunOptions) -> Result<Validated> {
         in_classes: dims.in_classes,
         out_classes: dims.out_classes,
         segmenter,
+        strict_palette: opts.strict_palette,
+        palette_counts: PaletteCounts::default(),
     };
     Ok(Validated {
         setup,
