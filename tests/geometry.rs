@@ -515,3 +515,70 @@ fn parse_with_comments_and_quotes() {
         "{e}"
     );
 }
+
+/// Issue 18: every key of every file, NaN and infinities refused naming file and key; zero
+/// refused exactly where it makes no sense (focal lengths, principal point, heights), accepted
+/// elsewhere (angles, horizontal positions).
+#[test]
+fn rig_nan_inf_and_zero_name_file_and_key() {
+    let d = temp_rig("nan_inf_zero");
+    for file in ["front", "rear", "left", "right", "drone"] {
+        let path = d.join(format!("{file}.yaml"));
+        let original = std::fs::read_to_string(&path).unwrap();
+        for key in bevrt::bev::rig::KEYS {
+            for bad in [".nan", "NaN", ".inf", "-.Inf", "1e400"] {
+                edit(&path, key, Some(bad));
+                let e = load_err(&d);
+                assert!(
+                    e.contains(&format!("{file}.yaml"))
+                        && e.contains(&format!("`{key}`"))
+                        && e.contains("finite"),
+                    "{file}.yaml {key}: {bad}: {e}"
+                );
+                std::fs::write(&path, &original).unwrap();
+            }
+            edit(&path, key, Some("0"));
+            let must_not_be_zero = matches!(key, "fx" | "fy" | "px" | "py" | "ZCam");
+            match Rig::load(&d) {
+                Ok(_) => assert!(!must_not_be_zero, "{file}.yaml {key} = 0 accepted"),
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(must_not_be_zero, "{file}.yaml {key} = 0 refused: {e}");
+                    assert!(
+                        e.contains(&format!("{file}.yaml")) && e.contains(&format!("`{key}`")),
+                        "{file}.yaml {key} = 0: {e}"
+                    );
+                }
+            }
+            std::fs::write(&path, &original).unwrap();
+        }
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// Finite, positive values that still break the geometry: an image that rounds to 0 pixels, a
+/// subnormal focal length, a BEV extent or a position beyond 1,000 km, absurd pixel values.
+#[test]
+fn rig_values_that_overflow_name_file_and_key() {
+    let d = temp_rig("overflow");
+    for (file, key, value, word) in [
+        ("left", "px", "0.2", "0 pixels wide"),
+        ("drone", "py", "0.1", "0 pixels high"),
+        ("rear", "fy", "1e-310", "too small"),
+        ("drone", "fx", "1e-300", "BEV extent"),
+        ("front", "XCam", "1e300", "out of range"),
+        ("drone", "ZCam", "2e6", "out of range"),
+        ("right", "fx", "1e306", "out of range"),
+    ] {
+        let path = d.join(format!("{file}.yaml"));
+        let original = std::fs::read_to_string(&path).unwrap();
+        edit(&path, key, Some(value));
+        let e = load_err(&d);
+        assert!(
+            e.contains(&format!("{file}.yaml")) && e.contains(&format!("`{key}`")) && e.contains(word),
+            "{file}.yaml {key} = {value}: {e}"
+        );
+        std::fs::write(&path, &original).unwrap();
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}

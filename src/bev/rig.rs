@@ -67,6 +67,7 @@ impl Rig {
                 ),
             });
         }
+        check_grid(&dir.join("drone.yaml"), &drone)?;
         let mut cameras = Vec::new();
         for name in STANDARD_CAMERAS {
             cameras.push(CameraParams::load(&dir.join(format!("{name}.yaml")), name)?);
@@ -157,12 +158,86 @@ impl Rig {
 }
 
 fn check_positive(file: &Path, p: &CameraParams) -> Result<()> {
+    let err = |key: &str, msg: String| Error::Config {
+        file: file.to_path_buf(),
+        key: key.into(),
+        msg,
+    };
+    // A camera farther than any BEV extent makes the homography lose all precision (and the
+    // singular check would then blame ZCam). With these bounds every homography is finite.
+    for (key, v) in [("XCam", p.x_cam), ("YCam", p.y_cam), ("ZCam", p.z_cam)] {
+        if v.abs() > MAX_BEV_EXTENT_M {
+            return Err(err(
+                key,
+                format!("{v} m is out of range (at most {MAX_BEV_EXTENT_M} m from the origin)"),
+            ));
+        }
+    }
     for (key, v) in [("fx", p.fx), ("fy", p.fy), ("px", p.px), ("py", p.py)] {
         if !(v > 0.0) {
+            return Err(err(key, format!("must be > 0 (pixels), got {v}")));
+        }
+        // Pixel values beyond any real sensor only lose the homography's precision.
+        if v > MAX_PIXELS {
+            return Err(err(
+                key,
+                format!("{v} pixels is out of range (at most {MAX_PIXELS})"),
+            ));
+        }
+    }
+    // The image is 2·px x 2·py pixels (the principal point at its centre): a positive px that
+    // rounds to an empty image would only fail later, far from the file that caused it.
+    for (key, v, side) in [("px", p.px, "wide"), ("py", p.py, "high")] {
+        if (2.0 * v).round() < 1.0 {
+            return Err(err(
+                key,
+                format!("{key} = {v} gives an image 0 pixels {side} (the image is 2·px x 2·py)"),
+            ));
+        }
+    }
+    // A positive but subnormal focal length passes the test above and divides to infinity.
+    for (key, v) in [("fx", p.fx), ("fy", p.fy)] {
+        if !(1.0 / v).is_finite() {
+            return Err(err(
+                key,
+                format!("{v} is too small (1/{key} is not a finite number)"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The BEV extent in metres is 2·px / fx · ZCam (and 2·py / fy · ZCam): finite, positive
+/// values can still overflow it, or make it so large that every camera's ground homography
+/// overflows later (and the error would then name a camera file instead of this one).
+const MAX_BEV_EXTENT_M: f64 = 1e6;
+
+/// The largest focal length or principal point accepted, in pixels.
+const MAX_PIXELS: f64 = 1e7;
+
+fn check_grid(file: &Path, d: &CameraParams) -> Result<()> {
+    let g = super::geometry::BevGrid::from_drone(d);
+    let ok = |extent: f64, scale: f64| {
+        extent.is_finite()
+            && extent > 0.0
+            && extent <= MAX_BEV_EXTENT_M
+            && scale.is_finite()
+            && scale > 0.0
+    };
+    for (key, extent, scale) in [
+        ("fx", g.extent_x, g.px_per_m_col),
+        ("fy", g.extent_y, g.px_per_m_row),
+    ] {
+        if !ok(extent, scale) {
             return Err(Error::Config {
                 file: file.to_path_buf(),
                 key: key.into(),
-                msg: format!("must be > 0 (pixels), got {v}"),
+                msg: format!(
+                    "{key} = {} with ZCam = {} gives a BEV extent of {extent} m, {scale} pixels \
+                     per metre (the extent must be > 0 and at most {MAX_BEV_EXTENT_M} m)",
+                    if key == "fx" { d.fx } else { d.fy },
+                    d.z_cam
+                ),
             });
         }
     }
