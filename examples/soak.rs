@@ -134,7 +134,12 @@ fn inputs(s: &Session) -> Result<HashMap<String, Tensor>, String> {
 /// The soak's verdict over the samples taken while frames ran, the one taken after the run
 /// (run-bev: the pipeline's buffers are freed by then, so it counts for the GPU counters but not
 /// for RSS) and the frame times (ms) of the frames after warm-up.
-fn verdict(samples: &[Sample], after: Option<Sample>, warmup: usize, times_ms: &[f64]) -> (String, bool) {
+fn verdict(
+    samples: &[Sample],
+    after: Option<Sample>,
+    warmup: usize,
+    times_ms: &[f64],
+) -> (String, bool) {
     let base = samples
         .iter()
         .find(|s| s.frames >= warmup)
@@ -204,7 +209,12 @@ fn soak_session(model: &Path, args: &Args) -> Result<Soaked, String> {
             None => first = Some(out),
             Some(f) => {
                 for (k, v) in f {
-                    if out[k].data.iter().zip(&v.data).any(|(a, b)| a.to_bits() != b.to_bits()) {
+                    if out[k]
+                        .data
+                        .iter()
+                        .zip(&v.data)
+                        .any(|(a, b)| a.to_bits() != b.to_bits())
+                    {
                         return Err(format!("run {n}: output `{k}` differs from run 1"));
                     }
                 }
@@ -303,7 +313,11 @@ fn soak_run_bev(
     let after = samples.pop();
     let report = report.map_err(|e| e.to_string())?;
     if !report.ok() {
-        return Err(format!("{} frames failed: {:?}", report.failed.len(), report.failed));
+        return Err(format!(
+            "{} frames failed: {:?}",
+            report.failed.len(),
+            report.failed
+        ));
     }
     // Per-frame times from the sampler windows (ms per frame in each window after warm-up).
     let times: Vec<f64> = samples

@@ -27,8 +27,7 @@ fn root() -> PathBuf {
 }
 
 fn temp(name: &str) -> PathBuf {
-    let d =
-        std::env::temp_dir().join(format!("bevrt-concurrency-{name}-{}", std::process::id()));
+    let d = std::env::temp_dir().join(format!("bevrt-concurrency-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -81,7 +80,10 @@ fn two_sessions_on_two_threads_match_serial_runs() {
     let want_a = a.run(&xa).expect("serial a");
     let want_b = b.run(&xb).expect("serial b");
     assert!(
-        want_a.values().zip(want_b.values()).any(|(p, q)| p.data != q.data),
+        want_a
+            .values()
+            .zip(want_b.values())
+            .any(|(p, q)| p.data != q.data),
         "the two input sets must give different outputs"
     );
     const RUNS: usize = 6;

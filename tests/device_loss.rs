@@ -72,7 +72,10 @@ fn uncaptured_errors_and_device_loss_are_errors_and_the_next_load_works() {
     assert!(Arc::ptr_eq(s.context(), &shared));
     assert_eq!(bits(&s.run(&x).expect("run")), want);
     shared.device.destroy();
-    let e = s.run(&x).expect_err("a run on the destroyed device").to_string();
+    let e = s
+        .run(&x)
+        .expect_err("a run on the destroyed device")
+        .to_string();
     assert!(e.contains("lost") || e.contains("GPU"), "{e}");
     let e = s.run(&x).expect_err("and the next").to_string();
     assert!(e.contains("lost"), "{e}");

@@ -221,7 +221,9 @@ fn bad_data_is_reported_by_file_name() {
     let d = fresh("label_colours");
     let lab = d.join("bev+occlusion/0001.png");
     let mut img = read_rgb8(&lab).unwrap();
-    img.data[..30].copy_from_slice(&[9u8; 30]);
+    // Magenta: farther than the default palette tolerance from every BEV colour (a colour
+    // near one, like (9, 9, 9) near black, is snapped to it and counted instead).
+    img.data[..30].copy_from_slice(&[255u8, 0, 255].repeat(10));
     bevrt::bev::imageio::write_png_rgb8(&lab, img.width, img.height, &img.data).unwrap();
     let e = err(&d);
     assert!(
@@ -239,7 +241,7 @@ fn bad_data_is_reported_by_file_name() {
     let d = fresh("cam_colours");
     let cam = d.join("left/0001.png");
     let mut img = read_rgb8(&cam).unwrap();
-    img.data[..300].copy_from_slice(&[7u8; 300]);
+    img.data[..300].copy_from_slice(&[255u8, 0, 255].repeat(100));
     bevrt::bev::imageio::write_png_rgb8(&cam, img.width, img.height, &img.data).unwrap();
     let r = evaluate(&opts(&d)).unwrap();
     assert!(r

@@ -575,7 +575,9 @@ fn rig_values_that_overflow_name_file_and_key() {
         edit(&path, key, Some(value));
         let e = load_err(&d);
         assert!(
-            e.contains(&format!("{file}.yaml")) && e.contains(&format!("`{key}`")) && e.contains(word),
+            e.contains(&format!("{file}.yaml"))
+                && e.contains(&format!("`{key}`"))
+                && e.contains(word),
             "{file}.yaml {key} = {value}: {e}"
         );
         std::fs::write(&path, &original).unwrap();

@@ -145,7 +145,9 @@ fn brute_nearest(p: &Palette, c: [u8; 3]) -> (u8, u32) {
     let mut best = (UNKNOWN, u32::MAX);
     for class in 0..p.num_classes() {
         for q in p.colours(class) {
-            let d: u32 = (0..3).map(|k| (c[k] as i32 - q[k] as i32).pow(2) as u32).sum();
+            let d: u32 = (0..3)
+                .map(|k| (c[k] as i32 - q[k] as i32).pow(2) as u32)
+                .sum();
             if d < best.1 {
                 best = (class as u8, d);
             }
@@ -158,7 +160,10 @@ fn brute_nearest(p: &Palette, c: [u8; 3]) -> (u8, u32) {
 /// palette colour within the tolerance, counted apart; the table equals a brute-force search.
 #[test]
 fn tolerance_maps_to_the_nearest_colour_and_counts() {
-    for p in [Palette::input_default().unwrap(), Palette::bev_default().unwrap()] {
+    for p in [
+        Palette::input_default().unwrap(),
+        Palette::bev_default().unwrap(),
+    ] {
         let tol = 32.0;
         let near = p.clone().with_tolerance(tol).unwrap();
         assert_eq!(near.tolerance(), tol);
@@ -166,7 +171,9 @@ fn tolerance_maps_to_the_nearest_colour_and_counts() {
         let mut colours = Vec::new();
         let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
         let mut next = || {
-            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (x >> 33) as u32
         };
         for class in 0..p.num_classes() {
@@ -187,7 +194,11 @@ fn tolerance_maps_to_the_nearest_colour_and_counts() {
         let (mut unknown, mut snapped) = (0, 0);
         for (c, &g) in colours.iter().zip(&got) {
             let (class, d) = brute_nearest(&p, *c);
-            let want = if d as f64 <= tol * tol { class } else { UNKNOWN };
+            let want = if d as f64 <= tol * tol {
+                class
+            } else {
+                UNKNOWN
+            };
             assert_eq!(g, want, "{c:?} (nearest {class} at distance² {d})");
             unknown += (want == UNKNOWN) as usize;
             snapped += (want != UNKNOWN && d > 0) as usize;
@@ -203,9 +214,13 @@ fn tolerance_maps_to_the_nearest_colour_and_counts() {
         assert_eq!(near.clone().with_tolerance(0.0).unwrap().tolerance(), 0.0);
     }
     // A tie between car (0, 0, 110) and bus (0, 0, 90): the lower class index.
-    let p = Palette::input_default().unwrap().with_tolerance(32.0).unwrap();
+    let p = Palette::input_default()
+        .unwrap()
+        .with_tolerance(32.0)
+        .unwrap();
     let mut out = Vec::new();
-    p.encode_classes_counted(&[0, 0, 100, 0, 0, 98], &mut out).unwrap();
+    p.encode_classes_counted(&[0, 0, 100, 0, 0, 98], &mut out)
+        .unwrap();
     assert_eq!(out, [3, 5]);
     for bad in [f64::NAN, -1.0, 129.0, f64::INFINITY] {
         let e = Palette::input_default()

@@ -661,9 +661,15 @@ fn jpeg_frames_snap_to_the_palette_and_strict_refuses_them() {
     assert!(report.ok(), "{:?}", report.failed);
     assert_eq!(report.frames, 2);
     let p = report.palette;
-    assert!(p.snapped_camera_pixels > 0 && p.snapped_label_pixels > 0, "{p:?}");
     assert!(
-        report.warnings.iter().any(|w| w.contains("took the class of the nearest")),
+        p.snapped_camera_pixels > 0 && p.snapped_label_pixels > 0,
+        "{p:?}"
+    );
+    assert!(
+        report
+            .warnings
+            .iter()
+            .any(|w| w.contains("took the class of the nearest")),
         "{:?}",
         report.warnings
     );
@@ -677,7 +683,10 @@ fn jpeg_frames_snap_to_the_palette_and_strict_refuses_them() {
     // The IPM maps of the JPEG frame against the PNG run: equal but for edge pixels.
     let share = agreement(&out.join("ipm/0000.png"), &png_out.join("ipm/0000.png"));
     assert!(share > 0.97, "{share}");
-    assert!(read_rgb8(&out.join("ipm/0001.png")).unwrap() == read_rgb8(&png_out.join("ipm/0001.png")).unwrap());
+    assert!(
+        read_rgb8(&out.join("ipm/0001.png")).unwrap()
+            == read_rgb8(&png_out.join("ipm/0001.png")).unwrap()
+    );
     // --strict-palette: both frames have a JPEG, both are given up naming it.
     let mut o = options(&input, &dir.join("strict"), false);
     o.strict_palette = true;
@@ -692,11 +701,18 @@ fn jpeg_frames_snap_to_the_palette_and_strict_refuses_them() {
         );
     }
     // A stem with both a PNG and a JPEG is refused before anything is written.
-    std::fs::copy(fixtures().join("set/front/0000.png"), input.join("front/0000.png")).unwrap();
+    std::fs::copy(
+        fixtures().join("set/front/0000.png"),
+        input.join("front/0000.png"),
+    )
+    .unwrap();
     let e = run(&options(&input, &dir.join("both"), false))
         .unwrap_err()
         .to_string();
-    assert!(e.contains("0000.jpg and 0000.png are both frame `0000`"), "{e}");
+    assert!(
+        e.contains("0000.jpg and 0000.png are both frame `0000`"),
+        "{e}"
+    );
     assert!(!dir.join("both").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

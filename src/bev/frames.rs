@@ -42,11 +42,9 @@ fn list_images(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     for entry in entries {
         let path = entry.map_err(|e| Error::io(dir, e))?.path();
-        let is_image = path.extension().is_some_and(|e| {
-            IMAGE_EXTENSIONS
-                .iter()
-                .any(|x| e.eq_ignore_ascii_case(x))
-        });
+        let is_image = path
+            .extension()
+            .is_some_and(|e| IMAGE_EXTENSIONS.iter().any(|x| e.eq_ignore_ascii_case(x)));
         if !is_image || !path.is_file() {
             continue;
         }

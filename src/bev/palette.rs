@@ -201,7 +201,9 @@ impl Palette {
         if !(0.0..=MAX_TOLERANCE).contains(&tolerance) {
             return Err(Error::invalid(
                 "palette tolerance",
-                format!("must be a number from 0 to {MAX_TOLERANCE} (RGB distance), got {tolerance}"),
+                format!(
+                    "must be a number from 0 to {MAX_TOLERANCE} (RGB distance), got {tolerance}"
+                ),
             ));
         }
         self.tolerance = tolerance;

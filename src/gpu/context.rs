@@ -132,7 +132,10 @@ impl Context {
             let h = health.clone();
             device.set_device_lost_callback(move |reason, msg| {
                 log::error!("GPU device lost ({reason:?}): {msg}");
-                Health::set(&h.lost, format!("the GPU device was lost ({reason:?}): {msg}"));
+                Health::set(
+                    &h.lost,
+                    format!("the GPU device was lost ({reason:?}): {msg}"),
+                );
             });
             let h = health.clone();
             device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {

@@ -87,7 +87,11 @@ fn encode_classes(
     warnings: &mut Vec<String>,
 ) -> Result<()> {
     let (palette, name, effect) = match which {
-        Which::Camera => (&setup.input_palette, "input", "they encode to all-zero one-hot"),
+        Which::Camera => (
+            &setup.input_palette,
+            "input",
+            "they encode to all-zero one-hot",
+        ),
         Which::Label => (&setup.bev_palette, "BEV", "those cells are not scored"),
     };
     let n = palette.encode_classes_counted(&img.data, out)?;
@@ -232,14 +236,7 @@ fn read_label(
         ));
     }
     let native = &mut scratch.native[0];
-    encode_classes(
-        setup,
-        Which::Label,
-        path,
-        &img,
-        native,
-        &mut slot.warnings,
-    )?;
+    encode_classes(setup, Which::Label, path, &img, native, &mut slot.warnings)?;
     setup.label_resize.apply_into(native, &mut slot.label)?;
     slot.has_label = true;
     Ok(())
