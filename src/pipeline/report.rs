@@ -293,27 +293,20 @@ impl RunReport {
 }
 
 /// What the frames of a run came to, gathered by the encode workers in the order they finish.
+/// 16 bytes per frame (its index, and a boxed error only for a frame given up): the names
+/// come from the frame list when the report is assembled, so a long run's bookkeeping stays
+/// small (docs/reliability.md "Soak").
 #[derive(Default)]
 pub(super) struct Outcomes {
-    /// (index in the set, the frame's name or why it was given up).
-    frames: Vec<(usize, std::result::Result<String, FrameError>)>,
+    /// (index in the set, why the frame was given up).
+    frames: Vec<(usize, Option<Box<FrameError>>)>,
     /// Warnings of the processed frames (colours outside the palettes, ...).
     warnings: Vec<String>,
 }
 
 impl Outcomes {
-    pub(super) fn record(
-        &mut self,
-        index: usize,
-        name: &str,
-        error: Option<FrameError>,
-        warnings: &[String],
-    ) {
-        let outcome = match error {
-            Some(e) => Err(e),
-            None => Ok(name.to_string()),
-        };
-        self.frames.push((index, outcome));
+    pub(super) fn record(&mut self, index: usize, error: Option<FrameError>, warnings: &[String]) {
+        self.frames.push((index, error.map(Box::new)));
         self.warnings.extend(warnings.iter().cloned());
     }
 
@@ -359,6 +352,8 @@ pub(super) struct ReportContext {
     pub resumed: usize,
     pub scale_out: bool,
     pub palette: PaletteSummary,
+    /// The name of every frame of the set, by index.
+    pub names: Vec<String>,
 }
 
 /// The report: discovery's skipped frames and warnings first, then the run's, in set order.
@@ -370,10 +365,10 @@ pub(super) fn assemble(ctx: ReportContext, totals: FrameTotals) -> RunReport {
     } = ctx;
     let outcomes = totals.outcomes.sorted();
     let mut frame_names = Vec::new();
-    for (_, outcome) in outcomes.frames {
+    for (index, outcome) in outcomes.frames {
         match outcome {
-            Ok(name) => frame_names.push(name),
-            Err(e) => failed.push(e),
+            None => frame_names.push(ctx.names[index].clone()),
+            Some(e) => failed.push(*e),
         }
     }
     warnings.extend(outcomes.warnings);

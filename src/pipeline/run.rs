@@ -208,7 +208,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     totals.outcomes.remap(&index_of);
     let resumed = done.len();
     for (index, record) in done {
-        totals.outcomes.record(index, &record.frame, None, &[]);
+        totals.outcomes.record(index, None, &[]);
         if record.labelled {
             totals.scores.frames += 1;
             totals.scores.ipm.merge(&record.ipm)?;
@@ -231,6 +231,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         resumed,
         scale_out: scale_out(opts),
         palette: palette_summary(opts, &setup),
+        names: set.frames.iter().map(|f| f.name.clone()).collect(),
     };
     let report = report::assemble(ctx, totals);
     if let Some(o) = &out {

@@ -268,7 +268,7 @@ fn encode_worker(
             work.progress.failure(e);
         }
         if let Ok(mut r) = outcomes.lock() {
-            r.record(slot.index, &slot.name, slot.error.take(), &slot.warnings);
+            r.record(slot.index, slot.error.take(), &slot.warnings);
         }
         work.progress.bar.inc(1);
         let _ = free_tx.send(slot);
