@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use crate::bev::frames::{match_frames, png_stem};
+use crate::bev::frames::{image_stem, match_frames};
 use crate::bev::geometry::RigGeometry;
 use crate::bev::palette::Palette;
 use crate::bev::rig::{CameraParams, Rig};
@@ -164,7 +164,7 @@ pub fn frame_discovery(bytes: &[u8]) -> Result<()> {
             _ => continue,
         };
         let path = dir.join(sub).join(&*name);
-        if let Some(stem) = png_stem(&path) {
+        if let Some(stem) = image_stem(&path) {
             map.insert(stem.to_string(), path.clone());
         }
     }

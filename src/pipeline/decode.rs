@@ -1,4 +1,4 @@
-//! The decode stage of the worker pipeline: one frame's PNGs -> palette classes (`--rgb`:
+//! The decode stage of the worker pipeline: one frame's images (PNG or JPEG) -> palette classes (`--rgb`:
 //! segmented from the RGB frame) -> crop + resize to the network grid -> one-hot planes at the
 //! network's input size, the IPM baseline and the label, into a recycled [`Slot`].
 
@@ -44,26 +44,101 @@ fn resizer(
     })
 }
 
-/// Palette-encodes `img` (from `path`) into `out`; pixels outside `palette` (named `which` in
-/// the warning, with `effect` saying what becomes of them) are a warning of the frame.
+/// Which image a palette encodes: the camera frames (input palette) or the label (BEV).
+#[derive(Clone, Copy)]
+pub(super) enum Which {
+    Camera,
+    Label,
+}
+
+/// Pixels snapped to a palette colour, per [`Which`]. Atomics, so that the decode workers add
+/// to them straight from the shared setup (integer sums: the totals do not depend on the
+/// thread count or order).
+#[derive(Default)]
+pub(super) struct PaletteCounts {
+    camera: std::sync::atomic::AtomicU64,
+    label: std::sync::atomic::AtomicU64,
+}
+
+impl PaletteCounts {
+    fn add(&self, which: Which, n: usize) {
+        if n > 0 {
+            let c = match which {
+                Which::Camera => &self.camera,
+                Which::Label => &self.label,
+            };
+            c.fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    /// (camera pixels, label pixels) snapped so far.
+    pub(super) fn totals(&self) -> (u64, u64) {
+        let get = |c: &std::sync::atomic::AtomicU64| c.load(std::sync::atomic::Ordering::Relaxed);
+        (get(&self.camera), get(&self.label))
+    }
+}
+
+/// Palette-encodes `img` (from `path`) into `out` with the run's palette for `which`. Pixels
+/// snapped to a palette colour within the tolerance are counted in `setup.palette_counts`.
 fn encode_classes(
-    palette: &Palette,
-    (which, effect): (&str, &str),
+    setup: &Setup,
+    which: Which,
     path: &Path,
     img: &RgbImage,
     out: &mut Vec<u8>,
     warnings: &mut Vec<String>,
 ) -> Result<()> {
-    let unknown = palette.encode_classes(&img.data, out)?;
-    if unknown > 0 {
+    let (palette, naming) = match which {
+        Which::Camera => (&setup.input_palette, INPUT_PALETTE),
+        Which::Label => (&setup.bev_palette, ("BEV", "those cells are not scored")),
+    };
+    let snapped = encode_with(
+        palette,
+        naming,
+        setup.strict_palette,
+        path,
+        img,
+        out,
+        warnings,
+    )?;
+    setup.palette_counts.add(which, snapped);
+    Ok(())
+}
+
+/// Palette-encodes `img` into `out`; returns the pixels snapped within the tolerance. Pixels
+/// outside the palette are a warning naming the palette `name` and their `effect`, or with
+/// `strict` (`--strict-palette`) an error that gives the frame up.
+fn encode_with(
+    palette: &Palette,
+    (name, effect): (&str, &str),
+    strict: bool,
+    path: &Path,
+    img: &RgbImage,
+    out: &mut Vec<u8>,
+    warnings: &mut Vec<String>,
+) -> Result<usize> {
+    let n = palette.encode_classes_counted(&img.data, out)?;
+    let total = img.width * img.height;
+    if n.unknown > 0 && strict {
+        return Err(Error::data(
+            path,
+            format!(
+                "{} of {total} pixels have colours that are not exactly in the {name} palette \
+                 ({}); --strict-palette refuses them",
+                n.unknown,
+                palette.file.display()
+            ),
+        ));
+    }
+    if n.unknown > 0 {
         warnings.push(format!(
-            "{}: {unknown} of {} pixels have colours outside the {which} palette ({}); {effect}",
+            "{}: {} of {total} pixels have colours outside the {name} palette ({}); {effect}",
             path.display(),
-            img.width * img.height,
+            n.unknown,
             palette.file.display()
         ));
     }
-    Ok(())
+    Ok(n.snapped)
 }
 
 /// Decodes `frame` into `slot`: its cameras, the IPM baseline and its label.
@@ -115,8 +190,8 @@ fn read_cameras(
             continue;
         }
         encode_classes(
-            &setup.input_palette,
-            INPUT_PALETTE,
+            setup,
+            Which::Camera,
             path,
             &img,
             &mut scratch.native[k],
@@ -154,9 +229,10 @@ fn score_segmenter(
             ),
         ));
     }
-    encode_classes(
+    encode_with(
         &setup.input_palette,
         ("input", "those pixels do not score the segmenter"),
+        setup.strict_palette,
         &path,
         &truth,
         &mut scratch.truth,
@@ -244,9 +320,10 @@ pub(crate) fn camera_one_hot(
     check_pixels(&img, path)?;
     let mut native = Vec::new();
     let mut warnings = Vec::new();
-    encode_classes(
+    encode_with(
         palette,
         INPUT_PALETTE,
+        false,
         path,
         &img,
         &mut native,
@@ -283,14 +360,7 @@ fn read_label(
         ));
     }
     let native = &mut scratch.native[0];
-    encode_classes(
-        &setup.bev_palette,
-        ("BEV", "those cells are not scored"),
-        path,
-        &img,
-        native,
-        &mut slot.warnings,
-    )?;
+    encode_classes(setup, Which::Label, path, &img, native, &mut slot.warnings)?;
     setup.label_resize.apply_into(native, &mut slot.label)?;
     slot.has_label = true;
     Ok(())

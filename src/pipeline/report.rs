@@ -120,6 +120,44 @@ pub struct RunReport {
     /// Network streams the run used (frames in flight, `RunOptions::in_flight`); 0 without a
     /// model (and in a merge).
     pub network_streams: usize,
+    /// How colours were matched to the palettes and how many pixels were snapped.
+    pub palette: PaletteSummary,
+}
+
+/// Palette matching of a run (summary.json `"palette"`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PaletteSummary {
+    /// Colours within this RGB distance of a palette colour took its class (0: exact only).
+    pub tolerance: f64,
+    /// `--strict-palette`: colours off the palette gave their frame up.
+    pub strict: bool,
+    /// Camera / label pixels not exactly on the palette that took the nearest colour's class.
+    pub snapped_camera_pixels: u64,
+    pub snapped_label_pixels: u64,
+}
+
+impl PaletteSummary {
+    fn json(&self) -> String {
+        format!(
+            "{{\"tolerance\": {}, \"strict\": {}, \"snapped_camera_pixels\": {}, \"snapped_label_pixels\": {}}}",
+            json_f64(self.tolerance),
+            self.strict,
+            self.snapped_camera_pixels,
+            self.snapped_label_pixels
+        )
+    }
+
+    /// The run's one warning about snapped pixels, None when there were none.
+    fn warning(&self) -> Option<String> {
+        let (c, l) = (self.snapped_camera_pixels, self.snapped_label_pixels);
+        (c + l > 0).then(|| {
+            format!(
+                "{c} camera and {l} label pixels were not exactly palette colours and took the \
+                 class of the nearest one within RGB distance {} (--strict-palette refuses them)",
+                self.tolerance
+            )
+        })
+    }
 }
 
 impl RunReport {
@@ -138,6 +176,10 @@ impl RunReport {
         }
         if self.resumed > 0 {
             s.push_str(&format!(", {} already complete (resumed)", self.resumed));
+        }
+        let snapped = self.palette.snapped_camera_pixels + self.palette.snapped_label_pixels;
+        if snapped > 0 {
+            s.push_str(&format!(", {snapped} pixels snapped to the palettes"));
         }
         if let Some(sc) = &self.scores {
             match &sc.network {
@@ -235,7 +277,7 @@ impl RunReport {
             String::new()
         };
         format!(
-            "{{\"summary\": {},\n \"model\": {},\n \"segmenter\": {},\n \"load_seconds\": {},\n \"frame_names\": [{}],\n \"failed\": [{}],\n \"warnings\": [{}]{}}}\n",
+            "{{\"summary\": {},\n \"model\": {},\n \"segmenter\": {},\n \"load_seconds\": {},\n \"frame_names\": [{}],\n \"failed\": [{}],\n \"warnings\": [{}],\n \"palette\": {}{}}}\n",
             self.summary_json(),
             self.model.as_ref().map(|m| json_str(&m.display().to_string())).unwrap_or("null".into()),
             self.segmenter.as_ref().map(|r| format!(
@@ -247,33 +289,27 @@ impl RunReport {
             names.join(", "),
             failed.join(",\n  "),
             warnings.join(",\n  "),
+            self.palette.json(),
             scale_out
         )
     }
 }
 
 /// What the frames of a run came to, gathered by the encode workers in the order they finish.
+/// 16 bytes per frame (its index, and a boxed error only for a frame given up): the names
+/// come from the frame list when the report is assembled, so a long run's bookkeeping stays
+/// small (docs/reliability.md "Soak").
 #[derive(Default)]
 pub(super) struct Outcomes {
-    /// (index in the set, the frame's name or why it was given up).
-    frames: Vec<(usize, std::result::Result<String, FrameError>)>,
+    /// (index in the set, why the frame was given up).
+    frames: Vec<(usize, Option<Box<FrameError>>)>,
     /// Warnings of the processed frames (colours outside the palettes, ...).
     warnings: Vec<String>,
 }
 
 impl Outcomes {
-    pub(super) fn record(
-        &mut self,
-        index: usize,
-        name: &str,
-        error: Option<FrameError>,
-        warnings: &[String],
-    ) {
-        let outcome = match error {
-            Some(e) => Err(e),
-            None => Ok(name.to_string()),
-        };
-        self.frames.push((index, outcome));
+    pub(super) fn record(&mut self, index: usize, error: Option<FrameError>, warnings: &[String]) {
+        self.frames.push((index, error.map(Box::new)));
         self.warnings.extend(warnings.iter().cloned());
     }
 
@@ -319,6 +355,9 @@ pub(super) struct ReportContext {
     pub resumed: usize,
     pub scale_out: bool,
     pub network_streams: usize,
+    pub palette: PaletteSummary,
+    /// The name of every frame of the set, by index.
+    pub names: Vec<String>,
 }
 
 /// The report: discovery's skipped frames and warnings first, then the run's, in set order.
@@ -330,13 +369,14 @@ pub(super) fn assemble(ctx: ReportContext, totals: FrameTotals) -> RunReport {
     } = ctx;
     let outcomes = totals.outcomes.sorted();
     let mut frame_names = Vec::new();
-    for (_, outcome) in outcomes.frames {
+    for (index, outcome) in outcomes.frames {
         match outcome {
-            Ok(name) => frame_names.push(name),
-            Err(e) => failed.push(e),
+            None => frame_names.push(ctx.names[index].clone()),
+            Some(e) => failed.push(*e),
         }
     }
     warnings.extend(outcomes.warnings);
+    warnings.extend(ctx.palette.warning());
     let processed = frame_names.len() - ctx.resumed;
     let seconds = totals.seconds;
     RunReport {
@@ -367,6 +407,7 @@ pub(super) fn assemble(ctx: ReportContext, totals: FrameTotals) -> RunReport {
         resumed: ctx.resumed,
         scale_out: ctx.scale_out,
         network_streams: ctx.network_streams,
+        palette: ctx.palette,
     }
 }
 

@@ -99,6 +99,12 @@ pub struct RunOptions {
     /// Frames the network runs at once (`--in-flight`), each stream its own session and GPU
     /// queue; 0 = [`auto_in_flight`]. Outputs do not depend on it.
     pub in_flight: usize,
+    /// Colours within this distance (Euclidean, 8-bit RGB) of a palette colour take the class
+    /// of the nearest one and are counted (JPEG / resampling noise); 0 = exact colours only.
+    pub palette_tolerance: f64,
+    /// `--strict-palette`: a colour not exactly in its palette gives its frame up (the
+    /// tolerance is then unused).
+    pub strict_palette: bool,
 }
 
 /// Network streams of a run of `frames` frames when `--in-flight` is not given: two from
@@ -168,6 +174,8 @@ impl RunOptions {
             shard: None,
             resume: false,
             in_flight: 0,
+            palette_tolerance: crate::bev::palette::DEFAULT_TOLERANCE,
+            strict_palette: false,
         }
     }
 }
@@ -239,7 +247,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     totals.outcomes.remap(&index_of);
     let resumed = done.len();
     for (index, record) in done {
-        totals.outcomes.record(index, &record.frame, None, &[]);
+        totals.outcomes.record(index, None, &[]);
         if record.labelled {
             totals.scores.frames += 1;
             totals.scores.ipm.merge(&record.ipm)?;
@@ -262,12 +270,25 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         resumed,
         scale_out: scale_out(opts),
         network_streams: networks.len(),
+        palette: palette_summary(opts, &setup),
+        names: set.frames.iter().map(|f| f.name.clone()).collect(),
     };
     let report = report::assemble(ctx, totals);
     if let Some(o) = &out {
         report::write_files(&report, &o.dir)?;
     }
     Ok(report)
+}
+
+/// The palette mode and what it snapped (the frames processed by this run, not resumed ones).
+fn palette_summary(opts: &RunOptions, setup: &Setup) -> report::PaletteSummary {
+    let (camera, label) = setup.palette_counts.totals();
+    report::PaletteSummary {
+        tolerance: setup.input_palette.tolerance(),
+        strict: opts.strict_palette,
+        snapped_camera_pixels: camera,
+        snapped_label_pixels: label,
+    }
 }
 
 /// Whether a run writes per-frame records (`frames/<frame>.json`) and the scale-out keys of
