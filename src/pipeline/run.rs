@@ -99,7 +99,7 @@ pub struct RunOptions {
 }
 
 /// Network streams of a run of `frames` frames when `--in-flight` is not given: two from
-/// [`IN_FLIGHT_MIN_FRAMES`] frames on (docs/run_bev.md "Throughput": about 1.4 - 1.8x the
+/// [`IN_FLIGHT_MIN_FRAMES`] frames on (docs/run_bev.md "Throughput": 1.4 - 2.1x the
 /// frames/s on lavapipe), else one (a short run would spend more on the second load).
 pub fn auto_in_flight(frames: usize) -> usize {
     if frames >= IN_FLIGHT_MIN_FRAMES {
