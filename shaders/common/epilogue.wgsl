@@ -2,7 +2,10 @@
 // `Epilogue::apply`): residual add before or after the activation. The includer declares the
 // element type (`alias act_t = f32;` or `vec4<f32>`), the residual binding `r: array<act_t>`
 // (read only when RES != 0) and a uniform `p` whose `alpha`, `beta` are the activation's.
-override ACT: u32 = 0u; // 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta)
+// ACT: 0 none, 1 relu, 2 leaky relu (alpha), 3 clip (alpha, beta), 4 sigmoid, 5 tanh,
+// 6 hard sigmoid (alpha, beta), 7 hard swish, 8 silu (v * sigmoid(v)); the codes are
+// `Epilogue::codes`', the formulas those of common/unary_fns.wgsl, written for act_t.
+override ACT: u32 = 0u;
 override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after it
 
 fn act(v: act_t) -> act_t {
@@ -10,6 +13,11 @@ fn act(v: act_t) -> act_t {
         case 1u: { return max(v, act_t(0.0)); }
         case 2u: { return select(v * p.alpha, v, v >= act_t(0.0)); }
         case 3u: { return clamp(v, act_t(p.alpha), act_t(p.beta)); }
+        case 4u: { return act_t(1.0) / (act_t(1.0) + exp(-v)); }
+        case 5u: { return tanh(v); }
+        case 6u: { return clamp(v * p.alpha + act_t(p.beta), act_t(0.0), act_t(1.0)); }
+        case 7u: { return v * clamp(v * (1.0 / 6.0) + act_t(0.5), act_t(0.0), act_t(1.0)); }
+        case 8u: { return v / (act_t(1.0) + exp(-v)); }
         default: { return v; }
     }
 }

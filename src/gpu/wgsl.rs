@@ -30,6 +30,14 @@ const COMMON: &[(&str, &str)] = &[
         include_str!("../../shaders/common/epilogue.wgsl"),
     ),
     (
+        "common/unary_fns.wgsl",
+        include_str!("../../shaders/common/unary_fns.wgsl"),
+    ),
+    (
+        "common/binary_fns.wgsl",
+        include_str!("../../shaders/common/binary_fns.wgsl"),
+    ),
+    (
         "common/grid.wgsl",
         include_str!("../../shaders/common/grid.wgsl"),
     ),

@@ -58,6 +58,7 @@ graph_ops! {
     ConvTranspose(ops::conv_transpose::ConvTransposeNode),
     Unary(ops::elementwise::Unary),
     Binary(ops::elementwise::Binary),
+    FusedElementwise(ops::fused_elementwise::FusedElementwise),
     Variadic(ops::elementwise::Variadic),
     Concat(ops::concat::Concat),
     Split(ops::layout::Split),

@@ -91,6 +91,11 @@ impl<'g> Rewriter<'g> {
         self.uses[v] == 1 && !self.is_output[v]
     }
 
+    /// How many node inputs read `v`; None when it is a graph output.
+    pub fn readers(&self, v: ValueId) -> Option<usize> {
+        (!self.is_output[v]).then_some(self.uses[v])
+    }
+
     /// The scalar f32 constant `v`, if it is one.
     pub fn scalar(&self, v: Option<ValueId>) -> Option<f32> {
         v.and_then(|v| self.konst(v))

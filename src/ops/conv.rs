@@ -57,8 +57,9 @@ pub enum Residual {
 /// applied after the bias.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Epilogue {
-    /// `Relu`, `LeakyRelu`, `Clip` or `Identity`; other activations are rejected by `prepare`
-    /// (run them as a separate `Unary`).
+    /// `Relu`, `LeakyRelu`, `Clip`, `Sigmoid`, `Tanh`, `HardSigmoid`, `HardSwish`, `Silu` or
+    /// `Identity` (`Unary::fuses_into_epilogue`); others are rejected by `prepare` (run them as
+    /// a separate `Unary`).
     pub activation: Option<Unary>,
     pub residual: Option<Residual>,
 }
@@ -127,11 +128,17 @@ impl Epilogue {
             Some(Unary::Relu) => (1, 0.0, 0.0),
             Some(Unary::LeakyRelu { alpha }) => (2, alpha, 0.0),
             Some(Unary::Clip { min, max }) => (3, min, max),
+            Some(Unary::Sigmoid) => (4, 0.0, 0.0),
+            Some(Unary::Tanh) => (5, 0.0, 0.0),
+            Some(Unary::HardSigmoid { alpha, beta }) => (6, alpha, beta),
+            Some(Unary::HardSwish) => (7, 0.0, 0.0),
+            Some(Unary::Silu) => (8, 0.0, 0.0),
             Some(other) => {
                 return Err(Error::invalid(
                     op,
                     format!(
-                        "fused activation {other:?} is not supported (Relu, LeakyRelu, Clip are)"
+                        "fused activation {other:?} is not supported (Relu, LeakyRelu, Clip, \
+                         Sigmoid, Tanh, HardSigmoid, HardSwish, Silu are)"
                     ),
                 ))
             }

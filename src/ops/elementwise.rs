@@ -82,10 +82,13 @@ pub enum Unary {
     Not,
     /// 1 for nonzero (NaN included), else 0: a cast to bool.
     ToBool,
+    /// x * sigmoid(x) (SiLU, swish): no ONNX op; the fused forms' canonical name.
+    Silu,
 }
 
 impl Unary {
-    fn code(&self) -> (u32, f32, f32) {
+    /// (shader code, alpha, beta): common/unary_fns.wgsl's function and its parameters.
+    pub(crate) fn code(&self) -> (u32, f32, f32) {
         match *self {
             Unary::Relu => (0, 0.0, 0.0),
             Unary::LeakyRelu { alpha } => (1, alpha, 0.0),
@@ -119,6 +122,7 @@ impl Unary {
             Unary::Cos => (29, 0.0, 0.0),
             Unary::Not => (30, 0.0, 0.0),
             Unary::ToBool => (31, 0.0, 0.0),
+            Unary::Silu => (32, 0.0, 0.0),
         }
     }
 
@@ -177,6 +181,7 @@ impl Unary {
             Unary::Cos => v.cos(),
             Unary::Not => bool_f32(v == 0.0),
             Unary::ToBool => bool_f32(v != 0.0),
+            Unary::Silu => v / (1.0 + (-v).exp()),
         }
     }
 
@@ -368,7 +373,8 @@ impl Binary {
     pub fn is_logic(&self) -> bool {
         matches!(self, Binary::And | Binary::Or | Binary::Xor)
     }
-    fn code(&self) -> u32 {
+    /// common/binary_fns.wgsl's code of the function.
+    pub(crate) fn code(&self) -> u32 {
         *self as u32
     }
 }
@@ -568,11 +574,18 @@ impl Unary {
         })
     }
 
-    /// The activations the conv and matmul epilogues apply.
+    /// The activations the conv and matmul epilogues apply (`Epilogue::codes`).
     pub fn fuses_into_epilogue(&self) -> bool {
         matches!(
             self,
-            Unary::Relu | Unary::LeakyRelu { .. } | Unary::Clip { .. }
+            Unary::Relu
+                | Unary::LeakyRelu { .. }
+                | Unary::Clip { .. }
+                | Unary::Sigmoid
+                | Unary::Tanh
+                | Unary::HardSigmoid { .. }
+                | Unary::HardSwish
+                | Unary::Silu
         )
     }
 }
@@ -617,6 +630,7 @@ impl GraphOp for Unary {
             Unary::Cos => "Cos",
             Unary::Not => "Not",
             Unary::ToBool => "ToBool",
+            Unary::Silu => "Silu",
         }
     }
     fn exact_ints(&self) -> bool {

@@ -27,6 +27,7 @@ pub mod cumsum;
 pub mod depth_to_space;
 pub mod einsum;
 pub mod elementwise;
+pub mod fused_elementwise;
 pub mod gather_elements;
 pub mod group_norm;
 pub mod layout;
@@ -308,6 +309,7 @@ wgsl_structs!(
     einsum::EinsumParams,
     elementwise::BinaryParams,
     elementwise::UnaryParams,
+    fused_elementwise::FusedParams,
     layout::BlockParams,
     layout::CopyParams,
     layout::GatherParams,
@@ -429,13 +431,15 @@ fn hand_shaders() -> Vec<Shader> {
 }
 
 /// Every shader the ops can compile, composed: each of their files under `shaders/` and each
-/// generated variant (the conv table, matmul_sg, token_attention_sg); `crate::all_shaders`
+/// generated variant (the conv table, matmul_sg, token_attention_sg, a fused elementwise
+/// program); `crate::all_shaders`
 /// adds the layers above.
 pub fn all_shaders() -> Vec<Shader> {
     let mut all = hand_shaders();
     all.extend(conv_gen::VARIANTS.iter().map(|v| v.shader()));
     all.push(matmul_sg());
     all.push(token_attention_sg());
+    all.push(fused_elementwise::example_shader());
     all
 }
 

@@ -16,6 +16,9 @@
 //!   and k before the product, k^T through Reshape/Transpose/Reshape (dynamo), a no-op Reshape
 //!   after the second MatMul, and k, v from a reduced sequence ([n, tk, C], efficient attention).
 //!
+//! Then the elementwise trees (`passes::fuse_elementwise`): chains of unary / binary nodes become
+//! one generated kernel or join their producer's epilogue.
+//!
 //! A pattern only fires when the intermediate value has no other reader and is not a graph
 //! output (the grid chain excepted: it is only rerouted around, never rewritten).
 
@@ -35,6 +38,10 @@ pub struct FuseStats {
     pub ipm_warp: usize,
     pub token_attention: usize,
     pub gelu: usize,
+    /// Elementwise trees fused into one generated kernel (`passes::fuse_elementwise`).
+    pub elementwise: usize,
+    /// Elementwise trees absorbed into a Conv / MatMul / Gemm epilogue (same pass).
+    pub epilogue: usize,
 }
 
 /// Every fusion.
@@ -62,6 +69,8 @@ pub fn run_with(g: &mut Graph, subgraphs: bool) -> FuseStats {
         rules.extend(SUBGRAPH);
     }
     let n = rewrite::run(g, &rules);
+    // After the pattern rules, which match the nodes as exported.
+    let (elementwise, epilogue) = super::fuse_elementwise::run(g);
     let at = |k: usize| n.get(k).copied().unwrap_or(0);
     FuseStats {
         batchnorm_into_conv: at(0),
@@ -72,6 +81,8 @@ pub fn run_with(g: &mut Graph, subgraphs: bool) -> FuseStats {
         matmul_bias: at(5),
         ipm_warp: at(6),
         token_attention: at(7),
+        elementwise,
+        epilogue,
     }
 }
 

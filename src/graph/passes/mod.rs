@@ -4,4 +4,5 @@
 pub mod dce;
 pub mod fold;
 pub mod fuse;
+pub mod fuse_elementwise;
 pub mod memory;
