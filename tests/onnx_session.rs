@@ -411,7 +411,15 @@ fn passes_fold_shape_chains_fuse_and_reuse_memory() {
         vec![vi("y", &[])],
         17,
     );
-    let mut s = Session::from_bytes(&m).expect("load");
+    // Fused, the chain is one generated kernel (passes::fuse_elementwise); the memory plan is
+    // checked on the chain as written.
+    let fused = Session::from_bytes(&m).expect("load");
+    assert_eq!(fused.report().ops, vec![("FusedElementwise".to_string(), 1)]);
+    let unfused = bevrt::session::SessionOptions {
+        no_fuse: true,
+        ..Default::default()
+    };
+    let mut s = Session::from_bytes_with(&m, &unfused).expect("load");
     let r = s.report().clone();
     assert_eq!(r.naive_activation_bytes, 7 * 4 * 256);
     assert_eq!(

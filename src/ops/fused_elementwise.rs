@@ -58,7 +58,12 @@ pub struct FusedElementwise {
 impl FusedElementwise {
     /// The scalar program at one element, `x[k]` the value of input k there.
     pub fn eval(&self, x: &[f32]) -> f32 {
-        let mut s: Vec<f32> = Vec::with_capacity(self.steps.len());
+        self.eval_with(x, &mut Vec::with_capacity(self.steps.len()))
+    }
+
+    /// `eval` with the step results in `s` (cleared first; reused across elements).
+    fn eval_with(&self, x: &[f32], s: &mut Vec<f32>) -> f32 {
+        s.clear();
         let get = |s: &[f32], o: Operand| match o {
             Operand::Input(k) => x[k],
             Operand::Step(k) => s[k],
@@ -66,8 +71,8 @@ impl FusedElementwise {
         };
         for st in &self.steps {
             let v = match *st {
-                Step::Unary(u, a) => u.apply(get(&s, a)),
-                Step::Binary(b, a, c) => b.apply(get(&s, a), get(&s, c)),
+                Step::Unary(u, a) => u.apply(get(s, a)),
+                Step::Binary(b, a, c) => b.apply(get(s, a), get(s, c)),
             };
             s.push(v);
         }
@@ -360,12 +365,13 @@ impl FusedElementwise {
     ) -> Vec<f32> {
         let idx = broadcast_offsets(out, shapes);
         let mut vals = vec![0.0; self.inputs];
+        let mut steps = Vec::with_capacity(self.steps.len());
         (0..numel(out))
             .map(|e| {
                 for (k, v) in vals.iter_mut().enumerate() {
                     *v = x(k, idx[k][e]);
                 }
-                self.eval(&vals)
+                self.eval_with(&vals, &mut steps)
             })
             .collect()
     }
