@@ -414,7 +414,10 @@ fn passes_fold_shape_chains_fuse_and_reuse_memory() {
     // Fused, the chain is one generated kernel (passes::fuse_elementwise); the memory plan is
     // checked on the chain as written.
     let fused = Session::from_bytes(&m).expect("load");
-    assert_eq!(fused.report().ops, vec![("FusedElementwise".to_string(), 1)]);
+    assert_eq!(
+        fused.report().ops,
+        vec![("FusedElementwise".to_string(), 1)]
+    );
     let unfused = bevrt::session::SessionOptions {
         no_fuse: true,
         ..Default::default()

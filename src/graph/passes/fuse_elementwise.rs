@@ -298,7 +298,7 @@ fn take(k: f32, by: f32) -> f32 {
 }
 
 /// a + b in either order, as (the operand satisfying `f`, the other).
-fn sum_with<'a>(e: &'a Expr, f: impl Fn(&Expr) -> bool) -> Option<(&'a Expr, &'a Expr)> {
+fn sum_with(e: &Expr, f: impl Fn(&Expr) -> bool) -> Option<(&Expr, &Expr)> {
     let Bin(Binary::Add, a, b) = e else {
         return None;
     };
