@@ -12,7 +12,10 @@ use bevrt::internals::ops::conv_transpose::{ConvTranspose2d, ConvTransposeKernel
 use bevrt::internals::ops::elementwise::{Binary, Unary};
 use bevrt::internals::ops::matmul::MatMul;
 use bevrt::internals::ops::Op;
-use bevrt::tensor::{DType, Tensor};
+use bevrt::tensor::{DType, GpuTensor, Tensor};
+
+#[path = "bench_kernels/mem.rs"]
+mod mem;
 use clap::Parser;
 
 #[derive(Parser)]
@@ -271,6 +274,92 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// Median GPU (timestamps; NaN without them), wall and CPU ms of one run of `op` on inputs of
+/// `shapes` (deterministic pseudo-random data from `seed`).
+struct Timing {
+    gpu: f64,
+    wall: f64,
+    cpu: f64,
+}
+
+impl Timing {
+    /// GPU time where the adapter has timestamps, else wall time.
+    fn best(&self) -> f64 {
+        if self.gpu.is_nan() {
+            self.wall
+        } else {
+            self.gpu
+        }
+    }
+}
+
+fn random_inputs(
+    ctx: &Context,
+    shapes: &[Vec<usize>],
+    seed: &mut u32,
+) -> bevrt::Result<Vec<GpuTensor>> {
+    shapes
+        .iter()
+        .map(|s| {
+            let n: usize = s.iter().product();
+            let data = (0..n)
+                .map(|_| {
+                    *seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    (*seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+                })
+                .collect();
+            ctx.upload(&Tensor::new(s.clone(), data)?)
+        })
+        .collect()
+}
+
+fn time_op(
+    ctx: &Context,
+    prof: Option<&Profiler>,
+    op: &dyn Op,
+    shapes: &[Vec<usize>],
+    samples: usize,
+    seed: &mut u32,
+) -> bevrt::Result<Timing> {
+    let inputs = random_inputs(ctx, shapes, seed)?;
+    let refs: Vec<_> = inputs.iter().collect();
+    let in_shapes: Vec<&[usize]> = shapes.iter().map(|s| s.as_slice()).collect();
+    let outs = op
+        .output_shapes(&in_shapes)?
+        .iter()
+        .map(|s| ctx.empty(s, DType::F32))
+        .collect::<bevrt::Result<Vec<_>>>()?;
+    let out_refs: Vec<_> = outs.iter().collect();
+    let prepared = op.prepare(ctx, &refs, &out_refs)?;
+    ctx.run(&prepared.dispatches)?; // warm-up: pipeline, caches
+    let mut wall = Vec::new();
+    let mut gpu = Vec::new();
+    let cpu0 = cpu_seconds();
+    for _ in 0..samples.max(1) {
+        let t = Instant::now();
+        ctx.run(&prepared.dispatches)?;
+        wall.push(t.elapsed().as_secs_f64() * 1e3);
+        if let Some(p) = prof {
+            gpu.push(ctx.run_timed(&prepared.dispatches, p)?);
+        }
+    }
+    // Each sample runs the op twice (once timed by the wall clock, once by timestamps).
+    let runs = samples.max(1) * if prof.is_some() { 2 } else { 1 };
+    let cpu = match (cpu0, cpu_seconds()) {
+        (Some(a), Some(b)) => (b - a) * 1e3 / runs as f64,
+        _ => f64::NAN,
+    };
+    Ok(Timing {
+        gpu: if gpu.is_empty() {
+            f64::NAN
+        } else {
+            median(gpu)
+        },
+        wall: median(wall),
+        cpu,
+    })
+}
+
 fn main() -> bevrt::Result<()> {
     env_logger::init();
     let args = Args::parse();
@@ -281,73 +370,41 @@ fn main() -> bevrt::Result<()> {
     } else {
         None
     };
-    println!(
-        "{:<70} {:>10} {:>10} {:>10} {:>9} {:>9} {:>11}",
-        "kernel / shape", "gpu ms", "wall ms", "cpu ms", "GFLOP/s", "(wall)", "(per cpu-s)"
-    );
     let mut seed = 1u32;
-    for case in cases(&ctx) {
-        if args
-            .filter
+    let selected = |name: &str| {
+        args.filter
             .as_ref()
-            .is_some_and(|f| !case.name.contains(f.as_str()))
-        {
-            continue;
-        }
-        let inputs = case
-            .inputs
-            .iter()
-            .map(|s| {
-                let n: usize = s.iter().product();
-                let data = (0..n)
-                    .map(|_| {
-                        seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                        (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-                    })
-                    .collect();
-                ctx.upload(&Tensor::new(s.clone(), data)?)
-            })
-            .collect::<bevrt::Result<Vec<_>>>()?;
-        let refs: Vec<_> = inputs.iter().collect();
-        let shapes: Vec<&[usize]> = case.inputs.iter().map(|s| s.as_slice()).collect();
-        let out_shape = case.op.output_shapes(&shapes)?.remove(0);
-        let out = ctx.empty(&out_shape, DType::F32)?;
-        let prepared = case.op.prepare(&ctx, &refs, &[&out])?;
-        ctx.run(&prepared.dispatches)?; // warm-up: pipeline, caches
-        let mut wall = Vec::new();
-        let mut gpu = Vec::new();
-        let cpu0 = cpu_seconds();
-        for _ in 0..args.samples.max(1) {
-            let t = Instant::now();
-            ctx.run(&prepared.dispatches)?;
-            wall.push(t.elapsed().as_secs_f64() * 1e3);
-            if let Some(p) = &prof {
-                gpu.push(ctx.run_timed(&prepared.dispatches, p)?);
-            }
-        }
-        // Each sample runs the op twice (once timed by the wall clock, once by timestamps).
-        let runs = args.samples.max(1) * if prof.is_some() { 2 } else { 1 };
-        let cpu = match (cpu0, cpu_seconds()) {
-            (Some(a), Some(b)) => (b - a) * 1e3 / runs as f64,
-            _ => f64::NAN,
-        };
-        let wall = median(wall);
-        let gpu = if gpu.is_empty() {
-            f64::NAN
-        } else {
-            median(gpu)
-        };
-        let best = if gpu.is_nan() { wall } else { gpu };
+            .is_none_or(|f| name.contains(f.as_str()))
+    };
+    let cases: Vec<Case> = cases(&ctx)
+        .into_iter()
+        .filter(|c| selected(&c.name))
+        .collect();
+    if !cases.is_empty() {
+        println!(
+            "{:<70} {:>10} {:>10} {:>10} {:>9} {:>9} {:>11}",
+            "kernel / shape", "gpu ms", "wall ms", "cpu ms", "GFLOP/s", "(wall)", "(per cpu-s)"
+        );
+    }
+    for case in cases {
+        let t = time_op(
+            &ctx,
+            prof.as_ref(),
+            case.op.as_ref(),
+            &case.inputs,
+            args.samples,
+            &mut seed,
+        )?;
         println!(
             "{:<70} {:>10.3} {:>10.3} {:>10.1} {:>9.2} {:>9.2} {:>11.2}",
             case.name,
-            gpu,
-            wall,
-            cpu,
-            case.flops / best / 1e6,
-            case.flops / wall / 1e6,
-            case.flops / cpu / 1e6
+            t.gpu,
+            t.wall,
+            t.cpu,
+            case.flops / t.best() / 1e6,
+            case.flops / t.wall / 1e6,
+            case.flops / t.cpu / 1e6
         );
     }
-    Ok(())
+    mem::run(&ctx, prof.as_ref(), &selected, args.samples, &mut seed)
 }
