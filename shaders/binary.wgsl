@@ -70,44 +70,83 @@ fn combine(x: f32, y: f32) -> f32 {
     }
 }
 
-@compute @workgroup_size(256) fn main(gid: Grid) {
-    let inv = flat(gid, 256u);
-    if (inv >= p.n) { return; }
-    let i = inv * RUN;
+// The offsets into a and b of output element i: the coordinate decoded once, last axis first.
+fn offsets(i: u32) -> vec2<u32> {
     var rem = i;
-    var ia = 0u;
-    var ib = 0u;
+    var o = vec2<u32>(0u);
     for (var d = i32(p.rank) - 1; d >= 0; d = d - 1) {
         let du = u32(d);
         let dim = p.shape[du / 4u][du % 4u];
         let c = rem % dim;
         rem = rem / dim;
-        ia = ia + c * p.a_strides[du / 4u][du % 4u];
-        ib = ib + c * p.b_strides[du / 4u][du % 4u];
+        o = o + c * vec2<u32>(p.a_strides[du / 4u][du % 4u], p.b_strides[du / 4u][du % 4u]);
     }
+    return o;
+}
+
+@compute @workgroup_size(256) fn main(gid: Grid) {
+    let inv = flat(gid, 256u);
+    if (inv >= p.n) { return; }
+    let i = inv * RUN;
+    let o = offsets(i);
     let last = p.rank - 1u;
     let sa = p.a_strides[last / 4u][last % 4u];
     let sb = p.b_strides[last / 4u][last % 4u];
     for (var j = 0u; j < RUN; j++) {
-        out[i + j] = combine(a[ia + j * sa], b[ib + j * sb]);
+        out[i + j] = combine(a[o.x + j * sa], b[o.y + j * sb]);
     }
 }
 
 // The vec4 entry, for two operands of the output's own shape (no broadcast) and whole vec4s:
 // 4 vec4s per invocation, no coordinate decode (on lavapipe a storage access is a per-lane loop
-// whatever its width). p.n counts vec4s here. Only this entry uses a4 / b4 / out4.
+// whatever its width). p.n counts vec4s here. Only the vec4 entries use a4 / b4 / out4 (main_s4
+// reads b as scalars), so the shared binding slots never meet in one pipeline.
 @group(0) @binding(0) var<storage, read> a4: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> b4: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> out4: array<vec4<f32>>;
+
+fn combine4(x: vec4<f32>, y: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(combine(x.x, y.x), combine(x.y, y.y), combine(x.z, y.z), combine(x.w, y.w));
+}
 
 @compute @workgroup_size(16) fn main_v4(gid: Grid) {
     let i4 = (flat(gid, 16u)) * 4u;
     for (var k = 0u; k < 4u; k++) {
         if (i4 + k < p.n) {
-            let x = a4[i4 + k];
-            let y = b4[i4 + k];
-            out4[i4 + k] = vec4<f32>(combine(x.x, y.x), combine(x.y, y.y), combine(x.z, y.z),
-                                     combine(x.w, y.w));
+            out4[i4 + k] = combine4(a4[i4 + k], b4[i4 + k]);
         }
+    }
+}
+
+// The broadcast entries, for a last axis (of the shape with mergeable axes merged) of whole
+// vec4s: each invocation computes RUN vec4s of it (RUN divides its vec4 count), the coordinate
+// decoded once. p.n counts invocations; the offsets are in elements (multiples of 4 on an
+// operand contiguous along the last axis).
+// main_b4: both operands contiguous along the last axis (a row broadcast such as [W] onto
+// [N, C, H, W], or [N, 1, H, W] onto [N, C, H, W]).
+@compute @workgroup_size(64) fn main_b4(gid: Grid) {
+    let inv = flat(gid, 64u);
+    if (inv >= p.n) { return; }
+    let i = inv * RUN * 4u;
+    let o = offsets(i) / 4u;
+    for (var j = 0u; j < RUN; j++) {
+        out4[i / 4u + j] = combine4(a4[o.x + j], b4[o.y + j]);
+    }
+}
+
+// main_s4: binding 0 contiguous along the last axis, binding 1 constant along it (a scalar, a
+// per-channel [N, C, 1, 1] tensor, a column [.., H, 1]): one scalar load per run. SWAP 1: the
+// operands were bound the other way round (the scalar side is the op's first operand).
+override SWAP: u32 = 0u;
+
+@compute @workgroup_size(64) fn main_s4(gid: Grid) {
+    let inv = flat(gid, 64u);
+    if (inv >= p.n) { return; }
+    let i = inv * RUN * 4u;
+    let o = offsets(i);
+    let y = vec4<f32>(b[o.y]);
+    for (var j = 0u; j < RUN; j++) {
+        let x = a4[o.x / 4u + j];
+        out4[i / 4u + j] = select(combine4(x, y), combine4(y, x), SWAP == 1u);
     }
 }

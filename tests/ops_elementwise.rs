@@ -68,7 +68,7 @@ fn unary_ops_match_cpu_twin() {
 fn binary_ops_broadcast_like_numpy() {
     let ctx = ctx();
     let mut rng = Rng::new(2);
-    let cases: [(&[usize], &[usize]); 8] = [
+    let cases: &[(&[usize], &[usize])] = &[
         (&[7, 13], &[7, 13]),
         // same shapes of whole vec4s: binary.wgsl's vec4 entry (a partial last run of 16)
         (&[3, 4], &[3, 4]),
@@ -78,8 +78,20 @@ fn binary_ops_broadcast_like_numpy() {
         (&[5], &[2, 3, 5]),
         (&[2, 1, 3, 1, 2, 1, 2], &[1, 2, 1, 2, 1, 2, 1]),
         (&[1], &[1]),
+        // whole vec4s along the (merged) last axis: the broadcast vec4 entries. main_s4: a
+        // per-channel operand (either side: SWAP), a scalar, a column; runs of 4, 2 and 1 vec4s
+        (&[2, 3, 4, 8], &[1, 3, 1, 1]),
+        (&[1, 3, 1, 1], &[2, 3, 4, 8]),
+        (&[1], &[3, 5, 12]),
+        (&[1, 6, 1, 20], &[2, 1, 3, 1]),
+        (&[2, 6, 3, 1], &[1, 6, 1, 8]),
+        // main_b4: a row, a broadcast middle axis
+        (&[3, 5, 12], &[12]),
+        (&[4, 1, 8], &[4, 5, 8]),
+        // odd last axis with mergeable axes: the scalar entry on the merged shape
+        (&[2, 3, 5, 7], &[1, 3, 1, 1]),
     ];
-    for (sa, sb) in cases {
+    for &(sa, sb) in cases {
         let (a, mut b) = (rng.tensor(sa), rng.tensor(sb));
         for v in &mut b.data {
             *v = v.abs() + 0.5; // keeps Div and Pow well conditioned

@@ -398,6 +398,51 @@ pub fn broadcast_strides(shape: &[usize], out: &[usize]) -> Vec<usize> {
     strides
 }
 
+/// `out` and per-operand strides over it with size-1 axes dropped and neighbouring axes merged
+/// wherever every operand steps through them as one (so a [N, C, 1, 1] operand on [N, C, H, W]
+/// becomes [N * C, H * W] with strides [1, 0]): fewer axes to decode per element. At least one
+/// axis remains.
+pub fn merge_axes<const K: usize>(
+    out: &[usize],
+    strides: [Vec<usize>; K],
+) -> (Vec<usize>, [Vec<usize>; K]) {
+    let mut shape: Vec<usize> = Vec::new();
+    let mut merged: [Vec<usize>; K] = std::array::from_fn(|_| Vec::new());
+    for (d, &n) in out.iter().enumerate() {
+        if n == 1 {
+            continue;
+        }
+        // Axis d continues the previous kept axis when that one's stride is d's times n.
+        let joins = !shape.is_empty()
+            && (0..K).all(|k| merged[k].last() == Some(&(strides[k][d] * n)));
+        if joins {
+            *shape.last_mut().unwrap() *= n;
+            for k in 0..K {
+                *merged[k].last_mut().unwrap() = strides[k][d];
+            }
+        } else {
+            shape.push(n);
+            for k in 0..K {
+                merged[k].push(strides[k][d]);
+            }
+        }
+    }
+    if shape.is_empty() {
+        shape.push(1);
+        merged.iter_mut().for_each(|m| m.push(0));
+    }
+    (shape, merged)
+}
+
+/// Vec4s per invocation of binary.wgsl's broadcast entries: up to 4 (16 elements), dividing the
+/// last axis's vec4 count.
+fn vec4_run(last: usize) -> usize {
+    [4, 2, 1].into_iter().find(|r| (last / 4) % r == 0).unwrap_or(1)
+}
+
+/// binary.wgsl's `main_b4` / `main_s4` workgroup size.
+const BCAST4_WG: u32 = 64;
+
 crate::wgsl_struct! {
     pub(crate) struct BinaryParams {
         n: u32,
@@ -443,31 +488,58 @@ impl Op for Binary {
             )?;
             return Ok(Prepared::one(d));
         }
-        let (sa, sb) = (
-            broadcast_strides(&inputs[0].shape, out),
-            broadcast_strides(&inputs[1].shape, out),
+        let (shape, [sa, sb]) = merge_axes(
+            out,
+            [
+                broadcast_strides(&inputs[0].shape, out),
+                broadcast_strides(&inputs[1].shape, out),
+            ],
         );
-        let run = crate::ops::last_axis_run(out);
+        let last = *shape.last().expect("merge_axes keeps one axis");
+        let (la, lb) = (sa[shape.len() - 1], sb[shape.len() - 1]);
+        // Whole vec4s along the last axis: a vec4 entry, RUN vec4s per invocation. Operands
+        // contiguous along it load vec4s, one constant along it one scalar per run.
+        let (entry, run, swap) = if last % 4 == 0 && la == 1 && lb == 1 {
+            ("main_b4", vec4_run(last), false)
+        } else if last % 4 == 0 && (la, lb) == (1, 0) {
+            ("main_s4", vec4_run(last), false)
+        } else if last % 4 == 0 && (la, lb) == (0, 1) {
+            ("main_s4", vec4_run(last), true)
+        } else {
+            ("main", crate::ops::last_axis_run(&shape), false)
+        };
+        let elems = if entry == "main" { run } else { 4 * run };
+        let (ka, kb) = if swap { (sb, sa) } else { (sa, sb) };
         let params = BinaryParams {
-            n: (numel(out) / run) as u32,
-            rank: out.len().max(1) as u32,
+            n: (numel(out) / elems) as u32,
+            rank: shape.len() as u32,
             _pad: [0; 2],
-            shape: ranked(out.iter().map(|&d| d as u32), 1),
-            a_strides: ranked(sa.iter().map(|&s| s as u32), 0),
-            b_strides: ranked(sb.iter().map(|&s| s as u32), 0),
+            shape: ranked(shape.iter().map(|&d| d as u32), 1),
+            a_strides: ranked(ka.iter().map(|&s| s as u32), 0),
+            b_strides: ranked(kb.iter().map(|&s| s as u32), 0),
         };
         let p = ctx.pipeline(
             &shader!("binary"),
-            "main",
-            &[("OP", self.code() as f64), ("RUN", run as f64)],
+            entry,
+            &[
+                ("OP", self.code() as f64),
+                ("RUN", run as f64),
+                ("SWAP", swap as u32 as f64),
+            ],
         )?;
+        let (x, y) = if swap {
+            (inputs[1], inputs[0])
+        } else {
+            (inputs[0], inputs[1])
+        };
+        let wg = if entry == "main" { WG } else { BCAST4_WG };
         dispatch_grid(
             ctx,
             format!("{self:?}"),
             &p,
-            &[inputs[0], inputs[1], outputs[0]],
+            &[x, y, outputs[0]],
             &params,
-            params.n.div_ceil(WG),
+            params.n.div_ceil(wg),
         )
         .map(Prepared::one)
     }
