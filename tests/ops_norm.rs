@@ -59,6 +59,34 @@ fn softmax_matches_cpu_twin_on_every_axis() {
 }
 
 #[test]
+fn softmax_vec4_rows_with_infinities_match_cpu_twin() {
+    // -inf (masked) entries, leading and in a row's middle, through the vec4 entries' online
+    // maximum (along rows of 8 and across 4 rows of the middle axis)
+    let ctx = ctx();
+    let mut x = Rng::new(5).tensor(&[2, 3, 8]);
+    for i in [0, 1, 9, 12, 13, 30, 47] {
+        x.data[i] = f32::NEG_INFINITY;
+    }
+    let gx = ctx.upload(&x).unwrap();
+    for axis in [1, 2] {
+        for log in [false, true] {
+            let op = Softmax {
+                log,
+                ..Softmax::new(axis)
+            };
+            let got = ctx.download(&run(&ctx, &op, &[&gx]).unwrap()[0]).unwrap();
+            let want = &op.cpu(&[&x]).unwrap()[0];
+            for (g, w) in got.data.iter().zip(&want.data) {
+                assert!(
+                    (g == w) || (g - w).abs() <= 1e-5 * w.abs().max(1.0),
+                    "{op:?}: got {g}, want {w}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
 fn softmax_rows_sum_to_one_and_match_the_formula() {
     let x = Tensor::new(vec![2, 3], vec![1.0, 2.0, 3.0, 0.0, 0.0, 1000.0]).unwrap();
     let ctx = ctx();

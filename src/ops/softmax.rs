@@ -125,7 +125,16 @@ impl Op for Softmax {
         self.output_shapes(&[&inputs[0].shape])?;
         let layout = self.layout(&inputs[0].shape)?;
         let consts = [("LOG", self.log as u32 as f64)];
-        let p = ctx.pipeline(&shader!("softmax"), "main", &consts)?;
+        let (outer, len, inner) = layout;
+        // vec4 entries where whole vec4s line up: across 4 rows (inner % 4) or along a row.
+        let (entry, layout) = if inner % 4 == 0 {
+            ("main_cols4", (outer, len, inner / 4))
+        } else if inner == 1 && len % 4 == 0 {
+            ("main_row4", layout)
+        } else {
+            ("main", layout)
+        };
+        let p = ctx.pipeline(&shader!("softmax"), entry, &consts)?;
         rows_dispatch(ctx, self.op_name(), &p, [inputs[0], outputs[0]], layout)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
