@@ -1,6 +1,11 @@
 // Resize of the two trailing dims only (the NCHW case): every (plane, oy, ox) output sums
 // cy x cx taps from the per-dim tables of resize.wgsl (idx / wts at off_y + oy, off_x + ox).
-// Avoids the n-d index decomposition of the general kernel.
+// Avoids the n-d index decomposition of the general kernel. CY / CX: the tap counts as
+// pipeline constants (p.cy / p.cx), so the tap loops unroll and the vec4 components are picked
+// by constant indices (a dynamic index keeps the vec4 in scratch memory on llvmpipe).
+
+override CY: u32 = 1u;
+override CX: u32 = 1u;
 
 #include "Resize2dParams"
 
@@ -28,10 +33,10 @@
     let wx = wts[p.off_x + ox];
     let base = plane * p.in_h * p.in_w;
     var acc = 0.0;
-    for (var a = 0u; a < p.cy; a = a + 1u) {
+    for (var a = 0u; a < CY; a = a + 1u) {
         let row = base + u32(iy[a]) * p.in_w;
         var r = 0.0;
-        for (var b = 0u; b < p.cx; b = b + 1u) {
+        for (var b = 0u; b < CX; b = b + 1u) {
             r = r + wx[b] * x[row + u32(ix[b])];
         }
         acc = acc + wy[a] * r;

@@ -14,13 +14,16 @@ use bevrt::session::Session;
 use bevrt::tensor::Tensor;
 use common::*;
 
-const SHAPES: [&[usize]; 6] = [
+const SHAPES: [&[usize]; 8] = [
     &[1],
     &[7, 13],
     &[2, 3, 5, 9],
     &[1, 1, 1, 1],
     &[3, 1, 17, 4],
     &[2, 6, 31, 33],
+    // whole vec4s along a reduced row or across the rows: reduce.wgsl's vec4 entries
+    &[2, 8, 12],
+    &[5, 3, 8],
 ];
 
 fn gpu(op: &dyn Op, x: &[&Tensor]) -> Tensor {
@@ -182,12 +185,16 @@ fn cumsum_matches_cpu_twin_on_every_axis_and_mode() {
 #[test]
 fn group_and_instance_norm_match_cpu_twin() {
     let mut rng = Rng::new(33);
-    let shapes: [&[usize]; 5] = [
+    let shapes: [&[usize]; 8] = [
         &[2, 6],
         &[1, 4, 5, 7],
         &[2, 6, 31, 33],
         &[3, 8, 17],
         &[1, 12, 1, 1],
+        // whole vec4s per channel: the vec4 entries, runs of 2, 4 and 1 vec4s
+        &[2, 6, 4, 6],
+        &[1, 8, 16, 16],
+        &[2, 4, 4],
     ];
     for shape in shapes {
         let mut x = rng.tensor(shape);

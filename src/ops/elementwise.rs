@@ -404,17 +404,17 @@ pub fn broadcast_strides(shape: &[usize], out: &[usize]) -> Vec<usize> {
 /// axis remains.
 pub fn merge_axes<const K: usize>(
     out: &[usize],
-    strides: [Vec<usize>; K],
-) -> (Vec<usize>, [Vec<usize>; K]) {
+    strides: [Vec<i64>; K],
+) -> (Vec<usize>, [Vec<i64>; K]) {
     let mut shape: Vec<usize> = Vec::new();
-    let mut merged: [Vec<usize>; K] = std::array::from_fn(|_| Vec::new());
+    let mut merged: [Vec<i64>; K] = std::array::from_fn(|_| Vec::new());
     for (d, &n) in out.iter().enumerate() {
         if n == 1 {
             continue;
         }
         // Axis d continues the previous kept axis when that one's stride is d's times n.
         let joins = !shape.is_empty()
-            && (0..K).all(|k| merged[k].last() == Some(&(strides[k][d] * n)));
+            && (0..K).all(|k| merged[k].last() == Some(&(strides[k][d] * n as i64)));
         if joins {
             *shape.last_mut().unwrap() *= n;
             for k in 0..K {
@@ -434,10 +434,13 @@ pub fn merge_axes<const K: usize>(
     (shape, merged)
 }
 
-/// Vec4s per invocation of binary.wgsl's broadcast entries: up to 4 (16 elements), dividing the
-/// last axis's vec4 count.
-fn vec4_run(last: usize) -> usize {
-    [4, 2, 1].into_iter().find(|r| (last / 4) % r == 0).unwrap_or(1)
+/// Vec4s per invocation of the vec4 kernels that work along runs of an axis (binary.wgsl's
+/// broadcast entries, group_norm.wgsl): up to 4 (16 elements), dividing the axis's vec4 count.
+pub(crate) fn vec4_run(last: usize) -> usize {
+    [4, 2, 1]
+        .into_iter()
+        .find(|r| (last / 4) % r == 0)
+        .unwrap_or(1)
 }
 
 /// binary.wgsl's `main_b4` / `main_s4` workgroup size.
@@ -490,10 +493,12 @@ impl Op for Binary {
         }
         let (shape, [sa, sb]) = merge_axes(
             out,
-            [
-                broadcast_strides(&inputs[0].shape, out),
-                broadcast_strides(&inputs[1].shape, out),
-            ],
+            [&inputs[0].shape, &inputs[1].shape].map(|s| {
+                broadcast_strides(s, out)
+                    .into_iter()
+                    .map(|v| v as i64)
+                    .collect()
+            }),
         );
         let last = *shape.last().expect("merge_axes keeps one axis");
         let (la, lb) = (sa[shape.len() - 1], sb[shape.len() - 1]);

@@ -7,6 +7,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
+use crate::ops::elementwise::vec4_run;
 use crate::ops::norm::nc_input;
 use crate::ops::{expect_inputs, params_bytes, shapes, Op, Prepared, Tensors};
 use crate::shader;
@@ -116,7 +117,15 @@ impl Op for GroupNorm {
             _pad1: 0,
         };
         let stats = ctx.empty(&[rows, 2], DType::F32)?;
-        let sp = ctx.pipeline(&shader!("group_norm_stats"), "main", &[])?;
+        // Whole vec4s per channel: the vec4 entries (a quarter of the loads), RUN vec4s of a
+        // channel per invocation of the second pass.
+        let v4 = d.spatial % 4 == 0;
+        let (entry, run) = if v4 {
+            ("main_v4", vec4_run(d.spatial))
+        } else {
+            ("main", 1)
+        };
+        let sp = ctx.pipeline(&shader!("group_norm_stats"), entry, &[])?;
         let s = ctx.dispatch(
             format!("{} stats", self.op_name()),
             &sp,
@@ -126,10 +135,13 @@ impl Op for GroupNorm {
         )?;
         let ap = ctx.pipeline(
             &shader!("group_norm"),
-            "main",
-            &[("PER_GROUP", self.per_group as u32 as f64)],
+            entry,
+            &[
+                ("PER_GROUP", self.per_group as u32 as f64),
+                ("RUN", run as f64),
+            ],
         )?;
-        let total = (rows * cpg * d.spatial) as u32;
+        let total = (rows * cpg * d.spatial / if v4 { 4 * run } else { 1 }) as u32;
         let a = ctx.dispatch(
             self.op_name(),
             &ap,

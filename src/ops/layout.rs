@@ -4,6 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Context, Pipeline};
+use crate::ops::elementwise::{merge_axes, vec4_run};
 use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, DType, GpuTensor, Tensor};
@@ -221,31 +222,40 @@ fn copy_dispatch(
         return Ok(d);
     }
     let n = numel(&read.shape);
-    let run = crate::ops::last_axis_run(&read.shape);
-    let invocations = (n / run) as u32;
-    let mut p = CopyParams {
+    // Axes both sides step through as one are merged: fewer divisions per run.
+    let (shape, [ss, ds]) = merge_axes(&read.shape, [read.strides.clone(), dst_strides.to_vec()]);
+    let r = shape.len() - 1;
+    let v4 = shape[r] % 4 == 0
+        && ss[r] == 1
+        && ds[r] == 1
+        && read.base % 4 == 0
+        && dst_base % 4 == 0
+        && (0..r).all(|k| ss[k] % 4 == 0 && ds[k] % 4 == 0)
+        && src.numel() % 4 == 0
+        && dst.numel() % 4 == 0;
+    let (entry, run, per_inv, wg) = if v4 {
+        let run = vec4_run(shape[r]);
+        ("main_v4", run, 4 * run, COPY4_WG)
+    } else {
+        let run = crate::ops::last_axis_run(&shape);
+        ("main", run, run, WG)
+    };
+    let invocations = (n / per_inv) as u32;
+    let p = CopyParams {
         n: invocations,
-        rank: read.shape.len() as u32,
+        rank: shape.len() as u32,
         src_base: read.base as i32,
         dst_base: dst_base as i32,
-        shape: [1; MAX_RANK],
-        src_strides: [0; MAX_RANK],
-        dst_strides: [0; MAX_RANK],
+        shape: ranked(shape.iter().map(|&d| d as u32), 1),
+        src_strides: ranked(ss.iter().map(|&s| s as i32), 0),
+        dst_strides: ranked(ds.iter().map(|&s| s as i32), 0),
     };
-    for (k, ((&n, &src), &dst)) in read
-        .shape
-        .iter()
-        .zip(&read.strides)
-        .zip(dst_strides)
-        .enumerate()
-    {
-        p.shape[k] = n as u32;
-        p.src_strides[k] = src as i32;
-        p.dst_strides[k] = dst as i32;
-    }
-    let pipe = ctx.pipeline(&shader!("strided_copy"), "main", &[("RUN", run as f64)])?;
-    dispatch_grid(ctx, label, &pipe, &[src, dst], &p, invocations.div_ceil(WG))
+    let pipe = ctx.pipeline(&shader!("strided_copy"), entry, &[("RUN", run as f64)])?;
+    dispatch_grid(ctx, label, &pipe, &[src, dst], &p, invocations.div_ceil(wg))
 }
+
+/// strided_copy.wgsl's `main_v4` workgroup size.
+const COPY4_WG: u32 = 64;
 
 crate::wgsl_struct! {
     pub(crate) struct Transpose4Params {
@@ -344,18 +354,36 @@ fn block_dispatch(
     (src_base, src_stride): (usize, usize),
     (dst_base, dst_stride): (usize, usize),
 ) -> Result<crate::gpu::Dispatch> {
-    let n = outer * chunk;
+    // Whole, aligned vec4s: the vec4 entry, in vec4 units (4 per invocation).
+    let v4 = [
+        chunk,
+        src_stride,
+        dst_stride,
+        src_base,
+        dst_base,
+        src.numel(),
+        dst.numel(),
+    ]
+    .iter()
+    .all(|v| v % 4 == 0);
+    let q = if v4 { 4 } else { 1 };
+    let n = outer * chunk / q;
     let p = BlockParams {
         n: n as u32,
-        chunk: chunk.max(1) as u32,
-        src_stride: src_stride as u32,
-        dst_stride: dst_stride as u32,
-        src_base: src_base as u32,
-        dst_base: dst_base as u32,
+        chunk: (chunk / q).max(1) as u32,
+        src_stride: (src_stride / q) as u32,
+        dst_stride: (dst_stride / q) as u32,
+        src_base: (src_base / q) as u32,
+        dst_base: (dst_base / q) as u32,
         _p: [0; 2],
     };
-    let pipe = ctx.pipeline(&shader!("block_copy"), "main", &[])?;
-    dispatch_grid(ctx, label, &pipe, &[src, dst], &p, (n as u32).div_ceil(WG))
+    let (entry, groups) = if v4 {
+        ("main_v4", (n as u32).div_ceil(4 * COPY4_WG))
+    } else {
+        ("main", (n as u32).div_ceil(WG))
+    };
+    let pipe = ctx.pipeline(&shader!("block_copy"), entry, &[])?;
+    dispatch_grid(ctx, label, &pipe, &[src, dst], &p, groups)
 }
 
 /// A strided read that is `outer` contiguous blocks: (outer, chunk, base, block stride).
@@ -600,22 +628,24 @@ impl Op for Gather {
         if n == 0 {
             return Ok(Prepared::default());
         }
+        let inner = x[self.axis + 1..].iter().product::<usize>().max(1);
+        // Slices of whole vec4s: the vec4 entry, in vec4 units, RUN vec4s per invocation.
+        let v4 = inner % 4 == 0;
+        let q = if v4 { 4 } else { 1 };
         let p = GatherParams {
-            n,
+            n: n / q,
             k: idx.len() as u32,
             axis_dim: x[self.axis] as u32,
-            inner: x[self.axis + 1..].iter().product::<usize>().max(1) as u32,
+            inner: (inner / q as usize) as u32,
         };
-        let pipe = ctx.pipeline(&shader!("gather"), "main", &[])?;
-        index_dispatch(
-            ctx,
-            "Gather",
-            &pipe,
-            (inputs, outputs),
-            &idx,
-            &p,
-            n.div_ceil(WG),
-        )
+        let (entry, run, groups) = if v4 {
+            let run = vec4_run(inner);
+            ("main_v4", run, p.n.div_ceil(run as u32 * COPY4_WG))
+        } else {
+            ("main", 1, n.div_ceil(WG))
+        };
+        let pipe = ctx.pipeline(&shader!("gather"), entry, &[("RUN", run as f64)])?;
+        index_dispatch(ctx, "Gather", &pipe, (inputs, outputs), &idx, &p, groups)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

@@ -6,9 +6,10 @@
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::layout::strides;
+use crate::ops::softmax::rows_dispatch;
 use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{numel, Tensor};
+use crate::tensor::{numel, GpuTensor, Tensor};
 
 const WG: u32 = 64;
 use crate::ops::layout::MAX_RANK;
@@ -150,6 +151,41 @@ impl Reduce {
     }
 }
 
+impl Reduce {
+    /// reduce.wgsl's vec4 entries where the merged view is [outer, len, inner] with len
+    /// reduced and whole vec4s along a row (inner == 1) or across rows (inner % 4 == 0).
+    fn vec4_dispatch(
+        &self,
+        ctx: &Context,
+        x: &GpuTensor,
+        y: &GpuTensor,
+        kept: &[usize],
+        red: &[usize],
+    ) -> Result<Option<Prepared>> {
+        let reduced: Vec<usize> = (0..red.len()).filter(|&k| red[k] > 1).collect();
+        let &[d] = reduced.as_slice() else {
+            return Ok(None);
+        };
+        if self.kind == ReduceKind::LogSumExp {
+            return Ok(None);
+        }
+        let (outer, len, inner) = (numel(&kept[..d]), red[d], numel(&kept[d + 1..]));
+        let (entry, layout) = if inner % 4 == 0 {
+            ("main_cols4", (outer, len, inner / 4))
+        } else if inner == 1 && len % 4 == 0 {
+            ("main_row4", (outer, len, 1))
+        } else {
+            return Ok(None);
+        };
+        let pipe = ctx.pipeline(
+            &shader!("reduce"),
+            entry,
+            &[("KIND", self.kind as u32 as f64)],
+        )?;
+        rows_dispatch(ctx, self.kind.onnx_name(), &pipe, [x, y], layout).map(Some)
+    }
+}
+
 crate::wgsl_struct! {
     pub(crate) struct ReduceParams {
         n: u32,
@@ -200,6 +236,9 @@ impl Op for Reduce {
         let x = &inputs[0].shape;
         self.output_shapes(&[x])?;
         let (kept, red, st) = self.merged(x)?;
+        if let Some(d) = self.vec4_dispatch(ctx, inputs[0], outputs[0], &kept, &red)? {
+            return Ok(d);
+        }
         let mut p = ReduceParams {
             n: numel(&kept) as u32,
             rank: kept.len() as u32,

@@ -379,7 +379,8 @@ impl Op for Resize {
                 extrapolation: self.extrapolation_value,
                 _p: [0; 2],
             };
-            let pipe = ctx.pipeline(&shader!("resize2d"), "main", &[])?;
+            let taps = [("CY", q.cy as f64), ("CX", q.cx as f64)];
+            let pipe = ctx.pipeline(&shader!("resize2d"), "main", &taps)?;
             let bufs = [inputs[0], &idx_t, &wts_t, outputs[0]];
             let d = dispatch_grid(ctx, "Resize", &pipe, &bufs, &q, p.n.div_ceil(WG))?;
             return Ok(Prepared::keeping(d, vec![idx_t, wts_t]));
