@@ -15,7 +15,7 @@ use bevrt::internals::ops::softmax::Softmax;
 use bevrt::internals::ops::{Op, Prepared, Tensors};
 use bevrt::tensor::{DType, Tensor};
 
-use crate::{cpu_seconds, median, time_op};
+use crate::{cpu_seconds, median, time_op, Timing};
 
 /// 8 MB of f32 (a 64-channel 128x256 map) and 1.2 MB (96 channels at 56x56).
 const BIG: [usize; 4] = [1, 64, 128, 256];
@@ -414,7 +414,7 @@ pub fn run(
         return Ok(());
     }
     println!(
-        "\n{:<62} {:>9} {:>9} {:>8} {:>8} {:>8} {:>10} {:>7}",
+        "\n{:<62} {:>9} {:>9} {:>8} {:>8} {:>8} {:>10} {:>7} {:>7}",
         "memory-bound kernel / shape",
         "gpu ms",
         "wall ms",
@@ -422,43 +422,53 @@ pub fn run(
         "MB",
         "GB/s",
         "GB/cpu-s",
-        "% copy"
+        "% copy",
+        "(cpu-s)"
     );
-    let row = |name: &str, ms: (f64, f64, f64), mb: f64, copy: f64| {
-        let gbs = mb / 1e3 / (if ms.0.is_nan() { ms.1 } else { ms.0 } / 1e3);
+    // GB/s from GPU time (wall time without timestamps) and GB per CPU-second, each also as a
+    // share of the copy kernel's (the CPU-second share is the stable one on a busy machine).
+    let row = |name: &str, t: &Timing, mb: f64, copy: (f64, f64)| {
+        let rate = (mb / t.best(), mb / t.cpu);
         println!(
-            "{:<62} {:>9.3} {:>9.3} {:>8.1} {:>8.1} {:>8.2} {:>10.2} {:>6.0}%",
+            "{:<62} {:>9.3} {:>9.3} {:>8.1} {:>8.1} {:>8.2} {:>10.2} {:>6.0}% {:>6.0}%",
             name,
-            ms.0,
-            ms.1,
-            ms.2,
+            t.gpu,
+            t.wall,
+            t.cpu,
             mb,
-            gbs,
-            mb / 1e3 / (ms.2 / 1e3),
-            100.0 * gbs / copy
+            rate.0,
+            rate.1,
+            100.0 * rate.0 / copy.0,
+            100.0 * rate.1 / copy.1
         );
-        gbs
+        rate
     };
-    // The reference: the vec4 copy kernel (Unary Identity) over the big map.
+    // The reference: the vec4 copy kernel (Unary Identity) over the big map, with 3x the
+    // samples (every row is compared with it).
     let n: usize = BIG.iter().product();
     let copy = case(
         format!("copy kernel (vec4) {BIG:?}"),
         Unary::Identity,
         &[&BIG],
     );
-    let t = time_op(ctx, prof, copy.op.as_ref(), &copy.inputs, samples, seed)?;
+    let t = time_op(ctx, prof, copy.op.as_ref(), &copy.inputs, 3 * samples, seed)?;
     let copy_mb = bytes(&copy)? / 1e6;
-    let copy_gbs = row(&copy.name, (t.gpu, t.wall, t.cpu), copy_mb, f64::NAN);
-    let (wall, cpu) = time_buffer_copy(ctx, n, samples)?;
+    let copy_rate = row(&copy.name, &t, copy_mb, (f64::NAN, f64::NAN));
+    let (wall, cpu) = time_buffer_copy(ctx, n, 3 * samples)?;
+    let t = Timing {
+        gpu: f64::NAN,
+        wall,
+        cpu,
+    };
     row(
         &format!("mem copy_buffer_to_buffer {BIG:?} (wall)"),
-        (f64::NAN, wall, cpu),
+        &t,
         copy_mb,
-        copy_gbs,
+        copy_rate,
     );
     for c in cases {
         let t = time_op(ctx, prof, c.op.as_ref(), &c.inputs, samples, seed)?;
-        row(&c.name, (t.gpu, t.wall, t.cpu), bytes(&c)? / 1e6, copy_gbs);
+        row(&c.name, &t, bytes(&c)? / 1e6, copy_rate);
     }
     Ok(())
 }
