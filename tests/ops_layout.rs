@@ -111,7 +111,9 @@ fn slices_expands_and_gathers_match_cpu_twin() {
             Box::new(StridedCopy::Expand { out: vec![2, 3, 8] }),
         ),
     ];
-    let gathers: [(&[usize], usize, &[i64], &[usize]); 4] = [
+    // (data shape, axis, indices, indices shape)
+    type GatherCase<'a> = (&'a [usize], usize, &'a [i64], &'a [usize]);
+    let gathers: [GatherCase; 4] = [
         (&[10, 8], 0, &[3, 0, 9, 3, -1], &[5]),
         (&[2, 5, 12], 1, &[4, 1], &[2]),
         (&[2, 5, 7], 1, &[4, 1, 1], &[3]),
