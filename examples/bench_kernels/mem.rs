@@ -104,8 +104,19 @@ impl Op for Seq {
         prepared.keep.extend(temps);
         Ok(prepared)
     }
-    fn cpu(&self, _inputs: &[&Tensor]) -> bevrt::Result<Vec<Tensor>> {
-        unreachable!("bench only")
+    fn cpu(&self, inputs: &[&Tensor]) -> bevrt::Result<Vec<Tensor>> {
+        let mut outs = Vec::new();
+        let mut cur = inputs[0].clone();
+        for op in &self.ops {
+            let y = op
+                .cpu(&[if self.fan_out { inputs[0] } else { &cur }])?
+                .remove(0);
+            if !self.fan_out {
+                cur = y.clone();
+            }
+            outs.push(y);
+        }
+        Ok(if self.fan_out { outs } else { vec![cur] })
     }
 }
 
