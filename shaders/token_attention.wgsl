@@ -4,8 +4,8 @@
 // accumulator), so the [T, T] score matrix never exists in memory. Key and value addresses
 // depend on the workgroup only, so their loads are uniform across it.
 //
-// q, out: [n, T, C] and k, v: [n, TK, C] token-major (TK < T where keys come from a reduced
-// sequence), C = heads * D; head h owns channels h D .. (h + 1) D.
+// q, k, v, out: strided views, T queries and TK keys (TK < T where keys come from a reduced
+// sequence) per lead index (row block, head), head dim D contiguous.
 // Scalars are gathered into vec4s (dims past D read 0), so any D and C work.
 
 @group(0) @binding(0) var<storage, read> q: array<f32>;
@@ -53,9 +53,9 @@ fn store_out(qoff: u32, j0: u32, inv: f32, a0: vec4<f32>, a1: vec4<f32>, a2: vec
     }
 }
 
-// Element offset of the head slice of token row `row`.
-fn slice(row: u32, hoff: u32) -> u32 {
-    return row * p.c + hoff;
+// An element offset in this kernel's load unit.
+fn at(offset: u32) -> u32 {
+    return offset;
 }
 
 #include "common/token_attention.wgsl"

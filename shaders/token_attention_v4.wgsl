@@ -1,11 +1,11 @@
-// TokenAttention with vec4 loads and stores, for D % 4 == 0 and C % 4 == 0 (every head slice
-// starts on a vec4): on lavapipe a storage load costs a per-lane loop whatever its width, so one
+// TokenAttention with vec4 loads and stores, for D % 4 == 0 and offsets and strides multiples of 4
+// (every head slice starts on a vec4): on lavapipe a storage load costs a per-lane loop whatever its width, so one
 // vec4 load instead of four scalar ones makes the key/value walk about 4x cheaper. Otherwise the
 // same kernel as token_attention.wgsl (see there): one invocation per query, online softmax over
 // the TK keys of its row block, no score matrix in memory, no barriers.
 //
-// q, out: [n, T, C] and k, v: [n, TK, C] token-major, C = heads * D; head h owns channels
-// h D .. (h + 1) D.
+// q, k, v, out: strided views (common/token_attention.wgsl), every offset and stride a
+// multiple of 4.
 
 @group(0) @binding(0) var<storage, read> q: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> k: array<vec4<f32>>;
@@ -30,9 +30,9 @@ fn store_out(qoff: u32, j0: u32, inv: f32, a0: vec4<f32>, a1: vec4<f32>, a2: vec
     if (CH > 7u && j0 + 7u < N4) { out[qoff + j0 + 7u] = a7 * inv; }
 }
 
-// vec4 offset of the head slice of token row `row`.
-fn slice(row: u32, hoff: u32) -> u32 {
-    return (row * p.c + hoff) / 4u;
+// An element offset in this kernel's load unit.
+fn at(offset: u32) -> u32 {
+    return offset / 4u;
 }
 
 #include "common/token_attention.wgsl"

@@ -61,7 +61,7 @@ fn token_attention_matches_cpu_twin() {
     for (n, t, tk, c, heads) in cases {
         let d = c / heads;
         let scale = 1.0 / (d as f32).sqrt();
-        let op = TokenAttention { heads, scale };
+        let op = TokenAttention::new(heads, scale);
         // Scaled up so the softmax is far from uniform.
         let mut mk = |rows: usize, s: f32| {
             let mut x = rng.tensor(&[n, rows, c]);
@@ -89,10 +89,7 @@ fn token_attention_twin_is_softmax_weighted_mean() {
     let q = rng.tensor(&[n, t, c]);
     let k = Tensor::new(vec![n, t, c], vec![0.5; n * t * c]).unwrap();
     let v = rng.tensor(&[n, t, c]);
-    let op = TokenAttention {
-        heads: 2,
-        scale: 0.7,
-    };
+    let op = TokenAttention::new(2, 0.7);
     let out = op.cpu(&[&q, &k, &v]).expect("cpu").remove(0);
     let gpu = gpu_op(&op, &[&q, &k, &v]);
     for b in 0..n {
@@ -108,10 +105,7 @@ fn token_attention_twin_is_softmax_weighted_mean() {
     // Bad shapes are errors, not panics.
     let bad = Tensor::new(vec![n, t, c + 1], vec![0.0; n * t * (c + 1)]).unwrap();
     assert!(op.cpu(&[&q, &k, &bad]).is_err());
-    assert!(TokenAttention {
-        heads: 4,
-        scale: 1.0
-    }
+    assert!(TokenAttention::new(4, 1.0)
     .output_shapes(&[&[n, t, c], &[n, t, c], &[n, t, c]])
     .is_err());
 }

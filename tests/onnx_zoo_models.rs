@@ -55,6 +55,22 @@ fn parity(case: &str) {
         "{case}: {} nodes imported -> {} after passes, {} dispatches, fusions {:?}",
         report.nodes_imported, report.nodes_final, report.dispatches, report.fusions
     );
+    // Attention fuses whatever the exporter wrote (canonicalisation, then one rule): every
+    // Softmax of these models is an attention's.
+    let attentions = match case.split_once('_').map_or(case, |c| c.0) {
+        "vit" => 2,
+        "swin" => 12,
+        _ => 0,
+    };
+    assert_eq!(
+        report.fusions.token_attention, attentions,
+        "{case}: attention fusions ({:?})",
+        report.ops
+    );
+    if attentions > 0 {
+        let left = report.ops.iter().find(|(op, _)| op == "Softmax");
+        assert!(left.is_none(), "{case}: Softmax left: {:?}", report.ops);
+    }
     let want = fixture.reference();
     let out = session
         .run(&HashMap::from([(spec.input.name.clone(), fixture.input())]))

@@ -10,18 +10,24 @@
 //!   of (feature, homography); the grid chain is then dead unless read elsewhere;
 //! - exact GELU as torch exports it below opset 20 (Div(x, sqrt 2) -> Erf -> Add(1) -> Mul(x)
 //!   -> Mul(0.5), the two Muls in either order) becomes one Gelu;
-//! - the multi-head attention core torch exports (Reshape -> Transpose of q, k, v -> MatMul ->
-//!   Mul(scale) -> Softmax -> MatMul -> Transpose -> Reshape) becomes TokenAttention of the
-//!   three [n, t, C] projections; also the forms transformers' SegFormer exports: the scale on q
-//!   and k before the product, k^T through Reshape/Transpose/Reshape (dynamo), a no-op Reshape
-//!   after the second MatMul, and k, v from a reduced sequence ([n, tk, C], efficient attention).
+//! - attention, after canonicalisation (`passes::canonicalize`: the scales of q and k moved onto
+//!   the scores, Gathers of a packed tensor made Slices): MatMul(Softmax(MatMul(q, k^T) [* s]
+//!   [+ constant bias ...] [Reshape ...]), v) becomes one TokenAttention reading q, k, v as
+//!   strided views of the tensors they were cut from (the views traced back through Reshape,
+//!   Transpose, Squeeze / Unsqueeze and Slice), the constant addends (relative position bias,
+//!   shift masks, attention masks) summed into one bias table; a Transpose after it (keeping
+//!   the head dim last) becomes the kernel's output layout. One rule for torch's
+//!   multi-head attention, scaled_dot_product_attention (both exporters), torchvision and timm
+//!   window attention, SegFormer's efficient attention (k, v from a reduced sequence).
 //!
 //! A pattern only fires when the intermediate value has no other reader and is not a graph
 //! output (the grid chain excepted: it is only rerouted around, never rewritten).
 
 use crate::graph::ir::*;
+use crate::graph::passes::canonicalize::{self, CanonStats};
 use crate::graph::rewrite::{self, Rewriter, Rule};
 use crate::ops::layout::{Slice, TransposeNode};
+use crate::ops::token_attention::{Operand, Strided, TokenAttention};
 use crate::ops::view::View;
 use crate::ops::warp::{Interp, IpmWarp, Padding};
 
@@ -34,7 +40,11 @@ pub struct FuseStats {
     pub matmul_bias: usize,
     pub ipm_warp: usize,
     pub token_attention: usize,
+    /// Transposes of an attention output written by the attention kernel itself.
+    pub attention_output_layout: usize,
     pub gelu: usize,
+    /// What canonicalisation (run first) did.
+    pub canonical: CanonStats,
 }
 
 /// Every fusion.
@@ -52,11 +62,12 @@ const LOCAL: [Rule; 6] = [
     matmul_bias,
 ];
 /// The subgraph rules.
-const SUBGRAPH: [Rule; 2] = [ipm_warp, token_attention];
+const SUBGRAPH: [Rule; 3] = [ipm_warp, token_attention, attention_output_layout];
 
 /// The local fusions, plus the two subgraph fusions (IpmWarp, TokenAttention) when `subgraphs`
 /// (off only to measure or debug them).
 pub fn run_with(g: &mut Graph, subgraphs: bool) -> FuseStats {
+    let canonical = canonicalize::run(g);
     let mut rules = LOCAL.to_vec();
     if subgraphs {
         rules.extend(SUBGRAPH);
@@ -72,6 +83,8 @@ pub fn run_with(g: &mut Graph, subgraphs: bool) -> FuseStats {
         matmul_bias: at(5),
         ipm_warp: at(6),
         token_attention: at(7),
+        attention_output_layout: at(8),
+        canonical,
     }
 }
 
@@ -122,24 +135,6 @@ fn ipm_warp(rw: &mut Rewriter, root: usize) -> bool {
         align_corners: false,
     };
     rw.replace(root, Op::IpmWarp(op), vec![feature, Some(h)]);
-    true
-}
-
-/// The multi-head attention core -> TokenAttention(q, k, v).
-fn token_attention(rw: &mut Rewriter, root: usize) -> bool {
-    let n = rw.node(root);
-    if !is_reshape(&n.op) {
-        return false;
-    }
-    let Some((qkv, heads, scale)) = match_attention(rw, n) else {
-        return false;
-    };
-    let op = crate::ops::token_attention::TokenAttention { heads, scale };
-    rw.replace(
-        root,
-        Op::TokenAttention(op),
-        qkv.into_iter().map(Some).collect(),
-    );
     true
 }
 
@@ -455,122 +450,341 @@ fn match_homography_grid(rw: &Rewriter, gsn: &Node) -> Option<ValueId> {
     (rw.shape(hv) == [b, 3, 3] && rw.graph().values[hv].dtype == DType::F32).then_some(hv)
 }
 
-/// `v` = Mul(x, s) / Mul(s, x) / Div(x, s) with a scalar constant s, read once: (x, factor);
-/// anything else: (v, 1).
-fn strip_scale(rw: &Rewriter, v: Option<ValueId>) -> (Option<ValueId>, f32) {
-    let Some(n) = rw.producer(v, |o| {
-        is_binary(o, Binary::Mul) || is_binary(o, Binary::Div)
-    }) else {
-        return (v, 1.0);
+
+/// The attention core -> TokenAttention; the root is the product with v.
+fn token_attention(rw: &mut Rewriter, root: usize) -> bool {
+    let Some((op, mut inputs, bias)) = match_attention(rw, rw.node(root)) else {
+        return false;
     };
-    if !rw.single_use(n.outputs[0]) {
-        return (v, 1.0);
+    if let Some(b) = bias {
+        let name = format!("{}.attention_bias", rw.node(root).name);
+        inputs.push(Some(rw.add_const(name, b)));
     }
-    let div = is_binary(&n.op, Binary::Div);
-    match (rw.scalar(n.input(0)), rw.scalar(n.input(1))) {
-        (_, Some(s)) if div && s != 0.0 => (n.input(0), 1.0 / s),
-        (_, Some(s)) if !div => (n.input(0), s),
-        (Some(s), None) if !div => (n.input(1), s),
-        _ => (v, 1.0),
-    }
+    rw.replace(root, Op::TokenAttention(op), inputs);
+    true
 }
 
-/// ([q, k, v], heads, scale) when `out` = Reshape(Transpose(MatMul(Softmax(scale *
-/// MatMul(Q, K)), V), [0,2,1,3]), [n, t, C]) with Q = Transpose(Reshape(q), [0,2,1,3]),
-/// V likewise, K = k's heads transposed (see `split_kt`), the scale a scalar Mul/Div of the
-/// scores or of Q and K, and every intermediate read once. k and v may have fewer tokens than q.
-fn match_attention(rw: &Rewriter, out: &Node) -> Option<([ValueId; 3], usize, f32)> {
-    let once = |n: &Node| rw.single_use(n.outputs[0]).then_some(());
-    let os = rw.shape(out.outputs[0]).to_vec();
-    if os.len() != 3 {
+/// Transpose(TokenAttention, perm keeping the head dim last), the attention read only there ->
+/// TokenAttention writing the transposed layout itself (the Transpose's copy disappears).
+fn attention_output_layout(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::Transpose(TransposeNode { perm }) = &n.op else {
+        return false;
+    };
+    let attn = |o: &Op| matches!(o, Op::TokenAttention(a) if a.strided.is_some());
+    let Some(a) = rw.sole_producer(n.input(0), attn) else {
+        return false;
+    };
+    let Op::TokenAttention(mut op) = a.op.clone() else {
+        return false;
+    };
+    let r = perm.len();
+    let Some(s) = op.strided.as_mut().filter(|s| s.out_shape.len() == r) else {
+        return false;
+    };
+    if perm[r - 1] != r - 1 {
+        return false; // the kernel writes head slices contiguously
+    }
+    let y = rw.shape(n.outputs[0]).to_vec();
+    let ys: Vec<usize> = contiguous(&y).iter().map(|d| d.1 as usize).collect();
+    // axis a of the attention's output moves to axis j of y where perm[j] == a
+    let mut stride = vec![0; r];
+    for (j, &a) in perm.iter().enumerate() {
+        stride[a] = ys[j];
+    }
+    s.out = Operand {
+        off: 0,
+        lead: stride[..r - 2].to_vec(),
+        tok: stride[r - 2],
+    };
+    s.out_shape = y;
+    let inputs = a.inputs.clone();
+    rw.replace(root, Op::TokenAttention(op), inputs);
+    true
+}
+
+/// A strided view of `base`: element index -> off + sum idx_j dims[j].1 (dims: (size, stride)).
+struct Traced {
+    base: ValueId,
+    off: i64,
+    dims: Vec<(usize, i64)>,
+}
+
+fn contiguous(shape: &[usize]) -> Vec<(usize, i64)> {
+    let mut dims = vec![(0, 1); shape.len()];
+    let mut s = 1i64;
+    for (d, &n) in dims.iter_mut().zip(shape).rev() {
+        *d = (n, s);
+        s *= n as i64;
+    }
+    dims
+}
+
+/// `dims` reshaped to `new` without copying, where a view can (torch's `view` rule: each run
+/// of old dims that is one contiguous chunk splits or merges freely).
+fn view_reshape(dims: &[(usize, i64)], new: &[usize]) -> Option<Vec<(usize, i64)>> {
+    let numel: usize = dims.iter().map(|d| d.0).product();
+    if numel == 0 || numel != new.iter().product::<usize>() {
         return None;
     }
-    let t4 = rw.producer(out.input(0), transpose(&[0, 2, 1, 3]))?;
-    once(t4)?;
-    let mut av_out = t4.input(0);
-    // transformers' eager attention reshapes the product to its own shape (legacy export)
-    if let Some(rs) = rw.producer(av_out, is_reshape) {
-        let x = rs.input(0)?;
-        if rw.shape(x) == rw.shape(rs.outputs[0]) && rw.single_use(rs.outputs[0]) {
-            av_out = Some(x);
+    let mut out: Vec<(usize, i64)> = new.iter().map(|&n| (n, 0)).collect();
+    let mut vd = new.len() as isize - 1;
+    let mut base = dims.last().map_or(1, |d| d.1);
+    let (mut tn, mut vn) = (1usize, 1usize);
+    for td in (0..dims.len()).rev() {
+        tn *= dims[td].0;
+        if td == 0 || (dims[td - 1].0 != 1 && dims[td - 1].1 != tn as i64 * base) {
+            while vd >= 0 && (vn < tn || new[vd as usize] == 1) {
+                out[vd as usize].1 = vn as i64 * base;
+                vn *= new[vd as usize];
+                vd -= 1;
+            }
+            if vn != tn {
+                return None;
+            }
+            if td > 0 {
+                base = dims[td - 1].1;
+                tn = 1;
+                vn = 1;
+            }
         }
     }
-    let av = rw.producer(av_out, is_matmul)?;
-    once(av)?;
-    if av.inputs.len() != 2 {
-        return None;
-    }
-    let sm = rw.producer(av.input(0), |o| matches!(o, Op::Softmax(_)))?;
-    once(sm)?;
-    let Op::Softmax(softmax) = sm.op else {
-        return None;
-    };
-    if (softmax.axis != -1 && softmax.axis != 3) || softmax.log {
-        return None;
-    }
-    let (scores, s_scores) = strip_scale(rw, sm.input(0));
-    let qk = rw.producer(scores, is_matmul)?;
-    once(qk)?;
-    if qk.inputs.len() != 2 {
-        return None;
-    }
-    let (qt, s_q) = strip_scale(rw, qk.input(0));
-    let (kt, s_k) = strip_scale(rw, qk.input(1));
-    // Each of q, v: Transpose(Reshape(x [n, t, C] -> [n, t, heads, d]), [0, 2, 1, 3]).
-    let split = |v: Option<ValueId>| -> Option<(ValueId, usize)> {
-        let tr = rw.producer(v, transpose(&[0, 2, 1, 3]))?;
-        once(tr)?;
-        heads_of(rw, tr.input(0))
-    };
-    let (q, hq) = split(qt)?;
-    let (k, hk) = split_kt(rw, kt)?;
-    let (v, hv) = split(av.input(1))?;
-    let (qs, ks) = (rw.shape(q), rw.shape(k));
-    let fits = qs == os.as_slice()
-        && ks.len() == 3
-        && ks[0] == os[0]
-        && ks[2] == os[2]
-        && rw.shape(v) == ks
-        && hq == hk
-        && hk == hv;
-    fits.then_some(([q, k, v], hq, s_scores * s_q * s_k))
+    (vd == -1).then_some(out)
 }
 
-/// (x, heads) when `v` = Reshape(x [n, t, C] -> [n, t, heads, d]), read once, x f32.
-fn heads_of(rw: &Rewriter, v: Option<ValueId>) -> Option<(ValueId, usize)> {
-    let rs = rw.producer(v, is_reshape)?;
-    rw.single_use(rs.outputs[0]).then_some(())?;
-    let x = rs.input(0)?;
-    let (xs, rsh) = (rw.shape(x), rw.shape(rs.outputs[0]));
-    (xs.len() == 3
-        && rsh.len() == 4
-        && rsh[..2] == xs[..2]
-        && rsh[2] * rsh[3] == xs[2]
-        && rw.graph().values[x].dtype == DType::F32)
-        .then_some((x, rsh[2]))
+/// `v` as a strided view of the first value above it that no view op, Transpose or Slice made
+/// (those are what exporters write between a projection and the heads).
+fn trace(rw: &Rewriter, v: ValueId) -> Traced {
+    let layout = |o: &Op| matches!(o, Op::View(_) | Op::Transpose(_) | Op::Slice(_));
+    let mut chain = Vec::new();
+    let mut cur = v;
+    while let Some(n) = rw.producer(Some(cur), layout) {
+        let Some(x) = n.input(0) else { break };
+        chain.push(n);
+        cur = x;
+    }
+    let mut t = Traced {
+        base: cur,
+        off: 0,
+        dims: contiguous(rw.shape(cur)),
+    };
+    for n in chain.into_iter().rev() {
+        let y = n.outputs[0];
+        let next = match &n.op {
+            Op::View(_) => view_reshape(&t.dims, rw.shape(y)),
+            Op::Transpose(TransposeNode { perm }) => Some(perm.iter().map(|&p| t.dims[p]).collect()),
+            Op::Slice(Slice { starts, steps, .. }) if steps.iter().all(|&s| s > 0) => {
+                t.off += starts.iter().zip(&t.dims).map(|(&s, d)| s * d.1).sum::<i64>();
+                let ys = rw.shape(y);
+                Some((0..ys.len()).map(|j| (ys[j], t.dims[j].1 * steps[j])).collect())
+            }
+            _ => None,
+        };
+        t = match next {
+            Some(dims) => Traced { dims, ..t },
+            None => Traced {
+                base: y,
+                off: 0,
+                dims: contiguous(rw.shape(y)),
+            },
+        };
+    }
+    t
 }
 
-/// (k, heads) when `v` is k's heads transposed to [n, heads, d, tk]: either
-/// Transpose(Reshape(k), [0,2,3,1]) or, as the dynamo exporter writes k.transpose(-1, -2),
-/// Reshape(Transpose(Reshape(Transpose(Reshape(k), [0,2,1,3]) -> [n heads, tk, d]), [0,2,1])
-/// -> [n, heads, d, tk]).
-fn split_kt(rw: &Rewriter, v: Option<ValueId>) -> Option<(ValueId, usize)> {
-    let once = |n: &Node| rw.single_use(n.outputs[0]).then_some(());
-    if let Some(tr) = rw.producer(v, transpose(&[0, 2, 3, 1])) {
-        once(tr)?;
-        return heads_of(rw, tr.input(0));
+/// One matrix operand of the attention as an `Operand`: its lead dims broadcast to `lead`, the
+/// row axis (`tok_axis` from the end: 2 for q and v, 1 for k^T) the token axis, the other
+/// matrix axis the head dim, which must be contiguous.
+fn operand(rw: &Rewriter, v: ValueId, lead: &[usize], tok_axis: usize) -> Option<(ValueId, Operand)> {
+    let t = trace(rw, v);
+    let r = t.dims.len();
+    if r < 2 || r - 2 > lead.len() || t.off < 0 || rw.graph().values[t.base].dtype != DType::F32 {
+        return None;
     }
-    let r3 = rw.producer(v, is_reshape)?;
-    once(r3)?;
-    let t2 = rw.producer(r3.input(0), transpose(&[0, 2, 1]))?;
-    once(t2)?;
-    let r2 = rw.producer(t2.input(0), is_reshape)?;
-    once(r2)?;
-    let t1 = rw.producer(r2.input(0), transpose(&[0, 2, 1, 3]))?;
-    once(t1)?;
-    let (k, heads) = heads_of(rw, t1.input(0))?;
-    let s1 = rw.shape(t1.outputs[0]); // [n, heads, tk, d]
-    let (s2, s3) = (rw.shape(r2.outputs[0]), rw.shape(r3.outputs[0]));
-    (s1.len() == 4 && s2 == [s1[0] * s1[1], s1[2], s1[3]] && s3 == [s1[0], s1[1], s1[3], s1[2]])
-        .then_some((k, heads))
+    let (tok, dim) = (t.dims[r - tok_axis], t.dims[r + tok_axis - 3]);
+    if dim.1 != 1 || tok.1 < 0 {
+        return None;
+    }
+    let pad = lead.len() - (r - 2);
+    let mut strides = vec![0; lead.len()];
+    for (j, &(n, s)) in t.dims[..r - 2].iter().enumerate() {
+        if n == lead[pad + j] {
+            strides[pad + j] = if n == 1 { 0 } else { usize::try_from(s).ok()? };
+        } else if n != 1 {
+            return None;
+        }
+    }
+    let op = Operand {
+        off: t.off as usize,
+        lead: strides,
+        tok: tok.1 as usize,
+    };
+    Some((t.base, op))
+}
+
+/// What lies between the scores and the softmax, in order.
+enum ScoreStep {
+    Scale(f32),
+    Add(ValueId),
+    Reshape(Vec<usize>),
+}
+
+/// `c` broadcast (numpy rules) to `shape`, row-major.
+fn broadcast_to(c: &HostTensor, shape: &[usize]) -> Option<Vec<f32>> {
+    let cs = &c.shape;
+    if crate::ops::node::broadcast(cs, shape).as_deref() != Some(shape) {
+        return None;
+    }
+    let d = c.as_f32();
+    let pad = shape.len() - cs.len();
+    let cstr = contiguous(cs);
+    let n: usize = shape.iter().product();
+    Some(
+        (0..n)
+            .map(|mut i| {
+                let mut at = 0;
+                for j in (0..shape.len()).rev() {
+                    let idx = i % shape[j];
+                    i /= shape[j];
+                    if j >= pad && cs[j - pad] != 1 {
+                        at += idx * cstr[j - pad].1 as usize;
+                    }
+                }
+                d[at]
+            })
+            .collect(),
+    )
+}
+
+/// The smallest period p (dividing `rows`) with row l of `b` equal to row l % p.
+fn period(b: &[f32], rows: usize) -> usize {
+    let per = b.len() / rows;
+    (1..=rows)
+        .filter(|p| rows % p == 0)
+        .find(|&p| (p..rows).all(|l| b[l * per..(l + 1) * per] == b[(l % p) * per..(l % p + 1) * per]))
+        .unwrap_or(rows)
+}
+
+/// (op, [q, k, v] bases, bias table) when `av` = MatMul(Softmax(scores), v) with scores =
+/// MatMul(q, k^T) [+ constant] followed by scalar Muls, constant Adds and Reshapes (each read
+/// once) that end in the product's own shape, q, k^T and v views with the head dim contiguous.
+fn match_attention(rw: &Rewriter, av: &Node) -> Option<(TokenAttention, Vec<Option<ValueId>>, Option<HostTensor>)> {
+    let plain = |n: &Node| matches!(&n.op, Op::MatMul(m) if m.epilogue == Epilogue::none());
+    if !plain(av) || av.inputs.len() != 2 {
+        return None;
+    }
+    let sm = rw.sole_producer(av.input(0), |o| matches!(o, Op::Softmax(s) if !s.log))?;
+    let Op::Softmax(softmax) = sm.op else { return None };
+    let ss = rw.shape(sm.outputs[0]).to_vec();
+    let r = ss.len();
+    if r < 2 || (softmax.axis != -1 && softmax.axis != r as i64 - 1) {
+        return None;
+    }
+    let mut steps = Vec::new();
+    let mut cur = sm.input(0);
+    let qk = loop {
+        let p = rw.sole_producer(cur, |_| true)?;
+        let konst = |v: Option<ValueId>| v.and_then(|v| rw.konst(v).map(|_| v));
+        match &p.op {
+            Op::MatMul(_) if plain(p) => break p,
+            Op::View(_) => {
+                steps.push(ScoreStep::Reshape(rw.shape(p.outputs[0]).to_vec()));
+                cur = p.input(0);
+            }
+            Op::Binary(b @ (Binary::Mul | Binary::Div)) => {
+                let same = |x: Option<ValueId>| x.is_some_and(|x| rw.shape(x) == rw.shape(p.outputs[0]));
+                let (x, s) = match (rw.scalar(p.input(0)), rw.scalar(p.input(1))) {
+                    (_, Some(s)) if same(p.input(0)) => (p.input(0), s),
+                    (Some(s), None) if *b == Binary::Mul && same(p.input(1)) => (p.input(1), s),
+                    _ => return None,
+                };
+                let s = if *b == Binary::Div { 1.0 / s } else { s };
+                steps.push(ScoreStep::Scale(s));
+                cur = x;
+            }
+            Op::Binary(Binary::Add) => {
+                let (x, c) = match (konst(p.input(0)), konst(p.input(1))) {
+                    (None, Some(c)) => (p.input(0), c),
+                    (Some(c), None) => (p.input(1), c),
+                    _ => return None,
+                };
+                steps.push(ScoreStep::Add(c));
+                cur = x;
+            }
+            _ => return None,
+        }
+    };
+    if qk.inputs.len() == 3 {
+        steps.push(ScoreStep::Add(qk.input(2).filter(|&v| rw.konst(v).is_some())?));
+    } else if qk.inputs.len() != 2 {
+        return None;
+    }
+    // The scores as scale * (q k^T) + bias, the steps replayed forwards.
+    let s0 = rw.shape(qk.outputs[0]).to_vec();
+    if s0 != ss {
+        return None;
+    }
+    let (mut scale, mut bias, mut shape) = (1f32, None::<Vec<f32>>, s0.clone());
+    for step in steps.iter().rev() {
+        match step {
+            ScoreStep::Scale(s) => {
+                scale *= s;
+                bias.iter_mut().flatten().for_each(|b| *b *= s);
+            }
+            ScoreStep::Reshape(to) => shape = to.clone(),
+            ScoreStep::Add(c) => {
+                let add = broadcast_to(rw.konst(*c)?, &shape)?;
+                let b = bias.get_or_insert_with(|| vec![0.0; add.len()]);
+                b.iter_mut().zip(add).for_each(|(b, a)| *b += a);
+            }
+        }
+    }
+    let lead = s0[..r - 2].to_vec();
+    let (t, tk) = (s0[r - 2], s0[r - 1]);
+    let out_shape = rw.shape(av.outputs[0]).to_vec();
+    if out_shape.len() != r || out_shape[..r - 1] != s0[..r - 1] {
+        return None;
+    }
+    let d = out_shape[r - 1];
+    let (qb, q) = operand(rw, qk.input(0)?, &lead, 2)?;
+    let (kb, k) = operand(rw, qk.input(1)?, &lead, 1)?;
+    let (vb, v) = operand(rw, av.input(1)?, &lead, 2)?;
+    let (qs, vs) = (rw.shape(qk.input(0)?), rw.shape(av.input(1)?));
+    let shapes_fit = qs.last() == Some(&d) && vs.len() >= 2 && vs[vs.len() - 2] == tk;
+    if !shapes_fit {
+        return None;
+    }
+    let rows: usize = lead.iter().product();
+    let bias = bias.map(|b| {
+        let p = period(&b, rows);
+        (p, HostTensor::f32(vec![p, t, tk], b[..p * t * tk].to_vec()))
+    });
+    let out = {
+        let c = contiguous(&out_shape);
+        Operand {
+            off: 0,
+            lead: c[..r - 2].iter().map(|d| d.1 as usize).collect(),
+            tok: d,
+        }
+    };
+    let strided = Strided {
+        lead,
+        t,
+        tk,
+        d,
+        q,
+        k,
+        v,
+        out,
+        out_shape,
+        bias_period: bias.as_ref().map(|b| b.0),
+    };
+    // more than two lead dims the kernel cannot merge: left unfused
+    strided.kernel_lead()?;
+    let op = TokenAttention {
+        heads: 1,
+        scale,
+        strided: Some(Box::new(strided)),
+    };
+    Some((op, vec![Some(qb), Some(kb), Some(vb)], bias.map(|b| b.1)))
 }

@@ -1,0 +1,333 @@
+//! Canonicalisation: rules of the rewriter (`graph::rewrite`) that bring each idiom to one form,
+//! whatever the exporter wrote, so that the fusion rules (`passes::fuse`) match one form only.
+//! Run to a fixed point before the fusions. Each rule is small and semantics-preserving:
+//! - Gather with a constant scalar index -> Slice (one element of the axis) + Squeeze (a view);
+//! - Div by an f32 constant -> Mul by its reciprocal;
+//! - Mul(Mul(x, a), b) with scalar constants -> Mul(x, a b);
+//! - a scalar Mul sinks below a view op or Transpose (Reshape(x s) -> Reshape(x) s) and out of
+//!   an activation x activation MatMul (MatMul(q s, k) -> MatMul(q, k) s): the scales of q and k
+//!   end up as one scale on the scores;
+//! - chains of view ops collapse into one Reshape, Transpose -> Transpose into one Transpose;
+//!   a Transpose that only moves size-1 axes becomes a Reshape (a view, no copy);
+//! - identity ops (Transpose by the identity, all-zero Pad, full Slice) become Identity views.
+
+use crate::graph::ir::*;
+use crate::graph::rewrite::{self, Rewriter, Rule};
+use crate::ops::layout::{GatherNode, Slice, TransposeNode};
+use crate::ops::pad::{PadMode, PadNode};
+use crate::ops::view::View;
+
+/// How often each rule fired.
+#[derive(Debug, Default, Clone, Copy, PartialEq)]
+pub struct CanonStats {
+    pub gather_to_slice: usize,
+    pub div_to_mul: usize,
+    pub scale_merged: usize,
+    pub scale_moved: usize,
+    pub views_collapsed: usize,
+    pub transposes_collapsed: usize,
+    pub identities: usize,
+}
+
+const RULES: [Rule; 8] = [
+    gather_to_slice,
+    div_to_mul,
+    mul_mul,
+    scale_through_view,
+    scale_through_matmul,
+    view_chain,
+    transpose_chain,
+    identity,
+];
+
+pub fn run(g: &mut Graph) -> CanonStats {
+    let n = rewrite::run(g, &RULES);
+    CanonStats {
+        gather_to_slice: n[0],
+        div_to_mul: n[1],
+        scale_merged: n[2],
+        scale_moved: n[3] + n[4],
+        views_collapsed: n[5],
+        transposes_collapsed: n[6],
+        identities: n[7],
+    }
+}
+
+fn is_f32(rw: &Rewriter, v: ValueId) -> bool {
+    rw.graph().values[v].dtype == DType::F32
+}
+
+fn i64_const(rw: &mut Rewriter, name: String, v: Vec<i64>) -> ValueId {
+    rw.add_const(name, HostTensor::i64(vec![v.len()], v))
+}
+
+/// A node of `op` reading `inputs`, writing `outputs`.
+fn node(name: String, op: Op, inputs: Vec<Option<ValueId>>, outputs: Vec<ValueId>) -> Node {
+    Node {
+        name,
+        op,
+        inputs,
+        outputs,
+    }
+}
+
+/// Gather(x, constant scalar i, axis) -> Squeeze(Slice(x, i..i + 1 on axis), axis).
+fn gather_to_slice(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::Gather(GatherNode { axis }) = n.op else {
+        return false;
+    };
+    let (Some(x), Some(iv)) = (n.input(0), n.input(1)) else {
+        return false;
+    };
+    if !is_f32(rw, x) {
+        return false; // new values are f32 (`Rewriter::add_value`)
+    }
+    let Some(idx) = rw.konst(iv).filter(|t| t.shape.is_empty()) else {
+        return false;
+    };
+    let xs = rw.shape(x).to_vec();
+    let r = xs.len() as i64;
+    let a = if axis < 0 { axis + r } else { axis };
+    if a < 0 || a >= r {
+        return false;
+    }
+    let d = xs[a as usize] as i64;
+    let i = idx.as_i64()[0];
+    let i = if i < 0 { i + d } else { i };
+    if i < 0 || i >= d {
+        return false;
+    }
+    let (name, y) = (n.name.clone(), n.outputs[0]);
+    let mut starts = vec![0; xs.len()];
+    let mut ends: Vec<i64> = xs.iter().map(|&d| d as i64).collect();
+    starts[a as usize] = i;
+    ends[a as usize] = i + 1;
+    let mut sliced = xs.clone();
+    sliced[a as usize] = 1;
+    let axes: Vec<i64> = (0..r).collect();
+    let steps = vec![1; xs.len()];
+    let c = [
+        i64_const(rw, format!("{name}.starts"), starts.clone()),
+        i64_const(rw, format!("{name}.ends"), ends.clone()),
+        i64_const(rw, format!("{name}.axes"), axes.clone()),
+        i64_const(rw, format!("{name}.steps"), steps.clone()),
+    ];
+    let sq_axes = i64_const(rw, format!("{name}.squeeze_axes"), vec![a]);
+    let mid = rw.add_value(format!("{name}.slice"), sliced);
+    let slice = Op::Slice(Slice {
+        starts,
+        ends,
+        axes,
+        steps,
+    });
+    let mut inputs = vec![Some(x)];
+    inputs.extend(c.map(Some));
+    let first = node(format!("{name}.slice"), slice, inputs, vec![mid]);
+    let squeeze = Op::View(View::Squeeze { axes: Some(vec![a]) });
+    let last = node(name, squeeze, vec![Some(mid), Some(sq_axes)], vec![y]);
+    rw.replace_with(root, vec![first], last);
+    true
+}
+
+/// Div(x, c) with an f32 constant c of nonzero finite values -> Mul(x, 1 / c).
+fn div_to_mul(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    if n.op != Op::Binary(Binary::Div) || !is_f32(rw, n.outputs[0]) {
+        return false;
+    }
+    let (x, Some(cv)) = (n.input(0), n.input(1)) else {
+        return false;
+    };
+    let Some(c) = rw.konst(cv).filter(|t| t.dtype() == DType::F32) else {
+        return false;
+    };
+    let d = c.as_f32();
+    if d.iter().any(|&v| v == 0.0 || !v.is_finite()) {
+        return false;
+    }
+    let t = HostTensor::f32(c.shape.clone(), d.iter().map(|v| 1.0 / v).collect());
+    let name = format!("{}.reciprocal", n.name);
+    let r = rw.add_const(name, t);
+    rw.replace(root, Op::Binary(Binary::Mul), vec![x, Some(r)]);
+    true
+}
+
+/// (x, s) when `n` is the f32 Mul(x, s) or Mul(s, x) of a scalar constant s that leaves x's
+/// shape as it is.
+fn scalar_mul(rw: &Rewriter, n: &Node) -> Option<(Option<ValueId>, f32)> {
+    if n.op != Op::Binary(Binary::Mul) || !is_f32(rw, n.outputs[0]) {
+        return None;
+    }
+    let out = rw.shape(n.outputs[0]);
+    [(n.input(0), n.input(1)), (n.input(1), n.input(0))]
+        .into_iter()
+        .find_map(|(x, s)| {
+            let s = rw.scalar(s)?;
+            (rw.shape(x?) == out).then_some((x, s))
+        })
+}
+
+/// `v` = a scalar Mul (`scalar_mul`) read only here: (x, s).
+fn scaled(rw: &Rewriter, v: Option<ValueId>) -> Option<(Option<ValueId>, f32)> {
+    let m = rw.sole_producer(v, |o| *o == Op::Binary(Binary::Mul))?;
+    scalar_mul(rw, m)
+}
+
+/// Mul(Mul(x, a), b) with scalar constants -> Mul(x, a b).
+fn mul_mul(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Some((y, b)) = scalar_mul(rw, n) else {
+        return false;
+    };
+    let Some((x, a)) = scaled(rw, y) else {
+        return false;
+    };
+    let name = format!("{}.scale", n.name);
+    let s = rw.add_const(name, HostTensor::f32(vec![], vec![a * b]));
+    rw.replace(root, Op::Binary(Binary::Mul), vec![x, Some(s)]);
+    true
+}
+
+/// A view op or Transpose of Mul(x, s) (scalar s, read only there) -> Mul(view(x), s).
+fn scale_through_view(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    if !matches!(n.op, Op::View(_) | Op::Transpose(_)) {
+        return false;
+    }
+    let Some((x, s)) = scaled(rw, n.input(0)) else {
+        return false;
+    };
+    let (name, y, op) = (n.name.clone(), n.outputs[0], n.op.clone());
+    let mut inputs = n.inputs.clone();
+    inputs[0] = x;
+    let shape = rw.shape(y).to_vec();
+    let mid = rw.add_value(format!("{name}.unscaled"), shape);
+    let sv = rw.add_const(format!("{name}.scale"), HostTensor::f32(vec![], vec![s]));
+    let first = node(format!("{name}.unscaled"), op, inputs, vec![mid]);
+    let mul = node(
+        name,
+        Op::Binary(Binary::Mul),
+        vec![Some(mid), Some(sv)],
+        vec![y],
+    );
+    rw.replace_with(root, vec![first], mul);
+    true
+}
+
+/// MatMul(x s, y) or MatMul(x, y s) of two computed operands (attention's q k^T, not a layer
+/// with constant weights), s a scalar -> MatMul(x, y) s.
+fn scale_through_matmul(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::MatMul(mm) = &n.op else { return false };
+    if n.inputs.len() != 2 || mm.epilogue != Epilogue::none() {
+        return false;
+    }
+    let (a, b) = (n.input(0), n.input(1));
+    if a.is_none_or(|v| rw.konst(v).is_some()) || b.is_none_or(|v| rw.konst(v).is_some()) {
+        return false;
+    }
+    let (inputs, s) = match (scaled(rw, a), scaled(rw, b)) {
+        (Some((x, s)), _) => (vec![x, b], s),
+        (None, Some((y, s))) => (vec![a, y], s),
+        (None, None) => return false,
+    };
+    let (name, z, op) = (n.name.clone(), n.outputs[0], n.op.clone());
+    let shape = rw.shape(z).to_vec();
+    let mid = rw.add_value(format!("{name}.unscaled"), shape);
+    let sv = rw.add_const(format!("{name}.scale"), HostTensor::f32(vec![], vec![s]));
+    let first = node(format!("{name}.unscaled"), op, inputs, vec![mid]);
+    let mul = node(
+        name,
+        Op::Binary(Binary::Mul),
+        vec![Some(mid), Some(sv)],
+        vec![z],
+    );
+    rw.replace_with(root, vec![first], mul);
+    true
+}
+
+/// A view op of a view op -> one Reshape of the first one's input (the inner one dies with its
+/// last reader).
+fn view_chain(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    if !matches!(n.op, Op::View(_)) {
+        return false;
+    }
+    let Some(inner) = rw.producer(n.input(0), |o| matches!(o, Op::View(_))) else {
+        return false;
+    };
+    let x = inner.input(0);
+    let (name, shape) = (n.name.clone(), rw.shape(n.outputs[0]).to_vec());
+    let dims = shape.iter().map(|&d| d as i64).collect();
+    let sv = i64_const(rw, format!("{name}.shape"), dims);
+    let op = Op::View(View::Reshape { allowzero: true });
+    rw.replace(root, op, vec![x, Some(sv)]);
+    true
+}
+
+/// Transpose(Transpose(x, p1), p2) -> Transpose(x, p1 o p2); a Transpose that keeps the order
+/// of the axes longer than 1 -> Reshape (a view).
+fn transpose_chain(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::Transpose(TransposeNode { perm }) = &n.op else {
+        return false;
+    };
+    let xs = rw.shape(n.input(0).unwrap_or(0)).to_vec();
+    let moved: Vec<usize> = perm.iter().copied().filter(|&p| xs[p] != 1).collect();
+    let is_identity = perm.iter().enumerate().all(|(i, &p)| i == p);
+    if !is_identity && moved.windows(2).all(|w| w[0] < w[1]) {
+        let (name, shape) = (n.name.clone(), rw.shape(n.outputs[0]).to_vec());
+        let x = n.input(0);
+        let dims = shape.iter().map(|&d| d as i64).collect();
+        let sv = i64_const(rw, format!("{name}.shape"), dims);
+        let op = Op::View(View::Reshape { allowzero: true });
+        rw.replace(root, op, vec![x, Some(sv)]);
+        return true;
+    }
+    let Some(inner) = rw.producer(n.input(0), |o| matches!(o, Op::Transpose(_))) else {
+        return false;
+    };
+    let Op::Transpose(TransposeNode { perm: p1 }) = &inner.op else {
+        return false;
+    };
+    let composed: Vec<usize> = perm.iter().map(|&i| p1[i]).collect();
+    let x = inner.input(0);
+    rw.replace(
+        root,
+        Op::Transpose(TransposeNode { perm: composed }),
+        vec![x],
+    );
+    true
+}
+
+/// Transpose by the identity, an all-zero constant Pad, a Slice of everything -> Identity.
+fn identity(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let xs = rw.shape(n.input(0).unwrap_or(0));
+    let same = match &n.op {
+        Op::Transpose(TransposeNode { perm }) => perm.iter().enumerate().all(|(i, &p)| i == p),
+        Op::Pad(PadNode {
+            mode: PadMode::Constant,
+            pads,
+            ..
+        }) => pads.iter().all(|&p| p == 0),
+        Op::Slice(Slice {
+            starts,
+            ends,
+            steps,
+            ..
+        }) => {
+            starts.iter().all(|&s| s == 0)
+                && steps.iter().all(|&s| s == 1)
+                && ends.iter().zip(xs).all(|(&e, &d)| e == d as i64)
+        }
+        _ => false,
+    };
+    if !same || n.input(0).is_none() || rw.shape(n.outputs[0]) != xs {
+        return false;
+    }
+    let x = n.input(0);
+    rw.replace(root, Op::View(View::Identity), vec![x]);
+    true
+}
