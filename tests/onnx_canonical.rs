@@ -1,0 +1,444 @@
+//! Canonicalisation (src/graph/passes/canonicalize.rs) and the strided attention rule
+//! (passes::fuse): small ONNX graphs written the ways exporters write them. Each case checks
+//! which ops are left after the passes (the rule fired) and that the output matches an
+//! independent reference: the unfused, uncanonicalised session (`SessionOptions::no_fuse`) and,
+//! for attention, a direct f64 computation here.
+mod common;
+mod onnx_common;
+
+use std::collections::HashMap;
+
+use bevrt::onnx::proto::*;
+use bevrt::session::{Session, SessionOptions};
+use bevrt::Tensor;
+use common::Rng;
+
+/// A graph under construction: nodes, initializers, f32 inputs.
+#[derive(Default)]
+struct G {
+    nodes: Vec<NodeProto>,
+    inits: Vec<TensorProto>,
+    inputs: Vec<(String, Vec<usize>)>,
+    n: usize,
+}
+
+impl G {
+    fn input(&mut self, name: &str, shape: &[usize]) -> String {
+        self.inputs.push((name.into(), shape.to_vec()));
+        name.into()
+    }
+    fn floats(&mut self, dims: &[usize], v: Vec<f32>) -> String {
+        self.n += 1;
+        let name = format!("c{}", self.n);
+        self.inits.push(TensorProto {
+            name: name.clone(),
+            dims: dims.iter().map(|&d| d as i64).collect(),
+            data_type: data_type::FLOAT,
+            float_data: v,
+            ..Default::default()
+        });
+        name
+    }
+    fn ints(&mut self, v: &[i64], scalar: bool) -> String {
+        self.n += 1;
+        let name = format!("c{}", self.n);
+        self.inits.push(TensorProto {
+            name: name.clone(),
+            dims: if scalar { vec![] } else { vec![v.len() as i64] },
+            data_type: data_type::INT64,
+            int64_data: v.to_vec(),
+            ..Default::default()
+        });
+        name
+    }
+    fn op(&mut self, op: &str, inputs: &[&str], attrs: Vec<AttributeProto>) -> String {
+        self.n += 1;
+        let out = format!("v{}", self.n);
+        self.nodes.push(NodeProto {
+            input: inputs.iter().map(|s| s.to_string()).collect(),
+            output: vec![out.clone()],
+            name: format!("n{}", self.n),
+            op_type: op.into(),
+            attribute: attrs,
+            ..Default::default()
+        });
+        out
+    }
+    fn reshape(&mut self, x: &str, shape: &[i64]) -> String {
+        let s = self.ints(shape, false);
+        self.op("Reshape", &[x, &s], vec![])
+    }
+    fn transpose(&mut self, x: &str, perm: &[i64]) -> String {
+        self.op("Transpose", &[x], vec![ints_attr("perm", perm)])
+    }
+    fn gather(&mut self, x: &str, i: i64) -> String {
+        let idx = self.ints(&[i], true);
+        self.op("Gather", &[x, &idx], vec![int_attr("axis", 0)])
+    }
+    fn scalar_op(&mut self, op: &str, x: &str, s: f32) -> String {
+        let c = self.floats(&[], vec![s]);
+        self.op(op, &[x, &c], vec![])
+    }
+    fn softmax(&mut self, x: &str) -> String {
+        self.op("Softmax", &[x], vec![int_attr("axis", -1)])
+    }
+    fn bytes(&self, out: &str) -> Vec<u8> {
+        let graph = GraphProto {
+            node: self.nodes.clone(),
+            name: "g".into(),
+            initializer: self.inits.clone(),
+            input: self
+                .inputs
+                .iter()
+                .map(|(n, s)| {
+                    let dims: Vec<i64> = s.iter().map(|&d| d as i64).collect();
+                    onnx_common::fixed_info(n, data_type::FLOAT, &dims)
+                })
+                .collect(),
+            output: vec![onnx_common::value_info(out, data_type::FLOAT, &[])],
+            ..Default::default()
+        };
+        onnx_common::model_bytes(graph, 17)
+    }
+}
+
+fn int_attr(name: &str, v: i64) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: attribute_type::INT,
+        i: v,
+        ..Default::default()
+    }
+}
+
+fn ints_attr(name: &str, v: &[i64]) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: attribute_type::INTS,
+        ints: v.to_vec(),
+        ..Default::default()
+    }
+}
+
+/// Runs the graph canonicalised + fused and plain; checks they agree and returns (fused
+/// output, op histogram after the passes).
+fn run(case: &str, g: &G, out: &str, feeds: &[Tensor]) -> (Tensor, HashMap<String, usize>) {
+    let bytes = g.bytes(out);
+    let inputs: HashMap<String, Tensor> = g
+        .inputs
+        .iter()
+        .zip(feeds)
+        .map(|((n, _), t)| (n.clone(), t.clone()))
+        .collect();
+    let mut fused = Session::from_bytes(&bytes).unwrap_or_else(|e| panic!("{case}: {e}"));
+    let opts = SessionOptions {
+        no_fuse: true,
+        ..Default::default()
+    };
+    let mut plain = Session::from_bytes_with(&bytes, &opts).expect("unfused load");
+    let ops: HashMap<String, usize> = fused.report().ops.iter().cloned().collect();
+    println!("{case}: {:?} {:?}", fused.report().fusions, ops);
+    let a = fused.run(&inputs).expect("fused run").remove(out).unwrap();
+    let b = plain.run(&inputs).expect("plain run").remove(out).unwrap();
+    assert_eq!(a.shape, b.shape, "{case}: shape");
+    onnx_common::close(&a.data, &b.data).unwrap_or_else(|e| panic!("{case} vs unfused: {e}"));
+    (a, ops)
+}
+
+fn count(ops: &HashMap<String, usize>, op: &str) -> usize {
+    ops.get(op).copied().unwrap_or(0)
+}
+
+#[test]
+fn div_becomes_mul_and_scalar_muls_merge() {
+    let mut g = G::default();
+    let x = g.input("x", &[2, 3, 5]);
+    let a = g.scalar_op("Div", &x, 4.0);
+    let b = g.scalar_op("Mul", &a, 3.0);
+    let y = g.scalar_op("Mul", &b, 0.5);
+    let xt = Rng::new(1).tensor(&[2, 3, 5]);
+    let (got, ops) = run("div/mul", &g, &y, std::slice::from_ref(&xt));
+    assert_eq!(count(&ops, "Div"), 0, "{ops:?}");
+    assert_eq!(count(&ops, "Mul"), 1, "{ops:?}");
+    let want: Vec<f32> = xt.data.iter().map(|v| v / 4.0 * 3.0 * 0.5).collect();
+    onnx_common::close(&got.data, &want).unwrap();
+}
+
+#[test]
+fn gather_of_a_constant_index_becomes_a_slice() {
+    let mut g = G::default();
+    let x = g.input("x", &[3, 4, 5]);
+    let i = g.ints(&[-2], true);
+    let y = g.op("Gather", &[&x, &i], vec![int_attr("axis", 1)]);
+    let xt = Rng::new(2).tensor(&[3, 4, 5]);
+    let (got, ops) = run("gather", &g, &y, std::slice::from_ref(&xt));
+    assert_eq!(count(&ops, "Gather"), 0, "{ops:?}");
+    assert_eq!(count(&ops, "Slice"), 1, "{ops:?}");
+    assert_eq!(got.shape, vec![3, 5]);
+    let want: Vec<f32> = (0..15).map(|k| xt.data[(k / 5) * 20 + 2 * 5 + k % 5]).collect();
+    assert_eq!(got.data, want);
+}
+
+#[test]
+fn layout_chains_collapse_and_identities_vanish() {
+    let mut g = G::default();
+    let x = g.input("x", &[2, 3, 4]);
+    // Transpose -> Transpose = one Transpose; Reshape -> Reshape = one Reshape
+    let t1 = g.transpose(&x, &[1, 0, 2]);
+    let t2 = g.transpose(&t1, &[0, 2, 1]); // [3, 4, 2] = x permuted [1, 2, 0]
+    let r1 = g.reshape(&t2, &[12, 2]);
+    let r2 = g.reshape(&r1, &[3, 1, 8]);
+    // a Transpose that only moves the size-1 axis: a view
+    let t3 = g.transpose(&r2, &[1, 0, 2]);
+    // the identity Transpose and an all-zero Pad: nothing
+    let t4 = g.transpose(&t3, &[0, 1, 2]);
+    let pads = g.ints(&[0; 6], false);
+    let y = g.op("Pad", &[&t4, &pads], vec![]);
+    let xt = Rng::new(3).tensor(&[2, 3, 4]);
+    let (got, ops) = run("layout", &g, &y, std::slice::from_ref(&xt));
+    assert_eq!(count(&ops, "Transpose"), 1, "{ops:?}");
+    assert_eq!(count(&ops, "Pad"), 0, "{ops:?}");
+    assert!(count(&ops, "Reshape") <= 1, "{ops:?}");
+    assert_eq!(got.shape, vec![1, 3, 8]);
+    // y[0, a, b * 2 + c] = x[c, a, b]
+    let want: Vec<f32> = (0..24)
+        .map(|k| {
+            let (a, b, c) = (k / 8, (k % 8) / 2, k % 2);
+            xt.data[c * 12 + a * 4 + b]
+        })
+        .collect();
+    assert_eq!(got.data, want);
+}
+
+/// softmax(q k^T scale + bias) v per lead index l (f64), q [L, T, d], k, v [L, TK, d], bias
+/// [L, T, TK] or empty.
+fn attention_ref(
+    q: &[f64],
+    k: &[f64],
+    v: &[f64],
+    bias: &[f64],
+    (l, t, tk, d): (usize, usize, usize, usize),
+    scale: f64,
+) -> Vec<f64> {
+    let mut out = vec![0.0; l * t * d];
+    for b in 0..l {
+        for i in 0..t {
+            let s: Vec<f64> = (0..tk)
+                .map(|j| {
+                    let dot: f64 = (0..d)
+                        .map(|e| q[(b * t + i) * d + e] * k[(b * tk + j) * d + e])
+                        .sum();
+                    dot * scale + bias.get((b * t + i) * tk + j).copied().unwrap_or(0.0)
+                })
+                .collect();
+            let m = s.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let den: f64 = s.iter().map(|x| (x - m).exp()).sum();
+            for e in 0..d {
+                let acc: f64 = (0..tk)
+                    .map(|j| (s[j] - m).exp() * v[(b * tk + j) * d + e])
+                    .sum();
+                out[(b * t + i) * d + e] = acc / den;
+            }
+        }
+    }
+    out
+}
+
+/// timm / torchvision Swin window attention as written in PyTorch: one packed qkv Linear,
+/// reshape / permute, qkv[0], qkv[1], qkv[2], q * scale, q @ k.transpose(-2, -1), + relative
+/// position bias [heads, N, N], + the shift mask per window through a 5-D view, softmax, @ v,
+/// transpose(1, 2).reshape. Windows of 6 (vec4 kernel), of 8 (subgroup kernel on lavapipe) and
+/// head dim 3 (scalar kernel).
+#[test]
+fn window_attention_with_bias_and_mask_fuses() {
+    for (bw, n, heads, d, nw) in [(4, 6, 2, 4, 2), (2, 8, 2, 8, 2), (3, 5, 2, 3, 3)] {
+        let case = format!("window B_{bw} N{n} heads{heads} d{d} nW{nw}");
+        let c = heads * d;
+        let mut rng = Rng::new(17 + n as u64);
+        let x = rng.tensor(&[bw, n, c]);
+        let w = rng.tensor(&[c, 3 * c]);
+        let bq = rng.tensor(&[3 * c]);
+        let rel = rng.tensor(&[heads, n, n]);
+        // a shift-style mask: 0 or -100 per (window, query, key)
+        let mask: Vec<f32> = (0..nw * n * n)
+            .map(|k| if (k * 7 + k / n) % 5 == 0 { -100.0 } else { 0.0 })
+            .collect();
+        let scale = (d as f32).powf(-0.5);
+
+        let mut g = G::default();
+        let xi = g.input("x", &[bw, n, c]);
+        let wc = g.floats(&[c, 3 * c], w.data.clone());
+        let bc = g.floats(&[3 * c], bq.data.clone());
+        let mm = g.op("MatMul", &[&xi, &wc], vec![]);
+        let qkv = g.op("Add", &[&mm, &bc], vec![]);
+        let (ci, ni, hi, di) = (c as i64, n as i64, heads as i64, d as i64);
+        let r = g.reshape(&qkv, &[bw as i64, ni, 3, hi, di]);
+        let p = g.transpose(&r, &[2, 0, 3, 1, 4]);
+        let (q, k, v) = (g.gather(&p, 0), g.gather(&p, 1), g.gather(&p, 2));
+        let q = g.scalar_op("Mul", &q, scale);
+        let kt = g.transpose(&k, &[0, 1, 3, 2]);
+        let s = g.op("MatMul", &[&q, &kt], vec![]);
+        let relc = g.floats(&[heads, n, n], rel.data.clone());
+        let s = g.op("Add", &[&s, &relc], vec![]);
+        let s5 = g.reshape(&s, &[(bw / nw) as i64, nw as i64, hi, ni, ni]);
+        let maskc = g.floats(&[1, nw, 1, n, n], mask.clone());
+        let s5 = g.op("Add", &[&s5, &maskc], vec![]);
+        let s = g.reshape(&s5, &[-1, hi, ni, ni]);
+        let a = g.softmax(&s);
+        let o = g.op("MatMul", &[&a, &v], vec![]);
+        let o = g.transpose(&o, &[0, 2, 1, 3]);
+        let y = g.reshape(&o, &[bw as i64, ni, ci]);
+        let (got, ops) = run(&case, &g, &y, std::slice::from_ref(&x));
+        assert_eq!(count(&ops, "TokenAttention"), 1, "{case}: {ops:?}");
+        for op in ["Softmax", "Gather", "Transpose", "Slice"] {
+            assert_eq!(count(&ops, op), 0, "{case}: {op} left: {ops:?}");
+        }
+
+        // the reference, from x
+        let mut qkvr = vec![0f64; bw * n * 3 * c];
+        for t in 0..bw * n {
+            for j in 0..3 * c {
+                qkvr[t * 3 * c + j] = bq.data[j] as f64
+                    + (0..c)
+                        .map(|i| x.data[t * c + i] as f64 * w.data[i * 3 * c + j] as f64)
+                        .sum::<f64>();
+            }
+        }
+        let split = |which: usize| -> Vec<f64> {
+            let mut o = vec![0.0; bw * heads * n * d];
+            for b in 0..bw {
+                for h in 0..heads {
+                    for i in 0..n {
+                        for e in 0..d {
+                            o[((b * heads + h) * n + i) * d + e] =
+                                qkvr[(b * n + i) * 3 * c + which * c + h * d + e];
+                        }
+                    }
+                }
+            }
+            o
+        };
+        let bias: Vec<f64> = (0..bw * heads * n * n)
+            .map(|z| {
+                let (b, h, ij) = (z / (heads * n * n), (z / (n * n)) % heads, z % (n * n));
+                (rel.data[h * n * n + ij] + mask[(b % nw) * n * n + ij]) as f64
+            })
+            .collect();
+        let dims = (bw * heads, n, n, d);
+        let o = attention_ref(&split(0), &split(1), &split(2), &bias, dims, scale as f64);
+        let mut want = vec![0f32; bw * n * c];
+        for b in 0..bw {
+            for h in 0..heads {
+                for i in 0..n {
+                    for e in 0..d {
+                        want[(b * n + i) * c + h * d + e] = o[((b * heads + h) * n + i) * d + e] as f32;
+                    }
+                }
+            }
+        }
+        onnx_common::close(&got.data, &want).unwrap_or_else(|e| panic!("{case}: {e}"));
+    }
+}
+
+/// scaled_dot_product_attention as the legacy exporter writes it (q and k^T each multiplied by
+/// sqrt(scale), a causal -inf mask added) and as a hand-written Div(sqrt d) on [B H, T, d]
+/// tensors (no heads axis).
+#[test]
+fn sdpa_forms_fuse() {
+    let (b, h, t, d) = (2, 3, 7, 8);
+    let mut rng = Rng::new(5);
+    let (q, k, v) = (
+        rng.tensor(&[b, h, t, d]),
+        rng.tensor(&[b, h, t, d]),
+        rng.tensor(&[b, h, t, d]),
+    );
+    let f64s = |x: &Tensor| x.data.iter().map(|&v| v as f64).collect::<Vec<_>>();
+    let causal: Vec<f32> = (0..t * t)
+        .map(|z| if z % t > z / t { f32::NEG_INFINITY } else { 0.0 })
+        .collect();
+    for masked in [false, true] {
+        let mut g = G::default();
+        let (qi, ki, vi) = (
+            g.input("q", &[b, h, t, d]),
+            g.input("k", &[b, h, t, d]),
+            g.input("v", &[b, h, t, d]),
+        );
+        let s2 = (1.0 / (d as f32).sqrt()).sqrt();
+        let qs = g.scalar_op("Mul", &qi, s2);
+        let kt = g.transpose(&ki, &[0, 1, 3, 2]);
+        let kts = g.scalar_op("Mul", &kt, s2);
+        let mut s = g.op("MatMul", &[&qs, &kts], vec![]);
+        if masked {
+            let m = g.floats(&[t, t], causal.clone());
+            s = g.op("Add", &[&s, &m], vec![]);
+        }
+        let a = g.softmax(&s);
+        let y = g.op("MatMul", &[&a, &vi], vec![]);
+        let case = format!("sdpa legacy masked={masked}");
+        let feeds = [q.clone(), k.clone(), v.clone()];
+        let (got, ops) = run(&case, &g, &y, &feeds);
+        assert_eq!(count(&ops, "TokenAttention"), 1, "{case}: {ops:?}");
+        assert_eq!(count(&ops, "Softmax") + count(&ops, "Transpose"), 0, "{ops:?}");
+        let bias: Vec<f64> = if masked {
+            (0..b * h * t * t).map(|z| causal[z % (t * t)] as f64).collect()
+        } else {
+            vec![]
+        };
+        let scale = (s2 as f64) * (s2 as f64);
+        let want = attention_ref(&f64s(&q), &f64s(&k), &f64s(&v), &bias, (b * h, t, t, d), scale);
+        let want: Vec<f32> = want.iter().map(|&x| x as f32).collect();
+        onnx_common::close(&got.data, &want).unwrap_or_else(|e| panic!("{case}: {e}"));
+    }
+
+    // [B H, T, d] operands, the scale a Div after the product, keys from a shorter sequence
+    let (l, tk) = (b * h, 4);
+    let q3 = rng.tensor(&[l, t, d]);
+    let k3 = rng.tensor(&[l, tk, d]);
+    let v3 = rng.tensor(&[l, tk, d]);
+    let mut g = G::default();
+    let (qi, ki, vi) = (
+        g.input("q", &[l, t, d]),
+        g.input("k", &[l, tk, d]),
+        g.input("v", &[l, tk, d]),
+    );
+    let kt = g.transpose(&ki, &[0, 2, 1]);
+    let s = g.op("MatMul", &[&qi, &kt], vec![]);
+    let s = g.scalar_op("Div", &s, (d as f32).sqrt());
+    let a = g.softmax(&s);
+    let y = g.op("MatMul", &[&a, &vi], vec![]);
+    let feeds = [q3.clone(), k3.clone(), v3.clone()];
+    let (got, ops) = run("div form", &g, &y, &feeds);
+    assert_eq!(count(&ops, "TokenAttention"), 1, "{ops:?}");
+    let scale = 1.0 / (d as f64).sqrt();
+    let want = attention_ref(&f64s(&q3), &f64s(&k3), &f64s(&v3), &[], (l, t, tk, d), scale);
+    let want: Vec<f32> = want.iter().map(|&x| x as f32).collect();
+    onnx_common::close(&got.data, &want).unwrap();
+}
+
+/// A softmax that is no attention's (its input not a product of two computed operands) is left
+/// alone, and so is attention whose head dim is not contiguous in its source.
+#[test]
+fn non_attention_is_left_alone() {
+    let (t, d) = (5, 4);
+    let mut rng = Rng::new(9);
+    let (q, k, v) = (
+        rng.tensor(&[t, d]),
+        rng.tensor(&[t, d]),
+        rng.tensor(&[d, t]),
+    );
+    let mut g = G::default();
+    let (qi, ki, vi) = (
+        g.input("q", &[t, d]),
+        g.input("k", &[t, d]),
+        g.input("v", &[d, t]),
+    );
+    let kt = g.transpose(&ki, &[1, 0]);
+    let s = g.op("MatMul", &[&qi, &kt], vec![]);
+    let a = g.softmax(&s);
+    // v^T: its head dim strides by t, not contiguous
+    let vt = g.transpose(&vi, &[1, 0]);
+    let y = g.op("MatMul", &[&a, &vt], vec![]);
+    let (_, ops) = run("strided head dim", &g, &y, &[q, k, v]);
+    assert_eq!(count(&ops, "TokenAttention"), 0, "{ops:?}");
+    assert_eq!(count(&ops, "Softmax"), 1, "{ops:?}");
+}
