@@ -11,6 +11,7 @@ input, measured alternately in one run. For docs/onnx.md's "Model zoo" section.
 import argparse
 import json
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -26,7 +27,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "training"))
 from onnx_fixture_common import generated  # noqa: E402
 
-RUN_ONNX = os.path.join(ROOT, "target", "release", "examples", "run_onnx")
+# RUN_ONNX=PATH times another build (a before/after comparison in one run)
+RUN_ONNX = os.environ.get("RUN_ONNX", os.path.join(ROOT, "target", "release", "examples", "run_onnx"))
 
 
 def materialize(src, dst):
@@ -115,9 +117,7 @@ def main():
                 after = nodes.split(";")[0].split(",")[-1].strip().split(" ")[0] if nodes else "?"
                 disp = nodes.split(";")[1].strip().split(" ")[0] if ";" in nodes else "?"
                 fus = next((l for l in info.splitlines() if l.startswith("fusions:")), "")
-                fired = ", ".join(f"{k.strip()} {v.strip()}" for k, v in
-                                  (kv.split(":") for kv in fus[fus.find("{") + 1:fus.rfind("}")].split(",") if ":" in kv)
-                                  if v.strip() != "0")
+                fired = ", ".join(f"{k} {v}" for k, v in re.findall(r"(\w+): (\d+)", fus) if v != "0")
                 rows.append(f"| {case} | {len(graph.node)} | {n_ops} | {after} / {disp} | {fired or '-'} | {rel:.1e} | "
                             f"{' / '.join('%.0f' % o['median_ms'] for o in ours)} vs {' / '.join('%.1f' % t for t in theirs)} |")
     finally:

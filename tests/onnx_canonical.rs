@@ -175,7 +175,9 @@ fn gather_of_a_constant_index_becomes_a_slice() {
     assert_eq!(count(&ops, "Gather"), 0, "{ops:?}");
     assert_eq!(count(&ops, "Slice"), 1, "{ops:?}");
     assert_eq!(got.shape, vec![3, 5]);
-    let want: Vec<f32> = (0..15).map(|k| xt.data[(k / 5) * 20 + 2 * 5 + k % 5]).collect();
+    let want: Vec<f32> = (0..15)
+        .map(|k| xt.data[(k / 5) * 20 + 2 * 5 + k % 5])
+        .collect();
     assert_eq!(got.data, want);
 }
 
@@ -261,7 +263,13 @@ fn window_attention_with_bias_and_mask_fuses() {
         let rel = rng.tensor(&[heads, n, n]);
         // a shift-style mask: 0 or -100 per (window, query, key)
         let mask: Vec<f32> = (0..nw * n * n)
-            .map(|k| if (k * 7 + k / n) % 5 == 0 { -100.0 } else { 0.0 })
+            .map(|k| {
+                if (k * 7 + k / n) % 5 == 0 {
+                    -100.0
+                } else {
+                    0.0
+                }
+            })
             .collect();
         let scale = (d as f32).powf(-0.5);
 
@@ -331,7 +339,8 @@ fn window_attention_with_bias_and_mask_fuses() {
             for h in 0..heads {
                 for i in 0..n {
                     for e in 0..d {
-                        want[(b * n + i) * c + h * d + e] = o[((b * heads + h) * n + i) * d + e] as f32;
+                        want[(b * n + i) * c + h * d + e] =
+                            o[((b * heads + h) * n + i) * d + e] as f32;
                     }
                 }
             }
@@ -354,7 +363,13 @@ fn sdpa_forms_fuse() {
     );
     let f64s = |x: &Tensor| x.data.iter().map(|&v| v as f64).collect::<Vec<_>>();
     let causal: Vec<f32> = (0..t * t)
-        .map(|z| if z % t > z / t { f32::NEG_INFINITY } else { 0.0 })
+        .map(|z| {
+            if z % t > z / t {
+                f32::NEG_INFINITY
+            } else {
+                0.0
+            }
+        })
         .collect();
     for masked in [false, true] {
         let mut g = G::default();
@@ -378,14 +393,27 @@ fn sdpa_forms_fuse() {
         let feeds = [q.clone(), k.clone(), v.clone()];
         let (got, ops) = run(&case, &g, &y, &feeds);
         assert_eq!(count(&ops, "TokenAttention"), 1, "{case}: {ops:?}");
-        assert_eq!(count(&ops, "Softmax") + count(&ops, "Transpose"), 0, "{ops:?}");
+        assert_eq!(
+            count(&ops, "Softmax") + count(&ops, "Transpose"),
+            0,
+            "{ops:?}"
+        );
         let bias: Vec<f64> = if masked {
-            (0..b * h * t * t).map(|z| causal[z % (t * t)] as f64).collect()
+            (0..b * h * t * t)
+                .map(|z| causal[z % (t * t)] as f64)
+                .collect()
         } else {
             vec![]
         };
         let scale = (s2 as f64) * (s2 as f64);
-        let want = attention_ref(&f64s(&q), &f64s(&k), &f64s(&v), &bias, (b * h, t, t, d), scale);
+        let want = attention_ref(
+            &f64s(&q),
+            &f64s(&k),
+            &f64s(&v),
+            &bias,
+            (b * h, t, t, d),
+            scale,
+        );
         let want: Vec<f32> = want.iter().map(|&x| x as f32).collect();
         onnx_common::close(&got.data, &want).unwrap_or_else(|e| panic!("{case}: {e}"));
     }
@@ -410,7 +438,14 @@ fn sdpa_forms_fuse() {
     let (got, ops) = run("div form", &g, &y, &feeds);
     assert_eq!(count(&ops, "TokenAttention"), 1, "{ops:?}");
     let scale = 1.0 / (d as f64).sqrt();
-    let want = attention_ref(&f64s(&q3), &f64s(&k3), &f64s(&v3), &[], (l, t, tk, d), scale);
+    let want = attention_ref(
+        &f64s(&q3),
+        &f64s(&k3),
+        &f64s(&v3),
+        &[],
+        (l, t, tk, d),
+        scale,
+    );
     let want: Vec<f32> = want.iter().map(|&x| x as f32).collect();
     onnx_common::close(&got.data, &want).unwrap();
 }
@@ -441,4 +476,73 @@ fn non_attention_is_left_alone() {
     let (_, ops) = run("strided head dim", &g, &y, &[q, k, v]);
     assert_eq!(count(&ops, "TokenAttention"), 0, "{ops:?}");
     assert_eq!(count(&ops, "Softmax"), 1, "{ops:?}");
+}
+
+fn str_attr(name: &str, v: &str) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: attribute_type::STRING,
+        s: v.as_bytes().to_vec(),
+        ..Default::default()
+    }
+}
+
+/// GridSample on a constant grid (any grid: random positions, some outside [-1, 1]) becomes
+/// TableWarp for bilinear and nearest with every padding and either align_corners, against the
+/// GridSample CPU twin and the unfused GridSample kernel; bicubic stays a GridSample.
+#[test]
+fn grid_sample_on_a_constant_grid_becomes_a_table_warp() {
+    use bevrt::internals::ops::warp::{GridSample, Interp, Padding};
+    use bevrt::internals::ops::Op as _;
+    let mut rng = Rng::new(23);
+    let x = rng.tensor(&[2, 3, 5, 7]);
+    let mut grid = rng.tensor(&[2, 4, 6, 2]);
+    grid.data.iter_mut().for_each(|v| *v *= 1.3);
+    // exact pixel positions and a border hit, where bilinear weights are 0 or 1
+    grid.data[0] = -1.0;
+    grid.data[1] = 1.0;
+    grid.data[2] = 0.0;
+    grid.data[3] = 0.0;
+    let modes = [
+        ("bilinear", Interp::Bilinear),
+        ("nearest", Interp::Nearest),
+        ("bicubic", Interp::Bicubic),
+    ];
+    let pads = [
+        ("zeros", Padding::Zeros),
+        ("border", Padding::Border),
+        ("reflection", Padding::Reflection),
+    ];
+    for (mname, mode) in modes {
+        for (pname, padding) in pads {
+            for align in [false, true] {
+                let case = format!("grid {mname} {pname} align {align}");
+                let mut g = G::default();
+                let xi = g.input("x", &[2, 3, 5, 7]);
+                let gc = g.floats(&[2, 4, 6, 2], grid.data.clone());
+                let attrs = vec![
+                    str_attr("mode", mname),
+                    str_attr("padding_mode", pname),
+                    int_attr("align_corners", align as i64),
+                ];
+                let y = g.op("GridSample", &[&xi, &gc], attrs);
+                let (got, ops) = run(&case, &g, &y, std::slice::from_ref(&x));
+                let table = mode != Interp::Bicubic;
+                assert_eq!(count(&ops, "TableWarp"), table as usize, "{case}: {ops:?}");
+                assert_eq!(
+                    count(&ops, "GridSample"),
+                    !table as usize,
+                    "{case}: {ops:?}"
+                );
+                let twin = GridSample {
+                    mode,
+                    padding,
+                    align_corners: align,
+                };
+                let want = twin.cpu(&[&x, &grid]).unwrap().remove(0);
+                onnx_common::close(&got.data, &want.data)
+                    .unwrap_or_else(|e| panic!("{case} vs CPU twin: {e}"));
+            }
+        }
+    }
 }

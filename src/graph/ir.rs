@@ -83,6 +83,7 @@ graph_ops! {
     GroupNorm(ops::group_norm::GroupNorm),
     LpNorm(ops::lp_norm::LpNorm),
     IpmWarp(ops::warp::IpmWarp),
+    TableWarp(ops::warp::TableWarp),
     TokenAttention(ops::token_attention::TokenAttention),
     Pad(ops::pad::PadNode),
     Tile(ops::tile::Tile),

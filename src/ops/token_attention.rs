@@ -144,9 +144,14 @@ impl TokenAttention {
             expect_inputs(op, inputs.len(), want, want)?;
             let fits = [(0, &s.q, s.t), (1, &s.k, s.tk), (2, &s.v, s.tk)]
                 .iter()
-                .all(|&(i, o, tokens)| o.lead.len() == s.lead.len() && s.extent(o, tokens) <= numel(inputs[i]));
+                .all(|&(i, o, tokens)| {
+                    o.lead.len() == s.lead.len() && s.extent(o, tokens) <= numel(inputs[i])
+                });
             if !fits || s.t == 0 || s.tk == 0 || s.d == 0 || s.kernel_lead().is_none() {
-                return Err(Error::invalid(op, format!("inputs {inputs:?} do not fit {s:?}")));
+                return Err(Error::invalid(
+                    op,
+                    format!("inputs {inputs:?} do not fit {s:?}"),
+                ));
             }
             if let Some(p) = s.bias_period {
                 if inputs[3] != [p, s.t, s.tk] {
@@ -227,7 +232,10 @@ impl Op for TokenAttention {
             .iter()
             .any(|x| numel(&x.shape) > u32::MAX as usize);
         if big {
-            return Err(Error::invalid("TokenAttention", "an operand over 2^32 elements"));
+            return Err(Error::invalid(
+                "TokenAttention",
+                "an operand over 2^32 elements",
+            ));
         }
         let mut lead = s.kernel_lead().unwrap_or_default();
         while lead.len() < 2 {
@@ -240,9 +248,8 @@ impl Op for TokenAttention {
         let wg = t.min(MAX_WG);
         let qblocks = t.div_ceil(wg);
         let groups = lead[0].0 * lead[1].0 * chunks * qblocks;
-        let strides = |o: usize, x: &Operand| {
-            [x.off, lead[0].1[o], lead[1].1[o], x.tok].map(|v| v as u32)
-        };
+        let strides =
+            |o: usize, x: &Operand| [x.off, lead[0].1[o], lead[1].1[o], x.tok].map(|v| v as u32);
         let [q, k, v, o] = [0, 1, 2, 3].map(|i| strides(i, s.operands()[i]));
         // 8-lane subgroups of 8 queries sharing key / value loads (lavapipe), else whole vec4
         // head slices: the vec4 variant (a quarter of the load instructions), else scalar.
@@ -366,7 +373,10 @@ impl GraphOp for TokenAttention {
         Ok(vec![(shape, DType::F32)])
     }
     fn lower(&self, cx: &NodeCx) -> Result<Vec<Kernel>> {
-        let n = 3 + self.strided.as_ref().is_some_and(|s| s.bias_period.is_some()) as usize;
+        let n = 3 + self
+            .strided
+            .as_ref()
+            .is_some_and(|s| s.bias_period.is_some()) as usize;
         for i in 0..n {
             cx.input(i)?;
         }

@@ -137,7 +137,17 @@ crate::wgsl_struct! {
     }
 }
 
-/// The warp.wgsl dispatch both ops make (SOURCE 0: homographies, 1: a sampling grid), after
+/// GridSample on a constant grid, made by the fusion (`passes::fuse`): per output cell four
+/// source pixels (flat indices into the input plane, exact small integers held as f32) and
+/// their weights, computed once at load by the CPU sampler (`GridSample::sampling_table`), so a
+/// run only gathers and blends (no unnormalize, padding or bounds logic per cell). Inputs x
+/// [N, C, H, W] and table [N, Ho, Wo, 8] = (i0, i1, i2, i3, w0, w1, w2, w3); output
+/// [N, C, Ho, Wo]. A tap of weight 0 is never read.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TableWarp;
+
+/// The warp.wgsl dispatch the ops make (SOURCE 0: homographies, 1: a sampling grid, 2: a
+/// precomputed table), after
 /// checking that `prepare` was handed the output `expected`.
 fn warp_dispatch(
     ctx: &Context,
@@ -268,6 +278,100 @@ impl Op for IpmWarp {
             }
         }
         Ok(vec![out])
+    }
+}
+
+impl Op for TableWarp {
+    crate::op_name!("TableWarp");
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>> {
+        expect_inputs("TableWarp", inputs.len(), 2, 2)?;
+        let [n, c, _, _] = dims4(inputs[0], "TableWarp", "x")?;
+        non_empty("TableWarp", "x", inputs[0])?;
+        match inputs[1] {
+            [tn, ho, wo, 8] if *tn == n && *ho * *wo > 0 => {
+                let out = vec![n, c, *ho, *wo];
+                fits_u32("TableWarp", "output", &out)?;
+                fits_u32("TableWarp", "x", inputs[0])?;
+                Ok(vec![out])
+            }
+            t => Err(Error::shape(
+                "TableWarp",
+                "table",
+                format!("[{n}, Hout, Wout, 8]"),
+                shape_str(t),
+            )),
+        }
+    }
+    fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
+        let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
+        let s = Sampler {
+            mode: Interp::Bilinear,
+            padding: Padding::Zeros,
+            align_corners: false,
+        };
+        let io = [inputs[0], inputs[1]];
+        warp_dispatch(ctx, "TableWarp", (2, 0), s, io, outputs, &shapes[0])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
+        let (x, t) = (inputs[0], &inputs[1].data);
+        let [n, c, hi, wi] = dims4(&x.shape, "TableWarp", "x")?;
+        let cells = shapes[0][2] * shapes[0][3];
+        let mut out = Tensor::zeros(&shapes[0]);
+        for b in 0..n {
+            for pix in 0..cells {
+                let e = &t[(b * cells + pix) * 8..][..8];
+                for ch in 0..c {
+                    let plane = &x.data[(b * c + ch) * hi * wi..][..hi * wi];
+                    out.data[(b * c + ch) * cells + pix] = (0..4)
+                        .filter(|&k| e[4 + k] != 0.0)
+                        .map(|k| e[4 + k] * plane[e[k] as usize])
+                        .sum();
+                }
+            }
+        }
+        Ok(vec![out])
+    }
+}
+
+impl GridSample {
+    /// The TableWarp table of this sampler on the constant `grid` [N, Ho, Wo, 2] for an hi x wi
+    /// input: bilinear and nearest (any padding, either align_corners), computed with the same
+    /// f32 arithmetic as the GPU kernel. None: bicubic (16 taps), or a plane too large for
+    /// exact f32 indices.
+    pub fn sampling_table(&self, grid: &[f32], hi: usize, wi: usize) -> Option<Vec<f32>> {
+        if self.mode == Interp::Bicubic || hi * wi > 1 << 24 || hi == 0 || wi == 0 {
+            return None;
+        }
+        let s = self.sampler();
+        let inside = |v: f32, size: usize| v >= 0.0 && v <= (size - 1) as f32;
+        let mut t = Vec::with_capacity(grid.len() * 4);
+        for uv in grid.chunks_exact(2) {
+            let ix = unnormalize(uv[0], wi, self.align_corners);
+            let iy = unnormalize(uv[1], hi, self.align_corners);
+            let mut taps = [(0f32, 0f32); 4];
+            let mut tap = |k: usize, x: f32, y: f32, w: f32| {
+                if inside(x, wi) && inside(y, hi) {
+                    taps[k] = ((y as usize * wi + x as usize) as f32, w);
+                }
+            };
+            if self.mode == Interp::Nearest {
+                let x = s.pad(ix, wi).round_ties_even();
+                let y = s.pad(iy, hi).round_ties_even();
+                tap(0, x, y, 1.0);
+            } else {
+                let (sx, sy) = (s.pad(ix, wi), s.pad(iy, hi));
+                let (x0, y0) = (sx.floor(), sy.floor());
+                let (x1, y1) = (x0 + 1.0, y0 + 1.0);
+                tap(0, x0, y0, (x1 - sx) * (y1 - sy));
+                tap(1, x1, y0, (sx - x0) * (y1 - sy));
+                tap(2, x0, y1, (x1 - sx) * (sy - y0));
+                tap(3, x1, y1, (sx - x0) * (sy - y0));
+            }
+            t.extend(taps.map(|p| p.0));
+            t.extend(taps.map(|p| p.1));
+        }
+        Some(t)
     }
 }
 
@@ -510,6 +614,22 @@ impl GraphOp for GridSample {
             )));
         }
         Ok(vec![(vec![x[0], x[1], gs[1], gs[2]], DType::F32)])
+    }
+    fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
+        Ok(vec![Kernel::new(*self, [0, 1])])
+    }
+}
+
+impl GraphOp for TableWarp {
+    crate::node_kind!("TableWarp");
+    fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
+        let (x, t) = (cx.shape(0)?, cx.shape(1)?);
+        if x.len() != 4 || t.len() != 4 || t[0] != x[0] || t[3] != 8 {
+            return Err(cx.err(format!(
+                "input {x:?} and table {t:?}: expected (N, C, H, W) and (N, Ho, Wo, 8)"
+            )));
+        }
+        Ok(vec![(vec![x[0], x[1], t[1], t[2]], DType::F32)])
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(*self, [0, 1])])

@@ -124,7 +124,9 @@ fn gather_to_slice(rw: &mut Rewriter, root: usize) -> bool {
     let mut inputs = vec![Some(x)];
     inputs.extend(c.map(Some));
     let first = node(format!("{name}.slice"), slice, inputs, vec![mid]);
-    let squeeze = Op::View(View::Squeeze { axes: Some(vec![a]) });
+    let squeeze = Op::View(View::Squeeze {
+        axes: Some(vec![a]),
+    });
     let last = node(name, squeeze, vec![Some(mid), Some(sq_axes)], vec![y]);
     rw.replace_with(root, vec![first], last);
     true

@@ -8,6 +8,8 @@
 //! - GridSample whose grid is a homography applied to the constant output cell centres
 //!   (Transpose -> MatMul -> Slice/Clip/Slice -> Div -> Reshape, docs/model.md) becomes IpmWarp
 //!   of (feature, homography); the grid chain is then dead unless read elsewhere;
+//! - GridSample on a constant grid (any grid) becomes TableWarp on taps and weights computed
+//!   once here (bilinear, nearest; every padding; either align_corners);
 //! - exact GELU as torch exports it below opset 20 (Div(x, sqrt 2) -> Erf -> Add(1) -> Mul(x)
 //!   -> Mul(0.5), the two Muls in either order) becomes one Gelu;
 //! - attention, after canonicalisation (`passes::canonicalize`: the scales of q and k moved onto
@@ -29,7 +31,7 @@ use crate::graph::rewrite::{self, Rewriter, Rule};
 use crate::ops::layout::{Slice, TransposeNode};
 use crate::ops::token_attention::{Operand, Strided, TokenAttention};
 use crate::ops::view::View;
-use crate::ops::warp::{Interp, IpmWarp, Padding};
+use crate::ops::warp::{Interp, IpmWarp, Padding, TableWarp};
 
 #[derive(Debug, Default, Clone, Copy)]
 pub struct FuseStats {
@@ -43,6 +45,8 @@ pub struct FuseStats {
     /// Transposes of an attention output written by the attention kernel itself.
     pub attention_output_layout: usize,
     pub gelu: usize,
+    /// GridSamples on a constant grid made TableWarps.
+    pub grid_table: usize,
     /// What canonicalisation (run first) did.
     pub canonical: CanonStats,
 }
@@ -62,7 +66,12 @@ const LOCAL: [Rule; 6] = [
     matmul_bias,
 ];
 /// The subgraph rules.
-const SUBGRAPH: [Rule; 3] = [ipm_warp, token_attention, attention_output_layout];
+const SUBGRAPH: [Rule; 4] = [
+    ipm_warp,
+    token_attention,
+    attention_output_layout,
+    grid_table,
+];
 
 /// The local fusions, plus the two subgraph fusions (IpmWarp, TokenAttention) when `subgraphs`
 /// (off only to measure or debug them).
@@ -84,6 +93,7 @@ pub fn run_with(g: &mut Graph, subgraphs: bool) -> FuseStats {
         ipm_warp: at(6),
         token_attention: at(7),
         attention_output_layout: at(8),
+        grid_table: at(9),
         canonical,
     }
 }
@@ -450,6 +460,33 @@ fn match_homography_grid(rw: &Rewriter, gsn: &Node) -> Option<ValueId> {
     (rw.shape(hv) == [b, 3, 3] && rw.graph().values[hv].dtype == DType::F32).then_some(hv)
 }
 
+/// GridSample(x, constant grid) -> TableWarp(x, table): the taps and weights of every output
+/// cell computed here, once, instead of on every run (any grid, not only a homography's;
+/// bicubic stays a GridSample).
+fn grid_table(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::GridSample(gs) = n.op else {
+        return false;
+    };
+    let (x, Some(g)) = (n.input(0), n.input(1)) else {
+        return false;
+    };
+    let Some(grid) = rw.konst(g).filter(|t| t.dtype() == DType::F32) else {
+        return false;
+    };
+    let (xs, gshape) = (rw.shape(x.unwrap_or(0)), grid.shape.clone());
+    if xs.len() != 4 || gshape.len() != 4 {
+        return false;
+    }
+    let Some(table) = gs.sampling_table(&grid.as_f32(), xs[2], xs[3]) else {
+        return false;
+    };
+    let name = format!("{}.table", n.name);
+    let shape = vec![gshape[0], gshape[1], gshape[2], 8];
+    let t = rw.add_const(name, HostTensor::f32(shape, table));
+    rw.replace(root, Op::TableWarp(TableWarp), vec![x, Some(t)]);
+    true
+}
 
 /// The attention core -> TokenAttention; the root is the product with v.
 fn token_attention(rw: &mut Rewriter, root: usize) -> bool {
@@ -572,11 +609,21 @@ fn trace(rw: &Rewriter, v: ValueId) -> Traced {
         let y = n.outputs[0];
         let next = match &n.op {
             Op::View(_) => view_reshape(&t.dims, rw.shape(y)),
-            Op::Transpose(TransposeNode { perm }) => Some(perm.iter().map(|&p| t.dims[p]).collect()),
+            Op::Transpose(TransposeNode { perm }) => {
+                Some(perm.iter().map(|&p| t.dims[p]).collect())
+            }
             Op::Slice(Slice { starts, steps, .. }) if steps.iter().all(|&s| s > 0) => {
-                t.off += starts.iter().zip(&t.dims).map(|(&s, d)| s * d.1).sum::<i64>();
+                t.off += starts
+                    .iter()
+                    .zip(&t.dims)
+                    .map(|(&s, d)| s * d.1)
+                    .sum::<i64>();
                 let ys = rw.shape(y);
-                Some((0..ys.len()).map(|j| (ys[j], t.dims[j].1 * steps[j])).collect())
+                Some(
+                    (0..ys.len())
+                        .map(|j| (ys[j], t.dims[j].1 * steps[j]))
+                        .collect(),
+                )
             }
             _ => None,
         };
@@ -595,7 +642,12 @@ fn trace(rw: &Rewriter, v: ValueId) -> Traced {
 /// One matrix operand of the attention as an `Operand`: its lead dims broadcast to `lead`, the
 /// row axis (`tok_axis` from the end: 2 for q and v, 1 for k^T) the token axis, the other
 /// matrix axis the head dim, which must be contiguous.
-fn operand(rw: &Rewriter, v: ValueId, lead: &[usize], tok_axis: usize) -> Option<(ValueId, Operand)> {
+fn operand(
+    rw: &Rewriter,
+    v: ValueId,
+    lead: &[usize],
+    tok_axis: usize,
+) -> Option<(ValueId, Operand)> {
     let t = trace(rw, v);
     let r = t.dims.len();
     if r < 2 || r - 2 > lead.len() || t.off < 0 || rw.graph().values[t.base].dtype != DType::F32 {
@@ -661,20 +713,27 @@ fn period(b: &[f32], rows: usize) -> usize {
     let per = b.len() / rows;
     (1..=rows)
         .filter(|p| rows % p == 0)
-        .find(|&p| (p..rows).all(|l| b[l * per..(l + 1) * per] == b[(l % p) * per..(l % p + 1) * per]))
+        .find(|&p| {
+            (p..rows).all(|l| b[l * per..(l + 1) * per] == b[(l % p) * per..(l % p + 1) * per])
+        })
         .unwrap_or(rows)
 }
 
 /// (op, [q, k, v] bases, bias table) when `av` = MatMul(Softmax(scores), v) with scores =
 /// MatMul(q, k^T) [+ constant] followed by scalar Muls, constant Adds and Reshapes (each read
 /// once) that end in the product's own shape, q, k^T and v views with the head dim contiguous.
-fn match_attention(rw: &Rewriter, av: &Node) -> Option<(TokenAttention, Vec<Option<ValueId>>, Option<HostTensor>)> {
+fn match_attention(
+    rw: &Rewriter,
+    av: &Node,
+) -> Option<(TokenAttention, Vec<Option<ValueId>>, Option<HostTensor>)> {
     let plain = |n: &Node| matches!(&n.op, Op::MatMul(m) if m.epilogue == Epilogue::none());
     if !plain(av) || av.inputs.len() != 2 {
         return None;
     }
     let sm = rw.sole_producer(av.input(0), |o| matches!(o, Op::Softmax(s) if !s.log))?;
-    let Op::Softmax(softmax) = sm.op else { return None };
+    let Op::Softmax(softmax) = sm.op else {
+        return None;
+    };
     let ss = rw.shape(sm.outputs[0]).to_vec();
     let r = ss.len();
     if r < 2 || (softmax.axis != -1 && softmax.axis != r as i64 - 1) {
@@ -692,7 +751,8 @@ fn match_attention(rw: &Rewriter, av: &Node) -> Option<(TokenAttention, Vec<Opti
                 cur = p.input(0);
             }
             Op::Binary(b @ (Binary::Mul | Binary::Div)) => {
-                let same = |x: Option<ValueId>| x.is_some_and(|x| rw.shape(x) == rw.shape(p.outputs[0]));
+                let same =
+                    |x: Option<ValueId>| x.is_some_and(|x| rw.shape(x) == rw.shape(p.outputs[0]));
                 let (x, s) = match (rw.scalar(p.input(0)), rw.scalar(p.input(1))) {
                     (_, Some(s)) if same(p.input(0)) => (p.input(0), s),
                     (Some(s), None) if *b == Binary::Mul && same(p.input(1)) => (p.input(1), s),
@@ -715,7 +775,9 @@ fn match_attention(rw: &Rewriter, av: &Node) -> Option<(TokenAttention, Vec<Opti
         }
     };
     if qk.inputs.len() == 3 {
-        steps.push(ScoreStep::Add(qk.input(2).filter(|&v| rw.konst(v).is_some())?));
+        steps.push(ScoreStep::Add(
+            qk.input(2).filter(|&v| rw.konst(v).is_some())?,
+        ));
     } else if qk.inputs.len() != 2 {
         return None;
     }
