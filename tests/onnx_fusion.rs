@@ -106,8 +106,8 @@ fn token_attention_twin_is_softmax_weighted_mean() {
     let bad = Tensor::new(vec![n, t, c + 1], vec![0.0; n * t * (c + 1)]).unwrap();
     assert!(op.cpu(&[&q, &k, &bad]).is_err());
     assert!(TokenAttention::new(4, 1.0)
-    .output_shapes(&[&[n, t, c], &[n, t, c], &[n, t, c]])
-    .is_err());
+        .output_shapes(&[&[n, t, c], &[n, t, c], &[n, t, c]])
+        .is_err());
 }
 
 /// The shipped model's inputs: random one-hot cameras and the trained homographies.
