@@ -10,9 +10,6 @@
 //           position x = (2 col + 1) / Wo - 1 (ALIGN 0) or 2 col / (Wo - 1) - 1 (ALIGN 1), same
 //           for y; p = H [x, y, 1]; p.z <= 0 reads 0 (behind the camera); else (p.x, p.y) / p.z.
 // SOURCE 1: coords = grid [N, Ho, Wo, 2] holding (x, y) normalized positions.
-// SOURCE 2: coords = a table [N, Ho, Wo, 8] precomputed at load (TableWarp, GridSample on a
-//           constant grid): four flat input-plane indices (exact f32) and their weights per
-//           cell; a tap of weight 0 is not read. MODE, PAD and ALIGN are unused.
 // MODE 0 bilinear, 1 nearest, 2 bicubic.  PAD 0 zeros, 1 border, 2 reflection.
 
 override SOURCE: u32 = 0u;
@@ -107,22 +104,6 @@ fn cubic_coeffs(t: f32) -> vec4<f32> {
     let plane_in = p.hi * p.wi;
     let in_base = b * p.c * plane_in;
     let out_base = b * p.c * plane_out + pix;
-
-    if (SOURCE == 2u) {
-        let t = 8u * i;
-        let o = vec4<u32>(u32(coords[t]), u32(coords[t + 1u]), u32(coords[t + 2u]), u32(coords[t + 3u]));
-        let w = vec4<f32>(coords[t + 4u], coords[t + 5u], coords[t + 6u], coords[t + 7u]);
-        for (var c = 0u; c < p.c; c++) {
-            let base = in_base + c * plane_in;
-            var acc = 0.0;
-            if (w.x != 0.0) { acc += w.x * x[base + o.x]; }
-            if (w.y != 0.0) { acc += w.y * x[base + o.y]; }
-            if (w.z != 0.0) { acc += w.z * x[base + o.z]; }
-            if (w.w != 0.0) { acc += w.w * x[base + o.w]; }
-            y[out_base + c * plane_out] = acc;
-        }
-        return;
-    }
 
     var u: f32;
     var v: f32;

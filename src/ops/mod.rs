@@ -417,6 +417,7 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("scatter"),
         crate::shader!("softmax"),
         crate::shader!("strided_copy"),
+        crate::shader!("table_warp"),
         crate::shader!("token_attention"),
         crate::shader!("token_attention_v4"),
         crate::shader!("topk"),

@@ -140,14 +140,14 @@ crate::wgsl_struct! {
 /// GridSample on a constant grid, made by the fusion (`passes::fuse`): per output cell four
 /// source pixels (flat indices into the input plane, exact small integers held as f32) and
 /// their weights, computed once at load by the CPU sampler (`GridSample::sampling_table`), so a
-/// run only gathers and blends (no unnormalize, padding or bounds logic per cell). Inputs x
+/// run only gathers and blends (`shaders/table_warp.wgsl`: two vec4 loads per cell, no
+/// unnormalize, padding or bounds logic). Inputs x
 /// [N, C, H, W] and table [N, Ho, Wo, 8] = (i0, i1, i2, i3, w0, w1, w2, w3); output
 /// [N, C, Ho, Wo]. A tap of weight 0 is never read.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TableWarp;
 
-/// The warp.wgsl dispatch the ops make (SOURCE 0: homographies, 1: a sampling grid, 2: a
-/// precomputed table), after
+/// The warp.wgsl dispatch both ops make (SOURCE 0: homographies, 1: a sampling grid), after
 /// checking that `prepare` was handed the output `expected`.
 fn warp_dispatch(
     ctx: &Context,
@@ -304,13 +304,38 @@ impl Op for TableWarp {
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
-        let s = Sampler {
-            mode: Interp::Bilinear,
-            padding: Padding::Zeros,
-            align_corners: false,
+        if outputs[0].shape != shapes[0] {
+            return Err(Error::shape(
+                "TableWarp",
+                "output",
+                shape_str(&shapes[0]),
+                shape_str(&outputs[0].shape),
+            ));
+        }
+        let [n, c, hi, wi] = dims4(&inputs[0].shape, "TableWarp", "x")?;
+        let [_, _, ho, wo] = dims4(&shapes[0], "TableWarp", "output")?;
+        let pipeline = ctx.pipeline(&shader!("table_warp"), "main", &[])?;
+        let total = (n * ho * wo) as u32;
+        let params = WarpParams {
+            n: n as u32,
+            c: c as u32,
+            hi: hi as u32,
+            wi: wi as u32,
+            ho: ho as u32,
+            wo: wo as u32,
+            h_stride: 0,
+            total,
         };
-        let io = [inputs[0], inputs[1]];
-        warp_dispatch(ctx, "TableWarp", (2, 0), s, io, outputs, &shapes[0])
+        let bufs = [inputs[0], inputs[1], outputs[0]];
+        dispatch_grid(
+            ctx,
+            "TableWarp",
+            &pipeline,
+            &bufs,
+            &params,
+            total.div_ceil(WG),
+        )
+        .map(Prepared::one)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
