@@ -21,8 +21,10 @@
 //! Homographies are data (a GPU tensor), so a new rig needs no recompiling; one dispatch warps
 //! all B cameras.
 
+use std::sync::Arc;
+
 use crate::error::{Error, Result};
-use crate::gpu::Context;
+use crate::gpu::{Context, Pipeline};
 use crate::ops::{dispatch_grid, expect_inputs, fits_u32, non_empty, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{dims4, shape_str, GpuTensor, Tensor};
@@ -147,13 +149,26 @@ crate::wgsl_struct! {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TableWarp;
 
-/// The warp.wgsl dispatch both ops make (SOURCE 0: homographies, 1: a sampling grid), after
-/// checking that `prepare` was handed the output `expected`.
+/// The warp.wgsl pipeline of `source` (0: homographies, 1: a sampling grid) and sampler.
+fn warp_pipeline(ctx: &Context, source: u32, s: Sampler) -> Result<Arc<Pipeline>> {
+    ctx.pipeline(
+        &shader!("warp"),
+        "main",
+        &[
+            ("SOURCE", source as f64),
+            ("MODE", s.mode.code() as f64),
+            ("PAD", s.padding.code() as f64),
+            ("ALIGN", s.align_corners as u32 as f64),
+        ],
+    )
+}
+
+/// The one dispatch of every sampling op (x, coords -> out, one invocation per output cell),
+/// after checking that `prepare` was handed the output `expected`.
 fn warp_dispatch(
     ctx: &Context,
-    label: &str,
-    (source, h_stride): (u32, u32),
-    s: Sampler,
+    (label, pipeline): (&str, Arc<Pipeline>),
+    h_stride: u32,
     [x, coords]: [&GpuTensor; 2],
     outputs: &Tensors,
     expected: &[usize],
@@ -169,16 +184,6 @@ fn warp_dispatch(
     }
     let [n, c, hi, wi] = dims4(&x.shape, label, "x")?;
     let [_, _, ho, wo] = dims4(&out.shape, label, "output")?;
-    let pipeline = ctx.pipeline(
-        &shader!("warp"),
-        "main",
-        &[
-            ("SOURCE", source as f64),
-            ("MODE", s.mode.code() as f64),
-            ("PAD", s.padding.code() as f64),
-            ("ALIGN", s.align_corners as u32 as f64),
-        ],
-    )?;
     let total = (n * ho * wo) as u32;
     let params = WarpParams {
         n: n as u32,
@@ -244,11 +249,11 @@ impl Op for IpmWarp {
         let bh = self.homographies(&inputs[1].shape, inputs[0].shape[0])?;
         let stride = if bh == 1 { 0 } else { 9 };
         let (x, h) = (inputs[0], inputs[1]);
+        let pipeline = warp_pipeline(ctx, 0, self.sampler())?;
         warp_dispatch(
             ctx,
-            "IpmWarp",
-            (0, stride),
-            self.sampler(),
+            ("IpmWarp", pipeline),
+            stride,
             [x, h],
             outputs,
             &shapes[0],
@@ -304,38 +309,9 @@ impl Op for TableWarp {
     }
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
-        if outputs[0].shape != shapes[0] {
-            return Err(Error::shape(
-                "TableWarp",
-                "output",
-                shape_str(&shapes[0]),
-                shape_str(&outputs[0].shape),
-            ));
-        }
-        let [n, c, hi, wi] = dims4(&inputs[0].shape, "TableWarp", "x")?;
-        let [_, _, ho, wo] = dims4(&shapes[0], "TableWarp", "output")?;
         let pipeline = ctx.pipeline(&shader!("table_warp"), "main", &[])?;
-        let total = (n * ho * wo) as u32;
-        let params = WarpParams {
-            n: n as u32,
-            c: c as u32,
-            hi: hi as u32,
-            wi: wi as u32,
-            ho: ho as u32,
-            wo: wo as u32,
-            h_stride: 0,
-            total,
-        };
-        let bufs = [inputs[0], inputs[1], outputs[0]];
-        dispatch_grid(
-            ctx,
-            "TableWarp",
-            &pipeline,
-            &bufs,
-            &params,
-            total.div_ceil(WG),
-        )
-        .map(Prepared::one)
+        let io = [inputs[0], inputs[1]];
+        warp_dispatch(ctx, ("TableWarp", pipeline), 0, io, outputs, &shapes[0])
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
@@ -424,11 +400,11 @@ impl Op for GridSample {
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let shapes = self.output_shapes(&[&inputs[0].shape, &inputs[1].shape])?;
         let (x, g) = (inputs[0], inputs[1]);
+        let pipeline = warp_pipeline(ctx, 1, self.sampler())?;
         warp_dispatch(
             ctx,
-            "GridSample",
-            (1, 0),
-            self.sampler(),
+            ("GridSample", pipeline),
+            0,
             [x, g],
             outputs,
             &shapes[0],
@@ -629,16 +605,21 @@ impl GridSample {
     }
 }
 
+/// [N, C, Ho, Wo] for x [N, C, H, W] sampled at `what` [N, Ho, Wo, per_cell] (input 1).
+fn sampled(cx: &NodeCx, what: &str, per_cell: usize) -> Result<Outputs> {
+    let (x, gs) = (cx.shape(0)?, cx.shape(1)?);
+    if x.len() != 4 || gs.len() != 4 || gs[0] != x[0] || gs[3] != per_cell {
+        return Err(cx.err(format!(
+            "input {x:?} and {what} {gs:?}: expected (N, C, H, W) and (N, Ho, Wo, {per_cell})"
+        )));
+    }
+    Ok(vec![(vec![x[0], x[1], gs[1], gs[2]], DType::F32)])
+}
+
 impl GraphOp for GridSample {
     crate::node_kind!("GridSample");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
-        let (x, gs) = (cx.shape(0)?, cx.shape(1)?);
-        if x.len() != 4 || gs.len() != 4 || gs[0] != x[0] || gs[3] != 2 {
-            return Err(cx.err(format!(
-                "input {x:?} and grid {gs:?}: expected (N, C, H, W) and (N, Ho, Wo, 2)"
-            )));
-        }
-        Ok(vec![(vec![x[0], x[1], gs[1], gs[2]], DType::F32)])
+        sampled(cx, "grid", 2)
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(*self, [0, 1])])
@@ -648,13 +629,7 @@ impl GraphOp for GridSample {
 impl GraphOp for TableWarp {
     crate::node_kind!("TableWarp");
     fn infer(&mut self, cx: &NodeCx) -> Result<Outputs> {
-        let (x, t) = (cx.shape(0)?, cx.shape(1)?);
-        if x.len() != 4 || t.len() != 4 || t[0] != x[0] || t[3] != 8 {
-            return Err(cx.err(format!(
-                "input {x:?} and table {t:?}: expected (N, C, H, W) and (N, Ho, Wo, 8)"
-            )));
-        }
-        Ok(vec![(vec![x[0], x[1], t[1], t[2]], DType::F32)])
+        sampled(cx, "table", 8)
     }
     fn lower(&self, _cx: &NodeCx) -> Result<Vec<Kernel>> {
         Ok(vec![Kernel::new(*self, [0, 1])])

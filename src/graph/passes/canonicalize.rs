@@ -200,9 +200,16 @@ fn scale_through_view(rw: &mut Rewriter, root: usize) -> bool {
     let Some((x, s)) = scaled(rw, n.input(0)) else {
         return false;
     };
-    let (name, y, op) = (n.name.clone(), n.outputs[0], n.op.clone());
     let mut inputs = n.inputs.clone();
     inputs[0] = x;
+    scale_after(rw, root, inputs, s);
+    true
+}
+
+/// Replaces `root` by its own op on `inputs` (the scale stripped) followed by Mul(., s).
+fn scale_after(rw: &mut Rewriter, root: usize, inputs: Vec<Option<ValueId>>, s: f32) {
+    let n = rw.node(root);
+    let (name, y, op) = (n.name.clone(), n.outputs[0], n.op.clone());
     let shape = rw.shape(y).to_vec();
     let mid = rw.add_value(format!("{name}.unscaled"), shape);
     let sv = rw.add_const(format!("{name}.scale"), HostTensor::f32(vec![], vec![s]));
@@ -214,7 +221,6 @@ fn scale_through_view(rw: &mut Rewriter, root: usize) -> bool {
         vec![y],
     );
     rw.replace_with(root, vec![first], mul);
-    true
 }
 
 /// MatMul(x s, y) or MatMul(x, y s) of two computed operands (attention's q k^T, not a layer
@@ -234,18 +240,7 @@ fn scale_through_matmul(rw: &mut Rewriter, root: usize) -> bool {
         (None, Some((y, s))) => (vec![a, y], s),
         (None, None) => return false,
     };
-    let (name, z, op) = (n.name.clone(), n.outputs[0], n.op.clone());
-    let shape = rw.shape(z).to_vec();
-    let mid = rw.add_value(format!("{name}.unscaled"), shape);
-    let sv = rw.add_const(format!("{name}.scale"), HostTensor::f32(vec![], vec![s]));
-    let first = node(format!("{name}.unscaled"), op, inputs, vec![mid]);
-    let mul = node(
-        name,
-        Op::Binary(Binary::Mul),
-        vec![Some(mid), Some(sv)],
-        vec![z],
-    );
-    rw.replace_with(root, vec![first], mul);
+    scale_after(rw, root, inputs, s);
     true
 }
 
