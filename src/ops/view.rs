@@ -69,14 +69,21 @@ fn reshape(cx: &NodeCx, x: &[usize], allowzero: bool) -> Result<Vec<usize>> {
         }
     }
     let total: usize = x.iter().product();
+    // The target dims are the model's numbers: their product may overflow (a fuzz finding),
+    // and past the element limit it cannot equal the input's count anyway.
+    let cannot = || {
+        cx.err(format!(
+            "cannot reshape {x:?} ({total} elements) into {want:?}"
+        ))
+    };
     if let Some(i) = infer {
-        let rest: usize = out.iter().product();
+        let rest = crate::tensor::checked_numel(&out).ok_or_else(cannot)?;
         if rest == 0 || total % rest != 0 {
             return Err(cx.err(format!("cannot reshape {x:?} into {want:?}")));
         }
         out[i] = total / rest;
     }
-    if out.iter().product::<usize>() != total {
+    if crate::tensor::checked_numel(&out) != Some(total) {
         return Err(cx.err(format!(
             "cannot reshape {x:?} ({total} elements) into {want:?}"
         )));
