@@ -227,3 +227,15 @@ fn rig_principal_point_beyond_the_image_limit_is_refused() {
     let msg = e.to_string();
     assert!(msg.contains("drone.yaml") && msg.contains("`px`"), "{msg}");
 }
+
+#[test]
+fn npy_header_of_nested_brackets_is_refused_before_parsing() {
+    // A fuzz finding: npyz's parser took seconds on this 155-byte header of unbalanced braces.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/npy/nested_braces_slow_header.npy");
+    let bytes = std::fs::read(&path).unwrap();
+    let start = std::time::Instant::now();
+    let e = bevrt::onnx::npy::read_bytes(&bytes, &path, true).unwrap_err();
+    assert!(e.to_string().contains("nested deeper"), "{e}");
+    assert!(start.elapsed().as_secs_f64() < 1.0);
+}

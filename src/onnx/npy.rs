@@ -18,6 +18,7 @@ pub fn read(path: &Path, allow_int: bool) -> Result<HostTensor> {
 
 /// [`read`] on a file's bytes; `path` names it in errors.
 pub fn read_bytes(bytes: &[u8], path: &Path, allow_int: bool) -> Result<HostTensor> {
+    check_nesting(bytes, path)?;
     let npy = npyz::NpyFile::new(bytes)
         .map_err(|e| Error::data(path, format!("not a valid .npy file: {e}")))?;
     if npy.order() == npyz::Order::Fortran {
@@ -107,6 +108,34 @@ pub fn read_bytes(bytes: &[u8], path: &Path, allow_int: bool) -> Result<HostTens
         ));
     }
     Ok(HostTensor { shape, data })
+}
+
+/// The deepest bracket nesting of a header npyz is given: a C-order header is a dict holding a
+/// shape tuple (depth 2; structured dtypes, refused anyway, add a list and tuples). npyz's
+/// Python-literal parser backtracks exponentially in nesting: a 155-byte header of unbalanced
+/// `{` took seconds (a fuzz finding), so deeper headers are refused before it parses.
+const MAX_HEADER_NESTING: usize = 4;
+
+fn check_nesting(bytes: &[u8], path: &Path) -> Result<()> {
+    let Some(end) = data_offset(bytes) else {
+        return Ok(()); // npyz names what is wrong with the magic or the length
+    };
+    let header = bytes.get(10..end.min(bytes.len())).unwrap_or(&[]);
+    let mut depth = 0usize;
+    for &b in header {
+        match b {
+            b'{' | b'[' | b'(' => depth += 1,
+            b'}' | b']' | b')' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+        if depth > MAX_HEADER_NESTING {
+            return Err(Error::data(
+                path,
+                format!("malformed .npy header: brackets nested deeper than {MAX_HEADER_NESTING}"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Where the array data starts: after the magic, version, header length and header.
