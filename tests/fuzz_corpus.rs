@@ -239,3 +239,13 @@ fn npy_header_of_nested_brackets_is_refused_before_parsing() {
     assert!(e.to_string().contains("nested deeper"), "{e}");
     assert!(start.elapsed().as_secs_f64() < 1.0);
 }
+
+#[test]
+fn png_palette_of_partial_entries_is_a_clean_error() {
+    // A fuzz finding: png 0.18.1 panicked expanding an indexed image whose PLTE held 32 bytes.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/camera_png/palette_not_whole_entries.png");
+    let bytes = std::fs::read(&path).unwrap();
+    let e = bevrt::bev::imageio::decode_rgb8(&bytes, &path).unwrap_err();
+    assert!(e.to_string().contains("PNG palette of 32 bytes"), "{e}");
+}

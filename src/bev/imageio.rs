@@ -39,6 +39,7 @@ pub fn read_rgb8(path: &Path) -> Result<RgbImage> {
 /// [`read_rgb8`] on a file's bytes (`path` names it in errors): the format is guessed from the
 /// content, and an image larger than [`MAX_IMAGE_SIDE`] on a side is refused before decoding.
 pub fn decode_rgb8(bytes: &[u8], path: &Path) -> Result<RgbImage> {
+    check_png_palette(bytes, path)?;
     let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| Error::io(path, e))?;
@@ -57,6 +58,35 @@ pub fn decode_rgb8(bytes: &[u8], path: &Path) -> Result<RgbImage> {
         height: h as usize,
         data: rgb.into_raw(),
     })
+}
+
+/// Refuses a PNG whose palette (PLTE) is not whole RGB entries (a multiple of 3 bytes, at most
+/// 256 entries): png 0.18.1 panics on such a palette when it expands an indexed image (a fuzz
+/// finding, camera_png). Only the chunk headers are read; anything else is the decoder's.
+fn check_png_palette(bytes: &[u8], path: &Path) -> Result<()> {
+    if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        return Ok(());
+    }
+    let mut at = 8usize;
+    while let Some(head) = bytes.get(at..at + 8) {
+        let len = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
+        match &head[4..8] {
+            b"PLTE" if len % 3 != 0 || len == 0 || len > 768 => {
+                return Err(Error::data(
+                    path,
+                    format!("cannot decode image: PNG palette of {len} bytes (whole RGB entries, 1 to 256, expected)"),
+                ))
+            }
+            b"IEND" => break,
+            _ => {}
+        }
+        // length, type, data, CRC
+        at = match at.checked_add(12).and_then(|a| a.checked_add(len)) {
+            Some(a) => a,
+            None => break,
+        };
+    }
+    Ok(())
 }
 
 /// Writes an RGB8 PNG via a temporary file in the same folder and a rename, so an
