@@ -227,3 +227,25 @@ fn rig_principal_point_beyond_the_image_limit_is_refused() {
     let msg = e.to_string();
     assert!(msg.contains("drone.yaml") && msg.contains("`px`"), "{msg}");
 }
+
+#[test]
+fn npy_header_of_nested_brackets_is_refused_before_parsing() {
+    // A fuzz finding: npyz's parser took seconds on this 155-byte header of unbalanced braces.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/npy/nested_braces_slow_header.npy");
+    let bytes = std::fs::read(&path).unwrap();
+    let start = std::time::Instant::now();
+    let e = bevrt::onnx::npy::read_bytes(&bytes, &path, true).unwrap_err();
+    assert!(e.to_string().contains("nested deeper"), "{e}");
+    assert!(start.elapsed().as_secs_f64() < 1.0);
+}
+
+#[test]
+fn png_palette_of_partial_entries_is_a_clean_error() {
+    // A fuzz finding: png 0.18.1 panicked expanding an indexed image whose PLTE held 32 bytes.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/camera_png/palette_not_whole_entries.png");
+    let bytes = std::fs::read(&path).unwrap();
+    let e = bevrt::bev::imageio::decode_rgb8(&bytes, &path).unwrap_err();
+    assert!(e.to_string().contains("PNG palette of 32 bytes"), "{e}");
+}
