@@ -7,6 +7,13 @@ override PER_GROUP: u32 = 0u;
 
 #include "GroupNormParams"
 
+// Row r's channel for the element at offset k of the row: scale and bias index.
+fn channel(r: u32, k: u32) -> u32 {
+    let g = r % p.groups;
+    if (PER_GROUP == 1u) { return g; }
+    return g * p.cpg + k / p.spatial;
+}
+
 #include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> scale: array<f32>;
@@ -14,13 +21,6 @@ override PER_GROUP: u32 = 0u;
 @group(0) @binding(3) var<storage, read> stats: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 @group(0) @binding(5) var<uniform> p: GroupNormParams;
-
-// Row r's channel for the element at offset k of the row: scale and bias index.
-fn channel(r: u32, k: u32) -> u32 {
-    let g = r % p.groups;
-    if (PER_GROUP == 1u) { return g; }
-    return g * p.cpg + k / p.spatial;
-}
 
 @compute @workgroup_size(64) fn main(gid: Grid) {
     let i = flat(gid, 64u);

@@ -9,11 +9,6 @@ override RUN: u32 = 1u;
 
 #include "CopyParams"
 
-#include "common/grid.wgsl"
-@group(0) @binding(0) var<storage, read> src: array<f32>;
-@group(0) @binding(1) var<storage, read_write> dst: array<f32>;
-@group(0) @binding(2) var<uniform> p: CopyParams;
-
 // The source and destination offsets of element i: the multi-index decoded once, last axis
 // first.
 fn offsets(i: u32) -> vec2<i32> {
@@ -27,6 +22,11 @@ fn offsets(i: u32) -> vec2<i32> {
     }
     return o;
 }
+
+#include "common/grid.wgsl"
+@group(0) @binding(0) var<storage, read> src: array<f32>;
+@group(0) @binding(1) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(2) var<uniform> p: CopyParams;
 
 @compute @workgroup_size(256) fn main(gid: Grid) {
     let inv = flat(gid, 256u);
