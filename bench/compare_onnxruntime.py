@@ -220,9 +220,14 @@ def main():
             last = ours_round(path, files, a.frames, a.warmup, out_dir)
             ours_ms += last["frame_ms"]
             gpu_ms += last["gpu_ms"]
-            if a.baseline_binary:
-                base_ms += ours_round(path, files, a.frames, a.warmup, out_dir + "_base",
-                                      a.baseline_binary)["frame_ms"]
+            if a.baseline_binary and base_ms is not None:
+                try:
+                    base_ms += ours_round(path, files, a.frames, a.warmup, out_dir + "_base",
+                                          a.baseline_binary)["frame_ms"]
+                except RuntimeError as e:  # e.g. an older build without the model's ops
+                    print(f"  {name}: baseline: {str(e).splitlines()[1] if len(str(e).splitlines()) > 1 else e}",
+                          flush=True)
+                    base_ms = None
             print(f"  {name} round {r + 1}: ort median {statistics.median(ort_ms[-a.ort_frames:]):.1f} ms, "
                   f"ours median {last['median_ms']:.1f} ms", flush=True)
         ref = sess.run(None, feeds)
@@ -239,6 +244,8 @@ def main():
                      "ort_median_ms": tm, "ratio": om / tm, "max_rel_diff": rel,
                      "ours_frames": len(ours_ms), "ort_frames": len(ort_ms),
                      "peak_gpu_bytes": last["peak_gpu_bytes"], "ops": last["ops"][:8]})
+        if a.baseline_binary and not base_ms:
+            rows[-1].update({"baseline_median_ms": None, "baseline_ratio": None})
         if base_ms:
             bm = statistics.median(base_ms)
             rows[-1].update({"baseline_median_ms": bm, "baseline_ratio": bm / tm})
@@ -259,6 +266,10 @@ def main():
         print("| model | baseline median ms | ours median ms | onnxruntime median ms | baseline ratio | ours ratio | ours / baseline |")
         print("|---|---|---|---|---|---|---|")
         for r in rows:
+            if r["baseline_median_ms"] is None:
+                print(f"| {r['model']} | (does not run) | {r['ours_median_ms']:.1f} | {r['ort_median_ms']:.1f} | - | "
+                      f"{r['ratio']:.2f}x | - |")
+                continue
             print(f"| {r['model']} | {r['baseline_median_ms']:.1f} | {r['ours_median_ms']:.1f} | {r['ort_median_ms']:.1f} | "
                   f"{r['baseline_ratio']:.2f}x | {r['ratio']:.2f}x | {r['ours_median_ms'] / r['baseline_median_ms']:.2f} |")
     if a.json:
