@@ -3,16 +3,16 @@
 //! threads over one device give the outputs of serial runs bit for bit, and `run_bev` writes the
 //! same files byte for byte with 1, 2 and 8 worker threads.
 
+mod common;
+
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use bevrt::bev::Rig;
 use bevrt::internals::gpu::Context;
 use bevrt::onnx::npy;
 use bevrt::pipeline::{run, Log, OutputOptions, RunOptions};
 use bevrt::session::{Session, SessionOptions};
-use bevrt::synth::{write_dataset, DatasetOptions, Renderer};
 use bevrt::tensor::Tensor;
 
 /// Compile-time: a failure here is a build error, not a test failure.
@@ -103,18 +103,7 @@ fn two_sessions_on_two_threads_match_serial_runs() {
 
 /// A 5-frame labelled test split, one frame fewer than 2 x 2 + 2 buffers of the 2-thread pool.
 fn generated_set(root: &Path) -> PathBuf {
-    let rig = Rig::load(&Rig::default_dir()).unwrap();
-    let renderer = Renderer::new(&rig).unwrap();
-    let opts = DatasetOptions {
-        out: root.join("data"),
-        frames: 5,
-        seed: 18,
-        split: [0.0, 0.0, 1.0],
-        force: false,
-        rgb: false,
-    };
-    write_dataset(&renderer, &opts, || {}).unwrap();
-    root.join("data").join("test")
+    common::generated_split(root, 5, 18, false)
 }
 
 /// Every file below `dir` (relative path -> bytes), but summary.json, which holds timings.

@@ -4,13 +4,14 @@
 //! References: the single whole run of the same set (BEV and panel PNGs byte for byte,
 //! metrics.json byte for byte after the merge).
 
+mod common;
+
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use bevrt::bev::Rig;
 use bevrt::pipeline::merge::{merge, MergeOptions};
 use bevrt::pipeline::{run, Log, OutputOptions, RunOptions, RunReport, Shard};
-use bevrt::synth::{write_dataset, DatasetOptions, Renderer};
 
 fn temp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("bevrt-scale_out-{name}-{}", std::process::id()));
@@ -21,18 +22,7 @@ fn temp(name: &str) -> PathBuf {
 
 /// A 6-frame labelled test split (000000 .. 000005: 2 frames in each of 3 shards).
 fn generated_set(root: &Path) -> PathBuf {
-    let rig = Rig::load(&Rig::default_dir()).unwrap();
-    let renderer = Renderer::new(&rig).unwrap();
-    let opts = DatasetOptions {
-        out: root.join("data"),
-        frames: 6,
-        seed: 91,
-        split: [0.0, 0.0, 1.0],
-        force: false,
-        rgb: false,
-    };
-    write_dataset(&renderer, &opts, || {}).unwrap();
-    root.join("data").join("test")
+    common::generated_split(root, 6, 91, false)
 }
 
 fn options(input: &Path, out: &Path, shard: Option<Shard>, resume: bool) -> RunOptions {

@@ -4,9 +4,12 @@
 pub mod generated;
 pub mod rgb;
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use bevrt::bev::Rig;
 use bevrt::internals::gpu::Context;
+use bevrt::synth::{write_dataset, DatasetOptions, Renderer};
 use bevrt::tensor::Tensor;
 
 pub fn ctx() -> Arc<Context> {
@@ -16,6 +19,22 @@ pub fn ctx() -> Arc<Context> {
             "tests need a GPU adapter (on Linux: apt-get install -y mesa-vulkan-drivers): {e}"
         ),
     }
+}
+
+/// A generated labelled test split of `frames` frames on the shipped rig (with photos in
+/// `<camera>-rgb/` when `rgb`), written below `root`; returns the split folder.
+pub fn generated_split(root: &Path, frames: u64, seed: u64, rgb: bool) -> PathBuf {
+    let renderer = Renderer::new(&Rig::load(&Rig::default_dir()).unwrap()).unwrap();
+    let opts = DatasetOptions {
+        out: root.join("set"),
+        frames,
+        seed,
+        split: [0.0, 0.0, 1.0],
+        force: false,
+        rgb,
+    };
+    write_dataset(&renderer, &opts, || {}).unwrap();
+    root.join("set").join("test")
 }
 
 /// SplitMix64: a tiny, fixed PRNG so fixtures never change with a crate version.

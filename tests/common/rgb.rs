@@ -5,24 +5,11 @@ use std::path::{Path, PathBuf};
 
 use bevrt::bev::imageio::read_rgb8;
 use bevrt::bev::palette::Palette;
-use bevrt::bev::Rig;
 use bevrt::pipeline::segmenter::{SegScratch, Segmenter};
-use bevrt::synth::{write_dataset, DatasetOptions, Renderer};
 
 /// A 2-frame RGB test split; returns the split folder (front/, front-rgb/, ...).
 pub fn rgb_set(root: &Path) -> PathBuf {
-    let rig = Rig::load(&Rig::default_dir()).unwrap();
-    let renderer = Renderer::new(&rig).unwrap();
-    let opts = DatasetOptions {
-        out: root.join("set"),
-        frames: 2,
-        seed: 77,
-        split: [0.0, 0.0, 1.0],
-        force: false,
-        rgb: true,
-    };
-    write_dataset(&renderer, &opts, || {}).unwrap();
-    root.join("set").join("test")
+    super::generated_split(root, 2, 77, true)
 }
 
 /// Pixel accuracy and mIoU (%, classes present in either) of the segmenter on every camera
