@@ -13,6 +13,10 @@ struct Case {
     op: Conv2d,
 }
 
+fn case(x: [usize; 4], w: [usize; 4], op: Conv2d) -> Case {
+    Case { x, w, op }
+}
+
 fn conv(stride: usize, dil: usize, pads: [usize; 4], groups: usize, bias: bool) -> Conv2d {
     Conv2d {
         stride: [stride, stride],
@@ -84,97 +88,81 @@ fn dense_convs_match_cpu_twin() {
     ];
     let cases = [
         // stride 2 on vec4 rows: the k3s2 kernel (odd height, bottom/right pads 1 and 0)
-        Case {
-            x: [2, 6, 13, 24],
-            w: [7, 6, 3, 3],
-            op: conv(2, 1, [1, 1, 1, 1], 1, true),
-        },
-        Case {
-            x: [1, 5, 9, 16],
-            w: [8, 5, 3, 3],
-            op: conv(2, 1, [1, 1, 0, 0], 1, false),
-        },
-        Case {
-            x: [1, 3, 7, 13],
-            w: [5, 3, 3, 3],
-            op: conv(1, 1, [1, 1, 1, 1], 1, true),
-        },
-        Case {
-            x: [2, 4, 1, 1],
-            w: [6, 4, 1, 1],
-            op: conv(1, 1, [0; 4], 1, false),
-        },
-        Case {
-            x: [1, 5, 9, 11],
-            w: [8, 5, 3, 3],
-            op: conv(2, 1, [1, 1, 1, 1], 1, true),
-        },
-        Case {
-            x: [1, 3, 10, 7],
-            w: [4, 3, 3, 3],
-            op: conv(1, 2, [2, 2, 2, 2], 1, true),
-        },
-        Case {
-            x: [1, 2, 6, 9],
-            w: [3, 2, 2, 3],
-            op: conv(1, 1, [0, 2, 1, 0], 1, true),
-        },
-        Case {
-            x: [1, 6, 8, 8],
-            w: [7, 6, 1, 1],
-            op: conv(1, 1, [0; 4], 1, true),
-        },
-        Case {
-            x: [1, 3, 12, 17],
-            w: [9, 3, 5, 5],
-            op: conv(2, 1, [2, 1, 2, 3], 1, false),
-        },
-        Case {
-            x: [1, 4, 3, 3],
-            w: [4, 4, 3, 3],
-            op: conv(1, 1, [0; 4], 1, true),
-        },
-        Case {
-            x: [1, 3, 15, 15],
-            w: [2, 3, 7, 7],
-            op: conv(3, 1, [3, 3, 3, 3], 1, true),
-        },
+        case(
+            [2, 6, 13, 24],
+            [7, 6, 3, 3],
+            conv(2, 1, [1, 1, 1, 1], 1, true),
+        ),
+        case(
+            [1, 5, 9, 16],
+            [8, 5, 3, 3],
+            conv(2, 1, [1, 1, 0, 0], 1, false),
+        ),
+        case(
+            [1, 3, 7, 13],
+            [5, 3, 3, 3],
+            conv(1, 1, [1, 1, 1, 1], 1, true),
+        ),
+        case([2, 4, 1, 1], [6, 4, 1, 1], conv(1, 1, [0; 4], 1, false)),
+        case(
+            [1, 5, 9, 11],
+            [8, 5, 3, 3],
+            conv(2, 1, [1, 1, 1, 1], 1, true),
+        ),
+        case(
+            [1, 3, 10, 7],
+            [4, 3, 3, 3],
+            conv(1, 2, [2, 2, 2, 2], 1, true),
+        ),
+        case(
+            [1, 2, 6, 9],
+            [3, 2, 2, 3],
+            conv(1, 1, [0, 2, 1, 0], 1, true),
+        ),
+        case([1, 6, 8, 8], [7, 6, 1, 1], conv(1, 1, [0; 4], 1, true)),
+        case(
+            [1, 3, 12, 17],
+            [9, 3, 5, 5],
+            conv(2, 1, [2, 1, 2, 3], 1, false),
+        ),
+        case([1, 4, 3, 3], [4, 4, 3, 3], conv(1, 1, [0; 4], 1, true)),
+        case(
+            [1, 3, 15, 15],
+            [2, 3, 7, 7],
+            conv(3, 1, [3, 3, 3, 3], 1, true),
+        ),
         // W % 4 == 0: the row8 and 3x3 kernels (odd heights, Cout not a multiple of 4, edges).
-        Case {
-            x: [1, 3, 7, 12],
-            w: [5, 3, 3, 3],
-            op: conv(1, 1, [1, 1, 1, 1], 1, true),
-        },
-        Case {
-            x: [2, 4, 1, 4],
-            w: [6, 4, 3, 3],
-            op: conv(1, 1, [1, 1, 1, 1], 1, true),
-        },
-        Case {
-            x: [1, 2, 9, 20],
-            w: [9, 2, 3, 3],
-            op: conv(1, 1, [0, 1, 2, 3], 1, false),
-        },
-        Case {
-            x: [1, 3, 6, 8],
-            w: [4, 3, 5, 5],
-            op: conv(1, 1, [2, 2, 2, 2], 1, true),
-        },
-        Case {
-            x: [1, 3, 6, 8],
-            w: [4, 3, 2, 4],
-            op: conv(1, 1, [0, 3, 1, 0], 1, true),
-        },
-        Case {
-            x: [1, 5, 4, 16],
-            w: [7, 5, 1, 1],
-            op: conv(1, 1, [0; 4], 1, true),
-        },
-        Case {
-            x: [1, 3, 5, 8],
-            w: [4, 3, 3, 3],
-            op: conv(1, 1, [0, 0, 0, 0], 1, true),
-        },
+        case(
+            [1, 3, 7, 12],
+            [5, 3, 3, 3],
+            conv(1, 1, [1, 1, 1, 1], 1, true),
+        ),
+        case(
+            [2, 4, 1, 4],
+            [6, 4, 3, 3],
+            conv(1, 1, [1, 1, 1, 1], 1, true),
+        ),
+        case(
+            [1, 2, 9, 20],
+            [9, 2, 3, 3],
+            conv(1, 1, [0, 1, 2, 3], 1, false),
+        ),
+        case(
+            [1, 3, 6, 8],
+            [4, 3, 5, 5],
+            conv(1, 1, [2, 2, 2, 2], 1, true),
+        ),
+        case(
+            [1, 3, 6, 8],
+            [4, 3, 2, 4],
+            conv(1, 1, [0, 3, 1, 0], 1, true),
+        ),
+        case([1, 5, 4, 16], [7, 5, 1, 1], conv(1, 1, [0; 4], 1, true)),
+        case(
+            [1, 3, 5, 8],
+            [4, 3, 3, 3],
+            conv(1, 1, [0, 0, 0, 0], 1, true),
+        ),
         Case {
             x: [1, 2, 5, 6],
             w: [4, 2, 3, 1],
@@ -198,31 +186,27 @@ fn grouped_and_depthwise_convs_match_cpu_twin() {
     let mut rng = Rng::new(11);
     let all = [Some(ConvKernel::Direct), None];
     let cases = [
-        Case {
-            x: [1, 4, 7, 13],
-            w: [6, 2, 3, 3],
-            op: conv(1, 1, [1, 1, 1, 1], 2, true),
-        },
-        Case {
-            x: [2, 8, 9, 10],
-            w: [8, 1, 3, 3],
-            op: conv(1, 1, [1, 1, 1, 1], 8, true),
-        },
-        Case {
-            x: [1, 6, 11, 9],
-            w: [6, 1, 3, 3],
-            op: conv(2, 1, [1, 1, 1, 1], 6, false),
-        },
-        Case {
-            x: [1, 3, 8, 8],
-            w: [6, 1, 5, 5],
-            op: conv(1, 2, [4, 4, 4, 4], 3, true),
-        },
-        Case {
-            x: [1, 4, 1, 1],
-            w: [4, 1, 1, 1],
-            op: conv(1, 1, [0; 4], 4, true),
-        },
+        case(
+            [1, 4, 7, 13],
+            [6, 2, 3, 3],
+            conv(1, 1, [1, 1, 1, 1], 2, true),
+        ),
+        case(
+            [2, 8, 9, 10],
+            [8, 1, 3, 3],
+            conv(1, 1, [1, 1, 1, 1], 8, true),
+        ),
+        case(
+            [1, 6, 11, 9],
+            [6, 1, 3, 3],
+            conv(2, 1, [1, 1, 1, 1], 6, false),
+        ),
+        case(
+            [1, 3, 8, 8],
+            [6, 1, 5, 5],
+            conv(1, 2, [4, 4, 4, 4], 3, true),
+        ),
+        case([1, 4, 1, 1], [4, 1, 1, 1], conv(1, 1, [0; 4], 4, true)),
     ];
     for c in &cases {
         check(&ctx, &mut rng, c, &all);
@@ -244,145 +228,101 @@ fn generated_grouped_kernels_match_cpu_twin() {
     let with = |op: Conv2d, epilogue: Epilogue| Conv2d { epilogue, ..op };
     let cases = [
         // 3x3, stride 1: OW 20 (vec4 stores), pads top 0 / bottom 2, right 1.
-        Case {
-            x: [1, 8, 9, 20],
-            w: [8, 1, 3, 3],
-            op: with(conv(1, 1, [0, 1, 2, 1], 8, true), relu),
-        },
+        case(
+            [1, 8, 9, 20],
+            [8, 1, 3, 3],
+            with(conv(1, 1, [0, 1, 2, 1], 8, true), relu),
+        ),
         // OW 14 (scalar stores): right pad 3.
-        Case {
-            x: [2, 5, 7, 12],
-            w: [5, 1, 3, 3],
-            op: conv(1, 1, [1, 1, 1, 3], 5, true),
-        },
+        case(
+            [2, 5, 7, 12],
+            [5, 1, 3, 3],
+            conv(1, 1, [1, 1, 1, 3], 5, true),
+        ),
         // stride 2: OW 12 (vec4) and 14 (scalar).
-        Case {
-            x: [2, 6, 11, 24],
-            w: [6, 1, 3, 3],
-            op: with(conv(2, 1, [1; 4], 6, true), relu),
-        },
-        Case {
-            x: [1, 7, 28, 28],
-            w: [7, 1, 3, 3],
-            op: conv(2, 1, [1; 4], 7, false),
-        },
+        case(
+            [2, 6, 11, 24],
+            [6, 1, 3, 3],
+            with(conv(2, 1, [1; 4], 6, true), relu),
+        ),
+        case([1, 7, 28, 28], [7, 1, 3, 3], conv(2, 1, [1; 4], 7, false)),
         // 5x5, strides 1 and 2, both store widths.
-        Case {
-            x: [1, 5, 13, 20],
-            w: [5, 1, 5, 5],
-            op: with(conv(1, 1, [2; 4], 5, true), relu),
-        },
-        Case {
-            x: [1, 3, 6, 12],
-            w: [3, 1, 5, 5],
-            op: conv(1, 1, [2, 2, 1, 4], 3, true),
-        },
-        Case {
-            x: [1, 4, 9, 16],
-            w: [4, 1, 5, 5],
-            op: conv(2, 1, [2; 4], 4, true),
-        },
-        Case {
-            x: [1, 4, 10, 28],
-            w: [4, 1, 5, 5],
-            op: conv(2, 1, [2; 4], 4, true),
-        },
+        case(
+            [1, 5, 13, 20],
+            [5, 1, 5, 5],
+            with(conv(1, 1, [2; 4], 5, true), relu),
+        ),
+        case(
+            [1, 3, 6, 12],
+            [3, 1, 5, 5],
+            conv(1, 1, [2, 2, 1, 4], 3, true),
+        ),
+        case([1, 4, 9, 16], [4, 1, 5, 5], conv(2, 1, [2; 4], 4, true)),
+        case([1, 4, 10, 28], [4, 1, 5, 5], conv(2, 1, [2; 4], 4, true)),
         // 7x7 (ConvNeXt), vec4 and scalar stores.
-        Case {
-            x: [1, 6, 10, 28],
-            w: [6, 1, 7, 7],
-            op: with(conv(1, 1, [3; 4], 6, true), relu),
-        },
-        Case {
-            x: [1, 3, 7, 8],
-            w: [3, 1, 7, 7],
-            op: conv(1, 1, [3, 3, 3, 1], 3, true),
-        },
+        case(
+            [1, 6, 10, 28],
+            [6, 1, 7, 7],
+            with(conv(1, 1, [3; 4], 6, true), relu),
+        ),
+        case(
+            [1, 3, 7, 8],
+            [3, 1, 7, 7],
+            conv(1, 1, [3, 3, 3, 1], 3, true),
+        ),
         // dilation 2 (3x3 and 5x5), vec4 and scalar stores.
-        Case {
-            x: [1, 4, 12, 20],
-            w: [4, 1, 3, 3],
-            op: with(conv(1, 2, [2; 4], 4, true), relu),
-        },
-        Case {
-            x: [1, 4, 9, 12],
-            w: [4, 1, 3, 3],
-            op: conv(1, 2, [2, 2, 2, 0], 4, false),
-        },
-        Case {
-            x: [1, 3, 12, 24],
-            w: [3, 1, 5, 5],
-            op: conv(1, 2, [4; 4], 3, true),
-        },
-        Case {
-            x: [1, 3, 12, 8],
-            w: [3, 1, 5, 5],
-            op: conv(1, 2, [4, 4, 4, 2], 3, true),
-        },
+        case(
+            [1, 4, 12, 20],
+            [4, 1, 3, 3],
+            with(conv(1, 2, [2; 4], 4, true), relu),
+        ),
+        case(
+            [1, 4, 9, 12],
+            [4, 1, 3, 3],
+            conv(1, 2, [2, 2, 2, 0], 4, false),
+        ),
+        case([1, 3, 12, 24], [3, 1, 5, 5], conv(1, 2, [4; 4], 3, true)),
+        case(
+            [1, 3, 12, 8],
+            [3, 1, 5, 5],
+            conv(1, 2, [4, 4, 4, 2], 3, true),
+        ),
         // groups = C / 8 (8 input and output channels per group), and a channel multiplier.
-        Case {
-            x: [1, 32, 9, 20],
-            w: [32, 8, 3, 3],
-            op: with(conv(1, 1, [1; 4], 4, true), relu),
-        },
-        Case {
-            x: [1, 16, 8, 16],
-            w: [16, 8, 3, 3],
-            op: conv(2, 1, [1; 4], 2, true),
-        },
-        Case {
-            x: [1, 4, 6, 8],
-            w: [8, 1, 3, 3],
-            op: conv(1, 1, [1; 4], 4, true),
-        },
+        case(
+            [1, 32, 9, 20],
+            [32, 8, 3, 3],
+            with(conv(1, 1, [1; 4], 4, true), relu),
+        ),
+        case([1, 16, 8, 16], [16, 8, 3, 3], conv(2, 1, [1; 4], 2, true)),
+        case([1, 4, 6, 8], [8, 1, 3, 3], conv(1, 1, [1; 4], 4, true)),
         // Scalar input rows (W % 4 != 0: the 7- and 14-wide maps of the zoo's nets), every
         // kernel size, stride 2, dilation 2, groups = C / 8.
-        Case {
-            x: [2, 6, 9, 14],
-            w: [6, 1, 3, 3],
-            op: with(conv(1, 1, [1, 1, 0, 2], 6, true), relu),
-        },
-        Case {
-            x: [1, 5, 14, 14],
-            w: [5, 1, 3, 3],
-            op: conv(2, 1, [1; 4], 5, true),
-        },
-        Case {
-            x: [1, 4, 7, 7],
-            w: [4, 1, 5, 5],
-            op: with(conv(1, 1, [2; 4], 4, true), relu),
-        },
-        Case {
-            x: [1, 4, 13, 13],
-            w: [4, 1, 5, 5],
-            op: conv(2, 1, [2; 4], 4, false),
-        },
-        Case {
-            x: [1, 3, 7, 7],
-            w: [3, 1, 7, 7],
-            op: conv(1, 1, [3; 4], 3, true),
-        },
-        Case {
-            x: [1, 3, 11, 11],
-            w: [3, 1, 3, 3],
-            op: conv(1, 2, [2; 4], 3, true),
-        },
-        Case {
-            x: [1, 2, 10, 9],
-            w: [2, 1, 5, 5],
-            op: conv(1, 2, [4, 4, 3, 4], 2, true),
-        },
-        Case {
-            x: [1, 16, 6, 10],
-            w: [16, 8, 3, 3],
-            op: conv(1, 1, [1; 4], 2, true),
-        },
+        case(
+            [2, 6, 9, 14],
+            [6, 1, 3, 3],
+            with(conv(1, 1, [1, 1, 0, 2], 6, true), relu),
+        ),
+        case([1, 5, 14, 14], [5, 1, 3, 3], conv(2, 1, [1; 4], 5, true)),
+        case(
+            [1, 4, 7, 7],
+            [4, 1, 5, 5],
+            with(conv(1, 1, [2; 4], 4, true), relu),
+        ),
+        case([1, 4, 13, 13], [4, 1, 5, 5], conv(2, 1, [2; 4], 4, false)),
+        case([1, 3, 7, 7], [3, 1, 7, 7], conv(1, 1, [3; 4], 3, true)),
+        case([1, 3, 11, 11], [3, 1, 3, 3], conv(1, 2, [2; 4], 3, true)),
+        case(
+            [1, 2, 10, 9],
+            [2, 1, 5, 5],
+            conv(1, 2, [4, 4, 3, 4], 2, true),
+        ),
+        case([1, 16, 6, 10], [16, 8, 3, 3], conv(1, 1, [1; 4], 2, true)),
         // 320 channels of 7x7 (13 weight vec4s each): two uniform blocks.
-        Case {
-            x: [1, 320, 5, 8],
-            w: [320, 1, 7, 7],
-            op: conv(1, 1, [3; 4], 320, true),
-        },
+        case(
+            [1, 320, 5, 8],
+            [320, 1, 7, 7],
+            conv(1, 1, [3; 4], 320, true),
+        ),
     ];
     for c in &cases {
         assert_eq!(
@@ -403,21 +343,17 @@ fn generated_grouped_kernels_match_cpu_twin() {
     // Shapes the generated kernels do not take fall back to the grouped kernel: a left pad
     // that is not "same", a non-square kernel, a stride without a table entry.
     let fallbacks = [
-        Case {
-            x: [1, 4, 6, 8],
-            w: [4, 1, 3, 3],
-            op: conv(1, 1, [1, 0, 1, 2], 4, true),
-        },
-        Case {
-            x: [1, 4, 6, 9],
-            w: [4, 1, 3, 5],
-            op: conv(1, 1, [1, 2, 1, 2], 4, true),
-        },
-        Case {
-            x: [1, 4, 9, 12],
-            w: [4, 1, 3, 3],
-            op: conv(3, 1, [1; 4], 4, true),
-        },
+        case(
+            [1, 4, 6, 8],
+            [4, 1, 3, 3],
+            conv(1, 1, [1, 0, 1, 2], 4, true),
+        ),
+        case(
+            [1, 4, 6, 9],
+            [4, 1, 3, 5],
+            conv(1, 1, [1, 2, 1, 2], 4, true),
+        ),
+        case([1, 4, 9, 12], [4, 1, 3, 3], conv(3, 1, [1; 4], 4, true)),
     ];
     for c in &fallbacks {
         assert_eq!(c.op.kernel_on(&ctx, &c.x, &c.w), ConvKernel::Grouped);
@@ -493,21 +429,13 @@ fn fused_epilogues_match_cpu_twin() {
         check(
             &ctx,
             &mut rng,
-            &Case {
-                x: [1, 3, 6, 7],
-                w: [5, 3, 3, 3],
-                op: dense.clone(),
-            },
+            &case([1, 3, 6, 7], [5, 3, 3, 3], dense.clone()),
             &[None],
         );
         check(
             &ctx,
             &mut rng,
-            &Case {
-                x: [1, 3, 5, 8],
-                w: [5, 3, 3, 3],
-                op: dense,
-            },
+            &case([1, 3, 5, 8], [5, 3, 3, 3], dense),
             &[None],
         );
         let dw = Conv2d {
@@ -520,11 +448,7 @@ fn fused_epilogues_match_cpu_twin() {
         check(
             &ctx,
             &mut rng,
-            &Case {
-                x: [1, 4, 5, 6],
-                w: [4, 1, 3, 3],
-                op: dw,
-            },
+            &case([1, 4, 5, 6], [4, 1, 3, 3], dw),
             &[None],
         );
     }
