@@ -98,7 +98,8 @@ cleanup() {
     # found by this cluster's SLURM_CONF in its environment and ended by its pid.
     if [[ -n "${SLURM_CONF:-}" ]]; then
         for p in $(pgrep -x slurmstepd); do
-            if tr '\0' '\n' <"/proc/$p/environ" 2>/dev/null | grep -qx "SLURM_CONF=$SLURM_CONF"; then
+            # (the step may end between pgrep and the read: the redirect's error is dropped too)
+            if { tr '\0' '\n' <"/proc/$p/environ"; } 2>/dev/null | grep -qx "SLURM_CONF=$SLURM_CONF"; then
                 pkill -9 -P "$p" 2>/dev/null
                 kill -9 "$p" 2>/dev/null
             fi
