@@ -54,11 +54,7 @@ fn main() -> ExitCode {
             for s in &m.missing_shards {
                 eprintln!("error: shard {s}: among none of the merged outputs (missing)");
             }
-            if args.json {
-                println!("{}", m.report.summary_json());
-            } else {
-                println!("merge_bev: {}", m.report.summary_line());
-            }
+            m.report.print_summary("merge_bev", args.json);
             if m.complete() {
                 ExitCode::SUCCESS
             } else {

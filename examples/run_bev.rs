@@ -147,11 +147,7 @@ fn main() -> ExitCode {
     };
     match run(&opts) {
         Ok(report) => {
-            if args.json {
-                println!("{}", report.summary_json());
-            } else {
-                println!("run_bev: {}", report.summary_line());
-            }
+            report.print_summary("run_bev", args.json);
             if report.ok() {
                 ExitCode::SUCCESS
             } else {

@@ -202,6 +202,16 @@ impl RunReport {
         s
     }
 
+    /// The report on stdout as `tool` prints it: summary.json's object with `json`, else
+    /// `tool: <summary line>` (run_bev and merge_bev share this).
+    pub fn print_summary(&self, tool: &str, json: bool) {
+        if json {
+            println!("{}", self.summary_json());
+        } else {
+            println!("{tool}: {}", self.summary_line());
+        }
+    }
+
     /// The machine-readable summary: one JSON object on one line.
     pub fn summary_json(&self) -> String {
         let mut f = vec![
