@@ -12,6 +12,7 @@ use bevrt::onnx::proto::*;
 use bevrt::session::{Session, SessionOptions};
 use bevrt::Tensor;
 use common::Rng;
+use onnx_common::{int_attr, ints_attr};
 
 /// A graph under construction: nodes, initializers, f32 inputs.
 #[derive(Default)]
@@ -99,24 +100,6 @@ impl G {
             ..Default::default()
         };
         onnx_common::model_bytes(graph, 17)
-    }
-}
-
-fn int_attr(name: &str, v: i64) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: attribute_type::INT,
-        i: v,
-        ..Default::default()
-    }
-}
-
-fn ints_attr(name: &str, v: &[i64]) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: attribute_type::INTS,
-        ints: v.to_vec(),
-        ..Default::default()
     }
 }
 

@@ -78,3 +78,23 @@ pub fn model_bytes(graph: GraphProto, opset: i64) -> Vec<u8> {
     }
     .encode_to_vec()
 }
+
+/// An INT attribute.
+pub fn int_attr(name: &str, v: i64) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: attribute_type::INT,
+        i: v,
+        ..Default::default()
+    }
+}
+
+/// An INTS attribute.
+pub fn ints_attr(name: &str, v: &[i64]) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: attribute_type::INTS,
+        ints: v.to_vec(),
+        ..Default::default()
+    }
+}

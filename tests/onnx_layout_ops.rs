@@ -17,6 +17,7 @@ use bevrt::onnx::proto::*;
 use bevrt::session::{Session, SessionOptions};
 use bevrt::{HostTensor, Tensor};
 use common::Rng;
+use onnx_common::int_attr;
 
 fn vi(name: &str, elem: i32, dims: &[usize]) -> ValueInfoProto {
     let dims: Vec<i64> = dims.iter().map(|&d| d as i64).collect();
@@ -39,15 +40,6 @@ fn floats(name: &str, dims: &[i64], v: &[f32]) -> TensorProto {
         dims: dims.to_vec(),
         data_type: data_type::FLOAT,
         float_data: v.to_vec(),
-        ..Default::default()
-    }
-}
-
-fn int_attr(name: &str, v: i64) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: attribute_type::INT,
-        i: v,
         ..Default::default()
     }
 }

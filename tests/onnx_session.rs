@@ -13,6 +13,7 @@ use bevrt::onnx::proto::*;
 use bevrt::session::{Session, SessionOptions};
 use bevrt::tensor::Tensor;
 use bevrt::Error;
+use onnx_common::int_attr;
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -45,15 +46,6 @@ fn node(
         name: name.into(),
         op_type: op.into(),
         attribute: attrs,
-        ..Default::default()
-    }
-}
-
-fn int_attr(name: &str, v: i64) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: attribute_type::INT,
-        i: v,
         ..Default::default()
     }
 }

@@ -14,6 +14,7 @@ use bevrt::internals::graph::ir::Data;
 use bevrt::onnx::npy;
 use bevrt::onnx::proto::*;
 use bevrt::session::Session;
+use onnx_common::int_attr;
 use prost::Message;
 
 fn run_case(dir: &Path) -> Result<usize, String> {
@@ -132,15 +133,6 @@ fn float_attr(name: &str, v: f32) -> AttributeProto {
         name: name.into(),
         r#type: attribute_type::FLOAT,
         f: v,
-        ..Default::default()
-    }
-}
-
-fn int_attr(name: &str, v: i64) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: attribute_type::INT,
-        i: v,
         ..Default::default()
     }
 }

@@ -13,6 +13,7 @@ use bevrt::onnx::proto::*;
 use bevrt::session::Session;
 use bevrt::tensor::Tensor;
 use common::*;
+use onnx_common::{int_attr, ints_attr};
 
 const SHAPES: [&[usize]; 8] = [
     &[1],
@@ -298,24 +299,6 @@ fn lp_norm_matches_cpu_twin_on_every_axis() {
 
 fn vi(name: &str, shape: &[i64]) -> ValueInfoProto {
     onnx_common::fixed_info(name, data_type::FLOAT, shape)
-}
-
-fn int_attr(name: &str, v: i64) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: attribute_type::INT,
-        i: v,
-        ..Default::default()
-    }
-}
-
-fn ints_attr(name: &str, v: &[i64]) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: attribute_type::INTS,
-        ints: v.to_vec(),
-        ..Default::default()
-    }
 }
 
 fn node(op: &str, name: &str, inputs: &[&str], attrs: Vec<AttributeProto>) -> NodeProto {
