@@ -135,16 +135,13 @@ impl EvalReport {
     }
 }
 
-fn png_stems(dir: &Path) -> Result<BTreeSet<String>> {
+/// The frame stems of a folder, as frame discovery takes them (PNG or JPEG, not hidden).
+fn image_stems(dir: &Path) -> Result<BTreeSet<String>> {
     let mut out = BTreeSet::new();
     for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
         let p = e.map_err(|e| Error::io(dir, e))?.path();
-        if p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")) {
-            if let Some(s) = p.file_stem().and_then(|s| s.to_str()) {
-                if !s.starts_with('.') {
-                    out.insert(s.to_string());
-                }
-            }
+        if let Some(s) = crate::bev::frames::image_stem(&p) {
+            out.insert(s.to_string());
         }
     }
     Ok(out)
@@ -186,9 +183,9 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     let frames: BTreeSet<&str> = set.frames.iter().map(|f| f.name.as_str()).collect();
     let mut camera_stems = BTreeSet::new();
     for cam in &folders {
-        camera_stems.extend(png_stems(&data.join(cam))?);
+        camera_stems.extend(image_stems(&data.join(cam))?);
     }
-    for stem in png_stems(&label_dir)? {
+    for stem in image_stems(&label_dir)? {
         if !frames.contains(stem.as_str()) && !camera_stems.contains(&stem) {
             problems.push(format!(
                 "{}: no camera images of that name",
