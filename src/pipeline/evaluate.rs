@@ -188,8 +188,8 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     for stem in image_stems(&label_dir)? {
         if !frames.contains(stem.as_str()) && !camera_stems.contains(&stem) {
             problems.push(format!(
-                "label `{stem}` in {}: no camera images of that name",
-                label_dir.display()
+                "{}: no camera images of that name",
+                label_dir.join(format!("{stem}.png")).display()
             ));
         }
     }
