@@ -24,6 +24,10 @@ fn main() {
     );
     println!("max buffer: {} bytes", ctx.limits.max_buffer_size);
     println!(
+        "storage buffer offset alignment: {} bytes",
+        ctx.limits.min_storage_buffer_offset_alignment
+    );
+    println!(
         "max uniform buffer binding: {} bytes",
         ctx.limits.max_uniform_buffer_binding_size
     );

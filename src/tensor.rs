@@ -119,12 +119,15 @@ pub fn dims4(shape: &[usize], op: &str, name: &str) -> Result<[usize; 4]> {
     }
 }
 
-/// A tensor in a GPU storage buffer (4 bytes per element).
+/// A tensor in a GPU storage buffer (4 bytes per element), from `offset` bytes on: most own
+/// their buffer from 0; [`GpuTensor::part`] views a contiguous piece of another (ops split work
+/// over the storage-binding limit with them, `ops::split`).
 #[derive(Clone)]
 pub struct GpuTensor {
     pub shape: Vec<usize>,
     pub dtype: DType,
     buf: Arc<PooledBuffer>,
+    offset: u64,
 }
 
 impl GpuTensor {
@@ -138,11 +141,32 @@ impl GpuTensor {
     pub fn buffer(&self) -> &wgpu::Buffer {
         self.buf.buffer()
     }
+    /// Where the tensor's data starts in [`GpuTensor::buffer`], in bytes.
+    pub fn offset(&self) -> u64 {
+        self.offset
+    }
     pub fn binding(&self) -> wgpu::BindingResource<'_> {
         wgpu::BindingResource::Buffer(wgpu::BufferBinding {
             buffer: self.buf.buffer(),
-            offset: 0,
+            offset: self.offset,
             size: wgpu::BufferSize::new(self.bytes()),
+        })
+    }
+    /// The contiguous piece of shape `shape` that starts `start` elements into this tensor.
+    pub fn part(&self, start: usize, shape: Vec<usize>) -> Result<GpuTensor> {
+        if start + numel(&shape) > self.numel() {
+            return Err(Error::shape(
+                "part",
+                "view",
+                format!("at most {} elements from {start}", self.numel()),
+                shape_str(&shape),
+            ));
+        }
+        Ok(GpuTensor {
+            shape,
+            dtype: self.dtype,
+            buf: self.buf.clone(),
+            offset: self.offset + 4 * start as u64,
         })
     }
     /// A view of the same buffer with another shape of the same element count (reshape is free).
@@ -155,11 +179,7 @@ impl GpuTensor {
                 shape_str(&shape),
             ));
         }
-        Ok(GpuTensor {
-            shape,
-            dtype: self.dtype,
-            buf: self.buf.clone(),
-        })
+        self.part(0, shape)
     }
     /// True when both share one buffer.
     pub fn same_buffer(&self, other: &GpuTensor) -> bool {
@@ -188,6 +208,7 @@ impl Context {
             shape: shape.to_vec(),
             dtype,
             buf: Arc::new(buf),
+            offset: 0,
         })
     }
 
@@ -210,7 +231,7 @@ impl Context {
         }
         let g = self.empty(shape, DType::U32)?;
         self.queue
-            .write_buffer(g.buffer(), 0, bytemuck::cast_slice(data));
+            .write_buffer(g.buffer(), g.offset, bytemuck::cast_slice(data));
         Ok(g)
     }
 
@@ -226,7 +247,7 @@ impl Context {
         }
         if !data.is_empty() {
             self.queue
-                .write_buffer(g.buffer(), 0, bytemuck::cast_slice(data));
+                .write_buffer(g.buffer(), g.offset, bytemuck::cast_slice(data));
         }
         Ok(())
     }
@@ -265,7 +286,7 @@ impl Context {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("readback"),
             });
-        enc.copy_buffer_to_buffer(g.buffer(), 0, staging.buffer(), 0, bytes);
+        enc.copy_buffer_to_buffer(g.buffer(), g.offset, staging.buffer(), 0, bytes);
         self.queue.submit([enc.finish()]);
         self.read_mapped(staging.buffer(), bytes, "read-back", |view| {
             out.copy_from_slice(bytemuck::cast_slice(view))

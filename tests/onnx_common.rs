@@ -98,3 +98,58 @@ pub fn ints_attr(name: &str, v: &[i64]) -> AttributeProto {
         ..Default::default()
     }
 }
+
+/// A float input/output with fixed dims.
+pub fn vi(name: &str, shape: &[i64]) -> ValueInfoProto {
+    fixed_info(name, data_type::FLOAT, shape)
+}
+
+/// A node of the default domain.
+pub fn node(
+    op: &str,
+    name: &str,
+    inputs: &[&str],
+    outputs: &[&str],
+    attrs: Vec<AttributeProto>,
+) -> NodeProto {
+    NodeProto {
+        input: inputs.iter().map(|s| s.to_string()).collect(),
+        output: outputs.iter().map(|s| s.to_string()).collect(),
+        name: name.into(),
+        op_type: op.into(),
+        attribute: attrs,
+        ..Default::default()
+    }
+}
+
+/// A float initializer.
+pub fn f32_tensor(name: &str, dims: &[i64], v: &[f32]) -> TensorProto {
+    TensorProto {
+        name: name.into(),
+        dims: dims.to_vec(),
+        data_type: data_type::FLOAT,
+        float_data: v.to_vec(),
+        ..Default::default()
+    }
+}
+
+/// A model of these nodes, initializers, inputs and outputs at `opset`.
+pub fn model(
+    nodes: Vec<NodeProto>,
+    inits: Vec<TensorProto>,
+    inputs: Vec<ValueInfoProto>,
+    outputs: Vec<ValueInfoProto>,
+    opset: i64,
+) -> Vec<u8> {
+    model_bytes(
+        GraphProto {
+            node: nodes,
+            name: "g".into(),
+            initializer: inits,
+            input: inputs,
+            output: outputs,
+            ..Default::default()
+        },
+        opset,
+    )
+}

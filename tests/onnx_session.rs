@@ -13,7 +13,7 @@ use bevrt::onnx::proto::*;
 use bevrt::session::{Session, SessionOptions};
 use bevrt::tensor::Tensor;
 use bevrt::Error;
-use onnx_common::int_attr;
+use onnx_common::{f32_tensor, int_attr, model, node, vi};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -27,57 +27,6 @@ fn tmpdir(tag: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("temp dir");
     d
-}
-
-fn vi(name: &str, shape: &[i64]) -> ValueInfoProto {
-    onnx_common::fixed_info(name, data_type::FLOAT, shape)
-}
-
-fn node(
-    op: &str,
-    name: &str,
-    inputs: &[&str],
-    outputs: &[&str],
-    attrs: Vec<AttributeProto>,
-) -> NodeProto {
-    NodeProto {
-        input: inputs.iter().map(|s| s.to_string()).collect(),
-        output: outputs.iter().map(|s| s.to_string()).collect(),
-        name: name.into(),
-        op_type: op.into(),
-        attribute: attrs,
-        ..Default::default()
-    }
-}
-
-fn f32_tensor(name: &str, dims: &[i64], v: &[f32]) -> TensorProto {
-    TensorProto {
-        name: name.into(),
-        dims: dims.to_vec(),
-        data_type: data_type::FLOAT,
-        float_data: v.to_vec(),
-        ..Default::default()
-    }
-}
-
-fn model(
-    nodes: Vec<NodeProto>,
-    inits: Vec<TensorProto>,
-    inputs: Vec<ValueInfoProto>,
-    outputs: Vec<ValueInfoProto>,
-    opset: i64,
-) -> Vec<u8> {
-    onnx_common::model_bytes(
-        GraphProto {
-            node: nodes,
-            name: "g".into(),
-            initializer: inits,
-            input: inputs,
-            output: outputs,
-            ..Default::default()
-        },
-        opset,
-    )
 }
 
 /// y = x * w + b (broadcast over a [2, 3] input).

@@ -127,6 +127,15 @@ impl Context {
             .await
             .map_err(|e| Error::Gpu(format!("request_device on `{}`: {e}", info.name)))?;
         log::info!("GPU adapter: {}", describe(&info));
+        let mut limits = limits;
+        // A smaller binding limit than the adapter's, to see how a model runs where bindings
+        // are smaller (ops divide their work, `ops::divide`); never a larger one.
+        if let Some(n) = std::env::var("BEVRT_MAX_BINDING_BYTES")
+            .ok()
+            .and_then(|v| v.trim().parse::<u64>().ok())
+        {
+            limits.max_storage_buffer_binding_size = limits.max_storage_buffer_binding_size.min(n);
+        }
         let health = Arc::new(Health::default());
         {
             let h = health.clone();

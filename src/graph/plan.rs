@@ -11,6 +11,7 @@ use crate::gpu::{Context, Dispatch};
 use crate::graph::ir::*;
 use crate::graph::lower::{int_repr, lower, IntRepr, Step};
 use crate::graph::passes::memory::{self, MemoryPlan};
+use crate::ops::divide;
 use crate::tensor::{DType as GpuDType, GpuTensor};
 
 /// Where a graph output comes from.
@@ -213,9 +214,13 @@ impl Plan {
                 )
             };
             let shapes: Vec<&[usize]> = in_refs.iter().map(|t| t.shape.as_slice()).collect();
+            // A step over the storage-binding limit runs in pieces (`ops::divide`) of the op's
+            // first choice: the autotune times whole steps only.
+            let limit = ctx.limits.max_storage_buffer_binding_size;
+            let fits = in_refs.iter().chain([&&out]).all(|t| t.bytes() <= limit);
             let variants = match tune.as_deref() {
-                Some(_) => st.op.variants(ctx, &shapes).filter(|v| v.1.len() > 1),
-                None => None,
+                Some(_) if fits => st.op.variants(ctx, &shapes).filter(|v| v.1.len() > 1),
+                _ => None,
             };
             let p = match (tune.as_deref_mut(), variants) {
                 (Some(cache), Some((signature, ops))) => {
@@ -256,7 +261,7 @@ impl Plan {
                         prepared.swap_remove(i.map_err(node_err)?)
                     }
                 }
-                _ => st.op.prepare(ctx, &in_refs, &[&out]).map_err(node_err)?,
+                _ => divide::prepare(ctx, st.op.as_ref(), &in_refs, &[&out]).map_err(node_err)?,
             };
             for d in p.dispatches {
                 labels.push(st.label.clone());

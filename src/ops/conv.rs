@@ -39,13 +39,16 @@
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context, Pipeline};
 use crate::ops::conv_gen::{self, ConvVariant};
+use crate::ops::divide::{AxisMap, Division, PartOp};
 use crate::ops::elementwise::Unary;
+use crate::ops::layout::StridedCopy;
 use crate::ops::{
     check_output, dispatch_grid, expect_inputs, non_empty, params_bytes, shapes, Op, Prepared,
     Tensors,
 };
 use crate::shader;
-use crate::tensor::{dims4, DType, GpuTensor, Tensor};
+use crate::tensor::{dims4, numel, DType, GpuTensor, Tensor};
+use std::ops::Range;
 use std::sync::Arc;
 
 /// Where a fused residual add goes relative to the activation.
@@ -366,6 +369,143 @@ crate::wgsl_struct! {
 }
 
 impl Conv2d {
+    /// An input over the storage-binding limit (`ops::divide` leaves it to the conv): its
+    /// channels in pieces that fit, each piece's conv added onto the sum of the pieces before
+    /// it through the residual epilogue (two scratch sums, alternating), the bias with the
+    /// first piece, the activation (and a residual before it) with the first or last as the
+    /// epilogue's order wants. A batch runs image by image.
+    fn prepare_summed(
+        &self,
+        ctx: &Context,
+        inputs: &Tensors,
+        outputs: &Tensors,
+    ) -> Result<Prepared> {
+        let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
+        let [n, c, h, wd] = dims4(&x.shape, "Conv", "x")?;
+        let limit = ctx.limits.max_storage_buffer_binding_size;
+        let align = u64::from(ctx.limits.min_storage_buffer_offset_alignment.max(4));
+        let over = |why: String| {
+            Error::Gpu(format!(
+                "Conv: input {:?} is {} bytes, over the adapter's storage binding limit of \
+                 {limit}, and {why}",
+                x.shape,
+                x.bytes()
+            ))
+        };
+        if self.groups != 1 {
+            return Err(over("a grouped conv reads it in whole groups only".into()));
+        }
+        let residual = self.epilogue.residual.map(|_| inputs[inputs.len() - 1]);
+        if n > 1 {
+            let mut all = Prepared::default();
+            let (xi, yi) = (numel(&x.shape[1..]), numel(&y.shape[1..]));
+            for b in 0..n {
+                if (4 * (b * xi.max(yi)) as u64) % align != 0 {
+                    return Err(over(
+                        "its images do not start on the offset alignment".into(),
+                    ));
+                }
+                let one =
+                    |t: &GpuTensor, per: usize| t.part(b * per, [&[1], &t.shape[1..]].concat());
+                let mut ins = vec![one(x, xi)?, w.clone()];
+                if self.bias {
+                    ins.push(inputs[2].clone());
+                }
+                if let Some(r) = residual {
+                    ins.push(one(r, yi)?);
+                }
+                let refs: Vec<&GpuTensor> = ins.iter().collect();
+                let p = self.prepare(ctx, &refs, &[&one(y, yi)?])?;
+                all.dispatches.extend(p.dispatches);
+                all.keep.extend(p.keep);
+            }
+            return Ok(all);
+        }
+        let plane = (h * wd) as u64 * 4;
+        let mut per = (limit / plane).min(c as u64);
+        while per > 0 && (per * plane) % align != 0 {
+            per -= 1;
+        }
+        if per == 0 {
+            return Err(over(
+                "one channel does not fit a binding on an aligned offset".into(),
+            ));
+        }
+        let per = per as usize;
+        let ws = w.shape.clone();
+        let taps = ws[2] * ws[3];
+        // Constant weights are sliced once here; weights fed at run time (the direct kernel)
+        // are copied out by a dispatch ahead of each piece.
+        let host_w = (self.kernel != Some(ConvKernel::Direct))
+            .then(|| ctx.download(w))
+            .transpose()?;
+        let mut all = Prepared::default();
+        let sums = [ctx.empty(&y.shape, y.dtype)?, ctx.empty(&y.shape, y.dtype)?];
+        all.keep.extend(sums.iter().cloned());
+        let after = self.epilogue.residual == Some(Residual::AfterActivation);
+        for (i, c0) in (0..c).step_by(per).enumerate() {
+            let c1 = (c0 + per).min(c);
+            let (first, last) = (c0 == 0, c1 == c);
+            let wi = ctx.empty(&[ws[0], c1 - c0, ws[2], ws[3]], w.dtype)?;
+            match &host_w {
+                Some(t) => {
+                    let data: Vec<f32> = (0..ws[0])
+                        .flat_map(|o| {
+                            let row = &t.data[(o * c + c0) * taps..(o * c + c1) * taps];
+                            row.iter().copied()
+                        })
+                        .collect();
+                    ctx.write(&wi, &data)?;
+                }
+                None => {
+                    let copy = StridedCopy::Slice {
+                        starts: vec![0, c0 as i64, 0, 0],
+                        steps: vec![1; 4],
+                        out: wi.shape.clone(),
+                    };
+                    let p = copy.prepare(ctx, &[w], &[&wi])?;
+                    all.dispatches.extend(p.dispatches);
+                }
+            }
+            all.keep.push(wi.clone());
+            let mut ins = vec![x.part(c0 * h * wd, vec![1, c1 - c0, h, wd])?, wi];
+            if first && self.bias {
+                ins.push(inputs[2].clone());
+            }
+            // What the piece adds: the sum so far, or (first piece) the op's residual when it
+            // comes before the activation.
+            let add = match (first, residual) {
+                (false, _) => Some(sums[(i + 1) % 2].clone()),
+                (true, Some(r)) if !after => Some(r.clone()),
+                _ => None,
+            };
+            ins.extend(add.iter().cloned());
+            let piece = Conv2d {
+                bias: first && self.bias,
+                epilogue: Epilogue {
+                    activation: self.epilogue.activation.filter(|_| last),
+                    residual: add.as_ref().map(|_| Residual::BeforeActivation),
+                },
+                ..self.clone()
+            };
+            let out = if last && !after {
+                y.clone()
+            } else {
+                sums[i % 2].clone()
+            };
+            let refs: Vec<&GpuTensor> = ins.iter().collect();
+            let p = piece.prepare(ctx, &refs, &[&out])?;
+            all.dispatches.extend(p.dispatches);
+            all.keep.extend(p.keep);
+            if last && after {
+                let (sum, r) = (&sums[i % 2], residual.expect("after => residual"));
+                let p = crate::ops::elementwise::Binary::Add.prepare(ctx, &[sum, r], &[y])?;
+                all.dispatches.extend(p.dispatches);
+            }
+        }
+        Ok(all)
+    }
+
     /// True when the row8 kernel applies: dense, stride 1, dilation 1, input rows of whole
     /// vec4s, and a left pad / kernel width its 16-column row window covers.
     fn row8_fits(&self, x: &[usize], w: &[usize]) -> bool {
@@ -649,6 +789,9 @@ impl Op for Conv2d {
     fn prepare(&self, ctx: &Context, inputs: &Tensors, outputs: &Tensors) -> Result<Prepared> {
         let out = self.output_shapes(&shapes(inputs))?;
         check_output("Conv", outputs, &out[0])?;
+        if inputs[0].bytes() > ctx.limits.max_storage_buffer_binding_size {
+            return self.prepare_summed(ctx, inputs, outputs);
+        }
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let xs = dims4(&x.shape, "Conv", "x")?;
         let ws = dims4(&w.shape, "Conv", "w")?;
@@ -823,6 +966,56 @@ impl Op for Conv2d {
             })
             .collect();
         Some((signature, ops))
+    }
+
+    fn divide(&self, inputs: &[&[usize]]) -> Option<Division> {
+        let (x, w) = (inputs.first()?, inputs.get(1)?);
+        if x.len() != 4 || w.len() != 4 || self.groups == 0 || w[0] % self.groups != 0 {
+            return None;
+        }
+        // Output channels divide in whole groups; a group reads its own input channels.
+        let per_group = w[0] / self.groups;
+        let channels = match self.groups {
+            1 => AxisMap::Full,
+            _ => AxisMap::Scaled {
+                axis: 1,
+                num: x[1],
+                den: w[0],
+            },
+        };
+        use AxisMap::{Follow, Full};
+        let mut maps = vec![
+            vec![Follow(0), channels, Full, Full],
+            vec![Follow(1), Full, Full, Full],
+        ];
+        if self.bias {
+            maps.push(vec![Follow(1)]);
+        }
+        if self.epilogue.residual.is_some() {
+            maps.push((0..4).map(Follow).collect());
+        }
+        let op = self.clone();
+        let part: Option<PartOp> = (self.groups > 1).then(|| {
+            Box::new(move |piece: &[Range<usize>]| {
+                Box::new(Conv2d {
+                    groups: piece[1].len() / per_group,
+                    ..op.clone()
+                }) as Box<dyn Op>
+            }) as PartOp
+        });
+        Some(Division {
+            axis: 1,
+            granule: if self.groups == 1 { 1 } else { per_group },
+            inputs: maps,
+            part,
+            // A dense conv sums its input channels in pieces itself (`prepare_summed`).
+            unbounded: if self.groups == 1 {
+                vec![0]
+            } else {
+                Vec::new()
+            },
+            flat: false,
+        })
     }
 
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {

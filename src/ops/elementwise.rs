@@ -282,6 +282,7 @@ impl Op for Unary {
         )
         .map(Prepared::one)
     }
+    crate::divides_elementwise!();
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
         Ok(vec![Tensor {
@@ -551,6 +552,7 @@ impl Op for Binary {
         )
         .map(Prepared::one)
     }
+    crate::divides_elementwise!();
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (a, b) = (inputs[0], inputs[1]);
         let out = broadcast_shape(&format!("{self:?}"), &a.shape, &b.shape)?;
@@ -1021,6 +1023,7 @@ impl Op for Variadic {
         prepared.keep.extend(temps);
         Ok(prepared)
     }
+    crate::divides_elementwise!();
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let mut acc = inputs[0].clone();
         for b in &inputs[1..] {

@@ -347,6 +347,7 @@ impl Op for FusedElementwise {
         )
         .map(Prepared::one)
     }
+    crate::divides_elementwise!();
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let out = self.output_shapes(&shapes)?.remove(0);

@@ -14,6 +14,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::conv::Epilogue;
+use crate::ops::divide::{AxisMap, Division};
 use crate::ops::elementwise::{broadcast_shape, broadcast_strides};
 use crate::ops::matmul_gen;
 use crate::ops::{check_output, dispatch_grid, non_empty, shapes, Op, Prepared, Tensors};
@@ -202,6 +203,66 @@ impl MatMul {
             c,
             alpha: 1.0,
             beta: 1.0,
+        })
+    }
+}
+
+impl MatMul {
+    /// Rows of the product (and of A, the bias and the residual with them) divide; B is read
+    /// whole by every piece. A 1-D A has no rows to divide.
+    fn division(&self, inputs: &[&[usize]]) -> Option<Division> {
+        let out = self.plan(inputs).ok()?.out;
+        let (a, b) = (inputs[0], inputs[1]);
+        if a.len() < 2 {
+            return None;
+        }
+        let m_axis = out.len() - if b.len() >= 2 { 2 } else { 1 };
+        // Batch axes align to the right of the output's batch axes.
+        let operand = |s: &[usize], whole_from: usize, rows: bool| -> Vec<AxisMap> {
+            (0..s.len())
+                .map(|j| match j {
+                    j if j >= whole_from => AxisMap::Full,
+                    j if rows && j == s.len() - 2 => AxisMap::Follow(m_axis),
+                    j => AxisMap::Follow((m_axis + j).saturating_sub(s.len() - 2)),
+                })
+                .collect()
+        };
+        let mut maps = vec![
+            operand(a, a.len() - 1, true),
+            operand(b, b.len().saturating_sub(2), false),
+        ];
+        let broadcast = Division::broadcast(&inputs[2..], out.len())?;
+        maps.extend(broadcast.inputs);
+        Some(Division {
+            axis: m_axis,
+            granule: 1,
+            inputs: maps,
+            part: None,
+            unbounded: Vec::new(),
+            flat: false,
+        })
+    }
+}
+
+impl Gemm {
+    /// Rows of A (untransposed: a transposed A's rows are not contiguous) and of the output
+    /// divide; B is read whole, C as it broadcasts.
+    fn division(&self, inputs: &[&[usize]]) -> Option<Division> {
+        if self.trans_a || inputs.len() < 2 || inputs[0].len() != 2 {
+            return None;
+        }
+        let mut maps = vec![
+            vec![AxisMap::Follow(0), AxisMap::Full],
+            vec![AxisMap::Full; inputs[1].len()],
+        ];
+        maps.extend(Division::broadcast(&inputs[2..], 2)?.inputs);
+        Some(Division {
+            axis: 0,
+            granule: 1,
+            inputs: maps,
+            part: None,
+            unbounded: Vec::new(),
+            flat: false,
         })
     }
 }
@@ -532,6 +593,9 @@ macro_rules! planned_op {
             fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
                 let plan = self.plan(&shapes(inputs))?;
                 Ok(vec![cpu_plan(&plan, &self.epilogue, inputs)])
+            }
+            fn divide(&self, inputs: &[&[usize]]) -> Option<Division> {
+                self.division(inputs)
             }
         }
     };

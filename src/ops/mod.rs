@@ -25,6 +25,7 @@ mod conv_gen;
 pub mod conv_transpose;
 pub mod cumsum;
 pub mod depth_to_space;
+pub mod divide;
 pub mod einsum;
 pub mod elementwise;
 pub mod fused_elementwise;
@@ -181,6 +182,12 @@ pub trait Op {
     fn variants(&self, _ctx: &Context, _inputs: &[&[usize]]) -> Option<Variants> {
         None
     }
+
+    /// How the op's work divides into pieces of its output, for a tensor over the adapter's
+    /// storage-binding limit ([`divide`]). None (the default): it does not divide.
+    fn divide(&self, _inputs: &[&[usize]]) -> Option<divide::Division> {
+        None
+    }
 }
 
 /// `Op::variants`: (signature, [(variant name, the op forced to it)]).
@@ -196,7 +203,7 @@ pub fn run(ctx: &Context, op: &dyn Op, inputs: &[&GpuTensor]) -> Result<Vec<GpuT
         .map(|(i, s)| ctx.empty(s, op.output_dtype(i)))
         .collect::<Result<Vec<_>>>()?;
     let out_refs: Vec<&GpuTensor> = outputs.iter().collect();
-    let prepared = op.prepare(ctx, inputs, &out_refs)?;
+    let prepared = divide::prepare(ctx, op, inputs, &out_refs)?;
     ctx.run(&prepared.dispatches)?;
     Ok(outputs)
 }

@@ -5,6 +5,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::Context;
+use crate::ops::divide::{AxisMap, Division};
 use crate::ops::layout::strides;
 use crate::ops::softmax::rows_dispatch;
 use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
@@ -151,25 +152,77 @@ impl Reduce {
     }
 }
 
+/// The most values one invocation reduces. llvmpipe (lavapipe) ends every shader invocation's
+/// loops after 65,535 iterations in all, silently (measured: a mean over 2^19 values came out
+/// as the sum of the first 2^18 over 2^19), so longer reductions run in passes; on other GPUs
+/// the passes also spread a long row over more invocations.
+const MAX_REDUCED_PER_PASS: usize = 8192;
+
 impl Reduce {
+    /// A reduction over more than [`MAX_REDUCED_PER_PASS`] values as passes: the merged view
+    /// [outer, len, inner] seen as [outer, a, b, inner] (b the largest divisor of len within
+    /// the bound), reduced over b into [outer, a, inner], then over a (in passes again when a
+    /// is long). Each kind folds its partial results with the kind that composes. None: no
+    /// such view, and the adapter runs the single pass whole (any GPU but llvmpipe).
+    fn prepare_passes(
+        &self,
+        ctx: &Context,
+        (x, y): (&GpuTensor, &GpuTensor),
+        row: Option<(usize, usize, usize)>,
+        shape: &[usize],
+    ) -> Result<Option<Prepared>> {
+        let op = self.kind.onnx_name();
+        let (outer, len, inner) = row.unwrap_or((0, 0, 0));
+        let b = (2..=MAX_REDUCED_PER_PASS).rev().find(|b| len % b == 0);
+        let (Some(b), Some(_)) = (b, row) else {
+            if !ctx.is_cpu() {
+                return Ok(None);
+            }
+            return Err(Error::invalid(
+                op,
+                format!(
+                    "a reduction over {len} values (axes {:?} of {:?}) on llvmpipe, which ends \
+                     shader loops after 65,535 iterations, runs in passes of at most \
+                     {MAX_REDUCED_PER_PASS} values: it needs one reduced run whose length has \
+                     such a divisor",
+                    self.axes, shape
+                ),
+            ));
+        };
+        let a = len / b;
+        let (first, then) = match self.kind {
+            ReduceKind::SumSquare | ReduceKind::L1 => (self.kind, ReduceKind::Sum),
+            ReduceKind::LogSum => (ReduceKind::Sum, ReduceKind::LogSum),
+            // Mean of equal-size means; sqrt of the sum of squared L2s; the rest fold alike.
+            k => (k, k),
+        };
+        let partial = ctx.empty(&[outer, a, inner], x.dtype)?;
+        let pass = |kind, axis| Reduce {
+            kind,
+            axes: vec![axis],
+            keepdims: false,
+        };
+        let x4 = x.reshaped(vec![outer, a, b, inner])?;
+        let mut p = pass(first, 2).prepare(ctx, &[&x4], &[&partial])?;
+        let y2 = y.reshaped(vec![outer, inner])?;
+        let q = pass(then, 1).prepare(ctx, &[&partial], &[&y2])?;
+        p.dispatches.extend(q.dispatches);
+        p.keep.extend(q.keep);
+        p.keep.push(partial);
+        Ok(Some(p))
+    }
+
     /// reduce.wgsl's vec4 entries where the merged view is [outer, len, inner] with len
     /// reduced and whole vec4s along a row (inner == 1) or across rows (inner % 4 == 0).
     fn vec4_dispatch(
         &self,
         ctx: &Context,
-        x: &GpuTensor,
-        y: &GpuTensor,
-        kept: &[usize],
-        red: &[usize],
+        (x, y): (&GpuTensor, &GpuTensor),
+        (outer, len, inner): (usize, usize, usize),
     ) -> Result<Option<Prepared>> {
-        let reduced: Vec<usize> = (0..red.len()).filter(|&k| red[k] > 1).collect();
-        let &[d] = reduced.as_slice() else {
-            return Ok(None);
-        };
         if self.kind == ReduceKind::LogSumExp {
             return Ok(None);
         }
-        let (outer, len, inner) = (numel(&kept[..d]), red[d], numel(&kept[d + 1..]));
         let (entry, layout) = if inner % 4 == 0 {
             ("main_cols4", (outer, len, inner / 4))
         } else if inner == 1 && len % 4 == 0 {
@@ -232,7 +285,23 @@ impl Op for Reduce {
         let x = &inputs[0].shape;
         self.output_shapes(&[x])?;
         let (kept, red, st) = self.merged(x)?;
-        if let Some(d) = self.vec4_dispatch(ctx, inputs[0], outputs[0], &kept, &red)? {
+        // [outer, len, inner] when one run of axes is reduced.
+        let reduced: Vec<usize> = (0..red.len()).filter(|&k| red[k] > 1).collect();
+        let row = match reduced[..] {
+            [d] => Some((numel(&kept[..d]), red[d], numel(&kept[d + 1..]))),
+            _ => None,
+        };
+        let io = (inputs[0], outputs[0]);
+        if numel(&red) > MAX_REDUCED_PER_PASS {
+            if let Some(p) = self.prepare_passes(ctx, io, row, x)? {
+                return Ok(p);
+            }
+        }
+        if let Some(d) = row
+            .map(|r| self.vec4_dispatch(ctx, io, r))
+            .transpose()?
+            .flatten()
+        {
             return Ok(d);
         }
         let mut p = ReduceParams {
@@ -263,6 +332,33 @@ impl Op for Reduce {
             p.n.div_ceil(WG),
         )
         .map(Prepared::one)
+    }
+    /// The kept axes divide (a squeeze-excite mean over a large map: its channels); each piece
+    /// reduces its own rows whole.
+    fn divide(&self, inputs: &[&[usize]]) -> Option<Division> {
+        let x = inputs.first()?;
+        let mut out_axis = 0;
+        let map: Vec<AxisMap> = (0..x.len())
+            .map(|i| match (self.axes.contains(&i), self.keepdims) {
+                (true, true) => {
+                    out_axis += 1;
+                    AxisMap::Full
+                }
+                (true, false) => AxisMap::Full,
+                (false, _) => {
+                    out_axis += 1;
+                    AxisMap::Follow(out_axis - 1)
+                }
+            })
+            .collect();
+        Some(Division {
+            axis: out_axis.checked_sub(1)?,
+            granule: 1,
+            inputs: vec![map],
+            part: None,
+            unbounded: Vec::new(),
+            flat: false,
+        })
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

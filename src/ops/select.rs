@@ -72,6 +72,7 @@ impl Op for Where {
         )
         .map(Prepared::one)
     }
+    crate::divides_elementwise!();
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape.as_slice()).collect();
         let out = Self::out_shape(&shapes)?;
