@@ -3,12 +3,12 @@
 // invocation loads one vec4 of an input row and stores the 2 x 2 vec4s it becomes: one storage
 // load per 16 outputs (on lavapipe a storage access costs the same per lane whatever its width).
 
-#include "Nearest2xParams"
+#include "Double2xParams"
 
 #include "common/grid.wgsl"
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> y: array<vec4<f32>>;
-@group(0) @binding(2) var<uniform> p: Nearest2xParams;
+@group(0) @binding(2) var<uniform> p: Double2xParams;
 
 @compute @workgroup_size(64) fn main(gid: Grid) {
     let i = flat(gid, 64u);

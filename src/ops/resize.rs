@@ -239,8 +239,8 @@ impl Resize {
 }
 
 crate::wgsl_struct! {
-    /// resize_nearest2x's uniform block.
-    pub(crate) struct Nearest2xParams {
+    /// The 2x kernels' uniform block (resize_nearest2x, resize_linear2x).
+    pub(crate) struct Double2xParams {
         /// input vec4s: planes * in_h * in_w / 4
         n4: u32,
         in_h: u32,
@@ -272,6 +272,20 @@ crate::wgsl_struct! {
         extrapolation: f32,
         _p: [u32; 2],
     }
+}
+
+/// Two weighted taps give the same sum: the weight each index gets, taps at zero weight left
+/// out (a clamped edge: the tables' (0, 1) at weights (1, 0) is 0.25 x[0] + 0.75 x[0]).
+fn same_sum(a: &[(i64, f32); 2], b: &[(i64, f32); 2]) -> bool {
+    let per_index = |t: &[(i64, f32); 2]| {
+        let mut m = std::collections::BTreeMap::new();
+        for &(i, w) in t {
+            *m.entry(i).or_insert(0.0f32) += w;
+        }
+        m.retain(|_, w| *w != 0.0);
+        m
+    };
+    per_index(a) == per_index(b)
 }
 
 impl Op for Resize {
@@ -338,27 +352,45 @@ impl Op for Resize {
                     .enumerate()
                     .all(|(c, t)| t.idx[0] == (c / 2) as f32 && t.w[0] == 1.0)
         };
-        if leading_identity && doubles(r - 2) && doubles(r - 1) && x[r - 1] % 4 == 0 {
+        // Bilinear 2x with half-pixel centres: output 2j is 0.25 x[j-1] + 0.75 x[j], 2j + 1
+        // is 0.75 x[j] + 0.25 x[j+1], indices clamped (the same sums as the tables').
+        let bilinear = |k: usize| {
+            let last = x[k] as i64 - 1;
+            counts[k] == 2
+                && self.out_shape[k] == 2 * x[k]
+                && taps[offs[k]..offs[k] + self.out_shape[k]]
+                    .iter()
+                    .enumerate()
+                    .all(|(c, t)| {
+                        let j = (c / 2) as i64;
+                        let want = match c % 2 {
+                            0 => [((j - 1).max(0), 0.25), (j, 0.75)],
+                            _ => [(j, 0.75), ((j + 1).min(last), 0.25)],
+                        };
+                        let have = [(t.idx[0] as i64, t.w[0]), (t.idx[1] as i64, t.w[1])];
+                        same_sum(&have, &want)
+                    })
+        };
+        let kernel = match (
+            doubles(r - 2) && doubles(r - 1),
+            bilinear(r - 2) && bilinear(r - 1),
+        ) {
+            (true, _) => Some((shader!("resize_nearest2x"), "Resize nearest 2x")),
+            (_, true) => Some((shader!("resize_linear2x"), "Resize linear 2x")),
+            _ => None,
+        };
+        if let (true, Some((shader, label)), 0) = (leading_identity, kernel, x[r - 1] % 4) {
             let n4 = (inputs[0].numel() / 4) as u32;
-            let q = Nearest2xParams {
+            let q = Double2xParams {
                 n4,
                 in_h: x[r - 2] as u32,
                 w4: (x[r - 1] / 4) as u32,
                 _p: 0,
             };
-            let pipe = ctx.pipeline(&shader!("resize_nearest2x"), "main", &[])?;
-            let d = dispatch_grid(
-                ctx,
-                "Resize nearest 2x",
-                &pipe,
-                &[inputs[0], outputs[0]],
-                &q,
-                n4.div_ceil(WG),
-            )?;
-            return Ok(Prepared {
-                dispatches: vec![d],
-                keep: vec![],
-            });
+            let pipe = ctx.pipeline(&shader, "main", &[])?;
+            let io = [inputs[0], outputs[0]];
+            let d = dispatch_grid(ctx, label, &pipe, &io, &q, n4.div_ceil(WG))?;
+            return Ok(Prepared::one(d));
         }
         if leading_identity {
             let q = Resize2dParams {
