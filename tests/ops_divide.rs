@@ -13,8 +13,13 @@ use bevrt::internals::gpu::Context;
 use bevrt::internals::ops::conv::{Conv2d, ConvKernel, Epilogue, Residual};
 use bevrt::internals::ops::elementwise::{Binary, Unary};
 use bevrt::internals::ops::fused_elementwise::{FusedElementwise, Operand, Step};
+use bevrt::internals::ops::group_norm::GroupNorm;
+use bevrt::internals::ops::layout::StridedCopy;
 use bevrt::internals::ops::matmul::{Gemm, MatMul};
+use bevrt::internals::ops::norm::{BatchNorm, LayerNorm};
+use bevrt::internals::ops::pool::{Pool, PoolKind};
 use bevrt::internals::ops::reduce::Reduce;
+use bevrt::internals::ops::resize::{CoordMode, NearestMode, Resize, ResizeMode};
 use bevrt::internals::ops::softmax::Softmax;
 use bevrt::internals::ops::{run, Op};
 use bevrt::onnx::proto::*;
@@ -184,6 +189,115 @@ fn convs_divide_over_output_channels_and_groups() {
 }
 
 #[test]
+fn row_ops_norms_pools_and_resizes_divide() {
+    let ctx = limited(8 * 1024, 32);
+    let mut rng = Rng::new(18);
+    let x = rng.tensor(&[2, 8, 16, 24]);
+    let c = |rng: &mut Rng| rng.tensor(&[8]);
+    // Rows: the axes before the normalised one divide.
+    check(
+        &ctx,
+        "Softmax last axis",
+        &Softmax::new(-1),
+        std::slice::from_ref(&x),
+        1e-6,
+    );
+    check(
+        &ctx,
+        "Softmax axis 2",
+        &Softmax::new(2),
+        std::slice::from_ref(&x),
+        1e-6,
+    );
+    let ln = LayerNorm {
+        axis: -2,
+        epsilon: 1e-5,
+    };
+    let (scale, bias) = (rng.tensor(&[16, 24]), rng.tensor(&[16, 24]));
+    check(&ctx, "LayerNorm", &ln, &[x.clone(), scale, bias], 1e-5);
+    // Channels: per-channel parameters follow them; groups divide whole.
+    let mut var = c(&mut rng);
+    var.data.iter_mut().for_each(|v| *v = v.abs() + 0.1);
+    let bn_inputs = [x.clone(), c(&mut rng), c(&mut rng), c(&mut rng), var];
+    check(
+        &ctx,
+        "BatchNorm",
+        &BatchNorm { epsilon: 1e-5 },
+        &bn_inputs,
+        1e-5,
+    );
+    let inorm = GroupNorm::instance(1e-5);
+    check(
+        &ctx,
+        "InstanceNorm",
+        &inorm,
+        &[x.clone(), c(&mut rng), c(&mut rng)],
+        1e-5,
+    );
+    for (groups, per_group) in [(4, false), (2, true)] {
+        let gn = GroupNorm {
+            groups: Some(groups),
+            epsilon: 1e-5,
+            per_group,
+        };
+        let p = if per_group { groups } else { 8 };
+        let inputs = [x.clone(), rng.tensor(&[p]), rng.tensor(&[p])];
+        check(
+            &ctx,
+            &format!("GroupNorm {groups} per group {per_group}"),
+            &gn,
+            &inputs,
+            1e-5,
+        );
+    }
+    let pool = |kind| Pool {
+        kind,
+        kernel: vec![3, 3],
+        strides: vec![2, 2],
+        pads: vec![1, 1, 1, 1],
+        dilations: vec![1, 1],
+        out_spatial: vec![8, 12],
+    };
+    check(
+        &ctx,
+        "MaxPool",
+        &pool(PoolKind::Max),
+        std::slice::from_ref(&x),
+        0.0,
+    );
+    let avg = pool(PoolKind::Average {
+        count_include_pad: false,
+    });
+    check(&ctx, "AveragePool", &avg, std::slice::from_ref(&x), 1e-6);
+    // Planes: each piece the same resize of fewer of them (the 2x paths and the plane kernel).
+    for (mode, coord, k) in [
+        (ResizeMode::Nearest, CoordMode::Asymmetric, 2),
+        (ResizeMode::Linear, CoordMode::HalfPixel, 2),
+        (ResizeMode::Linear, CoordMode::AlignCorners, 3),
+    ] {
+        let small = rng.tensor(&[2, 8, 8, 12]);
+        let op = Resize {
+            mode,
+            coord,
+            nearest: NearestMode::Floor,
+            scales: vec![1.0, 1.0, k as f32, k as f32],
+            roi: vec![],
+            extrapolation_value: 0.0,
+            cubic_coeff_a: -0.75,
+            exclude_outside: false,
+            out_shape: vec![2, 8, 8 * k, 12 * k],
+        };
+        check(
+            &ctx,
+            &format!("Resize {mode:?} {coord:?} x{k}"),
+            &op,
+            &[small],
+            1e-6,
+        );
+    }
+}
+
+#[test]
 fn matmuls_divide_over_rows() {
     let ctx = limited(8 * 1024, 64);
     let mut rng = Rng::new(13);
@@ -223,12 +337,22 @@ fn ops_that_cannot_divide_are_named_errors() {
     let ctx = limited(4096, 64);
     let mut rng = Rng::new(14);
     let x = ctx.upload(&rng.tensor(&[4, 2048])).unwrap();
+    let transpose = StridedCopy::Transpose { perm: vec![1, 0] };
+    let e = run(&ctx, &transpose, &[&x])
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(
+        e.contains("Transpose") && e.contains("cannot split its work") && e.contains("4096"),
+        "{e}"
+    );
+    // Softmax divides its rows, but one row of 2048 values is over the limit by itself.
     let e = run(&ctx, &Softmax::new(-1), &[&x])
         .err()
         .expect("must fail")
         .to_string();
     assert!(
-        e.contains("Softmax") && e.contains("cannot split its work") && e.contains("4096"),
+        e.contains("Softmax") && e.contains("no division of its work fits"),
         "{e}"
     );
     // A B operand alone over the limit: no division of the rows helps.

@@ -49,6 +49,31 @@ pub struct Division {
 pub type PartOp = Box<dyn Fn(&[Range<usize>]) -> Box<dyn Op>>;
 
 impl Division {
+    /// Output axes before `upto` divide, input 0 (the output's shape) following them and read
+    /// whole from there; every other input (scale, bias) read whole. The row ops: Softmax and
+    /// LayerNorm over their axis, the pools over N and C.
+    pub fn leading(inputs: &[&[usize]], upto: usize) -> Option<Division> {
+        let x = inputs.first()?;
+        let mut maps = vec![(0..x.len())
+            .map(|j| {
+                if j < upto {
+                    AxisMap::Follow(j)
+                } else {
+                    AxisMap::Full
+                }
+            })
+            .collect::<Vec<_>>()];
+        maps.extend(inputs[1..].iter().map(|s| vec![AxisMap::Full; s.len()]));
+        Some(Division {
+            axis: upto.checked_sub(1)?,
+            granule: 1,
+            inputs: maps,
+            part: None,
+            unbounded: Vec::new(),
+            flat: false,
+        })
+    }
+
     /// An elementwise op's division: its inputs broadcast to its output; flat when each input
     /// is the output's shape or a single value.
     pub fn elementwise(op: &dyn Op, inputs: &[&[usize]]) -> Option<Division> {

@@ -5,8 +5,11 @@
 //! row statistics (one workgroup per (n, group)) into a scratch buffer, then the
 //! elementwise normalisation.
 
+use std::ops::Range;
+
 use crate::error::{Error, Result};
 use crate::gpu::{grid, Context};
+use crate::ops::divide::{AxisMap, Division, PartOp};
 use crate::ops::elementwise::vec4_run;
 use crate::ops::norm::nc_input;
 use crate::ops::{expect_inputs, params_bytes, shapes, Op, Prepared, Tensors};
@@ -153,6 +156,33 @@ impl Op for GroupNorm {
             dispatches: vec![s, a],
             keep: vec![stats],
         })
+    }
+    /// Batch and whole groups of channels divide, each piece a GroupNorm of its own groups;
+    /// the scale and bias follow the channels (or the groups).
+    fn divide(&self, inputs: &[&[usize]]) -> Option<Division> {
+        let d = self.dims(inputs).ok()?;
+        let per = d.c / d.groups;
+        let mut div = Division::leading(&inputs[..1], 2)?;
+        let param = match self.per_group {
+            true => AxisMap::Scaled {
+                axis: 1,
+                num: 1,
+                den: per,
+            },
+            false => AxisMap::Follow(1),
+        };
+        div.inputs.extend([vec![param], vec![param]]);
+        div.granule = per;
+        let op = *self;
+        div.part = self.groups.map(|_| {
+            Box::new(move |piece: &[Range<usize>]| {
+                Box::new(GroupNorm {
+                    groups: Some(piece[1].len() / per),
+                    ..op
+                }) as Box<dyn Op>
+            }) as PartOp
+        });
+        Some(div)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let d = self.dims(&shapes(inputs))?;

@@ -5,6 +5,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::Context;
+use crate::ops::divide::{AxisMap, Division};
 use crate::ops::softmax::normalize_axis;
 use crate::ops::{
     dispatch_grid, expect_inputs, fits_u32, non_empty, shapes, Op, Prepared, Tensors,
@@ -173,6 +174,10 @@ impl Op for LayerNorm {
             self.epsilon,
         )
     }
+    fn divide(&self, inputs: &[&[usize]]) -> Option<Division> {
+        let a = normalize_axis("LayerNormalization", self.axis, inputs.first()?.len()).ok()?;
+        Division::leading(inputs, a)
+    }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         self.output_shapes(&shapes(inputs))?;
         let bias = inputs.get(2).map(|b| b.data.as_slice());
@@ -294,6 +299,13 @@ impl Op for BatchNorm {
             total.div_ceil(BN_WG),
         )
         .map(Prepared::one)
+    }
+    /// Batch and channels divide; the per-channel parameters follow the channels.
+    fn divide(&self, inputs: &[&[usize]]) -> Option<Division> {
+        let mut d = Division::leading(&inputs[..1], 2)?;
+        d.inputs
+            .extend(inputs[1..].iter().map(|_| vec![AxisMap::Follow(1)]));
+        Some(d)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         self.output_shapes(&shapes(inputs))?;

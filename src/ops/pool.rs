@@ -139,6 +139,9 @@ impl Op for Pool {
         let (x, y) = (inputs[0], outputs[0]);
         dispatch_grid(ctx, self.name(), &pipe, &[x, y], &p, n.div_ceil(WG)).map(Prepared::one)
     }
+    fn divide(&self, inputs: &[&[usize]]) -> Option<crate::ops::divide::Division> {
+        crate::ops::divide::Division::leading(inputs, 2)
+    }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
         let d = self.dims(&x.shape)?;

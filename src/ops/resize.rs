@@ -2,8 +2,11 @@
 //! coordinate transformation mode. The per-dim coordinate mapping is computed once here
 //! (`taps`) and shared by the shader and the CPU twin.
 
+use std::ops::Range;
+
 use crate::error::{Error, Result};
 use crate::gpu::Context;
+use crate::ops::divide::Division;
 use crate::ops::layout::strides;
 use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
@@ -416,6 +419,31 @@ impl Op for Resize {
         let bufs = [inputs[0], &idx_t, &wts_t, outputs[0]];
         let d = dispatch_grid(ctx, "Resize", &pipe, &bufs, &p, p.n.div_ceil(WG))?;
         Ok(Prepared::keeping(d, vec![idx_t, wts_t]))
+    }
+    /// Where only the trailing two dims are resized (NCHW images), batch and channels divide:
+    /// each piece the same resize of fewer planes.
+    fn divide(&self, inputs: &[&[usize]]) -> Option<Division> {
+        let x = inputs.first()?;
+        let r = x.len();
+        if r < 3
+            || (0..r - 2).any(|k| self.out_shape[k] != x[k])
+            || self.coord == CoordMode::TfCropAndResize
+        {
+            return None;
+        }
+        let mut div = Division::leading(inputs, r - 2)?;
+        let op = self.clone();
+        div.part = Some(Box::new(move |piece: &[Range<usize>]| {
+            let mut out_shape = op.out_shape.clone();
+            for (k, p) in piece.iter().enumerate().take(r - 2) {
+                out_shape[k] = p.len();
+            }
+            Box::new(Resize {
+                out_shape,
+                ..op.clone()
+            }) as Box<dyn Op>
+        }));
+        Some(div)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];

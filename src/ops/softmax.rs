@@ -6,6 +6,7 @@ use crate::error::{Error, Result};
 use std::sync::Arc;
 
 use crate::gpu::{Context, Pipeline};
+use crate::ops::divide::Division;
 use crate::ops::{dispatch_grid, expect_inputs, fits_u32, non_empty, Op, Prepared, Tensors};
 use crate::shader;
 use crate::tensor::{numel, GpuTensor, Tensor};
@@ -159,6 +160,10 @@ impl Op for Softmax {
         check_row_steps(ctx, self.op_name(), len, steps)?;
         let p = ctx.pipeline(&shader!("softmax"), entry, &consts)?;
         rows_dispatch(ctx, self.op_name(), &p, [inputs[0], outputs[0]], layout)
+    }
+    fn divide(&self, inputs: &[&[usize]]) -> Option<Division> {
+        let a = normalize_axis(self.op_name(), self.axis, inputs.first()?.len()).ok()?;
+        Division::leading(inputs, a)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
