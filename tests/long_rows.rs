@@ -1,8 +1,10 @@
 //! Rows longer than llvmpipe's shader loop budget (65,535 iterations per invocation, then the
 //! loops end silently): reductions run in passes and give the CPU twin's values at every kind;
-//! Softmax and LayerNorm rows within the bound are right, and longer ones are refused by name
-//! on llvmpipe instead of coming out wrong.
+//! Softmax and LayerNorm rows within the bound are right, and longer ones (and the other row
+//! kernels': ArgMax, CumSum) are refused by name on llvmpipe instead of coming out wrong.
 mod common;
+use bevrt::internals::ops::argmax::ArgMax;
+use bevrt::internals::ops::cumsum::CumSum;
 use bevrt::internals::ops::norm::LayerNorm;
 use bevrt::internals::ops::reduce::{Reduce, ReduceKind};
 use bevrt::internals::ops::softmax::Softmax;
@@ -84,6 +86,26 @@ fn long_softmax_and_layernorm_rows_are_right_or_refused() {
         // 32,771 values, no whole vec4s: the generic kernels' loops would run out.
         let x = rng.tensor(&[2, 32771]);
         let e = gpu_cpu(&Softmax::new(-1), std::slice::from_ref(&x)).expect_err("refused");
+        // The other row kernels over a row of 40,000: refused by name too.
+        let long = rng.tensor(&[1, 40000]);
+        let argmax = ArgMax {
+            axis: 1,
+            keepdims: true,
+            select_last_index: false,
+            min: false,
+        };
+        let cumsum = CumSum {
+            axis: 1,
+            exclusive: false,
+            reverse: false,
+        };
+        for (name, op) in [("ArgMax", &argmax as &dyn Op), ("CumSum", &cumsum)] {
+            let e = gpu_cpu(op, std::slice::from_ref(&long)).expect_err("refused");
+            assert!(
+                e.to_string().contains(name) && e.to_string().contains("llvmpipe"),
+                "{e}"
+            );
+        }
         assert!(
             e.to_string().contains("Softmax") && e.to_string().contains("llvmpipe"),
             "{e}"

@@ -64,7 +64,8 @@ pub(crate) fn row_input(op: &str, inputs: &[&[usize]], axis: i64) -> Result<usiz
 const LLVMPIPE_ROW_STEPS: usize = 16384;
 
 /// Refuses, on llvmpipe, a row kernel that would loop `steps` times over each row (the row's
-/// length, or its vec4s).
+/// length, or its vec4s): Softmax, LayerNorm, GroupNorm's statistics, LpNormalization,
+/// ArgMax, TopK, CumSum. (Reduce runs in passes instead, `reduce::MAX_REDUCED_PER_PASS`.)
 pub(crate) fn check_row_steps(ctx: &Context, op: &str, len: usize, steps: usize) -> Result<()> {
     if ctx.is_cpu() && steps > LLVMPIPE_ROW_STEPS {
         return Err(Error::invalid(

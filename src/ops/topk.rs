@@ -115,6 +115,8 @@ impl Op for TopK {
             return Ok(Prepared::default());
         }
         let (outer, len, inner) = split_at_axis(x, self.axis);
+        // Each element is ranked against its whole row.
+        crate::ops::softmax::check_row_steps(ctx, "TopK", len, len)?;
         let n = (outer * len * inner) as u32;
         let p = TopKParams {
             n,
