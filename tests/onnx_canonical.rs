@@ -195,6 +195,35 @@ fn layout_chains_collapse_and_identities_vanish() {
     assert_eq!(got.data, want);
 }
 
+#[test]
+fn a_resize_to_its_own_size_vanishes_unless_its_scale_moves_the_grid() {
+    let xt = Rng::new(4).tensor(&[1, 3, 4, 6]);
+    // sizes = the input's (SegFormer's decoder at its own 1/4 level), half_pixel bilinear:
+    // nothing runs, the output is the input.
+    let mut g = G::default();
+    let x = g.input("x", &[1, 3, 4, 6]);
+    let sizes = g.ints(&[1, 3, 4, 6], false);
+    let attrs = || {
+        vec![
+            str_attr("mode", "linear"),
+            str_attr("coordinate_transformation_mode", "half_pixel"),
+        ]
+    };
+    let y = g.op("Resize", &[&x, "", "", &sizes], attrs());
+    let (got, ops) = run("resize same size", &g, &y, std::slice::from_ref(&xt));
+    assert_eq!(count(&ops, "Resize"), 0, "{ops:?}");
+    assert_eq!(got.data, xt.data);
+    // scales 1.2 on H (4 x 1.2 = 4.8 -> 4 rows): the same size, but the grid moves.
+    let mut g = G::default();
+    let x = g.input("x", &[1, 3, 4, 6]);
+    let scales = g.floats(&[4], vec![1.0, 1.0, 1.2, 1.0]);
+    let y = g.op("Resize", &[&x, "", &scales], attrs());
+    let (got, ops) = run("resize scale 1.2", &g, &y, std::slice::from_ref(&xt));
+    assert_eq!(count(&ops, "Resize"), 1, "{ops:?}");
+    assert_eq!(got.shape, vec![1, 3, 4, 6]);
+    assert_ne!(got.data, xt.data);
+}
+
 /// softmax(q k^T scale + bias) v per lead index l (f64), q [L, T, d], k, v [L, TK, d], bias
 /// [L, T, TK] or empty.
 fn attention_ref(

@@ -1,6 +1,6 @@
-//! Resize kernels against the CPU twin: the nearest and bilinear 2x fast paths
-//! (resize_nearest2x.wgsl, resize_linear2x.wgsl) where they apply, and the shapes / modes next
-//! to them that must take the general kernels.
+//! Resize kernels against the CPU twin: the nearest 2x and bilinear 2x / 4x / 8x fast paths
+//! (resize_nearest2x.wgsl, resize_linear_up.wgsl) where they apply, and the shapes / modes
+//! next to them that must take the general kernels.
 mod common;
 use bevrt::internals::ops::resize::Resize;
 use bevrt::internals::ops::resize::{CoordMode, NearestMode, ResizeMode};
@@ -97,16 +97,21 @@ fn bilinear_upscales_match_cpu_twin_and_reference() {
         CoordMode::PytorchHalfPixel,
         CoordMode::AlignCorners,
     );
-    for (x, coord, fast) in [
-        // the 2x path: half-pixel centres, whole vec4 rows (one vec4, one row: both clamps)
-        (vec![1, 16, 32, 64], half, true),
-        (vec![2, 3, 5, 8], torch, true),
-        (vec![1, 2, 1, 4], half, true),
-        // not: align_corners weights, a width not of whole vec4s
-        (vec![1, 3, 6, 8], corners, false),
-        (vec![1, 3, 6, 10], half, false),
+    for (x, s, coord, fast) in [
+        // the fast path: half-pixel centres, whole vec4 rows (one vec4, one row: both clamps),
+        // by 2, 4 and 8
+        (vec![1, 16, 32, 64], 2, half, true),
+        (vec![2, 3, 5, 8], 2, torch, true),
+        (vec![1, 2, 1, 4], 2, half, true),
+        (vec![1, 4, 8, 16], 4, half, true),
+        (vec![1, 2, 3, 4], 4, torch, true),
+        (vec![1, 4, 4, 8], 8, half, true),
+        // not: align_corners weights, a width not of whole vec4s, a factor of 3
+        (vec![1, 3, 6, 8], 2, corners, false),
+        (vec![1, 3, 6, 10], 2, half, false),
+        (vec![1, 3, 6, 8], 3, half, false),
     ] {
-        let out = vec![x[0], x[1], 2 * x[2], 2 * x[3]];
+        let out = vec![x[0], x[1], s * x[2], s * x[3]];
         let op = Resize {
             mode: ResizeMode::Linear,
             ..resize(&x, &out, coord, NearestMode::Floor)
@@ -117,8 +122,8 @@ fn bilinear_upscales_match_cpu_twin_and_reference() {
         let y = ctx.empty(&out, bevrt::DType::F32).unwrap();
         let p = op.prepare(&ctx, &[&g], &[&y]).unwrap();
         let labels: Vec<&str> = p.dispatches.iter().map(|d| d.label.as_str()).collect();
-        let case = format!("linear {x:?} {coord:?}");
-        assert_eq!(labels == ["Resize linear 2x"], fast, "{case}: {labels:?}");
+        let case = format!("linear {x:?} x{s} {coord:?}");
+        assert_eq!(labels == ["Resize linear up"], fast, "{case}: {labels:?}");
         ctx.run(&p.dispatches).unwrap();
         let got = ctx.download(&y).unwrap();
         assert_close(&case, &got.data, &want.data, 1e-6);

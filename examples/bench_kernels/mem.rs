@@ -150,11 +150,11 @@ fn split(x: &[usize], axis: usize, parts: usize) -> Seq {
     }
 }
 
-fn resize(mode: ResizeMode, x: &[usize]) -> Resize {
+fn resize(mode: ResizeMode, x: &[usize], factor: usize) -> Resize {
     let mut out = x.to_vec();
     let r = out.len();
-    out[r - 2] *= 2;
-    out[r - 1] *= 2;
+    out[r - 2] *= factor;
+    out[r - 1] *= factor;
     Resize {
         mode,
         coord: if mode == ResizeMode::Nearest {
@@ -354,13 +354,24 @@ fn mem_cases() -> Vec<MemCase> {
         ),
         case(
             "resize nearest 2x [1, 64, 64, 128]",
-            resize(ResizeMode::Nearest, &[1, 64, 64, 128]),
+            resize(ResizeMode::Nearest, &[1, 64, 64, 128], 2),
             &[&[1, 64, 64, 128]],
         ),
         case(
             "resize linear 2x [1, 64, 64, 128]",
-            resize(ResizeMode::Linear, &[1, 64, 64, 128]),
+            resize(ResizeMode::Linear, &[1, 64, 64, 128], 2),
             &[&[1, 64, 64, 128]],
+        ),
+        // SegFormer-B0's decoder at 256x512: its 1/16 and 1/32 maps up to 1/4.
+        case(
+            "resize linear 4x [1, 256, 16, 32]",
+            resize(ResizeMode::Linear, &[1, 256, 16, 32], 4),
+            &[&[1, 256, 16, 32]],
+        ),
+        case(
+            "resize linear 8x [1, 256, 8, 16]",
+            resize(ResizeMode::Linear, &[1, 256, 8, 16], 8),
+            &[&[1, 256, 8, 16]],
         ),
     ]
 }

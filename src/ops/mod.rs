@@ -422,7 +422,7 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("resize"),
         crate::shader!("resize2d"),
         crate::shader!("resize_nearest2x"),
-        crate::shader!("resize_linear2x"),
+        crate::shader!("resize_linear_up"),
         crate::shader!("row_stats"),
         crate::shader!("scatter"),
         crate::shader!("softmax"),

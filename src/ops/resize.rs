@@ -242,7 +242,7 @@ impl Resize {
 }
 
 crate::wgsl_struct! {
-    /// The 2x kernels' uniform block (resize_nearest2x, resize_linear2x).
+    /// The upscaling kernels' uniform block (resize_nearest2x, resize_linear_up).
     pub(crate) struct Double2xParams {
         /// input vec4s: planes * in_h * in_w / 4
         n4: u32,
@@ -355,34 +355,40 @@ impl Op for Resize {
                     .enumerate()
                     .all(|(c, t)| t.idx[0] == (c / 2) as f32 && t.w[0] == 1.0)
         };
-        // Bilinear 2x with half-pixel centres: output 2j is 0.25 x[j-1] + 0.75 x[j], 2j + 1
-        // is 0.75 x[j] + 0.25 x[j+1], indices clamped (the same sums as the tables').
-        let bilinear = |k: usize| {
+        // Bilinear upscale by S in {2, 4, 8} with half-pixel centres: output S j + r is
+        // (-f) x[j-1] + (1+f) x[j] for f = (r + 0.5) / S - 0.5 < 0, else (1-f) x[j] + f x[j+1],
+        // indices clamped (the same sums as the tables', exactly: f is a dyadic fraction).
+        let bilinear = |k: usize, s: usize| {
             let last = x[k] as i64 - 1;
             counts[k] == 2
-                && self.out_shape[k] == 2 * x[k]
+                && self.out_shape[k] == s * x[k]
                 && taps[offs[k]..offs[k] + self.out_shape[k]]
                     .iter()
                     .enumerate()
                     .all(|(c, t)| {
-                        let j = (c / 2) as i64;
-                        let want = match c % 2 {
-                            0 => [((j - 1).max(0), 0.25), (j, 0.75)],
-                            _ => [(j, 0.75), ((j + 1).min(last), 0.25)],
+                        let j = (c / s) as i64;
+                        let f = ((c % s) as f32 + 0.5) / s as f32 - 0.5;
+                        let want = match f < 0.0 {
+                            true => [((j - 1).max(0), -f), (j, 1.0 + f)],
+                            false => [(j, 1.0 - f), ((j + 1).min(last), f)],
                         };
                         let have = [(t.idx[0] as i64, t.w[0]), (t.idx[1] as i64, t.w[1])];
                         same_sum(&have, &want)
                     })
         };
-        let kernel = match (
-            doubles(r - 2) && doubles(r - 1),
-            bilinear(r - 2) && bilinear(r - 1),
-        ) {
-            (true, _) => Some((shader!("resize_nearest2x"), "Resize nearest 2x")),
-            (_, true) => Some((shader!("resize_linear2x"), "Resize linear 2x")),
+        let factor = [2, 4, 8]
+            .into_iter()
+            .find(|&s| bilinear(r - 2, s) && bilinear(r - 1, s));
+        let kernel = match (doubles(r - 2) && doubles(r - 1), factor) {
+            (true, _) => Some((shader!("resize_nearest2x"), vec![], "Resize nearest 2x")),
+            (_, Some(s)) => Some((
+                shader!("resize_linear_up"),
+                vec![("S", s as f64)],
+                "Resize linear up",
+            )),
             _ => None,
         };
-        if let (true, Some((shader, label)), 0) = (leading_identity, kernel, x[r - 1] % 4) {
+        if let (true, Some((shader, consts, label)), 0) = (leading_identity, kernel, x[r - 1] % 4) {
             let n4 = (inputs[0].numel() / 4) as u32;
             let q = Double2xParams {
                 n4,
@@ -390,7 +396,7 @@ impl Op for Resize {
                 w4: (x[r - 1] / 4) as u32,
                 _p: 0,
             };
-            let pipe = ctx.pipeline(&shader, "main", &[])?;
+            let pipe = ctx.pipeline(&shader, "main", &consts)?;
             let io = [inputs[0], outputs[0]];
             let d = dispatch_grid(ctx, label, &pipe, &io, &q, n4.div_ceil(WG))?;
             return Ok(Prepared::one(d));

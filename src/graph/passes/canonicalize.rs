@@ -9,12 +9,14 @@
 //!   end up as one scale on the scores;
 //! - chains of view ops collapse into one Reshape, Transpose -> Transpose into one Transpose;
 //!   a Transpose that only moves size-1 axes becomes a Reshape (a view, no copy);
-//! - identity ops (Transpose by the identity, all-zero Pad, full Slice) become Identity views.
+//! - identity ops (Transpose by the identity, all-zero Pad, full Slice, Resize to the same
+//!   size) become Identity views.
 
 use crate::graph::ir::*;
 use crate::graph::rewrite::{self, Rewriter, Rule};
 use crate::ops::layout::{GatherNode, Slice, TransposeNode};
 use crate::ops::pad::{PadMode, PadNode};
+use crate::ops::resize::CoordMode;
 use crate::ops::view::View;
 
 /// How often each rule fired.
@@ -298,7 +300,8 @@ fn transpose_chain(rw: &mut Rewriter, root: usize) -> bool {
     true
 }
 
-/// Transpose by the identity, an all-zero constant Pad, a Slice of everything -> Identity.
+/// Transpose by the identity, an all-zero constant Pad, a Slice of everything, a Resize to its
+/// own size -> Identity.
 fn identity(rw: &mut Rewriter, root: usize) -> bool {
     let n = rw.node(root);
     let xs = rw.shape(n.input(0).unwrap_or(0));
@@ -318,6 +321,11 @@ fn identity(rw: &mut Rewriter, root: usize) -> bool {
             starts.iter().all(|&s| s == 0)
                 && steps.iter().all(|&s| s == 1)
                 && ends.iter().zip(xs).all(|(&e, &d)| e == d as i64)
+        }
+        // To its own size at scale 1, every mode reads each input element at its own place
+        // (SegFormer's decoder "upsamples" its 1/4 map to 1/4); tf_crop_and_resize crops.
+        Op::Resize(r) => {
+            r.coord != CoordMode::TfCropAndResize && r.scales.iter().all(|&s| s == 1.0)
         }
         _ => false,
     };
