@@ -8,8 +8,9 @@ mod onnx_common;
 
 use std::collections::HashMap;
 
+use bevrt::internals::graph::ir::Op;
 use bevrt::onnx::proto::*;
-use bevrt::session::{Session, SessionOptions};
+use bevrt::session::{optimize, Session, SessionOptions};
 use bevrt::Tensor;
 use common::Rng;
 use onnx_common::{int_attr, ints_attr};
@@ -527,5 +528,222 @@ fn grid_sample_on_a_constant_grid_becomes_a_table_warp() {
                     .unwrap_or_else(|e| panic!("{case} vs CPU twin: {e}"));
             }
         }
+    }
+}
+
+/// Direct f64 convolution (any rank of spatial dims here: 1-D or 2-D as [H, W] with H = 1),
+/// explicit pads [top, left, bottom, right], the reference for the dead-tap rule.
+#[allow(clippy::too_many_arguments)]
+fn conv_ref(
+    x: &Tensor,
+    w: &Tensor,
+    b: &[f32],
+    group: usize,
+    [sh, sw]: [usize; 2],
+    [dh, dw]: [usize; 2],
+    [pt, pl, pb, pr]: [usize; 4],
+) -> (Vec<usize>, Vec<f32>) {
+    let (n, cin, h, wd) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
+    let (cout, cg, kh, kw) = (w.shape[0], w.shape[1], w.shape[2], w.shape[3]);
+    let oh = (h + pt + pb - (kh - 1) * dh - 1) / sh + 1;
+    let ow = (wd + pl + pr - (kw - 1) * dw - 1) / sw + 1;
+    let mut y = Vec::with_capacity(n * cout * oh * ow);
+    for bi in 0..n {
+        for co in 0..cout {
+            let ci0 = co / (cout / group) * cg;
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let mut acc = b[co] as f64;
+                    for ci in 0..cg {
+                        for ky in 0..kh {
+                            for kx in 0..kw {
+                                let iy = (oy * sh + ky * dh) as i64 - pt as i64;
+                                let ix = (ox * sw + kx * dw) as i64 - pl as i64;
+                                if iy < 0 || ix < 0 || iy >= h as i64 || ix >= wd as i64 {
+                                    continue;
+                                }
+                                let xv = x.data
+                                    [((bi * cin + ci0 + ci) * h + iy as usize) * wd + ix as usize];
+                                let wv = w.data[((co * cg + ci) * kh + ky) * kw + kx];
+                                acc += xv as f64 * wv as f64;
+                            }
+                        }
+                    }
+                    y.push(acc as f32);
+                }
+            }
+        }
+    }
+    (vec![n, cout, oh, ow], y)
+}
+
+/// Convs whose off-centre taps read only padding (ASPP's dilated 3x3 convs on small maps) lose
+/// those kernel rows / columns: 2-D and 1-D, grouped, strided, asymmetric pads, auto_pad. Each
+/// case: how many convs the rule trimmed, and the output against a direct f64 convolution and
+/// the unfused session (the original dilated conv on the GPU).
+#[test]
+fn conv_taps_that_read_only_padding_are_dropped() {
+    struct Case {
+        name: &'static str,
+        x: &'static [usize],
+        w: &'static [usize],
+        group: usize,
+        strides: [usize; 2],
+        dilations: [usize; 2],
+        pads: [usize; 4],
+        auto_pad: Option<&'static str>,
+        trimmed: usize,
+        /// The kernel's spatial shape after the passes.
+        kernel: &'static [usize],
+    }
+    const BASE: Case = Case {
+        name: "",
+        x: &[],
+        w: &[],
+        group: 1,
+        strides: [1, 1],
+        dilations: [1, 1],
+        pads: [0; 4],
+        auto_pad: None,
+        trimmed: 1,
+        kernel: &[1, 1],
+    };
+    let cases = [
+        // every off-centre tap in the padding: a 1x1 conv, pads 0
+        Case {
+            name: "aspp 3x3 dilation 12 on 6x6",
+            x: &[1, 5, 6, 6],
+            w: &[4, 5, 3, 3],
+            dilations: [12, 12],
+            pads: [12; 4],
+            ..BASE
+        },
+        // rows: 5 taps of dilation 2 on 3 rows, the outer two dead -> 3 taps, pads 2; columns
+        // all live
+        Case {
+            name: "5x3 rows partly dead",
+            x: &[2, 3, 3, 7],
+            w: &[2, 3, 5, 3],
+            dilations: [2, 1],
+            pads: [4, 1, 4, 1],
+            kernel: &[3, 3],
+            ..BASE
+        },
+        // stride 2, one-sided pads: the first row and the last column of taps dead
+        Case {
+            name: "strided, asymmetric pads",
+            x: &[1, 2, 5, 5],
+            w: &[3, 2, 3, 3],
+            strides: [2, 2],
+            dilations: [4, 4],
+            pads: [4, 0, 0, 4],
+            kernel: &[2, 2],
+            ..BASE
+        },
+        Case {
+            name: "depthwise dilation 3 on 3x3",
+            x: &[1, 4, 3, 3],
+            w: &[4, 1, 3, 3],
+            group: 4,
+            dilations: [3, 3],
+            pads: [3; 4],
+            ..BASE
+        },
+        Case {
+            name: "SAME_UPPER dilation 6 on 4x4",
+            x: &[1, 2, 4, 4],
+            w: &[3, 2, 3, 3],
+            dilations: [6, 6],
+            pads: [6; 4],
+            auto_pad: Some("SAME_UPPER"),
+            ..BASE
+        },
+        Case {
+            name: "1-D dilation 5 on 4",
+            x: &[1, 2, 4],
+            w: &[3, 2, 3],
+            dilations: [1, 5],
+            pads: [0, 5, 0, 5],
+            kernel: &[1],
+            ..BASE
+        },
+        // every tap reads the input somewhere: left alone
+        Case {
+            name: "3x3 pad 1",
+            x: &[1, 3, 4, 4],
+            w: &[2, 3, 3, 3],
+            pads: [1; 4],
+            trimmed: 0,
+            kernel: &[3, 3],
+            ..BASE
+        },
+    ];
+    for (k, c) in cases.iter().enumerate() {
+        let mut rng = Rng::new(41 + k as u64);
+        let (xt, wt, bt) = (rng.tensor(c.x), rng.tensor(c.w), rng.tensor(&[c.w[0]]));
+        let one_d = c.x.len() == 3;
+        let mut g = G::default();
+        let xi = g.input("x", c.x);
+        let wi = g.floats(c.w, wt.data.clone());
+        let bi = g.floats(&[c.w[0]], bt.data.clone());
+        let spatial = |v: [usize; 2]| -> Vec<i64> {
+            let v = v.map(|d| d as i64);
+            if one_d {
+                vec![v[1]]
+            } else {
+                v.to_vec()
+            }
+        };
+        let mut attrs = vec![
+            int_attr("group", c.group as i64),
+            ints_attr("strides", &spatial(c.strides)),
+            ints_attr("dilations", &spatial(c.dilations)),
+        ];
+        match c.auto_pad {
+            Some(a) => attrs.push(str_attr("auto_pad", a)),
+            None => {
+                let p = c.pads.map(|d| d as i64);
+                let pads = if one_d { vec![p[1], p[3]] } else { p.to_vec() };
+                attrs.push(ints_attr("pads", &pads));
+            }
+        }
+        let y = g.op("Conv", &[&xi, &wi, &bi], attrs);
+        let bytes = g.bytes(&y);
+        let model = bevrt::onnx::import_bytes(&bytes, None, c.name, &Default::default());
+        let (graph, report) =
+            optimize(model.expect("import"), &Default::default()).expect("passes");
+        assert_eq!(
+            report.fusions.canonical.dead_taps, c.trimmed,
+            "{}: convs trimmed",
+            c.name
+        );
+        let conv = graph.nodes.iter().find(|n| matches!(n.op, Op::Conv(_)));
+        let w = conv.and_then(|n| n.input(1)).expect("a Conv with weights");
+        assert_eq!(&graph.shape(w)[2..], c.kernel, "{}: kernel", c.name);
+        let (got, _) = run(c.name, &g, &y, std::slice::from_ref(&xt));
+        // the reference on the 2-D view of a 1-D conv
+        let as_2d = |t: &Tensor| match one_d {
+            true => {
+                let s = &t.shape;
+                Tensor::new(vec![s[0], s[1], 1, s[2]], t.data.clone()).unwrap()
+            }
+            false => t.clone(),
+        };
+        let (shape, want) = conv_ref(
+            &as_2d(&xt),
+            &as_2d(&wt),
+            &bt.data,
+            c.group,
+            c.strides,
+            c.dilations,
+            c.pads,
+        );
+        let want_shape = if one_d {
+            vec![shape[0], shape[1], shape[3]]
+        } else {
+            shape
+        };
+        assert_eq!(got.shape, want_shape, "{}", c.name);
+        onnx_common::close(&got.data, &want).unwrap_or_else(|e| panic!("{}: {e}", c.name));
     }
 }

@@ -9,13 +9,17 @@
 //!   end up as one scale on the scores;
 //! - chains of view ops collapse into one Reshape, Transpose -> Transpose into one Transpose;
 //!   a Transpose that only moves size-1 axes becomes a Reshape (a view, no copy);
-//! - identity ops (Transpose by the identity, all-zero Pad, full Slice) become Identity views.
+//! - identity ops (Transpose by the identity, all-zero Pad, full Slice) become Identity views;
+//! - a Conv with constant weights loses the kernel rows / columns whose taps read only padding
+//!   for every output position (ASPP's dilated 3x3 convs on small maps become 1x1 convs).
 
 use crate::graph::ir::*;
 use crate::graph::rewrite::{self, Rewriter, Rule};
+use crate::ops::conv::ConvNode;
 use crate::ops::layout::{GatherNode, Slice, TransposeNode};
 use crate::ops::pad::{PadMode, PadNode};
 use crate::ops::view::View;
+use crate::ops::window::AutoPad;
 
 /// How often each rule fired.
 #[derive(Debug, Default, Clone, Copy, PartialEq)]
@@ -27,9 +31,11 @@ pub struct CanonStats {
     pub views_collapsed: usize,
     pub transposes_collapsed: usize,
     pub identities: usize,
+    /// Convs whose kernel lost rows / columns of taps that only read padding.
+    pub dead_taps: usize,
 }
 
-const RULES: [Rule; 8] = [
+const RULES: [Rule; 9] = [
     gather_to_slice,
     div_to_mul,
     mul_mul,
@@ -38,6 +44,7 @@ const RULES: [Rule; 8] = [
     view_chain,
     transpose_chain,
     identity,
+    conv_dead_taps,
 ];
 
 pub fn run(g: &mut Graph) -> CanonStats {
@@ -50,6 +57,7 @@ pub fn run(g: &mut Graph) -> CanonStats {
         views_collapsed: n[5],
         transposes_collapsed: n[6],
         identities: n[7],
+        dead_taps: n[8],
     }
 }
 
@@ -326,5 +334,107 @@ fn identity(rw: &mut Rewriter, root: usize) -> bool {
     }
     let x = n.input(0);
     rw.replace(root, Op::View(View::Identity), vec![x]);
+    true
+}
+
+/// The taps `lo..=hi` of one spatial axis of a conv that some output position reads in bounds
+/// (None when none does), widened where the trimmed window would need a negative pad.
+/// Returns (first tap, taps, dilation, pad begin, pad end) of the trimmed axis.
+fn live_taps(
+    h: usize,
+    oh: usize,
+    k: usize,
+    [s, d, p]: [usize; 3],
+) -> Option<(usize, usize, usize, usize, usize)> {
+    let (h, s, d, p) = (h as i64, s as i64, d as i64, p as i64);
+    let live = |t: usize| (0..oh as i64).any(|o| (0..h).contains(&(o * s + t as i64 * d - p)));
+    let first = (0..k).find(|&t| live(t))?;
+    let last = (0..k).rev().find(|&t| live(t))?;
+    // Taps before p / d read the begin pad: the trimmed window starts at or before it.
+    let lo = first.min((p / d) as usize);
+    let pad_begin = p - lo as i64 * d;
+    // The last output's window must still end inside the input or the end pad (no crop).
+    for hi in last..k {
+        let taps = hi - lo + 1;
+        let dil = if taps == 1 { 1 } else { d };
+        let extent = (taps as i64 - 1) * dil + 1;
+        let pad_end = (oh as i64 - 1) * s + extent - h - pad_begin;
+        if pad_end >= 0 {
+            return Some((lo, taps, dil as usize, pad_begin as usize, pad_end as usize));
+        }
+    }
+    None
+}
+
+/// Conv(x, constant w) where some leading / trailing kernel rows or columns only ever read
+/// padding (zeros) -> the same conv with those taps cut off, the pads and dilation adjusted so
+/// that every remaining tap reads what it read before (a kernel left with one tap on an axis
+/// has dilation 1 there). Exact: the dropped taps only ever multiplied zeros.
+fn conv_dead_taps(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::Conv(c) = &n.op else { return false };
+    let (Some(x), Some(wv)) = (n.input(0), n.input(1)) else {
+        return false;
+    };
+    let Some(w) = rw.konst(wv).filter(|t| t.dtype() == DType::F32) else {
+        return false;
+    };
+    let (xs, ys, ws) = (rw.shape(x), rw.shape(n.outputs[0]), &w.shape);
+    let nd = ws.len().saturating_sub(2);
+    let win = &c.w;
+    if nd == 0
+        || xs.len() != nd + 2
+        || ys.len() != nd + 2
+        || [&win.strides, &win.dilations].iter().any(|v| v.len() != nd)
+        || win.pads.len() != 2 * nd
+    {
+        return false;
+    }
+    let mut axes = Vec::with_capacity(nd);
+    for i in 0..nd {
+        let sdp = [win.strides[i], win.dilations[i], win.pads[i]];
+        let Some(a) = live_taps(xs[2 + i], ys[2 + i], ws[2 + i], sdp) else {
+            return false; // no tap reads the input: left as it is (rare, not worth a rule)
+        };
+        axes.push(a);
+    }
+    if axes.iter().zip(&ws[2..]).all(|(a, &k)| a.1 == k) {
+        return false;
+    }
+    // The kept block of the weights, [Cout, Cin/g, taps...], row-major.
+    let old = w.as_f32();
+    let mut shape = ws[..2].to_vec();
+    shape.extend(axes.iter().map(|a| a.1));
+    let numel: usize = shape.iter().product();
+    let mut data = Vec::with_capacity(numel);
+    let mut idx = vec![0usize; shape.len()];
+    for _ in 0..numel {
+        let mut off = 0;
+        for (j, &ix) in idx.iter().enumerate() {
+            let src = if j < 2 { ix } else { ix + axes[j - 2].0 };
+            off = off * ws[j] + src;
+        }
+        data.push(old[off]);
+        for j in (0..idx.len()).rev() {
+            idx[j] += 1;
+            if idx[j] < shape[j] {
+                break;
+            }
+            idx[j] = 0;
+        }
+    }
+    let mut node = ConvNode::clone(c);
+    node.w.kernel_shape = shape[2..].to_vec();
+    for (i, &(_, _, dil, pb, pe)) in axes.iter().enumerate() {
+        node.w.dilations[i] = dil;
+        node.w.pads[i] = pb;
+        node.w.pads[i + nd] = pe;
+    }
+    node.w.auto_pad = AutoPad::NotSet; // the pads are explicit now
+    let name = format!("{}.live_taps", n.name);
+    let mut inputs = n.inputs.clone();
+    let wid = rw.add_const(name, HostTensor::f32(shape, data));
+    inputs[1] = Some(wid);
+    rw.replace(root, Op::Conv(node), inputs);
     true
 }
