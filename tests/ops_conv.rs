@@ -511,8 +511,8 @@ fn medium_conv_is_close_and_bit_identical_across_runs() {
 
 #[test]
 fn subgroup_k3_matches_cpu_twin_and_plain_k3() {
-    // conv2d_k3sg(16): 8 lanes = 2 pixel groups of 32 (16) x 4 blocks of 4 output channels;
-    // conv2d_k3sg_l2: 4 pixel groups of 16 x 2 blocks.
+    // conv2d_k3sg(16, 8): 8 lanes = 2 pixel groups of 32 (16; 8 on rows up to 16 wide) x 4
+    // blocks of 4 output channels; conv2d_k3sg_l2: 4 pixel groups of 16 x 2 blocks.
     // Shapes cover partial pixel units (W 4..340), partial lane groups (Cout 1, 6, 20, 36), odd heights,
     // batches, Cin chunks (200 channels x 4 blocks x 9 taps > 4,091 slots) and both residuals.
     let ctx = ctx();
@@ -532,6 +532,7 @@ fn subgroup_k3_matches_cpu_twin_and_plain_k3() {
             Some(Residual::AfterActivation),
         ),
         ([4, 10, 16, 48], [16, 10, 3, 3], None),
+        ([4, 20, 8, 16], [24, 20, 3, 3], None),
         ([1, 200, 3, 20], [8, 200, 3, 3], None),
         (
             [1, 200, 6, 8],
@@ -615,14 +616,16 @@ fn subgroup_1x1_matches_cpu_twin_and_row8() {
 
 #[test]
 fn subgroup_k3_stride2_matches_cpu_twin_and_plain_k3s2() {
-    // conv2d_k3s2sg: 2 rows x 2 x 16 output pixels x 4 blocks per subgroup, stride 2; odd and
-    // even input sizes, pads 1/1 and 1/0 (the "same" and PyTorch-style downscales), Cin chunks.
+    // conv2d_k3s2sg(8): 2 rows x 2 x 16 (8 on outputs up to 16 wide) output pixels x 4 blocks
+    // per subgroup, stride 2; odd and even input sizes, pads 1/1 and 1/0 (the "same" and
+    // PyTorch-style downscales), Cin chunks.
     let ctx = ctx();
     let mut rng = Rng::new(22);
     for (x, w, pads) in [
         ([1, 1, 2, 8], [1, 1, 3, 3], [1, 1, 1, 1]),
         ([1, 3, 7, 16], [6, 3, 3, 3], [1, 1, 1, 1]),
         ([2, 16, 9, 64], [20, 16, 3, 3], [1, 1, 0, 0]),
+        ([4, 12, 16, 32], [24, 12, 3, 3], [1, 1, 1, 1]),
         ([1, 8, 5, 104], [36, 8, 3, 3], [1, 1, 1, 1]),
         ([1, 200, 6, 24], [8, 200, 3, 3], [1, 1, 1, 1]),
     ] {

@@ -301,14 +301,18 @@ struct UniformShape {
 
 impl ConvKernel {
     /// The generated kernel that runs `self` at output width `ow` (the subgroup k3 kernel has
-    /// a 32-pixel-per-lane variant where whole 64-pixel units cover the row, 16 elsewhere).
+    /// a 32-pixel-per-lane variant where whole 64-pixel units cover the row, 8 on rows up to
+    /// 16 wide, 16 elsewhere; the stride-2 one 8 on outputs up to 16 wide, else 16): a unit
+    /// wider than the row computes pixels past its edge in every lane.
     fn variant(self, ow: usize) -> Option<ConvVariant> {
         Some(match self {
             ConvKernel::K3 => conv_gen::K3,
             ConvKernel::K3s2 => conv_gen::K3S2,
             ConvKernel::K3sg if ow % conv_gen::K3SG.unit_px() == 0 || ow > 320 => conv_gen::K3SG,
+            ConvKernel::K3sg if ow <= conv_gen::K3SG8.unit_px() => conv_gen::K3SG8,
             ConvKernel::K3sg => conv_gen::K3SG16,
             ConvKernel::K3sgL2 => conv_gen::K3SG_L2,
+            ConvKernel::K3s2sg if ow <= conv_gen::K3S2SG8.unit_px() => conv_gen::K3S2SG8,
             ConvKernel::K3s2sg => conv_gen::K3S2SG,
             ConvKernel::K1sg => conv_gen::K1SG,
             _ => return None,
@@ -808,9 +812,22 @@ impl Op for Conv2d {
             Dw => &[Dw, Grouped],
             _ => return None,
         };
+        // The generated shaders the candidates run at this width belong to the signature: a
+        // choice timed against one table entry does not carry over to another.
+        let ow = self.output_shape(x, w).ok()?[3];
+        let shaders: Vec<&str> = kernels
+            .iter()
+            .filter_map(|k| k.variant(ow).map(|v| v.name))
+            .collect();
         let signature = format!(
-            "Conv x{x:?} w{w:?} stride {:?} dilation {:?} pads {:?} groups {} bias {} {:?}",
-            self.stride, self.dilation, self.pads, self.groups, self.bias, self.epilogue
+            "Conv x{x:?} w{w:?} stride {:?} dilation {:?} pads {:?} groups {} bias {} {:?} {}",
+            self.stride,
+            self.dilation,
+            self.pads,
+            self.groups,
+            self.bias,
+            self.epilogue,
+            shaders.join(",")
         );
         let ops = kernels
             .iter()

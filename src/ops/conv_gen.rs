@@ -44,10 +44,17 @@ pub(crate) const K3S2: ConvVariant = v("conv2d_k3s2", 4, 16, 0, 2, 3);
 pub(crate) const K3SG: ConvVariant = v("conv2d_k3sg", 2, 32, 4, 1, 3);
 /// 16 pixels per lane: narrow or ragged rows.
 pub(crate) const K3SG16: ConvVariant = v("conv2d_k3sg16", 2, 16, 4, 1, 3);
+/// 8 pixels per lane: rows of 16 (the deepest levels), where a 32-pixel unit would leave half
+/// its lanes' pixels past the edge.
+pub(crate) const K3SG8: ConvVariant = v("conv2d_k3sg8", 2, 8, 4, 1, 3);
 pub(crate) const K3SG_L2: ConvVariant = v("conv2d_k3sg_l2", 2, 16, 2, 1, 3);
 pub(crate) const K3S2SG: ConvVariant = v("conv2d_k3s2sg", 2, 16, 4, 2, 3);
+/// `K3S2SG` with 8 pixels per lane, for outputs 16 wide.
+pub(crate) const K3S2SG8: ConvVariant = v("conv2d_k3s2sg8", 2, 8, 4, 2, 3);
 pub(crate) const K1SG: ConvVariant = v("conv2d_k1sg", 2, 16, 4, 1, 1);
-pub(crate) const VARIANTS: [ConvVariant; 7] = [K3, K3S2, K3SG, K3SG16, K3SG_L2, K3S2SG, K1SG];
+pub(crate) const VARIANTS: [ConvVariant; 9] = [
+    K3, K3S2, K3SG, K3SG16, K3SG8, K3SG_L2, K3S2SG, K3S2SG8, K1SG,
+];
 
 const fn v(
     name: &'static str,
