@@ -1,8 +1,8 @@
-//! Canonicalisation (src/graph/passes/canonicalize.rs) and the strided attention rule
-//! (passes::fuse): small ONNX graphs written the ways exporters write them. Each case checks
-//! which ops are left after the passes (the rule fired) and that the output matches an
-//! independent reference: the unfused, uncanonicalised session (`SessionOptions::no_fuse`) and,
-//! for attention, a direct f64 computation here.
+//! Canonicalisation (src/graph/passes/canonicalize.rs), the strided attention rule
+//! (passes::fuse) and the conv layouts lowering picks: small ONNX graphs written the ways
+//! exporters write them. Each case checks which ops are left after the passes (the rule fired)
+//! and that the output matches an independent reference: the unfused, uncanonicalised session
+//! (`SessionOptions::no_fuse`) and, for attention and convs, a direct f64 computation here.
 mod common;
 mod onnx_common;
 
@@ -745,5 +745,73 @@ fn conv_taps_that_read_only_padding_are_dropped() {
         };
         assert_eq!(got.shape, want_shape, "{}", c.name);
         onnx_common::close(&got.data, &want).unwrap_or_else(|e| panic!("{}: {e}", c.name));
+    }
+}
+
+/// 1x1 convs run on the [h, w'] view of their pixels that suits the 1x1 kernels
+/// (`ConvNode::lower`: 6x6 as [1, 36], 12x12 as [2, 72], 1-D 64 as [2, 32]; 3x3 as it is), with
+/// a fused residual and activation, against a direct f64 convolution.
+#[test]
+fn pointwise_convs_on_any_map_match_a_direct_conv() {
+    for (k, x) in [
+        &[2usize, 5, 6, 6][..],
+        &[1, 8, 12, 12],
+        &[1, 3, 20],
+        &[1, 4, 3, 3],
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let case = format!("1x1 on {x:?}");
+        let one_d = x.len() == 3;
+        let (w, ys): (Vec<usize>, Vec<usize>) = match one_d {
+            true => (vec![6, x[1], 1], vec![x[0], 6, x[2]]),
+            false => (vec![6, x[1], 1, 1], vec![x[0], 6, x[2], x[3]]),
+        };
+        let mut rng = Rng::new(61 + k as u64);
+        let (xt, wt, bt, rt) = (
+            rng.tensor(x),
+            rng.tensor(&w),
+            rng.tensor(&[6]),
+            rng.tensor(&ys),
+        );
+        let mut g = G::default();
+        let xi = g.input("x", x);
+        let ri = g.input("r", &ys);
+        let wi = g.floats(&w, wt.data.clone());
+        let bi = g.floats(&[6], bt.data.clone());
+        let c = g.op("Conv", &[&xi, &wi, &bi], vec![]);
+        let a = g.op("Add", &[&c, &ri], vec![]);
+        let y = g.op("Relu", &[&a], vec![]);
+        let (got, ops) = run(&case, &g, &y, &[xt.clone(), rt.clone()]);
+        if !one_d {
+            // (the residual fusions take 2-D convs only)
+            assert_eq!(ops.len(), 1, "{case}: one fused conv, {ops:?}");
+        }
+        let as_2d = |t: &Tensor| {
+            let s = &t.shape;
+            let shape = if one_d {
+                vec![s[0], s[1], 1, s[2]]
+            } else {
+                s.clone()
+            };
+            Tensor::new(shape, t.data.clone()).unwrap()
+        };
+        let (_, conv) = conv_ref(
+            &as_2d(&xt),
+            &as_2d(&wt),
+            &bt.data,
+            1,
+            [1, 1],
+            [1, 1],
+            [0; 4],
+        );
+        let want: Vec<f32> = conv
+            .iter()
+            .zip(&rt.data)
+            .map(|(c, r)| (c + r).max(0.0))
+            .collect();
+        assert_eq!(got.shape, ys, "{case}");
+        onnx_common::close(&got.data, &want).unwrap_or_else(|e| panic!("{case}: {e}"));
     }
 }

@@ -1238,6 +1238,50 @@ impl GraphOp for ConvNode {
                 Some(ConvKernel::Direct)
             },
         };
-        Ok(vec![conv_kernel(conv, cx)])
+        let mut k = conv_kernel(conv, cx);
+        if let Some(v) = pointwise_view(&self.w, cx.shape(0)?, cx.shape(1)?) {
+            // x, the residual and y as [N, C, h, w'] (same memory), w as [Cout, Cin, 1, 1].
+            let view = |s: &[usize], v: [usize; 2]| Some(vec![s[0], s[1], v[0], v[1]]);
+            for (i, shape) in &mut k.inputs {
+                *shape = match *i {
+                    1 => view(cx.shape(1)?, [1, 1]),
+                    2 => None,
+                    _ => view(cx.shape(*i)?, v),
+                };
+            }
+            k.output.1 = view(cx.out_shape(0), v);
+        }
+        Ok(vec![k])
+    }
+}
+
+/// A 1x1, stride-1, unpadded conv reads each pixel alone, so its pixels may be laid out as any
+/// [h, w] of the same count: the view (h, w) with w % 4 == 0 (the vec4 1x1 kernels need it)
+/// that wastes least of the subgroup 1x1 kernel's units (`conv_gen::K1SG`: rows x 32 pixels;
+/// a 6x6 map is [1, 36], a 12x12 one [2, 72]). None where the map's own shape is as good or
+/// no such view exists (h w % 4 != 0).
+fn pointwise_view(win: &Window, x: &[usize], w: &[usize]) -> Option<[usize; 2]> {
+    let pointwise = w[2..].iter().all(|&k| k == 1)
+        && win.strides.iter().all(|&s| s == 1)
+        && win.pads.iter().all(|&p| p == 0);
+    if !pointwise || !(3..=4).contains(&x.len()) {
+        return None;
+    }
+    let (h, wd) = match x.len() {
+        4 => (x[2], x[3]),
+        _ => (1, x[2]),
+    };
+    let hw = h * wd;
+    let (rows, unit) = (conv_gen::K1SG.rows, conv_gen::K1SG.unit_px());
+    let cost = |[r, c]: [usize; 2]| r.div_ceil(rows) * c.div_ceil(unit);
+    let own = (wd % 4 == 0).then_some([h, wd]);
+    let best = (0..3)
+        .map(|e| 1 << e)
+        .filter(|&r| hw % (4 * r) == 0)
+        .map(|r| [r, hw / r])
+        .min_by_key(|&v| cost(v))?;
+    match own {
+        Some(o) if cost(o) <= cost(best) => None,
+        _ => Some(best),
     }
 }
