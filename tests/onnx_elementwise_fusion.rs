@@ -506,6 +506,53 @@ fn matmul_silu_joins_the_epilogue() {
     onnx_common::close(&y.data, &want).expect("matmul silu");
 }
 
+/// MatMul -> Add(bias) -> exact GELU as torch exports it (Div by sqrt 2, Erf, Add 1, Mul x,
+/// Mul 0.5): one MatMul with bias and a Gelu epilogue (transformer MLPs' fc1).
+#[test]
+fn matmul_gelu_joins_the_epilogue() {
+    let a = input(10, &[7, 12], 2.0);
+    let w: Vec<f32> = {
+        let mut rng = Rng::new(10);
+        (0..12 * 8).map(|_| rng.uniform() * 0.5).collect()
+    };
+    let bias: Vec<f32> = (0..8).map(|i| i as f32 * 0.2 - 0.7).collect();
+    let nodes = vec![
+        node("MatMul", &["a", "w"], "p"),
+        node("Add", &["p", "bias"], "q"),
+        node("Div", &["q", "sqrt2"], "d"),
+        node("Erf", &["d"], "e"),
+        node("Add", &["e", "one"], "f"),
+        node("Mul", &["q", "f"], "g"),
+        node("Mul", &["g", "half"], "y"),
+    ];
+    let m = graph(
+        nodes,
+        vec![
+            init("w", &[12, 8], w.clone()),
+            init("bias", &[8], bias.clone()),
+            scalar("sqrt2", std::f32::consts::SQRT_2),
+            scalar("one", 1.0),
+            scalar("half", 0.5),
+        ],
+        &[("a", &[7, 12])],
+        &[7, 8],
+    );
+    let (got_ops, dispatches, y) = load_run(&m, &[("a", &a)]);
+    assert_eq!(sorted(got_ops), ops(&[("MatMul", 1)]));
+    assert_eq!(dispatches, 1);
+    let want: Vec<f32> = (0..7 * 8)
+        .map(|i| {
+            let (r, c) = (i / 8, i % 8);
+            let q: f64 = (0..12)
+                .map(|k| a.data[r * 12 + k] as f64 * w[k * 8 + c] as f64)
+                .sum::<f64>()
+                + bias[c] as f64;
+            (0.5 * q * (1.0 + erf(q / std::f64::consts::SQRT_2))) as f32
+        })
+        .collect();
+    onnx_common::close(&y.data, &want).expect("matmul gelu");
+}
+
 /// The generated kernel against its CPU twin: full, scalar and broadcast inputs, last axes that
 /// do and do not divide into runs, constants (infinite bounds included) and every step kind.
 #[test]
@@ -592,6 +639,8 @@ fn new_epilogue_activations_on_every_kernel() {
         },
         Unary::HardSwish,
         Unary::Silu,
+        Unary::Gelu,
+        Unary::GeluTanh,
     ];
     let mut rng = Rng::new(12);
     // 3x3 on vec4 rows (k3 / row8 / tiled / direct), and a depthwise conv (grouped).

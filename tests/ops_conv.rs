@@ -776,7 +776,7 @@ fn bad_calls_are_errors_naming_op_and_tensor() {
     let x = ctx.upload(&Tensor::zeros(&[1, 1, 4, 4])).unwrap();
     let w = ctx.upload(&Tensor::zeros(&[1, 1, 3, 3])).unwrap();
     let sig = Conv2d {
-        epilogue: Epilogue::act(Unary::Gelu),
+        epilogue: Epilogue::act(Unary::Erf),
         ..Default::default()
     };
     assert!(run(&ctx, &sig, &[&x, &w]).is_err());

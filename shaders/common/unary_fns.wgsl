@@ -8,14 +8,8 @@
 // 26 round (half to even), 27 sign, 28 sin, 29 cos; bools as 0.0 / 1.0: 30 not (of a bool),
 // 31 to-bool (nonzero is true: Cast to bool); 32 silu (x * sigmoid(x)).
 
-// Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7), odd-extended.
-fn erf_approx(v: f32) -> f32 {
-    let a = abs(v);
-    let t = 1.0 / (1.0 + 0.3275911 * a);
-    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
-    let r = 1.0 - poly * exp(-a * a);
-    return select(r, -r, v < 0.0);
-}
+alias erf_t = f32;
+#include "common/erf.wgsl"
 
 // log(1 + exp(v)) without overflow: max(v, 0) + log(1 + exp(-|v|)); where exp(-|v|) is below
 // f32's epsilon the log term is exp(-|v|) itself (log(1 + e) rounds to 0 there).

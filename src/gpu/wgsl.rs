@@ -30,6 +30,10 @@ const COMMON: &[(&str, &str)] = &[
         include_str!("../../shaders/common/epilogue.wgsl"),
     ),
     (
+        "common/erf.wgsl",
+        include_str!("../../shaders/common/erf.wgsl"),
+    ),
+    (
         "common/unary_fns.wgsl",
         include_str!("../../shaders/common/unary_fns.wgsl"),
     ),

@@ -61,9 +61,9 @@ pub enum Residual {
 /// applied after the bias.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Epilogue {
-    /// `Relu`, `LeakyRelu`, `Clip`, `Sigmoid`, `Tanh`, `HardSigmoid`, `HardSwish`, `Silu` or
-    /// `Identity` (`Unary::fuses_into_epilogue`); others are rejected by `prepare` (run them as
-    /// a separate `Unary`).
+    /// `Relu`, `LeakyRelu`, `Clip`, `Sigmoid`, `Tanh`, `HardSigmoid`, `HardSwish`, `Silu`,
+    /// `Gelu`, `GeluTanh` or `Identity` (`Unary::fuses_into_epilogue`); others are rejected by
+    /// `prepare` (run them as a separate `Unary`).
     pub activation: Option<Unary>,
     pub residual: Option<Residual>,
 }
@@ -137,12 +137,14 @@ impl Epilogue {
             Some(Unary::HardSigmoid { alpha, beta }) => (6, alpha, beta),
             Some(Unary::HardSwish) => (7, 0.0, 0.0),
             Some(Unary::Silu) => (8, 0.0, 0.0),
+            Some(Unary::Gelu) => (9, 0.0, 0.0),
+            Some(Unary::GeluTanh) => (10, 0.0, 0.0),
             Some(other) => {
                 return Err(Error::invalid(
                     op,
                     format!(
                         "fused activation {other:?} is not supported (Relu, LeakyRelu, Clip, \
-                         Sigmoid, Tanh, HardSigmoid, HardSwish, Silu are)"
+                         Sigmoid, Tanh, HardSigmoid, HardSwish, Silu, Gelu are)"
                     ),
                 ))
             }

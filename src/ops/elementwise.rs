@@ -660,6 +660,8 @@ impl Unary {
                 | Unary::HardSigmoid { .. }
                 | Unary::HardSwish
                 | Unary::Silu
+                | Unary::Gelu
+                | Unary::GeluTanh
         )
     }
 }
