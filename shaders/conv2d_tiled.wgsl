@@ -7,10 +7,13 @@
 // from the local id.
 // Weights are prepacked (conv2d_pack.wgsl) as wp[cb][ci][ky][kx] = vec4 of output channels
 // 4cb..4cb+3 (zero beyond Cout). KH, KW specialize the kernel size so its loops unroll.
+// BPW > 1 (maps of fewer 4-pixel units than lanes, e.g. 2x2 or 4x4): a workgroup takes BPW
+// channel blocks, so its lanes are busy (their weight loads then differ).
 
 #include "common/conv.wgsl"
 override KH: u32 = 3u;
 override KW: u32 = 3u;
+override BPW: u32 = 1u;
 
 #include "common/grid.wgsl"
 @group(0) @binding(1) var<storage, read> wp: array<vec4<f32>>;
@@ -25,7 +28,8 @@ fn store(co: u32, oidx: u32, ox: u32, acc: vec4<f32>) {
 }
 
 @compute @workgroup_size(WG) fn main(gid: Grid) {
-    let tile = conv_tile(gid, p.total, p.chunks, p.blocks, WG, p.owb, p.oh, 4u, 1u);
+    let nb = (p.cout + 3u) / 4u;
+    let tile = conv_tile_packed(gid, p.total, p.chunks, p.blocks, nb, BPW, WG, p.owb, p.oh, 4u, 1u);
     if (!tile.live) { return; }
     // Per-pixel input column of kx = 0, and the step between the 4 pixels.
     let ix0 = tile.ox * p.sw - p.pl;

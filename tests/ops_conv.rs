@@ -163,6 +163,29 @@ fn dense_convs_match_cpu_twin() {
             [4, 3, 3, 3],
             conv(1, 1, [0, 0, 0, 0], 1, true),
         ),
+        // Maps of fewer pixel units than lanes (deep levels of small inputs): the tiled kernel
+        // puts 8 / 4 channel blocks in a workgroup (the last group part empty).
+        case(
+            [2, 20, 2, 2],
+            [24, 20, 3, 3],
+            Conv2d {
+                epilogue: Epilogue {
+                    activation: Some(Unary::Relu),
+                    residual: Some(Residual::AfterActivation),
+                },
+                ..conv(1, 1, [1, 1, 1, 1], 1, true)
+            },
+        ),
+        case(
+            [1, 8, 4, 4],
+            [30, 8, 3, 3],
+            conv(1, 1, [1, 1, 1, 1], 1, false),
+        ),
+        case(
+            [1, 7, 3, 3],
+            [13, 7, 3, 3],
+            conv(2, 1, [1, 1, 1, 1], 1, true),
+        ),
         Case {
             x: [1, 2, 5, 6],
             w: [4, 2, 3, 1],

@@ -29,8 +29,19 @@ struct ConvTile {
 
 fn conv_tile(gid: Grid, total: u32, chunks: u32, blocks: u32, wg: u32, wb: u32, hb: u32,
              px: u32, py: u32) -> ConvTile {
+    return conv_tile_packed(gid, total, chunks, blocks, blocks, 1u, wg, wb, hb, px, py);
+}
+
+// `conv_tile` with `bpw` channel blocks per workgroup (a power of two dividing `wg`): lanes are
+// (block bpw, unit wg / bpw), so maps of fewer units than lanes still fill the workgroup;
+// `groups` = ceil(blocks / bpw) workgroups per chunk and image.
+fn conv_tile_packed(gid: Grid, total: u32, chunks: u32, groups: u32, blocks: u32, bpw: u32,
+                    wg: u32, wb: u32, hb: u32, px: u32, py: u32) -> ConvTile {
     let g = group(gid);
     let t = g / chunks;
-    let u = (g % chunks) * wg + gid.lid;
-    return ConvTile(g < total && u < wb * hb, t / blocks, t % blocks, (u / wb) * py, (u % wb) * px);
+    let per = wg / bpw;
+    let u = (g % chunks) * per + gid.lid % per;
+    let block = (t % groups) * bpw + gid.lid / per;
+    let live = g < total && u < wb * hb && block < blocks;
+    return ConvTile(live, t / groups, block, (u / wb) * py, (u % wb) * px);
 }

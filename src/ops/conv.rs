@@ -599,6 +599,19 @@ fn workgroup(ctx: &Context) -> u32 {
     }
 }
 
+/// Channel blocks per workgroup of the tiled kernel (`BPW`, 1 for the others): on maps of
+/// `units` 4-pixel units, fewer than half the `wg` lanes, several of the `blocks` share a
+/// workgroup, so its lanes are busy (a 2x2 map had 2 of 16).
+fn tiled_blocks_per_group(kernel: ConvKernel, units: usize, blocks: usize, wg: u32) -> u32 {
+    let wg = wg as usize;
+    if kernel != ConvKernel::Tiled || 2 * units > wg {
+        return 1;
+    }
+    // The largest power of two with bpw x units <= wg, no more than the blocks need.
+    let fit = 1 << (wg / units.max(1)).ilog2();
+    fit.min(blocks.next_power_of_two()) as u32
+}
+
 /// The pipeline for one conv shader with its specialization constants.
 #[allow(clippy::too_many_arguments)]
 fn conv_pipeline(
@@ -611,6 +624,7 @@ fn conv_pipeline(
     kw: usize,
     pl: usize,
     ow: usize,
+    bpw: u32,
 ) -> Result<Arc<Pipeline>> {
     let base = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
     // The uniform-weight kernels are specialized on the kernel size too (row8 on the left pad).
@@ -627,7 +641,10 @@ fn conv_pipeline(
             ctx.pipeline(&shader!("conv2d_row8"), "main", &row8)
         }
         ConvKernel::Direct => ctx.pipeline(&shader!("conv2d_direct"), "main", &base),
-        ConvKernel::Tiled => ctx.pipeline(&shader!("conv2d_tiled"), "main", &sized),
+        ConvKernel::Tiled => {
+            let tiled = [sized.as_slice(), &[("BPW", bpw as f64)]].concat();
+            ctx.pipeline(&shader!("conv2d_tiled"), "main", &tiled)
+        }
         ConvKernel::Grouped => ctx.pipeline(&shader!("conv2d_grouped"), "main", &sized),
         // The generated kernels, from conv_gen's table.
         generated => match generated.variant(ow) {
@@ -711,7 +728,18 @@ impl Op for Conv2d {
             let wt = ctx.download(w)?;
             let geo = geometry(shape);
             let pipe = |act, res| {
-                conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1], os[3])
+                conv_pipeline(
+                    ctx,
+                    kernel,
+                    act,
+                    res,
+                    wg,
+                    ws[2],
+                    ws[3],
+                    self.pads[1],
+                    os[3],
+                    1,
+                )
             };
             let cin = ws[1];
             if chunk >= cin {
@@ -754,7 +782,10 @@ impl Op for Conv2d {
             return Ok(Prepared { dispatches, keep });
         }
         let mut p = self.params(xs, ws, os, alpha, beta);
-        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1], os[3])?;
+        let units = os[2] * os[3].div_ceil(PX);
+        let bpw = tiled_blocks_per_group(kernel, units, os[1].div_ceil(4), wg);
+        let (pl, ow) = (self.pads[1], os[3]);
+        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], pl, ow, bpw)?;
         let groups = match kernel {
             ConvKernel::Direct => {
                 p.total = (os[0] * os[1] * os[2] * os[3]) as u32;
@@ -763,11 +794,11 @@ impl Op for Conv2d {
             // Tiled and Grouped (the uniform-weight kernels returned above).
             _ => {
                 p.owb = os[3].div_ceil(PX) as u32;
-                p.chunks = (os[2] as u32 * p.owb).div_ceil(wg);
+                p.chunks = (units as u32).div_ceil(wg / bpw);
                 p.blocks = if kernel == ConvKernel::Grouped {
                     os[1] as u32
                 } else {
-                    os[1].div_ceil(4) as u32
+                    (os[1].div_ceil(4) as u32).div_ceil(bpw)
                 };
                 p.total = os[0] as u32 * p.blocks * p.chunks;
                 p.total
