@@ -128,10 +128,11 @@ fn matmul_fused_bias_and_epilogue() {
 
 #[test]
 fn matmul_with_a_shared_b_matches_cpu_twin() {
-    // matmul_sg (8-lane subgroups; elsewhere the same shapes take matmul_v4): a 2-D B for
-    // every row of a flattened A, rows not a multiple of the 64 a subgroup covers, several
-    // column blocks, bias rows, residuals; and shapes next to it that must not take it
-    // (batched B, broadcast A, a bias that is not a row, N % 8 != 0) - all against the twin.
+    // matmul_sg (8-lane subgroups, 32 rows or more; elsewhere the same shapes take matmul_v4,
+    // the rows flattened over the batch): a 2-D B for every row of a flattened A, rows not a
+    // multiple of the 64 a subgroup covers, several column blocks, bias rows, residuals; and
+    // shapes next to it that must not take it (batched B, broadcast A, a bias that is not a
+    // row, N % 8 != 0) - all against the twin.
     let ctx = ctx();
     let mut rng = Rng::new(38);
     let plain = MatMul::default();
@@ -148,8 +149,13 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
     };
     // (op, input shapes, expected output shape)
     type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
-    let cases: [Case; 9] = [
+    let cases: [Case; 10] = [
         (&bias, &[&[3, 16, 16], &[16, 32], &[32]], &[3, 16, 32]),
+        (
+            &res,
+            &[&[2, 3, 24], &[24, 16], &[16], &[2, 3, 16]],
+            &[2, 3, 16],
+        ),
         (&bias, &[&[2, 5, 128], &[128, 136], &[136]], &[2, 5, 136]),
         (&plain, &[&[7, 4], &[4, 8]], &[7, 8]),
         (&plain, &[&[130, 12], &[12, 24]], &[130, 24]),

@@ -373,6 +373,11 @@ fn shared_b(
     .map(Prepared::one)
 }
 
+/// Fewest rows for matmul_sg: a subgroup computes 8 x `matmul_gen::ROWS` rows, so below half
+/// of that most of its lanes would compute clamped rows (convnext's 2x2-map MLPs: 4 rows);
+/// matmul_v4 takes them.
+const SG_MIN_ROWS: usize = 4 * matmul_gen::ROWS;
+
 /// matmul_sg's workgroup: two subgroups (lavapipe runs a workgroup as one coroutine over
 /// its 8-lane groups; small workgroups spread better over the threads, as for the convs).
 const SG_WG: u32 = 16;
@@ -396,9 +401,26 @@ fn prepare_plan(
         inputs[0]
     };
     let bindings = [inputs[0], inputs[1], c, r, outputs[0]];
-    if ctx.has_subgroups_of_8() && shared_b_fits(plan) {
-        return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
-    }
+    let flattened;
+    let plan = if shared_b_fits(plan) {
+        let rows = plan.batch.iter().product::<usize>() * plan.m;
+        if ctx.has_subgroups_of_8() && rows >= SG_MIN_ROWS {
+            return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
+        }
+        // One B for every row of a contiguous A: the rows as one matrix, so a few rows split
+        // over batches (a small map's tokens) still fill the vec4 kernel's blocks.
+        flattened = Plan {
+            batch: Vec::new(),
+            m: rows,
+            a_bs: Vec::new(),
+            b_bs: Vec::new(),
+            c: plan.c.as_ref().map(|_| (Vec::new(), [0, 1])),
+            ..plan.clone()
+        };
+        &flattened
+    } else {
+        plan
+    };
     let u = |v: usize| v as u32;
     // Row-major A and B whose rows start on vec4s: the vec4-load variant.
     let v4 = plan.sa[1] == 1
