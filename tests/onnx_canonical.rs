@@ -815,3 +815,52 @@ fn pointwise_convs_on_any_map_match_a_direct_conv() {
         onnx_common::close(&got.data, &want).unwrap_or_else(|e| panic!("{case}: {e}"));
     }
 }
+
+/// Gemm with transB = 1 and a constant B (torch's Linear) takes B transposed at load: with and
+/// without alpha / beta, one row (a classifier) and several, against a direct f64 product.
+#[test]
+fn gemm_with_a_constant_transposed_b_matches_a_direct_product() {
+    for (k, (m, kk, n, alpha, beta)) in [(1, 24, 20, 1.0, 1.0), (5, 12, 8, 0.5, 2.0)]
+        .into_iter()
+        .enumerate()
+    {
+        let case = format!("gemm {m}x{kk}x{n} alpha {alpha} beta {beta}");
+        let mut rng = Rng::new(71 + k as u64);
+        let (at, bt, ct) = (rng.tensor(&[m, kk]), rng.tensor(&[n, kk]), rng.tensor(&[n]));
+        let mut g = G::default();
+        let ai = g.input("a", &[m, kk]);
+        let bi = g.floats(&[n, kk], bt.data.clone());
+        let ci = g.floats(&[n], ct.data.clone());
+        let attrs = vec![
+            int_attr("transB", 1),
+            float_attr("alpha", alpha),
+            float_attr("beta", beta),
+        ];
+        let y = g.op("Gemm", &[&ai, &bi, &ci], attrs);
+        let bytes = g.bytes(&y);
+        let model = bevrt::onnx::import_bytes(&bytes, None, &case, &Default::default());
+        let (_, report) = optimize(model.expect("import"), &Default::default()).expect("passes");
+        assert_eq!(report.fusions.canonical.gemm_b_transposed, 1, "{case}");
+        let (got, _) = run(&case, &g, &y, std::slice::from_ref(&at));
+        let want: Vec<f32> = (0..m * n)
+            .map(|i| {
+                let (r, c) = (i / n, i % n);
+                let dot: f64 = (0..kk)
+                    .map(|j| at.data[r * kk + j] as f64 * bt.data[c * kk + j] as f64)
+                    .sum();
+                (alpha as f64 * dot + beta as f64 * ct.data[c] as f64) as f32
+            })
+            .collect();
+        assert_eq!(got.shape, vec![m, n], "{case}");
+        onnx_common::close(&got.data, &want).unwrap_or_else(|e| panic!("{case}: {e}"));
+    }
+}
+
+fn float_attr(name: &str, v: f32) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: attribute_type::FLOAT,
+        f: v,
+        ..Default::default()
+    }
+}

@@ -11,12 +11,15 @@
 //!   a Transpose that only moves size-1 axes becomes a Reshape (a view, no copy);
 //! - identity ops (Transpose by the identity, all-zero Pad, full Slice) become Identity views;
 //! - a Conv with constant weights loses the kernel rows / columns whose taps read only padding
-//!   for every output position (ASPP's dilated 3x3 convs on small maps become 1x1 convs).
+//!   for every output position (ASPP's dilated 3x3 convs on small maps become 1x1 convs);
+//! - Gemm with transB and a constant B takes B transposed once here (the row-major B of the
+//!   vec4 kernels; torch's Linear exports transB = 1).
 
 use crate::graph::ir::*;
 use crate::graph::rewrite::{self, Rewriter, Rule};
 use crate::ops::conv::ConvNode;
 use crate::ops::layout::{GatherNode, Slice, TransposeNode};
+use crate::ops::matmul::Gemm;
 use crate::ops::pad::{PadMode, PadNode};
 use crate::ops::view::View;
 use crate::ops::window::AutoPad;
@@ -33,9 +36,11 @@ pub struct CanonStats {
     pub identities: usize,
     /// Convs whose kernel lost rows / columns of taps that only read padding.
     pub dead_taps: usize,
+    /// Gemms whose constant B was transposed (transB dropped).
+    pub gemm_b_transposed: usize,
 }
 
-const RULES: [Rule; 9] = [
+const RULES: [Rule; 10] = [
     gather_to_slice,
     div_to_mul,
     mul_mul,
@@ -45,6 +50,7 @@ const RULES: [Rule; 9] = [
     transpose_chain,
     identity,
     conv_dead_taps,
+    gemm_constant_b,
 ];
 
 pub fn run(g: &mut Graph) -> CanonStats {
@@ -58,6 +64,7 @@ pub fn run(g: &mut Graph) -> CanonStats {
         transposes_collapsed: n[6],
         identities: n[7],
         dead_taps: n[8],
+        gemm_b_transposed: n[9],
     }
 }
 
@@ -436,5 +443,35 @@ fn conv_dead_taps(rw: &mut Rewriter, root: usize) -> bool {
     let wid = rw.add_const(name, HostTensor::f32(shape, data));
     inputs[1] = Some(wid);
     rw.replace(root, Op::Conv(node), inputs);
+    true
+}
+
+/// Gemm(A, B, transB = 1) with a constant f32 B [N, K] -> Gemm(A, B^T, transB = 0), B^T [K, N]
+/// computed here once.
+fn gemm_constant_b(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::Gemm(gm) = &n.op else { return false };
+    if !gm.trans_b {
+        return false;
+    }
+    let Some(b) = n.input(1).and_then(|v| rw.konst(v)) else {
+        return false;
+    };
+    if b.dtype() != DType::F32 || b.shape.len() != 2 {
+        return false;
+    }
+    let (rows, cols) = (b.shape[0], b.shape[1]);
+    let d = b.as_f32();
+    let t: Vec<f32> = (0..rows * cols)
+        .map(|i| d[(i % rows) * cols + i / rows])
+        .collect();
+    let op = Op::Gemm(Gemm {
+        trans_b: false,
+        ..gm.clone()
+    });
+    let (name, mut inputs) = (format!("{}.b_transposed", n.name), n.inputs.clone());
+    let bt = rw.add_const(name, HostTensor::f32(vec![cols, rows], t));
+    inputs[1] = Some(bt);
+    rw.replace(root, op, inputs);
     true
 }
