@@ -163,6 +163,29 @@ fn dense_convs_match_cpu_twin() {
             [4, 3, 3, 3],
             conv(1, 1, [0, 0, 0, 0], 1, true),
         ),
+        // Maps of fewer pixel units than lanes (deep levels of small inputs): the tiled kernel
+        // puts 8 / 4 channel blocks in a workgroup (the last group part empty).
+        case(
+            [2, 20, 2, 2],
+            [24, 20, 3, 3],
+            Conv2d {
+                epilogue: Epilogue {
+                    activation: Some(Unary::Relu),
+                    residual: Some(Residual::AfterActivation),
+                },
+                ..conv(1, 1, [1, 1, 1, 1], 1, true)
+            },
+        ),
+        case(
+            [1, 8, 4, 4],
+            [30, 8, 3, 3],
+            conv(1, 1, [1, 1, 1, 1], 1, false),
+        ),
+        case(
+            [1, 7, 3, 3],
+            [13, 7, 3, 3],
+            conv(2, 1, [1, 1, 1, 1], 1, true),
+        ),
         Case {
             x: [1, 2, 5, 6],
             w: [4, 2, 3, 1],
@@ -511,8 +534,8 @@ fn medium_conv_is_close_and_bit_identical_across_runs() {
 
 #[test]
 fn subgroup_k3_matches_cpu_twin_and_plain_k3() {
-    // conv2d_k3sg(16): 8 lanes = 2 pixel groups of 32 (16) x 4 blocks of 4 output channels;
-    // conv2d_k3sg_l2: 4 pixel groups of 16 x 2 blocks.
+    // conv2d_k3sg(16, 8): 8 lanes = 2 pixel groups of 32 (16; 8 on rows up to 16 wide) x 4
+    // blocks of 4 output channels; conv2d_k3sg_l2: 4 pixel groups of 16 x 2 blocks.
     // Shapes cover partial pixel units (W 4..340), partial lane groups (Cout 1, 6, 20, 36), odd heights,
     // batches, Cin chunks (200 channels x 4 blocks x 9 taps > 4,091 slots) and both residuals.
     let ctx = ctx();
@@ -532,6 +555,7 @@ fn subgroup_k3_matches_cpu_twin_and_plain_k3() {
             Some(Residual::AfterActivation),
         ),
         ([4, 10, 16, 48], [16, 10, 3, 3], None),
+        ([4, 20, 8, 16], [24, 20, 3, 3], None),
         ([1, 200, 3, 20], [8, 200, 3, 3], None),
         (
             [1, 200, 6, 8],
@@ -615,14 +639,16 @@ fn subgroup_1x1_matches_cpu_twin_and_row8() {
 
 #[test]
 fn subgroup_k3_stride2_matches_cpu_twin_and_plain_k3s2() {
-    // conv2d_k3s2sg: 2 rows x 2 x 16 output pixels x 4 blocks per subgroup, stride 2; odd and
-    // even input sizes, pads 1/1 and 1/0 (the "same" and PyTorch-style downscales), Cin chunks.
+    // conv2d_k3s2sg(8): 2 rows x 2 x 16 (8 on outputs up to 16 wide) output pixels x 4 blocks
+    // per subgroup, stride 2; odd and even input sizes, pads 1/1 and 1/0 (the "same" and
+    // PyTorch-style downscales), Cin chunks.
     let ctx = ctx();
     let mut rng = Rng::new(22);
     for (x, w, pads) in [
         ([1, 1, 2, 8], [1, 1, 3, 3], [1, 1, 1, 1]),
         ([1, 3, 7, 16], [6, 3, 3, 3], [1, 1, 1, 1]),
         ([2, 16, 9, 64], [20, 16, 3, 3], [1, 1, 0, 0]),
+        ([4, 12, 16, 32], [24, 12, 3, 3], [1, 1, 1, 1]),
         ([1, 8, 5, 104], [36, 8, 3, 3], [1, 1, 1, 1]),
         ([1, 200, 6, 24], [8, 200, 3, 3], [1, 1, 1, 1]),
     ] {
@@ -773,7 +799,7 @@ fn bad_calls_are_errors_naming_op_and_tensor() {
     let x = ctx.upload(&Tensor::zeros(&[1, 1, 4, 4])).unwrap();
     let w = ctx.upload(&Tensor::zeros(&[1, 1, 3, 3])).unwrap();
     let sig = Conv2d {
-        epilogue: Epilogue::act(Unary::Gelu),
+        epilogue: Epilogue::act(Unary::Erf),
         ..Default::default()
     };
     assert!(run(&ctx, &sig, &[&x, &w]).is_err());

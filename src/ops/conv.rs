@@ -64,9 +64,9 @@ pub enum Residual {
 /// applied after the bias.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Epilogue {
-    /// `Relu`, `LeakyRelu`, `Clip`, `Sigmoid`, `Tanh`, `HardSigmoid`, `HardSwish`, `Silu` or
-    /// `Identity` (`Unary::fuses_into_epilogue`); others are rejected by `prepare` (run them as
-    /// a separate `Unary`).
+    /// `Relu`, `LeakyRelu`, `Clip`, `Sigmoid`, `Tanh`, `HardSigmoid`, `HardSwish`, `Silu`,
+    /// `Gelu`, `GeluTanh` or `Identity` (`Unary::fuses_into_epilogue`); others are rejected by
+    /// `prepare` (run them as a separate `Unary`).
     pub activation: Option<Unary>,
     pub residual: Option<Residual>,
 }
@@ -140,12 +140,14 @@ impl Epilogue {
             Some(Unary::HardSigmoid { alpha, beta }) => (6, alpha, beta),
             Some(Unary::HardSwish) => (7, 0.0, 0.0),
             Some(Unary::Silu) => (8, 0.0, 0.0),
+            Some(Unary::Gelu) => (9, 0.0, 0.0),
+            Some(Unary::GeluTanh) => (10, 0.0, 0.0),
             Some(other) => {
                 return Err(Error::invalid(
                     op,
                     format!(
                         "fused activation {other:?} is not supported (Relu, LeakyRelu, Clip, \
-                         Sigmoid, Tanh, HardSigmoid, HardSwish, Silu are)"
+                         Sigmoid, Tanh, HardSigmoid, HardSwish, Silu, Gelu are)"
                     ),
                 ))
             }
@@ -304,14 +306,18 @@ struct UniformShape {
 
 impl ConvKernel {
     /// The generated kernel that runs `self` at output width `ow` (the subgroup k3 kernel has
-    /// a 32-pixel-per-lane variant where whole 64-pixel units cover the row, 16 elsewhere).
+    /// a 32-pixel-per-lane variant where whole 64-pixel units cover the row, 8 on rows up to
+    /// 16 wide, 16 elsewhere; the stride-2 one 8 on outputs up to 16 wide, else 16): a unit
+    /// wider than the row computes pixels past its edge in every lane.
     fn variant(self, ow: usize) -> Option<ConvVariant> {
         Some(match self {
             ConvKernel::K3 => conv_gen::K3,
             ConvKernel::K3s2 => conv_gen::K3S2,
             ConvKernel::K3sg if ow % conv_gen::K3SG.unit_px() == 0 || ow > 320 => conv_gen::K3SG,
+            ConvKernel::K3sg if ow <= conv_gen::K3SG8.unit_px() => conv_gen::K3SG8,
             ConvKernel::K3sg => conv_gen::K3SG16,
             ConvKernel::K3sgL2 => conv_gen::K3SG_L2,
+            ConvKernel::K3s2sg if ow <= conv_gen::K3S2SG8.unit_px() => conv_gen::K3S2SG8,
             ConvKernel::K3s2sg => conv_gen::K3S2SG,
             ConvKernel::K1sg => conv_gen::K1SG,
             _ => return None,
@@ -733,6 +739,19 @@ fn workgroup(ctx: &Context) -> u32 {
     }
 }
 
+/// Channel blocks per workgroup of the tiled kernel (`BPW`, 1 for the others): on maps of
+/// `units` 4-pixel units, fewer than half the `wg` lanes, several of the `blocks` share a
+/// workgroup, so its lanes are busy (a 2x2 map had 2 of 16).
+fn tiled_blocks_per_group(kernel: ConvKernel, units: usize, blocks: usize, wg: u32) -> u32 {
+    let wg = wg as usize;
+    if kernel != ConvKernel::Tiled || 2 * units > wg {
+        return 1;
+    }
+    // The largest power of two with bpw x units <= wg, no more than the blocks need.
+    let fit = 1 << (wg / units.max(1)).ilog2();
+    fit.min(blocks.next_power_of_two()) as u32
+}
+
 /// The pipeline for one conv shader with its specialization constants.
 #[allow(clippy::too_many_arguments)]
 fn conv_pipeline(
@@ -745,6 +764,7 @@ fn conv_pipeline(
     kw: usize,
     pl: usize,
     ow: usize,
+    bpw: u32,
 ) -> Result<Arc<Pipeline>> {
     let base = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
     // The uniform-weight kernels are specialized on the kernel size too (row8 on the left pad).
@@ -761,7 +781,10 @@ fn conv_pipeline(
             ctx.pipeline(&shader!("conv2d_row8"), "main", &row8)
         }
         ConvKernel::Direct => ctx.pipeline(&shader!("conv2d_direct"), "main", &base),
-        ConvKernel::Tiled => ctx.pipeline(&shader!("conv2d_tiled"), "main", &sized),
+        ConvKernel::Tiled => {
+            let tiled = [sized.as_slice(), &[("BPW", bpw as f64)]].concat();
+            ctx.pipeline(&shader!("conv2d_tiled"), "main", &tiled)
+        }
         ConvKernel::Grouped => ctx.pipeline(&shader!("conv2d_grouped"), "main", &sized),
         // The generated kernels, from conv_gen's table.
         generated => match generated.variant(ow) {
@@ -848,7 +871,18 @@ impl Op for Conv2d {
             let wt = ctx.download(w)?;
             let geo = geometry(shape);
             let pipe = |act, res| {
-                conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1], os[3])
+                conv_pipeline(
+                    ctx,
+                    kernel,
+                    act,
+                    res,
+                    wg,
+                    ws[2],
+                    ws[3],
+                    self.pads[1],
+                    os[3],
+                    1,
+                )
             };
             let cin = ws[1];
             if chunk >= cin {
@@ -891,7 +925,10 @@ impl Op for Conv2d {
             return Ok(Prepared { dispatches, keep });
         }
         let mut p = self.params(xs, ws, os, alpha, beta);
-        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], self.pads[1], os[3])?;
+        let units = os[2] * os[3].div_ceil(PX);
+        let bpw = tiled_blocks_per_group(kernel, units, os[1].div_ceil(4), wg);
+        let (pl, ow) = (self.pads[1], os[3]);
+        let pipe = conv_pipeline(ctx, kernel, act, res, wg, ws[2], ws[3], pl, ow, bpw)?;
         let groups = match kernel {
             ConvKernel::Direct => {
                 p.total = (os[0] * os[1] * os[2] * os[3]) as u32;
@@ -900,11 +937,11 @@ impl Op for Conv2d {
             // Tiled and Grouped (the uniform-weight kernels returned above).
             _ => {
                 p.owb = os[3].div_ceil(PX) as u32;
-                p.chunks = (os[2] as u32 * p.owb).div_ceil(wg);
+                p.chunks = (units as u32).div_ceil(wg / bpw);
                 p.blocks = if kernel == ConvKernel::Grouped {
                     os[1] as u32
                 } else {
-                    os[1].div_ceil(4) as u32
+                    (os[1].div_ceil(4) as u32).div_ceil(bpw)
                 };
                 p.total = os[0] as u32 * p.blocks * p.chunks;
                 p.total
@@ -951,9 +988,22 @@ impl Op for Conv2d {
             Dw => &[Dw, Grouped],
             _ => return None,
         };
+        // The generated shaders the candidates run at this width belong to the signature: a
+        // choice timed against one table entry does not carry over to another.
+        let ow = self.output_shape(x, w).ok()?[3];
+        let shaders: Vec<&str> = kernels
+            .iter()
+            .filter_map(|k| k.variant(ow).map(|v| v.name))
+            .collect();
         let signature = format!(
-            "Conv x{x:?} w{w:?} stride {:?} dilation {:?} pads {:?} groups {} bias {} {:?}",
-            self.stride, self.dilation, self.pads, self.groups, self.bias, self.epilogue
+            "Conv x{x:?} w{w:?} stride {:?} dilation {:?} pads {:?} groups {} bias {} {:?} {}",
+            self.stride,
+            self.dilation,
+            self.pads,
+            self.groups,
+            self.bias,
+            self.epilogue,
+            shaders.join(",")
         );
         let ops = kernels
             .iter()
@@ -1414,6 +1464,50 @@ impl GraphOp for ConvNode {
                 Some(ConvKernel::Direct)
             },
         };
-        Ok(vec![conv_kernel(conv, cx)])
+        let mut k = conv_kernel(conv, cx);
+        if let Some(v) = pointwise_view(&self.w, cx.shape(0)?, cx.shape(1)?) {
+            // x, the residual and y as [N, C, h, w'] (same memory), w as [Cout, Cin, 1, 1].
+            let view = |s: &[usize], v: [usize; 2]| Some(vec![s[0], s[1], v[0], v[1]]);
+            for (i, shape) in &mut k.inputs {
+                *shape = match *i {
+                    1 => view(cx.shape(1)?, [1, 1]),
+                    2 => None,
+                    _ => view(cx.shape(*i)?, v),
+                };
+            }
+            k.output.1 = view(cx.out_shape(0), v);
+        }
+        Ok(vec![k])
+    }
+}
+
+/// A 1x1, stride-1, unpadded conv reads each pixel alone, so its pixels may be laid out as any
+/// [h, w] of the same count: the view (h, w) with w % 4 == 0 (the vec4 1x1 kernels need it)
+/// that wastes least of the subgroup 1x1 kernel's units (`conv_gen::K1SG`: rows x 32 pixels;
+/// a 6x6 map is [1, 36], a 12x12 one [2, 72]). None where the map's own shape is as good or
+/// no such view exists (h w % 4 != 0).
+fn pointwise_view(win: &Window, x: &[usize], w: &[usize]) -> Option<[usize; 2]> {
+    let pointwise = w[2..].iter().all(|&k| k == 1)
+        && win.strides.iter().all(|&s| s == 1)
+        && win.pads.iter().all(|&p| p == 0);
+    if !pointwise || !(3..=4).contains(&x.len()) {
+        return None;
+    }
+    let (h, wd) = match x.len() {
+        4 => (x[2], x[3]),
+        _ => (1, x[2]),
+    };
+    let hw = h * wd;
+    let (rows, unit) = (conv_gen::K1SG.rows, conv_gen::K1SG.unit_px());
+    let cost = |[r, c]: [usize; 2]| r.div_ceil(rows) * c.div_ceil(unit);
+    let own = (wd % 4 == 0).then_some([h, wd]);
+    let best = (0..3)
+        .map(|e| 1 << e)
+        .filter(|&r| hw % (4 * r) == 0)
+        .map(|r| [r, hw / r])
+        .min_by_key(|&v| cost(v))?;
+    match own {
+        Some(o) if cost(o) <= cost(best) => None,
+        _ => Some(best),
     }
 }

@@ -662,6 +662,8 @@ impl Unary {
                 | Unary::HardSigmoid { .. }
                 | Unary::HardSwish
                 | Unary::Silu
+                | Unary::Gelu
+                | Unary::GeluTanh
         )
     }
 }

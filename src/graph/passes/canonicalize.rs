@@ -10,14 +10,21 @@
 //! - chains of view ops collapse into one Reshape, Transpose -> Transpose into one Transpose;
 //!   a Transpose that only moves size-1 axes becomes a Reshape (a view, no copy);
 //! - identity ops (Transpose by the identity, all-zero Pad, full Slice, Resize to the same
-//!   size) become Identity views.
+//!   size) become Identity views;
+//! - a Conv with constant weights loses the kernel rows / columns whose taps read only padding
+//!   for every output position (ASPP's dilated 3x3 convs on small maps become 1x1 convs);
+//! - Gemm with transB and a constant B takes B transposed once here (the row-major B of the
+//!   vec4 kernels; torch's Linear exports transB = 1).
 
 use crate::graph::ir::*;
 use crate::graph::rewrite::{self, Rewriter, Rule};
+use crate::ops::conv::ConvNode;
 use crate::ops::layout::{GatherNode, Slice, TransposeNode};
+use crate::ops::matmul::Gemm;
 use crate::ops::pad::{PadMode, PadNode};
 use crate::ops::resize::CoordMode;
 use crate::ops::view::View;
+use crate::ops::window::AutoPad;
 
 /// How often each rule fired.
 #[derive(Debug, Default, Clone, Copy, PartialEq)]
@@ -29,9 +36,13 @@ pub struct CanonStats {
     pub views_collapsed: usize,
     pub transposes_collapsed: usize,
     pub identities: usize,
+    /// Convs whose kernel lost rows / columns of taps that only read padding.
+    pub dead_taps: usize,
+    /// Gemms whose constant B was transposed (transB dropped).
+    pub gemm_b_transposed: usize,
 }
 
-const RULES: [Rule; 8] = [
+const RULES: [Rule; 10] = [
     gather_to_slice,
     div_to_mul,
     mul_mul,
@@ -40,6 +51,8 @@ const RULES: [Rule; 8] = [
     view_chain,
     transpose_chain,
     identity,
+    conv_dead_taps,
+    gemm_constant_b,
 ];
 
 pub fn run(g: &mut Graph) -> CanonStats {
@@ -52,6 +65,8 @@ pub fn run(g: &mut Graph) -> CanonStats {
         views_collapsed: n[5],
         transposes_collapsed: n[6],
         identities: n[7],
+        dead_taps: n[8],
+        gemm_b_transposed: n[9],
     }
 }
 
@@ -334,5 +349,137 @@ fn identity(rw: &mut Rewriter, root: usize) -> bool {
     }
     let x = n.input(0);
     rw.replace(root, Op::View(View::Identity), vec![x]);
+    true
+}
+
+/// The taps `lo..=hi` of one spatial axis of a conv that some output position reads in bounds
+/// (None when none does), widened where the trimmed window would need a negative pad.
+/// Returns (first tap, taps, dilation, pad begin, pad end) of the trimmed axis.
+fn live_taps(
+    h: usize,
+    oh: usize,
+    k: usize,
+    [s, d, p]: [usize; 3],
+) -> Option<(usize, usize, usize, usize, usize)> {
+    let (h, s, d, p) = (h as i64, s as i64, d as i64, p as i64);
+    let live = |t: usize| (0..oh as i64).any(|o| (0..h).contains(&(o * s + t as i64 * d - p)));
+    let first = (0..k).find(|&t| live(t))?;
+    let last = (0..k).rev().find(|&t| live(t))?;
+    // Taps before p / d read the begin pad: the trimmed window starts at or before it.
+    let lo = first.min((p / d) as usize);
+    let pad_begin = p - lo as i64 * d;
+    // The last output's window must still end inside the input or the end pad (no crop).
+    for hi in last..k {
+        let taps = hi - lo + 1;
+        let dil = if taps == 1 { 1 } else { d };
+        let extent = (taps as i64 - 1) * dil + 1;
+        let pad_end = (oh as i64 - 1) * s + extent - h - pad_begin;
+        if pad_end >= 0 {
+            return Some((lo, taps, dil as usize, pad_begin as usize, pad_end as usize));
+        }
+    }
+    None
+}
+
+/// Conv(x, constant w) where some leading / trailing kernel rows or columns only ever read
+/// padding (zeros) -> the same conv with those taps cut off, the pads and dilation adjusted so
+/// that every remaining tap reads what it read before (a kernel left with one tap on an axis
+/// has dilation 1 there). Exact: the dropped taps only ever multiplied zeros.
+fn conv_dead_taps(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::Conv(c) = &n.op else { return false };
+    let (Some(x), Some(wv)) = (n.input(0), n.input(1)) else {
+        return false;
+    };
+    let Some(w) = rw.konst(wv).filter(|t| t.dtype() == DType::F32) else {
+        return false;
+    };
+    let (xs, ys, ws) = (rw.shape(x), rw.shape(n.outputs[0]), &w.shape);
+    let nd = ws.len().saturating_sub(2);
+    let win = &c.w;
+    if nd == 0
+        || xs.len() != nd + 2
+        || ys.len() != nd + 2
+        || [&win.strides, &win.dilations].iter().any(|v| v.len() != nd)
+        || win.pads.len() != 2 * nd
+    {
+        return false;
+    }
+    let mut axes = Vec::with_capacity(nd);
+    for i in 0..nd {
+        let sdp = [win.strides[i], win.dilations[i], win.pads[i]];
+        let Some(a) = live_taps(xs[2 + i], ys[2 + i], ws[2 + i], sdp) else {
+            return false; // no tap reads the input: left as it is (rare, not worth a rule)
+        };
+        axes.push(a);
+    }
+    if axes.iter().zip(&ws[2..]).all(|(a, &k)| a.1 == k) {
+        return false;
+    }
+    // The kept block of the weights, [Cout, Cin/g, taps...], row-major.
+    let old = w.as_f32();
+    let mut shape = ws[..2].to_vec();
+    shape.extend(axes.iter().map(|a| a.1));
+    let numel: usize = shape.iter().product();
+    let mut data = Vec::with_capacity(numel);
+    let mut idx = vec![0usize; shape.len()];
+    for _ in 0..numel {
+        let mut off = 0;
+        for (j, &ix) in idx.iter().enumerate() {
+            let src = if j < 2 { ix } else { ix + axes[j - 2].0 };
+            off = off * ws[j] + src;
+        }
+        data.push(old[off]);
+        for j in (0..idx.len()).rev() {
+            idx[j] += 1;
+            if idx[j] < shape[j] {
+                break;
+            }
+            idx[j] = 0;
+        }
+    }
+    let mut node = ConvNode::clone(c);
+    node.w.kernel_shape = shape[2..].to_vec();
+    for (i, &(_, _, dil, pb, pe)) in axes.iter().enumerate() {
+        node.w.dilations[i] = dil;
+        node.w.pads[i] = pb;
+        node.w.pads[i + nd] = pe;
+    }
+    node.w.auto_pad = AutoPad::NotSet; // the pads are explicit now
+    let name = format!("{}.live_taps", n.name);
+    let mut inputs = n.inputs.clone();
+    let wid = rw.add_const(name, HostTensor::f32(shape, data));
+    inputs[1] = Some(wid);
+    rw.replace(root, Op::Conv(node), inputs);
+    true
+}
+
+/// Gemm(A, B, transB = 1) with a constant f32 B [N, K] -> Gemm(A, B^T, transB = 0), B^T [K, N]
+/// computed here once.
+fn gemm_constant_b(rw: &mut Rewriter, root: usize) -> bool {
+    let n = rw.node(root);
+    let Op::Gemm(gm) = &n.op else { return false };
+    if !gm.trans_b {
+        return false;
+    }
+    let Some(b) = n.input(1).and_then(|v| rw.konst(v)) else {
+        return false;
+    };
+    if b.dtype() != DType::F32 || b.shape.len() != 2 {
+        return false;
+    }
+    let (rows, cols) = (b.shape[0], b.shape[1]);
+    let d = b.as_f32();
+    let t: Vec<f32> = (0..rows * cols)
+        .map(|i| d[(i % rows) * cols + i / rows])
+        .collect();
+    let op = Op::Gemm(Gemm {
+        trans_b: false,
+        ..gm.clone()
+    });
+    let (name, mut inputs) = (format!("{}.b_transposed", n.name), n.inputs.clone());
+    let bt = rw.add_const(name, HostTensor::f32(vec![cols, rows], t));
+    inputs[1] = Some(bt);
+    rw.replace(root, op, inputs);
     true
 }
