@@ -406,7 +406,10 @@ impl Conv2d {
             let mut all = Prepared::default();
             let (xi, yi) = (numel(&x.shape[1..]), numel(&y.shape[1..]));
             for b in 0..n {
-                if [xi, yi].iter().any(|&per| (4 * (b * per) as u64) % align != 0) {
+                if [xi, yi]
+                    .iter()
+                    .any(|&per| (4 * (b * per) as u64) % align != 0)
+                {
                     return Err(over(
                         "its images do not start on the offset alignment".into(),
                     ));
