@@ -102,18 +102,25 @@ struct ShippedSpec {
     model: String,
     input: Named,
     output: Named,
+    /// output.npy keeps every `row_step`-th logits row (a small fixture for a large output).
+    #[serde(default = "one")]
+    row_step: usize,
 }
 
-/// The shipped segmenter (weights/segformer_tiny.onnx, trained by training/segformer_train.py)
-/// on one photo-like camera frame, vs onnxruntime's logits on the same normalised pixels.
-#[test]
-fn shipped_segmenter_matches_onnxruntime() {
+fn one() -> usize {
+    1
+}
+
+/// A shipped segmenter on one photo-like camera frame (tests/fixtures/segformer/<fixture>/, made
+/// by training/segformer_fixtures.py --shipped), vs onnxruntime's logits on the same normalised
+/// pixels.
+fn shipped(fixture: &str) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let dir = root.join("tests/fixtures/segformer/shipped_tiny");
+    let dir = root.join("tests/fixtures/segformer").join(fixture);
     let text = std::fs::read_to_string(dir.join("spec.json")).unwrap_or_else(|e| {
-        panic!("shipped_tiny/spec.json: {e} (run training/segformer_fixtures.py --shipped)")
+        panic!("{fixture}/spec.json: {e} (run training/segformer_fixtures.py --shipped)")
     });
-    let spec: ShippedSpec = serde_json::from_str(&text).expect("shipped_tiny/spec.json");
+    let spec: ShippedSpec = serde_json::from_str(&text).expect("spec.json");
     let mut session = Session::load(root.join(&spec.model)).unwrap_or_else(|e| {
         panic!(
             "{}: the runtime cannot load the shipped segmenter: {e}",
@@ -121,7 +128,7 @@ fn shipped_segmenter_matches_onnxruntime() {
         )
     });
     let img = image::open(dir.join("input.png"))
-        .expect("shipped_tiny/input.png")
+        .expect("input.png")
         .to_rgb8();
     let (w, h) = (img.width() as usize, img.height() as usize);
     assert_eq!(
@@ -143,10 +150,26 @@ fn shipped_segmenter_matches_onnxruntime() {
         .run(&HashMap::from([(spec.input.name.clone(), x)]))
         .expect("run");
     let got = &out[&spec.output.name];
-    let want = npy::read(&dir.join("output.npy"), false)
-        .expect("shipped_tiny/output.npy")
-        .to_tensor();
     assert_eq!(got.shape, spec.output.shape, "logits shape");
-    assert_eq!(want.shape, spec.output.shape, "output.npy shape");
-    common::assert_close("shipped segmenter logits", &got.data, &want.data, 1e-4);
+    let want = npy::read(&dir.join("output.npy"), false)
+        .expect("output.npy")
+        .to_tensor();
+    let (c, lh, lw) = (got.shape[1], got.shape[2], got.shape[3]);
+    let kept: Vec<usize> = (0..lh).step_by(spec.row_step).collect();
+    assert_eq!(want.shape, vec![1, c, kept.len(), lw], "output.npy shape");
+    let got_rows: Vec<f32> = (0..c)
+        .flat_map(|k| kept.iter().map(move |&r| (k, r)))
+        .flat_map(|(k, r)| {
+            got.data[(k * lh + r) * lw..(k * lh + r + 1) * lw]
+                .iter()
+                .copied()
+        })
+        .collect();
+    common::assert_close("shipped segmenter logits", &got_rows, &want.data, 1e-4);
+}
+
+/// weights/segformer_tiny.onnx (training/segformer_train.py, 128x256 -> 32x64 logits).
+#[test]
+fn shipped_segmenter_matches_onnxruntime() {
+    shipped("shipped_tiny");
 }

@@ -17,8 +17,12 @@ a uniform spread with its own std, so BatchNorm variances stay positive and cons
 
     /work/venv/bin/python training/segformer_fixtures.py [--out tests/fixtures/segformer] [--only CASE]
     /work/venv/bin/python training/segformer_fixtures.py --shipped weights/segformer_tiny.onnx FRAME.png
+    /work/venv/bin/python training/segformer_fixtures.py --shipped weights/segformer_skip_256x512.onnx FRAME.png \
+        --name shipped_skip --row-step 4
 
-The second form writes shipped_tiny/ (input.png + onnxruntime logits) for the shipped segmenter.
+The second form writes shipped_tiny/ (input.png + onnxruntime logits) for a shipped segmenter;
+--name picks the folder, --row-step K keeps every K-th logits row only (the 128x256 logits of the
+skip segmenter are 1.3 MB in full; the test compares the same rows).
 """
 
 import argparse
@@ -118,16 +122,17 @@ def make(case, exporter, out_root):
     print(f"{name}: {len(model.graph.node)} nodes, ops {ops}, weights {nbytes} B, logits {list(logits.shape)} max|ref| {np.abs(logits).max():.4g}")
 
 
-def make_shipped(model_path, image_path, out_root):
-    """tests/fixtures/segformer/shipped_tiny/: one real photo-like camera frame (input.png, already
-    at the segmenter's input size) and onnxruntime's logits of the shipped segmenter on it."""
+def make_shipped(model_path, image_path, out_root, name="shipped_tiny", row_step=1):
+    """tests/fixtures/segformer/<name>/: one real photo-like camera frame (input.png, already
+    at the segmenter's input size) and onnxruntime's logits of a shipped segmenter on it (every
+    row_step-th row)."""
     from PIL import Image
 
     sess = ort.InferenceSession(model_path, providers=["CPUExecutionProvider"])
     inp = sess.get_inputs()[0]
     _, _, h, w = inp.shape
     img = Image.open(image_path).convert("RGB").resize((w, h), Image.BILINEAR)
-    out = os.path.join(out_root, "shipped_tiny")
+    out = os.path.join(out_root, name)
     os.makedirs(out, exist_ok=True)
     img.save(os.path.join(out, "input.png"))
     rgb = np.asarray(img).astype(np.float32).transpose(2, 0, 1)[None]
@@ -136,12 +141,16 @@ def make_shipped(model_path, image_path, out_root):
     std = np.array([0.229, 0.224, 0.225], np.float32).reshape(1, 3, 1, 1)
     x = ((rgb / np.float32(255.0)) - mean) / std
     (logits,) = sess.run(None, {inp.name: x.astype(np.float32)})
-    np.save(os.path.join(out, "output.npy"), logits.astype(np.float32))
+    np.save(os.path.join(out, "output.npy"), np.ascontiguousarray(logits[:, :, ::row_step]).astype(np.float32))
+    root = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+    spec = dict(model=os.path.relpath(os.path.abspath(model_path), root), image=os.path.basename(image_path),
+                input=dict(name=inp.name, shape=[1, 3, h, w]), output=dict(name=sess.get_outputs()[0].name, shape=list(logits.shape)),
+                onnxruntime=ort.__version__)
+    if row_step > 1:
+        spec["row_step"] = row_step
     with open(os.path.join(out, "spec.json"), "w") as f:
-        json.dump(dict(model="weights/segformer_tiny.onnx", image=os.path.basename(image_path),
-                       input=dict(name=inp.name, shape=[1, 3, h, w]), output=dict(name=sess.get_outputs()[0].name, shape=list(logits.shape)),
-                       onnxruntime=ort.__version__), f, indent=1)
-    print(f"shipped_tiny: logits {list(logits.shape)} max|ref| {np.abs(logits).max():.4g}")
+        json.dump(spec, f, indent=1)
+    print(f"{name}: logits {list(logits.shape)} (every {row_step} rows kept) max|ref| {np.abs(logits).max():.4g}")
 
 
 def main():
@@ -151,10 +160,12 @@ def main():
     ap.add_argument("--only", help="one case directory name, e.g. small_72x136_dynamo")
     ap.add_argument("--shipped", nargs=2, metavar=("MODEL", "IMAGE"),
                     help="only the shipped-segmenter fixture: weights/segformer_tiny.onnx and one -rgb camera frame")
+    ap.add_argument("--name", default="shipped_tiny", help="with --shipped: the fixture folder")
+    ap.add_argument("--row-step", type=int, default=1, help="with --shipped: keep every K-th logits row")
     args = ap.parse_args()
     torch.set_num_threads(1)
     if args.shipped:
-        make_shipped(args.shipped[0], args.shipped[1], args.out)
+        make_shipped(args.shipped[0], args.shipped[1], args.out, args.name, args.row_step)
         return
     for case in CASES:
         for exporter in EXPORTERS:

@@ -1,0 +1,338 @@
+"""A segmenter with a finer output grid for the photo path (issue 20).
+
+The shipped segmenter's logits are 32x64 (1/4 of its 128x256 input); a *perfect* segmenter on
+that grid already caps the BEV network at 46 % mIoU on the held-out photo split, 57 % at 64x128
+and 61 % at 128x256 (training/degrade_split.py, docs/model.md). This script warm-starts from the
+shipped segmenter (its ONNX file), runs it at a larger input size and optionally adds a skip head:
+a two-conv stem on the RGB input at 1/2 resolution, fused with the decoder's features upsampled
+to 1/2, whose last conv starts at zero, so step 0 is the shipped segmenter's logits upsampled x2
+and the output grid is 1/2 of the input (128x256 logits from a 256x512 input).
+
+    /work/venv/bin/python training/segformer_hires.py --train DIR [DIR ...] --val DIR --test DIR \
+        --init-onnx weights/segformer_tiny.onnx --size 256x512 --head skip --minutes 60 --threads 1 \
+        --work training/runs/seg_hires --out weights/segformer_tiny_skip.onnx
+
+Data: every camera image (all four cameras) of each split's <camera>-rgb/ with the class image
+in <camera>/ (make_dataset --rgb), decoded once into WORK/cache_<split>_<HxW>.npz. Loss: class-
+weighted cross-entropy (1/sqrt(share), as training/segformer_train.py) on the logits resized
+bilinearly to the input size; rows the BEV network never reads (outside its centre crop to the
+1:2 aspect) weigh --outside-crop (0.25). A checkpoint (model, optimiser, step, best) goes to WORK
+every --ckpt-every steps and the run resumes from it; the best state by val mIoU is exported.
+"""
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from data import INPUT_CLASSES, UNKNOWN  # noqa: E402
+from segformer_export import MEAN, STD, build_model  # noqa: E402
+from segformer_train import CONFIG, confusion, iou_from, load_split, normalise, parse_size  # noqa: E402
+
+N = len(INPUT_CLASSES)
+
+
+def load_onnx_state(model, path):
+    """The shipped ONNX file's weights into a LogitsOnly(SegFormer) built from the same config.
+    Most initializers keep their parameter names; the Linear weights were exported transposed as
+    anonymous MatMul inputs, named here from the MatMul node's output path."""
+    import onnx
+    from onnx import numpy_helper
+
+    m = onnx.load(path)
+    inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    state = {}
+    for name, arr in inits.items():
+        if name.startswith("model."):
+            state[name] = torch.from_numpy(arr.copy())
+    for node in m.graph.node:
+        if node.op_type == "MatMul" and node.input[1] in inits and not node.input[1].startswith("model."):
+            mod = node.output[0].lstrip("/").rsplit("/", 1)[0].replace("/", ".")
+            state[mod + ".weight"] = torch.from_numpy(inits[node.input[1]].T.copy())
+    own = model.state_dict()
+    missing = [k for k in own if k not in state and "num_batches_tracked" not in k]
+    # The decode head's BatchNorm was folded into its fuse conv at export: rebuild it as identity
+    # statistics on the folded weights.
+    bn = "model.decode_head.batch_norm"
+    fuse = "model.decode_head.linear_fuse"
+    if any(k.startswith(bn) for k in missing):
+        conv_nodes = [n for n in m.graph.node if n.op_type == "Conv" and "linear_fuse" in n.output[0]]
+        if len(conv_nodes) != 1:
+            raise RuntimeError(f"{path}: expected one linear_fuse Conv, found {len(conv_nodes)}")
+        wname = conv_nodes[0].input[1]
+        state[fuse + ".weight"] = torch.from_numpy(inits[wname].copy())
+        c = inits[wname].shape[0]
+        bias = inits[conv_nodes[0].input[2]] if len(conv_nodes[0].input) > 2 else np.zeros(c, np.float32)
+        state[bn + ".weight"] = torch.ones(c)
+        state[bn + ".bias"] = torch.from_numpy(bias.copy())
+        state[bn + ".running_mean"] = torch.zeros(c)
+        state[bn + ".running_var"] = torch.ones(c) - 1e-5  # eps folded back out
+        state[bn + ".num_batches_tracked"] = torch.zeros((), dtype=torch.long)
+    missing = [k for k in own if k not in state]
+    extra = [k for k in state if k not in own]
+    if missing or extra:
+        raise RuntimeError(f"{path}: cannot map weights, missing {missing[:5]}, unexpected {extra[:5]}")
+    model.load_state_dict(state)
+    return model
+
+
+class SkipHead(nn.Module):
+    """SegFormer whose logits come at 1/2 of the input: the decoder's fused features (1/4) go
+    through the original classifier, upsampled x2, plus a correction from those features
+    upsampled and an RGB stem at 1/2 (zero-initialised, so it starts as the plain model)."""
+
+    def __init__(self, seg, stem=16, mid=32):
+        super().__init__()
+        self.seg = seg.model
+        head = self.seg.decode_head
+        self.classifier = head.classifier
+        head.classifier = nn.Identity()
+        dec = self.classifier.in_channels
+        self.stem = nn.Sequential(nn.Conv2d(3, stem, 3, 2, 1), nn.ReLU(), nn.Conv2d(stem, stem, 3, 1, 1), nn.ReLU())
+        self.fuse = nn.Sequential(nn.Conv2d(dec + stem, mid, 1), nn.ReLU(), nn.Conv2d(mid, N, 3, 1, 1))
+        nn.init.zeros_(self.fuse[2].weight)
+        nn.init.zeros_(self.fuse[2].bias)
+
+    def forward(self, pixel_values):
+        feat = self.seg(pixel_values=pixel_values).logits  # fused decoder features, 1/4
+        s = self.stem(pixel_values)
+        size = s.shape[-2:]
+        up = F.interpolate(feat, size=size, mode="bilinear", align_corners=False)
+        base = F.interpolate(self.classifier(feat), size=size, mode="bilinear", align_corners=False)
+        return base + self.fuse(torch.cat([up, s], 1))
+
+
+def logits_at(model, x):
+    return F.interpolate(model(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
+
+
+def crop_row_weight(h, w, native=(604, 964), outside=0.25):
+    """Per-row loss weight: 1 on the rows the BEV network's centre crop reads, `outside` elsewhere."""
+    hn, wn = native
+    ch = min(round(wn * 128 / 256), hn)  # the network's 1:2 crop (data.crop_resize_index)
+    r0 = (hn - ch) // 2
+    rows = (np.arange(h) + 0.5) * hn / h
+    wt = np.where((rows >= r0) & (rows < r0 + ch), 1.0, outside)
+    return torch.tensor(wt, dtype=torch.float32).view(1, h, 1)
+
+
+def cached_split(work, split_dir, h, w):
+    tag = os.path.abspath(split_dir).strip("/").replace("/", "_")
+    path = os.path.join(work, f"cache_{tag}_{h}x{w}.npz")
+    if os.path.exists(path):
+        z = np.load(path)
+        return z["rgb"], z["label"]
+    rgb, label = load_split(split_dir, h, w)
+    np.savez(path, rgb=rgb, label=label)
+    return rgb, label
+
+
+@torch.no_grad()
+def evaluate(model, rgb, label, batch=8):
+    model.eval()
+    conf = np.zeros((N, N), np.int64)
+    for i in range(0, len(rgb), batch):
+        x = normalise(torch.from_numpy(rgb[i : i + batch]))
+        pred = logits_at(model, x).argmax(1).numpy()
+        conf += confusion(pred.reshape(-1), label[i : i + batch].reshape(-1), N)
+    model.train()
+    return conf
+
+
+def build(head, init_onnx):
+    seg = build_model(CONFIG)
+    if init_onnx:
+        load_onnx_state(seg, init_onnx)
+    return SkipHead(seg) if head == "skip" else seg
+
+
+def export(model, h, w, path):
+    """Exports (dynamo=False, opset 17, as segformer_export.py) and checks against PyTorch."""
+    import onnx
+    import onnxruntime as ort
+
+    model = model.eval()
+    with torch.no_grad():
+        torch.onnx.export(model, (torch.zeros(1, 3, h, w),), path, input_names=["pixel_values"],
+                          output_names=["logits"], dynamo=False, opset_version=17)
+    onnx.checker.check_model(onnx.load(path))
+    x = torch.randn(1, 3, h, w, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        ref = model(x).numpy()
+    got = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).run(None, {"pixel_values": x.numpy()})[0]
+    rel = float(np.abs(got - ref).max() / max(np.abs(ref).max(), 1e-12))
+    if rel > 1e-4:
+        raise RuntimeError(f"{path}: onnxruntime differs from PyTorch by {rel:.3g} (relative to max |ref|)")
+    return dict(onnxruntime_vs_torch_rel=rel, shape=list(got.shape))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--train", nargs="+", required=True, help="split folders with <camera>-rgb/ and <camera>/")
+    ap.add_argument("--val", required=True)
+    ap.add_argument("--test", required=True)
+    ap.add_argument("--init-onnx", help="warm start from this segmenter (same config)")
+    ap.add_argument("--head", choices=("plain", "skip"), default="skip")
+    ap.add_argument("--size", default="256x512")
+    ap.add_argument("--minutes", type=float, default=60.0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--lr", type=float, default=5e-4)
+    ap.add_argument("--warmup", type=int, default=30)
+    ap.add_argument("--outside-crop", type=float, default=0.25)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-every", type=int, default=150)
+    ap.add_argument("--ckpt-every", type=int, default=25)
+    ap.add_argument("--work", required=True, help="run folder (caches, checkpoint; not committed)")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--export-only", action="store_true", help="export the checkpoint's best state now")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    h, w = parse_size(args.size)
+    os.makedirs(args.work, exist_ok=True)
+
+    t0 = time.time()
+    parts = [cached_split(args.work, d, h, w) for d in args.train]
+    train_rgb = np.concatenate([p[0] for p in parts])
+    train_lab = np.concatenate([p[1] for p in parts])
+    del parts
+    val_rgb, val_lab = cached_split(args.work, args.val, h, w)
+    test_rgb, test_lab = cached_split(args.work, args.test, h, w)
+    print(f"data: train {len(train_rgb)}, val {len(val_rgb)}, test {len(test_rgb)} camera images at {h}x{w} ({time.time() - t0:.0f} s)", flush=True)
+
+    counts = np.bincount(train_lab[train_lab != UNKNOWN].reshape(-1), minlength=N)[:N].astype(np.float64)
+    share = counts / counts.sum()
+    cw = np.where(share > 0, 1.0 / np.sqrt(np.maximum(share, 1e-12)), 0.0)
+    cw = cw / cw[share > 0].mean()
+    weight = torch.tensor(cw, dtype=torch.float32)
+    row_w = crop_row_weight(h, w, outside=args.outside_crop)
+
+    model = build(args.head, args.init_onnx)
+    params = sum(p.numel() for p in model.parameters())
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=0.01)
+    ckpt = os.path.join(args.work, "ckpt.pt")
+    step, best, history, spent = 0, None, [], 0.0
+    total_steps = None
+    rng_state = None
+    if os.path.exists(ckpt):
+        c = torch.load(ckpt, map_location="cpu", weights_only=False)
+        model.load_state_dict(c["model"])
+        opt.load_state_dict(c["opt"])
+        step, best, history, spent, total_steps, rng_state = c["step"], c["best"], c["history"], c["spent"], c["total_steps"], c["rng"]
+        print(f"resumed at step {step} ({spent:.0f} s spent)", flush=True)
+    rng = np.random.default_rng(args.seed + step)
+    if rng_state is not None:
+        rng.bit_generator.state = rng_state
+    if best is None:
+        conf = evaluate(model, val_rgb, val_lab)
+        _, miou = iou_from(conf)
+        best = dict(miou=miou, step=0, state={k: v.clone() for k, v in model.state_dict().items()})
+        history.append(dict(step=0, seconds=0, loss=None, val_miou=miou))
+        print(f"step 0 (warm start) val mIoU {100 * miou:.2f} %", flush=True)
+
+    def save():
+        torch.save(dict(model=model.state_dict(), opt=opt.state_dict(), step=step, best=best, history=history,
+                        spent=spent, total_steps=total_steps, rng=rng.bit_generator.state), ckpt + ".tmp")
+        os.replace(ckpt + ".tmp", ckpt)
+
+    budget = args.minutes * 60.0
+    first_step, recent = step, []
+    model.train()
+    while not args.export_only:
+        t_step = time.time()
+        if spent >= budget or (total_steps and step >= total_steps):
+            break
+        # The step rate on the shared CPU swings with the other jobs' load: the cosine schedule's
+        # length is replanned every 10 steps from the recent rate and the budget left.
+        if step >= first_step + 10 and step % 10 == 0 and recent:
+            rate = sum(recent) / len(recent)
+            planned = step + max(int((budget - spent) / rate), 1)
+            if planned != total_steps:
+                print(f"~{rate:.1f} s/step -> planning {planned} steps", flush=True)
+            total_steps = planned
+        frac = step / total_steps if total_steps else 0.0
+        lr = args.lr * min(1.0, (step + 1) / args.warmup) * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(frac, 1.0))))
+        for g in opt.param_groups:
+            g["lr"] = lr
+        idx = rng.integers(0, len(train_rgb), args.batch)
+        xb = torch.from_numpy(train_rgb[idx])
+        yb = torch.from_numpy(train_lab[idx]).long()
+        if rng.random() < 0.5:  # left/right mirror, as segformer_train.py
+            xb, yb = xb.flip(-1), yb.flip(-1)
+        x = normalise(xb)
+        x = x * (1 + 0.1 * (torch.rand(len(x), 1, 1, 1) - 0.5)) + 0.1 * (torch.rand(len(x), 3, 1, 1) - 0.5)
+        per_px = F.cross_entropy(logits_at(model, x), yb, weight=weight, ignore_index=UNKNOWN, reduction="none")
+        wpx = weight[yb.clamp(max=N - 1)] * (yb != UNKNOWN) * row_w
+        loss = (per_px * row_w).sum() / wpx.sum().clamp(min=1e-6)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        step += 1
+        spent += time.time() - t_step
+        recent = (recent + [time.time() - t_step])[-20:]
+        if step % 10 == 0:
+            print(f"step {step} loss {loss.item():.4f} lr {lr:.2e} {spent:.0f} s", flush=True)
+        if step % args.eval_every == 0 or (total_steps and step == total_steps):
+            t_eval = time.time()
+            _, miou = iou_from(evaluate(model, val_rgb, val_lab))
+            history.append(dict(step=step, seconds=round(spent), loss=float(loss.item()), val_miou=miou))
+            print(f"  val mIoU {100 * miou:.2f} % ({time.time() - t_eval:.0f} s)", flush=True)
+            if miou > best["miou"]:
+                best = dict(miou=miou, step=step, state={k: v.clone() for k, v in model.state_dict().items()})
+            save()
+        elif step % args.ckpt_every == 0:
+            save()
+    if not args.export_only:
+        _, miou = iou_from(evaluate(model, val_rgb, val_lab))
+        if history[-1]["step"] != step:
+            history.append(dict(step=step, seconds=round(spent), loss=None, val_miou=miou))
+        if miou > best["miou"]:
+            best = dict(miou=miou, step=step, state={k: v.clone() for k, v in model.state_dict().items()})
+        save()
+    model.load_state_dict(best["state"])
+    model.eval()
+    val_iou, val_miou = iou_from(evaluate(model, val_rgb, val_lab))
+    test_iou, test_miou = iou_from(evaluate(model, test_rgb, test_lab))
+    print(f"best step {best['step']}: val mIoU {100 * val_miou:.2f} %, test mIoU {100 * test_miou:.2f} %", flush=True)
+    check = export(model, h, w, args.out)
+    oh, ow = check["shape"][2], check["shape"][3]
+    meta = dict(
+        model="SegformerForSemanticSegmentation (transformers)" + (" + skip head (training/segformer_hires.py SkipHead)" if args.head == "skip" else "")
+        + ", trained by training/segformer_hires.py",
+        input=dict(name="pixel_values", shape=[1, 3, h, w], preprocessing="RGB/255, ImageNet mean/std", mean=MEAN, std=STD),
+        output=dict(name="logits", shape=[1, N, oh, ow], classes=INPUT_CLASSES, class_map="palettes/identity10.csv"),
+        config=CONFIG,
+        head=args.head,
+        init_onnx=args.init_onnx,
+        parameters=params,
+        data=dict(train=[os.path.abspath(d) for d in args.train], val=os.path.abspath(args.val), test=os.path.abspath(args.test),
+                  counts=dict(train=len(train_rgb), val=len(val_rgb), test=len(test_rgb)), unit="camera images (4 per frame)"),
+        training=dict(steps=step, best_step=best["step"], seconds=round(spent), threads=args.threads, batch=args.batch, lr=args.lr,
+                      outside_crop=args.outside_crop, history=history),
+        metrics=dict(
+            note=f"pixel IoU at the segmenter input size {h}x{w}, logits resized bilinearly, argmax; colours outside the palette ignored",
+            val_miou=val_miou,
+            test_miou=test_miou,
+            test_iou={c: (None if np.isnan(v) else float(v)) for c, v in zip(INPUT_CLASSES, test_iou)},
+            val_iou={c: (None if np.isnan(v) else float(v)) for c, v in zip(INPUT_CLASSES, val_iou)},
+        ),
+        onnx_check=check,
+        versions=dict(torch=torch.__version__),
+    )
+    with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
+        json.dump(meta, f, indent=1)
+    print(json.dumps(dict(val_miou=val_miou, test_miou=test_miou, steps=step, out=args.out)))
+
+
+if __name__ == "__main__":
+    main()
