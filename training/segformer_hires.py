@@ -16,7 +16,8 @@ Data: every camera image (all four cameras) of each split's <camera>-rgb/ with t
 in <camera>/ (make_dataset --rgb), decoded once into WORK/cache_<split>_<HxW>.npz. Loss: class-
 weighted cross-entropy (1/sqrt(share), as training/segformer_train.py) on the logits resized
 bilinearly to the input size; rows the BEV network never reads (outside its centre crop to the
-1:2 aspect) weigh --outside-crop (0.25). A checkpoint (model, optimiser, step, best) goes to WORK
+1:2 aspect) weigh --outside-crop (0.25); --bev-weight ALPHA also weighs every pixel by the BEV area
+it covers (bev_footprint_weight). A checkpoint (model, optimiser, step, best) goes to WORK
 every --ckpt-every steps and the run resumes from it; the best state by val mIoU is exported.
 """
 
@@ -111,6 +112,45 @@ class SkipHead(nn.Module):
         return base + self.fuse(torch.cat([up, s], 1))
 
 
+class SkipHeadExport(nn.Module):
+    """SkipHead rearranged for inference, the same function: the fuse's first 1x1 conv is linear
+    and bilinear resizing commutes with it (constants included), so it runs on the decoder's
+    features at 1/4 before the x2 resize. The runtime then resizes 10 + mid channels instead of
+    10 + 64 (Resize is the largest share of the lavapipe time)."""
+
+    def __init__(self, sk):
+        super().__init__()
+        self.seg, self.stem, self.classifier, self.post = sk.seg, sk.stem, sk.classifier, sk.fuse[2]
+        first = sk.fuse[0]
+        dec = self.classifier.in_channels
+        mid = first.out_channels
+        self.pre = nn.Conv2d(dec, mid, 1, bias=False)
+        self.skip = nn.Conv2d(first.in_channels - dec, mid, 1)
+        with torch.no_grad():
+            self.pre.weight.copy_(first.weight[:, :dec])
+            self.skip.weight.copy_(first.weight[:, dec:])
+            self.skip.bias.copy_(first.bias)
+
+    def forward(self, pixel_values):
+        feat = self.seg(pixel_values=pixel_values).logits
+        s = self.stem(pixel_values)
+        size = s.shape[-2:]
+        base = F.interpolate(self.classifier(feat), size=size, mode="bilinear", align_corners=False)
+        hid = F.interpolate(self.pre(feat), size=size, mode="bilinear", align_corners=False) + self.skip(s)
+        return base + self.post(F.relu(hid))
+
+
+def inference_form(model, h, w):
+    """The module to export and the max |difference| / max |ref| of its logits vs `model`'s."""
+    if not isinstance(model, SkipHead):
+        return model, 0.0
+    fast = SkipHeadExport(model).eval()
+    x = torch.randn(2, 3, h, w, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        ref, got = model.eval()(x), fast(x)
+    return fast, float((got - ref).abs().max() / ref.abs().max())
+
+
 def logits_at(model, x):
     return F.interpolate(model(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
 
@@ -123,6 +163,39 @@ def crop_row_weight(h, w, native=(604, 964), outside=0.25):
     rows = (np.arange(h) + 0.5) * hn / h
     wt = np.where((rows >= r0) & (rows < r0 + ch), 1.0, outside)
     return torch.tensor(wt, dtype=torch.float32).view(1, h, 1)
+
+
+def bev_footprint_weight(hom_json, h, w, native=(604, 964), alpha=1.0, cap=8.0, oversample=4, blur=9):
+    """[4, h, w] per-camera pixel loss weight 1 + alpha * min(f / mean f, cap), f = how many
+    cells of the BEV network's 64x128 grid sample that pixel through its homography (cells
+    oversampled x4 per axis, box-blurred over blur x blur pixels so the objects standing on a
+    far ground point count too). A far-field pixel covers ~75x the BEV area of a near one, and
+    the BEV score weighs area, the pixel score does not."""
+    from data import CAMERAS as CAMS
+
+    with open(hom_json) as f:
+        d = json.load(f)
+    hn, wn = native
+    ch = min(round(wn * 128 / 256), hn)
+    r0 = (hn - ch) // 2
+    bh, bw = 64 * oversample, 128 * oversample
+    ys = (np.arange(bh) * 2 + 1) / bh - 1
+    xs = (np.arange(bw) * 2 + 1) / bw - 1
+    gy, gx = np.meshgrid(ys, xs, indexing="ij")
+    pts = np.stack([gx, gy, np.ones_like(gx)], -1).reshape(-1, 3)
+    out = np.zeros((len(CAMS), h, w))
+    for k, cam in enumerate(CAMS):
+        p = pts @ np.array(d["cameras"][cam]["bev_to_camera_normalized"], np.float64).T
+        ok = p[:, 2] > 1e-6
+        x, y = p[ok, 0] / p[ok, 2], p[ok, 1] / p[ok, 2]
+        inside = (np.abs(x) < 1) & (np.abs(y) < 1)
+        # Normalised coordinates are over the network's centre crop; the segmenter sees the whole frame.
+        row = ((r0 + (y[inside] + 1) / 2 * ch) / hn * h).astype(np.int64).clip(0, h - 1)
+        col = ((x[inside] + 1) / 2 * w).astype(np.int64).clip(0, w - 1)
+        out[k] = np.bincount(row * w + col, minlength=h * w).reshape(h, w) / oversample**2
+    f = F.avg_pool2d(torch.from_numpy(out)[:, None], blur, 1, blur // 2, count_include_pad=False)[:, 0].numpy()
+    f = f / f[f > 0].mean()
+    return torch.tensor(1.0 + alpha * np.minimum(f, cap), dtype=torch.float32)
 
 
 def cached_split(work, split_dir, h, w):
@@ -189,6 +262,8 @@ def main():
     ap.add_argument("--lr", type=float, default=5e-4)
     ap.add_argument("--warmup", type=int, default=30)
     ap.add_argument("--outside-crop", type=float, default=0.25)
+    ap.add_argument("--bev-weight", type=float, default=0.0, help="alpha of bev_footprint_weight (0: off)")
+    ap.add_argument("--homographies", default=os.path.join(HERE, "..", "weights", "homographies_64x128.json"))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--eval-every", type=int, default=150)
     ap.add_argument("--ckpt-every", type=int, default=25)
@@ -216,6 +291,7 @@ def main():
     cw = cw / cw[share > 0].mean()
     weight = torch.tensor(cw, dtype=torch.float32)
     row_w = crop_row_weight(h, w, outside=args.outside_crop)
+    cam_w = bev_footprint_weight(args.homographies, h, w, alpha=args.bev_weight) if args.bev_weight > 0 else torch.ones(4, h, w)
 
     model = build(args.head, args.init_onnx)
     params = sum(p.numel() for p in model.parameters())
@@ -267,13 +343,14 @@ def main():
         idx = rng.integers(0, len(train_rgb), args.batch)
         xb = torch.from_numpy(train_rgb[idx])
         yb = torch.from_numpy(train_lab[idx]).long()
+        pw = row_w * cam_w[torch.from_numpy(idx % 4)]  # load_split: 4 cameras per frame, CAMERAS order
         if rng.random() < 0.5:  # left/right mirror, as segformer_train.py
-            xb, yb = xb.flip(-1), yb.flip(-1)
+            xb, yb, pw = xb.flip(-1), yb.flip(-1), pw.flip(-1)
         x = normalise(xb)
         x = x * (1 + 0.1 * (torch.rand(len(x), 1, 1, 1) - 0.5)) + 0.1 * (torch.rand(len(x), 3, 1, 1) - 0.5)
         per_px = F.cross_entropy(logits_at(model, x), yb, weight=weight, ignore_index=UNKNOWN, reduction="none")
-        wpx = weight[yb.clamp(max=N - 1)] * (yb != UNKNOWN) * row_w
-        loss = (per_px * row_w).sum() / wpx.sum().clamp(min=1e-6)
+        wpx = weight[yb.clamp(max=N - 1)] * (yb != UNKNOWN) * pw
+        loss = (per_px * pw).sum() / wpx.sum().clamp(min=1e-6)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -304,7 +381,11 @@ def main():
     val_iou, val_miou = iou_from(evaluate(model, val_rgb, val_lab))
     test_iou, test_miou = iou_from(evaluate(model, test_rgb, test_lab))
     print(f"best step {best['step']}: val mIoU {100 * val_miou:.2f} %, test mIoU {100 * test_miou:.2f} %", flush=True)
-    check = export(model, h, w, args.out)
+    fast, rearranged = inference_form(model, h, w)
+    if rearranged > 1e-5:
+        raise RuntimeError(f"SkipHeadExport differs from SkipHead by {rearranged:.3g}")
+    check = export(fast, h, w, args.out)
+    check["export_form_vs_training_form_rel"] = rearranged
     oh, ow = check["shape"][2], check["shape"][3]
     meta = dict(
         model="SegformerForSemanticSegmentation (transformers)" + (" + skip head (training/segformer_hires.py SkipHead)" if args.head == "skip" else "")
@@ -318,7 +399,7 @@ def main():
         data=dict(train=[os.path.abspath(d) for d in args.train], val=os.path.abspath(args.val), test=os.path.abspath(args.test),
                   counts=dict(train=len(train_rgb), val=len(val_rgb), test=len(test_rgb)), unit="camera images (4 per frame)"),
         training=dict(steps=step, best_step=best["step"], seconds=round(spent), threads=args.threads, batch=args.batch, lr=args.lr,
-                      outside_crop=args.outside_crop, history=history),
+                      outside_crop=args.outside_crop, bev_weight=args.bev_weight, history=history),
         metrics=dict(
             note=f"pixel IoU at the segmenter input size {h}x{w}, logits resized bilinearly, argmax; colours outside the palette ignored",
             val_miou=val_miou,
