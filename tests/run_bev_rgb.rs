@@ -2,7 +2,8 @@
 //! a tiny synthetic RGB set (bevrt::synth, `rgb: true`).
 //!
 //! References: the generator's class images of the same frames (the segmentation must agree
-//! with them on most pixels: measured 96 % pixel accuracy here, asserted > 90 %), PIL's bilinear
+//! with them on most pixels: measured 97 % pixel accuracy here with the 256x512 segmenter, 96 %
+//! with weights/segformer_tiny.onnx, asserted > 90 %), PIL's bilinear
 //! resize weights (analytic triangle filter), the class-map file format.
 
 mod common;
@@ -32,7 +33,7 @@ fn rgb_run_writes_bev_and_segmentation_agrees_with_class_images() {
     let palette = Palette::input_default().unwrap();
 
     let seg = Segmenter::load(&default_segmenter(), &default_class_map(), &palette).unwrap();
-    assert_eq!(seg.input_size, (128, 256));
+    assert_eq!(seg.input_size, (256, 512));
     assert_eq!(seg.classes, 10);
     let (acc, miou, images) = segmenter_scores(&seg, &set, &palette);
     eprintln!("segmenter on {images} camera images: pixel accuracy {acc:.2} %, mIoU {miou:.2} %");
@@ -70,7 +71,7 @@ fn rgb_run_writes_bev_and_segmentation_agrees_with_class_images() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let used = summary["segmenter"]["model"].as_str().unwrap();
-    assert!(used.ends_with("segformer_tiny.onnx"), "{used}");
+    assert!(used.ends_with("segformer_skip_256x512.onnx"), "{used}");
     assert_eq!(summary["summary"]["frames"], 2);
     let sc = report.scores.as_ref().expect("the set has labels");
     assert_eq!(sc.frames, 2);

@@ -173,3 +173,10 @@ fn shipped(fixture: &str) {
 fn shipped_segmenter_matches_onnxruntime() {
     shipped("shipped_tiny");
 }
+
+/// weights/segformer_skip_256x512.onnx (training/segformer_hires.py, 256x512 -> 128x256 logits),
+/// the default of `run_bev --rgb` / `evaluate --rgb`.
+#[test]
+fn shipped_skip_segmenter_matches_onnxruntime() {
+    shipped("shipped_skip");
+}

@@ -21,11 +21,13 @@ use crate::{Error, Result};
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
-/// The shipped segmenter (trained on the synthetic photo-like renders).
+/// The shipped segmenter (trained on the synthetic photo-like renders): the 256x512 one with
+/// 128x256 logits, whose finer grid the BEV network needs (docs/model.md, issue 20);
+/// weights/segformer_tiny.onnx is the 7x faster, less accurate alternative.
 pub fn default_segmenter() -> PathBuf {
     PathBuf::from(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/weights/segformer_tiny.onnx"
+        "/weights/segformer_skip_256x512.onnx"
     ))
 }
 
@@ -268,7 +270,7 @@ impl Segmenter {
         if !file.is_file() {
             return Err(Error::data(
                 file,
-                "segmenter model not found (the shipped one is weights/segformer_tiny.onnx; pass --segmenter FILE)",
+                "segmenter model not found (the shipped one is weights/segformer_skip_256x512.onnx; pass --segmenter FILE)",
             ));
         }
         let class_map = ClassMap::load(class_map, input_palette)?;
