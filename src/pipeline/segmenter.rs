@@ -23,7 +23,7 @@ pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
 /// The shipped segmenter (trained on the synthetic photo-like renders): the 256x512 one with
 /// 128x256 logits, whose finer grid the BEV network needs (docs/model.md, issue 20);
-/// weights/segformer_tiny.onnx is the 7x faster, less accurate alternative.
+/// weights/segformer_tiny.onnx is the ~4x faster, less accurate alternative.
 pub fn default_segmenter() -> PathBuf {
     PathBuf::from(concat!(
         env!("CARGO_MANIFEST_DIR"),
