@@ -9,8 +9,11 @@ to 1/2, whose last conv starts at zero, so step 0 is the shipped segmenter's log
 and the output grid is 1/2 of the input (128x256 logits from a 256x512 input).
 
     /work/venv/bin/python training/segformer_hires.py --train DIR [DIR ...] --val DIR --test DIR \
-        --init-onnx weights/segformer_tiny.onnx --size 256x512 --head skip --minutes 60 --threads 1 \
-        --work training/runs/seg_hires --out weights/segformer_tiny_skip.onnx
+        --init-onnx weights/segformer_tiny.onnx --size 256x512 --head skip --minutes 65 --threads 1 \
+        --bev-weight 1 --work training/runs/seg_skip --out weights/segformer_skip_256x512.onnx
+
+(weights/segformer_skip_256x512.onnx: that command, resumed twice; its first 225 steps ran
+without --bev-weight and with --minutes 55; docs/model.md, "Photos, session 3".)
 
 Data: every camera image (all four cameras) of each split's <camera>-rgb/ with the class image
 in <camera>/ (make_dataset --rgb), decoded once into WORK/cache_<split>_<HxW>.npz. Loss: class-
