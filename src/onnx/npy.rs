@@ -135,6 +135,32 @@ fn check_nesting(bytes: &[u8], path: &Path) -> Result<()> {
             ));
         }
     }
+    // The shape's element count, before npyz multiplies the dims itself (which overflows, and
+    // panics in a debug build, on dims like 2^40 x 2^40).
+    let text = String::from_utf8_lossy(header);
+    let dims = text.find("'shape'").and_then(|at| {
+        let rest = &text[at..];
+        let open = rest.find('(')?;
+        let close = rest[open..].find(')')? + open;
+        rest[open + 1..close]
+            .split(',')
+            .map(str::trim)
+            .filter(|d| !d.is_empty())
+            .map(|d| d.parse::<u64>().ok())
+            .collect::<Option<Vec<u64>>>()
+    });
+    if let Some(dims) = dims {
+        let n = dims.iter().try_fold(1u64, |n, &d| n.checked_mul(d));
+        if n.is_none_or(|n| n > crate::tensor::MAX_ELEMENTS as u64) {
+            return Err(Error::data(
+                path,
+                format!(
+                    "shape {dims:?} has more than {} elements",
+                    crate::tensor::MAX_ELEMENTS
+                ),
+            ));
+        }
+    }
     Ok(())
 }
 
