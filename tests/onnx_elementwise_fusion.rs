@@ -493,17 +493,25 @@ fn matmul_silu_joins_the_epilogue() {
     let (got_ops, dispatches, y) = load_run(&m, &[("a", &a)]);
     assert_eq!(sorted(got_ops), ops(&[("MatMul", 1)]));
     assert_eq!(dispatches, 1);
-    let want: Vec<f32> = (0..5 * 8)
-        .map(|i| {
-            let (r, c) = (i / 8, i % 8);
-            let q: f64 = (0..12)
-                .map(|k| a.data[r * 12 + k] as f64 * w[k * 8 + c] as f64)
-                .sum::<f64>()
-                + bias[c] as f64;
-            (q * sigmoid(q)) as f32
-        })
+    let want: Vec<f32> = affine_ref(&a.data, &w, &bias, 12)
+        .into_iter()
+        .map(|q| (q * sigmoid(q)) as f32)
         .collect();
     onnx_common::close(&y.data, &want).expect("matmul silu");
+}
+
+/// a [rows, k] @ w [k, n] + bias [n] in f64, row-major (n = bias.len()).
+fn affine_ref(a: &[f32], w: &[f32], bias: &[f32], k: usize) -> Vec<f64> {
+    let n = bias.len();
+    (0..a.len() / k * n)
+        .map(|i| {
+            let (r, c) = (i / n, i % n);
+            let dot: f64 = (0..k)
+                .map(|j| a[r * k + j] as f64 * w[j * n + c] as f64)
+                .sum();
+            dot + bias[c] as f64
+        })
+        .collect()
 }
 
 /// MatMul -> Add(bias) -> exact GELU as torch exports it (Div by sqrt 2, Erf, Add 1, Mul x,
@@ -540,15 +548,9 @@ fn matmul_gelu_joins_the_epilogue() {
     let (got_ops, dispatches, y) = load_run(&m, &[("a", &a)]);
     assert_eq!(sorted(got_ops), ops(&[("MatMul", 1)]));
     assert_eq!(dispatches, 1);
-    let want: Vec<f32> = (0..7 * 8)
-        .map(|i| {
-            let (r, c) = (i / 8, i % 8);
-            let q: f64 = (0..12)
-                .map(|k| a.data[r * 12 + k] as f64 * w[k * 8 + c] as f64)
-                .sum::<f64>()
-                + bias[c] as f64;
-            (0.5 * q * (1.0 + erf(q / std::f64::consts::SQRT_2))) as f32
-        })
+    let want: Vec<f32> = affine_ref(&a.data, &w, &bias, 12)
+        .into_iter()
+        .map(|q| (0.5 * q * (1.0 + erf(q / std::f64::consts::SQRT_2))) as f32)
         .collect();
     onnx_common::close(&y.data, &want).expect("matmul gelu");
 }

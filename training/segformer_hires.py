@@ -39,8 +39,8 @@ import torch.nn.functional as F
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 from data import INPUT_CLASSES, UNKNOWN  # noqa: E402
-from segformer_export import MEAN, STD, build_model  # noqa: E402
-from segformer_train import CONFIG, confusion, iou_from, load_split, normalise, parse_size  # noqa: E402
+from segformer_export import MEAN, STD, build_model, export_onnx  # noqa: E402
+from segformer_train import CONFIG, confusion, iou_from, iou_metrics, load_split, normalise, parse_size, write_card  # noqa: E402
 
 N = len(INPUT_CLASSES)
 
@@ -231,26 +231,6 @@ def build(head, init_onnx):
     return SkipHead(seg) if head == "skip" else seg
 
 
-def export(model, h, w, path):
-    """Exports (dynamo=False, opset 17, as segformer_export.py) and checks against PyTorch."""
-    import onnx
-    import onnxruntime as ort
-
-    model = model.eval()
-    with torch.no_grad():
-        torch.onnx.export(model, (torch.zeros(1, 3, h, w),), path, input_names=["pixel_values"],
-                          output_names=["logits"], dynamo=False, opset_version=17)
-    onnx.checker.check_model(onnx.load(path))
-    x = torch.randn(1, 3, h, w, generator=torch.Generator().manual_seed(0))
-    with torch.no_grad():
-        ref = model(x).numpy()
-    got = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).run(None, {"pixel_values": x.numpy()})[0]
-    rel = float(np.abs(got - ref).max() / max(np.abs(ref).max(), 1e-12))
-    if rel > 1e-4:
-        raise RuntimeError(f"{path}: onnxruntime differs from PyTorch by {rel:.3g} (relative to max |ref|)")
-    return dict(onnxruntime_vs_torch_rel=rel, shape=list(got.shape))
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--train", nargs="+", required=True, help="split folders with <camera>-rgb/ and <camera>/")
@@ -387,7 +367,7 @@ def main():
     fast, rearranged = inference_form(model, h, w)
     if rearranged > 1e-5:
         raise RuntimeError(f"SkipHeadExport differs from SkipHead by {rearranged:.3g}")
-    check = export(fast, h, w, args.out)
+    check = export_onnx(fast, h, w, args.out)
     check["export_form_vs_training_form_rel"] = rearranged
     oh, ow = check["shape"][2], check["shape"][3]
     meta = dict(
@@ -403,19 +383,11 @@ def main():
                   counts=dict(train=len(train_rgb), val=len(val_rgb), test=len(test_rgb)), unit="camera images (4 per frame)"),
         training=dict(steps=step, best_step=best["step"], seconds=round(spent), threads=args.threads, batch=args.batch, lr=args.lr,
                       outside_crop=args.outside_crop, bev_weight=args.bev_weight, history=history),
-        metrics=dict(
-            note=f"pixel IoU at the segmenter input size {h}x{w}, logits resized bilinearly, argmax; colours outside the palette ignored",
-            val_miou=val_miou,
-            test_miou=test_miou,
-            test_iou={c: (None if np.isnan(v) else float(v)) for c, v in zip(INPUT_CLASSES, test_iou)},
-            val_iou={c: (None if np.isnan(v) else float(v)) for c, v in zip(INPUT_CLASSES, val_iou)},
-        ),
+        metrics=iou_metrics(f"pixel IoU at the segmenter input size {h}x{w}, logits resized bilinearly, argmax; colours outside the palette ignored", (val_miou, val_iou), (test_miou, test_iou)),
         onnx_check=check,
         versions=dict(torch=torch.__version__),
     )
-    with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
-        json.dump(meta, f, indent=1)
-    print(json.dumps(dict(val_miou=val_miou, test_miou=test_miou, steps=step, out=args.out)))
+    write_card(args.out, meta, val_miou, test_miou, step)
 
 
 if __name__ == "__main__":

@@ -107,6 +107,19 @@ def evaluate(model, rgb, label, batch=16):
     return conf
 
 
+def iou_metrics(note, val, test):
+    """The card's metrics: the note, and (mIoU, per-class IoU) of the val and test splits."""
+    per_class = lambda iou: {c: (None if np.isnan(v) else float(v)) for c, v in zip(INPUT_CLASSES, iou)}  # noqa: E731
+    return dict(note=note, val_miou=val[0], test_miou=test[0], test_iou=per_class(test[1]), val_iou=per_class(val[1]))
+
+
+def write_card(out, meta, val_miou, test_miou, steps):
+    """Writes the model card next to the ONNX file and prints the one-line summary."""
+    with open(os.path.splitext(out)[0] + ".json", "w") as f:
+        json.dump(meta, f, indent=1)
+    print(json.dumps(dict(val_miou=val_miou, test_miou=test_miou, steps=steps, out=out)))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True, help="make_dataset --rgb output (train/ val/ test/)")
@@ -207,19 +220,11 @@ def main():
         parameters=params,
         data=dict(path=os.path.abspath(args.data), train=len(train_rgb), val=len(val_rgb), test=len(test_rgb), unit="camera images (4 per frame)"),
         training=dict(steps=step, best_step=best[2], seconds=round(train_seconds), threads=args.threads, batch=args.batch, lr=args.lr, history=history),
-        metrics=dict(
-            note="pixel IoU at the segmenter input size, logits resized bilinearly, argmax; colours outside the palette ignored",
-            val_miou=val_miou,
-            test_miou=test_miou,
-            test_iou={c: (None if np.isnan(v) else float(v)) for c, v in zip(INPUT_CLASSES, test_iou)},
-            val_iou={c: (None if np.isnan(v) else float(v)) for c, v in zip(INPUT_CLASSES, val_iou)},
-        ),
+        metrics=iou_metrics("pixel IoU at the segmenter input size, logits resized bilinearly, argmax; colours outside the palette ignored", (val_miou, val_iou), (test_miou, test_iou)),
         onnx_check=check,
         versions=dict(torch=torch.__version__),
     )
-    with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
-        json.dump(meta, f, indent=1)
-    print(json.dumps(dict(val_miou=val_miou, test_miou=test_miou, steps=step, out=args.out)))
+    write_card(args.out, meta, val_miou, test_miou, step)
 
 
 if __name__ == "__main__":
