@@ -40,7 +40,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 from data import INPUT_CLASSES, UNKNOWN  # noqa: E402
 from segformer_export import MEAN, STD, build_model, export_onnx  # noqa: E402
-from segformer_train import CONFIG, confusion, iou_from, iou_metrics, load_split, normalise, parse_size, write_card  # noqa: E402
+from segformer_train import (  # noqa: E402
+    CONFIG, evaluate, iou_from, iou_metrics, load_split, logits_at, normalise, parse_size, write_card)
 
 N = len(INPUT_CLASSES)
 
@@ -154,10 +155,6 @@ def inference_form(model, h, w):
     return fast, float((got - ref).abs().max() / ref.abs().max())
 
 
-def logits_at(model, x):
-    return F.interpolate(model(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
-
-
 def crop_row_weight(h, w, native=(604, 964), outside=0.25):
     """Per-row loss weight: 1 on the rows the BEV network's centre crop reads, `outside` elsewhere."""
     hn, wn = native
@@ -210,18 +207,6 @@ def cached_split(work, split_dir, h, w):
     rgb, label = load_split(split_dir, h, w)
     np.savez(path, rgb=rgb, label=label)
     return rgb, label
-
-
-@torch.no_grad()
-def evaluate(model, rgb, label, batch=8):
-    model.eval()
-    conf = np.zeros((N, N), np.int64)
-    for i in range(0, len(rgb), batch):
-        x = normalise(torch.from_numpy(rgb[i : i + batch]))
-        pred = logits_at(model, x).argmax(1).numpy()
-        conf += confusion(pred.reshape(-1), label[i : i + batch].reshape(-1), N)
-    model.train()
-    return conf
 
 
 def build(head, init_onnx):
