@@ -13,7 +13,7 @@ use bevrt::onnx::proto::*;
 use bevrt::session::{optimize, Session, SessionOptions};
 use bevrt::Tensor;
 use common::Rng;
-use onnx_common::{int_attr, ints_attr};
+use onnx_common::{int_attr, ints_attr, str_attr};
 
 /// A graph under construction: nodes, initializers, f32 inputs.
 #[derive(Default)]
@@ -489,15 +489,6 @@ fn non_attention_is_left_alone() {
     let (_, ops) = run("strided head dim", &g, &y, &[q, k, v]);
     assert_eq!(count(&ops, "TokenAttention"), 0, "{ops:?}");
     assert_eq!(count(&ops, "Softmax"), 1, "{ops:?}");
-}
-
-fn str_attr(name: &str, v: &str) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: attribute_type::STRING,
-        s: v.as_bytes().to_vec(),
-        ..Default::default()
-    }
 }
 
 /// GridSample on a constant grid (any grid: random positions, some outside [-1, 1]) becomes

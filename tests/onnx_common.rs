@@ -89,6 +89,16 @@ pub fn int_attr(name: &str, v: i64) -> AttributeProto {
     }
 }
 
+/// A STRING attribute.
+pub fn str_attr(name: &str, v: &str) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: attribute_type::STRING,
+        s: v.as_bytes().to_vec(),
+        ..Default::default()
+    }
+}
+
 /// An INTS attribute.
 pub fn ints_attr(name: &str, v: &[i64]) -> AttributeProto {
     AttributeProto {

@@ -17,7 +17,7 @@ use bevrt::onnx::proto::*;
 use bevrt::session::{Session, SessionOptions};
 use bevrt::{HostTensor, Tensor};
 use common::Rng;
-use onnx_common::{f32_tensor as floats, int_attr};
+use onnx_common::{f32_tensor as floats, int_attr, str_attr};
 
 fn vi(name: &str, elem: i32, dims: &[usize]) -> ValueInfoProto {
     let dims: Vec<i64> = dims.iter().map(|&d| d as i64).collect();
@@ -30,15 +30,6 @@ fn ints(name: &str, dims: &[i64], v: &[i64]) -> TensorProto {
         dims: dims.to_vec(),
         data_type: data_type::INT64,
         int64_data: v.to_vec(),
-        ..Default::default()
-    }
-}
-
-fn str_attr(name: &str, v: &str) -> AttributeProto {
-    AttributeProto {
-        name: name.into(),
-        r#type: attribute_type::STRING,
-        s: v.as_bytes().to_vec(),
         ..Default::default()
     }
 }

@@ -276,17 +276,12 @@ fn row_ops_norms_pools_and_resizes_divide() {
         (ResizeMode::Linear, CoordMode::AlignCorners, 3),
     ] {
         let small = rng.tensor(&[2, 8, 8, 12]);
-        let op = Resize {
+        let op = Resize::to_shape(
             mode,
-            coord,
-            nearest: NearestMode::Floor,
-            scales: vec![1.0, 1.0, k as f32, k as f32],
-            roi: vec![],
-            extrapolation_value: 0.0,
-            cubic_coeff_a: -0.75,
-            exclude_outside: false,
-            out_shape: vec![2, 8, 8 * k, 12 * k],
-        };
+            (coord, NearestMode::Floor),
+            &[2, 8, 8, 12],
+            &[2, 8, 8 * k, 12 * k],
+        );
         check(
             &ctx,
             &format!("Resize {mode:?} {coord:?} x{k}"),

@@ -8,21 +8,7 @@ use bevrt::internals::ops::{run, Op};
 use common::*;
 
 fn resize(x: &[usize], out: &[usize], coord: CoordMode, nearest: NearestMode) -> Resize {
-    Resize {
-        mode: ResizeMode::Nearest,
-        coord,
-        nearest,
-        scales: x
-            .iter()
-            .zip(out)
-            .map(|(&i, &o)| o as f32 / i as f32)
-            .collect(),
-        roi: vec![],
-        extrapolation_value: 0.0,
-        cubic_coeff_a: -0.75,
-        exclude_outside: false,
-        out_shape: out.to_vec(),
-    }
+    Resize::to_shape(ResizeMode::Nearest, (coord, nearest), x, out)
 }
 
 #[test]

@@ -155,25 +155,11 @@ fn resize(mode: ResizeMode, x: &[usize], factor: usize) -> Resize {
     let r = out.len();
     out[r - 2] *= factor;
     out[r - 1] *= factor;
-    Resize {
-        mode,
-        coord: if mode == ResizeMode::Nearest {
-            CoordMode::Asymmetric
-        } else {
-            CoordMode::HalfPixel
-        },
-        nearest: NearestMode::Floor,
-        scales: x
-            .iter()
-            .zip(&out)
-            .map(|(&i, &o)| o as f32 / i as f32)
-            .collect(),
-        roi: vec![],
-        extrapolation_value: 0.0,
-        cubic_coeff_a: -0.75,
-        exclude_outside: false,
-        out_shape: out,
-    }
+    let coord = match mode {
+        ResizeMode::Nearest => CoordMode::Asymmetric,
+        _ => CoordMode::HalfPixel,
+    };
+    Resize::to_shape(mode, (coord, NearestMode::Floor), x, &out)
 }
 
 fn gn(groups: Option<usize>) -> GroupNorm {

@@ -62,7 +62,7 @@ impl Op for ArgMax {
         self.output_shapes(&[&inputs[0].shape])?;
         let a = normalize_axis(self.op_name(), self.axis, inputs[0].shape.len())?;
         let layout = split_at_axis(&inputs[0].shape, a);
-        crate::ops::softmax::check_row_steps(ctx, self.op_name(), layout.1, layout.1)?;
+        crate::ops::check_row_steps(ctx, self.op_name(), layout.1, layout.1)?;
         let consts = [
             ("LAST", self.select_last_index as u32 as f64),
             ("MIN", self.min as u32 as f64),

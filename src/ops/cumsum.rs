@@ -62,7 +62,7 @@ impl Op for CumSum {
         ];
         let p = ctx.pipeline(&shader!("cumsum"), "main", &consts)?;
         let layout = split_at_axis(&inputs[0].shape, a);
-        crate::ops::softmax::check_row_steps(ctx, "CumSum", layout.1, layout.1)?;
+        crate::ops::check_row_steps(ctx, "CumSum", layout.1, layout.1)?;
         rows_dispatch(ctx, "CumSum", &p, [inputs[0], outputs[0]], layout)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {

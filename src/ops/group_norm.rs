@@ -131,7 +131,7 @@ impl Op for GroupNorm {
         // The statistics pass: 64 lanes share a group's values (vec4s on the vec4 entry).
         let len = cpg * d.spatial;
         let steps = len.div_ceil(if v4 { 256 } else { 64 });
-        crate::ops::softmax::check_row_steps(ctx, self.op_name(), len, steps)?;
+        crate::ops::check_row_steps(ctx, self.op_name(), len, steps)?;
         let sp = ctx.pipeline(&shader!("group_norm_stats"), entry, &[])?;
         let s = ctx.dispatch(
             format!("{} stats", self.op_name()),

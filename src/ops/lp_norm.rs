@@ -34,7 +34,7 @@ impl Op for LpNorm {
         let a = normalize_axis("LpNormalization", self.axis, inputs[0].shape.len())?;
         let layout = split_at_axis(&inputs[0].shape, a);
         // Two passes over the row: its norm, then the division.
-        crate::ops::softmax::check_row_steps(ctx, "LpNormalization", layout.1, 2 * layout.1)?;
+        crate::ops::check_row_steps(ctx, "LpNormalization", layout.1, 2 * layout.1)?;
         let p = ctx.pipeline(&shader!("lp_norm"), "main", &[("P", self.p as f64)])?;
         rows_dispatch(ctx, "LpNormalization", &p, [inputs[0], outputs[0]], layout)
     }

@@ -208,6 +208,28 @@ pub fn run(ctx: &Context, op: &dyn Op, inputs: &[&GpuTensor]) -> Result<Vec<GpuT
     Ok(outputs)
 }
 
+/// The most loop iterations a row kernel may make per invocation on llvmpipe (lavapipe), which
+/// ends an invocation's loops after 65,535 iterations in all, silently (measured: a softmax
+/// over rows of 32,771 values came out wrong, 32,768 right; the row kernels loop over a row
+/// two or three times). Elsewhere rows of any length run.
+const LLVMPIPE_ROW_STEPS: usize = 16384;
+
+/// Refuses, on llvmpipe, a row kernel that would loop `steps` times over each row (the row's
+/// length, or its vec4s): Softmax, LayerNorm, GroupNorm's statistics, LpNormalization,
+/// ArgMax, TopK, CumSum. (Reduce runs in passes instead, `reduce::MAX_REDUCED_PER_PASS`.)
+pub(crate) fn check_row_steps(ctx: &Context, op: &str, len: usize, steps: usize) -> Result<()> {
+    if ctx.is_cpu() && steps > LLVMPIPE_ROW_STEPS {
+        return Err(Error::invalid(
+            op,
+            format!(
+                "rows of {len} values are too long for llvmpipe, which ends shader loops after \
+                 65,535 iterations (at most {LLVMPIPE_ROW_STEPS} steps per row, here {steps})"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Checks the number of inputs an op was given.
 pub fn expect_inputs(op: &str, inputs: usize, min: usize, max: usize) -> Result<()> {
     if inputs < min || inputs > max {

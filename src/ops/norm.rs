@@ -83,7 +83,7 @@ fn layernorm_dispatch(
     let bias = if has_bias { inputs[2] } else { inputs[1] };
     // Contiguous rows of whole vec4s: the vec4 kernel (a quarter of the loads).
     let v4 = inner == 1 && len % 4 == 0;
-    crate::ops::softmax::check_row_steps(ctx, label, len, if v4 { len / 4 } else { len })?;
+    crate::ops::check_row_steps(ctx, label, len, if v4 { len / 4 } else { len })?;
     let (p, wg) = if v4 {
         let consts = [("HAS_BIAS", has_bias as u32 as f64), ("WG", LN4_WG as f64)];
         (

@@ -78,6 +78,30 @@ fn cubic_weights(t: f32, a: f32) -> [f32; 4] {
 }
 
 impl Resize {
+    /// A resize of `x` to `out` in `mode` / `coord` / `nearest`, ONNX's defaults otherwise
+    /// (scales out / in, no roi, cubic a = -0.75): what benchmarks and tests build.
+    pub fn to_shape(
+        mode: ResizeMode,
+        (coord, nearest): (CoordMode, NearestMode),
+        x: &[usize],
+        out: &[usize],
+    ) -> Resize {
+        Resize {
+            mode,
+            coord,
+            nearest,
+            scales: x
+                .iter()
+                .zip(out)
+                .map(|(&i, &o)| o as f32 / i as f32)
+                .collect(),
+            roi: vec![],
+            extrapolation_value: 0.0,
+            cubic_coeff_a: -0.75,
+            exclude_outside: false,
+            out_shape: out.to_vec(),
+        }
+    }
     fn source_coord(&self, k: usize, x: usize, len_in: usize, len_out: usize) -> f32 {
         let s = self.scales[k];
         let x = x as f32;

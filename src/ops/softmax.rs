@@ -57,28 +57,6 @@ pub(crate) fn row_input(op: &str, inputs: &[&[usize]], axis: i64) -> Result<usiz
 
 /// The one dispatch of a `common/rows.wgsl` kernel without extra parameters (ArgMax, Softmax):
 /// `x` viewed as [outer, len, inner], one invocation per (outer, inner) row, WG a workgroup.
-/// The most loop iterations a row kernel may make per invocation on llvmpipe (lavapipe), which
-/// ends an invocation's loops after 65,535 iterations in all, silently (measured: a softmax
-/// over rows of 32,771 values came out wrong, 32,768 right; the row kernels loop over a row
-/// two or three times). Elsewhere rows of any length run.
-const LLVMPIPE_ROW_STEPS: usize = 16384;
-
-/// Refuses, on llvmpipe, a row kernel that would loop `steps` times over each row (the row's
-/// length, or its vec4s): Softmax, LayerNorm, GroupNorm's statistics, LpNormalization,
-/// ArgMax, TopK, CumSum. (Reduce runs in passes instead, `reduce::MAX_REDUCED_PER_PASS`.)
-pub(crate) fn check_row_steps(ctx: &Context, op: &str, len: usize, steps: usize) -> Result<()> {
-    if ctx.is_cpu() && steps > LLVMPIPE_ROW_STEPS {
-        return Err(Error::invalid(
-            op,
-            format!(
-                "rows of {len} values are too long for llvmpipe, which ends shader loops after \
-                 65,535 iterations (at most {LLVMPIPE_ROW_STEPS} steps per row, here {steps})"
-            ),
-        ));
-    }
-    Ok(())
-}
-
 pub(crate) fn rows_dispatch(
     ctx: &Context,
     label: &str,
@@ -158,7 +136,7 @@ impl Op for Softmax {
             ("main", layout)
         };
         let steps = if entry == "main_row4" { len / 4 } else { len };
-        check_row_steps(ctx, self.op_name(), len, steps)?;
+        crate::ops::check_row_steps(ctx, self.op_name(), len, steps)?;
         let p = ctx.pipeline(&shader!("softmax"), entry, &consts)?;
         rows_dispatch(ctx, self.op_name(), &p, [inputs[0], outputs[0]], layout)
     }

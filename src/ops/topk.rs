@@ -116,7 +116,7 @@ impl Op for TopK {
         }
         let (outer, len, inner) = split_at_axis(x, self.axis);
         // Each element is ranked against its whole row.
-        crate::ops::softmax::check_row_steps(ctx, "TopK", len, len)?;
+        crate::ops::check_row_steps(ctx, "TopK", len, len)?;
         let n = (outer * len * inner) as u32;
         let p = TopKParams {
             n,
