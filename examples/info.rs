@@ -32,6 +32,10 @@ fn main() {
         ctx.limits.max_uniform_buffer_binding_size
     );
     println!(
+        "max uniform buffers per shader stage: {}",
+        ctx.limits.max_uniform_buffers_per_shader_stage
+    );
+    println!(
         "max invocations per workgroup: {}",
         ctx.limits.max_compute_invocations_per_workgroup
     );

@@ -740,6 +740,129 @@ fn weights_split_over_several_uniform_blocks() {
 }
 
 #[test]
+fn paged_weights_match_cpu_twin_in_fewer_dispatches() {
+    // Output channels whose weights need several 64 KiB uniform blocks run up to 4 blocks
+    // ("pages") per dispatch: deep-level shapes (fuse 256 -> 64 at 16x32, a stride-2 128 ->
+    // 128, a 1x1 512 -> 256), ragged last runs (7 pieces = 4 + 3 pages; 3 pages), Cin chunks
+    // (each chunk's pieces paged) and a residual through the chunks.
+    let ctx = ctx();
+    let mut rng = Rng::new(31);
+    let relu = Some(Unary::Relu);
+    let before = Some(Residual::BeforeActivation);
+    for (x, w, stride, pads, residual, kernel, dispatches) in [
+        // K3: 256 x 9 vec4s per block, 1 block per piece: 16 pieces -> 4 dispatches.
+        (
+            [1, 256, 16, 32],
+            [64, 256, 3, 3],
+            1,
+            [1; 4],
+            before,
+            ConvKernel::K3,
+            4,
+        ),
+        // K3sg: Cin in 3 chunks of 86, 4 blocks per piece: 4 pieces -> 1 dispatch per chunk.
+        (
+            [1, 256, 16, 32],
+            [64, 256, 3, 3],
+            1,
+            [1; 4],
+            before,
+            ConvKernel::K3sg,
+            3,
+        ),
+        // K3: 3 blocks per piece, 19 blocks: 7 pieces -> 4 + 3 pages.
+        (
+            [2, 120, 5, 16],
+            [76, 120, 3, 3],
+            1,
+            [1; 4],
+            None,
+            ConvKernel::K3,
+            2,
+        ),
+        // K3sg (8 pixels per lane at OW 16): 2 chunks of 60, 11 blocks in 3 pieces each.
+        (
+            [2, 120, 5, 16],
+            [44, 120, 3, 3],
+            1,
+            [1; 4],
+            None,
+            ConvKernel::K3sg,
+            2,
+        ),
+        // K3s2sg at OW 16: 2 chunks of 64, 32 blocks in 8 pieces -> 2 dispatches per chunk.
+        (
+            [1, 128, 16, 32],
+            [128, 128, 3, 3],
+            2,
+            [1; 4],
+            None,
+            ConvKernel::K3s2sg,
+            4,
+        ),
+        // K1sg: one chunk, 64 blocks in 16 pieces -> 4 dispatches.
+        (
+            [1, 512, 4, 8],
+            [256, 512, 1, 1],
+            1,
+            [0; 4],
+            None,
+            ConvKernel::K1sg,
+            4,
+        ),
+    ] {
+        let subgroup = matches!(
+            kernel,
+            ConvKernel::K3sg | ConvKernel::K3s2sg | ConvKernel::K1sg
+        );
+        if subgroup && !ctx.has_subgroups_of_8() {
+            continue;
+        }
+        let op = Conv2d {
+            stride: [stride, stride],
+            pads,
+            bias: true,
+            kernel: Some(kernel),
+            epilogue: Epilogue {
+                activation: relu,
+                residual,
+            },
+            ..Default::default()
+        };
+        let c = Case { x, w, op };
+        check(&ctx, &mut rng, &c, &[Some(kernel)]);
+        let mut inputs = vec![
+            ctx.upload(&rng.tensor(&x)).unwrap(),
+            ctx.upload(&rng.tensor(&w)).unwrap(),
+            ctx.upload(&rng.tensor(&[w[0]])).unwrap(),
+        ];
+        let probe = Conv2d {
+            bias: false,
+            epilogue: Epilogue::none(),
+            ..c.op.clone()
+        };
+        let out = probe.output_shapes(&[&x, &w]).unwrap().remove(0);
+        if residual.is_some() {
+            inputs.push(ctx.upload(&rng.tensor(&out)).unwrap());
+        }
+        let y = ctx.empty(&out, bevrt::tensor::DType::F32).unwrap();
+        let refs: Vec<_> = inputs.iter().collect();
+        let prepared = c.op.prepare(&ctx, &refs, &[&y]).unwrap();
+        let labels: Vec<&str> = prepared
+            .dispatches
+            .iter()
+            .map(|d| d.label.as_str())
+            .collect();
+        assert_eq!(
+            labels.len(),
+            dispatches,
+            "{kernel:?} x{x:?} w{w:?}: {labels:?}"
+        );
+        assert!(labels.iter().all(|l| l.contains("pages)")), "{labels:?}");
+    }
+}
+
+#[test]
 fn bad_calls_are_errors_naming_op_and_tensor() {
     let op = Conv2d::default();
     let e = op

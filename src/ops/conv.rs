@@ -550,6 +550,14 @@ impl Conv2d {
         }
     }
 
+    /// True when a uniform-weight kernel with `cbg`-block groups needs several weight blocks
+    /// for the output channels of one Cin chunk (the generated kernels then take their paged
+    /// twins).
+    fn paged(&self, w: &[usize], cbg: usize) -> bool {
+        self.cin_chunk(w, cbg)
+            .is_some_and(|chunk| w[0].div_ceil(4) > blocks_per_block(chunk, w[2] * w[3], cbg))
+    }
+
     /// True when the hand-unrolled 3x3 kernel applies (3x3 "same"-style convs on vec4 rows).
     fn k3_fits(&self, x: &[usize], w: &[usize]) -> bool {
         self.row8_fits(x, w)
@@ -887,11 +895,27 @@ impl Op for Conv2d {
                     1,
                 )
             };
+            // The paged twin where the output channels of one Cin chunk need several blocks.
+            let pages = self.paged(&ws, cbg);
+            let paged = |act, res| match kernel.variant(os[3]) {
+                Some(v) if pages => {
+                    let consts = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
+                    ctx.pipeline(&v.paged_shader(), "main", &consts).map(Some)
+                }
+                _ => Ok(None),
+            };
             let cin = ws[1];
             if chunk >= cin {
-                let pipe = pipe(act, res)?;
-                let dispatches =
-                    row8_dispatches(ctx, &pipe, [x, &bias, resid, y], &wt, &geo, 0, cin)?;
+                let pipes = (pipe(act, res)?, paged(act, res)?);
+                let dispatches = row8_dispatches(
+                    ctx,
+                    (&pipes.0, pipes.1.as_ref()),
+                    [x, &bias, resid, y],
+                    &wt,
+                    &geo,
+                    0,
+                    cin,
+                )?;
                 return Ok(Prepared { dispatches, keep });
             }
             // Cin in chunks: partial sums ping-pong between two temporaries through the
@@ -902,7 +926,8 @@ impl Op for Conv2d {
                 ctx.empty(&y.shape, DType::F32)?,
                 ctx.empty(&y.shape, DType::F32)?,
             ];
-            let (first, mid, last) = (pipe(0, res)?, pipe(0, 1)?, pipe(act, 1)?);
+            let both = |act, res| -> Result<_> { Ok((pipe(act, res)?, paged(act, res)?)) };
+            let (first, mid, last) = (both(0, res)?, both(0, 1)?, both(act, 1)?);
             let n = cin.div_ceil(chunk);
             let mut dispatches = Vec::new();
             for c in 0..n {
@@ -915,7 +940,7 @@ impl Op for Conv2d {
                 };
                 dispatches.extend(row8_dispatches(
                     ctx,
-                    p,
+                    (&p.0, p.1.as_ref()),
                     [x, b, r, out],
                     &wt,
                     &geo,
@@ -996,7 +1021,14 @@ impl Op for Conv2d {
         let ow = self.output_shape(x, w).ok()?[3];
         let shaders: Vec<&str> = kernels
             .iter()
-            .filter_map(|k| k.variant(ow).map(|v| v.name))
+            .filter_map(|k| {
+                let v = k.variant(ow)?;
+                Some(if self.paged(w, v.blocks()) {
+                    v.paged
+                } else {
+                    v.name
+                })
+            })
             .collect();
         let signature = format!(
             "Conv x{x:?} w{w:?} stride {:?} dilation {:?} pads {:?} groups {} bias {} {:?} {}",
@@ -1161,13 +1193,29 @@ struct UniformGeometry {
     kernel: ConvKernel,
 }
 
+/// 4-channel blocks per one-block dispatch of the uniform-weight kernels over `ncin` input
+/// channels (whole groups of `cbg`; `cin_chunk` guarantees at least one group fits).
+fn blocks_per_block(ncin: usize, taps: usize, cbg: usize) -> usize {
+    ((UNIFORM_WEIGHTS / (ncin * taps)) / cbg).max(1) * cbg
+}
+
+/// One uniform block's worth of a uniform-weight conv: its header, its packed weights, its
+/// workgroups and the output channels it covers.
+struct Piece {
+    header: Row8Params,
+    packed: Vec<f32>,
+    groups: u32,
+    co: (usize, usize),
+}
+
 /// The row8 / k3 kernels' dispatches over input channels ci0 .. ci0 + ncin: output channels
-/// split into groups of 4-channel blocks whose weights fit one 64 KiB uniform block each.
-/// Weights (read back once by the caller) are packed on the CPU, once.
+/// split into groups of 4-channel blocks whose weights fit one 64 KiB uniform block each, and
+/// with a paged pipeline (the generated kernels' `PAGES`-block twin) up to PAGES of those
+/// pieces per dispatch. Weights (read back once by the caller) are packed on the CPU, once.
 fn row8_dispatches(
     ctx: &Context,
-    pipe: &Arc<Pipeline>,
-    [x, bias, resid, y]: [&GpuTensor; 4],
+    (pipe, paged): (&Arc<Pipeline>, Option<&Arc<Pipeline>>),
+    bufs: [&GpuTensor; 4],
     wt: &Tensor,
     g: &UniformGeometry,
     ci0: usize,
@@ -1183,13 +1231,15 @@ fn row8_dispatches(
         cbg,
         subgroup,
     } = g.shape;
-    // Whole groups of `cbg` blocks per dispatch (cin_chunk guarantees at least one fits).
-    let blocks_per = ((UNIFORM_WEIGHTS / per_block) / cbg).max(1) * cbg;
+    // Pieces of equal size (whole cbg groups), not full ones and a remainder: the pages of a
+    // dispatch then have equal grids.
+    let most = blocks_per_block(ncin, kh * kw, cbg);
+    let blocks_per = cbs.div_ceil(cbs.div_ceil(most)).div_ceil(cbg) * cbg;
     // Only row8 maps workgroups to chunks of pixel blocks; the k3 family counts work items.
     let flat = g.kernel != ConvKernel::Row8;
     let owb = os[3].div_ceil(px) as u32;
     let chunks = (os[2].div_ceil(rows) as u32 * owb).div_ceil(g.wg);
-    let mut out = Vec::new();
+    let mut pieces = Vec::new();
     let mut cb0 = 0;
     while cb0 < cbs {
         let blocks = blocks_per.min(cbs - cb0);
@@ -1227,33 +1277,53 @@ fn row8_dispatches(
                 }
             }
         }
-        let label = if ncin < cin {
-            format!(
-                "Conv {:?} {kh}x{kw} co {}..{} ci {ci0}..{}",
-                g.kernel,
-                cb0 * 4,
-                ((cb0 + blocks) * 4).min(cout),
-                ci0 + ncin
-            )
-        } else {
-            format!(
-                "Conv {:?} {kh}x{kw} co {}..{}",
-                g.kernel,
-                cb0 * 4,
-                ((cb0 + blocks) * 4).min(cout)
-            )
-        };
-        let groups = if flat { total.div_ceil(g.wg) } else { total };
-        out.push(uniform_dispatch(
-            ctx,
-            label,
-            pipe,
-            [x, bias, resid, y],
-            &header,
-            &packed,
-            groups,
-        )?);
+        pieces.push(Piece {
+            header,
+            packed,
+            groups: if flat { total.div_ceil(g.wg) } else { total },
+            co: (cb0 * 4, ((cb0 + blocks) * 4).min(cout)),
+        });
         cb0 += blocks;
+    }
+    let label = |run: &[Piece]| {
+        let (lo, hi) = (run[0].co.0, run[run.len() - 1].co.1);
+        let ci = if ncin < cin {
+            format!(" ci {ci0}..{}", ci0 + ncin)
+        } else {
+            String::new()
+        };
+        let pages = if run.len() > 1 {
+            format!(" ({} pages)", run.len())
+        } else {
+            String::new()
+        };
+        format!("Conv {:?} {kh}x{kw} co {lo}..{hi}{ci}{pages}", g.kernel)
+    };
+    let blocks: Vec<Vec<u8>> = pieces
+        .iter()
+        .map(|pc| {
+            let mut bytes = params_bytes(&pc.header);
+            bytes.extend_from_slice(bytemuck::cast_slice(&pc.packed));
+            bytes
+        })
+        .collect();
+    let (pipe, per) = match paged {
+        Some(paged) if pieces.len() > 1 => (paged, conv_gen::PAGES),
+        _ => (pipe, 1),
+    };
+    let mut out = Vec::new();
+    for (run, bytes) in pieces.chunks(per).zip(blocks.chunks(per)) {
+        let refs: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
+        let groups = run.iter().map(|pc| pc.groups).max().unwrap_or(1);
+        let [gx, gy, _] = grid(groups);
+        out.push(ctx.dispatch_uniforms(
+            label(run),
+            pipe,
+            &bufs,
+            &refs,
+            per,
+            [gx, gy, run.len() as u32],
+        )?);
     }
     Ok(out)
 }
