@@ -555,6 +555,85 @@ fn matmul_gelu_joins_the_epilogue() {
     onnx_common::close(&y.data, &want).expect("matmul gelu");
 }
 
+/// A transformer block's residuals as exported: h = x + (x W1 + b1), y = h + relu(h W2 + b2),
+/// and a Gemm's y = x + (x W^T + c): each add joins its product's epilogue (h, read twice,
+/// stays one value; the second MatMul adds it after the activation).
+#[test]
+fn residual_adds_join_matmul_and_gemm_epilogues() {
+    let x = input(12, &[2, 6, 8], 1.0);
+    let mut rng = Rng::new(13);
+    let w1: Vec<f32> = (0..64).map(|_| rng.uniform() * 0.5).collect();
+    let w2: Vec<f32> = (0..64).map(|_| rng.uniform() * 0.5).collect();
+    let b1: Vec<f32> = (0..8).map(|i| i as f32 * 0.1 - 0.4).collect();
+    let b2: Vec<f32> = (0..8).map(|i| 0.3 - i as f32 * 0.05).collect();
+    let nodes = vec![
+        node("MatMul", &["x", "w1"], "p1"),
+        node("Add", &["b1", "p1"], "q1"),
+        node("Add", &["x", "q1"], "h"),
+        node("MatMul", &["h", "w2"], "p2"),
+        node("Add", &["p2", "b2"], "q2"),
+        node("Relu", &["q2"], "r2"),
+        node("Add", &["h", "r2"], "y"),
+    ];
+    let m = graph(
+        nodes,
+        vec![
+            init("w1", &[8, 8], w1.clone()),
+            init("w2", &[8, 8], w2.clone()),
+            init("b1", &[8], b1.clone()),
+            init("b2", &[8], b2.clone()),
+        ],
+        &[("x", &[2, 6, 8])],
+        &[2, 6, 8],
+    );
+    let (got_ops, dispatches, y) = load_run(&m, &[("x", &x)]);
+    assert_eq!(sorted(got_ops), ops(&[("MatMul", 2)]));
+    assert_eq!(dispatches, 2);
+    let h: Vec<f32> = affine_ref(&x.data, &w1, &b1, 8)
+        .iter()
+        .zip(&x.data)
+        .map(|(q, x)| (q + *x as f64) as f32)
+        .collect();
+    let want: Vec<f32> = affine_ref(&h, &w2, &b2, 8)
+        .iter()
+        .zip(&h)
+        .map(|(q, h)| (q.max(0.0) + *h as f64) as f32)
+        .collect();
+    onnx_common::close(&y.data, &want).expect("matmul residuals");
+
+    // Gemm(transB) + residual: W^T given as [n, k].
+    let a = input(14, &[5, 8], 1.0);
+    let wt: Vec<f32> = (0..64)
+        .map(|i| ((i * 7) % 11) as f32 * 0.05 - 0.25)
+        .collect();
+    let mut gemm = node("Gemm", &["a", "wt", "b1"], "g");
+    gemm.attribute.push(AttributeProto {
+        name: "transB".into(),
+        r#type: 2,
+        i: 1,
+        ..Default::default()
+    });
+    let m = graph(
+        vec![gemm, node("Add", &["g", "a"], "y")],
+        vec![
+            init("wt", &[8, 8], wt.clone()),
+            init("b1", &[8], b1.clone()),
+        ],
+        &[("a", &[5, 8])],
+        &[5, 8],
+    );
+    let (got_ops, dispatches, y) = load_run(&m, &[("a", &a)]);
+    assert_eq!(sorted(got_ops), ops(&[("Gemm", 1)]));
+    assert_eq!(dispatches, 1);
+    let w: Vec<f32> = (0..64).map(|i| wt[(i % 8) * 8 + i / 8]).collect();
+    let want: Vec<f32> = affine_ref(&a.data, &w, &b1, 8)
+        .iter()
+        .zip(&a.data)
+        .map(|(q, a)| (q + *a as f64) as f32)
+        .collect();
+    onnx_common::close(&y.data, &want).expect("gemm residual");
+}
+
 /// The generated kernel against its CPU twin: full, scalar and broadcast inputs, last axes that
 /// do and do not divide into runs, constants (infinite bounds included) and every step kind.
 #[test]

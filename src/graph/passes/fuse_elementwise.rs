@@ -537,8 +537,8 @@ fn extend(ep: Epilogue, act: Option<Unary>, res: Option<bool>) -> Option<Epilogu
     Some(ep)
 }
 
-/// The tree at `root` in an epilogue form over a Conv (activation and residual) or a MatMul /
-/// Gemm (activation) whose output only the tree reads: the producer with that epilogue.
+/// The tree at `root` in an epilogue form over a Conv, MatMul or Gemm (activation and residual)
+/// whose output only the tree reads: the producer with that epilogue.
 fn into_epilogue(rw: &mut Rewriter, root: usize) -> bool {
     let Some(t) = grow(rw, root) else {
         return false;
@@ -572,17 +572,27 @@ fn into_epilogue(rw: &mut Rewriter, root: usize) -> bool {
                 c.epilogue = ep;
                 Op::Conv(c)
             }
-            Op::MatMul(mut m) if res.is_none() => {
-                let Some(ep) = extend(m.epilogue, act, None) else {
+            // A residual joins a product as input 3 (after the bias / C slot, present or not)
+            // when it has the output's shape (a transformer block's x + proj(attn), x + fc2).
+            Op::MatMul(mut m) if res.is_none_or(|(r, _)| rw.shape(r) == out.as_slice()) => {
+                let Some(ep) = extend(m.epilogue, act, res.map(|r| r.1)) else {
                     continue;
                 };
+                if let Some((r, _)) = res {
+                    inputs.resize(3, None);
+                    inputs.push(Some(r));
+                }
                 m.epilogue = ep;
                 Op::MatMul(m)
             }
-            Op::Gemm(mut m) if res.is_none() => {
-                let Some(ep) = extend(m.epilogue, act, None) else {
+            Op::Gemm(mut m) if res.is_none_or(|(r, _)| rw.shape(r) == out.as_slice()) => {
+                let Some(ep) = extend(m.epilogue, act, res.map(|r| r.1)) else {
                     continue;
                 };
+                if let Some((r, _)) = res {
+                    inputs.resize(3, None);
+                    inputs.push(Some(r));
+                }
                 m.epilogue = ep;
                 Op::Gemm(m)
             }
