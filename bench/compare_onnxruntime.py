@@ -11,8 +11,9 @@ training/golden.py (`--bench DIR`: conv-only 4-camera U-Net `unet_bench`, uNetXS
 `--suite` (issue 17) adds the models we did not design: the torchvision model zoo of
 tests/fixtures/onnx_zoo_models (both exporters; weights and inputs regenerated from their seeds,
 as scripts/zoo_bench.py does), SegFormer-B0 at 256x512 (tests/fixtures/segformer, both exporters)
-and training/suite_models.py's timm-style windowed-attention BEV network and timm MobileNetV3
-(generated into `--models`/suite when missing). Each keeps its own committed or generated input.
+and training/suite_models.py's timm-style windowed-attention BEV network, timm MobileNetV3 and
+the same zoo at its users' input sizes (`<model>_224`: 224x224 classifiers, 320x320 segmentation;
+generated into `--models`/suite when missing). Each keeps its own committed or generated input.
 
 Per model, R rounds alternate onnxruntime (CPU, 2 intra-op threads) and ours
 (`target/release/examples/bench --model M --json --frames N --input ...`, one process per round);
@@ -149,9 +150,13 @@ def fixture_models(root, work, prefix=""):
 def suite_models(models_dir, work):
     """The models we did not design (issue 17): zoo, SegFormer-B0, timm-style nets."""
     d = os.path.join(models_dir, "suite")
-    names = ("bev_window_timm", "mobilenetv3_timm")
-    if not all(os.path.isfile(os.path.join(d, f"{n}.onnx")) for n in names):
-        subprocess.run([sys.executable, os.path.join(REPO, "training", "suite_models.py"), "--out", d], check=True)
+    sys.path.insert(0, os.path.join(REPO, "training"))
+    from suite_models import ZOO_NAMES  # noqa: E402
+    names = ("bev_window_timm", "mobilenetv3_timm") + ZOO_NAMES
+    missing = [n for n in names if not os.path.isfile(os.path.join(d, f"{n}.onnx"))]
+    if missing:
+        subprocess.run([sys.executable, os.path.join(REPO, "training", "suite_models.py"), "--out", d,
+                        "--only", *missing], check=True)
     out = [(n, os.path.join(d, f"{n}.onnx"), os.path.join(d, n)) for n in names]
     out += fixture_models(os.path.join(REPO, "tests", "fixtures", "onnx_zoo_models"), work)
     seg = os.path.join(REPO, "tests", "fixtures", "segformer")

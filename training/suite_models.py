@@ -12,6 +12,11 @@ dynamo=False, opset 17), random weights from a fixed seed (speed does not depend
                     10x128x256 as in unetxst_bench
   mobilenetv3_timm  timm's mobilenetv3_large_100 (depthwise convs, hard-swish, squeeze-excite) at
                     1x3x224x224
+  <zoo>_224         the torchvision model zoo of tests/fixtures/onnx_zoo_models (the same
+                    models and random initialisation, training/zoo_fixtures.py `build`) at the
+                    input size their users run: 224x224 for the classifiers, 320x320 for the
+                    two segmentation nets (the fixtures' 64 - 112 px inputs keep the tests fast
+                    but measure mostly dispatch overhead)
 
     /work/venv/bin/python training/suite_models.py --out /tmp/bench_models/suite
 
@@ -30,7 +35,15 @@ import torch.nn.functional as F
 from timm.models.swin_transformer import SwinTransformerBlock
 from torch import nn
 
+import zoo_fixtures
+
 CAMERAS = ("front", "rear", "left", "right")
+
+# The zoo at its users' input sizes (`<name>_224` whatever the size: one suffix to select them).
+ZOO_SIZES = {"resnet18": 224, "mobilenet_v3_small": 224, "efficientnet_b0": 224, "regnet_y_400mf": 224,
+             "convnext_tiny": 224, "swin_t": 224, "deeplabv3_mobilenet_v3_large": 320,
+             "lraspp_mobilenet_v3_large": 320}
+ZOO_NAMES = tuple(f"{n}_224" for n in ZOO_SIZES)
 
 
 def bev_grid(cam, h, w):
@@ -127,6 +140,9 @@ def main():
         "mobilenetv3_timm": lambda: (timm.create_model("mobilenetv3_large_100", pretrained=False), ("input",),
                                      [torch.randn(1, 3, 224, 224, generator=g)]),
     }
+    for zoo, size in ZOO_SIZES.items():
+        todo[f"{zoo}_224"] = lambda zoo=zoo, size=size: (
+            zoo_fixtures.build(zoo), ("input",), [torch.randn(1, 3, size, size, generator=g)])
     for name, make in todo.items():
         if a.only and name not in a.only:
             continue
