@@ -863,6 +863,74 @@ fn paged_weights_match_cpu_twin_in_fewer_dispatches() {
 }
 
 #[test]
+fn narrow_maps_run_widened_on_the_vec4_kernels() {
+    // W or OW % 4 != 0 (the 14- and 7-wide maps of 224-pixel nets, 28 -> 14 at stride 2, tiny
+    // maps): the input is padded with zero columns to a vec4 width, a k3 kernel computes a
+    // few columns more, the conv's own are copied out. Residuals (padded too), Cin chunks,
+    // pages, batches.
+    let ctx = ctx();
+    let mut rng = Rng::new(37);
+    let relu = Some(Unary::Relu);
+    let before = Some(Residual::BeforeActivation);
+    let after = Some(Residual::AfterActivation);
+    // (x, w, stride, residual, widened): convs under 4 MFLOP keep the tiled kernel (no copies).
+    for (x, w, stride, residual, widened) in [
+        ([1, 256, 14, 14], [256, 256, 3, 3], 1, after, true),
+        ([2, 64, 7, 7], [48, 64, 3, 3], 1, before, true),
+        ([1, 32, 28, 28], [64, 32, 3, 3], 2, None, true),
+        ([1, 64, 10, 10], [64, 64, 3, 3], 1, None, true),
+        ([1, 256, 6, 2], [128, 256, 3, 3], 1, after, true),
+        ([1, 128, 9, 13], [96, 128, 3, 3], 2, None, true),
+        ([1, 16, 5, 10], [8, 16, 3, 3], 1, None, false),
+    ] {
+        let op = Conv2d {
+            stride: [stride, stride],
+            pads: [1, 1, 1, 1],
+            bias: true,
+            epilogue: Epilogue {
+                activation: relu,
+                residual,
+            },
+            ..Default::default()
+        };
+        let c = Case { x, w, op };
+        check(&ctx, &mut rng, &c, &[None]);
+        let mut inputs = vec![
+            ctx.upload(&rng.tensor(&x)).unwrap(),
+            ctx.upload(&rng.tensor(&w)).unwrap(),
+            ctx.upload(&rng.tensor(&[w[0]])).unwrap(),
+        ];
+        let probe = Conv2d {
+            bias: false,
+            epilogue: Epilogue::none(),
+            ..c.op.clone()
+        };
+        let out = probe.output_shapes(&[&x, &w]).unwrap().remove(0);
+        if residual.is_some() {
+            inputs.push(ctx.upload(&rng.tensor(&out)).unwrap());
+        }
+        let y = ctx.empty(&out, bevrt::tensor::DType::F32).unwrap();
+        let refs: Vec<_> = inputs.iter().collect();
+        let labels: Vec<String> =
+            c.op.prepare(&ctx, &refs, &[&y])
+                .unwrap()
+                .dispatches
+                .iter()
+                .map(|d| d.label.clone())
+                .collect();
+        if widened {
+            assert!(
+                labels.iter().all(|l| !l.contains("Tiled"))
+                    && labels.iter().any(|l| l.contains("K3")),
+                "x{x:?} w{w:?}: {labels:?}"
+            );
+        } else {
+            assert_eq!(labels, ["Conv Tiled 3x3"], "x{x:?} w{w:?}");
+        }
+    }
+}
+
+#[test]
 fn bad_calls_are_errors_naming_op_and_tensor() {
     let op = Conv2d::default();
     let e = op

@@ -375,6 +375,111 @@ crate::wgsl_struct! {
 }
 
 impl Conv2d {
+    /// For a conv the uniform-weight kernels refuse only for its width (vec4 rows: W or OW % 4
+    /// != 0, the 7-, 14- and 28-wide maps of 224-pixel nets): the input width W4 and the
+    /// inner conv (right pad pr') that computes OW4 >= OW output columns, the first OW of them
+    /// this conv's, on the input widened with zero columns (they read as the padding did), with
+    /// one of those kernels. None where a kernel is forced or the conv is fast as it is.
+    fn widened(&self, ctx: &Context, x: &[usize], w: &[usize]) -> Option<(usize, Conv2d)> {
+        // 3x3 only: a 1x1 conv takes a pixel view of any map (`pointwise_view`), and the k1
+        // kernel's 32-pixel units waste most lanes on a widened 7- or 14-wide row.
+        if self.kernel.is_some() || self.groups != 1 || x.len() != 4 || w.len() != 4 {
+            return None;
+        }
+        if w[2] != 3 || w[3] != 3 {
+            return None;
+        }
+        // Worth its two or three copy dispatches only on convs the tiled kernel takes
+        // milliseconds over (~1 - 2 GFLOP/s there, 20 - 50 on the k3 kernels).
+        let out = self.output_shape(x, w).ok()?;
+        if 2 * numel(&out) * w[1] * 9 < WIDEN_MIN_FLOP {
+            return None;
+        }
+        // (output width, generated kernel) of a uniform-weight kernel for c on x.
+        let fast = |c: &Conv2d, x: &[usize]| -> Option<(usize, bool)> {
+            let ow = c.output_shape(x, w).ok()?[3];
+            let k = c.kernel_on(ctx, x, w);
+            k.uniform_shape(ow).map(|_| (ow, k.variant(ow).is_some()))
+        };
+        if fast(self, x).is_some() {
+            return None;
+        }
+        let ow = out[3];
+        let w0 = x[3].next_multiple_of(4);
+        // The widened tensors must fit a binding as the conv's own do (`ops::divide`).
+        let limit = ctx.limits.max_storage_buffer_binding_size;
+        let fits = |shape: [usize; 4]| 4 * numel(&shape) as u64 <= limit;
+        let fits: Vec<(usize, Conv2d, bool)> = (w0..=w0 + 4 * self.stride[1])
+            .step_by(4)
+            .flat_map(|w4| (0..4).map(move |pr| (w4, pr)))
+            .filter_map(|(w4, pr)| {
+                let mut inner = self.clone();
+                inner.pads[3] = pr;
+                let (ow4, generated) = fast(&inner, &[x[0], x[1], x[2], w4])?;
+                let sizes = fits([x[0], x[1], x[2], w4]) && fits([out[0], out[1], out[2], ow4]);
+                (ow4 >= ow && ow4 < ow + 4 && sizes).then_some((w4, inner, generated))
+            })
+            .collect();
+        // A generated (k3 family) kernel where one fits, else row8.
+        let pick = fits.iter().position(|f| f.2).unwrap_or(0);
+        fits.into_iter().nth(pick).map(|(w4, inner, _)| (w4, inner))
+    }
+
+    /// `widened`'s conv: x padded with zero columns to W4 (and a residual to OW4), the inner
+    /// conv, its first OW columns copied out.
+    fn prepare_widened(
+        &self,
+        ctx: &Context,
+        inputs: &Tensors,
+        outputs: &Tensors,
+        (w4, inner): (usize, Conv2d),
+    ) -> Result<Prepared> {
+        let mut all = Prepared::default();
+        let mut widen = |t: &GpuTensor, width: usize| -> Result<GpuTensor> {
+            if t.shape[3] == width {
+                return Ok(t.clone());
+            }
+            let mut shape = t.shape.clone();
+            shape[3] = width;
+            let out = ctx.empty(&shape, DType::F32)?;
+            let pad = crate::ops::pad::Pad {
+                mode: crate::ops::pad::PadMode::Constant,
+                pads: vec![0, 0, 0, 0, 0, 0, 0, (width - t.shape[3]) as i64],
+                value: 0.0,
+            };
+            let p = pad.prepare(ctx, &[t], &[&out])?;
+            all.dispatches.extend(p.dispatches);
+            all.keep.extend(p.keep);
+            all.keep.push(out.clone());
+            Ok(out)
+        };
+        let xw = widen(inputs[0], w4)?;
+        let mut ys = outputs[0].shape.clone();
+        ys[3] = inner.output_shape(&xw.shape, &inputs[1].shape)?[3];
+        let mut ins = vec![xw, inputs[1].clone()];
+        if self.bias {
+            ins.push(inputs[2].clone());
+        }
+        if self.epilogue.residual.is_some() {
+            ins.push(widen(inputs[inputs.len() - 1], ys[3])?);
+        }
+        let yw = ctx.empty(&ys, DType::F32)?;
+        let refs: Vec<&GpuTensor> = ins.iter().collect();
+        let conv = inner.prepare(ctx, &refs, &[&yw])?;
+        let crop = StridedCopy::Slice {
+            starts: vec![0; 4],
+            steps: vec![1; 4],
+            out: outputs[0].shape.clone(),
+        }
+        .prepare(ctx, &[&yw], outputs)?;
+        for p in [conv, crop] {
+            all.dispatches.extend(p.dispatches);
+            all.keep.extend(p.keep);
+        }
+        all.keep.push(yw);
+        Ok(all)
+    }
+
     /// An input over the storage-binding limit (`ops::divide` leaves it to the conv): its
     /// channels in pieces that fit, each piece's conv added onto the sum of the pieces before
     /// it through the residual epilogue (two scratch sums, alternating), the bias with the
@@ -826,6 +931,9 @@ impl Op for Conv2d {
         if inputs[0].bytes() > ctx.limits.max_storage_buffer_binding_size {
             return self.prepare_summed(ctx, inputs, outputs);
         }
+        if let Some(wide) = self.widened(ctx, &inputs[0].shape, &inputs[1].shape) {
+            return self.prepare_widened(ctx, inputs, outputs, wide);
+        }
         let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
         let xs = dims4(&x.shape, "Conv", "x")?;
         let ws = dims4(&w.shape, "Conv", "w")?;
@@ -906,10 +1014,9 @@ impl Op for Conv2d {
             };
             let cin = ws[1];
             if chunk >= cin {
-                let pipes = (pipe(act, res)?, paged(act, res)?);
                 let dispatches = row8_dispatches(
                     ctx,
-                    (&pipes.0, pipes.1.as_ref()),
+                    (&pipe(act, res)?, &|| paged(act, res)),
                     [x, &bias, resid, y],
                     &wt,
                     &geo,
@@ -926,8 +1033,11 @@ impl Op for Conv2d {
                 ctx.empty(&y.shape, DType::F32)?,
                 ctx.empty(&y.shape, DType::F32)?,
             ];
-            let both = |act, res| -> Result<_> { Ok((pipe(act, res)?, paged(act, res)?)) };
-            let (first, mid, last) = (both(0, res)?, both(0, 1)?, both(act, 1)?);
+            let (first, mid, last) = (
+                (pipe(0, res)?, 0, res),
+                (pipe(0, 1)?, 0, 1),
+                (pipe(act, 1)?, act, 1),
+            );
             let n = cin.div_ceil(chunk);
             let mut dispatches = Vec::new();
             for c in 0..n {
@@ -940,7 +1050,7 @@ impl Op for Conv2d {
                 };
                 dispatches.extend(row8_dispatches(
                     ctx,
-                    (&p.0, p.1.as_ref()),
+                    (&p.0, &|| paged(p.1, p.2)),
                     [x, b, r, out],
                     &wt,
                     &geo,
@@ -1193,6 +1303,15 @@ struct UniformGeometry {
     kernel: ConvKernel,
 }
 
+/// The paged twin of a generated kernel's pipeline, made on first need (None: no twin).
+type PagedPipeline<'a> = dyn Fn() -> Result<Option<Arc<Pipeline>>> + 'a;
+
+/// Multiply-adds x 2 from which a conv on a narrow map runs widened (`Conv2d::widened`).
+const WIDEN_MIN_FLOP: usize = 4_000_000;
+
+/// Workgroups per piece up to which a uniform-weight conv's pieces run paged.
+const MAX_PAGED_GROUPS: u32 = 8;
+
 /// 4-channel blocks per one-block dispatch of the uniform-weight kernels over `ncin` input
 /// channels (whole groups of `cbg`; `cin_chunk` guarantees at least one group fits).
 fn blocks_per_block(ncin: usize, taps: usize, cbg: usize) -> usize {
@@ -1214,7 +1333,7 @@ struct Piece {
 /// pieces per dispatch. Weights (read back once by the caller) are packed on the CPU, once.
 fn row8_dispatches(
     ctx: &Context,
-    (pipe, paged): (&Arc<Pipeline>, Option<&Arc<Pipeline>>),
+    (pipe, paged): (&Arc<Pipeline>, &PagedPipeline),
     bufs: [&GpuTensor; 4],
     wt: &Tensor,
     g: &UniformGeometry,
@@ -1307,9 +1426,19 @@ fn row8_dispatches(
             bytes
         })
         .collect();
-    let (pipe, per) = match paged {
-        Some(paged) if pieces.len() > 1 => (paged, conv_gen::PAGES),
-        _ => (pipe, 1),
+    // Paged only where a piece has too few workgroups to keep the cores busy (measured: a
+    // deep level's 1 - 8 gain 1.3 - 1.7x; 14 per piece on a 1x1 conv lost 25 %).
+    let few = pieces
+        .first()
+        .is_some_and(|pc| pc.groups <= MAX_PAGED_GROUPS);
+    let paged = if pieces.len() > 1 && few {
+        paged()?
+    } else {
+        None
+    };
+    let (pipe, per) = match &paged {
+        Some(paged) => (paged, conv_gen::PAGES),
+        None => (pipe, 1),
     };
     let mut out = Vec::new();
     for (run, bytes) in pieces.chunks(per).zip(blocks.chunks(per)) {
