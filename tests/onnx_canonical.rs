@@ -362,6 +362,47 @@ fn window_attention_with_bias_and_mask_fuses() {
     }
 }
 
+/// Attention with q, k and v as three Linears of one input (nn.Linear each, as the shipped
+/// network and many hand-written blocks have them): the three projections become one packed
+/// MatMul, the attention reads q, k, v as views of it, and nothing else is left.
+#[test]
+fn three_projections_pack_into_one_and_attention_fuses() {
+    let (b, n, heads, d) = (3, 8, 2, 4);
+    let c = heads * d;
+    let mut rng = Rng::new(41);
+    let x = rng.tensor(&[b, n, c]);
+    let mut g = G::default();
+    let xi = g.input("x", &[b, n, c]);
+    let (bi, ni, hi, di) = (b as i64, n as i64, heads as i64, d as i64);
+    let proj = |g: &mut G, rng: &mut Rng| {
+        let w = g.floats(&[c, c], rng.tensor(&[c, c]).data);
+        let bias = g.floats(&[c], rng.tensor(&[c]).data);
+        let mm = g.op("MatMul", &[&xi, &w], vec![]);
+        let y = g.op("Add", &[&bias, &mm], vec![]);
+        g.reshape(&y, &[bi, ni, hi, di])
+    };
+    let (q, k, v) = (
+        proj(&mut g, &mut rng),
+        proj(&mut g, &mut rng),
+        proj(&mut g, &mut rng),
+    );
+    let q = g.transpose(&q, &[0, 2, 1, 3]);
+    let kt = g.transpose(&k, &[0, 2, 3, 1]);
+    let v = g.transpose(&v, &[0, 2, 1, 3]);
+    let s = g.op("MatMul", &[&q, &kt], vec![]);
+    let s = g.scalar_op("Mul", &s, 0.5);
+    let a = g.softmax(&s);
+    let o = g.op("MatMul", &[&a, &v], vec![]);
+    let o = g.transpose(&o, &[0, 2, 1, 3]);
+    let y = g.reshape(&o, &[bi, ni, c as i64]);
+    let (_, ops) = run("three projections", &g, &y, std::slice::from_ref(&x));
+    assert_eq!(count(&ops, "TokenAttention"), 1, "{ops:?}");
+    assert_eq!(count(&ops, "MatMul"), 1, "one packed projection: {ops:?}");
+    for op in ["Softmax", "Transpose", "Slice", "Add"] {
+        assert_eq!(count(&ops, op), 0, "{op} left: {ops:?}");
+    }
+}
+
 /// scaled_dot_product_attention as the legacy exporter writes it (q and k^T each multiplied by
 /// sqrt(scale), a causal -inf mask added) and as a hand-written Div(sqrt d) on [B H, T, d]
 /// tensors (no heads axis).

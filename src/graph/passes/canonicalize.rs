@@ -40,9 +40,11 @@ pub struct CanonStats {
     pub dead_taps: usize,
     /// Gemms whose constant B was transposed (transB dropped).
     pub gemm_b_transposed: usize,
+    /// Sibling projections (MatMul + bias of one input) packed into one (q / k / v).
+    pub projections_packed: usize,
 }
 
-const RULES: [Rule; 10] = [
+const RULES: [Rule; 11] = [
     gather_to_slice,
     div_to_mul,
     mul_mul,
@@ -53,6 +55,7 @@ const RULES: [Rule; 10] = [
     identity,
     conv_dead_taps,
     gemm_constant_b,
+    pack_projections,
 ];
 
 pub fn run(g: &mut Graph) -> CanonStats {
@@ -67,6 +70,7 @@ pub fn run(g: &mut Graph) -> CanonStats {
         identities: n[7],
         dead_taps: n[8],
         gemm_b_transposed: n[9],
+        projections_packed: n[10],
     }
 }
 
@@ -481,5 +485,142 @@ fn gemm_constant_b(rw: &mut Rewriter, root: usize) -> bool {
     let bt = rw.add_const(name, HostTensor::f32(vec![cols, rows], t));
     inputs[1] = Some(bt);
     rw.replace(root, op, inputs);
+    true
+}
+
+/// (A, B, bias) of `n` when it is Add(MatMul(A, B), bias) or its mirror, B a constant f32
+/// [K, N], bias a constant f32 [N], the product read by this Add alone.
+fn projection(rw: &Rewriter, n: &Node) -> Option<(ValueId, ValueId, ValueId)> {
+    if n.op != Op::Binary(Binary::Add) {
+        return None;
+    }
+    [(n.input(0), n.input(1)), (n.input(1), n.input(0))]
+        .into_iter()
+        .find_map(|(p, b)| {
+            let mm = rw.sole_producer(
+                p,
+                |o| matches!(o, Op::MatMul(m) if *m == Default::default()),
+            )?;
+            let (a, w, b) = (mm.input(0)?, mm.input(1)?, b?);
+            let (wk, bk) = (rw.konst(w)?, rw.konst(b)?);
+            let ok = mm.inputs.len() == 2
+                && wk.dtype() == DType::F32
+                && bk.dtype() == DType::F32
+                && wk.shape.len() == 2
+                && bk.shape == [wk.shape[1]]
+                && is_f32(rw, a);
+            ok.then_some((a, w, b))
+        })
+}
+
+/// Projections of one input, Add(MatMul(A, B_i), b_i) for i = 1 .. n (attention's q, k and v
+/// as three Linears) -> one Add(MatMul(A, [B_1 .. B_n]), [b_1 .. b_n]) and a Slice of its last
+/// axis per projection: A is read once, and the attention rule reads q, k and v as views of
+/// the packed product (as it does for one packed qkv Linear). Fires at the first projection
+/// in the node order; the packed product takes its place.
+fn pack_projections(rw: &mut Rewriter, root: usize) -> bool {
+    let Some((a, w0, _)) = projection(rw, rw.node(root)) else {
+        return false;
+    };
+    let k = rw.shape(w0)[0];
+    let out0 = rw.node(root).outputs[0];
+    let lead = rw.shape(out0)[..rw.shape(out0).len() - 1].to_vec();
+    // The live projections of A (each Add's own slot: `position` of its output).
+    let sibs: Vec<(usize, ValueId, ValueId)> = (0..rw.graph().nodes.len())
+        .filter(|&j| {
+            let n = rw.node(j);
+            n.outputs.len() == 1 && rw.position(n.outputs[0]) == Some(j)
+        })
+        .filter_map(|j| {
+            let (a2, w, b) = projection(rw, rw.node(j))?;
+            let y = rw.node(j).outputs[0];
+            let same = a2 == a
+                && rw.shape(w)[0] == k
+                && rw.shape(y)[..rw.shape(y).len() - 1] == lead[..]
+                && is_f32(rw, y);
+            same.then_some((j, w, b))
+        })
+        .collect();
+    if sibs.len() < 2 || sibs[0].0 != root {
+        return false;
+    }
+    let ns: Vec<usize> = sibs.iter().map(|s| rw.shape(s.1)[1]).collect();
+    let total: usize = ns.iter().sum();
+    let (mut wcat, mut bcat) = (vec![0f32; k * total], Vec::with_capacity(total));
+    let mut off = 0;
+    for (&(_, w, b), &n) in sibs.iter().zip(&ns) {
+        let (wd, bd) = (
+            rw.konst(w).map(|t| t.as_f32()),
+            rw.konst(b).map(|t| t.as_f32()),
+        );
+        let (Some(wd), Some(bd)) = (wd, bd) else {
+            return false;
+        };
+        for r in 0..k {
+            wcat[r * total + off..r * total + off + n].copy_from_slice(&wd[r * n..(r + 1) * n]);
+        }
+        bcat.extend(bd);
+        off += n;
+    }
+    let name = rw.node(root).name.clone();
+    let wid = rw.add_const(
+        format!("{name}.packed_w"),
+        HostTensor::f32(vec![k, total], wcat),
+    );
+    let bid = rw.add_const(
+        format!("{name}.packed_b"),
+        HostTensor::f32(vec![total], bcat),
+    );
+    let mut shape = lead.clone();
+    shape.push(total);
+    let prod = rw.add_value(format!("{name}.packed_product"), shape.clone());
+    let packed = rw.add_value(format!("{name}.packed"), shape.clone());
+    let matmul = node(
+        format!("{name}.packed_matmul"),
+        Op::MatMul(Default::default()),
+        vec![Some(a), Some(wid)],
+        vec![prod],
+    );
+    let add = node(
+        format!("{name}.packed_add"),
+        Op::Binary(Binary::Add),
+        vec![Some(prod), Some(bid)],
+        vec![packed],
+    );
+    let r = shape.len();
+    let mut off = 0;
+    let mut slices = Vec::new();
+    for (&(j, _, _), &n) in sibs.iter().zip(&ns) {
+        let sname = format!("{}.packed_slice", rw.node(j).name);
+        let mut starts = vec![0i64; r];
+        let mut ends: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
+        starts[r - 1] = off as i64;
+        ends[r - 1] = (off + n) as i64;
+        let axes: Vec<i64> = (0..r as i64).collect();
+        let steps = vec![1i64; r];
+        let c = [
+            i64_const(rw, format!("{sname}.starts"), starts.clone()),
+            i64_const(rw, format!("{sname}.ends"), ends.clone()),
+            i64_const(rw, format!("{sname}.axes"), axes.clone()),
+            i64_const(rw, format!("{sname}.steps"), steps.clone()),
+        ];
+        let mut inputs = vec![Some(packed)];
+        inputs.extend(c.map(Some));
+        let op = Op::Slice(Slice {
+            starts,
+            ends,
+            axes,
+            steps,
+        });
+        slices.push((j, node(sname, op, inputs, rw.node(j).outputs.clone())));
+        off += n;
+    }
+    for (j, slice) in slices {
+        if j == root {
+            rw.replace_with(root, vec![matmul.clone(), add.clone()], slice);
+        } else {
+            rw.replace_with(j, Vec::new(), slice);
+        }
+    }
     true
 }
