@@ -401,6 +401,24 @@ fn three_projections_pack_into_one_and_attention_fuses() {
     for op in ["Softmax", "Transpose", "Slice", "Add"] {
         assert_eq!(count(&ops, op), 0, "{op} left: {ops:?}");
     }
+
+    // A gated MLP's two projections (Silu(x Wg + bg) * (x Wu + bu)) stay apart: packed, their
+    // slices would be copies.
+    let mut g = G::default();
+    let xi = g.input("x", &[b, n, c]);
+    let mut lin = |g: &mut G| {
+        let w = g.floats(&[c, c], rng.tensor(&[c, c]).data);
+        let bias = g.floats(&[c], rng.tensor(&[c]).data);
+        let mm = g.op("MatMul", &[&xi, &w], vec![]);
+        g.op("Add", &[&mm, &bias], vec![])
+    };
+    let (gate, up) = (lin(&mut g), lin(&mut g));
+    let sig = g.op("Sigmoid", &[&gate], vec![]);
+    let silu = g.op("Mul", &[&gate, &sig], vec![]);
+    let y = g.op("Mul", &[&silu, &up], vec![]);
+    let (_, ops) = run("gated mlp", &g, &y, std::slice::from_ref(&x));
+    assert_eq!(count(&ops, "MatMul"), 2, "{ops:?}");
+    assert_eq!(count(&ops, "Slice"), 0, "{ops:?}");
 }
 
 /// scaled_dot_product_attention as the legacy exporter writes it (q and k^T each multiplied by

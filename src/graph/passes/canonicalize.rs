@@ -516,8 +516,9 @@ fn projection(rw: &Rewriter, n: &Node) -> Option<(ValueId, ValueId, ValueId)> {
 /// Projections of one input, Add(MatMul(A, B_i), b_i) for i = 1 .. n (attention's q, k and v
 /// as three Linears) -> one Add(MatMul(A, [B_1 .. B_n]), [b_1 .. b_n]) and a Slice of its last
 /// axis per projection: A is read once, and the attention rule reads q, k and v as views of
-/// the packed product (as it does for one packed qkv Linear). Fires at the first projection
-/// in the node order; the packed product takes its place.
+/// the packed product (as it does for one packed qkv Linear). Only where views and
+/// Transposes alone read the projections (the head split). Fires at the first projection in
+/// the node order; the packed product takes its place.
 fn pack_projections(rw: &mut Rewriter, root: usize) -> bool {
     let Some((a, w0, _)) = projection(rw, rw.node(root)) else {
         return false;
@@ -529,7 +530,10 @@ fn pack_projections(rw: &mut Rewriter, root: usize) -> bool {
     let sibs: Vec<(usize, ValueId, ValueId)> = (0..rw.graph().nodes.len())
         .filter(|&j| {
             let n = rw.node(j);
-            n.outputs.len() == 1 && rw.position(n.outputs[0]) == Some(j)
+            n.outputs.len() == 1
+                && n.outputs
+                    .first()
+                    .is_some_and(|&o| rw.position(o) == Some(j))
         })
         .filter_map(|j| {
             let (a2, w, b) = projection(rw, rw.node(j))?;
@@ -542,6 +546,20 @@ fn pack_projections(rw: &mut Rewriter, root: usize) -> bool {
         })
         .collect();
     if sibs.len() < 2 || sibs[0].0 != root {
+        return false;
+    }
+    // Only head splits read them (views and Transposes, which the attention rule traces
+    // through): other readers (a gated MLP's Silu * up) would read copied slices.
+    let head_split = |y: ValueId| {
+        rw.graph().nodes.iter().enumerate().all(|(j, n)| {
+            let live = n
+                .outputs
+                .first()
+                .is_some_and(|&o| rw.position(o) == Some(j));
+            !live || !n.inputs.contains(&Some(y)) || matches!(n.op, Op::View(_) | Op::Transpose(_))
+        })
+    };
+    if !sibs.iter().all(|s| head_split(rw.node(s.0).outputs[0])) {
         return false;
     }
     let ns: Vec<usize> = sibs.iter().map(|s| rw.shape(s.1)[1]).collect();
