@@ -739,6 +739,32 @@ fn weights_split_over_several_uniform_blocks() {
     );
 }
 
+/// The labels of the dispatches `c.op` prepares (bias, and a residual where it has one).
+fn dispatch_labels(ctx: &bevrt::internals::gpu::Context, rng: &mut Rng, c: &Case) -> Vec<String> {
+    let mut inputs = vec![
+        ctx.upload(&rng.tensor(&c.x)).unwrap(),
+        ctx.upload(&rng.tensor(&c.w)).unwrap(),
+        ctx.upload(&rng.tensor(&[c.w[0]])).unwrap(),
+    ];
+    let probe = Conv2d {
+        bias: false,
+        epilogue: Epilogue::none(),
+        ..c.op.clone()
+    };
+    let out = probe.output_shapes(&[&c.x, &c.w]).unwrap().remove(0);
+    if c.op.epilogue.residual.is_some() {
+        inputs.push(ctx.upload(&rng.tensor(&out)).unwrap());
+    }
+    let y = ctx.empty(&out, bevrt::tensor::DType::F32).unwrap();
+    let refs: Vec<_> = inputs.iter().collect();
+    let prepared = c.op.prepare(ctx, &refs, &[&y]).unwrap();
+    prepared
+        .dispatches
+        .iter()
+        .map(|d| d.label.clone())
+        .collect()
+}
+
 #[test]
 fn paged_weights_match_cpu_twin_in_fewer_dispatches() {
     // Output channels whose weights need several 64 KiB uniform blocks run up to 4 blocks
@@ -749,72 +775,23 @@ fn paged_weights_match_cpu_twin_in_fewer_dispatches() {
     let mut rng = Rng::new(31);
     let relu = Some(Unary::Relu);
     let before = Some(Residual::BeforeActivation);
-    for (x, w, stride, pads, residual, kernel, dispatches) in [
+    use ConvKernel::{K1sg, K3s2sg, K3sg, K3};
+    for (x, w, stride, residual, kernel, dispatches) in [
         // K3: 256 x 9 vec4s per block, 1 block per piece: 16 pieces -> 4 dispatches.
-        (
-            [1, 256, 16, 32],
-            [64, 256, 3, 3],
-            1,
-            [1; 4],
-            before,
-            ConvKernel::K3,
-            4,
-        ),
+        ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3, 4),
         // K3sg: Cin in 3 chunks of 86, 4 blocks per piece: 4 pieces -> 1 dispatch per chunk.
-        (
-            [1, 256, 16, 32],
-            [64, 256, 3, 3],
-            1,
-            [1; 4],
-            before,
-            ConvKernel::K3sg,
-            3,
-        ),
+        ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3sg, 3),
         // K3: 3 blocks per piece, 19 blocks: 7 pieces -> 4 + 3 pages.
-        (
-            [2, 120, 5, 16],
-            [76, 120, 3, 3],
-            1,
-            [1; 4],
-            None,
-            ConvKernel::K3,
-            2,
-        ),
+        ([2, 120, 5, 16], [76, 120, 3, 3], 1, None, K3, 2),
         // K3sg (8 pixels per lane at OW 16): 2 chunks of 60, 11 blocks in 3 pieces each.
-        (
-            [2, 120, 5, 16],
-            [44, 120, 3, 3],
-            1,
-            [1; 4],
-            None,
-            ConvKernel::K3sg,
-            2,
-        ),
+        ([2, 120, 5, 16], [44, 120, 3, 3], 1, None, K3sg, 2),
         // K3s2sg at OW 16: 2 chunks of 64, 32 blocks in 8 pieces -> 2 dispatches per chunk.
-        (
-            [1, 128, 16, 32],
-            [128, 128, 3, 3],
-            2,
-            [1; 4],
-            None,
-            ConvKernel::K3s2sg,
-            4,
-        ),
+        ([1, 128, 16, 32], [128, 128, 3, 3], 2, None, K3s2sg, 4),
         // K1sg: one chunk, 64 blocks in 16 pieces -> 4 dispatches.
-        (
-            [1, 512, 4, 8],
-            [256, 512, 1, 1],
-            1,
-            [0; 4],
-            None,
-            ConvKernel::K1sg,
-            4,
-        ),
+        ([1, 512, 4, 8], [256, 512, 1, 1], 1, None, K1sg, 4),
     ] {
-        let subgroup = matches!(
-            kernel,
-            ConvKernel::K3sg | ConvKernel::K3s2sg | ConvKernel::K1sg
-        );
+        let pads = if w[2] == 1 { [0; 4] } else { [1; 4] };
+        let subgroup = matches!(kernel, K3sg | K3s2sg | K1sg);
         if subgroup && !ctx.has_subgroups_of_8() {
             continue;
         }
@@ -831,28 +808,7 @@ fn paged_weights_match_cpu_twin_in_fewer_dispatches() {
         };
         let c = Case { x, w, op };
         check(&ctx, &mut rng, &c, &[Some(kernel)]);
-        let mut inputs = vec![
-            ctx.upload(&rng.tensor(&x)).unwrap(),
-            ctx.upload(&rng.tensor(&w)).unwrap(),
-            ctx.upload(&rng.tensor(&[w[0]])).unwrap(),
-        ];
-        let probe = Conv2d {
-            bias: false,
-            epilogue: Epilogue::none(),
-            ..c.op.clone()
-        };
-        let out = probe.output_shapes(&[&x, &w]).unwrap().remove(0);
-        if residual.is_some() {
-            inputs.push(ctx.upload(&rng.tensor(&out)).unwrap());
-        }
-        let y = ctx.empty(&out, bevrt::tensor::DType::F32).unwrap();
-        let refs: Vec<_> = inputs.iter().collect();
-        let prepared = c.op.prepare(&ctx, &refs, &[&y]).unwrap();
-        let labels: Vec<&str> = prepared
-            .dispatches
-            .iter()
-            .map(|d| d.label.as_str())
-            .collect();
+        let labels = dispatch_labels(&ctx, &mut rng, &c);
         assert_eq!(
             labels.len(),
             dispatches,
@@ -895,29 +851,7 @@ fn narrow_maps_run_widened_on_the_vec4_kernels() {
         };
         let c = Case { x, w, op };
         check(&ctx, &mut rng, &c, &[None]);
-        let mut inputs = vec![
-            ctx.upload(&rng.tensor(&x)).unwrap(),
-            ctx.upload(&rng.tensor(&w)).unwrap(),
-            ctx.upload(&rng.tensor(&[w[0]])).unwrap(),
-        ];
-        let probe = Conv2d {
-            bias: false,
-            epilogue: Epilogue::none(),
-            ..c.op.clone()
-        };
-        let out = probe.output_shapes(&[&x, &w]).unwrap().remove(0);
-        if residual.is_some() {
-            inputs.push(ctx.upload(&rng.tensor(&out)).unwrap());
-        }
-        let y = ctx.empty(&out, bevrt::tensor::DType::F32).unwrap();
-        let refs: Vec<_> = inputs.iter().collect();
-        let labels: Vec<String> =
-            c.op.prepare(&ctx, &refs, &[&y])
-                .unwrap()
-                .dispatches
-                .iter()
-                .map(|d| d.label.clone())
-                .collect();
+        let labels = dispatch_labels(&ctx, &mut rng, &c);
         if widened {
             assert!(
                 labels.iter().all(|l| !l.contains("Tiled"))

@@ -537,6 +537,28 @@ fn extend(ep: Epilogue, act: Option<Unary>, res: Option<bool>) -> Option<Epilogu
     Some(ep)
 }
 
+/// The producer's epilogue `ep` extended by an activation and a residual (`res`: the value and
+/// whether it comes before the activation), the residual joining `inputs` as input 3 (after
+/// the bias / C slot, present or not); None when it cannot hold them or the residual does not
+/// have the output's shape `out` (a transformer block's x + proj(attn) and h + fc2 do).
+fn joined(
+    rw: &Rewriter,
+    ep: Epilogue,
+    (act, res): (Option<Unary>, Option<(ValueId, bool)>),
+    out: &[usize],
+    inputs: &mut Vec<Option<ValueId>>,
+) -> Option<Epilogue> {
+    if res.is_some_and(|(r, _)| rw.shape(r) != out) {
+        return None;
+    }
+    let ep = extend(ep, act, res.map(|r| r.1))?;
+    if let Some((r, _)) = res {
+        inputs.resize(3, None);
+        inputs.push(Some(r));
+    }
+    Some(ep)
+}
+
 /// The tree at `root` in an epilogue form over a Conv, MatMul or Gemm (activation and residual)
 /// whose output only the tree reads: the producer with that epilogue.
 fn into_epilogue(rw: &mut Rewriter, root: usize) -> bool {
@@ -557,42 +579,24 @@ fn into_epilogue(rw: &mut Rewriter, root: usize) -> bool {
         let out = rw.shape(v).to_vec();
         let mut inputs = p.inputs.clone();
         let op = match p.op.clone() {
-            Op::Conv(mut c) => {
-                let r_fits = res.is_none_or(|(r, _)| rw.shape(r) == out.as_slice());
-                let Some(ep) = extend(c.epilogue, act, res.map(|r| r.1)) else {
+            Op::Conv(mut c) if out.len() == 4 => {
+                let Some(ep) = joined(rw, c.epilogue, (act, res), &out, &mut inputs) else {
                     continue;
                 };
-                if out.len() != 4 || !r_fits {
-                    continue;
-                }
-                if let Some((r, _)) = res {
-                    inputs.resize(3, None);
-                    inputs.push(Some(r));
-                }
                 c.epilogue = ep;
                 Op::Conv(c)
             }
-            // A residual joins a product as input 3 (after the bias / C slot, present or not)
-            // when it has the output's shape (a transformer block's x + proj(attn), x + fc2).
-            Op::MatMul(mut m) if res.is_none_or(|(r, _)| rw.shape(r) == out.as_slice()) => {
-                let Some(ep) = extend(m.epilogue, act, res.map(|r| r.1)) else {
+            Op::MatMul(mut m) => {
+                let Some(ep) = joined(rw, m.epilogue, (act, res), &out, &mut inputs) else {
                     continue;
                 };
-                if let Some((r, _)) = res {
-                    inputs.resize(3, None);
-                    inputs.push(Some(r));
-                }
                 m.epilogue = ep;
                 Op::MatMul(m)
             }
-            Op::Gemm(mut m) if res.is_none_or(|(r, _)| rw.shape(r) == out.as_slice()) => {
-                let Some(ep) = extend(m.epilogue, act, res.map(|r| r.1)) else {
+            Op::Gemm(mut m) => {
+                let Some(ep) = joined(rw, m.epilogue, (act, res), &out, &mut inputs) else {
                     continue;
                 };
-                if let Some((r, _)) = res {
-                    inputs.resize(3, None);
-                    inputs.push(Some(r));
-                }
                 m.epilogue = ep;
                 Op::Gemm(m)
             }
