@@ -8,10 +8,13 @@ Writes OUT (npz): `cams` uint8 [N, 4, h, w], the segmenter's input classes for e
 SPLIT/<camera>-rgb/ (cameras front, rear, left, right) at the BEV network's camera size, and
 `names`; training/train.py --train-seg / --val-seg pairs them with the split's exact labels. The
 processing is the runtime's (src/pipeline/segmenter.rs): RGB resized to the segmenter input with
-PIL's antialiased bilinear, ImageNet mean/std, logits resized back to the photo's size bilinearly
-with half-pixel centres (= torch interpolate align_corners=False), argmax (first on ties); the class
-map is the identity (the shipped segmenter's classes are the input classes); then the camera
-centre crop + nearest resize of training/data.py (the runtime's CropResize). Only the pixels that
+PIL's antialiased bilinear in float (no 8-bit rounding, as the runtime), ImageNet mean/std, logits
+resized back to the photo's size bilinearly with half-pixel centres (= torch interpolate
+align_corners=False), argmax (first on ties); the class map is the identity (the shipped
+segmenters' classes are the input classes); then the camera centre crop + nearest resize of
+training/data.py (the runtime's CropResize). The default --segmenter is the old
+weights/segformer_tiny.onnx (what the session-1 commands used); `run_bev --rgb` defaults to
+weights/segformer_skip_256x512.onnx, so pass that for data that matches today's photo path. Only the pixels that
 crop/resize keeps are computed: the bilinear upsample is evaluated at those rows and columns, which
 gives the same values as upsampling the whole frame and then picking them, for 1/18 of the work.
 """
@@ -37,6 +40,16 @@ def bilinear_taps(n_in, n_out, idx):
     i0 = np.minimum(np.floor(src).astype(np.int64), n_in - 1)
     i1 = np.minimum(i0 + 1, n_in - 1)
     return i0, i1, (src - i0).astype(np.float32)
+
+
+def resize_float(img, w, h):
+    """RGB PIL image -> float32 [3, h, w] in 0..1, PIL's antialiased bilinear per channel in float
+    ('F' mode): the runtime resizes the 8-bit frame in f32 without rounding back to 8 bits (a
+    uint8 resize changes ~0.06 % of the segmenter's argmax cells)."""
+    arr = np.asarray(img, np.float32)
+    chans = [Image.fromarray(np.ascontiguousarray(arr[..., c]), "F").resize((w, h), Image.BILINEAR)
+             for c in range(3)]
+    return np.stack([np.asarray(c) for c in chans]) / 255.0
 
 
 def main():
@@ -67,7 +80,7 @@ def main():
     for i, n in enumerate(names):
         for k, c in enumerate(CAMERAS):
             img = Image.open(os.path.join(a.split, c + "-rgb", n)).convert("RGB")
-            x = np.asarray(img.resize((w, h), Image.BILINEAR), np.float32).transpose(2, 0, 1) / 255.0
+            x = resize_float(img, w, h)
             logits = sess.run(None, {inp.name: ((x - mean) / std)[None]})[0][0]  # [C, lh, lw]
             key = (img.height, img.width) + logits.shape[1:]
             if key not in taps:

@@ -94,13 +94,22 @@ def main():
     ap.add_argument("--train-seg", help="npz of training/segment_split.py (the segmenter's output for the train "
                     "split's photos): added to the training set beside the exact class images, same labels")
     ap.add_argument("--val-seg", help="the same for the val split: scored too, the best checkpoint is the best mean "
-                    "of the exact and the segmented val mIoU")
+                    "of the exact and the segmented val mIoU (see --select)")
+    ap.add_argument("--seg-only", action="store_true", help="train on the --train-seg cameras only, not beside the "
+                    "exact class images (a network for the photo path alone, weights/bev_unetxst_rgb.onnx)")
+    ap.add_argument("--select", choices=("mean", "exact", "seg"), default="mean",
+                    help="which val mIoU picks the best checkpoint: the mean of exact and segmented (default), "
+                    "the exact one, or the segmented one (needs --val-seg)")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--init-from", help="warm start: take the network weights (and its size, filters, window and "
                     "homographies) from this checkpoint, with a fresh optimizer and learning-rate schedule")
     ap.add_argument("--no-export", action="store_true")
     ap.add_argument("--export-to", help="ONNX path of the best model [default: runs/NAME/export/bev_unetxst.onnx]")
     a = ap.parse_args()
+    if a.seg_only and not a.train_seg:
+        ap.error("--seg-only needs --train-seg")
+    if a.select == "seg" and not a.val_seg:
+        ap.error("--select seg needs --val-seg")
 
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
@@ -138,8 +147,17 @@ def main():
         return z["cams"]
 
     t0 = time.time()
-    tr_cams, tr_lab = split("train")
-    if a.train_seg:
+    if a.seg_only:
+        # Only the labels and the frame order are needed from the split; the cameras are the
+        # segmenter's (this skips decoding the exact cameras at the camera size).
+        tr_lab = load_split(os.path.join(a.data, "train"), h, w)[1]
+        n_tr, cam_shape = len(tr_lab), (4, h * f_in, w * f_in)
+        tr_cams = seg_cams("train", np.empty((0,) + cam_shape, np.uint8), a.train_seg)
+        if len(tr_cams) != n_tr:
+            raise ValueError(f"{a.train_seg}: {len(tr_cams)} frames, {a.data}/train has {n_tr}")
+    else:
+        tr_cams, tr_lab = split("train")
+    if a.train_seg and not a.seg_only:
         tr_cams = np.concatenate([tr_cams, seg_cams("train", tr_cams, a.train_seg)])
         tr_lab = np.concatenate([tr_lab, tr_lab])
     va_cams, va_lab = split("val")
@@ -159,6 +177,9 @@ def main():
                "in_factor": a.in_factor, "stem": a.stem if a.in_factor == 2 else 0, "ipm_skip": a.ipm_skip,
                "batch": a.batch, "lr": a.lr, "lr_min": a.lr_min, "wd": a.wd, "betas": [0.9, 0.99],
                "warmup": a.warmup, "budget_min": a.budget_min, "seed": a.seed, "data": os.path.abspath(a.data)}
+        # Recorded in the exported metadata: what the network was trained on and selected by.
+        cfg.update({"train_seg": a.train_seg and os.path.abspath(a.train_seg), "seg_only": a.seg_only,
+                    "val_seg": a.val_seg and os.path.abspath(a.val_seg), "select": a.select})
         homs_np, hsrc = load_homographies(os.path.join(REPO, "rigs", "cam2bev_1_FRLR"), h, w, repo=REPO,
                                           json_path=a.homographies)
         if init:
@@ -207,9 +228,12 @@ def main():
         nonlocal best
         te = time.time()
         per = {k: iou_table(confusion(model, c, lab, homs)) for k, (c, lab) in vals.items()}
-        # With --val-seg the mean of the exact and the segmented val mIoU, so the kept checkpoint
-        # serves both kinds of input; the per-class table logged is the exact one.
-        iou, miou = per["val"][0], float(np.mean([m for _, m in per.values()]))
+        # With --val-seg the mean of the exact and the segmented val mIoU by default, so the kept
+        # checkpoint serves both kinds of input; --select seg keeps the best for photos alone (a
+        # separate photo weights file). The per-class table logged is the selected one's (exact for mean).
+        miou = {"mean": float(np.mean([m for _, m in per.values()])), "exact": per["val"][1],
+                "seg": per.get("val_seg", (None, None))[1]}[a.select]
+        iou = per["val_seg" if a.select == "seg" else "val"][0]
         improved = best is None or miou > best["miou"]
         log(fh, event="val", step=step, miou=miou, iou=iou, eval_s=round(time.time() - te, 1), improved=improved,
             **({"miou_exact": per["val"][1], "miou_seg": per["val_seg"][1], "iou_seg": per["val_seg"][0]}
