@@ -19,7 +19,7 @@ use std::process::ExitCode;
 use bevrt::bev::Rig;
 use bevrt::pipeline::run::RgbOptions;
 use bevrt::pipeline::segmenter::{default_class_map, default_segmenter};
-use bevrt::pipeline::{default_model, evaluate, EvalOptions};
+use bevrt::pipeline::{choose_model, evaluate, EvalOptions};
 use clap::Parser;
 
 #[derive(Parser, Debug)]
@@ -28,9 +28,10 @@ struct Args {
     /// Split folder: front/, rear/, left/, right/, bev+occlusion/.
     #[arg(long)]
     data: PathBuf,
-    /// BEV network (ONNX).
-    #[arg(long, default_value_os_t = default_model())]
-    model: PathBuf,
+    /// BEV network (ONNX) [default: weights/bev_unetxst.onnx; with --rgb
+    /// weights/bev_unetxst_rgb.onnx, the network fine-tuned on the segmenter's output].
+    #[arg(long, value_name = "FILE")]
+    model: Option<PathBuf>,
     /// Rig folder.
     #[arg(long, default_value_os_t = Rig::default_dir())]
     rig: PathBuf,
@@ -57,7 +58,8 @@ struct Args {
 
 fn main() -> ExitCode {
     let a = Args::parse();
-    let mut opts = EvalOptions::new(&a.data, &a.model);
+    let model = choose_model(a.model.as_deref(), a.rgb);
+    let mut opts = EvalOptions::new(&a.data, &model);
     opts.rig = a.rig.clone();
     opts.threads = a.threads;
     opts.progress = !a.quiet;
@@ -77,7 +79,7 @@ fn main() -> ExitCode {
                 r.run.size.1,
                 r.run.input_size.0,
                 r.run.input_size.1,
-                a.model.display()
+                model.display()
             );
             if a.json {
                 println!("{}", r.json());

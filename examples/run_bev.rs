@@ -16,7 +16,7 @@ use bevrt::bev::geometry::parse_size;
 use bevrt::bev::Rig;
 use bevrt::pipeline::run::RgbOptions;
 use bevrt::pipeline::segmenter::{default_class_map, default_segmenter};
-use bevrt::pipeline::{default_input, default_model, run, Log, OutputOptions, RunOptions, Shard};
+use bevrt::pipeline::{choose_model, default_input, run, Log, OutputOptions, RunOptions, Shard};
 use clap::Parser;
 
 #[derive(Parser, Debug)]
@@ -35,9 +35,10 @@ struct Args {
     #[arg(long, default_value_os_t = Rig::default_dir())]
     rig: PathBuf,
     /// BEV network (ONNX); its `logits` shape fixes the network grid, its camera inputs may be a
-    /// whole multiple of it.
-    #[arg(long, default_value_os_t = default_model())]
-    model: PathBuf,
+    /// whole multiple of it [default: weights/bev_unetxst.onnx; with --rgb
+    /// weights/bev_unetxst_rgb.onnx, the network fine-tuned on the segmenter's output].
+    #[arg(long, value_name = "FILE")]
+    model: Option<PathBuf>,
     /// Output folder [default: ./bev_out, replaced when it holds only an earlier run's outputs].
     #[arg(long)]
     out: Option<PathBuf>,
@@ -121,7 +122,7 @@ fn main() -> ExitCode {
     let opts = RunOptions {
         input: args.input.clone(),
         rig: args.rig.clone(),
-        model: (!args.ipm).then(|| args.model.clone()),
+        model: (!args.ipm).then(|| choose_model(args.model.as_deref(), args.rgb)),
         output: Some(OutputOptions {
             dir: args.out.clone().unwrap_or_else(|| PathBuf::from("bev_out")),
             force: args.force,

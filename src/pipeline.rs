@@ -29,7 +29,10 @@ pub use evaluate::{evaluate, EvalOptions, EvalReport};
 pub use network::BevNetwork;
 pub use outdir::OutputDir;
 pub use report::{FrameError, FrameErrorKind, PaletteSummary, Stage};
-pub use run::{default_input, default_model, run, Log, OutputOptions, RunOptions, RunReport};
+pub use run::{
+    choose_model, default_input, default_model, default_rgb_model, run, Log, OutputOptions,
+    RunOptions, RunReport,
+};
 pub use scores::Scores;
 pub use segmenter::{ClassMap, Segmenter};
 pub use shard::Shard;

@@ -171,3 +171,113 @@ fn bilinear_taps_match_pil_triangle_filter() {
     assert!((t.w[3 * m] - 0.625).abs() < 1e-6 && (t.w[3 * m + 1] - 0.375).abs() < 1e-6);
     assert_eq!((t.start[7], t.len[7]), (1, 1));
 }
+
+/// Builds an example binary (as tests/run_bev.rs does) and returns its path: the test binary
+/// lives in <target>/release/deps/, the examples in <target>/release/examples/.
+fn built_example(name: &str) -> PathBuf {
+    let status = std::process::Command::new(env!("CARGO"))
+        .args(["build", "--release", "--quiet", "--example", name])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .status()
+        .unwrap();
+    assert!(status.success(), "cargo build --release --example {name}");
+    let exe = std::env::current_exe().unwrap();
+    let release = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("target/release");
+    release
+        .join("examples")
+        .join(format!("{name}{}", std::env::consts::EXE_SUFFIX))
+}
+
+/// The model a `run_bev` command line used, from its summary.json.
+fn run_bev_model(exe: &Path, args: &[&str], out: &Path) -> String {
+    let o = std::process::Command::new(exe)
+        .args(args)
+        .args(["--no-panels", "--quiet", "--threads", "2", "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "run_bev {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    summary["model"].as_str().unwrap().to_string()
+}
+
+/// Photos (`--rgb`) default to weights/bev_unetxst_rgb.onnx, class images keep
+/// weights/bev_unetxst.onnx, and an explicit --model wins over both (issue 20: two files).
+#[test]
+fn rgb_command_lines_default_to_the_photo_network() {
+    use bevrt::pipeline::{choose_model, default_model, default_rgb_model};
+
+    let other = Path::new("/elsewhere/net.onnx");
+    assert_eq!(choose_model(None, false), default_model());
+    assert_eq!(choose_model(None, true), default_rgb_model());
+    assert_eq!(choose_model(Some(other), true), other);
+    assert_eq!(choose_model(Some(other), false), other);
+    assert!(default_rgb_model().ends_with("weights/bev_unetxst_rgb.onnx"));
+
+    // The photo network is its own weights (not a copy) with the class-image network's
+    // interface, as its metadata says.
+    let (class_net, photo_net) = (default_model(), default_rgb_model());
+    assert_ne!(
+        std::fs::read(&class_net).unwrap(),
+        std::fs::read(&photo_net).unwrap(),
+        "{} is a copy of {}",
+        photo_net.display(),
+        class_net.display()
+    );
+    let meta = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p.with_extension("json")).unwrap()).unwrap()
+    };
+    let (mc, mp) = (meta(&class_net), meta(&photo_net));
+    for k in ["inputs", "outputs", "input_classes", "output_classes"] {
+        assert_eq!(mc[k], mp[k], "{k}");
+    }
+
+    // Through the binaries: the summary names the network that ran.
+    let root = temp("default_model");
+    let set = rgb_set(&root);
+    let set_arg = set.to_str().unwrap();
+    let exe = built_example("run_bev");
+    let used = run_bev_model(&exe, &["--rgb", "--input", set_arg], &root.join("a"));
+    assert!(used.ends_with("bev_unetxst_rgb.onnx"), "{used}");
+    let class_arg = class_net.to_str().unwrap();
+    let used = run_bev_model(
+        &exe,
+        &["--rgb", "--input", set_arg, "--model", class_arg],
+        &root.join("b"),
+    );
+    assert!(used.ends_with("weights/bev_unetxst.onnx"), "{used}");
+    let used = run_bev_model(&exe, &["--input", set_arg], &root.join("c"));
+    assert!(used.ends_with("weights/bev_unetxst.onnx"), "{used}");
+
+    // evaluate --rgb names its network on the line after the table, and scores the photo
+    // network from the photos clearly above chance.
+    let exe = built_example("evaluate");
+    let o = std::process::Command::new(&exe)
+        .args([
+            "--data",
+            set_arg,
+            "--rgb",
+            "--json",
+            "--quiet",
+            "--threads",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("bev_unetxst_rgb.onnx"), "{stdout}");
+    let last: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let miou = last["network"]["miou"].as_f64().unwrap();
+    eprintln!("evaluate --rgb, photo network, 2 frames: BEV mIoU {miou:.2} %");
+    assert!(miou > 15.0, "BEV mIoU {miou:.2} %");
+    let _ = std::fs::remove_dir_all(&root);
+}

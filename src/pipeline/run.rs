@@ -188,6 +188,26 @@ pub fn default_model() -> PathBuf {
     ))
 }
 
+/// The shipped network for photos (`--rgb`): the same architecture fine-tuned on the default
+/// segmenter's output, whose errors the class-image network was never shown (docs/model.md,
+/// issue 20). Class images keep [`default_model`].
+pub fn default_rgb_model() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/weights/bev_unetxst_rgb.onnx"
+    ))
+}
+
+/// The BEV network a command line runs: an explicit `--model` wins; without one, photos
+/// (`--rgb`) get [`default_rgb_model`] and class images [`default_model`].
+pub fn choose_model(explicit: Option<&Path>, rgb: bool) -> PathBuf {
+    match explicit {
+        Some(p) => p.to_path_buf(),
+        None if rgb => default_rgb_model(),
+        None => default_model(),
+    }
+}
+
 /// The shipped sample set.
 pub fn default_input() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/data"))
