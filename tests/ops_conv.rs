@@ -766,29 +766,29 @@ fn dispatch_labels(ctx: &bevrt::internals::gpu::Context, rng: &mut Rng, c: &Case
 }
 
 #[test]
-fn paged_weights_match_cpu_twin_in_fewer_dispatches() {
-    // Output channels whose weights need several 64 KiB uniform blocks run up to 4 blocks
-    // ("pages") per dispatch: deep-level shapes (fuse 256 -> 64 at 16x32, a stride-2 128 ->
-    // 128, a 1x1 512 -> 256), ragged last runs (7 pieces = 4 + 3 pages; 3 pages), Cin chunks
-    // (each chunk's pieces paged) and a residual through the chunks.
+fn deep_level_weights_split_into_equal_blocks_match_cpu_twin() {
+    // Output channels whose weights need several 64 KiB uniform blocks run one dispatch per
+    // block, the blocks of equal size: deep-level shapes (fuse 256 -> 64 at 16x32, a stride-2
+    // 128 -> 128, a 1x1 512 -> 256), blocks that do not divide evenly, Cin chunks (each
+    // chunk's blocks) and a residual through the chunks.
     let ctx = ctx();
     let mut rng = Rng::new(31);
     let relu = Some(Unary::Relu);
     let before = Some(Residual::BeforeActivation);
     use ConvKernel::{K1sg, K3s2sg, K3sg, K3};
     for (x, w, stride, residual, kernel, dispatches) in [
-        // K3: 256 x 9 vec4s per block, 1 block per piece: 16 pieces -> 4 dispatches.
-        ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3, 4),
-        // K3sg: Cin in 3 chunks of 86, 4 blocks per piece: 4 pieces -> 1 dispatch per chunk.
-        ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3sg, 3),
-        // K3: 3 blocks per piece, 19 blocks: 7 pieces -> 4 + 3 pages.
-        ([2, 120, 5, 16], [76, 120, 3, 3], 1, None, K3, 2),
-        // K3sg (8 pixels per lane at OW 16): 2 chunks of 60, 11 blocks in 3 pieces each.
-        ([2, 120, 5, 16], [44, 120, 3, 3], 1, None, K3sg, 2),
-        // K3s2sg at OW 16: 2 chunks of 64, 32 blocks in 8 pieces -> 2 dispatches per chunk.
-        ([1, 128, 16, 32], [128, 128, 3, 3], 2, None, K3s2sg, 4),
-        // K1sg: one chunk, 64 blocks in 16 pieces -> 4 dispatches.
-        ([1, 512, 4, 8], [256, 512, 1, 1], 1, None, K1sg, 4),
+        // K3: 256 x 9 vec4s per 4-channel block, 1 block per dispatch: 16.
+        ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3, 16),
+        // K3sg: Cin in 3 chunks of 86, 4 blocks per dispatch: 4 per chunk.
+        ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3sg, 12),
+        // K3: at most 3 blocks per dispatch, 19 blocks: 7 of 3, 3, 3, 3, 3, 3, 1.
+        ([2, 120, 5, 16], [76, 120, 3, 3], 1, None, K3, 7),
+        // K3sg (8 pixels per lane at OW 16): 2 chunks of 60, 11 blocks in 3 of 4, 4, 3 each.
+        ([2, 120, 5, 16], [44, 120, 3, 3], 1, None, K3sg, 6),
+        // K3s2sg at OW 16: 2 chunks of 64, 32 blocks in 8 per chunk.
+        ([1, 128, 16, 32], [128, 128, 3, 3], 2, None, K3s2sg, 16),
+        // K1sg: one chunk, 64 blocks in 16.
+        ([1, 512, 4, 8], [256, 512, 1, 1], 1, None, K1sg, 16),
     ] {
         let pads = if w[2] == 1 { [0; 4] } else { [1; 4] };
         let subgroup = matches!(kernel, K3sg | K3s2sg | K1sg);
@@ -814,7 +814,6 @@ fn paged_weights_match_cpu_twin_in_fewer_dispatches() {
             dispatches,
             "{kernel:?} x{x:?} w{w:?}: {labels:?}"
         );
-        assert!(labels.iter().all(|l| l.contains("pages)")), "{labels:?}");
     }
 }
 
@@ -823,7 +822,7 @@ fn narrow_maps_run_widened_on_the_vec4_kernels() {
     // W or OW % 4 != 0 (the 14- and 7-wide maps of 224-pixel nets, 28 -> 14 at stride 2, tiny
     // maps): the input is padded with zero columns to a vec4 width, a k3 kernel computes a
     // few columns more, the conv's own are copied out. Residuals (padded too), Cin chunks,
-    // pages, batches.
+    // batches.
     let ctx = ctx();
     let mut rng = Rng::new(37);
     let relu = Some(Unary::Relu);

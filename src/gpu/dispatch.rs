@@ -21,8 +21,8 @@ pub struct Dispatch {
     pub pipeline: Arc<Pipeline>,
     pub bind_group: wgpu::BindGroup,
     pub workgroups: [u32; 3],
-    /// Keeps the parameter uniforms alive as long as the bind group that uses them.
-    _params: Vec<wgpu::Buffer>,
+    /// Keeps the parameter uniform alive as long as the bind group that uses it.
+    _params: Option<wgpu::Buffer>,
 }
 
 /// A grid of `groups` workgroups folded into (x, y) so that no dimension exceeds the limit.
@@ -48,22 +48,6 @@ impl Context {
         params: &[u8],
         workgroups: [u32; 3],
     ) -> Result<Dispatch> {
-        let params: &[&[u8]] = if params.is_empty() { &[] } else { &[params] };
-        self.dispatch_uniforms(label, pipeline, buffers, params, params.len(), workgroups)
-    }
-
-    /// `dispatch` with several uniform blocks: `params[j]` at binding n + j for j < `bound`,
-    /// bindings past `params.len()` repeating the first block (a paged kernel binds all its
-    /// pages whether a dispatch fills them or not).
-    pub fn dispatch_uniforms(
-        &self,
-        label: impl Into<String>,
-        pipeline: &Arc<Pipeline>,
-        buffers: &[&GpuTensor],
-        params: &[&[u8]],
-        bound: usize,
-        workgroups: [u32; 3],
-    ) -> Result<Dispatch> {
         let label = label.into();
         let max = self.limits.max_storage_buffer_binding_size;
         for (i, b) in buffers.iter().enumerate() {
@@ -82,19 +66,16 @@ impl Context {
                 "{label}: grid {workgroups:?} exceeds the adapter limit"
             )));
         }
-        let params_buf: Vec<wgpu::Buffer> = params
-            .iter()
-            .map(|block| {
-                let mut bytes = block.to_vec();
-                bytes.resize(bytes.len().div_ceil(16) * 16, 0);
-                self.device
-                    .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                        label: Some(&label),
-                        contents: &bytes,
-                        usage: wgpu::BufferUsages::UNIFORM,
-                    })
-            })
-            .collect();
+        let params_buf = (!params.is_empty()).then(|| {
+            let mut bytes = params.to_vec();
+            bytes.resize(bytes.len().div_ceil(16) * 16, 0);
+            self.device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(&label),
+                    contents: &bytes,
+                    usage: wgpu::BufferUsages::UNIFORM,
+                })
+        });
         let mut entries: Vec<wgpu::BindGroupEntry> = buffers
             .iter()
             .enumerate()
@@ -103,13 +84,11 @@ impl Context {
                 resource: b.binding(),
             })
             .collect();
-        if let Some(first) = params_buf.first() {
-            for j in 0..bound.max(1) {
-                entries.push(wgpu::BindGroupEntry {
-                    binding: (buffers.len() + j) as u32,
-                    resource: params_buf.get(j).unwrap_or(first).as_entire_binding(),
-                });
-            }
+        if let Some(p) = &params_buf {
+            entries.push(wgpu::BindGroupEntry {
+                binding: buffers.len() as u32,
+                resource: p.as_entire_binding(),
+            });
         }
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {

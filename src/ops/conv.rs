@@ -655,14 +655,6 @@ impl Conv2d {
         }
     }
 
-    /// True when a uniform-weight kernel with `cbg`-block groups needs several weight blocks
-    /// for the output channels of one Cin chunk (the generated kernels then take their paged
-    /// twins).
-    fn paged(&self, w: &[usize], cbg: usize) -> bool {
-        self.cin_chunk(w, cbg)
-            .is_some_and(|chunk| w[0].div_ceil(4) > blocks_per_block(chunk, w[2] * w[3], cbg))
-    }
-
     /// True when the hand-unrolled 3x3 kernel applies (3x3 "same"-style convs on vec4 rows).
     fn k3_fits(&self, x: &[usize], w: &[usize]) -> bool {
         self.row8_fits(x, w)
@@ -1003,20 +995,11 @@ impl Op for Conv2d {
                     1,
                 )
             };
-            // The paged twin where the output channels of one Cin chunk need several blocks.
-            let pages = self.paged(&ws, cbg);
-            let paged = |act, res| match kernel.variant(os[3]) {
-                Some(v) if pages => {
-                    let consts = [("ACT", act as f64), ("RES", res as f64), ("WG", wg as f64)];
-                    ctx.pipeline(&v.paged_shader(), "main", &consts).map(Some)
-                }
-                _ => Ok(None),
-            };
             let cin = ws[1];
             if chunk >= cin {
                 let dispatches = row8_dispatches(
                     ctx,
-                    (&pipe(act, res)?, &|| paged(act, res)),
+                    &pipe(act, res)?,
                     [x, &bias, resid, y],
                     &wt,
                     &geo,
@@ -1033,11 +1016,7 @@ impl Op for Conv2d {
                 ctx.empty(&y.shape, DType::F32)?,
                 ctx.empty(&y.shape, DType::F32)?,
             ];
-            let (first, mid, last) = (
-                (pipe(0, res)?, 0, res),
-                (pipe(0, 1)?, 0, 1),
-                (pipe(act, 1)?, act, 1),
-            );
+            let (first, mid, last) = (pipe(0, res)?, pipe(0, 1)?, pipe(act, 1)?);
             let n = cin.div_ceil(chunk);
             let mut dispatches = Vec::new();
             for c in 0..n {
@@ -1050,7 +1029,7 @@ impl Op for Conv2d {
                 };
                 dispatches.extend(row8_dispatches(
                     ctx,
-                    (&p.0, &|| paged(p.1, p.2)),
+                    p,
                     [x, b, r, out],
                     &wt,
                     &geo,
@@ -1131,14 +1110,7 @@ impl Op for Conv2d {
         let ow = self.output_shape(x, w).ok()?[3];
         let shaders: Vec<&str> = kernels
             .iter()
-            .filter_map(|k| {
-                let v = k.variant(ow)?;
-                Some(if self.paged(w, v.blocks()) {
-                    v.paged
-                } else {
-                    v.name
-                })
-            })
+            .filter_map(|k| k.variant(ow).map(|v| v.name))
             .collect();
         let signature = format!(
             "Conv x{x:?} w{w:?} stride {:?} dilation {:?} pads {:?} groups {} bias {} {:?} {}",
@@ -1303,14 +1275,8 @@ struct UniformGeometry {
     kernel: ConvKernel,
 }
 
-/// The paged twin of a generated kernel's pipeline, made on first need (None: no twin).
-type PagedPipeline<'a> = dyn Fn() -> Result<Option<Arc<Pipeline>>> + 'a;
-
 /// Multiply-adds x 2 from which a conv on a narrow map runs widened (`Conv2d::widened`).
 const WIDEN_MIN_FLOP: usize = 4_000_000;
-
-/// Workgroups per piece up to which a uniform-weight conv's pieces run paged.
-const MAX_PAGED_GROUPS: u32 = 8;
 
 /// 4-channel blocks per one-block dispatch of the uniform-weight kernels over `ncin` input
 /// channels (whole groups of `cbg`; `cin_chunk` guarantees at least one group fits).
@@ -1328,12 +1294,11 @@ struct Piece {
 }
 
 /// The row8 / k3 kernels' dispatches over input channels ci0 .. ci0 + ncin: output channels
-/// split into groups of 4-channel blocks whose weights fit one 64 KiB uniform block each, and
-/// with a paged pipeline (the generated kernels' `PAGES`-block twin) up to PAGES of those
-/// pieces per dispatch. Weights (read back once by the caller) are packed on the CPU, once.
+/// split into groups of 4-channel blocks whose weights fit one 64 KiB uniform block each, one
+/// dispatch per block. Weights (read back once by the caller) are packed on the CPU, once.
 fn row8_dispatches(
     ctx: &Context,
-    (pipe, paged): (&Arc<Pipeline>, &PagedPipeline),
+    pipe: &Arc<Pipeline>,
     bufs: [&GpuTensor; 4],
     wt: &Tensor,
     g: &UniformGeometry,
@@ -1350,8 +1315,8 @@ fn row8_dispatches(
         cbg,
         subgroup,
     } = g.shape;
-    // Pieces of equal size (whole cbg groups), not full ones and a remainder: the pages of a
-    // dispatch then have equal grids.
+    // Pieces of equal size (whole cbg groups), not full ones and a remainder: no nearly empty
+    // last dispatch.
     let most = blocks_per_block(ncin, kh * kw, cbg);
     let blocks_per = cbs.div_ceil(cbs.div_ceil(most)).div_ceil(cbg) * cbg;
     // Only row8 maps workgroups to chunks of pixel blocks; the k3 family counts work items.
@@ -1404,54 +1369,19 @@ fn row8_dispatches(
         });
         cb0 += blocks;
     }
-    let label = |run: &[Piece]| {
-        let (lo, hi) = (run[0].co.0, run[run.len() - 1].co.1);
+    let mut out = Vec::new();
+    for pc in pieces {
         let ci = if ncin < cin {
             format!(" ci {ci0}..{}", ci0 + ncin)
         } else {
             String::new()
         };
-        let pages = if run.len() > 1 {
-            format!(" ({} pages)", run.len())
-        } else {
-            String::new()
-        };
-        format!("Conv {:?} {kh}x{kw} co {lo}..{hi}{ci}{pages}", g.kernel)
-    };
-    let blocks: Vec<Vec<u8>> = pieces
-        .iter()
-        .map(|pc| {
-            let mut bytes = params_bytes(&pc.header);
-            bytes.extend_from_slice(bytemuck::cast_slice(&pc.packed));
-            bytes
-        })
-        .collect();
-    // Paged only where a piece has too few workgroups to keep the cores busy (measured: a
-    // deep level's 1 - 8 gain 1.3 - 1.7x; 14 per piece on a 1x1 conv lost 25 %).
-    let few = pieces
-        .first()
-        .is_some_and(|pc| pc.groups <= MAX_PAGED_GROUPS);
-    let paged = if pieces.len() > 1 && few {
-        paged()?
-    } else {
-        None
-    };
-    let (pipe, per) = match &paged {
-        Some(paged) => (paged, conv_gen::PAGES),
-        None => (pipe, 1),
-    };
-    let mut out = Vec::new();
-    for (run, bytes) in pieces.chunks(per).zip(blocks.chunks(per)) {
-        let refs: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
-        let groups = run.iter().map(|pc| pc.groups).max().unwrap_or(1);
-        let [gx, gy, _] = grid(groups);
-        out.push(ctx.dispatch_uniforms(
-            label(run),
-            pipe,
-            &bufs,
-            &refs,
-            per,
-            [gx, gy, run.len() as u32],
+        let label = format!(
+            "Conv {:?} {kh}x{kw} co {}..{}{ci}",
+            g.kernel, pc.co.0, pc.co.1
+        );
+        out.push(uniform_dispatch(
+            ctx, label, pipe, bufs, &pc.header, &pc.packed, pc.groups,
         )?);
     }
     Ok(out)

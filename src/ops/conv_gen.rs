@@ -23,8 +23,6 @@ use crate::gpu::Shader;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct ConvVariant {
     pub name: &'static str,
-    /// The name of its paged twin (`PAGES` weight blocks, see `paged_wgsl`).
-    pub paged: &'static str,
     /// Output rows per invocation (per lane for the subgroup variants).
     pub rows: usize,
     /// Consecutive output pixels per invocation (per lane for the subgroup variants).
@@ -40,34 +38,26 @@ pub(crate) struct ConvVariant {
 const SG: usize = 8;
 
 /// Every generated conv kernel; `conv.rs` maps its `ConvKernel`s onto these.
-pub(crate) const K3: ConvVariant = v(["conv2d_k3", "conv2d_k3_p4"], 4, 16, 0, 1, 3);
-pub(crate) const K3S2: ConvVariant = v(["conv2d_k3s2", "conv2d_k3s2_p4"], 4, 16, 0, 2, 3);
+pub(crate) const K3: ConvVariant = v("conv2d_k3", 4, 16, 0, 1, 3);
+pub(crate) const K3S2: ConvVariant = v("conv2d_k3s2", 4, 16, 0, 2, 3);
 /// 32 pixels per lane: whole 64-pixel units (wide or 64-aligned rows).
-pub(crate) const K3SG: ConvVariant = v(["conv2d_k3sg", "conv2d_k3sg_p4"], 2, 32, 4, 1, 3);
+pub(crate) const K3SG: ConvVariant = v("conv2d_k3sg", 2, 32, 4, 1, 3);
 /// 16 pixels per lane: narrow or ragged rows.
-pub(crate) const K3SG16: ConvVariant = v(["conv2d_k3sg16", "conv2d_k3sg16_p4"], 2, 16, 4, 1, 3);
+pub(crate) const K3SG16: ConvVariant = v("conv2d_k3sg16", 2, 16, 4, 1, 3);
 /// 8 pixels per lane: rows of 16 (the deepest levels), where a 32-pixel unit would leave half
 /// its lanes' pixels past the edge.
-pub(crate) const K3SG8: ConvVariant = v(["conv2d_k3sg8", "conv2d_k3sg8_p4"], 2, 8, 4, 1, 3);
-pub(crate) const K3SG_L2: ConvVariant = v(["conv2d_k3sg_l2", "conv2d_k3sg_l2_p4"], 2, 16, 2, 1, 3);
-pub(crate) const K3S2SG: ConvVariant = v(["conv2d_k3s2sg", "conv2d_k3s2sg_p4"], 2, 16, 4, 2, 3);
+pub(crate) const K3SG8: ConvVariant = v("conv2d_k3sg8", 2, 8, 4, 1, 3);
+pub(crate) const K3SG_L2: ConvVariant = v("conv2d_k3sg_l2", 2, 16, 2, 1, 3);
+pub(crate) const K3S2SG: ConvVariant = v("conv2d_k3s2sg", 2, 16, 4, 2, 3);
 /// `K3S2SG` with 8 pixels per lane, for outputs 16 wide.
-pub(crate) const K3S2SG8: ConvVariant = v(["conv2d_k3s2sg8", "conv2d_k3s2sg8_p4"], 2, 8, 4, 2, 3);
-pub(crate) const K1SG: ConvVariant = v(["conv2d_k1sg", "conv2d_k1sg_p4"], 2, 16, 4, 1, 1);
+pub(crate) const K3S2SG8: ConvVariant = v("conv2d_k3s2sg8", 2, 8, 4, 2, 3);
+pub(crate) const K1SG: ConvVariant = v("conv2d_k1sg", 2, 16, 4, 1, 1);
 pub(crate) const VARIANTS: [ConvVariant; 9] = [
     K3, K3S2, K3SG, K3SG16, K3SG8, K3SG_L2, K3S2SG, K3S2SG8, K1SG,
 ];
 
-/// Weight blocks (uniform bindings 4 .. 4 + PAGES) a paged kernel reads: where a conv's
-/// weights need several 64 KiB blocks, up to PAGES of its output-channel pieces run as one
-/// dispatch (the piece in `wid.z`), so a deep level's pieces of one or two workgroups each
-/// keep both cores busy and pay one dispatch instead of PAGES. The kernel body is repeated
-/// per page (a uniform binding cannot be chosen at run time otherwise): LLVM compile time
-/// grows with PAGES. lavapipe allows 15 uniform bindings per stage.
-pub(crate) const PAGES: usize = 4;
-
 const fn v(
-    [name, paged]: [&'static str; 2],
+    name: &'static str,
     rows: usize,
     px: usize,
     lanes: usize,
@@ -76,7 +66,6 @@ const fn v(
 ) -> ConvVariant {
     ConvVariant {
         name,
-        paged,
         rows,
         px,
         lanes,
@@ -101,15 +90,6 @@ impl ConvVariant {
     /// The composed shader (generated on first use).
     pub fn shader(self) -> Shader {
         Shader::composed(self.name, move || self.wgsl(), crate::ops::wgsl_parts)
-    }
-
-    /// The paged twin's composed shader (`PAGES` weight blocks, see `paged_wgsl`).
-    pub fn paged_shader(self) -> Shader {
-        Shader::composed(
-            self.paged,
-            move || paged_wgsl(&self.wgsl(), PAGES),
-            crate::ops::wgsl_parts,
-        )
     }
 
     /// vec4s of an input row window: from column S ox - 4 for 3x3 (output pixel j, tap kx
@@ -150,13 +130,9 @@ impl ConvVariant {
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {{
     // One subgroup per (n, block group, pixel unit), pixel units fastest. Lanes past `total`
-    // compute a clamped unit and store nothing; a workgroup wholly past it (a paged
-    // dispatch's smaller page) leaves at once, every lane alike. p.blocks: 4-channel blocks in
-    // this dispatch, p.chunks: groups of {g} of them, p.total: invocations (8 per subgroup), WG a
-    // multiple of 8.
-    let t0 = (wid.x + wid.y * nwg.x) * WG;
-    if (t0 >= p.total) {{ return; }}
-    let t = t0 + lid;
+    // compute a clamped unit and store nothing. p.blocks: 4-channel blocks in this dispatch,
+    // p.chunks: groups of {g} of them, p.total: invocations (8 per subgroup), WG a multiple of 8.
+    let t = (wid.x + wid.y * nwg.x) * WG + lid;
     let live = t < p.total;
     let sg = min(t, p.total - 1u) / 8u;
     let lane = lid % 8u;
@@ -285,80 +261,6 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 }
 
 const COMP: [&str; 4] = ["x", "y", "z", "w"];
-
-/// The paged form of a one-block kernel (`pages` uniform blocks at bindings 4 ..): main's
-/// body repeated once per page inside `switch (wid.z)`, page j's copy reading its header and
-/// weights from `p{j}` (page 0 keeps `p`). Every page is the one-block dispatch it replaces
-/// (its own cb0, ci0, blocks, total), so the body needs no change; the helpers outside main
-/// read only the fields every page shares (h, alpha, beta) from `p`. Grids put the page in
-/// z, which the kernels leave free (their linear index is wid.x + wid.y * nwg.x).
-fn paged_wgsl(one: &str, pages: usize) -> String {
-    let lines: Vec<&str> = one.lines().collect();
-    let attr = lines
-        .iter()
-        .position(|l| l.starts_with("@compute"))
-        .expect("a generated conv kernel has an entry point");
-    let start = attr
-        + lines[attr..]
-            .iter()
-            .position(|l| l.starts_with("fn main("))
-            .expect("the entry point is main");
-    let open = start
-        + lines[start..]
-            .iter()
-            .position(|l| l.trim_end().ends_with(") {"))
-            .expect("main's signature ends with ') {'");
-    // main is the kernel's last item: its body runs to the final closing brace.
-    let close = lines
-        .iter()
-        .rposition(|l| *l == "}")
-        .expect("main ends with '}'");
-    let body = lines[open + 1..close].join("\n");
-    let mut o = Lines::default();
-    for l in &lines[..attr] {
-        o.w(*l);
-    }
-    for j in 1..pages {
-        o.w(format!(
-            "@group(0) @binding({}) var<uniform> p{j}: Row8Uniform;",
-            4 + j
-        ));
-    }
-    for l in &lines[attr..=open] {
-        o.w(*l);
-    }
-    o.w("    switch (wid.z) {");
-    for j in 0..pages {
-        o.w(format!("    case {j}u: {{"));
-        o.w(if j == 0 {
-            body.clone()
-        } else {
-            rename_params(&body, &format!("p{j}"))
-        });
-        o.w("    }");
-    }
-    o.w("    default: {}");
-    o.w("    }");
-    o.w("}");
-    o.finish()
-}
-
-/// `src` with every `p.` that starts an identifier (not `xp.` or `.p.`) made `to.`.
-fn rename_params(src: &str, to: &str) -> String {
-    let mut out = String::with_capacity(src.len() + src.len() / 8);
-    let mut prev: Option<char> = None;
-    let mut chars = src.chars().peekable();
-    while let Some(c) = chars.next() {
-        let starts = prev.is_none_or(|q| !(q.is_alphanumeric() || q == '_' || q == '.'));
-        if c == 'p' && starts && chars.peek() == Some(&'.') {
-            out.push_str(to);
-        } else {
-            out.push(c);
-        }
-        prev = Some(c);
-    }
-    out
-}
 
 /// The epilogue: each of the 4 output channels of block `cbl`, R rows x P pixels from the
 /// accumulators a<row>_<pixel>, as vec4 stores (`guard`: an extra condition, e.g. a live lane).

@@ -468,7 +468,6 @@ fn hand_shaders() -> Vec<Shader> {
 pub fn all_shaders() -> Vec<Shader> {
     let mut all = hand_shaders();
     all.extend(conv_gen::VARIANTS.iter().map(|v| v.shader()));
-    all.extend(conv_gen::VARIANTS.iter().map(|v| v.paged_shader()));
     all.extend(conv_gen::DW_VARIANTS.iter().map(|v| v.shader()));
     all.push(matmul_sg());
     all.push(token_attention_sg());
