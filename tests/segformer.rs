@@ -43,6 +43,18 @@ fn parity(case: &str, blocks: usize) {
         "{case}: attention and GELU fusions per block: {:?}",
         report.fusions
     );
+    // transformers writes query, key and value as separate Linears: those of one input (key and
+    // value on the reduced sequence; all three where a stage has no reduction) are packed into
+    // one product per block, and both residual adds per block join their MatMuls.
+    assert_eq!(
+        (
+            report.fusions.canonical.projections_packed,
+            report.fusions.epilogue
+        ),
+        (blocks, 2 * blocks),
+        "{case}: packed projections and residual epilogues per block: {:?}",
+        report.fusions
+    );
 
     let x = fixture.input();
     let want = fixture.reference();

@@ -408,7 +408,7 @@ impl Conv2d {
         let w0 = x[3].next_multiple_of(4);
         // The widened tensors must fit a binding as the conv's own do (`ops::divide`).
         let limit = ctx.limits.max_storage_buffer_binding_size;
-        let fits = |shape: [usize; 4]| 4 * numel(&shape) as u64 <= limit;
+        let fits_binding = |shape: [usize; 4]| 4 * numel(&shape) as u64 <= limit;
         let fits: Vec<(usize, Conv2d, bool)> = (w0..=w0 + 4 * self.stride[1])
             .step_by(4)
             .flat_map(|w4| (0..4).map(move |pr| (w4, pr)))
@@ -416,7 +416,8 @@ impl Conv2d {
                 let mut inner = self.clone();
                 inner.pads[3] = pr;
                 let (ow4, generated) = fast(&inner, &[x[0], x[1], x[2], w4])?;
-                let sizes = fits([x[0], x[1], x[2], w4]) && fits([out[0], out[1], out[2], ow4]);
+                let sizes = fits_binding([x[0], x[1], x[2], w4])
+                    && fits_binding([out[0], out[1], out[2], ow4]);
                 (ow4 >= ow && ow4 < ow + 4 && sizes).then_some((w4, inner, generated))
             })
             .collect();
@@ -1278,21 +1279,6 @@ struct UniformGeometry {
 /// Multiply-adds x 2 from which a conv on a narrow map runs widened (`Conv2d::widened`).
 const WIDEN_MIN_FLOP: usize = 4_000_000;
 
-/// 4-channel blocks per one-block dispatch of the uniform-weight kernels over `ncin` input
-/// channels (whole groups of `cbg`; `cin_chunk` guarantees at least one group fits).
-fn blocks_per_block(ncin: usize, taps: usize, cbg: usize) -> usize {
-    ((UNIFORM_WEIGHTS / (ncin * taps)) / cbg).max(1) * cbg
-}
-
-/// One uniform block's worth of a uniform-weight conv: its header, its packed weights, its
-/// workgroups and the output channels it covers.
-struct Piece {
-    header: Row8Params,
-    packed: Vec<f32>,
-    groups: u32,
-    co: (usize, usize),
-}
-
 /// The row8 / k3 kernels' dispatches over input channels ci0 .. ci0 + ncin: output channels
 /// split into groups of 4-channel blocks whose weights fit one 64 KiB uniform block each, one
 /// dispatch per block. Weights (read back once by the caller) are packed on the CPU, once.
@@ -1317,13 +1303,13 @@ fn row8_dispatches(
     } = g.shape;
     // Pieces of equal size (whole cbg groups), not full ones and a remainder: no nearly empty
     // last dispatch.
-    let most = blocks_per_block(ncin, kh * kw, cbg);
+    let most = ((UNIFORM_WEIGHTS / per_block) / cbg).max(1) * cbg;
     let blocks_per = cbs.div_ceil(cbs.div_ceil(most)).div_ceil(cbg) * cbg;
     // Only row8 maps workgroups to chunks of pixel blocks; the k3 family counts work items.
     let flat = g.kernel != ConvKernel::Row8;
     let owb = os[3].div_ceil(px) as u32;
     let chunks = (os[2].div_ceil(rows) as u32 * owb).div_ceil(g.wg);
-    let mut pieces = Vec::new();
+    let mut out = Vec::new();
     let mut cb0 = 0;
     while cb0 < cbs {
         let blocks = blocks_per.min(cbs - cb0);
@@ -1361,28 +1347,18 @@ fn row8_dispatches(
                 }
             }
         }
-        pieces.push(Piece {
-            header,
-            packed,
-            groups: if flat { total.div_ceil(g.wg) } else { total },
-            co: (cb0 * 4, ((cb0 + blocks) * 4).min(cout)),
-        });
-        cb0 += blocks;
-    }
-    let mut out = Vec::new();
-    for pc in pieces {
         let ci = if ncin < cin {
             format!(" ci {ci0}..{}", ci0 + ncin)
         } else {
             String::new()
         };
-        let label = format!(
-            "Conv {:?} {kh}x{kw} co {}..{}{ci}",
-            g.kernel, pc.co.0, pc.co.1
-        );
+        let co = ((cb0 + blocks) * 4).min(cout);
+        let label = format!("Conv {:?} {kh}x{kw} co {}..{co}{ci}", g.kernel, cb0 * 4);
+        let groups = if flat { total.div_ceil(g.wg) } else { total };
         out.push(uniform_dispatch(
-            ctx, label, pipe, bufs, &pc.header, &pc.packed, pc.groups,
+            ctx, label, pipe, bufs, &header, &packed, groups,
         )?);
+        cb0 += blocks;
     }
     Ok(out)
 }
