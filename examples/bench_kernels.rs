@@ -237,6 +237,38 @@ fn cases(ctx: &Context) -> Vec<Case> {
         inputs: vec![vec![512, 512], vec![512, 512]],
         flops: 2.0 * 512f64.powi(3),
     });
+    // Token projections (the shipped network's and a transformer's Linears: constant B, bias
+    // row): matmul_sg (B fed) and the uniform-B kernels (B constant) on the same product.
+    for (rows, k, n) in [
+        (32768, 16, 48),
+        (32768, 16, 32),
+        (32768, 32, 16),
+        (32768, 16, 16),
+        (8192, 32, 96),
+        (8192, 64, 32),
+        (2048, 64, 192),
+        (2048, 128, 64),
+        (512, 128, 384),
+        (512, 256, 128),
+        (3136, 96, 384),
+        (3136, 384, 96),
+    ] {
+        for const_b in [false, true] {
+            v.push(Case {
+                name: format!(
+                    "token matmul [{rows}, {k}] x [{k}, {n}] + bias{}",
+                    if const_b { " (const B)" } else { "" }
+                ),
+                op: Box::new(MatMul {
+                    bias: true,
+                    const_b,
+                    ..Default::default()
+                }),
+                inputs: vec![vec![rows, k], vec![k, n], vec![n]],
+                flops: 2.0 * (rows * k * n) as f64,
+            });
+        }
+    }
     let big = vec![1, 64, 128, 256];
     let n = big.iter().product::<usize>() as f64;
     v.push(Case {
@@ -281,6 +313,26 @@ fn user_conv_cases(ctx: &Context) -> Vec<Case> {
         [64, 64, 3, 3],
         same(3, 1, 1, 1),
     )];
+    // A ResNet stem (7x7 stride 2, 3 -> 64 at 224) and the 4x4 stride-1 conv over its 12
+    // space-to-depth channels that computes the same outputs (plus one column).
+    v.push(conv_case(
+        ctx,
+        "user stem 7x7 s2 3->64",
+        [1, 3, 224, 224],
+        [64, 3, 7, 7],
+        same(7, 2, 1, 1),
+    ));
+    v.push(conv_case(
+        ctx,
+        "user stem as 4x4 s1 12->64",
+        [1, 12, 116, 116],
+        [64, 12, 4, 4],
+        Conv2d {
+            bias: true,
+            epilogue: Epilogue::act(Unary::Relu),
+            ..Default::default()
+        },
+    ));
     // Depthwise: (k, stride, dilation, C, H, W), each with the generated kernel (the default)
     // and the direct grouped kernel it replaces.
     for (k, s, d, c, h, w) in [

@@ -788,6 +788,7 @@ fn new_epilogue_activations_on_every_kernel() {
         let op = MatMul {
             bias: false,
             epilogue: Epilogue::act(act),
+            ..Default::default()
         };
         let got = ctx
             .download(&run(&ctx, &op, &[&ga, &gbm]).unwrap()[0])

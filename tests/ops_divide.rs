@@ -302,6 +302,7 @@ fn matmuls_divide_over_rows() {
     let mm = MatMul {
         bias: true,
         epilogue: Epilogue::act(Unary::Relu),
+        ..Default::default()
     };
     check(
         &ctx,

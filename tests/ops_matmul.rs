@@ -70,6 +70,7 @@ fn matmul_fused_bias_and_epilogue() {
     let bias = MatMul {
         bias: true,
         epilogue: Epilogue::none(),
+        ..Default::default()
     };
     check(
         &ctx,
@@ -112,6 +113,7 @@ fn matmul_fused_bias_and_epilogue() {
                     activation: Some(act),
                     residual,
                 },
+                ..Default::default()
             };
             // scalar kernel (K = 6, N = 13), the vec4 one (K = 8, N = 12), its 8 x 8 blocks (N = 16)
             for (k, n) in [(6, 13), (8, 12), (8, 16)] {
@@ -146,6 +148,7 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
             activation: Some(Unary::Relu),
             residual: Some(Residual::AfterActivation),
         },
+        ..Default::default()
     };
     // (op, input shapes, expected output shape)
     type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
@@ -275,4 +278,84 @@ fn bad_calls_are_errors_naming_op_and_tensor() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("Gemm") && e.contains("`B`"), "{e}");
+}
+
+#[test]
+fn matmul_with_a_constant_b_matches_cpu_twin() {
+    // The uniform-B kernels (matmul_ub*, B read back once into uniform blocks; 8-lane
+    // subgroups, 32 rows or more): each variant's width (N = 64, 48, 32 and their multiples),
+    // N padded within a variant's column block (N = 40, 120), B over several uniform blocks
+    // (K = 256 x N = 384: 8 dispatches, the most), rows not a multiple of a subgroup's, bias
+    // rows, activations and residuals, a batched A flattened; and N = 16 / 8 and K = 512 x N =
+    // 384 (16 blocks), which none takes (matmul_sg) - all against the twin.
+    let ctx = ctx();
+    let mut rng = Rng::new(39);
+    let plain = MatMul {
+        const_b: true,
+        ..Default::default()
+    };
+    let bias = MatMul {
+        bias: true,
+        const_b: true,
+        ..Default::default()
+    };
+    let gelu_res = MatMul {
+        bias: true,
+        const_b: true,
+        epilogue: Epilogue {
+            activation: Some(Unary::Gelu),
+            residual: Some(Residual::BeforeActivation),
+        },
+    };
+    let relu_res = MatMul {
+        bias: true,
+        const_b: true,
+        epilogue: Epilogue {
+            activation: Some(Unary::Relu),
+            residual: Some(Residual::AfterActivation),
+        },
+    };
+    type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
+    let cases: [Case; 11] = [
+        (&bias, &[&[100, 16], &[16, 48], &[48]], &[100, 48]),
+        (&bias, &[&[2, 37, 32], &[32, 64], &[64]], &[2, 37, 64]),
+        (&plain, &[&[70, 16], &[16, 32]], &[70, 32]),
+        (
+            &gelu_res,
+            &[&[3, 40, 32], &[32, 96], &[96], &[3, 40, 96]],
+            &[3, 40, 96],
+        ),
+        (
+            &relu_res,
+            &[&[45, 64], &[64, 40], &[40], &[45, 40]],
+            &[45, 40],
+        ),
+        (&bias, &[&[33, 8], &[8, 120], &[120]], &[33, 120]),
+        (&bias, &[&[50, 256], &[256, 384], &[384]], &[50, 384]),
+        (&bias, &[&[64, 128], &[128, 192], &[192]], &[64, 192]),
+        (&bias, &[&[40, 32], &[32, 16], &[16]], &[40, 16]),
+        (&plain, &[&[40, 32], &[32, 8]], &[40, 8]),
+        (&bias, &[&[40, 512], &[512, 384], &[384]], &[40, 384]),
+    ];
+    for (i, (op, shapes, out)) in cases.into_iter().enumerate() {
+        check(&ctx, &mut rng, op, shapes, out);
+        if ctx.has_subgroups_of_8() {
+            // The kernel the product took: uniform-B for all but the last two.
+            let inputs: Vec<_> = shapes
+                .iter()
+                .map(|s| ctx.upload(&rng.tensor(s)).unwrap())
+                .collect();
+            let outs = [ctx.empty(out, bevrt::tensor::DType::F32).unwrap()];
+            let refs: Vec<_> = inputs.iter().collect();
+            let prepared = op.prepare(&ctx, &refs, &[&outs[0]]).unwrap();
+            let ub = prepared
+                .dispatches
+                .iter()
+                .all(|d| d.label.contains("matmul_ub"));
+            assert_eq!(ub, i < 8, "{shapes:?}: {}", prepared.dispatches[0].label);
+            if i == 6 {
+                assert_eq!(prepared.dispatches.len(), 8, "K 256 x N 384 in 8 blocks");
+            }
+        }
+    }
 }

@@ -29,6 +29,9 @@ pub struct MatMul {
     /// Input 2 is added to the product (numpy-broadcast to the output shape).
     pub bias: bool,
     pub epilogue: Epilogue,
+    /// B holds its values when `prepare` is called (a constant): the uniform-B kernel may read
+    /// it back once into its uniform blocks.
+    pub const_b: bool,
 }
 
 /// ONNX `Gemm`: y = alpha * A' B' + beta * C, A' = transA ? A^T : A, B' likewise.
@@ -351,10 +354,10 @@ crate::wgsl_struct! {
 
 const WG: u32 = 64;
 
-/// True when matmul_sg applies: one 2-D row-major B for every row of a contiguous A
-/// (flattened to [rows, K]), C absent or a bias row [N], K % 4 == 0, N % 8 == 0,
-/// alpha = beta = 1.
-fn shared_b_fits(plan: &Plan) -> bool {
+/// True when matmul_sg (`n_align` 8) or the uniform-B kernels (4) apply: one 2-D row-major B
+/// for every row of a contiguous A (flattened to [rows, K]), C absent or a bias row [N],
+/// K % 4 == 0, N % n_align == 0, alpha = beta = 1.
+fn shared_b_fits(plan: &Plan, n_align: usize) -> bool {
     let (m, n, k) = (plan.m, plan.n, plan.k);
     let mut contiguous = m * k;
     let mut a_flat = true;
@@ -372,7 +375,7 @@ fn shared_b_fits(plan: &Plan) -> bool {
         && plan.sb == [n, 1]
         && plan.b_bs.iter().all(|&s| s == 0)
         && k % 4 == 0
-        && n % 8 == 0
+        && n % n_align == 0
         && plan.alpha == 1.0
         && plan.beta == 1.0
 }
@@ -434,6 +437,124 @@ fn shared_b(
     .map(Prepared::one)
 }
 
+crate::wgsl_struct! {
+    /// The uniform-B kernels' header (their uniform block: this, then `UB_WEIGHTS` vec4s of B).
+    pub(crate) struct UbParams {
+        rows: u32,
+        k4: u32,
+        /// vec4 columns of the whole output row
+        n4: u32,
+        /// column blocks (of the variant's `cols4`) in this dispatch
+        nb: u32,
+        /// invocations (8 per subgroup)
+        total: u32,
+        /// this dispatch's first vec4 column
+        c0: u32,
+        /// its vec4 columns (B's row length in the uniform block)
+        bn4: u32,
+        alpha: f32,
+        beta: f32,
+        _p: [u32; 3],
+    }
+}
+
+/// vec4 slots of B in a uniform-B kernel's block (64 KiB minus the 48-byte header).
+pub(crate) const UB_WEIGHTS: usize = 4093;
+
+/// Most dispatches (weight blocks) a uniform-B product may take; beyond, matmul_sg.
+const UB_MAX_BLOCKS: usize = 8;
+
+/// The uniform-B variant for a product: the widest (most columns per A load) whose column
+/// block fits the uniform block at this K and pads N by at most a quarter.
+fn ub_variant(k: usize, n4: usize) -> Option<matmul_gen::UbVariant> {
+    // `BEVRT_MATMUL_UB=0` turns them off (A/B measurements).
+    if std::env::var("BEVRT_MATMUL_UB").is_ok_and(|v| v == "0") {
+        return None;
+    }
+    matmul_gen::UB_VARIANTS.iter().copied().find(|v| {
+        let c4 = v.cols4();
+        k * c4 <= UB_WEIGHTS && n4.div_ceil(c4) * c4 * 4 <= n4 * 5
+    })
+}
+
+/// The uniform-B dispatches, one per weight block of B's columns. `bindings`: a, c (or a
+/// stand-in), residual (or a stand-in), y. None where no variant fits.
+fn uniform_b(
+    ctx: &Context,
+    plan: &Plan,
+    ([act, res], [act_alpha, act_beta]): ([u32; 2], [f32; 2]),
+    bindings: [&GpuTensor; 4],
+    b: &GpuTensor,
+) -> Result<Option<Prepared>> {
+    let rows = plan.batch.iter().product::<usize>() * plan.m;
+    let (k, n4) = (plan.k, plan.n / 4);
+    let Some(v) = ub_variant(k, n4) else {
+        return Ok(None);
+    };
+    let c4 = v.cols4();
+    // Equal blocks of whole column blocks, each within the uniform block.
+    let max_bn4 = UB_WEIGHTS / k / c4 * c4;
+    let blocks = n4.div_ceil(max_bn4);
+    if blocks > UB_MAX_BLOCKS {
+        return Ok(None);
+    }
+    let bn4 = n4.div_ceil(blocks).div_ceil(c4) * c4;
+    let wt = ctx.download(b)?;
+    let consts = [
+        ("ACT", act as f64),
+        ("RES", res as f64),
+        ("HAS_C", plan.c.is_some() as u8 as f64),
+        ("WG", SG_WG as f64),
+    ];
+    let pipe = ctx.pipeline(&v.shader(), "main", &consts)?;
+    let sgs = rows.div_ceil(v.sg_rows());
+    let mut out = Vec::new();
+    let mut c0 = 0;
+    while c0 < n4 {
+        let w4 = bn4.min(n4 - c0);
+        let nb = w4.div_ceil(c4);
+        let total = (sgs * nb * 8) as u32;
+        let p = UbParams {
+            rows: rows as u32,
+            k4: (k / 4) as u32,
+            n4: n4 as u32,
+            nb: nb as u32,
+            total,
+            c0: c0 as u32,
+            bn4: w4 as u32,
+            alpha: act_alpha,
+            beta: act_beta,
+            _p: [0; 3],
+        };
+        let mut bytes = crate::ops::params_bytes(&p);
+        let mut packed = vec![0f32; UB_WEIGHTS * 4];
+        for kr in 0..k {
+            let cols = (4 * w4).min(plan.n - 4 * c0);
+            let src = &wt.data[kr * plan.n + 4 * c0..][..cols];
+            packed[kr * w4 * 4..][..cols].copy_from_slice(src);
+        }
+        bytes.extend_from_slice(bytemuck::cast_slice(&packed));
+        out.push(ctx.dispatch(
+            format!(
+                "MatMul {} {}x{}x{k} x{rows} rows co4 {c0}..{}",
+                v.name,
+                plan.m,
+                plan.n,
+                c0 + w4
+            ),
+            &pipe,
+            &bindings,
+            &bytes,
+            crate::gpu::grid(total.div_ceil(SG_WG)),
+        )?);
+        c0 += w4;
+    }
+    Ok(Some(Prepared {
+        dispatches: out,
+        keep: Vec::new(),
+    }))
+}
+
 /// Fewest rows for matmul_sg: a subgroup computes 8 x `matmul_gen::ROWS` rows, so below half
 /// of that most of its lanes would compute clamped rows (convnext's 2x2-map MLPs: 4 rows);
 /// matmul_v4 takes them.
@@ -448,6 +569,7 @@ fn prepare_plan(
     op: &str,
     plan: &Plan,
     epilogue: &Epilogue,
+    const_b: bool,
     inputs: &[&GpuTensor],
     outputs: &[&GpuTensor],
 ) -> Result<Prepared> {
@@ -463,10 +585,19 @@ fn prepare_plan(
     };
     let bindings = [inputs[0], inputs[1], c, r, outputs[0]];
     let flattened;
-    let plan = if shared_b_fits(plan) {
+    let plan = if shared_b_fits(plan, 4) {
         let rows = plan.batch.iter().product::<usize>() * plan.m;
         if ctx.has_subgroups_of_8() && rows >= SG_MIN_ROWS {
-            return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
+            if const_b {
+                let ub = [inputs[0], c, r, outputs[0]];
+                let act = ([act, res], [act_alpha, act_beta]);
+                if let Some(p) = uniform_b(ctx, plan, act, ub, inputs[1])? {
+                    return Ok(p);
+                }
+            }
+            if plan.n % 8 == 0 {
+                return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
+            }
         }
         // One B for every row of a contiguous A: the rows as one matrix, so a few rows split
         // over batches (a small map's tokens) still fill the vec4 kernel's blocks.
@@ -610,7 +741,15 @@ macro_rules! planned_op {
                 outputs: &Tensors,
             ) -> Result<Prepared> {
                 let plan = self.plan(&shapes(inputs))?;
-                prepare_plan(ctx, $name, &plan, &self.epilogue, inputs, outputs)
+                prepare_plan(
+                    ctx,
+                    $name,
+                    &plan,
+                    &self.epilogue,
+                    self.b_is_const(),
+                    inputs,
+                    outputs,
+                )
             }
             fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
                 let plan = self.plan(&shapes(inputs))?;
@@ -621,6 +760,18 @@ macro_rules! planned_op {
             }
         }
     };
+}
+
+impl MatMul {
+    fn b_is_const(&self) -> bool {
+        self.const_b
+    }
+}
+
+impl Gemm {
+    fn b_is_const(&self) -> bool {
+        false
+    }
 }
 
 planned_op!(MatMul, "MatMul");
@@ -666,6 +817,7 @@ impl GraphOp for MatMul {
         let op = MatMul {
             bias: cx.has(2),
             epilogue: self.epilogue,
+            const_b: cx.is_const(1),
         };
         Ok(vec![Kernel::over_present(op, cx)])
     }

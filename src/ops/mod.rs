@@ -351,6 +351,7 @@ wgsl_structs!(
     group_norm::GroupNormParams,
     matmul::MatmulParams,
     matmul::SgParams,
+    matmul::UbParams,
     pool::PoolParams,
     reduce::ReduceParams,
     reduce::StatsParams,
@@ -374,6 +375,14 @@ wgsl_structs!(
 /// = the vec4 over output channels 4 (cb0 + cbl) .. + 3, zero beyond Cout).
 pub(crate) fn wgsl_parts() -> Vec<(&'static str, String)> {
     let mut parts = struct_parts();
+    parts.push((
+        "MatmulUbUniform",
+        format!(
+            "struct MatmulUbUniform {{\n{}    wt: array<vec4<f32>, {}>,\n}}\n",
+            <matmul::UbParams as WgslStruct>::members(),
+            matmul::UB_WEIGHTS
+        ),
+    ));
     parts.push((
         "Row8Uniform",
         format!(
@@ -470,6 +479,7 @@ pub fn all_shaders() -> Vec<Shader> {
     all.extend(conv_gen::VARIANTS.iter().map(|v| v.shader()));
     all.extend(conv_gen::DW_VARIANTS.iter().map(|v| v.shader()));
     all.push(matmul_sg());
+    all.extend(matmul_gen::UB_VARIANTS.iter().map(|v| v.shader()));
     all.push(token_attention_sg());
     all.push(fused_elementwise::example_shader());
     all
