@@ -679,8 +679,10 @@ fn subgroup_k3_stride2_matches_cpu_twin_and_plain_k3s2() {
 fn input_channels_split_over_chunks_accumulate() {
     // 3x3 weights of one 4-channel block over 1,000 (520) input channels take 9,000 (4,680) of the
     // 4,091 uniform vec4 slots: Cin is split into 3 (2) chunks whose partial sums ping-pong
-    // through the residual binding. With a residual after the activation it cannot be chunked
-    // and another kernel runs; every variant must match the twin.
+    // through the residual binding. A residual after the activation is added by one more
+    // dispatch after the last chunk (520, and 256 channels on the subgroup kernel, whose 4
+    // blocks a lane group covers need 9,216 slots: a U-Net's deep fusion conv + skip); every
+    // variant must match the twin.
     let ctx = ctx();
     let mut rng = Rng::new(15);
     for (cin, stride, residual) in [
@@ -688,6 +690,7 @@ fn input_channels_split_over_chunks_accumulate() {
         (520, 1, Some(Residual::BeforeActivation)),
         (520, 2, None),
         (520, 1, Some(Residual::AfterActivation)),
+        (256, 1, Some(Residual::AfterActivation)),
     ] {
         let op = Conv2d {
             stride: [stride, stride],
@@ -700,9 +703,8 @@ fn input_channels_split_over_chunks_accumulate() {
             ..Default::default()
         };
         let (xs, ws) = ([1, cin, 5, 16], [6, cin, 3, 3]);
-        let want_kernel = match (stride, residual) {
-            (_, Some(Residual::AfterActivation)) => ConvKernel::Tiled,
-            (1, _) => ConvKernel::K3,
+        let want_kernel = match stride {
+            1 => ConvKernel::K3,
             _ => ConvKernel::K3s2,
         };
         assert_eq!(
@@ -770,17 +772,21 @@ fn deep_level_weights_split_into_equal_blocks_match_cpu_twin() {
     // Output channels whose weights need several 64 KiB uniform blocks run one dispatch per
     // block, the blocks of equal size: deep-level shapes (fuse 256 -> 64 at 16x32, a stride-2
     // 128 -> 128, a 1x1 512 -> 256), blocks that do not divide evenly, Cin chunks (each
-    // chunk's blocks) and a residual through the chunks.
+    // chunk's blocks) and a residual through the chunks, before or after the activation.
     let ctx = ctx();
     let mut rng = Rng::new(31);
     let relu = Some(Unary::Relu);
     let before = Some(Residual::BeforeActivation);
+    let after = Some(Residual::AfterActivation);
     use ConvKernel::{K1sg, K3s2sg, K3sg, K3};
     for (x, w, stride, residual, kernel, dispatches) in [
         // K3: 256 x 9 vec4s per 4-channel block, 1 block per dispatch: 16.
         ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3, 16),
         // K3sg: Cin in 3 chunks of 86, 4 blocks per dispatch: 4 per chunk.
         ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3sg, 12),
+        // The same with the skip added after the activation (the shipped fuse.2): the chunks,
+        // then one Add.
+        ([1, 256, 16, 32], [64, 256, 3, 3], 1, after, K3sg, 13),
         // K3: at most 3 blocks per dispatch, 19 blocks: 7 of 3, 3, 3, 3, 3, 3, 1.
         ([2, 120, 5, 16], [76, 120, 3, 3], 1, None, K3, 7),
         // K3sg (8 pixels per lane at OW 16): 2 chunks of 60, 11 blocks in 3 of 4, 4, 3 each.

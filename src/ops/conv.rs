@@ -638,15 +638,13 @@ impl Conv2d {
 
     /// Input channels per dispatch of the uniform-weight kernels (row8, k3, k3s2): all of them
     /// when a 4-channel block's weights fit the uniform block, else the largest chunk that fits.
-    /// Chunks accumulate through the residual binding (before the activation), so a residual
-    /// added after the activation cannot be chunked.
+    /// Chunks accumulate through the residual binding (before the activation); a residual
+    /// added after the activation is added to the last chunk's output by one more dispatch.
     fn cin_chunk(&self, w: &[usize], cbg: usize) -> Option<usize> {
         let per_ci = w[2] * w[3] * cbg;
         if w[1] * per_ci <= UNIFORM_WEIGHTS {
             Some(w[1])
-        } else if per_ci <= UNIFORM_WEIGHTS
-            && self.epilogue.residual != Some(Residual::AfterActivation)
-        {
+        } else if per_ci <= UNIFORM_WEIGHTS {
             // Even chunks: 128 channels as 64 + 64 rather than 113 + 15 (same passes, and no
             // nearly empty last one).
             let n = w[1].div_ceil(UNIFORM_WEIGHTS / per_ci);
@@ -1011,20 +1009,26 @@ impl Op for Conv2d {
             }
             // Cin in chunks: partial sums ping-pong between two temporaries through the
             // residual binding (added before the activation); the bias (and a before-activation
-            // residual) enter with the first chunk, the activation with the last.
+            // residual) enter with the first chunk, the activation with the last, and a residual
+            // after the activation with an Add after the last.
+            let after = self.epilogue.residual == Some(Residual::AfterActivation);
             let zero = ctx.upload(&Tensor::zeros(&[os[1]]))?;
             let temps = [
                 ctx.empty(&y.shape, DType::F32)?,
                 ctx.empty(&y.shape, DType::F32)?,
             ];
-            let (first, mid, last) = (pipe(0, res)?, pipe(0, 1)?, pipe(act, 1)?);
+            let res0 = if after { 0 } else { res };
+            let (first, mid, last) = (pipe(0, res0)?, pipe(0, 1)?, pipe(act, 1)?);
             let n = cin.div_ceil(chunk);
             let mut dispatches = Vec::new();
             for c in 0..n {
                 let (ci0, ncin) = (c * chunk, chunk.min(cin - c * chunk));
-                let out = if c + 1 == n { y } else { &temps[c % 2] };
+                let out = match c + 1 == n {
+                    true if !after => y,
+                    _ => &temps[c % 2],
+                };
                 let (b, r, p) = match c {
-                    0 => (&bias, resid, &first),
+                    0 => (&bias, if after { x } else { resid }, &first),
                     _ if c + 1 == n => (&zero, &temps[(c - 1) % 2], &last),
                     _ => (&zero, &temps[(c - 1) % 2], &mid),
                 };
@@ -1037,6 +1041,13 @@ impl Op for Conv2d {
                     ci0,
                     ncin,
                 )?);
+            }
+            if after {
+                let add = crate::ops::elementwise::Binary::Add;
+                let sum = &temps[(n - 1) % 2];
+                let p = add.prepare(ctx, &[sum, resid], &[y])?;
+                dispatches.extend(p.dispatches);
+                keep.extend(p.keep);
             }
             keep.push(zero);
             keep.extend(temps);
