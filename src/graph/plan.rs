@@ -92,6 +92,7 @@ pub fn memory_layout(g: &Graph) -> (Vec<ValueId>, MemoryPlan) {
         }
     }
     let runtime = |v: ValueId| g.values[v].konst.is_none();
+    let (offset, in_place) = concats_in_place(g, &mut root, &def);
     // Tensors of the memory plan: runtime values only.
     let mut index = vec![usize::MAX; nv];
     let mut tensors = Vec::new();
@@ -109,9 +110,107 @@ pub fn memory_layout(g: &Graph) -> (Vec<ValueId>, MemoryPlan) {
             root: index[root[v]],
             pinned: g.inputs.contains(&v) || g.outputs.contains(&v),
             last_use: last[v],
+            offset: offset[v],
         })
         .collect();
-    (tensors, memory::plan(&mt, g.nodes.len()))
+    let mut mplan = memory::plan(&mt, g.nodes.len());
+    mplan.in_place = in_place;
+    (tensors, mplan)
+}
+
+/// Element alignment of a Concat part's offset (256 bytes: WebGPU's default storage-offset
+/// alignment, which every adapter meets).
+const PART_ALIGN: usize = 64;
+
+/// Concats written in place: where a Concat's inputs are contiguous blocks of its output (the
+/// dims before its axis are all 1: a channel concat of one image, a batch concat), each input
+/// (its alias root, with every view of it) becomes a part of the output's buffer at its
+/// offset, its producer writes there, and the Concat runs no dispatch. Only where every input
+/// is a distinct runtime f32 value that no other Concat placed, is not a graph output, starts
+/// on an aligned offset, and no op writing a part reads the output's buffer (a dense block's
+/// `concat(x, f(x))` stays a copy). Roots are updated in `root`; returns each value's element
+/// offset in its root and the Concats placed.
+fn concats_in_place(
+    g: &Graph,
+    root: &mut [usize],
+    def: &[Option<usize>],
+) -> (Vec<usize>, Vec<usize>) {
+    let nv = g.values.len();
+    let mut offset = vec![0usize; nv];
+    let mut in_place = Vec::new();
+    let numel = |v: ValueId| g.values[v].shape.iter().product::<usize>();
+    for (i, n) in g.nodes.iter().enumerate() {
+        let Op::Concat(c) = &n.op else { continue };
+        let Some(&o) = n.outputs.first() else {
+            continue;
+        };
+        let out = &g.values[o].shape;
+        let rank = out.len() as i64;
+        let axis = if c.axis < 0 { c.axis + rank } else { c.axis };
+        if axis < 0 || axis >= rank || out[..axis as usize].iter().any(|&d| d != 1) {
+            continue;
+        }
+        let ins: Vec<ValueId> = n.inputs.iter().flatten().copied().collect();
+        let r_out = root[o];
+        let roots: Vec<usize> = ins.iter().map(|&x| root[x]).collect();
+        let ok_value = |x: ValueId| {
+            let v = &g.values[x];
+            v.konst.is_none() && v.dtype == DType::F32 && !g.outputs.contains(&x)
+        };
+        let mut distinct = roots.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        let mut starts = Vec::with_capacity(ins.len());
+        let mut at = 0;
+        for &x in &ins {
+            starts.push(at);
+            at += numel(x);
+        }
+        let placeable = distinct.len() == roots.len()
+            && !roots.contains(&r_out)
+            && ins.iter().zip(&roots).all(|(&x, &r)| {
+                // The part is its root whole (a view of the same size), at offset 0 of it, and
+                // no value outside this concat's output shares the root's buffer yet.
+                ok_value(x)
+                    && ok_value(r)
+                    && numel(r) == numel(x)
+                    && offset[x] == 0
+                    && g.outputs.iter().all(|&go| root[go] != r)
+            })
+            && starts.iter().all(|s| s % PART_ALIGN == 0);
+        if !placeable {
+            continue;
+        }
+        // Every op writing into the placed buffer (the parts' producers) must not read it.
+        let mut members: Vec<usize> = roots.clone();
+        members.push(r_out);
+        let in_buffer = |v: ValueId, members: &[usize]| members.contains(&root[v]);
+        let writers: Vec<usize> = (0..nv)
+            .filter(|&v| roots.contains(&root[v]) && !g.nodes[def[v].unwrap_or(i)].op.is_view())
+            .filter_map(|v| def[v])
+            .filter(|d| *d != i && !in_place.contains(d))
+            .collect();
+        let conflict = writers.iter().any(|&w| {
+            g.nodes[w]
+                .inputs
+                .iter()
+                .flatten()
+                .any(|&v| in_buffer(v, &members))
+        });
+        if conflict {
+            continue;
+        }
+        for (k, &r) in roots.iter().enumerate() {
+            for v in 0..nv {
+                if root[v] == r {
+                    root[v] = r_out;
+                    offset[v] += offset[o] + starts[k];
+                }
+            }
+        }
+        in_place.push(i);
+    }
+    (offset, in_place)
 }
 
 impl Plan {
@@ -159,6 +258,9 @@ impl Plan {
             let n: usize = shape.iter().product();
             let t = if n == 0 {
                 slots[s].clone()
+            } else if mplan.offset[k] > 0 || n < slots[s].numel() {
+                // A part of a Concat's buffer written in place.
+                slots[s].part(mplan.offset[k], shape)?
             } else {
                 slots[s].reshaped(shape)?
             };
@@ -180,6 +282,9 @@ impl Plan {
         let mut labels = Vec::new();
         let mut keep = Vec::new();
         for st in steps.into_iter().flatten() {
+            if mplan.in_place.contains(&st.node) {
+                continue; // its inputs were written where it would copy them
+            }
             let view = |v: ValueId, s: &Option<Vec<usize>>| -> Result<GpuTensor> {
                 let t = gpu.get(&v).ok_or_else(|| {
                     Error::invalid(
