@@ -333,6 +333,24 @@ fn user_conv_cases(ctx: &Context) -> Vec<Case> {
             ..Default::default()
         },
     ));
+    // The shipped network's ConvTranspose stride-phase convs (2x2, pads right / bottom 1: the
+    // input to the 4 phases' channels), on the 2x2 subgroup kernel and on row8.
+    for (cin, h, w) in [(32, 32, 64), (64, 16, 32), (128, 8, 16)] {
+        for (kernel, tag) in [(None, ""), (Some(ConvKernel::Row8), " row8")] {
+            v.push(conv_case(
+                ctx,
+                &format!("user phases 2x2{tag}"),
+                [1, cin, h, w],
+                [4 * cin / 2, cin, 2, 2],
+                Conv2d {
+                    pads: [0, 0, 1, 1],
+                    bias: true,
+                    kernel,
+                    ..Default::default()
+                },
+            ));
+        }
+    }
     // Depthwise: (k, stride, dilation, C, H, W), each with the generated kernel (the default)
     // and the direct grouped kernel it replaces.
     for (k, s, d, c, h, w) in [

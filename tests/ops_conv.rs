@@ -934,3 +934,38 @@ fn bad_calls_are_errors_naming_op_and_tensor() {
     };
     assert!(run(&ctx, &sig, &[&x, &w]).is_err());
 }
+
+#[test]
+fn two_by_two_phase_convs_match_cpu_twin() {
+    // conv2d_k2sg (the conv over a ConvTranspose's input to its 4 stride phases: 2x2, stride
+    // 1, pads right / bottom 1): a 64-wide map, a ragged 20-wide one with 5 blocks (a group of
+    // 4 and one) over 2 images and odd rows, Cin in chunks (300 x 4 taps x 4 blocks exceed the
+    // uniform block) with a residual and ReLU; against the twin, with row8 beside it.
+    let ctx = ctx();
+    let mut rng = Rng::new(40);
+    let relu_res = Epilogue {
+        activation: Some(Unary::Relu),
+        residual: Some(Residual::BeforeActivation),
+    };
+    for (x, w, epilogue) in [
+        ([1, 32, 8, 64], [64, 32, 2, 2], Epilogue::none()),
+        ([2, 12, 5, 20], [20, 12, 2, 2], Epilogue::act(Unary::Relu)),
+        ([1, 300, 4, 8], [8, 300, 2, 2], relu_res),
+    ] {
+        let op = Conv2d {
+            pads: [0, 0, 1, 1],
+            bias: true,
+            epilogue,
+            ..Default::default()
+        };
+        if ctx.has_subgroups_of_8() {
+            assert_eq!(op.kernel_on(&ctx, &x, &w), ConvKernel::K2sg, "{x:?} {w:?}");
+        }
+        check(
+            &ctx,
+            &mut rng,
+            &Case { x, w, op },
+            &[None, Some(ConvKernel::Row8)],
+        );
+    }
+}

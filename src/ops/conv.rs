@@ -195,6 +195,9 @@ pub enum ConvKernel {
     K3sgL2,
     /// Unpadded 1x1 convs on adapters with 8-lane subgroups (conv2d_k1sg), else `Row8`.
     K1sg,
+    /// 2x2 stride-1 convs with no left / top pad (a ConvTranspose's stride-phase conv) on
+    /// adapters with 8-lane subgroups (conv2d_k2sg), else `Row8`.
+    K2sg,
     /// Grouped and depthwise convs (groups > 1) whose kernel size, stride, dilation and "same"
     /// left pad have a generated kernel (`conv_gen::DW_VARIANTS`): rows x 16 (8 on rows of W %
     /// 4 != 0) pixels of one output channel per invocation, windows loaded once (vec4s where W
@@ -320,6 +323,7 @@ impl ConvKernel {
             ConvKernel::K3s2sg if ow <= conv_gen::K3S2SG8.unit_px() => conv_gen::K3S2SG8,
             ConvKernel::K3s2sg => conv_gen::K3S2SG,
             ConvKernel::K1sg => conv_gen::K1SG,
+            ConvKernel::K2sg => conv_gen::K2SG,
             _ => return None,
         })
     }
@@ -681,6 +685,16 @@ impl Conv2d {
                     && self.pads == [0; 4] =>
             {
                 ConvKernel::K1sg
+            }
+            ConvKernel::Row8
+                if sg
+                    && self.kernel.is_none_or(|k| k == ConvKernel::K2sg)
+                    && w[2] == 2
+                    && w[3] == 2
+                    && self.pads[..2] == [0, 0]
+                    && self.output_shape(x, w).is_ok_and(|o| o[3] % 4 == 0) =>
+            {
+                ConvKernel::K2sg
             }
             k => k,
         }
