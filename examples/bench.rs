@@ -290,8 +290,11 @@ fn run(args: Args) -> Result<()> {
     println!("adapter  {}", s.context().describe());
     println!("inputs   {source}");
     println!(
-        "load     {load_ms:.0} ms; {} dispatches; {} frames after {} warm-up",
-        r.dispatches, args.frames, args.warmup
+        "load     {load_ms:.0} ms; {} dispatches; {} pipelines; {} frames after {} warm-up",
+        r.dispatches,
+        s.context().pipelines_created(),
+        args.frames,
+        args.warmup
     );
     match &r.autotune_cache {
         Some(p) => println!(

@@ -609,12 +609,16 @@ fn compile(model: onnx::Model, opts: &SessionOptions, key: PlanKey) -> Result<Co
         Plan::compile_reporting(&ctx, &g, None, &say)?
     } else {
         let path = crate::gpu::autotune::cache_path();
-        let budget = if opts.autotune_cached_only {
+        let first = crate::gpu::autotune::first_load(path.as_deref());
+        let budget = if opts.autotune_cached_only || first {
             Some(std::time::Duration::ZERO)
         } else {
             crate::gpu::autotune::budget_from_env()
         };
         let mut cache = TuneCache::open(path.clone()).with_budget(budget);
+        if first {
+            cache.touch();
+        }
         let plan = Plan::compile_reporting(&ctx, &g, Some(&mut cache), &say)?;
         cache.save();
         report.autotune_cache = path;

@@ -782,17 +782,18 @@ fn deep_level_weights_split_into_equal_blocks_match_cpu_twin() {
     for (x, w, stride, residual, kernel, dispatches) in [
         // K3: 256 x 9 vec4s per 4-channel block, 1 block per dispatch: 16.
         ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3, 16),
-        // K3sg: Cin in 3 chunks of 86, 4 blocks per dispatch: 4 per chunk.
-        ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3sg, 12),
+        // K3sg: Cin in 3 chunks of 86, 4 blocks per dispatch: 4 per chunk, then the ReLU.
+        ([1, 256, 16, 32], [64, 256, 3, 3], 1, before, K3sg, 13),
         // The same with the skip added after the activation (the shipped fuse.2): the chunks,
-        // then one Add.
-        ([1, 256, 16, 32], [64, 256, 3, 3], 1, after, K3sg, 13),
+        // the ReLU, one Add.
+        ([1, 256, 16, 32], [64, 256, 3, 3], 1, after, K3sg, 14),
         // K3: at most 3 blocks per dispatch, 19 blocks: 7 of 3, 3, 3, 3, 3, 3, 1.
         ([2, 120, 5, 16], [76, 120, 3, 3], 1, None, K3, 7),
-        // K3sg (8 pixels per lane at OW 16): 2 chunks of 60, 11 blocks in 3 of 4, 4, 3 each.
-        ([2, 120, 5, 16], [44, 120, 3, 3], 1, None, K3sg, 6),
-        // K3s2sg at OW 16: 2 chunks of 64, 32 blocks in 8 per chunk.
-        ([1, 128, 16, 32], [128, 128, 3, 3], 2, None, K3s2sg, 16),
+        // K3sg (8 pixels per lane at OW 16): 2 chunks of 60, 11 blocks in 3 of 4, 4, 3 each,
+        // then the ReLU.
+        ([2, 120, 5, 16], [44, 120, 3, 3], 1, None, K3sg, 7),
+        // K3s2sg at OW 16: 2 chunks of 64, 32 blocks in 8 per chunk, then the ReLU.
+        ([1, 128, 16, 32], [128, 128, 3, 3], 2, None, K3s2sg, 17),
         // K1sg: one chunk, 64 blocks in 16.
         ([1, 512, 4, 8], [256, 512, 1, 1], 1, None, K1sg, 16),
     ] {

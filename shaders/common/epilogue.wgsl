@@ -11,8 +11,9 @@ override RES: u32 = 0u; // 0 none, 1 add residual before the activation, 2 after
 alias erf_t = act_t;
 #include "common/erf.wgsl"
 
-fn act(v: act_t) -> act_t {
-    switch ACT {
+// The activation `code` (ACT's codes) of v; `act` is it with ACT.
+fn act_of(code: u32, v: act_t) -> act_t {
+    switch code {
         case 1u: { return max(v, act_t(0.0)); }
         case 2u: { return select(v * p.alpha, v, v >= act_t(0.0)); }
         case 3u: { return clamp(v, act_t(p.alpha), act_t(p.beta)); }
@@ -27,11 +28,21 @@ fn act(v: act_t) -> act_t {
     }
 }
 
-// v with the residual r[i] and the activation applied.
-fn epilogue(v: act_t, i: u32) -> act_t {
+fn act(v: act_t) -> act_t {
+    return act_of(ACT, v);
+}
+
+// v with the residual r[i] (mode `res`, RES's codes) and the activation `code` applied (a
+// kernel may take `res` from its uniform block: matmul_ub*, one pipeline for every mode).
+fn epilogue_of(v: act_t, i: u32, code: u32, res: u32) -> act_t {
     var o = v;
-    if (RES == 1u) { o += r[i]; }
-    o = act(o);
-    if (RES == 2u) { o += r[i]; }
+    if (res == 1u) { o += r[i]; }
+    o = act_of(code, o);
+    if (res == 2u) { o += r[i]; }
     return o;
+}
+
+// v with the residual r[i] and the activation applied (ACT, RES).
+fn epilogue(v: act_t, i: u32) -> act_t {
+    return epilogue_of(v, i, ACT, RES);
 }

@@ -12,7 +12,7 @@
 //!
 //! Cold start: a load spends at most a time budget on tuning ([`TuneCache::with_budget`]; the
 //! session's is [`budget_from_env`], `BEVRT_AUTOTUNE_BUDGET_MS`, default
-//! [`DEFAULT_BUDGET_MS`]). Once it is spent, the remaining signatures take the op's first
+//! [`DEFAULT_BUDGET_MS`]; none on a machine's first load, [`first_load`]). Once it is spent, the remaining signatures take the op's first
 //! choice without timing and are not recorded, so each later load tunes a few more until the
 //! cache holds them all. Within one signature, a candidate more than [`PRUNE`] times slower
 //! than the best after the first round is not timed again (it cannot win).
@@ -65,6 +65,15 @@ pub fn budget_from_env() -> Option<Duration> {
     }
 }
 
+/// True for a machine's first load: no cache file at `path` yet and no budget set in the
+/// environment. That load tunes nothing (each op's first choice): the driver then compiles
+/// every kernel the network runs for the first time, and the candidates' compiles would come on
+/// top (1.5 s of a 10 s first load, measured: docs/performance.md "Session 9"). It writes the
+/// file, so the loads after it tune within the budget.
+pub fn first_load(path: Option<&std::path::Path>) -> bool {
+    path.is_some_and(|p| !p.exists()) && std::env::var_os("BEVRT_AUTOTUNE_BUDGET_MS").is_none()
+}
+
 /// The cache file's path from the environment (None when no directory can be named).
 pub fn cache_path() -> Option<PathBuf> {
     let env = |k: &str| {
@@ -94,6 +103,12 @@ impl TuneCache {
             spent: Duration::ZERO,
             skipped: 0,
         }
+    }
+
+    /// Marks the cache to be written by `save` even when nothing was recorded (a first load
+    /// leaves the file behind, empty, so the next load knows it is not the first).
+    pub fn touch(&mut self) {
+        self.dirty = true;
     }
 
     /// Limits the time this cache spends tuning (None: unlimited, the default of `open`).

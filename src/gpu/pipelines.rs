@@ -158,6 +158,7 @@ impl Context {
             return Ok(first.clone());
         }
         self.pipelines.created.fetch_add(1, Ordering::Relaxed);
+        log::debug!("pipeline {key}");
         self.pipelines.unsaved.fetch_add(1, Ordering::Relaxed);
         map.insert(key, p.clone());
         Ok(p)

@@ -642,8 +642,8 @@ impl Conv2d {
 
     /// Input channels per dispatch of the uniform-weight kernels (row8, k3, k3s2): all of them
     /// when a 4-channel block's weights fit the uniform block, else the largest chunk that fits.
-    /// Chunks accumulate through the residual binding (before the activation); a residual
-    /// added after the activation is added to the last chunk's output by one more dispatch.
+    /// Chunks accumulate through the residual binding; the activation and a residual added
+    /// after it follow as elementwise dispatches.
     fn cin_chunk(&self, w: &[usize], cbg: usize) -> Option<usize> {
         let per_ci = w[2] * w[3] * cbg;
         if w[1] * per_ci <= UNIFORM_WEIGHTS {
@@ -1022,33 +1022,40 @@ impl Op for Conv2d {
                 return Ok(Prepared { dispatches, keep });
             }
             // Cin in chunks: partial sums ping-pong between two temporaries through the
-            // residual binding (added before the activation); the bias (and a before-activation
-            // residual) enter with the first chunk, the activation with the last, and a residual
-            // after the activation with an Add after the last.
+            // residual binding; the bias (and a before-activation residual) enter with the first
+            // chunk; then the activation and a residual after it, each one elementwise dispatch
+            // (when the epilogue has them). Every chunk runs the same pipeline (RES 1, no
+            // activation; the first adds zeros unless the residual is its own): one driver
+            // compile per chunked kernel on a machine's first load, not three.
             let after = self.epilogue.residual == Some(Residual::AfterActivation);
+            let activation = self.epilogue.activation;
             let zero = ctx.upload(&Tensor::zeros(&[os[1]]))?;
             let temps = [
                 ctx.empty(&y.shape, DType::F32)?,
                 ctx.empty(&y.shape, DType::F32)?,
             ];
-            let res0 = if after { 0 } else { res };
-            let (first, mid, last) = (pipe(0, res0)?, pipe(0, 1)?, pipe(act, 1)?);
+            let zero_sum = (res != 1)
+                .then(|| ctx.upload(&Tensor::zeros(&y.shape)))
+                .transpose()?;
+            let resid0 = zero_sum.as_ref().unwrap_or(resid);
+            let sum_pipe = pipe(0, 1)?;
             let n = cin.div_ceil(chunk);
+            let tail = activation.is_some() || after;
             let mut dispatches = Vec::new();
             for c in 0..n {
                 let (ci0, ncin) = (c * chunk, chunk.min(cin - c * chunk));
-                let out = match c + 1 == n {
-                    true if !after => y,
-                    _ => &temps[c % 2],
+                let out = if c + 1 == n && !tail {
+                    y
+                } else {
+                    &temps[c % 2]
                 };
-                let (b, r, p) = match c {
-                    0 => (&bias, if after { x } else { resid }, &first),
-                    _ if c + 1 == n => (&zero, &temps[(c - 1) % 2], &last),
-                    _ => (&zero, &temps[(c - 1) % 2], &mid),
+                let (b, r) = match c {
+                    0 => (&bias, resid0),
+                    _ => (&zero, &temps[(c - 1) % 2]),
                 };
                 dispatches.extend(row8_dispatches(
                     ctx,
-                    p,
+                    &sum_pipe,
                     [x, b, r, out],
                     &wt,
                     &geo,
@@ -1056,14 +1063,22 @@ impl Op for Conv2d {
                     ncin,
                 )?);
             }
+            let mut sum = &temps[(n - 1) % 2];
+            if let Some(a) = activation {
+                let out = if after { &temps[n % 2] } else { y };
+                let p = a.prepare(ctx, &[sum], &[out])?;
+                dispatches.extend(p.dispatches);
+                keep.extend(p.keep);
+                sum = out;
+            }
             if after {
                 let add = crate::ops::elementwise::Binary::Add;
-                let sum = &temps[(n - 1) % 2];
                 let p = add.prepare(ctx, &[sum, resid], &[y])?;
                 dispatches.extend(p.dispatches);
                 keep.extend(p.keep);
             }
             keep.push(zero);
+            keep.extend(zero_sum);
             keep.extend(temps);
             return Ok(Prepared { dispatches, keep });
         }

@@ -454,7 +454,10 @@ crate::wgsl_struct! {
         bn4: u32,
         alpha: f32,
         beta: f32,
-        _p: [u32; 3],
+        /// the epilogue's residual code (`Epilogue::codes`) and whether a bias row is bound
+        res: u32,
+        has_c: u32,
+        _p: u32,
     }
 }
 
@@ -500,12 +503,7 @@ fn uniform_b(
     }
     let bn4 = n4.div_ceil(blocks).div_ceil(c4) * c4;
     let wt = ctx.download(b)?;
-    let consts = [
-        ("ACT", act as f64),
-        ("RES", res as f64),
-        ("HAS_C", plan.c.is_some() as u8 as f64),
-        ("WG", SG_WG as f64),
-    ];
+    let consts = [("ACT", act as f64), ("WG", SG_WG as f64)];
     let pipe = ctx.pipeline(&v.shader(), "main", &consts)?;
     let sgs = rows.div_ceil(v.sg_rows());
     let mut out = Vec::new();
@@ -524,7 +522,9 @@ fn uniform_b(
             bn4: w4 as u32,
             alpha: act_alpha,
             beta: act_beta,
-            _p: [0; 3],
+            res,
+            has_c: plan.c.is_some() as u32,
+            _p: 0,
         };
         let mut bytes = crate::ops::params_bytes(&p);
         let mut packed = vec![0f32; UB_WEIGHTS * 4];

@@ -160,9 +160,11 @@ impl UbVariant {
 // = B[k, 4 (c0 + j) .. + 3]. K % 4 == 0, N % 4 == 0, subgroups of 8 lanes. Lane = (row group
 // lane / {g}, column block lane % {g}); a subgroup covers {sr} rows x {c4} vec4 columns.
 
+// The residual mode and the bias come from the uniform block, not from override constants:
+// fewer pipelines (each a driver compile on a machine's first load); the activation stays an
+// override (a run-time switch per store cost 2x on the K = 16 products, which are store-bound).
 alias act_t = vec4<f32>;
 #include \"common/epilogue.wgsl\"
-override HAS_C: u32 = 0u; // 1: add the bias row c[n]
 override WG: u32 = 16u; // a multiple of 8
 
 #include \"MatmulUbUniform\"
@@ -176,7 +178,7 @@ override WG: u32 = 16u; // a multiple of 8
 fn put(ok: bool, row: u32, col4: u32, acc: vec4<f32>) {{
     if (!ok || row >= p.rows) {{ return; }}
     let o = row * p.n4 + col4;
-    y[o] = epilogue(acc, o);
+    y[o] = epilogue_of(acc, o, ACT, p.res);
 }}
 
 @compute @workgroup_size(WG)
@@ -254,7 +256,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         for j in 0..cl4 {
             o.w(format!("    var bias{j} = vec4<f32>(0.0);"));
             o.w(format!(
-                "    if (HAS_C == 1u) {{ bias{j} = c[p.c0 + wc{j}]; }}"
+                "    if (p.has_c == 1u) {{ bias{j} = c[p.c0 + wc{j}]; }}"
             ));
         }
         for i in 0..r {
