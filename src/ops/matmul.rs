@@ -464,7 +464,8 @@ crate::wgsl_struct! {
 /// vec4 slots of B in a uniform-B kernel's block (64 KiB minus the 48-byte header).
 pub(crate) const UB_WEIGHTS: usize = 4093;
 
-/// Most dispatches (weight blocks) a uniform-B product may take; beyond, matmul_sg.
+/// Most dispatches (weight blocks) a uniform-B product may take; beyond, matmul_sg (48 measured
+/// no better on swin-T at 224: its stage-3 products in 36 blocks each, 668 dispatches).
 const UB_MAX_BLOCKS: usize = 8;
 
 /// The uniform-B variant for a product: the widest (most columns per A load) whose column
