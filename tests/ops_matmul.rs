@@ -130,11 +130,12 @@ fn matmul_fused_bias_and_epilogue() {
 
 #[test]
 fn matmul_with_a_shared_b_matches_cpu_twin() {
-    // matmul_sg (8-lane subgroups, 32 rows or more; elsewhere the same shapes take matmul_v4,
-    // the rows flattened over the batch): a 2-D B for every row of a flattened A, rows not a
-    // multiple of the 64 a subgroup covers, several column blocks, bias rows, residuals; and
-    // shapes next to it that must not take it (batched B, broadcast A, a bias that is not a
-    // row, N % 8 != 0) - all against the twin.
+    // matmul_sg / matmul_sg4 (8-lane subgroups, 32 rows or more; 16 columns per lane group
+    // where N % 16 == 0, else 8; elsewhere the same shapes take matmul_v4, the rows flattened
+    // over the batch): a 2-D B for every row of a flattened A, rows not a multiple of the 64 a
+    // subgroup covers, several column blocks, bias rows, residuals; and shapes next to it that
+    // must not take it (batched B, broadcast A, a bias that is not a row, N % 8 != 0) - all
+    // against the twin.
     let ctx = ctx();
     let mut rng = Rng::new(38);
     let plain = MatMul::default();
@@ -152,8 +153,13 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
     };
     // (op, input shapes, expected output shape)
     type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
-    let cases: [Case; 10] = [
+    let cases: [Case; 11] = [
         (&bias, &[&[3, 16, 16], &[16, 32], &[32]], &[3, 16, 32]),
+        (
+            &res,
+            &[&[100, 32], &[32, 48], &[48], &[100, 48]],
+            &[100, 48],
+        ),
         (
             &res,
             &[&[2, 3, 24], &[24, 16], &[16], &[2, 3, 16]],
@@ -170,6 +176,27 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
     ];
     for (op, shapes, out) in cases {
         check(&ctx, &mut rng, op, shapes, out);
+    }
+    if ctx.has_subgroups_of_8() {
+        // Which kernel: 16 columns per lane group at N = 48, 8 at N = 24.
+        for (shapes, kernel) in [
+            (&[&[100, 32][..], &[32, 48]][..], "MatMul sg4 "),
+            (&[&[130, 12][..], &[12, 24]][..], "MatMul sg "),
+        ] {
+            let ins: Vec<_> = shapes
+                .iter()
+                .map(|s| ctx.upload(&rng.tensor(s)).unwrap())
+                .collect();
+            let out_shape = plain.output_shapes(shapes).unwrap().remove(0);
+            let y = ctx.empty(&out_shape, bevrt::tensor::DType::F32).unwrap();
+            let refs: Vec<_> = ins.iter().collect();
+            let p = plain.prepare(&ctx, &refs, &[&y]).unwrap();
+            assert!(
+                p.dispatches[0].label.starts_with(kernel),
+                "{}",
+                p.dispatches[0].label
+            );
+        }
     }
 }
 

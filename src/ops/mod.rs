@@ -479,6 +479,7 @@ pub fn all_shaders() -> Vec<Shader> {
     all.extend(conv_gen::VARIANTS.iter().map(|v| v.shader()));
     all.extend(conv_gen::DW_VARIANTS.iter().map(|v| v.shader()));
     all.push(matmul_sg());
+    all.push(matmul_sg4());
     all.extend(matmul_gen::UB_VARIANTS.iter().map(|v| v.shader()));
     all.push(token_attention_sg());
     all.push(fused_elementwise::example_shader());
@@ -487,7 +488,12 @@ pub fn all_shaders() -> Vec<Shader> {
 
 /// The generated subgroup MatMul kernel, composed once.
 pub(crate) fn matmul_sg() -> Shader {
-    Shader::composed("matmul_sg", matmul_gen::wgsl, wgsl_parts)
+    Shader::composed("matmul_sg", || matmul_gen::wgsl(2), wgsl_parts)
+}
+
+/// `matmul_sg` with 16 columns per subgroup lane group (4 vec4s per lane), composed once.
+pub(crate) fn matmul_sg4() -> Shader {
+    Shader::composed("matmul_sg4", || matmul_gen::wgsl(4), wgsl_parts)
 }
 
 /// The generated subgroup TokenAttention kernel, composed once.
