@@ -273,3 +273,24 @@ impl Lines {
         s
     }
 }
+
+/// The generated subgroup kernels' exchange within a lane group: value `name` of lane `src` of
+/// the caller's group of `g` lanes (`groups` = 8 / g groups, the caller's index in `grp`), as
+/// one expression: subgroupBroadcast needs a constant lane, so one broadcast per group and a
+/// select on the group index.
+pub(crate) fn group_broadcast(
+    name: &str,
+    src: usize,
+    g: usize,
+    groups: usize,
+    grp: &str,
+) -> String {
+    let mut terms = format!("subgroupBroadcast({name}, {src}u)");
+    for k in 1..groups {
+        terms = format!(
+            "select({terms}, subgroupBroadcast({name}, {}u), {grp} == {k}u)",
+            k * g + src
+        );
+    }
+    terms
+}

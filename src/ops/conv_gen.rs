@@ -16,7 +16,7 @@
 //! lane applies its own 4 output channels' weights to the whole window. Every lane stays alive
 //! to the end (broadcasts need the whole subgroup); lanes past the edge skip their stores.
 
-use crate::gpu::wgsl::Lines;
+use crate::gpu::wgsl::{group_broadcast, Lines};
 use crate::gpu::Shader;
 
 /// One generated kernel: its shader name and unrolling.
@@ -256,13 +256,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         }
         for v in 0..nv {
             let (k, src) = (v / g, v % g);
-            let mut terms = format!("subgroupBroadcast(l{k}, {src}u)");
-            for grp in 1..ng {
-                terms = format!(
-                    "select({terms}, subgroupBroadcast(l{k}, {}u), grp == {grp}u)",
-                    grp * g + src
-                );
-            }
+            let terms = group_broadcast(&format!("l{k}"), src, g, ng, "grp");
             o.w(format!("            let v{v} = {terms};"));
         }
     }

@@ -9,10 +9,21 @@
 //! shuffle each); a lane still loads its own `ROWS` A vec4s. 9 loads per 256 multiply-adds
 //! instead of 16. Unrolled so the accumulators stay in registers.
 
-use crate::gpu::wgsl::Lines;
+use crate::gpu::wgsl::{group_broadcast, Lines};
 
 /// A rows per lane; a subgroup covers 8 x ROWS rows (the op's dispatch reads it too).
 pub(crate) const ROWS: usize = 8;
+
+/// The subgroup products' entry point, up to the invocation's subgroup `s` and `lane`.
+const SUBGROUP_ENTRY: &str = "@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    // Every lane runs to the end (the broadcasts need the whole subgroup); lanes past `total`
+    // or rows past `rows` read clamped rows and store nothing.
+    let t = (wid.x + wid.y * nwg.x) * WG + lid;
+    let live = t < p.total;
+    let s = min(t, p.total - 1u) / 8u;
+    let lane = lid % 8u;";
 
 /// The kernel's WGSL (before composition): `cols` vec4 columns per lane (2: `matmul_sg`, 4:
 /// `matmul_sg4`, which reads each A vec4 once per 16 columns instead of 8).
@@ -48,19 +59,12 @@ fn put(ok: bool, row: u32, col4: u32, acc: vec4<f32>) {{
     y[o] = epilogue(v, o);
 }}
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {{
-    // Every lane runs to the end (the broadcasts need the whole subgroup); lanes past `total`
-    // or rows past `rows` read clamped rows and store nothing.
-    let t = (wid.x + wid.y * nwg.x) * WG + lid;
-    let live = t < p.total;
-    let s = min(t, p.total - 1u) / 8u;
-    let lane = lid % 8u;
+{entry}
     let cb = s % p.nb;
     let row0 = ((s / p.nb) * 8u + lane) * 8u;
     let last = p.rows - 1u;",
         nc1 = nc - 1,
+        entry = SUBGROUP_ENTRY,
     ));
     for i in 0..ROWS {
         o.w(format!("    let ar{i} = min(row0 + {i}u, last) * p.k4;"));
@@ -193,15 +197,7 @@ fn put(ok: bool, row: u32, col4: u32, acc: vec4<f32>) {{
     y[o] = epilogue_of(acc, o, ACT, p.res);
 }}
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {{
-    // Every lane runs to the end (the broadcasts need the whole subgroup); lanes past `total`
-    // or rows past `rows` read clamped rows and store nothing.
-    let t = (wid.x + wid.y * nwg.x) * WG + lid;
-    let live = t < p.total;
-    let s = min(t, p.total - 1u) / 8u;
-    let lane = lid % 8u;
+{entry}
     let rg = lane / {g}u;
     let q = lane % {g}u;
     let cb = s % p.nb;
@@ -211,6 +207,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let lmax = p.bn4 - 1u;",
             sr = self.sg_rows(),
             c4 = self.cols4(),
+            entry = SUBGROUP_ENTRY,
         ));
         // Lane q of a row group loads rows q, q + g, ... of it.
         let loads = r / g;
@@ -234,13 +231,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         }
         for i in 0..r {
             let (m, src) = (i / g, i % g);
-            let mut terms = format!("subgroupBroadcast(l{m}, {src}u)");
-            for grp in 1..groups {
-                terms = format!(
-                    "select({terms}, subgroupBroadcast(l{m}, {}u), rg == {grp}u)",
-                    grp * g + src
-                );
-            }
+            let terms = group_broadcast(&format!("l{m}"), src, g, groups, "rg");
             o.w(format!("        let a{i} = {terms};"));
         }
         o.w("        let kb = kk * 4u * p.bn4;");
