@@ -49,19 +49,34 @@ N = len(INPUT_CLASSES)
 def load_onnx_state(model, path):
     """The shipped ONNX file's weights into a LogitsOnly(SegFormer) built from the same config.
     Most initializers keep their parameter names; the Linear weights were exported transposed as
-    anonymous MatMul inputs, named here from the MatMul node's output path."""
+    anonymous MatMul inputs, named here from the MatMul node's output path. A skip-head file
+    (SkipHeadExport: the SegFormer under `seg.`, its classifier at the top level) loads its
+    SegFormer part the same way; the skip head's own tensors are returned (name -> array), empty
+    for a plain file."""
     import onnx
     from onnx import numpy_helper
 
     m = onnx.load(path)
     inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    skip = any(k.startswith("seg.") for k in inits)
+    head_keys = ("stem.", "pre.", "skip.", "post.")
+    extras = {k: v for k, v in inits.items() if skip and k.startswith(head_keys)}
+
+    def rename(name):
+        # A skip-head file's SegFormer is SkipHeadExport.seg (the transformers model itself).
+        if skip and name.startswith("seg."):
+            return "model." + name[len("seg."):]
+        if skip and name.startswith("classifier."):
+            return "model.decode_head." + name
+        return name
+
     state = {}
     for name, arr in inits.items():
-        if name.startswith("model."):
-            state[name] = torch.from_numpy(arr.copy())
+        if rename(name).startswith("model."):
+            state[rename(name)] = torch.from_numpy(arr.copy())
     for node in m.graph.node:
-        if node.op_type == "MatMul" and node.input[1] in inits and not node.input[1].startswith("model."):
-            mod = node.output[0].lstrip("/").rsplit("/", 1)[0].replace("/", ".")
+        if node.op_type == "MatMul" and node.input[1] in inits and not node.input[1].startswith(("model.", "seg.")):
+            mod = rename(node.output[0].lstrip("/").rsplit("/", 1)[0].replace("/", "."))
             state[mod + ".weight"] = torch.from_numpy(inits[node.input[1]].T.copy())
     own = model.state_dict()
     missing = [k for k in own if k not in state and "num_batches_tracked" not in k]
@@ -87,7 +102,43 @@ def load_onnx_state(model, path):
     if missing or extra:
         raise RuntimeError(f"{path}: cannot map weights, missing {missing[:5]}, unexpected {extra[:5]}")
     model.load_state_dict(state)
-    return model
+    return extras
+
+
+def load_skip_head(sk, extras, path):
+    """SkipHeadExport's stem / pre / skip / post tensors back into SkipHead's stem and fuse (the
+    export split fuse[0]'s 1x1 conv by input channels into pre (decoder part, no bias) and skip)."""
+    want = {"pre.weight", "skip.weight", "skip.bias", "post.weight", "post.bias"}
+    if not want <= set(extras):
+        raise RuntimeError(f"{path}: skip head tensors missing: {sorted(want - set(extras))}")
+    t = {k: torch.from_numpy(v.copy()) for k, v in extras.items()}
+    state = {k: v for k, v in t.items() if k.startswith("stem.")}
+    state["fuse.0.weight"] = torch.cat([t["pre.weight"], t["skip.weight"]], 1)
+    state["fuse.0.bias"] = t["skip.bias"]
+    state["fuse.2.weight"] = t["post.weight"]
+    state["fuse.2.bias"] = t["post.bias"]
+    own = {k: v for k, v in sk.state_dict().items() if not k.startswith("seg.") and not k.startswith("classifier.")}
+    if set(own) != set(state) or any(own[k].shape != state[k].shape for k in own):
+        raise RuntimeError(f"{path}: skip head does not match SkipHead's (stem / mid sizes?)")
+    sk.load_state_dict(state, strict=False)
+
+
+def onnx_reproduced(model, path, h, w):
+    """max |PyTorch - onnxruntime| / max |onnxruntime| of the logits on two random inputs: the
+    warm start must be the ONNX file's function, not just its tensor names."""
+    import onnxruntime as ort
+
+    x = torch.randn(2, 3, h, w, generator=torch.Generator().manual_seed(2))
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    iname = sess.get_inputs()[0].name
+    ref = np.concatenate([sess.run(None, {iname: x[i : i + 1].numpy()})[0] for i in range(len(x))])
+    model.eval()
+    with torch.no_grad():
+        got = model(x).numpy()
+    model.train()
+    if got.shape != ref.shape:
+        raise RuntimeError(f"{path}: logits {got.shape} vs the file's {ref.shape} (wrong --head or --size?)")
+    return float(np.abs(got - ref).max() / np.abs(ref).max())
 
 
 class SkipHead(nn.Module):
@@ -211,9 +262,22 @@ def cached_split(work, split_dir, h, w):
 
 def build(head, init_onnx):
     seg = build_model(CONFIG)
-    if init_onnx:
-        load_onnx_state(seg, init_onnx)
-    return SkipHead(seg) if head == "skip" else seg
+    extras = load_onnx_state(seg, init_onnx) if init_onnx else {}
+    if extras and head != "skip":
+        raise RuntimeError(f"{init_onnx} has a skip head: use --head skip")
+    model = SkipHead(seg) if head == "skip" else seg
+    if extras:
+        load_skip_head(model, extras, init_onnx)
+    return model, bool(extras)
+
+
+def parse_boost(text):
+    """'truck=2,bus=2' -> {class index: factor}."""
+    out = {}
+    for part in filter(None, (text or "").split(",")):
+        name, _, factor = part.partition("=")
+        out[INPUT_CLASSES.index(name.strip())] = float(factor)
+    return out
 
 
 def main():
@@ -230,6 +294,10 @@ def main():
     ap.add_argument("--lr", type=float, default=5e-4)
     ap.add_argument("--warmup", type=int, default=30)
     ap.add_argument("--outside-crop", type=float, default=0.25)
+    ap.add_argument("--class-boost", default="", help="e.g. truck=2,bus=2: multiply those classes' loss weights")
+    ap.add_argument("--oversample", default="", help="e.g. truck,bus: draw part of each batch from images with those classes")
+    ap.add_argument("--oversample-frac", type=float, default=0.25, help="share of each batch drawn from them")
+    ap.add_argument("--oversample-min-px", type=int, default=200, help="pixels of those classes an image needs")
     ap.add_argument("--bev-weight", type=float, default=0.0, help="alpha of bev_footprint_weight (0: off)")
     ap.add_argument("--homographies", default=os.path.join(HERE, "..", "weights", "homographies_64x128.json"))
     ap.add_argument("--seed", type=int, default=0)
@@ -257,11 +325,25 @@ def main():
     share = counts / counts.sum()
     cw = np.where(share > 0, 1.0 / np.sqrt(np.maximum(share, 1e-12)), 0.0)
     cw = cw / cw[share > 0].mean()
+    for c, factor in parse_boost(args.class_boost).items():
+        cw[c] *= factor
+    print("class weights " + ", ".join(f"{n} {v:.2f}" for n, v in zip(INPUT_CLASSES, cw)), flush=True)
+    rare = np.zeros(0, np.int64)
+    if args.oversample:
+        cls = [INPUT_CLASSES.index(c.strip()) for c in args.oversample.split(",")]
+        px = sum((train_lab == c).reshape(len(train_lab), -1).sum(1) for c in cls)
+        rare = np.flatnonzero(px >= args.oversample_min_px)
+        print(f"oversampling {len(rare)} of {len(train_lab)} train images ({args.oversample} >= {args.oversample_min_px} px) at {args.oversample_frac:.2f} of each batch", flush=True)
     weight = torch.tensor(cw, dtype=torch.float32)
     row_w = crop_row_weight(h, w, outside=args.outside_crop)
     cam_w = bev_footprint_weight(args.homographies, h, w, alpha=args.bev_weight) if args.bev_weight > 0 else torch.ones(4, h, w)
 
-    model = build(args.head, args.init_onnx)
+    model, from_skip_file = build(args.head, args.init_onnx)
+    if from_skip_file:
+        rel = onnx_reproduced(model, args.init_onnx, h, w)
+        print(f"warm start reproduces {args.init_onnx}: max |diff| / max |logit| {rel:.2e}", flush=True)
+        if rel > 1e-4:
+            raise RuntimeError(f"loaded {args.init_onnx} does not reproduce its logits ({rel:.3g})")
     params = sum(p.numel() for p in model.parameters())
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=0.01)
     ckpt = os.path.join(args.work, "ckpt.pt")
@@ -309,6 +391,9 @@ def main():
         for g in opt.param_groups:
             g["lr"] = lr
         idx = rng.integers(0, len(train_rgb), args.batch)
+        if len(rare):
+            k = int(round(args.oversample_frac * args.batch))
+            idx[:k] = rare[rng.integers(0, len(rare), k)]
         xb = torch.from_numpy(train_rgb[idx])
         yb = torch.from_numpy(train_lab[idx]).long()
         pw = row_w * cam_w[torch.from_numpy(idx % 4)]  # load_split: 4 cameras per frame, CAMERAS order
@@ -367,7 +452,10 @@ def main():
         data=dict(train=[os.path.abspath(d) for d in args.train], val=os.path.abspath(args.val), test=os.path.abspath(args.test),
                   counts=dict(train=len(train_rgb), val=len(val_rgb), test=len(test_rgb)), unit="camera images (4 per frame)"),
         training=dict(steps=step, best_step=best["step"], seconds=round(spent), threads=args.threads, batch=args.batch, lr=args.lr,
-                      outside_crop=args.outside_crop, bev_weight=args.bev_weight, history=history),
+                      outside_crop=args.outside_crop, bev_weight=args.bev_weight, class_boost=args.class_boost,
+                      oversample=args.oversample, oversample_frac=args.oversample_frac if args.oversample else None,
+                      oversample_min_px=args.oversample_min_px if args.oversample else None, oversampled_images=int(len(rare)),
+                      warmup=args.warmup, seed=args.seed, history=history),
         metrics=iou_metrics(f"pixel IoU at the segmenter input size {h}x{w}, logits resized bilinearly, argmax; colours outside the palette ignored", (val_miou, val_iou), (test_miou, test_iou)),
         onnx_check=check,
         versions=dict(torch=torch.__version__),
