@@ -12,8 +12,14 @@ and the output grid is 1/2 of the input (128x256 logits from a 256x512 input).
         --init-onnx weights/segformer_tiny.onnx --size 256x512 --head skip --minutes 65 --threads 1 \
         --bev-weight 1 --work training/runs/seg_skip --out weights/segformer_skip_256x512.onnx
 
-(weights/segformer_skip_256x512.onnx: that command, resumed twice; its first 225 steps ran
-without --bev-weight and with --minutes 55; docs/model.md, "Photos, session 3".)
+(The session-3 weights/segformer_skip_256x512.onnx: that command, resumed twice; its first 225
+steps ran without --bev-weight and with --minutes 55; docs/model.md, "Photos, session 3".) Session 9's
+file continued from it, a skip-head ONNX warm start (checked to reproduce its logits):
+
+    /work/venv/bin/python training/segformer_hires.py --train DIR [DIR ...] --val DIR --test DIR \
+        --init-onnx weights/segformer_skip_256x512.onnx --size 256x512 --head skip --minutes 52 --threads 1 \
+        --bev-weight 1 --lr 3e-4 --warmup 20 --class-boost truck=2,bus=2 --oversample truck,bus \
+        --oversample-frac 0.25 --oversample-min-px 200 --work training/runs/seg9 --out OUT.onnx
 
 Data: every camera image (all four cameras) of each split's <camera>-rgb/ with the class image
 in <camera>/ (make_dataset --rgb), decoded once into WORK/cache_<split>_<HxW>.npz. Loss: class-
