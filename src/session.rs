@@ -609,15 +609,14 @@ fn compile(model: onnx::Model, opts: &SessionOptions, key: PlanKey) -> Result<Co
         Plan::compile_reporting(&ctx, &g, None, &say)?
     } else {
         let path = crate::gpu::autotune::cache_path();
-        let first = crate::gpu::autotune::first_load(path.as_deref());
-        let budget = if opts.autotune_cached_only || first {
+        let budget = if opts.autotune_cached_only {
             Some(std::time::Duration::ZERO)
         } else {
             crate::gpu::autotune::budget_from_env()
         };
         let mut cache = TuneCache::open(path.clone()).with_budget(budget);
-        if first {
-            cache.touch();
+        if !opts.autotune_cached_only && crate::gpu::autotune::first_load(path.as_deref()) {
+            cache = cache.as_first_load();
         }
         let plan = Plan::compile_reporting(&ctx, &g, Some(&mut cache), &say)?;
         cache.save();

@@ -12,7 +12,8 @@
 //!
 //! Cold start: a load spends at most a time budget on tuning ([`TuneCache::with_budget`]; the
 //! session's is [`budget_from_env`], `BEVRT_AUTOTUNE_BUDGET_MS`, default
-//! [`DEFAULT_BUDGET_MS`]; none on a machine's first load, [`first_load`]). Once it is spent, the remaining signatures take the op's first
+//! [`DEFAULT_BUDGET_MS`]; none on a machine's first load, [`first_load`]). Once it is spent,
+//! the remaining signatures take the op's first
 //! choice without timing and are not recorded, so each later load tunes a few more until the
 //! cache holds them all. Within one signature, a candidate more than [`PRUNE`] times slower
 //! than the best after the first round is not timed again (it cannot win).
@@ -47,6 +48,8 @@ pub struct TuneCache {
     spent: Duration,
     /// Signatures left untuned because the budget was spent.
     skipped: usize,
+    /// This is a machine's first load ([`first_load`]): it tunes nothing and writes the file.
+    first: bool,
 }
 
 /// The tuning budget from `BEVRT_AUTOTUNE_BUDGET_MS` (milliseconds; `none` = unlimited),
@@ -102,13 +105,22 @@ impl TuneCache {
             budget: None,
             spent: Duration::ZERO,
             skipped: 0,
+            first: false,
         }
     }
 
-    /// Marks the cache to be written by `save` even when nothing was recorded (a first load
-    /// leaves the file behind, empty, so the next load knows it is not the first).
-    pub fn touch(&mut self) {
+    /// Makes this a machine's first load ([`first_load`]): no budget, and the file is written
+    /// by `save` even with nothing recorded, so the next load knows it is not the first.
+    pub fn as_first_load(mut self) -> TuneCache {
+        self.budget = Some(Duration::ZERO);
         self.dirty = true;
+        self.first = true;
+        self
+    }
+
+    /// True when this load tunes nothing because it is the machine's first.
+    pub fn is_first_load(&self) -> bool {
+        self.first
     }
 
     /// Limits the time this cache spends tuning (None: unlimited, the default of `open`).

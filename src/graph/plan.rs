@@ -381,6 +381,9 @@ impl Plan {
                     cache.spent().as_secs_f64(),
                     match cache.skipped() {
                         0 => String::new(),
+                        n if cache.is_first_load() => format!(
+                            ", {n} steps left to later loads (a machine's first load tunes nothing)"
+                        ),
                         n => format!(", {n} steps left to later loads (budget spent)"),
                     }
                 ));

@@ -543,8 +543,8 @@ fn uniform_b(
         };
         let mut bytes = crate::ops::params_bytes(&p);
         let mut packed = vec![0f32; UB_WEIGHTS * 4];
+        let cols = (4 * w4).min(plan.n - 4 * c0);
         for kr in 0..k {
-            let cols = (4 * w4).min(plan.n - 4 * c0);
             let src = &wt.data[kr * plan.n + 4 * c0..][..cols];
             packed[kr * w4 * 4..][..cols].copy_from_slice(src);
         }
