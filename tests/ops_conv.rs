@@ -741,13 +741,15 @@ fn weights_split_over_several_uniform_blocks() {
     );
 }
 
-/// The labels of the dispatches `c.op` prepares (bias, and a residual where it has one).
+/// The labels of the dispatches `c.op` prepares (a bias and a residual where it has them).
 fn dispatch_labels(ctx: &bevrt::internals::gpu::Context, rng: &mut Rng, c: &Case) -> Vec<String> {
     let mut inputs = vec![
         ctx.upload(&rng.tensor(&c.x)).unwrap(),
         ctx.upload(&rng.tensor(&c.w)).unwrap(),
-        ctx.upload(&rng.tensor(&[c.w[0]])).unwrap(),
     ];
+    if c.op.bias {
+        inputs.push(ctx.upload(&rng.tensor(&[c.w[0]])).unwrap());
+    }
     let probe = Conv2d {
         bias: false,
         epilogue: Epilogue::none(),
@@ -835,16 +837,24 @@ fn narrow_maps_run_widened_on_the_vec4_kernels() {
     let relu = Some(Unary::Relu);
     let before = Some(Residual::BeforeActivation);
     let after = Some(Residual::AfterActivation);
-    // (x, w, stride, residual, widened): convs under 4 MFLOP keep the tiled kernel (no copies).
-    for (x, w, stride, residual, widened) in [
-        ([1, 256, 14, 14], [256, 256, 3, 3], 1, after, true),
-        ([2, 64, 7, 7], [48, 64, 3, 3], 1, before, true),
-        ([1, 32, 28, 28], [64, 32, 3, 3], 2, None, true),
-        ([1, 64, 10, 10], [64, 64, 3, 3], 1, None, true),
-        ([1, 256, 6, 2], [128, 256, 3, 3], 1, after, true),
-        ([1, 128, 9, 13], [96, 128, 3, 3], 2, None, true),
-        ([1, 16, 5, 10], [8, 16, 3, 3], 1, None, false),
+    // (x, w, stride, residual, path): convs under 4 MFLOP keep the tiled kernel (no copies);
+    // on adapters with 8-lane subgroups a deep layer (weights in more than 4 uniform blocks,
+    // fewer than 256 pixels) takes the im2col product instead (`Conv2d::im2col_pays`).
+    let (widened, im2col, tiled) = ("widened", "im2col", "tiled");
+    for (x, w, stride, residual, path) in [
+        ([1, 256, 14, 14], [256, 256, 3, 3], 1, after, im2col),
+        ([1, 64, 14, 14], [64, 64, 3, 3], 1, after, widened),
+        ([2, 64, 7, 7], [48, 64, 3, 3], 1, before, widened),
+        ([1, 32, 28, 28], [64, 32, 3, 3], 2, None, widened),
+        ([1, 64, 10, 10], [64, 64, 3, 3], 1, None, widened),
+        ([1, 256, 6, 2], [128, 256, 3, 3], 1, after, widened),
+        ([1, 128, 9, 13], [96, 128, 3, 3], 2, None, im2col),
+        ([1, 16, 5, 10], [8, 16, 3, 3], 1, None, tiled),
     ] {
+        let path = match path {
+            "im2col" if !ctx.has_subgroups_of_8() => widened,
+            p => p,
+        };
         let op = Conv2d {
             stride: [stride, stride],
             pads: [1, 1, 1, 1],
@@ -858,14 +868,14 @@ fn narrow_maps_run_widened_on_the_vec4_kernels() {
         let c = Case { x, w, op };
         check(&ctx, &mut rng, &c, &[None]);
         let labels = dispatch_labels(&ctx, &mut rng, &c);
-        if widened {
-            assert!(
+        match path {
+            "widened" => assert!(
                 labels.iter().all(|l| !l.contains("Tiled"))
                     && labels.iter().any(|l| l.contains("K3")),
                 "x{x:?} w{w:?}: {labels:?}"
-            );
-        } else {
-            assert_eq!(labels, ["Conv Tiled 3x3"], "x{x:?} w{w:?}");
+            ),
+            "im2col" => assert!(labels[0].starts_with("Conv Im2col"), "{labels:?}"),
+            _ => assert_eq!(labels, ["Conv Tiled 3x3"], "x{x:?} w{w:?}"),
         }
     }
 }
@@ -969,4 +979,123 @@ fn two_by_two_phase_convs_match_cpu_twin() {
             &[None, Some(ConvKernel::Row8)],
         );
     }
+}
+
+#[test]
+fn im2col_products_match_cpu_twin() {
+    // ConvKernel::Im2col (patches, one MatMul, rows to NCHW with the epilogue): a ResNet stem
+    // (7x7 stride 2, 3 input channels: 147 taps, padded to 148) and a deep 3x3 layer (256 ->
+    // 256 on a 7x7 map, 36 weight blocks) where the automatic choice takes it; and forced on
+    // strides, dilations, uneven pads and kernels, batches, no bias, a 1x1 stride-2 downsample,
+    // a residual before or after the activation. Each is three dispatches.
+    let ctx = ctx();
+    if !ctx.has_subgroups_of_8() {
+        return;
+    }
+    let mut rng = Rng::new(41);
+    let relu = Some(Unary::Relu);
+    let before = Some(Residual::BeforeActivation);
+    let after = Some(Residual::AfterActivation);
+    let ep = |activation, residual| Epilogue {
+        activation,
+        residual,
+    };
+    for (x, w, stride, dil, pads, bias, epilogue, auto) in [
+        (
+            [1, 3, 64, 64],
+            [16, 3, 7, 7],
+            2,
+            1,
+            [3; 4],
+            true,
+            ep(relu, None),
+            true,
+        ),
+        (
+            [1, 256, 7, 7],
+            [256, 256, 3, 3],
+            1,
+            1,
+            [1; 4],
+            true,
+            ep(relu, before),
+            true,
+        ),
+        (
+            [2, 5, 9, 11],
+            [12, 5, 3, 2],
+            2,
+            2,
+            [1, 0, 2, 1],
+            true,
+            ep(None, None),
+            false,
+        ),
+        (
+            [2, 8, 10, 10],
+            [8, 8, 3, 3],
+            1,
+            1,
+            [1; 4],
+            false,
+            ep(relu, after),
+            false,
+        ),
+        (
+            [1, 64, 14, 14],
+            [128, 64, 1, 1],
+            2,
+            1,
+            [0; 4],
+            true,
+            ep(None, None),
+            false,
+        ),
+        (
+            [3, 6, 12, 8],
+            [20, 6, 5, 5],
+            1,
+            1,
+            [2; 4],
+            true,
+            ep(Some(Unary::Sigmoid), before),
+            false,
+        ),
+    ] {
+        let op = Conv2d {
+            stride: [stride, stride],
+            dilation: [dil, dil],
+            pads,
+            bias,
+            epilogue,
+            ..Default::default()
+        };
+        if auto {
+            assert_eq!(
+                op.kernel_on(&ctx, &x, &w),
+                ConvKernel::Im2col,
+                "x{x:?} w{w:?}"
+            );
+        }
+        let forced = Conv2d {
+            kernel: Some(ConvKernel::Im2col),
+            ..op.clone()
+        };
+        let c = Case { x, w, op: forced };
+        check(&ctx, &mut rng, &c, &[Some(ConvKernel::Im2col)]);
+        let labels = dispatch_labels(&ctx, &mut rng, &c);
+        assert_eq!(labels.len(), 3, "x{x:?} w{w:?}: {labels:?}");
+        assert!(labels[0].starts_with("Conv Im2col"), "{labels:?}");
+    }
+    // Where the direct kernels serve well (a 28x28 map: 784 pixels per weight block), the
+    // automatic choice keeps them.
+    let op = Conv2d {
+        pads: [1; 4],
+        bias: true,
+        ..Default::default()
+    };
+    assert_eq!(
+        op.kernel_on(&ctx, &[1, 128, 28, 28], &[128, 128, 3, 3]),
+        ConvKernel::K3sg
+    );
 }

@@ -204,6 +204,9 @@ pub enum ConvKernel {
     /// % 4 == 0), weights in the uniform block. Elsewhere `Grouped`.
     Dw,
     Grouped,
+    /// Dense convs as one product on adapters with 8-lane subgroups (`conv_im2col.rs`): the
+    /// patch matrix times the weights on the MatMul kernels, then the rows to NCHW.
+    Im2col,
 }
 
 /// ONNX `Conv` attributes. `pads` is [top, left, bottom, right], i.e. ONNX's
@@ -384,7 +387,12 @@ impl Conv2d {
     /// inner conv (right pad pr') that computes OW4 >= OW output columns, the first OW of them
     /// this conv's, on the input widened with zero columns (they read as the padding did), with
     /// one of those kernels. None where a kernel is forced or the conv is fast as it is.
-    fn widened(&self, ctx: &Context, x: &[usize], w: &[usize]) -> Option<(usize, Conv2d)> {
+    pub(crate) fn widened(
+        &self,
+        ctx: &Context,
+        x: &[usize],
+        w: &[usize],
+    ) -> Option<(usize, Conv2d)> {
         // 3x3 only: a 1x1 conv takes a pixel view of any map (`pointwise_view`), and the k1
         // kernel's 32-pixel units waste most lanes on a widened 7- or 14-wide row.
         if self.kernel.is_some() || self.groups != 1 || x.len() != 4 || w.len() != 4 {
@@ -402,7 +410,7 @@ impl Conv2d {
         // (output width, generated kernel) of a uniform-weight kernel for c on x.
         let fast = |c: &Conv2d, x: &[usize]| -> Option<(usize, bool)> {
             let ow = c.output_shape(x, w).ok()?[3];
-            let k = c.kernel_on(ctx, x, w);
+            let k = c.direct_kernel_on(ctx, x, w);
             k.uniform_shape(ow).map(|_| (ow, k.variant(ow).is_some()))
         };
         if fast(self, x).is_some() {
@@ -672,6 +680,18 @@ impl Conv2d {
     /// The kernel on this adapter: `kernel_for`, with `K3` taken by `K3sg` where the adapter
     /// has 8-lane subgroups (unless `K3` itself is forced).
     pub fn kernel_on(&self, ctx: &Context, x: &[usize], w: &[usize]) -> ConvKernel {
+        if self.kernel == Some(ConvKernel::Im2col) && self.im2col_fits(ctx, x, w) {
+            return ConvKernel::Im2col;
+        }
+        let direct = self.direct_kernel_on(ctx, x, w);
+        if self.kernel.is_none() && self.im2col_pays(ctx, x, w, direct) {
+            return ConvKernel::Im2col;
+        }
+        direct
+    }
+
+    /// `kernel_on` without the im2col product.
+    fn direct_kernel_on(&self, ctx: &Context, x: &[usize], w: &[usize]) -> ConvKernel {
         let sg = ctx.has_subgroups_of_8() && self.cin_chunk(w, conv_gen::K3SG.blocks()).is_some();
         match self.kernel_for(x, w) {
             ConvKernel::K3 if sg && self.kernel == Some(ConvKernel::K3sgL2) => ConvKernel::K3sgL2,
@@ -936,6 +956,9 @@ impl Op for Conv2d {
         if inputs[0].bytes() > ctx.limits.max_storage_buffer_binding_size {
             return self.prepare_summed(ctx, inputs, outputs);
         }
+        if self.kernel_on(ctx, &inputs[0].shape, &inputs[1].shape) == ConvKernel::Im2col {
+            return self.prepare_im2col(ctx, inputs, outputs);
+        }
         if let Some(wide) = self.widened(ctx, &inputs[0].shape, &inputs[1].shape) {
             return self.prepare_widened(ctx, inputs, outputs, wide);
         }
@@ -1134,17 +1157,26 @@ impl Op for Conv2d {
             return None;
         }
         let (x, w) = (inputs[0], inputs[1]);
-        let kernels: &[ConvKernel] = match self.kernel_on(ctx, x, w) {
-            // Row8 is no candidate where a 3x3 kernel applies: k3 measured 1.2 - 1.5x faster
-            // on every such shape (docs/performance.md), and each candidate costs a driver
-            // compile on a machine's first load (docs/performance.md "Cold start").
-            K3sg => &[K3sg, K3sgL2, K3],
-            K3s2sg => &[K3s2sg, K3s2],
-            K1sg => &[K1sg, Row8],
-            // The grouped kernel stays a candidate: where the group has many input channels
-            // (few groups) its per-channel loop may win.
-            Dw => &[Dw, Grouped],
-            _ => return None,
+        let direct = self.direct_kernel_on(ctx, x, w);
+        let im2col = self.im2col_plausible(ctx, x, w);
+        let kernels: &[ConvKernel] = match (direct, im2col) {
+            // The product against the direct kernels where both run (the automatic choice,
+            // `im2col_pays`, is a rule of thumb; later loads time them).
+            (K3sg, true) => &[K3sg, K3sgL2, K3, Im2col],
+            (K3s2sg, true) => &[K3s2sg, K3s2, Im2col],
+            (Tiled, true) => &[Im2col, Tiled],
+            (direct, _) => match direct {
+                // Row8 is no candidate where a 3x3 kernel applies: k3 measured 1.2 - 1.5x faster
+                // on every such shape (docs/performance.md), and each candidate costs a driver
+                // compile on a machine's first load (docs/performance.md "Cold start").
+                K3sg => &[K3sg, K3sgL2, K3],
+                K3s2sg => &[K3s2sg, K3s2],
+                K1sg => &[K1sg, Row8],
+                // The grouped kernel stays a candidate: where the group has many input channels
+                // (few groups) its per-channel loop may win.
+                Dw => &[Dw, Grouped],
+                _ => return None,
+            },
         };
         // The generated shaders the candidates run at this width belong to the signature: a
         // choice timed against one table entry does not carry over to another.
@@ -1317,7 +1349,7 @@ struct UniformGeometry {
 }
 
 /// Multiply-adds x 2 from which a conv on a narrow map runs widened (`Conv2d::widened`).
-const WIDEN_MIN_FLOP: usize = 4_000_000;
+pub(crate) const WIDEN_MIN_FLOP: usize = 4_000_000;
 
 /// The row8 / k3 kernels' dispatches over input channels ci0 .. ci0 + ncin: output channels
 /// split into groups of 4-channel blocks whose weights fit one 64 KiB uniform block each, one

@@ -22,6 +22,7 @@ pub mod attention;
 pub mod concat;
 pub mod conv;
 mod conv_gen;
+mod conv_im2col;
 pub mod conv_transpose;
 pub mod cumsum;
 pub mod depth_to_space;
@@ -347,6 +348,8 @@ wgsl_structs!(
     conv::ConvParams,
     conv::PackParams,
     conv::Row8Params,
+    conv_im2col::Im2colParams,
+    conv_im2col::ConvRowsParams,
     conv_transpose::ShuffleParams,
     group_norm::GroupNormParams,
     matmul::MatmulParams,
@@ -432,12 +435,14 @@ fn hand_shaders() -> Vec<Shader> {
         crate::shader!("conv2d_pack"),
         crate::shader!("conv2d_row8"),
         crate::shader!("conv2d_tiled"),
+        crate::shader!("conv_rows_out"),
         crate::shader!("conv_transpose2d_direct"),
         crate::shader!("conv_transpose2d_k2s2"),
         crate::shader!("conv_transpose2d_s2"),
         crate::shader!("cumsum"),
         crate::shader!("einsum"),
         crate::shader!("gather"),
+        crate::shader!("im2col"),
         crate::shader!("group_norm"),
         crate::shader!("group_norm_stats"),
         crate::shader!("layernorm"),

@@ -1,0 +1,228 @@
+//! Dense 2-D convs as one product (`ConvKernel::Im2col`): the patch matrix cols[(n, oy, ox),
+//! (ci, ky, kx)] (`im2col.wgsl`, rows padded with zeros to whole vec4s), times the weights laid
+//! out once as B[(ci, ky, kx), co] (a constant: the uniform-B or subgroup MatMul kernels), then
+//! the product's rows to NCHW with the conv epilogue (`conv_rows_out.wgsl`).
+//!
+//! Why (lavapipe, docs/performance.md "Session 10"): the direct kernels keep their weights in
+//! 64 KiB uniform blocks, one dispatch per block, so a deep layer (256 -> 256 or 512 -> 512
+//! channels on a 14x14 or 7x7 map) runs 50 - 160 dispatches of a few workgroups each; and a
+//! dense conv no generated kernel covers (the 7x7 stride-2 stem of a ResNet) falls to the tiled
+//! kernel at ~4 GFLOP/s. The MatMul kernels do either in one product at 15 - 25 GFLOP/s, for
+//! two memory-bound passes (the patches and the transpose) around it.
+
+use crate::error::Result;
+use crate::gpu::Context;
+use crate::ops::conv::{Conv2d, ConvKernel, Epilogue, UNIFORM_WEIGHTS, WIDEN_MIN_FLOP};
+use crate::ops::matmul::MatMul;
+use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
+use crate::shader;
+use crate::tensor::{dims4, DType, Tensor};
+
+crate::wgsl_struct! {
+    pub(crate) struct Im2colParams {
+        n: u32, kp4: u32, k: u32, taps: u32,
+        kw: u32, ohw: u32, ow: u32, cin: u32,
+        h: u32, w: u32, sh: u32, sw: u32,
+        dh: u32, dw: u32, pt: u32, pl: u32,
+    }
+}
+
+crate::wgsl_struct! {
+    pub(crate) struct ConvRowsParams {
+        n: u32, m: u32, cout: u32, _p: u32,
+        alpha: f32, beta: f32, _q: [u32; 2],
+    }
+}
+
+/// Patch matrices above this size stay on the direct kernels in the automatic choice (each
+/// im2col conv holds its own matrix and product).
+const MAX_AUTO_BYTES: usize = 32 << 20;
+
+/// Fewest output pixels (N OH OW) for the product: the subgroup MatMul kernels' smallest.
+const MIN_ROWS: usize = 32;
+
+/// Output pixels per weight block under which a uniform-weight kernel's dispatches are too
+/// small to pay for themselves (a 14x14 map: 196; the shipped network's 8x16 maps of 4
+/// cameras: 512).
+const FEW_PIXELS: usize = 256;
+
+/// Per conv: the patch matrix's width (Cin KH KW rounded up to 4), its rows and the output's
+/// channels and pixels per image.
+struct Sizes {
+    k: usize,
+    kp: usize,
+    rows: usize,
+    cout: usize,
+    m: usize,
+}
+
+impl Conv2d {
+    fn im2col_sizes(&self, x: &[usize], w: &[usize]) -> Option<Sizes> {
+        if self.groups != 1 || x.len() != 4 || w.len() != 4 {
+            return None;
+        }
+        let out = self.output_shape(x, w).ok()?;
+        let k = w[1] * w[2] * w[3];
+        let m = out[2] * out[3];
+        Some(Sizes {
+            k,
+            kp: k.next_multiple_of(4),
+            rows: out[0] * m,
+            cout: w[0],
+            m,
+        })
+    }
+
+    /// True when the im2col product can run this conv: dense, and its patch matrix and product
+    /// fit a storage binding.
+    pub(crate) fn im2col_fits(&self, ctx: &Context, x: &[usize], w: &[usize]) -> bool {
+        let limit = ctx.limits.max_storage_buffer_binding_size;
+        self.im2col_sizes(x, w).is_some_and(|s| {
+            let bytes = 4 * s.rows * s.kp.max(s.cout);
+            (bytes as u64) <= limit
+        })
+    }
+
+    /// True where the product is worth a choice (the automatic one or an autotune candidate):
+    /// adapters with 8-lane subgroups (where it was measured), enough rows for the subgroup
+    /// MatMul kernels and a patch matrix of moderate size.
+    pub(crate) fn im2col_plausible(&self, ctx: &Context, x: &[usize], w: &[usize]) -> bool {
+        // `BEVRT_IM2COL=0` turns the product off (A/B measurements).
+        if std::env::var("BEVRT_IM2COL").is_ok_and(|v| v == "0") {
+            return false;
+        }
+        self.im2col_sizes(x, w).is_some_and(|s| {
+            ctx.has_subgroups_of_8()
+                && s.rows >= MIN_ROWS
+                && 4 * s.rows * s.kp <= MAX_AUTO_BYTES
+                && self.im2col_fits(ctx, x, w)
+        })
+    }
+
+    /// The automatic choice (`kernel_on`), where `im2col_plausible`: a dense conv that would
+    /// otherwise take the tiled kernel, or a uniform-weight kernel (widened or not) whose
+    /// weights need several blocks over few output pixels.
+    pub(crate) fn im2col_pays(
+        &self,
+        ctx: &Context,
+        x: &[usize],
+        w: &[usize],
+        direct: ConvKernel,
+    ) -> bool {
+        let Some(s) = self.im2col_sizes(x, w) else {
+            return false;
+        };
+        if !self.im2col_plausible(ctx, x, w) {
+            return false;
+        }
+        let blocks = (s.cout.div_ceil(4) * s.k).div_ceil(UNIFORM_WEIGHTS);
+        let deep = blocks > 4 && s.rows < FEW_PIXELS;
+        // Below this the tiled kernel's one dispatch costs less than the product's three.
+        let big = 2 * s.rows * s.cout * s.k >= WIDEN_MIN_FLOP;
+        match direct {
+            // A narrow map runs widened on the uniform-weight kernels (`Conv2d::widened`).
+            ConvKernel::Tiled => deep || (big && self.widened(ctx, x, w).is_none()),
+            ConvKernel::K3sg | ConvKernel::K3s2sg | ConvKernel::Row8 => deep,
+            _ => false,
+        }
+    }
+
+    /// The im2col product's three steps (the conv's weights read back once, transposed).
+    pub(crate) fn prepare_im2col(
+        &self,
+        ctx: &Context,
+        inputs: &Tensors,
+        outputs: &Tensors,
+    ) -> Result<Prepared> {
+        let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
+        let xs = dims4(&x.shape, "Conv", "x")?;
+        let ws = dims4(&w.shape, "Conv", "w")?;
+        let os = dims4(&y.shape, "Conv", "y")?;
+        let s = self.im2col_sizes(&x.shape, &w.shape).ok_or_else(|| {
+            crate::error::Error::invalid("Conv", "im2col takes dense 2-D convs only")
+        })?;
+        let cols = ctx.empty(&[s.rows, s.kp], DType::F32)?;
+        let prod = ctx.empty(&[s.rows, s.cout], DType::F32)?;
+        let wt = ctx.download(w)?;
+        let mut b = vec![0f32; s.kp * s.cout];
+        for co in 0..s.cout {
+            for (k, v) in wt.data[co * s.k..(co + 1) * s.k].iter().enumerate() {
+                b[k * s.cout + co] = *v;
+            }
+        }
+        let b = ctx.upload(&Tensor::new(vec![s.kp, s.cout], b)?)?;
+        let u = |v: usize| v as u32;
+        let n4 = u(s.rows * s.kp / 4);
+        let p = Im2colParams {
+            n: n4,
+            kp4: u(s.kp / 4),
+            k: u(s.k),
+            taps: u(ws[2] * ws[3]),
+            kw: u(ws[3]),
+            ohw: u(s.m),
+            ow: u(os[3]),
+            cin: u(xs[1]),
+            h: u(xs[2]),
+            w: u(xs[3]),
+            sh: u(self.stride[0]),
+            sw: u(self.stride[1]),
+            dh: u(self.dilation[0]),
+            dw: u(self.dilation[1]),
+            pt: u(self.pads[0]),
+            pl: u(self.pads[1]),
+        };
+        let pipe = ctx.pipeline(&shader!("im2col"), "main", &[])?;
+        let label = format!(
+            "Conv Im2col {}x{} patches {}x{}",
+            ws[2], ws[3], s.rows, s.kp
+        );
+        let mut dispatches = vec![dispatch_grid(
+            ctx,
+            label,
+            &pipe,
+            &[x, &cols],
+            &p,
+            n4.div_ceil(256),
+        )?];
+        let product = MatMul {
+            bias: self.bias,
+            epilogue: Epilogue::none(),
+            const_b: true,
+        };
+        let mut ins = vec![&cols, &b];
+        if self.bias {
+            ins.push(inputs[2]);
+        }
+        let mut keep = vec![cols.clone(), prod.clone(), b.clone()];
+        let mm = product.prepare(ctx, &ins, &[&prod])?;
+        dispatches.extend(mm.dispatches);
+        keep.extend(mm.keep);
+        let (act, res, alpha, beta) = self.epilogue.codes("Conv")?;
+        // Bound but not read without a residual.
+        let resid = if self.epilogue.residual.is_some() {
+            inputs[inputs.len() - 1]
+        } else {
+            &prod
+        };
+        let total = u(s.rows * s.cout);
+        let p = ConvRowsParams {
+            n: total,
+            m: u(s.m),
+            cout: u(s.cout),
+            alpha,
+            beta,
+            ..Default::default()
+        };
+        let consts = [("ACT", act as f64), ("RES", res as f64)];
+        let pipe = ctx.pipeline(&shader!("conv_rows_out"), "main", &consts)?;
+        dispatches.push(dispatch_grid(
+            ctx,
+            format!("Conv Im2col out {}x{}", s.cout, s.m),
+            &pipe,
+            &[&prod, resid, y],
+            &p,
+            total.div_ceil(256),
+        )?);
+        Ok(Prepared { dispatches, keep })
+    }
+}
