@@ -21,16 +21,17 @@ use crate::tensor::{dims4, DType, Tensor};
 crate::wgsl_struct! {
     pub(crate) struct Im2colParams {
         n: u32, kp4: u32, k: u32, taps: u32,
-        kw: u32, ohw: u32, ow: u32, cin: u32,
-        h: u32, w: u32, sh: u32, sw: u32,
-        dh: u32, dw: u32, pt: u32, pl: u32,
+        kh: u32, kw: u32, ohw: u32, ow: u32,
+        cin: u32, h: u32, w: u32, sh: u32,
+        sw: u32, dh: u32, dw: u32, pt: u32,
+        pl: u32, _p: [u32; 3],
     }
 }
 
 crate::wgsl_struct! {
     pub(crate) struct ConvRowsParams {
-        n: u32, m: u32, cout: u32, _p: u32,
-        alpha: f32, beta: f32, _q: [u32; 2],
+        n: u32, m: u32, cout: u32, cb: u32,
+        alpha: f32, beta: f32, _p: [u32; 2],
     }
 }
 
@@ -158,6 +159,7 @@ impl Conv2d {
             kp4: u(s.kp / 4),
             k: u(s.k),
             taps: u(ws[2] * ws[3]),
+            kh: u(ws[2]),
             kw: u(ws[3]),
             ohw: u(s.m),
             ow: u(os[3]),
@@ -170,6 +172,7 @@ impl Conv2d {
             dw: u(self.dilation[1]),
             pt: u(self.pads[0]),
             pl: u(self.pads[1]),
+            _p: [0; 3],
         };
         let pipe = ctx.pipeline(&shader!("im2col"), "main", &[])?;
         let label = format!(
@@ -204,11 +207,12 @@ impl Conv2d {
         } else {
             &prod
         };
-        let total = u(s.rows * s.cout);
+        let total = u(s.rows * s.cout.div_ceil(4));
         let p = ConvRowsParams {
             n: total,
             m: u(s.m),
             cout: u(s.cout),
+            cb: u(s.cout.div_ceil(4)),
             alpha,
             beta,
             ..Default::default()
