@@ -1,7 +1,9 @@
-// im2col of a dense 2-D conv (ops/conv_im2col.rs): the patch matrix cols[row, k] with row =
-// (n, oy, ox) and k = (ci, ky, kx), each row padded with zeros to kp = 4 * kp4 columns (the
-// product's vec4 K). A tap outside the input reads as the zero padding. One invocation per
-// vec4 of cols: 4 consecutive taps of one output pixel (the tap decoded once, then stepped).
+// im2col of a dense 2-D conv (ops/conv_im2col.rs). `main`: the patch matrix cols[row, k] with
+// row = (n, oy, ox) and k = (ci, ky, kx), each row padded with zeros to kp = 4 * kp4 columns
+// (the product's vec4 K); one invocation per vec4 of cols: 4 consecutive taps of one output
+// pixel (the tap decoded once, then stepped). `main_t`: the same transposed for one image,
+// cols[k, pixel] (kp rows of OH OW = 4 m4 pixels), one invocation per 4 consecutive pixels of
+// one tap. A tap outside the input reads as the zero padding; rows k >= K are zeros.
 
 #include "Im2colParams"
 
@@ -41,3 +43,33 @@ fn element(i: u32) {
 }
 
 #include "common/elements.wgsl"
+
+// `main_t`: the tap decoded once, the 4 pixels stepped along the output row.
+@compute @workgroup_size(256) fn main_t(gid: Grid) {
+    let i = flat(gid, 256u);
+    if (i >= p.n) { return; }
+    let k = i / p.m4;
+    var v = vec4<f32>(0.0);
+    if (k < p.k) {
+        let t = k % p.taps;
+        let dy = i32((t / p.kw) * p.dh) - i32(p.pt);
+        let dx = i32((t % p.kw) * p.dw) - i32(p.pl);
+        let plane = (k / p.taps) * p.h;
+        let px0 = (i % p.m4) * 4u;
+        var oy = px0 / p.ow;
+        var ox = px0 % p.ow;
+        for (var j = 0u; j < 4u; j++) {
+            let iy = i32(oy * p.sh) + dy;
+            let ix = i32(ox * p.sw) + dx;
+            if (iy >= 0 && ix >= 0 && iy < i32(p.h) && ix < i32(p.w)) {
+                v[j] = x[(plane + u32(iy)) * p.w + u32(ix)];
+            }
+            ox += 1u;
+            if (ox == p.ow) {
+                ox = 0u;
+                oy += 1u;
+            }
+        }
+    }
+    cols[i] = v;
+}

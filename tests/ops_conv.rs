@@ -983,93 +983,116 @@ fn two_by_two_phase_convs_match_cpu_twin() {
 
 #[test]
 fn im2col_products_match_cpu_twin() {
-    // ConvKernel::Im2col (patches, one MatMul, rows to NCHW with the epilogue): a ResNet stem
-    // (7x7 stride 2, 3 input channels: 147 taps, padded to 148) and a deep 3x3 layer (256 ->
-    // 256 on a 7x7 map, 36 weight blocks) where the automatic choice takes it; and forced on
-    // strides, dilations, uneven pads and kernels, batches, no bias, a 1x1 stride-2 downsample,
-    // a residual before or after the activation. Each is three dispatches.
+    // ConvKernel::Im2col in its rows layout (patches, one MatMul, rows to NCHW with the
+    // epilogue: three dispatches) and its W P layout (one image, OH OW % 8 == 0, Cout >= 32:
+    // the transposed patches and one MatMul with a bias column and the epilogue, or the
+    // MatMul alone on x for a pointwise conv). Rows: a ResNet stem of 16 channels (7x7 stride
+    // 2, 147 taps padded to 148) and a deep 3x3 layer (256 -> 256 on a 7x7 map, 36 weight
+    // blocks) where the automatic choice takes it; forced on strides, dilations, uneven pads
+    // and kernels, batches, no bias, a 1x1 stride-2 downsample, a residual before or after the
+    // activation. W P: a 64-channel stem, pointwise convs (automatic where OH OW % 16 == 0),
+    // Cin % 4 != 0 (patches), a residual after the activation.
     let ctx = ctx();
     if !ctx.has_subgroups_of_8() {
         return;
     }
     let mut rng = Rng::new(41);
     let relu = Some(Unary::Relu);
+    let sigmoid = Some(Unary::Sigmoid);
     let before = Some(Residual::BeforeActivation);
     let after = Some(Residual::AfterActivation);
-    let ep = |activation, residual| Epilogue {
-        activation,
-        residual,
+    let conv = |stride: usize, dil: usize, pads: [usize; 4], bias, activation, residual| Conv2d {
+        stride: [stride, stride],
+        dilation: [dil, dil],
+        pads,
+        bias,
+        epilogue: Epilogue {
+            activation,
+            residual,
+        },
+        ..Default::default()
     };
-    for (x, w, stride, dil, pads, bias, epilogue, auto) in [
+    // (x, w, op, the automatic choice takes it, dispatches)
+    let cases = [
         (
             [1, 3, 64, 64],
             [16, 3, 7, 7],
-            2,
-            1,
-            [3; 4],
+            conv(2, 1, [3; 4], true, relu, None),
             true,
-            ep(relu, None),
-            true,
+            3,
         ),
         (
             [1, 256, 7, 7],
             [256, 256, 3, 3],
-            1,
-            1,
-            [1; 4],
+            conv(1, 1, [1; 4], true, relu, before),
             true,
-            ep(relu, before),
-            true,
+            3,
         ),
         (
             [2, 5, 9, 11],
             [12, 5, 3, 2],
-            2,
-            2,
-            [1, 0, 2, 1],
-            true,
-            ep(None, None),
+            conv(2, 2, [1, 0, 2, 1], true, None, None),
             false,
+            3,
         ),
         (
             [2, 8, 10, 10],
             [8, 8, 3, 3],
-            1,
-            1,
-            [1; 4],
+            conv(1, 1, [1; 4], false, relu, after),
             false,
-            ep(relu, after),
-            false,
+            3,
         ),
         (
             [1, 64, 14, 14],
             [128, 64, 1, 1],
-            2,
-            1,
-            [0; 4],
-            true,
-            ep(None, None),
+            conv(2, 1, [0; 4], true, None, None),
             false,
+            3,
         ),
         (
             [3, 6, 12, 8],
             [20, 6, 5, 5],
-            1,
-            1,
-            [2; 4],
-            true,
-            ep(Some(Unary::Sigmoid), before),
+            conv(1, 1, [2; 4], true, sigmoid, before),
             false,
+            3,
         ),
-    ] {
-        let op = Conv2d {
-            stride: [stride, stride],
-            dilation: [dil, dil],
-            pads,
-            bias,
-            epilogue,
-            ..Default::default()
-        };
+        (
+            [1, 3, 64, 64],
+            [64, 3, 7, 7],
+            conv(2, 1, [3; 4], true, relu, None),
+            true,
+            2,
+        ),
+        (
+            [1, 32, 16, 16],
+            [48, 32, 1, 1],
+            conv(1, 1, [0; 4], true, relu, before),
+            true,
+            1,
+        ),
+        (
+            [1, 40, 4, 6],
+            [36, 40, 1, 1],
+            conv(1, 1, [0; 4], false, None, None),
+            false,
+            1,
+        ),
+        (
+            [1, 6, 8, 8],
+            [32, 6, 1, 1],
+            conv(1, 1, [0; 4], true, None, None),
+            false,
+            2,
+        ),
+        (
+            [1, 16, 8, 8],
+            [32, 16, 3, 3],
+            conv(1, 1, [1; 4], true, relu, after),
+            false,
+            2,
+        ),
+    ];
+    for (x, w, op, auto, n) in cases {
         if auto {
             assert_eq!(
                 op.kernel_on(&ctx, &x, &w),
@@ -1084,8 +1107,9 @@ fn im2col_products_match_cpu_twin() {
         let c = Case { x, w, op: forced };
         check(&ctx, &mut rng, &c, &[Some(ConvKernel::Im2col)]);
         let labels = dispatch_labels(&ctx, &mut rng, &c);
-        assert_eq!(labels.len(), 3, "x{x:?} w{w:?}: {labels:?}");
-        assert!(labels[0].starts_with("Conv Im2col"), "{labels:?}");
+        assert_eq!(labels.len(), n, "x{x:?} w{w:?}: {labels:?}");
+        let first = if n == 1 { "MatMul sg" } else { "Conv Im2col" };
+        assert!(labels[0].starts_with(first), "{labels:?}");
     }
     // Where the direct kernels serve well (a 28x28 map: 784 pixels per weight block), the
     // automatic choice keeps them.

@@ -386,3 +386,81 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
         }
     }
 }
+
+#[test]
+fn matmul_with_a_bias_column_matches_cpu_twin() {
+    // A bias of one value per row (C [M, 1]: a conv computed as W P, a Gemm's column C): on
+    // matmul_sg / sg4 its HAS_C 2 (one product of 32 rows or more, N % 8 == 0), with a residual
+    // and activation; elsewhere (a batch, few rows, N % 8 != 0) the general kernels; a constant
+    // B keeps the column (the uniform-B kernels add rows only). Against the twin.
+    let ctx = ctx();
+    let mut rng = Rng::new(44);
+    let bias = MatMul {
+        bias: true,
+        ..Default::default()
+    };
+    let res = MatMul {
+        bias: true,
+        epilogue: Epilogue {
+            activation: Some(Unary::Relu),
+            residual: Some(Residual::BeforeActivation),
+        },
+        ..Default::default()
+    };
+    let const_b = MatMul {
+        bias: true,
+        const_b: true,
+        ..Default::default()
+    };
+    type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize], &'a str);
+    let cases: [Case; 6] = [
+        (
+            &bias,
+            &[&[64, 20], &[20, 48], &[64, 1]],
+            &[64, 48],
+            "MatMul sg4 ",
+        ),
+        (
+            &bias,
+            &[&[40, 12], &[12, 24], &[40, 1]],
+            &[40, 24],
+            "MatMul sg ",
+        ),
+        (
+            &res,
+            &[&[96, 36], &[36, 32], &[96, 1], &[96, 32]],
+            &[96, 32],
+            "MatMul sg4 ",
+        ),
+        (
+            &const_b,
+            &[&[48, 16], &[16, 64], &[48, 1]],
+            &[48, 64],
+            "MatMul sg4 ",
+        ),
+        (
+            &bias,
+            &[&[2, 40, 8], &[8, 16], &[40, 1]],
+            &[2, 40, 16],
+            "MatMul ",
+        ),
+        (&bias, &[&[12, 8], &[8, 12], &[12, 1]], &[12, 12], "MatMul "),
+    ];
+    for (op, shapes, out, kernel) in cases {
+        let inputs: Vec<Tensor> = shapes.iter().map(|s| rng.tensor(s)).collect();
+        let refs: Vec<&Tensor> = inputs.iter().collect();
+        let want = op.cpu(&refs).unwrap().remove(0);
+        assert_eq!(want.shape, out);
+        let gpu: Vec<_> = inputs.iter().map(|t| ctx.upload(t).unwrap()).collect();
+        let grefs: Vec<_> = gpu.iter().collect();
+        let y = ctx.empty(out, bevrt::tensor::DType::F32).unwrap();
+        let p = op.prepare(&ctx, &grefs, &[&y]).unwrap();
+        if ctx.has_subgroups_of_8() {
+            let label = &p.dispatches[0].label;
+            assert!(label.starts_with(kernel), "{shapes:?}: {label}");
+            assert!(kernel != "MatMul " || !label.contains("sg"), "{label}");
+        }
+        let got = ctx.download(&run(&ctx, op, &grefs).unwrap()[0]).unwrap();
+        assert_close(&format!("{shapes:?}"), &got.data, &want.data, 1e-4);
+    }
+}

@@ -22,6 +22,11 @@
 //! - any other dense conv (strides, dilations, odd widths) -> **tiled** (`conv2d_tiled.wgsl`):
 //!   4 output channels x 4 output pixels per invocation, vec4 weight loads from weights prepacked
 //!   on the GPU into [Cout/4][Cin][KH][KW][4]; KH, KW specialized.
+//! - on adapters with 8-lane subgroups, a dense conv the tiled kernel would take (a ResNet's 7x7
+//!   stride-2 stem, 1x1 convs on 7x7 maps, dilated convs) or a deep layer whose weights need
+//!   more than 4 uniform blocks over fewer than 256 output pixels -> **im2col**
+//!   (`conv_im2col.rs`): the patch matrix, one MatMul on the subgroup / uniform-B kernels, the
+//!   rows to NCHW with the epilogue; also an autotune candidate beside the k3 kernels.
 //! - **direct** (`conv2d_direct.wgsl`): one output per invocation, any parameters: the reference
 //!   the fast kernels are measured against, selectable through `Conv2d::kernel`.
 //!
@@ -1164,6 +1169,7 @@ impl Op for Conv2d {
             // `im2col_pays`, is a rule of thumb; later loads time them).
             (K3sg, true) => &[K3sg, K3sgL2, K3, Im2col],
             (K3s2sg, true) => &[K3s2sg, K3s2, Im2col],
+            (K1sg, true) => &[K1sg, Row8, Im2col],
             (Tiled, true) => &[Im2col, Tiled],
             (direct, _) => match direct {
                 // Row8 is no candidate where a 3x3 kernel applies: k3 measured 1.2 - 1.5x faster

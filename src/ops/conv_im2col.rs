@@ -1,22 +1,31 @@
-//! Dense 2-D convs as one product (`ConvKernel::Im2col`): the patch matrix cols[(n, oy, ox),
-//! (ci, ky, kx)] (`im2col.wgsl`, rows padded with zeros to whole vec4s), times the weights laid
-//! out once as B[(ci, ky, kx), co] (a constant: the uniform-B or subgroup MatMul kernels), then
-//! the product's rows to NCHW with the conv epilogue (`conv_rows_out.wgsl`).
+//! Dense 2-D convs as one product (`ConvKernel::Im2col`), on the MatMul op's kernels, in one of
+//! two layouts (`Layout`):
+//! - **W P** (one image, OH OW % 8 == 0, Cout >= 32): Y[Cout, OH OW] = W[Cout, Kp] P[Kp, OH OW]
+//!   with P the patches transposed (`im2col.wgsl` `main_t`), or x itself for a pointwise conv
+//!   (1x1, stride 1, unpadded, Cin % 4 == 0: no copy at all); the bias is one per row of the
+//!   product (matmul_sg's bias column) and the conv epilogue is the product's, so Y is the
+//!   conv's output as it stands.
+//! - **rows** (batches, odd maps, few output channels): the patch matrix cols[(n, oy, ox), (ci,
+//!   ky, kx)] (`main`), times the weights laid out once as B[(ci, ky, kx), co] (a constant: the
+//!   uniform-B or subgroup kernels), then the product's rows to NCHW with the epilogue
+//!   (`conv_rows_out.wgsl`).
+//!
+//! Patch rows are padded with zeros to whole vec4s (the products' vec4 K).
 //!
 //! Why (lavapipe, docs/performance.md "Session 10"): the direct kernels keep their weights in
 //! 64 KiB uniform blocks, one dispatch per block, so a deep layer (256 -> 256 or 512 -> 512
 //! channels on a 14x14 or 7x7 map) runs 50 - 160 dispatches of a few workgroups each; and a
-//! dense conv no generated kernel covers (the 7x7 stride-2 stem of a ResNet) falls to the tiled
-//! kernel at ~4 GFLOP/s. The MatMul kernels do either in one product at 15 - 25 GFLOP/s, for
-//! two memory-bound passes (the patches and the transpose) around it.
+//! dense conv no generated kernel covers (the 7x7 stride-2 stem of a ResNet, convnext's 2x2
+//! downsampling, 1x1 convs on 7x7 maps, dilated convs) falls to the tiled kernel at 1 - 4
+//! GFLOP/s. The MatMul kernels do either in one product at 15 - 35 GFLOP/s.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::ops::conv::{Conv2d, ConvKernel, Epilogue, UNIFORM_WEIGHTS, WIDEN_MIN_FLOP};
 use crate::ops::matmul::MatMul;
 use crate::ops::{dispatch_grid, Op, Prepared, Tensors};
 use crate::shader;
-use crate::tensor::{dims4, DType, Tensor};
+use crate::tensor::{dims4, DType, GpuTensor, Tensor};
 
 crate::wgsl_struct! {
     pub(crate) struct Im2colParams {
@@ -24,7 +33,7 @@ crate::wgsl_struct! {
         kh: u32, kw: u32, ohw: u32, ow: u32,
         cin: u32, h: u32, w: u32, sh: u32,
         sw: u32, dh: u32, dw: u32, pt: u32,
-        pl: u32, _p: [u32; 3],
+        pl: u32, m4: u32, _p: [u32; 2],
     }
 }
 
@@ -39,7 +48,8 @@ crate::wgsl_struct! {
 /// im2col conv holds its own matrix and product).
 const MAX_AUTO_BYTES: usize = 32 << 20;
 
-/// Fewest output pixels (N OH OW) for the product: the subgroup MatMul kernels' smallest.
+/// Fewest output pixels (N OH OW) for the rows layout, and fewest output channels for the W P
+/// one: the subgroup MatMul kernels' smallest row count.
 const MIN_ROWS: usize = 32;
 
 /// Output pixels per weight block under which a uniform-weight kernel's dispatches are too
@@ -57,6 +67,16 @@ struct Sizes {
     m: usize,
 }
 
+/// The product's layout (module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Layout {
+    /// W P; `pointwise`: P is x itself.
+    Wp {
+        pointwise: bool,
+    },
+    Rows,
+}
+
 impl Conv2d {
     fn im2col_sizes(&self, x: &[usize], w: &[usize]) -> Option<Sizes> {
         if self.groups != 1 || x.len() != 4 || w.len() != 4 {
@@ -72,6 +92,24 @@ impl Conv2d {
             cout: w[0],
             m,
         })
+    }
+
+    fn layout(&self, x: &[usize], s: &Sizes) -> Layout {
+        if x[0] == 1 && s.m % 8 == 0 && s.cout >= MIN_ROWS {
+            let pointwise =
+                s.k == x[1] && self.stride == [1, 1] && self.pads == [0; 4] && x[1] % 4 == 0;
+            Layout::Wp { pointwise }
+        } else {
+            Layout::Rows
+        }
+    }
+
+    /// Bytes of the patch matrix (none for a pointwise W P product).
+    fn patch_bytes(&self, x: &[usize], s: &Sizes) -> usize {
+        match self.layout(x, s) {
+            Layout::Wp { pointwise: true } => 0,
+            _ => 4 * s.rows * s.kp,
+        }
     }
 
     /// True when the im2col product can run this conv: dense, and its patch matrix and product
@@ -95,14 +133,15 @@ impl Conv2d {
         self.im2col_sizes(x, w).is_some_and(|s| {
             ctx.has_subgroups_of_8()
                 && s.rows >= MIN_ROWS
-                && 4 * s.rows * s.kp <= MAX_AUTO_BYTES
+                && self.patch_bytes(x, &s) <= MAX_AUTO_BYTES
                 && self.im2col_fits(ctx, x, w)
         })
     }
 
     /// The automatic choice (`kernel_on`), where `im2col_plausible`: a dense conv that would
-    /// otherwise take the tiled kernel, or a uniform-weight kernel (widened or not) whose
-    /// weights need several blocks over few output pixels.
+    /// otherwise take the tiled kernel, a uniform-weight kernel (widened or not) whose weights
+    /// need several blocks over few output pixels, or a pointwise conv of one image whose
+    /// product runs on matmul_sg4 (OH OW % 16 == 0; 1.0 - 1.6x the 1x1 kernel, session 10).
     pub(crate) fn im2col_pays(
         &self,
         ctx: &Context,
@@ -120,38 +159,44 @@ impl Conv2d {
         let deep = blocks > 4 && s.rows < FEW_PIXELS;
         // Below this the tiled kernel's one dispatch costs less than the product's three.
         let big = 2 * s.rows * s.cout * s.k >= WIDEN_MIN_FLOP;
+        let pointwise_sg4 = self.layout(x, &s) == Layout::Wp { pointwise: true } && s.m % 16 == 0;
         match direct {
             // A narrow map runs widened on the uniform-weight kernels (`Conv2d::widened`).
             ConvKernel::Tiled => deep || (big && self.widened(ctx, x, w).is_none()),
+            ConvKernel::K1sg => deep || pointwise_sg4,
             ConvKernel::K3sg | ConvKernel::K3s2sg | ConvKernel::Row8 => deep,
             _ => false,
         }
     }
 
-    /// The im2col product's three steps (the conv's weights read back once, transposed).
+    /// The product's dispatches (the conv's weights read back once and laid out).
     pub(crate) fn prepare_im2col(
         &self,
         ctx: &Context,
         inputs: &Tensors,
         outputs: &Tensors,
     ) -> Result<Prepared> {
-        let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
-        let xs = dims4(&x.shape, "Conv", "x")?;
-        let ws = dims4(&w.shape, "Conv", "w")?;
-        let os = dims4(&y.shape, "Conv", "y")?;
-        let s = self.im2col_sizes(&x.shape, &w.shape).ok_or_else(|| {
-            crate::error::Error::invalid("Conv", "im2col takes dense 2-D convs only")
-        })?;
-        let cols = ctx.empty(&[s.rows, s.kp], DType::F32)?;
-        let prod = ctx.empty(&[s.rows, s.cout], DType::F32)?;
-        let wt = ctx.download(w)?;
-        let mut b = vec![0f32; s.kp * s.cout];
-        for co in 0..s.cout {
-            for (k, v) in wt.data[co * s.k..(co + 1) * s.k].iter().enumerate() {
-                b[k * s.cout + co] = *v;
-            }
+        let (x, w) = (inputs[0], inputs[1]);
+        let s = self
+            .im2col_sizes(&x.shape, &w.shape)
+            .ok_or_else(|| Error::invalid("Conv", "im2col takes dense 2-D convs only"))?;
+        match self.layout(&x.shape, &s) {
+            Layout::Wp { pointwise } => self.prepare_wp(ctx, inputs, outputs, &s, pointwise),
+            Layout::Rows => self.prepare_rows(ctx, inputs, outputs, &s),
         }
-        let b = ctx.upload(&Tensor::new(vec![s.kp, s.cout], b)?)?;
+    }
+
+    /// The patch dispatch: `entry` `main` (rows, [N M, Kp]) or `main_t` (transposed, [Kp, M]).
+    fn patches(
+        &self,
+        ctx: &Context,
+        x: &GpuTensor,
+        ws: [usize; 4],
+        s: &Sizes,
+        (entry, out): (&str, &GpuTensor),
+    ) -> Result<crate::gpu::Dispatch> {
+        let xs = dims4(&x.shape, "Conv", "x")?;
+        let ow = self.output_shape(&x.shape, &ws)?[3];
         let u = |v: usize| v as u32;
         let n4 = u(s.rows * s.kp / 4);
         let p = Im2colParams {
@@ -162,7 +207,7 @@ impl Conv2d {
             kh: u(ws[2]),
             kw: u(ws[3]),
             ohw: u(s.m),
-            ow: u(os[3]),
+            ow: u(ow),
             cin: u(xs[1]),
             h: u(xs[2]),
             w: u(xs[3]),
@@ -172,21 +217,84 @@ impl Conv2d {
             dw: u(self.dilation[1]),
             pt: u(self.pads[0]),
             pl: u(self.pads[1]),
-            _p: [0; 3],
+            m4: u(s.m / 4),
+            _p: [0; 2],
         };
-        let pipe = ctx.pipeline(&shader!("im2col"), "main", &[])?;
-        let label = format!(
-            "Conv Im2col {}x{} patches {}x{}",
-            ws[2], ws[3], s.rows, s.kp
-        );
-        let mut dispatches = vec![dispatch_grid(
-            ctx,
-            label,
-            &pipe,
-            &[x, &cols],
-            &p,
-            n4.div_ceil(256),
-        )?];
+        let pipe = ctx.pipeline(&shader!("im2col"), entry, &[])?;
+        let label = format!("Conv Im2col {}x{} patches {:?}", ws[2], ws[3], out.shape);
+        dispatch_grid(ctx, label, &pipe, &[x, out], &p, n4.div_ceil(256))
+    }
+
+    /// W P: the weights as A [Cout, Kp], the patches transposed (or x) as B, the bias as a
+    /// column, the epilogue in the product, Y and a residual seen as [Cout, M].
+    fn prepare_wp(
+        &self,
+        ctx: &Context,
+        inputs: &Tensors,
+        outputs: &Tensors,
+        s: &Sizes,
+        pointwise: bool,
+    ) -> Result<Prepared> {
+        let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
+        let ws = dims4(&w.shape, "Conv", "w")?;
+        let wt = ctx.download(w)?;
+        let mut a = vec![0f32; s.cout * s.kp];
+        for co in 0..s.cout {
+            a[co * s.kp..co * s.kp + s.k].copy_from_slice(&wt.data[co * s.k..(co + 1) * s.k]);
+        }
+        let a = ctx.upload(&Tensor::new(vec![s.cout, s.kp], a)?)?;
+        let mut keep = vec![a.clone()];
+        let mut dispatches = Vec::new();
+        let b = if pointwise {
+            x.reshaped(vec![s.k, s.m])?
+        } else {
+            let cols = ctx.empty(&[s.kp, s.m], DType::F32)?;
+            dispatches.push(self.patches(ctx, x, ws, s, ("main_t", &cols))?);
+            keep.push(cols.clone());
+            cols
+        };
+        let mut ins = vec![a, b];
+        if self.bias {
+            ins.push(inputs[2].reshaped(vec![s.cout, 1])?);
+        }
+        if self.epilogue.residual.is_some() {
+            ins.push(inputs[inputs.len() - 1].reshaped(vec![s.cout, s.m])?);
+        }
+        let product = MatMul {
+            bias: self.bias,
+            epilogue: self.epilogue,
+            const_b: false,
+        };
+        let refs: Vec<&GpuTensor> = ins.iter().collect();
+        let out = y.reshaped(vec![s.cout, s.m])?;
+        let mm = product.prepare(ctx, &refs, &[&out])?;
+        dispatches.extend(mm.dispatches);
+        keep.extend(mm.keep);
+        Ok(Prepared { dispatches, keep })
+    }
+
+    /// Rows: patches [N M, Kp] x the weights as B [Kp, Cout] (+ bias row), then the rows to
+    /// NCHW with the epilogue.
+    fn prepare_rows(
+        &self,
+        ctx: &Context,
+        inputs: &Tensors,
+        outputs: &Tensors,
+        s: &Sizes,
+    ) -> Result<Prepared> {
+        let (x, w, y) = (inputs[0], inputs[1], outputs[0]);
+        let ws = dims4(&w.shape, "Conv", "w")?;
+        let cols = ctx.empty(&[s.rows, s.kp], DType::F32)?;
+        let prod = ctx.empty(&[s.rows, s.cout], DType::F32)?;
+        let wt = ctx.download(w)?;
+        let mut b = vec![0f32; s.kp * s.cout];
+        for co in 0..s.cout {
+            for (k, v) in wt.data[co * s.k..(co + 1) * s.k].iter().enumerate() {
+                b[k * s.cout + co] = *v;
+            }
+        }
+        let b = ctx.upload(&Tensor::new(vec![s.kp, s.cout], b)?)?;
+        let mut dispatches = vec![self.patches(ctx, x, ws, s, ("main", &cols))?];
         let product = MatMul {
             bias: self.bias,
             epilogue: Epilogue::none(),
@@ -207,6 +315,7 @@ impl Conv2d {
         } else {
             &prod
         };
+        let u = |v: usize| v as u32;
         let total = u(s.rows * s.cout.div_ceil(4));
         let p = ConvRowsParams {
             n: total,

@@ -354,9 +354,16 @@ crate::wgsl_struct! {
 
 const WG: u32 = 64;
 
+/// True when C is one bias per row of a single product (C [M, 1]: a conv computed as W X,
+/// `conv_im2col.rs`, or a Gemm's column C): matmul_sg's HAS_C 2.
+fn c_column(plan: &Plan) -> bool {
+    matches!(&plan.c, Some((bs, [1, 0])) if bs.iter().all(|&s| s == 0))
+        && plan.batch.iter().product::<usize>() == 1
+}
+
 /// True when matmul_sg (`n_align` 8) or the uniform-B kernels (4) apply: one 2-D row-major B
-/// for every row of a contiguous A (flattened to [rows, K]), C absent or a bias row [N],
-/// K % 4 == 0, N % n_align == 0, alpha = beta = 1.
+/// for every row of a contiguous A (flattened to [rows, K]), C absent or a bias row [N] (or,
+/// for matmul_sg, a bias column: `c_column`), K % 4 == 0, N % n_align == 0, alpha = beta = 1.
 fn shared_b_fits(plan: &Plan, n_align: usize) -> bool {
     let (m, n, k) = (plan.m, plan.n, plan.k);
     let mut contiguous = m * k;
@@ -368,7 +375,7 @@ fn shared_b_fits(plan: &Plan, n_align: usize) -> bool {
     let c_row = match &plan.c {
         None => true,
         Some((bs, [sm, sn])) => *sm == 0 && *sn == 1 && bs.iter().all(|&s| s == 0),
-    };
+    } || c_column(plan);
     a_flat
         && c_row
         && plan.sa == [k, 1]
@@ -393,6 +400,15 @@ crate::wgsl_struct! {
         alpha: f32,
         beta: f32,
         _p: u32,
+    }
+}
+
+/// matmul_sg's HAS_C: 0 no C, 1 a bias row, 2 a bias column.
+fn has_c_code(plan: &Plan) -> u32 {
+    match plan.c {
+        None => 0,
+        Some(_) if c_column(plan) => 2,
+        Some(_) => 1,
     }
 }
 
@@ -425,7 +441,7 @@ fn shared_b(
     let consts = [
         ("ACT", act as f64),
         ("RES", res as f64),
-        ("HAS_C", plan.c.is_some() as u8 as f64),
+        ("HAS_C", has_c_code(plan) as f64),
         ("WG", SG_WG as f64),
     ];
     let shader = if cols == 4 {
@@ -603,7 +619,8 @@ fn prepare_plan(
     let plan = if shared_b_fits(plan, 4) {
         let rows = plan.batch.iter().product::<usize>() * plan.m;
         if ctx.has_subgroups_of_8() && rows >= SG_MIN_ROWS {
-            if const_b {
+            // The uniform-B kernels add a bias row only.
+            if const_b && !c_column(plan) {
                 let ub = [inputs[0], c, r, outputs[0]];
                 let act = ([act, res], [act_alpha, act_beta]);
                 if let Some(p) = uniform_b(ctx, plan, act, ub, inputs[1])? {
@@ -621,7 +638,7 @@ fn prepare_plan(
             m: rows,
             a_bs: Vec::new(),
             b_bs: Vec::new(),
-            c: plan.c.as_ref().map(|_| (Vec::new(), [0, 1])),
+            c: plan.c.as_ref().map(|(_, s)| (Vec::new(), *s)),
             ..plan.clone()
         };
         &flattened

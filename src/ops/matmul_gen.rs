@@ -40,7 +40,7 @@ pub(crate) fn wgsl(cols: usize) -> String {
 
 alias act_t = vec4<f32>;
 #include \"common/epilogue.wgsl\"
-override HAS_C: u32 = 0u; // 1: add the bias row c[n]
+override HAS_C: u32 = 0u; // 1: add the bias row c[n]; 2: the bias column c[row] (one per row)
 override WG: u32 = 16u; // a multiple of 8
 
 #include \"SgParams\"
@@ -56,6 +56,7 @@ fn put(ok: bool, row: u32, col4: u32, acc: vec4<f32>) {{
     if (!ok || row >= p.rows) {{ return; }}
     var v = acc;
     if (HAS_C == 1u) {{ v += c[col4]; }}
+    if (HAS_C == 2u) {{ v += vec4<f32>(c[row / 4u][row % 4u]); }}
     let o = row * p.n4 + col4;
     y[o] = epilogue(v, o);
 }}
