@@ -2,6 +2,10 @@
 // One invocation per output element; MAX selects max (1) or average (0) at pipeline creation.
 
 override MAX: u32 = 0u;
+// The kernel extents (p.kernel's), fixed per pipeline so llvmpipe unrolls the window loops.
+override KZ: i32 = 1;
+override KY: i32 = 1;
+override KX: i32 = 1;
 
 #include "PoolParams"
 
@@ -24,11 +28,11 @@ override MAX: u32 = 0u;
     var found = false;
     var acc = 0.0;
     var cnt = 0;
-    for (var kz = 0; kz < p.kernel.x; kz = kz + 1) {
+    for (var kz = 0; kz < KZ; kz = kz + 1) {
         let z = oz * p.stride.x - p.pad_begin.x + kz * p.dilation.x;
-        for (var ky = 0; ky < p.kernel.y; ky = ky + 1) {
+        for (var ky = 0; ky < KY; ky = ky + 1) {
             let yy = oy * p.stride.y - p.pad_begin.y + ky * p.dilation.y;
-            for (var kx = 0; kx < p.kernel.z; kx = kx + 1) {
+            for (var kx = 0; kx < KX; kx = kx + 1) {
                 let xx = ox * p.stride.z - p.pad_begin.z + kx * p.dilation.z;
                 let inside = z >= 0 && z < sz.x && yy >= 0 && yy < sz.y && xx >= 0 && xx < sz.z;
                 if (inside) {

@@ -135,7 +135,13 @@ impl Op for Pool {
             dilation: v4(d.d),
         };
         let max = matches!(self.kind, PoolKind::Max) as u32;
-        let pipe = ctx.pipeline(&shader!("pool"), "main", &[("MAX", max as f64)])?;
+        let consts = [
+            ("MAX", max as f64),
+            ("KZ", d.k[0] as f64),
+            ("KY", d.k[1] as f64),
+            ("KX", d.k[2] as f64),
+        ];
+        let pipe = ctx.pipeline(&shader!("pool"), "main", &consts)?;
         let (x, y) = (inputs[0], outputs[0]);
         dispatch_grid(ctx, self.name(), &pipe, &[x, y], &p, n.div_ceil(WG)).map(Prepared::one)
     }
