@@ -24,9 +24,11 @@
 //!   on the GPU into [Cout/4][Cin][KH][KW][4]; KH, KW specialized.
 //! - on adapters with 8-lane subgroups, a dense conv the tiled kernel would take (a ResNet's 7x7
 //!   stride-2 stem, 1x1 convs on 7x7 maps, dilated convs) or a deep layer whose weights need
-//!   more than 4 uniform blocks over fewer than 256 output pixels -> **im2col**
-//!   (`conv_im2col.rs`): the patch matrix, one MatMul on the subgroup / uniform-B kernels, the
-//!   rows to NCHW with the epilogue; also an autotune candidate beside the k3 kernels.
+//!   more than 4 uniform blocks over fewer than 256 output pixels, or a pointwise conv of one
+//!   image with OH OW % 16 == 0 -> **im2col** (`conv_im2col.rs`): one MatMul on the subgroup /
+//!   uniform-B kernels, either W times the transposed patches (or x itself) with the epilogue
+//!   in the product, or the patch rows times the weights and the rows to NCHW; also an
+//!   autotune candidate beside the k3, k3s2 and 1x1 kernels.
 //! - **direct** (`conv2d_direct.wgsl`): one output per invocation, any parameters: the reference
 //!   the fast kernels are measured against, selectable through `Conv2d::kernel`.
 //!
@@ -209,8 +211,8 @@ pub enum ConvKernel {
     /// % 4 == 0), weights in the uniform block. Elsewhere `Grouped`.
     Dw,
     Grouped,
-    /// Dense convs as one product on adapters with 8-lane subgroups (`conv_im2col.rs`): the
-    /// patch matrix times the weights on the MatMul kernels, then the rows to NCHW.
+    /// Dense convs as one product on the MatMul kernels, on adapters with 8-lane subgroups
+    /// (`conv_im2col.rs`: W P for one image, else the patch rows and a pass to NCHW).
     Im2col,
 }
 

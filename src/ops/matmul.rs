@@ -354,7 +354,7 @@ crate::wgsl_struct! {
 
 const WG: u32 = 64;
 
-/// True when C is one bias per row of a single product (C [M, 1]: a conv computed as W X,
+/// True when C is one bias per row of a single product (C [M, 1]: a conv computed as W P,
 /// `conv_im2col.rs`, or a Gemm's column C): matmul_sg's HAS_C 2.
 fn c_column(plan: &Plan) -> bool {
     matches!(&plan.c, Some((bs, [1, 0])) if bs.iter().all(|&s| s == 0))
