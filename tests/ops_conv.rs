@@ -984,7 +984,7 @@ fn two_by_two_phase_convs_match_cpu_twin() {
 #[test]
 fn im2col_products_match_cpu_twin() {
     // ConvKernel::Im2col in its rows layout (patches, one MatMul, rows to NCHW with the
-    // epilogue: three dispatches) and its W P layout (one image, OH OW % 8 == 0, Cout >= 32:
+    // epilogue: three dispatches) and its W P layout (one image, OH OW % 4 == 0, Cout >= 32:
     // the transposed patches and one MatMul with a bias column and the epilogue, or the
     // MatMul alone on x for a pointwise conv). Rows: a ResNet stem of 16 channels (7x7 stride
     // 2, 147 taps padded to 148) and a deep 3x3 layer (256 -> 256 on a 7x7 map, 36 weight
@@ -1090,6 +1090,13 @@ fn im2col_products_match_cpu_twin() {
             conv(1, 1, [1; 4], true, relu, after),
             false,
             2,
+        ),
+        (
+            [1, 24, 14, 14],
+            [40, 24, 1, 1],
+            conv(1, 1, [0; 4], true, relu, None),
+            false,
+            1,
         ),
     ];
     for (x, w, op, auto, n) in cases {

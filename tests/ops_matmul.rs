@@ -131,10 +131,11 @@ fn matmul_fused_bias_and_epilogue() {
 #[test]
 fn matmul_with_a_shared_b_matches_cpu_twin() {
     // matmul_sg / matmul_sg4 (8-lane subgroups, 32 rows or more; 16 columns per lane group
-    // where N % 16 == 0, else 8; elsewhere the same shapes take matmul_v4, the rows flattened
-    // over the batch): a 2-D B for every row of a flattened A, rows not a multiple of the 64 a
-    // subgroup covers, several column blocks, bias rows, residuals; and shapes next to it that
-    // must not take it (batched B, broadcast A, a bias that is not a row, N % 8 != 0) - all
+    // where N % 16 == 0 or N >= 128, else 8; a ragged last column block where N % 16 or N % 8
+    // != 0; elsewhere the same shapes take matmul_v4, the rows flattened over the batch): a
+    // 2-D B for every row of a flattened A, rows not a multiple of the 64 a subgroup covers,
+    // several column blocks, ragged ones, bias rows, residuals; and shapes next to it that
+    // must not take it (batched B, broadcast A, a bias that is not a row, few rows) - all
     // against the twin.
     let ctx = ctx();
     let mut rng = Rng::new(38);
@@ -153,8 +154,14 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
     };
     // (op, input shapes, expected output shape)
     type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
-    let cases: [Case; 11] = [
+    let cases: [Case; 13] = [
         (&bias, &[&[3, 16, 16], &[16, 32], &[32]], &[3, 16, 32]),
+        (
+            &res,
+            &[&[100, 32], &[32, 196], &[196], &[100, 196]],
+            &[100, 196],
+        ),
+        (&bias, &[&[70, 16], &[16, 20], &[20]], &[70, 20]),
         (
             &res,
             &[&[100, 32], &[32, 48], &[48], &[100, 48]],
@@ -182,6 +189,8 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
         for (shapes, kernel) in [
             (&[&[100, 32][..], &[32, 48]][..], "MatMul sg4 "),
             (&[&[130, 12][..], &[12, 24]][..], "MatMul sg "),
+            (&[&[100, 32][..], &[32, 196]][..], "MatMul sg4 "),
+            (&[&[70, 16][..], &[16, 20]][..], "MatMul sg "),
         ] {
             let ins: Vec<_> = shapes
                 .iter()

@@ -1,6 +1,6 @@
 //! Dense 2-D convs as one product (`ConvKernel::Im2col`), on the MatMul op's kernels, in one of
 //! two layouts (`Layout`):
-//! - **W P** (one image, OH OW % 8 == 0, Cout >= 32): Y[Cout, OH OW] = W[Cout, Kp] P[Kp, OH OW]
+//! - **W P** (one image, OH OW % 4 == 0, Cout >= 32): Y[Cout, OH OW] = W[Cout, Kp] P[Kp, OH OW]
 //!   with P the patches transposed (`im2col.wgsl` `main_t`), or x itself for a pointwise conv
 //!   (1x1, stride 1, unpadded, Cin % 4 == 0: no copy at all); the bias is one per row of the
 //!   product (matmul_sg's bias column) and the conv epilogue is the product's, so Y is the
@@ -95,7 +95,7 @@ impl Conv2d {
     }
 
     fn layout(&self, x: &[usize], s: &Sizes) -> Layout {
-        if x[0] == 1 && s.m % 8 == 0 && s.cout >= MIN_ROWS {
+        if x[0] == 1 && s.m % 4 == 0 && s.cout >= MIN_ROWS {
             let pointwise =
                 s.k == x[1] && self.stride == [1, 1] && self.pads == [0; 4] && x[1] % 4 == 0;
             Layout::Wp { pointwise }

@@ -424,8 +424,14 @@ fn shared_b(
     let rows = plan.batch.iter().product::<usize>() * plan.m;
     // 4 vec4 columns per lane where N allows: each A vec4 feeds 16 columns, not 8 (25 - 30 %
     // faster on every product of bench_kernels' token cases).
-    let cols = if plan.n % 16 == 0 { 4 } else { 2 };
-    let nb = plan.n / (4 * cols);
+    // A ragged last block (N % 16 or N % 8 != 0) computes columns it does not store: sg4 where
+    // that wastes little.
+    let cols = if plan.n % 16 == 0 || plan.n >= 128 {
+        4
+    } else {
+        2
+    };
+    let nb = plan.n.div_ceil(4 * cols);
     // One subgroup (8 lanes of matmul_gen::ROWS rows) per row block and column block.
     let total = (rows.div_ceil(8 * matmul_gen::ROWS) * nb * 8) as u32;
     let p = SgParams {
@@ -627,9 +633,7 @@ fn prepare_plan(
                     return Ok(p);
                 }
             }
-            if plan.n % 8 == 0 {
-                return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
-            }
+            return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
         }
         // One B for every row of a contiguous A: the rows as one matrix, so a few rows split
         // over batches (a small map's tokens) still fill the vec4 kernel's blocks.
