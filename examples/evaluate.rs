@@ -1,7 +1,7 @@
 //! Network vs IPM baseline on one labelled split: a per-class IoU table for both.
 //!
 //!   cargo run --release --example evaluate -- --data DIR --model FILE [--json]
-//!   cargo run --release --example evaluate -- --data DIR --model FILE --rgb [--segmenter FILE] [--class-map FILE] [--json]
+//!   cargo run --release --example evaluate -- --data DIR --model FILE --rgb [--segmenter FILE] [--class-map FILE] [--camera-input KIND] [--json]
 //!
 //! DIR holds front/, rear/, left/, right/, bev+occlusion/ (one split of make_dataset). One
 //! confusion matrix per model summed over the split, IoU_c = TP / (TP + FP + FN), scored on
@@ -11,7 +11,9 @@
 //! --rgb: the cameras are the split's photos (`<camera>-rgb/`, as make_dataset --rgb writes
 //! them), segmented first as `run_bev --rgb` does; the report is the same, and the JSON adds
 //! `"segmenter": {"miou": .., "iou": {..}, "pixel_accuracy": ..}`, the segmenter's pixel scores
-//! against the split's class images (`<camera>/`).
+//! against the split's class images (`<camera>/`), and `"camera_input"`: what the segmenter
+//! handed the network (the model's metadata `<model>.json` key "camera_input" decides:
+//! "probabilities" = its softmax, else the one-hot of its argmax; --camera-input overrides).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -19,7 +21,7 @@ use std::process::ExitCode;
 use bevrt::bev::Rig;
 use bevrt::pipeline::run::RgbOptions;
 use bevrt::pipeline::segmenter::{default_class_map, default_segmenter};
-use bevrt::pipeline::{choose_model, evaluate, EvalOptions};
+use bevrt::pipeline::{choose_model, evaluate, CameraInput, EvalOptions};
 use clap::Parser;
 
 #[derive(Parser, Debug)]
@@ -48,12 +50,21 @@ struct Args {
     /// Segmenter class -> input class CSV of an --rgb evaluation.
     #[arg(long, value_name = "FILE", default_value_os_t = default_class_map(), requires = "rgb")]
     class_map: PathBuf,
+    /// What the segmenter hands the BEV network: one_hot (its argmax) or probabilities (its
+    /// softmax) [default: the model's metadata file <model>.json, key "camera_input"; one_hot
+    /// without one].
+    #[arg(long, value_name = "KIND", value_parser = parse_camera_input, requires = "rgb")]
+    camera_input: Option<CameraInput>,
     /// Print the result as one JSON object on the last stdout line.
     #[arg(long)]
     json: bool,
     /// No progress bar and no warnings.
     #[arg(long, short)]
     quiet: bool,
+}
+
+fn parse_camera_input(s: &str) -> Result<CameraInput, String> {
+    CameraInput::parse(s).ok_or_else(|| format!("expected one_hot or probabilities, got `{s}`"))
 }
 
 fn main() -> ExitCode {
@@ -67,6 +78,7 @@ fn main() -> ExitCode {
     opts.rgb = a.rgb.then(|| RgbOptions {
         segmenter: a.segmenter.clone(),
         class_map: a.class_map.clone(),
+        camera_input: a.camera_input,
     });
     match evaluate(&opts) {
         Ok(r) => {

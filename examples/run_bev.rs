@@ -16,7 +16,9 @@ use bevrt::bev::geometry::parse_size;
 use bevrt::bev::Rig;
 use bevrt::pipeline::run::RgbOptions;
 use bevrt::pipeline::segmenter::{default_class_map, default_segmenter};
-use bevrt::pipeline::{choose_model, default_input, run, Log, OutputOptions, RunOptions, Shard};
+use bevrt::pipeline::{
+    choose_model, default_input, run, CameraInput, Log, OutputOptions, RunOptions, Shard,
+};
 use clap::Parser;
 
 #[derive(Parser, Debug)]
@@ -80,6 +82,11 @@ struct Args {
     /// (segmenter_index,segmenter_class,input_index,input_class).
     #[arg(long, value_name = "FILE", default_value_os_t = default_class_map(), requires = "rgb")]
     class_map: PathBuf,
+    /// What the segmenter hands the BEV network: one_hot (its argmax) or probabilities (its
+    /// softmax) [default: the model's metadata file <model>.json, key "camera_input"; one_hot
+    /// without one].
+    #[arg(long, value_name = "KIND", value_parser = parse_camera_input, requires = "rgb")]
+    camera_input: Option<CameraInput>,
     /// Process only shard K of N: the frames whose stem's FNV-1a 64 hash is K modulo N
     /// (docs/scale_out.md). Writes per-frame records to OUT/frames/.
     #[arg(long, value_name = "K/N")]
@@ -101,6 +108,10 @@ struct Args {
     /// (exit status 2) instead of snapped to the nearest palette colour.
     #[arg(long, conflicts_with = "palette_tolerance")]
     strict_palette: bool,
+}
+
+fn parse_camera_input(s: &str) -> Result<CameraInput, String> {
+    CameraInput::parse(s).ok_or_else(|| format!("expected one_hot or probabilities, got `{s}`"))
 }
 
 fn main() -> ExitCode {
@@ -138,6 +149,7 @@ fn main() -> ExitCode {
         rgb: args.rgb.then(|| RgbOptions {
             segmenter: args.segmenter.clone(),
             class_map: args.class_map.clone(),
+            camera_input: args.camera_input,
         }),
         score_segmenter: false,
         shard,

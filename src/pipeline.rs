@@ -26,7 +26,7 @@ mod validate;
 mod workers;
 
 pub use evaluate::{evaluate, EvalOptions, EvalReport};
-pub use network::BevNetwork;
+pub use network::{BevNetwork, CameraInput};
 pub use outdir::OutputDir;
 pub use report::{FrameError, FrameErrorKind, PaletteSummary, Stage};
 pub use run::{

@@ -100,6 +100,7 @@ fn bad_class_map_and_bad_segmenter_are_named_errors() {
     let mut o = RunOptions::new(&set);
     o.threads = 1;
     o.rgb = Some(RgbOptions {
+        camera_input: None,
         segmenter: default_segmenter(),
         class_map: bad.clone(),
     });
@@ -139,6 +140,7 @@ fn bad_class_map_and_bad_segmenter_are_named_errors() {
     // A model with another interface (the BEV network: five inputs) names the model and inputs.
     let bev = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/bev_unetxst.onnx");
     o.rgb = Some(RgbOptions {
+        camera_input: None,
         segmenter: bev,
         class_map: default_class_map(),
     });

@@ -100,6 +100,9 @@ def write_all(model, out, homs, hsrc, cfg, step, val):
         "inputs": {c: [1, 10, model.in_h, model.in_w] for c in CAMERAS} | {"homographies": [4, 3, 3]},
         "outputs": {"logits": [1, 10, cfg["h"], cfg["w"]]},
         "input_classes": INPUT_CLASSES,
+        # What the camera inputs hold: "one_hot" class images, or "probabilities" (the
+        # segmenter's softmax, train.py --soft); the runtime picks its hand-off from this.
+        "camera_input": cfg.get("camera_input", "one_hot"),
         "output_classes": BEV_CLASSES,
         "homographies": os.path.basename(hpath),
         "config": cfg,

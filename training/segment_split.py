@@ -2,11 +2,15 @@
 BEV network can be trained on what `run_bev --rgb` feeds it (issue 20).
 
     /work/venv/bin/python training/segment_split.py --split DATA/train --out DATA/train_seg_128x256.npz \
-        [--segmenter weights/segformer_tiny.onnx] [--size 128x256]
+        [--segmenter weights/segformer_tiny.onnx] [--size 128x256] [--probs uint8|float16]
 
 Writes OUT (npz): `cams` uint8 [N, 4, h, w], the segmenter's input classes for every frame of
 SPLIT/<camera>-rgb/ (cameras front, rear, left, right) at the BEV network's camera size, and
-`names`; training/train.py --train-seg / --val-seg pairs them with the split's exact labels. The
+`names`; training/train.py --train-seg / --val-seg pairs them with the split's exact labels.
+With --probs also `probs` [N, 4, C, h, w]: the softmax over the segmenter's logits at the same
+camera pixels (what `run_bev --rgb` hands a network whose weights json says
+"input": "probabilities"), uint8 = round(255 p) (2,643 frames: 3.5 GB) or float16 (exact to
+~5e-4, for val splits, where the Python score is checked against the runtime's). The
 processing is the runtime's (src/pipeline/segmenter.rs): RGB resized to the segmenter input with
 PIL's antialiased bilinear in float (no 8-bit rounding, as the runtime), ImageNet mean/std, logits
 resized back to the photo's size bilinearly with half-pixel centres (= torch interpolate
@@ -58,6 +62,8 @@ def main():
     ap.add_argument("--out", required=True, help="output .npz (cams [N,4,h,w] uint8, names)")
     ap.add_argument("--segmenter", default=os.path.join(HERE, "..", "weights", "segformer_tiny.onnx"))
     ap.add_argument("--size", default="128x256", help="BEV network camera size HxW")
+    ap.add_argument("--probs", choices=("uint8", "float16"), help="also write `probs`, the segmenter's class "
+                    "probabilities at the camera pixels (uint8: round(255 p))")
     a = ap.parse_args()
     import onnxruntime as ort
 
@@ -75,6 +81,8 @@ def main():
         if missing:
             raise FileNotFoundError(f"{a.split}/{c}-rgb/: no photo for {len(missing)} frames, e.g. {missing[0]}")
     cams = np.empty((len(names), len(CAMERAS), oh, ow), np.uint8)
+    n_cls = sess.get_outputs()[0].shape[1]
+    probs = np.empty((len(names), len(CAMERAS), n_cls, oh, ow), a.probs) if a.probs else None
     taps = {}
     t0 = time.time()
     for i, n in enumerate(names):
@@ -91,10 +99,15 @@ def main():
             v = logits[:, r0] * (1 - wr)[None, :, None] + logits[:, r1] * wr[None, :, None]
             v = v[:, :, c0] * (1 - wc)[None, None, :] + v[:, :, c1] * wc[None, None, :]
             cams[i, k] = v.argmax(0)
+            if probs is not None:
+                e = np.exp(v - v.max(0, keepdims=True))
+                p = e / e.sum(0, keepdims=True)
+                probs[i, k] = np.rint(p * 255) if a.probs == "uint8" else p
         if (i + 1) % 50 == 0:
             print(f"{time.strftime('%H:%M:%S')} {i + 1}/{len(names)} frames ({time.time() - t0:.0f} s)", flush=True)
     tmp = a.out + ".tmp.npz"
-    np.savez(tmp, cams=cams, names=np.array(names))
+    extra = {"probs": probs} if probs is not None else {}
+    np.savez(tmp, cams=cams, names=np.array(names), **extra)
     os.replace(tmp, a.out)
     print(f"wrote {a.out}: {len(names)} frames, {time.time() - t0:.0f} s")
 

@@ -10,7 +10,17 @@ runs/NAME/best.pt is written and exported to runs/NAME/export/bev_unetxst.onnx (
 model changes only when someone copies a better export there (a run in progress must not replace
 what the tests and fixtures were made with). The learning rate follows a cosine from --lr to --lr-min over the training-time budget
 (--budget-min; the elapsed training time is kept in the checkpoint, so --resume continues the
-schedule), or over --steps when that comes first.
+schedule), or over --steps when that comes first. Training time is the CPU time of the training
+thread spent in training steps (time.thread_time; not the val passes): a process that is stopped
+(SIGSTOP) or waits for a busy core keeps its schedule, where wall time would spend the budget
+while it stands still. With --threads 1 it is all the step's compute; with more threads the
+main thread's share (which, spinning at the barriers, is close to the step's wall time on free
+cores).
+
+--soft trains on the segmenter's class probabilities (segment_split.py --probs; the npz's
+`probs`) instead of the one-hot of its argmax, and marks the export's metadata
+"camera_input": "probabilities", which makes `run_bev --rgb` / `evaluate --rgb` hand the network
+the softmax too (src/pipeline/network.rs CameraInput).
 """
 
 import argparse
@@ -28,6 +38,15 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 from data import BEV_CLASSES, class_weights, load_split, one_hot  # noqa: E402
+
+
+def to_input(cams):
+    """A batch of cameras -> the network's float input [B, 4, C, h, w]: class indices [B, 4, h, w]
+    one-hot, or segment_split.py probabilities [B, 4, C, h, w] (uint8 = round(255 p), or float)."""
+    t = torch.from_numpy(np.ascontiguousarray(cams))
+    if t.dim() == 4:
+        return one_hot(t)
+    return t.float() / 255.0 if t.dtype == torch.uint8 else t.float()
 from evaluate import iou_table  # noqa: E402
 from geometry import load_homographies  # noqa: E402
 from model import build, count_params, flops_per_frame, grow_state  # noqa: E402
@@ -56,7 +75,7 @@ def confusion(model, cams, label, homs, batch=16):
     model.eval()
     with torch.no_grad():
         for i in range(0, len(cams), batch):
-            x = one_hot(torch.from_numpy(cams[i : i + batch]))
+            x = to_input(cams[i : i + batch])
             pred = model.forward_batch(x, homs).argmax(1)
             y = torch.from_numpy(label[i : i + batch]).long()
             cm += torch.bincount((y * n + pred).reshape(-1), minlength=n * n)
@@ -82,7 +101,8 @@ def main():
     ap.add_argument("--warmup", type=int, default=100)
     ap.add_argument("--wd", type=float, default=1e-6)
     ap.add_argument("--steps", type=int, default=100000)
-    ap.add_argument("--budget-min", type=float, default=95.0, help="training-time budget for the schedule")
+    ap.add_argument("--budget-min", type=float, default=95.0, help="training-time budget for the schedule, in CPU "
+                    "minutes of the training thread's steps (a stopped process keeps its schedule; see the doc above)")
     ap.add_argument("--ckpt-every", type=int, default=100)
     ap.add_argument("--eval-every", type=int, default=250)
     # 1 by default: on the shared 2-core box two threads were 2-4x slower per step than one
@@ -97,6 +117,9 @@ def main():
                     "of the exact and the segmented val mIoU (see --select)")
     ap.add_argument("--seg-only", action="store_true", help="train on the --train-seg cameras only, not beside the "
                     "exact class images (a network for the photo path alone, weights/bev_unetxst_rgb.onnx)")
+    ap.add_argument("--soft", action="store_true", help="train and score on the segmenter's class probabilities "
+                    "(the `probs` of the --train-seg / --val-seg npz, segment_split.py --probs) instead of the one-hot "
+                    "of its argmax; needs --seg-only; the export's metadata says \"camera_input\": \"probabilities\"")
     ap.add_argument("--select", choices=("mean", "exact", "seg"), default="mean",
                     help="which val mIoU picks the best checkpoint: the mean of exact and segmented (default), "
                     "the exact one, or the segmented one (needs --val-seg)")
@@ -110,6 +133,8 @@ def main():
         ap.error("--seg-only needs --train-seg")
     if a.select == "seg" and not a.val_seg:
         ap.error("--select seg needs --val-seg")
+    if a.soft and not a.seg_only:
+        ap.error("--soft needs --seg-only (probabilities and class images do not share one training array)")
 
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
@@ -144,8 +169,17 @@ def main():
         if list(z["names"]) != names or z["cams"].shape[1:] != cams.shape[1:]:
             raise ValueError(f"{seg_path}: frames {len(z['names'])} {z['cams'].shape[1:]} do not match "
                              f"{a.data}/{name} ({len(names)} {cams.shape[1:]})")
-        return z["cams"]
+        if not soft:
+            return z["cams"]
+        if "probs" not in z.files:
+            raise ValueError(f"{seg_path}: no `probs` (--soft needs segment_split.py --probs)")
+        p = z["probs"]
+        if p.shape[:2] != z["cams"].shape[:2] or p.shape[2] != 10 or p.shape[3:] != cams.shape[2:]:
+            raise ValueError(f"{seg_path}: probs {p.shape}, expected [N, 4, 10, {cams.shape[2]}, {cams.shape[3]}]")
+        return p
 
+    # The input kind is the run's own on --resume (the checkpoint's config).
+    soft = (ck["config"].get("camera_input") if ck else ("probabilities" if a.soft else "one_hot")) == "probabilities"
     t0 = time.time()
     if a.seg_only:
         # Only the labels and the frame order are needed from the split; the cameras are the
@@ -179,7 +213,8 @@ def main():
                "warmup": a.warmup, "budget_min": a.budget_min, "seed": a.seed, "data": os.path.abspath(a.data)}
         # Recorded in the exported metadata: what the network was trained on and selected by.
         cfg.update({"train_seg": a.train_seg and os.path.abspath(a.train_seg), "seg_only": a.seg_only,
-                    "val_seg": a.val_seg and os.path.abspath(a.val_seg), "select": a.select})
+                    "val_seg": a.val_seg and os.path.abspath(a.val_seg), "select": a.select,
+                    "camera_input": "probabilities" if soft else "one_hot", "budget_clock": "thread_cpu"})
         homs_np, hsrc = load_homographies(os.path.join(REPO, "rigs", "cam2bev_1_FRLR"), h, w, repo=REPO,
                                           json_path=a.homographies)
         if init:
@@ -256,13 +291,14 @@ def main():
     n = len(tr_cams)
     order, pos = rng.permutation(n), 0
     run_loss, t_log = 0.0, time.time()
+    t_start = time.time()
     while step < a.steps and elapsed < budget_s:
-        ts = time.time()
+        ts = time.thread_time()
         if pos + cfg["batch"] > n:
             order, pos = rng.permutation(n), 0
         idx = np.sort(order[pos : pos + cfg["batch"]])
         pos += cfg["batch"]
-        x = one_hot(torch.from_numpy(tr_cams[idx]))
+        x = to_input(tr_cams[idx])
         y = torch.from_numpy(tr_lab[idx]).long()
         for g in opt.param_groups:
             g["lr"] = lr_at(step, elapsed)
@@ -271,11 +307,12 @@ def main():
         loss.backward()
         opt.step()
         step += 1
-        elapsed += time.time() - ts
+        elapsed += time.thread_time() - ts
         run_loss += loss.item()
         if step % 20 == 0:
             log(fh, event="train", step=step, loss=round(run_loss / 20, 4), lr=round(opt.param_groups[0]["lr"], 7),
-                s_per_step=round((time.time() - t_log) / 20, 3), elapsed_min=round(elapsed / 60, 1))
+                s_per_step=round((time.time() - t_log) / 20, 3), elapsed_min=round(elapsed / 60, 1),
+                wall_min=round((time.time() - t_start) / 60, 1))
             run_loss, t_log = 0.0, time.time()
         if step % a.ckpt_every == 0:
             checkpoint(ckpt_path)

@@ -1,10 +1,14 @@
 //! The decode stage of the worker pipeline: one frame's images (PNG or JPEG) -> palette classes (`--rgb`:
 //! segmented from the RGB frame) -> crop + resize to the network grid -> one-hot planes at the
-//! network's input size, the IPM baseline and the label, into a recycled [`Slot`].
+//! network's input size, the IPM baseline and the label, into a recycled [`Slot`]. With a
+//! segmenter and a network that takes probabilities ([`CameraInput::Probabilities`]) the
+//! network's planes are the segmenter's softmax at the input grid's pixels instead of the
+//! one-hot; the class images (panel, IPM baseline, segmenter score) are the argmax either way.
 
 use std::collections::HashMap;
 use std::path::Path;
 
+use super::network::CameraInput;
 use super::segmenter::SegScratch;
 use super::validate::Setup;
 use super::workers::Slot;
@@ -182,6 +186,27 @@ fn read_cameras(
         if let Some(seg) = &setup.segmenter {
             seg.segment(&img, &mut scratch.seg, &mut scratch.native[k])
                 .map_err(|e| Error::data(path, format!("segmenter: {e}")))?;
+            if soft_input(setup) {
+                // Now, while the scratch still holds this frame's logits.
+                if let Some(n) = setup.net_cameras.iter().position(|&i| i == k) {
+                    let (c, in_plane) = (setup.in_classes, setup.input_size.0 * setup.input_size.1);
+                    slot.one_hot
+                        .resize(setup.net_cameras.len() * c * in_plane, 0.0);
+                    let cr = resizer(
+                        &mut scratch.resizers,
+                        (img.height, img.width),
+                        setup.input_size,
+                    )?;
+                    seg.probabilities_into(
+                        &mut scratch.seg,
+                        &cr.src_rows,
+                        &cr.src_cols,
+                        c,
+                        &mut slot.one_hot[n * c * in_plane..(n + 1) * c * in_plane],
+                    )
+                    .map_err(|e| Error::data(path, format!("segmenter: {e}")))?;
+                }
+            }
             if let Some(dirs) = &setup.segmenter_truth {
                 score_segmenter(setup, &dirs[k], path, &img, slot, scratch, k)?;
             }
@@ -256,10 +281,14 @@ fn camera_planes(
     let (ih, iw) = setup.input_size;
     let in_plane = ih * iw;
     let c = setup.in_classes;
+    // Probabilities: the planes were written by `read_cameras`.
+    let soft = soft_input(setup);
     slot.cams.resize_with(setup.net_cameras.len(), Vec::new);
-    slot.one_hot
-        .resize(setup.net_cameras.len() * c * in_plane, 0.0);
-    slot.one_hot.fill(0.0);
+    if !soft {
+        slot.one_hot
+            .resize(setup.net_cameras.len() * c * in_plane, 0.0);
+        slot.one_hot.fill(0.0);
+    }
     for (n, &k) in setup.net_cameras.iter().enumerate() {
         let (sh, sw) = sizes[k];
         let cr = resizer(&mut scratch.resizers, (sh, sw), (h, w))?;
@@ -267,6 +296,9 @@ fn camera_planes(
         if setup.segmenter.is_some() {
             slot.rgb_cams.resize_with(setup.net_cameras.len(), Vec::new);
             cr.apply_interleaved(&scratch.rgb[k], 3, &mut slot.rgb_cams[n])?;
+        }
+        if soft {
+            continue;
         }
         let classes: &[u8] = if setup.input_size == setup.size {
             &slot.cams[n]
@@ -279,6 +311,11 @@ fn camera_planes(
         one_hot_into(classes, c, &mut slot.one_hot[base..base + c * in_plane]);
     }
     Ok(())
+}
+
+/// Whether the network's camera planes are the segmenter's probabilities (else one-hot).
+fn soft_input(setup: &Setup) -> bool {
+    setup.segmenter.is_some() && setup.camera_input == CameraInput::Probabilities
 }
 
 /// How the input palette is named in a frame's warning, and what becomes of unknown colours.

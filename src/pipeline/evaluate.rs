@@ -14,6 +14,7 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
+use super::network::CameraInput;
 use super::report::FrameError;
 use super::run::{rgb_camera_folders, run, Log, RgbOptions, RunOptions, RunReport};
 use super::scores::{json_f64, json_str, Scores};
@@ -87,13 +88,20 @@ impl EvalReport {
         ))
     }
 
+    /// `--rgb`: what the segmenter handed the network (one-hot of its argmax or its class
+    /// probabilities).
+    pub fn camera_input(&self) -> Option<CameraInput> {
+        self.run.segmenter.as_ref().and_then(|r| r.camera_input)
+    }
+
     /// The segmenter's matrix (`--rgb`).
     pub fn segmenter(&self) -> Option<&ConfusionMatrix> {
         self.scores.segmenter.as_ref()
     }
 
     /// `{"frames": N, "network": {"miou": .., "iou": {..}}, "ipm": {..}, "ms_per_frame": ..}`,
-    /// IoU in percent; `--rgb` adds `"segmenter": {"miou": .., "iou": {..}, "pixel_accuracy": ..}`.
+    /// IoU in percent; `--rgb` adds `"segmenter": {"miou": .., "iou": {..}, "pixel_accuracy": ..}`
+    /// and `"camera_input": "one_hot" | "probabilities"` (the hand-off used).
     pub fn json(&self) -> String {
         let net = self
             .scores
@@ -105,8 +113,12 @@ impl EvalReport {
             .segmenter_json()
             .map(|s| format!(", \"segmenter\": {s}"))
             .unwrap_or_default();
+        let hand_off = self
+            .camera_input()
+            .map(|c| format!(", \"camera_input\": {}", json_str(c.name())))
+            .unwrap_or_default();
         format!(
-            "{{\"frames\": {}, \"network\": {}, \"ipm\": {}, \"ms_per_frame\": {}{seg}}}",
+            "{{\"frames\": {}, \"network\": {}, \"ipm\": {}, \"ms_per_frame\": {}{seg}{hand_off}}}",
             self.scores.frames,
             net,
             self.scores.matrix_json(&self.scores.ipm),

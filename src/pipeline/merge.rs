@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
+use super::network::CameraInput;
 use super::outdir::{self, OutputDir};
 use super::records::parse_matrix;
 use super::report::{FrameError, FrameErrorKind, PaletteSummary, RunReport, Stage};
@@ -284,6 +285,11 @@ pub fn merge(opts: &MergeOptions) -> Result<MergeReport> {
         Some(RgbOptions {
             segmenter: PathBuf::from(s.get("model")?.as_str()?),
             class_map: PathBuf::from(s.get("class_map")?.as_str()?),
+            // Absent in summaries written before the key existed (they handed one-hot).
+            camera_input: s
+                .get("camera_input")
+                .and_then(Value::as_str)
+                .and_then(CameraInput::parse),
         })
     });
     let report = RunReport {

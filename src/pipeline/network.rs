@@ -16,6 +16,78 @@ use crate::{Error, Result};
 pub const HOMOGRAPHIES: &str = "homographies";
 pub const LOGITS: &str = "logits";
 
+/// What a BEV network's camera inputs hold, and so what `--rgb` hands it from the segmenter:
+/// the one-hot of the segmenter's argmax (class images; every network before session 10), or
+/// the segmenter's class probabilities (softmax over its logits at the same camera pixels,
+/// summed through the class map), which keep the car / truck / bus doubt the argmax drops.
+/// Class images are certain, so without `--rgb` the input is their one-hot either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CameraInput {
+    OneHot,
+    Probabilities,
+}
+
+impl CameraInput {
+    /// The key of a weights metadata file (`<model>.json` beside the ONNX file, written by
+    /// training/export.py) that names the input kind.
+    pub const KEY: &'static str = "camera_input";
+
+    /// The metadata value (and `--camera-input` argument): `one_hot` or `probabilities`.
+    pub fn name(self) -> &'static str {
+        match self {
+            CameraInput::OneHot => "one_hot",
+            CameraInput::Probabilities => "probabilities",
+        }
+    }
+
+    /// `one_hot` (or `one-hot`) or `probabilities`.
+    pub fn parse(s: &str) -> Option<CameraInput> {
+        match s {
+            "one_hot" | "one-hot" => Some(CameraInput::OneHot),
+            "probabilities" => Some(CameraInput::Probabilities),
+            _ => None,
+        }
+    }
+
+    /// The metadata file of `model`: the same path with the extension `.json`.
+    pub fn metadata_path(model: &Path) -> PathBuf {
+        model.with_extension("json")
+    }
+
+    /// The input kind `model`'s metadata file names: one-hot when there is no such file or it
+    /// has no [`KEY`](Self::KEY) (the files written before the key existed). A file that is
+    /// not a JSON object, or a value other than the two kinds, is an error naming file and key.
+    pub fn of_model(model: &Path) -> Result<CameraInput> {
+        let file = Self::metadata_path(model);
+        let text = match std::fs::read_to_string(&file) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(CameraInput::OneHot),
+            Err(e) => return Err(Error::io(&file, e)),
+        };
+        let bad = |msg: String| Error::Config {
+            file: file.clone(),
+            key: Self::KEY.into(),
+            msg,
+        };
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            bad(format!(
+                "the model's metadata file is not JSON ({e}); fix it, or pass --camera-input"
+            ))
+        })?;
+        let Some(obj) = v.as_object() else {
+            return Err(bad("the model's metadata file is not a JSON object".into()));
+        };
+        match obj.get(Self::KEY) {
+            None => Ok(CameraInput::OneHot),
+            Some(val) => val.as_str().and_then(Self::parse).ok_or_else(|| {
+                bad(format!(
+                    "expected \"one_hot\" or \"probabilities\", got {val}"
+                ))
+            }),
+        }
+    }
+}
+
 pub struct BevNetwork {
     pub file: PathBuf,
     /// Network (output) grid (h, w): the BEV map and its homographies.

@@ -291,9 +291,10 @@ impl RunReport {
             self.summary_json(),
             self.model.as_ref().map(|m| json_str(&m.display().to_string())).unwrap_or("null".into()),
             self.segmenter.as_ref().map(|r| format!(
-                "{{\"model\": {}, \"class_map\": {}}}",
+                "{{\"model\": {}, \"class_map\": {}{}}}",
                 json_str(&r.segmenter.display().to_string()),
-                json_str(&r.class_map.display().to_string())
+                json_str(&r.class_map.display().to_string()),
+                r.camera_input.map(|c| format!(", \"camera_input\": {}", json_str(c.name()))).unwrap_or_default()
             )).unwrap_or("null".into()),
             json_f64(self.load_seconds),
             names.join(", "),

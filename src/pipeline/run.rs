@@ -14,7 +14,7 @@
 use std::path::{Path, PathBuf};
 
 use super::encode::Outputs;
-use super::network::BevNetwork;
+use super::network::{BevNetwork, CameraInput};
 use super::outdir::{OutputDir, Prepare};
 use super::panel::{Panel, PanelLayout};
 use super::records::{png_complete, FrameRecord, RECORDS_DIR};
@@ -121,11 +121,15 @@ pub fn auto_in_flight(frames: usize) -> usize {
 /// The set size from which a run keeps two frames in flight by default.
 pub const IN_FLIGHT_MIN_FRAMES: usize = 16;
 
-/// The RGB front end: which segmenter and class map (see [`super::segmenter`]).
+/// The RGB front end: which segmenter and class map (see [`super::segmenter`]), and what it
+/// hands the network.
 #[derive(Debug, Clone)]
 pub struct RgbOptions {
     pub segmenter: PathBuf,
     pub class_map: PathBuf,
+    /// The hand-off to the BEV network (`--camera-input`); None: what the model's metadata
+    /// file says ([`CameraInput::of_model`]). In a [`RunReport`], the one the run used.
+    pub camera_input: Option<CameraInput>,
 }
 
 impl Default for RgbOptions {
@@ -134,6 +138,7 @@ impl Default for RgbOptions {
         RgbOptions {
             segmenter: super::segmenter::default_segmenter(),
             class_map: super::segmenter::default_class_map(),
+            camera_input: None,
         }
     }
 }
@@ -284,7 +289,11 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         size: setup.size,
         input_size: setup.input_size,
         model: opts.model.clone(),
-        segmenter: opts.rgb.clone(),
+        // The hand-off the run used, whether chosen or read from the model's metadata.
+        segmenter: opts.rgb.clone().map(|r| RgbOptions {
+            camera_input: Some(setup.camera_input),
+            ..r
+        }),
         out: out.as_ref().map(|o| o.dir.root.clone()),
         shard: opts.shard,
         resumed,

@@ -225,6 +225,10 @@ pub struct SegScratch {
     best: Vec<f32>,
     /// Raw argmax (segmenter classes) before the class map, native size.
     pub raw: Vec<u8>,
+    /// `taps` entry of the last segmented frame (for [`Segmenter::probabilities_into`]).
+    last: Option<usize>,
+    /// One pixel's class scores (C).
+    pixel: Vec<f32>,
 }
 
 impl Default for SegScratch {
@@ -240,6 +244,8 @@ impl Default for SegScratch {
             taps: Vec::new(),
             best: Vec::new(),
             raw: Vec::new(),
+            last: None,
+            pixel: Vec::new(),
         }
     }
 }
@@ -378,6 +384,7 @@ impl Segmenter {
                 s.taps.len() - 1
             }
         };
+        s.last = None;
         let [tx, ty, ux, uy] = &s.taps[k].1;
         // Pre-processing: horizontal pass on the 8-bit rows, then vertical + normalisation.
         s.rows.clear();
@@ -481,6 +488,87 @@ impl Segmenter {
             }
             for (o, &r) in out[y * iw..(y + 1) * iw].iter_mut().zip(raw.iter()) {
                 *o = self.class_map.map[r as usize];
+            }
+        }
+        s.last = Some(k);
+        Ok(())
+    }
+
+    /// After [`segment`](Self::segment) of a frame: the class probabilities at its pixels
+    /// `rows` x `cols` (frame coordinates; e.g. a `CropResize`'s source rows and columns) into
+    /// `out`, `in_classes` planes of `rows.len()` x `cols.len()`: the softmax over the logits
+    /// `segment` resized to that pixel (so its argmax is the class `segment` gave it), summed
+    /// per input class through the class map. This is what a BEV network trained on
+    /// probabilities takes instead of the argmax's one-hot (`CameraInput::Probabilities`).
+    /// Only the asked pixels are computed: the vertical blend of `segment`'s width-resized
+    /// logits at those rows and columns.
+    pub fn probabilities_into(
+        &self,
+        s: &mut SegScratch,
+        rows: &[usize],
+        cols: &[usize],
+        in_classes: usize,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let Some(k) = s.last else {
+            return Err(Error::invalid(
+                "segmenter",
+                "probabilities_into needs a frame segmented first",
+            ));
+        };
+        let ((ih, iw), [_, _, _, uy]) = (&s.taps[k].0, &s.taps[k].1);
+        let (ih, iw) = (*ih, *iw);
+        let (c, lh) = (self.classes, self.logits_size.0);
+        let plane = rows.len() * cols.len();
+        if out.len() != in_classes * plane {
+            return Err(Error::shape(
+                "segmenter",
+                "probabilities",
+                format!("{in_classes} x {} x {} values", rows.len(), cols.len()),
+                format!("{}", out.len()),
+            ));
+        }
+        if rows.iter().any(|&r| r >= ih) || cols.iter().any(|&x| x >= iw) {
+            return Err(Error::invalid(
+                "segmenter",
+                format!("probabilities asked outside the {iw}x{ih} (WxH) frame"),
+            ));
+        }
+        if let Some(&m) = self
+            .class_map
+            .map
+            .iter()
+            .find(|&&m| m as usize >= in_classes)
+        {
+            return Err(Error::invalid(
+                "segmenter",
+                format!("class map names input class {m}; the network takes {in_classes}"),
+            ));
+        }
+        out.fill(0.0);
+        s.pixel.resize(c, 0.0);
+        for (i, &y) in rows.iter().enumerate() {
+            let (r0, ws) = uy.of(y);
+            for (j, &x) in cols.iter().enumerate() {
+                let mut top = f32::NEG_INFINITY;
+                for (cls, v) in s.pixel.iter_mut().enumerate() {
+                    *v = ws
+                        .iter()
+                        .enumerate()
+                        .map(|(t, &wt)| wt * s.rows[(cls * lh + r0 + t) * iw + x])
+                        .sum();
+                    top = top.max(*v);
+                }
+                // Max-subtracted softmax: exp never overflows, the largest term is 1.
+                let mut sum = 0.0;
+                for v in s.pixel.iter_mut() {
+                    *v = (*v - top).exp();
+                    sum += *v;
+                }
+                let at = i * cols.len() + j;
+                for (cls, &v) in s.pixel.iter().enumerate() {
+                    out[self.class_map.map[cls] as usize * plane + at] += v / sum;
+                }
             }
         }
         Ok(())

@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use super::decode::PaletteCounts;
-use super::network::BevNetwork;
+use super::network::{BevNetwork, CameraInput};
 use super::report::{FrameError, FrameErrorKind, Stage};
 use super::run::{rgb_camera_folders, RunOptions, DEFAULT_IPM_SIZE};
 use super::segmenter::Segmenter;
@@ -48,6 +48,9 @@ pub(super) struct Setup {
     pub(super) segmenter_truth: Option<Vec<PathBuf>>,
     /// `--strict-palette`: a colour not exactly in its palette gives its frame up.
     pub(super) strict_palette: bool,
+    /// What the network's camera planes hold: with a segmenter as the model's metadata says
+    /// (or `--camera-input`), else the class images' one-hot.
+    pub(super) camera_input: CameraInput,
     /// Pixels snapped to a palette colour within the tolerance, summed by the decode workers.
     pub(super) palette_counts: PaletteCounts,
 }
@@ -141,6 +144,13 @@ pub(super) fn validate(opts: &RunOptions) -> Result<Validated> {
         &input_palette,
         &bev_palette,
     )?;
+    let camera_input = match (&opts.rgb, &opts.model, &network) {
+        (Some(r), Some(m), Some(_)) => match r.camera_input {
+            Some(c) => c,
+            None => CameraInput::of_model(m)?,
+        },
+        _ => CameraInput::OneHot,
+    };
     let grid = BevGrid::from_drone(&rig.drone);
     let setup = Setup {
         label_resize: CropResize::new(grid.height, grid.width, dims.size.0, dims.size.1)?,
@@ -158,6 +168,7 @@ pub(super) fn validate(opts: &RunOptions) -> Result<Validated> {
         segmenter,
         segmenter_truth,
         strict_palette: opts.strict_palette,
+        camera_input,
         palette_counts: PaletteCounts::default(),
     };
     Ok(Validated {
