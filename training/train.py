@@ -101,8 +101,9 @@ def main():
     ap.add_argument("--warmup", type=int, default=100)
     ap.add_argument("--wd", type=float, default=1e-6)
     ap.add_argument("--steps", type=int, default=100000)
-    ap.add_argument("--budget-min", type=float, default=95.0, help="training-time budget for the schedule, in CPU "
-                    "minutes of the training thread's steps (a stopped process keeps its schedule; see the doc above)")
+    ap.add_argument("--budget-min", type=float, help="training-time budget for the schedule, in CPU minutes of the "
+                    "training thread's steps (a stopped process keeps its schedule; see the doc above) [95; on --resume "
+                    "the checkpoint's, which this replaces when given: the cosine then ends at the new budget]")
     ap.add_argument("--ckpt-every", type=int, default=100)
     ap.add_argument("--eval-every", type=int, default=250)
     # 1 by default: on the shared 2-core box two threads were 2-4x slower per step than one
@@ -129,6 +130,9 @@ def main():
     ap.add_argument("--no-export", action="store_true")
     ap.add_argument("--export-to", help="ONNX path of the best model [default: runs/NAME/export/bev_unetxst.onnx]")
     a = ap.parse_args()
+    budget_given = a.budget_min is not None
+    if not budget_given:
+        a.budget_min = 95.0
     if a.seg_only and not a.train_seg:
         ap.error("--seg-only needs --train-seg")
     if a.select == "seg" and not a.val_seg:
@@ -240,6 +244,8 @@ def main():
 
     weight_t = torch.tensor(wts, dtype=torch.float32)
     rng = np.random.default_rng(cfg["seed"] + step)
+    if ck and budget_given:
+        cfg["budget_min"] = a.budget_min
     budget_s = cfg["budget_min"] * 60
 
     def lr_at(step, elapsed):
