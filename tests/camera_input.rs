@@ -18,7 +18,9 @@ use bevrt::bev::palette::Palette;
 use bevrt::onnx::npy;
 use bevrt::pipeline::run::RgbOptions;
 use bevrt::pipeline::segmenter::{default_class_map, default_segmenter, SegScratch, Segmenter};
-use bevrt::pipeline::{default_model, run, CameraInput, Log, OutputOptions, RunOptions};
+use bevrt::pipeline::{
+    default_model, default_rgb_model, run, CameraInput, Log, OutputOptions, RunOptions,
+};
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -157,9 +159,15 @@ fn the_metadata_key_chooses_the_hand_off_and_bad_values_are_named() {
         assert_eq!(CameraInput::parse(s), c, "{s}");
     }
 
-    // The class-image network keeps the one-hot.
+    // The class-image network keeps the one-hot; so does the session-10 photo network, which
+    // was trained on probabilities but scored higher on val with the one-hot (46.32 against
+    // 46.05 %, docs/model.md "Photos, session 10").
     assert_eq!(
         CameraInput::of_model(&default_model()).unwrap(),
+        CameraInput::OneHot
+    );
+    assert_eq!(
+        CameraInput::of_model(&default_rgb_model()).unwrap(),
         CameraInput::OneHot
     );
 }
