@@ -16,16 +16,16 @@ fn element(i: u32) {
     let k0 = (i % p.kp4) * 4u;
     let n = row / p.ohw;
     let px = row % p.ohw;
-    let y0 = i32((px / p.ow) * p.sh) - i32(p.pt);
-    let x0 = i32((px % p.ow) * p.sw) - i32(p.pl);
+    let y0 = i32((px / p.ow) * p.sd.x) - i32(p.pad.x);
+    let x0 = i32((px % p.ow) * p.sd.y) - i32(p.pad.y);
     var ci = k0 / p.taps;
     let t = k0 % p.taps;
     var ky = t / p.kw;
     var kx = t % p.kw;
     var v = vec4<f32>(0.0);
     for (var j = 0u; j < 4u; j++) {
-        let iy = y0 + i32(ky * p.dh);
-        let ix = x0 + i32(kx * p.dw);
+        let iy = y0 + i32(ky * p.sd.z);
+        let ix = x0 + i32(kx * p.sd.w);
         if (k0 + j < p.k && iy >= 0 && ix >= 0 && iy < i32(p.h) && ix < i32(p.w)) {
             v[j] = x[((n * p.cin + ci) * p.h + u32(iy)) * p.w + u32(ix)];
         }
@@ -52,15 +52,15 @@ fn element(i: u32) {
     var v = vec4<f32>(0.0);
     if (k < p.k) {
         let t = k % p.taps;
-        let dy = i32((t / p.kw) * p.dh) - i32(p.pt);
-        let dx = i32((t % p.kw) * p.dw) - i32(p.pl);
+        let dy = i32((t / p.kw) * p.sd.z) - i32(p.pad.x);
+        let dx = i32((t % p.kw) * p.sd.w) - i32(p.pad.y);
         let plane = (k / p.taps) * p.h;
         let px0 = (i % p.m4) * 4u;
         var oy = px0 / p.ow;
         var ox = px0 % p.ow;
         for (var j = 0u; j < 4u; j++) {
-            let iy = i32(oy * p.sh) + dy;
-            let ix = i32(ox * p.sw) + dx;
+            let iy = i32(oy * p.sd.x) + dy;
+            let ix = i32(ox * p.sd.y) + dx;
             if (iy >= 0 && ix >= 0 && iy < i32(p.h) && ix < i32(p.w)) {
                 v[j] = x[(plane + u32(iy)) * p.w + u32(ix)];
             }

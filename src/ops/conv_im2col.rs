@@ -31,9 +31,11 @@ crate::wgsl_struct! {
     pub(crate) struct Im2colParams {
         n: u32, kp4: u32, k: u32, taps: u32,
         kh: u32, kw: u32, ohw: u32, ow: u32,
-        cin: u32, h: u32, w: u32, sh: u32,
-        sw: u32, dh: u32, dw: u32, pt: u32,
-        pl: u32, m4: u32, _p: [u32; 2],
+        cin: u32, h: u32, w: u32, m4: u32,
+        /// stride (y, x), dilation (y, x)
+        sd: [u32; 4],
+        /// pads top, left (then unused)
+        pad: [u32; 4],
     }
 }
 
@@ -211,14 +213,15 @@ impl Conv2d {
             cin: u(xs[1]),
             h: u(xs[2]),
             w: u(xs[3]),
-            sh: u(self.stride[0]),
-            sw: u(self.stride[1]),
-            dh: u(self.dilation[0]),
-            dw: u(self.dilation[1]),
-            pt: u(self.pads[0]),
-            pl: u(self.pads[1]),
             m4: u(s.m / 4),
-            _p: [0; 2],
+            sd: [
+                self.stride[0],
+                self.stride[1],
+                self.dilation[0],
+                self.dilation[1],
+            ]
+            .map(u),
+            pad: [u(self.pads[0]), u(self.pads[1]), 0, 0],
         };
         let pipe = ctx.pipeline(&shader!("im2col"), entry, &[])?;
         let label = format!("Conv Im2col {}x{} patches {:?}", ws[2], ws[3], out.shape);
