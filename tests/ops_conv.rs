@@ -991,7 +991,7 @@ fn im2col_products_match_cpu_twin() {
     // blocks) where the automatic choice takes it; forced on strides, dilations, uneven pads
     // and kernels, batches, no bias, a 1x1 stride-2 downsample, a residual before or after the
     // activation. W P: a 64-channel stem, pointwise convs (automatic where OH OW % 16 == 0),
-    // Cin % 4 != 0 (patches), a residual after the activation.
+    // Cin % 4 != 0 (patches), a residual after the activation. Every case twice, bit-identical.
     let ctx = ctx();
     if !ctx.has_subgroups_of_8() {
         return;
@@ -1113,6 +1113,28 @@ fn im2col_products_match_cpu_twin() {
         };
         let c = Case { x, w, op: forced };
         check(&ctx, &mut rng, &c, &[Some(ConvKernel::Im2col)]);
+        // Bit-identical across runs (no reduction order left to chance).
+        let mut ins = vec![rng.tensor(&x), rng.tensor(&w)];
+        if c.op.bias {
+            ins.push(rng.tensor(&[w[0]]));
+        }
+        if c.op.epilogue.residual.is_some() {
+            let probe = Conv2d {
+                bias: false,
+                epilogue: Epilogue::none(),
+                ..c.op.clone()
+            };
+            ins.push(rng.tensor(&probe.output_shapes(&[&x, &w]).unwrap()[0]));
+        }
+        let gpu: Vec<_> = ins.iter().map(|t| ctx.upload(t).unwrap()).collect();
+        let refs: Vec<_> = gpu.iter().collect();
+        let once = |_| {
+            ctx.download(&run(&ctx, &c.op, &refs).unwrap()[0])
+                .unwrap()
+                .data
+        };
+        let runs: Vec<Vec<f32>> = (0..2).map(once).collect();
+        assert_eq!(runs[0], runs[1], "x{x:?} w{w:?}: runs differ");
         let labels = dispatch_labels(&ctx, &mut rng, &c);
         assert_eq!(labels.len(), n, "x{x:?} w{w:?}: {labels:?}");
         let first = if n == 1 { "MatMul sg" } else { "Conv Im2col" };
