@@ -841,6 +841,7 @@ fn narrow_maps_run_widened_on_the_vec4_kernels() {
     // on adapters with 8-lane subgroups a deep layer (weights in more than 4 uniform blocks,
     // fewer than 256 pixels) takes the im2col product instead (`Conv2d::im2col_pays`).
     let (widened, im2col, tiled) = ("widened", "im2col", "tiled");
+    let mut tuned = 0;
     for (x, w, stride, residual, path) in [
         ([1, 256, 14, 14], [256, 256, 3, 3], 1, after, im2col),
         ([1, 64, 14, 14], [64, 64, 3, 3], 1, after, widened),
@@ -877,7 +878,34 @@ fn narrow_maps_run_widened_on_the_vec4_kernels() {
             "im2col" => assert!(labels[0].starts_with("Conv Im2col"), "{labels:?}"),
             _ => assert_eq!(labels, ["Conv Tiled 3x3"], "x{x:?} w{w:?}"),
         }
+        // Where both run (32 output pixels or more), the autotune's candidates are the product
+        // and the widened input (forced: the widened path, against the twin), not the plain
+        // tiled kernel.
+        let both = path != tiled && ctx.has_subgroups_of_8();
+        if let Some((_, ops)) = c.op.variants(&ctx, &[&x, &w]).filter(|_| both) {
+            tuned += 1;
+            let names: Vec<&str> = ops.iter().map(|(n, _)| n.as_str()).collect();
+            assert_eq!(names, ["Im2col", "Widened"], "x{x:?} w{w:?}");
+            let forced = Case {
+                x,
+                w,
+                op: Conv2d {
+                    kernel: Some(ConvKernel::Widened),
+                    ..c.op.clone()
+                },
+            };
+            check(&ctx, &mut rng, &forced, &[Some(ConvKernel::Widened)]);
+            let labels = dispatch_labels(&ctx, &mut rng, &forced);
+            assert!(
+                labels.iter().any(|l| l.contains("K3")) && !labels[0].contains("Im2col"),
+                "x{x:?} w{w:?}: {labels:?}"
+            );
+        }
     }
+    assert!(
+        tuned >= 4 || !ctx.has_subgroups_of_8(),
+        "{tuned} cases with candidates"
+    );
 }
 
 #[test]

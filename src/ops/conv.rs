@@ -214,6 +214,10 @@ pub enum ConvKernel {
     /// Dense convs as one product on the MatMul kernels, on adapters with 8-lane subgroups
     /// (`conv_im2col.rs`: W P for one image, else the patch rows and a pass to NCHW).
     Im2col,
+    /// A narrow map on the uniform-weight kernels, the input widened with zero columns
+    /// (`Conv2d::widened`): what the automatic choice does there unless the im2col product
+    /// pays; forced, the product's rival in the autotune.
+    Widened,
 }
 
 /// ONNX `Conv` attributes. `pads` is [top, left, bottom, right], i.e. ONNX's
@@ -393,7 +397,8 @@ impl Conv2d {
     /// != 0, the 7-, 14- and 28-wide maps of 224-pixel nets): the input width W4 and the
     /// inner conv (right pad pr') that computes OW4 >= OW output columns, the first OW of them
     /// this conv's, on the input widened with zero columns (they read as the padding did), with
-    /// one of those kernels. None where a kernel is forced or the conv is fast as it is.
+    /// one of those kernels (the inner conv has it forced). None where another kernel than
+    /// `Widened` is forced or the conv is fast as it is.
     pub(crate) fn widened(
         &self,
         ctx: &Context,
@@ -402,7 +407,8 @@ impl Conv2d {
     ) -> Option<(usize, Conv2d)> {
         // 3x3 only: a 1x1 conv takes a pixel view of any map (`pointwise_view`), and the k1
         // kernel's 32-pixel units waste most lanes on a widened 7- or 14-wide row.
-        if self.kernel.is_some() || self.groups != 1 || x.len() != 4 || w.len() != 4 {
+        let forced = self.kernel.is_some_and(|k| k != ConvKernel::Widened);
+        if forced || self.groups != 1 || x.len() != 4 || w.len() != 4 {
             return None;
         }
         if w[2] != 3 || w[3] != 3 {
@@ -414,11 +420,12 @@ impl Conv2d {
         if 2 * numel(&out) * w[1] * 9 < WIDEN_MIN_FLOP {
             return None;
         }
-        // (output width, generated kernel) of a uniform-weight kernel for c on x.
-        let fast = |c: &Conv2d, x: &[usize]| -> Option<(usize, bool)> {
+        // (output width, generated kernel, the kernel) of a uniform-weight kernel for c on x.
+        let fast = |c: &Conv2d, x: &[usize]| -> Option<(usize, bool, ConvKernel)> {
             let ow = c.output_shape(x, w).ok()?[3];
             let k = c.direct_kernel_on(ctx, x, w);
-            k.uniform_shape(ow).map(|_| (ow, k.variant(ow).is_some()))
+            k.uniform_shape(ow)
+                .map(|_| (ow, k.variant(ow).is_some(), k))
         };
         if fast(self, x).is_some() {
             return None;
@@ -432,9 +439,14 @@ impl Conv2d {
             .step_by(4)
             .flat_map(|w4| (0..4).map(move |pr| (w4, pr)))
             .filter_map(|(w4, pr)| {
-                let mut inner = self.clone();
+                let mut inner = Conv2d {
+                    kernel: None,
+                    ..self.clone()
+                };
                 inner.pads[3] = pr;
-                let (ow4, generated) = fast(&inner, &[x[0], x[1], x[2], w4])?;
+                let (ow4, generated, k) = fast(&inner, &[x[0], x[1], x[2], w4])?;
+                // That kernel, not the automatic choice (the im2col product, on a deep map).
+                inner.kernel = Some(k);
                 let sizes = fits_binding([x[0], x[1], x[2], w4])
                     && fits_binding([out[0], out[1], out[2], ow4]);
                 (ow4 >= ow && ow4 < ow + 4 && sizes).then_some((w4, inner, generated))
@@ -1172,6 +1184,9 @@ impl Op for Conv2d {
             (K3sg, true) => &[K3sg, K3sgL2, K3, Im2col],
             (K3s2sg, true) => &[K3s2sg, K3s2, Im2col],
             (K1sg, true) => &[K1sg, Row8, Im2col],
+            // A narrow map: the product against the widened input on the uniform-weight
+            // kernels (the automatic choice there where the product does not pay).
+            (Tiled, true) if self.widened(ctx, x, w).is_some() => &[Im2col, Widened],
             (Tiled, true) => &[Im2col, Tiled],
             (direct, _) => match direct {
                 // Row8 is no candidate where a 3x3 kernel applies: k3 measured 1.2 - 1.5x faster

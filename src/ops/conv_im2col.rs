@@ -67,6 +67,7 @@ struct Sizes {
     rows: usize,
     cout: usize,
     m: usize,
+    ow: usize,
 }
 
 /// The product's layout (module doc).
@@ -93,6 +94,7 @@ impl Conv2d {
             rows: out[0] * m,
             cout: w[0],
             m,
+            ow: out[3],
         })
     }
 
@@ -198,7 +200,6 @@ impl Conv2d {
         (entry, out): (&str, &GpuTensor),
     ) -> Result<crate::gpu::Dispatch> {
         let xs = dims4(&x.shape, "Conv", "x")?;
-        let ow = self.output_shape(&x.shape, &ws)?[3];
         let u = |v: usize| v as u32;
         let n4 = u(s.rows * s.kp / 4);
         let p = Im2colParams {
@@ -209,7 +210,7 @@ impl Conv2d {
             kh: u(ws[2]),
             kw: u(ws[3]),
             ohw: u(s.m),
-            ow: u(ow),
+            ow: u(s.ow),
             cin: u(xs[1]),
             h: u(xs[2]),
             w: u(xs[3]),
