@@ -53,7 +53,7 @@ struct Args {
     /// What the segmenter hands the BEV network: one_hot (its argmax) or probabilities (its
     /// softmax) [default: the model's metadata file <model>.json, key "camera_input"; one_hot
     /// without one].
-    #[arg(long, value_name = "KIND", value_parser = parse_camera_input, requires = "rgb")]
+    #[arg(long, value_name = "KIND", value_parser = CameraInput::from_arg, requires = "rgb")]
     camera_input: Option<CameraInput>,
     /// Print the result as one JSON object on the last stdout line.
     #[arg(long)]
@@ -61,10 +61,6 @@ struct Args {
     /// No progress bar and no warnings.
     #[arg(long, short)]
     quiet: bool,
-}
-
-fn parse_camera_input(s: &str) -> Result<CameraInput, String> {
-    CameraInput::parse(s).ok_or_else(|| format!("expected one_hot or probabilities, got `{s}`"))
 }
 
 fn main() -> ExitCode {

@@ -85,7 +85,7 @@ struct Args {
     /// What the segmenter hands the BEV network: one_hot (its argmax) or probabilities (its
     /// softmax) [default: the model's metadata file <model>.json, key "camera_input"; one_hot
     /// without one].
-    #[arg(long, value_name = "KIND", value_parser = parse_camera_input, requires = "rgb")]
+    #[arg(long, value_name = "KIND", value_parser = CameraInput::from_arg, requires = "rgb")]
     camera_input: Option<CameraInput>,
     /// Process only shard K of N: the frames whose stem's FNV-1a 64 hash is K modulo N
     /// (docs/scale_out.md). Writes per-frame records to OUT/frames/.
@@ -108,10 +108,6 @@ struct Args {
     /// (exit status 2) instead of snapped to the nearest palette colour.
     #[arg(long, conflicts_with = "palette_tolerance")]
     strict_palette: bool,
-}
-
-fn parse_camera_input(s: &str) -> Result<CameraInput, String> {
-    CameraInput::parse(s).ok_or_else(|| format!("expected one_hot or probabilities, got `{s}`"))
 }
 
 fn main() -> ExitCode {

@@ -49,6 +49,11 @@ impl CameraInput {
         }
     }
 
+    /// `parse`, with an error for a command line (`--camera-input`).
+    pub fn from_arg(s: &str) -> std::result::Result<CameraInput, String> {
+        Self::parse(s).ok_or_else(|| format!("expected one_hot or probabilities, got `{s}`"))
+    }
+
     /// The metadata file of `model`: the same path with the extension `.json`.
     pub fn metadata_path(model: &Path) -> PathBuf {
         model.with_extension("json")
