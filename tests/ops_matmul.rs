@@ -130,9 +130,10 @@ fn matmul_fused_bias_and_epilogue() {
 
 #[test]
 fn matmul_with_a_shared_b_matches_cpu_twin() {
-    // matmul_sg / matmul_sg4 (8-lane subgroups, 32 rows or more; 16 columns per lane group
-    // where N % 16 == 0 or N >= 128, else 8; a ragged last column block where N % 16 or N % 8
-    // != 0; elsewhere the same shapes take matmul_v4, the rows flattened over the batch): a
+    // matmul_sg / matmul_sg4 / matmul_sg2d (8-lane subgroups, 32 rows or more; the 2-D tile
+    // of 32 columns where N % 32 == 0 or N >= 128, else 16 columns per lane group where N % 16
+    // == 0, else 8; a ragged last column block where N is not a multiple of them; elsewhere
+    // the same shapes take matmul_v4, the rows flattened over the batch): a
     // 2-D B for every row of a flattened A, rows not a multiple of the 64 a subgroup covers,
     // several column blocks, ragged ones, bias rows, residuals; and shapes next to it that
     // must not take it (batched B, broadcast A, a bias that is not a row, few rows) - all
@@ -154,8 +155,17 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
     };
     // (op, input shapes, expected output shape)
     type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
-    let cases: [Case; 13] = [
+    let cases: [Case; 16] = [
         (&bias, &[&[3, 16, 16], &[16, 32], &[32]], &[3, 16, 32]),
+        // sg2d: several row blocks (a last one part-filled), a ragged last column block
+        // (N = 132: 4 full blocks and one of 4 columns), many k steps.
+        (
+            &res,
+            &[&[130, 20], &[20, 132], &[132], &[130, 132]],
+            &[130, 132],
+        ),
+        (&plain, &[&[2, 40, 64], &[64, 64]], &[2, 40, 64]),
+        (&bias, &[&[200, 36], &[36, 160], &[160]], &[200, 160]),
         (
             &res,
             &[&[100, 32], &[32, 196], &[196], &[100, 196]],
@@ -185,12 +195,15 @@ fn matmul_with_a_shared_b_matches_cpu_twin() {
         check(&ctx, &mut rng, op, shapes, out);
     }
     if ctx.has_subgroups_of_8() {
-        // Which kernel: 16 columns per lane group at N = 48, 8 at N = 24.
+        // Which kernel: the 2-D tile at N = 64, 196 and 132, 16 columns per lane group at N =
+        // 48, 8 at N = 24 and 20.
         for (shapes, kernel) in [
             (&[&[100, 32][..], &[32, 48]][..], "MatMul sg4 "),
             (&[&[130, 12][..], &[12, 24]][..], "MatMul sg "),
-            (&[&[100, 32][..], &[32, 196]][..], "MatMul sg4 "),
+            (&[&[100, 32][..], &[32, 196]][..], "MatMul sg2d "),
             (&[&[70, 16][..], &[16, 20]][..], "MatMul sg "),
+            (&[&[80, 16][..], &[16, 64]][..], "MatMul sg2d "),
+            (&[&[130, 20][..], &[20, 132]][..], "MatMul sg2d "),
         ] {
             let ins: Vec<_> = shapes
                 .iter()
@@ -399,7 +412,7 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
 #[test]
 fn matmul_with_a_bias_column_matches_cpu_twin() {
     // A bias of one value per row (C [M, 1]: a conv computed as W P, a Gemm's column C): on
-    // matmul_sg / sg4 its HAS_C 2 (one product of 32 rows or more, N % 8 == 0), with a residual
+    // matmul_sg / sg4 / sg2d its HAS_C 2 (one product of 32 rows or more, N % 8 == 0), with a residual
     // and activation; elsewhere (a batch, few rows, N % 8 != 0) the general kernels; a constant
     // B keeps the column (the uniform-B kernels add rows only). Against the twin.
     let ctx = ctx();
@@ -422,7 +435,7 @@ fn matmul_with_a_bias_column_matches_cpu_twin() {
         ..Default::default()
     };
     type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize], &'a str);
-    let cases: [Case; 6] = [
+    let cases: [Case; 7] = [
         (
             &bias,
             &[&[64, 20], &[20, 48], &[64, 1]],
@@ -439,13 +452,19 @@ fn matmul_with_a_bias_column_matches_cpu_twin() {
             &res,
             &[&[96, 36], &[36, 32], &[96, 1], &[96, 32]],
             &[96, 32],
-            "MatMul sg4 ",
+            "MatMul sg2d ",
+        ),
+        (
+            &res,
+            &[&[72, 20], &[20, 136], &[72, 1], &[72, 136]],
+            &[72, 136],
+            "MatMul sg2d ",
         ),
         (
             &const_b,
             &[&[48, 16], &[16, 64], &[48, 1]],
             &[48, 64],
-            "MatMul sg4 ",
+            "MatMul sg2d ",
         ),
         (
             &bias,

@@ -31,6 +31,10 @@ use crate::gpu::{Context, Dispatch};
 /// Timed rounds (each runs every candidate once, after one untimed run each); per candidate
 /// the minimum is kept.
 const ROUNDS: usize = 5;
+/// The kernels' generation, part of every key: bumped when a candidate's kernel changes (g2:
+/// the im2col products' 2-D subgroup tile, `matmul_sg2d`), so that choices timed against the
+/// old kernels are timed again instead of kept.
+pub const GENERATION: &str = "g2";
 /// How much faster than the op's first choice another kernel must measure to replace it.
 const MARGIN: f64 = 0.1;
 /// After the first timed round, candidates slower than the best by more than this factor

@@ -330,9 +330,16 @@ impl Plan {
             let p = match (tune.as_deref_mut(), variants) {
                 (Some(cache), Some((signature, ops))) => {
                     // The candidates belong to the key: a run with other kernels available
-                    // (BEVRT_SUBGROUPS=0, another adapter) must not reuse or overwrite this choice.
+                    // (BEVRT_SUBGROUPS=0, another adapter) must not reuse or overwrite this
+                    // choice; so does the kernels' generation (a choice timed against an older
+                    // kernel of a candidate is timed again).
                     let names: Vec<&str> = ops.iter().map(|(n, _)| n.as_str()).collect();
-                    let key = format!("{} | {signature} | {}", ctx.describe(), names.join(" / "));
+                    let key = format!(
+                        "{} | {} | {signature} | {}",
+                        ctx.describe(),
+                        crate::gpu::autotune::GENERATION,
+                        names.join(" / ")
+                    );
                     let cached = cache
                         .get(&key)
                         .and_then(|name| ops.iter().position(|(n, _)| n == name));

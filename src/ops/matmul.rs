@@ -422,17 +422,20 @@ fn shared_b(
     bindings: [&GpuTensor; 5],
 ) -> Result<Prepared> {
     let rows = plan.batch.iter().product::<usize>() * plan.m;
-    // 4 vec4 columns per lane where N allows: each A vec4 feeds 16 columns, not 8 (25 - 30 %
-    // faster on every product of bench_kernels' token cases).
-    // A ragged last block (N % 16 or N % 8 != 0) computes columns it does not store: sg4 where
-    // that wastes little.
-    let cols = if plan.n % 16 == 0 || plan.n >= 128 {
-        4
+    // The kernel by N: the 2-D tile (32 columns per subgroup) where a ragged last block wastes
+    // little (1.2 - 1.6x sg4); else 4 vec4 columns per lane where N allows: each A vec4 feeds
+    // 16 columns, not 8 (25 - 30 % faster on every product of bench_kernels' token cases).
+    // A ragged last block (N % 16 or N % 8 != 0) computes columns it does not store.
+    let (kernel, cols) = if sg2d_enabled() && (plan.n % 32 == 0 || plan.n >= 128) {
+        ("sg2d", matmul_gen::SG2D_COLS)
+    } else if plan.n % 16 == 0 || plan.n >= 128 {
+        ("sg4", 16)
     } else {
-        2
+        ("sg", 8)
     };
-    let nb = plan.n.div_ceil(4 * cols);
-    // One subgroup (8 lanes of matmul_gen::ROWS rows) per row block and column block.
+    let nb = plan.n.div_ceil(cols);
+    // One subgroup (8 lanes, 64 rows: 8 x matmul_gen::ROWS, or 4 row groups of 16) per row
+    // block and column block.
     let total = (rows.div_ceil(8 * matmul_gen::ROWS) * nb * 8) as u32;
     let p = SgParams {
         rows: rows as u32,
@@ -450,20 +453,17 @@ fn shared_b(
         ("HAS_C", has_c_code(plan) as f64),
         ("WG", SG_WG as f64),
     ];
-    let shader = if cols == 4 {
-        crate::ops::matmul_sg4()
-    } else {
-        crate::ops::matmul_sg()
+    let shader = match kernel {
+        "sg2d" => crate::ops::matmul_sg2d(),
+        "sg4" => crate::ops::matmul_sg4(),
+        _ => crate::ops::matmul_sg(),
     };
     let pipe = ctx.pipeline(&shader, "main", &consts)?;
     dispatch_grid(
         ctx,
         format!(
-            "MatMul sg{} {}x{}x{} x{rows} rows",
-            if cols == 4 { "4" } else { "" },
-            plan.m,
-            plan.n,
-            plan.k
+            "MatMul {kernel} {}x{}x{} x{rows} rows",
+            plan.m, plan.n, plan.k
         ),
         &pipe,
         &bindings,
@@ -590,6 +590,12 @@ fn uniform_b(
         dispatches: out,
         keep: Vec::new(),
     }))
+}
+
+/// `BEVRT_SG2D=0` keeps matmul_sg4 where the 2-D tile would run (A/B runs); read once.
+fn sg2d_enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("BEVRT_SG2D").map_or(true, |v| v.trim() != "0"))
 }
 
 /// Fewest rows for matmul_sg: a subgroup computes 8 x `matmul_gen::ROWS` rows, so below half

@@ -485,6 +485,7 @@ pub fn all_shaders() -> Vec<Shader> {
     all.extend(conv_gen::DW_VARIANTS.iter().map(|v| v.shader()));
     all.push(matmul_sg());
     all.push(matmul_sg4());
+    all.push(matmul_sg2d());
     all.extend(matmul_gen::UB_VARIANTS.iter().map(|v| v.shader()));
     all.push(token_attention_sg());
     all.push(fused_elementwise::example_shader());
@@ -499,6 +500,11 @@ pub(crate) fn matmul_sg() -> Shader {
 /// `matmul_sg` with 16 columns per subgroup lane group (4 vec4s per lane), composed once.
 pub(crate) fn matmul_sg4() -> Shader {
     Shader::composed("matmul_sg4", || matmul_gen::wgsl(4), wgsl_parts)
+}
+
+/// The 2-D subgroup tile MatMul kernel (64 x 32 per subgroup), composed once.
+pub(crate) fn matmul_sg2d() -> Shader {
+    Shader::composed("matmul_sg2d", matmul_gen::wgsl_2d, wgsl_parts)
 }
 
 /// The generated subgroup TokenAttention kernel, composed once.
