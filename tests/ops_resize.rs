@@ -85,8 +85,9 @@ fn bilinear_upscales_match_cpu_twin_and_reference() {
     );
     for (x, s, coord, fast) in [
         // the fast path: half-pixel centres, whole vec4 rows (one vec4, one row: both clamps),
-        // by 2, 4 and 8
+        // by 2, 4, 8 and 16
         (vec![1, 16, 32, 64], 2, half, true),
+        (vec![1, 3, 5, 8], 16, half, true),
         (vec![2, 3, 5, 8], 2, torch, true),
         (vec![1, 2, 1, 4], 2, half, true),
         (vec![1, 4, 8, 16], 4, half, true),

@@ -379,7 +379,7 @@ impl Op for Resize {
                     .enumerate()
                     .all(|(c, t)| t.idx[0] == (c / 2) as f32 && t.w[0] == 1.0)
         };
-        // Bilinear upscale by S in {2, 4, 8} with half-pixel centres: output S j + r is
+        // Bilinear upscale by S in {2, 4, 8, 16} with half-pixel centres: output S j + r is
         // (-f) x[j-1] + (1+f) x[j] for f = (r + 0.5) / S - 0.5 < 0, else (1-f) x[j] + f x[j+1],
         // indices clamped (the same sums as the tables', exactly: f is a dyadic fraction).
         let bilinear = |k: usize, s: usize| {
@@ -400,19 +400,32 @@ impl Op for Resize {
                         same_sum(&have, &want)
                     })
         };
-        let factor = [2, 4, 8]
+        let factor = [2, 4, 8, 16]
             .into_iter()
             .find(|&s| bilinear(r - 2, s) && bilinear(r - 1, s));
+        // (shader, constants, label, entry point, invocations per input vec4)
         let kernel = match (doubles(r - 2) && doubles(r - 1), factor) {
-            (true, _) => Some((shader!("resize_nearest2x"), vec![], "Resize nearest 2x")),
+            (true, _) => Some((
+                shader!("resize_nearest2x"),
+                vec![],
+                "Resize nearest 2x",
+                "main",
+                1,
+            )),
+            // S >= 8: one output row of the S x S block per invocation (`main_rows`: SegFormer's
+            // 8x 1.6 -> 0.7 ms, DeepLabV3's 16x 14.6 ms in the plane kernel -> 1.1).
             (_, Some(s)) => Some((
                 shader!("resize_linear_up"),
                 vec![("S", s as f64)],
                 "Resize linear up",
+                if s >= 8 { "main_rows" } else { "main" },
+                if s >= 8 { s as u32 } else { 1 },
             )),
             _ => None,
         };
-        if let (true, Some((shader, consts, label)), 0) = (leading_identity, kernel, x[r - 1] % 4) {
+        if let (true, Some((shader, consts, label, entry, per)), 0) =
+            (leading_identity, kernel, x[r - 1] % 4)
+        {
             let n4 = (inputs[0].numel() / 4) as u32;
             let q = Double2xParams {
                 n4,
@@ -420,9 +433,9 @@ impl Op for Resize {
                 w4: (x[r - 1] / 4) as u32,
                 _p: 0,
             };
-            let pipe = ctx.pipeline(&shader, "main", &consts)?;
+            let pipe = ctx.pipeline(&shader, entry, &consts)?;
             let io = [inputs[0], outputs[0]];
-            let d = dispatch_grid(ctx, label, &pipe, &io, &q, n4.div_ceil(WG))?;
+            let d = dispatch_grid(ctx, label, &pipe, &io, &q, (n4 * per).div_ceil(WG))?;
             return Ok(Prepared::one(d));
         }
         if leading_identity {
