@@ -52,9 +52,12 @@ fn token_attention_matches_cpu_twin() {
         (1, 612, 8, 16, 1),
         (2, 70, 9, 64, 2),
         (1, 33, 1, 20, 5),
-        // the 8-lane subgroup kernel (T % 8 == 0, D <= 32): keys not a multiple of 8, the
-        // largest head, a second query block with whole subgroups past T, a single key
+        // the 8-lane subgroup kernel (D % 4 == 0, D <= 32; the cases above with such heads too,
+        // T = 7, 9, 33, 70 with lanes past T): keys not a multiple of 8, the largest head, a
+        // second query block with whole subgroups past T, a single key, Swin's 49-token windows
+        // (56 lanes, 7 past T) with 3 heads of 32
         (2, 24, 13, 32, 1),
+        (4, 49, 49, 96, 3),
         (1, 72, 72, 24, 1),
         (1, 8, 1, 8, 2),
     ];

@@ -245,20 +245,22 @@ impl Op for TokenAttention {
         let n4 = d.div_ceil(4);
         let ch = n4.min(CHUNK4);
         let chunks = n4.div_ceil(ch);
-        let wg = t.min(MAX_WG);
-        let qblocks = t.div_ceil(wg);
-        let groups = lead[0].0 * lead[1].0 * chunks * qblocks;
+        // 8-lane subgroups of 8 queries sharing key / value loads (lavapipe), else whole vec4
+        // head slices: the vec4 variant (a quarter of the load instructions), else scalar.
         let strides =
             |o: usize, x: &Operand| [x.off, lead[0].1[o], lead[1].1[o], x.tok].map(|v| v as u32);
         let [q, k, v, o] = [0, 1, 2, 3].map(|i| strides(i, s.operands()[i]));
-        // 8-lane subgroups of 8 queries sharing key / value loads (lavapipe), else whole vec4
-        // head slices: the vec4 variant (a quarter of the load instructions), else scalar.
         let vec4 = d % 4 == 0 && [q, k, v, o].iter().flatten().all(|x| x % 4 == 0);
-        let pipeline = if vec4
-            && ctx.has_subgroups_of_8()
-            && d <= 4 * token_attention_gen::MAX_N4
-            && t % 8 == 0
-        {
+        let sg = vec4 && ctx.has_subgroups_of_8() && d <= 4 * token_attention_gen::MAX_N4;
+        // The subgroup kernel's workgroups are whole subgroups: a window of 49 tokens (Swin)
+        // takes 56 lanes, the 7 past T computing a clamped query and storing nothing.
+        let wg = match sg {
+            true => t.min(MAX_WG).next_multiple_of(8),
+            false => t.min(MAX_WG),
+        };
+        let qblocks = t.div_ceil(wg);
+        let groups = lead[0].0 * lead[1].0 * chunks * qblocks;
+        let pipeline = if sg {
             ctx.pipeline(
                 &crate::ops::token_attention_sg(),
                 "main",
