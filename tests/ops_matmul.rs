@@ -365,8 +365,9 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
         },
     };
     type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
-    let cases: [Case; 11] = [
+    let cases: [Case; 12] = [
         (&bias, &[&[100, 16], &[16, 48], &[48]], &[100, 48]),
+        (&bias, &[&[50, 256], &[256, 80], &[80]], &[50, 80]),
         (&bias, &[&[2, 37, 32], &[32, 64], &[64]], &[2, 37, 64]),
         (&plain, &[&[70, 16], &[16, 32]], &[70, 32]),
         (
@@ -397,13 +398,27 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
             let outs = [ctx.empty(out, bevrt::tensor::DType::F32).unwrap()];
             let refs: Vec<_> = inputs.iter().collect();
             let prepared = op.prepare(&ctx, &refs, &[&outs[0]]).unwrap();
-            let ub = prepared
+            // Uniform-B for the first seven (the second in 2 blocks: N = 80 does not suit
+            // the 2-D tile); B in more than one block where the 2-D tile fits (N % 32 == 0 or
+            // N >= 128) and where it takes over 8 blocks: matmul_sg2d; N = 16 / 8: matmul_sg4 /
+            // matmul_sg.
+            let want = match i {
+                0..7 => "matmul_ub",
+                9 => "MatMul sg4 ",
+                10 => "MatMul sg ",
+                _ => "MatMul sg2d",
+            };
+            let labels: Vec<&str> = prepared
                 .dispatches
                 .iter()
-                .all(|d| d.label.contains("matmul_ub"));
-            assert_eq!(ub, i < 8, "{shapes:?}: {}", prepared.dispatches[0].label);
-            if i == 6 {
-                assert_eq!(prepared.dispatches.len(), 8, "K 256 x N 384 in 8 blocks");
+                .map(|d| d.label.as_str())
+                .collect();
+            assert!(
+                labels.iter().all(|l| l.contains(want)),
+                "{shapes:?}: {labels:?}"
+            );
+            if i == 1 {
+                assert_eq!(prepared.dispatches.len(), 2, "K 256 x N 80 in 2 blocks");
             }
         }
     }

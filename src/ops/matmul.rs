@@ -426,7 +426,7 @@ fn shared_b(
     // little (1.2 - 1.6x sg4); else 4 vec4 columns per lane where N allows: each A vec4 feeds
     // 16 columns, not 8 (25 - 30 % faster on every product of bench_kernels' token cases).
     // A ragged last block (N % 16 or N % 8 != 0) computes columns it does not store.
-    let (kernel, cols) = if sg2d_enabled() && (plan.n % 32 == 0 || plan.n >= 128) {
+    let (kernel, cols) = if sg2d_fits(plan.n) {
         ("sg2d", matmul_gen::SG2D_COLS)
     } else if plan.n % 16 == 0 || plan.n >= 128 {
         ("sg4", 16)
@@ -535,7 +535,9 @@ fn uniform_b(
     // Equal blocks of whole column blocks, each within the uniform block.
     let max_bn4 = UB_WEIGHTS / k / c4 * c4;
     let blocks = n4.div_ceil(max_bn4);
-    if blocks > UB_MAX_BLOCKS {
+    // Where B fills more than one block, the 2-D tile in one dispatch beats the blocks (swin_t's
+    // stage-1 products: 3 blocks 5.6 - 6.9 ms, sg2d 4.0 - 5.4 ms; a 6-block one 3.4 vs 2.1).
+    if blocks > UB_MAX_BLOCKS || (blocks > 1 && sg2d_fits(plan.n)) {
         return Ok(None);
     }
     let bn4 = n4.div_ceil(blocks).div_ceil(c4) * c4;
@@ -592,10 +594,13 @@ fn uniform_b(
     }))
 }
 
-/// `BEVRT_SG2D=0` keeps matmul_sg4 where the 2-D tile would run (A/B runs); read once.
-fn sg2d_enabled() -> bool {
+/// True where matmul_sg2d takes a shared-B product of N columns: its 32-column blocks waste
+/// little (N % 32 == 0 or N >= 128). `BEVRT_SG2D=0` keeps matmul_sg4 / the uniform-B kernels
+/// there (A/B runs); read once.
+fn sg2d_fits(n: usize) -> bool {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *ON.get_or_init(|| std::env::var("BEVRT_SG2D").map_or(true, |v| v.trim() != "0"))
+    let on = *ON.get_or_init(|| std::env::var("BEVRT_SG2D").map_or(true, |v| v.trim() != "0"));
+    on && (n % 32 == 0 || n >= 128)
 }
 
 /// Fewest rows for matmul_sg: a subgroup computes 8 x `matmul_gen::ROWS` rows, so below half
