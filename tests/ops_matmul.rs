@@ -390,7 +390,6 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
     for (i, (op, shapes, out)) in cases.into_iter().enumerate() {
         check(&ctx, &mut rng, op, shapes, out);
         if ctx.has_subgroups_of_8() {
-            // The kernel the product took: uniform-B for all but the last two.
             let inputs: Vec<_> = shapes
                 .iter()
                 .map(|s| ctx.upload(&rng.tensor(s)).unwrap())
@@ -398,12 +397,11 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
             let outs = [ctx.empty(out, bevrt::tensor::DType::F32).unwrap()];
             let refs: Vec<_> = inputs.iter().collect();
             let prepared = op.prepare(&ctx, &refs, &[&outs[0]]).unwrap();
-            // Uniform-B for the first seven (the second in 2 blocks: N = 80 does not suit
-            // the 2-D tile); B in more than one block where the 2-D tile fits (N % 32 == 0 or
-            // N >= 128) and where it takes over 8 blocks: matmul_sg2d; N = 16 / 8: matmul_sg4 /
-            // matmul_sg.
+            // The kernel the product took: uniform-B where the 2-D tile does not fit (N = 48,
+            // 80, 40, 120; N = 80 in 2 blocks), matmul_sg2d where it does (N % 32 == 0 or N >=
+            // 128, in one uniform block or several); N = 16 / 8: matmul_sg4 / matmul_sg.
             let want = match i {
-                0..7 => "matmul_ub",
+                0 | 1 | 5 | 6 => "matmul_ub",
                 9 => "MatMul sg4 ",
                 10 => "MatMul sg ",
                 _ => "MatMul sg2d",

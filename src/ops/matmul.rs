@@ -535,9 +535,7 @@ fn uniform_b(
     // Equal blocks of whole column blocks, each within the uniform block.
     let max_bn4 = UB_WEIGHTS / k / c4 * c4;
     let blocks = n4.div_ceil(max_bn4);
-    // Where B fills more than one block, the 2-D tile in one dispatch beats the blocks (swin_t's
-    // stage-1 products: 3 blocks 5.6 - 6.9 ms, sg2d 4.0 - 5.4 ms; a 6-block one 3.4 vs 2.1).
-    if blocks > UB_MAX_BLOCKS || (blocks > 1 && sg2d_fits(plan.n)) {
+    if blocks > UB_MAX_BLOCKS {
         return Ok(None);
     }
     let bn4 = n4.div_ceil(blocks).div_ceil(c4) * c4;
@@ -636,8 +634,11 @@ fn prepare_plan(
     let plan = if shared_b_fits(plan, 4) {
         let rows = plan.batch.iter().product::<usize>() * plan.m;
         if ctx.has_subgroups_of_8() && rows >= SG_MIN_ROWS {
-            // The uniform-B kernels add a bias row only.
-            if const_b && !c_column(plan) {
+            // The uniform-B kernels add a bias row only; where the 2-D tile fits it is faster
+            // on every product measured, one uniform block or several (the shipped network's
+            // projections 0.97 - 2.10 -> 0.74 - 1.88 ms, its K = 16 ones too; swin_t's stage-1
+            // products in 3 blocks 5.6 - 6.9 -> 4.0 - 5.4 ms), so they keep the other widths.
+            if const_b && !c_column(plan) && !sg2d_fits(plan.n) {
                 let ub = [inputs[0], c, r, outputs[0]];
                 let act = ([act, res], [act_alpha, act_beta]);
                 if let Some(p) = uniform_b(ctx, plan, act, ub, inputs[1])? {
