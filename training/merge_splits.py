@@ -10,6 +10,8 @@ every camera, label and photo folder. Only the frames present in every folder ar
 make_dataset run stopped early leaves some frames with a part of their files). With --seg (one per
 --split, in the same order) the segmented cameras of the kept frames are written to --seg-out
 (default OUT_seg.npz beside OUT) under the new names, as train.py --train-seg expects.
+--no-photos links only the class images and the labels (what train.py --train-seg reads), so a set
+whose photos were deleted after segment_split.py (3.7 MB a frame of the 3.9) can be joined.
 """
 
 import argparse
@@ -17,13 +19,13 @@ import os
 
 import numpy as np
 
-FOLDERS = ("front", "rear", "left", "right", "bev+occlusion",
-           "front-rgb", "rear-rgb", "left-rgb", "right-rgb")
+LABELS = ("front", "rear", "left", "right", "bev+occlusion")
+FOLDERS = LABELS + ("front-rgb", "rear-rgb", "left-rgb", "right-rgb")
 
 
-def complete_frames(split):
-    """Names of the frames that have a file in every folder of FOLDERS present in the split."""
-    present = [f for f in FOLDERS if os.path.isdir(os.path.join(split, f))]
+def complete_frames(split, folders=FOLDERS):
+    """Names of the frames that have a file in every folder of `folders` present in the split."""
+    present = [f for f in folders if os.path.isdir(os.path.join(split, f))]
     if not present:
         raise FileNotFoundError(f"{split}: none of the folders {', '.join(FOLDERS)}")
     sets = [set(n for n in os.listdir(os.path.join(split, f)) if n.endswith(".png")) for f in present]
@@ -36,6 +38,8 @@ def main():
     ap.add_argument("--split", action="append", required=True, help="a make_dataset split folder")
     ap.add_argument("--seg", action="append", help="segment_split.py npz of the --split at the same position")
     ap.add_argument("--seg-out", help="merged npz [default: OUT_seg.npz]")
+    ap.add_argument("--no-photos", action="store_true", help="link the class images and labels only, not the "
+                    "<camera>-rgb/ photos")
     a = ap.parse_args()
     if a.seg and len(a.seg) != len(a.split):
         ap.error(f"{len(a.seg)} --seg for {len(a.split)} --split")
@@ -45,7 +49,7 @@ def main():
     plan = []
     for k, split in enumerate(a.split):
         split = os.path.abspath(split)
-        frames, present, most = complete_frames(split)
+        frames, present, most = complete_frames(split, LABELS if a.no_photos else FOLDERS)
         if folders is None:
             folders = present
         elif present != folders:
