@@ -159,9 +159,9 @@ fn the_metadata_key_chooses_the_hand_off_and_bad_values_are_named() {
         assert_eq!(CameraInput::parse(s), c, "{s}");
     }
 
-    // The class-image network keeps the one-hot; so does the session-10 photo network, which
-    // was trained on probabilities but scored higher on val with the one-hot (46.32 against
-    // 46.05 %, docs/model.md "Photos, session 10").
+    // The class-image network keeps the one-hot; so does the photo network, trained on
+    // probabilities in session 10 but better on val with the one-hot (46.32 against 46.05 %),
+    // whose output biases session 11 tuned on the one-hot (docs/model.md "Photos, session 11").
     assert_eq!(
         CameraInput::of_model(&default_model()).unwrap(),
         CameraInput::OneHot
