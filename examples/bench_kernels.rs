@@ -272,6 +272,25 @@ fn cases(ctx: &Context) -> Vec<Case> {
             });
         }
     }
+    // Classifier heads (a Linear on one image or a few: matmul_gemv; `BEVRT_GEMV=0` gives the
+    // kernel they took before, for an A/B run).
+    for (rows, k, n) in [
+        (1, 1280, 1000),
+        (1, 576, 1024),
+        (4, 1280, 1000),
+        (8, 512, 1000),
+    ] {
+        v.push(Case {
+            name: format!("classifier matmul [{rows}, {k}] x [{k}, {n}] + bias (const B)"),
+            op: Box::new(MatMul {
+                bias: true,
+                const_b: true,
+                ..Default::default()
+            }),
+            inputs: vec![vec![rows, k], vec![k, n], vec![n]],
+            flops: 2.0 * (rows * k * n) as f64,
+        });
+    }
     let big = vec![1, 64, 128, 256];
     let n = big.iter().product::<usize>() as f64;
     v.push(Case {

@@ -48,10 +48,10 @@ fn choices_are_recorded_and_honoured() {
     assert_eq!(map.len(), n);
     for (key, v) in &map {
         assert!(key.starts_with(&ctx.describe()), "{key}");
-        assert!(
-            ["K3sg", "K3sgL2", "K3", "Row8", "K3s2sg", "K3s2", "K1sg"].contains(&v.as_str()),
-            "{key}: {v}"
-        );
+        // One of the key's own candidates (which one wins is the adapter's: on one host the 1x1
+        // kernel, on another the product).
+        let names = key.rsplit(" | ").next().unwrap();
+        assert!(names.split(" / ").any(|n| n == v), "{key}: {v}");
     }
     // Force each signature's last candidate (never the op's first choice): the next compile
     // must use it there.

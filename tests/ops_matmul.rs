@@ -355,6 +355,7 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
             activation: Some(Unary::Gelu),
             residual: Some(Residual::BeforeActivation),
         },
+        kernel: None,
     };
     let relu_res = MatMul {
         bias: true,
@@ -363,6 +364,7 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
             activation: Some(Unary::Relu),
             residual: Some(Residual::AfterActivation),
         },
+        kernel: None,
     };
     type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize]);
     let cases: [Case; 12] = [
@@ -419,6 +421,145 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
                 assert_eq!(prepared.dispatches.len(), 2, "K 256 x N 80 in 2 blocks");
             }
         }
+    }
+    if ctx.has_subgroups_of_8() {
+        // Where both apply, the autotune chooses between the 2-D tile and the uniform-B
+        // kernels (`Op::variants`, the tile first): each forced variant takes its kernel and
+        // matches the twin. N = 48 (no tile), a fed B, 4 rows (gemv) offer no choice.
+        for shapes in [
+            &[&[100, 16][..], &[16, 64], &[64]][..],
+            &[&[64, 128][..], &[128, 192], &[192]],
+        ] {
+            let (_, ops) = bias.variants(&ctx, shapes).expect("a choice");
+            let names: Vec<&str> = ops.iter().map(|(n, _)| n.as_str()).collect();
+            assert_eq!(names, ["Sg2d", "UniformB"], "{shapes:?}");
+            for ((_, op), want) in ops.iter().zip(["MatMul sg2d", "matmul_ub"]) {
+                let out = op.output_shapes(shapes).unwrap().remove(0);
+                check(&ctx, &mut rng, op.as_ref(), shapes, &out);
+                let inputs: Vec<_> = shapes
+                    .iter()
+                    .map(|s| ctx.upload(&rng.tensor(s)).unwrap())
+                    .collect();
+                let y = ctx.empty(&out, bevrt::tensor::DType::F32).unwrap();
+                let refs: Vec<_> = inputs.iter().collect();
+                let p = op.prepare(&ctx, &refs, &[&y]).unwrap();
+                assert!(
+                    p.dispatches.iter().all(|d| d.label.contains(want)),
+                    "{shapes:?}: {}",
+                    p.dispatches[0].label
+                );
+            }
+        }
+        let fed = MatMul {
+            bias: true,
+            ..Default::default()
+        };
+        for (op, shapes) in [
+            (&bias, &[&[100, 16][..], &[16, 48], &[48]][..]),
+            (&fed, &[&[100, 16][..], &[16, 64], &[64]]),
+            (&bias, &[&[4, 16][..], &[16, 64], &[64]]),
+        ] {
+            assert!(op.variants(&ctx, shapes).is_none(), "{shapes:?}");
+        }
+    }
+}
+
+#[test]
+fn few_rows_take_matmul_gemv_and_match_the_twin() {
+    // matmul_gemv (8 rows or fewer of a shared B; K split over the 8 lanes of a subgroup, a
+    // last 4-k step past K where K / 4 is not a multiple of 8): a classifier's Linear on one
+    // image (1 x 1284 x 1000, bias row), a batch of rows over batches, a bias column, a
+    // residual and an activation, a constant B, a Gemm with a bias row; 9 rows take another
+    // kernel. Against the twin, each run twice bit-identical.
+    let ctx = ctx();
+    let mut rng = Rng::new(52);
+    let bias = MatMul {
+        bias: true,
+        ..Default::default()
+    };
+    let res = MatMul {
+        bias: true,
+        epilogue: Epilogue {
+            activation: Some(Unary::Relu),
+            residual: Some(Residual::AfterActivation),
+        },
+        ..Default::default()
+    };
+    let const_b = MatMul {
+        bias: true,
+        const_b: true,
+        ..Default::default()
+    };
+    let gemm = Gemm {
+        c: true,
+        epilogue: Epilogue::act(Unary::Relu),
+        ..Default::default()
+    };
+    type Case<'a> = (&'a dyn Op, &'a [&'a [usize]], &'a [usize], &'a str);
+    let cases: [Case; 7] = [
+        (
+            &bias,
+            &[&[1, 1284], &[1284, 1000], &[1000]],
+            &[1, 1000],
+            "MatMul gemv ",
+        ),
+        (
+            &bias,
+            &[&[2, 3, 36], &[36, 12], &[12]],
+            &[2, 3, 12],
+            "MatMul gemv ",
+        ),
+        (
+            &bias,
+            &[&[5, 64], &[64, 20], &[5, 1]],
+            &[5, 20],
+            "MatMul gemv ",
+        ),
+        (
+            &res,
+            &[&[8, 100], &[100, 44], &[44], &[8, 44]],
+            &[8, 44],
+            "MatMul gemv ",
+        ),
+        (
+            &const_b,
+            &[&[1, 576], &[576, 1024], &[1024]],
+            &[1, 1024],
+            "MatMul gemv ",
+        ),
+        (
+            &gemm,
+            &[&[2, 40], &[40, 16], &[16]],
+            &[2, 16],
+            "MatMul gemv ",
+        ),
+        (
+            &bias,
+            &[&[9, 64], &[64, 20], &[20]],
+            &[9, 20],
+            "MatMul 9x20x64",
+        ),
+    ];
+    for (op, shapes, out, kernel) in cases {
+        let inputs: Vec<Tensor> = shapes.iter().map(|s| rng.tensor(s)).collect();
+        let refs: Vec<&Tensor> = inputs.iter().collect();
+        let want = op.cpu(&refs).unwrap().remove(0);
+        assert_eq!(want.shape, out);
+        let gpu: Vec<_> = inputs.iter().map(|t| ctx.upload(t).unwrap()).collect();
+        let grefs: Vec<_> = gpu.iter().collect();
+        let y = ctx.empty(out, bevrt::tensor::DType::F32).unwrap();
+        let p = op.prepare(&ctx, &grefs, &[&y]).unwrap();
+        if ctx.has_subgroups_of_8() {
+            let label = &p.dispatches[0].label;
+            assert!(label.starts_with(kernel), "{shapes:?}: {label}");
+        }
+        let mut runs = Vec::new();
+        for _ in 0..2 {
+            ctx.run(&p.dispatches).unwrap();
+            runs.push(ctx.download(&y).unwrap().data);
+        }
+        assert_close(&format!("{shapes:?}"), &runs[0], &want.data, 1e-4);
+        assert_eq!(runs[0], runs[1], "{shapes:?}: not bit-identical");
     }
 }
 

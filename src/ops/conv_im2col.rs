@@ -128,7 +128,8 @@ impl Conv2d {
 
     /// True where the product is worth a choice (the automatic one or an autotune candidate):
     /// adapters with 8-lane subgroups (where it was measured), enough rows for the subgroup
-    /// MatMul kernels and a patch matrix of moderate size.
+    /// MatMul kernels, or few enough for matmul_gemv (a conv on a 1x1 map: a squeeze-excite
+    /// block's, a classifier head's), and a patch matrix of moderate size.
     pub(crate) fn im2col_plausible(&self, ctx: &Context, x: &[usize], w: &[usize]) -> bool {
         // `BEVRT_IM2COL=0` turns the product off (A/B measurements).
         if std::env::var("BEVRT_IM2COL").is_ok_and(|v| v == "0") {
@@ -136,7 +137,7 @@ impl Conv2d {
         }
         self.im2col_sizes(x, w).is_some_and(|s| {
             ctx.has_subgroups_of_8()
-                && s.rows >= MIN_ROWS
+                && (s.rows >= MIN_ROWS || crate::ops::matmul::gemv_fits(s.rows))
                 && self.patch_bytes(x, &s) <= MAX_AUTO_BYTES
                 && self.im2col_fits(ctx, x, w)
         })
@@ -268,6 +269,7 @@ impl Conv2d {
             bias: self.bias,
             epilogue: self.epilogue,
             const_b: false,
+            kernel: None,
         };
         let refs: Vec<&GpuTensor> = ins.iter().collect();
         let out = y.reshaped(vec![s.cout, s.m])?;
@@ -303,6 +305,7 @@ impl Conv2d {
             bias: self.bias,
             epilogue: Epilogue::none(),
             const_b: true,
+            kernel: None,
         };
         let mut ins = vec![&cols, &b];
         if self.bias {

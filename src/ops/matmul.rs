@@ -32,6 +32,19 @@ pub struct MatMul {
     /// B holds its values when `prepare` is called (a constant): the uniform-B kernel may read
     /// it back once into its uniform blocks.
     pub const_b: bool,
+    /// The kernel of a constant-B product where two apply (the autotune's choice, `variants`);
+    /// None: the op's own rule.
+    pub kernel: Option<ConstBKernel>,
+}
+
+/// The kernels a constant-B product may take where both apply: the 2-D subgroup tile (B from
+/// storage, the default) or the uniform-B kernels (B in the uniform block). Which is faster is
+/// the adapter's: on one lavapipe host the tile by 1.2 - 1.4x, on another (whose storage loads
+/// cost 10x) the uniform-B kernels by ~1.2x (docs/performance.md "Session 11").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConstBKernel {
+    Sg2d,
+    UniformB,
 }
 
 /// ONNX `Gemm`: y = alpha * A' B' + beta * C, A' = transA ? A^T : A, B' likewise.
@@ -422,21 +435,24 @@ fn shared_b(
     bindings: [&GpuTensor; 5],
 ) -> Result<Prepared> {
     let rows = plan.batch.iter().product::<usize>() * plan.m;
-    // The kernel by N: the 2-D tile (32 columns per subgroup) where a ragged last block wastes
-    // little (1.2 - 1.6x sg4); else 4 vec4 columns per lane where N allows: each A vec4 feeds
-    // 16 columns, not 8 (25 - 30 % faster on every product of bench_kernels' token cases).
-    // A ragged last block (N % 16 or N % 8 != 0) computes columns it does not store.
-    let (kernel, cols) = if sg2d_fits(plan.n) {
-        ("sg2d", matmul_gen::SG2D_COLS)
+    // The kernel: a few rows, one row per subgroup (K over its lanes); else by N, the 2-D
+    // tile (32 columns per subgroup) where a ragged last block wastes little (1.2 - 1.6x
+    // sg4); else 4 vec4 columns per lane where N allows: each A vec4 feeds 16 columns, not 8
+    // (25 - 30 % faster on every product of bench_kernels' token cases). A ragged last block
+    // (N % 16 or N % 8 != 0) computes columns it does not store.
+    let (kernel, cols, block_rows) = if gemv_fits(rows) {
+        ("gemv", 4, 1)
+    } else if sg2d_fits(plan.n) {
+        ("sg2d", matmul_gen::SG2D_COLS, 8 * matmul_gen::ROWS)
     } else if plan.n % 16 == 0 || plan.n >= 128 {
-        ("sg4", 16)
+        ("sg4", 16, 8 * matmul_gen::ROWS)
     } else {
-        ("sg", 8)
+        ("sg", 8, 8 * matmul_gen::ROWS)
     };
     let nb = plan.n.div_ceil(cols);
-    // One subgroup (8 lanes, 64 rows: 8 x matmul_gen::ROWS, or 4 row groups of 16) per row
-    // block and column block.
-    let total = (rows.div_ceil(8 * matmul_gen::ROWS) * nb * 8) as u32;
+    // One subgroup (8 lanes) per row block (1 row, or 64: 8 x matmul_gen::ROWS, or 4 row
+    // groups of 16) and column block.
+    let total = (rows.div_ceil(block_rows) * nb * 8) as u32;
     let p = SgParams {
         rows: rows as u32,
         k4: (plan.k / 4) as u32,
@@ -454,6 +470,7 @@ fn shared_b(
         ("WG", SG_WG as f64),
     ];
     let shader = match kernel {
+        "gemv" => crate::ops::matmul_gemv(),
         "sg2d" => crate::ops::matmul_sg2d(),
         "sg4" => crate::ops::matmul_sg4(),
         _ => crate::ops::matmul_sg(),
@@ -517,6 +534,16 @@ fn ub_variant(k: usize, n4: usize) -> Option<matmul_gen::UbVariant> {
     })
 }
 
+/// The uniform-B variant for K and N / 4 and its weight blocks (equal blocks of whole column
+/// blocks, each within the uniform block); None where no variant fits or it takes more than
+/// `UB_MAX_BLOCKS`.
+fn ub_blocks(k: usize, n4: usize) -> Option<(matmul_gen::UbVariant, usize)> {
+    let v = ub_variant(k, n4)?;
+    let c4 = v.cols4();
+    let blocks = n4.div_ceil(UB_WEIGHTS / k / c4 * c4);
+    (blocks <= UB_MAX_BLOCKS).then_some((v, blocks))
+}
+
 /// The uniform-B dispatches, one per weight block of B's columns. `bindings`: a, c (or a
 /// stand-in), residual (or a stand-in), y. None where no variant fits.
 fn uniform_b(
@@ -528,16 +555,10 @@ fn uniform_b(
 ) -> Result<Option<Prepared>> {
     let rows = plan.batch.iter().product::<usize>() * plan.m;
     let (k, n4) = (plan.k, plan.n / 4);
-    let Some(v) = ub_variant(k, n4) else {
+    let Some((v, blocks)) = ub_blocks(k, n4) else {
         return Ok(None);
     };
     let c4 = v.cols4();
-    // Equal blocks of whole column blocks, each within the uniform block.
-    let max_bn4 = UB_WEIGHTS / k / c4 * c4;
-    let blocks = n4.div_ceil(max_bn4);
-    if blocks > UB_MAX_BLOCKS {
-        return Ok(None);
-    }
     let bn4 = n4.div_ceil(blocks).div_ceil(c4) * c4;
     let wt = ctx.download(b)?;
     let consts = [("ACT", act as f64), ("WG", SG_WG as f64)];
@@ -601,6 +622,14 @@ fn sg2d_fits(n: usize) -> bool {
     on && (n % 32 == 0 || n >= 128)
 }
 
+/// True where matmul_gemv takes a shared-B product of `rows` rows: at most
+/// `matmul_gen::GEMV_MAX_ROWS`. `BEVRT_GEMV=0` keeps matmul_v4 there (A/B runs); read once.
+pub(crate) fn gemv_fits(rows: usize) -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let on = *ON.get_or_init(|| std::env::var("BEVRT_GEMV").map_or(true, |v| v.trim() != "0"));
+    on && rows <= matmul_gen::GEMV_MAX_ROWS
+}
+
 /// Fewest rows for matmul_sg: a subgroup computes 8 x `matmul_gen::ROWS` rows, so below half
 /// of that most of its lanes would compute clamped rows (convnext's 2x2-map MLPs: 4 rows);
 /// matmul_v4 takes them.
@@ -610,12 +639,25 @@ const SG_MIN_ROWS: usize = 4 * matmul_gen::ROWS;
 /// its 8-lane groups; small workgroups spread better over the threads, as for the convs).
 const SG_WG: u32 = 16;
 
+/// True where a constant-B product has a choice of kernels (`ConstBKernel`): it runs on the
+/// subgroup kernels (not gemv), the 2-D tile fits N and a uniform-B variant fits K and N.
+fn const_b_choice(ctx: &Context, plan: &Plan) -> bool {
+    let rows = plan.batch.iter().product::<usize>() * plan.m;
+    shared_b_fits(plan, 4)
+        && ctx.has_subgroups_of_8()
+        && !gemv_fits(rows)
+        && rows >= SG_MIN_ROWS
+        && !c_column(plan)
+        && sg2d_fits(plan.n)
+        && ub_blocks(plan.k, plan.n / 4).is_some()
+}
+
 fn prepare_plan(
     ctx: &Context,
     op: &str,
     plan: &Plan,
     epilogue: &Epilogue,
-    const_b: bool,
+    (const_b, force): (bool, Option<ConstBKernel>),
     inputs: &[&GpuTensor],
     outputs: &[&GpuTensor],
 ) -> Result<Prepared> {
@@ -633,12 +675,20 @@ fn prepare_plan(
     let flattened;
     let plan = if shared_b_fits(plan, 4) {
         let rows = plan.batch.iter().product::<usize>() * plan.m;
+        if ctx.has_subgroups_of_8() && gemv_fits(rows) {
+            return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
+        }
         if ctx.has_subgroups_of_8() && rows >= SG_MIN_ROWS {
             // The uniform-B kernels add a bias row only; where the 2-D tile fits it is faster
             // on every product measured, one uniform block or several (the shipped network's
             // projections 0.97 - 2.10 -> 0.74 - 1.88 ms, its K = 16 ones too; swin_t's stage-1
             // products in 3 blocks 5.6 - 6.9 -> 4.0 - 5.4 ms), so they keep the other widths.
-            if const_b && !c_column(plan) && !sg2d_fits(plan.n) {
+            // The autotune may force either where both apply (`MatMul::kernel`).
+            let ub_first = match force {
+                Some(k) => k == ConstBKernel::UniformB,
+                None => !sg2d_fits(plan.n),
+            };
+            if const_b && !c_column(plan) && ub_first {
                 let ub = [inputs[0], c, r, outputs[0]];
                 let act = ([act, res], [act_alpha, act_beta]);
                 if let Some(p) = uniform_b(ctx, plan, act, ub, inputs[1])? {
@@ -794,10 +844,13 @@ macro_rules! planned_op {
                     $name,
                     &plan,
                     &self.epilogue,
-                    self.b_is_const(),
+                    self.const_b_kernel(),
                     inputs,
                     outputs,
                 )
+            }
+            fn variants(&self, ctx: &Context, inputs: &[&[usize]]) -> Option<crate::ops::Variants> {
+                self.kernel_variants(ctx, inputs)
             }
             fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
                 let plan = self.plan(&shapes(inputs))?;
@@ -811,14 +864,45 @@ macro_rules! planned_op {
 }
 
 impl MatMul {
-    fn b_is_const(&self) -> bool {
-        self.const_b
+    fn const_b_kernel(&self) -> (bool, Option<ConstBKernel>) {
+        (self.const_b, self.kernel)
+    }
+
+    /// The 2-D tile and the uniform-B kernels where a constant-B product may take either (the
+    /// tile first: the op's own choice there).
+    fn kernel_variants(&self, ctx: &Context, inputs: &[&[usize]]) -> Option<crate::ops::Variants> {
+        if !self.const_b || self.kernel.is_some() {
+            return None;
+        }
+        let plan = self.plan(inputs).ok()?;
+        if !const_b_choice(ctx, &plan) {
+            return None;
+        }
+        let signature = format!(
+            "MatMul a{:?} b{:?} bias {} {:?}",
+            inputs[0], inputs[1], self.bias, self.epilogue
+        );
+        let ops = [ConstBKernel::Sg2d, ConstBKernel::UniformB]
+            .into_iter()
+            .map(|k| {
+                let op = MatMul {
+                    kernel: Some(k),
+                    ..self.clone()
+                };
+                (format!("{k:?}"), Box::new(op) as Box<dyn Op + Send + Sync>)
+            })
+            .collect();
+        Some((signature, ops))
     }
 }
 
 impl Gemm {
-    fn b_is_const(&self) -> bool {
-        false
+    fn const_b_kernel(&self) -> (bool, Option<ConstBKernel>) {
+        (false, None)
+    }
+
+    fn kernel_variants(&self, _: &Context, _: &[&[usize]]) -> Option<crate::ops::Variants> {
+        None
     }
 }
 
@@ -866,6 +950,7 @@ impl GraphOp for MatMul {
             bias: cx.has(2),
             epilogue: self.epilogue,
             const_b: cx.is_const(1),
+            kernel: None,
         };
         Ok(vec![Kernel::over_present(op, cx)])
     }

@@ -2,7 +2,7 @@
 //! by every row of a flattened A (the attention blocks' token projections and MLP layers), with
 //! the conv epilogue: `matmul_sg` / `matmul_sg4` (B in storage, 8 or 16 columns per lane
 //! group; below), `matmul_sg2d` (the 2-D tile, 32 columns: `wgsl_2d`; taken wherever N suits
-//! it) and the uniform-B variants (`UbVariant`, a constant B in the uniform block, for the
+//! it), `matmul_gemv` (a few rows: `wgsl_gemv`) and the uniform-B variants (`UbVariant`, a constant B in the uniform block, for the
 //! other widths).
 //!
 //! Why: on llvmpipe every storage load is a per-lane loop, and in matmul_v4's 8 x 8 blocks half
@@ -232,6 +232,38 @@ pub(crate) fn wgsl_2d() -> String {
         }
     }
     o.w("}");
+    o.finish()
+}
+
+/// Rows at most for `matmul_gemv` (more re-read B once a row: the tiled kernels take them).
+pub(crate) const GEMV_MAX_ROWS: usize = 8;
+
+/// `matmul_gemv`: a product of few rows (a classifier's Linear on one image, a conv on a 1x1
+/// map). Why: the tiled kernels' blocks are 8 - 64 rows, so with one row nearly all their work
+/// and loads are clamped copies and the few invocations each walk all of K (a 1 x 1280 x 1000
+/// Gemm: 4 workgroups, 10 - 12 ms on lavapipe). Here a subgroup computes one row's vec4 of
+/// columns with K split over its 8 lanes (lane l takes the 4-k steps l, l + 8, ..), summed by
+/// `subgroupAdd`: each B value is loaded once per row, every lane busy.
+pub(crate) fn wgsl_gemv() -> String {
+    let mut o = storage_b_header(
+        "matmul_gemv",
+        "Subgroup s\n// computes row s / nb, vec4 column s % nb, its lanes splitting K.",
+    );
+    o.w("    let row = s / p.nb;
+    let ar = min(row, last) * p.k4;
+    var acc = vec4<f32>(0.0);
+    for (var kk = 0u; kk < p.k4; kk += 8u) {
+        // A step past K reads the last one and adds it times zero (no lane-dependent branch
+        // before the subgroupAdd).
+        let k4 = kk + lane;
+        let kc = min(k4, p.k4 - 1u);
+        let av = a[ar + kc] * select(0.0, 1.0, k4 < p.k4);
+        let bo = kc * 4u * p.n4 + cb;
+        acc += av.x * b[bo] + av.y * b[bo + p.n4] + av.z * b[bo + 2u * p.n4] + av.w * b[bo + 3u * p.n4];
+    }
+    let sum = subgroupAdd(acc);
+    put(live && lane == 0u, row, cb, sum);
+}");
     o.finish()
 }
 

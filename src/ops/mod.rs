@@ -486,6 +486,7 @@ pub fn all_shaders() -> Vec<Shader> {
     all.push(matmul_sg());
     all.push(matmul_sg4());
     all.push(matmul_sg2d());
+    all.push(matmul_gemv());
     all.extend(matmul_gen::UB_VARIANTS.iter().map(|v| v.shader()));
     all.push(token_attention_sg());
     all.push(fused_elementwise::example_shader());
@@ -505,6 +506,11 @@ pub(crate) fn matmul_sg4() -> Shader {
 /// The 2-D subgroup tile MatMul kernel (64 x 32 per subgroup), composed once.
 pub(crate) fn matmul_sg2d() -> Shader {
     Shader::composed("matmul_sg2d", matmul_gen::wgsl_2d, wgsl_parts)
+}
+
+/// The few-row subgroup MatMul kernel (K split over the lanes), composed once.
+pub(crate) fn matmul_gemv() -> Shader {
+    Shader::composed("matmul_gemv", matmul_gen::wgsl_gemv, wgsl_parts)
 }
 
 /// The generated subgroup TokenAttention kernel, composed once.
