@@ -1019,7 +1019,8 @@ fn im2col_products_match_cpu_twin() {
     // blocks) where the automatic choice takes it; forced on strides, dilations, uneven pads
     // and kernels, batches, no bias, a 1x1 stride-2 downsample, a residual before or after the
     // activation. W P: a 64-channel stem, pointwise convs (automatic where OH OW % 16 == 0),
-    // Cin % 4 != 0 (patches), a residual after the activation. Every case twice, bit-identical.
+    // Cin % 4 != 0 (patches), a residual after the activation. Convs on 1x1 maps (rows,
+    // matmul_gemv; automatic where the weights are deep). Every case twice, bit-identical.
     let ctx = ctx();
     if !ctx.has_subgroups_of_8() {
         return;
@@ -1126,6 +1127,21 @@ fn im2col_products_match_cpu_twin() {
             false,
             1,
         ),
+        // 1x1 maps (a classifier head, a squeeze-excite block of 2 images): rows on matmul_gemv.
+        (
+            [1, 256, 1, 1],
+            [512, 256, 1, 1],
+            conv(1, 1, [0; 4], true, relu, None),
+            true,
+            3,
+        ),
+        (
+            [2, 64, 1, 1],
+            [16, 64, 1, 1],
+            conv(1, 1, [0; 4], true, relu, None),
+            false,
+            3,
+        ),
     ];
     for (x, w, op, auto, n) in cases {
         if auto {
@@ -1167,6 +1183,9 @@ fn im2col_products_match_cpu_twin() {
         assert_eq!(labels.len(), n, "x{x:?} w{w:?}: {labels:?}");
         let first = if n == 1 { "MatMul sg" } else { "Conv Im2col" };
         assert!(labels[0].starts_with(first), "{labels:?}");
+        if x[2] * x[3] == 1 {
+            assert!(labels[1].contains("MatMul gemv"), "{labels:?}");
+        }
     }
     // Where the direct kernels serve well (a 28x28 map: 784 pixels per weight block), the
     // automatic choice keeps them.

@@ -466,11 +466,12 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
 
 #[test]
 fn few_rows_take_matmul_gemv_and_match_the_twin() {
-    // matmul_gemv (8 rows or fewer of a shared B; K split over the 8 lanes of a subgroup, a
-    // last 4-k step past K where K / 4 is not a multiple of 8): a classifier's Linear on one
-    // image (1 x 1284 x 1000, bias row), a batch of rows over batches, a bias column, a
-    // residual and an activation, a constant B, a Gemm with a bias row; 9 rows take another
-    // kernel. Against the twin, each run twice bit-identical.
+    // matmul_gemv (4 rows or fewer of a shared B, 1, 2 or 4 rows per subgroup, the fewest
+    // that cover them; K split over the 8 lanes of a subgroup, a last 4-k step past K where
+    // K / 4 is not a multiple of 8): a classifier's Linear on one image (1 x 1284 x 1000, bias
+    // row) and on 4, 3 rows (one clamped), a batch of rows over batches, a residual and an
+    // activation, a constant B, a Gemm with a bias row; a bias column (bound as vec4s: a
+    // column of 3 is too short) and 5 rows take another kernel. Against the twin, each run twice bit-identical.
     let ctx = ctx();
     let mut rng = Rng::new(52);
     let bias = MatMul {
@@ -496,48 +497,60 @@ fn few_rows_take_matmul_gemv_and_match_the_twin() {
         ..Default::default()
     };
     type Case<'a> = (&'a dyn Op, &'a [&'a [usize]], &'a [usize], &'a str);
-    let cases: [Case; 7] = [
+    let cases: [Case; 9] = [
+        (
+            &bias,
+            &[&[3, 64], &[64, 40], &[40]],
+            &[3, 40],
+            "MatMul gemv4 ",
+        ),
+        (
+            &const_b,
+            &[&[4, 1280], &[1280, 100], &[100]],
+            &[4, 100],
+            "MatMul gemv4 ",
+        ),
         (
             &bias,
             &[&[1, 1284], &[1284, 1000], &[1000]],
             &[1, 1000],
-            "MatMul gemv ",
+            "MatMul gemv1 ",
         ),
         (
             &bias,
-            &[&[2, 3, 36], &[36, 12], &[12]],
-            &[2, 3, 12],
-            "MatMul gemv ",
+            &[&[2, 2, 36], &[36, 12], &[12]],
+            &[2, 2, 12],
+            "MatMul gemv4 ",
         ),
         (
             &bias,
-            &[&[5, 64], &[64, 20], &[5, 1]],
-            &[5, 20],
-            "MatMul gemv ",
+            &[&[3, 64], &[64, 20], &[3, 1]],
+            &[3, 20],
+            "MatMul 3x20x64 ",
         ),
         (
             &res,
-            &[&[8, 100], &[100, 44], &[44], &[8, 44]],
-            &[8, 44],
-            "MatMul gemv ",
+            &[&[2, 100], &[100, 44], &[44], &[2, 44]],
+            &[2, 44],
+            "MatMul gemv2 ",
         ),
         (
             &const_b,
             &[&[1, 576], &[576, 1024], &[1024]],
             &[1, 1024],
-            "MatMul gemv ",
+            "MatMul gemv1 ",
         ),
         (
             &gemm,
             &[&[2, 40], &[40, 16], &[16]],
             &[2, 16],
-            "MatMul gemv ",
+            "MatMul gemv2 ",
         ),
         (
             &bias,
-            &[&[9, 64], &[64, 20], &[20]],
-            &[9, 20],
-            "MatMul 9x20x64",
+            &[&[5, 64], &[64, 20], &[20]],
+            &[5, 20],
+            "MatMul 5x20x64",
         ),
     ];
     for (op, shapes, out, kernel) in cases {

@@ -440,8 +440,9 @@ fn shared_b(
     // sg4); else 4 vec4 columns per lane where N allows: each A vec4 feeds 16 columns, not 8
     // (25 - 30 % faster on every product of bench_kernels' token cases). A ragged last block
     // (N % 16 or N % 8 != 0) computes columns it does not store.
-    let (kernel, cols, block_rows) = if gemv_fits(rows) {
-        ("gemv", 4, 1)
+    let gemv_rows = matmul_gen::GEMV_ROWS.iter().copied().find(|&r| r >= rows);
+    let (kernel, cols, block_rows) = if let Some(r) = gemv_rows.filter(|_| takes_gemv(plan, rows)) {
+        ("gemv", 4, r)
     } else if sg2d_fits(plan.n) {
         ("sg2d", matmul_gen::SG2D_COLS, 8 * matmul_gen::ROWS)
     } else if plan.n % 16 == 0 || plan.n >= 128 {
@@ -470,7 +471,7 @@ fn shared_b(
         ("WG", SG_WG as f64),
     ];
     let shader = match kernel {
-        "gemv" => crate::ops::matmul_gemv(),
+        "gemv" => crate::ops::matmul_gemv(block_rows),
         "sg2d" => crate::ops::matmul_sg2d(),
         "sg4" => crate::ops::matmul_sg4(),
         _ => crate::ops::matmul_sg(),
@@ -479,8 +480,15 @@ fn shared_b(
     dispatch_grid(
         ctx,
         format!(
-            "MatMul {kernel} {}x{}x{} x{rows} rows",
-            plan.m, plan.n, plan.k
+            "MatMul {kernel}{} {}x{}x{} x{rows} rows",
+            if kernel == "gemv" {
+                block_rows.to_string()
+            } else {
+                String::new()
+            },
+            plan.m,
+            plan.n,
+            plan.k
         ),
         &pipe,
         &bindings,
@@ -630,6 +638,12 @@ pub(crate) fn gemv_fits(rows: usize) -> bool {
     on && rows <= matmul_gen::GEMV_MAX_ROWS
 }
 
+/// True where a shared-B product of `rows` rows takes matmul_gemv: few rows and no bias column
+/// (a column of fewer than 4 values is less than the vec4 the kernels bind it as).
+fn takes_gemv(plan: &Plan, rows: usize) -> bool {
+    gemv_fits(rows) && !c_column(plan)
+}
+
 /// Fewest rows for matmul_sg: a subgroup computes 8 x `matmul_gen::ROWS` rows, so below half
 /// of that most of its lanes would compute clamped rows (convnext's 2x2-map MLPs: 4 rows);
 /// matmul_v4 takes them.
@@ -645,7 +659,7 @@ fn const_b_choice(ctx: &Context, plan: &Plan) -> bool {
     let rows = plan.batch.iter().product::<usize>() * plan.m;
     shared_b_fits(plan, 4)
         && ctx.has_subgroups_of_8()
-        && !gemv_fits(rows)
+        && !takes_gemv(plan, rows)
         && rows >= SG_MIN_ROWS
         && !c_column(plan)
         && sg2d_fits(plan.n)
@@ -675,7 +689,7 @@ fn prepare_plan(
     let flattened;
     let plan = if shared_b_fits(plan, 4) {
         let rows = plan.batch.iter().product::<usize>() * plan.m;
-        if ctx.has_subgroups_of_8() && gemv_fits(rows) {
+        if ctx.has_subgroups_of_8() && takes_gemv(plan, rows) {
             return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
         }
         if ctx.has_subgroups_of_8() && rows >= SG_MIN_ROWS {

@@ -235,35 +235,53 @@ pub(crate) fn wgsl_2d() -> String {
     o.finish()
 }
 
-/// Rows at most for `matmul_gemv` (more re-read B once a row: the tiled kernels take them).
-pub(crate) const GEMV_MAX_ROWS: usize = 8;
+/// Rows at most for `matmul_gemv`: at 8 rows matmul_v4's 8 x 8 blocks (4 multiply-adds a load)
+/// beat 8 rows of a subgroup (2.7): 4.5 against 6.5 ms on 8 x 512 x 1000 (bench_kernels).
+pub(crate) const GEMV_MAX_ROWS: usize = 4;
 
-/// `matmul_gemv`: a product of few rows (a classifier's Linear on one image, a conv on a 1x1
-/// map). Why: the tiled kernels' blocks are 8 - 64 rows, so with one row nearly all their work
-/// and loads are clamped copies and the few invocations each walk all of K (a 1 x 1280 x 1000
-/// Gemm: 4 workgroups, 10 - 12 ms on lavapipe). Here a subgroup computes one row's vec4 of
-/// columns with K split over its 8 lanes (lane l takes the 4-k steps l, l + 8, ..), summed by
-/// `subgroupAdd`: each B value is loaded once per row, every lane busy.
-pub(crate) fn wgsl_gemv() -> String {
+/// `matmul_gemv` variants' rows per subgroup (the op takes the smallest that covers its rows).
+pub(crate) const GEMV_ROWS: [usize; 3] = [1, 2, 4];
+
+/// `matmul_gemv<r>`: a product of few rows (a classifier's Linear on one image or a few, a conv
+/// on a 1x1 map). Why: the tiled kernels' blocks are 8 - 64 rows, so with one row nearly all
+/// their work and loads are clamped copies and the few invocations each walk all of K (a 1 x
+/// 1280 x 1000 Gemm: 4 workgroups, 10 - 13 ms on lavapipe). Here a subgroup computes `r` rows
+/// of one vec4 of columns with K split over its 8 lanes (lane l takes the 4-k steps l, l + 8,
+/// ..), summed by `subgroupAdd`: each B value is loaded once per `r` rows, every lane busy.
+pub(crate) fn wgsl_gemv(r: usize) -> String {
     let mut o = storage_b_header(
-        "matmul_gemv",
-        "Subgroup s\n// computes row s / nb, vec4 column s % nb, its lanes splitting K.",
+        &format!("matmul_gemv{r}"),
+        &format!("Subgroup s\n// computes rows {r} (s / nb) .. + {}, vec4 column s % nb, its lanes splitting K.", r - 1),
     );
-    o.w("    let row = s / p.nb;
-    let ar = min(row, last) * p.k4;
-    var acc = vec4<f32>(0.0);
-    for (var kk = 0u; kk < p.k4; kk += 8u) {
+    o.w(format!("    let row0 = (s / p.nb) * {r}u;"));
+    for i in 0..r {
+        o.w(format!("    let ar{i} = min(row0 + {i}u, last) * p.k4;"));
+        o.w(format!("    var acc{i} = vec4<f32>(0.0);"));
+    }
+    o.w("    for (var kk = 0u; kk < p.k4; kk += 8u) {
         // A step past K reads the last one and adds it times zero (no lane-dependent branch
         // before the subgroupAdd).
         let k4 = kk + lane;
         let kc = min(k4, p.k4 - 1u);
-        let av = a[ar + kc] * select(0.0, 1.0, k4 < p.k4);
+        let z = select(0.0, 1.0, k4 < p.k4);
         let bo = kc * 4u * p.n4 + cb;
-        acc += av.x * b[bo] + av.y * b[bo + p.n4] + av.z * b[bo + 2u * p.n4] + av.w * b[bo + 3u * p.n4];
+        let b0 = b[bo];
+        let b1 = b[bo + p.n4];
+        let b2 = b[bo + 2u * p.n4];
+        let b3 = b[bo + 3u * p.n4];");
+    for i in 0..r {
+        o.w(format!("        let a{i} = a[ar{i} + kc] * z;"));
+        o.w(format!(
+            "        acc{i} += a{i}.x * b0 + a{i}.y * b1 + a{i}.z * b2 + a{i}.w * b3;"
+        ));
     }
-    let sum = subgroupAdd(acc);
-    put(live && lane == 0u, row, cb, sum);
-}");
+    o.w("    }");
+    for i in 0..r {
+        o.w(format!(
+            "    put(live && lane == 0u, row0 + {i}u, cb, subgroupAdd(acc{i}));"
+        ));
+    }
+    o.w("}");
     o.finish()
 }
 

@@ -486,7 +486,7 @@ pub fn all_shaders() -> Vec<Shader> {
     all.push(matmul_sg());
     all.push(matmul_sg4());
     all.push(matmul_sg2d());
-    all.push(matmul_gemv());
+    all.extend(matmul_gen::GEMV_ROWS.iter().map(|&r| matmul_gemv(r)));
     all.extend(matmul_gen::UB_VARIANTS.iter().map(|v| v.shader()));
     all.push(token_attention_sg());
     all.push(fused_elementwise::example_shader());
@@ -508,9 +508,15 @@ pub(crate) fn matmul_sg2d() -> Shader {
     Shader::composed("matmul_sg2d", matmul_gen::wgsl_2d, wgsl_parts)
 }
 
-/// The few-row subgroup MatMul kernel (K split over the lanes), composed once.
-pub(crate) fn matmul_gemv() -> Shader {
-    Shader::composed("matmul_gemv", matmul_gen::wgsl_gemv, wgsl_parts)
+/// The few-row subgroup MatMul kernel of `r` rows per subgroup (K split over the lanes),
+/// composed once per `r`.
+pub(crate) fn matmul_gemv(r: usize) -> Shader {
+    let name: &'static str = match r {
+        1 => "matmul_gemv1",
+        2 => "matmul_gemv2",
+        _ => "matmul_gemv4",
+    };
+    Shader::composed(name, move || matmul_gen::wgsl_gemv(r), wgsl_parts)
 }
 
 /// The generated subgroup TokenAttention kernel, composed once.
