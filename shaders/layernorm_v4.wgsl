@@ -38,3 +38,43 @@ override WG: u32 = 16u;
         y[base + k] = v;
     }
 }
+
+// `main` for adapters whose subgroups are 8 consecutive lanes (lavapipe): the 8 lanes (8
+// consecutive rows) need the same scale and bias vec4s, so per 8 of them each lane loads one
+// of each and hands it on by subgroupShuffle; 2 of `main`'s 5 storage accesses a vec4 become an
+// eighth. Every lane runs to the end (the shuffles need the whole subgroup): rows past the last
+// read the last row and store nothing.
+@compute @workgroup_size(WG) fn main_sg(gid: Grid) {
+    let t = flat(gid, WG);
+    let live = t < p.rows;
+    let r = min(t, p.rows - 1u);
+    let lane = gid.lid % 8u;
+    let len4 = p.len / 4u;
+    let base = r * len4;
+    let shift = x[base].x;
+    var s = vec4<f32>(0.0);
+    var q = vec4<f32>(0.0);
+    for (var k = 0u; k < len4; k++) {
+        let d = x[base + k] - vec4<f32>(shift);
+        s += d;
+        q += d * d;
+    }
+    let n = f32(p.len);
+    let ms = (s.x + s.y + s.z + s.w) / n;
+    let mean = shift + ms;
+    let inv = 1.0 / sqrt(max((q.x + q.y + q.z + q.w) / n - ms * ms, 0.0) + p.eps);
+    for (var k0 = 0u; k0 < len4; k0 += 8u) {
+        let kl = min(k0 + lane, len4 - 1u);
+        let sc = scale[kl];
+        var bi = vec4<f32>(0.0);
+        if (HAS_BIAS == 1u) { bi = bias[kl]; }
+        for (var j = 0u; j < 8u; j++) {
+            let scj = subgroupShuffle(sc, j);
+            let bij = subgroupShuffle(bi, j);
+            let k = k0 + j;
+            if (live && k < len4) {
+                y[base + k] = (x[base + k] - vec4<f32>(mean)) * inv * scj + bij;
+            }
+        }
+    }
+}

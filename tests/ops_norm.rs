@@ -8,16 +8,20 @@ use bevrt::internals::ops::{run, Op};
 use bevrt::tensor::Tensor;
 use common::*;
 
-const SHAPES: [&[usize]; 8] = [
+const SHAPES: [&[usize]; 10] = [
     &[1],
     &[7, 13],
     &[2, 3, 5, 9],
     &[1, 1, 1, 1],
     &[3, 1, 17, 4],
     &[2, 6, 31, 33],
-    // rows of whole vec4s (layernorm_v4.wgsl on the trailing axes): token rows of 32 and 512
+    // rows of whole vec4s (layernorm_v4.wgsl on the trailing axes): token rows of 32 and 512;
+    // on 8-lane subgroups (`main_sg`) rows and vec4s that fill no whole subgroup or 8-vec4
+    // step (6 rows of 2 vec4s, 13 of 11, 21 of 24)
     &[5, 16, 32],
     &[2, 3, 8],
+    &[13, 44],
+    &[3, 7, 96],
 ];
 
 fn scaled(rng: &mut Rng, shape: &[usize], k: f32, offset: f32) -> Tensor {

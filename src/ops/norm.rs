@@ -86,8 +86,14 @@ fn layernorm_dispatch(
     crate::ops::check_row_steps(ctx, label, len, if v4 { len / 4 } else { len })?;
     let (p, wg) = if v4 {
         let consts = [("HAS_BIAS", has_bias as u32 as f64), ("WG", LN4_WG as f64)];
+        // Subgroups of 8 share the scale and bias loads (`main_sg`).
+        let entry = if ctx.has_subgroups_of_8() {
+            "main_sg"
+        } else {
+            "main"
+        };
         (
-            ctx.pipeline(&shader!("layernorm_v4"), "main", &consts)?,
+            ctx.pipeline(&shader!("layernorm_v4"), entry, &consts)?,
             LN4_WG,
         )
     } else {
