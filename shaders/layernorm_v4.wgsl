@@ -15,11 +15,9 @@ override WG: u32 = 16u;
 @group(0) @binding(3) var<storage, read_write> y: array<vec4<f32>>;
 @group(0) @binding(4) var<uniform> p: NormParams;
 
-@compute @workgroup_size(WG) fn main(gid: Grid) {
-    let r = flat(gid, WG);
-    if (r >= p.rows) { return; }
-    let len4 = p.len / 4u;
-    let base = r * len4;
+// A row's mean and 1 / sqrt(variance + eps), from sums shifted by its first value (so that
+// E[x^2] - E[x]^2 does not cancel on rows far from zero).
+fn row_stats(base: u32, len4: u32) -> vec2<f32> {
     let shift = x[base].x;
     var s = vec4<f32>(0.0);
     var q = vec4<f32>(0.0);
@@ -30,8 +28,17 @@ override WG: u32 = 16u;
     }
     let n = f32(p.len);
     let ms = (s.x + s.y + s.z + s.w) / n;
-    let mean = shift + ms;
-    let inv = 1.0 / sqrt(max((q.x + q.y + q.z + q.w) / n - ms * ms, 0.0) + p.eps);
+    return vec2<f32>(shift + ms, 1.0 / sqrt(max((q.x + q.y + q.z + q.w) / n - ms * ms, 0.0) + p.eps));
+}
+
+@compute @workgroup_size(WG) fn main(gid: Grid) {
+    let r = flat(gid, WG);
+    if (r >= p.rows) { return; }
+    let len4 = p.len / 4u;
+    let base = r * len4;
+    let st = row_stats(base, len4);
+    let mean = st.x;
+    let inv = st.y;
     for (var k = 0u; k < len4; k++) {
         var v = (x[base + k] - vec4<f32>(mean)) * inv * scale[k];
         if (HAS_BIAS == 1u) { v += bias[k]; }
@@ -51,18 +58,9 @@ override WG: u32 = 16u;
     let lane = gid.lid % 8u;
     let len4 = p.len / 4u;
     let base = r * len4;
-    let shift = x[base].x;
-    var s = vec4<f32>(0.0);
-    var q = vec4<f32>(0.0);
-    for (var k = 0u; k < len4; k++) {
-        let d = x[base + k] - vec4<f32>(shift);
-        s += d;
-        q += d * d;
-    }
-    let n = f32(p.len);
-    let ms = (s.x + s.y + s.z + s.w) / n;
-    let mean = shift + ms;
-    let inv = 1.0 / sqrt(max((q.x + q.y + q.z + q.w) / n - ms * ms, 0.0) + p.eps);
+    let st = row_stats(base, len4);
+    let mean = st.x;
+    let inv = st.y;
     for (var k0 = 0u; k0 < len4; k0 += 8u) {
         let kl = min(k0 + lane, len4 - 1u);
         let sc = scale[kl];
