@@ -435,7 +435,7 @@ fn shared_b(
     bindings: [&GpuTensor; 5],
 ) -> Result<Prepared> {
     let rows = plan.batch.iter().product::<usize>() * plan.m;
-    // The kernel: a few rows, one row per subgroup (K over its lanes); else by N, the 2-D
+    // The kernel: a few rows, 1, 2 or 4 per subgroup (K over its lanes); else by N, the 2-D
     // tile (32 columns per subgroup) where a ragged last block wastes little (1.2 - 1.6x
     // sg4); else 4 vec4 columns per lane where N allows: each A vec4 feeds 16 columns, not 8
     // (25 - 30 % faster on every product of bench_kernels' token cases). A ragged last block
@@ -451,8 +451,8 @@ fn shared_b(
         ("sg", 8, 8 * matmul_gen::ROWS)
     };
     let nb = plan.n.div_ceil(cols);
-    // One subgroup (8 lanes) per row block (1 row, or 64: 8 x matmul_gen::ROWS, or 4 row
-    // groups of 16) and column block.
+    // One subgroup (8 lanes) per row block (1, 2 or 4 rows, or 64: 8 x matmul_gen::ROWS, or
+    // 4 row groups of 16) and column block.
     let total = (rows.div_ceil(block_rows) * nb * 8) as u32;
     let p = SgParams {
         rows: rows as u32,
@@ -693,11 +693,12 @@ fn prepare_plan(
             return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
         }
         if ctx.has_subgroups_of_8() && rows >= SG_MIN_ROWS {
-            // The uniform-B kernels add a bias row only; where the 2-D tile fits it is faster
-            // on every product measured, one uniform block or several (the shipped network's
-            // projections 0.97 - 2.10 -> 0.74 - 1.88 ms, its K = 16 ones too; swin_t's stage-1
-            // products in 3 blocks 5.6 - 6.9 -> 4.0 - 5.4 ms), so they keep the other widths.
-            // The autotune may force either where both apply (`MatMul::kernel`).
+            // The uniform-B kernels add a bias row only; where the 2-D tile fits it was faster
+            // on every product measured on the Xeon host, one uniform block or several (the
+            // shipped network's projections 0.97 - 2.10 -> 0.74 - 1.88 ms, its K = 16 ones too;
+            // swin_t's stage-1 products in 3 blocks 5.6 - 6.9 -> 4.0 - 5.4 ms), so untuned they
+            // keep the other widths; on the EPYC host they win, so where both apply the
+            // autotune times them (`MatMul::kernel`).
             let ub_first = match force {
                 Some(k) => k == ConstBKernel::UniformB,
                 None => !sg2d_fits(plan.n),
