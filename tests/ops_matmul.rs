@@ -399,15 +399,14 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
             let outs = [ctx.empty(out, bevrt::tensor::DType::F32).unwrap()];
             let refs: Vec<_> = inputs.iter().collect();
             let prepared = op.prepare(&ctx, &refs, &[&outs[0]]).unwrap();
-            // The kernel the product took untuned: uniform-B wherever a variant fits, in one
-            // uniform block or several (N = 80 in 2 blocks, 384 at K = 256 in 8), the 2-D tile
-            // where B needs more blocks (K = 512 x N = 384: 16), N = 16 / 8: matmul_sg4 /
-            // matmul_sg.
+            // The kernel the product took: uniform-B where the 2-D tile does not fit (N = 48,
+            // 80, 40, 120; N = 80 in 2 blocks), matmul_sg2d where it does (N % 32 == 0 or N >=
+            // 128, in one uniform block or several); N = 16 / 8: matmul_sg4 / matmul_sg.
             let want = match i {
+                0 | 1 | 5 | 6 => "matmul_ub",
                 9 => "MatMul sg4 ",
                 10 => "MatMul sg ",
-                11 => "MatMul sg2d",
-                _ => "matmul_ub",
+                _ => "MatMul sg2d",
             };
             let labels: Vec<&str> = prepared
                 .dispatches
@@ -421,14 +420,11 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
             if i == 1 {
                 assert_eq!(prepared.dispatches.len(), 2, "K 256 x N 80 in 2 blocks");
             }
-            if i == 7 {
-                assert_eq!(prepared.dispatches.len(), 8, "K 256 x N 384 in 8 blocks");
-            }
         }
     }
     if ctx.has_subgroups_of_8() {
-        // Where both apply, the autotune chooses between the uniform-B kernels and the 2-D
-        // tile (`Op::variants`, the uniform-B kernels first): each forced variant takes its kernel and
+        // Where both apply, the autotune chooses between the 2-D tile and the uniform-B
+        // kernels (`Op::variants`, the tile first): each forced variant takes its kernel and
         // matches the twin. N = 48 (no tile), a fed B, 4 rows (gemv) offer no choice.
         for shapes in [
             &[&[100, 16][..], &[16, 64], &[64]][..],
@@ -436,8 +432,8 @@ fn matmul_with_a_constant_b_matches_cpu_twin() {
         ] {
             let (_, ops) = bias.variants(&ctx, shapes).expect("a choice");
             let names: Vec<&str> = ops.iter().map(|(n, _)| n.as_str()).collect();
-            assert_eq!(names, ["UniformB", "Sg2d"], "{shapes:?}");
-            for ((_, op), want) in ops.iter().zip(["matmul_ub", "MatMul sg2d"]) {
+            assert_eq!(names, ["Sg2d", "UniformB"], "{shapes:?}");
+            for ((_, op), want) in ops.iter().zip(["MatMul sg2d", "matmul_ub"]) {
                 let out = op.output_shapes(shapes).unwrap().remove(0);
                 check(&ctx, &mut rng, op.as_ref(), shapes, &out);
                 let inputs: Vec<_> = shapes

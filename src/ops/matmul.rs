@@ -37,9 +37,8 @@ pub struct MatMul {
     pub kernel: Option<ConstBKernel>,
 }
 
-/// The kernels a constant-B product may take where both apply: the uniform-B kernels (B in
-/// the uniform block, the default: cheaper to compile) or the 2-D subgroup tile (B from
-/// storage). Which is faster is
+/// The kernels a constant-B product may take where both apply: the 2-D subgroup tile (B from
+/// storage, the default) or the uniform-B kernels (B in the uniform block). Which is faster is
 /// the adapter's: on one lavapipe host the tile by 1.2 - 1.4x, on another (whose storage loads
 /// cost 10x) the uniform-B kernels by ~1.2x (docs/performance.md "Session 11").
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -694,13 +693,16 @@ fn prepare_plan(
             return shared_b(ctx, plan, [act, res], [act_alpha, act_beta], bindings);
         }
         if ctx.has_subgroups_of_8() && rows >= SG_MIN_ROWS {
-            // The uniform-B kernels (a bias row only) first, the 2-D tile where they do not fit
-            // or the autotune forces it (`MatMul::kernel`). Which is faster is the host's (the
-            // tile on the Xeon: the shipped network's projections 0.97 - 2.10 -> 0.74 - 1.88 ms;
-            // the uniform-B kernels by ~1.2x on the EPYC), but the tile's pipelines cost llvmpipe
-            // 4 - 5 s more to compile on a machine's first load (13.3 - 15.7 against 16.9 - 23.5
-            // s on the EPYC), which tunes nothing; later loads time both.
-            let ub_first = force.is_none_or(|k| k == ConstBKernel::UniformB);
+            // The uniform-B kernels add a bias row only; where the 2-D tile fits it was faster
+            // on every product measured on the Xeon host, one uniform block or several (the
+            // shipped network's projections 0.97 - 2.10 -> 0.74 - 1.88 ms, its K = 16 ones too;
+            // swin_t's stage-1 products in 3 blocks 5.6 - 6.9 -> 4.0 - 5.4 ms), so untuned they
+            // keep the other widths; on the EPYC host they win, so where both apply the
+            // autotune times them (`MatMul::kernel`).
+            let ub_first = match force {
+                Some(k) => k == ConstBKernel::UniformB,
+                None => !sg2d_fits(plan.n),
+            };
             if const_b && !c_column(plan) && ub_first {
                 let ub = [inputs[0], c, r, outputs[0]];
                 let act = ([act, res], [act_alpha, act_beta]);
@@ -881,8 +883,8 @@ impl MatMul {
         (self.const_b, self.kernel)
     }
 
-    /// The uniform-B kernels and the 2-D tile where a constant-B product may take either (the
-    /// uniform-B kernels first: the op's own choice there).
+    /// The 2-D tile and the uniform-B kernels where a constant-B product may take either (the
+    /// tile first: the op's own choice there).
     fn kernel_variants(&self, ctx: &Context, inputs: &[&[usize]]) -> Option<crate::ops::Variants> {
         if !self.const_b || self.kernel.is_some() {
             return None;
@@ -895,7 +897,7 @@ impl MatMul {
             "MatMul a{:?} b{:?} bias {} {:?}",
             inputs[0], inputs[1], self.bias, self.epilogue
         );
-        let ops = [ConstBKernel::UniformB, ConstBKernel::Sg2d]
+        let ops = [ConstBKernel::Sg2d, ConstBKernel::UniformB]
             .into_iter()
             .map(|k| {
                 let op = MatMul {
