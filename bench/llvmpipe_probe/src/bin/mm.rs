@@ -116,6 +116,9 @@ fn main() {
             ],
         });
         let mut best = f64::MAX;
+        // The first submit includes llvmpipe's compile of the pipeline (it compiles at first
+        // dispatch); minus the best run, that is the compile time.
+        let mut first = 0.0;
         for it in 0..8 {
             let mut enc = device.create_command_encoder(&Default::default());
             if it == 0 {
@@ -142,6 +145,8 @@ fn main() {
                 .unwrap();
             if it > 0 {
                 best = best.min(t.elapsed().as_secs_f64());
+            } else {
+                first = t.elapsed().as_secs_f64();
             }
             if it == 0 {
                 rb.slice(..).map_async(wgpu::MapMode::Read, |_| {});
@@ -165,9 +170,10 @@ fn main() {
             }
         }
         println!(
-            "{name:14} {m}x{k}x{n} {:8.3} ms {:6.1} GFLOP/s",
+            "{name:14} {m}x{k}x{n} {:8.3} ms {:6.1} GFLOP/s  compile ~{:.2} s",
             best * 1e3,
-            2.0 * (m * k * n) as f64 / best / 1e9
+            2.0 * (m * k * n) as f64 / best / 1e9,
+            first - best
         );
     }
 }
