@@ -32,6 +32,55 @@ fn check(
     got.data
 }
 
+/// A MatMul with a bias input (`const_b`: B is a constant) and `epilogue`.
+fn with_bias(const_b: bool, epilogue: Epilogue) -> MatMul {
+    MatMul {
+        bias: true,
+        const_b,
+        epilogue,
+        kernel: None,
+    }
+}
+
+/// ReLU with the residual added before or after it.
+fn relu_res(residual: Residual) -> Epilogue {
+    Epilogue {
+        activation: Some(Unary::Relu),
+        residual: Some(residual),
+    }
+}
+
+/// Prepares `op` on random inputs of `shapes`; on 8-lane subgroups its first dispatch's label
+/// must start with `kernel`; runs it twice (bit-identical) against the twin.
+fn check_kernel(
+    ctx: &bevrt::internals::gpu::Context,
+    rng: &mut Rng,
+    op: &dyn Op,
+    (shapes, out): (&[&[usize]], &[usize]),
+    kernel: &str,
+) -> String {
+    let inputs: Vec<Tensor> = shapes.iter().map(|s| rng.tensor(s)).collect();
+    let refs: Vec<&Tensor> = inputs.iter().collect();
+    let want = op.cpu(&refs).unwrap().remove(0);
+    assert_eq!(want.shape, out);
+    let gpu: Vec<_> = inputs.iter().map(|t| ctx.upload(t).unwrap()).collect();
+    let grefs: Vec<_> = gpu.iter().collect();
+    let y = ctx.empty(out, bevrt::tensor::DType::F32).unwrap();
+    let p = op.prepare(ctx, &grefs, &[&y]).unwrap();
+    let label = p.dispatches[0].label.clone();
+    if ctx.has_subgroups_of_8() {
+        assert!(label.starts_with(kernel), "{shapes:?}: {label}");
+    }
+    let mut runs = Vec::new();
+    for _ in 0..2 {
+        ctx.run(&p.dispatches).unwrap();
+        runs.push(ctx.download(&y).unwrap().data);
+    }
+    assert_close(&format!("{shapes:?}"), &runs[0], &want.data, 1e-4);
+    assert_eq!(runs[0], runs[1], "{shapes:?}: not bit-identical");
+    label
+}
+
 #[test]
 fn matmul_broadcasts_and_promotes_like_onnx() {
     let ctx = ctx();
@@ -471,26 +520,13 @@ fn few_rows_take_matmul_gemv_and_match_the_twin() {
     // K / 4 is not a multiple of 8): a classifier's Linear on one image (1 x 1284 x 1000, bias
     // row) and on 4, 3 rows (one clamped), a batch of rows over batches, a residual and an
     // activation, a constant B, a Gemm with a bias row; a bias column (bound as vec4s: a
-    // column of 3 is too short) and 5 rows take another kernel. Against the twin, each run twice bit-identical.
+    // column of 3 is too short) and 5 rows take another kernel. Against the twin, each run
+    // twice bit-identical.
     let ctx = ctx();
     let mut rng = Rng::new(52);
-    let bias = MatMul {
-        bias: true,
-        ..Default::default()
-    };
-    let res = MatMul {
-        bias: true,
-        epilogue: Epilogue {
-            activation: Some(Unary::Relu),
-            residual: Some(Residual::AfterActivation),
-        },
-        ..Default::default()
-    };
-    let const_b = MatMul {
-        bias: true,
-        const_b: true,
-        ..Default::default()
-    };
+    let bias = with_bias(false, Epilogue::none());
+    let res = with_bias(false, relu_res(Residual::AfterActivation));
+    let const_b = with_bias(true, Epilogue::none());
     let gemm = Gemm {
         c: true,
         epilogue: Epilogue::act(Unary::Relu),
@@ -554,25 +590,7 @@ fn few_rows_take_matmul_gemv_and_match_the_twin() {
         ),
     ];
     for (op, shapes, out, kernel) in cases {
-        let inputs: Vec<Tensor> = shapes.iter().map(|s| rng.tensor(s)).collect();
-        let refs: Vec<&Tensor> = inputs.iter().collect();
-        let want = op.cpu(&refs).unwrap().remove(0);
-        assert_eq!(want.shape, out);
-        let gpu: Vec<_> = inputs.iter().map(|t| ctx.upload(t).unwrap()).collect();
-        let grefs: Vec<_> = gpu.iter().collect();
-        let y = ctx.empty(out, bevrt::tensor::DType::F32).unwrap();
-        let p = op.prepare(&ctx, &grefs, &[&y]).unwrap();
-        if ctx.has_subgroups_of_8() {
-            let label = &p.dispatches[0].label;
-            assert!(label.starts_with(kernel), "{shapes:?}: {label}");
-        }
-        let mut runs = Vec::new();
-        for _ in 0..2 {
-            ctx.run(&p.dispatches).unwrap();
-            runs.push(ctx.download(&y).unwrap().data);
-        }
-        assert_close(&format!("{shapes:?}"), &runs[0], &want.data, 1e-4);
-        assert_eq!(runs[0], runs[1], "{shapes:?}: not bit-identical");
+        check_kernel(&ctx, &mut rng, op, (shapes, out), kernel);
     }
 }
 
@@ -584,23 +602,9 @@ fn matmul_with_a_bias_column_matches_cpu_twin() {
     // B keeps the column (the uniform-B kernels add rows only). Against the twin.
     let ctx = ctx();
     let mut rng = Rng::new(44);
-    let bias = MatMul {
-        bias: true,
-        ..Default::default()
-    };
-    let res = MatMul {
-        bias: true,
-        epilogue: Epilogue {
-            activation: Some(Unary::Relu),
-            residual: Some(Residual::BeforeActivation),
-        },
-        ..Default::default()
-    };
-    let const_b = MatMul {
-        bias: true,
-        const_b: true,
-        ..Default::default()
-    };
+    let bias = with_bias(false, Epilogue::none());
+    let res = with_bias(false, relu_res(Residual::BeforeActivation));
+    let const_b = with_bias(true, Epilogue::none());
     type Case<'a> = (&'a MatMul, &'a [&'a [usize]], &'a [usize], &'a str);
     let cases: [Case; 7] = [
         (
@@ -642,20 +646,9 @@ fn matmul_with_a_bias_column_matches_cpu_twin() {
         (&bias, &[&[12, 8], &[8, 12], &[12, 1]], &[12, 12], "MatMul "),
     ];
     for (op, shapes, out, kernel) in cases {
-        let inputs: Vec<Tensor> = shapes.iter().map(|s| rng.tensor(s)).collect();
-        let refs: Vec<&Tensor> = inputs.iter().collect();
-        let want = op.cpu(&refs).unwrap().remove(0);
-        assert_eq!(want.shape, out);
-        let gpu: Vec<_> = inputs.iter().map(|t| ctx.upload(t).unwrap()).collect();
-        let grefs: Vec<_> = gpu.iter().collect();
-        let y = ctx.empty(out, bevrt::tensor::DType::F32).unwrap();
-        let p = op.prepare(&ctx, &grefs, &[&y]).unwrap();
+        let label = check_kernel(&ctx, &mut rng, op, (shapes, out), kernel);
         if ctx.has_subgroups_of_8() {
-            let label = &p.dispatches[0].label;
-            assert!(label.starts_with(kernel), "{shapes:?}: {label}");
             assert!(kernel != "MatMul " || !label.contains("sg"), "{label}");
         }
-        let got = ctx.download(&run(&ctx, op, &grefs).unwrap()[0]).unwrap();
-        assert_close(&format!("{shapes:?}"), &got.data, &want.data, 1e-4);
     }
 }

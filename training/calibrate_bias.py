@@ -76,12 +76,19 @@ def tune(logits, labels, fixed, rng_, step, rounds):
         cm = base + np.bincount(yo + (lo + b).argmax(1), minlength=N * N)
         return iou_table(cm.reshape(N, N))[1]
 
-    bias = np.zeros(N, np.float32)
+    return coordinate_ascent(score, N, fixed, rng_, step, rounds)
+
+
+def coordinate_ascent(score, n, fixed, rng_, step, rounds):
+    """The n biases (class `fixed` held at 0) that maximise `score(bias)`: each class in turn
+    tries every value of the grid -rng_ .. rng_ in steps of `step` and keeps the best, for at
+    most `rounds` passes or until a pass moves nothing. Returns (biases, best score)."""
+    bias = np.zeros(n, np.float32)
     best = score(bias)
     grid = np.arange(-rng_, rng_ + 1e-6, step, dtype=np.float32)
     for _ in range(rounds):
         moved = False
-        for c in range(N):
+        for c in range(n):
             if c == fixed:
                 continue
             keep = bias[c]

@@ -32,6 +32,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 from data import INPUT_CLASSES, load_split  # noqa: E402
+from calibrate_bias import coordinate_ascent  # noqa: E402
 from evaluate import iou_table  # noqa: E402
 
 N = 10
@@ -47,22 +48,9 @@ def pix_miou(logp, truth, bias):
 
 
 def tune(logp, truth, rng_, step, rounds):
-    bias = np.zeros(N, np.float32)
-    best = pix_miou(logp, truth, bias)[0]
-    grid = np.arange(-rng_, rng_ + 1e-6, step, dtype=np.float32)
-    for _ in range(rounds):
-        moved = False
-        for c in range(1, N):
-            keep = bias[c]
-            for v in grid:
-                bias[c] = v
-                m = pix_miou(logp, truth, bias)[0]
-                if m > best + 1e-9:
-                    best, keep, moved = m, v, True
-            bias[c] = keep
-        if not moved:
-            break
-    return bias, best
+    """Per-class logit biases (class 0 held at 0) for the pixel mIoU: calibrate_bias.py's
+    coordinate ascent."""
+    return coordinate_ascent(lambda b: pix_miou(logp, truth, b)[0], N, 0, rng_, step, rounds)
 
 
 def sample(probs, cams_true, n, seed):

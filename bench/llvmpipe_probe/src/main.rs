@@ -1,19 +1,8 @@
 use std::time::Instant;
 fn main() {
-    let kernel_src = std::fs::read_to_string(std::env::args().nth(1).unwrap()).unwrap();
+    let kernel_src = llvmpipe_probe::kernel_source(&std::env::args().nth(1).unwrap());
     let entries: Vec<String> = std::env::args().skip(2).collect();
-    let inst = wgpu::Instance::default();
-    let adapter =
-        pollster::block_on(inst.request_adapter(&wgpu::RequestAdapterOptions::default())).unwrap();
-    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-        label: None,
-        required_features: wgpu::Features::SUBGROUP,
-        required_limits: adapter.limits(),
-        experimental_features: wgpu::ExperimentalFeatures::disabled(),
-        memory_hints: wgpu::MemoryHints::Performance,
-        trace: wgpu::Trace::Off,
-    }))
-    .unwrap();
+    let (device, queue) = llvmpipe_probe::device();
     let n = 1usize << 20; // vec4s
     let data: Vec<f32> = (0..4 * n).map(|i| (i % 97) as f32 * 0.01).collect();
     use wgpu::util::DeviceExt;
@@ -123,12 +112,7 @@ fn main() {
             }
             let t = Instant::now();
             queue.submit([enc.finish()]);
-            device
-                .poll(wgpu::PollType::Wait {
-                    submission_index: None,
-                    timeout: None,
-                })
-                .unwrap();
+            llvmpipe_probe::wait(&device);
             best = best.min(t.elapsed().as_secs_f64());
         }
         println!("{name:20} {:8.3} ms", best * 1e3);

@@ -9,18 +9,7 @@ fn main() {
         args[3].parse().unwrap(),
         args[4].parse().unwrap(),
     );
-    let inst = wgpu::Instance::default();
-    let adapter =
-        pollster::block_on(inst.request_adapter(&wgpu::RequestAdapterOptions::default())).unwrap();
-    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-        label: None,
-        required_features: wgpu::Features::SUBGROUP,
-        required_limits: adapter.limits(),
-        experimental_features: wgpu::ExperimentalFeatures::disabled(),
-        memory_hints: wgpu::MemoryHints::Performance,
-        trace: wgpu::Trace::Off,
-    }))
-    .unwrap();
+    let (device, queue) = llvmpipe_probe::device();
     let a: Vec<f32> = (0..m * k)
         .map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5)
         .collect();
@@ -137,12 +126,7 @@ fn main() {
             }
             let t = Instant::now();
             queue.submit([enc.finish()]);
-            device
-                .poll(wgpu::PollType::Wait {
-                    submission_index: None,
-                    timeout: None,
-                })
-                .unwrap();
+            llvmpipe_probe::wait(&device);
             if it > 0 {
                 best = best.min(t.elapsed().as_secs_f64());
             } else {
@@ -150,12 +134,7 @@ fn main() {
             }
             if it == 0 {
                 rb.slice(..).map_async(wgpu::MapMode::Read, |_| {});
-                device
-                    .poll(wgpu::PollType::Wait {
-                        submission_index: None,
-                        timeout: None,
-                    })
-                    .unwrap();
+                llvmpipe_probe::wait(&device);
                 let got: Vec<f32> =
                     bytemuck::cast_slice(&rb.slice(..).get_mapped_range().unwrap()).to_vec();
                 rb.unmap();
