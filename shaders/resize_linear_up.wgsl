@@ -1,8 +1,8 @@
 // Resize fast path: bilinear upscale of the two trailing dims by an integer factor S (2, 4, 8
 // or 16) with half-pixel centres and clamped edges (ONNX half_pixel / pytorch_half_pixel,
 // PyTorch's interpolate(scale_factor=S or size=S x, mode="bilinear", align_corners=False);
-// SegFormer's decoder upsamples by 2, 4 and 8; DeepLabV3 by 16). Along each dim output S i + r reads
-// (-f) x[i-1] + (1+f) x[i] where f = (r + 0.5) / S - 0.5 < 0, else (1-f) x[i] + f x[i+1],
+// SegFormer's decoder upsamples by 2, 4 and 8; DeepLabV3 by 16). Along each dim output S i + r
+// reads (-f) x[i-1] + (1+f) x[i] where f = (r + 0.5) / S - 0.5 < 0, else (1-f) x[i] + f x[i+1],
 // indices clamped: the sums of the op's tap tables, which the op checks before taking this
 // path. Each invocation takes one vec4 of an input row and writes the S x S vec4s of output it
 // becomes, from the vec4s at, before and after it in the rows above, at and below: 9
@@ -23,14 +23,21 @@ fn phase(r: u32) -> f32 {
     return (f32(r) + 0.5) / f32(S) - 0.5;
 }
 
+// The pixels left and right of vec4 q (its value c) of the input row starting at `base`,
+// clamped to the row (the loads stay in bounds at both ends).
+fn ends(base: u32, q: u32, c: vec4<f32>) -> vec2<f32> {
+    let l = select(x[base + max(q, 1u) - 1u].w, c.x, q == 0u);
+    let n = select(x[base + min(q + 1u, p.w4 - 1u)].x, c.w, q + 1u == p.w4);
+    return vec2<f32>(l, n);
+}
+
 // The 6 pixels of input row r around its vec4 q: the left neighbour, the vec4, the right
-// neighbour, clamped to the row (the loads stay in bounds at both ends).
+// neighbour (`ends`).
 fn row_px(r: u32, q: u32) -> array<f32, 6> {
     let base = r * p.w4;
     let c = x[base + q];
-    let l = select(x[base + max(q, 1u) - 1u].w, c.x, q == 0u);
-    let n = select(x[base + min(q + 1u, p.w4 - 1u)].x, c.w, q + 1u == p.w4);
-    return array<f32, 6>(l, c.x, c.y, c.z, c.w, n);
+    let e = ends(base, q, c);
+    return array<f32, 6>(e.x, c.x, c.y, c.z, c.w, e.y);
 }
 
 // Horizontal output vec4 m (of the S the vec4 becomes) from its row's pixels `px`.
@@ -60,7 +67,8 @@ fn row_up(r: u32, q: u32) -> array<vec4<f32>, 8> {
 }
 
 // Output vec4 m of the S / 4 that input pixel c (neighbours l, n) becomes along its row, for
-// S >= 4 (main_rows): its 4 phases in one vector (the same sums as `h_out`'s, component by component).
+// S >= 4 (main_rows): its 4 phases in one vector (the same sums as `h_out`'s, component by
+// component).
 fn h_run(l: f32, c: f32, n: f32, m: u32) -> vec4<f32> {
     let t = f32(4u * m);
     let f = (vec4<f32>(t, t + 1.0, t + 2.0, t + 3.0) + 0.5) / f32(S) - 0.5;
@@ -91,16 +99,14 @@ fn h_pix(px: vec4<f32>, l: f32, n: f32, k: u32, m: u32) -> vec4<f32> {
     let b0 = row * p.w4;
     let b1 = other * p.w4;
     let ca = x[b0 + q];
-    let la = select(x[b0 + max(q, 1u) - 1u].w, ca.x, q == 0u);
-    let na = select(x[b0 + min(q + 1u, p.w4 - 1u)].x, ca.w, q + 1u == p.w4);
+    let ea = ends(b0, q, ca);
     let cb = x[b1 + q];
-    let lb = select(x[b1 + max(q, 1u) - 1u].w, cb.x, q == 0u);
-    let nb = select(x[b1 + min(q + 1u, p.w4 - 1u)].x, cb.w, q + 1u == p.w4);
+    let eb = ends(b1, q, cb);
     let o = (S * row + rr) * (S * p.w4) + S * q;
     for (var k = 0u; k < 4u; k++) {
         for (var m = 0u; m < S / 4u; m++) {
-            let at = h_pix(ca, la, na, k, m);
-            let ot = h_pix(cb, lb, nb, k, m);
+            let at = h_pix(ca, ea.x, ea.y, k, m);
+            let ot = h_pix(cb, eb.x, eb.y, k, m);
             y[o + k * (S / 4u) + m] = select((1.0 - f) * at + f * ot, -f * ot + (1.0 + f) * at, f < 0.0);
         }
     }

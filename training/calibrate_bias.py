@@ -103,13 +103,17 @@ def coordinate_ascent(score, n, fixed, rng_, step, rounds):
     return bias, best
 
 
+def load_frames_npz(path, split, names):
+    """The npz at `path` (segment_split.py's), checked to hold the frames `names` of `split`."""
+    z = np.load(path)
+    if list(z["names"]) != list(names):
+        raise ValueError(f"{path}: its frames are not those of {split}")
+    return z
+
+
 def load_cams(split, seg, h, w):
-    lab = load_split(split, h, w)[1]
-    names = list(load_split(split, h, w)[2])
-    z = np.load(seg)
-    if list(z["names"]) != names:
-        raise ValueError(f"{seg}: its frames are not those of {split}")
-    return z["cams"], lab
+    _, lab, names = load_split(split, h, w)
+    return load_frames_npz(seg, split, names)["cams"], lab
 
 
 def main():
@@ -126,6 +130,8 @@ def main():
     ap.add_argument("--out")
     ap.add_argument("--export-to")
     a = ap.parse_args()
+    if a.val and not a.val_seg:
+        ap.error("--val needs --val-seg (segment_split.py's npz of the val split)")
     torch.set_num_threads(a.threads)
     t0 = time.time()
     ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)

@@ -32,7 +32,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 from data import INPUT_CLASSES, load_split  # noqa: E402
-from calibrate_bias import coordinate_ascent  # noqa: E402
+from calibrate_bias import coordinate_ascent, load_frames_npz  # noqa: E402
 from evaluate import iou_table  # noqa: E402
 
 N = 10
@@ -136,13 +136,16 @@ def main():
     ap.add_argument("--out")
     ap.add_argument("--report", help="JSON report path")
     a = ap.parse_args()
+    if a.val and not a.val_probs:
+        ap.error("--val needs --val-probs (segment_split.py --probs npz of the val split)")
+    if a.bev_ckpt and not a.val:
+        ap.error("--bev-ckpt scores the BEV network on --val: give --val and --val-probs")
+    if a.out and not a.segmenter:
+        ap.error("--out writes --segmenter with the biases folded in: give --segmenter")
     t0 = time.time()
     h, w = (int(v) for v in a.size.split("x"))
     cams_true, _, names = load_split(a.split, h, w)
-    z = np.load(a.probs)
-    if list(z["names"]) != list(names):
-        raise ValueError(f"{a.probs}: its frames are not those of {a.split}")
-    probs = z["probs"]
+    probs = load_frames_npz(a.probs, a.split, names)["probs"]
     logp, truth = sample(probs, cams_true, a.pixels, a.seed)
     bias, best = tune(logp, truth, a.range, a.step, a.rounds)
     m0, iou0 = pix_miou(logp, truth, np.zeros(N, np.float32))
@@ -166,11 +169,8 @@ def main():
     rep["calibration"]["split_half"] = sh
     print(json.dumps(rep, indent=1), flush=True)
     if a.val:
-        vz = np.load(a.val_probs)
         vt, _, vn = load_split(a.val, h, w)
-        if list(vz["names"]) != list(vn):
-            raise ValueError(f"{a.val_probs}: its frames are not those of {a.val}")
-        vp = vz["probs"]
+        vp = load_frames_npz(a.val_probs, a.val, vn)["probs"]
         vl, vtr = sample(vp, vt, a.pixels, a.seed)
         rep["val_pixel_miou"] = [round(pix_miou(vl, vtr, np.zeros(N, np.float32))[0], 2),
                                  round(pix_miou(vl, vtr, bias)[0], 2)]

@@ -32,8 +32,8 @@ use crate::gpu::{Context, Dispatch};
 /// the minimum is kept.
 const ROUNDS: usize = 5;
 /// The kernels' generation, part of every key: bumped when a candidate's kernel changes (g2:
-/// the im2col products' 2-D subgroup tile, `matmul_sg2d`), so that choices timed against the
-/// old kernels are timed again instead of kept.
+/// the 2-D subgroup tile `matmul_sg2d` under every shared-B product, the im2col convs'
+/// included), so that choices timed against the old kernels are timed again instead of kept.
 pub const GENERATION: &str = "g2";
 /// How much faster than the op's first choice another kernel must measure to replace it.
 const MARGIN: f64 = 0.1;

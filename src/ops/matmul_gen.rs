@@ -2,8 +2,8 @@
 //! by every row of a flattened A (the attention blocks' token projections and MLP layers), with
 //! the conv epilogue: `matmul_sg` / `matmul_sg4` (B in storage, 8 or 16 columns per lane
 //! group; below), `matmul_sg2d` (the 2-D tile, 32 columns: `wgsl_2d`; taken wherever N suits
-//! it), `matmul_gemv` (a few rows: `wgsl_gemv`) and the uniform-B variants (`UbVariant`, a constant B in the uniform block, for the
-//! other widths).
+//! it), `matmul_gemv` (a few rows: `wgsl_gemv`) and the uniform-B variants (`UbVariant`, a
+//! constant B in the uniform block, for the other widths).
 //!
 //! Why: on llvmpipe every storage load is a per-lane loop, and in matmul_v4's 8 x 8 blocks half
 //! the loads are B's. Here the 8 lanes of a subgroup compute 8 consecutive `ROWS`-row blocks of

@@ -254,9 +254,10 @@ impl Op for TokenAttention {
         let sg = vec4 && ctx.has_subgroups_of_8() && d <= 4 * token_attention_gen::MAX_N4;
         // The subgroup kernel's workgroups are whole subgroups: a window of 49 tokens (Swin)
         // takes 56 lanes, the 7 past T computing a clamped query and storing nothing.
-        let wg = match sg {
-            true => t.min(MAX_WG).next_multiple_of(8),
-            false => t.min(MAX_WG),
+        let wg = if sg {
+            t.min(MAX_WG).next_multiple_of(8)
+        } else {
+            t.min(MAX_WG)
         };
         let qblocks = t.div_ceil(wg);
         let groups = lead[0].0 * lead[1].0 * chunks * qblocks;

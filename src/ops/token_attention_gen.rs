@@ -45,8 +45,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let lead = g / p.qblocks; // chunks == 1
     let h = lead % p.nh;
     let b = lead / p.nh;
-    // Lanes past T (the workgroup is whole subgroups) compute a clamped query and store nothing, so the
-    // control flow stays uniform for the broadcasts.
+    // Lanes past T (the workgroup is whole subgroups) compute a clamped query and store
+    // nothing, so the control flow stays uniform for the broadcasts.
     let i_raw = qb * WG + lid;
     let live = i_raw < p.t;
     let i = min(i_raw, p.t - 1u);
